@@ -1,0 +1,1 @@
+"""ffdrake: free-floating space robots with nonzero momentum, on Drake."""

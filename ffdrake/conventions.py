@@ -1,0 +1,105 @@
+"""Frames and orderings, and tested helpers between Drake's and the paper's conventions.
+
+Drake orders a free body's generalized velocities as [w_WB_W; v_WBo_W]: angular first, then linear, both
+expressed in the world frame W. The paper (and every function of `ffdrake.dynamics`) uses the base *body twist*
+nu_b = [v_b; w_b]: linear first, then angular, both expressed in the base frame B, with v = [nu_b; qdot].
+Wrenches and momenta follow their twists: the paper's momentum h_b = [linear; angular about Bo], in B.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]^: the 3x3 matrix with skew(w) @ x == cross(w, x)."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def base_velocity_map(R_WB: np.ndarray, n: int) -> np.ndarray:
+    """P with v_paper = P @ v_drake, for v_drake = [w_WB_W; v_WBo_W; qdot] and v_paper = [v_b; w_b; qdot] (B).
+
+    P is orthogonal, so v_drake = P.T @ v_paper; generalized forces map the same way (f_paper = P @ f_drake),
+    and H_paper = P @ H_drake @ P.T.
+    """
+    P = np.zeros((6 + n, 6 + n))
+    P[0:3, 3:6] = R_WB.T
+    P[3:6, 0:3] = R_WB.T
+    P[6:, 6:] = np.eye(n)
+    return P
+
+
+def drake_to_paper_velocity(R_WB: np.ndarray, v_drake: np.ndarray) -> np.ndarray:
+    """[w_WB_W; v_WBo_W; qdot] (Drake) -> [v_b; w_b; qdot] (paper, body frame B)."""
+    v = np.asarray(v_drake, dtype=float)
+    return np.concatenate([R_WB.T @ v[3:6], R_WB.T @ v[0:3], v[6:]])
+
+
+def paper_to_drake_velocity(R_WB: np.ndarray, v_paper: np.ndarray) -> np.ndarray:
+    """[v_b; w_b; qdot] (paper, body frame B) -> [w_WB_W; v_WBo_W; qdot] (Drake)."""
+    v = np.asarray(v_paper, dtype=float)
+    return np.concatenate([R_WB @ v[3:6], R_WB @ v[0:3], v[6:]])
+
+
+def spatial_to_body_twist(R_WF: np.ndarray, w_WF_W: np.ndarray, v_WFo_W: np.ndarray) -> np.ndarray:
+    """Drake's spatial velocity of frame F (w, v in W) -> the paper's body twist [v; w] in F."""
+    return np.concatenate([R_WF.T @ v_WFo_W, R_WF.T @ w_WF_W])
+
+
+def spatial_momentum_to_paper(R_WA: np.ndarray, L_W: np.ndarray, p_W: np.ndarray) -> np.ndarray:
+    """Drake's SpatialMomentum about a point (angular L_W, linear p_W, in W) -> [linear; angular] in frame A."""
+    return np.concatenate([R_WA.T @ p_W, R_WA.T @ L_W])
+
+
+def quaternion_wxyz_normalized(q: np.ndarray, *, tol: float = 1e-6) -> np.ndarray:
+    """A unit quaternion [w, x, y, z]: normalises one within `tol` of unit norm, refuses anything else."""
+    q = np.asarray(q, dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(norm) or abs(norm - 1.0) > tol:
+        raise ValueError(
+            f"base quaternion {q.tolist()} has norm {norm:.6g}; give a unit quaternion [w, x, y, z] "
+            f"(norm within {tol} of 1 is normalised)."
+        )
+    return q / norm
+
+
+def pose_error(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:
+    """The local coordinates x~ of the EE pose in the target frame: [p_TE; 2 eps] with eps the vector part of the
+    unit quaternion of R_TE (scalar part eta >= 0). The factor 2 makes the small-angle rotational stiffness of
+    (17) equal to K_r."""
+    eta, eps = _quat_from_R(R_TE)
+    return np.concatenate([p_TE, 2.0 * eps])
+
+
+def representation_jacobian(R_TE: np.ndarray) -> np.ndarray:
+    """J_x~nu of (18): d/dt x~ = J_x~nu @ nu_e for x~ = pose_error(...) and nu_e = [v_e; w_e] in E.
+
+    d/dt p_TE = R_TE v_e and d/dt (2 eps) = (eta I + [eps]^) w_e.
+    """
+    eta, eps = _quat_from_R(R_TE)
+    J = np.zeros((6, 6))
+    J[0:3, 0:3] = R_TE
+    J[3:6, 3:6] = eta * np.eye(3) + skew(eps)
+    return J
+
+
+def _quat_from_R(R: np.ndarray) -> tuple[float, np.ndarray]:
+    """(eta, eps) of the unit quaternion of R with eta >= 0 (Shepperd's method)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    d = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])
+    k = int(np.argmax(d))
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif k == 1:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[0, 0] - tr)
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif k == 2:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[1, 1] - tr)
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[2, 2] - tr)
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    if q[0] < 0:
+        q = -q
+    return float(q[0]), q[1:]

@@ -1,0 +1,227 @@
+"""The MultibodyPlant of a free-floating robot, and its state in the paper's terms.
+
+Drake's plant state is x = [quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot]. The paper's state is the base
+pose X_WB, the base body twist nu_b = [v_b; w_b] in B, q and qdot (`PaperState`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import Context, DiagramBuilder
+
+from ffdrake.conventions import drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized
+from ffdrake.dynamics import ChainBody, RobotModel
+from ffdrake.models import EE_FRAME, model_path
+
+DEFAULT_MODEL = "free_floating_7dof"
+# Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
+# joints 2, 4 and 6 make T_s singular at the paper's q(0).
+DEFAULT_REDUNDANT = {7: (2,)}
+
+
+class ModelError(ValueError):
+    """The model file cannot serve as a free-floating robot (what is wrong and what to do is in the message)."""
+
+
+@dataclass
+class FreeFloatingPlant:
+    """A plant holding one free-floating robot. Args:
+        plant: the MultibodyPlant (finalized, zero gravity).
+        scene_graph: its SceneGraph (or None without geometry).
+        instance: the robot's model instance.
+        model_file: the SDF parsed.
+        ee_frame: the name of the end-effector frame.
+    """
+
+    plant: MultibodyPlant
+    scene_graph: object
+    instance: ModelInstanceIndex
+    model_file: Path
+    ee_frame: str
+
+    @property
+    def n(self) -> int:
+        return self.plant.num_positions() - 7
+
+
+def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,
+                            time_step: float = 0.0, ee_frame: str = EE_FRAME,
+                            model_text: str | None = None) -> FreeFloatingPlant:
+    """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
+    the robot (an SDF path or a packaged model name; or `model_text`), set gravity to zero and finalize.
+
+    Raises ModelError for a file that does not parse, has no single floating base, has joints other than
+    revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame`."""
+    path = model_path(str(model_file))
+    if model_text is None:
+        if not path.is_file():
+            raise ModelError(f"model file {path} does not exist; give an SDF path or a packaged model name "
+                             "('free_floating_7dof', 'free_floating_6dof').")
+        model_text = path.read_text()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
+    try:
+        (instance,) = Parser(plant).AddModelsFromString(model_text, "sdf")
+    except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"could not parse the model {path}: {first}. Fix the SDF (it must hold one model).") \
+            from None
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    plant.Finalize()
+    _check_structure(plant, instance, path, ee_frame)
+    return FreeFloatingPlant(plant, scene_graph, instance, path, ee_frame)
+
+
+def _check_structure(plant: MultibodyPlant, instance, path: Path, ee_frame: str) -> None:
+    floating = list(plant.GetFloatingBaseBodies())
+    if len(floating) != 1:
+        raise ModelError(f"model {path} has {len(floating)} floating bodies; a free-floating robot needs exactly one "
+                         "body not joined to the world (its base). Remove any joint from the world to the base.")
+    base = plant.get_body(floating[0])
+    if plant.num_positions() < 7 or base.floating_positions_start() != 0:
+        raise ModelError(f"model {path}: the floating base must come first in the state; use one serial chain.")
+    kinds = {}
+    for ji in plant.GetJointIndices(instance):
+        j = plant.get_joint(ji)
+        kinds.setdefault(j.type_name(), []).append(j.name())
+    unsupported = {k: v for k, v in kinds.items() if k not in ("revolute", "weld", "quaternion_floating")}
+    if unsupported:
+        raise ModelError(f"model {path} has joints of unsupported types {unsupported}; only revolute and fixed "
+                         "joints are supported.")
+    n = len(kinds.get("revolute", []))
+    if n < 6:
+        raise ModelError(f"model {path} has {n} revolute joints; the controllers need at least 6 (the end effector "
+                         "has 6 degrees of freedom).")
+    if not plant.HasFrameNamed(ee_frame, instance):
+        raise ModelError(f"model {path} has no frame named '{ee_frame}'; add <frame name=\"{ee_frame}\" "
+                         "attached_to=\"LAST_LINK\"> or name the end-effector frame.")
+
+
+def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
+                redundant: tuple[int, ...] | None = None) -> RobotModel:
+    """The numeric model (`ffdrake.dynamics.RobotModel`) of the plant's robot, with the inertias of `context`
+    (default: the plant's default parameters). Joint order is Drake's order of q."""
+    plant = ffp.plant
+    ctx = context if context is not None else plant.CreateDefaultContext()
+    base = plant.get_body(list(plant.GetFloatingBaseBodies())[0])
+    order = {base.index(): 0}
+    bodies: list[ChainBody] = []
+    revolute = []
+    joints = [plant.get_joint(ji) for ji in plant.GetJointIndices(ffp.instance)]
+    joints = [j for j in joints if j.type_name() in ("revolute", "weld")]
+    pending = list(joints)
+    while pending:
+        progressed = False
+        for j in list(pending):
+            if j.parent_body().index() not in order:
+                continue
+            if j.type_name() == "revolute":
+                k = j.position_start() - 7
+                revolute.append((k, j))
+                axis = np.asarray(j.revolute_axis(), dtype=float)
+            else:
+                k, axis = None, np.zeros(3)
+            X_PF = j.frame_on_parent().GetFixedPoseInBodyFrame()
+            X_MC = j.frame_on_child().GetFixedPoseInBodyFrame().inverse()
+            M = j.child_body().CalcSpatialInertiaInBodyFrame(ctx)
+            com = np.asarray(M.get_com())
+            bodies.append(ChainBody(
+                parent=order[j.parent_body().index()], joint=k,
+                R_PF=X_PF.rotation().matrix(), p_PF=X_PF.translation(), axis_F=axis,
+                R_MC=X_MC.rotation().matrix(), p_MC=X_MC.translation(),
+                mass=float(M.get_mass()), com_C=com,
+                I_C=M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()))
+            order[j.child_body().index()] = len(bodies)
+            pending.remove(j)
+            progressed = True
+        if not progressed:
+            raise ModelError(f"model {ffp.model_file}: bodies {[j.child_body().name() for j in pending]} are not "
+                             "connected to the base.")
+    revolute.sort(key=lambda t: t[0])
+    if [k for k, _ in revolute] != list(range(len(revolute))):
+        raise ModelError(f"model {ffp.model_file}: joint positions are not contiguous after the base.")
+    n = len(revolute)
+    M_base = base.CalcSpatialInertiaInBodyFrame(ctx)
+    com_b = np.asarray(M_base.get_com())
+    ee = plant.GetFrameByName(ffp.ee_frame, ffp.instance)
+    X_CE = ee.GetFixedPoseInBodyFrame()
+    if redundant is None:
+        redundant = DEFAULT_REDUNDANT.get(n, tuple(range(2, 2 + (n - 6))))
+    return RobotModel(
+        base_mass=float(M_base.get_mass()), base_com_B=com_b,
+        base_I_B=M_base.Shift(com_b).CalcRotationalInertia().CopyToFullMatrix3(),
+        bodies=bodies, ee_body=order[ee.body().index()],
+        R_CE=X_CE.rotation().matrix(), p_CE=X_CE.translation(),
+        joint_names=[j.name() for _, j in revolute],
+        q_lower=np.array([j.position_lower_limit() for _, j in revolute]),
+        q_upper=np.array([j.position_upper_limit() for _, j in revolute]),
+        redundant=tuple(redundant),
+    )
+
+
+@dataclass
+class PaperState:
+    """The robot's state in the paper's terms. Args:
+        R_WB, p_WB: base pose in the world [-, m].
+        nu_b: base body twist [v_b; w_b] in B [m/s, rad/s].
+        q, qdot: joint angles and rates [rad, rad/s].
+    """
+
+    R_WB: np.ndarray
+    p_WB: np.ndarray
+    nu_b: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+
+    @property
+    def v(self) -> np.ndarray:
+        """v = [nu_b; qdot] (paper order)."""
+        return np.concatenate([self.nu_b, self.qdot])
+
+
+def get_paper_state(ffp: FreeFloatingPlant, context: Context) -> PaperState:
+    """Read the plant state of `context` (the plant's own context) in the paper's terms."""
+    x = ffp.plant.GetPositionsAndVelocities(context)
+    return paper_state_from_vector(x, ffp.n)
+
+
+def paper_state_from_vector(x: np.ndarray, n: int) -> PaperState:
+    """Drake's state vector x -> PaperState (the quaternion is normalised)."""
+    quat = np.asarray(x[0:4], dtype=float)
+    quat = quat / np.linalg.norm(quat)
+    from pydrake.common.eigen_geometry import Quaternion
+    R = RotationMatrix(Quaternion(quat)).matrix()
+    v = drake_to_paper_velocity(R, x[7 + n:])
+    return PaperState(R_WB=R, p_WB=np.array(x[4:7]), nu_b=v[:6], q=np.array(x[7:7 + n]), qdot=v[6:])
+
+
+def paper_state_to_vector(s: PaperState) -> np.ndarray:
+    """PaperState -> Drake's state vector x."""
+    quat = RotationMatrix(s.R_WB).ToQuaternion().wxyz()
+    v = paper_to_drake_velocity(s.R_WB, s.v)
+    return np.concatenate([quat, s.p_WB, s.q, v])
+
+
+def set_paper_state(ffp: FreeFloatingPlant, context: Context, s: PaperState) -> None:
+    """Write `s` into the plant's context."""
+    ffp.plant.SetPositionsAndVelocities(context, paper_state_to_vector(s))
+
+
+def set_state_vector(ffp: FreeFloatingPlant, context: Context, x: np.ndarray, *, tol: float = 1e-6) -> None:
+    """Write Drake's state vector x; a base quaternion within `tol` of unit norm is normalised, others refused."""
+    x = np.array(x, dtype=float)
+    x[0:4] = quaternion_wxyz_normalized(x[0:4], tol=tol)
+    ffp.plant.SetPositionsAndVelocities(context, x)
+
+
+def X_TB_from_world(X_WT: RigidTransform, R_WB: np.ndarray, p_WB: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The base pose in the target frame T: (R_TB, p_TB)."""
+    R_WT = X_WT.rotation().matrix()
+    return R_WT.T @ R_WB, R_WT.T @ (p_WB - X_WT.translation())
