@@ -99,6 +99,19 @@ class RobotModel:
     def total_mass(self) -> float:
         return self.base_mass + sum(b.mass for b in self.bodies)
 
+    def ee_pose_in_base(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R_BE, p_BE): the EE pose in the base frame (forward kinematics)."""
+        R = [np.eye(3)]
+        p = [np.zeros(3)]
+        for b in self.bodies:
+            R_F = R[b.parent] @ b.R_PF
+            o = p[b.parent] + R[b.parent] @ b.p_PF
+            R_M = R_F if b.joint is None else R_F @ _axis_rotation(b.axis_F, q[b.joint])
+            R.append(R_M @ b.R_MC)
+            p.append(o + R_M @ b.p_MC)
+        e = self.ee_body
+        return R[e] @ self.R_CE, p[e] + R[e] @ self.p_CE
+
     def kinematics(self, R_RB: np.ndarray, p_RB: np.ndarray, q: np.ndarray, v: np.ndarray) -> Kinematics:
         """Poses, velocities, Jacobians and their time derivatives of every body, in the reference frame R.
 
@@ -127,7 +140,7 @@ class RobotModel:
             P = b.parent
             R_F = R[P] @ b.R_PF
             o = p[P] + R[P] @ b.p_PF
-            o_dot = vo[P] + np.cross(w[P], o - p[P])
+            o_dot = vo[P] + _cross(w[P], o - p[P])
             if b.joint is None:
                 R_M = R_F
                 w[k] = w[P]
@@ -137,15 +150,15 @@ class RobotModel:
                 R_M = R_F @ _axis_rotation(b.axis_F, q[j])
                 w[k] = w[P] + a * qd[j]
                 axes[j], origins[j], origins_dot[j] = a, o, o_dot
-                axes_dot[j] = np.cross(w[P], a)
+                axes_dot[j] = _cross(w[P], a)
             R[k] = R_M @ b.R_MC
             p[k] = o + R_M @ b.p_MC
-            vo[k] = o_dot + np.cross(w[k], p[k] - o)
+            vo[k] = o_dot + _cross(w[k], p[k] - o)
         masses = np.array([self.base_mass] + [b.mass for b in self.bodies])
         com_local = np.array([self.base_com_B] + [b.com_C for b in self.bodies])
         I_local = np.array([self.base_I_B] + [b.I_C for b in self.bodies])
         c = p + np.einsum("kij,kj->ki", R, com_local)
-        c_dot = vo + np.cross(w, c - p)
+        c_dot = vo + _cross(w, c - p)
         I_R = np.einsum("kij,kjl,kml->kim", R, I_local, R)
         # Jacobians of [w_k; v_ck] (in R) with respect to v, and their time derivatives.
         Jw = np.zeros((nb, 3, 6 + n))
@@ -163,15 +176,15 @@ class RobotModel:
             Jv_dot[k, :, 3:6] = -skew(c_dot[k] - vo[0]) @ RB - skew(c[k] - p[0]) @ RB_dot
             m = self._ancestors[k]
             Jw[k, :, 6:][:, m] = axes[m].T
-            Jv[k, :, 6:][:, m] = np.cross(axes[m], c[k] - origins[m]).T
+            Jv[k, :, 6:][:, m] = _cross(axes[m], c[k] - origins[m]).T
             Jw_dot[k, :, 6:][:, m] = axes_dot[m].T
             Jv_dot[k, :, 6:][:, m] = (
-                np.cross(axes_dot[m], c[k] - origins[m]) + np.cross(axes[m], c_dot[k] - origins_dot[m])
+                _cross(axes_dot[m], c[k] - origins[m]) + _cross(axes[m], c_dot[k] - origins_dot[m])
             ).T
         e = self.ee_body
         R_E = R[e] @ self.R_CE
         p_E = p[e] + R[e] @ self.p_CE
-        vE = vo[e] + np.cross(w[e], p_E - p[e])
+        vE = vo[e] + _cross(w[e], p_E - p[e])
         return Kinematics(
             model=self, q=q, v=v, R=R, p=p, w=w, c=c, c_dot=c_dot, masses=masses, I_R=I_R,
             Jw=Jw, Jv=Jv, Jw_dot=Jw_dot, Jv_dot=Jv_dot, axes=axes, axes_dot=axes_dot, origins=origins,
@@ -208,6 +221,13 @@ class Kinematics:
     p_RE: np.ndarray
     w_E: np.ndarray
     v_E: np.ndarray
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis of (..., 3) arrays (np.cross costs ~50 us of dispatch per call)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _axis_rotation(a: np.ndarray, angle: float) -> np.ndarray:
@@ -281,7 +301,7 @@ def _ee_world_jacobian(kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
     Jv[:, 3:6] = -skew(kin.p_RE - kin.p[0]) @ RB
     mask = m._ancestors[e]
     Jw[:, 6:][:, mask] = kin.axes[mask].T
-    Jv[:, 6:][:, mask] = np.cross(kin.axes[mask], kin.p_RE - kin.origins[mask]).T
+    Jv[:, 6:][:, mask] = _cross(kin.axes[mask], kin.p_RE - kin.origins[mask]).T
     return Jw, Jv
 
 
@@ -299,8 +319,8 @@ def _ee_world_jacobian_dot(kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
     Jv_dot[:, 3:6] = -skew(kin.v_E - vB) @ RB - skew(kin.p_RE - kin.p[0]) @ RB_dot
     Jw_dot[:, 6:][:, mask] = kin.axes_dot[mask].T
     Jv_dot[:, 6:][:, mask] = (
-        np.cross(kin.axes_dot[mask], kin.p_RE - kin.origins[mask])
-        + np.cross(kin.axes[mask], kin.v_E - kin.origins_dot[mask])
+        _cross(kin.axes_dot[mask], kin.p_RE - kin.origins[mask])
+        + _cross(kin.axes[mask], kin.v_E - kin.origins_dot[mask])
     ).T
     return Jw_dot, Jv_dot
 
@@ -412,8 +432,8 @@ def nullspace_basis_dot(T: np.ndarray, T_dot: np.ndarray, redundant: tuple[int, 
     sq, red = _split_columns(n, redundant)
     Zd = np.zeros((len(red), 6 + n))
     if len(red):
-        W = np.linalg.solve(T[:, sq], T[:, red])
-        Zd[:, sq] = np.linalg.solve(T[:, sq], T_dot[:, red] - T_dot[:, sq] @ W).T
+        W = np.linalg.solve(T[:, sq], T[:, red])  # Z_s = -W^T
+        Zd[:, sq] = -np.linalg.solve(T[:, sq], T_dot[:, red] - T_dot[:, sq] @ W).T
     return Zd
 
 

@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
 from pydrake.systems.framework import Context, DiagramBuilder
 
 from ffdrake.conventions import drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized
@@ -74,8 +74,17 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         raise ModelError(f"could not parse the model {path}: {first}. Fix the SDF (it must hold one model).") \
             from None
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
+                for k in range(plant.num_actuators())}
+    for ji in plant.GetJointIndices(instance):
+        joint = plant.get_joint(ji)
+        if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort> limit
+            plant.AddJointActuator(f"{joint.name()}_motor", joint)
     plant.Finalize()
     _check_structure(plant, instance, path, ee_frame)
+    B = plant.MakeActuationMatrix()
+    if B.shape[1] and not np.array_equal(B[6:, :], np.eye(B.shape[1])):
+        raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
     return FreeFloatingPlant(plant, scene_graph, instance, path, ee_frame)
 
 

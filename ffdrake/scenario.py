@@ -1,0 +1,319 @@
+"""Scenarios as data (YAML through `yaml_load_typed`) and the Diagram that runs one."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
+
+from ffdrake import dynamics as dy
+from ffdrake.controllers import Gains
+from ffdrake.models import model_path
+from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
+from ffdrake.systems import (EndEffectorCamera, GeneralizedJacobianPD, JointSensors, MomentumDecouplingController,
+                             MomentumEstimator, TruthMonitor)
+
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+CONTROLLERS = ("decoupling", "pd")
+MOMENTUM_SOURCES = ("estimator", "truth")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run; the message names the key and the problem."""
+
+
+@dataclass
+class GainsConfig:
+    """Gains of (17)/(30)/(49). Args:
+        K_t: translational stiffness [N/m]. K_r: rotational stiffness [N m/rad].
+        D_t: translational damping [N s/m]. D_r: rotational damping [N m s/rad].
+        D_n: null-space damping [N m s/rad] on v_n (the redundant joints' rate, see dynamics.nullspace_basis).
+    """
+
+    K_t: float = 165.0  # N/m
+    K_r: float = 20.0  # N m/rad
+    D_t: float = 175.0  # N s/m
+    D_r: float = 20.0  # N m s/rad
+    D_n: float = 20.0  # N m s/rad
+
+
+@dataclass
+class CameraConfig:
+    """End-effector camera noise (white, Gaussian, per axis). Args:
+        position [m], angle [rad], linear_velocity [m/s], angular_velocity [rad/s]: standard deviations.
+        period: how often a new noise sample is drawn [s].
+    """
+
+    position: float = 0.0  # m
+    angle: float = 0.0  # rad
+    linear_velocity: float = 0.0  # m/s
+    angular_velocity: float = 0.0  # rad/s
+    period: float = 1e-3  # s
+
+
+@dataclass
+class Scenario:
+    """One run. Args:
+        model: the plant's SDF (path, or packaged name `free_floating_7dof` / `free_floating_6dof`).
+        controller_model: the SDF of the controller's and estimator's own model ("" = the plant's).
+        q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
+        base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
+        base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
+            base twist is then solved from (4) for the given joint rates (and the two fields above are ignored).
+        momentum_scale: multiplies the initial base twist (or base_momentum) (0 = no momentum for zero rates).
+        target_dp_cm: target position step from the initial EE position, in the world frame [cm].
+        target_dphi_deg: target rotation step, roll-pitch-yaw about world axes through the EE [deg].
+        gains: see GainsConfig. controller: "decoupling" or "pd".
+        momentum_source: where the decoupling controller gets h and v_n: "estimator" (46)-(48) or "truth".
+        control_rate_hz: 0 for continuous control, else the sample rate of a zero-order hold on the torques.
+        duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
+        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
+        publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
+        redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
+        camera: the camera's noise (CameraConfig). seed: seeds every random draw of the run.
+    """
+
+    model: str = "free_floating_7dof"
+    controller_model: str = ""
+    q0_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # deg
+    qdot0_deg_s: list[float] = field(default_factory=list)  # deg/s
+    base_linear_velocity_mm_s: list[float] = field(default_factory=lambda: [-2.0, 1.0, 53.0])  # mm/s
+    base_angular_velocity_deg_s: list[float] = field(default_factory=lambda: [-0.2, -3.3, 0.2])  # deg/s
+    base_momentum: list[float] = field(default_factory=list)  # kg m/s (3), kg m^2/s (3)
+    momentum_scale: float = 1.0  # -
+    target_dp_cm: list[float] = field(default_factory=lambda: [-3.5, 0.0, -3.0])  # cm
+    target_dphi_deg: list[float] = field(default_factory=lambda: [0.0, 5.0, 0.0])  # deg
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    controller: str = "decoupling"
+    momentum_source: str = "estimator"
+    control_rate_hz: float = 2000.0  # Hz (0 = continuous)
+    duration_s: float = 30.0  # s
+    accuracy: float = 1e-8  # -
+    integrator: str = "runge_kutta3"
+    max_step_s: float = 0.01  # s
+    publish_period_s: float = 0.01  # s
+    sigma_0: float = 0.02  # -
+    redundant_joints: list[int] = field(default_factory=list)  # 1-based
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    seed: int = 0
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario YAML file (a packaged name such as `paper_sec7` also works) and validate it."""
+    p = Path(path)
+    if not p.suffix and not p.exists():
+        p = SCENARIOS_DIR / f"{p.name}.yaml"
+    if not p.is_file():
+        raise ScenarioError(f"scenario file {p} does not exist (packaged: {sorted(packaged_scenarios())}).")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(p))
+    except Exception as exc:  # yaml_load_typed raises RuntimeError with the key in the message
+        raise ScenarioError(f"scenario file {p}: {exc}") from None
+    validate(scenario, source=str(p))
+    return scenario
+
+
+def packaged_scenarios() -> dict[str, Path]:
+    """The scenario files shipped with the package, by name."""
+    return {p.stem: p for p in sorted(SCENARIOS_DIR.glob("*.yaml"))}
+
+
+def _fail(source: str, key: str, problem: str) -> None:
+    raise ScenarioError(f"scenario {source}: '{key}' {problem}")
+
+
+def validate(s: Scenario, *, source: str = "<scenario>") -> None:
+    """Refuse a scenario that cannot run, naming the key and the problem (before anything is simulated)."""
+    if s.controller not in CONTROLLERS:
+        _fail(source, "controller", f"is {s.controller!r}; choose one of {CONTROLLERS}.")
+    if s.momentum_source not in MOMENTUM_SOURCES:
+        _fail(source, "momentum_source", f"is {s.momentum_source!r}; choose one of {MOMENTUM_SOURCES}.")
+    for key in ("model",) + (("controller_model",) if s.controller_model else ()):
+        if not model_path(getattr(s, key)).is_file():
+            _fail(source, key, f"names {model_path(getattr(s, key))}, which does not exist.")
+    for key in ("duration_s", "accuracy", "max_step_s", "publish_period_s", "sigma_0"):
+        v = getattr(s, key)
+        if not (math.isfinite(v) and v > 0):
+            _fail(source, key, f"is {v}; it must be a positive number.")
+    if not (math.isfinite(s.control_rate_hz) and s.control_rate_hz >= 0):
+        _fail(source, "control_rate_hz", f"is {s.control_rate_hz}; use 0 (continuous) or a positive rate.")
+    for key in ("K_t", "K_r", "D_t", "D_r", "D_n"):
+        v = getattr(s.gains, key)
+        if not (math.isfinite(v) and v > 0):
+            _fail(source, f"gains.{key}", f"is {v}; gains must be positive (K, D, D_n positive definite).")
+    for key, size in (("base_linear_velocity_mm_s", 3), ("base_angular_velocity_deg_s", 3),
+                      ("target_dp_cm", 3), ("target_dphi_deg", 3)):
+        if len(getattr(s, key)) != size:
+            _fail(source, key, f"has {len(getattr(s, key))} entries; give {size}.")
+    if s.base_momentum and len(s.base_momentum) != 6:
+        _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
+    if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
+        _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
+    for key in ("position", "angle", "linear_velocity", "angular_velocity", "period"):
+        v = getattr(s.camera, key)
+        if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
+            _fail(source, f"camera.{key}", f"is {v}; it must be >= 0 (period > 0).")
+
+
+@dataclass
+class Setup:
+    """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles."""
+
+    diagram: Diagram
+    ffp: FreeFloatingPlant
+    plant_model: dy.RobotModel
+    controller_model: dy.RobotModel
+    x0: np.ndarray
+    X_WT: RigidTransform
+    loggers: dict
+    scenario: Scenario
+
+
+def initial_state(s: Scenario, model: dy.RobotModel) -> PaperState:
+    """The initial state: base at the world origin (so B and W coincide at t = 0), q0, qdot0, and the base twist
+    (or the base twist solved from base_momentum through (4)), times momentum_scale."""
+    n = model.n
+    q0 = np.deg2rad(np.asarray(s.q0_deg, dtype=float))
+    qd0 = np.deg2rad(np.asarray(s.qdot0_deg_s, dtype=float)) if s.qdot0_deg_s else np.zeros(n)
+    for key, x in (("q0_deg", q0), ("qdot0_deg_s", qd0)):
+        if x.shape != (n,):
+            raise ScenarioError(f"scenario: '{key}' has {x.size} entries; the model has {n} joints.")
+    if s.base_momentum:
+        kin = model.kinematics(np.eye(3), np.zeros(3), q0, np.zeros(6 + n))
+        H = dy.mass_matrix(kin)
+        hb = s.momentum_scale * np.asarray(s.base_momentum, dtype=float)
+        nu_b = np.linalg.solve(H[:6, :6], hb - H[:6, 6:] @ qd0)
+    else:
+        nu_b = s.momentum_scale * np.concatenate([1e-3 * np.asarray(s.base_linear_velocity_mm_s, dtype=float),
+                                                  np.deg2rad(np.asarray(s.base_angular_velocity_deg_s))])
+    return PaperState(R_WB=np.eye(3), p_WB=np.zeros(3), nu_b=nu_b, q=q0, qdot=qd0)
+
+
+def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTransform:
+    """X_WT: the initial EE pose stepped by target_dp_cm (world) and target_dphi_deg (world axes through E)."""
+    R_BE, p_BE = model.ee_pose_in_base(x0.q)
+    R_WE, p_WE = x0.R_WB @ R_BE, x0.p_WB + x0.R_WB @ p_BE
+    R_step = RollPitchYaw(np.deg2rad(s.target_dphi_deg)).ToRotationMatrix().matrix()
+    return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
+
+
+def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, rate_hz: float) -> float:
+    """dt * lambda_max(M_e^{-1} D) (and of M_n^{-1} D_n): a zero-order hold of the damping term is unstable when
+    this reaches 2 (an explicit Euler step of the fastest damped mode). At q, zero velocity."""
+    if rate_hz <= 0:
+        return 0.0
+    R_TB, p_TB = np.eye(3), np.zeros(3)
+    t = dy.evaluate(model, R_TB, p_TB, q, np.zeros(6 + model.n))
+    b = t.blocks()
+    lam = np.linalg.eigvals(np.linalg.solve(b["M_e"], gains.D)).real.max()
+    if model.r:
+        lam = max(lam, np.linalg.eigvals(np.linalg.solve(b["M_n"], gains.D_n)).real.max())
+    return float(lam / rate_hz)
+
+
+def scenario_gains(s: Scenario, r: int) -> Gains:
+    g = s.gains
+    return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
+
+
+def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> Setup:
+    """The Diagram of a scenario: plant (continuous, zero gravity), joint sensors, EE camera, momentum
+    estimator, controller (continuous or behind a zero-order hold), truth monitor, and loggers of every signal.
+
+    `controller_model_text` overrides the controller's and estimator's model (SDF text; robustness studies)."""
+    validate(s)
+    builder = DiagramBuilder()
+    ffp = add_free_floating_plant(builder, s.model)
+    plant = ffp.plant
+    plant.set_name("plant")
+    redundant = tuple(j - 1 for j in s.redundant_joints) or None
+    plant_model = robot_model(ffp, redundant=redundant)
+    if controller_model_text is not None or s.controller_model:
+        scratch = DiagramBuilder()
+        cffp = add_free_floating_plant(scratch, s.controller_model or s.model, model_text=controller_model_text)
+        if cffp.n != ffp.n:
+            raise ScenarioError(f"scenario: the controller model has {cffp.n} joints, the plant {ffp.n}.")
+        controller_model = robot_model(cffp, redundant=redundant)
+    else:
+        controller_model = plant_model
+    x0 = initial_state(s, plant_model)
+    X_WT = target_pose(s, plant_model, x0)
+    gains = scenario_gains(s, plant_model.r)
+    n, r = plant_model.n, plant_model.r
+    ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
+    if ratio >= 2.0:
+        raise ScenarioError(
+            f"scenario: 'control_rate_hz' = {s.control_rate_hz} cannot be stable: dt * lambda_max(M^-1 D) = "
+            f"{ratio:.2f} >= 2 (the end-effector roll is carried by the last link alone). Use at least "
+            f"{math.ceil(ratio * s.control_rate_hz / 1.0)} Hz, 0 (continuous), or less damping.")
+    if ratio > 1.0:
+        warnings.warn(f"control_rate_hz = {s.control_rate_hz}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
+                      "the stability limit 2; expect chatter.", stacklevel=2)
+
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(n))
+    c = s.camera
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
+        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, noise_period=c.period, seed=s.seed))
+    estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
+    truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
+    state = plant.get_state_output_port()
+    for sys in (joints, camera, truth):
+        builder.Connect(state, sys.GetInputPort("plant_state"))
+    if s.controller == "decoupling":
+        controller = builder.AddNamedSystem("controller", MomentumDecouplingController(controller_model, gains))
+        src = estimator if s.momentum_source == "estimator" else truth
+        builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
+        builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
+    else:
+        controller = builder.AddNamedSystem("controller", GeneralizedJacobianPD(controller_model, gains))
+    for sys in (estimator, controller):
+        for name in ("q", "qdot"):
+            builder.Connect(joints.GetOutputPort(name), sys.GetInputPort(name))
+        for name in ("ee_pose", "ee_twist"):
+            builder.Connect(camera.GetOutputPort(name), sys.GetInputPort(name))
+    tau = controller.GetOutputPort("tau")
+    if s.control_rate_hz > 0:
+        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+        builder.Connect(tau, zoh.get_input_port())
+        tau = zoh.get_output_port()
+    builder.Connect(tau, plant.get_actuation_input_port())
+
+    period = s.publish_period_s
+    loggers = {}
+
+    def log(name, port):
+        logger = LogVectorOutput(port, builder, period)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+
+    log("state", state)
+    for name in TruthMonitor.signal_names():
+        log(name, truth.GetOutputPort(name))
+    log("q", joints.GetOutputPort("q"))
+    log("qdot", joints.GetOutputPort("qdot"))
+    log("h_est", estimator.GetOutputPort("h"))
+    log("v_n", estimator.GetOutputPort("v_n"))
+    log("tau", tau)
+    diagram = builder.Build()
+    diagram.set_name(f"ffdrake_{s.controller}")
+    return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
+                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, scenario=s)
+
+
+def with_changes(s: Scenario, **changes) -> Scenario:
+    """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
+    for key in ("gains", "camera"):
+        if isinstance(changes.get(key), dict):
+            changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
+    out = dataclasses.replace(s, **changes)
+    validate(out)
+    return out

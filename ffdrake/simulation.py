@@ -1,0 +1,103 @@
+"""Running a scenario: `simulate(scenario) -> Traces`, stopping cleanly when the arm leaves Q or a value becomes
+non-finite."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import EventStatus
+
+from ffdrake import dynamics as dy
+from ffdrake.plant import X_TB_from_world, paper_state_from_vector
+from ffdrake.scenario import Scenario, Setup, build_diagram
+from ffdrake.traces import Traces
+
+STOP_CHECK_PERIOD_S = 1e-3  # how often (simulated time) the stop conditions are checked
+
+
+def sigma_min_of_state(model: dy.RobotModel, x: np.ndarray) -> float:
+    """sigma_min(Jhat_m) at Drake's plant state x (depends on q only)."""
+    n = model.n
+    kin = model.kinematics(np.eye(3), np.zeros(3), x[7:7 + n], np.zeros(6 + n))
+    return dy.sigma_min(dy.generalized_jacobian(dy.ee_jacobian(kin), dy.mass_matrix(kin)))
+
+
+def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
+             controller_model_text: str | None = None) -> Traces:
+    """Run `scenario` and return its traces.
+
+    The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when sigma_min(Jhat_m) of
+    the plant falls below sigma_0 (the arm leaves the region Q of (32)), when the state becomes non-finite, or
+    when the integrator or a controller fails (the traces up to then are kept)."""
+    st = setup or build_diagram(scenario, controller_model_text=controller_model_text)
+    s = st.scenario
+    simulator = Simulator(st.diagram)
+    context = simulator.get_mutable_context()
+    plant = st.ffp.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositionsAndVelocities(plant_context, st.x0)
+    integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
+    integrator.set_target_accuracy(s.accuracy)
+    show = sys.stderr.isatty() if progress is None else progress
+    stop = {"reason": "duration reached", "next_check": 0.0, "next_print": 0.0}
+    wall0 = time.perf_counter()
+
+    def monitor(root_context):
+        t = root_context.get_time()
+        if t + 1e-12 < stop["next_check"]:
+            return EventStatus.DidNothing()
+        stop["next_check"] = t + STOP_CHECK_PERIOD_S
+        x = plant.GetPositionsAndVelocities(plant_context)
+        if not np.all(np.isfinite(x)):
+            stop["reason"] = f"non-finite state at t = {t:.4f} s"
+            return EventStatus.ReachedTermination(st.diagram, stop["reason"])
+        sig = sigma_min_of_state(st.plant_model, x)
+        if sig < s.sigma_0:
+            stop["reason"] = f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s"
+            return EventStatus.ReachedTermination(st.diagram, stop["reason"])
+        if show and t >= stop["next_print"]:
+            stop["next_print"] = t + 0.5
+            print(f"\r  {s.controller}: t = {t:6.2f} / {s.duration_s:g} s  sigma_min = {sig:.3f}  "
+                  f"wall {time.perf_counter() - wall0:6.1f} s", end="", file=sys.stderr, flush=True)
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    try:
+        simulator.AdvanceTo(s.duration_s)
+    except Exception as exc:  # a controller's SingularConfigurationError, an integrator failure, ...
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        stop["reason"] = f"error at t = {context.get_time():.4f} s: {first}"
+    if show:
+        print(file=sys.stderr)
+    return collect(st, simulator, stop["reason"])
+
+
+def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
+    """The loggers' contents as Traces (rows cut to the samples every logger has)."""
+    context = simulator.get_context()
+    logs = {name: lg.FindLog(context) for name, lg in st.loggers.items()}
+    k = min(log.num_samples() for log in logs.values())
+    t = logs["state"].sample_times()[:k]
+    signals = {name: log.data()[:, :k].T.copy() for name, log in logs.items() if name != "state"}
+    plant = st.ffp.plant
+    return Traces(
+        t=t, state=logs["state"].data()[:, :k].T.copy(), state_names=list(plant.GetStateNames()),
+        X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_file.read_text(), ee_frame=st.ffp.ee_frame,
+        controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
+        signals=signals)
+
+
+def true_momentum(traces: Traces, model: dy.RobotModel) -> np.ndarray:
+    """h about To in T recomputed from the logged plant states (one row per sample)."""
+    from pydrake.math import RigidTransform
+    X_WT = RigidTransform(traces.X_WT)
+    out = np.empty((len(traces.t), 6))
+    for i, x in enumerate(traces.state):
+        s = paper_state_from_vector(x, model.n)
+        R_TB, p_TB = X_TB_from_world(X_WT, s.R_WB, s.p_WB)
+        out[i] = dy.momentum_matrix_direct(model.kinematics(R_TB, p_TB, s.q, s.v)) @ s.v
+    return out

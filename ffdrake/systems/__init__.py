@@ -1,0 +1,9 @@
+"""Drake systems (LeafSystem blocks) of ffdrake, each with named ports; see each class's docstring."""
+
+from ffdrake.systems.controllers import GeneralizedJacobianPD, MomentumDecouplingController
+from ffdrake.systems.estimator import MomentumEstimator
+from ffdrake.systems.monitor import TruthMonitor
+from ffdrake.systems.sensors import EndEffectorCamera, JointSensors, pose_from_port
+
+__all__ = ["EndEffectorCamera", "GeneralizedJacobianPD", "JointSensors", "MomentumDecouplingController",
+           "MomentumEstimator", "TruthMonitor", "pose_from_port"]

@@ -1,0 +1,68 @@
+"""Traces of a run: signals x time with names, saved to and loaded from .npz."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+_META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
+
+
+@dataclass
+class Traces:
+    """A run's record. Every array is time first (one row per sample of `t`).
+
+    Args:
+        t: sample times [s] (the loggers' publish times: evenly spaced, plus the last one).
+        state: the plant state per sample in Drake's order (`state_names`), so anything can be recomputed.
+        X_WT: the 4x4 target pose in the world. model_sdf: the SDF text simulated. ee_frame: its EE frame name.
+        controller: "decoupling" or "pd". stop_reason: why the run ended ("duration reached", "left Q ...", ...).
+        t_stop: when it ended [s]. signals: the logged signals by name (see ffdrake.simulation.SIGNAL_UNITS).
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    state_names: list[str]
+    X_WT: np.ndarray
+    model_sdf: str
+    ee_frame: str
+    controller: str
+    stop_reason: str
+    t_stop: float
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def save(self, path: str | Path) -> Path:
+        """Write an .npz: the fields under their names and each signal under its own name."""
+        path = Path(path)
+        clash = set(self.signals) & set(_META)
+        if clash:
+            raise ValueError(f"signal names {sorted(clash)} clash with trace fields.")
+        np.savez_compressed(
+            path, t=self.t, state=self.state, state_names=np.array(self.state_names), X_WT=self.X_WT,
+            model_sdf=np.array(self.model_sdf), ee_frame=np.array(self.ee_frame),
+            controller=np.array(self.controller), stop_reason=np.array(self.stop_reason),
+            t_stop=np.array(self.t_stop), **self.signals)
+        return path
+
+    @staticmethod
+    def load(path: str | Path) -> Traces:
+        """Read an .npz written by `save`."""
+        with np.load(Path(path), allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+        return Traces(
+            t=d.pop("t"), state=d.pop("state"), state_names=[str(s) for s in d.pop("state_names")],
+            X_WT=d.pop("X_WT"), model_sdf=str(d.pop("model_sdf")), ee_frame=str(d.pop("ee_frame")),
+            controller=str(d.pop("controller")), stop_reason=str(d.pop("stop_reason")),
+            t_stop=float(d.pop("t_stop")), signals=d)
+
+    def at(self, t: float) -> dict[str, np.ndarray]:
+        """The signals at the last sample not after t."""
+        k = int(np.searchsorted(self.t, t, side="right")) - 1
+        if k < 0:
+            raise ValueError(f"no sample at or before t = {t} s (traces start at {self.t[0]} s).")
+        return {name: x[k] for name, x in self.signals.items()}
