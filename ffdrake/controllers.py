@@ -28,7 +28,7 @@ class Gains:
     D_n: np.ndarray
 
     @staticmethod
-    def diagonal(K_t: float, K_r: float, D_t: float, D_r: float, D_n: float, r: int) -> Gains:
+    def diagonal(K_t: float, K_r: float, D_t: float, D_r: float, D_n: float, r: int) -> "Gains":
         """Gains with translational/rotational blocks K_t I, K_r I, D_t I, D_r I and D_n I (r x r)."""
         K = np.diag([K_t] * 3 + [K_r] * 3)
         D = np.diag([D_t] * 3 + [D_r] * 3)

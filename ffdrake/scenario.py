@@ -1,6 +1,5 @@
 """Scenarios as data (YAML through `yaml_load_typed`) and the Diagram that runs one."""
 
-from __future__ import annotations
 
 import dataclasses
 import math
@@ -9,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
@@ -24,6 +23,10 @@ from ffdrake.systems import (EndEffectorCamera, GeneralizedJacobianPD, JointSens
 SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
 CONTROLLERS = ("decoupling", "pd")
 MOMENTUM_SOURCES = ("estimator", "truth")
+# Bounds on dt * lambda_max(M^-1 D) of a sampled loop: refused at or above MAX (1 kHz with the paper's D_r gives
+# 2.0 and diverges), warned above WARN (2 kHz gives 1.0 and is clean).
+MAX_SAMPLING_RATIO = 1.5
+WARN_SAMPLING_RATIO = 1.05
 
 
 class ScenarioError(ValueError):
@@ -42,7 +45,7 @@ class GainsConfig:
     K_r: float = 20.0  # N m/rad
     D_t: float = 175.0  # N s/m
     D_r: float = 20.0  # N m s/rad
-    D_n: float = 20.0  # N m s/rad
+    D_n: float = 40.0  # N m s/rad
 
 
 @dataclass
@@ -115,10 +118,26 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario file {p} does not exist (packaged: {sorted(packaged_scenarios())}).")
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(p))
-    except Exception as exc:  # yaml_load_typed raises RuntimeError with the key in the message
-        raise ScenarioError(f"scenario file {p}: {exc}") from None
+    except Exception as exc:  # unknown keys name themselves; a wrong type does not: find its key
+        raise ScenarioError(f"scenario file {p}: {_bad_key(p) or ''}{exc}") from None
     validate(scenario, source=str(p))
     return scenario
+
+
+def _bad_key(path: Path) -> str | None:
+    """The first top-level key of a YAML file whose value does not fit the schema, as "'key': "."""
+    try:
+        raw = yaml_load(filename=str(path))
+    except Exception:
+        return None
+    if not isinstance(raw, dict):
+        return "the file must hold a mapping of keys to values; "
+    for key, value in raw.items():
+        try:
+            yaml_load_typed(schema=Scenario, data=yaml_dump({key: value}))
+        except Exception:
+            return f"'{key}' = {value!r} has the wrong type: "
+    return None
 
 
 def packaged_scenarios() -> dict[str, Path]:
@@ -249,14 +268,14 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
     gains = scenario_gains(s, plant_model.r)
     n, r = plant_model.n, plant_model.r
     ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
-    if ratio >= 2.0:
+    if ratio >= MAX_SAMPLING_RATIO:
         raise ScenarioError(
-            f"scenario: 'control_rate_hz' = {s.control_rate_hz} cannot be stable: dt * lambda_max(M^-1 D) = "
-            f"{ratio:.2f} >= 2 (the end-effector roll is carried by the last link alone). Use at least "
-            f"{math.ceil(ratio * s.control_rate_hz / 1.0)} Hz, 0 (continuous), or less damping.")
-    if ratio > 1.0:
-        warnings.warn(f"control_rate_hz = {s.control_rate_hz}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
-                      "the stability limit 2; expect chatter.", stacklevel=2)
+            f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
+            f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
+            f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
+    if ratio > WARN_SAMPLING_RATIO:
+        warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
+                      "the stability limit; expect chatter.", stacklevel=2)
 
     joints = builder.AddNamedSystem("joint_sensors", JointSensors(n))
     c = s.camera

@@ -1,0 +1,79 @@
+"""Figures of Section VII (what the paper's Figs. 2-5 show), as PNG files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ffdrake.traces import Traces  # noqa: E402
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def error_norm(runs: dict[str, Traces], path: Path, *, log: bool = True) -> Path:
+    """Fig. 2: the EE position error norm [mm] of each run."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, tr in runs.items():
+        ax.plot(tr.t, tr["ee_position_error_norm"][:, 0] * 1e3, label=f"{name} (stop {tr.t_stop:.1f} s)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|p_E - p_T| [mm]")
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title("End-effector position error")
+    return _save(fig, path)
+
+
+def joint_angles(tr: Traces, path: Path, names: list[str] | None = None) -> Path:
+    """Fig. 3: joint angles [deg]."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    q = np.rad2deg(tr["q"])
+    for j in range(q.shape[1]):
+        ax.plot(tr.t, q[:, j], label=names[j] if names else f"q{j + 1}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("q [deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(ncol=4, fontsize=8)
+    ax.set_title(f"Joint angles ({tr.controller})")
+    return _save(fig, path)
+
+
+def base_attitude(tr: Traces, path: Path) -> Path:
+    """Fig. 4: base attitude, roll-pitch-yaw [deg]."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    rpy = np.rad2deg(tr["base_rpy"])
+    for j, name in enumerate(("roll", "pitch", "yaw")):
+        ax.plot(tr.t, rpy[:, j], label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("base attitude [deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title(f"Base attitude ({tr.controller})")
+    return _save(fig, path)
+
+
+def nullspace_velocity(runs: dict[str, Traces], path: Path) -> Path:
+    """Fig. 5: the null-space velocity v_n [rad/s] (estimated; the true one dashed)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, tr in runs.items():
+        if tr["v_n"].shape[1] == 0:
+            continue
+        line, = ax.plot(tr.t, tr["v_n"][:, 0], label=f"{name}: v_n (estimated)")
+        ax.plot(tr.t, tr["v_n_true"][:, 0], "--", color=line.get_color(), alpha=0.6, label=f"{name}: true")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("v_n [rad/s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Null-space velocity")
+    return _save(fig, path)

@@ -1,0 +1,57 @@
+"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ffdrake import plots
+from ffdrake.metrics import run_summary
+from ffdrake.scenario import Scenario, load_scenario, with_changes
+from ffdrake.simulation import simulate
+from ffdrake.traces import Traces
+
+# run name -> (packaged scenario, changes)
+RUNS = {
+    "decoupling": ("paper_sec7", {}),
+    "pd": ("paper_sec7_pd", {}),
+    "decoupling_6dof": ("paper_sec7_6dof", {}),
+    "decoupling_nullspace": ("paper_sec7_nullspace", {}),
+}
+
+
+def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = None) -> dict:
+    """Simulate each scenario, write its traces (NAME.npz), the figures and summary.json into `out`."""
+    traces: dict[str, Traces] = {}
+    summary = {}
+    for name, scenario in runs.items():
+        if progress is not False:
+            print(f"[{len(traces) + 1}/{len(runs)}] {name}", file=sys.stderr)
+        tr = simulate(scenario, progress=progress)
+        tr.save(out / f"{name}.npz")
+        traces[name] = tr
+        summary[name] = run_summary(tr, f"{name}.npz")
+    figures = {}
+    main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or traces
+    figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
+    first = traces.get("decoupling") or next(iter(traces.values()))
+    figures["fig3_joint_angles"] = plots.joint_angles(first, out / "fig3_joint_angles.png")
+    figures["fig4_base_attitude"] = plots.base_attitude(first, out / "fig4_base_attitude.png")
+    ns = {k: v for k, v in traces.items() if v["v_n"].shape[1]}
+    if ns:
+        figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
+    summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
+    (out / "summary.json").write_text(json.dumps(summary_all, indent=2))
+    return summary_all
+
+
+def paper_runs(*, duration_s: float | None = None) -> dict[str, Scenario]:
+    """The runs of `ffdrake reproduce` (optionally shortened)."""
+    out = {}
+    for name, (scenario, changes) in RUNS.items():
+        s = load_scenario(scenario)
+        if duration_s is not None:
+            changes = {**changes, "duration_s": duration_s}
+        out[name] = with_changes(s, **changes)
+    return out

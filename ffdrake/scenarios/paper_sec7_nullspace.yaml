@@ -1,0 +1,14 @@
+# The decay of the null-space velocity (Fig. 5): as paper_sec7, but the joints start moving (small rates), the
+# base twist being solved from the paper's momentum h_b so that the momentum stays the paper's.
+model: free_floating_7dof
+q0_deg: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0]
+qdot0_deg_s: [1.0, -1.0, 2.0, 1.0, -1.0, 1.0, 0.5]
+base_momentum: [-0.8, -0.38, 21.6, 0.65, -19.63, 0.87]
+target_dp_cm: [-3.5, 0.0, -3.0]
+target_dphi_deg: [0.0, 5.0, 0.0]
+gains: {K_t: 165.0, K_r: 20.0, D_t: 175.0, D_r: 20.0, D_n: 40.0}
+controller: decoupling
+control_rate_hz: 2000.0
+duration_s: 30.0
+accuracy: 1.0e-8
+sigma_0: 0.02

@@ -1,0 +1,13 @@
+# No momentum: the base starts at rest. Both controllers converge, base and joints come to rest (Sec. VI).
+model: free_floating_7dof
+q0_deg: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0]
+base_linear_velocity_mm_s: [0.0, 0.0, 0.0]
+base_angular_velocity_deg_s: [0.0, 0.0, 0.0]
+target_dp_cm: [-3.5, 0.0, -3.0]
+target_dphi_deg: [0.0, 5.0, 0.0]
+gains: {K_t: 165.0, K_r: 20.0, D_t: 175.0, D_r: 20.0, D_n: 40.0}
+controller: decoupling
+control_rate_hz: 2000.0
+duration_s: 15.0
+accuracy: 1.0e-8
+sigma_0: 0.02

@@ -1,0 +1,161 @@
+"""Shared fixtures: the two packaged robots (built once per session), a seeded generator and random states.
+
+Conventions in the tests (see ffdrake.conventions): Drake's generalized velocities are [w_WB_W; v_WBo_W; qdot];
+the paper's are v = [v_b; w_b; qdot] with the base body twist in B.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RotationMatrix
+from pydrake.systems.framework import Context, DiagramBuilder
+
+from ffdrake import dynamics as dyn
+from ffdrake.plant import FreeFloatingPlant, add_free_floating_plant, robot_model
+
+SEED = 20240611
+MODEL_NAMES = ("free_floating_7dof", "free_floating_6dof")
+
+
+@dataclass
+class Robot:
+    """A packaged robot: its plant (with the builder that owns it), numeric model and a scratch plant context."""
+
+    name: str
+    builder: DiagramBuilder  # owns the plant; kept alive with it
+    ffp: FreeFloatingPlant
+    model: dyn.RobotModel
+    context: Context
+
+    @property
+    def n(self) -> int:
+        return self.ffp.n
+
+
+def build_robot(name: str) -> Robot:
+    builder = DiagramBuilder()
+    ffp = add_free_floating_plant(builder, name)
+    return Robot(name, builder, ffp, robot_model(ffp), ffp.plant.CreateDefaultContext())
+
+
+@pytest.fixture(scope="session")
+def robot7() -> Robot:
+    return build_robot("free_floating_7dof")
+
+
+@pytest.fixture(scope="session")
+def robot6() -> Robot:
+    return build_robot("free_floating_6dof")
+
+
+@pytest.fixture(scope="session", params=MODEL_NAMES, ids=("7dof", "6dof"))
+def robot(request, robot7, robot6) -> Robot:
+    """Both packaged robots, one after the other."""
+    return robot7 if request.param == "free_floating_7dof" else robot6
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A fresh seeded generator per test: every test draws the same numbers whatever the test order."""
+    return np.random.default_rng(SEED)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Random draws and motions, handed to the tests as fixtures (conftest modules are not meant to be imported).
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly distributed rotation matrix (normalised Gaussian quaternion, through Drake)."""
+    quat = rng.normal(size=4)
+    return RotationMatrix(Quaternion(quat / np.linalg.norm(quat))).matrix()
+
+
+def random_state(rng: np.random.Generator, model: dyn.RobotModel, *, sigma_floor: float = 0.05):
+    """(R_WB, p_WB, q, v) with v = [v_b; w_b; qdot] (paper order): a random base pose, q within 0.9 of the joint
+    limits, and velocities of a realistic size (0.1 m/s, 0.3 rad/s, 0.5 rad/s). States closer to a singularity
+    of the generalized Jacobian (sigma_min <= sigma_floor) or of T_s (cond > 1e6) are drawn again, so that the
+    finite-difference tolerances of the tests are not spoilt by ill-conditioning."""
+    n = model.n
+    for _ in range(100):
+        R = random_rotation(rng)
+        p = rng.normal(scale=1.0, size=3)
+        q = rng.uniform(0.9 * model.q_lower, 0.9 * model.q_upper)
+        v = np.concatenate([rng.normal(scale=0.1, size=3), rng.normal(scale=0.3, size=3),
+                            rng.normal(scale=0.5, size=n)])
+        kin = model.kinematics(R, p, q, v)
+        J, H = dyn.ee_jacobian(kin), dyn.mass_matrix(kin)
+        if dyn.sigma_min(dyn.generalized_jacobian(J, H)) <= sigma_floor:
+            continue
+        if model.r:
+            T = dyn.transformation(J, dyn.momentum_matrix_direct(kin))
+            sq, _ = dyn._split_columns(n, model.redundant)
+            if np.linalg.cond(T[:, sq]) > 1e6:
+                continue
+        return R, p, q, v
+    raise RuntimeError("no non-singular random state found")
+
+
+def rotation_exp(phi: np.ndarray) -> np.ndarray:
+    """exp([phi]^) (Rodrigues), with Taylor coefficients for tiny angles."""
+    th = float(np.linalg.norm(phi))
+    K = _skew(phi)
+    if th < 1e-4:
+        a, b = 1.0 - th**2 / 6.0, 0.5 - th**2 / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th**2
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def se3_exp(nu: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of exp(t [nu]^) for a body twist nu = [v; w]: the relative pose reached after moving with the
+    constant body twist nu for time t."""
+    v, w = np.asarray(nu[:3], dtype=float) * t, np.asarray(nu[3:6], dtype=float) * t
+    th = float(np.linalg.norm(w))
+    K = _skew(w)
+    if th < 1e-4:
+        b, c = 0.5 - th**2 / 24.0, 1.0 / 6.0 - th**2 / 120.0
+    else:
+        b, c = (1.0 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3
+    V = np.eye(3) + b * K + c * (K @ K)
+    return rotation_exp(w), V @ v
+
+
+def advance(R: np.ndarray, p: np.ndarray, q: np.ndarray, v: np.ndarray, t: float):
+    """The configuration reached from (R, p, q) after time t along the motion v = [nu_b; qdot] (constant base
+    body twist, constant joint rates): X(t) = X exp(t [nu_b]^), q(t) = q + t qdot. Its time derivative at t = 0
+    is exactly the state's velocity, which is all a central difference along the motion needs."""
+    dR, dp = se3_exp(v[:6], t)
+    return R @ dR, p + R @ dp, q + t * np.asarray(v[6:])
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+class Draw:
+    """Random draws from one seeded generator (the `draw` fixture)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+
+    def rotation(self) -> np.ndarray:
+        return random_rotation(self.rng)
+
+    def state(self, model: dyn.RobotModel, **kw):
+        return random_state(self.rng, model, **kw)
+
+
+@pytest.fixture
+def draw(rng) -> Draw:
+    return Draw(rng)
+
+
+@pytest.fixture(scope="session")
+def motion() -> SimpleNamespace:
+    """Helpers for motions: .advance(R, p, q, v, t), .se3_exp(nu, t), .rotation_exp(phi)."""
+    return SimpleNamespace(advance=advance, se3_exp=se3_exp, rotation_exp=rotation_exp)

@@ -1,0 +1,155 @@
+"""ffdrake.conventions: Drake <-> paper velocity maps, the pose error x~ and its representation Jacobian (18),
+and the quaternion check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.math import RotationMatrix
+
+from ffdrake.conventions import (
+    base_velocity_map,
+    drake_to_paper_velocity,
+    paper_to_drake_velocity,
+    pose_error,
+    quaternion_wxyz_normalized,
+    representation_jacobian,
+    skew,
+    spatial_momentum_to_paper,
+    spatial_to_body_twist,
+)
+
+# Pure double-precision algebra on O(1) numbers (rotations, velocities ~1): results agree to a few ulps
+# (~1e-15); 1e-13 leaves a margin of ~100 ulps and still catches any wrong sign, order or transpose (O(1) errors).
+EXACT = 1e-13
+
+
+def test_skew_is_the_cross_product(rng):
+    for _ in range(5):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=EXACT)
+        np.testing.assert_allclose(skew(a), -skew(a).T, atol=0.0)
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_drake_and_paper_velocities_are_inverse(draw, n):
+    for _ in range(5):
+        R = draw.rotation()
+        v = draw.rng.normal(size=6 + n)
+        # EXACT: each map is one 3x3 rotation product per block, so a round trip is exact to a few ulps.
+        np.testing.assert_allclose(paper_to_drake_velocity(R, drake_to_paper_velocity(R, v)), v, atol=EXACT)
+        np.testing.assert_allclose(drake_to_paper_velocity(R, paper_to_drake_velocity(R, v)), v, atol=EXACT)
+
+
+@pytest.mark.parametrize("n", [6, 7])
+def test_base_velocity_map_is_orthogonal_and_maps_as_stated(draw, n):
+    for _ in range(5):
+        R = draw.rotation()
+        P = base_velocity_map(R, n)
+        assert P.shape == (6 + n, 6 + n)
+        # EXACT: P is a permutation of rotation blocks; P P^T = I to the orthonormality of R (few ulps).
+        np.testing.assert_allclose(P @ P.T, np.eye(6 + n), atol=EXACT)
+        np.testing.assert_allclose(P.T @ P, np.eye(6 + n), atol=EXACT)
+        w_W, v_W, qdot = draw.rng.normal(size=3), draw.rng.normal(size=3), draw.rng.normal(size=n)
+        v_drake = np.concatenate([w_W, v_W, qdot])
+        # The statement written out: [w_WB_W; v_WBo_W; qdot] -> [v_b; w_b; qdot] = [R^T v_W; R^T w_W; qdot].
+        v_paper = np.concatenate([R.T @ v_W, R.T @ w_W, qdot])
+        np.testing.assert_allclose(P @ v_drake, v_paper, atol=EXACT)
+        np.testing.assert_allclose(P @ v_drake, drake_to_paper_velocity(R, v_drake), atol=EXACT)
+        np.testing.assert_allclose(P.T @ v_paper, paper_to_drake_velocity(R, v_paper), atol=EXACT)
+
+
+def test_drake_generalized_velocities_are_angular_first_in_world(robot7, draw):
+    """The premise of the maps, checked on Drake itself: with v_drake = paper_to_drake_velocity(R_WB, v), Drake's
+    spatial velocity of the base is (w = R_WB w_b, v = R_WB v_b) and the joint rates are qdot, in joint order."""
+    plant, ctx, n = robot7.ffp.plant, robot7.context, robot7.n
+    R, p, q, v = draw.state(robot7.model)
+    quat = RotationMatrix(R).ToQuaternion().wxyz()
+    plant.SetPositions(ctx, np.concatenate([quat, p, q]))
+    plant.SetVelocities(ctx, paper_to_drake_velocity(R, v))
+    base = plant.get_body(list(plant.GetFloatingBaseBodies())[0])
+    V_WB = plant.EvalBodySpatialVelocityInWorld(ctx, base)
+    X_WB = plant.EvalBodyPoseInWorld(ctx, base)
+    # EXACT: Drake copies the state; the only arithmetic is the quaternion <-> matrix round trip (few ulps).
+    np.testing.assert_allclose(X_WB.rotation().matrix(), R, atol=EXACT)
+    np.testing.assert_allclose(X_WB.translation(), p, atol=EXACT)
+    np.testing.assert_allclose(V_WB.rotational(), R @ v[3:6], atol=EXACT)
+    np.testing.assert_allclose(V_WB.translational(), R @ v[0:3], atol=EXACT)
+    for i, name in enumerate(robot7.model.joint_names):
+        joint = plant.GetJointByName(name, robot7.ffp.instance)
+        assert joint.GetOnePosition(ctx) == pytest.approx(q[i], abs=0.0)
+        assert joint.GetOneVelocity(ctx) == pytest.approx(v[6 + i], abs=0.0)
+    assert len(robot7.model.joint_names) == n == 7
+
+
+def test_spatial_to_body_twist_and_momentum_to_paper(draw):
+    R = draw.rotation()
+    a, b = draw.rng.normal(size=3), draw.rng.normal(size=3)
+    np.testing.assert_allclose(spatial_to_body_twist(R, a, b), np.concatenate([R.T @ b, R.T @ a]), atol=EXACT)
+    np.testing.assert_allclose(spatial_momentum_to_paper(R, a, b), np.concatenate([R.T @ b, R.T @ a]), atol=EXACT)
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = skew(axis)
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _poses(draw):
+    """Random poses plus rotations that exercise each branch of Shepperd's method (trace largest, and each of
+    R_xx, R_yy, R_zz largest: 2.6 rad about x, y, z), and a generic large rotation. Rotations with eta < 0.15
+    (within ~17 deg of a half turn, where the sign choice eta >= 0 makes x~ jump) are skipped."""
+    rots = [draw.rotation() for _ in range(6)]
+    rots += [_axis_angle(e, 2.6) for e in np.eye(3)]
+    rots += [_axis_angle([1.0, -2.0, 0.5], 2.9), np.eye(3)]
+    out = []
+    for R in rots:
+        eta = np.sqrt(max(0.0, 1.0 + np.trace(R))) / 2.0
+        if eta >= 0.15:
+            out.append((R, draw.rng.normal(size=3)))
+    return out
+
+
+def test_pose_error_matches_drake_quaternion(draw):
+    for R, p in _poses(draw):
+        x = pose_error(R, p)
+        quat = RotationMatrix(R).ToQuaternion()
+        wxyz = quat.wxyz() * (1.0 if quat.w() >= 0 else -1.0)
+        # EXACT: two closed-form quaternion extractions of the same O(1) matrix.
+        np.testing.assert_allclose(x[:3], p, atol=0.0)
+        np.testing.assert_allclose(x[3:], 2.0 * wxyz[1:], atol=EXACT)
+    # A small turn theta about a: 2 eps = 2 sin(theta/2) a.
+    a = np.array([0.3, -0.4, 0.5]) / np.linalg.norm([0.3, -0.4, 0.5])
+    np.testing.assert_allclose(pose_error(_axis_angle(a, 0.01), np.zeros(3))[3:], 2 * np.sin(0.005) * a, atol=EXACT)
+    np.testing.assert_allclose(pose_error(np.eye(3), np.zeros(3)), np.zeros(6), atol=0.0)
+
+
+def test_pose_error_rate_is_representation_jacobian_times_twist(draw, motion):
+    """(18): d/dt x~ = J_x~nu(x~) nu_e, with x~ differentiated by central differences along the motion
+    X_TE(t) = X_TE exp(t [nu_e]^) (nu_e the EE body twist, constant)."""
+    h = 1e-6
+    for R, p in _poses(draw):
+        nu = draw.rng.normal(size=6)
+        dRp, dpp = motion.se3_exp(nu, h)
+        dRm, dpm = motion.se3_exp(nu, -h)
+        fd = (pose_error(R @ dRp, p + R @ dpp) - pose_error(R @ dRm, p + R @ dpm)) / (2 * h)
+        analytic = representation_jacobian(R) @ nu
+        # x~ is O(1) and computed to ~1e-16, so the rounding error of the difference quotient is ~1e-16 / h =
+        # 1e-10; the truncation error is h^2/6 |x~'''| ~ 1e-13. 1e-8 absolute (on O(1) rates) is 100x above both
+        # and far below the O(1) error of a wrong block or a missing factor 2.
+        np.testing.assert_allclose(fd, analytic, atol=1e-8, err_msg=f"R_TE =\n{R}")
+
+
+def test_quaternion_normalization(rng):
+    u = rng.normal(size=4)
+    u /= np.linalg.norm(u)
+    out = quaternion_wxyz_normalized(u * (1.0 + 1e-9))
+    # 1e-15: normalising by the computed norm leaves a unit vector to ~1 ulp, along the same direction.
+    assert abs(np.linalg.norm(out) - 1.0) < 1e-15
+    np.testing.assert_allclose(out, u, atol=1e-15)
+    np.testing.assert_allclose(quaternion_wxyz_normalized(u), u, atol=1e-15)
+    for bad in (2.0 * u, 0.5 * u, np.zeros(4), np.full(4, np.nan), u * (1.0 + 1e-5)):
+        with pytest.raises(ValueError, match="norm"):
+            quaternion_wxyz_normalized(bad)
+    # The tolerance is adjustable.
+    np.testing.assert_allclose(quaternion_wxyz_normalized(u * (1.0 + 1e-5), tol=1e-4), u, atol=1e-15)

@@ -1,0 +1,309 @@
+"""ffdrake.models and ffdrake.plant: the committed SDF files, Table I in the plant, the state helpers, and the
+ModelError messages for models that cannot serve as a free-floating robot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.math import RotationMatrix
+from pydrake.systems.framework import DiagramBuilder
+
+from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
+from ffdrake.plant import (
+    ModelError,
+    PaperState,
+    add_free_floating_plant,
+    get_paper_state,
+    paper_state_from_vector,
+    paper_state_to_vector,
+    robot_model,
+    set_paper_state,
+    set_state_vector,
+)
+
+# Table I of the paper, typed in from the paper (not from ffdrake.models): l [m], m [kg], (I_x, I_y, I_z) [kg m^2].
+TABLE_I = {
+    "base": (1.17, 375.0, (165.0, 280.0, 250.0)),
+    "link1": (0.17, 5.1, (0.03, 0.03, 0.03)),
+    "link2": (1.3, 18.8, (1.65, 0.64, 1.65)),
+    "link3": (0.17, 8.9, (0.15, 0.03, 0.14)),
+    "link4": (1.3, 12.0, (0.25, 0.03, 0.25)),
+    "link5": (0.17, 11.7, (0.26, 0.03, 0.26)),
+    "link6": (0.1, 5.5, (0.02, 0.02, 0.03)),
+    "link7": (0.0, 4.7, (0.02, 0.01, 0.01)),
+}
+# The documented assumption (ffdrake.models docstring): Table I's moments are in a principal frame rotated by
+# +90 deg about the link's x axis (so that the principal y axis lies along the link, the link's z).
+R_LINK_PRINCIPAL = RotationMatrix.MakeXRotation(np.pi / 2).matrix()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The model files.
+
+
+@pytest.mark.parametrize("spec_fn", [paper_7dof, paper_6dof], ids=["7dof", "6dof"])
+def test_committed_sdf_equals_generator_output(spec_fn):
+    spec = spec_fn()
+    path = MODELS_DIR / f"{spec.name}.sdf"
+    assert path.is_file(), f"{path} is missing: run ffdrake.models.write_models()"
+    assert path.read_text() == chain_sdf(spec), (
+        f"{path} differs from chain_sdf({spec_fn.__name__}()): regenerate it with ffdrake.models.write_models()")
+    assert model_path(spec.name) == path
+
+
+def test_both_models_load(robot7, robot6):
+    for r, n in ((robot7, 7), (robot6, 6)):
+        plant = r.ffp.plant
+        assert r.ffp.n == n and r.model.n == n
+        assert plant.num_positions() == 7 + n and plant.num_velocities() == 6 + n
+        assert plant.time_step() == 0.0  # continuous plant by default
+        floating = list(plant.GetFloatingBaseBodies())
+        assert len(floating) == 1 and plant.get_body(floating[0]).name() == "base"
+        assert plant.HasFrameNamed("ee", r.ffp.instance)
+
+
+def test_revolute_joint_counts(robot7, robot6):
+    def kinds(r):
+        out = {}
+        for ji in r.ffp.plant.GetJointIndices(r.ffp.instance):
+            j = r.ffp.plant.get_joint(ji)
+            out.setdefault(j.type_name(), []).append(j.name())
+        return out
+
+    k7, k6 = kinds(robot7), kinds(robot6)
+    assert k7["revolute"] == [f"joint{i}" for i in range(1, 8)]
+    assert "weld" not in k7
+    assert k6["revolute"] == ["joint1", "joint2", "joint4", "joint5", "joint6", "joint7"]
+    assert k6["weld"] == ["joint3"]  # the 6-DoF variant welds joint 3 (Section III's non-redundant case)
+    assert robot7.model.joint_names == k7["revolute"] and robot6.model.joint_names == k6["revolute"]
+
+
+@pytest.mark.parametrize("strip_effort", [False, True], ids=["sdf", "sdf_without_effort"])
+def test_every_revolute_joint_is_actuated_in_joint_order(strip_effort):
+    """Each revolute joint has an actuator (the SDF parser adds one per <effort> limit; add_free_floating_plant
+    adds the missing ones), in joint order: the actuation matrix is [0; I]. A passive simulation must therefore
+    fix the actuation input port to zeros."""
+    for spec in (paper_7dof(), paper_6dof()):
+        text = chain_sdf(spec)
+        if strip_effort:
+            text = text.replace("<effort>1e6</effort>", "")
+            assert "<effort>" not in text
+        ffp = _load_text(text)
+        B = ffp.plant.MakeActuationMatrix()
+        np.testing.assert_array_equal(B, np.vstack([np.zeros((6, ffp.n)), np.eye(ffp.n)]))
+
+
+@pytest.mark.parametrize("which", ["7dof", "6dof"])
+def test_masses_and_inertias_equal_table_I(robot7, robot6, which):
+    r = robot7 if which == "7dof" else robot6
+    plant, ctx = r.ffp.plant, r.context
+    total = 0.0
+    for name, (length, mass, moments) in TABLE_I.items():
+        body = plant.GetBodyByName(name, r.ffp.instance)
+        M = body.CalcSpatialInertiaInBodyFrame(ctx)
+        com = np.asarray(M.get_com())
+        I_com = M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+        # Masses are parsed from their decimal text: exact.
+        assert M.get_mass() == mass, name
+        total += mass
+        if name == "base":
+            I_principal = I_com  # the base frame is the principal frame at the CoM (frame B of the paper)
+            np.testing.assert_allclose(com, 0.0, atol=0.0)
+        else:
+            I_principal = R_LINK_PRINCIPAL.T @ I_com @ R_LINK_PRINCIPAL
+            # CoM at mid-length on the link's z axis (documented assumption).
+            np.testing.assert_allclose(com, [0.0, 0.0, length / 2], atol=1e-15)
+        # 1e-12 relative to the largest moment (280): the only arithmetic is Drake's unit-inertia storage and
+        # the rotation by cos(pi/2) = 6e-17, both at the ulp level; a swapped axis would be off by >= 0.01.
+        np.testing.assert_allclose(I_principal, np.diag(moments), atol=1e-12 * 280, err_msg=name)
+    # The numeric model carries the same total mass (441.7 kg).
+    assert total == pytest.approx(441.7, abs=1e-12)
+    assert r.model.total_mass == pytest.approx(total, rel=1e-14)
+
+
+@pytest.mark.parametrize("which", ["7dof", "6dof"])
+def test_link_lengths_equal_table_I(robot7, robot6, which):
+    """At q = 0, link i+1's frame (on joint i+1) sits at l_i along link i's z axis, the EE frame at l_7 = 0 on
+    link 7, and joint 1 on the base's +y face (half the base side 1.17 m from its centre)."""
+    r = robot7 if which == "7dof" else robot6
+    plant = r.ffp.plant
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, np.concatenate([[1.0, 0, 0, 0], np.zeros(3), np.zeros(r.n)]))
+    frames = [plant.GetBodyByName(f"link{i}", r.ffp.instance).body_frame() for i in range(1, 8)]
+    frames.append(plant.GetFrameByName("ee", r.ffp.instance))
+    lengths = [TABLE_I[f"link{i}"][0] for i in range(1, 8)]
+    for i in range(7):
+        p = plant.CalcRelativeTransform(ctx, frames[i], frames[i + 1]).translation()
+        # 1e-14: sums of a few O(1) products of exact rotations.
+        np.testing.assert_allclose(p, [0.0, 0.0, lengths[i]], atol=1e-14, err_msg=f"link{i + 1}")
+    base = plant.GetBodyByName("base", r.ffp.instance).body_frame()
+    p1 = plant.CalcRelativeTransform(ctx, base, frames[0]).translation()
+    assert p1[1] == pytest.approx(TABLE_I["base"][0] / 2, abs=1e-15)
+
+
+def test_gravity_is_zero(robot):
+    plant = robot.ffp.plant
+    np.testing.assert_array_equal(plant.gravity_field().gravity_vector(), np.zeros(3))
+    # Functionally: at rest (any pose and q), the accelerations are exactly zero (no gravity, no actuation).
+    ctx = plant.CreateDefaultContext()
+    plant.get_actuation_input_port().FixValue(ctx, np.zeros(plant.num_actuators()))
+    q = np.linspace(-1.0, 1.0, robot.n)
+    plant.SetPositions(ctx, np.concatenate([[0.5, 0.5, -0.5, 0.5], [1.0, 2.0, 3.0], q]))
+    xdot = plant.EvalTimeDerivatives(ctx).CopyToVector()
+    np.testing.assert_array_equal(xdot, np.zeros_like(xdot))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The state helpers.
+
+
+def _random_paper_state(draw, model) -> PaperState:
+    R, p, q, v = draw.state(model)
+    return PaperState(R_WB=R, p_WB=p, nu_b=v[:6], q=q, qdot=v[6:])
+
+
+def test_paper_state_round_trip(robot, draw):
+    plant = robot.ffp.plant
+    ctx = plant.CreateDefaultContext()
+    for _ in range(3):
+        s = _random_paper_state(draw, robot.model)
+        set_paper_state(robot.ffp, ctx, s)
+        t = get_paper_state(robot.ffp, ctx)
+        # 1e-14: the only arithmetic is rotation <-> quaternion and R^T (R x) on O(1) numbers (few ulps).
+        for name in ("R_WB", "p_WB", "nu_b", "q", "qdot"):
+            np.testing.assert_allclose(getattr(t, name), getattr(s, name), atol=1e-14, err_msg=name)
+        np.testing.assert_allclose(t.v, s.v, atol=1e-14)
+        # The Drake state written is the documented layout [quat_WB; p_WB; q; w_WB_W; v_WBo_W; qdot].
+        x = plant.GetPositionsAndVelocities(ctx)
+        n = robot.n
+        np.testing.assert_allclose(x[4:7], s.p_WB, atol=0.0)
+        np.testing.assert_allclose(x[7:7 + n], s.q, atol=0.0)
+        np.testing.assert_allclose(x[7 + n:10 + n], s.R_WB @ s.nu_b[3:], atol=1e-14)
+        np.testing.assert_allclose(x[10 + n:13 + n], s.R_WB @ s.nu_b[:3], atol=1e-14)
+        np.testing.assert_allclose(x[13 + n:], s.qdot, atol=0.0)
+        np.testing.assert_allclose(paper_state_to_vector(paper_state_from_vector(x, n)), x, atol=1e-14)
+
+
+def test_set_state_vector_normalises_nearly_unit_quaternion(robot7, rng):
+    ffp, n = robot7.ffp, robot7.n
+    ctx = ffp.plant.CreateDefaultContext()
+    u = rng.normal(size=4)
+    u /= np.linalg.norm(u)
+    x = np.concatenate([u * (1.0 + 1e-9), rng.normal(size=3), rng.normal(size=n), rng.normal(size=6 + n)])
+    set_state_vector(ffp, ctx, x)
+    y = ffp.plant.GetPositionsAndVelocities(ctx)
+    # 1e-15: normalisation by the computed norm leaves a unit quaternion along u to ~1 ulp.
+    assert abs(np.linalg.norm(y[:4]) - 1.0) < 1e-15
+    np.testing.assert_allclose(y[:4], u, atol=1e-15)
+    np.testing.assert_array_equal(y[4:], x[4:])
+
+
+def test_set_state_vector_refuses_non_unit_quaternion(robot7):
+    ffp, n = robot7.ffp, robot7.n
+    ctx = ffp.plant.CreateDefaultContext()
+    before = ffp.plant.GetPositionsAndVelocities(ctx).copy()
+    x = np.concatenate([[2.0, 0.0, 0.0, 0.0], np.zeros(3 + n + 6 + n)])
+    with pytest.raises(ValueError, match="norm"):
+        set_state_vector(ffp, ctx, x)
+    np.testing.assert_array_equal(ffp.plant.GetPositionsAndVelocities(ctx), before)  # context untouched
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Bad models: ModelError with a helpful message.
+
+SDF7 = chain_sdf(paper_7dof())
+
+
+def _load_text(text: str, **kw):
+    return add_free_floating_plant(DiagramBuilder(), model_text=text, **kw)
+
+
+def test_missing_file_is_refused(tmp_path):
+    with pytest.raises(ModelError, match="does not exist") as err:
+        add_free_floating_plant(DiagramBuilder(), tmp_path / "nothing.sdf")
+    assert "nothing.sdf" in str(err.value)
+    with pytest.raises(ModelError, match="does not exist") as err:
+        add_free_floating_plant(DiagramBuilder(), "no_such_robot")
+    assert "free_floating_7dof" in str(err.value)  # the message lists the packaged names
+
+
+def test_loading_from_an_sdf_path(tmp_path):
+    path = tmp_path / "copy.sdf"
+    path.write_text(SDF7)
+    ffp = add_free_floating_plant(DiagramBuilder(), path)
+    assert ffp.n == 7 and ffp.model_file == path
+
+
+@pytest.mark.parametrize("text", [
+    "<sdf version='1.9'><model name='broken'><link name='base'>",  # not XML
+    SDF7.replace("<child>link2</child>", "<child>nolink</child>"),  # XML, but not valid SDF
+], ids=["xml", "sdf"])
+def test_unparseable_sdf_is_refused(text):
+    with pytest.raises(ModelError, match="could not parse") as err:
+        _load_text(text)
+    assert "Fix the SDF" in str(err.value)
+
+
+def test_base_welded_to_world_is_refused():
+    text = SDF7.replace("  </model>", '    <joint name="to_world" type="fixed"><parent>world</parent>'
+                                      "<child>base</child></joint>\n  </model>")
+    with pytest.raises(ModelError, match="0 floating bodies") as err:
+        _load_text(text)
+    assert "Remove any joint from the world" in str(err.value)
+
+
+def test_second_floating_body_is_refused():
+    text = SDF7.replace("  </model>", '    <link name="debris"><inertial><mass>1</mass></inertial></link>\n'
+                                      "  </model>")
+    with pytest.raises(ModelError, match="2 floating bodies"):
+        _load_text(text)
+
+
+def test_five_revolute_joints_are_refused():
+    spec = ChainSpec(links=TABLE_I_LINKS[:5], axes=("z", "y", "z", "y", "z"), name="five_dof")
+    with pytest.raises(ModelError, match="5 revolute joints") as err:
+        _load_text(chain_sdf(spec))
+    assert "at least 6" in str(err.value)
+    # Seven links with two welds: also 5 revolute joints.
+    with pytest.raises(ModelError, match="5 revolute joints"):
+        _load_text(chain_sdf(ChainSpec(welded=(2, 4), name="welded_twice")))
+
+
+def test_missing_ee_frame_is_refused():
+    text = "\n".join(line for line in SDF7.splitlines() if 'frame name="ee"' not in line)
+    with pytest.raises(ModelError, match="no frame named 'ee'") as err:
+        _load_text(text)
+    assert "attached_to" in str(err.value)  # says how to add it
+    with pytest.raises(ModelError, match="no frame named 'tool'"):
+        add_free_floating_plant(DiagramBuilder(), "free_floating_7dof", ee_frame="tool")
+
+
+def test_unsupported_joint_type_is_refused():
+    text = SDF7.replace('name="joint2" type="revolute"', 'name="joint2" type="prismatic"')
+    with pytest.raises(ModelError, match="unsupported types") as err:
+        _load_text(text)
+    assert "prismatic" in str(err.value) and "joint2" in str(err.value)
+
+
+def test_error_for_model_text_does_not_blame_the_packaged_file():
+    """With model_text, the message must not name a file that was not read: the error reads 'model
+    .../models/sdf/free_floating_7dof.sdf has 5 revolute joints' although the packaged 7-DoF file has 7."""
+    spec = ChainSpec(links=TABLE_I_LINKS[:5], axes=("z", "y", "z", "y", "z"), name="five_dof")
+    with pytest.raises(ModelError) as err:
+        _load_text(chain_sdf(spec))
+    packaged = str(model_path("free_floating_7dof"))
+    assert packaged not in str(err.value), (
+        "BUG (ffdrake/plant.py add_free_floating_plant): with model_text the ModelError names the packaged file "
+        f"{packaged} (the default model_file), which was not parsed: {err.value}")
+
+
+def test_robot_model_refuses_bad_redundant_joints(robot7, robot6):
+    assert robot7.model.redundant == (2,)  # joint 3 by default (footnote 3's T_r)
+    assert robot6.model.redundant == ()
+    for bad, words in [((), "need 1 distinct"), ((1, 2), "need 1 distinct"), ((7,), "must lie in 0..6"),
+                       ((-1,), "must lie in 0..6")]:
+        with pytest.raises(ValueError, match=words.replace(".", r"\.")):
+            robot_model(robot7.ffp, redundant=bad)
+    with pytest.raises(ValueError, match="need 0 distinct"):
+        robot_model(robot6.ffp, redundant=(0,))
+    assert robot_model(robot7.ffp, redundant=(4,)).redundant == (4,)
