@@ -22,7 +22,7 @@ from ffdrake.models import EE_FRAME, model_path
 
 DEFAULT_MODEL = "free_floating_7dof"
 # Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
-# joints 2, 4 and 6 make T_s singular at the paper's q(0).
+# with joints 2, 4 or 6 T_s is ill-conditioned at the paper's q(0) (cond 2e4-6e4 against 3e3 for joint 3).
 DEFAULT_REDUNDANT = {7: (2,)}
 
 
@@ -36,15 +36,17 @@ class FreeFloatingPlant:
         plant: the MultibodyPlant (finalized, zero gravity).
         scene_graph: its SceneGraph (or None without geometry).
         instance: the robot's model instance.
-        model_file: the SDF parsed.
+        model_file: the SDF file parsed (None for model text).
         ee_frame: the name of the end-effector frame.
+        model_text: the SDF text parsed.
     """
 
     plant: MultibodyPlant
     scene_graph: object
     instance: ModelInstanceIndex
-    model_file: Path
+    model_file: Path | None
     ee_frame: str
+    model_text: str
 
     @property
     def n(self) -> int:
@@ -59,8 +61,9 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
 
     Raises ModelError for a file that does not parse, has no single floating base, has joints other than
     revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame`."""
-    path = model_path(str(model_file))
-    if model_text is None:
+    model_text_given = model_text is not None
+    path = model_path(str(model_file)) if model_text is None else None
+    if path is not None:
         if not path.is_file():
             raise ModelError(f"model file {path} does not exist; give an SDF path or a packaged model name "
                              "('free_floating_7dof', 'free_floating_6dof').")
@@ -71,7 +74,7 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         (instance,) = Parser(plant).AddModelsFromString(model_text, "sdf")
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelError(f"could not parse the model {path}: {first}. Fix the SDF (it must hold one model).") \
+        raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Fix the SDF (it must hold one model).") \
             from None
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
@@ -81,14 +84,15 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort> limit
             plant.AddJointActuator(f"{joint.name()}_motor", joint)
     plant.Finalize()
+    path = path or "<model text>"
     _check_structure(plant, instance, path, ee_frame)
     B = plant.MakeActuationMatrix()
     if B.shape[1] and not np.array_equal(B[6:, :], np.eye(B.shape[1])):
         raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
-    return FreeFloatingPlant(plant, scene_graph, instance, path, ee_frame)
+    return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text)
 
 
-def _check_structure(plant: MultibodyPlant, instance, path: Path, ee_frame: str) -> None:
+def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> None:
     floating = list(plant.GetFloatingBaseBodies())
     if len(floating) != 1:
         raise ModelError(f"model {path} has {len(floating)} floating bodies; a free-floating robot needs exactly one "

@@ -86,7 +86,7 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
     plant = st.ffp.plant
     return Traces(
         t=t, state=logs["state"].data()[:, :k].T.copy(), state_names=list(plant.GetStateNames()),
-        X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_file.read_text(), ee_frame=st.ffp.ee_frame,
+        X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_text, ee_frame=st.ffp.ee_frame,
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
         signals=signals)
 

@@ -93,7 +93,7 @@ def random_state(rng: np.random.Generator, model: dyn.RobotModel, *, sigma_floor
             continue
         if model.r:
             T = dyn.transformation(J, dyn.momentum_matrix_direct(kin))
-            sq, _ = dyn._split_columns(n, model.redundant)
+            sq = [i for i in range(6 + n) if i - 6 not in model.redundant]  # T_s: T without the T_r columns
             if np.linalg.cond(T[:, sq]) > 1e6:
                 continue
         return R, p, q, v

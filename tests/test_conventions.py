@@ -153,3 +153,31 @@ def test_quaternion_normalization(rng):
             quaternion_wxyz_normalized(bad)
     # The tolerance is adjustable.
     np.testing.assert_allclose(quaternion_wxyz_normalized(u * (1.0 + 1e-5), tol=1e-4), u, atol=1e-15)
+
+
+def test_motion_helper_is_the_se3_exponential(draw, motion):
+    """The test helper used for finite differences along motions: exp(t nu) is a one-parameter group,
+    R is a rotation, and (R, p) is the flow of the constant body twist nu (d/dt at t = 0 is nu)."""
+    nu = draw.rng.normal(size=6)
+    R1, p1 = motion.se3_exp(nu, 0.3)
+    R2, p2 = motion.se3_exp(nu, 0.5)
+    R3, p3 = motion.se3_exp(nu, 0.8)
+    # EXACT: closed-form trigonometric expressions of O(1) numbers.
+    np.testing.assert_allclose(R1 @ R1.T, np.eye(3), atol=EXACT)
+    np.testing.assert_allclose(R1 @ R2, R3, atol=EXACT)
+    np.testing.assert_allclose(p1 + R1 @ p2, p3, atol=EXACT)
+    h = 1e-6
+    (Rp, pp), (Rm, pm) = motion.se3_exp(nu, h), motion.se3_exp(nu, -h)
+    # Central difference of O(1) values with step 1e-6: error ~1e-10 (see the pose-error test).
+    np.testing.assert_allclose((pp - pm) / (2 * h), nu[:3], atol=1e-8)
+    np.testing.assert_allclose((Rp - Rm) / (2 * h), skew(nu[3:]), atol=1e-8)
+    # Below 1e-4 rad the helper uses Taylor coefficients: they agree with the closed form there (whose
+    # cancellation error at 0.9e-4 rad is ~1e-16 on these O(1e-8) terms); 1e-12 absolute.
+    w = nu[3:] / np.linalg.norm(nu[3:])
+    phi = 0.9e-4 * w
+    th, K = 0.9e-4, skew(phi)
+    R_closed = np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+    V_closed = np.eye(3) + (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+    R_t, p_t = motion.se3_exp(np.concatenate([nu[:3], w]), 0.9e-4)
+    np.testing.assert_allclose(R_t, R_closed, atol=1e-12)
+    np.testing.assert_allclose(p_t, V_closed @ (nu[:3] * 0.9e-4), atol=1e-12)

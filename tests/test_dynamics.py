@@ -36,15 +36,18 @@ N_STATES = 3  # random states per model
 # CLOSED_FORM: two independent closed-form double-precision evaluations (ffdrake's Jacobian sums, Drake's
 #   recursive algorithms) of matrices of ~1e2-1e3 magnitude from O(1) kinematics. Each is accurate to ~1e-15
 #   relative times the condition of the few solves involved (J_b^{-T} in (7), cond ~1e2); 1e-10 is 1e4-1e5
-#   above that and ~9 orders below any modelling error (a wrong inertia axis, a missing term).
+#   above that (measured <= 1.2e-15) and ~9 orders below any modelling error (a wrong inertia axis, a
+#   missing term).
 CLOSED_FORM = 1e-10
 # STRUCTURAL: identities that hold exactly in exact arithmetic but are computed through solves with T_N
-#   (cond(T_N) ~1e3-1e4 at the drawn states): rounding ~cond * 1e-16 ~1e-12; 1e-9 leaves a margin of ~1e3.
+#   (cond(T_N) 3e3-2e4 at the drawn states): rounding ~cond * 1e-16 ~1e-12; 1e-9 leaves a margin of ~1e3
+#   (measured <= 4e-13).
 STRUCTURAL = 1e-9
 # FD: central differences along the motion with step FD_STEP = 1e-6 s. Truncation error h^2/6 |f'''| ~1e-13
 #   relative (velocities ~0.1-0.5/s); rounding error ~eps |f| / h ~1e-10 |f|, i.e. ~1e-10-1e-9 relative to |f'|
-#   with |f'| ~ 0.3 |f| (up to ~1e-8 for T_N^{-1}, whose entries are computed through solves of cond ~1e4).
-#   1e-6 relative is >= 100x above that, and far below the O(1) relative error of a wrong or missing term.
+#   with |f'| ~ 0.3 |f| (measured <= 3e-9), up to ~1e-7 for T_N^{-1} and M_N, computed through solves of
+#   cond(T_N) ~1e4 (measured <= 6e-8). 1e-6 relative is above all of these (by >= 16x) and far below the O(1)
+#   relative error of a wrong or missing term (the former sign error of dZ/dt gave O(1) errors here).
 FD_STEP = 1e-6
 FD = 1e-6
 
@@ -76,6 +79,7 @@ class Case:
     v: np.ndarray
     X_WT: RigidTransform
     ctx: object
+    motion: object  # the conftest `motion` helpers
     R_TB: np.ndarray = field(init=False)
     p_TB: np.ndarray = field(init=False)
 
@@ -129,9 +133,7 @@ def case(request, robot, draw, motion) -> Case:
         X_WT = RigidTransform(RotationMatrix(draw.rotation()), draw.rng.normal(scale=2.0, size=3))
     ctx = robot.ffp.plant.CreateDefaultContext()
     set_drake_state(robot.ffp.plant, ctx, R, p, q, v)
-    c = Case(robot, R, p, q, v, X_WT, ctx)
-    c.motion = motion
-    return c
+    return Case(robot, R, p, q, v, X_WT, ctx, motion)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -207,6 +209,20 @@ def test_ee_jacobian_equals_drake(case):
                                           plant.world_frame(), plant.world_frame()) @ plant.GetVelocities(case.ctx)
     nu_e = np.concatenate([R_WE.T @ V[3:6], R_WE.T @ V[0:3]])
     check(rel_err(dyn.ee_jacobian(kin) @ case.v, nu_e), CLOSED_FORM, "nu_e = J v vs Drake")
+    # The EE pose in the base frame (RobotModel.ee_pose_in_base) vs Drake's X_BE.
+    base = plant.GetBodyByName("base", case.robot.ffp.instance).body_frame()
+    X_BE = plant.CalcRelativeTransform(case.ctx, base, ee)
+    R_BE, p_BE = case.model.ee_pose_in_base(case.q)
+    check(rel_err(R_BE, X_BE.rotation().matrix(), scale=1.0), CLOSED_FORM, "ee_pose_in_base R_BE vs Drake")
+    check(rel_err(p_BE, X_BE.translation()), CLOSED_FORM, "ee_pose_in_base p_BE vs Drake")
+
+
+def test_kinematics_refuses_wrong_shapes(robot):
+    n = robot.n
+    with pytest.raises(ValueError, match="expected"):
+        robot.model.kinematics(np.eye(3), np.zeros(3), np.zeros(n + 1), np.zeros(6 + n))
+    with pytest.raises(ValueError, match="expected"):
+        robot.model.kinematics(np.eye(3), np.zeros(3), np.zeros(n), np.zeros(n))
 
 
 def _drake_momentum_in(case, R_WA, p_WP) -> np.ndarray:

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Set up ffdrake on a fresh Debian machine: system tools (Graphviz for diagrams, Chromium for the browser test),
+# a virtual environment in .venv, and the package with its test and cluster extras.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if command -v apt-get >/dev/null 2>&1; then
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  missing=()
+  command -v dot >/dev/null 2>&1 || missing+=(graphviz)
+  command -v chromium >/dev/null 2>&1 || missing+=(chromium)
+  if [ ${#missing[@]} -gt 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    $SUDO apt-get update -qq
+    $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" fonts-dejavu-core >/dev/null
+  fi
+fi
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e '.[test,cluster]'
+echo "ffdrake set up in $(pwd)/.venv"

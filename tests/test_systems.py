@@ -1,0 +1,103 @@
+"""Structure of the Drake systems (ports, sizes, states) and their outputs at sample points."""
+
+import numpy as np
+import pytest
+from pydrake.systems.framework import DiagramBuilder
+
+from ffdrake import controllers as ctl
+from ffdrake import dynamics as dy
+from ffdrake.plant import add_free_floating_plant, paper_state_to_vector, robot_model, PaperState
+from ffdrake.scenario import load_scenario, packaged_scenarios, build_diagram, with_changes, target_pose
+from ffdrake.simulation import simulate
+from ffdrake.systems import (EndEffectorCamera, GeneralizedJacobianPD, JointSensors, MomentumDecouplingController,
+                             MomentumEstimator, TruthMonitor, pose_from_port)
+
+
+@pytest.fixture(scope="module", params=["free_floating_7dof", "free_floating_6dof"])
+def robot(request):
+    ffp = add_free_floating_plant(DiagramBuilder(), request.param)
+    return ffp, robot_model(ffp)
+
+
+def _ports(system):
+    ins = {system.get_input_port(i).get_name(): system.get_input_port(i).size()
+           for i in range(system.num_input_ports())}
+    outs = {system.get_output_port(i).get_name(): system.get_output_port(i).size()
+            for i in range(system.num_output_ports())}
+    return ins, outs
+
+
+def test_ports_and_sizes(robot):
+    ffp, m = robot
+    n, r = m.n, m.r
+    gains = ctl.Gains.diagonal(165, 20, 175, 20, 40, r)
+    meas = {"q": n, "qdot": n, "ee_pose": 12, "ee_twist": 6}
+    est = MomentumEstimator(m)
+    assert _ports(est) == (meas, {"h": 6, "v_n": r, "nu_b": 6})
+    dec = MomentumDecouplingController(m, gains)
+    assert _ports(dec) == ({**meas, "h": 6, "v_n": r}, {"tau": n, "f_e": 6, "f_n": r, "sigma_min": 1})
+    pd = GeneralizedJacobianPD(m, gains)
+    assert _ports(pd) == (meas, {"tau": n})
+    nx = 2 * n + 13
+    assert _ports(JointSensors(n)) == ({"plant_state": nx}, {"q": n, "qdot": n})
+    from pydrake.math import RigidTransform
+    cam = EndEffectorCamera(m, RigidTransform())
+    assert _ports(cam) == ({"plant_state": nx}, {"ee_pose": 12, "ee_twist": 6})
+    tm = TruthMonitor(m, RigidTransform())
+    assert _ports(tm)[0] == {"plant_state": nx}
+    assert _ports(tm)[1]["v_n_true"] == r and _ports(tm)[1]["h_true"] == 6
+    for sys in (est, dec, pd, cam, tm):  # all feed-through, stateless
+        ctx = sys.CreateDefaultContext()
+        assert ctx.num_continuous_states() == 0 and ctx.num_discrete_state_groups() == 0
+
+
+def test_non_positive_gains_refused(robot):
+    _, m = robot
+    bad = ctl.Gains.diagonal(165, 20, -1.0, 20, 40, m.r)
+    with pytest.raises(ValueError, match="positive definite"):
+        MomentumDecouplingController(m, bad)
+
+
+def test_blocks_evaluate_the_pure_functions(robot):
+    """The systems' outputs equal the pure functions they wrap, at a sample state (exact: same code path)."""
+    ffp, m = robot
+    rng = np.random.default_rng(3)
+    n = m.n
+    q0 = np.deg2rad([0, 60, 0, -60, 0, 30, 0] if n == 7 else [0, 60, -60, 0, 30, 0])
+    s = PaperState(np.eye(3), np.zeros(3), 0.02 * rng.normal(size=6), q0 + 0.05 * rng.normal(size=n),
+                   0.05 * rng.normal(size=n))
+    x = paper_state_to_vector(s)
+    from pydrake.math import RigidTransform
+    X_WT = RigidTransform([0.1, 2.0, -0.3])
+    cam = EndEffectorCamera(m, X_WT)
+    cc = cam.CreateDefaultContext()
+    cam.GetInputPort("plant_state").FixValue(cc, x)
+    R_TE, p_TE = pose_from_port(cam.GetOutputPort("ee_pose").Eval(cc))
+    nu_e = cam.GetOutputPort("ee_twist").Eval(cc)
+    R_TB = X_WT.rotation().matrix().T
+    kin = m.kinematics(R_TB, R_TB @ -X_WT.translation(), s.q, s.v)
+    np.testing.assert_allclose(p_TE, kin.p_RE, atol=1e-12)  # same computation: rounding only
+    np.testing.assert_allclose(nu_e, dy.ee_jacobian(kin) @ s.v, atol=1e-12)
+    est = MomentumEstimator(m)
+    ec = est.CreateDefaultContext()
+    for name, val in (("q", s.q), ("qdot", s.qdot), ("ee_pose", cam.GetOutputPort("ee_pose").Eval(cc)),
+                      ("ee_twist", nu_e)):
+        est.GetInputPort(name).FixValue(ec, val)
+    h = est.GetOutputPort("h").Eval(ec)
+    # The estimator sees no base state, yet recovers the true momentum about To (in T): 1e-9 relative covers the
+    # solve with J_b (condition ~1e2) on values of ~1e1.
+    np.testing.assert_allclose(h, dy.momentum_matrix_direct(kin) @ s.v, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(est.GetOutputPort("nu_b").Eval(ec), s.nu_b, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", sorted(packaged_scenarios()))
+def test_every_packaged_scenario_builds_and_simulates_briefly(name):
+    s = with_changes(load_scenario(name), duration_s=0.02)
+    tr = simulate(s, progress=False)
+    assert tr.stop_reason == "duration reached"
+    assert tr.t[-1] == pytest.approx(0.02)
+    assert np.all(np.isfinite(tr.state))
+    st = build_diagram(s)
+    names = {st.diagram.GetSubsystemByName(k).get_name() for k in
+             ("plant", "joint_sensors", "camera", "estimator", "controller", "truth")}
+    assert len(names) == 6
