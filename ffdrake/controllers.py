@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ffdrake import dynamics as dy
-from ffdrake.conventions import pose_error, representation_jacobian
+from ffdrake.conventions import pose_error, quaternion_eta_eps, representation_jacobian, skew
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,70 @@ def decoupling_torque(model: dy.RobotModel, m: Measurements, h: np.ndarray, v_n:
         f_e = f_e + C[0:6, 12:] @ v_n
         f_n = C[12:, 6:12] @ h + C[12:, 0:6] @ m.nu_e - gains.D_n @ v_n
         tau = t.Jhat_m.T @ f_e + t.N[:, 6:].T @ f_n  # N's joint block is Nhat (27)
+    else:
+        f_n = np.zeros(0)
+        tau = t.Jhat_m.T @ f_e
+    return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(t.Jhat_m))
+
+
+@dataclass(frozen=True)
+class LinearTarget:
+    """The linear closed loop imposed by feedback linearization: Lambda_x x~'' + D_x x~' + K x~ = 0 and
+    M_n0 v_n' + D_n v_n = 0, with constant Lambda_x = J_x0^-T M_e0 J_x0^-1, D_x = J_x0^-T D J_x0^-1 and M_n0
+    taken at the initial state (J_x0 = J_x~nu there), so the three controllers share K, D, D_n and the nominal
+    bandwidth. Args: Lambda_x, D_x (6x6), M_n0 (r x r)."""
+
+    Lambda_x: np.ndarray
+    D_x: np.ndarray
+    M_n0: np.ndarray
+
+    @staticmethod
+    def at(model: dy.RobotModel, m: Measurements, gains: Gains) -> "LinearTarget":
+        R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
+        b = dy.evaluate(model, R_TB, p_TB, m.q, np.zeros(6 + model.n)).blocks()
+        Jx_inv = np.linalg.inv(representation_jacobian(m.R_TE))
+        return LinearTarget(Lambda_x=Jx_inv.T @ b["M_e"] @ Jx_inv, D_x=Jx_inv.T @ gains.D @ Jx_inv, M_n0=b["M_n"])
+
+
+def representation_jacobian_dot(R_TE: np.ndarray, w_e: np.ndarray) -> np.ndarray:
+    """d/dt J_x~nu for (18): blockdiag(R_TE [w_e]^, eta-dot I + [eps-dot]^), eta-dot = -eps.w_e / 2,
+    eps-dot = (eta I + [eps]^) w_e / 2 (quaternion kinematics with the body angular velocity w_e)."""
+    eta, eps = quaternion_eta_eps(R_TE)
+    eta_dot = -0.5 * eps @ w_e
+    eps_dot = 0.5 * (eta * w_e + np.cross(eps, w_e))
+    Jd = np.zeros((6, 6))
+    Jd[:3, :3] = R_TE @ skew(w_e)
+    Jd[3:, 3:] = eta_dot * np.eye(3) + skew(eps_dot)
+    return Jd
+
+
+def feedback_linearization_torque(model: dy.RobotModel, m: Measurements, h: np.ndarray, v_n: np.ndarray,
+                                  gains: Gains, target: LinearTarget) -> DecouplingOutput:
+    """Exact operational-space feedback linearization [11] with momentum, from (28) with h-dot = 0:
+
+        f_e = M_e a_e + C_e nu_e + C_eh h + C_en v_n,   f_n = M_n a_n + C_ne nu_e + C_nh h + C_n v_n,
+        tau = Jhat_m^T f_e + Nhat^T f_n                                  (26)
+
+    make nu_e-dot = a_e and v_n-dot = a_n exactly; with
+        a_e = J_x~nu^-1 (x~''_d - J_x~nu-dot nu_e),  x~''_d = -Lambda_x^-1 (D_x J_x~nu nu_e + K x~),
+        a_n = -M_n0^-1 D_n v_n
+    the pose error obeys the linear ODE Lambda_x x~'' + D_x x~' + K x~ = 0 (and M_n0 v_n' + D_n v_n = 0)."""
+    R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
+    kin0 = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
+    J = dy.ee_jacobian(kin0)
+    nu_b = np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
+    t = dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot]))
+    b = t.blocks()
+    x = pose_error(m.R_TE, m.p_TE)
+    Jx = representation_jacobian(m.R_TE)
+    xdd = -np.linalg.solve(target.Lambda_x, target.D_x @ (Jx @ m.nu_e) + gains.K @ x)
+    a_e = np.linalg.solve(Jx, xdd - representation_jacobian_dot(m.R_TE, m.nu_e[3:]) @ m.nu_e)
+    f_e = b["M_e"] @ a_e + b["C_e"] @ m.nu_e + b["C_eh"] @ h
+    if model.r:
+        a_n = -np.linalg.solve(target.M_n0, gains.D_n @ v_n)
+        f_e = f_e + b["C_en"] @ v_n
+        f_n = b["M_n"] @ a_n + b["C_ne"] @ m.nu_e + b["C_nh"] @ h + b["C_n"] @ v_n
+        tau = t.Jhat_m.T @ f_e + t.N[:, 6:].T @ f_n
     else:
         f_n = np.zeros(0)
         tau = t.Jhat_m.T @ f_e

@@ -67,7 +67,7 @@ def pose_error(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:
     """The local coordinates x~ of the EE pose in the target frame: [p_TE; 2 eps] with eps the vector part of the
     unit quaternion of R_TE (scalar part eta >= 0). The factor 2 makes the small-angle rotational stiffness of
     (17) equal to K_r."""
-    eta, eps = _quat_from_R(R_TE)
+    eta, eps = quaternion_eta_eps(R_TE)
     return np.concatenate([p_TE, 2.0 * eps])
 
 
@@ -76,14 +76,14 @@ def representation_jacobian(R_TE: np.ndarray) -> np.ndarray:
 
     d/dt p_TE = R_TE v_e and d/dt (2 eps) = (eta I + [eps]^) w_e.
     """
-    eta, eps = _quat_from_R(R_TE)
+    eta, eps = quaternion_eta_eps(R_TE)
     J = np.zeros((6, 6))
     J[0:3, 0:3] = R_TE
     J[3:6, 3:6] = eta * np.eye(3) + skew(eps)
     return J
 
 
-def _quat_from_R(R: np.ndarray) -> tuple[float, np.ndarray]:
+def quaternion_eta_eps(R: np.ndarray) -> tuple[float, np.ndarray]:
     """(eta, eps) of the unit quaternion of R with eta >= 0 (Shepperd's method)."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     d = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])

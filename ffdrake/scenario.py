@@ -14,14 +14,14 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 
 from ffdrake import dynamics as dy
-from ffdrake.controllers import Gains
+from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.models import model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
-from ffdrake.systems import (EndEffectorCamera, GeneralizedJacobianPD, JointSensors, MomentumDecouplingController,
-                             MomentumEstimator, TruthMonitor)
+from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
+                             JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor)
 
 SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
-CONTROLLERS = ("decoupling", "pd")
+CONTROLLERS = ("decoupling", "pd", "fl")
 MOMENTUM_SOURCES = ("estimator", "truth")
 # Bounds on dt * lambda_max(M^-1 D) of a sampled loop: refused at or above MAX (1 kHz with the paper's D_r gives
 # 2.0 and diverges), warned above WARN (2 kHz gives 1.0 and is clean).
@@ -74,8 +74,8 @@ class Scenario:
         momentum_scale: multiplies the initial base twist (or base_momentum) (0 = no momentum for zero rates).
         target_dp_cm: target position step from the initial EE position, in the world frame [cm].
         target_dphi_deg: target rotation step, roll-pitch-yaw about world axes through the EE [deg].
-        gains: see GainsConfig. controller: "decoupling" or "pd".
-        momentum_source: where the decoupling controller gets h and v_n: "estimator" (46)-(48) or "truth".
+        gains: see GainsConfig. controller: "decoupling", "pd" (49) or "fl" (exact feedback linearization).
+        momentum_source: where the decoupling (and fl) controller gets h and v_n: "estimator" (46)-(48) or "truth".
         control_rate_hz: 0 for continuous control, else the sample rate of a zero-order hold on the torques.
         duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
         integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
@@ -238,6 +238,15 @@ def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, 
     return float(lam / rate_hz)
 
 
+def linear_target(model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform, gains: Gains) -> LinearTarget:
+    """The linear closed loop that feedback linearization imposes, fixed at the initial state."""
+    from ffdrake.plant import X_TB_from_world
+    R_TB, p_TB = X_TB_from_world(X_WT, x0.R_WB, x0.p_WB)
+    kin = model.kinematics(R_TB, p_TB, x0.q, x0.v)
+    meas = Measurements(q=x0.q, qdot=x0.qdot, R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ x0.v)
+    return LinearTarget.at(model, meas, gains)
+
+
 def scenario_gains(s: Scenario, r: int) -> Gains:
     g = s.gains
     return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
@@ -287,8 +296,13 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
     state = plant.get_state_output_port()
     for sys in (joints, camera, truth):
         builder.Connect(state, sys.GetInputPort("plant_state"))
-    if s.controller == "decoupling":
-        controller = builder.AddNamedSystem("controller", MomentumDecouplingController(controller_model, gains))
+    if s.controller in ("decoupling", "fl"):
+        if s.controller == "decoupling":
+            law = MomentumDecouplingController(controller_model, gains)
+        else:
+            law = FeedbackLinearizationController(controller_model, gains, linear_target(controller_model, x0, X_WT,
+                                                                                          gains))
+        controller = builder.AddNamedSystem("controller", law)
         src = estimator if s.momentum_source == "estimator" else truth
         builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
         builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
