@@ -18,7 +18,8 @@ from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.models import model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
-                             JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor)
+                             JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
+                             add_sampling_and_delay)
 
 SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
 CONTROLLERS = ("decoupling", "pd", "fl")
@@ -50,15 +51,38 @@ class GainsConfig:
 
 @dataclass
 class CameraConfig:
-    """End-effector camera noise (white, Gaussian, per axis). Args:
-        position [m], angle [rad], linear_velocity [m/s], angular_velocity [rad/s]: standard deviations.
-        period: how often a new noise sample is drawn [s].
+    """The end-effector camera: white Gaussian noise (per axis), bias, sampling and transport delay. Args:
+        position [m], angle [rad], linear_velocity [m/s], angular_velocity [rad/s]: noise standard deviations.
+        bias_position [m] (in T), bias_angle [rad] (rotation vector in E), bias_twist [m/s, rad/s] (6).
+        sample_rate_hz: 0 = continuous; else a zero-order hold at that rate (and the noise is drawn per sample).
+        delay_s: transport delay [s], a whole number of samples. period: noise sample period when continuous [s].
     """
 
     position: float = 0.0  # m
     angle: float = 0.0  # rad
     linear_velocity: float = 0.0  # m/s
     angular_velocity: float = 0.0  # rad/s
+    bias_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m
+    bias_angle: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad
+    bias_twist: list[float] = field(default_factory=lambda: [0.0] * 6)  # m/s, rad/s
+    sample_rate_hz: float = 0.0  # Hz
+    delay_s: float = 0.0  # s
+    period: float = 1e-3  # s
+
+
+@dataclass
+class JointSensorConfig:
+    """The joint encoders and rate sensors. Args:
+        q [rad], qdot [rad/s]: noise standard deviations. bias_q [rad], bias_qdot [rad/s]: biases (all joints).
+        sample_rate_hz, delay_s, period: as CameraConfig.
+    """
+
+    q: float = 0.0  # rad
+    qdot: float = 0.0  # rad/s
+    bias_q: float = 0.0  # rad
+    bias_qdot: float = 0.0  # rad/s
+    sample_rate_hz: float = 0.0  # Hz
+    delay_s: float = 0.0  # s
     period: float = 1e-3  # s
 
 
@@ -81,7 +105,9 @@ class Scenario:
         integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
-        camera: the camera's noise (CameraConfig). seed: seeds every random draw of the run.
+        camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
+            (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
+        seed: seeds every random draw of the run.
     """
 
     model: str = "free_floating_7dof"
@@ -106,6 +132,7 @@ class Scenario:
     sigma_0: float = 0.02  # -
     redundant_joints: list[int] = field(default_factory=list)  # 1-based
     camera: CameraConfig = field(default_factory=CameraConfig)
+    joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
 
 
@@ -176,10 +203,22 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
     if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
         _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
-    for key in ("position", "angle", "linear_velocity", "angular_velocity", "period"):
-        v = getattr(s.camera, key)
-        if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
-            _fail(source, f"camera.{key}", f"is {v}; it must be >= 0 (period > 0).")
+    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity", "sample_rate_hz",
+                                     "delay_s", "period")),
+                        ("joint_sensors", ("q", "qdot", "sample_rate_hz", "delay_s", "period"))):
+        cfg = getattr(s, group)
+        for key in keys:
+            v = getattr(cfg, key)
+            if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
+                _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
+        if cfg.delay_s > 0:
+            steps = cfg.delay_s * cfg.sample_rate_hz
+            if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
+                _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
+                      "be a whole number of samples.")
+    for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
+        if len(getattr(s.camera, key)) != size:
+            _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
 
 
 @dataclass
@@ -286,11 +325,21 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)
 
-    joints = builder.AddNamedSystem("joint_sensors", JointSensors(n))
+    js = s.joint_sensors
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
+        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
     c = s.camera
     camera = builder.AddNamedSystem("camera", EndEffectorCamera(
         plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
-        noise_angular_velocity=c.angular_velocity, noise_period=c.period, seed=s.seed))
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
+        seed=s.seed))
+    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
+                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
+    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
+                     for name in ("ee_pose", "ee_twist")})
     estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
     truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
     state = plant.get_state_output_port()
@@ -309,10 +358,8 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
     else:
         controller = builder.AddNamedSystem("controller", GeneralizedJacobianPD(controller_model, gains))
     for sys in (estimator, controller):
-        for name in ("q", "qdot"):
-            builder.Connect(joints.GetOutputPort(name), sys.GetInputPort(name))
-        for name in ("ee_pose", "ee_twist"):
-            builder.Connect(camera.GetOutputPort(name), sys.GetInputPort(name))
+        for name, port in measured.items():
+            builder.Connect(port, sys.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
     if s.control_rate_hz > 0:
         zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
@@ -331,8 +378,8 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
     log("state", state)
     for name in TruthMonitor.signal_names():
         log(name, truth.GetOutputPort(name))
-    log("q", joints.GetOutputPort("q"))
-    log("qdot", joints.GetOutputPort("qdot"))
+    log("q", state_selector(builder, state, 7, n, "q_true"))
+    log("qdot", state_selector(builder, state, 13 + n, n, "qdot_true"))
     log("h_est", estimator.GetOutputPort("h"))
     log("v_n", estimator.GetOutputPort("v_n"))
     log("tau", tau)
@@ -342,9 +389,19 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, scenario=s)
 
 
+def state_selector(builder: DiagramBuilder, state, start: int, size: int, name: str):
+    """The entries [start, start + size) of a vector port (a MatrixGain), e.g. the true q of the plant state."""
+    from pydrake.systems.primitives import MatrixGain
+    S = np.zeros((size, state.size()))
+    S[:, start:start + size] = np.eye(size)
+    sel = builder.AddNamedSystem(name, MatrixGain(S))
+    builder.Connect(state, sel.get_input_port())
+    return sel.get_output_port()
+
+
 def with_changes(s: Scenario, **changes) -> Scenario:
     """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera"):
+    for key in ("gains", "camera", "joint_sensors"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
     out = dataclasses.replace(s, **changes)

@@ -25,6 +25,19 @@ def sigma_min_of_state(model: dy.RobotModel, x: np.ndarray) -> float:
     return dy.sigma_min(dy.generalized_jacobian(dy.ee_jacobian(kin), dy.mass_matrix(kin)))
 
 
+def initialize_held_states(diagram, root_context) -> None:
+    """Start every zero-order hold and delay line (in the order they were added) full of its input's value at the
+    initial state, as if the signal had been held there forever (instead of Drake's default zeros)."""
+    for system in diagram.GetSystems():
+        ctx = system.GetMyMutableContextFromRoot(root_context)
+        if ctx.num_discrete_state_groups() != 1 or system.num_input_ports() != 1:
+            continue
+        u = system.get_input_port(0).Eval(ctx)
+        size = ctx.get_discrete_state(0).size()
+        if size % len(u) == 0:
+            ctx.SetDiscreteState(0, np.tile(u, size // len(u)))
+
+
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
              controller_model_text: str | None = None) -> Traces:
     """Run `scenario` and return its traces.
@@ -39,6 +52,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     plant = st.ffp.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositionsAndVelocities(plant_context, st.x0)
+    initialize_held_states(st.diagram, context)
     integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
     integrator.set_target_accuracy(s.accuracy)
     show = sys.stderr.isatty() if progress is None else progress

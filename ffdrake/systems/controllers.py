@@ -6,8 +6,8 @@ from pydrake.systems.framework import LeafSystem
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.systems.estimator import _value_producer, measurements
-from ffdrake.systems.sensors import POSE_SIZE
+from ffdrake.systems.common import POSE_SIZE, value_producer
+from ffdrake.systems.estimator import measurements
 
 
 def _declare_measurement_inputs(system: LeafSystem, n: int) -> None:
@@ -28,7 +28,7 @@ class _MomentumLawController(LeafSystem):
         _declare_measurement_inputs(self, n)
         self.DeclareVectorInputPort("h", 6)
         self.DeclareVectorInputPort("v_n", r)
-        self._cache = self.DeclareCacheEntry("law", _value_producer(self._calc_law), {self.all_input_ports_ticket()})
+        self._cache = self.DeclareCacheEntry("law", value_producer(self._calc_law), {self.all_input_ports_ticket()})
         prereq = {self._cache.ticket()}
         self.DeclareVectorOutputPort("tau", n, lambda c, o: o.SetFromVector(self._cache.Eval(c).tau),
                                      prerequisites_of_calc=prereq)

@@ -6,7 +6,7 @@ from pydrake.systems.framework import LeafSystem
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.systems.sensors import POSE_SIZE, pose_from_port
+from ffdrake.systems.common import POSE_SIZE, pose_from_port, value_producer
 
 
 class MomentumEstimator(LeafSystem):
@@ -28,7 +28,7 @@ class MomentumEstimator(LeafSystem):
         self.DeclareVectorInputPort("ee_pose", POSE_SIZE)
         self.DeclareVectorInputPort("ee_twist", 6)
         self._cache = self.DeclareCacheEntry(
-            "estimate", _value_producer(self._calc_estimate), {self.all_input_ports_ticket()})
+            "estimate", value_producer(self._calc_estimate), {self.all_input_ports_ticket()})
         prereq = {self._cache.ticket()}
         self.DeclareVectorOutputPort("h", 6, lambda c, o: o.SetFromVector(self._eval(c)[0]),
                                      prerequisites_of_calc=prereq)
@@ -50,8 +50,3 @@ def measurements(system: LeafSystem, context) -> ctl.Measurements:
     return ctl.Measurements(q=system.GetInputPort("q").Eval(context), qdot=system.GetInputPort("qdot").Eval(context),
                             R_TE=R, p_TE=p, nu_e=system.GetInputPort("ee_twist").Eval(context))
 
-
-def _value_producer(calc):
-    from pydrake.common.value import Value
-    from pydrake.systems.framework import ValueProducer
-    return ValueProducer(allocate=Value[object](None).Clone, calc=calc)

@@ -8,7 +8,7 @@ from pydrake.systems.framework import LeafSystem
 
 from ffdrake import dynamics as dy
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems.estimator import _value_producer
+from ffdrake.systems.common import value_producer
 
 # Output ports: name -> (size, description with units).
 SIGNALS = {
@@ -37,7 +37,7 @@ class TruthMonitor(LeafSystem):
         self._model, self._X_WT = model, X_WT
         n, r = model.n, model.r
         self.DeclareVectorInputPort("plant_state", 2 * n + 13)
-        self._cache = self.DeclareCacheEntry("truth", _value_producer(self._calc), {self.all_input_ports_ticket()})
+        self._cache = self.DeclareCacheEntry("truth", value_producer(self._calc), {self.all_input_ports_ticket()})
         for name, (size, _) in SIGNALS.items():
             self.DeclareVectorOutputPort(
                 name, r if size is None else size,
