@@ -93,7 +93,7 @@ class EndEffectorCamera(LeafSystem):
         self.DeclareVectorInputPort("plant_state", 2 * self._n + 13)
         self._cache = self.DeclareCacheEntry("true_ee", value_producer(self._calc_true),
                                              {self.all_input_ports_ticket()})
-        prereq = {self._cache.ticket()}
+        prereq = {self._cache.ticket(), self.time_ticket()}  # the noise depends on time
         self.DeclareVectorOutputPort("ee_pose", POSE_SIZE, self.CalcPose, prerequisites_of_calc=prereq)
         self.DeclareVectorOutputPort("ee_twist", 6, self.CalcTwist, prerequisites_of_calc=prereq)
 
@@ -135,13 +135,12 @@ def add_sampling_and_delay(builder: DiagramBuilder, port: OutputPort, name: str,
     if abs(steps - round(steps)) > 1e-6:
         raise ValueError(f"{name}: delay {delay_s} s is not a whole number of samples at {rate_hz} Hz.")
     size = port.size()
-    hold = builder.AddNamedSystem(f"{name}_sampler", ZeroOrderHold(period, size))
-    builder.Connect(port, hold.get_input_port())
-    out = hold.get_output_port()
-    if round(steps) > 0:
-        delay = builder.AddNamedSystem(f"{name}_delay", DiscreteTimeDelay(period, int(round(steps)), size))
-        builder.Connect(out, delay.get_input_port())
-        out = delay.get_output_port()
+    steps = int(round(steps))
+    # A DiscreteTimeDelay samples its own input: y(k) = u(k - steps). Chaining it behind a hold would add a step.
+    block = DiscreteTimeDelay(period, steps, size) if steps else ZeroOrderHold(period, size)
+    sampler = builder.AddNamedSystem(f"{name}_{'delay' if steps else 'sampler'}", block)
+    builder.Connect(port, sampler.get_input_port())
+    out = sampler.get_output_port()
     return out
 
 
