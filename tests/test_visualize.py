@@ -1,0 +1,222 @@
+"""3D replays, live view, diagrams and the report page (no browser here: see test_browser.py)."""
+
+from __future__ import annotations
+
+import html.parser
+import importlib.util
+import json
+import socket
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.common.yaml import yaml_dump_typed
+
+from ffdrake.cli import main as cli
+from ffdrake.scenario import build_diagram, load_scenario, packaged_scenarios, with_changes
+from ffdrake.simulation import simulate
+from ffdrake.visualize import (GRAPHVIZ_MISSING, LiveView, diagram_dot, graphviz_available, offline_meshcat,
+                               open_meshcat, record_replay, save_replay_html)
+
+ROOT = Path(__file__).resolve().parent.parent
+SHORT_S = 0.2  # s: long enough for a few animation frames, short enough for the slow reference controller
+REPRODUCE_S = 0.1  # s: each of the four runs of `reproduce`
+needs_graphviz = pytest.mark.skipif(not graphviz_available(), reason="Graphviz's `dot` is not installed "
+                                    "(apt-get install graphviz); CI installs it")
+
+
+@pytest.fixture(scope="module")
+def short_traces():
+    return simulate(with_changes(load_scenario("paper_sec7"), duration_s=SHORT_S), progress=False)
+
+
+def _render_all():
+    spec = importlib.util.spec_from_file_location("render_all", ROOT / "diagrams" / "render_all.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Diagrams
+
+
+def test_committed_diagrams_match_the_code():
+    """diagrams/ holds, per packaged scenario, the script and the .dot (and .svg) the code generates now."""
+    render_all = _render_all()
+    expected = render_all.expected_files()
+    assert {f"{n}.dot" for n in packaged_scenarios()} <= set(expected)
+    assert render_all.check(expected) == [], "run: python diagrams/render_all.py"
+
+
+def test_dot_is_deterministic_and_shows_every_block_with_its_ports():
+    s = load_scenario("paper_sec7")
+    first = diagram_dot(build_diagram(s).diagram)
+    build_diagram(load_scenario("paper_sec7_pd"))  # moves Drake's system-id counter
+    assert diagram_dot(build_diagram(s).diagram) == first
+    for block in ("plant", "scene_graph", "joint_sensors", "camera", "estimator", "truth", "controller",
+                  "torque_hold", "log_state", "log_h_est", "log_tau"):
+        assert f"name={block}\n" in first, block
+    for port in ("actuation", "plant_state", "ee_pose", "ee_twist", "q", "qdot", "h", "v_n", "tau", "sigma_min",
+                 "h_true", "ee_position_error_norm"):
+        assert f">{port}</TD>" in first, port
+    assert "0x" not in first and "s2out:y2:e" in first
+
+
+def test_copyable_script_renders_the_committed_diagram(tmp_path):
+    import subprocess
+    import sys
+    res = subprocess.run([sys.executable, str(ROOT / "diagrams" / "paper_sec7_pd.py"), "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "paper_sec7_pd.dot").read_text() == (ROOT / "diagrams" / "paper_sec7_pd.dot").read_text()
+
+
+@needs_graphviz
+def test_diagram_command_writes_dot_svg_png_and_refuses_an_existing_folder(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert cli(["diagram", "paper_sec7_pd", "--out", str(out)]) == 0
+    assert (out / "paper_sec7_pd.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    svg = (out / "paper_sec7_pd.svg").read_text()
+    assert "GeneralizedJacobianPD" in svg and "name=log_tau" in svg
+    assert (out / "paper_sec7_pd.dot").read_text() == (ROOT / "diagrams" / "paper_sec7_pd.dot").read_text()
+    capsys.readouterr()
+    assert cli(["diagram", "paper_sec7_pd", "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert cli(["diagram", "--all", "--out", str(out), "--overwrite"]) == 0
+    assert {p.stem for p in out.glob("*.svg")} == set(packaged_scenarios())
+
+
+def test_diagram_command_without_graphviz_writes_dot_and_names_the_package(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("PATH", str(tmp_path / "no-programs-here"))
+    assert cli(["diagram", "paper_sec7", "--out", str(tmp_path / "d")]) == 0
+    assert (tmp_path / "d" / "paper_sec7.dot").is_file()
+    assert not (tmp_path / "d" / "paper_sec7.svg").exists()
+    err = capsys.readouterr().err
+    assert GRAPHVIZ_MISSING in err and "apt-get install graphviz" in err
+
+
+def test_diagram_command_refuses_a_bad_scenario_before_writing(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration_s: -1.0\n")
+    assert cli(["diagram", str(bad), "--out", str(tmp_path / "d")]) == 2
+    assert "'duration_s'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Replays and Meshcat
+
+
+class _Links(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.links += [v for k, v in attrs if k in ("href", "src") and v]
+
+
+def test_replay_draws_the_logged_motion(short_traces, tmp_path):
+    """The replay's plant (Drake's kinematics of the SDF) puts the end effector and the base where the run's own
+    monitor (ffdrake.dynamics) logged them: the recording is the simulated motion."""
+    tr = short_traces
+    meshcat = offline_meshcat()
+    rep = record_replay(tr, meshcat)
+    np.testing.assert_allclose(rep.ee_path.T, tr.X_WT[:3, 3] + tr["ee_position_error"], atol=1e-9)
+    np.testing.assert_allclose(rep.base_path.T, tr["base_position"], atol=1e-12)
+    assert rep.frames[0] == 0 and rep.frames[-1] == len(tr.t) - 1
+    assert len(rep.frames) >= SHORT_S * 30
+    for path in ("/ffdrake/target/x", "/ffdrake/ee_path", "/ffdrake/base_path", "/drake/robot/free_floating_7dof/base"):
+        assert meshcat.HasPath(path), path
+    page = save_replay_html(tr, tmp_path / "r.html", meshcat).read_text()
+    assert page.startswith("<!DOCTYPE html>") and "data:application/octet-binary;base64," in page
+    parser = _Links()
+    parser.feed(page)  # the page's own tags (script text is not parsed): nothing to fetch
+    assert all(link.startswith("data:") for link in parser.links), parser.links
+
+
+def test_meshcat_port_in_use_is_reported_and_another_taken(capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        busy = s.getsockname()[1]
+        meshcat = open_meshcat(busy)
+        assert meshcat.port() != busy
+    err = capsys.readouterr().err
+    assert f"port {busy} on localhost is in use; took port {meshcat.port()}" in err
+    assert meshcat.web_url().startswith("http://localhost:")
+
+
+def test_live_view_serves_on_loopback_and_replays_each_run(short_traces, tmp_path, capfd):
+    short_traces.save(tmp_path / "old.npz")  # there before: not shown
+    live = LiveView(tmp_path, port=0, initial=load_scenario("paper_sec7"))
+    try:
+        assert live.url.startswith("http://localhost:")
+        with urllib.request.urlopen(live.url, timeout=10) as r:  # the page, from this machine
+            assert b"<html" in r.read().lower()
+        short_traces.save(tmp_path / "decoupling.npz")
+        live.wait_idle()
+        assert live.replayed == ["decoupling"] and not live.failed
+    finally:
+        live.close()
+    assert live._proc.returncode == 0
+    assert f"Meshcat live view: {live.url}" in capfd.readouterr().err
+
+
+def test_live_view_on_a_port_in_use_takes_another(tmp_path, capfd):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        busy = s.getsockname()[1]
+        live = LiveView(tmp_path, port=busy)
+        live.close()
+    assert f":{busy}" not in live.url
+    assert f"port {busy} on localhost is in use" in capfd.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The report page
+
+
+def test_reproduce_writes_a_report_with_replays_diagrams_and_figures(tmp_path):
+    out = tmp_path / "out"
+    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out), "--html"]) == 0
+    page = (out / "index.html").read_text()
+    parser = _Links()
+    parser.feed(page)
+    links = set(parser.links)
+    for link in links:
+        assert "://" not in link and not link.startswith("/"), link
+        assert (out / link).is_file(), link
+    summary = json.loads((out / "summary.json").read_text())
+    for name, entry in summary["runs"].items():
+        assert {f"{name}_replay.html", f"{name}.npz", f"diagram_{name}.svg"} <= links, name
+        assert entry["traces"] in links
+        assert f"<h3>{name}</h3>" in page
+    assert set(summary["figures"].values()) <= links and "summary.json" in links
+    assert "http:" not in page and "https:" not in page
+    assert "controller: pd" in page and f"duration_s: {REPRODUCE_S}" in page  # the scenarios as run, as YAML
+    assert f'<td class="num">{REPRODUCE_S:.4g}</td>' in page  # t_stop in the table
+
+
+def test_run_writes_a_report_without_replays_and_keeps_the_file_text(tmp_path):
+    scenario = tmp_path / "mine.yaml"
+    scenario.write_text("# my short run\n" + yaml_dump_typed(
+        with_changes(load_scenario("paper_sec7_6dof"), duration_s=0.05)))
+    out = tmp_path / "out"
+    assert cli(["run", str(scenario), "--out", str(out)]) == 0
+    page = (out / "index.html").read_text()
+    assert "# my short run" in page and "python -m ffdrake.visualize" in page
+    assert not list(out.glob("*_replay.html"))
+    assert (out / "diagram_mine.dot").is_file()
+
+
+def test_run_refuses_an_existing_folder_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert cli(["run", "paper_sec7", "--out", str(out), "--html"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
