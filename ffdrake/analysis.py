@@ -1,0 +1,762 @@
+"""The region Q (32) and the drift that momentum forces (Sections V-VI): pure numeric functions, numpy in, numpy out.
+
+* `sigma_min_at`, `sigma_margin`, `joint_limit_distance`, `margins_along`: how far a configuration (or every
+  sample of a trace) is from leaving Q = {q : sigma_min(Jhat_m(q)) > sigma_0} and from the model's joint limits.
+* `steady_drift`: once the end effector and the null-space velocity have converged (nu_e = 0, v_n = 0), the base
+  and the joints keep moving with v = T^# [0; h] (Appendix A), which is (45a)-(45b) (`steady_drift_formula`).
+* `predict_drift`: that motion integrated in time (a kinematic model, no dynamic simulation): when the arm leaves
+  Q and when a joint reaches a limit, with the configuration there.
+* `sigma_min_slice`, `momentum_sweep`, `leave_Q_summary`: the maps and the check against a simulated run.
+
+Frames and units as in `ffdrake.dynamics`: the base pose X_TB in the target frame T; the base body twist
+nu_b = [v_b; w_b] in B [m/s, rad/s]; q [rad]; h = [linear; angular about To] in T [kg m/s; kg m^2/s]. Joint
+indices are 0-based here (the command line counts joints from 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ffdrake import dynamics as dy
+
+DEFAULT_HORIZON_S = 300.0  # s: a prediction that has not left Q by then reports None ("not within horizon")
+CONVERGED_ERROR_M = 0.05e-3  # m: the EE has converged once its position error stays below this
+MOMENTUM_KINDS = ("linear", "angular", "both")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Input checks.
+
+
+def _check_q(model: dy.RobotModel, q, what: str = "q") -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape != (model.n,):
+        raise ValueError(f"{what} has shape {q.shape}; the model has {model.n} joints, so give {model.n} joint "
+                         "angles [rad].")
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f"{what} = {q.tolist()} holds a non-finite value.")
+    return q
+
+
+def _check_sigma_0(sigma_0) -> float:
+    s = float(sigma_0)
+    if not (math.isfinite(s) and s > 0):
+        raise ValueError(f"sigma_0 = {sigma_0}: the bound of the region Q (32) must be a positive number.")
+    return s
+
+
+def _check_h(h) -> np.ndarray:
+    h = np.asarray(h, dtype=float)
+    if h.shape != (6,) or not np.all(np.isfinite(h)):
+        raise ValueError(f"h has shape {h.shape} (values {np.ravel(h).tolist()}); give the 6 finite components "
+                         "[linear (kg m/s); angular about To (kg m^2/s)] in T.")
+    return h
+
+
+def _check_pose(R, p) -> tuple[np.ndarray, np.ndarray]:
+    R = np.asarray(R, dtype=float)
+    p = np.asarray(p, dtype=float)
+    if R.shape != (3, 3) or p.shape != (3,):
+        raise ValueError(f"base pose: R_TB has shape {R.shape} and p_TB {p.shape}; expected (3, 3) and (3,).")
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise ValueError("R_TB is not a rotation matrix (R^T R != I or det R < 0).")
+    return R, p
+
+
+def _check_horizon(horizon_s) -> float:
+    t = float(horizon_s)
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(f"horizon_s = {horizon_s}: give a positive, finite prediction horizon [s].")
+    return t
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 1. The region Q and the joint limits.
+
+
+def _H_J(model: dy.RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """H (paper coordinates) and J (EE body twist): both depend on q only, so any base pose will do."""
+    kin = model.kinematics(np.eye(3), np.zeros(3), q, np.zeros(6 + model.n))
+    return dy.mass_matrix(kin), dy.ee_jacobian(kin)
+
+
+def sigma_min_at(model: dy.RobotModel, q) -> float:
+    """sigma_min(Jhat_m(q)), the measure of the region Q (32) (it depends on q only)."""
+    q = _check_q(model, q)
+    H, J = _H_J(model, q)
+    return dy.sigma_min(dy.generalized_jacobian(J, H))
+
+
+def sigma_margin(model: dy.RobotModel, q, sigma_0: float) -> float:
+    """sigma_min(Jhat_m(q)) - sigma_0: positive inside Q, negative outside."""
+    sigma_0 = _check_sigma_0(sigma_0)
+    return sigma_min_at(model, q) - sigma_0
+
+
+def in_Q(model: dy.RobotModel, q, sigma_0: float) -> bool:
+    """q in Q = {q : sigma_min(Jhat_m(q)) > sigma_0} (32)."""
+    return sigma_margin(model, q, sigma_0) > 0.0
+
+
+def joint_limit_distance(model: dy.RobotModel, q) -> np.ndarray:
+    """Per joint, the distance [rad] to the nearer limit: min(q - q_lower, q_upper - q); negative beyond a limit.
+    A joint without limits (infinite bounds) gets +inf."""
+    q = _check_q(model, q)
+    with np.errstate(invalid="ignore"):
+        return np.minimum(q - model.q_lower, model.q_upper - q)
+
+
+def joint_limit_margin(model: dy.RobotModel, q) -> tuple[float, int]:
+    """(distance [rad], joint index) of the joint nearest to one of its limits."""
+    d = joint_limit_distance(model, q)
+    j = int(np.argmin(d))
+    return float(d[j]), j
+
+
+def q_from_states(states: np.ndarray, n: int) -> np.ndarray:
+    """The joint angles of Drake plant states x = [quat_WB (wxyz); p_WB; q; w_WB_W; v_WB_W; qdot] (one per row)."""
+    x = np.atleast_2d(np.asarray(states, dtype=float))
+    if x.shape[1] != 2 * n + 13:
+        raise ValueError(f"plant states have {x.shape[1]} entries per row; a robot with {n} joints has {2 * n + 13}.")
+    return x[:, 7:7 + n]
+
+
+@dataclass
+class Margins:
+    """Margins along a sequence of configurations. Args:
+        sigma_min: sigma_min(Jhat_m) per sample; margin: sigma_min - sigma_0 (> 0 inside Q).
+        joint_limit_distance: (samples x n) distance to the nearer limit per joint [rad];
+        joint_limit_margin: its minimum over the joints per sample [rad]. sigma_0: the bound used.
+    """
+
+    sigma_min: np.ndarray
+    margin: np.ndarray
+    joint_limit_distance: np.ndarray
+    joint_limit_margin: np.ndarray
+    sigma_0: float
+
+    def first_outside_Q(self) -> int | None:
+        """Index of the first sample outside Q (None if every sample is inside)."""
+        k = np.nonzero(self.margin <= 0)[0]
+        return int(k[0]) if len(k) else None
+
+
+def margins_along(model: dy.RobotModel, q_samples, sigma_0: float) -> Margins:
+    """`Margins` for configurations q_samples (samples x n)."""
+    sigma_0 = _check_sigma_0(sigma_0)
+    Q = np.atleast_2d(np.asarray(q_samples, dtype=float))
+    if Q.ndim != 2 or Q.shape[1] != model.n:
+        raise ValueError(f"q_samples has shape {Q.shape}; expected (samples, {model.n}).")
+    if len(Q) == 0:
+        raise ValueError("q_samples is empty; give at least one configuration.")
+    s = np.array([sigma_min_at(model, q) for q in Q])
+    d = np.array([joint_limit_distance(model, q) for q in Q])
+    return Margins(sigma_min=s, margin=s - sigma_0, joint_limit_distance=d, joint_limit_margin=d.min(axis=1),
+                   sigma_0=sigma_0)
+
+
+def trace_margins(traces, model: dy.RobotModel, sigma_0: float, *, every: int = 1) -> tuple[np.ndarray, Margins]:
+    """(t, Margins) along a simulated run (`ffdrake.traces.Traces`), from its plant states (every `every`-th)."""
+    if every < 1:
+        raise ValueError(f"every = {every}; give a positive sample stride.")
+    sel = slice(None, None, int(every))
+    return np.asarray(traces.t)[sel], margins_along(model, q_from_states(traces.state, model.n)[sel], sigma_0)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 2. The steady drift (45a)-(45b).
+
+
+@dataclass
+class Drift:
+    """The motion that holds the EE still with momentum h. Args:
+        nu_b: base body twist [v_b; w_b] in B (45a). qdot: joint rates (45b). v = [nu_b; qdot].
+        R_TE, p_TE: the EE pose in T that A of (6) is evaluated at. sigma_min: sigma_min(Jhat_m(q)).
+    """
+
+    nu_b: np.ndarray
+    qdot: np.ndarray
+    R_TE: np.ndarray
+    p_TE: np.ndarray
+    sigma_min: float
+
+    @property
+    def v(self) -> np.ndarray:
+        return np.concatenate([self.nu_b, self.qdot])
+
+
+def _drift_at(model: dy.RobotModel, q: np.ndarray, R_TE: np.ndarray, p_TE: np.ndarray,
+              h: np.ndarray) -> Drift:
+    """v = T^# [0; h] with T = [J; L] of (8), L = A^{-T} L_bar(q) evaluated at the EE pose (R_TE, p_TE)."""
+    H, J = _H_J(model, q)
+    T = dy.transformation(J, dy.momentum_matrix(R_TE, p_TE, J, H))
+    v = dy.weighted_pseudoinverse(T, H) @ np.concatenate([np.zeros(6), h])
+    return Drift(nu_b=v[:6], qdot=v[6:], R_TE=R_TE, p_TE=p_TE,
+                 sigma_min=dy.sigma_min(dy.generalized_jacobian(J, H)))
+
+
+def ee_pose(model: dy.RobotModel, q, R_TB, p_TB) -> tuple[np.ndarray, np.ndarray]:
+    """(R_TE, p_TE): the EE pose in T from the base pose in T and q."""
+    R_BE, p_BE = model.ee_pose_in_base(np.asarray(q, dtype=float))
+    return R_TB @ R_BE, p_TB + R_TB @ p_BE
+
+
+def steady_drift(model: dy.RobotModel, q, R_TB, p_TB, h) -> Drift:
+    """The base twist and joint rates that hold the EE still (nu_e = 0) with null-space velocity v_n = 0 and
+    momentum h: v = T_N^{-1} [0; h; 0] = T^# [0; h] (Appendix A). Equal to (45a)-(45b).
+
+    Args: q [rad]; R_TB, p_TB: the base pose in T; h = [linear; angular about To] in T."""
+    q = _check_q(model, q)
+    R_TB, p_TB = _check_pose(R_TB, p_TB)
+    h = _check_h(h)
+    R_TE, p_TE = ee_pose(model, q, R_TB, p_TB)
+    return _drift_at(model, q, R_TE, p_TE, h)
+
+
+def steady_drift_formula(model: dy.RobotModel, q, R_TB, p_TB, h) -> Drift:
+    """(45a)-(45b) as printed: with G = J_b H_b^{-1} J_b^T A^T,
+    nu_b = J_b^{-1} J_m Jhat_m^# G h,  qdot = -Jhat_m^# G h,  Jhat_m^# = Hhat^{-1} Jhat^T (Jhat Hhat^{-1} Jhat^T)^{-1}.
+    (An independent check of `steady_drift`.)"""
+    q = _check_q(model, q)
+    R_TB, p_TB = _check_pose(R_TB, p_TB)
+    h = _check_h(h)
+    R_TE, p_TE = ee_pose(model, q, R_TB, p_TB)
+    H, J = _H_J(model, q)
+    H_b = H[:6, :6]
+    J_b, J_m = J[:, :6], J[:, 6:]
+    Jh = dy.generalized_jacobian(J, H)
+    Hh = dy.generalized_inertia(H)
+    HhiJt = np.linalg.solve(Hh, Jh.T)
+    Jh_pinv = HhiJt @ np.linalg.inv(Jh @ HhiJt)
+    G = J_b @ np.linalg.solve(H_b, J_b.T) @ dy.adjoint(R_TE, p_TE).T
+    qdot = -Jh_pinv @ G @ h
+    nu_b = np.linalg.solve(J_b, J_m) @ Jh_pinv @ G @ h
+    return Drift(nu_b=nu_b, qdot=qdot, R_TE=R_TE, p_TE=p_TE, sigma_min=dy.sigma_min(Jh))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The drift integrated: an adaptive Dormand-Prince 5(4) on y = [q; p_TB; vec(R_TB)].
+
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+_DP_A = [
+    [],
+    [1 / 5],
+    [3 / 40, 9 / 40],
+    [44 / 45, -56 / 15, 32 / 9],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+    [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
+]
+_DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0])
+_DP_E = _DP_B - np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40])
+
+
+@dataclass
+class DriftPrediction:
+    """The predicted drift from a converged state. Times are from the start of the prediction [s].
+
+    Args:
+        t: accepted integration points [s]; q (points x n); R_TB (points x 3 x 3), p_TB (points x 3): base pose
+            in T; sigma_min: sigma_min(Jhat_m) per point.
+        t_leave_Q, q_leave_Q: when sigma_min first falls to sigma_0, and q there (None: not within the horizon).
+        t_joint_limit, joint_at_limit, q_joint_limit: when a joint first reaches one of its limits, which
+            (0-based index), and q there (None: not before leaving Q or the horizon; the plant does not enforce
+            joint limits, so the prediction carries on through a limit until it leaves Q).
+        horizon_s, sigma_0, h: the prediction's inputs. stop_reason: "left Q", "horizon" or "no drift" (h = 0).
+        ee_drift_m, ee_drift_rad: the largest deviation of the EE pose computed from the integrated base pose
+            (45a) and q (45b) from the EE pose held; zero up to integration error.
+        evaluations: number of drift evaluations (each one kinematics and T^#).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    R_TB: np.ndarray
+    p_TB: np.ndarray
+    sigma_min: np.ndarray
+    t_leave_Q: float | None
+    q_leave_Q: np.ndarray | None
+    t_joint_limit: float | None
+    joint_at_limit: int | None
+    q_joint_limit: np.ndarray | None
+    horizon_s: float
+    sigma_0: float
+    h: np.ndarray
+    stop_reason: str
+    ee_drift_m: float = 0.0
+    ee_drift_rad: float = 0.0
+    evaluations: int = 0
+    joint_names: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """The JSON-able numbers (None = not within the horizon; joint_at_limit counts joints from 1)."""
+        name = (self.joint_names[self.joint_at_limit]
+                if self.joint_at_limit is not None and self.joint_names else None)
+        return {
+            "t_leave_Q": self.t_leave_Q,
+            "q_leave_Q_deg": None if self.q_leave_Q is None else np.rad2deg(self.q_leave_Q).tolist(),
+            "t_joint_limit": self.t_joint_limit,
+            "joint_at_limit": None if self.joint_at_limit is None else self.joint_at_limit + 1,
+            "joint_at_limit_name": name,
+            "q_joint_limit_deg": None if self.q_joint_limit is None else np.rad2deg(self.q_joint_limit).tolist(),
+            "stop_reason": self.stop_reason,
+            "horizon_s": self.horizon_s,
+            "sigma_min_start": float(self.sigma_min[0]),
+            "sigma_min_end": float(self.sigma_min[-1]),
+            "ee_drift_m": self.ee_drift_m,
+            "ee_drift_rad": self.ee_drift_rad,
+        }
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """The angle [rad] of a rotation matrix (accurate for small angles too)."""
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(math.atan2(np.linalg.norm(w), 0.5 * (np.trace(R) - 1.0)))
+
+
+def _orthonormalize(R: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
+def _hermite(y0, y1, f0, f1, h, theta):
+    """Cubic Hermite interpolation on [t, t + h] at t + theta h (error O(h^4), used for event location)."""
+    t2, t3 = theta * theta, theta * theta * theta
+    return ((2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + theta) * h * f0 + (-2 * t3 + 3 * t2) * y1
+            + (t3 - t2) * h * f1)
+
+
+def _root(g, lo: float, hi: float, g_lo: float, g_hi: float, tol: float) -> float:
+    """A root of g in [lo, hi] with g(lo) > 0 >= g(hi) (Illinois regula falsi, then bisection safeguard)."""
+    side = 0
+    for _ in range(100):
+        if hi - lo <= tol:
+            break
+        x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+        gx = g(x)
+        if gx > 0:
+            lo, g_lo = x, gx
+            if side == -1:
+                g_hi *= 0.5
+            side = -1
+        else:
+            hi, g_hi = x, gx
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+    return hi
+
+
+def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
+                  horizon_s: float = DEFAULT_HORIZON_S, rtol: float = 1e-8, atol: float = 1e-10,
+                  max_dq: float = 0.05, time_tol: float = 1e-6) -> DriftPrediction:
+    """Integrate the steady drift (45a)-(45b) from (q0, X_TB0) with the EE held at its pose there and constant h.
+
+    The joints follow (45b), the base pose X_TB integrates the base body twist of (45a) (d/dt R_TB = R_TB [w_b]^,
+    d/dt p_TB = R_TB v_b). Both depend on q and the (held) EE pose only. Integrator: Dormand-Prince 5(4) with
+    error control (rtol, atol on every component) and steps of at most `max_dq` rad of joint motion, so that a dip
+    of sigma_min is not stepped over. Events (crossings of sigma_min = sigma_0 and of the joint limits) are located
+    on the step's cubic Hermite interpolant to `time_tol` [s]. The integration stops on leaving Q or at the
+    horizon; a joint limit reached on the way is recorded (the prediction goes on, as the plant does).
+
+    Raises ValueError for a start outside Q (sigma_min(q0) <= sigma_0) and for malformed inputs."""
+    q0 = _check_q(model, q0, "q0")
+    R_TB0, p_TB0 = _check_pose(R_TB0, p_TB0)
+    h = _check_h(h)
+    sigma_0 = _check_sigma_0(sigma_0)
+    horizon_s = _check_horizon(horizon_s)
+    n = model.n
+    R_TE, p_TE = ee_pose(model, q0, R_TB0, p_TB0)
+    evals = 0
+
+    def rates(y):
+        nonlocal evals
+        evals += 1
+        d = _drift_at(model, y[:n], R_TE, p_TE, h)
+        R = y[n + 3:].reshape(3, 3)
+        f = np.empty_like(y)
+        f[:n] = d.qdot
+        f[n:n + 3] = R @ d.nu_b[:3]
+        f[n + 3:] = (R @ dy.skew(d.nu_b[3:])).ravel()
+        return f, d.sigma_min
+
+    y = np.concatenate([q0, p_TB0, R_TB0.ravel()])
+    f, s = rates(y)
+    if not s > sigma_0:
+        raise ValueError(f"the prediction starts outside Q: sigma_min(Jhat_m(q0)) = {s:.4g} <= sigma_0 = "
+                         f"{sigma_0:g} at q0 = {np.round(np.rad2deg(q0), 3).tolist()} deg; nothing to predict "
+                         "(start from a configuration inside Q, or lower sigma_0).")
+    lim_d0 = np.minimum(q0 - model.q_lower, model.q_upper - q0)
+    ts, ys, ss = [0.0], [y.copy()], [s]
+    t_Q = q_Q = None
+    t_J = j_J = q_J = None
+    if np.any(lim_d0 <= 0):  # already at or beyond a limit: reached at t = 0
+        j = int(np.argmin(lim_d0))
+        t_J, j_J, q_J = 0.0, j, q0.copy()
+    stop = "horizon"
+    if not np.any(f[:n]) and not np.any(f[n:]):
+        stop = "no drift"  # h = 0: v = T^# 0 = 0 for every q, the configuration never changes
+        t = horizon_s
+        ts.append(t), ys.append(y.copy()), ss.append(s)
+    else:
+        t = 0.0
+        qd_max = float(np.abs(f[:n]).max())
+        dt = min(horizon_s, max_dq / qd_max if qd_max > 0 else horizon_s, 0.1)
+        while horizon_s - t > 1e-12 * horizon_s:
+            qd_max = float(np.abs(f[:n]).max())
+            dt = min(dt, horizon_s - t, max_dq / qd_max if qd_max > 0 else np.inf)
+            k = [f]
+            for i in range(1, 7):
+                yi = y + dt * sum(a * kj for a, kj in zip(_DP_A[i], k))
+                if i < 6:
+                    k.append(rates(yi)[0])
+            y_new = yi  # the 7th row of A is B: the 5th-order solution (FSAL)
+            f_new, s_new = rates(y_new)
+            k.append(f_new)
+            err_vec = dt * sum(e * kj for e, kj in zip(_DP_E, k))
+            scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+            err = float(np.sqrt(np.mean((err_vec / scale) ** 2)))
+            if not np.isfinite(err) or err > 1.0:
+                dt *= max(0.2, 0.9 * err ** -0.2) if np.isfinite(err) else 0.2
+                if dt < 1e-9:
+                    raise RuntimeError(f"predict_drift: step size underflow at t = {t:.6g} s (sigma_min = "
+                                       f"{ss[-1]:.3g}); the drift is not smooth here.")
+                continue
+            y_new[n + 3:] = _orthonormalize(y_new[n + 3:].reshape(3, 3)).ravel()
+            t_new = t + dt
+            y_of = (lambda th, y0=y, y1=y_new, f0=f, f1=f_new, dt=dt: _hermite(y0, y1, f0, f1, dt, th))
+            # joint limits crossed in this step (first one only is kept)
+            if t_J is None:
+                d_old = np.minimum(y[:n] - model.q_lower, model.q_upper - y[:n])
+                d_new = np.minimum(y_new[:n] - model.q_lower, model.q_upper - y_new[:n])
+                hits = np.nonzero((d_old > 0) & (d_new <= 0))[0]
+                best = None
+                for j in hits:
+                    gj = (lambda th, j=j: float(min(y_of(th)[j] - model.q_lower[j], model.q_upper[j] - y_of(th)[j])))
+                    th = _root(gj, 0.0, 1.0, float(d_old[j]), float(d_new[j]), time_tol / dt)
+                    if best is None or th < best[0]:
+                        best = (th, j)
+                if best is not None:
+                    th, j = best
+                    t_J, j_J, q_J = t + th * dt, int(j), y_of(th)[:n].copy()
+            if s_new <= sigma_0:
+                gs = (lambda th: sigma_min_at(model, y_of(th)[:n]) - sigma_0)
+                th = _root(gs, 0.0, 1.0, ss[-1] - sigma_0, s_new - sigma_0, time_tol / dt)
+                y_e = y_of(th)
+                y_e[n + 3:] = _orthonormalize(y_e[n + 3:].reshape(3, 3)).ravel()
+                t_Q, q_Q = t + th * dt, y_e[:n].copy()
+                if t_J is not None and t_J > t_Q:  # a limit "reached" after leaving Q does not count
+                    t_J = j_J = q_J = None
+                ts.append(t_Q), ys.append(y_e), ss.append(sigma_0)
+                stop = "left Q"
+                break
+            t, y, f, s = t_new, y_new, f_new, s_new
+            ts.append(t), ys.append(y.copy()), ss.append(s)
+            dt *= min(5.0, max(0.2, 0.9 * err ** -0.2)) if err > 0 else 5.0
+    Y = np.array(ys)
+    Rs = Y[:, n + 3:].reshape(-1, 3, 3)
+    ps = Y[:, n:n + 3]
+    dev_p = dev_r = 0.0
+    for qk, Rk, pk in zip(Y[:, :n], Rs, ps):
+        R_e, p_e = ee_pose(model, qk, Rk, pk)
+        dev_p = max(dev_p, float(np.linalg.norm(p_e - p_TE)))
+        dev_r = max(dev_r, rotation_angle(R_TE.T @ R_e))
+    return DriftPrediction(
+        t=np.array(ts), q=Y[:, :n].copy(), R_TB=Rs.copy(), p_TB=ps.copy(), sigma_min=np.array(ss),
+        t_leave_Q=None if t_Q is None else float(t_Q), q_leave_Q=q_Q,
+        t_joint_limit=None if t_J is None else float(t_J), joint_at_limit=j_J, q_joint_limit=q_J,
+        horizon_s=horizon_s, sigma_0=sigma_0, h=h.copy(), stop_reason=stop, ee_drift_m=dev_p, ee_drift_rad=dev_r,
+        evaluations=evals, joint_names=list(model.joint_names))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Momentum: its split into linear and angular parts, and the sweep.
+
+
+def system_com(model: dy.RobotModel, q, R_TB, p_TB) -> np.ndarray:
+    """The system's centre of mass in T [m]."""
+    q = _check_q(model, q)
+    R_TB, p_TB = _check_pose(R_TB, p_TB)
+    kin = model.kinematics(R_TB, p_TB, q, np.zeros(6 + model.n))
+    return kin.masses @ kin.c / kin.masses.sum()
+
+
+def split_momentum(model: dy.RobotModel, q, R_TB, p_TB, h) -> dict[str, np.ndarray]:
+    """h = [p; L_To] (about To, in T) split about the system's centre of mass c (in T):
+
+    * "linear": [p; c x p], the momentum of the whole system translating without rotating (zero angular
+      momentum about its CoM; c x p is constant, since the CoM moves along p);
+    * "angular": [0; L_To - c x p], a pure angular momentum (the same about every point: no linear momentum);
+    * "both": h = linear + angular.
+    """
+    h = _check_h(h)
+    c = system_com(model, q, R_TB, p_TB)
+    p = h[:3]
+    cxp = np.cross(c, p)
+    return {"linear": np.concatenate([p, cxp]), "angular": np.concatenate([np.zeros(3), h[3:] - cxp]),
+            "both": h.copy()}
+
+
+def _check_scales(scales) -> np.ndarray:
+    s = np.atleast_1d(np.asarray(scales, dtype=float))
+    if s.ndim != 1 or s.size == 0:
+        raise ValueError("the momentum sweep has no points; give at least one scale (e.g. 0, 0.5, 1, 1.5, 2).")
+    if not np.all(np.isfinite(s)):
+        raise ValueError(f"momentum scales {s.tolist()} hold a non-finite value.")
+    return s
+
+
+def _check_kinds(kinds) -> tuple[str, ...]:
+    kinds = tuple(kinds)
+    if not kinds:
+        raise ValueError(f"the momentum sweep has no kinds; give some of {MOMENTUM_KINDS}.")
+    bad = [k for k in kinds if k not in MOMENTUM_KINDS]
+    if bad:
+        raise ValueError(f"momentum kinds {bad} are unknown; choose from {MOMENTUM_KINDS}.")
+    return kinds
+
+
+def momentum_sweep(model: dy.RobotModel, q0, R_TB0, p_TB0, momenta, sigma_0: float, *,
+                   kinds=MOMENTUM_KINDS, horizon_s: float = DEFAULT_HORIZON_S, **predict_kw) -> list[dict]:
+    """Predicted times to leave Q (and to reach a joint limit) for each (scale, h) of `momenta` and each kind of
+    `split_momentum` (h's parts about the system CoM at (q0, X_TB0)); the drift starts from (q0, X_TB0) with
+    the EE held at its pose there.
+
+    Args: momenta: a sequence of (scale, h) with h = [linear; angular about To] in T. Returns one dict per point:
+    {scale, kind, h, t_leave_Q_predicted, t_joint_limit_predicted, joint_at_limit (1-based),
+     sigma_min_end, stop_reason}; None = not within the horizon."""
+    momenta = list(momenta)
+    if not momenta:
+        raise ValueError("the momentum sweep has no points; give at least one (scale, h).")
+    kinds = _check_kinds(kinds)
+    sigma_0 = _check_sigma_0(sigma_0)
+    out = []
+    for scale, h in momenta:
+        parts = split_momentum(model, q0, R_TB0, p_TB0, h)
+        for kind in kinds:
+            pr = predict_drift(model, q0, R_TB0, p_TB0, parts[kind], sigma_0, horizon_s=horizon_s, **predict_kw)
+            out.append({
+                "scale": float(scale), "kind": kind, "h": parts[kind].tolist(),
+                "t_leave_Q_predicted": pr.t_leave_Q, "t_joint_limit_predicted": pr.t_joint_limit,
+                "joint_at_limit": None if pr.joint_at_limit is None else pr.joint_at_limit + 1,
+                "sigma_min_end": float(pr.sigma_min[-1]), "stop_reason": pr.stop_reason,
+            })
+    return out
+
+
+def scenario_start(scenario, model: dy.RobotModel, scales=(1.0,)):
+    """The start of a scenario in the target frame and its momentum for each momentum scale:
+    (q0, R_TB0, p_TB0, [(scale, h), ...]) with h about To in T from `ffdrake.scenario.initial_state` (the base
+    twist, or base_momentum, times `momentum_scale` = scale) and T from `target_pose`. The EE starts at its initial
+    pose; a drift predicted from here holds it there (not at the target, 4.6 cm and 5 deg away in the paper)."""
+    from ffdrake.scenario import initial_state, target_pose, with_changes
+    scales = _check_scales(scales)
+    x0 = initial_state(scenario, model)
+    X_WT = target_pose(scenario, model, x0)
+    R_WT, p_WT = X_WT.rotation().matrix(), np.asarray(X_WT.translation())
+    R_TB, p_TB = R_WT.T @ x0.R_WB, R_WT.T @ (x0.p_WB - p_WT)
+    momenta = []
+    for k in scales:
+        xk = initial_state(with_changes(scenario, momentum_scale=float(k)), model)
+        kin = model.kinematics(R_TB, p_TB, xk.q, xk.v)
+        momenta.append((float(k), dy.momentum_matrix_direct(kin) @ xk.v))
+    return x0.q, R_TB, p_TB, momenta
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Maps.
+
+
+def joint_grid(model: dy.RobotModel, joint: int, points: int = 61) -> np.ndarray:
+    """`points` evenly spaced angles [rad] between the joint's limits (+-pi for an unlimited joint)."""
+    _check_joint(model, joint)
+    if points < 2:
+        raise ValueError(f"points = {points}; a grid needs at least 2 points per joint.")
+    lo, hi = model.q_lower[joint], model.q_upper[joint]
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        lo, hi = -math.pi, math.pi
+    return np.linspace(lo, hi, int(points))
+
+
+def _check_joint(model: dy.RobotModel, j) -> int:
+    if not isinstance(j, (int, np.integer)) or not 0 <= j < model.n:
+        raise ValueError(f"joint index {j!r}: give an integer in 0..{model.n - 1} (0-based; joint k is k - 1).")
+    return int(j)
+
+
+def sigma_min_slice(model: dy.RobotModel, q_ref, joints: tuple[int, int], values_i, values_j) -> np.ndarray:
+    """sigma_min(Jhat_m) over a 2-D slice of joint space: S[a, b] at q = q_ref with q[i] = values_i[a] and
+    q[j] = values_j[b] ((i, j) = joints, 0-based; the other joints stay at q_ref)."""
+    q_ref = _check_q(model, q_ref, "q_ref")
+    if len(joints) != 2:
+        raise ValueError(f"joints = {joints}: give two joint indices.")
+    i, j = (_check_joint(model, k) for k in joints)
+    if i == j:
+        raise ValueError(f"joints = {joints}: the two joints of a slice must differ.")
+    vi = np.atleast_1d(np.asarray(values_i, dtype=float))
+    vj = np.atleast_1d(np.asarray(values_j, dtype=float))
+    if vi.size == 0 or vj.size == 0:
+        raise ValueError("the slice has no points; give at least one value per joint.")
+    if not (np.all(np.isfinite(vi)) and np.all(np.isfinite(vj))):
+        raise ValueError("the slice's joint values hold a non-finite number.")
+    S = np.empty((vi.size, vj.size))
+    q = q_ref.copy()
+    for a, x in enumerate(vi):
+        q[i] = x
+        for b, y in enumerate(vj):
+            q[j] = y
+            S[a, b] = sigma_min_at(model, q)
+    return S
+
+
+def sigma_min_gradient(model: dy.RobotModel, q, step: float = 1e-6) -> np.ndarray:
+    """d sigma_min / dq [1/rad] by central differences (sigma_min is not differentiable where singular values
+    cross; the difference is then a one-sided mean)."""
+    q = _check_q(model, q)
+    g = np.empty(model.n)
+    for j in range(model.n):
+        e = np.zeros(model.n)
+        e[j] = step
+        g[j] = (sigma_min_at(model, q + e) - sigma_min_at(model, q - e)) / (2 * step)
+    return g
+
+
+def slice_joints(model: dy.RobotModel, prediction: DriftPrediction) -> tuple[int, int]:
+    """A default pair of joints (0-based, in index order) for the sigma_min slice of a prediction: the two that
+    sigma_min is most sensitive to where the drift leaves Q (so that the slice shows the singularity it runs
+    into); for a drift that does not leave Q, the two that move most."""
+    if prediction.q_leave_Q is None:
+        return most_moving_joints(prediction.q)
+    g = np.abs(sigma_min_gradient(model, prediction.q_leave_Q))
+    i, j = np.argsort(-g, kind="stable")[:2]
+    return (int(min(i, j)), int(max(i, j)))
+
+
+def most_moving_joints(q_path: np.ndarray) -> tuple[int, int]:
+    """The two joints (0-based, in index order) with the largest excursion max - min along a path."""
+    q_path = np.atleast_2d(np.asarray(q_path, dtype=float))
+    span = q_path.max(axis=0) - q_path.min(axis=0)
+    i, j = np.argsort(-span, kind="stable")[:2]
+    return (int(min(i, j)), int(max(i, j)))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 3. The check against a simulated run.
+
+
+def _R_from_quat_wxyz(quat: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def state_in_target(x: np.ndarray, X_WT: np.ndarray, n: int):
+    """(q, R_TB, p_TB, qdot) of a Drake plant state x = [quat_WB (wxyz); p_WB; q; w_WB_W; v_WB_W; qdot], with the
+    target pose X_WT a 4x4 homogeneous matrix (as `Traces.X_WT`)."""
+    x = np.asarray(x, dtype=float)
+    if x.shape != (2 * n + 13,):
+        raise ValueError(f"plant state has shape {x.shape}; a robot with {n} joints has {2 * n + 13} entries.")
+    X_WT = np.asarray(X_WT, dtype=float)
+    R_WT, p_WT = X_WT[:3, :3], X_WT[:3, 3]
+    R_WB = _R_from_quat_wxyz(x[0:4])
+    return x[7:7 + n].copy(), R_WT.T @ R_WB, R_WT.T @ (x[4:7] - p_WT), x[13 + n:13 + 2 * n].copy()
+
+
+def converged_index(traces, threshold_m: float = CONVERGED_ERROR_M) -> int | None:
+    """The first sample from which the EE position error stays below threshold_m until the end (None: never)."""
+    e = np.asarray(traces["ee_position_error_norm"])[:, 0]
+    above = np.nonzero(e >= threshold_m)[0]
+    k = 0 if len(above) == 0 else int(above[-1]) + 1
+    return k if k < len(e) else None
+
+
+def joint_rate_agreement(traces, model: dy.RobotModel, start: int, *, stride: int = 10) -> dict:
+    """How well the simulated joint rates match (45b) from sample `start` on (every `stride`-th sample), with the
+    run's true momentum (traces["h_true"]) and the simulated base pose. Per sample, the error is
+    |qdot_sim - qdot_45b|_inf / |qdot_45b|_inf. Returns {max_rel_error, median_rel_error, t_max_rel_error,
+    max_abs_error_rad_s, max_rate_rad_s, samples}."""
+    n = model.n
+    if not 0 <= start < len(traces.t):
+        raise ValueError(f"no samples from index {start} on (the traces have {len(traces.t)}).")
+    rel, err, rate, ts = [], [], [], []
+    h_all = np.asarray(traces["h_true"])
+    for k in range(start, len(traces.t), max(1, int(stride))):
+        q, R_TB, p_TB, qdot = state_in_target(traces.state[k], traces.X_WT, n)
+        d = steady_drift(model, q, R_TB, p_TB, h_all[k])
+        e, r = float(np.abs(qdot - d.qdot).max()), float(np.abs(d.qdot).max())
+        err.append(e), rate.append(r), ts.append(float(traces.t[k]))
+        rel.append(e / r if r > 0 else (0.0 if e == 0 else math.inf))
+    k = int(np.argmax(rel))
+    return {"max_rel_error": rel[k], "median_rel_error": float(np.median(rel)), "t_max_rel_error": ts[k],
+            "max_abs_error_rad_s": max(err), "max_rate_rad_s": max(rate), "samples": len(rel)}
+
+
+def leave_Q_check(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: float = DEFAULT_HORIZON_S,
+                  threshold_m: float = CONVERGED_ERROR_M) -> tuple[dict, DriftPrediction | None]:
+    """`leave_Q_summary`'s dict and the prediction behind it (None when there is none; its times are from the
+    convergence time, the dict's from the start of the run)."""
+    sigma_0 = _check_sigma_0(sigma_0)
+    t_sim = float(traces.t_stop) if str(traces.stop_reason).startswith("left Q") else None
+    out = {"t_leave_Q_predicted": None, "t_leave_Q_simulated": t_sim, "t_converged": None,
+           "t_joint_limit_predicted": None, "joint_at_limit": None, "rel_error": None, "rel_error_of_drift": None,
+           "joint_rate_rel_error_max": None, "horizon_s": float(horizon_s), "stop_reason": str(traces.stop_reason)}
+    out["t_joint_limit_simulated"], out["joint_at_limit_simulated"] = first_joint_limit(traces, model)
+    k = converged_index(traces, threshold_m)
+    if k is None:
+        out["note"] = f"the EE never stayed below {threshold_m * 1e3:g} mm of position error; no prediction."
+        return out, None
+    t_c = float(traces.t[k])
+    q, R_TB, p_TB, _ = state_in_target(traces.state[k], traces.X_WT, model.n)
+    h = np.asarray(traces["h_true"])[k]
+    out["t_converged"] = t_c
+    if not sigma_min_at(model, q) > sigma_0:
+        out["note"] = "the run was already outside Q when the EE converged."
+        return out, None
+    pr = predict_drift(model, q, R_TB, p_TB, h, sigma_0, horizon_s=horizon_s)
+    if pr.t_leave_Q is not None:
+        out["t_leave_Q_predicted"] = t_c + pr.t_leave_Q
+    if pr.t_joint_limit is not None:
+        out["t_joint_limit_predicted"] = t_c + pr.t_joint_limit
+        out["joint_at_limit"] = pr.joint_at_limit + 1
+    if out["t_leave_Q_predicted"] is not None and t_sim is not None:
+        d = out["t_leave_Q_predicted"] - t_sim
+        out["rel_error"] = d / t_sim
+        out["rel_error_of_drift"] = d / (t_sim - t_c) if t_sim > t_c else None
+    out["joint_rate_rel_error_max"] = joint_rate_agreement(traces, model, k)["max_rel_error"]
+    return out, pr
+
+
+def first_joint_limit(traces, model: dy.RobotModel) -> tuple[float | None, int | None]:
+    """(time [s], 1-based joint) of the first sample of a run at or beyond a joint limit (the plant does not
+    enforce them); (None, None) if no joint reaches one."""
+    d = np.minimum(q_from_states(traces.state, model.n) - model.q_lower,
+                   model.q_upper - q_from_states(traces.state, model.n))
+    hit = np.nonzero((d <= 0).any(axis=1))[0]
+    if not len(hit):
+        return None, None
+    k = int(hit[0])
+    return float(traces.t[k]), int(np.argmin(d[k])) + 1
+
+
+def leave_Q_summary(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: float = DEFAULT_HORIZON_S,
+                    threshold_m: float = CONVERGED_ERROR_M) -> dict:
+    """The predicted and the simulated time of leaving Q for a simulated run (`ffdrake.traces.Traces`).
+
+    The prediction starts from the simulated state at convergence (the first sample from which the EE position
+    error stays below threshold_m = 0.05 mm) with the run's true momentum there (traces["h_true"]) and holds the
+    EE at its pose there. Times are from the start of the run [s]; None: the EE never converged or the prediction
+    does not leave Q within the horizon (predicted), or the run did not stop by leaving Q (simulated).
+
+    Keys: t_leave_Q_predicted, t_leave_Q_simulated, t_converged, t_joint_limit_predicted, joint_at_limit
+    (1-based), t_joint_limit_simulated and joint_at_limit_simulated (`first_joint_limit`), rel_error
+    ((predicted - simulated) / simulated), rel_error_of_drift (the same over the drift's duration
+    t_leave_Q_simulated - t_converged), joint_rate_rel_error_max (`joint_rate_agreement`), horizon_s,
+    stop_reason (the run's), and "note" when there is no prediction."""
+    return leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s, threshold_m=threshold_m)[0]

@@ -1,0 +1,338 @@
+"""`ffdrake singularity --scenario FILE --out DIR`: the region Q (32), the drift (45a)-(45b) and its prediction.
+
+Writes into DIR (see docs/analysis.md):
+  summary.json          sigma_min_initial, sigma_0, t_leave_Q_predicted, t_leave_Q_simulated, t_joint_limit_predicted,
+                        the pre-flight prediction, the joint-rate check and the momentum sweep
+  sigma_min_slice.png   sigma_min over two joints (the others at the prediction's start) with the trajectories
+  sigma_min_slice.json  its numbers
+  sigma_min_time.png    sigma_min along the simulated run and along the predictions
+  leave_Q_sweep.png     predicted time to leave Q (and to reach a joint limit) against the momentum's scale and kind
+  leave_Q_sweep.json    its numbers
+  drift_prediction.json the predicted drift paths (t, q, sigma_min)
+  traces.npz            the simulated run (unless --traces or --no-simulation)
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("singularity", help="predict when the drift forced by momentum leaves Q or hits a joint limit; "
+                                           "maps of sigma_min and of the time to leave Q")
+    p.add_argument("--scenario", required=True, help="scenario YAML file (or a packaged name, e.g. paper_sec7)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty folder")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--traces", default=None, help="use this simulated run of the scenario (.npz from `ffdrake run`) "
+                                                    "instead of simulating")
+    src.add_argument("--no-simulation", action="store_true",
+                     help="do not simulate: only the pre-flight prediction (t_leave_Q_simulated is null)")
+    p.add_argument("--joints", type=int, nargs=2, default=None, metavar=("I", "J"),
+                   help="the two joints of the sigma_min slice, 1-based (default: the two that move most along the "
+                        "predicted drift)")
+    p.add_argument("--grid", type=int, default=61, help="points per joint of the slice (default 61)")
+    p.add_argument("--scales", type=float, nargs="+", default=list(DEFAULT_SCALES),
+                   help="momentum scales of the sweep: values of the scenario's momentum_scale (1 = the "
+                        "scenario's base twist or base_momentum as written; default 0 to 2 by 0.25)")
+    p.add_argument("--horizon", type=float, default=None, help="prediction horizon [s] (default 300)")
+    p.set_defaults(func=run)
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ffdrake import analysis as an
+    from ffdrake.commands import output_dir
+    from ffdrake.plant import add_free_floating_plant, robot_model
+    from ffdrake.scenario import load_scenario
+    from ffdrake.traces import Traces
+
+    scenario = load_scenario(args.scenario)
+    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else an._check_horizon(args.horizon)
+    an._check_scales(args.scales)
+    if args.grid < 2:
+        raise ValueError(f"--grid {args.grid}: give at least 2 points per joint.")
+    if args.traces and not Path(args.traces).is_file():
+        raise FileNotFoundError(f"--traces {args.traces} does not exist; give an .npz written by `ffdrake run`.")
+    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    joints = None
+    if args.joints is not None:
+        if not all(1 <= j <= model.n for j in args.joints):
+            raise ValueError(f"--joints {args.joints[0]} {args.joints[1]}: joints are counted from 1 to {model.n}.")
+        joints = tuple(j - 1 for j in args.joints)
+        if joints[0] == joints[1]:
+            raise ValueError(f"--joints {args.joints[0]} {args.joints[1]}: give two different joints.")
+    out = output_dir(args.out, args.overwrite)
+    sigma_0 = scenario.sigma_0
+    wall0 = time.perf_counter()
+
+    # Pre-flight: the drift from the initial configuration, the EE held at its initial pose.
+    q0, R_TB0, p_TB0, momenta = an.scenario_start(scenario, model, args.scales)
+    h0 = an.scenario_start(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
+    sigma_init = an.sigma_min_at(model, q0)
+    lim_d, lim_j = an.joint_limit_margin(model, q0)
+    summary = {
+        "scenario": str(args.scenario), "model": scenario.model, "sigma_0": sigma_0,
+        "sigma_min_initial": sigma_init, "initial_in_Q": bool(sigma_init > sigma_0),
+        "joint_limit_margin_initial_deg": float(np.rad2deg(lim_d)), "joint_nearest_limit_initial": lim_j + 1,
+        "h_initial": h0.tolist(), "horizon_s": horizon,
+    }
+    preflight = None
+    if sigma_init > sigma_0:
+        _say("pre-flight prediction from the initial configuration ...")
+        preflight = an.predict_drift(model, q0, R_TB0, p_TB0, h0, sigma_0, horizon_s=horizon)
+        summary["preflight"] = {"start": "initial configuration, EE held at its initial pose (t = 0)",
+                                **preflight.summary()}
+    else:
+        summary["preflight"] = {"start": "initial configuration", "note": "starts outside Q: nothing to predict"}
+
+    # The simulated run and the prediction from its converged state.
+    traces = None
+    if args.traces:
+        traces = Traces.load(args.traces)
+        q_first = an.q_from_states(traces.state[:1], model.n)[0]
+        if not np.allclose(q_first, q0, atol=1e-6):
+            raise ValueError(f"--traces {args.traces} starts at q = {np.rad2deg(q_first).round(3).tolist()} deg, "
+                             f"not at the scenario's q0 = {np.rad2deg(q0).round(3).tolist()} deg; give a run of "
+                             "this scenario.")
+    elif not args.no_simulation:
+        from ffdrake.simulation import simulate
+        _say(f"simulating {args.scenario} ({scenario.duration_s:g} s) ...")
+        traces = simulate(scenario)
+        traces.save(out / "traces.npz")
+    check = None
+    from_convergence = None
+    if traces is not None:
+        _say("prediction from the converged state of the run ...")
+        check, pr_c = an.leave_Q_check(traces, model, sigma_0, horizon_s=horizon)
+        if pr_c is not None:
+            from_convergence = (check["t_converged"], pr_c)
+            check["joint_rate_agreement"] = an.joint_rate_agreement(traces, model, an.converged_index(traces))
+        summary.update({
+            "t_leave_Q_predicted": check["t_leave_Q_predicted"],
+            "t_leave_Q_simulated": check["t_leave_Q_simulated"],
+            "t_joint_limit_predicted": check["t_joint_limit_predicted"],
+            "joint_at_limit": check["joint_at_limit"],
+            "t_joint_limit_simulated": check.get("t_joint_limit_simulated"),
+            "prediction_start": (f"the simulated state at convergence (t = {check['t_converged']:g} s, EE error "
+                                 f"below {an.CONVERGED_ERROR_M * 1e3:g} mm from then on) with the run's h_true"
+                                 if check["t_converged"] is not None else "none: the EE never converged"),
+            "simulation": {"traces": str(args.traces or "traces.npz"), "t_stop": traces.t_stop,
+                           "stop_reason": traces.stop_reason},
+            "check": check,
+        })
+    else:
+        pf = summary["preflight"]
+        summary.update({
+            "t_leave_Q_predicted": pf.get("t_leave_Q"), "t_leave_Q_simulated": None,
+            "t_joint_limit_predicted": pf.get("t_joint_limit"), "joint_at_limit": pf.get("joint_at_limit"),
+            "prediction_start": "initial configuration, EE held at its initial pose (no simulation)",
+        })
+
+    # The sweep over the momentum's scale and kind.
+    _say(f"momentum sweep: {len(momenta)} scales x {len(an.MOMENTUM_KINDS)} kinds ...")
+    if sigma_init > sigma_0:
+        sweep = an.momentum_sweep(model, q0, R_TB0, p_TB0, momenta, sigma_0, horizon_s=horizon)
+    else:
+        sweep = []
+    parts = an.split_momentum(model, q0, R_TB0, p_TB0, h0)
+    summary["momentum_split"] = {
+        "about": "the system's centre of mass at t = 0, in the target frame T: linear = [p; c x p] (translation "
+                 "without rotation), angular = [0; L_To - c x p] (no linear momentum)",
+        "com_T": an.system_com(model, q0, R_TB0, p_TB0).tolist(),
+        **{k: v.tolist() for k, v in parts.items()},
+    }
+    summary["sweep"] = [{k: r[k] for k in ("scale", "kind", "t_leave_Q_predicted", "t_joint_limit_predicted",
+                                             "joint_at_limit")} for r in sweep]
+    (out / "leave_Q_sweep.json").write_text(json.dumps({"sigma_0": sigma_0, "horizon_s": horizon,
+                                                         "start": "initial configuration, EE held at its initial pose",
+                                                         "points": sweep}, indent=1))
+    files = {"leave_Q_sweep_json": "leave_Q_sweep.json"}
+    if sweep:
+        files["leave_Q_sweep_png"] = _plot_sweep(sweep, horizon, out / "leave_Q_sweep.png").name
+
+    # The sigma_min slice with the trajectories.
+    paths = {}
+    if traces is not None:
+        paths["simulated"] = (np.asarray(traces.t), an.q_from_states(traces.state, model.n))
+    if from_convergence is not None:
+        t_c, pr = from_convergence
+        paths["predicted from convergence"] = (t_c + pr.t, pr.q)
+    if preflight is not None:
+        paths["pre-flight prediction"] = (preflight.t, preflight.q)
+    if from_convergence is not None:
+        q_ref = from_convergence[1].q[0]
+        ref = f"the converged state (t = {from_convergence[0]:g} s)"
+    else:
+        q_ref, ref = q0, "the initial configuration"
+    if joints is None:
+        drift = from_convergence[1] if from_convergence is not None else preflight
+        joints = an.slice_joints(model, drift) if drift is not None else (0, 1)
+    _say(f"sigma_min slice over joints {joints[0] + 1} and {joints[1] + 1} ({args.grid} x {args.grid}) ...")
+    vi, vj = (_grid_covering(model, j, args.grid, [p[1][:, j] for p in paths.values()]) for j in joints)
+    S = an.sigma_min_slice(model, q_ref, joints, vi, vj)
+    slice_json = {
+        "joints": [j + 1 for j in joints], "joint_names": [model.joint_names[j] for j in joints],
+        "q_ref_deg": np.rad2deg(q_ref).tolist(), "q_ref": ref, "sigma_0": sigma_0,
+        "values_i_deg": np.rad2deg(vi).tolist(), "values_j_deg": np.rad2deg(vj).tolist(),
+        "sigma_min": S.tolist(), "layout": "sigma_min[a][b] at q_i = values_i[a], q_j = values_j[b]",
+        "trajectories_deg": {name: np.rad2deg(q[:: max(1, len(q) // 400)][:, list(joints)]).tolist()
+                             for name, (_, q) in paths.items()},
+    }
+    (out / "sigma_min_slice.json").write_text(json.dumps(slice_json))
+    files["sigma_min_slice_json"] = "sigma_min_slice.json"
+    files["sigma_min_slice_png"] = _plot_slice(model, joints, vi, vj, S, sigma_0, paths, ref,
+                                               out / "sigma_min_slice.png").name
+    sig_paths = {}
+    if traces is not None:
+        sig_paths["simulated"] = (np.asarray(traces.t), np.asarray(traces["sigma_min"])[:, 0])
+    if from_convergence is not None:
+        sig_paths["predicted from convergence"] = (from_convergence[0] + from_convergence[1].t,
+                                                   from_convergence[1].sigma_min)
+    if preflight is not None:
+        sig_paths["pre-flight prediction"] = (preflight.t, preflight.sigma_min)
+    if sig_paths:
+        files["sigma_min_time_png"] = _plot_sigma_time(sig_paths, sigma_0, traces, out / "sigma_min_time.png").name
+    drift_json = {}
+    for name, pr, t_off in (("preflight", preflight, 0.0),
+                            ("from_convergence", from_convergence[1] if from_convergence else None,
+                             from_convergence[0] if from_convergence else 0.0)):
+        if pr is not None:
+            drift_json[name] = {"t": (t_off + pr.t).tolist(), "q_deg": np.rad2deg(pr.q).tolist(),
+                                "sigma_min": pr.sigma_min.tolist(), **pr.summary()}
+    (out / "drift_prediction.json").write_text(json.dumps(drift_json))
+    files["drift_prediction_json"] = "drift_prediction.json"
+    if traces is not None and not args.traces:
+        files["traces"] = "traces.npz"
+    summary["files"] = files
+    summary["wall_time_s"] = time.perf_counter() - wall0
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if sigma_init > sigma_0:
+        print(f"sigma_min(q0) = {sigma_init:.4f} (sigma_0 = {sigma_0:g}); leave Q: predicted "
+              f"{_fmt(summary['t_leave_Q_predicted'])}, simulated {_fmt_sim(summary, traces)}; joint limit: "
+              f"predicted {_fmt(summary['t_joint_limit_predicted'])}; results in {out}")
+    else:
+        print(f"sigma_min(q0) = {sigma_init:.4g} <= sigma_0 = {sigma_0:g}: the scenario starts outside Q, there is "
+              f"no drift to predict (the maps are written); results in {out}")
+    return 0
+
+
+def _fmt(t) -> str:
+    return "not within the horizon" if t is None else f"{t:.3f} s"
+
+
+def _fmt_sim(summary: dict, traces) -> str:
+    if traces is None:
+        return "(not simulated)"
+    t = summary["t_leave_Q_simulated"]
+    return f"{t:.3f} s" if t is not None else f"did not leave Q ({traces.stop_reason})"
+
+
+def _grid_covering(model, j: int, points: int, paths) -> np.ndarray:
+    """A grid over joint j's limits, widened to cover the trajectories drawn (a drift may pass a limit)."""
+    lo, hi = float(model.q_lower[j]), float(model.q_upper[j])
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        lo, hi = -np.pi, np.pi
+    for x in paths:
+        if len(x):
+            lo, hi = min(lo, float(np.min(x))), max(hi, float(np.max(x)))
+    pad = 0.03 * (hi - lo)
+    return np.linspace(lo - pad, hi + pad, points)
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _plot_slice(model, joints, vi, vj, S, sigma_0, paths, ref, path: Path) -> Path:
+    plt = _plt()
+    i, j = joints
+    fig, ax = plt.subplots(figsize=(7, 5.6))
+    X, Y = np.rad2deg(vj), np.rad2deg(vi)
+    mesh = ax.pcolormesh(X, Y, S, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="sigma_min(Jhat_m)")
+    if S.min() < sigma_0 < S.max():
+        ax.contour(X, Y, S, levels=[sigma_0], colors="red", linewidths=1.2)
+    for k, axis in ((j, ax.axvline), (i, ax.axhline)):
+        for lim in (model.q_lower[k], model.q_upper[k]):
+            if np.isfinite(lim):
+                axis(np.rad2deg(lim), color="white", ls=":", lw=1)
+    styles = {"simulated": dict(color="white", lw=1.6), "predicted from convergence": dict(color="orange", ls="--",
+                                                                                              lw=1.6),
+              "pre-flight prediction": dict(color="magenta", ls="-.", lw=1.2)}
+    for name, (_, q) in paths.items():
+        ax.plot(np.rad2deg(q[:, j]), np.rad2deg(q[:, i]), label=name, **styles.get(name, {}))
+        ax.plot(np.rad2deg(q[-1, j]), np.rad2deg(q[-1, i]), "x", color=styles.get(name, {}).get("color", "k"), ms=8)
+    ax.set_xlabel(f"q{j + 1} ({model.joint_names[j]}) [deg]")
+    ax.set_ylabel(f"q{i + 1} ({model.joint_names[i]}) [deg]")
+    ax.set_title(f"sigma_min over q{i + 1}, q{j + 1}; other joints at {ref}\n"
+                 f"red: sigma_0 = {sigma_0:g} in this slice; dotted: joint limits; x: end (leaving Q)", fontsize=9)
+    if paths:
+        ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_sigma_time(sig_paths, sigma_0, traces, path: Path) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, (t, s) in sig_paths.items():
+        ax.plot(t, s, ls="-" if name == "simulated" else "--", label=name)
+    ax.axhline(sigma_0, color="red", lw=1, label=f"sigma_0 = {sigma_0:g}")
+    if traces is not None and str(traces.stop_reason).startswith("left Q"):
+        ax.axvline(traces.t_stop, color="gray", ls=":", label=f"simulation left Q at {traces.t_stop:.3f} s")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("sigma_min(Jhat_m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("The drift forced by the momentum: sigma_min along the run")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _plot_sweep(sweep, horizon, path: Path) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    colors = {"linear": "C0", "angular": "C1", "both": "C2"}
+    for kind in dict.fromkeys(r["kind"] for r in sweep):
+        pts = [r for r in sweep if r["kind"] == kind]
+        s = np.array([r["scale"] for r in pts])
+        tq = np.array([np.nan if r["t_leave_Q_predicted"] is None else r["t_leave_Q_predicted"] for r in pts])
+        tj = np.array([np.nan if r["t_joint_limit_predicted"] is None else r["t_joint_limit_predicted"] for r in pts])
+        c = colors.get(kind)
+        ax.plot(s, tq, "o-", color=c, label=f"{kind}: leaves Q")
+        ax.plot(s, tj, "s:", color=c, mfc="none", label=f"{kind}: joint limit")
+        never = s[np.isnan(tq)]
+        ax.plot(never, np.full(never.shape, horizon), "^", color=c, ms=9, mfc="none")
+    ax.axhline(horizon, color="gray", lw=0.8, ls="--")
+    ax.text(0.01, horizon, " horizon (triangles: not within it)", va="bottom", fontsize=8, color="gray",
+            transform=ax.get_yaxis_transform())
+    ax.set_yscale("log")
+    ax.set_xlabel("momentum scale (x the scenario's)")
+    ax.set_ylabel("predicted time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_title("Time until the drift leaves Q / reaches a joint limit (EE held at its initial pose)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
