@@ -8,7 +8,8 @@ from pathlib import Path
 
 from ffdrake import plots
 from ffdrake.metrics import run_summary
-from ffdrake.scenario import Scenario, load_scenario, with_changes
+from ffdrake.analysis import leave_Q_summary
+from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
 
@@ -28,10 +29,14 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
     for name, scenario in runs.items():
         if progress is not False:
             print(f"[{len(traces) + 1}/{len(runs)}] {name}", file=sys.stderr)
-        tr = simulate(scenario, progress=progress)
+        setup = build_diagram(scenario)
+        tr = simulate(scenario, setup=setup, progress=progress)
         tr.save(out / f"{name}.npz")
         traces[name] = tr
         summary[name] = run_summary(tr, f"{name}.npz")
+        region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
+        summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
+                             t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
     figures = {}
     main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or traces
     figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
