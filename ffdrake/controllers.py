@@ -173,22 +173,28 @@ def feedback_linearization_torque(model: dy.RobotModel, m: Measurements, h: np.n
         a_n = -M_n0^-1 D_n v_n
     the pose error obeys the linear ODE Lambda_x x~'' + D_x x~' + K x~ = 0 (and M_n0 v_n' + D_n v_n = 0)."""
     R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
-    kin0 = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
-    J = dy.ee_jacobian(kin0)
-    nu_b = np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
+    _, _, nu_b = estimate(model, m)
     t = dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot]))
-    b = t.blocks()
+    return feedback_linearization_from_terms(t.M_N, t.C_N, t.Jhat_m, t.N[:, 6:], m, h, v_n, gains, target)
+
+
+def feedback_linearization_from_terms(M_N: np.ndarray, C_N: np.ndarray, Jhat_m: np.ndarray, Nhat: np.ndarray,
+                                      m: Measurements, h: np.ndarray, v_n: np.ndarray, gains: Gains,
+                                      target: LinearTarget) -> DecouplingOutput:
+    """`feedback_linearization_torque` from the transformed dynamics (24) at the state (any implementation)."""
+    r = Nhat.shape[0]
+    b = {**dy.named_blocks(M_N, r, "M"), **dy.named_blocks(C_N, r, "C")}
     x = pose_error(m.R_TE, m.p_TE)
     Jx = representation_jacobian(m.R_TE)
     xdd = -np.linalg.solve(target.Lambda_x, target.D_x @ (Jx @ m.nu_e) + gains.K @ x)
     a_e = np.linalg.solve(Jx, xdd - representation_jacobian_dot(m.R_TE, m.nu_e[3:]) @ m.nu_e)
     f_e = b["M_e"] @ a_e + b["C_e"] @ m.nu_e + b["C_eh"] @ h
-    if model.r:
+    if r:
         a_n = -np.linalg.solve(target.M_n0, gains.D_n @ v_n)
         f_e = f_e + b["C_en"] @ v_n
         f_n = b["M_n"] @ a_n + b["C_ne"] @ m.nu_e + b["C_nh"] @ h + b["C_n"] @ v_n
-        tau = t.Jhat_m.T @ f_e + t.N[:, 6:].T @ f_n
+        tau = Jhat_m.T @ f_e + Nhat.T @ f_n
     else:
         f_n = np.zeros(0)
-        tau = t.Jhat_m.T @ f_e
-    return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(t.Jhat_m))
+        tau = Jhat_m.T @ f_e
+    return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(Jhat_m))

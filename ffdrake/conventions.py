@@ -63,6 +63,15 @@ def quaternion_wxyz_normalized(q: np.ndarray, *, tol: float = 1e-6) -> np.ndarra
     return q / norm
 
 
+def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of the quaternion [w, x, y, z] (normalised first), as Drake's RotationMatrix."""
+    w, x, y, z = np.asarray(q, dtype=float) / np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def pose_error(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:
     """The local coordinates x~ of the EE pose in the target frame: [p_TE; 2 eps] with eps the vector part of the
     unit quaternion of R_TE (scalar part eta >= 0). The factor 2 makes the small-angle rotational stiffness of

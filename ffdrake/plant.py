@@ -16,7 +16,8 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, Multibody
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from ffdrake.conventions import drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized
+from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized,
+                                 rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
 from ffdrake.models import EE_FRAME, model_path
 
@@ -207,10 +208,7 @@ def get_paper_state(ffp: FreeFloatingPlant, context: Context) -> PaperState:
 
 def paper_state_from_vector(x: np.ndarray, n: int) -> PaperState:
     """Drake's state vector x -> PaperState (the quaternion is normalised)."""
-    quat = np.asarray(x[0:4], dtype=float)
-    quat = quat / np.linalg.norm(quat)
-    from pydrake.common.eigen_geometry import Quaternion
-    R = RotationMatrix(Quaternion(quat)).matrix()
+    R = rotation_from_quaternion(x[0:4])
     v = drake_to_paper_velocity(R, x[7 + n:])
     return PaperState(R_WB=R, p_WB=np.array(x[4:7]), nu_b=v[:6], q=np.array(x[7:7 + n]), qdot=v[6:])
 

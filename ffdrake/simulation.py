@@ -11,6 +11,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
 from ffdrake import dynamics as dy
+from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.scenario import Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
@@ -18,11 +19,6 @@ from ffdrake.traces import Traces
 STOP_CHECK_PERIOD_S = 1e-3  # how often (simulated time) the stop conditions are checked
 
 
-def sigma_min_of_state(model: dy.RobotModel, x: np.ndarray) -> float:
-    """sigma_min(Jhat_m) at Drake's plant state x (depends on q only)."""
-    n = model.n
-    kin = model.kinematics(np.eye(3), np.zeros(3), x[7:7 + n], np.zeros(6 + n))
-    return dy.sigma_min(dy.generalized_jacobian(dy.ee_jacobian(kin), dy.mass_matrix(kin)))
 
 
 def initialize_held_states(diagram, root_context) -> None:
@@ -56,6 +52,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
     integrator.set_target_accuracy(s.accuracy)
     show = sys.stderr.isatty() if progress is None else progress
+    plant_fast = FastModel(st.plant_model)
     stop = {"reason": "duration reached", "next_check": 0.0, "next_print": 0.0}
     wall0 = time.perf_counter()
 
@@ -68,7 +65,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         if not np.all(np.isfinite(x)):
             stop["reason"] = f"non-finite state at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
-        sig = sigma_min_of_state(st.plant_model, x)
+        sig = plant_fast.sigma_min(x[7:7 + st.plant_model.n])
         if sig < s.sigma_0:
             stop["reason"] = f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])

@@ -2,32 +2,29 @@
 
 from __future__ import annotations
 
+from functools import partial
+
+import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.systems.common import POSE_SIZE, value_producer
-from ffdrake.systems.estimator import measurements
-
-
-def _declare_measurement_inputs(system: LeafSystem, n: int) -> None:
-    system.DeclareVectorInputPort("q", n)
-    system.DeclareVectorInputPort("qdot", n)
-    system.DeclareVectorInputPort("ee_pose", POSE_SIZE)
-    system.DeclareVectorInputPort("ee_twist", 6)
+from ffdrake.fast import FastModel
+from ffdrake.systems.common import declare_measurement_inputs, measurements, value_producer
 
 
 class _MomentumLawController(LeafSystem):
     """Ports and cache shared by the laws that use h and v_n (see the subclasses)."""
 
-    def __init__(self, model: RobotModel, gains: ctl.Gains):
+    def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
+        self._fast = FastModel(model) if fast else None
         n, r = model.n, model.r
-        _declare_measurement_inputs(self, n)
-        self.DeclareVectorInputPort("h", 6)
-        self.DeclareVectorInputPort("v_n", r)
+        self._measurement_ports = declare_measurement_inputs(self, n)
+        self._h_port = self.DeclareVectorInputPort("h", 6)
+        self._v_n_port = self.DeclareVectorInputPort("v_n", r)
         self._cache = self.DeclareCacheEntry("law", value_producer(self._calc_law), {self.all_input_ports_ticket()})
         prereq = {self._cache.ticket()}
         self.DeclareVectorOutputPort("tau", n, lambda c, o: o.SetFromVector(self._cache.Eval(c).tau),
@@ -43,8 +40,8 @@ class _MomentumLawController(LeafSystem):
         raise NotImplementedError
 
     def _calc_law(self, context, value):
-        m = measurements(self, context)
-        value.set_value(self._law(m, self.GetInputPort("h").Eval(context), self.GetInputPort("v_n").Eval(context)))
+        m = measurements(self._measurement_ports, context)
+        value.set_value(self._law(m, self._h_port.Eval(context), self._v_n_port.Eval(context)))
 
 
 class MomentumDecouplingController(_MomentumLawController):
@@ -55,11 +52,14 @@ class MomentumDecouplingController(_MomentumLawController):
 
     Inputs: `q`, `qdot`, `ee_pose`, `ee_twist` (as MomentumEstimator), `h` (6) and `v_n` (r) (from the estimator
     or the true values). Outputs: `tau` (n) [N m], `f_e` (6), `f_n` (r), `sigma_min` (1, of the controller's
-    Jhat_m). `model` is the controller's own robot model (it may differ from the plant's).
+    Jhat_m). `model` is the controller's own robot model (it may differ from the plant's); `fast` selects the
+    compiled kernels of ffdrake.fast (else the reference functions of ffdrake.controllers).
     """
 
     def _law(self, m, h, v_n):
-        return ctl.decoupling_torque(self._model, m, h, v_n, self._gains)
+        if self._fast is None:
+            return ctl.decoupling_torque(self._model, m, h, v_n, self._gains)
+        return self._fast.decoupling_torque(m, h, v_n, self._gains)
 
 
 class FeedbackLinearizationController(_MomentumLawController):
@@ -73,27 +73,36 @@ class FeedbackLinearizationController(_MomentumLawController):
     Ports as MomentumDecouplingController.
     """
 
-    def __init__(self, model: RobotModel, gains: ctl.Gains, target: ctl.LinearTarget):
-        super().__init__(model, gains)
+    def __init__(self, model: RobotModel, gains: ctl.Gains, target: ctl.LinearTarget, *, fast: bool = True):
+        super().__init__(model, gains, fast=fast)
         self._target = target
 
     def _law(self, m, h, v_n):
-        return ctl.feedback_linearization_torque(self._model, m, h, v_n, self._gains, self._target)
+        if self._fast is None:
+            return ctl.feedback_linearization_torque(self._model, m, h, v_n, self._gains, self._target)
+        f = self._fast
+        R_BE, p_BE = f.ee_pose_in_base(m.q)
+        R_TB = m.R_TE @ R_BE.T
+        _, _, nu_b = f.estimate(m)
+        t = f.terms(R_TB, m.p_TE - R_TB @ p_BE, m.q, np.concatenate([nu_b, m.qdot]))
+        return ctl.feedback_linearization_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m, h, v_n,
+                                                     self._gains, self._target)
 
 
 class GeneralizedJacobianPD(LeafSystem):
     """The baseline (49): tau = Jhat_m^T (-J_x~nu^T K x~ - D nu_e), the transposed generalized Jacobian PD [6].
 
-    Inputs: `q`, `qdot`, `ee_pose`, `ee_twist`. Output: `tau` (n) [N m].
+    Inputs: `q`, `qdot`, `ee_pose`, `ee_twist`. Output: `tau` (n) [N m]. `fast` as MomentumEstimator.
     """
 
-    def __init__(self, model: RobotModel, gains: ctl.Gains):
+    def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
-        _declare_measurement_inputs(self, model.n)
+        self._pd = FastModel(model).pd_torque if fast else partial(ctl.pd_torque, model)
+        self._measurement_ports = declare_measurement_inputs(self, model.n)
         self.DeclareVectorOutputPort("tau", model.n, self.CalcTau)
 
     def CalcTau(self, context, output):
-        output.SetFromVector(ctl.pd_torque(self._model, measurements(self, context), self._gains))
+        output.SetFromVector(self._pd(measurements(self._measurement_ports, context), self._gains))
 

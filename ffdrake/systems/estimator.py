@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 from pydrake.systems.framework import LeafSystem
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.systems.common import POSE_SIZE, pose_from_port, value_producer
+from ffdrake.fast import FastModel
+from ffdrake.systems.common import declare_measurement_inputs, measurements, value_producer
 
 
 class MomentumEstimator(LeafSystem):
@@ -16,17 +19,16 @@ class MomentumEstimator(LeafSystem):
 
     Inputs: `q` (n) [rad], `qdot` (n) [rad/s], `ee_pose` (12, EE pose in T), `ee_twist` (6, [v_e; w_e] in E).
     Outputs: `h` (6, [linear; angular about To] in T [kg m/s, kg m^2/s]), `v_n` (r) [rad/s], `nu_b` (6, the base
-    body twist [v_b; w_b] in B). It never reads the base state. `model` is the estimator's own robot model.
+    body twist [v_b; w_b] in B). It never reads the base state. `model` is the estimator's own robot model;
+    `fast` selects the compiled kernels of ffdrake.fast (else the reference ffdrake.controllers.estimate).
     """
 
-    def __init__(self, model: RobotModel):
+    def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
+        self._estimate = FastModel(model).estimate if fast else partial(ctl.estimate, model)
         n, r = model.n, model.r
-        self.DeclareVectorInputPort("q", n)
-        self.DeclareVectorInputPort("qdot", n)
-        self.DeclareVectorInputPort("ee_pose", POSE_SIZE)
-        self.DeclareVectorInputPort("ee_twist", 6)
+        self._measurement_ports = declare_measurement_inputs(self, n)
         self._cache = self.DeclareCacheEntry(
             "estimate", value_producer(self._calc_estimate), {self.all_input_ports_ticket()})
         prereq = {self._cache.ticket()}
@@ -41,12 +43,5 @@ class MomentumEstimator(LeafSystem):
         return self._cache.Eval(context)
 
     def _calc_estimate(self, context, value):
-        value.set_value(ctl.estimate(self._model, measurements(self, context)))
-
-
-def measurements(system: LeafSystem, context) -> ctl.Measurements:
-    """The Measurements on a system's `q`, `qdot`, `ee_pose` and `ee_twist` input ports."""
-    R, p = pose_from_port(system.GetInputPort("ee_pose").Eval(context))
-    return ctl.Measurements(q=system.GetInputPort("q").Eval(context), qdot=system.GetInputPort("qdot").Eval(context),
-                            R_TE=R, p_TE=p, nu_e=system.GetInputPort("ee_twist").Eval(context))
+        value.set_value(self._estimate(measurements(self._measurement_ports, context)))
 

@@ -7,6 +7,7 @@ from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from ffdrake import dynamics as dy
+from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.systems.common import value_producer
 
@@ -29,12 +30,13 @@ class TruthMonitor(LeafSystem):
     """True signals of the plant for logging and stop checks (never fed back to a controller).
 
     Input `plant_state`; one output port per entry of `SIGNALS` (names, sizes and units there; `v_n_true` has r).
-    `model` is the plant's (nominal) model; X_WT the target pose.
+    `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems.
     """
 
-    def __init__(self, model: dy.RobotModel, X_WT):
+    def __init__(self, model: dy.RobotModel, X_WT, *, fast: bool = True):
         super().__init__()
         self._model, self._X_WT = model, X_WT
+        self._fast = FastModel(model) if fast else None
         n, r = model.n, model.r
         self.DeclareVectorInputPort("plant_state", 2 * n + 13)
         self._cache = self.DeclareCacheEntry("truth", value_producer(self._calc), {self.all_input_ports_ticket()})
@@ -49,23 +51,28 @@ class TruthMonitor(LeafSystem):
         return list(SIGNALS)
 
     def _calc(self, context, value):
-        value.set_value(truth(self._model, self._X_WT, self.get_input_port().Eval(context)))
+        value.set_value(truth(self._model, self._X_WT, self.get_input_port().Eval(context), self._fast))
 
 
-def truth(model: dy.RobotModel, X_WT, x: np.ndarray) -> dict[str, np.ndarray]:
-    """The SIGNALS of TruthMonitor from Drake's plant state vector x (pure function)."""
+def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = None) -> dict[str, np.ndarray]:
+    """The SIGNALS of TruthMonitor from Drake's plant state x (pure function; `fast` evaluates the same terms
+    with the compiled kernels)."""
     s = paper_state_from_vector(x, model.n)
     R_TB, p_TB = X_TB_from_world(X_WT, s.R_WB, s.p_WB)
-    kin = model.kinematics(R_TB, p_TB, s.q, s.v)
-    H = dy.mass_matrix(kin)
-    J = dy.ee_jacobian(kin)
-    L = dy.momentum_matrix_direct(kin)
-    v_n = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), model.redundant), H) @ s.v \
-        if model.r else np.zeros(0)
+    if fast is None:
+        kin = model.kinematics(R_TB, p_TB, s.q, s.v)
+        H, J, L = dy.mass_matrix(kin), dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin)
+        Jh = dy.generalized_jacobian(J, H)
+        N = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), model.redundant), H) if model.r \
+            else np.zeros((0, 6 + model.n))
+        R_TE, p_TE = kin.R_RE, kin.p_RE
+    else:
+        t = fast.terms(R_TB, p_TB, s.q, s.v)
+        J, L, Jh, N = t["J"], t["L"], t["Jhat_m"], t["N"]
+        R_TE, p_TE, _ = fast.ee_state(R_TB, p_TB, s.q, s.v)
     R_WT = X_WT.rotation().matrix()
-    R_TE = kin.R_RE
     aa = RotationMatrix(R_TE).ToAngleAxis()
-    err_W = R_WT @ kin.p_RE
+    err_W = R_WT @ p_TE
     return {
         "ee_position_error": err_W,
         "ee_position_error_norm": np.array([np.linalg.norm(err_W)]),
@@ -74,7 +81,7 @@ def truth(model: dy.RobotModel, X_WT, x: np.ndarray) -> dict[str, np.ndarray]:
         "base_quaternion": RotationMatrix(s.R_WB).ToQuaternion().wxyz(),
         "base_rpy": RollPitchYaw(RotationMatrix(s.R_WB)).vector(),
         "h_true": L @ s.v,
-        "v_n_true": v_n,
-        "sigma_min": np.array([dy.sigma_min(dy.generalized_jacobian(J, H))]),
+        "v_n_true": N @ s.v,
+        "sigma_min": np.array([dy.sigma_min(Jh)]),
         "nu_e_true": J @ s.v,
     }

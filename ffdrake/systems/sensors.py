@@ -7,12 +7,15 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
+from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.systems.common import POSE_SIZE, pose_to_port, value_producer
 
@@ -72,17 +75,17 @@ class EndEffectorCamera(LeafSystem):
     (nu_e = [v_e; w_e] in E [m/s, rad/s]). Optional white noise (standard deviations `noise_position` [m],
     `noise_angle` [rad] as a rotation vector applied in E, `noise_linear_velocity` [m/s], `noise_angular_velocity`
     [rad/s]) and constant biases `bias_position` (3, in T), `bias_angle` (3, rotation vector in E),
-    `bias_twist` (6).
+    `bias_twist` (6). `fast` selects the compiled kinematics of ffdrake.fast (else `ee_state`).
     """
 
     def __init__(self, model: RobotModel, X_WT, *, noise_position: float = 0.0, noise_angle: float = 0.0,
                  noise_linear_velocity: float = 0.0, noise_angular_velocity: float = 0.0,
                  bias_position=(0.0, 0.0, 0.0), bias_angle=(0.0, 0.0, 0.0), bias_twist=(0.0,) * 6,
-                 noise_period: float = 1e-3, seed: int = 0):
+                 noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
+        self._ee_state = FastModel(model).ee_state if fast else partial(ee_state, model)
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
         _check_levels("EndEffectorCamera", noise_period, self._std)
-        self._model = model
         self._X_WT = X_WT
         self._bias_p = np.asarray(bias_position, dtype=float)
         self._bias_R = _exp_so3(np.asarray(bias_angle, dtype=float))
@@ -100,9 +103,7 @@ class EndEffectorCamera(LeafSystem):
     def _calc_true(self, context, value) -> None:
         s = paper_state_from_vector(self.get_input_port().Eval(context), self._n)
         R_TB, p_TB = X_TB_from_world(self._X_WT, s.R_WB, s.p_WB)
-        kin = self._model.kinematics(R_TB, p_TB, s.q, s.v)
-        R_TE = kin.R_RE
-        value.set_value((R_TE, kin.p_RE, np.concatenate([R_TE.T @ kin.v_E, R_TE.T @ kin.w_E])))
+        value.set_value(self._ee_state(R_TB, p_TB, s.q, s.v))
 
     def _noise(self, context) -> np.ndarray:
         if not self._std.any():
@@ -118,6 +119,13 @@ class EndEffectorCamera(LeafSystem):
     def CalcTwist(self, context, output):
         _, _, nu = self._cache.Eval(context)
         output.SetFromVector(nu + self._bias_twist + self._noise(context)[6:12])
+
+
+def ee_state(model: RobotModel, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R_TE, p_TE, nu_e = [v_e; w_e] in E) at a state (reference for FastModel.ee_state)."""
+    kin = model.kinematics(R_TB, p_TB, q, v)
+    R_TE = kin.R_RE
+    return R_TE, kin.p_RE, np.concatenate([R_TE.T @ kin.v_E, R_TE.T @ kin.w_E])
 
 
 def add_sampling_and_delay(builder: DiagramBuilder, port: OutputPort, name: str, *, rate_hz: float,
