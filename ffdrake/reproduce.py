@@ -43,7 +43,7 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
     first = traces.get("decoupling") or next(iter(traces.values()))
     figures["fig3_joint_angles"] = plots.joint_angles(first, out / "fig3_joint_angles.png")
     figures["fig4_base_attitude"] = plots.base_attitude(first, out / "fig4_base_attitude.png")
-    ns = {k: v for k, v in traces.items() if v["v_n"].shape[1]}
+    ns = {k: v for k, v in traces.items() if v["v_n"].shape[1] and v.controller == "decoupling"}
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
     summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
