@@ -1,0 +1,149 @@
+"""`ffdrake montecarlo --out DIR`: robustness campaigns with uncertain controller models (Fig. 6), and sweeps of one
+scenario parameter, on a local process pool or a Dask cluster (see docs/robustness.md)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from pathlib import Path
+
+from ffdrake.commands import output_dir
+
+DEFAULT_SCENARIO = "paper_sec7"
+CAMPAIGN_DURATION_S = 15.0  # s: Fig. 6 is a step response; the nominal error is < 0.01 mm from t = 8 s
+
+
+def register(sub) -> None:
+    p = sub.add_parser("montecarlo", help="robustness campaign: N uncertain controller models (Fig. 6), or a sweep",
+                       description="Run the nominal response and N members whose controller and estimator use a "
+                                   "randomly perturbed model (the plant stays nominal); write members/*.json, "
+                                   "members.csv, summary.json and envelope.png into --out.")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"scenario YAML file or packaged name (default {DEFAULT_SCENARIO})")
+    p.add_argument("--n", type=int, default=20, help="members (default 20, the paper's)")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed; member k is seeded by SeedSequence(seed, k)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="local process pool of W workers (default: all cores; 0 = serial in this process)")
+    where.add_argument("--dask-local", type=int, metavar="W", default=None,
+                       help="start a dask.distributed LocalCluster of W single-threaded workers")
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run on the Dask scheduler at tcp://HOST:PORT (workers need ffdrake installed)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--resume", action="store_true", help="keep the members on disk, compute only the missing ones")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in an existing non-empty folder")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"simulated time per member [s] (default {CAMPAIGN_DURATION_S:g} s: the step response of "
+                        "Fig. 6, whose nominal error is below 0.01 mm after 8 s; 0 = the scenario's duration_s)")
+    p.add_argument("--sweep", metavar="KEY=v1,v2,...", default=None,
+                   help="a campaign per value of one scenario field, e.g. momentum_scale=0,0.5,1,2, "
+                        "gains.D_n=10,40, control_rate_hz=2000,4000 (folders OUT/KEY=VALUE)")
+    p.add_argument("--mass-uncertainty", type=float, default=0.10, help="mass factor U(1-u, 1+u) (default 0.1)")
+    p.add_argument("--inertia-uncertainty", type=float, default=0.40,
+                   help="principal-moment factors U(1-u, 1+u) (default 0.4)")
+    p.add_argument("--com-uncertainty", type=float, default=0.40,
+                   help="CoM-offset factor U(1-u, 1+u), per body (default 0.4)")
+    p.add_argument("--com-abs-mm", type=float, default=0.0,
+                   help="additive CoM offset U(-a, a) per axis [mm] for bodies whose CoM is at their frame "
+                        "origin (the base, link 7), where a factor does nothing (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)
+
+
+@contextlib.contextmanager
+def make_executor(args):
+    """The executor the options ask for (closed on exit)."""
+    from ffdrake import robustness as rb
+    if args.dask_local is not None:
+        with rb.dask_executor(local_workers=args.dask_local) as ex:
+            yield ex, f"Dask LocalCluster, {args.dask_local} workers"
+    elif args.scheduler is not None:
+        with rb.dask_executor(scheduler=args.scheduler) as ex:
+            yield ex, f"Dask scheduler {args.scheduler}"
+    elif args.workers == 0:
+        yield rb.SerialExecutor(), "serial"
+    else:
+        if args.workers is not None and args.workers < 0:
+            raise rb.CampaignError(f"--workers {args.workers}: give a number of workers >= 0.")
+        ex = rb.process_pool(args.workers)
+        try:
+            yield ex, f"process pool, {ex._max_workers} workers"
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+
+
+def run(args) -> int:
+    from ffdrake import robustness as rb
+    from ffdrake.scenario import load_scenario, with_changes
+    if args.resume and args.overwrite:
+        raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
+    scenario = load_scenario(args.scenario)
+    duration = CAMPAIGN_DURATION_S if args.duration is None else args.duration
+    if duration < 0:
+        raise rb.CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+    if duration > 0:
+        scenario = with_changes(scenario, duration_s=duration)
+    unc = rb.Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
+                         com_abs_m=args.com_abs_mm * 1e-3)
+    out = Path(args.out)
+    if args.resume:
+        if not out.is_dir():
+            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
+    else:
+        output_dir(out, args.overwrite)
+    if args.sweep:
+        key, values = rb.parse_sweep(args.sweep)
+        camps = rb.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
+    else:
+        camps = [rb.Campaign(scenario, out, n=args.n, seed=args.seed, uncertainty=unc)]
+    if args.overwrite and not args.resume:
+        _clear(out, camps)
+    for c in camps:
+        c.tasks()  # fail early on a missing model file
+    try:
+        with make_executor(args) as (executor, where):
+            print(f"montecarlo: {len(camps)} campaign(s) x ({args.n} members + nominal), "
+                  f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
+            sums = rb.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:  # run_campaigns said what is kept
+        return 130
+    sweep = None
+    if args.sweep:
+        sweep = rb.write_sweep(out, key, values, camps, sums, wall_s=max(s["wall_s"] for s in sums))
+    missing = 0
+    for c, s in zip(camps, sums):
+        missing += len(s["missing"])
+        worst = s["worst_deviation_mm"]
+        med = s["median_deviation_mm"]
+        nom = s["nominal"] or {}
+        print(f"{c.label or out.name}: worst deviation {_mm(worst)} (member {s['worst_member']}), median "
+              f"{_mm(med)} (paper: worst {rb.PAPER_WORST_DEVIATION_MM} mm); {s['failed']} failed, "
+              f"{len(s['missing'])} missing; nominal final error {_mm(nom.get('final_error_mm'))} "
+              f"({nom.get('stop_reason', 'missing')})")
+        if s["failed"] and s["worst_deviation_mm_all"] is not None:
+            print(f"  with the failed members, over the time they ran: worst {_mm(s['worst_deviation_mm_all'])} "
+                  f"(member {s['worst_member_all']}), median {_mm(s['median_deviation_mm_all'])}")
+    if missing:
+        print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
+              "to compute only those.", file=sys.stderr)
+    print(json.dumps({"out": str(out), "sweep": sweep is not None}))
+    return 3 if missing else 0
+
+
+def _clear(out: Path, camps) -> None:
+    """--overwrite: remove what a campaign writes (and nothing else) before starting afresh."""
+    from ffdrake import robustness as rb
+    for c in camps:
+        for name in rb.OUTPUT_FILES:
+            (c.out / name).unlink(missing_ok=True)
+        mdir = c.out / rb.MEMBERS_DIR
+        if mdir.is_dir():
+            for p in list(mdir.glob("*.json")) + list(mdir.glob(".*.tmp")):
+                p.unlink()
+    for name in ("sweep.csv", "sweep.json", "sweep.png"):
+        (out / name).unlink(missing_ok=True)
+
+
+def _mm(x) -> str:
+    return "n/a" if x is None else f"{x:.3f} mm"
