@@ -3,6 +3,7 @@ non-finite."""
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -17,8 +18,6 @@ from ffdrake.scenario import Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
 
 STOP_CHECK_PERIOD_S = 1e-3  # how often (simulated time) the stop conditions are checked
-
-
 
 
 def initialize_held_states(diagram, root_context) -> None:
@@ -53,19 +52,23 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     integrator.set_target_accuracy(s.accuracy)
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
+    n = st.plant_model.n
     stop = {"reason": "duration reached", "next_check": 0.0, "next_print": 0.0}
     wall0 = time.perf_counter()
+    did_nothing = EventStatus.DidNothing
 
     def monitor(root_context):
+        # Called after every integrator step: the early return is most calls (a few us in all).
         t = root_context.get_time()
         if t + 1e-12 < stop["next_check"]:
-            return EventStatus.DidNothing()
+            return did_nothing()
         stop["next_check"] = t + STOP_CHECK_PERIOD_S
         x = plant.GetPositionsAndVelocities(plant_context)
-        if not np.all(np.isfinite(x)):
+        # x @ x is finite exactly when every entry is, except when it overflows (then the elementwise test decides)
+        if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):
             stop["reason"] = f"non-finite state at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
-        sig = plant_fast.sigma_min(x[7:7 + st.plant_model.n])
+        sig = plant_fast.sigma_min(x[7:7 + n])
         if sig < s.sigma_0:
             stop["reason"] = f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
@@ -73,7 +76,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
             stop["next_print"] = t + 0.5
             print(f"\r  {s.controller}: t = {t:6.2f} / {s.duration_s:g} s  sigma_min = {sig:.3f}  "
                   f"wall {time.perf_counter() - wall0:6.1f} s", end="", file=sys.stderr, flush=True)
-        return EventStatus.DidNothing()
+        return did_nothing()
 
     simulator.set_monitor(monitor)
     simulator.Initialize()

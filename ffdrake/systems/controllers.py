@@ -5,16 +5,19 @@ from __future__ import annotations
 from functools import partial
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
-from ffdrake.systems.common import declare_measurement_inputs, measurements, value_producer
+from ffdrake.systems.common import (POSE_SIZE, PackedLeaf, build_packed, measurement_input_sizes,
+                                    measurements_from_vector)
 
 
-class _MomentumLawController(LeafSystem):
-    """Ports and cache shared by the laws that use h and v_n (see the subclasses)."""
+class _MomentumLawController(Diagram):
+    """Ports shared by the laws that use h and v_n (see the subclasses). A Diagram (see common.build_packed): a
+    Multiplexer gathers the inputs, the Python block `law` computes [tau; f_e; f_n; sigma_min] once per
+    evaluation, a Demultiplexer splits it."""
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
@@ -22,26 +25,21 @@ class _MomentumLawController(LeafSystem):
         self._model, self._gains = model, gains
         self._fast = FastModel(model) if fast else None
         n, r = model.n, model.r
-        self._measurement_ports = declare_measurement_inputs(self, n)
-        self._h_port = self.DeclareVectorInputPort("h", 6)
-        self._v_n_port = self.DeclareVectorInputPort("v_n", r)
-        self._cache = self.DeclareCacheEntry("law", value_producer(self._calc_law), {self.all_input_ports_ticket()})
-        prereq = {self._cache.ticket()}
-        self.DeclareVectorOutputPort("tau", n, lambda c, o: o.SetFromVector(self._cache.Eval(c).tau),
-                                     prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("f_e", 6, lambda c, o: o.SetFromVector(self._cache.Eval(c).f_e),
-                                     prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("f_n", r, lambda c, o: o.SetFromVector(self._cache.Eval(c).f_n),
-                                     prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("sigma_min", 1, lambda c, o: o.SetAtIndex(0, self._cache.Eval(c).sigma_min),
-                                     prerequisites_of_calc=prereq)
+        self._n, self._r = n, r
+        inputs = measurement_input_sizes(n) + [("h", 6), ("v_n", r)]
+        outputs = [("tau", n), ("f_e", 6), ("f_n", r), ("sigma_min", 1)]
+        self._in = sum(s for _, s in inputs)
+        leaf = PackedLeaf(self._in, n + 7 + r, self._calc)
+        build_packed(self, leaf, "law", inputs, outputs)
 
     def _law(self, m: ctl.Measurements, h, v_n) -> ctl.DecouplingOutput:
         raise NotImplementedError
 
-    def _calc_law(self, context, value):
-        m = measurements(self._measurement_ports, context)
-        value.set_value(self._law(m, self._h_port.Eval(context), self._v_n_port.Eval(context)))
+    def _calc(self, context, u):
+        n, r = self._n, self._r
+        o = 2 * n + POSE_SIZE + 6
+        out = self._law(measurements_from_vector(u, n), u[o:o + 6], u[o + 6:o + 6 + r])
+        return np.concatenate((out.tau, out.f_e, out.f_n, (out.sigma_min,)))
 
 
 class MomentumDecouplingController(_MomentumLawController):
@@ -89,20 +87,21 @@ class FeedbackLinearizationController(_MomentumLawController):
                                                      self._gains, self._target)
 
 
-class GeneralizedJacobianPD(LeafSystem):
+class GeneralizedJacobianPD(Diagram):
     """The baseline (49): tau = Jhat_m^T (-J_x~nu^T K x~ - D nu_e), the transposed generalized Jacobian PD [6].
 
-    Inputs: `q`, `qdot`, `ee_pose`, `ee_twist`. Output: `tau` (n) [N m]. `fast` as MomentumEstimator.
+    Inputs: `q`, `qdot`, `ee_pose`, `ee_twist`. Output: `tau` (n) [N m]. `fast` as MomentumEstimator. A Diagram: a
+    Multiplexer gathers the inputs of the Python block `law`.
     """
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
+        self._n = n = model.n
         self._pd = FastModel(model).pd_torque if fast else partial(ctl.pd_torque, model)
-        self._measurement_ports = declare_measurement_inputs(self, model.n)
-        self.DeclareVectorOutputPort("tau", model.n, self.CalcTau)
+        inputs = measurement_input_sizes(n)
+        build_packed(self, PackedLeaf(sum(s for _, s in inputs), n, self._calc), "law", inputs, [("tau", n)])
 
-    def CalcTau(self, context, output):
-        output.SetFromVector(self._pd(measurements(self._measurement_ports, context), self._gains))
-
+    def _calc(self, context, u):
+        return self._pd(measurements_from_vector(u, self._n), self._gains)

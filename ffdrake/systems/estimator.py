@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from functools import partial
 
-from pydrake.systems.framework import LeafSystem
+import numpy as np
+from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
-from ffdrake.systems.common import declare_measurement_inputs, measurements, value_producer
+from ffdrake.systems.common import PackedLeaf, build_packed, measurement_input_sizes, measurements_from_vector
 
 
-class MomentumEstimator(LeafSystem):
+class MomentumEstimator(Diagram):
     """h (46) and v_n (47) from joint and end-effector measurements only, the base twist from (48):
 
         nu_b = J_b^{-1} (nu_e - J_m qdot),   h = L_b nu_b + L_m qdot,   v_n = N_b nu_b + N_m qdot.
@@ -21,6 +22,9 @@ class MomentumEstimator(LeafSystem):
     Outputs: `h` (6, [linear; angular about To] in T [kg m/s, kg m^2/s]), `v_n` (r) [rad/s], `nu_b` (6, the base
     body twist [v_b; w_b] in B). It never reads the base state. `model` is the estimator's own robot model;
     `fast` selects the compiled kernels of ffdrake.fast (else the reference ffdrake.controllers.estimate).
+
+    A Diagram (see common.build_packed): a Multiplexer gathers the inputs, the Python block `estimate` computes
+    [h; v_n; nu_b] once per evaluation, a Demultiplexer splits it.
     """
 
     def __init__(self, model: RobotModel, *, fast: bool = True):
@@ -28,20 +32,12 @@ class MomentumEstimator(LeafSystem):
         self._model = model
         self._estimate = FastModel(model).estimate if fast else partial(ctl.estimate, model)
         n, r = model.n, model.r
-        self._measurement_ports = declare_measurement_inputs(self, n)
-        self._cache = self.DeclareCacheEntry(
-            "estimate", value_producer(self._calc_estimate), {self.all_input_ports_ticket()})
-        prereq = {self._cache.ticket()}
-        self.DeclareVectorOutputPort("h", 6, lambda c, o: o.SetFromVector(self._eval(c)[0]),
-                                     prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("v_n", r, lambda c, o: o.SetFromVector(self._eval(c)[1]),
-                                     prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("nu_b", 6, lambda c, o: o.SetFromVector(self._eval(c)[2]),
-                                     prerequisites_of_calc=prereq)
+        self._n = n
+        inputs = measurement_input_sizes(n)
+        outputs = [("h", 6), ("v_n", r), ("nu_b", 6)]
+        leaf = PackedLeaf(sum(s for _, s in inputs), 12 + r, self._calc)
+        build_packed(self, leaf, "estimate", inputs, outputs)
 
-    def _eval(self, context):
-        return self._cache.Eval(context)
-
-    def _calc_estimate(self, context, value):
-        value.set_value(self._estimate(measurements(self._measurement_ports, context)))
-
+    def _calc(self, context, u):
+        h, v_n, nu_b = self._estimate(measurements_from_vector(u, self._n))
+        return np.concatenate((h, v_n, nu_b))

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import Diagram
 
 from ffdrake import dynamics as dy
 from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems.common import value_producer
+from ffdrake.systems import _kernels as kern
+from ffdrake.systems.common import PackedLeaf, build_packed
 
 # Output ports: name -> (size, description with units).
 SIGNALS = {
@@ -26,11 +27,13 @@ SIGNALS = {
 }
 
 
-class TruthMonitor(LeafSystem):
+class TruthMonitor(Diagram):
     """True signals of the plant for logging and stop checks (never fed back to a controller).
 
     Input `plant_state`; one output port per entry of `SIGNALS` (names, sizes and units there; `v_n_true` has r).
-    `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems.
+    `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems. A Diagram (see
+    common.build_packed): the Python block `signals` computes all of them once per evaluation (`truth`), a
+    Demultiplexer splits them.
     """
 
     def __init__(self, model: dy.RobotModel, X_WT, *, fast: bool = True):
@@ -38,50 +41,66 @@ class TruthMonitor(LeafSystem):
         self._model, self._X_WT = model, X_WT
         self._fast = FastModel(model) if fast else None
         n, r = model.n, model.r
-        self.DeclareVectorInputPort("plant_state", 2 * n + 13)
-        self._cache = self.DeclareCacheEntry("truth", value_producer(self._calc), {self.all_input_ports_ticket()})
-        for name, (size, _) in SIGNALS.items():
-            self.DeclareVectorOutputPort(
-                name, r if size is None else size,
-                lambda c, o, name=name: o.SetFromVector(self._cache.Eval(c)[name]),
-                prerequisites_of_calc={self._cache.ticket()})
+        self._sizes = [(name, r if size is None else size) for name, (size, _) in SIGNALS.items()]
+        self._work = _TruthWork(n, X_WT) if fast else None
+        leaf = PackedLeaf(2 * n + 13, sum(s for _, s in self._sizes), self._calc)
+        build_packed(self, leaf, "signals", [("plant_state", 2 * n + 13)], self._sizes)
 
     @staticmethod
     def signal_names() -> list[str]:
         return list(SIGNALS)
 
-    def _calc(self, context, value):
-        value.set_value(truth(self._model, self._X_WT, self.get_input_port().Eval(context), self._fast))
+    def _calc(self, context, x):
+        t = truth(self._model, self._X_WT, x, self._fast, work=self._work)
+        return np.concatenate([t[name] for name, _ in self._sizes])
 
 
-def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = None) -> dict[str, np.ndarray]:
+class _TruthWork:
+    """Preallocated buffers and the target pose as arrays, for `truth` on the compiled path."""
+
+    def __init__(self, n: int, X_WT):
+        self.n = n
+        self.R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
+        self.p_WT = np.ascontiguousarray(X_WT.translation())
+        self.R_TB, self.p_TB = np.empty((3, 3)), np.empty(3)
+
+
+def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = None, *,
+          work: _TruthWork | None = None) -> dict[str, np.ndarray]:
     """The SIGNALS of TruthMonitor from Drake's plant state x (pure function; `fast` evaluates the same terms
-    with the compiled kernels)."""
-    s = paper_state_from_vector(x, model.n)
-    R_TB, p_TB = X_TB_from_world(X_WT, s.R_WB, s.p_WB)
+    with the compiled kernels, and then reads the state with systems._kernels.state_in_target)."""
     if fast is None:
-        kin = model.kinematics(R_TB, p_TB, s.q, s.v)
+        s = paper_state_from_vector(x, model.n)
+        R_WB, p_WB, q, v = s.R_WB, s.p_WB, s.q, s.v
+        R_TB, p_TB = X_TB_from_world(X_WT, R_WB, p_WB)
+        kin = model.kinematics(R_TB, p_TB, q, v)
         H, J, L = dy.mass_matrix(kin), dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin)
         Jh = dy.generalized_jacobian(J, H)
         N = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), model.redundant), H) if model.r \
             else np.zeros((0, 6 + model.n))
         R_TE, p_TE = kin.R_RE, kin.p_RE
+        R_WT = X_WT.rotation().matrix()
     else:
-        t = fast.terms(R_TB, p_TB, s.q, s.v)
+        w = work or _TruthWork(model.n, X_WT)
+        n = model.n
+        R_WB, p_WB, q, v = np.empty((3, 3)), np.empty(3), np.empty(n), np.empty(6 + n)
+        kern.state_in_target(x, n, w.R_WT, w.p_WT, R_WB, p_WB, w.R_TB, w.p_TB, q, v)
+        t = fast.terms(w.R_TB, w.p_TB, q, v)
         J, L, Jh, N = t["J"], t["L"], t["Jhat_m"], t["N"]
-        R_TE, p_TE, _ = fast.ee_state(R_TB, p_TB, s.q, s.v)
-    R_WT = X_WT.rotation().matrix()
+        R_TE, p_TE, _ = fast.ee_state(w.R_TB, w.p_TB, q, v)
+        R_WT = w.R_WT
     aa = RotationMatrix(R_TE).ToAngleAxis()
     err_W = R_WT @ p_TE
+    R = RotationMatrix(R_WB)
     return {
         "ee_position_error": err_W,
         "ee_position_error_norm": np.array([np.linalg.norm(err_W)]),
         "ee_orientation_error": aa.axis() * aa.angle(),
-        "base_position": s.p_WB,
-        "base_quaternion": RotationMatrix(s.R_WB).ToQuaternion().wxyz(),
-        "base_rpy": RollPitchYaw(RotationMatrix(s.R_WB)).vector(),
-        "h_true": L @ s.v,
-        "v_n_true": N @ s.v,
+        "base_position": p_WB,
+        "base_quaternion": R.ToQuaternion().wxyz(),
+        "base_rpy": RollPitchYaw(R).vector(),
+        "h_true": L @ v,
+        "v_n_true": N @ v,
         "sigma_min": np.array([dy.sigma_min(Jh)]),
-        "nu_e_true": J @ s.v,
+        "nu_e_true": J @ v,
     }

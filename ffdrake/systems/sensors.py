@@ -10,14 +10,15 @@ from __future__ import annotations
 from functools import partial
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
-from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems.common import POSE_SIZE, pose_to_port, value_producer
+from ffdrake.systems import _kernels as kern
+from ffdrake.systems.common import POSE_SIZE, PackedLeaf, build_packed, pose_to_port
 
 _CAMERA_STREAM, _JOINT_STREAM = 1, 2
 
@@ -28,6 +29,24 @@ def white_noise(seed: int, stream: int, t: float, period: float, size: int) -> n
     return np.random.default_rng([int(seed), stream, k]).standard_normal(size)
 
 
+class _Draws:
+    """white_noise(seed, stream, t, period, size), remembering the last sample drawn: the outputs of a sensor
+    (and their repeated evaluations within one sample period) share one draw instead of seeding a generator each.
+    Still a pure function of t (the draw depends on the sample index k alone); read-only result."""
+
+    def __init__(self, seed: int, stream: int, period: float, size: int):
+        self._seed, self._stream, self._period, self._size = int(seed), stream, period, size
+        self._k, self._e = None, None
+
+    def __call__(self, t: float) -> np.ndarray:
+        k = int(np.floor(t / self._period + 1e-9))
+        if k != self._k:
+            e = np.random.default_rng([self._seed, self._stream, k]).standard_normal(self._size)
+            e.flags.writeable = False
+            self._k, self._e = k, e
+        return self._e
+
+
 def _check_levels(name: str, period: float, *levels) -> None:
     for x in levels:
         if np.any(np.asarray(x) < 0) or not np.all(np.isfinite(x)):
@@ -36,9 +55,13 @@ def _check_levels(name: str, period: float, *levels) -> None:
         raise ValueError(f"{name}: noise_period must be > 0, got {period}.")
 
 
-class JointSensors(LeafSystem):
+class JointSensors(Diagram):
     """Joint encoders. Input `plant_state` (Drake's state vector); outputs `q` [rad] and `qdot` [rad/s], each
-    plus `bias` and white noise of standard deviation `noise_q` [rad] / `noise_qdot` [rad/s] (per joint)."""
+    plus `bias` and white noise of standard deviation `noise_q` [rad] / `noise_qdot` [rad/s] (per joint).
+
+    A Diagram: without noise and bias, of one Demultiplexer (Drake's C++ primitive: q and qdot are exact copies of
+    the state's entries, with no Python call per evaluation); else of a Python block `noise` (a PackedLeaf whose
+    output is [q; qdot]) and a Demultiplexer."""
 
     def __init__(self, n: int, *, noise_q: float = 0.0, noise_qdot: float = 0.0, bias_q=0.0, bias_qdot=0.0,
                  noise_period: float = 1e-3, seed: int = 0):
@@ -49,33 +72,43 @@ class JointSensors(LeafSystem):
         self._bias_q = np.broadcast_to(np.asarray(bias_q, dtype=float), (n,)).copy()
         self._bias_qdot = np.broadcast_to(np.asarray(bias_qdot, dtype=float), (n,)).copy()
         self._period, self._seed = noise_period, seed
-        self.DeclareVectorInputPort("plant_state", 2 * n + 13)
-        self.DeclareVectorOutputPort("q", n, self.CalcQ)
-        self.DeclareVectorOutputPort("qdot", n, self.CalcQdot)
+        self._draws = _Draws(seed, _JOINT_STREAM, noise_period, 2 * n)
+        if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
+            b = DiagramBuilder()
+            # x = [quat_WB (4); p_WB (3); q (n); w_WB_W (3); v_WBo_W (3); qdot (n)]
+            demux = b.AddNamedSystem("select", Demultiplexer([7, n, 6, n]))
+            b.ExportInput(demux.get_input_port(0), "plant_state")
+            b.ExportOutput(demux.get_output_port(1), "q")
+            b.ExportOutput(demux.get_output_port(3), "qdot")
+            b.BuildInto(self)
+        else:
+            leaf = PackedLeaf(2 * n + 13, 2 * n, self._calc, depends_on_time=bool(self._std.any()))
+            build_packed(self, leaf, "noise", [("plant_state", 2 * n + 13)], [("q", n), ("qdot", n)])
 
     def _noise(self, context, part: int) -> np.ndarray:
         if not self._std[part]:
             return np.zeros(self._n)
-        e = white_noise(self._seed, _JOINT_STREAM, context.get_time(), self._period, 2 * self._n)
+        e = self._draws(context.get_time())
         return self._std[part] * e[part * self._n:(part + 1) * self._n]
 
-    def CalcQ(self, context, output):
-        x = self.get_input_port().Eval(context)
-        output.SetFromVector(x[7:7 + self._n] + self._bias_q + self._noise(context, 0))
-
-    def CalcQdot(self, context, output):
-        x = self.get_input_port().Eval(context)
-        output.SetFromVector(x[13 + self._n:] + self._bias_qdot + self._noise(context, 1))
+    def _calc(self, context, x):
+        n = self._n
+        return np.concatenate([x[7:7 + n] + self._bias_q + self._noise(context, 0),
+                               x[13 + n:] + self._bias_qdot + self._noise(context, 1)])
 
 
-class EndEffectorCamera(LeafSystem):
+class EndEffectorCamera(Diagram):
     """A tip camera looking at the target: the EE pose relative to the target frame T and its body twist.
 
     Input `plant_state`; outputs `ee_pose` ([p_TE (3) [m]; R_TE column-major (9)]) and `ee_twist`
     (nu_e = [v_e; w_e] in E [m/s, rad/s]). Optional white noise (standard deviations `noise_position` [m],
     `noise_angle` [rad] as a rotation vector applied in E, `noise_linear_velocity` [m/s], `noise_angular_velocity`
     [rad/s]) and constant biases `bias_position` (3, in T), `bias_angle` (3, rotation vector in E),
-    `bias_twist` (6). `fast` selects the compiled kinematics of ffdrake.fast (else `ee_state`).
+    `bias_twist` (6). `fast` selects the compiled kinematics of ffdrake.fast and of systems._kernels (else
+    `ee_state` of the plant state as plant.paper_state_from_vector reads it).
+
+    A Diagram (see common.build_packed): the Python block `kinematics` computes [ee_pose; ee_twist] once per
+    evaluation, a Demultiplexer splits it.
     """
 
     def __init__(self, model: RobotModel, X_WT, *, noise_position: float = 0.0, noise_angle: float = 0.0,
@@ -83,42 +116,55 @@ class EndEffectorCamera(LeafSystem):
                  bias_position=(0.0, 0.0, 0.0), bias_angle=(0.0, 0.0, 0.0), bias_twist=(0.0,) * 6,
                  noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
+        self._fast = fast
         self._ee_state = FastModel(model).ee_state if fast else partial(ee_state, model)
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
         _check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
+        self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
+        self._p_WT = np.ascontiguousarray(X_WT.translation())
         self._bias_p = np.asarray(bias_position, dtype=float)
         self._bias_R = _exp_so3(np.asarray(bias_angle, dtype=float))
         self._bias_twist = np.asarray(bias_twist, dtype=float)
+        # Neither noise nor bias: the outputs are the true pose and twist, which the general formulas below give
+        # exactly (R I I = R, p + 0 + 0 = p), so they are packed without them.
+        self._ideal = not (self._std.any() or self._bias_p.any() or np.any(bias_angle) or self._bias_twist.any())
         self._period = noise_period
         self._seed = int(seed)
-        self._n = model.n
-        self.DeclareVectorInputPort("plant_state", 2 * self._n + 13)
-        self._cache = self.DeclareCacheEntry("true_ee", value_producer(self._calc_true),
-                                             {self.all_input_ports_ticket()})
-        prereq = {self._cache.ticket(), self.time_ticket()}  # the noise depends on time
-        self.DeclareVectorOutputPort("ee_pose", POSE_SIZE, self.CalcPose, prerequisites_of_calc=prereq)
-        self.DeclareVectorOutputPort("ee_twist", 6, self.CalcTwist, prerequisites_of_calc=prereq)
+        self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
+        self._n = n = model.n
+        # work buffers of _calc (read within one call only)
+        self._R_WB, self._p_WB, self._R_TB, self._p_TB = np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty(3)
+        self._q, self._v = np.empty(n), np.empty(6 + n)
+        leaf = PackedLeaf(2 * n + 13, POSE_SIZE + 6, self._calc, depends_on_time=bool(self._std.any()))
+        build_packed(self, leaf, "kinematics", [("plant_state", 2 * n + 13)],
+                     [("ee_pose", POSE_SIZE), ("ee_twist", 6)])
 
-    def _calc_true(self, context, value) -> None:
-        s = paper_state_from_vector(self.get_input_port().Eval(context), self._n)
+    def true_ee(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R_TE, p_TE, nu_e) at Drake's plant state x, without noise or bias."""
+        if self._fast:
+            kern.state_in_target(x, self._n, self._R_WT, self._p_WT, self._R_WB, self._p_WB, self._R_TB,
+                                 self._p_TB, self._q, self._v)
+            return self._ee_state(self._R_TB, self._p_TB, self._q, self._v)
+        s = paper_state_from_vector(x, self._n)
         R_TB, p_TB = X_TB_from_world(self._X_WT, s.R_WB, s.p_WB)
-        value.set_value(self._ee_state(R_TB, p_TB, s.q, s.v))
+        return self._ee_state(R_TB, p_TB, s.q, s.v)
 
     def _noise(self, context) -> np.ndarray:
         if not self._std.any():
             return np.zeros(12)
-        e = white_noise(self._seed, _CAMERA_STREAM, context.get_time(), self._period, 12)
-        return e * np.repeat(self._std, 3)
+        return self._draws(context.get_time()) * np.repeat(self._std, 3)
 
-    def CalcPose(self, context, output):
-        R, p, _ = self._cache.Eval(context)
+    def _calc(self, context, x):
+        R, p, nu = self.true_ee(x)
+        y = np.empty(POSE_SIZE + 6)
+        if self._ideal:
+            kern.camera_output(R, p, nu, y)
+            return y
         e = self._noise(context)
-        output.SetFromVector(pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3]))
-
-    def CalcTwist(self, context, output):
-        _, _, nu = self._cache.Eval(context)
-        output.SetFromVector(nu + self._bias_twist + self._noise(context)[6:12])
+        y[:POSE_SIZE] = pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3])
+        y[POSE_SIZE:] = nu + self._bias_twist + e[6:12]
+        return y
 
 
 def ee_state(model: RobotModel, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

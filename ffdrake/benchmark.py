@@ -1,0 +1,386 @@
+"""The benchmark of `ffdrake bench`: cost of one evaluation of each block and of the dynamics, the cost of one
+control tick through the Drake systems, wall time per simulated second, a robustness campaign on all cores, and the
+growth with the number of joints. It prints and returns figures; nothing here is a test (no figure is checked).
+
+Every timing is repeated: `time_call` reports the median, min and max over `repeats` timings (each the mean of
+`number` calls, after a warm-up call); the wall times per simulated second are the median over repeated runs.
+The machine's load (os.getloadavg) is recorded before and after: the figures are only comparable at a low load.
+See docs/performance.md for the figures of this machine and where the time goes.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+
+from ffdrake import controllers as ctl
+from ffdrake import dynamics as dy
+from ffdrake.fast import FastModel
+from ffdrake.models import chain_sdf, generated_chain
+from ffdrake.plant import add_free_floating_plant, robot_model
+from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
+                              with_changes)
+from ffdrake.simulation import simulate
+
+SCENARIO = "paper_sec7"
+CONTROLLERS = ("pd", "decoupling", "fl")
+MODES = (("continuous", 0.0), ("sampled_2khz", 2000.0))
+SCALING_JOINTS = (6, 7, 12, 24)
+CAMPAIGN_MEMBERS = 20
+CAMPAIGN_DURATION_S = 15.0  # s, as `ffdrake montecarlo` (the step response of Fig. 6)
+
+
+def time_call(fn: Callable[[], object], *, repeats: int, number: int) -> dict[str, float]:
+    """Median and spread [us] of `repeats` timings, each the mean of `number` calls (after one warm-up call)."""
+    fn()
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        samples.append((time.perf_counter() - t0) / number * 1e6)
+    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples), "repeats": repeats,
+            "number": number}
+
+
+def _spread(samples: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples), "repeats": len(samples)}
+
+
+def _paper_point(model: dy.RobotModel, scenario):
+    """A state of the paper's scenario (its initial state, in the target frame), with its measurements."""
+    x0 = initial_state(scenario, model)
+    X_WT = target_pose(scenario, model, x0)
+    R_WT = X_WT.rotation().matrix()
+    R_TB, p_TB = R_WT.T @ x0.R_WB, R_WT.T @ (x0.p_WB - X_WT.translation())
+    kin = model.kinematics(R_TB, p_TB, x0.q, x0.v)
+    meas = ctl.Measurements(q=x0.q, qdot=x0.qdot, R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ x0.v)
+    return x0, X_WT, R_TB, p_TB, meas
+
+
+def _chain_point(n: int):
+    """A generated n-joint chain and a non-singular bent state of it, with its measurements."""
+    ffp = add_free_floating_plant(DiagramBuilder(), model_text=chain_sdf(generated_chain(n)))
+    model = robot_model(ffp)
+    rng = np.random.default_rng(n)
+    q = 0.6 * np.sign(np.sin(np.arange(n) + 1.0)) * (np.arange(n) % 2) + 0.05 * rng.normal(size=n)
+    v = np.concatenate([0.01 * rng.normal(size=6), 0.02 * rng.normal(size=n)])
+    kin = model.kinematics(np.eye(3), np.zeros(3), q, v)
+    meas = ctl.Measurements(q=q, qdot=v[6:], R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ v)
+    return model, meas
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One evaluation of each block and of the dynamics quantities.
+
+
+def eval_figures(*, quick: bool) -> tuple[dict, dict]:
+    """(fast, reference): cost [us] of one evaluation of each block and of the dynamics quantities, as time_call
+    dicts. Fast: the kernels of ffdrake.fast through FastModel; reference: ffdrake.controllers / dynamics."""
+    scenario = load_scenario(SCENARIO)
+    model = build_diagram(scenario).controller_model
+    x0, X_WT, R_TB, p_TB, meas = _paper_point(model, scenario)
+    gains = scenario_gains(scenario, model.r)
+    fm = FastModel(model)
+    h, v_n, nu_b = fm.estimate(meas)
+    v = np.concatenate([nu_b, meas.qdot])
+    target = linear_target(model, x0, X_WT, gains)
+    reps, num = (3, 50) if quick else (9, 2000)
+    rnum = 5 if quick else 40
+
+    def fast_fl():
+        _, _, nb = fm.estimate(meas)
+        t = fm.terms(R_TB, p_TB, meas.q, np.concatenate([nb, meas.qdot]))
+        return ctl.feedback_linearization_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], meas, h, v_n,
+                                                     gains, target)
+
+    fast = {
+        "estimator": time_call(lambda: fm.estimate(meas), repeats=reps, number=num),
+        "pd": time_call(lambda: fm.pd_torque(meas, gains), repeats=reps, number=num),
+        "decoupling": time_call(lambda: fm.decoupling_torque(meas, h, v_n, gains), repeats=reps, number=num),
+        "decoupling_with_estimator": time_call(
+            lambda: fm.decoupling_torque(meas, *fm.estimate(meas)[:2], gains), repeats=reps, number=num),
+        "fl_with_estimator": time_call(fast_fl, repeats=reps, number=max(num // 4, 10)),
+        "camera_ee_state": time_call(lambda: fm.ee_state(R_TB, p_TB, meas.q, v), repeats=reps, number=num),
+        "sigma_min": time_call(lambda: fm.sigma_min(meas.q), repeats=reps, number=num),
+        "terms_H_S_TNinv_TNinvdot_CN": time_call(lambda: fm.terms(R_TB, p_TB, meas.q, v), repeats=reps, number=num),
+    }
+    kin = model.kinematics(R_TB, p_TB, meas.q, v)
+    t = dy.evaluate(model, R_TB, p_TB, meas.q, v)
+    T_N_dot = -t.T_N @ t.T_N_inv_dot @ t.T_N
+    ref = {
+        "estimator": time_call(lambda: ctl.estimate(model, meas), repeats=reps, number=rnum),
+        "pd": time_call(lambda: ctl.pd_torque(model, meas, gains), repeats=reps, number=rnum),
+        "decoupling": time_call(lambda: ctl.decoupling_torque(model, meas, h, v_n, gains), repeats=reps,
+                                number=rnum),
+        "kinematics": time_call(lambda: model.kinematics(R_TB, p_TB, meas.q, v), repeats=reps, number=rnum),
+        "H": time_call(lambda: dy.mass_matrix(kin), repeats=reps, number=rnum),
+        "S": time_call(lambda: dy.coriolis_matrix(kin), repeats=reps, number=rnum),
+        "T_N_inv": time_call(lambda: dy.T_N_inverse(t.T, t.Z, t.H), repeats=reps, number=rnum),
+        "T_N_inv_dot": time_call(lambda: dy.T_N_inverse_dot(t.T_N_inv, T_N_dot), repeats=reps, number=rnum),
+        "C_N": time_call(lambda: dy.transformed_dynamics(t.H, t.S, t.T_N_inv, t.T_N_inv_dot), repeats=reps,
+                         number=rnum),
+        "evaluate_all": time_call(lambda: dy.evaluate(model, R_TB, p_TB, meas.q, v), repeats=reps, number=rnum),
+    }
+    return fast, ref
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# One control tick through the Drake systems.
+
+
+def tick_figures(*, quick: bool) -> dict:
+    """Cost [us] of one control tick through the Diagram of the paper's scenario, per controller: after a change
+    of the plant state, the controller's `tau` (which evaluates the camera, the joint sensors and, for the
+    decoupling control, the estimator), less the cost of the state change alone. This is the systems' cost per
+    tick (kernels and Python glue), without the plant's integration."""
+    reps, num = (3, 20) if quick else (7, 1000)
+    out = {}
+    for controller in ("pd", "decoupling"):
+        st = build_diagram(with_changes(load_scenario(SCENARIO), controller=controller))
+        ctx = st.diagram.CreateDefaultContext()
+        x = st.x0.copy()
+        ctx.SetContinuousState(x)
+        ctrl = st.diagram.GetSubsystemByName("controller")
+        cc = ctrl.GetMyContextFromRoot(ctx)
+        tau = ctrl.GetOutputPort("tau")
+        flip = [0]
+
+        def change():
+            flip[0] ^= 1
+            x[8] = st.x0[8] + 1e-9 * flip[0]
+            ctx.SetContinuousState(x)
+
+        base = time_call(change, repeats=reps, number=num)
+        both = time_call(lambda: (change(), tau.Eval(cc)), repeats=reps, number=num)
+        out[controller] = {"median": both["median"] - base["median"], "with_state_change": both,
+                           "state_change": base}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Wall time per simulated second.
+
+
+def plant_floor(*, duration_s: float, repeats: int) -> dict:
+    """Wall time [s] per simulated second of the plant alone (continuous MultibodyPlant, the scenario's
+    integrator and accuracy) behind a 2 kHz zero-order hold of constant torques: the floor of the simulations."""
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+    from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
+    s = load_scenario(SCENARIO)
+    x0 = build_diagram(s).x0
+    samples = []
+    for _ in range(repeats):
+        b = DiagramBuilder()
+        ffp = add_free_floating_plant(b, s.model)
+        src = b.AddSystem(ConstantVectorSource(np.zeros(ffp.n)))
+        zoh = b.AddSystem(ZeroOrderHold(1.0 / 2000.0, ffp.n))
+        b.Connect(src.get_output_port(), zoh.get_input_port())
+        b.Connect(zoh.get_output_port(), ffp.plant.get_actuation_input_port())
+        sim = Simulator(b.Build())
+        ffp.plant.SetPositionsAndVelocities(ffp.plant.GetMyMutableContextFromRoot(sim.get_mutable_context()), x0)
+        integ = ResetIntegratorFromFlags(sim, s.integrator, s.max_step_s)
+        integ.set_target_accuracy(s.accuracy)
+        sim.Initialize()
+        t0 = time.perf_counter()
+        sim.AdvanceTo(duration_s)
+        samples.append((time.perf_counter() - t0) / duration_s)
+    return _spread(samples)
+
+
+def wall_figures(*, quick: bool) -> tuple[dict, dict]:
+    """(medians, details): wall time [s] per simulated second of the paper's scenario (the whole `simulate` call,
+    setup included), per controller, continuous and sampled at 2 kHz; details with the spread and the simulated
+    time of each run (a run that leaves Q earlier counts its own simulated time)."""
+    duration, repeats = (0.2, 1) if quick else (5.0, 3)
+    base = load_scenario(SCENARIO)
+    simulate(with_changes(base, duration_s=0.01), progress=False)  # warm-up (numba cache load)
+    medians: dict[str, dict] = {}
+    details: dict[str, dict] = {}
+    for controller in CONTROLLERS:
+        medians[controller], details[controller] = {}, {}
+        for label, rate in MODES:
+            s = with_changes(base, controller=controller, control_rate_hz=rate, duration_s=duration)
+            samples, simulated = [], []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                tr = simulate(s, progress=False)
+                wall = time.perf_counter() - t0
+                samples.append(wall / tr.t_stop)
+                simulated.append(tr.t_stop)
+            d = _spread(samples)
+            d.update(simulated_s=min(simulated), faster_than_real_time=1.0 / d["median"])
+            medians[controller][label] = d["median"]
+            details[controller][label] = d
+    return medians, details
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Growth with the number of joints.
+
+
+def scaling_figures(*, quick: bool, joints=SCALING_JOINTS) -> dict:
+    """Median cost [us] of one decoupling evaluation with the estimator (fast) and of the reference decoupling law,
+    per number of joints (generated chains), and the exponents of a log-log fit."""
+    reps, num = (3, 20) if quick else (7, 500)
+    fast, ref, spread = {}, {}, {}
+    for n in joints:
+        model, meas = _chain_point(n)
+        fm = FastModel(model)
+        gains = ctl.Gains.diagonal(165, 20, 175, 20, 40, model.r)
+        f = time_call(lambda: fm.decoupling_torque(meas, *fm.estimate(meas)[:2], gains), repeats=reps, number=num)
+        h, v_n, _ = ctl.estimate(model, meas)
+        r = time_call(lambda: ctl.decoupling_torque(model, meas, h, v_n, gains), repeats=reps,
+                      number=3 if quick else 20)
+        fast[str(n)], ref[str(n)], spread[str(n)] = f["median"], r["median"], {"fast": f, "reference": r}
+    ns = np.log(np.array(joints, dtype=float))
+
+    def exponent(d):
+        return float(np.polyfit(ns, np.log([d[str(n)] for n in joints]), 1)[0])
+
+    return {"fast": fast, "reference": ref, "spread": spread, "exponent_fast": exponent(fast),
+            "exponent_reference": exponent(ref),
+            "exponent_fast_12_24": float(np.log(fast["24"] / fast["12"]) / np.log(2.0))
+            if {"12", "24"} <= set(fast) else None}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A robustness campaign on all cores.
+
+
+def _campaign_member(scenario, seed: int) -> float:
+    """One member of the fallback campaign: the scenario with its own seed (process-safe: builds its own
+    Diagram). Returns the simulated time."""
+    from ffdrake.simulation import simulate as sim
+    return float(sim(with_changes(scenario, seed=seed), progress=False).t_stop)
+
+
+def campaign_figure(*, quick: bool) -> dict:
+    """Wall time [s] of a robustness campaign of the paper's scenario on all cores (20 members, 15 s each, plus
+    the nominal response): ffdrake.robustness.run_campaign on its process pool when that module provides it, else
+    20 independent simulations in a ProcessPoolExecutor of os.cpu_count() workers ("method" says which)."""
+    n, duration = (2, 0.2) if quick else (CAMPAIGN_MEMBERS, CAMPAIGN_DURATION_S)
+    workers = os.cpu_count() or 1
+    scenario = with_changes(load_scenario(SCENARIO), duration_s=duration)
+    out: dict = {"members": n, "duration_s": duration, "workers": workers}
+    rb = None
+    try:
+        from ffdrake import robustness as rb
+    except ImportError:
+        pass
+    params = inspect.signature(rb.run_campaign).parameters if rb is not None and hasattr(rb, "run_campaign") else {}
+    if {"n", "executor", "progress", "plot"} <= set(params) and hasattr(rb, "process_pool"):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            executor = rb.process_pool(workers)
+            try:
+                summary = rb.run_campaign(scenario, Path(tmp) / "campaign", n=n, executor=executor, progress=False,
+                                          plot=False)
+            finally:
+                executor.shutdown(wait=True)
+            wall = time.perf_counter() - t0
+        out.update(method=f"ffdrake.robustness.run_campaign: the nominal response and {n} perturbed-model members on "
+                          f"a process pool of {workers} workers (pool start-up included)",
+                   wall_s=wall, failed=summary.get("failed"), worst_deviation_mm=summary.get("worst_deviation_mm"),
+                   member_wall_s_total=summary.get("member_wall_s_total"))
+    else:
+        import concurrent.futures as cf
+        import multiprocessing
+        t0 = time.perf_counter()
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+            simulated = list(ex.map(_campaign_member, [scenario] * n, range(n)))
+        wall = time.perf_counter() - t0
+        out.update(method=f"{n} independent simulations of the scenario (seeds 0..{n - 1}) in a "
+                          f"ProcessPoolExecutor of {workers} workers (ffdrake.robustness.run_campaign not available; "
+                          "pool start-up included)",
+                   wall_s=wall, simulated_s_total=float(sum(simulated)))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def _versions() -> dict:
+    import numba
+    import pydrake
+    return {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
+            "drake": getattr(pydrake, "__version__", "?")}
+
+
+def run(*, quick: bool = False, log: Callable[[str], None] | None = None) -> dict:
+    """All figures, as the JSON of `ffdrake bench` (`log` reports progress)."""
+    say = log or (lambda msg: None)
+    t_start = time.perf_counter()
+    result: dict = {
+        "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+                    "load_average_before": list(os.getloadavg()), **_versions()},
+        "quick": quick,
+    }
+    say("one evaluation of each block ...")
+    fast, ref = eval_figures(quick=quick)
+    result["eval_us"] = {k: v["median"] for k, v in fast.items()}
+    result["eval_us_spread"] = fast
+    result["eval_us_reference"] = {k: v["median"] for k, v in ref.items()}
+    result["eval_us_reference_spread"] = ref
+    say("one control tick through the systems ...")
+    result["tick_us"] = tick_figures(quick=quick)
+    say("wall time per simulated second ...")
+    result["wall_per_sim_s"], result["wall_per_sim_s_spread"] = wall_figures(quick=quick)
+    result["plant_floor_per_sim_s"] = plant_floor(duration_s=0.2 if quick else 3.0, repeats=1 if quick else 3)
+    say("scaling with the number of joints ...")
+    sc = scaling_figures(quick=quick)
+    result["scaling_us"] = sc["fast"]
+    result["scaling"] = sc
+    say("robustness campaign on all cores ...")
+    result["campaign"] = campaign_figure(quick=quick)
+    result["campaign_20_s"] = result["campaign"]["wall_s"]
+    result["machine"]["load_average_after"] = list(os.getloadavg())
+    result["bench_wall_s"] = time.perf_counter() - t_start
+    return result
+
+
+def table(result: dict) -> str:
+    """The figures as a plain-text table."""
+    m = result["machine"]
+    lines = [f"ffdrake bench{' --quick' if result.get('quick') else ''}: {m['cpus']} CPUs, load average "
+             f"{m['load_average_before'][0]:.2f} -> {m['load_average_after'][0]:.2f}",
+             "one evaluation [us, median (min-max)]      fast                   reference"]
+    ref = result["eval_us_reference"]
+    spread = result["eval_us_spread"]
+    for k, v in result["eval_us"].items():
+        r = ref.get(k.replace("_with_estimator", ""))
+        s = spread[k]
+        lines.append(f"  {k:34s}{v:8.1f} ({s['min']:.1f}-{s['max']:.1f})" + ("" if r is None else f"{r:12.1f}"))
+    for k in ("kinematics", "H", "S", "T_N_inv", "T_N_inv_dot", "C_N", "evaluate_all"):
+        lines.append(f"  reference {k:24s}{'':22s}{ref[k]:12.1f}")
+    lines.append("one control tick through the systems [us]")
+    for c, d in result["tick_us"].items():
+        lines.append(f"  {c:34s}{d['median']:8.1f}")
+    lines.append("wall time per simulated second [s/s]   continuous   sampled 2 kHz   (median; min-max)")
+    sp = result["wall_per_sim_s_spread"]
+    for c, d in result["wall_per_sim_s"].items():
+        a, b = sp[c]["continuous"], sp[c]["sampled_2khz"]
+        lines.append(f"  {c:34s}{d['continuous']:8.3f}      {d['sampled_2khz']:8.3f}       "
+                     f"({a['min']:.3f}-{a['max']:.3f}; {b['min']:.3f}-{b['max']:.3f})")
+    f = result["plant_floor_per_sim_s"]
+    lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
+    sc = result["scaling"]
+    lines.append("decoupling + estimator vs joints [us]     fast      reference")
+    for n, v in sc["fast"].items():
+        lines.append(f"  n = {n:30s}{v:8.1f}   {sc['reference'][n]:10.1f}")
+    lines.append(f"  growth exponent (log-log fit): fast {sc['exponent_fast']:.2f}, reference "
+                 f"{sc['exponent_reference']:.2f}")
+    c = result["campaign"]
+    lines.append(f"campaign: {c['members']} members x {c['duration_s']:g} s on {c['workers']} workers: "
+                 f"{c['wall_s']:.1f} s")
+    lines.append(f"  ({c['method']})")
+    return "\n".join(lines)

@@ -1,0 +1,33 @@
+"""`ffdrake bench --out FILE.json [--quick]`: the benchmark (prints a table, writes JSON); see ffdrake.benchmark
+and docs/performance.md."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmark: cost per evaluation, wall time per simulated second, scaling",
+                       description="Time one evaluation of each block and of the dynamics, one control tick through "
+                                   "the Drake systems, the wall time per simulated second of the paper's scenario "
+                                   "(each controller, continuous and sampled at 2 kHz), a 20-member robustness "
+                                   "campaign on all cores and the growth with the number of joints; print a table "
+                                   "and write the figures (medians and spread) as JSON. A benchmark, not a test: "
+                                   "run it on an idle machine (the load average is recorded).")
+    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--quick", action="store_true", help="a reduced version that runs in seconds (counts and "
+                                                        "durations cut; the figures are rough)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ffdrake.benchmark import run as bench, table
+    out = Path(args.out)
+    result = bench(quick=args.quick, log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(table(result))
+    print(f"written {out}")
+    return 0
