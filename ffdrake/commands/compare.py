@@ -1,0 +1,99 @@
+"""`ffdrake compare --out DIR`: the decoupling control, PD (49) and feedback linearization on the same plant, with the
+nominal model, uncertain models, sensor noise and delay (ffdrake.compare, docs/compare.md)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ffdrake.commands import output_dir
+
+QUICK_MEMBERS = 2
+
+
+def register(sub) -> None:
+    from ffdrake.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
+    p = sub.add_parser("compare", help="compare the decoupling control, PD and feedback linearization "
+                                       "(uncertain models, sensor noise, delay)",
+                       description="Run each controller at each sensor level (the nominal model and uncertain "
+                                   "models) and write compare.csv, compare.json, compare_runs.csv, the plots "
+                                   "compare_*.png and one campaign folder per case (cases/LEVEL/CONTROLLER) into "
+                                   "--out. See docs/compare.md.")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"base scenario YAML file or packaged name (default {DEFAULT_SCENARIO})")
+    p.add_argument("--n", type=int, default=None,
+                   help="uncertain models at the ideal level (default 20, the paper's; --quick: "
+                        f"{QUICK_MEMBERS}); the other levels run at most their own few")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"simulated time per run [s] (default {DEFAULT_DURATION_S:g}; --quick: "
+                        f"{QUICK_DURATION_S:g}; 0 = the scenario's duration_s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed: member k's model from member_seed(seed, k), its sensor noise from noise_seed(seed, k)")
+    p.add_argument("--quick", action="store_true",
+                   help="a reduced comparison: levels ideal, sampled, delay_1ms, noise_1e-04m; "
+                        f"{QUICK_MEMBERS} members; {QUICK_DURATION_S:g} s")
+    p.add_argument("--levels", default=None,
+                   help="comma-separated level names to run (default all; see docs/compare.md)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated subset of "
+                                                                         f"{','.join(CONTROLLERS)}")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="local process pool of W workers (default: all cores; 0 = serial in this process)")
+    where.add_argument("--dask-local", type=int, metavar="W", default=None,
+                       help="start a dask.distributed LocalCluster of W single-threaded workers")
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run on the Dask scheduler at tcp://HOST:PORT (workers need ffdrake installed)")
+    p.add_argument("--max-wall", type=float, default=None,
+                   help="wall-clock limit per run [s] (a run past it is recorded as stopped, 'wall limit')")
+    p.add_argument("--resume", action="store_true", help="keep the runs on disk, compute only the missing ones")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in an existing non-empty folder")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ffdrake import compare as cmp
+    from ffdrake import robustness as rb
+    from ffdrake.commands.montecarlo import make_executor
+    from ffdrake.scenario import load_scenario
+    if args.resume and args.overwrite:
+        raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
+    scenario = load_scenario(args.scenario)
+    n = args.n if args.n is not None else (QUICK_MEMBERS if args.quick else rb.PAPER_MEMBERS)
+    duration = args.duration if args.duration is not None else (cmp.QUICK_DURATION_S if args.quick
+                                                                 else cmp.DEFAULT_DURATION_S)
+    if n < 0:
+        raise rb.CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
+    if duration < 0:
+        raise rb.CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+    levels = cmp.quick_levels() if args.quick else cmp.default_levels(gains=scenario.gains)
+    levels = cmp.select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
+                               if args.levels else None)
+    controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
+    bad = [c for c in controllers if c not in cmp.CONTROLLERS]
+    if bad or not controllers:
+        raise rb.CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
+    out = Path(args.out)
+    if args.resume:
+        if not out.is_dir():
+            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
+    else:
+        output_dir(out, args.overwrite)
+    try:
+        with make_executor(args) as (executor, where):
+            print(f"compare: {len(controllers)} controllers x {len(levels)} levels, {n} uncertain models at the "
+                  f"ideal level, {duration:g} s per run, on {where}", file=sys.stderr)
+            summary = cmp.run_comparison(out, scenario=scenario, n=n, duration_s=duration, seed=args.seed,
+                                         levels=levels, controllers=controllers, executor=executor,
+                                         resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
+    except KeyboardInterrupt:
+        return 130
+    cmp.print_summary(summary)
+    print(json.dumps({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
+                      "wall_s": round(summary["wall_s"], 1)}))
+    if summary["lost"]:
+        print(f"compare: {summary['lost']} run(s) were lost (a worker died); rerun with --resume.", file=sys.stderr)
+        return 3
+    return 0
