@@ -1264,6 +1264,8 @@ class FastModel:
         self._mf = np.concatenate([mR.ravel(), mv.ravel(), mass, mE.ravel()]).astype(np.float64)
         self._wf = np.zeros(_work_len(nb, n, r))
         self._wi = np.zeros(4 * N, dtype=np.int64)
+        # the packed model and work arrays: the first arguments of every kernel (systems._kernels)
+        self.kernel_args = (self._mi, self._mf, self._wf, self._wi)
         self._z1 = np.zeros(0)
         self._z2 = np.zeros((0, 0))
         self._eye = np.eye(3)
@@ -1315,7 +1317,7 @@ class FastModel:
         out = np.empty(8 * N * N + 6 * n + r * N)
         st, sig, _ = self._call(MODE_TERMS, q=q, R=_mat(R_TB, 3, 3, "R_TB"), p=_vec(p_TB, 3, "p_TB"),
                                 x=_vec(v, 6 + n, "v"), o1=out)
-        self._check(st, sig, q)
+        self.check_status(st, sig, q)
         H, S, TN, TNd, Ti, Tid, MN, CN = out[:8 * N * N].reshape(8, N, N)
         return {
             "H": H, "S": S, "J": TN[0:6], "J_dot": TNd[0:6], "L": TN[6:12], "L_dot": TNd[6:12], "T": TN[0:12],
@@ -1323,8 +1325,8 @@ class FastModel:
             "N": TN[12:], "T_N": TN, "T_N_inv": Ti, "T_N_inv_dot": Tid, "M_N": MN, "C_N": CN,
         }
 
-    def _check(self, status: int, sigma: float, q: np.ndarray) -> None:
-        """Raise as dynamics.evaluate does for the kernel's status."""
+    def check_status(self, status: int, sigma: float, q: np.ndarray) -> None:
+        """Raise as dynamics.evaluate does for a kernel's status (nothing for OK)."""
         if status == OK:
             return
         if status == SINGULAR_JHAT:
@@ -1375,5 +1377,5 @@ class FastModel:
         st, sig, _ = _run(MODE_DECOUPLING, self._mi, self._mf, self._wf, self._wi, q, qd, R, p, nu, _vec(h, 6, "h"),
                           _vec(v_n, r, "v_n"), _mat(gains.K, 6, 6, "K"), _mat(gains.D, 6, 6, "D"),
                           _mat(gains.D_n, r, r, "D_n"), tau, f_e, f_n, self._z2)
-        self._check(st, sig, q)
+        self.check_status(st, sig, q)
         return ctl.DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=float(sig))

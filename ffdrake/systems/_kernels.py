@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ffdrake.fast import MODE_DECOUPLING, MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, _run
+
 
 @njit(cache=True)
 def state_in_target(x, n, R_WT, p_WT, R_WB, p_WB, R_TB, p_TB, q, v):
@@ -56,15 +58,6 @@ def pose_to_port(R, p, out):
 
 
 @njit(cache=True)
-def pose_from_port(x, R, p):
-    """(R, p) of a pose port vector (common.pose_from_port), into C-contiguous buffers."""
-    for i in range(3):
-        p[i] = x[i]
-        for j in range(3):
-            R[i, j] = x[3 + 3 * j + i]
-
-
-@njit(cache=True)
 def rotation_from_port(x, offset, R):
     """R of the pose port vector x[offset:offset + 12] (common.pose_from_port), into a C-contiguous buffer."""
     for i in range(3):
@@ -72,12 +65,57 @@ def rotation_from_port(x, offset, R):
             R[i, j] = x[offset + 3 + 3 * j + i]
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# The systems' whole evaluations: the packed input vector u in, the packed output vector y (the output port's own
+# storage) written, one call each. `k` is FastModel.kernel_args (its packed model and work arrays); z1 and z2 are
+# empty 1-D and 2-D arrays for the unused arguments of fast._run; R is a 3 x 3 buffer for the measured R_TE.
+# u = [q (n); qdot (n); ee_pose (12); ee_twist (6); h (6); v_n (r)] (common.measurement_input_sizes and the laws'
+# momentum inputs). Each returns fast._run's status (and sigma_min).
+
+
 @njit(cache=True)
-def camera_output(R, p, nu, y):
-    """y = [p (3); R column-major (9); nu (6)]: the camera's ee_pose and ee_twist, concatenated."""
-    for i in range(3):
-        y[i] = p[i]
-        for j in range(3):
-            y[3 + 3 * j + i] = R[i, j]
-    for i in range(6):
-        y[12 + i] = nu[i]
+def estimator_into(mi, mf, wf, wi, u, R, z1, z2, y):
+    """y = [h (6); v_n (r); nu_b (6)] of FastModel.estimate on the measurements in u."""
+    n, r = mi[1], mi[2]
+    m = 2 * n
+    rotation_from_port(u, m, R)
+    st, _, _ = _run(MODE_ESTIMATE, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], z1, z1, z2, z2,
+                    z2, y[0:6], y[6:6 + r], y[6 + r:12 + r], z2)
+    return st
+
+
+@njit(cache=True)
+def decoupling_into(mi, mf, wf, wi, u, K, D, Dn, R, z2, y):
+    """y = [tau (n); f_e (6); f_n (r); sigma_min] of FastModel.decoupling_torque on the inputs in u."""
+    n, r = mi[1], mi[2]
+    m = 2 * n
+    o = m + 18
+    rotation_from_port(u, m, R)
+    st, sig, _ = _run(MODE_DECOUPLING, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], u[o:o + 6],
+                      u[o + 6:o + 6 + r], K, D, Dn, y[0:n], y[n:n + 6], y[n + 6:n + 6 + r], z2)
+    y[n + 6 + r] = sig
+    return st, sig
+
+
+@njit(cache=True)
+def pd_into(mi, mf, wf, wi, u, K, D, R, z1, z2, y):
+    """y = tau (n) of FastModel.pd_torque on the measurements in u."""
+    n = mi[1]
+    m = 2 * n
+    rotation_from_port(u, m, R)
+    st, _, _ = _run(MODE_PD, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], z1, z1, K, D, z2, y,
+                    z1, z1, z2)
+    return st
+
+
+@njit(cache=True)
+def camera_into(mi, mf, wf, wi, x, R_WT, p_WT, B3, b3, q, v, z1, z2, y):
+    """y = [p_TE (3); R_TE column-major (9); nu_e (6)] at Drake's plant state x (state_in_target, then
+    FastModel.ee_state). B3: 4 x 3 x 3 and b3: 4 x 3 buffers (R_WB, R_TB, R_TE and p_WB, p_TB, p_TE, nu_e)."""
+    n = mi[1]
+    state_in_target(x, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
+    nu = y[12:18]
+    st, _, _ = _run(MODE_EE_STATE, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, b3[2], nu, z1,
+                    B3[2])
+    pose_to_port(B3[2], b3[2], y)
+    return st

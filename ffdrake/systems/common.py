@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, ValueProducer
-from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
+from pydrake.systems.primitives import Selector, SelectorParams
 
 from ffdrake.controllers import Measurements
 from ffdrake.systems import _kernels as kern
@@ -34,15 +34,6 @@ def declare_measurement_inputs(system, n: int) -> list:
             system.DeclareVectorInputPort("ee_pose", POSE_SIZE), system.DeclareVectorInputPort("ee_twist", 6)]
 
 
-def measurements(ports: list, context) -> Measurements:
-    """The Measurements on the ports of `declare_measurement_inputs` (new C-contiguous arrays, as the kernels of
-    ffdrake.fast take them without a copy)."""
-    R, p = np.empty((3, 3)), np.empty(3)
-    kern.pose_from_port(ports[2].Eval(context), R, p)
-    return Measurements(q=ports[0].Eval(context), qdot=ports[1].Eval(context), R_TE=R, p_TE=p,
-                        nu_e=ports[3].Eval(context))
-
-
 def measurements_from_vector(u: np.ndarray, n: int) -> Measurements:
     """The Measurements in the vector [q (n); qdot (n); ee_pose (12); ee_twist (6); ...] (the concatenated inputs
     of `build_packed` with the ports of `declare_measurement_inputs` first); views of u except R_TE."""
@@ -62,8 +53,9 @@ def measurement_input_sizes(n: int) -> list[tuple[str, int]]:
 
 class PackedLeaf(LeafSystem):
     """The computing block of a system built by `build_packed`: one vector input `u` (the system's inputs,
-    concatenated in order) and one vector output `y` (its outputs, concatenated), y = calc(context, u) written
-    into the given output vector. `depends_on_time` adds the time to the output's prerequisites."""
+    concatenated in order) and one vector output `y` (its outputs, concatenated). calc(context, u, y) writes y,
+    the output's own storage (a float64 array of out_size: no allocation, no copy); it must write every entry.
+    `depends_on_time` adds the time to the output's prerequisites."""
 
     def __init__(self, in_size: int, out_size: int, calc, *, depends_on_time: bool = False):
         super().__init__()
@@ -75,15 +67,42 @@ class PackedLeaf(LeafSystem):
         self.DeclareVectorOutputPort("y", out_size, self._calc_y, prerequisites_of_calc=prereq)
 
     def _calc_y(self, context, output):
-        output.SetFromVector(self._calc(context, self._u.Eval(context)))
+        self._calc(context, self._u.Eval(context), output.get_mutable_value())
+
+
+def selector(inputs: list[tuple[str, int]], outputs: list[tuple[str, list[tuple[int, int]]]]) -> Selector:
+    """A Drake Selector (C++): named inputs (name, size) and named outputs (name, [(input index, offset), ...]),
+    each output entry a copy of one input entry. Unlike Multiplexer and Demultiplexer, whose outputs list every
+    source (the time included) as prerequisites, a Selector's outputs depend on its inputs alone, so a change of
+    the time or of unrelated state does not invalidate what is computed downstream of it."""
+    In, Out, Sel = SelectorParams.InputPortParams, SelectorParams.OutputPortParams, SelectorParams.OutputSelection
+    return Selector(SelectorParams(
+        inputs=[In(name=name, size=size) for name, size in inputs],
+        outputs=[Out(name=name, selections=[Sel(input_port_index=i, input_offset=k) for i, k in entries])
+                 for name, entries in outputs]))
+
+
+def concatenation(inputs: list[tuple[str, int]], output: str = "y") -> Selector:
+    """A Selector whose one output is its named inputs concatenated in order."""
+    return selector(inputs, [(output, [(i, k) for i, (_, size) in enumerate(inputs) for k in range(size)])])
+
+
+def split(input_: str, outputs: list[tuple[str, int]], *, offset: int = 0) -> Selector:
+    """A Selector whose one input (of size offset + the outputs' sizes) is split into the named outputs, in order
+    from entry `offset`; entries not listed are dropped."""
+    entries, k = [], offset
+    for name, size in outputs:
+        entries.append((name, [(0, j) for j in range(k, k + size)]))
+        k += size
+    return selector([(input_, k)], entries)
 
 
 def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: list[tuple[str, int]],
-                 outputs: list[tuple[str, int]]) -> None:
+                 outputs: list[tuple[str, int]], *, packed_output: str | None = None) -> None:
     """Build `diagram` (a Diagram subclass in its __init__) around one Python LeafSystem with a single vector
-    input and a single vector output (a PackedLeaf): a Multiplexer (Drake's C++ primitive) gathers the named
-    inputs into the leaf's input and a Demultiplexer splits its output into the named outputs (a size-0 output
-    comes from an empty ConstantVectorSource; one input or output is exported as it is).
+    input and a single vector output (a PackedLeaf): a Selector (Drake's C++ primitive, see `selector`) gathers
+    the named inputs into the leaf's input and another splits its output into the named outputs (one input or
+    output is exported as it is). `packed_output` also exports the leaf's whole output under that name.
 
     Why: every Python callback and every port evaluation from Python costs 1-3 us through pybind, more than most of
     the arithmetic of a tick. So each system makes one Python call per evaluation, reading one input port; what
@@ -93,24 +112,17 @@ def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: list[tup
     if len(inputs) == 1:
         b.ExportInput(leaf.get_input_port(0), inputs[0][0])
     else:
-        mux = b.AddNamedSystem(f"{name}_inputs", Multiplexer([size for _, size in inputs]))
-        b.Connect(mux.get_output_port(0), leaf.get_input_port(0))
+        gather = b.AddNamedSystem(f"{name}_inputs", concatenation(inputs))
+        b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
         for i, (port, _) in enumerate(inputs):
-            b.ExportInput(mux.get_input_port(i), port)
-    sized = [(port, size) for port, size in outputs if size > 0]
+            b.ExportInput(gather.get_input_port(i), port)
     if len(outputs) == 1:
         b.ExportOutput(leaf.get_output_port(0), outputs[0][0])
     else:
-        demux = None
-        if len(sized) > 1:
-            demux = b.AddNamedSystem(f"{name}_outputs", Demultiplexer([size for _, size in sized]))
-            b.Connect(leaf.get_output_port(0), demux.get_input_port(0))
-        k = 0
-        for port, size in outputs:
-            if size == 0:
-                src = b.AddNamedSystem(f"{name}_{port}_empty", ConstantVectorSource(np.zeros(0)))
-                b.ExportOutput(src.get_output_port(0), port)
-                continue
-            b.ExportOutput(demux.get_output_port(k) if demux is not None else leaf.get_output_port(0), port)
-            k += 1
+        parts = b.AddNamedSystem(f"{name}_outputs", split("y", outputs))
+        b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
+        for i, (port, _) in enumerate(outputs):
+            b.ExportOutput(parts.get_output_port(i), port)
+    if packed_output is not None:
+        b.ExportOutput(leaf.get_output_port(0), packed_output)
     b.BuildInto(diagram)

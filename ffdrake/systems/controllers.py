@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.fast import OK, FastModel
+from ffdrake.systems import _kernels as kern
 from ffdrake.systems.common import (POSE_SIZE, PackedLeaf, build_packed, measurement_input_sizes,
                                     measurements_from_vector)
 
 
 class _MomentumLawController(Diagram):
     """Ports shared by the laws that use h and v_n (see the subclasses). A Diagram (see common.build_packed): a
-    Multiplexer gathers the inputs, the Python block `law` computes [tau; f_e; f_n; sigma_min] once per
-    evaluation, a Demultiplexer splits it."""
+    Selector gathers the inputs, the Python block `law` computes [tau; f_e; f_n; sigma_min] once per
+    evaluation, a Selector splits it."""
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
@@ -29,17 +28,19 @@ class _MomentumLawController(Diagram):
         inputs = measurement_input_sizes(n) + [("h", 6), ("v_n", r)]
         outputs = [("tau", n), ("f_e", 6), ("f_n", r), ("sigma_min", 1)]
         self._in = sum(s for _, s in inputs)
+        self._R, self._z2 = np.empty((3, 3)), np.zeros((0, 0))
+        self._K, self._D, self._Dn = (np.ascontiguousarray(g, dtype=float) for g in (gains.K, gains.D, gains.D_n))
         leaf = PackedLeaf(self._in, n + 7 + r, self._calc)
         build_packed(self, leaf, "law", inputs, outputs)
 
     def _law(self, m: ctl.Measurements, h, v_n) -> ctl.DecouplingOutput:
         raise NotImplementedError
 
-    def _calc(self, context, u):
+    def _calc(self, context, u, y):
         n, r = self._n, self._r
         o = 2 * n + POSE_SIZE + 6
         out = self._law(measurements_from_vector(u, n), u[o:o + 6], u[o + 6:o + 6 + r])
-        return np.concatenate((out.tau, out.f_e, out.f_n, (out.sigma_min,)))
+        y[0:n], y[n:n + 6], y[n + 6:n + 6 + r], y[n + 6 + r] = out.tau, out.f_e, out.f_n, out.sigma_min
 
 
 class MomentumDecouplingController(_MomentumLawController):
@@ -54,10 +55,15 @@ class MomentumDecouplingController(_MomentumLawController):
     compiled kernels of ffdrake.fast (else the reference functions of ffdrake.controllers).
     """
 
+    def _calc(self, context, u, y):
+        f = self._fast
+        if f is None:
+            return super()._calc(context, u, y)
+        st, sig = kern.decoupling_into(*f.kernel_args, u, self._K, self._D, self._Dn, self._R, self._z2, y)
+        f.check_status(st, sig, u[:self._n])
+
     def _law(self, m, h, v_n):
-        if self._fast is None:
-            return ctl.decoupling_torque(self._model, m, h, v_n, self._gains)
-        return self._fast.decoupling_torque(m, h, v_n, self._gains)
+        return ctl.decoupling_torque(self._model, m, h, v_n, self._gains)
 
 
 class FeedbackLinearizationController(_MomentumLawController):
@@ -91,7 +97,7 @@ class GeneralizedJacobianPD(Diagram):
     """The baseline (49): tau = Jhat_m^T (-J_x~nu^T K x~ - D nu_e), the transposed generalized Jacobian PD [6].
 
     Inputs: `q`, `qdot`, `ee_pose`, `ee_twist`. Output: `tau` (n) [N m]. `fast` as MomentumEstimator. A Diagram: a
-    Multiplexer gathers the inputs of the Python block `law`.
+    Selector gathers the inputs of the Python block `law`.
     """
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
@@ -99,9 +105,14 @@ class GeneralizedJacobianPD(Diagram):
         gains.check(model.r)
         self._model, self._gains = model, gains
         self._n = n = model.n
-        self._pd = FastModel(model).pd_torque if fast else partial(ctl.pd_torque, model)
+        self._fast = FastModel(model) if fast else None
+        self._work = (np.ascontiguousarray(gains.K, dtype=float), np.ascontiguousarray(gains.D, dtype=float),
+                      np.empty((3, 3)), np.zeros(0), np.zeros((0, 0)))
         inputs = measurement_input_sizes(n)
         build_packed(self, PackedLeaf(sum(s for _, s in inputs), n, self._calc), "law", inputs, [("tau", n)])
 
-    def _calc(self, context, u):
-        return self._pd(measurements_from_vector(u, self._n), self._gains)
+    def _calc(self, context, u, y):
+        if self._fast is None:
+            y[:] = ctl.pd_torque(self._model, measurements_from_vector(u, self._n), self._gains)
+        elif kern.pd_into(*self._fast.kernel_args, u, *self._work, y) != OK:
+            raise np.linalg.LinAlgError("Singular matrix")

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.fast import OK, FastModel
+from ffdrake.systems import _kernels as kern
 from ffdrake.systems.common import PackedLeaf, build_packed, measurement_input_sizes, measurements_from_vector
 
 
@@ -23,21 +22,30 @@ class MomentumEstimator(Diagram):
     body twist [v_b; w_b] in B). It never reads the base state. `model` is the estimator's own robot model;
     `fast` selects the compiled kernels of ffdrake.fast (else the reference ffdrake.controllers.estimate).
 
-    A Diagram (see common.build_packed): a Multiplexer gathers the inputs, the Python block `estimate` computes
-    [h; v_n; nu_b] once per evaluation, a Demultiplexer splits it.
+    A Diagram (see common.build_packed): a Selector gathers the inputs, the Python block `estimate` computes
+    [h; v_n; nu_b] once per evaluation, a Selector splits it.
     """
 
     def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
-        self._estimate = FastModel(model).estimate if fast else partial(ctl.estimate, model)
         n, r = model.n, model.r
         self._n = n
+        if fast:  # the compiled kernel and its buffers (the model-data split: allocated once, reused every tick)
+            self._fast = FastModel(model)
+            self._work = (np.empty((3, 3)), np.zeros(0), np.zeros((0, 0)))
+        else:
+            self._fast = None
         inputs = measurement_input_sizes(n)
         outputs = [("h", 6), ("v_n", r), ("nu_b", 6)]
         leaf = PackedLeaf(sum(s for _, s in inputs), 12 + r, self._calc)
         build_packed(self, leaf, "estimate", inputs, outputs)
 
-    def _calc(self, context, u):
-        h, v_n, nu_b = self._estimate(measurements_from_vector(u, self._n))
-        return np.concatenate((h, v_n, nu_b))
+    def _calc(self, context, u, y):
+        if self._fast is not None:
+            if kern.estimator_into(*self._fast.kernel_args, u, *self._work, y) != OK:
+                raise np.linalg.LinAlgError("Singular matrix")
+            return
+        h, v_n, nu_b = ctl.estimate(self._model, measurements_from_vector(u, self._n))
+        r = self._model.r
+        y[0:6], y[6:6 + r], y[6 + r:] = h, v_n, nu_b

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram
@@ -30,10 +32,10 @@ SIGNALS = {
 class TruthMonitor(Diagram):
     """True signals of the plant for logging and stop checks (never fed back to a controller).
 
-    Input `plant_state`; one output port per entry of `SIGNALS` (names, sizes and units there; `v_n_true` has r).
-    `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems. A Diagram (see
+    Input `plant_state`; one output port per entry of `SIGNALS` (names, sizes and units there; `v_n_true` has r),
+    and `all`, the signals concatenated (`layout()`; one logger records them all). `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems. A Diagram (see
     common.build_packed): the Python block `signals` computes all of them once per evaluation (`truth`), a
-    Demultiplexer splits them.
+    Selector splits them.
     """
 
     def __init__(self, model: dy.RobotModel, X_WT, *, fast: bool = True):
@@ -44,15 +46,22 @@ class TruthMonitor(Diagram):
         self._sizes = [(name, r if size is None else size) for name, (size, _) in SIGNALS.items()]
         self._work = _TruthWork(n, X_WT) if fast else None
         leaf = PackedLeaf(2 * n + 13, sum(s for _, s in self._sizes), self._calc)
-        build_packed(self, leaf, "signals", [("plant_state", 2 * n + 13)], self._sizes)
+        build_packed(self, leaf, "signals", [("plant_state", 2 * n + 13)], self._sizes, packed_output="all")
 
     @staticmethod
     def signal_names() -> list[str]:
         return list(SIGNALS)
 
-    def _calc(self, context, x):
+    def layout(self) -> list[tuple[str, int]]:
+        """(name, size) of each signal in the output `all` (the signals concatenated in the order of SIGNALS)."""
+        return list(self._sizes)
+
+    def _calc(self, context, x, y):
         t = truth(self._model, self._X_WT, x, self._fast, work=self._work)
-        return np.concatenate([t[name] for name, _ in self._sizes])
+        k = 0
+        for name, size in self._sizes:
+            y[k:k + size] = t[name]
+            k += size
 
 
 class _TruthWork:
@@ -92,15 +101,18 @@ def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = No
     aa = RotationMatrix(R_TE).ToAngleAxis()
     err_W = R_WT @ p_TE
     R = RotationMatrix(R_WB)
+    # sigma_min: the compiled path takes the stop monitor's own value (one-sided Jacobi, equal to the SVD's to
+    # rounding), so the logged signal is the one a run stops on
+    sig = fast.sigma_min(q) if fast is not None else dy.sigma_min(Jh)
     return {
         "ee_position_error": err_W,
-        "ee_position_error_norm": np.array([np.linalg.norm(err_W)]),
+        "ee_position_error_norm": np.array([math.sqrt(err_W @ err_W)]),  # as np.linalg.norm
         "ee_orientation_error": aa.axis() * aa.angle(),
         "base_position": p_WB,
         "base_quaternion": R.ToQuaternion().wxyz(),
         "base_rpy": RollPitchYaw(R).vector(),
         "h_true": L @ v,
         "v_n_true": N @ v,
-        "sigma_min": np.array([dy.sigma_min(Jh)]),
+        "sigma_min": np.array([sig]),
         "nu_e_true": J @ v,
     }

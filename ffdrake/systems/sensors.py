@@ -11,14 +11,14 @@ from functools import partial
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
-from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay, ZeroOrderHold
+from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.fast import OK, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.systems import _kernels as kern
-from ffdrake.systems.common import POSE_SIZE, PackedLeaf, build_packed, pose_to_port
+from ffdrake.systems.common import POSE_SIZE, PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
 
 _CAMERA_STREAM, _JOINT_STREAM = 1, 2
 
@@ -59,9 +59,9 @@ class JointSensors(Diagram):
     """Joint encoders. Input `plant_state` (Drake's state vector); outputs `q` [rad] and `qdot` [rad/s], each
     plus `bias` and white noise of standard deviation `noise_q` [rad] / `noise_qdot` [rad/s] (per joint).
 
-    A Diagram: without noise and bias, of one Demultiplexer (Drake's C++ primitive: q and qdot are exact copies of
-    the state's entries, with no Python call per evaluation); else of a Python block `noise` (a PackedLeaf whose
-    output is [q; qdot]) and a Demultiplexer."""
+    A Diagram: without noise and bias, of one Selector (Drake's C++ primitive: q and qdot are exact copies of the
+    state's entries, with no Python call per evaluation); else of a Python block `noise` (a PackedLeaf whose
+    output is [q; qdot]) and a Selector."""
 
     def __init__(self, n: int, *, noise_q: float = 0.0, noise_qdot: float = 0.0, bias_q=0.0, bias_qdot=0.0,
                  noise_period: float = 1e-3, seed: int = 0):
@@ -76,10 +76,12 @@ class JointSensors(Diagram):
         if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
             b = DiagramBuilder()
             # x = [quat_WB (4); p_WB (3); q (n); w_WB_W (3); v_WBo_W (3); qdot (n)]
-            demux = b.AddNamedSystem("select", Demultiplexer([7, n, 6, n]))
-            b.ExportInput(demux.get_input_port(0), "plant_state")
-            b.ExportOutput(demux.get_output_port(1), "q")
-            b.ExportOutput(demux.get_output_port(3), "qdot")
+            sel = b.AddNamedSystem("select", selector(
+                [("plant_state", 2 * n + 13)],
+                [("q", [(0, 7 + j) for j in range(n)]), ("qdot", [(0, 13 + n + j) for j in range(n)])]))
+            b.ExportInput(sel.get_input_port(0), "plant_state")
+            b.ExportOutput(sel.get_output_port(0), "q")
+            b.ExportOutput(sel.get_output_port(1), "qdot")
             b.BuildInto(self)
         else:
             leaf = PackedLeaf(2 * n + 13, 2 * n, self._calc, depends_on_time=bool(self._std.any()))
@@ -91,10 +93,10 @@ class JointSensors(Diagram):
         e = self._draws(context.get_time())
         return self._std[part] * e[part * self._n:(part + 1) * self._n]
 
-    def _calc(self, context, x):
+    def _calc(self, context, x, y):
         n = self._n
-        return np.concatenate([x[7:7 + n] + self._bias_q + self._noise(context, 0),
-                               x[13 + n:] + self._bias_qdot + self._noise(context, 1)])
+        y[:n] = x[7:7 + n] + self._bias_q + self._noise(context, 0)
+        y[n:] = x[13 + n:] + self._bias_qdot + self._noise(context, 1)
 
 
 class EndEffectorCamera(Diagram):
@@ -108,7 +110,7 @@ class EndEffectorCamera(Diagram):
     `ee_state` of the plant state as plant.paper_state_from_vector reads it).
 
     A Diagram (see common.build_packed): the Python block `kinematics` computes [ee_pose; ee_twist] once per
-    evaluation, a Demultiplexer splits it.
+    evaluation, a Selector splits it.
     """
 
     def __init__(self, model: RobotModel, X_WT, *, noise_position: float = 0.0, noise_angle: float = 0.0,
@@ -117,7 +119,7 @@ class EndEffectorCamera(Diagram):
                  noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
         self._fast = fast
-        self._ee_state = FastModel(model).ee_state if fast else partial(ee_state, model)
+        self._ee_state = partial(ee_state, model)  # the reference path
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
         _check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
@@ -133,9 +135,10 @@ class EndEffectorCamera(Diagram):
         self._seed = int(seed)
         self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
         self._n = n = model.n
-        # work buffers of _calc (read within one call only)
-        self._R_WB, self._p_WB, self._R_TB, self._p_TB = np.empty((3, 3)), np.empty(3), np.empty((3, 3)), np.empty(3)
-        self._q, self._v = np.empty(n), np.empty(6 + n)
+        # work buffers of the compiled path (read within one call only): R_WB, R_TB, R_TE and p_WB, p_TB, p_TE, nu_e
+        self._B3, self._b3, self._q, self._v = np.empty((4, 3, 3)), np.empty((4, 3)), np.empty(n), np.empty(6 + n)
+        self._z1, self._z2 = np.zeros(0), np.zeros((0, 0))
+        self._kernel_args = FastModel(model).kernel_args if fast else None
         leaf = PackedLeaf(2 * n + 13, POSE_SIZE + 6, self._calc, depends_on_time=bool(self._std.any()))
         build_packed(self, leaf, "kinematics", [("plant_state", 2 * n + 13)],
                      [("ee_pose", POSE_SIZE), ("ee_twist", 6)])
@@ -143,9 +146,10 @@ class EndEffectorCamera(Diagram):
     def true_ee(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(R_TE, p_TE, nu_e) at Drake's plant state x, without noise or bias."""
         if self._fast:
-            kern.state_in_target(x, self._n, self._R_WT, self._p_WT, self._R_WB, self._p_WB, self._R_TB,
-                                 self._p_TB, self._q, self._v)
-            return self._ee_state(self._R_TB, self._p_TB, self._q, self._v)
+            y = np.empty(POSE_SIZE + 6)
+            self._camera_into(x, y)
+            R, p = pose_from_port(y)
+            return R.copy(), p.copy(), y[POSE_SIZE:].copy()
         s = paper_state_from_vector(x, self._n)
         R_TB, p_TB = X_TB_from_world(self._X_WT, s.R_WB, s.p_WB)
         return self._ee_state(R_TB, p_TB, s.q, s.v)
@@ -155,16 +159,20 @@ class EndEffectorCamera(Diagram):
             return np.zeros(12)
         return self._draws(context.get_time()) * np.repeat(self._std, 3)
 
-    def _calc(self, context, x):
+    def _camera_into(self, x, y) -> None:
+        """y = the true [ee_pose; ee_twist] at x (compiled path)."""
+        if kern.camera_into(*self._kernel_args, x, self._R_WT, self._p_WT, self._B3, self._b3, self._q, self._v,
+                            self._z1, self._z2, y) != OK:
+            raise np.linalg.LinAlgError("Singular matrix")
+
+    def _calc(self, context, x, y):
+        if self._ideal and self._fast:
+            self._camera_into(x, y)
+            return
         R, p, nu = self.true_ee(x)
-        y = np.empty(POSE_SIZE + 6)
-        if self._ideal:
-            kern.camera_output(R, p, nu, y)
-            return y
         e = self._noise(context)
         y[:POSE_SIZE] = pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3])
         y[POSE_SIZE:] = nu + self._bias_twist + e[6:12]
-        return y
 
 
 def ee_state(model: RobotModel, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
