@@ -4,8 +4,10 @@ Section VII with the baseline (49): the transposed generalized-Jacobian PD, same
 
 Copy this file to start from this scenario. It loads the scenario (edit SCENARIO, or change fields with
 with_changes), builds its Diagram with ffdrake.scenario.build_diagram (a pydrake DiagramBuilder with the plant and
-its SceneGraph, the joint sensors, the end-effector camera, the momentum estimator, the controller, the zero-order
-hold and one logger per signal), then either renders the Diagram or simulates it.
+its SceneGraph, the zero-order hold that samples the plant state at the control rate (or, where sensor noise,
+sampling or the true momentum make the two differ, the one that holds the torque), the joint sensors, the
+end-effector camera, the momentum estimator, the controller, the truth monitor and the loggers), then either renders
+the Diagram or simulates it.
 
     python diagrams/paper_sec7_pd.py                  # writes paper_sec7_pd.dot and paper_sec7_pd.svg next to this file
     python diagrams/paper_sec7_pd.py --simulate 0.5   # simulates 0.5 s and prints the end-effector error

@@ -29,7 +29,7 @@ from ffdrake.models import chain_sdf, generated_chain
 from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
                               with_changes)
-from ffdrake.simulation import simulate
+from ffdrake.simulation import set_integrator, simulate
 
 SCENARIO = "paper_sec7"
 CONTROLLERS = ("pd", "decoupling", "fl")
@@ -140,9 +140,10 @@ def eval_figures(*, quick: bool) -> tuple[dict, dict]:
 
 def tick_figures(*, quick: bool) -> dict:
     """Cost [us] of one control tick through the Diagram of the paper's scenario, per controller: after a change
-    of the plant state, the controller's `tau` (which evaluates the camera, the joint sensors and, for the
-    decoupling control, the estimator), less the cost of the state change alone. This is the systems' cost per
-    tick (kernels and Python glue), without the plant's integration."""
+    of the sampled plant state (the `state_sampler` hold's state, or the plant's continuous state when the torque
+    is held), the controller's `tau` (which evaluates the camera, the joint sensors and, for the decoupling
+    control, the estimator), less the cost of the state change alone. This is the systems' cost per tick (kernels
+    and Python glue), without the plant's integration."""
     reps, num = (3, 20) if quick else (7, 1000)
     out = {}
     for controller in ("pd", "decoupling"):
@@ -150,7 +151,10 @@ def tick_figures(*, quick: bool) -> dict:
         ctx = st.diagram.CreateDefaultContext()
         x = st.x0.copy()
         ctx.SetContinuousState(x)
-        ctrl = st.diagram.GetSubsystemByName("controller")
+        systems = {sys.get_name(): sys for sys in st.diagram.GetSystems()}
+        sampler = systems.get("state_sampler")
+        held = sampler.GetMyMutableContextFromRoot(ctx) if sampler is not None else None
+        ctrl = systems["controller"]
         cc = ctrl.GetMyContextFromRoot(ctx)
         tau = ctrl.GetOutputPort("tau")
         flip = [0]
@@ -158,12 +162,15 @@ def tick_figures(*, quick: bool) -> dict:
         def change():
             flip[0] ^= 1
             x[8] = st.x0[8] + 1e-9 * flip[0]
-            ctx.SetContinuousState(x)
+            if held is not None:
+                held.SetDiscreteState(0, x)
+            else:
+                ctx.SetContinuousState(x)
 
         base = time_call(change, repeats=reps, number=num)
         both = time_call(lambda: (change(), tau.Eval(cc)), repeats=reps, number=num)
         out[controller] = {"median": both["median"] - base["median"], "with_state_change": both,
-                           "state_change": base}
+                           "state_change": base, "sampled": "state" if held is not None else "torque"}
     return out
 
 
@@ -174,7 +181,7 @@ def tick_figures(*, quick: bool) -> dict:
 def plant_floor(*, duration_s: float, repeats: int) -> dict:
     """Wall time [s] per simulated second of the plant alone (continuous MultibodyPlant, the scenario's
     integrator and accuracy) behind a 2 kHz zero-order hold of constant torques: the floor of the simulations."""
-    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+    from pydrake.systems.analysis import Simulator
     from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
     s = load_scenario(SCENARIO)
     x0 = build_diagram(s).x0
@@ -188,8 +195,7 @@ def plant_floor(*, duration_s: float, repeats: int) -> dict:
         b.Connect(zoh.get_output_port(), ffp.plant.get_actuation_input_port())
         sim = Simulator(b.Build())
         ffp.plant.SetPositionsAndVelocities(ffp.plant.GetMyMutableContextFromRoot(sim.get_mutable_context()), x0)
-        integ = ResetIntegratorFromFlags(sim, s.integrator, s.max_step_s)
-        integ.set_target_accuracy(s.accuracy)
+        set_integrator(sim, s)
         sim.Initialize()
         t0 = time.perf_counter()
         sim.AdvanceTo(duration_s)

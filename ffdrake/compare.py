@@ -249,12 +249,12 @@ def simulate_guarded(scenario, *, controller_model_text: str | None = None, qdot
     ("wall-clock limit ..."); the torque's peak |tau|_inf over the run and after LATE_T_S is tracked at every
     integrator step. Returns the Traces with an attribute `guard`: {reason, kind ("duration", "left Q",
     "diverged", "non-finite", "wall limit", "error"), peak_tau, peak_tau_late}."""
-    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import EventStatus
 
     from ffdrake.fast import FastModel
     from ffdrake.scenario import build_diagram
-    from ffdrake.simulation import collect, initialize_held_states
+    from ffdrake.simulation import collect, initialize_held_states, set_integrator
 
     st = build_diagram(scenario, controller_model_text=controller_model_text)
     s = st.scenario
@@ -264,8 +264,7 @@ def simulate_guarded(scenario, *, controller_model_text: str | None = None, qdot
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositionsAndVelocities(plant_context, st.x0)
     initialize_held_states(st.diagram, context)
-    integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
-    integrator.set_target_accuracy(s.accuracy)
+    set_integrator(simulator, s)
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
     tau_port = plant.get_actuation_input_port()

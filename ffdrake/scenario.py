@@ -102,7 +102,8 @@ class Scenario:
         momentum_source: where the decoupling (and fl) controller gets h and v_n: "estimator" (46)-(48) or "truth".
         control_rate_hz: 0 for continuous control, else the sample rate of a zero-order hold on the torques.
         duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
-        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
+        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s] (the
+            step of the fixed-step schemes "runge_kutta2", "explicit_euler", which take no accuracy).
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
@@ -223,7 +224,8 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
 
 @dataclass
 class Setup:
-    """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles."""
+    """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles. `loggers`:
+    name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)]."""
 
     diagram: Diagram
     ffp: FreeFloatingPlant
@@ -232,6 +234,7 @@ class Setup:
     x0: np.ndarray
     X_WT: RigidTransform
     loggers: dict
+    signals: dict
     scenario: Scenario
 
 
@@ -291,11 +294,14 @@ def scenario_gains(s: Scenario, r: int) -> Gains:
     return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
 
 
-def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> Setup:
+def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
+                  sample_state: bool | None = None) -> Setup:
     """The Diagram of a scenario: plant (continuous, zero gravity), joint sensors, EE camera, momentum
     estimator, controller (continuous or behind a zero-order hold), truth monitor, and loggers of every signal.
 
-    `controller_model_text` overrides the controller's and estimator's model (SDF text; robustness studies)."""
+    `controller_model_text` overrides the controller's and estimator's model (SDF text; robustness studies).
+    `sample_state`: sample the plant state rather than hold the torque (see `holds_state`; None = where they are
+    the same loop; True on request, for a test of their agreement)."""
     validate(s)
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, s.model)
@@ -325,11 +331,19 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)
 
-    js = s.joint_sensors
+    js, c = s.joint_sensors, s.camera
+    state = plant.get_state_output_port()
+    hold_state = holds_state(s) if sample_state is None else sample_state
+    if hold_state and s.control_rate_hz <= 0:
+        raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
+    sensed = state
+    if hold_state:
+        sampler = builder.AddNamedSystem("state_sampler", ZeroOrderHold(1.0 / s.control_rate_hz, state.size()))
+        builder.Connect(state, sampler.get_input_port())
+        sensed = sampler.get_output_port()
     joints = builder.AddNamedSystem("joint_sensors", JointSensors(
         n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
         noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
-    c = s.camera
     camera = builder.AddNamedSystem("camera", EndEffectorCamera(
         plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
         noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
@@ -342,9 +356,9 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
                      for name in ("ee_pose", "ee_twist")})
     estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
     truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
-    state = plant.get_state_output_port()
-    for sys in (joints, camera, truth):
-        builder.Connect(state, sys.GetInputPort("plant_state"))
+    for sys in (joints, camera):
+        builder.Connect(sensed, sys.GetInputPort("plant_state"))
+    builder.Connect(state, truth.GetInputPort("plant_state"))
     if s.controller in ("decoupling", "fl"):
         if s.controller == "decoupling":
             law = MomentumDecouplingController(controller_model, gains)
@@ -361,42 +375,50 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None) -> S
         for name, port in measured.items():
             builder.Connect(port, sys.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
-    if s.control_rate_hz > 0:
+    if s.control_rate_hz > 0 and not hold_state:
         zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
         builder.Connect(tau, zoh.get_input_port())
         tau = zoh.get_output_port()
     builder.Connect(tau, plant.get_actuation_input_port())
 
-    period = s.publish_period_s
-    loggers = {}
+    # One logger per port; `signals` says which named signals each one holds (name, first entry, size).
+    loggers, signals = {}, {}
 
-    def log(name, port):
-        logger = LogVectorOutput(port, builder, period)
+    def log(name, port, parts):
+        logger = LogVectorOutput(port, builder, s.publish_period_s)
         logger.set_name(f"log_{name}")
-        loggers[name] = logger
+        loggers[name], signals[name] = logger, parts
 
-    log("state", state)
-    for name in TruthMonitor.signal_names():
-        log(name, truth.GetOutputPort(name))
-    log("q", state_selector(builder, state, 7, n, "q_true"))
-    log("qdot", state_selector(builder, state, 13 + n, n, "qdot_true"))
-    log("h_est", estimator.GetOutputPort("h"))
-    log("v_n", estimator.GetOutputPort("v_n"))
-    log("tau", tau)
+    log("state", state, [("q", 7, n), ("qdot", 13 + n, n)])
+    k, parts = 0, []
+    for name, size in truth.layout():
+        parts.append((name, k, size))
+        k += size
+    log("truth", truth.GetOutputPort("all"), parts)
+    log("h_est", estimator.GetOutputPort("h"), [("h_est", 0, 6)])
+    log("v_n", estimator.GetOutputPort("v_n"), [("v_n", 0, r)])
+    log("tau", tau, [("tau", 0, n)])
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
-                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, scenario=s)
+                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
 
 
-def state_selector(builder: DiagramBuilder, state, start: int, size: int, name: str):
-    """The entries [start, start + size) of a vector port (a MatrixGain), e.g. the true q of the plant state."""
-    from pydrake.systems.primitives import MatrixGain
-    S = np.zeros((size, state.size()))
-    S[:, start:start + size] = np.eye(size)
-    sel = builder.AddNamedSystem(name, MatrixGain(S))
-    builder.Connect(state, sel.get_input_port())
-    return sel.get_output_port()
+def holds_state(s: Scenario) -> bool:
+    """Whether build_diagram samples the plant state at the control rate (a ZeroOrderHold `state_sampler` in front
+    of the sensors, the torque driving the plant directly) instead of holding the torque (`torque_hold`).
+
+    Both are the same sampled-data loop, tau(t) = law(x(t_k)) on [t_k, t_k+1), when every measurement is a
+    time-invariant function of the plant state: sensors without their own sampling, delay or noise (biases are
+    fine), and the momentum from the estimator (or the PD law); a test checks that their traces agree. Holding the
+    state is cheaper: the integrator's stages change the continuous state 3 times a step, and with the sensors
+    downstream of the hold they no longer invalidate the whole measurement chain (Drake's dependency tracking)."""
+    if s.control_rate_hz <= 0:
+        return False
+    js, c = s.joint_sensors, s.camera
+    noise = (js.q, js.qdot, c.position, c.angle, c.linear_velocity, c.angular_velocity)
+    return (not js.sample_rate_hz and not c.sample_rate_hz and not any(noise)
+            and (s.controller == "pd" or s.momentum_source == "estimator"))
 
 
 def with_changes(s: Scenario, **changes) -> Scenario:

@@ -17,7 +17,9 @@ from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.scenario import Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
 
-STOP_CHECK_PERIOD_S = 1e-3  # how often (simulated time) the stop conditions are checked
+STOP_CHECK_PERIOD_S = 1e-3  # s (simulated): how often the stop conditions are checked near the boundary of Q
+STOP_CHECK_FAR_PERIOD_S = 1e-2  # s: how often while sigma_min(Jhat_m) > STOP_CHECK_FAR_FACTOR * sigma_0
+STOP_CHECK_FAR_FACTOR = 2.0
 
 
 def initialize_held_states(diagram, root_context) -> None:
@@ -33,13 +35,28 @@ def initialize_held_states(diagram, root_context) -> None:
             ctx.SetDiscreteState(0, np.tile(u, size // len(u)))
 
 
+# Drake's schemes without an error estimate: they take fixed steps of max_step_s (no target accuracy).
+FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
+
+
+def set_integrator(simulator: Simulator, s: Scenario):
+    """The scenario's integrator on `simulator`: error-controlled to s.accuracy with steps of at most
+    s.max_step_s, or (FIXED_STEP_INTEGRATORS) fixed steps of s.max_step_s. Returns it."""
+    integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
+    if s.integrator not in FIXED_STEP_INTEGRATORS:
+        integrator.set_target_accuracy(s.accuracy)
+    return integrator
+
+
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
              controller_model_text: str | None = None) -> Traces:
     """Run `scenario` and return its traces.
 
     The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when sigma_min(Jhat_m) of
     the plant falls below sigma_0 (the arm leaves the region Q of (32)), when the state becomes non-finite, or
-    when the integrator or a controller fails (the traces up to then are kept)."""
+    when the integrator or a controller fails (the traces up to then are kept). The first two are checked every
+    STOP_CHECK_PERIOD_S of simulated time once sigma_min is within STOP_CHECK_FAR_FACTOR of sigma_0, every
+    STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops too)."""
     st = setup or build_diagram(scenario, controller_model_text=controller_model_text)
     s = st.scenario
     simulator = Simulator(st.diagram)
@@ -48,8 +65,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositionsAndVelocities(plant_context, st.x0)
     initialize_held_states(st.diagram, context)
-    integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
-    integrator.set_target_accuracy(s.accuracy)
+    set_integrator(simulator, s)
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
@@ -62,13 +78,14 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         t = root_context.get_time()
         if t + 1e-12 < stop["next_check"]:
             return did_nothing()
-        stop["next_check"] = t + STOP_CHECK_PERIOD_S
         x = plant.GetPositionsAndVelocities(plant_context)
         # x @ x is finite exactly when every entry is, except when it overflows (then the elementwise test decides)
         if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):
             stop["reason"] = f"non-finite state at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
         sig = plant_fast.sigma_min(x[7:7 + n])
+        far = sig > STOP_CHECK_FAR_FACTOR * s.sigma_0
+        stop["next_check"] = t + (STOP_CHECK_FAR_PERIOD_S if far else STOP_CHECK_PERIOD_S)
         if sig < s.sigma_0:
             stop["reason"] = f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
@@ -96,7 +113,11 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
     logs = {name: lg.FindLog(context) for name, lg in st.loggers.items()}
     k = min(log.num_samples() for log in logs.values())
     t = logs["state"].sample_times()[:k]
-    signals = {name: log.data()[:, :k].T.copy() for name, log in logs.items() if name != "state"}
+    signals = {}
+    for name, log in logs.items():
+        data = log.data()
+        for signal, start, size in st.signals[name]:
+            signals[signal] = data[start:start + size, :k].T.copy()
     plant = st.ffp.plant
     return Traces(
         t=t, state=logs["state"].data()[:, :k].T.copy(), state_names=list(plant.GetStateNames()),

@@ -39,7 +39,7 @@ TRIAD_LENGTH = 0.25  # m
 TRIAD_RADIUS = 0.012  # m
 
 # Diagrams: depth 1 shows every block of build_diagram (plant, scene graph, joint sensors, camera, estimator, truth
-# monitor, controller, zero-order hold, loggers) with its port names; the plant is split into an input node and an
+# monitor, controller, zero-order holds, loggers) with its port names; the plant is split into an input node and an
 # output node so the signal flows left to right.
 DIAGRAM_DEPTH = 1
 DIAGRAM_OPTIONS = {"plant/split": "I/O"}

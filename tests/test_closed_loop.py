@@ -15,9 +15,9 @@ from ffdrake.conventions import pose_error, representation_jacobian
 CONVERGED_M = 0.05e-3  # the issue's convergence level: 0.05 mm
 
 
-def _run(name, **changes):
+def _run(name, *, sample_state=None, **changes):
     s = with_changes(load_scenario(name), **changes)
-    st = build_diagram(s)
+    st = build_diagram(s, sample_state=sample_state)
     return st, simulate(s, setup=st, progress=False)
 
 
@@ -72,12 +72,30 @@ def test_momentum_conserved_and_estimated_exactly(paper, paper_pd):
 
 
 def test_nullspace_velocity_estimated_and_decays():
-    st, tr = _run("paper_sec7_nullspace", duration_s=10.0)
+    # with the torque held, the logger evaluates the estimator on the state the truth sees (with the state held,
+    # the logged estimate is the one in effect, from the sample before: see test_held_state_and_held_torque_agree)
+    st, tr = _run("paper_sec7_nullspace", duration_s=10.0, sample_state=False)
     vn, vt = tr["v_n"][:, 0], tr["v_n_true"][:, 0]
     scale = np.abs(vt).max()
     assert scale > 1e-3  # the scenario does start with a null-space motion
     assert np.abs(vn - vt).max() < 1e-8 * scale + 1e-12
     assert abs(vt[-1]) < 0.05 * scale, "v_n did not decay (Fig. 5)"
+
+
+@pytest.mark.parametrize("name", ["paper_sec7", "paper_sec7_pd", "paper_sec7_6dof"])
+def test_held_state_and_held_torque_agree(name):
+    """Sampling the plant state at the control rate (sensors behind the hold, the default where every measurement
+    is a function of the state) is the same sampled-data loop as holding the torque: the same states and torques.
+    They are the same floating-point operations in the same order, so the bound (1e-12 of the signal) is
+    rounding-level; a one-sample shift of the torque (the mistake of sampling both) would show at ~1e-3."""
+    s = with_changes(load_scenario(name), duration_s=1.0)
+    held_state, held_torque = (build_diagram(s, sample_state=flag) for flag in (True, False))
+    names = {sys.get_name() for sys in held_state.diagram.GetSystems()}
+    assert "state_sampler" in names and "torque_hold" not in names
+    a = simulate(s, setup=held_state, progress=False)
+    b = simulate(s, setup=held_torque, progress=False)
+    np.testing.assert_allclose(a.state, b.state, rtol=0, atol=1e-12 * np.abs(b.state).max())
+    np.testing.assert_allclose(a["tau"], b["tau"], rtol=0, atol=1e-12 * np.abs(b["tau"]).max())
 
 
 def test_zero_momentum_both_converge_and_the_decoupling_control_brings_everything_to_rest():

@@ -55,9 +55,11 @@ def test_dot_is_deterministic_and_shows_every_block_with_its_ports():
     first = diagram_dot(build_diagram(s).diagram)
     build_diagram(load_scenario("paper_sec7_pd"))  # moves Drake's system-id counter
     assert diagram_dot(build_diagram(s).diagram) == first
-    for block in ("plant", "scene_graph", "joint_sensors", "camera", "estimator", "truth", "controller",
-                  "torque_hold", "log_state", "log_h_est", "log_tau"):
+    for block in ("plant", "scene_graph", "state_sampler", "joint_sensors", "camera", "estimator", "truth",
+                  "controller", "log_state", "log_truth", "log_h_est", "log_tau"):
         assert f"name={block}\n" in first, block
+    held_torque = diagram_dot(build_diagram(with_changes(s, momentum_source="truth")).diagram)
+    assert "name=torque_hold\n" in held_torque and "name=state_sampler\n" not in held_torque
     for port in ("actuation", "plant_state", "ee_pose", "ee_twist", "q", "qdot", "h", "v_n", "tau", "sigma_min",
                  "h_true", "ee_position_error_norm"):
         assert f">{port}</TD>" in first, port
