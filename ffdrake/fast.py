@@ -903,7 +903,8 @@ def _CN_times(LU, piv, TNd, H, S, u, a, d, y):
 # entry with all it calls, so seven entries would compile the shared helpers' call sites seven times. Flags passed
 # to helpers are runtime values, not literals, so that each helper is compiled once.)
 
-MODE_CHECK, MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_DECOUPLING = range(8)
+(MODE_CHECK, MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_DECOUPLING,
+ MODE_TRUTH) = range(9)
 
 
 @njit(cache=True)
@@ -1070,8 +1071,8 @@ def _decoupling(MM, JX, VEC, piv, RTE, pTE, nue, h, vn, K, D, Dn, tau, fe, fn):
 
 @njit(cache=True)
 def _run(mode, mi, mf, wf, wi, q, qd, R, p, x, h, vn, K, D, Dn, o1, o2, o3, oR):
-    """Every public method (mode). Inputs: q, qd (n); R, p: the base pose X_TB (ee_state, terms) or the measured
-    EE pose X_TE (pd, estimate, decoupling); x: v (ee_state, terms) or nu_e; h, v_n; gains K, D, D_n. Outputs
+    """Every public method (mode). Inputs: q, qd (n); R, p: the base pose X_TB (ee_state, terms, truth) or the
+    measured EE pose X_TE (pd, estimate, decoupling); x: v (ee_state, terms, truth) or nu_e; h, v_n; gains K, D, D_n. Outputs
     o1, o2, o3, oR per mode. Returns (status, sigma_min, 0.0), or the work length for MODE_CHECK."""
     nb, n, r, ee, par, jnt, ncol, cols, split, mR, mv, mass, mE = _model(mi, mf)
     KR, KV, JV, EE, BJ, MM, ZZ, GG, WW, SQ, JX, B6, S3, P3, VEC, piv, end = _work(wf, wi, nb, n, r)
@@ -1087,7 +1088,7 @@ def _run(mode, mi, mf, wf, wi, q, qd, R, p, x, h, vn, K, D, Dn, o1, o2, o3, oR):
     # Positions: the base at X_TB (ee_state, terms) or at the identity (J and H do not depend on the base pose).
     R0 = S3[7]
     p0 = VEC[7]
-    if mode == MODE_EE_STATE or mode == MODE_TERMS:
+    if mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH:
         for i in range(3):
             for j in range(3):
                 R0[i, j] = R[i, j]
@@ -1128,7 +1129,7 @@ def _run(mode, mi, mf, wf, wi, q, qd, R, p, x, h, vn, K, D, Dn, o1, o2, o3, oR):
         _lu_solve_v(B6, piv[3], v)
         for j in range(n):
             v[6 + j] = qd[j]
-    elif mode == MODE_EE_STATE or mode == MODE_TERMS:
+    elif mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH:
         for j in range(6 + n):
             v[j] = x[j]
     if mode == MODE_EE_STATE:
@@ -1186,6 +1187,31 @@ def _run(mode, mi, mf, wf, wi, q, qd, R, p, x, h, vn, K, D, Dn, o1, o2, o3, oR):
                     s += TN[12 + t, j] * v[j]
                 o2[t] = s
         return OK, 0.0, 0.0
+    if mode == MODE_TRUTH:  # o1 = [h = L v (6); v_n = N v (r); nu_e = J v (6)], o2 = p_TE, oR = R_TE, sigma_min
+        _momentum(cols, ncol, mass, KR, KV, BJ, TN, TNd, no, S3)
+        sig = _sv_extremes(Jh, JX[2])[0]
+        if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
+            st = _nullspace(split, TN, TNd, H, S, no, no, SQ, piv[1], piv[2], WW, ZZ, GG, MM[iHd])
+            if st != OK:
+                return st, sig, 0.0
+        for i in range(6):
+            a = 0.0
+            b = 0.0
+            for j in range(6 + n):
+                a += TN[6 + i, j] * v[j]
+                b += TN[i, j] * v[j]
+            o1[i] = a
+            o1[6 + r + i] = b
+        for t in range(r):
+            a = 0.0
+            for j in range(6 + n):
+                a += TN[12 + t, j] * v[j]
+            o1[6 + t] = a
+        for i in range(3):
+            for j in range(3):
+                oR[i, j] = EE[i, j]
+            o2[i] = EE[3, i]
+        return OK, sig, 0.0
     _coriolis(cols, ncol, mass, KR, KV, BJ, S, P3, S3)
     _momentum(cols, ncol, mass, KR, KV, BJ, TN, TNd, yes, S3)
     sig = _sv_extremes(Jh, JX[2])[0]
@@ -1304,6 +1330,17 @@ class FastModel:
         if st != OK:
             raise np.linalg.LinAlgError("Singular matrix")
         return float(s)
+
+    def truth(self, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """(h = L v, v_n = N v, nu_e = J v, R_TE, p_TE, sigma_min(Jhat_m)) at the state, from the matrices of
+        `terms` (L, N from T = [J; L], J), without the ones the control needs (S, rates, T_N^{-1}, C_N)."""
+        n, r = self.n, self.r
+        out, R, p = np.empty(12 + r), np.empty((3, 3)), np.empty(3)
+        q = _vec(q, n, "q")
+        st, sig, _ = self._call(MODE_TRUTH, q=q, R=_mat(R_TB, 3, 3, "R_TB"), p=_vec(p_TB, 3, "p_TB"),
+                                x=_vec(v, 6 + n, "v"), o1=out, o2=p, oR=R)
+        self.check_status(st, sig, q)
+        return out[0:6], out[6:6 + r], out[6 + r:], R, p, float(sig)
 
     # -- everything ---------------------------------------------------------------------------------------------
 

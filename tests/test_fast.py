@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import controllers as ctl
@@ -197,6 +197,47 @@ def test_decoupling_torque(case):
             assert_close(out.f_n, ref.f_n, "f_n")
             assert out.f_n.shape == (r,)
             assert_close(out.sigma_min, ref.sigma_min, "sigma_min")
+
+
+def test_truth(case):
+    """FastModel.truth (the truth monitor's quantities) against L v, N v, J v, the EE pose and sigma_min."""
+    for s in case.states:
+        h, v_n, nu_e, R_TE, p_TE, sig = case.fm.truth(s.R, s.p, s.q, s.v)
+        t = s.terms
+        for name, a, b in (("h", h, t.L @ s.v), ("v_n", v_n, t.N @ s.v), ("nu_e", nu_e, t.J @ s.v),
+                           ("R_TE", R_TE, t.kin.R_RE), ("p_TE", p_TE, t.kin.p_RE),
+                           ("sigma_min", sig, dy.sigma_min(t.Jhat_m))):
+            assert_close(a, b, name)
+
+
+def test_packed_system_kernels_equal_the_methods(case):
+    """systems._kernels.packed_into, as the systems call it on their packed input port, gives what the FastModel
+    methods give (the same kernel on the same numbers: bit for bit; the camera reads Drake's state vector, whose
+    quaternion round trip costs rounding only), so its offsets into u and y are right."""
+    from ffdrake.plant import PaperState, paper_state_to_vector
+    from ffdrake.systems import _kernels as kern
+    from ffdrake.systems.common import pose_to_port
+    fm, n, r, g = case.fm, case.model.n, case.model.r, case.gains
+    for s in case.states:
+        m = s.m
+        u = np.concatenate([m.q, m.qdot, pose_to_port(m.R_TE, m.p_TE), m.nu_e])
+        y = np.full(12 + r, np.nan)
+        assert kern.packed_into(*kern.packed_arguments(fast.MODE_ESTIMATE, fm.kernel_args, n), u, y)[0] == fast.OK
+        np.testing.assert_array_equal(y, np.concatenate(fm.estimate(m)))
+        y = np.full(n, np.nan)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_PD, fm.kernel_args, n, K=g.K, D=g.D), u, y)
+        np.testing.assert_array_equal(y, fm.pd_torque(m, g))
+        h, v_n = case.rng.normal(scale=50.0, size=6), case.rng.normal(scale=0.2, size=r)
+        y = np.full(n + 7 + r, np.nan)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_DECOUPLING, fm.kernel_args, n, K=g.K, D=g.D, Dn=g.D_n),
+                         np.concatenate([u, h, v_n]), y)
+        out = fm.decoupling_torque(m, h, v_n, g)
+        np.testing.assert_array_equal(y, np.concatenate([out.tau, out.f_e, out.f_n, [out.sigma_min]]))
+        x = paper_state_to_vector(PaperState(R_WB=s.R, p_WB=s.p, nu_b=s.v[:6], q=s.q, qdot=s.v[6:]))
+        y = np.full(18, np.nan)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_EE_STATE, fm.kernel_args, n, X_WT=RigidTransform()), x, y)
+        R_TE, p_TE, nu_e = fm.ee_state(s.R, s.p, s.q, s.v)
+        assert_close(y, np.concatenate([pose_to_port(R_TE, p_TE), nu_e]), "camera")
 
 
 def test_calls_carry_no_state(case):

@@ -66,56 +66,57 @@ def rotation_from_port(x, offset, R):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The systems' whole evaluations: the packed input vector u in, the packed output vector y (the output port's own
-# storage) written, one call each. `k` is FastModel.kernel_args (its packed model and work arrays); z1 and z2 are
-# empty 1-D and 2-D arrays for the unused arguments of fast._run; R is a 3 x 3 buffer for the measured R_TE.
-# u = [q (n); qdot (n); ee_pose (12); ee_twist (6); h (6); v_n (r)] (common.measurement_input_sizes and the laws'
-# momentum inputs). Each returns fast._run's status (and sigma_min).
+# The systems' whole evaluations, in one entry point (each further entry calling fast._run would add ~5-9 s to the
+# first compilation): `mode` selects the system, `u` is its packed input, `y` its packed output (the output port's
+# own storage), written. mi, mf, wf, wi: FastModel.kernel_args; z1, z2: empty 1-D and 2-D arrays (the unused
+# arguments of fast._run, and of this function for the modes that take fewer); B3 (4 x 3 x 3) and b3 (4 x 3): 3x3
+# and 3-vector buffers; q (n) and v (6 + n) buffers.
+#   MODE_ESTIMATE (estimator): u = [q; qdot; ee_pose (12); ee_twist (6)], y = [h (6); v_n (r); nu_b (6)].
+#   MODE_PD (baseline (49)): u as the estimator's, gains K, D; y = tau (n).
+#   MODE_DECOUPLING: u = [q; qdot; ee_pose; ee_twist; h (6); v_n (r)], gains K, D, Dn; y = [tau; f_e; f_n; sigma_min].
+#   MODE_EE_STATE (camera): u = Drake's plant state, the target pose R_WT, p_WT; y = [p_TE; R_TE col-major; nu_e].
+# Returns fast._run's status and sigma_min (decoupling; else 0).
 
 
 @njit(cache=True)
-def estimator_into(mi, mf, wf, wi, u, R, z1, z2, y):
-    """y = [h (6); v_n (r); nu_b (6)] of FastModel.estimate on the measurements in u."""
+def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2, u, y):
+    """The evaluation of one system (see above): as FastModel.estimate, .pd_torque, .decoupling_torque, and
+    .ee_state after state_in_target. (fast._run gets the runtime `mode`, never a constant: numba would type a
+    constant as a literal and compile _run once more for each.)"""
     n, r = mi[1], mi[2]
     m = 2 * n
+    if mode == MODE_EE_STATE:
+        state_in_target(u, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
+        st, _, _ = _run(mode, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, b3[2], y[12:18],
+                        z1, B3[2])
+        pose_to_port(B3[2], b3[2], y)
+        return st, 0.0
+    R = B3[2]
     rotation_from_port(u, m, R)
-    st, _, _ = _run(MODE_ESTIMATE, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], z1, z1, z2, z2,
-                    z2, y[0:6], y[6:6 + r], y[6 + r:12 + r], z2)
-    return st
-
-
-@njit(cache=True)
-def decoupling_into(mi, mf, wf, wi, u, K, D, Dn, R, z2, y):
-    """y = [tau (n); f_e (6); f_n (r); sigma_min] of FastModel.decoupling_torque on the inputs in u."""
-    n, r = mi[1], mi[2]
-    m = 2 * n
     o = m + 18
-    rotation_from_port(u, m, R)
-    st, sig, _ = _run(MODE_DECOUPLING, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], u[o:o + 6],
+    if mode == MODE_ESTIMATE:
+        st, _, _ = _run(mode, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:o], z1, z1, z2, z2,
+                        z2, y[0:6], y[6:6 + r], y[6 + r:12 + r], z2)
+        return st, 0.0
+    if mode == MODE_PD:
+        st, _, _ = _run(mode, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:o], z1, z1, K, D, z2, y,
+                        z1, z1, z2)
+        return st, 0.0
+    st, sig, _ = _run(mode, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:o], u[o:o + 6],
                       u[o + 6:o + 6 + r], K, D, Dn, y[0:n], y[n:n + 6], y[n + 6:n + 6 + r], z2)
     y[n + 6 + r] = sig
     return st, sig
 
 
-@njit(cache=True)
-def pd_into(mi, mf, wf, wi, u, K, D, R, z1, z2, y):
-    """y = tau (n) of FastModel.pd_torque on the measurements in u."""
-    n = mi[1]
-    m = 2 * n
-    rotation_from_port(u, m, R)
-    st, _, _ = _run(MODE_PD, mi, mf, wf, wi, u[0:n], u[n:m], R, u[m:m + 3], u[m + 12:m + 18], z1, z1, K, D, z2, y,
-                    z1, z1, z2)
-    return st
+def packed_arguments(mode: int, kernel_args: tuple, n: int, *, K=None, D=None, Dn=None, X_WT=None) -> tuple:
+    """The arguments of packed_into before (u, y), allocated once per system: the mode, the FastModel's kernel_args,
+    the gains (C-contiguous copies) or the target pose, and the buffers."""
+    z1, z2 = np.zeros(0), np.zeros((0, 0))
 
+    def mat(x):
+        return z2 if x is None else np.ascontiguousarray(x, dtype=np.float64)
 
-@njit(cache=True)
-def camera_into(mi, mf, wf, wi, x, R_WT, p_WT, B3, b3, q, v, z1, z2, y):
-    """y = [p_TE (3); R_TE column-major (9); nu_e (6)] at Drake's plant state x (state_in_target, then
-    FastModel.ee_state). B3: 4 x 3 x 3 and b3: 4 x 3 buffers (R_WB, R_TB, R_TE and p_WB, p_TB, p_TE, nu_e)."""
-    n = mi[1]
-    state_in_target(x, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
-    nu = y[12:18]
-    st, _, _ = _run(MODE_EE_STATE, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, b3[2], nu, z1,
-                    B3[2])
-    pose_to_port(B3[2], b3[2], y)
-    return st
+    R_WT = z2 if X_WT is None else np.ascontiguousarray(X_WT.rotation().matrix())
+    p_WT = z1 if X_WT is None else np.ascontiguousarray(X_WT.translation())
+    return (mode, *kernel_args, mat(K), mat(D), mat(Dn), R_WT, p_WT, np.empty((4, 3, 3)), np.empty((4, 3)),
+            np.empty(n), np.empty(6 + n), z1, z2)

@@ -7,7 +7,7 @@ from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import OK, FastModel
+from ffdrake.fast import MODE_DECOUPLING, MODE_PD, OK, FastModel
 from ffdrake.systems import _kernels as kern
 from ffdrake.systems.common import (POSE_SIZE, PackedLeaf, build_packed, measurement_input_sizes,
                                     measurements_from_vector)
@@ -28,8 +28,8 @@ class _MomentumLawController(Diagram):
         inputs = measurement_input_sizes(n) + [("h", 6), ("v_n", r)]
         outputs = [("tau", n), ("f_e", 6), ("f_n", r), ("sigma_min", 1)]
         self._in = sum(s for _, s in inputs)
-        self._R, self._z2 = np.empty((3, 3)), np.zeros((0, 0))
-        self._K, self._D, self._Dn = (np.ascontiguousarray(g, dtype=float) for g in (gains.K, gains.D, gains.D_n))
+        self._kernel = kern.packed_arguments(MODE_DECOUPLING, self._fast.kernel_args, n, K=gains.K, D=gains.D,
+                                             Dn=gains.D_n) if fast else None
         leaf = PackedLeaf(self._in, n + 7 + r, self._calc)
         build_packed(self, leaf, "law", inputs, outputs)
 
@@ -59,7 +59,7 @@ class MomentumDecouplingController(_MomentumLawController):
         f = self._fast
         if f is None:
             return super()._calc(context, u, y)
-        st, sig = kern.decoupling_into(*f.kernel_args, u, self._K, self._D, self._Dn, self._R, self._z2, y)
+        st, sig = kern.packed_into(*self._kernel, u, y)
         f.check_status(st, sig, u[:self._n])
 
     def _law(self, m, h, v_n):
@@ -105,14 +105,13 @@ class GeneralizedJacobianPD(Diagram):
         gains.check(model.r)
         self._model, self._gains = model, gains
         self._n = n = model.n
-        self._fast = FastModel(model) if fast else None
-        self._work = (np.ascontiguousarray(gains.K, dtype=float), np.ascontiguousarray(gains.D, dtype=float),
-                      np.empty((3, 3)), np.zeros(0), np.zeros((0, 0)))
+        self._kernel = kern.packed_arguments(MODE_PD, FastModel(model).kernel_args, n, K=gains.K,
+                                             D=gains.D) if fast else None
         inputs = measurement_input_sizes(n)
         build_packed(self, PackedLeaf(sum(s for _, s in inputs), n, self._calc), "law", inputs, [("tau", n)])
 
     def _calc(self, context, u, y):
-        if self._fast is None:
+        if self._kernel is None:
             y[:] = ctl.pd_torque(self._model, measurements_from_vector(u, self._n), self._gains)
-        elif kern.pd_into(*self._fast.kernel_args, u, *self._work, y) != OK:
+        elif kern.packed_into(*self._kernel, u, y)[0] != OK:
             raise np.linalg.LinAlgError("Singular matrix")

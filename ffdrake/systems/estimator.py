@@ -7,7 +7,7 @@ from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import OK, FastModel
+from ffdrake.fast import MODE_ESTIMATE, OK, FastModel
 from ffdrake.systems import _kernels as kern
 from ffdrake.systems.common import PackedLeaf, build_packed, measurement_input_sizes, measurements_from_vector
 
@@ -31,19 +31,16 @@ class MomentumEstimator(Diagram):
         self._model = model
         n, r = model.n, model.r
         self._n = n
-        if fast:  # the compiled kernel and its buffers (the model-data split: allocated once, reused every tick)
-            self._fast = FastModel(model)
-            self._work = (np.empty((3, 3)), np.zeros(0), np.zeros((0, 0)))
-        else:
-            self._fast = None
+        # the compiled kernel's arguments and buffers (the model-data split: allocated once, reused every tick)
+        self._kernel = kern.packed_arguments(MODE_ESTIMATE, FastModel(model).kernel_args, n) if fast else None
         inputs = measurement_input_sizes(n)
         outputs = [("h", 6), ("v_n", r), ("nu_b", 6)]
         leaf = PackedLeaf(sum(s for _, s in inputs), 12 + r, self._calc)
         build_packed(self, leaf, "estimate", inputs, outputs)
 
     def _calc(self, context, u, y):
-        if self._fast is not None:
-            if kern.estimator_into(*self._fast.kernel_args, u, *self._work, y) != OK:
+        if self._kernel is not None:
+            if kern.packed_into(*self._kernel, u, y)[0] != OK:
                 raise np.linalg.LinAlgError("Singular matrix")
             return
         h, v_n, nu_b = ctl.estimate(self._model, measurements_from_vector(u, self._n))

@@ -76,34 +76,31 @@ class _TruthWork:
 
 def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = None, *,
           work: _TruthWork | None = None) -> dict[str, np.ndarray]:
-    """The SIGNALS of TruthMonitor from Drake's plant state x (pure function; `fast` evaluates the same terms
-    with the compiled kernels, and then reads the state with systems._kernels.state_in_target)."""
+    """The SIGNALS of TruthMonitor from Drake's plant state x (pure function; `fast` evaluates the same quantities
+    with the compiled kernels, FastModel.truth, after reading the state with systems._kernels.state_in_target)."""
     if fast is None:
         s = paper_state_from_vector(x, model.n)
         R_WB, p_WB, q, v = s.R_WB, s.p_WB, s.q, s.v
         R_TB, p_TB = X_TB_from_world(X_WT, R_WB, p_WB)
         kin = model.kinematics(R_TB, p_TB, q, v)
         H, J, L = dy.mass_matrix(kin), dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin)
-        Jh = dy.generalized_jacobian(J, H)
         N = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), model.redundant), H) if model.r \
             else np.zeros((0, 6 + model.n))
+        h, v_n, nu_e = L @ v, N @ v, J @ v
         R_TE, p_TE = kin.R_RE, kin.p_RE
+        sig = dy.sigma_min(dy.generalized_jacobian(J, H))
         R_WT = X_WT.rotation().matrix()
     else:
         w = work or _TruthWork(model.n, X_WT)
         n = model.n
         R_WB, p_WB, q, v = np.empty((3, 3)), np.empty(3), np.empty(n), np.empty(6 + n)
         kern.state_in_target(x, n, w.R_WT, w.p_WT, R_WB, p_WB, w.R_TB, w.p_TB, q, v)
-        t = fast.terms(w.R_TB, w.p_TB, q, v)
-        J, L, Jh, N = t["J"], t["L"], t["Jhat_m"], t["N"]
-        R_TE, p_TE, _ = fast.ee_state(w.R_TB, w.p_TB, q, v)
+        # sigma_min by one-sided Jacobi (the stop monitor's method), equal to the SVD's to rounding
+        h, v_n, nu_e, R_TE, p_TE, sig = fast.truth(w.R_TB, w.p_TB, q, v)
         R_WT = w.R_WT
     aa = RotationMatrix(R_TE).ToAngleAxis()
     err_W = R_WT @ p_TE
     R = RotationMatrix(R_WB)
-    # sigma_min: the compiled path takes the stop monitor's own value (one-sided Jacobi, equal to the SVD's to
-    # rounding), so the logged signal is the one a run stops on
-    sig = fast.sigma_min(q) if fast is not None else dy.sigma_min(Jh)
     return {
         "ee_position_error": err_W,
         "ee_position_error_norm": np.array([math.sqrt(err_W @ err_W)]),  # as np.linalg.norm
@@ -111,8 +108,8 @@ def truth(model: dy.RobotModel, X_WT, x: np.ndarray, fast: FastModel | None = No
         "base_position": p_WB,
         "base_quaternion": R.ToQuaternion().wxyz(),
         "base_rpy": RollPitchYaw(R).vector(),
-        "h_true": L @ v,
-        "v_n_true": N @ v,
+        "h_true": h,
+        "v_n_true": v_n,
         "sigma_min": np.array([sig]),
-        "nu_e_true": J @ v,
+        "nu_e_true": nu_e,
     }

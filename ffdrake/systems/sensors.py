@@ -15,7 +15,7 @@ from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import OK, FastModel
+from ffdrake.fast import MODE_EE_STATE, OK, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.systems import _kernels as kern
 from ffdrake.systems.common import POSE_SIZE, PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
@@ -118,13 +118,10 @@ class EndEffectorCamera(Diagram):
                  bias_position=(0.0, 0.0, 0.0), bias_angle=(0.0, 0.0, 0.0), bias_twist=(0.0,) * 6,
                  noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
-        self._fast = fast
         self._ee_state = partial(ee_state, model)  # the reference path
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
         _check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
-        self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
-        self._p_WT = np.ascontiguousarray(X_WT.translation())
         self._bias_p = np.asarray(bias_position, dtype=float)
         self._bias_R = _exp_so3(np.asarray(bias_angle, dtype=float))
         self._bias_twist = np.asarray(bias_twist, dtype=float)
@@ -135,17 +132,16 @@ class EndEffectorCamera(Diagram):
         self._seed = int(seed)
         self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
         self._n = n = model.n
-        # work buffers of the compiled path (read within one call only): R_WB, R_TB, R_TE and p_WB, p_TB, p_TE, nu_e
-        self._B3, self._b3, self._q, self._v = np.empty((4, 3, 3)), np.empty((4, 3)), np.empty(n), np.empty(6 + n)
-        self._z1, self._z2 = np.zeros(0), np.zeros((0, 0))
-        self._kernel_args = FastModel(model).kernel_args if fast else None
+        # the compiled kernel's arguments and buffers (allocated once, reused every evaluation)
+        self._kernel = kern.packed_arguments(MODE_EE_STATE, FastModel(model).kernel_args, n, X_WT=X_WT) if fast \
+            else None
         leaf = PackedLeaf(2 * n + 13, POSE_SIZE + 6, self._calc, depends_on_time=bool(self._std.any()))
         build_packed(self, leaf, "kinematics", [("plant_state", 2 * n + 13)],
                      [("ee_pose", POSE_SIZE), ("ee_twist", 6)])
 
     def true_ee(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(R_TE, p_TE, nu_e) at Drake's plant state x, without noise or bias."""
-        if self._fast:
+        if self._kernel is not None:
             y = np.empty(POSE_SIZE + 6)
             self._camera_into(x, y)
             R, p = pose_from_port(y)
@@ -161,12 +157,11 @@ class EndEffectorCamera(Diagram):
 
     def _camera_into(self, x, y) -> None:
         """y = the true [ee_pose; ee_twist] at x (compiled path)."""
-        if kern.camera_into(*self._kernel_args, x, self._R_WT, self._p_WT, self._B3, self._b3, self._q, self._v,
-                            self._z1, self._z2, y) != OK:
+        if kern.packed_into(*self._kernel, x, y)[0] != OK:
             raise np.linalg.LinAlgError("Singular matrix")
 
     def _calc(self, context, x, y):
-        if self._ideal and self._fast:
+        if self._ideal and self._kernel is not None:
             self._camera_into(x, y)
             return
         R, p, nu = self.true_ee(x)
