@@ -5,7 +5,7 @@ growth with the number of joints. It prints and returns figures; nothing here is
 Every timing is repeated: `time_call` reports the median, min and max over `repeats` timings (each the mean of
 `number` calls, after a warm-up call); the wall times per simulated second are the median over repeated runs.
 The machine's load (os.getloadavg) is recorded before and after: the figures are only comparable at a low load.
-See docs/performance.md for the figures of this machine and where the time goes.
+The README's performance section has the figures of this machine and where the time goes.
 """
 
 from __future__ import annotations
@@ -33,7 +33,10 @@ from ffdrake.simulation import set_integrator, simulate
 
 SCENARIO = "paper_sec7"
 CONTROLLERS = ("pd", "decoupling", "fl")
-MODES = (("continuous", 0.0), ("sampled_2khz", 2000.0))
+# (label, control rate [Hz], scenario changes); the last: the fixed-step RK2 on the 0.5 ms control period, the
+# fast option (its state stays within ~2e-9 of RK3's; "max_state_difference" in the JSON says how far here)
+MODES = (("continuous", 0.0, {}), ("sampled_2khz", 2000.0, {}),
+         ("sampled_2khz_runge_kutta2", 2000.0, {"integrator": "runge_kutta2", "max_step_s": 5e-4}))
 SCALING_JOINTS = (6, 7, 12, 24)
 CAMPAIGN_MEMBERS = 20
 CAMPAIGN_DURATION_S = 15.0  # s, as `ffdrake montecarlo` (the step response of Fig. 6)
@@ -205,8 +208,9 @@ def plant_floor(*, duration_s: float, repeats: int) -> dict:
 
 def wall_figures(*, quick: bool) -> tuple[dict, dict]:
     """(medians, details): wall time [s] per simulated second of the paper's scenario (the whole `simulate` call,
-    setup included), per controller, continuous and sampled at 2 kHz; details with the spread and the simulated
-    time of each run (a run that leaves Q earlier counts its own simulated time)."""
+    setup included), per controller and mode (MODES); details with the spread, the simulated time of each run (a
+    run that leaves Q earlier counts its own simulated time) and, for the RK2 mode, the largest difference of its
+    logged states from the RK3 run's."""
     duration, repeats = (0.2, 1) if quick else (5.0, 3)
     base = load_scenario(SCENARIO)
     simulate(with_changes(base, duration_s=0.01), progress=False)  # warm-up (numba cache load)
@@ -214,8 +218,9 @@ def wall_figures(*, quick: bool) -> tuple[dict, dict]:
     details: dict[str, dict] = {}
     for controller in CONTROLLERS:
         medians[controller], details[controller] = {}, {}
-        for label, rate in MODES:
-            s = with_changes(base, controller=controller, control_rate_hz=rate, duration_s=duration)
+        states = {}
+        for label, rate, changes in MODES:
+            s = with_changes(base, controller=controller, control_rate_hz=rate, duration_s=duration, **changes)
             samples, simulated = [], []
             for _ in range(repeats):
                 t0 = time.perf_counter()
@@ -223,8 +228,13 @@ def wall_figures(*, quick: bool) -> tuple[dict, dict]:
                 wall = time.perf_counter() - t0
                 samples.append(wall / tr.t_stop)
                 simulated.append(tr.t_stop)
+            states[label] = tr.state
             d = _spread(samples)
             d.update(simulated_s=min(simulated), faster_than_real_time=1.0 / d["median"])
+            if changes:
+                ref = states["sampled_2khz"]
+                k = min(len(ref), len(tr.state))
+                d["max_state_difference"] = float(np.abs(tr.state[:k] - ref[:k]).max())
             medians[controller][label] = d["median"]
             details[controller][label] = d
     return medians, details
@@ -371,12 +381,13 @@ def table(result: dict) -> str:
     lines.append("one control tick through the systems [us]")
     for c, d in result["tick_us"].items():
         lines.append(f"  {c:34s}{d['median']:8.1f}")
-    lines.append("wall time per simulated second [s/s]   continuous   sampled 2 kHz   (median; min-max)")
+    lines.append("wall time per simulated second [s/s]   continuous   sampled 2 kHz   2 kHz, RK2  (median; min-max)")
     sp = result["wall_per_sim_s_spread"]
     for c, d in result["wall_per_sim_s"].items():
-        a, b = sp[c]["continuous"], sp[c]["sampled_2khz"]
-        lines.append(f"  {c:34s}{d['continuous']:8.3f}      {d['sampled_2khz']:8.3f}       "
-                     f"({a['min']:.3f}-{a['max']:.3f}; {b['min']:.3f}-{b['max']:.3f})")
+        a, b, k = (sp[c][label] for label, _, _ in MODES)
+        lines.append(f"  {c:34s}{d['continuous']:8.3f}      {d['sampled_2khz']:8.3f}     "
+                     f"{d['sampled_2khz_runge_kutta2']:8.3f}    ({a['min']:.3f}-{a['max']:.3f}; "
+                     f"{b['min']:.3f}-{b['max']:.3f}; {k['min']:.3f}-{k['max']:.3f})")
     f = result["plant_floor_per_sim_s"]
     lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
     sc = result["scaling"]

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.analysis import GetIntegrationSchemes
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 
@@ -28,6 +29,8 @@ MOMENTUM_SOURCES = ("estimator", "truth")
 # 2.0 and diverges), warned above WARN (2 kHz gives 1.0 and is clean).
 MAX_SAMPLING_RATIO = 1.5
 WARN_SAMPLING_RATIO = 1.05
+# Drake's schemes without an error estimate: they take fixed steps of max_step_s (no target accuracy).
+FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
 
 
 class ScenarioError(ValueError):
@@ -100,10 +103,12 @@ class Scenario:
         target_dphi_deg: target rotation step, roll-pitch-yaw about world axes through the EE [deg].
         gains: see GainsConfig. controller: "decoupling", "pd" (49) or "fl" (exact feedback linearization).
         momentum_source: where the decoupling (and fl) controller gets h and v_n: "estimator" (46)-(48) or "truth".
-        control_rate_hz: 0 for continuous control, else the sample rate of a zero-order hold on the torques.
+        control_rate_hz: 0 for continuous control, else the controller's sample rate (a zero-order hold on the plant
+            state it measures, or on its torques: see holds_state).
         duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
         integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s] (the
-            step of the fixed-step schemes "runge_kutta2", "explicit_euler", which take no accuracy).
+            step of the fixed-step schemes "runge_kutta2", "explicit_euler", which take no accuracy; with sampled
+            control, runge_kutta2 on the control period is the fast option: see the README's performance section).
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
@@ -186,6 +191,9 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     for key in ("model",) + (("controller_model",) if s.controller_model else ()):
         if not model_path(getattr(s, key)).is_file():
             _fail(source, key, f"names {model_path(getattr(s, key))}, which does not exist.")
+    schemes = GetIntegrationSchemes()
+    if s.integrator not in schemes:
+        _fail(source, "integrator", f"is {s.integrator!r}; choose one of Drake's schemes {schemes}.")
     for key in ("duration_s", "accuracy", "max_step_s", "publish_period_s", "sigma_0"):
         v = getattr(s, key)
         if not (math.isfinite(v) and v > 0):
@@ -327,6 +335,10 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
             f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
             f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
             f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
+    if s.integrator in FIXED_STEP_INTEGRATORS and s.control_rate_hz == 0:
+        warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
+                      "bounds its error under continuous control; use an error-controlled scheme (runge_kutta3).",
+                      stacklevel=2)
     if ratio > WARN_SAMPLING_RATIO:
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)

@@ -14,7 +14,7 @@ from pydrake.systems.framework import EventStatus
 from ffdrake import dynamics as dy
 from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.scenario import Scenario, Setup, build_diagram
+from ffdrake.scenario import FIXED_STEP_INTEGRATORS, Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
 
 STOP_CHECK_PERIOD_S = 1e-3  # s (simulated): how often the stop conditions are checked near the boundary of Q
@@ -33,10 +33,6 @@ def initialize_held_states(diagram, root_context) -> None:
         size = ctx.get_discrete_state(0).size()
         if size % len(u) == 0:
             ctx.SetDiscreteState(0, np.tile(u, size // len(u)))
-
-
-# Drake's schemes without an error estimate: they take fixed steps of max_step_s (no target accuracy).
-FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
 
 
 def set_integrator(simulator: Simulator, s: Scenario):

@@ -1,0 +1,104 @@
+"""Scenario files and runs: bad input refused naming the key, the choice between holding the state and holding the
+torque, the fixed-step option, and clean stops on a non-finite state.
+
+Tolerances: the fixed-step RK2 on the 0.5 ms control period against the error-controlled RK3 of the packaged
+scenario (whose own error, against RK5 at accuracy 1e-12, is ~1e-12): RK2's global error is O(h^2); measured over
+2 s: 3e-10 in the state (rad, m, rad/s, m/s), 7e-11 relative in the momentum. We allow 1e-8 and 1e-9: 30x and 10x
+the measurement, still far below anything the analysis reads (convergence at 5e-5 m).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from ffdrake.metrics import momentum_drift_rel
+from ffdrake.scenario import ScenarioError, build_diagram, holds_state, load_scenario, with_changes
+from ffdrake.simulation import simulate
+from ffdrake.systems import _kernels
+
+
+def _write(tmp_path, text: str):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("text, key", [
+    ("controler: pd\n", "controler"),
+    ("duration_s: ten\n", "duration_s"),
+    ("integrator: rk45\n", "integrator"),
+    ("gains: {K_t: -1.0}\n", "gains.K_t"),
+    ("max_step_s: 0.0\n", "max_step_s"),
+    ("camera: {delay_s: 0.001}\n", "camera.delay_s"),
+])
+def test_bad_scenario_files_are_refused_naming_the_key(tmp_path, text, key):
+    with pytest.raises(ScenarioError, match=key):
+        load_scenario(_write(tmp_path, text))
+
+
+def test_state_is_held_only_where_it_is_the_same_loop():
+    s = load_scenario("paper_sec7")
+    assert holds_state(s) and holds_state(with_changes(s, controller="pd"))
+    assert holds_state(with_changes(s, camera={"bias_position": [1e-3, 0.0, 0.0]}))  # a bias is time-invariant
+    for changes in ({"control_rate_hz": 0.0}, {"momentum_source": "truth"}, {"camera": {"position": 1e-4}},
+                    {"joint_sensors": {"sample_rate_hz": 1000.0}}):
+        assert not holds_state(with_changes(s, **changes)), changes
+    with pytest.raises(ScenarioError, match="control_rate_hz"):
+        build_diagram(with_changes(s, control_rate_hz=0.0), sample_state=True)
+
+
+def test_fixed_step_rk2_on_the_control_period_tracks_rk3():
+    s = with_changes(load_scenario("paper_sec7"), duration_s=2.0)
+    rk3 = simulate(s, progress=False)
+    rk2 = simulate(with_changes(s, integrator="runge_kutta2", max_step_s=5e-4), progress=False)
+    assert rk2.stop_reason == rk3.stop_reason == "duration reached"
+    np.testing.assert_allclose(rk2.state, rk3.state, rtol=0, atol=1e-8)
+    assert momentum_drift_rel(rk2) < 1e-9
+
+
+def test_fixed_step_with_continuous_control_warns():
+    s = with_changes(load_scenario("paper_sec7"), control_rate_hz=0.0, integrator="runge_kutta2")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        build_diagram(s)
+    assert any("fixed steps" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("controller", ["decoupling", "pd"])
+def test_a_non_finite_torque_stops_the_run_cleanly(monkeypatch, controller):
+    """From t = 0.1 s the controller's kernel writes NaN torques: the run stops there (Drake refuses a NaN actuation
+    input; the stop monitor and the controller's singularity guard are the next lines of defence), says when and
+    why, and keeps the finite traces up to then."""
+    inject_at = 0.1
+    original = _kernels.packed_into
+
+    class Clock:
+        t = 0.0
+
+    def poisoned(*args):
+        status = original(*args)
+        if args[0] in (_kernels.MODE_DECOUPLING, _kernels.MODE_PD) and Clock.t >= inject_at:
+            args[-1][:] = np.nan
+        return status
+
+    monkeypatch.setattr(_kernels, "packed_into", poisoned)
+    s = with_changes(load_scenario("paper_sec7"), controller=controller, duration_s=1.0)
+    st = build_diagram(s)
+    # the time the kernel runs at, read by a wrapper of the controller's Python block
+    leaf = st.diagram.GetSubsystemByName("controller").GetSubsystemByName("law")
+    calc = leaf._calc
+
+    def timed(context, u, y):
+        Clock.t = context.get_time()
+        calc(context, u, y)
+
+    leaf._calc = timed
+    tr = simulate(s, setup=st, progress=False)
+    assert inject_at <= tr.t_stop < inject_at + 0.02, tr.stop_reason
+    assert "non-finite" in tr.stop_reason or "nan" in tr.stop_reason.lower(), tr.stop_reason
+    assert f"t = {tr.t_stop:.4f} s" in tr.stop_reason
+    assert len(tr.t) >= 10 and tr.t[-1] <= tr.t_stop
+    assert np.all(np.isfinite(tr.state[tr.t < inject_at]))
