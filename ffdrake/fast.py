@@ -28,7 +28,8 @@ reference's. (Where the reference's np.linalg.solve would raise LinAlgError on a
 SingularConfigurationError.)
 
 All methods go through one jitted entry point, `_run`, compiled once per process for every model (n, r are data)
-on the first FastModel(...): ~20-25 s of CPU without numba's on-disk cache (ffdrake/__pycache__), ~0.4 s with it.
+on the first FastModel(...): ~21 s of CPU without numba's on-disk cache (ffdrake/__pycache__), ~0.4 s with it (the
+Drake systems call it through ffdrake.systems._kernels.packed_into, ~9 s more once).
 Every call is self-contained: it writes its results into new arrays and leaves nothing in the shared work arrays
 that a later call reads; and it holds the GIL throughout (no nogil), so one FastModel may serve several systems.
 """

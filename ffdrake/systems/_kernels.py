@@ -1,10 +1,11 @@
-"""Compiled glue of the systems (numba): what each system does around the FastModel calls, in one call each.
+"""Compiled glue of the systems (numba): each system's whole evaluation in one call (`packed_into`).
 
-The systems' per-tick cost was dominated not by the dynamics kernels of ffdrake.fast but by ~50 small numpy and
-pydrake calls around them (the quaternion, the base twist in B, X_TB, the pose port layout). These kernels do that
-work on preallocated buffers, with the same formulas as the reference functions they replace (named in each
-docstring), so they agree with them to rounding. Like ffdrake.fast, they are @njit(cache=True): compiled once per
-machine (cached in ffdrake/systems/__pycache__).
+The systems' per-tick cost was dominated not by the dynamics kernels of ffdrake.fast but by the small numpy and
+pydrake calls around them (the quaternion, the base twist in B, X_TB, the pose port layout, the argument checks
+and the output arrays). These kernels do that work on preallocated buffers and write into the output port's own
+storage, with the same formulas as the reference functions they replace (named in each docstring), so they agree
+with them to rounding (tests/test_fast.py: bit for bit with the FastModel methods). Like ffdrake.fast, they are
+@njit(cache=True): compiled once per machine (cached in ffdrake/systems/__pycache__).
 """
 
 from __future__ import annotations
