@@ -1073,8 +1073,8 @@ def _decoupling(MM, JX, VEC, piv, RTE, pTE, nue, h, vn, K, D, Dn, tau, fe, fn):
 @njit(cache=True)
 def _run(mode, mi, mf, wf, wi, q, qd, R, p, x, h, vn, K, D, Dn, o1, o2, o3, oR):
     """Every public method (mode). Inputs: q, qd (n); R, p: the base pose X_TB (ee_state, terms, truth) or the
-    measured EE pose X_TE (pd, estimate, decoupling); x: v (ee_state, terms, truth) or nu_e; h, v_n; gains K, D, D_n. Outputs
-    o1, o2, o3, oR per mode. Returns (status, sigma_min, 0.0), or the work length for MODE_CHECK."""
+    measured EE pose X_TE (pd, estimate, decoupling); x: v (ee_state, terms, truth) or nu_e; h, v_n; gains K, D,
+    D_n. Outputs o1, o2, o3, oR per mode. Returns (status, sigma_min, 0.0), or the work length for MODE_CHECK."""
     nb, n, r, ee, par, jnt, ncol, cols, split, mR, mv, mass, mE = _model(mi, mf)
     KR, KV, JV, EE, BJ, MM, ZZ, GG, WW, SQ, JX, B6, S3, P3, VEC, piv, end = _work(wf, wi, nb, n, r)
     if mode == MODE_CHECK:

@@ -305,7 +305,8 @@ def scenario_gains(s: Scenario, r: int) -> Gains:
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                   sample_state: bool | None = None) -> Setup:
     """The Diagram of a scenario: plant (continuous, zero gravity), joint sensors, EE camera, momentum
-    estimator, controller (continuous or behind a zero-order hold), truth monitor, and loggers of every signal.
+    estimator, controller (continuous, or sampled: a zero-order hold on the plant state the sensors measure or on
+    the torques, see holds_state), truth monitor, and loggers (Setup.signals says what each records).
 
     `controller_model_text` overrides the controller's and estimator's model (SDF text; robustness studies).
     `sample_state`: sample the plant state rather than hold the torque (see `holds_state`; None = where they are

@@ -1,10 +1,9 @@
-"""What the systems share: the pose port layout, the cache-entry value producer and the measurement inputs."""
+"""What the systems share: the pose port layout, the measurement inputs, the packed Python block and Selectors."""
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import Value
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, ValueProducer
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Selector, SelectorParams
 
 from ffdrake.controllers import Measurements
@@ -23,27 +22,13 @@ def pose_from_port(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(x[3:12]).reshape(3, 3, order="F"), np.asarray(x[0:3])
 
 
-def value_producer(calc) -> ValueProducer:
-    """A ValueProducer for a cache entry holding any Python object, filled by calc(context, abstract_value)."""
-    return ValueProducer(allocate=Value[object](None).Clone, calc=calc)
-
-
-def declare_measurement_inputs(system, n: int) -> list:
-    """Declare the measurement input ports `q` (n), `qdot` (n), `ee_pose` (12) and `ee_twist` (6); returns them."""
-    return [system.DeclareVectorInputPort("q", n), system.DeclareVectorInputPort("qdot", n),
-            system.DeclareVectorInputPort("ee_pose", POSE_SIZE), system.DeclareVectorInputPort("ee_twist", 6)]
-
-
 def measurements_from_vector(u: np.ndarray, n: int) -> Measurements:
     """The Measurements in the vector [q (n); qdot (n); ee_pose (12); ee_twist (6); ...] (the concatenated inputs
-    of `build_packed` with the ports of `declare_measurement_inputs` first); views of u except R_TE."""
+    of `build_packed` with the ports of `measurement_input_sizes` first); views of u except R_TE."""
     R = np.empty((3, 3))
     kern.rotation_from_port(u, 2 * n, R)
     return Measurements(q=u[0:n], qdot=u[n:2 * n], R_TE=R, p_TE=u[2 * n:2 * n + 3],
                         nu_e=u[2 * n + POSE_SIZE:2 * n + POSE_SIZE + 6])
-
-
-MEASUREMENT_INPUTS = ("q", "qdot", "ee_pose", "ee_twist")
 
 
 def measurement_input_sizes(n: int) -> list[tuple[str, int]]:
@@ -82,15 +67,14 @@ def selector(inputs: list[tuple[str, int]], outputs: list[tuple[str, list[tuple[
                  for name, entries in outputs]))
 
 
-def concatenation(inputs: list[tuple[str, int]], output: str = "y") -> Selector:
-    """A Selector whose one output is its named inputs concatenated in order."""
-    return selector(inputs, [(output, [(i, k) for i, (_, size) in enumerate(inputs) for k in range(size)])])
+def concatenation(inputs: list[tuple[str, int]]) -> Selector:
+    """A Selector whose one output `y` is its named inputs concatenated in order."""
+    return selector(inputs, [("y", [(i, k) for i, (_, size) in enumerate(inputs) for k in range(size)])])
 
 
-def split(input_: str, outputs: list[tuple[str, int]], *, offset: int = 0) -> Selector:
-    """A Selector whose one input (of size offset + the outputs' sizes) is split into the named outputs, in order
-    from entry `offset`; entries not listed are dropped."""
-    entries, k = [], offset
+def split(input_: str, outputs: list[tuple[str, int]]) -> Selector:
+    """A Selector whose one input (of the outputs' total size) is split into the named outputs, in order."""
+    entries, k = [], 0
     for name, size in outputs:
         entries.append((name, [(0, j) for j in range(k, k + size)]))
         k += size

@@ -33,9 +33,9 @@ class TruthMonitor(Diagram):
     """True signals of the plant for logging and stop checks (never fed back to a controller).
 
     Input `plant_state`; one output port per entry of `SIGNALS` (names, sizes and units there; `v_n_true` has r),
-    and `all`, the signals concatenated (`layout()`; one logger records them all). `model` is the plant's (nominal) model; X_WT the target pose; `fast` as the other systems. A Diagram (see
-    common.build_packed): the Python block `signals` computes all of them once per evaluation (`truth`), a
-    Selector splits them.
+    and `all`, the signals concatenated (`layout()`; one logger records them all). `model` is the plant's (nominal)
+    model; X_WT the target pose; `fast` as the other systems. A Diagram (see common.build_packed): the Python block
+    `signals` computes all of them once per evaluation (`truth`), a Selector splits them.
     """
 
     def __init__(self, model: dy.RobotModel, X_WT, *, fast: bool = True):
