@@ -33,10 +33,14 @@ from ffdrake.simulation import set_integrator, simulate
 
 SCENARIO = "paper_sec7"
 CONTROLLERS = ("pd", "decoupling", "fl")
-# (label, control rate [Hz], scenario changes); the last: the fixed-step RK2 on the 0.5 ms control period, the
-# fast option (its state stays within ~2e-9 of RK3's; "max_state_difference" in the JSON says how far here)
-MODES = (("continuous", 0.0, {}), ("sampled_2khz", 2000.0, {}),
-         ("sampled_2khz_runge_kutta2", 2000.0, {"integrator": "runge_kutta2", "max_step_s": 5e-4}))
+# (label, control rate [Hz], scenario changes). The packaged scenario takes fixed RK3 steps of its 0.5 ms control
+# period; continuous control needs the error control (to 1e-8, steps up to 10 ms). The last two: the sampled run
+# with error control (the same run, "max_state_difference" in the JSON says how far) and the fixed-step RK2 on the
+# control period (cheaper, less accurate near the singularity: see the README).
+ERROR_CONTROLLED = {"fixed_step": False, "max_step_s": 0.01}
+MODES = (("continuous", 0.0, ERROR_CONTROLLED), ("sampled_2khz", 2000.0, {}),
+         ("sampled_2khz_error_controlled", 2000.0, ERROR_CONTROLLED),
+         ("sampled_2khz_runge_kutta2", 2000.0, {"integrator": "runge_kutta2"}))
 SCALING_JOINTS = (6, 7, 12, 24)
 CAMPAIGN_MEMBERS = 20
 CAMPAIGN_DURATION_S = 15.0  # s, as `ffdrake montecarlo` (the step response of Fig. 6)
@@ -209,8 +213,8 @@ def plant_floor(*, duration_s: float, repeats: int) -> dict:
 def wall_figures(*, quick: bool) -> tuple[dict, dict]:
     """(medians, details): wall time [s] per simulated second of the paper's scenario (the whole `simulate` call,
     setup included), per controller and mode (MODES); details with the spread, the simulated time of each run (a
-    run that leaves Q earlier counts its own simulated time) and, for the RK2 mode, the largest difference of its
-    logged states from the RK3 run's."""
+    run that leaves Q earlier counts its own simulated time) and, for the other sampled modes, the largest
+    difference of their logged states from the packaged run's."""
     duration, repeats = (0.2, 1) if quick else (5.0, 3)
     base = load_scenario(SCENARIO)
     simulate(with_changes(base, duration_s=0.01), progress=False)  # warm-up (numba cache load)
@@ -231,7 +235,7 @@ def wall_figures(*, quick: bool) -> tuple[dict, dict]:
             states[label] = tr.state
             d = _spread(samples)
             d.update(simulated_s=min(simulated), faster_than_real_time=1.0 / d["median"])
-            if changes:
+            if rate and changes:
                 ref = states["sampled_2khz"]
                 k = min(len(ref), len(tr.state))
                 d["max_state_difference"] = float(np.abs(tr.state[:k] - ref[:k]).max())
@@ -381,13 +385,12 @@ def table(result: dict) -> str:
     lines.append("one control tick through the systems [us]")
     for c, d in result["tick_us"].items():
         lines.append(f"  {c:34s}{d['median']:8.1f}")
-    lines.append("wall time per simulated second [s/s]   continuous   sampled 2 kHz   2 kHz, RK2  (median; min-max)")
+    labels = [label for label, _, _ in MODES]
+    lines.append("wall time per simulated second [s/s, median (min-max)]: " + ", ".join(labels))
     sp = result["wall_per_sim_s_spread"]
     for c, d in result["wall_per_sim_s"].items():
-        a, b, k = (sp[c][label] for label, _, _ in MODES)
-        lines.append(f"  {c:34s}{d['continuous']:8.3f}      {d['sampled_2khz']:8.3f}     "
-                     f"{d['sampled_2khz_runge_kutta2']:8.3f}    ({a['min']:.3f}-{a['max']:.3f}; "
-                     f"{b['min']:.3f}-{b['max']:.3f}; {k['min']:.3f}-{k['max']:.3f})")
+        lines.append(f"  {c:12s}" + "".join(f"{d[k]:8.3f} ({sp[c][k]['min']:.3f}-{sp[c][k]['max']:.3f})"
+                                          for k in labels))
     f = result["plant_floor_per_sim_s"]
     lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
     sc = result["scaling"]

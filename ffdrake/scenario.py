@@ -106,9 +106,11 @@ class Scenario:
         control_rate_hz: 0 for continuous control, else the controller's sample rate (a zero-order hold on the plant
             state it measures, or on its torques: see holds_state).
         duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
-        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s] (the
-            step of the fixed-step schemes "runge_kutta2", "explicit_euler", which take no accuracy; with sampled
-            control, runge_kutta2 on the control period is the fast option: see the README's performance section).
+        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
+        fixed_step: take steps of exactly max_step_s without error control (the accuracy is then unused; the
+            schemes "runge_kutta2", "explicit_euler" always do). With sampled control and max_step_s the control
+            period, RK3 takes one step per period either way; the packaged scenarios do so (the error control never
+            shrank a step in their runs; tests/test_scenario.py, and the README's performance section).
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
@@ -134,6 +136,7 @@ class Scenario:
     accuracy: float = 1e-8  # -
     integrator: str = "runge_kutta3"
     max_step_s: float = 0.01  # s
+    fixed_step: bool = False  # True: steps of exactly max_step_s, no error control
     publish_period_s: float = 0.01  # s
     sigma_0: float = 0.02  # -
     redundant_joints: list[int] = field(default_factory=list)  # 1-based
@@ -336,10 +339,10 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
             f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
             f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
             f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
-    if s.integrator in FIXED_STEP_INTEGRATORS and s.control_rate_hz == 0:
+    if (s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS) and s.control_rate_hz == 0:
         warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
-                      "bounds its error under continuous control; use an error-controlled scheme (runge_kutta3).",
-                      stacklevel=2)
+                      "bounds its error under continuous control; use error control (fixed_step: false, "
+                      "an error-controlled scheme such as runge_kutta3).", stacklevel=2)
     if ratio > WARN_SAMPLING_RATIO:
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)

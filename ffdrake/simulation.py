@@ -37,9 +37,14 @@ def initialize_held_states(diagram, root_context) -> None:
 
 def set_integrator(simulator: Simulator, s: Scenario):
     """The scenario's integrator on `simulator`: error-controlled to s.accuracy with steps of at most
-    s.max_step_s, or (FIXED_STEP_INTEGRATORS) fixed steps of s.max_step_s. Returns it."""
+    s.max_step_s, or (s.fixed_step, or a scheme of FIXED_STEP_INTEGRATORS) fixed steps of s.max_step_s (shortened
+    only to land on events). Returns it."""
     integrator = ResetIntegratorFromFlags(simulator, s.integrator, s.max_step_s)
-    if s.integrator not in FIXED_STEP_INTEGRATORS:
+    if s.integrator in FIXED_STEP_INTEGRATORS:
+        return integrator
+    if s.fixed_step:
+        integrator.set_fixed_step_mode(True)
+    else:
         integrator.set_target_accuracy(s.accuracy)
     return integrator
 

@@ -46,7 +46,8 @@ def _linear_check(controller: str):
     """(max |x~ - x~_lin| per component, max |v_n - v_n,lin|, scale of x~) for a continuous run of `controller` on
     paper_sec7_nullspace (joints moving at t = 0, so that both x~' and v_n start nonzero)."""
     s = with_changes(load_scenario("paper_sec7_nullspace"), controller=controller, control_rate_hz=0.0,
-                     accuracy=FL_ACCURACY, duration_s=FL_DURATION_S, publish_period_s=0.02)
+                     fixed_step=False, max_step_s=0.01, accuracy=FL_ACCURACY, duration_s=FL_DURATION_S,
+                     publish_period_s=0.02)
     st = build_diagram(s)
     tr = simulate(s, setup=st, progress=False)
     assert tr.stop_reason == "duration reached"

@@ -1,10 +1,14 @@
 """Scenario files and runs: bad input refused naming the key, the choice between holding the state and holding the
 torque, the fixed-step option, and clean stops on a non-finite state.
 
-Tolerances: the fixed-step RK2 on the 0.5 ms control period against the error-controlled RK3 of the packaged
-scenario (whose own error, against RK5 at accuracy 1e-12, is ~1e-12): RK2's global error is O(h^2); measured over
-2 s: 3e-10 in the state (rad, m, rad/s, m/s), 7e-11 relative in the momentum. We allow 1e-8 and 1e-9: 30x and 10x
-the measurement, still far below anything the analysis reads (convergence at 5e-5 m).
+Tolerances: the packaged scenarios take fixed RK3 steps of the 0.5 ms control period; against error control to
+1e-8 (steps up to 10 ms) that is the same computation as long as the error control never shrinks a step below the
+period, which it does not in 5 s of the paper's scenario (measured: identical states; over the whole runs of the
+packaged scenarios identical, or within 8e-13 for the 6-DoF one where 3 steps shrink near the singularity): 1e-12.
+The fixed-step RK2 on the control period against error-controlled RK3 (whose own error, against RK5 at accuracy
+1e-12, is ~1e-12): RK2's global error is O(h^2); measured over 2 s: 3e-10 in the state (rad, m, rad/s, m/s),
+7e-11 relative in the momentum. We allow 1e-8 and 1e-9: 30x and 10x the measurement, still far below anything the
+analysis reads (convergence at 5e-5 m).
 """
 
 from __future__ import annotations
@@ -47,11 +51,19 @@ def test_state_is_held_only_where_it_is_the_same_loop():
                     {"joint_sensors": {"sample_rate_hz": 1000.0}}):
         assert not holds_state(with_changes(s, **changes)), changes
     with pytest.raises(ScenarioError, match="control_rate_hz"):
-        build_diagram(with_changes(s, control_rate_hz=0.0), sample_state=True)
+        build_diagram(with_changes(s, control_rate_hz=0.0, fixed_step=False), sample_state=True)
+
+
+def test_packaged_fixed_step_rk3_is_the_error_controlled_run():
+    s = with_changes(load_scenario("paper_sec7"), duration_s=5.0)
+    assert (s.integrator, s.fixed_step, s.max_step_s, s.control_rate_hz) == ("runge_kutta3", True, 5e-4, 2000.0)
+    fixed = simulate(s, progress=False)
+    controlled = simulate(with_changes(s, fixed_step=False, max_step_s=0.01), progress=False)
+    np.testing.assert_allclose(fixed.state, controlled.state, rtol=0, atol=1e-12)
 
 
 def test_fixed_step_rk2_on_the_control_period_tracks_rk3():
-    s = with_changes(load_scenario("paper_sec7"), duration_s=2.0)
+    s = with_changes(load_scenario("paper_sec7"), duration_s=2.0, fixed_step=False, max_step_s=0.01)
     rk3 = simulate(s, progress=False)
     rk2 = simulate(with_changes(s, integrator="runge_kutta2", max_step_s=5e-4), progress=False)
     assert rk2.stop_reason == rk3.stop_reason == "duration reached"
@@ -59,12 +71,14 @@ def test_fixed_step_rk2_on_the_control_period_tracks_rk3():
     assert momentum_drift_rel(rk2) < 1e-9
 
 
-def test_fixed_step_with_continuous_control_warns():
-    s = with_changes(load_scenario("paper_sec7"), control_rate_hz=0.0, integrator="runge_kutta2")
+@pytest.mark.parametrize("changes", [{}, {"integrator": "runge_kutta2"}])
+def test_fixed_step_with_continuous_control_warns(changes):
+    s = with_changes(load_scenario("paper_sec7"), control_rate_hz=0.0, **changes)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         build_diagram(s)
-    assert any("fixed steps" in str(w.message) for w in caught)
+        build_diagram(with_changes(s, fixed_step=False, integrator="runge_kutta3", max_step_s=0.01))
+    assert sum("fixed steps" in str(w.message) for w in caught) == 1
 
 
 @pytest.mark.parametrize("controller", ["decoupling", "pd"])

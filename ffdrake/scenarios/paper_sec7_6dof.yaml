@@ -9,5 +9,10 @@ gains: {K_t: 165.0, K_r: 20.0, D_t: 175.0, D_r: 20.0, D_n: 40.0}
 controller: decoupling
 control_rate_hz: 2000.0
 duration_s: 30.0
+# RK3 (the default scheme) in steps of the 0.5 ms control period: the run of error control to 1e-8
+# (fixed_step: false, max_step_s: 0.01) to within 1e-12 (its error control shrinks 3 steps just before the arm
+# leaves Q), without the cost of the error estimate (tests/test_scenario.py).
+fixed_step: true
+max_step_s: 0.0005
 accuracy: 1.0e-8
 sigma_0: 0.02
