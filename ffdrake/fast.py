@@ -826,10 +826,9 @@ def _nullspace(split, TN, TNd, H, S, with_dot, with_cond, SQ, piv12, pivr, WW, Z
 
 
 @njit(cache=True)
-def _fbar(RTE, pTE, nue, K, D, out, y):
-    """f_bar_e = -J_x~nu^T K x~ - D nu_e of (17)/(30a), x~ = [p_TE; 2 eps] (controllers._fbar_e); y scratch."""
-    # (eta, eps) of the unit quaternion of R_TE, eta >= 0 (conventions._quat_from_R, Shepperd's method)
-    R = RTE
+def quaternion(R):
+    """(w, x, y, z) of the unit quaternion of R, w >= 0 (Shepperd's method: conventions._quat_from_R; equal to
+    Drake's RotationMatrix.ToQuaternion to rounding)."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     k = 0
     best = tr
@@ -843,18 +842,25 @@ def _fbar(RTE, pTE, nue, K, D, out, y):
         k = 3
     if k == 0:
         s = 2.0 * np.sqrt(1.0 + tr)
-        eta, e0, e1, e2 = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
     elif k == 1:
         s = 2.0 * np.sqrt(1.0 + 2 * R[0, 0] - tr)
-        eta, e0, e1, e2 = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
     elif k == 2:
         s = 2.0 * np.sqrt(1.0 + 2 * R[1, 1] - tr)
-        eta, e0, e1, e2 = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
     else:
         s = 2.0 * np.sqrt(1.0 + 2 * R[2, 2] - tr)
-        eta, e0, e1, e2 = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
-    if eta < 0:
-        eta, e0, e1, e2 = -eta, -e0, -e1, -e2
+        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if w < 0:
+        return -w, -x, -y, -z
+    return w, x, y, z
+
+
+@njit(cache=True)
+def _fbar(RTE, pTE, nue, K, D, out, y):
+    """f_bar_e = -J_x~nu^T K x~ - D nu_e of (17)/(30a), x~ = [p_TE; 2 eps] (controllers._fbar_e); y scratch."""
+    eta, e0, e1, e2 = quaternion(RTE)
     for i in range(3):
         y[i] = pTE[i]
     y[3], y[4], y[5] = 2.0 * e0, 2.0 * e1, 2.0 * e2  # x~
@@ -1331,17 +1337,6 @@ class FastModel:
         if st != OK:
             raise np.linalg.LinAlgError("Singular matrix")
         return float(s)
-
-    def truth(self, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """(h = L v, v_n = N v, nu_e = J v, R_TE, p_TE, sigma_min(Jhat_m)) at the state, from the matrices of
-        `terms` (L, N from T = [J; L], J), without the ones the control needs (S, rates, T_N^{-1}, C_N)."""
-        n, r = self.n, self.r
-        out, R, p = np.empty(12 + r), np.empty((3, 3)), np.empty(3)
-        q = _vec(q, n, "q")
-        st, sig, _ = self._call(MODE_TRUTH, q=q, R=_mat(R_TB, 3, 3, "R_TB"), p=_vec(p_TB, 3, "p_TB"),
-                                x=_vec(v, 6 + n, "v"), o1=out, o2=p, oR=R)
-        self.check_status(st, sig, q)
-        return out[0:6], out[6:6 + r], out[6 + r:], R, p, float(sig)
 
     # -- everything ---------------------------------------------------------------------------------------------
 

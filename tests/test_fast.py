@@ -199,15 +199,28 @@ def test_decoupling_torque(case):
             assert_close(out.sigma_min, ref.sigma_min, "sigma_min")
 
 
-def test_truth(case):
-    """FastModel.truth (the truth monitor's quantities) against L v, N v, J v, the EE pose and sigma_min."""
+def test_truth_kernel(case):
+    """The truth monitor's compiled evaluation (packed_into, MODE_TRUTH; T = W here) against L v, N v, J v, the EE
+    pose error, the rotation vector of R_TE, the base quaternion and sigma_min of the reference; the entries of the
+    roll-pitch-yaw (which the monitor fills with pydrake) are left alone."""
+    from ffdrake.plant import PaperState, paper_state_to_vector
+    from ffdrake.systems import _kernels as kern
+    fm, n, r = case.fm, case.model.n, case.model.r
     for s in case.states:
-        h, v_n, nu_e, R_TE, p_TE, sig = case.fm.truth(s.R, s.p, s.q, s.v)
         t = s.terms
-        for name, a, b in (("h", h, t.L @ s.v), ("v_n", v_n, t.N @ s.v), ("nu_e", nu_e, t.J @ s.v),
-                           ("R_TE", R_TE, t.kin.R_RE), ("p_TE", p_TE, t.kin.p_RE),
-                           ("sigma_min", sig, dy.sigma_min(t.Jhat_m))):
+        x = paper_state_to_vector(PaperState(R_WB=s.R, p_WB=s.p, nu_b=s.v[:6], q=s.q, qdot=s.v[6:]))
+        y = np.full(30 + r, np.nan)
+        st, sig = kern.packed_into(*kern.packed_arguments(fast.MODE_TRUTH, fm.kernel_args, n, X_WT=RigidTransform()),
+                                   x, y)
+        assert st == fast.OK and sig == y[23 + r]
+        aa = RotationMatrix(t.kin.R_RE).ToAngleAxis()
+        for name, a, b in (("p_WE - p_WT", y[0:3], t.kin.p_RE), ("norm", y[3], np.linalg.norm(t.kin.p_RE)),
+                           ("rotation vector", y[4:7], aa.axis() * aa.angle()), ("p_WB", y[7:10], s.p),
+                           ("quaternion", y[10:14], RotationMatrix(s.R).ToQuaternion().wxyz()),
+                           ("h", y[17:23], t.L @ s.v), ("v_n", y[23:23 + r], t.N @ s.v),
+                           ("sigma_min", sig, dy.sigma_min(t.Jhat_m)), ("nu_e", y[24 + r:], t.J @ s.v)):
             assert_close(a, b, name)
+        assert np.all(np.isnan(y[14:17]))
 
 
 def test_packed_system_kernels_equal_the_methods(case):

@@ -90,6 +90,32 @@ def test_blocks_evaluate_the_pure_functions(robot):
     np.testing.assert_allclose(est.GetOutputPort("nu_b").Eval(ec), s.nu_b, atol=1e-10)
 
 
+def test_truth_monitor_equals_the_reference_truth(robot):
+    """TruthMonitor's compiled path against ffdrake.systems.monitor.truth (numpy and pydrake) on random states with
+    a rotated base and target: every signal to 1e-12 of its scale (the same quantities by other summation orders;
+    sigma_min by Jacobi against LAPACK's SVD; rotations through Shepperd's quaternion, as Drake's)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from ffdrake.systems.monitor import truth
+    _, m = robot
+    rng = np.random.default_rng(11)
+    n = m.n
+    q0 = np.deg2rad([0, 60, 0, -60, 0, 30, 0] if n == 7 else [0, 60, -60, 0, 30, 0])
+    X_WT = RigidTransform(RollPitchYaw(0.3, -1.2, 2.5), [0.4, -0.2, 1.1])
+    tm = TruthMonitor(m, X_WT)
+    ctx = tm.CreateDefaultContext()
+    for _ in range(5):
+        R_WB = RollPitchYaw(*rng.uniform(-3, 3, size=3)).ToRotationMatrix().matrix()
+        s = PaperState(R_WB, rng.normal(size=3), 0.05 * rng.normal(size=6), q0 + 0.3 * rng.normal(size=n),
+                       0.1 * rng.normal(size=n))
+        x = paper_state_to_vector(s)
+        tm.GetInputPort("plant_state").FixValue(ctx, x)
+        ref = truth(m, X_WT, x)
+        for name in TruthMonitor.signal_names():
+            got, want = tm.GetOutputPort(name).Eval(ctx), ref[name]
+            scale = max(1.0, float(np.abs(want).max())) if want.size else 1.0
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * scale, err_msg=name)
+
+
 @pytest.mark.parametrize("name", sorted(packaged_scenarios()))
 def test_every_packaged_scenario_builds_and_simulates_briefly(name):
     s = with_changes(load_scenario(name), duration_s=0.02)

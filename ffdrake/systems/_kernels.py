@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ffdrake.fast import MODE_DECOUPLING, MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, _run
+from ffdrake.fast import MODE_DECOUPLING, MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, MODE_TRUTH, _run, quaternion
 
 
 @njit(cache=True)
@@ -76,6 +76,9 @@ def rotation_from_port(x, offset, R):
 #   MODE_PD (baseline (49)): u as the estimator's, gains K, D; y = tau (n).
 #   MODE_DECOUPLING: u = [q; qdot; ee_pose; ee_twist; h (6); v_n (r)], gains K, D, Dn; y = [tau; f_e; f_n; sigma_min].
 #   MODE_EE_STATE (camera): u = Drake's plant state, the target pose R_WT, p_WT; y = [p_TE; R_TE col-major; nu_e].
+#   MODE_TRUTH (truth monitor): u, R_WT, p_WT as the camera's; y = the signals of monitor.SIGNALS in their order
+#     except base_rpy (y[14:17], left to the caller): p_WE - p_WT in W (3), its norm, the rotation vector of R_TE
+#     (3), p_WB (3), quaternion of R_WB (4, w >= 0), [rpy (3)], h (6), v_n (r), sigma_min, nu_e (6).
 # Returns fast._run's status and sigma_min (decoupling; else 0).
 
 
@@ -92,6 +95,28 @@ def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2
                         z1, B3[2])
         pose_to_port(B3[2], b3[2], y)
         return st, 0.0
+    if mode == MODE_TRUTH:
+        state_in_target(u, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
+        o = 17  # h, v_n, then nu_e one entry later (sigma_min between)
+        st, sig, _ = _run(mode, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, y[o:o + 12 + r], b3[2], z1,
+                          B3[2])
+        for i in range(5, -1, -1):
+            y[o + 7 + r + i] = y[o + 6 + r + i]
+        y[o + 6 + r] = sig
+        RTE, pTE = B3[2], b3[2]
+        e2 = 0.0
+        for i in range(3):  # p_WE - p_WT = R_WT p_TE
+            e = R_WT[i, 0] * pTE[0] + R_WT[i, 1] * pTE[1] + R_WT[i, 2] * pTE[2]
+            y[i] = e
+            e2 += e * e
+            y[7 + i] = b3[0][i]
+        y[3] = np.sqrt(e2)
+        w, x1, x2, x3 = quaternion(RTE)  # rotation vector = axis * angle, angle = 2 atan2(|xyz|, w) in [0, pi]
+        nv = np.sqrt(x1 * x1 + x2 * x2 + x3 * x3)
+        f = 2.0 * np.arctan2(nv, w) / nv if nv > 0.0 else 0.0
+        y[4], y[5], y[6] = f * x1, f * x2, f * x3
+        y[10], y[11], y[12], y[13] = quaternion(B3[0])
+        return st, sig
     R = B3[2]
     rotation_from_port(u, m, R)
     o = m + 18
