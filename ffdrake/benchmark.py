@@ -330,10 +330,9 @@ def campaign_figure(*, quick: bool) -> dict:
 
 
 def _versions() -> dict:
-    import numba
-    import pydrake
-    return {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-            "drake": getattr(pydrake, "__version__", "?")}
+    from importlib.metadata import version
+    return {"python": platform.python_version(), "numpy": np.__version__, "numba": version("numba"),
+            "drake": version("drake")}
 
 
 def run(*, quick: bool = False, log: Callable[[str], None] | None = None) -> dict:
