@@ -79,14 +79,14 @@ def rotation_from_port(x, offset, R):
 #   MODE_TRUTH (truth monitor): u, R_WT, p_WT as the camera's; y = the signals of monitor.SIGNALS in their order
 #     except base_rpy (y[14:17], left to the caller): p_WE - p_WT in W (3), its norm, the rotation vector of R_TE
 #     (3), p_WB (3), quaternion of R_WB (4, w >= 0), [rpy (3)], h (6), v_n (r), sigma_min, nu_e (6).
-# Returns fast._run's status and sigma_min (decoupling; else 0).
+# Returns fast._run's status and sigma_min (decoupling, truth; else 0).
 
 
 @njit(cache=True)
 def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2, u, y):
-    """The evaluation of one system (see above): as FastModel.estimate, .pd_torque, .decoupling_torque, and
-    .ee_state after state_in_target. (fast._run gets the runtime `mode`, never a constant: numba would type a
-    constant as a literal and compile _run once more for each.)"""
+    """The evaluation of one system (see above): as FastModel.estimate, .pd_torque, .decoupling_torque, .ee_state
+    after state_in_target, and the truth monitor's quantities (L v, N v, J v, ...). (fast._run gets the runtime
+    `mode`, never a constant: numba would type a constant as a literal and compile _run once more for each.)"""
     n, r = mi[1], mi[2]
     m = 2 * n
     if mode == MODE_EE_STATE:
@@ -98,8 +98,8 @@ def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2
     if mode == MODE_TRUTH:
         state_in_target(u, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
         o = 17  # h, v_n, then nu_e one entry later (sigma_min between)
-        st, sig, _ = _run(mode, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, y[o:o + 12 + r], b3[2], z1,
-                          B3[2])
+        st, sig, _ = _run(mode, mi, mf, wf, wi, q, z1, B3[1], b3[1], v, z1, z1, z2, z2, z2, y[o:o + 12 + r], b3[2],
+                          z1, B3[2])
         for i in range(5, -1, -1):
             y[o + 7 + r + i] = y[o + 6 + r + i]
         y[o + 6 + r] = sig
