@@ -249,22 +249,17 @@ def simulate_guarded(scenario, *, controller_model_text: str | None = None, qdot
     ("wall-clock limit ..."); the torque's peak |tau|_inf over the run and after LATE_T_S is tracked at every
     integrator step. Returns the Traces with an attribute `guard`: {reason, kind ("duration", "left Q",
     "diverged", "non-finite", "wall limit", "error"), peak_tau, peak_tau_late}."""
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import EventStatus
 
     from ffdrake.fast import FastModel
     from ffdrake.scenario import build_diagram
-    from ffdrake.simulation import collect, initialize_held_states, set_integrator
+    from ffdrake.simulation import advance, collect, left_q, non_finite, start_simulator
 
     st = build_diagram(scenario, controller_model_text=controller_model_text)
     s = st.scenario
-    simulator = Simulator(st.diagram)
-    context = simulator.get_mutable_context()
+    simulator = start_simulator(st)
     plant = st.ffp.plant
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositionsAndVelocities(plant_context, st.x0)
-    initialize_held_states(st.diagram, context)
-    set_integrator(simulator, s)
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
     tau_port = plant.get_actuation_input_port()
@@ -288,25 +283,22 @@ def simulate_guarded(scenario, *, controller_model_text: str | None = None, qdot
             return did_nothing()
         g["next_check"] = t + STOP_CHECK_PERIOD_S
         x = plant.GetPositionsAndVelocities(plant_context)
-        if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):
+        if non_finite(x):
             return stop(f"non-finite state at t = {t:.4f} s", "non-finite")
         qd = float(np.abs(x[-n:]).max())
         if qd > qdot_limit:
             return stop(f"diverged: |qdot|_inf = {qd:.3g} rad/s > {qdot_limit:g} rad/s at t = {t:.4f} s", "diverged")
         sig = plant_fast.sigma_min(x[7:7 + n])
         if sig < s.sigma_0:
-            return stop(f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s", "left Q")
+            return stop(left_q(sig, s.sigma_0, t), "left Q")
         if max_wall_s is not None and time.perf_counter() - wall0 > max_wall_s:
             return stop(f"wall-clock limit {max_wall_s:g} s reached at t = {t:.4f} s", "wall limit")
         return did_nothing()
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    try:
-        simulator.AdvanceTo(s.duration_s)
-    except Exception as exc:  # a controller's SingularConfigurationError, an integrator failure, ...
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        g["reason"], g["kind"] = f"error at t = {context.get_time():.4f} s: {first}", "error"
+    error = advance(simulator, s.duration_s)
+    if error:
+        g["reason"], g["kind"] = error, "error"
     traces = collect(st, simulator, g["reason"])
     traces.guard = {k: g[k] for k in ("reason", "kind", "peak_tau", "peak_tau_late")}
     return traces
@@ -472,59 +464,14 @@ def run_comparison(out, *, scenario=None, n: int = rb.PAPER_MEMBERS, duration_s:
         raise rb.CampaignError(f"two levels share a name: {names}.")
     cases = make_cases(base, out, n=n, seed=seed, levels=levels, controllers=controllers, uncertainty=uncertainty)
     wall0 = time.perf_counter()
-    todo, total, already = [], 0, 0
-    for case in cases:
-        rb._prepare(case.campaign, resume)
-        for task in case.tasks():
-            total += 1
-            if resume and rb._read_record(case.campaign.member_path(task), task) is not None:
-                already += 1
-            else:
-                todo.append((case, task))
-    todo.sort(key=lambda ct: COST_ORDER.get(ct[0].controller, 9))
-    bar = _Progress(total, already, enabled=progress)
-    own = executor is None and bool(todo)
-    if own:
-        executor = rb.process_pool()
-    lost: dict[tuple, list[str]] = {}
-    futures: dict = {}
-
-    def collect(block: bool) -> None:
-        for fut in rb._wait_some(set(futures), block):
-            case, task = futures.pop(fut)
-            try:
-                rec = fut.result()
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except BaseException as exc:  # the worker was lost
-                lost.setdefault(case.key, []).append(f"{task.name}: {type(exc).__name__}: {exc}")
-                bar.update("lost")
-                continue
-            rb.write_json_atomic(case.campaign.member_path(task), rec)
-            bar.update(rec["status"])
-
-    try:
-        try:
-            for case, task in todo:
-                while len(futures) >= 256:
-                    collect(block=True)
-                futures[executor.submit(execute_compare_member, task, max_wall_s)] = (case, task)
-                collect(block=False)
-            while futures:
-                collect(block=True)
-        except KeyboardInterrupt:
-            for f in futures:
-                f.cancel()
-            bar.close()
-            print("compare: interrupted; finished runs are kept: rerun with --resume.", file=sys.stderr)
-            raise
-    finally:
-        if own:
-            executor.shutdown(wait=True, cancel_futures=True)
-    bar.close()
+    todo, total, already = rb.pending_tasks([(case.campaign, case.tasks()) for case in cases], resume)
+    todo.sort(key=lambda ct: COST_ORDER.get(ct[1].scenario.controller, 9))
+    lost = rb.execute_pending(todo, execute_compare_member, (max_wall_s,), executor=executor,
+                              bar=_Progress(total, already, enabled=progress),
+                              what="compare: interrupted; finished runs are kept")
     wall = time.perf_counter() - wall0
     for case in cases:
-        rb.finish_campaign(case.campaign, wall_s=wall, lost=lost.get(case.key, []), plot=plot)
+        rb.finish_campaign(case.campaign, wall_s=wall, lost=lost.get(str(case.campaign.out), []), plot=plot)
     return write_comparison(out, cases, base=base, n=n, seed=seed, uncertainty=uncertainty, wall_s=wall,
                             lost=sum(len(v) for v in lost.values()), plot=plot)
 

@@ -622,19 +622,38 @@ def run_campaigns(campaigns: Sequence[Campaign], *, executor: cf.Executor | None
     names = [str(c.out.resolve()) for c in campaigns]
     if len(set(names)) != len(names):
         raise CampaignError("two campaigns share an output folder.")
-    todo: list[tuple[Campaign, MemberTask]] = []
-    already = 0
-    total = 0
-    for c in campaigns:
+    todo, total, already = pending_tasks([(c, c.tasks()) for c in campaigns], resume)
+    lost = execute_pending(todo, execute_member, (member_fn,), executor=executor,
+                           bar=Progress(total, already, enabled=progress), max_in_flight=max_in_flight)
+    wall = time.perf_counter() - wall0
+    return [finish_campaign(c, wall_s=wall, lost=lost.get(str(c.out), []), plot=plot) for c in campaigns]
+
+
+def pending_tasks(work: Sequence[tuple[Campaign, list[MemberTask]]],
+                  resume: bool) -> tuple[list[tuple[Campaign, MemberTask]], int, int]:
+    """Prepare each campaign's folder and list what is left to run: (todo [(campaign, task)], number of tasks,
+    number already on disk). `work`: each campaign with its tasks; resume: keep the valid records on disk."""
+    todo, total, already = [], 0, 0
+    for c, tasks in work:
         _prepare(c, resume)
-        for task in c.tasks():
+        for task in tasks:
             total += 1
             if resume and _read_record(c.member_path(task), task) is not None:
                 already += 1
             else:
                 todo.append((c, task))
-    bar = Progress(total, already, enabled=progress)
-    own = executor is None and todo
+    return todo, total, already
+
+
+def execute_pending(todo: list[tuple[Campaign, MemberTask]], fn: Callable, args: tuple, *,
+                    executor: cf.Executor | None, bar: Progress, max_in_flight: int = 256,
+                    what: str = "montecarlo: interrupted; finished members are kept") -> dict[str, list[str]]:
+    """Run fn(task, *args) -> record for every (campaign, task) of `todo` through `executor` (default: a process
+    pool over all cores, shut down at the end; a given one is left running), at most max_in_flight submitted and not
+    yet collected, writing each record to its campaign's member file as it arrives. Returns the tasks whose worker
+    was lost, by campaign folder (str(campaign.out)). Ctrl-C cancels what is queued, prints `what` and re-raises
+    (the records written are kept for --resume)."""
+    own = executor is None and bool(todo)
     if own:
         executor = process_pool()
     lost: dict[str, list[str]] = {}
@@ -659,7 +678,7 @@ def run_campaigns(campaigns: Sequence[Campaign], *, executor: cf.Executor | None
             for c, task in todo:
                 while len(futures) >= max_in_flight:
                     collect(block=True)
-                futures[executor.submit(execute_member, task, member_fn)] = (c, task)
+                futures[executor.submit(fn, task, *args)] = (c, task)
                 collect(block=False)
             while futures:
                 collect(block=True)
@@ -667,14 +686,13 @@ def run_campaigns(campaigns: Sequence[Campaign], *, executor: cf.Executor | None
             for f in futures:
                 f.cancel()
             bar.close()
-            print("montecarlo: interrupted; finished members are kept: rerun with --resume.", file=sys.stderr)
+            print(f"{what}: rerun with --resume.", file=sys.stderr)
             raise
     finally:
         if own:
             executor.shutdown(wait=True, cancel_futures=True)
     bar.close()
-    wall = time.perf_counter() - wall0
-    return [finish_campaign(c, wall_s=wall, lost=lost.get(str(c.out), []), plot=plot) for c in campaigns]
+    return lost
 
 
 def run_campaign(scenario, out, *, n: int = PAPER_MEMBERS, seed: int = 0, uncertainty: Uncertainty = Uncertainty(),

@@ -49,6 +49,41 @@ def set_integrator(simulator: Simulator, s: Scenario):
     return integrator
 
 
+def start_simulator(st: Setup) -> Simulator:
+    """A Simulator of the setup's Diagram at its initial state: the plant at st.x0, the holds full of their inputs'
+    initial values, the scenario's integrator."""
+    simulator = Simulator(st.diagram)
+    context = simulator.get_mutable_context()
+    st.ffp.plant.SetPositionsAndVelocities(st.ffp.plant.GetMyMutableContextFromRoot(context), st.x0)
+    initialize_held_states(st.diagram, context)
+    set_integrator(simulator, st.scenario)
+    return simulator
+
+
+def advance(simulator: Simulator, duration_s: float) -> str | None:
+    """Initialize and advance to duration_s (or to a monitor's termination); the stop reason if Drake or a system
+    raised ("error at t = ...: first line of the message": a controller's SingularConfigurationError, an integrator
+    failure, a NaN actuation), else None."""
+    simulator.Initialize()
+    try:
+        simulator.AdvanceTo(duration_s)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return f"error at t = {simulator.get_context().get_time():.4f} s: {first}"
+    return None
+
+
+def non_finite(x: np.ndarray) -> bool:
+    """Whether x holds a NaN or an infinity (x @ x is finite exactly when every entry is, unless it overflows:
+    then the elementwise test decides)."""
+    return not math.isfinite(x @ x) and not np.all(np.isfinite(x))
+
+
+def left_q(sigma_min: float, sigma_0: float, t: float) -> str:
+    """The stop reason of a run whose arm left the region Q (32) at t."""
+    return f"left Q: sigma_min(Jhat_m) = {sigma_min:.4g} < sigma_0 = {sigma_0:g} at t = {t:.4f} s"
+
+
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
              controller_model_text: str | None = None) -> Traces:
     """Run `scenario` and return its traces.
@@ -60,13 +95,9 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops too)."""
     st = setup or build_diagram(scenario, controller_model_text=controller_model_text)
     s = st.scenario
-    simulator = Simulator(st.diagram)
-    context = simulator.get_mutable_context()
+    simulator = start_simulator(st)
     plant = st.ffp.plant
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositionsAndVelocities(plant_context, st.x0)
-    initialize_held_states(st.diagram, context)
-    set_integrator(simulator, s)
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
@@ -80,15 +111,14 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         if t + 1e-12 < stop["next_check"]:
             return did_nothing()
         x = plant.GetPositionsAndVelocities(plant_context)
-        # x @ x is finite exactly when every entry is, except when it overflows (then the elementwise test decides)
-        if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):
+        if non_finite(x):
             stop["reason"] = f"non-finite state at t = {t:.4f} s"
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
         sig = plant_fast.sigma_min(x[7:7 + n])
         far = sig > STOP_CHECK_FAR_FACTOR * s.sigma_0
         stop["next_check"] = t + (STOP_CHECK_FAR_PERIOD_S if far else STOP_CHECK_PERIOD_S)
         if sig < s.sigma_0:
-            stop["reason"] = f"left Q: sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g} at t = {t:.4f} s"
+            stop["reason"] = left_q(sig, s.sigma_0, t)
             return EventStatus.ReachedTermination(st.diagram, stop["reason"])
         if show and t >= stop["next_print"]:
             stop["next_print"] = t + 0.5
@@ -97,12 +127,9 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         return did_nothing()
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    try:
-        simulator.AdvanceTo(s.duration_s)
-    except Exception as exc:  # a controller's SingularConfigurationError, an integrator failure, ...
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        stop["reason"] = f"error at t = {context.get_time():.4f} s: {first}"
+    error = advance(simulator, s.duration_s)
+    if error:
+        stop["reason"] = error
     if show:
         print(file=sys.stderr)
     return collect(st, simulator, stop["reason"])
