@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
-
-from ffdrake.commands import output_dir
 
 QUICK_MEMBERS = 2
 
 
 def register(sub) -> None:
+    from ffdrake.commands.montecarlo import add_executor_options
     from ffdrake.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
     p = sub.add_parser("compare", help="compare the decoupling control, PD and feedback linearization "
                                        "(uncertain models, sensor noise, delay)",
@@ -38,13 +36,7 @@ def register(sub) -> None:
                    help="comma-separated level names to run (default all; see docs/compare.md)")
     p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated subset of "
                                                                          f"{','.join(CONTROLLERS)}")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None,
-                       help="local process pool of W workers (default: all cores; 0 = serial in this process)")
-    where.add_argument("--dask-local", type=int, metavar="W", default=None,
-                       help="start a dask.distributed LocalCluster of W single-threaded workers")
-    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                       help="run on the Dask scheduler at tcp://HOST:PORT (workers need ffdrake installed)")
+    add_executor_options(p)
     p.add_argument("--max-wall", type=float, default=None,
                    help="wall-clock limit per run [s] (a run past it is recorded as stopped, 'wall limit')")
     p.add_argument("--resume", action="store_true", help="keep the runs on disk, compute only the missing ones")
@@ -56,7 +48,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ffdrake import compare as cmp
     from ffdrake import robustness as rb
-    from ffdrake.commands.montecarlo import make_executor
+    from ffdrake.commands.montecarlo import campaign_out, make_executor
     from ffdrake.scenario import load_scenario
     if args.resume and args.overwrite:
         raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
@@ -75,12 +67,7 @@ def run(args) -> int:
     bad = [c for c in controllers if c not in cmp.CONTROLLERS]
     if bad or not controllers:
         raise rb.CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
-    out = Path(args.out)
-    if args.resume:
-        if not out.is_dir():
-            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
-    else:
-        output_dir(out, args.overwrite)
+    out = campaign_out(args)
     try:
         with make_executor(args) as (executor, where):
             print(f"compare: {len(controllers)} controllers x {len(levels)} levels, {n} uncertain models at the "

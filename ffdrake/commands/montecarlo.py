@@ -23,13 +23,7 @@ def register(sub) -> None:
                    help=f"scenario YAML file or packaged name (default {DEFAULT_SCENARIO})")
     p.add_argument("--n", type=int, default=20, help="members (default 20, the paper's)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed; member k is seeded by SeedSequence(seed, k)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None,
-                       help="local process pool of W workers (default: all cores; 0 = serial in this process)")
-    where.add_argument("--dask-local", type=int, metavar="W", default=None,
-                       help="start a dask.distributed LocalCluster of W single-threaded workers")
-    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                       help="run on the Dask scheduler at tcp://HOST:PORT (workers need ffdrake installed)")
+    add_executor_options(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="keep the members on disk, compute only the missing ones")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an existing non-empty folder")
@@ -49,6 +43,28 @@ def register(sub) -> None:
                         "origin (the base, link 7), where a factor does nothing (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
+
+
+def add_executor_options(p) -> None:
+    """The options choosing where the runs go (--workers, --dask-local, --scheduler; see make_executor)."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="local process pool of W workers (default: all cores; 0 = serial in this process)")
+    where.add_argument("--dask-local", type=int, metavar="W", default=None,
+                       help="start a dask.distributed LocalCluster of W single-threaded workers")
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run on the Dask scheduler at tcp://HOST:PORT (workers need ffdrake installed)")
+
+
+def campaign_out(args) -> Path:
+    """--out: with --resume an existing folder (refused if missing), else a new or empty one (output_dir)."""
+    out = Path(args.out)
+    if args.resume:
+        if not out.is_dir():
+            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
+    else:
+        output_dir(out, args.overwrite)
+    return out
 
 
 @contextlib.contextmanager
@@ -86,12 +102,7 @@ def run(args) -> int:
         scenario = with_changes(scenario, duration_s=duration)
     unc = rb.Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
                          com_abs_m=args.com_abs_mm * 1e-3)
-    out = Path(args.out)
-    if args.resume:
-        if not out.is_dir():
-            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
-    else:
-        output_dir(out, args.overwrite)
+    out = campaign_out(args)
     if args.sweep:
         key, values = rb.parse_sweep(args.sweep)
         camps = rb.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
