@@ -10,7 +10,6 @@ The README's performance section has the figures of this machine and where the t
 
 from __future__ import annotations
 
-import inspect
 import os
 import platform
 import statistics
@@ -277,53 +276,27 @@ def scaling_figures(*, quick: bool, joints=SCALING_JOINTS) -> dict:
 # A robustness campaign on all cores.
 
 
-def _campaign_member(scenario, seed: int) -> float:
-    """One member of the fallback campaign: the scenario with its own seed (process-safe: builds its own
-    Diagram). Returns the simulated time."""
-    from ffdrake.simulation import simulate as sim
-    return float(sim(with_changes(scenario, seed=seed), progress=False).t_stop)
-
-
 def campaign_figure(*, quick: bool) -> dict:
     """Wall time [s] of a robustness campaign of the paper's scenario on all cores (20 members, 15 s each, plus
-    the nominal response): ffdrake.robustness.run_campaign on its process pool when that module provides it, else
-    20 independent simulations in a ProcessPoolExecutor of os.cpu_count() workers ("method" says which)."""
+    the nominal response): ffdrake.robustness.run_campaign on its process pool, pool start-up included."""
+    from ffdrake import robustness as rb
     n, duration = (2, 0.2) if quick else (CAMPAIGN_MEMBERS, CAMPAIGN_DURATION_S)
     workers = os.cpu_count() or 1
     scenario = with_changes(load_scenario(SCENARIO), duration_s=duration)
-    out: dict = {"members": n, "duration_s": duration, "workers": workers}
-    rb = None
-    try:
-        from ffdrake import robustness as rb
-    except ImportError:
-        pass
-    params = inspect.signature(rb.run_campaign).parameters if rb is not None and hasattr(rb, "run_campaign") else {}
-    if {"n", "executor", "progress", "plot"} <= set(params) and hasattr(rb, "process_pool"):
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            executor = rb.process_pool(workers)
-            try:
-                summary = rb.run_campaign(scenario, Path(tmp) / "campaign", n=n, executor=executor, progress=False,
-                                          plot=False)
-            finally:
-                executor.shutdown(wait=True)
-            wall = time.perf_counter() - t0
-        out.update(method=f"ffdrake.robustness.run_campaign: the nominal response and {n} perturbed-model members on "
-                          f"a process pool of {workers} workers (pool start-up included)",
-                   wall_s=wall, failed=summary.get("failed"), worst_deviation_mm=summary.get("worst_deviation_mm"),
-                   member_wall_s_total=summary.get("member_wall_s_total"))
-    else:
-        import concurrent.futures as cf
-        import multiprocessing
+    with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-            simulated = list(ex.map(_campaign_member, [scenario] * n, range(n)))
+        executor = rb.process_pool(workers)
+        try:
+            summary = rb.run_campaign(scenario, Path(tmp) / "campaign", n=n, executor=executor, progress=False,
+                                      plot=False)
+        finally:
+            executor.shutdown(wait=True)
         wall = time.perf_counter() - t0
-        out.update(method=f"{n} independent simulations of the scenario (seeds 0..{n - 1}) in a "
-                          f"ProcessPoolExecutor of {workers} workers (ffdrake.robustness.run_campaign not available; "
-                          "pool start-up included)",
-                   wall_s=wall, simulated_s_total=float(sum(simulated)))
-    return out
+    return {"members": n, "duration_s": duration, "workers": workers,
+            "method": f"ffdrake.robustness.run_campaign: the nominal response and {n} perturbed-model members on a "
+                      f"process pool of {workers} workers (pool start-up included)",
+            "wall_s": wall, "failed": summary.get("failed"), "worst_deviation_mm": summary.get("worst_deviation_mm"),
+            "member_wall_s_total": summary.get("member_wall_s_total")}
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import warnings
 import numpy as np
 import pytest
 
+from ffdrake import fast
 from ffdrake.metrics import momentum_drift_rel
 from ffdrake.scenario import ScenarioError, build_diagram, holds_state, load_scenario, with_changes
 from ffdrake.simulation import simulate
@@ -94,7 +95,7 @@ def test_a_non_finite_torque_stops_the_run_cleanly(monkeypatch, controller):
 
     def poisoned(*args):
         status = original(*args)
-        if args[0] in (_kernels.MODE_DECOUPLING, _kernels.MODE_PD) and Clock.t >= inject_at:
+        if args[0] in (fast.MODE_DECOUPLING, fast.MODE_PD) and Clock.t >= inject_at:
             args[-1][:] = np.nan
         return status
 

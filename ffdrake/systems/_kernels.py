@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ffdrake.fast import MODE_DECOUPLING, MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, MODE_TRUTH, _run, quaternion
+from ffdrake.fast import MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, MODE_TRUTH, _run, quaternion
 
 
 @njit(cache=True)
