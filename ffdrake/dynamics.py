@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ffdrake.conventions import skew
+from ffdrake.errors import SingularConfigurationError
 
 
 @dataclass
@@ -554,10 +555,6 @@ class Terms:
     def blocks(self) -> dict[str, np.ndarray]:
         """M_N's and C_N's blocks named as in (28)."""
         return {**named_blocks(self.M_N, self.r, "M"), **named_blocks(self.C_N, self.r, "C")}
-
-
-class SingularConfigurationError(ValueError):
-    """The generalized Jacobian (or T_s of footnote 3) is rank deficient: the transformation T_N is singular."""
 
 
 def evaluate(model: RobotModel, R_TB: np.ndarray, p_TB: np.ndarray, q: np.ndarray, v: np.ndarray,

@@ -19,16 +19,13 @@ from pydrake.systems.framework import Context, DiagramBuilder
 from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized,
                                  rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
+from ffdrake.errors import ModelError
 from ffdrake.models import EE_FRAME, model_path
 
 DEFAULT_MODEL = "free_floating_7dof"
 # Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
 # with joints 2, 4 or 6 T_s is ill-conditioned at the paper's q(0) (cond 2e4-6e4 against 3e3 for joint 3).
 DEFAULT_REDUNDANT = {7: (2,)}
-
-
-class ModelError(ValueError):
-    """The model file cannot serve as a free-floating robot (what is wrong and what to do is in the message)."""
 
 
 @dataclass

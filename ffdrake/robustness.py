@@ -54,6 +54,8 @@ from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
+from ffdrake.errors import CampaignError
+
 PAPER_WORST_DEVIATION_MM = 3.5  # Section VII, Fig. 6
 PAPER_MEMBERS = 20
 RECORD_VERSION = 1
@@ -63,10 +65,6 @@ ZERO_OFFSET_M = 1e-12
 RUN_KEYS = ("wall_s", "host", "pid")
 MEMBERS_DIR = "members"
 NOMINAL = "nominal"
-
-
-class CampaignError(ValueError):
-    """A campaign that cannot run as asked; the message says what to do."""
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
+from ffdrake.errors import ScenarioError
 from ffdrake.models import model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
@@ -31,10 +32,6 @@ MAX_SAMPLING_RATIO = 1.5
 WARN_SAMPLING_RATIO = 1.05
 # Drake's schemes without an error estimate: they take fixed steps of max_step_s (no target accuracy).
 FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot run; the message names the key and the problem."""
 
 
 @dataclass

@@ -26,6 +26,7 @@ from pydrake.geometry import (Cylinder, Meshcat, MeshcatParams, MeshcatVisualize
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
+from ffdrake.errors import VisualizeError
 from ffdrake.plant import add_free_floating_plant
 from ffdrake.traces import Traces
 
@@ -484,10 +485,6 @@ def render_diagram(diagram, out_dir: str | Path, stem: str, *, max_depth: int = 
 
 # ---------------------------------------------------------------------------------------------------------------
 # Command-line flags shared by `ffdrake run` and `ffdrake reproduce`
-
-
-class VisualizeError(ValueError):
-    """A view that cannot be made (the message says what to do)."""
 
 
 def add_view_arguments(p) -> None:
