@@ -31,8 +31,12 @@ def short_traces():
     return simulate(with_changes(load_scenario("paper_sec7"), duration_s=SHORT_S), progress=False)
 
 
-def _render_all():
-    spec = importlib.util.spec_from_file_location("render_all", ROOT / "diagrams" / "render_all.py")
+SCRIPT = ROOT / "diagrams" / "build_diagram.py"
+
+
+def _script():
+    """diagrams/build_diagram.py as a module."""
+    spec = importlib.util.spec_from_file_location("build_diagram_script", SCRIPT)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -43,11 +47,25 @@ def _render_all():
 
 
 def test_committed_diagrams_match_the_code():
-    """diagrams/ holds, per packaged scenario, the script and the .dot (and .svg) the code generates now."""
-    render_all = _render_all()
-    expected = render_all.expected_files()
-    assert {f"{n}.dot" for n in packaged_scenarios()} <= set(expected)
-    assert render_all.check(expected) == [], "run: python diagrams/render_all.py"
+    """diagrams/ holds the .dot (and .svg) of every packaged scenario, as the code builds them now."""
+    assert _script().main(["--check"]) == 0, "run: python diagrams/build_diagram.py --all"
+
+
+def test_check_reports_stale_missing_and_left_over_diagrams(tmp_path, capsys):
+    script = _script()
+    for f in [*(ROOT / "diagrams").glob("*.dot"), *(ROOT / "diagrams").glob("*.svg")]:
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    assert script.problems(tmp_path) == []
+    dot = tmp_path / "paper_sec7_pd.dot"
+    dot.write_text(dot.read_text().replace("name=controller\n", "name=ctrl\n"))
+    (tmp_path / "zero_momentum.svg").unlink()
+    (tmp_path / "zero_momentum.dot").unlink()
+    (tmp_path / "retired.svg").write_text("<svg/>")
+    assert script.main(["--check", "--out", str(tmp_path)]) == 1
+    assert capsys.readouterr().out.splitlines() == [
+        "paper_sec7_pd.dot differs from the Diagram the code builds now", "zero_momentum.dot is missing",
+        "zero_momentum.svg is missing", "retired.svg belongs to no packaged scenario",
+        "Regenerate with: python diagrams/build_diagram.py --all"]
 
 
 def test_dot_is_deterministic_and_shows_every_block_with_its_ports():
@@ -69,10 +87,24 @@ def test_dot_is_deterministic_and_shows_every_block_with_its_ports():
 def test_copyable_script_renders_the_committed_diagram(tmp_path):
     import subprocess
     import sys
-    res = subprocess.run([sys.executable, str(ROOT / "diagrams" / "paper_sec7_pd.py"), "--out", str(tmp_path)],
+    res = subprocess.run([sys.executable, str(SCRIPT), "paper_sec7_pd", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "paper_sec7_pd.dot").read_text() == (ROOT / "diagrams" / "paper_sec7_pd.dot").read_text()
+
+
+def test_copyable_script_simulates_a_packaged_scenario_and_a_file(tmp_path, capsys):
+    """--simulate 0.2 prints the final end-effector error: finite, and below the initial target step (the
+    closed loop moves the end effector toward the target)."""
+    mine = tmp_path / "mine.yaml"
+    mine.write_text(yaml_dump_typed(with_changes(load_scenario("paper_sec7_6dof"), target_dp_cm=[0.0, 2.0, 0.0])))
+    script = _script()
+    for scenario, step_mm in (("paper_sec7", 10 * np.hypot(3.5, 3.0)), (str(mine), 20.0)):
+        assert script.main([scenario, "--simulate", str(SHORT_S)]) == 0
+        line = capsys.readouterr().out.strip()
+        assert line.startswith(f"{scenario}: t = {SHORT_S:.3f} s") and line.endswith("(duration reached)"), line
+        error_mm = float(line.split("|p_E - p_T| = ")[1].split()[0])
+        assert np.isfinite(error_mm) and 0 < error_mm < step_mm, line
 
 
 @needs_graphviz
