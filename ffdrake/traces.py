@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ffdrake.errors import UsageError
+
+_GIVE = "give an .npz written by `ffdrake run` or `ffdrake reproduce` (Traces.save)."
 _META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
 
 
@@ -51,9 +55,20 @@ class Traces:
 
     @staticmethod
     def load(path: str | Path) -> Traces:
-        """Read an .npz written by `save`."""
-        with np.load(Path(path), allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
+        """Read an .npz written by `save`. A path that is not one raises UsageError (the message starts with it)."""
+        path = Path(path)
+        if not path.is_file():
+            raise UsageError(f"{path} {'is a folder' if path.is_dir() else 'does not exist'}; {_GIVE}")
+        if not zipfile.is_zipfile(path):
+            raise UsageError(f"{path} is not an .npz archive; {_GIVE}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile) as exc:  # a damaged archive or a member not ours
+            raise UsageError(f"{path} cannot be read ({exc}); {_GIVE}") from None
+        missing = [k for k in _META if k not in d]
+        if missing:
+            raise UsageError(f"{path} is an .npz but not traces written by ffdrake (no {', '.join(missing)}); {_GIVE}")
         return Traces(
             t=d.pop("t"), state=d.pop("state"), state_names=[str(s) for s in d.pop("state_names")],
             X_WT=d.pop("X_WT"), model_sdf=str(d.pop("model_sdf")), ee_frame=str(d.pop("ee_frame")),
