@@ -1,5 +1,5 @@
 """The `ffdrake` command line. Each subcommand lives in ffdrake/commands/<name>.py with a `register(subparsers)`
-that adds its parser and sets `func`."""
+that adds its parser and sets `func`; see `main` for what becomes an error line and what keeps its traceback."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pkgutil
 import sys
 
 from ffdrake import commands
+from ffdrake.errors import FfdrakeError
 
 
 def parser() -> argparse.ArgumentParser:
@@ -20,12 +21,18 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. An FfdrakeError (bad input) becomes one line on stderr and exit 2, an interrupt one line
+    and exit 130; any other exception is a bug in ffdrake and propagates with its traceback."""
     args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileExistsError, FileNotFoundError) as exc:  # ffdrake's own errors say what to do
-        print(f"ffdrake {args.command}: error: {exc}", file=sys.stderr)
+    except FfdrakeError as exc:
+        message = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        print(f"ffdrake {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"ffdrake {args.command}: interrupted.", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from pydrake.geometry import (Cylinder, Meshcat, MeshcatParams, MeshcatVisualize
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
-from ffdrake.errors import VisualizeError
+from ffdrake.errors import FfdrakeError, VisualizeError
 from ffdrake.plant import add_free_floating_plant
 from ffdrake.traces import Traces
 
@@ -195,7 +195,7 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
     visual geometry at every logged plant state, the target frame as a triad, the end-effector path and the base
     path as lines, the camera set to show it all. Any previous content of `meshcat` is deleted."""
     if len(traces.t) == 0:
-        raise ValueError("the traces hold no samples; nothing to replay.")
+        raise VisualizeError("the traces hold no samples; nothing to replay.")
     _clear(meshcat)
     rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix)
     ee, base, bodies = paths_from_states(rp, traces.state)
@@ -541,7 +541,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             serve_folder(args.serve, port=port, host=args.host, initial=args.initial, new_only=args.new_only,
                          messages=sys.stdout if args.messages else None)
-        except (RuntimeError, ValueError) as exc:
+        except (RuntimeError, FfdrakeError) as exc:  # Meshcat's port or host; a bad --initial scenario
             print(f"Meshcat live view: error: {exc}", file=sys.stderr)
             return 2
         return 0
@@ -549,11 +549,17 @@ def main(argv: list[str] | None = None) -> int:
         p.error("give traces files, or --serve FOLDER")
     if args.out and len(args.traces) > 1:
         p.error("--out takes one traces file")
-    meshcat = offline_meshcat()
-    for name in args.traces:
-        src = Path(name)
-        dst = Path(args.out) if args.out else src.with_name(f"{src.stem}_replay.html")
-        print(save_replay_html(src, dst, meshcat))
+    from ffdrake.commands import output_file
+    try:
+        out = output_file(args.out) if args.out else None
+        traces = {Path(name): Traces.load(name) for name in args.traces}  # all checked before any is replayed
+        meshcat = offline_meshcat()
+        for src, tr in traces.items():
+            dst = out or src.with_name(f"{src.stem}_replay.html")
+            print(save_replay_html(tr, dst, meshcat))
+    except FfdrakeError as exc:
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 
 def register(sub) -> None:
@@ -16,7 +15,7 @@ def register(sub) -> None:
                                    "campaign on all cores and the growth with the number of joints; print a table "
                                    "and write the figures (medians and spread) as JSON. A benchmark, not a test: "
                                    "run it on an idle machine (the load average is recorded).")
-    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--out", required=True, help="JSON file to write (replaced if it exists)")
     p.add_argument("--quick", action="store_true", help="a reduced version that runs in seconds (counts and "
                                                         "durations cut; the figures are rough)")
     p.set_defaults(func=run)
@@ -24,9 +23,9 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ffdrake.benchmark import run as bench, table
-    out = Path(args.out)
+    from ffdrake.commands import output_file
+    out = output_file(args.out)
     result = bench(quick=args.quick, log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(table(result))
     print(f"written {out}")

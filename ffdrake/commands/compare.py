@@ -68,15 +68,12 @@ def run(args) -> int:
     if bad or not controllers:
         raise rb.CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
     out = campaign_out(args)
-    try:
-        with make_executor(args) as (executor, where):
-            print(f"compare: {len(controllers)} controllers x {len(levels)} levels, {n} uncertain models at the "
-                  f"ideal level, {duration:g} s per run, on {where}", file=sys.stderr)
-            summary = cmp.run_comparison(out, scenario=scenario, n=n, duration_s=duration, seed=args.seed,
-                                         levels=levels, controllers=controllers, executor=executor,
-                                         resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
-    except KeyboardInterrupt:
-        return 130
+    with make_executor(args) as (executor, where):  # on Ctrl-C run_campaigns says what is kept, then cli.main
+        print(f"compare: {len(controllers)} controllers x {len(levels)} levels, {n} uncertain models at the "
+              f"ideal level, {duration:g} s per run, on {where}", file=sys.stderr)
+        summary = cmp.run_comparison(out, scenario=scenario, n=n, duration_s=duration, seed=args.seed,
+                                     levels=levels, controllers=controllers, executor=executor,
+                                     resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
     cmp.print_summary(summary)
     print(json.dumps({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
                       "wall_s": round(summary["wall_s"], 1)}))

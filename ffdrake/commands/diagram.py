@@ -27,12 +27,13 @@ def render_scenarios(scenarios: dict, out: Path, *, depth: int) -> list:
 
 def run(args) -> int:
     from ffdrake.commands import output_dir
+    from ffdrake.errors import UsageError
     from ffdrake.scenario import load_scenario, packaged_scenarios
     names = list(args.scenario) + ([str(p) for p in packaged_scenarios().values()] if args.all else [])
     if not names:
-        raise ValueError("give a scenario file (or a packaged name) or --all.")
+        raise UsageError("give a scenario file (or a packaged name) or --all.")
     if args.depth < 0:
-        raise ValueError(f"--depth is {args.depth}; give 0 or more.")
+        raise UsageError(f"--depth is {args.depth}; give 0 or more.")
     scenarios = {Path(n).stem: load_scenario(n) for n in names}  # all validated before anything is written
     out = output_dir(args.out, args.overwrite)
     message = None

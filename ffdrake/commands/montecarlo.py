@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from ffdrake.commands import output_dir
+from ffdrake.commands import output_dir, resume_dir
 
 DEFAULT_SCENARIO = "paper_sec7"
 CAMPAIGN_DURATION_S = 15.0  # s: Fig. 6 is a step response; the nominal error is < 0.01 mm from t = 8 s
@@ -57,14 +57,8 @@ def add_executor_options(p) -> None:
 
 
 def campaign_out(args) -> Path:
-    """--out: with --resume an existing folder (refused if missing), else a new or empty one (output_dir)."""
-    out = Path(args.out)
-    if args.resume:
-        if not out.is_dir():
-            raise FileNotFoundError(f"--resume: {out} does not exist; run without --resume first.")
-    else:
-        output_dir(out, args.overwrite)
-    return out
+    """--out: with --resume the campaign's existing folder (resume_dir), else a new or empty one (output_dir)."""
+    return resume_dir(args.out) if args.resume else output_dir(args.out, args.overwrite)
 
 
 @contextlib.contextmanager
@@ -102,23 +96,21 @@ def run(args) -> int:
         scenario = with_changes(scenario, duration_s=duration)
     unc = rb.Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
                          com_abs_m=args.com_abs_mm * 1e-3)
-    out = campaign_out(args)
+    out = Path(args.out)
     if args.sweep:
         key, values = rb.parse_sweep(args.sweep)
         camps = rb.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
     else:
         camps = [rb.Campaign(scenario, out, n=args.n, seed=args.seed, uncertainty=unc)]
-    if args.overwrite and not args.resume:
-        _clear(out, camps)
     for c in camps:
         c.tasks()  # fail early on a missing model file
-    try:
-        with make_executor(args) as (executor, where):
-            print(f"montecarlo: {len(camps)} campaign(s) x ({args.n} members + nominal), "
-                  f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
-            sums = rb.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
-    except KeyboardInterrupt:  # run_campaigns said what is kept
-        return 130
+    campaign_out(args)  # the folder last: nothing is created for a campaign refused above
+    if args.overwrite and not args.resume:
+        _clear(out, camps)
+    with make_executor(args) as (executor, where):  # on Ctrl-C run_campaigns says what is kept, then cli.main
+        print(f"montecarlo: {len(camps)} campaign(s) x ({args.n} members + nominal), "
+              f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
+        sums = rb.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
     sweep = None
     if args.sweep:
         sweep = rb.write_sweep(out, key, values, camps, sums, wall_s=max(s["wall_s"] for s in sums))

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ffdrake.errors import UsageError
+
 DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
 
 
@@ -50,36 +52,58 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _checked(option: str, check, value):
+    """check(value) (a validator of ffdrake.analysis), its ValueError as a UsageError naming the option."""
+    try:
+        return check(value)
+    except ValueError as exc:
+        raise UsageError(f"{option}: {exc}") from None
+
+
+def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
+    """--traces must be a run of the scenario: states of its robot, starting at its q0 [rad]."""
+    from ffdrake import analysis as an
+    width = traces.state.shape[1] if traces.state.ndim == 2 else 0
+    if len(traces.state) == 0 or width != 2 * model.n + 13:
+        raise UsageError(f"--traces {path} holds {len(traces.state)} states of {width} entries, not a run of the "
+                         f"scenario's robot ({model.n} joints: {2 * model.n + 13} entries); give a run of this "
+                         "scenario.")
+    q_first = an.q_from_states(traces.state[:1], model.n)[0]
+    if not np.allclose(q_first, q0, atol=1e-6):
+        raise UsageError(f"--traces {path} starts at q = {np.rad2deg(q_first).round(3).tolist()} deg, not at the "
+                         f"scenario's q0 = {np.rad2deg(q0).round(3).tolist()} deg; give a run of this scenario.")
+
+
 def run(args) -> int:
     from pydrake.systems.framework import DiagramBuilder
 
     from ffdrake import analysis as an
-    from ffdrake.commands import output_dir
+    from ffdrake.commands import output_dir, traces_file
     from ffdrake.plant import add_free_floating_plant, robot_model
     from ffdrake.scenario import load_scenario
-    from ffdrake.traces import Traces
 
     scenario = load_scenario(args.scenario)
-    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else an._check_horizon(args.horizon)
-    an._check_scales(args.scales)
+    traces = traces_file(args.traces) if args.traces else None
+    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an._check_horizon, args.horizon)
+    _checked("--scales", an._check_scales, args.scales)
     if args.grid < 2:
-        raise ValueError(f"--grid {args.grid}: give at least 2 points per joint.")
-    if args.traces and not Path(args.traces).is_file():
-        raise FileNotFoundError(f"--traces {args.traces} does not exist; give an .npz written by `ffdrake run`.")
+        raise UsageError(f"--grid {args.grid}: give at least 2 points per joint.")
     model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
     joints = None
     if args.joints is not None:
         if not all(1 <= j <= model.n for j in args.joints):
-            raise ValueError(f"--joints {args.joints[0]} {args.joints[1]}: joints are counted from 1 to {model.n}.")
+            raise UsageError(f"--joints {args.joints[0]} {args.joints[1]}: joints are counted from 1 to {model.n}.")
         joints = tuple(j - 1 for j in args.joints)
         if joints[0] == joints[1]:
-            raise ValueError(f"--joints {args.joints[0]} {args.joints[1]}: give two different joints.")
+            raise UsageError(f"--joints {args.joints[0]} {args.joints[1]}: give two different joints.")
+    q0, R_TB0, p_TB0, momenta = an.scenario_start(scenario, model, args.scales)
+    if traces is not None:
+        _check_run_of(traces, args.traces, model, q0)
     out = output_dir(args.out, args.overwrite)
     sigma_0 = scenario.sigma_0
     wall0 = time.perf_counter()
 
     # Pre-flight: the drift from the initial configuration, the EE held at its initial pose.
-    q0, R_TB0, p_TB0, momenta = an.scenario_start(scenario, model, args.scales)
     h0 = an.scenario_start(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
     sigma_init = an.sigma_min_at(model, q0)
     lim_d, lim_j = an.joint_limit_margin(model, q0)
@@ -99,15 +123,7 @@ def run(args) -> int:
         summary["preflight"] = {"start": "initial configuration", "note": "starts outside Q: nothing to predict"}
 
     # The simulated run and the prediction from its converged state.
-    traces = None
-    if args.traces:
-        traces = Traces.load(args.traces)
-        q_first = an.q_from_states(traces.state[:1], model.n)[0]
-        if not np.allclose(q_first, q0, atol=1e-6):
-            raise ValueError(f"--traces {args.traces} starts at q = {np.rad2deg(q_first).round(3).tolist()} deg, "
-                             f"not at the scenario's q0 = {np.rad2deg(q0).round(3).tolist()} deg; give a run of "
-                             "this scenario.")
-    elif not args.no_simulation:
+    if traces is None and not args.no_simulation:
         from ffdrake.simulation import simulate
         _say(f"simulating {args.scenario} ({scenario.duration_s:g} s) ...")
         traces = simulate(scenario)
