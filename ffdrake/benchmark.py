@@ -278,22 +278,23 @@ def scaling_figures(*, quick: bool, joints=SCALING_JOINTS) -> dict:
 
 def campaign_figure(*, quick: bool) -> dict:
     """Wall time [s] of a robustness campaign of the paper's scenario on all cores (20 members, 15 s each, plus
-    the nominal response): ffdrake.robustness.run_campaign on its process pool, pool start-up included."""
-    from ffdrake import robustness as rb
+    the nominal response): ffdrake.campaign.runner.run_campaign on its process pool, pool start-up included."""
+    from ffdrake.campaign.executors import process_pool
+    from ffdrake.campaign.runner import run_campaign
     n, duration = (2, 0.2) if quick else (CAMPAIGN_MEMBERS, CAMPAIGN_DURATION_S)
     workers = os.cpu_count() or 1
     scenario = with_changes(load_scenario(SCENARIO), duration_s=duration)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        executor = rb.process_pool(workers)
+        executor = process_pool(workers)
         try:
-            summary = rb.run_campaign(scenario, Path(tmp) / "campaign", n=n, executor=executor, progress=False,
-                                      plot=False)
+            summary = run_campaign(scenario, Path(tmp) / "campaign", n=n, executor=executor, progress=False,
+                                   plot=False)
         finally:
             executor.shutdown(wait=True)
         wall = time.perf_counter() - t0
     return {"members": n, "duration_s": duration, "workers": workers,
-            "method": f"ffdrake.robustness.run_campaign: the nominal response and {n} perturbed-model members on a "
+            "method": f"ffdrake.campaign.runner.run_campaign: the nominal response and {n} perturbed-model members on a "
                       f"process pool of {workers} workers (pool start-up included)",
             "wall_s": wall, "failed": summary.get("failed"), "worst_deviation_mm": summary.get("worst_deviation_mm"),
             "member_wall_s_total": summary.get("member_wall_s_total")}

@@ -2,7 +2,7 @@
 feedback linearization (`fl`), on the same plant, with the nominal model, uncertain models and imperfect sensors.
 
 A comparison is a grid of *cases*: controller x sensor level. Each case is a robustness campaign
-(`ffdrake.robustness.Campaign`): its nominal response (controller model = plant model) and `members` runs whose
+(`ffdrake.campaign.records.Campaign`): its nominal response (controller model = plant model) and `members` runs whose
 controller and estimator use the perturbed model of member k (`perturb_sdf` with `member_seed(seed, k)`: member k
 is the same uncertain model in every case, common random numbers). The sensor noise of member k is seeded by
 `noise_seed(seed, k)` (the nominal response by its own seed), independent of the model's draw and of the other
@@ -30,10 +30,10 @@ root of z^3 - z^2 + 1 has |z| = 1.15). So sensors sampled at the control rate al
 and any transport delay makes every controller diverge within ~15 ms. The detuned levels move that pole to
 -200 1/s (continuous-time delay margin pi / (2 * 200 1/s) = 7.9 ms).
 
-Runs are simulated by `simulate_guarded`: `ffdrake.simulation.simulate` with two more stop conditions, a joint rate
+Runs are simulated by `simulate_case`: `ffdrake.simulation.simulate` with two more stop conditions, a joint rate
 above `DIVERGED_QDOT_RAD_S` (a diverging loop otherwise drives the integrator to tiny steps for hours) and an
-optional wall-clock limit, and the torque's infinity norm tracked at every integrator step (the peak of a
-2 kHz hold is not missed between logged samples).
+optional wall-clock limit, and the torque's infinity norm tracked at every integrator step (`metrics.TorquePeak`:
+the peak of a 2 kHz hold is not missed between logged samples); their metrics are `metrics.run_metrics`.
 
 Files (`run_comparison`): OUT/cases/LEVEL/CONTROLLER/ (a campaign folder each: members/*.json, members.csv,
 summary.json, envelope.png), OUT/compare.csv and compare.json (one row per case), OUT/compare_runs.csv (one row
@@ -43,11 +43,9 @@ per run), OUT/compare_metrics.png, compare_responses.png, compare_uncertainty.pn
 from __future__ import annotations
 
 import concurrent.futures as cf
-import csv
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -56,7 +54,13 @@ from typing import Sequence
 
 import numpy as np
 
-from ffdrake import robustness as rb
+from ffdrake import metrics
+from ffdrake.atomic import jsonable, write_csv, write_json
+from ffdrake.campaign import records, runner
+from ffdrake.campaign.perturbation import Uncertainty
+from ffdrake.campaign.summary import finish_campaign
+from ffdrake.errors import CampaignError
+from ffdrake.metrics import EE_STILL_MM, LATE_T_S
 
 CONTROLLERS = ("decoupling", "pd", "fl")
 DEFAULT_SCENARIO = "paper_sec7"
@@ -64,10 +68,6 @@ DEFAULT_DURATION_S = 12.0  # s: the step response (the decoupling control is bel
 QUICK_DURATION_S = 2.0  # s
 SENSOR_RATE_HZ = 2000.0  # Hz: the sensors' sample rate (the paper's control rate)
 DIVERGED_QDOT_RAD_S = 10.0  # rad/s: a joint rate 100 times the step response's largest (~0.1 rad/s)
-STOP_CHECK_PERIOD_S = 1e-3  # s: as ffdrake.simulation
-LATE_T_S = 2.0  # s: "after the transient" for the late peak torque
-LAST_WINDOW_S = 2.0  # s: the window of max_error_last_mm and error_change_last_mm
-EE_STILL_MM = 0.05  # mm: the EE counts as at rest (the drift prediction applies) if its error changes less over it
 NOMINAL_NOISE_KEY = 2 ** 31  # the spawn key of the nominal response's noise seed
 ADVANTAGE_FACTOR = 2.0  # the decoupling control "has an advantage" while its final error is < PD's / this
 DETUNE = 0.1  # the detuned levels' factor on K_r and D_r
@@ -175,7 +175,7 @@ def select_levels(levels: Sequence[SensorLevel], names: Sequence[str] | None) ->
     by = {lv.name: lv for lv in levels}
     bad = [x for x in names if x not in by]
     if bad:
-        raise rb.CampaignError(f"unknown level(s) {bad}; choose from {list(by)}.")
+        raise CampaignError(f"unknown level(s) {bad}; choose from {list(by)}.")
     keep = set(names) | {by[x].reference for x in names if by[x].reference in by}
     return [lv for lv in levels if lv.name in keep]
 
@@ -188,7 +188,7 @@ def noise_seed(campaign_seed: int, index: int) -> int:
     """The sensor-noise seed of member `index` (-1: the nominal response): 31 bits of
     SeedSequence(campaign_seed, spawn_key=(index, 1)), independent of member_seed's stream (spawn key (index,))."""
     if campaign_seed < 0:
-        raise rb.CampaignError(f"seed {campaign_seed}: give a seed >= 0.")
+        raise CampaignError(f"seed {campaign_seed}: give a seed >= 0.")
     key = int(index) if index >= 0 else NOMINAL_NOISE_KEY
     ss = np.random.SeedSequence(int(campaign_seed), spawn_key=(key, 1))
     return int(ss.generate_state(1, dtype=np.uint32)[0] >> 1)
@@ -200,13 +200,13 @@ class Case:
 
     controller: str
     level: SensorLevel
-    campaign: rb.Campaign
+    campaign: records.Campaign
 
     @property
     def key(self) -> tuple[str, str]:
         return self.level.name, self.controller
 
-    def tasks(self) -> list[rb.MemberTask]:
+    def tasks(self) -> list[records.MemberTask]:
         """The campaign's tasks, each with its own noise seed in its scenario."""
         c = self.campaign
         return [dataclasses.replace(t, scenario=dataclasses.replace(t.scenario, seed=noise_seed(c.seed, t.index)))
@@ -223,7 +223,7 @@ def case_scenario(base, controller: str, lv: SensorLevel):
 
 
 def make_cases(base, out: Path, *, n: int, seed: int, levels: Sequence[SensorLevel],
-               controllers: Sequence[str] = CONTROLLERS, uncertainty: rb.Uncertainty = rb.Uncertainty()
+               controllers: Sequence[str] = CONTROLLERS, uncertainty: Uncertainty = Uncertainty()
                ) -> list[Case]:
     out = Path(out)
     cases = []
@@ -231,8 +231,8 @@ def make_cases(base, out: Path, *, n: int, seed: int, levels: Sequence[SensorLev
         k = n if lv.members is None else min(lv.members, n)
         for ctl in controllers:
             if ctl not in CONTROLLERS:
-                raise rb.CampaignError(f"controller {ctl!r}: choose from {CONTROLLERS}.")
-            c = rb.Campaign(case_scenario(base, ctl, lv), out / "cases" / lv.name / ctl, n=k, seed=seed,
+                raise CampaignError(f"controller {ctl!r}: choose from {CONTROLLERS}.")
+            c = records.Campaign(case_scenario(base, ctl, lv), out / "cases" / lv.name / ctl, n=k, seed=seed,
                             uncertainty=uncertainty, label=f"{lv.name}/{ctl}")
             cases.append(Case(ctl, lv, c))
     return cases
@@ -242,66 +242,29 @@ def make_cases(base, out: Path, *, n: int, seed: int, levels: Sequence[SensorLev
 # One run.
 
 
-def simulate_guarded(scenario, *, controller_model_text: str | None = None, qdot_limit: float = DIVERGED_QDOT_RAD_S,
-                     max_wall_s: float | None = None):
-    """`ffdrake.simulation.simulate` (same diagram, initialization, integrator and stop conditions) with two more
-    stop conditions: |qdot|_inf > qdot_limit [rad/s] ("diverged: ...") and, if given, a wall-clock limit
-    ("wall-clock limit ..."); the torque's peak |tau|_inf over the run and after LATE_T_S is tracked at every
-    integrator step. Returns the Traces with an attribute `guard`: {reason, kind ("duration", "left Q",
-    "diverged", "non-finite", "wall limit", "error"), peak_tau, peak_tau_late}."""
-    from pydrake.systems.framework import EventStatus
-
-    from ffdrake.fast import FastModel
+def simulate_case(scenario, *, controller_model_text: str | None = None, qdot_limit: float = DIVERGED_QDOT_RAD_S,
+                  max_wall_s: float | None = None):
+    """One run of a case: `ffdrake.simulation.simulate` with two more stop conditions, |qdot|_inf > qdot_limit
+    [rad/s] ("diverged: ...") and, if given, a wall-clock limit ("wall limit: ..."), and the torque's peak tracked at
+    every integrator step. Returns (Traces, metrics.TorquePeak)."""
     from ffdrake.scenario import build_diagram
-    from ffdrake.simulation import advance, collect, left_q, non_finite, start_simulator
+    from ffdrake.simulation import StopCondition, simulate
 
     st = build_diagram(scenario, controller_model_text=controller_model_text)
-    s = st.scenario
-    simulator = start_simulator(st)
-    plant = st.ffp.plant
-    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
-    plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
-    tau_port = plant.get_actuation_input_port()
-    g = {"reason": "duration reached", "kind": "duration", "next_check": 0.0, "peak_tau": 0.0,
-         "peak_tau_late": None}
-    wall0 = time.perf_counter()
-    did_nothing = EventStatus.DidNothing
 
-    def stop(reason: str, kind: str):
-        g["reason"], g["kind"] = reason, kind
-        return EventStatus.ReachedTermination(st.diagram, reason)
-
-    def monitor(root_context):
-        t = root_context.get_time()
-        a = float(np.abs(tau_port.Eval(plant_context)).max())
-        if a > g["peak_tau"]:
-            g["peak_tau"] = a
-        if t >= LATE_T_S and (g["peak_tau_late"] is None or a > g["peak_tau_late"]):
-            g["peak_tau_late"] = a
-        if t + 1e-12 < g["next_check"]:
-            return did_nothing()
-        g["next_check"] = t + STOP_CHECK_PERIOD_S
-        x = plant.GetPositionsAndVelocities(plant_context)
-        if non_finite(x):
-            return stop(f"non-finite state at t = {t:.4f} s", "non-finite")
+    def diverged(t: float, x: np.ndarray) -> str | None:
         qd = float(np.abs(x[-n:]).max())
-        if qd > qdot_limit:
-            return stop(f"diverged: |qdot|_inf = {qd:.3g} rad/s > {qdot_limit:g} rad/s at t = {t:.4f} s", "diverged")
-        sig = plant_fast.sigma_min(x[7:7 + n])
-        if sig < s.sigma_0:
-            return stop(left_q(sig, s.sigma_0, t), "left Q")
-        if max_wall_s is not None and time.perf_counter() - wall0 > max_wall_s:
-            return stop(f"wall-clock limit {max_wall_s:g} s reached at t = {t:.4f} s", "wall limit")
-        return did_nothing()
+        return f"|qdot|_inf = {qd:.3g} rad/s > {qdot_limit:g} rad/s" if qd > qdot_limit else None
 
-    simulator.set_monitor(monitor)
-    error = advance(simulator, s.duration_s)
-    if error:
-        g["reason"], g["kind"] = error, "error"
-    traces = collect(st, simulator, g["reason"])
-    traces.guard = {k: g[k] for k in ("reason", "kind", "peak_tau", "peak_tau_late")}
-    return traces
+    conditions = [StopCondition("diverged", diverged)]
+    if max_wall_s is not None:
+        wall0 = time.perf_counter()
+        conditions.append(StopCondition("wall limit", lambda t, x: f"{max_wall_s:g} s of wall-clock time"
+                                        if time.perf_counter() - wall0 > max_wall_s else None))
+    peak = metrics.TorquePeak(st.ffp.plant, LATE_T_S)
+    traces = simulate(scenario, setup=st, progress=False, stop_conditions=conditions, on_step=peak)
+    return traces, peak
 
 
 def roll_loop_radius(a: float, d: int) -> float:
@@ -354,97 +317,40 @@ def plant_model(scenario):
     return _MODELS[key]
 
 
-def run_metrics(traces, model, sigma_0: float) -> dict:
-    """The comparison's metrics of one run, from the true signals: final_error_mm, final_angle_error_deg,
-    max_error_last_mm (over the last LAST_WINDOW_S), peak_tau_Nm and peak_tau_late_Nm (|tau|_inf, over the run and
-    from LATE_T_S), stop_kind, sigma_min_end, and t_leave_Q_s with t_leave_Q_source: "simulated" (the run stopped
-    there), "predicted" (a run that reached its duration: the stop time plus analysis.predict_drift from the final
-    state with the true momentum there, the EE held at its final pose; None if not within its horizon), or the
-    stop kind of a run that stopped otherwise (None). The prediction assumes the EE at rest, so it is made only if
-    the error norm changed by less than EE_STILL_MM over the last LAST_WINDOW_S (`error_change_last_mm`; PD, whose
-    EE keeps drifting, gets none: source "not predicted")."""
-    from ffdrake.analysis import DEFAULT_HORIZON_S, predict_drift, state_in_target
-    g = getattr(traces, "guard", None) or {"kind": "duration" if traces.stop_reason == "duration reached" else
-                                           "left Q" if str(traces.stop_reason).startswith("left Q") else "error",
-                                           "peak_tau": None, "peak_tau_late": None}
-    t = np.asarray(traces.t, float)
-    out = {"stop_kind": g["kind"], "peak_tau_Nm": g["peak_tau"], "peak_tau_late_Nm": g["peak_tau_late"],
-           "final_error_mm": None, "final_angle_error_deg": None, "max_error_last_mm": None,
-           "error_change_last_mm": None, "sigma_min_end": None,
-           "t_leave_Q_s": None, "t_leave_Q_source": None, "t_leave_Q_note": ""}
-    if not len(t):
-        return out
-    e = np.asarray(traces["ee_position_error_norm"], float)[:, 0]
-    ang = np.linalg.norm(np.asarray(traces["ee_orientation_error"], float), axis=1)
-    last = t >= t[-1] - LAST_WINDOW_S - 1e-9
-    out.update(final_error_mm=float(e[-1] * 1e3), final_angle_error_deg=float(np.rad2deg(ang[-1])),
-               max_error_last_mm=float(e[last].max() * 1e3), error_change_last_mm=float(np.ptp(e[last]) * 1e3),
-               sigma_min_end=float(np.asarray(traces["sigma_min"])[-1, 0]))
-    if g["kind"] == "left Q":
-        out.update(t_leave_Q_s=float(traces.t_stop), t_leave_Q_source="simulated")
-    elif g["kind"] == "duration" and out["error_change_last_mm"] > EE_STILL_MM:
-        out["t_leave_Q_source"] = "not predicted"
-        out["t_leave_Q_note"] = (f"the EE is not at rest: its error changed by {out['error_change_last_mm']:.3g} mm "
-                                 f"in the last {LAST_WINDOW_S:g} s")
-    elif g["kind"] == "duration":
-        q, R_TB, p_TB, _ = state_in_target(traces.state[-1], traces.X_WT, model.n)
-        try:
-            pr = predict_drift(model, q, R_TB, p_TB, np.asarray(traces["h_true"])[-1], sigma_0)
-        except (ValueError, RuntimeError) as exc:
-            out["t_leave_Q_note"] = f"no prediction: {exc}"
-        else:
-            out["t_leave_Q_source"] = "predicted"
-            if pr.t_leave_Q is not None:
-                out["t_leave_Q_s"] = float(t[-1] + pr.t_leave_Q)
-            else:
-                out["t_leave_Q_note"] = (f"the predicted drift stays in Q for {DEFAULT_HORIZON_S:g} s"
-                                         f" ({pr.stop_reason})")
-    else:
-        out["t_leave_Q_note"] = f"the run stopped: {traces.stop_reason}"
-    return out
-
-
 class _Capture:
-    """A member_fn for robustness.execute_member that keeps the traces it simulated."""
+    """A member_fn for records.execute_member that keeps what it simulated (the traces and the torque peak)."""
 
     def __init__(self, max_wall_s: float | None):
-        self.max_wall_s, self.traces = max_wall_s, None
+        self.max_wall_s, self.traces, self.peak = max_wall_s, None, None
 
     def __call__(self, task, model_text):
-        self.traces = simulate_guarded(task.scenario, controller_model_text=model_text, max_wall_s=self.max_wall_s)
+        self.traces, self.peak = simulate_case(task.scenario, controller_model_text=model_text,
+                                               max_wall_s=self.max_wall_s)
         return self.traces
 
 
-def execute_compare_member(task: rb.MemberTask, max_wall_s: float | None = None) -> dict:
-    """One run of a case: robustness.execute_member's record (status, reason, the response, the factors, ...) with
-    `noise_seed` and the `compare` metrics of `run_metrics`. Never raises for the run's own failures."""
+def execute_compare_member(task: records.MemberTask, max_wall_s: float | None = None) -> dict:
+    """One run of a case: records.execute_member's record (status, reason, the response, the factors, ...) with
+    `noise_seed` and the `compare` metrics of `metrics.run_metrics`. Never raises for the run's own failures."""
     cap = _Capture(max_wall_s)
-    rec = rb.execute_member(task, cap)
+    rec = records.execute_member(task, cap)
     rec["noise_seed"] = int(task.scenario.seed)
     rec["compare"] = {}
     if cap.traces is not None:
-        try:
-            rec["compare"] = run_metrics(cap.traces, plant_model(task.scenario), task.scenario.sigma_0)
-        except Exception as exc:  # a metric's failure must not lose the run
-            rec["compare"] = {"error": f"{type(exc).__name__}: {exc}"}
-    return rb._jsonable(rec)
+        rec["compare"] = metrics.run_metrics(cap.traces, plant_model(task.scenario), task.scenario.sigma_0, cap.peak)
+    return jsonable(rec)
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # The comparison.
 
 
-class _Progress(rb.Progress):
-    def line(self) -> str:
-        return "compare" + super().line()[len("montecarlo"):]
-
-
 COST_ORDER = {"fl": 0, "decoupling": 1, "pd": 2}  # submit the slowest controller's runs first
 
 
-def run_comparison(out, *, scenario=None, n: int = rb.PAPER_MEMBERS, duration_s: float = DEFAULT_DURATION_S,
+def run_comparison(out, *, scenario=None, n: int = records.PAPER_MEMBERS, duration_s: float = DEFAULT_DURATION_S,
                    seed: int = 0, levels: Sequence[SensorLevel] | None = None,
-                   controllers: Sequence[str] = CONTROLLERS, uncertainty: rb.Uncertainty = rb.Uncertainty(),
+                   controllers: Sequence[str] = CONTROLLERS, uncertainty: Uncertainty = Uncertainty(),
                    executor: cf.Executor | None = None, resume: bool = False, progress: bool = True,
                    plot: bool = True, max_wall_s: float | None = None) -> dict:
     """Run every case of the comparison through one executor and write OUT (see the module docstring).
@@ -461,18 +367,18 @@ def run_comparison(out, *, scenario=None, n: int = rb.PAPER_MEMBERS, duration_s:
     levels = list(levels) if levels is not None else default_levels(gains=base.gains)
     names = [lv.name for lv in levels]
     if len(set(names)) != len(names):
-        raise rb.CampaignError(f"two levels share a name: {names}.")
+        raise CampaignError(f"two levels share a name: {names}.")
     cases = make_cases(base, out, n=n, seed=seed, levels=levels, controllers=controllers, uncertainty=uncertainty)
     wall0 = time.perf_counter()
-    todo, total, already = rb.pending_tasks([(case.campaign, case.tasks()) for case in cases], resume)
+    todo, total, already = runner.pending_tasks([(case.campaign, case.tasks()) for case in cases], resume)
     todo.sort(key=lambda ct: COST_ORDER.get(ct[1].scenario.controller, 9))
-    lost = rb.execute_pending(todo, execute_compare_member, (max_wall_s,), executor=executor,
-                              bar=_Progress(total, already, enabled=progress),
-                              what="compare: interrupted; finished runs are kept")
+    lost = runner.execute_pending(todo, execute_compare_member, (max_wall_s,), executor=executor,
+                                  bar=runner.Progress("compare", total, already, enabled=progress),
+                                  what="compare: interrupted; finished runs are kept")
     wall = time.perf_counter() - wall0
-    for case in cases:
-        rb.finish_campaign(case.campaign, wall_s=wall, lost=lost.get(str(case.campaign.out), []), plot=plot)
-    return write_comparison(out, cases, base=base, n=n, seed=seed, uncertainty=uncertainty, wall_s=wall,
+    sums = {case.key: finish_campaign(case.campaign, wall_s=wall, lost=lost.get(str(case.campaign.out), []),
+                                      plot=plot) for case in cases}
+    return write_comparison(out, cases, sums, base=base, n=n, seed=seed, uncertainty=uncertainty, wall_s=wall,
                             lost=sum(len(v) for v in lost.values()), plot=plot)
 
 
@@ -503,29 +409,19 @@ OK_ONLY = ("final_error_mm", "final_angle_error_deg", "max_error_last_mm", "erro
 def _m(rec: dict | None, key: str):
     """A metric of a run's record (None for a missing run; the error metrics None for a run that did not reach its
     duration: they would be the error where it stopped). t_leave_Q_s of a prediction is kept only if the EE was at
-    rest (`_error_change_last_mm`, also for records written before that rule)."""
+    rest (error_change_last_mm from the record's response, also for records written before that rule)."""
     if rec is None:
         return None
     c = rec.get("compare") or {}
     if key in OK_ONLY and rec["status"] != "ok":
         return None
     if key == "error_change_last_mm":
-        return _error_change_last_mm(rec)
+        return metrics.change_mm(*records.response(rec))
     if key in ("t_leave_Q_s", "t_leave_Q_source") and c.get("t_leave_Q_source") == "predicted":
-        ch = _error_change_last_mm(rec)
+        ch = metrics.change_mm(*records.response(rec))
         if ch is None or ch > EE_STILL_MM:
             return None if key == "t_leave_Q_s" else "not predicted"
     return c.get(key)
-
-
-def _error_change_last_mm(rec: dict) -> float | None:
-    """The change (max - min) of a run's EE position error norm over its last LAST_WINDOW_S [mm]."""
-    t = np.asarray(rec["t"], float)
-    if not len(t):
-        return None
-    e = np.array([np.nan if v is None else v for v in rec["error_norm_m"]], float)
-    last = e[t >= t[-1] - LAST_WINDOW_S - 1e-9]
-    return float(np.ptp(last) * 1e3) if np.all(np.isfinite(last)) else None
 
 
 def _stats(values) -> tuple:
@@ -537,10 +433,10 @@ def run_rows(cases: Sequence[Case]) -> tuple[list[dict], dict]:
     """One row per run (RUN_COLUMNS) and the records by case key: {key: (nominal, members)}."""
     rows, recs = [], {}
     for case in cases:
-        nominal, members = rb.load_records(case.campaign)
+        nominal, members = records.load_records(case.campaign)
         recs[case.key] = (nominal, members)
         for rec in ([nominal] if nominal else []) + members:
-            dev = None if rec is nominal or nominal is None else rb.deviation_mm(rec, nominal)
+            dev = None if rec is nominal or nominal is None else records.deviation_mm(rec, nominal)
             rows.append({
                 "level": case.level.name, "controller": case.controller, "member": rec["member"],
                 "seed": rec["seed"], "noise_seed": rec.get("noise_seed"), "status": rec["status"],
@@ -555,18 +451,13 @@ def run_rows(cases: Sequence[Case]) -> tuple[list[dict], dict]:
     return rows, recs
 
 
-def case_rows(cases: Sequence[Case], recs: dict) -> list[dict]:
-    """One row per case (CASE_COLUMNS)."""
+def case_rows(cases: Sequence[Case], recs: dict, sums: dict) -> list[dict]:
+    """One row per case (CASE_COLUMNS), from the records and the campaign summaries by case key."""
     rows = []
     for case in cases:
-        lv, s = case.level, case.campaign.scenario
+        lv, s, cs = case.level, case.campaign.scenario, sums[case.key]
         nominal, members = recs[case.key]
         ref = recs.get((lv.reference, case.controller), (None, []))[0]
-        devs_ok = [rb.deviation_mm(m, nominal) for m in members if nominal and m["status"] == "ok"]
-        devs_all = [rb.deviation_mm(m, nominal) for m in members if nominal]
-        ok = [(d, m["member"]) for d, m in zip(devs_ok, [m for m in members if m["status"] == "ok"])
-              if d is not None]
-        worst = max(ok, default=(None, None))
         runs = ([nominal] if nominal else []) + members
         kinds = {}
         for r in runs:
@@ -592,15 +483,14 @@ def case_rows(cases: Sequence[Case], recs: dict) -> list[dict]:
             # over the whole run only (a run that stopped early has no comparable deviation)
             "nominal_deviation_from_reference_mm": (
                 None if not nominal or nominal["status"] != "ok" else 0.0 if lv.reference == lv.name else
-                rb.deviation_mm(nominal, ref) if ref else None),
+                records.deviation_mm(nominal, ref) if ref else None),
             "nominal_peak_tau_Nm": _m(nominal, "peak_tau_Nm"),
             "nominal_peak_tau_late_Nm": _m(nominal, "peak_tau_late_Nm"),
             "nominal_t_leave_Q_s": _m(nominal, "t_leave_Q_s"),
             "nominal_t_leave_Q_source": _m(nominal, "t_leave_Q_source"),
             "members_final_error_median_mm": med_fe, "members_final_error_max_mm": max_fe,
-            "worst_deviation_mm": worst[0], "median_deviation_mm": float(np.median([d for d, _ in ok])) if ok else None,
-            "worst_member": worst[1],
-            "worst_deviation_mm_all": max((d for d in devs_all if d is not None), default=None),
+            "worst_deviation_mm": cs["worst_deviation_mm"], "median_deviation_mm": cs["median_deviation_mm"],
+            "worst_member": cs["worst_member"], "worst_deviation_mm_all": cs["worst_deviation_mm_all"],
             "members_peak_tau_max_Nm": max(peaks, default=None),
             "members_peak_tau_late_max_Nm": max(peaks_late, default=None),
             "members_t_leave_Q_min_s": min(tq, default=None), "members_t_leave_Q_max_s": max(tq, default=None),
@@ -609,17 +499,6 @@ def case_rows(cases: Sequence[Case], recs: dict) -> list[dict]:
             "stop_reasons": "; ".join(f"{k}: {v}" for k, v in sorted(kinds.items())),
             "wall_s_runs": float(sum(r.get("wall_s") or 0.0 for r in runs))})
     return rows
-
-
-def _write_csv(path: Path, rows: Sequence[dict], columns: Sequence[str]) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(columns))
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else repr(r[k]) if isinstance(r[k], float) else r[k])
-                        for k in columns})
-    os.replace(tmp, path)
 
 
 def _final_errors(recs_case) -> list[float | None]:
@@ -689,14 +568,15 @@ def _ratio(a, b):
     return None if a is None or b is None or b == 0 else float(a / b)
 
 
-def write_comparison(out: Path, cases: Sequence[Case], *, base, n: int, seed: int, uncertainty: rb.Uncertainty,
-                     wall_s: float, lost: int = 0, plot: bool = True) -> dict:
-    """compare.csv, compare_runs.csv, compare.json and the plots from the cases' records on disk."""
+def write_comparison(out: Path, cases: Sequence[Case], sums: dict, *, base, n: int, seed: int,
+                     uncertainty: Uncertainty, wall_s: float, lost: int = 0, plot: bool = True) -> dict:
+    """compare.csv, compare_runs.csv, compare.json and the plots from the cases' records on disk and their campaign
+    summaries (`sums`, by case key)."""
     out = Path(out)
     runs, recs = run_rows(cases)
-    rows = case_rows(cases, recs)
-    _write_csv(out / "compare.csv", rows, CASE_COLUMNS)
-    _write_csv(out / "compare_runs.csv", runs, RUN_COLUMNS)
+    rows = case_rows(cases, recs, sums)
+    write_csv(out / "compare.csv", rows, CASE_COLUMNS)
+    write_csv(out / "compare_runs.csv", runs, RUN_COLUMNS)
     levels = list({c.level.name: c.level for c in cases}.values())
     summary = {
         "n": n, "seed": seed, "duration_s": base.duration_s, "scenario": dataclasses.asdict(base),
@@ -711,7 +591,7 @@ def write_comparison(out: Path, cases: Sequence[Case], *, base, n: int, seed: in
                   "plots": ["compare_metrics.png", "compare_responses.png", "compare_uncertainty.png"] if plot
                   else []},
     }
-    rb.write_json_atomic(out / "compare.json", rb._jsonable(summary))
+    write_json(out / "compare.json", summary)
     if plot:
         metrics_plot(runs, [lv.name for lv in levels], out / "compare_metrics.png")
         responses_plot(cases, recs, out / "compare_responses.png")
@@ -752,7 +632,7 @@ def metrics_plot(runs: Sequence[dict], levels: Sequence[str], path: Path) -> Pat
                 continue
             x = x0[r["level"]] + off[r["controller"]]
             v = r[key]
-            nominal = r["member"] == rb.NOMINAL
+            nominal = r["member"] == records.NOMINAL
             if r["status"] != "ok":  # its metrics cover the time it ran only
                 if key == "final_error_mm":
                     top.append((x, r["controller"]))
@@ -782,10 +662,9 @@ def metrics_plot(runs: Sequence[dict], levels: Sequence[str], path: Path) -> Pat
     return path
 
 
-def _response(rec):
-    t = np.asarray(rec["t"], float)
-    e = np.array([np.nan if v is None else v for v in rec["error_norm_m"]], float) * 1e3
-    return t, e
+def _response_mm(rec) -> tuple[np.ndarray, np.ndarray]:
+    t, e = records.response(rec)
+    return t, e * 1e3
 
 
 def responses_plot(cases: Sequence[Case], recs: dict, path: Path) -> Path:
@@ -800,7 +679,7 @@ def responses_plot(cases: Sequence[Case], recs: dict, path: Path) -> Path:
             nominal = recs.get((lv, ctl), (None, []))[0]
             if not nominal or not nominal["t"]:
                 continue
-            t, e = _response(nominal)
+            t, e = _response_mm(nominal)
             ls = "-" if nominal["status"] == "ok" else ":"
             ax.plot(t, np.maximum(e, 1e-7), ls, color=cmap(k % 20), lw=1.0, label=lv)
         ax.set_yscale("log")
@@ -828,9 +707,9 @@ def uncertainty_plot(cases: Sequence[Case], recs: dict, path: Path, level_name: 
         nominal, members = recs[(level_name, ctl)]
         ax, ax2 = axes[0][k], axes[1][k]
         if nominal and nominal["t"]:
-            tn, en = _response(nominal)
+            tn, en = _response_mm(nominal)
             for m in members:
-                t, e = _response(m)
+                t, e = _response_mm(m)
                 st = dict(color=COLORS[ctl], alpha=0.35, lw=0.7) if m["status"] == "ok" else \
                     dict(color="C3", alpha=0.6, lw=0.8, ls="--")
                 ax.plot(t, np.maximum(e, 1e-7), **st)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 from ffdrake import plots
-from ffdrake.metrics import run_summary
 from ffdrake.analysis import leave_Q_summary
+from ffdrake.atomic import write_json
+from ffdrake.metrics import run_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
@@ -47,7 +47,7 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
     summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
-    (out / "summary.json").write_text(json.dumps(summary_all, indent=2))
+    write_json(out / "summary.json", summary_all, indent=2)
     return summary_all
 
 

@@ -1,25 +1,55 @@
-"""Running a scenario: `simulate(scenario) -> Traces`, stopping cleanly when the arm leaves Q or a value becomes
-non-finite."""
+"""Running a scenario: `simulate(scenario) -> Traces`, stopping cleanly when the arm leaves Q, a value becomes
+non-finite, the integrator or a controller fails, or one of the caller's `StopCondition`s holds.
+
+Every stop reason but "duration reached" reads "KIND: WHAT at t = T s" (`stop_reason`); `stop_kind` gives KIND back:
+"left Q", "non-finite", "error" (Drake or a controller raised), or the kind of a caller's condition."""
 
 from __future__ import annotations
 
 import math
 import sys
 import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
 
 import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import EventStatus
+from pydrake.systems.framework import Context, EventStatus
 
-from ffdrake import dynamics as dy
+from ffdrake.errors import SingularConfigurationError
 from ffdrake.fast import FastModel
-from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.scenario import FIXED_STEP_INTEGRATORS, Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
 
 STOP_CHECK_PERIOD_S = 1e-3  # s (simulated): how often the stop conditions are checked near the boundary of Q
 STOP_CHECK_FAR_PERIOD_S = 1e-2  # s: how often while sigma_min(Jhat_m) > STOP_CHECK_FAR_FACTOR * sigma_0
 STOP_CHECK_FAR_FACTOR = 2.0
+DURATION_REACHED = "duration reached"
+
+
+@dataclass(frozen=True)
+class StopCondition:
+    """A reason for `simulate` to stop besides its own. Args:
+        kind: the first word(s) of the stop reason ("diverged", "wall limit").
+        check: check(t, x) -> what happened (e.g. "|qdot|_inf = 12 rad/s > 10 rad/s") or None, with t [s] and x
+            the plant's state [q; v] in Drake's order (base quaternion wxyz and position in W, joint angles; base
+            angular then linear velocity in W, joint rates).
+        period_s: the condition is checked at least this often [s of simulated time] (with the built-in ones).
+    """
+
+    kind: str
+    check: Callable[[float, np.ndarray], str | None]
+    period_s: float = STOP_CHECK_PERIOD_S
+
+
+def stop_reason(kind: str, what: str, t: float) -> str:
+    """The stop reason of a run that stopped at t: "KIND: WHAT at t = T s"."""
+    return f"{kind}: {what} at t = {t:.4f} s"
+
+
+def stop_kind(reason: str) -> str:
+    """The kind of a stop reason: "duration" for a run that reached its duration, else KIND of `stop_reason`."""
+    return "duration" if reason == DURATION_REACHED else reason.partition(":")[0]
 
 
 def initialize_held_states(diagram, root_context) -> None:
@@ -61,15 +91,15 @@ def start_simulator(st: Setup) -> Simulator:
 
 
 def advance(simulator: Simulator, duration_s: float) -> str | None:
-    """Initialize and advance to duration_s (or to a monitor's termination); the stop reason if Drake or a system
-    raised ("error at t = ...: first line of the message": a controller's SingularConfigurationError, an integrator
-    failure, a NaN actuation), else None."""
+    """Initialize and advance to duration_s (or to a monitor's termination); the stop reason if Drake (an
+    integrator failure, a NaN actuation: RuntimeError) or a controller (SingularConfigurationError) raised
+    ("error: first line of the message at t = ..."), else None. Any other exception is a bug and propagates."""
     simulator.Initialize()
     try:
         simulator.AdvanceTo(duration_s)
-    except Exception as exc:
+    except (RuntimeError, SingularConfigurationError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return f"error at t = {simulator.get_context().get_time():.4f} s: {first}"
+        return stop_reason("error", first, simulator.get_context().get_time())
     return None
 
 
@@ -79,20 +109,18 @@ def non_finite(x: np.ndarray) -> bool:
     return not math.isfinite(x @ x) and not np.all(np.isfinite(x))
 
 
-def left_q(sigma_min: float, sigma_0: float, t: float) -> str:
-    """The stop reason of a run whose arm left the region Q (32) at t."""
-    return f"left Q: sigma_min(Jhat_m) = {sigma_min:.4g} < sigma_0 = {sigma_0:g} at t = {t:.4f} s"
-
-
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
-             controller_model_text: str | None = None) -> Traces:
+             controller_model_text: str | None = None, stop_conditions: Sequence[StopCondition] = (),
+             on_step: Callable[[Context], None] | None = None) -> Traces:
     """Run `scenario` and return its traces.
 
-    The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when sigma_min(Jhat_m) of
-    the plant falls below sigma_0 (the arm leaves the region Q of (32)), when the state becomes non-finite, or
-    when the integrator or a controller fails (the traces up to then are kept). The first two are checked every
-    STOP_CHECK_PERIOD_S of simulated time once sigma_min is within STOP_CHECK_FAR_FACTOR of sigma_0, every
-    STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops too)."""
+    The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when the state becomes
+    non-finite, when one of `stop_conditions` holds (in their order), when sigma_min(Jhat_m) of the plant falls
+    below sigma_0 (the arm leaves the region Q of (32)), or when the integrator or a controller fails (the traces up
+    to then are kept). The conditions are checked every STOP_CHECK_PERIOD_S of simulated time once sigma_min is
+    within STOP_CHECK_FAR_FACTOR of sigma_0, every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes
+    the controller raise, which stops too), and at least every period_s of each of `stop_conditions`.
+    on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples)."""
     st = setup or build_diagram(scenario, controller_model_text=controller_model_text)
     s = st.scenario
     simulator = start_simulator(st)
@@ -101,25 +129,35 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
-    stop = {"reason": "duration reached", "next_check": 0.0, "next_print": 0.0}
+    near_period = min([STOP_CHECK_PERIOD_S] + [c.period_s for c in stop_conditions])
+    far_period = min([STOP_CHECK_FAR_PERIOD_S] + [c.period_s for c in stop_conditions])
+    stop = {"reason": DURATION_REACHED, "next_check": 0.0, "next_print": 0.0}
     wall0 = time.perf_counter()
     did_nothing = EventStatus.DidNothing
 
+    def terminate(kind: str, what: str, t: float):
+        stop["reason"] = stop_reason(kind, what, t)
+        return EventStatus.ReachedTermination(st.diagram, stop["reason"])
+
     def monitor(root_context):
         # Called after every integrator step: the early return is most calls (a few us in all).
+        if on_step is not None:
+            on_step(plant_context)
         t = root_context.get_time()
         if t + 1e-12 < stop["next_check"]:
             return did_nothing()
         x = plant.GetPositionsAndVelocities(plant_context)
         if non_finite(x):
-            stop["reason"] = f"non-finite state at t = {t:.4f} s"
-            return EventStatus.ReachedTermination(st.diagram, stop["reason"])
+            return terminate("non-finite", "state", t)
+        for condition in stop_conditions:
+            what = condition.check(t, x)
+            if what is not None:
+                return terminate(condition.kind, what, t)
         sig = plant_fast.sigma_min(x[7:7 + n])
         far = sig > STOP_CHECK_FAR_FACTOR * s.sigma_0
-        stop["next_check"] = t + (STOP_CHECK_FAR_PERIOD_S if far else STOP_CHECK_PERIOD_S)
+        stop["next_check"] = t + (far_period if far else near_period)
         if sig < s.sigma_0:
-            stop["reason"] = left_q(sig, s.sigma_0, t)
-            return EventStatus.ReachedTermination(st.diagram, stop["reason"])
+            return terminate("left Q", f"sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g}", t)
         if show and t >= stop["next_print"]:
             stop["next_print"] = t + 0.5
             print(f"\r  {s.controller}: t = {t:6.2f} / {s.duration_s:g} s  sigma_min = {sig:.3f}  "
@@ -152,15 +190,3 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
         X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_text, ee_frame=st.ffp.ee_frame,
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
         signals=signals)
-
-
-def true_momentum(traces: Traces, model: dy.RobotModel) -> np.ndarray:
-    """h about To in T recomputed from the logged plant states (one row per sample)."""
-    from pydrake.math import RigidTransform
-    X_WT = RigidTransform(traces.X_WT)
-    out = np.empty((len(traces.t), 6))
-    for i, x in enumerate(traces.state):
-        s = paper_state_from_vector(x, model.n)
-        R_TB, p_TB = X_TB_from_world(X_WT, s.R_WB, s.p_WB)
-        out[i] = dy.momentum_matrix_direct(model.kinematics(R_TB, p_TB, s.q, s.v)) @ s.v
-    return out

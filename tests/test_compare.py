@@ -27,8 +27,8 @@ from pydrake.systems.primitives import ZeroOrderHold
 from scipy.linalg import expm
 
 from ffdrake import compare as cmp
-from ffdrake import robustness as rb
 from ffdrake.analysis import state_in_target
+from ffdrake.campaign import perturbation, records
 from ffdrake.cli import main as cli_main
 from ffdrake.conventions import pose_error, representation_jacobian
 from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains,
@@ -132,7 +132,7 @@ def test_noise_seeds_are_independent_of_model_seeds_and_of_each_other():
     assert len(set(seeds)) == len(seeds)
     assert all(0 <= x < 2 ** 31 for x in seeds)
     assert cmp.noise_seed(3, 5) == cmp.noise_seed(3, 5) and cmp.noise_seed(3, 5) != cmp.noise_seed(4, 5)
-    assert cmp.noise_seed(3, 5) != rb.member_seed(3, 5) >> 33
+    assert cmp.noise_seed(3, 5) != perturbation.member_seed(3, 5) >> 33
 
 
 def test_reduced_comparison_writes_its_table(tmp_path):
@@ -163,8 +163,8 @@ def test_reduced_comparison_writes_its_table(tmp_path):
         assert len(runs) == 9 * 2
     # member 0 has the same model and noise seeds in every case; the nominal its own noise seed
     m0 = {(r["seed"], r["noise_seed"]) for r in runs if r["member"] == "0"}
-    assert m0 == {(str(rb.member_seed(0, 0)), str(cmp.noise_seed(0, 0)))}
-    assert {r["noise_seed"] for r in runs if r["member"] == rb.NOMINAL} == {str(cmp.noise_seed(0, -1))}
+    assert m0 == {(str(perturbation.member_seed(0, 0)), str(cmp.noise_seed(0, 0)))}
+    assert {r["noise_seed"] for r in runs if r["member"] == records.NOMINAL} == {str(cmp.noise_seed(0, -1))}
     summary = json.loads((out / "compare.json").read_text())
     assert summary["runs"] == 18 and len(summary["cases"]) == 9
     assert set(summary["findings"]["advantage"]) == set(levels)

@@ -47,26 +47,27 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ffdrake import compare as cmp
-    from ffdrake import robustness as rb
+    from ffdrake.campaign.records import PAPER_MEMBERS
     from ffdrake.commands.montecarlo import campaign_out, make_executor
+    from ffdrake.errors import CampaignError
     from ffdrake.scenario import load_scenario
     if args.resume and args.overwrite:
-        raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
+        raise CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
     scenario = load_scenario(args.scenario)
-    n = args.n if args.n is not None else (QUICK_MEMBERS if args.quick else rb.PAPER_MEMBERS)
+    n = args.n if args.n is not None else (QUICK_MEMBERS if args.quick else PAPER_MEMBERS)
     duration = args.duration if args.duration is not None else (cmp.QUICK_DURATION_S if args.quick
                                                                  else cmp.DEFAULT_DURATION_S)
     if n < 0:
-        raise rb.CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
+        raise CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
     if duration < 0:
-        raise rb.CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+        raise CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
     levels = cmp.quick_levels() if args.quick else cmp.default_levels(gains=scenario.gains)
     levels = cmp.select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
                                if args.levels else None)
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     bad = [c for c in controllers if c not in cmp.CONTROLLERS]
     if bad or not controllers:
-        raise rb.CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
+        raise CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
     out = campaign_out(args)
     try:
         with make_executor(args) as (executor, where):

@@ -70,19 +70,20 @@ def campaign_out(args) -> Path:
 @contextlib.contextmanager
 def make_executor(args):
     """The executor the options ask for (closed on exit)."""
-    from ffdrake import robustness as rb
+    from ffdrake.campaign import executors
+    from ffdrake.errors import CampaignError
     if args.dask_local is not None:
-        with rb.dask_executor(local_workers=args.dask_local) as ex:
+        with executors.dask_executor(local_workers=args.dask_local) as ex:
             yield ex, f"Dask LocalCluster, {args.dask_local} workers"
     elif args.scheduler is not None:
-        with rb.dask_executor(scheduler=args.scheduler) as ex:
+        with executors.dask_executor(scheduler=args.scheduler) as ex:
             yield ex, f"Dask scheduler {args.scheduler}"
     elif args.workers == 0:
-        yield rb.SerialExecutor(), "serial"
+        yield executors.SerialExecutor(), "serial"
     else:
         if args.workers is not None and args.workers < 0:
-            raise rb.CampaignError(f"--workers {args.workers}: give a number of workers >= 0.")
-        ex = rb.process_pool(args.workers)
+            raise CampaignError(f"--workers {args.workers}: give a number of workers >= 0.")
+        ex = executors.process_pool(args.workers)
         try:
             yield ex, f"process pool, {ex._max_workers} workers"
         finally:
@@ -90,24 +91,27 @@ def make_executor(args):
 
 
 def run(args) -> int:
-    from ffdrake import robustness as rb
+    from ffdrake.campaign import records, runner, sweeps
+    from ffdrake.campaign.perturbation import Uncertainty
+    from ffdrake.campaign.summary import PAPER_WORST_DEVIATION_MM
+    from ffdrake.errors import CampaignError
     from ffdrake.scenario import load_scenario, with_changes
     if args.resume and args.overwrite:
-        raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
+        raise CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
     scenario = load_scenario(args.scenario)
     duration = CAMPAIGN_DURATION_S if args.duration is None else args.duration
     if duration < 0:
-        raise rb.CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+        raise CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
     if duration > 0:
         scenario = with_changes(scenario, duration_s=duration)
-    unc = rb.Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
+    unc = Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
                          com_abs_m=args.com_abs_mm * 1e-3)
     out = campaign_out(args)
     if args.sweep:
-        key, values = rb.parse_sweep(args.sweep)
-        camps = rb.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
+        key, values = sweeps.parse_sweep(args.sweep)
+        camps = sweeps.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
     else:
-        camps = [rb.Campaign(scenario, out, n=args.n, seed=args.seed, uncertainty=unc)]
+        camps = [records.Campaign(scenario, out, n=args.n, seed=args.seed, uncertainty=unc)]
     if args.overwrite and not args.resume:
         _clear(out, camps)
     for c in camps:
@@ -116,12 +120,12 @@ def run(args) -> int:
         with make_executor(args) as (executor, where):
             print(f"montecarlo: {len(camps)} campaign(s) x ({args.n} members + nominal), "
                   f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
-            sums = rb.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
+            sums = runner.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
     except KeyboardInterrupt:  # run_campaigns said what is kept
         return 130
     sweep = None
     if args.sweep:
-        sweep = rb.write_sweep(out, key, values, camps, sums, wall_s=max(s["wall_s"] for s in sums))
+        sweep = sweeps.write_sweep(out, key, values, camps, sums, wall_s=max(s["wall_s"] for s in sums))
     missing = 0
     for c, s in zip(camps, sums):
         missing += len(s["missing"])
@@ -129,7 +133,7 @@ def run(args) -> int:
         med = s["median_deviation_mm"]
         nom = s["nominal"] or {}
         print(f"{c.label or out.name}: worst deviation {_mm(worst)} (member {s['worst_member']}), median "
-              f"{_mm(med)} (paper: worst {rb.PAPER_WORST_DEVIATION_MM} mm); {s['failed']} failed, "
+              f"{_mm(med)} (paper: worst {PAPER_WORST_DEVIATION_MM} mm); {s['failed']} failed, "
               f"{len(s['missing'])} missing; nominal final error {_mm(nom.get('final_error_mm'))} "
               f"({nom.get('stop_reason', 'missing')})")
         if s["failed"] and s["worst_deviation_mm_all"] is not None:
@@ -144,11 +148,11 @@ def run(args) -> int:
 
 def _clear(out: Path, camps) -> None:
     """--overwrite: remove what a campaign writes (and nothing else) before starting afresh."""
-    from ffdrake import robustness as rb
+    from ffdrake.campaign.records import MEMBERS_DIR, OUTPUT_FILES
     for c in camps:
-        for name in rb.OUTPUT_FILES:
+        for name in OUTPUT_FILES:
             (c.out / name).unlink(missing_ok=True)
-        mdir = c.out / rb.MEMBERS_DIR
+        mdir = c.out / MEMBERS_DIR
         if mdir.is_dir():
             for p in list(mdir.glob("*.json")) + list(mdir.glob(".*.tmp")):
                 p.unlink()

@@ -1,4 +1,4 @@
-"""ffdrake.robustness and `ffdrake montecarlo`: uncertain models, campaigns through executors, resume, failures,
+"""ffdrake.campaign and `ffdrake montecarlo`: uncertain models, campaigns through executors, resume, failures,
 sweeps.
 
 Campaigns here are reduced (a few members, a fraction of a second of simulated time): what is tested is the
@@ -35,8 +35,9 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from ffdrake import robustness as rb
+from ffdrake.campaign import executors, perturbation, records, runner, sweeps
 from ffdrake.cli import main as cli_main
+from ffdrake.errors import CampaignError, SingularConfigurationError
 from ffdrake.models import MODELS_DIR, Link, chain_sdf, paper_7dof
 from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import load_scenario, with_changes
@@ -56,12 +57,12 @@ def scenario():
 def reference(tmp_path_factory, scenario):
     """A serial campaign every other executor and the resume tests are compared with."""
     out = tmp_path_factory.mktemp("reference")
-    summary = rb.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=rb.SerialExecutor(), progress=False)
+    summary = runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=executors.SerialExecutor(), progress=False)
     return out, summary
 
 
-def records(out: Path) -> dict[str, dict]:
-    return {p.stem: rb.comparable(json.loads(p.read_text())) for p in sorted((out / "members").glob("*.json"))}
+def member_records(out: Path) -> dict[str, dict]:
+    return {p.stem: records.comparable(json.loads(p.read_text())) for p in sorted((out / "members").glob("*.json"))}
 
 
 def table(out: Path, drop=("wall_s",)) -> list[dict]:
@@ -82,13 +83,13 @@ def load_model(text: str):
 @pytest.mark.parametrize("model, count", [("free_floating_7dof", 60), ("free_floating_6dof", 20)])
 def test_generated_models_are_valid_and_within_bounds(model, count, caplog):
     nominal_text = (MODELS_DIR / f"{model}.sdf").read_text()
-    nominal = {b.name: b for b in rb.read_inertials(nominal_text)}
-    U = rb.Uncertainty()
+    nominal = {b.name: b for b in perturbation.read_inertials(nominal_text)}
+    U = perturbation.Uncertainty()
     redraws = 0
     for k in range(count):
-        pm = rb.perturb_sdf(nominal_text, rb.member_seed(SEED, k), U)
+        pm = perturbation.perturb_sdf(nominal_text, perturbation.member_seed(SEED, k), U)
         assert list(pm.factors) == list(nominal), "every body, the base included, is perturbed"
-        bodies = {b.name: b for b in rb.read_inertials(pm.sdf)}
+        bodies = {b.name: b for b in perturbation.read_inertials(pm.sdf)}
         for name, f in pm.factors.items():
             nom, new = nominal[name], bodies[name]
             assert 1 - U.mass <= f.mass <= 1 + U.mass
@@ -97,7 +98,7 @@ def test_generated_models_are_valid_and_within_bounds(model, count, caplog):
             assert new.mass == pytest.approx(nom.mass * f.mass, rel=1e-15)
             np.testing.assert_allclose(new.principal_moments, nom.principal_moments * np.array(f.moments),
                                        rtol=1e-15)
-            assert rb.satisfies_triangle(new.principal_moments), f"{name}: moments break the triangle inequality"
+            assert perturbation.satisfies_triangle(new.principal_moments), f"{name}: moments break the triangle inequality"
             if np.linalg.norm(nom.com) > 0:
                 np.testing.assert_allclose(new.com, nom.com * f.com, rtol=1e-15)
             else:  # the base (frame B at its CoM) and link 7 (length 0): no additive offset by default
@@ -130,7 +131,7 @@ def test_perturbation_means_what_the_docs_say():
     """The SDF perturbation equals the ChainSpec with the same factors applied: masses and Table I moments scaled,
     each link's CoM fraction along the link scaled (so it stays on the link axis, 0.5 l -> 0.5 l f_com)."""
     spec = paper_7dof()
-    pm = rb.perturb_sdf(chain_sdf(spec), 12345)
+    pm = perturbation.perturb_sdf(chain_sdf(spec), 12345)
     f = pm.factors
     links = tuple(Link(l.length, l.mass * f[f"link{i + 1}"].mass,
                        tuple(I * x for I, x in zip(l.moments, f[f"link{i + 1}"].moments)))
@@ -154,7 +155,7 @@ def test_perturbation_means_what_the_docs_say():
 
 def test_zero_uncertainty_reproduces_the_nominal_model_exactly():
     text = chain_sdf(paper_7dof())
-    pm = rb.perturb_sdf(text, 99, rb.Uncertainty.zero())
+    pm = perturbation.perturb_sdf(text, 99, perturbation.Uncertainty.zero())
     assert all(f.mass == 1.0 and f.moments == (1.0, 1.0, 1.0) and f.com == 1.0 for f in pm.factors.values())
     _, _, a = load_model(text)
     _, _, b = load_model(pm.sdf)
@@ -168,40 +169,40 @@ def test_zero_uncertainty_reproduces_the_nominal_model_exactly():
 
 def test_additive_com_offset_for_bodies_at_their_origin():
     text = chain_sdf(paper_7dof())
-    U = rb.Uncertainty(com_abs_m=0.05)
-    pm = rb.perturb_sdf(text, 3, U)
+    U = perturbation.Uncertainty(com_abs_m=0.05)
+    pm = perturbation.perturb_sdf(text, 3, U)
     for name in ("base", "link7"):  # CoM at the frame origin
         shift = np.array(pm.factors[name].com_shift_m)
         assert np.all(np.abs(shift) <= 0.05) and np.any(shift)
-        b = next(x for x in rb.read_inertials(pm.sdf) if x.name == name)
+        b = next(x for x in perturbation.read_inertials(pm.sdf) if x.name == name)
         np.testing.assert_array_equal(b.com, shift)
     assert not any(pm.factors["link2"].com_shift_m)
     load_model(pm.sdf)
 
 
 def test_member_seeds_depend_on_campaign_seed_and_index_only():
-    s = [rb.member_seed(5, k) for k in range(10)]
+    s = [perturbation.member_seed(5, k) for k in range(10)]
     assert len(set(s)) == 10
-    assert [rb.member_seed(5, k) for k in reversed(range(10))] == s[::-1]
+    assert [perturbation.member_seed(5, k) for k in reversed(range(10))] == s[::-1]
     assert s[3] == int(np.random.SeedSequence(5, spawn_key=(3,)).generate_state(1, dtype=np.uint64)[0])
-    assert rb.member_seed(6, 3) != s[3]
+    assert perturbation.member_seed(6, 3) != s[3]
     text = chain_sdf(paper_7dof())
-    assert rb.perturb_sdf(text, s[3]).sdf == rb.perturb_sdf(text, s[3]).sdf
-    with pytest.raises(rb.CampaignError):
-        rb.member_seed(-1, 0)
+    assert perturbation.perturb_sdf(text, s[3]).sdf == perturbation.perturb_sdf(text, s[3]).sdf
+    with pytest.raises(CampaignError):
+        perturbation.member_seed(-1, 0)
 
 
 def test_bad_levels_and_impossible_redraws_are_refused():
-    with pytest.raises(rb.CampaignError, match="mass"):
-        rb.Uncertainty(mass=1.0)
-    with pytest.raises(rb.CampaignError, match="inertia"):
-        rb.Uncertainty(inertia=-0.1)
+    with pytest.raises(CampaignError, match="mass"):
+        perturbation.Uncertainty(mass=1.0)
+    with pytest.raises(CampaignError, match="inertia"):
+        perturbation.Uncertainty(inertia=-0.1)
     # link 4 of Table I (0.25, 0.03, 0.25) is a thin rod: most independent draws of I_x, I_z break the triangle
     # inequality; allowing no redraw makes some draw fail with a message.
     text = chain_sdf(paper_7dof())
-    with pytest.raises(rb.CampaignError, match="triangle"):
+    with pytest.raises(CampaignError, match="triangle"):
         for k in range(50):
-            rb.perturb_sdf(text, k, rb.Uncertainty(max_redraws=0))
+            perturbation.perturb_sdf(text, k, perturbation.Uncertainty(max_redraws=0))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -216,7 +217,7 @@ def test_reference_campaign_writes_its_files(reference):
         ["member_0000.json", "member_0001.json", "member_0002.json", "nominal.json"]
     rows = table(out)
     assert [int(r["member"]) for r in rows] == list(range(N_MEMBERS))
-    assert [int(r["seed"]) for r in rows] == [rb.member_seed(SEED, k) for k in range(N_MEMBERS)]
+    assert [int(r["seed"]) for r in rows] == [perturbation.member_seed(SEED, k) for k in range(N_MEMBERS)]
     for col in ("deviation_mm", "final_error_mm", "stop_reason", "base_mass", "link7_I3", "link2_com"):
         assert col in rows[0]
     assert all(r["status"] == "ok" and r["stop_reason"] == "duration reached" for r in rows)
@@ -234,27 +235,27 @@ def test_reference_campaign_writes_its_files(reference):
 def test_same_seed_same_results_serial_pool_dask(tmp_path, scenario, reference):
     pytest.importorskip("distributed")
     ref_out, _ = reference
-    ref = records(ref_out)
+    ref = member_records(ref_out)
     pool_out = tmp_path / "pool"
-    with rb.process_pool(2) as ex:
-        rb.run_campaign(scenario, pool_out, n=N_MEMBERS, seed=SEED, executor=ex, progress=False)
-    assert records(pool_out) == ref
+    with executors.process_pool(2) as ex:
+        runner.run_campaign(scenario, pool_out, n=N_MEMBERS, seed=SEED, executor=ex, progress=False)
+    assert member_records(pool_out) == ref
     dask_out = tmp_path / "dask"
-    with rb.dask_executor(local_workers=2) as ex:
-        rb.run_campaign(scenario, dask_out, n=N_MEMBERS, seed=SEED, executor=ex, progress=False)
-    assert records(dask_out) == ref
+    with executors.dask_executor(local_workers=2) as ex:
+        runner.run_campaign(scenario, dask_out, n=N_MEMBERS, seed=SEED, executor=ex, progress=False)
+    assert member_records(dask_out) == ref
     assert table(pool_out) == table(dask_out) == table(ref_out)
 
 
 def test_zero_uncertainty_gives_zero_deviation(tmp_path, scenario):
     """2 s: most of the step (46 mm -> 5.5 mm), through the peak of the members' deviation (~0.6 s)."""
-    s = rb.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path, n=1, seed=SEED,
-                        uncertainty=rb.Uncertainty.zero(), executor=rb.SerialExecutor(), progress=False)
+    s = runner.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path, n=1, seed=SEED,
+                        uncertainty=perturbation.Uncertainty.zero(), executor=executors.SerialExecutor(), progress=False)
     assert s["failed"] == 0
     assert s["worst_deviation_mm"] <= 1e-6
     # and the same member with the default levels does deviate, by far more than the tolerance
-    s = rb.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path / "perturbed", n=1, seed=SEED,
-                        executor=rb.SerialExecutor(), progress=False)
+    s = runner.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path / "perturbed", n=1, seed=SEED,
+                        executor=executors.SerialExecutor(), progress=False)
     assert s["worst_deviation_mm"] > 1e-3
 
 
@@ -287,7 +288,7 @@ def test_resume_after_kill_reproduces_the_uninterrupted_table(tmp_path, referenc
     rc = cli_main(["montecarlo", "--n", str(N_MEMBERS), "--seed", str(SEED), "--duration", str(DURATION_S),
                    "--out", str(out), "--workers", "0", "--resume", "--quiet"])
     assert rc == 0
-    assert records(out) == records(ref_out)
+    assert member_records(out) == member_records(ref_out)
     assert table(out) == table(ref_out)
 
 
@@ -303,18 +304,18 @@ def test_resume_recomputes_only_missing_or_broken_members(tmp_path, scenario, re
 
     def counting(task, text):
         ran.append(task.index)
-        return rb.simulate_member(task, text)
+        return records.simulate_member(task, text)
 
-    rb.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=rb.SerialExecutor(), resume=True,
+    runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=executors.SerialExecutor(), resume=True,
                     progress=False, member_fn=counting)
     assert sorted(ran) == [1, 2]
     assert (out / "members" / "member_0000.json").read_bytes() == untouched
     assert not list((out / "members").glob(".*.tmp"))
-    assert records(out) == records(ref_out)
+    assert member_records(out) == member_records(ref_out)
     assert table(out) == table(ref_out)
     # a resume with another seed is another campaign: refused
-    with pytest.raises(rb.CampaignError, match="different campaign"):
-        rb.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED + 1, executor=rb.SerialExecutor(), resume=True,
+    with pytest.raises(CampaignError, match="different campaign"):
+        runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED + 1, executor=executors.SerialExecutor(), resume=True,
                         progress=False)
 
 
@@ -330,7 +331,7 @@ def fake_traces(t_end: float = 0.1, e0: float = 0.05, stop: str = "duration reac
 def failing_member_fn(task, text):
     """Member 1 raises, member 2 turns non-finite, member 3 stops early; the rest are fine (no simulation)."""
     if task.index == 1:
-        raise RuntimeError("forced failure for the test")
+        raise SingularConfigurationError("forced failure for the test")
     if task.index == 2:
         return fake_traces(nan_at=5)
     if task.index == 3:
@@ -340,11 +341,11 @@ def failing_member_fn(task, text):
 
 
 def test_failing_members_are_recorded_and_the_campaign_completes(tmp_path, scenario):
-    s = rb.run_campaign(scenario, tmp_path, n=5, seed=SEED, executor=rb.SerialExecutor(), progress=False,
+    s = runner.run_campaign(scenario, tmp_path, n=5, seed=SEED, executor=executors.SerialExecutor(), progress=False,
                         member_fn=failing_member_fn)
     rows = {int(r["member"]): r for r in table(tmp_path)}
     assert sorted(rows) == [0, 1, 2, 3, 4]
-    assert rows[1]["status"] == "failed" and "RuntimeError: forced failure" in rows[1]["reason"]
+    assert rows[1]["status"] == "failed" and "SingularConfigurationError: forced failure" in rows[1]["reason"]
     assert rows[2]["status"] == "failed" and "non-finite" in rows[2]["reason"]
     assert rows[3]["status"] == "failed" and rows[3]["reason"].startswith("left Q")
     assert rows[0]["status"] == rows[4]["status"] == "ok"
@@ -357,10 +358,25 @@ def test_failing_members_are_recorded_and_the_campaign_completes(tmp_path, scena
     assert (tmp_path / "envelope.png").is_file()
 
 
+def buggy_member_fn(task, text):
+    """Member 1 hits a bug (an exception that is not an FfdrakeError); the rest are fine."""
+    if task.index == 1:
+        raise np.linalg.LinAlgError("a bug, not a member failure")
+    return fake_traces()
+
+
+def test_a_bug_in_a_member_propagates_and_the_members_done_are_kept(tmp_path, scenario):
+    # LinAlgError is a ValueError: a broad except would record it as a failed member
+    with pytest.raises(np.linalg.LinAlgError, match="a bug"):
+        runner.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=executors.SerialExecutor(), progress=False,
+                            member_fn=buggy_member_fn)
+    assert {p.stem for p in (tmp_path / "members").glob("*.json")} == {"nominal", "member_0000"}
+
+
 def test_a_real_singularity_stop_is_a_failed_member(tmp_path, scenario):
     """sigma_0 above sigma_min(Jhat_m(q0)) = 0.33: every run leaves Q at t = 0 (no simulation time spent)."""
-    s = rb.run_campaign(with_changes(scenario, sigma_0=0.5), tmp_path, n=2, seed=SEED,
-                        executor=rb.SerialExecutor(), progress=False)
+    s = runner.run_campaign(with_changes(scenario, sigma_0=0.5), tmp_path, n=2, seed=SEED,
+                        executor=executors.SerialExecutor(), progress=False)
     assert s["failed"] == 2 and s["nominal"]["status"] == "failed"
     assert all(r["reason"].startswith("left Q") for r in table(tmp_path))
 
@@ -373,12 +389,12 @@ def crashing_member_fn(task, text):
 
 
 def test_a_lost_worker_leaves_members_missing_and_resume_completes(tmp_path, scenario):
-    with rb.process_pool(1) as ex:
-        s = rb.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=ex, progress=False,
+    with executors.process_pool(1) as ex:
+        s = runner.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=ex, progress=False,
                             member_fn=crashing_member_fn)
     assert 1 in s["missing"] and s["lost"]
     assert not (tmp_path / "members" / "member_0001.json").exists()
-    s = rb.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=rb.SerialExecutor(), progress=False,
+    s = runner.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=executors.SerialExecutor(), progress=False,
                         resume=True, member_fn=lambda task, text: fake_traces())
     assert s["missing"] == [] and s["members_done"] == 3
 
@@ -386,8 +402,8 @@ def test_a_lost_worker_leaves_members_missing_and_resume_completes(tmp_path, sce
 def test_deviation_is_the_max_over_common_times():
     nominal = {"t": [0.0, 0.1, 0.2, 0.3], "error_norm_m": [0.05, 0.04, 0.03, 0.02]}
     member = {"t": [0.0, 0.1, 0.2], "error_norm_m": [0.05, 0.041, 0.0285]}  # stopped early
-    assert rb.deviation_mm(member, nominal) == pytest.approx(1.5)
-    assert rb.deviation_mm({"t": [], "error_norm_m": []}, nominal) is None
+    assert records.deviation_mm(member, nominal) == pytest.approx(1.5)
+    assert records.deviation_mm({"t": [], "error_norm_m": []}, nominal) is None
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -395,23 +411,23 @@ def test_deviation_is_the_max_over_common_times():
 
 
 def test_sweep_values_and_keys(scenario):
-    assert rb.parse_sweep("gains.D_n=10, 40") == ("gains.D_n", ["10", "40"])
-    assert rb.sweep_value(scenario, "momentum_scale", "0.5") == 0.5
-    assert rb.sweep_value(scenario, "gains.D_n", "10") == 10.0
-    assert rb.sweep_value(scenario, "seed", "3") == 3 and isinstance(rb.sweep_value(scenario, "seed", "3"), int)
-    assert rb.sweep_value(scenario, "controller", "pd") == "pd"
-    assert rb.swept(scenario, "gains.D_n", 10.0).gains.D_n == 10.0
+    assert sweeps.parse_sweep("gains.D_n=10, 40") == ("gains.D_n", ["10", "40"])
+    assert sweeps.sweep_value(scenario, "momentum_scale", "0.5") == 0.5
+    assert sweeps.sweep_value(scenario, "gains.D_n", "10") == 10.0
+    assert sweeps.sweep_value(scenario, "seed", "3") == 3 and isinstance(sweeps.sweep_value(scenario, "seed", "3"), int)
+    assert sweeps.sweep_value(scenario, "controller", "pd") == "pd"
+    assert sweeps.swept(scenario, "gains.D_n", 10.0).gains.D_n == 10.0
     for bad in ("momentum=1", "momentum_scale", "gains.nope=1", "q0_deg=1"):
-        with pytest.raises(rb.CampaignError):
-            key, vals = rb.parse_sweep(bad)
-            rb.sweep_value(scenario, key, vals[0])
+        with pytest.raises(CampaignError):
+            key, vals = sweeps.parse_sweep(bad)
+            sweeps.sweep_value(scenario, key, vals[0])
 
 
 def test_sweep_runs_a_campaign_per_value(tmp_path, scenario):
     """control_rate_hz = 500 cannot be stable (build_diagram refuses it): recorded as failed, the sweep goes on."""
     fast = with_changes(scenario, duration_s=0.02)
-    summary = rb.run_sweep(fast, tmp_path, "control_rate_hz", ["500", "2000"], n=1, seed=SEED,
-                           executor=rb.SerialExecutor(), progress=False)
+    summary = sweeps.run_sweep(fast, tmp_path, "control_rate_hz", ["500", "2000"], n=1, seed=SEED,
+                           executor=executors.SerialExecutor(), progress=False)
     rows = {r["value"]: r for r in summary["points"]}
     assert rows["500"]["nominal_status"] == "failed" and rows["500"]["failed"] == 1
     assert rows["2000"]["nominal_status"] == "ok" and rows["2000"]["failed"] == 0
@@ -424,7 +440,7 @@ def test_sweep_runs_a_campaign_per_value(tmp_path, scenario):
     # the same member seeds at every point of a sweep (common random numbers)
     seeds = {json.loads((tmp_path / f"control_rate_hz={v}" / "members" / "member_0000.json").read_text())["seed"]
              for v in ("500", "2000")}
-    assert seeds == {rb.member_seed(SEED, 0)}
+    assert seeds == {perturbation.member_seed(SEED, 0)}
 
 
 def test_cli_refuses_bad_combinations(tmp_path, capsys):

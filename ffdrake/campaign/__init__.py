@@ -1,0 +1,8 @@
+"""Robustness campaigns (Section VII, Fig. 6): the controller and the estimator run on randomly perturbed models of
+the robot while the plant stays nominal.
+
+Modules: `perturbation` (the uncertain models and their seeds), `records` (a member's task and record, the
+campaign folder), `executors` (where members run: serial, a process pool, Dask), `runner` (the folder, resume and
+progress loop), `summary` (members.csv, summary.json, envelope.png), `sweeps` (a campaign per value of a scenario
+field). See docs/robustness.md for what a campaign writes.
+"""
