@@ -294,8 +294,8 @@ def campaign_figure(*, quick: bool) -> dict:
             executor.shutdown(wait=True)
         wall = time.perf_counter() - t0
     return {"members": n, "duration_s": duration, "workers": workers,
-            "method": f"ffdrake.campaign.runner.run_campaign: the nominal response and {n} perturbed-model members on a "
-                      f"process pool of {workers} workers (pool start-up included)",
+            "method": f"ffdrake.campaign.runner.run_campaign: the nominal response and {n} perturbed-model members "
+                      f"on a process pool of {workers} workers (pool start-up included)",
             "wall_s": wall, "failed": summary.get("failed"), "worst_deviation_mm": summary.get("worst_deviation_mm"),
             "member_wall_s_total": summary.get("member_wall_s_total")}
 

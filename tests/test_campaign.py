@@ -57,7 +57,8 @@ def scenario():
 def reference(tmp_path_factory, scenario):
     """A serial campaign every other executor and the resume tests are compared with."""
     out = tmp_path_factory.mktemp("reference")
-    summary = runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=executors.SerialExecutor(), progress=False)
+    summary = runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=executors.SerialExecutor(),
+                                  progress=False)
     return out, summary
 
 
@@ -98,7 +99,8 @@ def test_generated_models_are_valid_and_within_bounds(model, count, caplog):
             assert new.mass == pytest.approx(nom.mass * f.mass, rel=1e-15)
             np.testing.assert_allclose(new.principal_moments, nom.principal_moments * np.array(f.moments),
                                        rtol=1e-15)
-            assert perturbation.satisfies_triangle(new.principal_moments), f"{name}: moments break the triangle inequality"
+            assert perturbation.satisfies_triangle(new.principal_moments), \
+                f"{name}: moments break the triangle inequality"
             if np.linalg.norm(nom.com) > 0:
                 np.testing.assert_allclose(new.com, nom.com * f.com, rtol=1e-15)
             else:  # the base (frame B at its CoM) and link 7 (length 0): no additive offset by default
@@ -250,7 +252,8 @@ def test_same_seed_same_results_serial_pool_dask(tmp_path, scenario, reference):
 def test_zero_uncertainty_gives_zero_deviation(tmp_path, scenario):
     """2 s: most of the step (46 mm -> 5.5 mm), through the peak of the members' deviation (~0.6 s)."""
     s = runner.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path, n=1, seed=SEED,
-                        uncertainty=perturbation.Uncertainty.zero(), executor=executors.SerialExecutor(), progress=False)
+                            uncertainty=perturbation.Uncertainty.zero(), executor=executors.SerialExecutor(),
+                            progress=False)
     assert s["failed"] == 0
     assert s["worst_deviation_mm"] <= 1e-6
     # and the same member with the default levels does deviate, by far more than the tolerance

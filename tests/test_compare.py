@@ -1,5 +1,5 @@
-"""The controller comparison (ffdrake.compare, `ffdrake compare`): feedback linearization imposes its linear closed
-loop; the loop-delay model of the roll mode; seeds; the comparison campaign in reduced size.
+"""The controller comparison (ffdrake.campaign.compare, `ffdrake compare`): feedback linearization imposes its linear
+closed loop; the loop-delay model of the roll mode; seeds; the comparison campaign in reduced size.
 
 Tolerances:
 * Feedback linearization, perfect model, exact continuous measurements, continuous control: the pose error
@@ -26,9 +26,9 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from scipy.linalg import expm
 
-from ffdrake import compare as cmp
 from ffdrake.analysis import state_in_target
-from ffdrake.campaign import perturbation, records
+from ffdrake.campaign import compare as cmp
+from ffdrake.campaign import compare_tables, perturbation, records, roll_mode, sensor_levels
 from ffdrake.cli import main as cli_main
 from ffdrake.conventions import pose_error, representation_jacobian
 from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains,
@@ -90,18 +90,18 @@ def test_the_decoupling_control_does_not_follow_that_ode():
 
 
 def test_roll_loop_radius_and_the_paper_gains_at_2khz():
-    assert cmp.roll_loop_radius(1.0, 0) == pytest.approx(0.0, abs=1e-12)  # deadbeat
-    assert cmp.roll_loop_radius(1.0, 1) == pytest.approx(1.0, abs=1e-12)  # |z|^2 = a
-    assert cmp.roll_loop_radius(1.0, 2) == pytest.approx(1.1509, abs=1e-4)  # z^3 - z^2 + 1
-    assert cmp.roll_loop_radius(0.25, 1) == pytest.approx(0.5, abs=1e-12)
+    assert roll_mode.roll_loop_radius(1.0, 0) == pytest.approx(0.0, abs=1e-12)  # deadbeat
+    assert roll_mode.roll_loop_radius(1.0, 1) == pytest.approx(1.0, abs=1e-12)  # |z|^2 = a
+    assert roll_mode.roll_loop_radius(1.0, 2) == pytest.approx(1.1509, abs=1e-4)  # z^3 - z^2 + 1
+    assert roll_mode.roll_loop_radius(0.25, 1) == pytest.approx(0.5, abs=1e-12)
     s = load_scenario("paper_sec7")
-    lv = {x.name: x for x in cmp.default_levels()}
-    assert cmp.loop_delay_samples(lv["ideal"], 2000.0) == 0
-    assert cmp.loop_delay_samples(lv["sampled"], 2000.0) == 1
-    assert cmp.loop_delay_samples(lv["delay_1ms"], 2000.0) == 3
-    roll = cmp.roll_prediction(s, lv["delay_0.5ms"])
+    lv = {x.name: x for x in sensor_levels.default_levels()}
+    assert roll_mode.loop_delay_samples(lv["ideal"], 2000.0) == 0
+    assert roll_mode.loop_delay_samples(lv["sampled"], 2000.0) == 1
+    assert roll_mode.loop_delay_samples(lv["delay_1ms"], 2000.0) == 3
+    roll = roll_mode.roll_prediction(s, lv["delay_0.5ms"])
     assert roll["a"] == pytest.approx(1.0, abs=1e-3) and roll["radius"] > 1.1
-    detuned = cmp.roll_prediction(cmp.case_scenario(s, "pd", lv["detuned_delay_2ms"]), lv["detuned_delay_2ms"])
+    detuned = roll_mode.roll_prediction(cmp.case_scenario(s, "pd", lv["detuned_delay_2ms"]), lv["detuned_delay_2ms"])
     assert detuned["a"] == pytest.approx(0.1, abs=1e-3) and detuned["radius"] < 1.0
 
 
@@ -115,7 +115,7 @@ class _Clock(LeafSystem):
 def test_loop_delay_of_sensors_sampled_at_the_control_rate(name):
     # the measurement chain of build_diagram (add_sampling_and_delay) in front of the 2 kHz torque hold, on a
     # clock signal: the value held over [t_k, t_k+1) is the clock at t_k - d dt (exact to rounding, 1e-12 s)
-    lv = {x.name: x for x in cmp.default_levels()}[name]
+    lv = {x.name: x for x in sensor_levels.default_levels()}[name]
     b = DiagramBuilder()
     clock = b.AddSystem(_Clock())
     meas = add_sampling_and_delay(b, clock.get_output_port(), "s", rate_hz=lv.sample_rate_hz, delay_s=lv.delay_s)
@@ -124,7 +124,7 @@ def test_loop_delay_of_sensors_sampled_at_the_control_rate(name):
     sim = Simulator(b.Build())
     sim.AdvanceTo(0.01 + 0.25e-3)
     held = hold.get_output_port().Eval(hold.GetMyContextFromRoot(sim.get_context()))[0]
-    assert held == pytest.approx(0.01 - cmp.loop_delay_samples(lv, 2000.0) / 2000.0, abs=1e-12)
+    assert held == pytest.approx(0.01 - roll_mode.loop_delay_samples(lv, 2000.0) / 2000.0, abs=1e-12)
 
 
 def test_noise_seeds_are_independent_of_model_seeds_and_of_each_other():
@@ -143,7 +143,7 @@ def test_reduced_comparison_writes_its_table(tmp_path):
     with open(out / "compare.csv") as fh:
         reader = csv.DictReader(fh)
         rows = list(reader)
-        assert tuple(reader.fieldnames) == cmp.CASE_COLUMNS
+        assert tuple(reader.fieldnames) == compare_tables.CASE_COLUMNS
     levels = ["ideal", "delay_1ms", "noise_1e-04m"]
     assert [(r["level"], r["controller"]) for r in rows] == [(lv, c) for lv in levels for c in cmp.CONTROLLERS]
     by = {(r["level"], r["controller"]): r for r in rows}

@@ -5,4 +5,7 @@ Modules: `perturbation` (the uncertain models and their seeds), `records` (a mem
 campaign folder), `executors` (where members run: serial, a process pool, Dask), `runner` (the folder, resume and
 progress loop), `summary` (members.csv, summary.json, envelope.png), `sweeps` (a campaign per value of a scenario
 field). See docs/robustness.md for what a campaign writes.
+
+The controller comparison (`ffdrake compare`) is a grid of campaigns: `compare` (the cases and their runs),
+`sensor_levels`, `roll_mode` (the loop-delay model of the EE roll), `compare_tables`, `compare_plots`.
 """

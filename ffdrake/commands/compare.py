@@ -1,5 +1,5 @@
 """`ffdrake compare --out DIR`: the decoupling control, PD (49) and feedback linearization on the same plant, with the
-nominal model, uncertain models, sensor noise and delay (ffdrake.compare, docs/compare.md)."""
+nominal model, uncertain models, sensor noise and delay (ffdrake.campaign.compare, docs/compare.md)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ QUICK_MEMBERS = 2
 
 def register(sub) -> None:
     from ffdrake.commands.montecarlo import add_executor_options
-    from ffdrake.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
+    from ffdrake.campaign.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
     p = sub.add_parser("compare", help="compare the decoupling control, PD and feedback linearization "
                                        "(uncertain models, sensor noise, delay)",
                        description="Run each controller at each sensor level (the nominal model and uncertain "
@@ -46,8 +46,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ffdrake import compare as cmp
+    from ffdrake.campaign import compare as cmp
+    from ffdrake.campaign.compare_tables import print_summary
     from ffdrake.campaign.records import PAPER_MEMBERS
+    from ffdrake.campaign.sensor_levels import default_levels, quick_levels, select_levels
     from ffdrake.commands.montecarlo import campaign_out, make_executor
     from ffdrake.errors import CampaignError
     from ffdrake.scenario import load_scenario
@@ -61,8 +63,8 @@ def run(args) -> int:
         raise CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
     if duration < 0:
         raise CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
-    levels = cmp.quick_levels() if args.quick else cmp.default_levels(gains=scenario.gains)
-    levels = cmp.select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
+    levels = quick_levels() if args.quick else default_levels(gains=scenario.gains)
+    levels = select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
                                if args.levels else None)
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     bad = [c for c in controllers if c not in cmp.CONTROLLERS]
@@ -78,7 +80,7 @@ def run(args) -> int:
                                          resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
     except KeyboardInterrupt:
         return 130
-    cmp.print_summary(summary)
+    print_summary(summary)
     print(json.dumps({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
                       "wall_s": round(summary["wall_s"], 1)}))
     if summary["lost"]:
