@@ -22,9 +22,9 @@ from ffdrake.errors import FfdrakeError
 # Where each command's work starts (module, attribute): reaching it means a check came too late.
 WORK = {
     "bench": ("ffdrake.benchmark", "run"),
-    "compare": ("ffdrake.compare", "run_comparison"),
+    "compare": ("ffdrake.campaign.compare", "run_comparison"),
     "diagram": ("ffdrake.commands.diagram", "render_scenarios"),
-    "montecarlo": ("ffdrake.robustness", "run_campaigns"),
+    "montecarlo": ("ffdrake.campaign.runner", "run_campaigns"),
     "reproduce": ("ffdrake.reproduce", "run_all"),
     "run": ("ffdrake.reproduce", "run_all"),
     "singularity": ("ffdrake.analysis", "predict_drift"),

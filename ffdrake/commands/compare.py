@@ -1,5 +1,5 @@
 """`ffdrake compare --out DIR`: the decoupling control, PD (49) and feedback linearization on the same plant, with the
-nominal model, uncertain models, sensor noise and delay (ffdrake.compare, docs/compare.md)."""
+nominal model, uncertain models, sensor noise and delay (ffdrake.campaign.compare, docs/compare.md)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ QUICK_MEMBERS = 2
 
 def register(sub) -> None:
     from ffdrake.commands.montecarlo import add_executor_options
-    from ffdrake.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
+    from ffdrake.campaign.compare import CONTROLLERS, DEFAULT_DURATION_S, DEFAULT_SCENARIO, QUICK_DURATION_S
     p = sub.add_parser("compare", help="compare the decoupling control, PD and feedback linearization "
                                        "(uncertain models, sensor noise, delay)",
                        description="Run each controller at each sensor level (the nominal model and uncertain "
@@ -46,27 +46,30 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ffdrake import compare as cmp
-    from ffdrake import robustness as rb
+    from ffdrake.campaign import compare as cmp
+    from ffdrake.campaign.compare_tables import print_summary
+    from ffdrake.campaign.records import PAPER_MEMBERS
+    from ffdrake.campaign.sensor_levels import default_levels, quick_levels, select_levels
     from ffdrake.commands.montecarlo import campaign_out, make_executor
+    from ffdrake.errors import CampaignError
     from ffdrake.scenario import load_scenario
     if args.resume and args.overwrite:
-        raise rb.CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
+        raise CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
     scenario = load_scenario(args.scenario)
-    n = args.n if args.n is not None else (QUICK_MEMBERS if args.quick else rb.PAPER_MEMBERS)
+    n = args.n if args.n is not None else (QUICK_MEMBERS if args.quick else PAPER_MEMBERS)
     duration = args.duration if args.duration is not None else (cmp.QUICK_DURATION_S if args.quick
                                                                  else cmp.DEFAULT_DURATION_S)
     if n < 0:
-        raise rb.CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
+        raise CampaignError(f"--n {n}: give the number of uncertain models (>= 0).")
     if duration < 0:
-        raise rb.CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
-    levels = cmp.quick_levels() if args.quick else cmp.default_levels(gains=scenario.gains)
-    levels = cmp.select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
+        raise CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+    levels = quick_levels() if args.quick else default_levels(gains=scenario.gains)
+    levels = select_levels(levels, [x.strip() for x in args.levels.split(",") if x.strip()]
                                if args.levels else None)
     controllers = [x.strip() for x in args.controllers.split(",") if x.strip()]
     bad = [c for c in controllers if c not in cmp.CONTROLLERS]
     if bad or not controllers:
-        raise rb.CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
+        raise CampaignError(f"--controllers {args.controllers!r}: choose from {','.join(cmp.CONTROLLERS)}.")
     out = campaign_out(args)
     with make_executor(args) as (executor, where):  # on Ctrl-C run_campaigns says what is kept, then cli.main
         print(f"compare: {len(controllers)} controllers x {len(levels)} levels, {n} uncertain models at the "
@@ -74,7 +77,7 @@ def run(args) -> int:
         summary = cmp.run_comparison(out, scenario=scenario, n=n, duration_s=duration, seed=args.seed,
                                      levels=levels, controllers=controllers, executor=executor,
                                      resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
-    cmp.print_summary(summary)
+    print_summary(summary)
     print(json.dumps({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
                       "wall_s": round(summary["wall_s"], 1)}))
     if summary["lost"]:
