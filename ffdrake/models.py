@@ -20,11 +20,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from ffdrake.errors import ModelError
+
+# The packaged models live in models/sdf of the source tree, which pyproject.toml installs as the package
+# ffdrake.sdf: every install (a wheel's, an editable one) finds them there through importlib.resources.
+PACKAGED_MODELS = "ffdrake.sdf"
+# Where write_models writes in a source checkout (the generator's output, committed); never read at run time.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "sdf"
+MODEL_SUFFIXES = (".sdf", ".urdf")  # the model files Drake's parser reads by suffix: SDFormat and URDF
 
 
 @dataclass(frozen=True)
@@ -194,7 +202,8 @@ def generated_chain(n: int) -> ChainSpec:
 
 
 def write_models(directory: Path = MODELS_DIR) -> list[Path]:
-    """Write the packaged models (7-DoF and 6-DoF) into `directory`; returns their paths."""
+    """Write the packaged models (7-DoF and 6-DoF) into `directory` (default: models/sdf of the source checkout);
+    returns their paths."""
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
     for spec in (paper_7dof(), paper_6dof()):
@@ -204,12 +213,51 @@ def write_models(directory: Path = MODELS_DIR) -> list[Path]:
     return paths
 
 
-def model_path(name: str = "free_floating_7dof") -> Path:
-    """Path of a packaged model by name (`free_floating_7dof`, `free_floating_6dof`) or a path to an SDF."""
-    p = Path(name)
-    if p.suffix == ".sdf":
-        return p
-    return MODELS_DIR / f"{name}.sdf"
+def packaged_models() -> dict[str, Path]:
+    """The packaged models by name, as files of the installed package ffdrake.sdf (importlib.resources; ffdrake
+    is installed as files: numba caches its kernels beside them)."""
+    try:
+        folder = resources.files(PACKAGED_MODELS)
+    except ModuleNotFoundError:
+        raise ModelError(f"the packaged models (package {PACKAGED_MODELS}) are not installed; install ffdrake "
+                         "(`pip install -e .` in a checkout).") from None
+    return {p.name.removesuffix(".sdf"): Path(p) for p in sorted(folder.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".sdf")}
+
+
+def is_model_name(model: str | Path) -> bool:
+    """Whether `model` names a packaged model (a bare name: no folder, no suffix) rather than a file."""
+    p = Path(model)
+    return len(p.parts) == 1 and not p.suffix
+
+
+def absolute_model(model: str, base: str | Path) -> str:
+    """`model` with a relative file path made absolute against the folder `base` (a packaged name, an absolute
+    path and "" stay as they are)."""
+    if not model or is_model_name(model):
+        return model
+    return str((Path(base) / model).resolve())
+
+
+def model_path(model: str | Path = "free_floating_7dof") -> Path:
+    """The file of a model: a packaged model by name (`free_floating_7dof`, `free_floating_6dof`), or the path of
+    an SDF or URDF file (a relative one is taken from the current directory; load_scenario has already made a
+    scenario file's paths absolute against its folder). Raises ModelError for an unknown name, another format or
+    a file that does not exist."""
+    if is_model_name(model):
+        models = packaged_models()
+        if str(model) not in models:
+            raise ModelError(f"no packaged model named '{model}' (packaged: {', '.join(models)}); to load a file, give "
+                             "its path ending in .sdf or .urdf.")
+        return models[str(model)]
+    path = Path(absolute_model(str(model), Path.cwd()))
+    if path.suffix not in MODEL_SUFFIXES:
+        raise ModelError(f"model file {path} is neither SDF (.sdf) nor URDF (.urdf); give such a file or a packaged "
+                         "model name.")
+    if not path.is_file():
+        raise ModelError(f"model file {path} does not exist; give an existing SDF or URDF file or a packaged model "
+                         f"name ({', '.join(packaged_models())}).")
+    return path
 
 
 def _f(x: float) -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -34,9 +35,9 @@ class FreeFloatingPlant:
         plant: the MultibodyPlant (finalized, zero gravity).
         scene_graph: its SceneGraph (or None without geometry).
         instance: the robot's model instance.
-        model_file: the SDF file parsed (None for model text).
+        model_file: the model file parsed, SDF or URDF (None for model text).
         ee_frame: the name of the end-effector frame.
-        model_text: the SDF text parsed.
+        model_text: the model's text (SDF or URDF).
     """
 
     plant: MultibodyPlant
@@ -55,25 +56,26 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
                             time_step: float = 0.0, ee_frame: str = EE_FRAME,
                             model_text: str | None = None) -> FreeFloatingPlant:
     """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
-    the robot (an SDF path or a packaged model name; or `model_text`), set gravity to zero and finalize.
+    the robot (a packaged model name, or an SDF or URDF file, see `ffdrake.models.model_path`; or `model_text`, SDF
+    or URDF text told apart by its root element), set gravity to zero and finalize.
 
-    Raises ModelError for a file that does not parse, has no single floating base, has joints other than
-    revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame`."""
+    Raises ModelError for a file that does not exist or does not parse, has no single floating base, has joints
+    other than revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's
+    `<frame name="ee" link="LAST_LINK" xyz="..." rpy="..."/>`)."""
     model_text_given = model_text is not None
-    path = model_path(str(model_file)) if model_text is None else None
-    if path is not None:
-        if not path.is_file():
-            raise ModelError(f"model file {path} does not exist; give an SDF path or a packaged model name "
-                             "('free_floating_7dof', 'free_floating_6dof').")
-        model_text = path.read_text()
+    path = model_path(model_file) if model_text is None else None
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
     try:
-        (instance,) = Parser(plant).AddModelsFromString(model_text, "sdf")
+        if path is not None:  # from the file, so that the model's relative references resolve against its folder
+            model_text = path.read_text()
+            (instance,) = Parser(plant).AddModels(str(path))
+        else:
+            (instance,) = Parser(plant).AddModelsFromString(model_text, _text_format(model_text))
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Fix the SDF (it must hold one model).") \
-            from None
+        raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Fix the SDF or URDF (it must "
+                         "hold one model).") from None
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
                 for k in range(plant.num_actuators())}
@@ -88,6 +90,14 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     if B.shape[1] and not np.array_equal(B[6:, :], np.eye(B.shape[1])):
         raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
     return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text)
+
+
+def _text_format(text: str) -> str:
+    """Drake's file type of model text: "urdf" for a <robot> root element, else "sdf" (Drake reports bad XML)."""
+    try:
+        return "urdf" if ElementTree.fromstring(text).tag == "robot" else "sdf"
+    except ElementTree.ParseError:
+        return "sdf"
 
 
 def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> None:

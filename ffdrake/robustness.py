@@ -271,8 +271,8 @@ def nominal_sdf(scenario) -> str:
     """The SDF text the campaign perturbs: the scenario's controller model if it names one, else its plant model."""
     from ffdrake.models import model_path
     path = model_path(scenario.controller_model or scenario.model)
-    if not path.is_file():
-        raise CampaignError(f"model file {path} does not exist.")
+    if path.suffix != ".sdf":
+        raise CampaignError(f"model file {path}: the campaign perturbs SDF inertials; give the model as SDF.")
     return path.read_text()
 
 

@@ -5,6 +5,7 @@ import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -16,14 +17,14 @@ from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
-from ffdrake.errors import ScenarioError
-from ffdrake.models import model_path
+from ffdrake.errors import ModelError, ScenarioError
+from ffdrake.models import absolute_model, model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
 
-SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
 CONTROLLERS = ("decoupling", "pd", "fl")
 MOMENTUM_SOURCES = ("estimator", "truth")
 # Bounds on dt * lambda_max(M^-1 D) of a sampled loop: refused at or above MAX (1 kHz with the paper's D_r gives
@@ -89,8 +90,9 @@ class JointSensorConfig:
 @dataclass
 class Scenario:
     """One run. Args:
-        model: the plant's SDF (path, or packaged name `free_floating_7dof` / `free_floating_6dof`).
-        controller_model: the SDF of the controller's and estimator's own model ("" = the plant's).
+        model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
+            file (in a scenario file, relative to that file's folder; load_scenario makes it absolute).
+        controller_model: the same for the controller's and estimator's own model ("" = the plant's).
         q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
         base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
         base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
@@ -143,16 +145,19 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario YAML file (a packaged name such as `paper_sec7` also works) and validate it."""
+    """Read a scenario YAML file (a packaged name such as `paper_sec7` also works) and validate it. Model file
+    paths in it are relative to its folder: the Scenario returned holds them absolute."""
     p = Path(path)
     if not p.suffix and not p.exists():
-        p = SCENARIOS_DIR / f"{p.name}.yaml"
+        p = packaged_scenarios().get(p.name, p)
     if not p.is_file():
         raise ScenarioError(f"scenario file {p} does not exist (packaged: {sorted(packaged_scenarios())}).")
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(p))
     except Exception as exc:  # unknown keys name themselves; a wrong type does not: find its key
         raise ScenarioError(f"scenario file {p}: {_bad_key(p) or ''}{exc}") from None
+    for key in MODEL_KEYS:
+        setattr(scenario, key, absolute_model(getattr(scenario, key), p.parent))
     validate(scenario, source=str(p))
     return scenario
 
@@ -174,8 +179,9 @@ def _bad_key(path: Path) -> str | None:
 
 
 def packaged_scenarios() -> dict[str, Path]:
-    """The scenario files shipped with the package, by name."""
-    return {p.stem: p for p in sorted(SCENARIOS_DIR.glob("*.yaml"))}
+    """The scenario files shipped with the package, by name (the installed resources, importlib.resources)."""
+    folder = resources.files("ffdrake") / "scenarios"
+    return {Path(p).stem: Path(p) for p in sorted(folder.iterdir(), key=lambda p: p.name) if p.name.endswith(".yaml")}
 
 
 def _fail(source: str, key: str, problem: str) -> None:
@@ -189,8 +195,10 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     if s.momentum_source not in MOMENTUM_SOURCES:
         _fail(source, "momentum_source", f"is {s.momentum_source!r}; choose one of {MOMENTUM_SOURCES}.")
     for key in ("model",) + (("controller_model",) if s.controller_model else ()):
-        if not model_path(getattr(s, key)).is_file():
-            _fail(source, key, f"names {model_path(getattr(s, key))}, which does not exist.")
+        try:
+            model_path(getattr(s, key))
+        except ModelError as exc:
+            raise ScenarioError(f"scenario {source}: '{key}': {exc}") from None
     schemes = GetIntegrationSchemes()
     if s.integrator not in schemes:
         _fail(source, "integrator", f"is {s.integrator!r}; choose one of Drake's schemes {schemes}.")

@@ -1,13 +1,19 @@
-"""ffdrake.models and ffdrake.plant: the committed SDF files, Table I in the plant, the state helpers, and the
-ModelError messages for models that cannot serve as a free-floating robot."""
+"""ffdrake.models and ffdrake.plant: the committed SDF files, how a model is named (packaged name, a path relative
+to the scenario file, a user's SDF or URDF), Table I in the plant, the state helpers, and the ModelError messages for
+models that cannot serve as a free-floating robot."""
 
 from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
 from pydrake.math import RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
+import ffdrake.models
 from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
 from ffdrake.plant import (
     ModelError,
@@ -20,6 +26,7 @@ from ffdrake.plant import (
     set_paper_state,
     set_state_vector,
 )
+from ffdrake.scenario import ScenarioError, load_scenario, with_changes
 
 # Table I of the paper, typed in from the paper (not from ffdrake.models): l [m], m [kg], (I_x, I_y, I_z) [kg m^2].
 TABLE_I = {
@@ -48,7 +55,143 @@ def test_committed_sdf_equals_generator_output(spec_fn):
     assert path.is_file(), f"{path} is missing: run ffdrake.models.write_models()"
     assert path.read_text() == chain_sdf(spec), (
         f"{path} differs from chain_sdf({spec_fn.__name__}()): regenerate it with ffdrake.models.write_models()")
-    assert model_path(spec.name) == path
+    assert model_path(spec.name).read_text() == path.read_text()  # the installed resource is that file
+
+
+def urdf_of(sdf_text: str) -> str:
+    """The robot of an ffdrake chain SDF as URDF, written from the SDF's XML (not from ffdrake.models): a link's
+    pose relative to its parent link is the URDF joint's origin (the joint frame is the child link's frame in both,
+    axes in that frame), the inertial pose is the inertial origin, the EE frame is Drake's URDF `<frame>`."""
+    model = ElementTree.fromstring(sdf_text).find("model")
+
+    def origin(pose) -> str:
+        x = pose.text.split()
+        return f'<origin xyz="{" ".join(x[:3])}" rpy="{" ".join(x[3:])}"/>'
+
+    out = [f'<?xml version="1.0"?>\n<robot name="{model.get("name")}">']
+    for link in model.findall("link"):
+        inertial, inertia = link.find("inertial"), link.find("inertial/inertia")
+        moments = " ".join(f'{e.tag}="{e.text}"' for e in inertia)
+        out.append(f'<link name="{link.get("name")}"><inertial>{origin(inertial.find("pose"))}'
+                   f'<mass value="{inertial.find("mass").text}"/><inertia {moments}/></inertial></link>')
+    for joint in model.findall("joint"):
+        child = joint.find("child").text
+        pose = model.find(f"link[@name='{child}']/pose")
+        assert pose.get("relative_to") == joint.find("parent").text  # the chain SDF's convention
+        body = f'<parent link="{joint.find("parent").text}"/><child link="{child}"/>{origin(pose)}'
+        if joint.get("type") == "revolute":
+            lim = joint.find("axis/limit")
+            body += (f'<axis xyz="{joint.find("axis/xyz").text}"/><limit lower="{lim.find("lower").text}" '
+                     f'upper="{lim.find("upper").text}" effort="1e6" velocity="1e3"/>')
+        out.append(f'<joint name="{joint.get("name")}" type="{joint.get("type")}">{body}</joint>')
+    frame = model.find("frame")
+    xyz_rpy = frame.find("pose").text.split()
+    out.append(f'<frame name="{frame.get("name")}" link="{frame.get("attached_to")}" xyz="{" ".join(xyz_rpy[:3])}" '
+               f'rpy="{" ".join(xyz_rpy[3:])}"/>\n</robot>\n')
+    return "\n".join(out)
+
+
+def test_packaged_models_resolve_through_the_installed_package_not_the_source_tree(monkeypatch, tmp_path):
+    """model_path finds a packaged model by name in the installed package ffdrake.sdf (importlib.resources), so
+    that a wheel's install finds it too: pointing the generator's source folder MODELS_DIR elsewhere changes
+    nothing, and the current directory plays no part."""
+    expected = {name: model_path(name).read_text() for name in ("free_floating_7dof", "free_floating_6dof")}
+    monkeypatch.setattr(ffdrake.models, "MODELS_DIR", tmp_path / "no_models_here")
+    monkeypatch.chdir(tmp_path)
+    for name, text in expected.items():
+        path = model_path(name)
+        assert path.is_absolute() and path.name == f"{name}.sdf" and path.read_text() == text
+        assert Path(ffdrake.models.resources.files("ffdrake.sdf")) == path.parent
+    assert add_free_floating_plant(DiagramBuilder(), "free_floating_6dof").n == 6
+
+
+def test_bad_model_names_are_refused_in_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cases = [("no_such_robot", "no packaged model named 'no_such_robot'"),
+             ("robots/nothing.sdf", f"model file {tmp_path / 'robots' / 'nothing.sdf'} does not exist"),
+             (tmp_path / "arm.xml", f"model file {tmp_path / 'arm.xml'} is neither SDF (.sdf) nor URDF (.urdf)")]
+    for model, message in cases:
+        with pytest.raises(ModelError) as err:
+            add_free_floating_plant(DiagramBuilder(), model)
+        assert str(err.value).startswith(message) and "\n" not in str(err.value), err.value
+        assert "free_floating_7dof" in str(err.value) or "neither" in str(err.value)  # says what would work
+
+
+@pytest.mark.parametrize("spec_fn", [paper_7dof, paper_6dof], ids=["7dof", "6dof"])
+def test_a_urdf_loads_as_the_same_robot_as_its_sdf(tmp_path, spec_fn):
+    """The same robot written as SDF and as URDF (urdf_of): Drake's two parsers give the same plant. Compared at a
+    random state: the mass matrix, the EE frame's pose and the joint limits. Both files hold the same decimal
+    numbers and both formats compose poses as Rz(yaw) Ry(pitch) Rx(roll), so they agree to rounding (1e-12,
+    relative to the largest entry); a swapped axis or a frame on the wrong side of a joint would be off by >0.01."""
+    sdf_text = chain_sdf(spec_fn())
+    (tmp_path / "arm.sdf").write_text(sdf_text)
+    (tmp_path / "arm.urdf").write_text(urdf_of(sdf_text))
+    a = add_free_floating_plant(DiagramBuilder(), tmp_path / "arm.sdf")
+    b = add_free_floating_plant(DiagramBuilder(), tmp_path / "arm.urdf")
+    assert a.model_file == tmp_path / "arm.sdf" and b.model_file == tmp_path / "arm.urdf"
+    assert b.model_text == (tmp_path / "arm.urdf").read_text()
+    c = add_free_floating_plant(DiagramBuilder(), model_text=b.model_text)  # URDF text, as replays load it
+    assert a.n == b.n == c.n == len(spec_fn().axes) - len(spec_fn().welded)
+    rng = np.random.default_rng(7)
+    x = np.concatenate([[1.0, 0, 0, 0], rng.normal(size=3), rng.uniform(-1, 1, a.n), rng.normal(size=6 + a.n)])
+    results = []
+    for ffp in (a, b, c):
+        ctx = ffp.plant.CreateDefaultContext()
+        set_state_vector(ffp, ctx, x)
+        X_WE = ffp.plant.GetFrameByName("ee", ffp.instance).CalcPoseInWorld(ctx).GetAsMatrix4()
+        m = robot_model(ffp)
+        results.append((ffp.plant.CalcMassMatrix(ctx), X_WE, m.q_lower, m.q_upper, m.joint_names))
+    for other in results[1:]:
+        np.testing.assert_allclose(other[0], results[0][0], rtol=0, atol=1e-12 * np.abs(results[0][0]).max())
+        np.testing.assert_allclose(other[1], results[0][1], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(other[2], results[0][2])
+        np.testing.assert_array_equal(other[3], results[0][3])
+        assert other[4] == results[0][4]
+
+
+def _scenario_with_models(folder: Path, **models: str) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "s.yaml"
+    path.write_text("".join(f"{key}: {value}\n" for key, value in models.items()))
+    return path
+
+
+def test_scenario_model_paths_are_relative_to_the_scenario_file(tmp_path, monkeypatch):
+    """A user's scenario names its own SDF and URDF relative to its folder, whatever the current directory; a
+    packaged name stays a name; the Scenario holds the files' absolute paths, so the plant loads them from anywhere."""
+    robots = tmp_path / "robots"
+    robots.mkdir()
+    shutil.copy(model_path("free_floating_7dof"), robots / "arm.sdf")
+    (robots / "arm.urdf").write_text(urdf_of(model_path("free_floating_7dof").read_text()))
+    path = _scenario_with_models(tmp_path / "scenarios", model="../robots/arm.sdf",
+                                 controller_model="../robots/arm.urdf")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    s = load_scenario(path)
+    assert s.model == str(robots / "arm.sdf") and s.controller_model == str(robots / "arm.urdf")
+    assert add_free_floating_plant(DiagramBuilder(), s.controller_model).model_file == robots / "arm.urdf"
+    packaged = load_scenario(_scenario_with_models(tmp_path / "p", model="free_floating_6dof",
+                                                   q0_deg="[0, 60, -60, 0, 30, 0]"))
+    assert packaged.model == "free_floating_6dof"
+    # A scenario built in code resolves against the current directory.
+    monkeypatch.chdir(robots)
+    assert with_changes(s, controller_model="arm.sdf").controller_model == "arm.sdf"
+    monkeypatch.chdir(elsewhere)
+    with pytest.raises(ScenarioError, match=f"'controller_model': model file {elsewhere / 'arm.sdf'} does not exist"):
+        with_changes(s, controller_model="arm.sdf")
+
+
+@pytest.mark.parametrize("key", ["model", "controller_model"])
+def test_a_missing_model_file_is_refused_naming_the_key_and_the_path(tmp_path, monkeypatch, key):
+    monkeypatch.chdir(tmp_path)
+    path = _scenario_with_models(tmp_path / "scenarios", **{key: "robots/missing.urdf"})
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    message = str(err.value)
+    assert message.startswith(f"scenario {path}: '{key}': model file {tmp_path / 'scenarios' / 'robots' / 'missing.urdf'}"
+                              " does not exist"), message
+    assert "\n" not in message
 
 
 def test_both_models_load(robot7, robot6):
@@ -216,22 +359,6 @@ SDF7 = chain_sdf(paper_7dof())
 
 def _load_text(text: str, **kw):
     return add_free_floating_plant(DiagramBuilder(), model_text=text, **kw)
-
-
-def test_missing_file_is_refused(tmp_path):
-    with pytest.raises(ModelError, match="does not exist") as err:
-        add_free_floating_plant(DiagramBuilder(), tmp_path / "nothing.sdf")
-    assert "nothing.sdf" in str(err.value)
-    with pytest.raises(ModelError, match="does not exist") as err:
-        add_free_floating_plant(DiagramBuilder(), "no_such_robot")
-    assert "free_floating_7dof" in str(err.value)  # the message lists the packaged names
-
-
-def test_loading_from_an_sdf_path(tmp_path):
-    path = tmp_path / "copy.sdf"
-    path.write_text(SDF7)
-    ffp = add_free_floating_plant(DiagramBuilder(), path)
-    assert ffp.n == 7 and ffp.model_file == path
 
 
 @pytest.mark.parametrize("text", [
