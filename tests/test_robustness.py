@@ -37,7 +37,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import robustness as rb
 from ffdrake.cli import main as cli_main
-from ffdrake.models import MODELS_DIR, Link, chain_sdf, paper_7dof
+from ffdrake.models import Link, chain_sdf, model_path, paper_7dof
 from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import load_scenario, with_changes
 from ffdrake.traces import Traces
@@ -81,7 +81,7 @@ def load_model(text: str):
 
 @pytest.mark.parametrize("model, count", [("free_floating_7dof", 60), ("free_floating_6dof", 20)])
 def test_generated_models_are_valid_and_within_bounds(model, count, caplog):
-    nominal_text = (MODELS_DIR / f"{model}.sdf").read_text()
+    nominal_text = model_path(model).read_text()
     nominal = {b.name: b for b in rb.read_inertials(nominal_text)}
     U = rb.Uncertainty()
     redraws = 0
