@@ -14,6 +14,7 @@ from pydrake.math import RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
+from ffdrake.errors import CampaignError
 from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
 from ffdrake.plant import (
     ModelError,
@@ -26,6 +27,7 @@ from ffdrake.plant import (
     set_paper_state,
     set_state_vector,
 )
+from ffdrake.robustness import nominal_sdf
 from ffdrake.scenario import ScenarioError, load_scenario, with_changes
 
 # Table I of the paper, typed in from the paper (not from ffdrake.models): l [m], m [kg], (I_x, I_y, I_z) [kg m^2].
@@ -171,6 +173,8 @@ def test_scenario_model_paths_are_relative_to_the_scenario_file(tmp_path, monkey
     s = load_scenario(path)
     assert s.model == str(robots / "arm.sdf") and s.controller_model == str(robots / "arm.urdf")
     assert add_free_floating_plant(DiagramBuilder(), s.controller_model).model_file == robots / "arm.urdf"
+    with pytest.raises(CampaignError, match="perturbs SDF inertials"):  # the campaign's perturbation needs an SDF
+        nominal_sdf(s)
     packaged = load_scenario(_scenario_with_models(tmp_path / "p", model="free_floating_6dof",
                                                    q0_deg="[0, 60, -60, 0, 30, 0]"))
     assert packaged.model == "free_floating_6dof"
