@@ -211,6 +211,7 @@ def test_bad_levels_and_impossible_redraws_are_refused():
 # Campaigns.
 
 
+@pytest.mark.slow
 def test_reference_campaign_writes_its_files(reference):
     out, summary = reference
     for name in ("campaign.json", "scenario.yaml", "members.csv", "summary.json", "envelope.png"):
@@ -234,6 +235,7 @@ def test_reference_campaign_writes_its_files(reference):
     assert s["nominal"]["status"] == "ok"
 
 
+@pytest.mark.slow
 def test_same_seed_same_results_serial_pool_dask(tmp_path, scenario, reference):
     pytest.importorskip("distributed")
     ref_out, _ = reference
@@ -249,6 +251,7 @@ def test_same_seed_same_results_serial_pool_dask(tmp_path, scenario, reference):
     assert table(pool_out) == table(dask_out) == table(ref_out)
 
 
+@pytest.mark.slow
 def test_zero_uncertainty_gives_zero_deviation(tmp_path, scenario):
     """2 s: most of the step (46 mm -> 5.5 mm), through the peak of the members' deviation (~0.6 s)."""
     s = runner.run_campaign(with_changes(scenario, duration_s=2.0), tmp_path, n=1, seed=SEED,
@@ -282,6 +285,7 @@ def _kill_after_first_member(out: Path, extra: list[str]) -> None:
         proc.stderr.close()
 
 
+@pytest.mark.slow
 def test_resume_after_kill_reproduces_the_uninterrupted_table(tmp_path, reference):
     ref_out, _ = reference
     out = tmp_path / "killed"
@@ -295,6 +299,7 @@ def test_resume_after_kill_reproduces_the_uninterrupted_table(tmp_path, referenc
     assert table(out) == table(ref_out)
 
 
+@pytest.mark.slow
 def test_resume_recomputes_only_missing_or_broken_members(tmp_path, scenario, reference):
     ref_out, _ = reference
     out = tmp_path / "partial"
@@ -343,6 +348,7 @@ def failing_member_fn(task, text):
     return fake_traces(e0=0.05 + 1e-3 * max(task.index, 0))
 
 
+@pytest.mark.slow
 def test_failing_members_are_recorded_and_the_campaign_completes(tmp_path, scenario):
     s = runner.run_campaign(scenario, tmp_path, n=5, seed=SEED, executor=executors.SerialExecutor(), progress=False,
                         member_fn=failing_member_fn)
@@ -368,6 +374,7 @@ def buggy_member_fn(task, text):
     return fake_traces()
 
 
+@pytest.mark.slow
 def test_a_bug_in_a_member_propagates_and_the_members_done_are_kept(tmp_path, scenario):
     # LinAlgError is a ValueError: a broad except would record it as a failed member
     with pytest.raises(np.linalg.LinAlgError, match="a bug"):
@@ -376,6 +383,7 @@ def test_a_bug_in_a_member_propagates_and_the_members_done_are_kept(tmp_path, sc
     assert {p.stem for p in (tmp_path / "members").glob("*.json")} == {"nominal", "member_0000"}
 
 
+@pytest.mark.slow
 def test_a_real_singularity_stop_is_a_failed_member(tmp_path, scenario):
     """sigma_0 above sigma_min(Jhat_m(q0)) = 0.33: every run leaves Q at t = 0 (no simulation time spent)."""
     s = runner.run_campaign(with_changes(scenario, sigma_0=0.5), tmp_path, n=2, seed=SEED,
@@ -391,6 +399,7 @@ def crashing_member_fn(task, text):
     return fake_traces()
 
 
+@pytest.mark.slow
 def test_a_lost_worker_leaves_members_missing_and_resume_completes(tmp_path, scenario):
     with executors.process_pool(1) as ex:
         s = runner.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=ex, progress=False,
@@ -426,6 +435,7 @@ def test_sweep_values_and_keys(scenario):
             sweeps.sweep_value(scenario, key, vals[0])
 
 
+@pytest.mark.slow
 def test_sweep_runs_a_campaign_per_value(tmp_path, scenario):
     """control_rate_hz = 500 cannot be stable (build_diagram refuses it): recorded as failed, the sweep goes on."""
     fast = with_changes(scenario, duration_s=0.02)

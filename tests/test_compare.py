@@ -76,6 +76,7 @@ def _linear_check(controller: str):
     return np.abs(X - X_lin).max(axis=0), float(np.abs(vn - vn_lin).max()), np.abs(X - X[-1]).max(axis=0), vn
 
 
+@pytest.mark.slow
 def test_feedback_linearization_gives_the_linear_closed_loop_it_imposes():
     err, err_vn, motion, vn = _linear_check("fl")
     assert motion[:3].max() > 0.03 and motion[3:].max() > 0.05  # the EE really moves (cm, tens of mrad)
@@ -84,6 +85,7 @@ def test_feedback_linearization_gives_the_linear_closed_loop_it_imposes():
     assert err_vn < FL_TOL
 
 
+@pytest.mark.slow
 def test_the_decoupling_control_does_not_follow_that_ode():
     err, _, _, _ = _linear_check("decoupling")
     assert err.max() > NOT_LINEAR
@@ -135,6 +137,7 @@ def test_noise_seeds_are_independent_of_model_seeds_and_of_each_other():
     assert cmp.noise_seed(3, 5) != perturbation.member_seed(3, 5) >> 33
 
 
+@pytest.mark.slow
 def test_reduced_comparison_writes_its_table(tmp_path):
     out = tmp_path / "cmp"
     rc = cli_main(["compare", "--out", str(out), "--n", "1", "--duration", "0.3", "--workers", "0", "--quiet",

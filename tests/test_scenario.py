@@ -55,6 +55,7 @@ def test_state_is_held_only_where_it_is_the_same_loop():
         build_diagram(with_changes(s, control_rate_hz=0.0, fixed_step=False), sample_state=True)
 
 
+@pytest.mark.slow
 def test_packaged_fixed_step_rk3_is_the_error_controlled_run():
     s = with_changes(load_scenario("paper_sec7"), duration_s=5.0)
     assert (s.integrator, s.fixed_step, s.max_step_s, s.control_rate_hz) == ("runge_kutta3", True, 5e-4, 2000.0)
@@ -63,6 +64,7 @@ def test_packaged_fixed_step_rk3_is_the_error_controlled_run():
     np.testing.assert_allclose(fixed.state, controlled.state, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_fixed_step_rk2_on_the_control_period_tracks_rk3():
     s = with_changes(load_scenario("paper_sec7"), duration_s=2.0, fixed_step=False, max_step_s=0.01)
     rk3 = simulate(s, progress=False)

@@ -84,6 +84,7 @@ def test_dot_is_deterministic_and_shows_every_block_with_its_ports():
     assert "0x" not in first and "s2out:y2:e" in first
 
 
+@pytest.mark.slow
 def test_copyable_script_renders_the_committed_diagram(tmp_path):
     import subprocess
     import sys
@@ -108,6 +109,7 @@ def test_copyable_script_simulates_a_packaged_scenario_and_a_file(tmp_path, caps
 
 
 @needs_graphviz
+@pytest.mark.slow
 def test_diagram_command_writes_dot_svg_png_and_refuses_an_existing_folder(tmp_path, capsys):
     out = tmp_path / "d"
     assert cli(["diagram", "paper_sec7_pd", "--out", str(out)]) == 0
@@ -183,6 +185,7 @@ def test_meshcat_port_in_use_is_reported_and_another_taken(capsys):
     assert meshcat.web_url().startswith("http://localhost:")
 
 
+@pytest.mark.slow
 def test_live_view_serves_on_loopback_and_replays_each_run(short_traces, tmp_path, capfd):
     short_traces.save(tmp_path / "old.npz")  # there before: not shown
     live = LiveView(tmp_path, port=0, initial=load_scenario("paper_sec7"))
@@ -214,6 +217,7 @@ def test_live_view_on_a_port_in_use_takes_another(tmp_path, capfd):
 # The report page
 
 
+@pytest.mark.slow
 def test_reproduce_writes_a_report_with_replays_diagrams_and_figures(tmp_path):
     out = tmp_path / "out"
     assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out), "--html"]) == 0
@@ -235,6 +239,7 @@ def test_reproduce_writes_a_report_with_replays_diagrams_and_figures(tmp_path):
     assert f'<td class="num">{REPRODUCE_S:.4g}</td>' in page  # t_stop in the table
 
 
+@pytest.mark.slow
 def test_run_writes_a_report_without_replays_and_keeps_the_file_text(tmp_path):
     scenario = tmp_path / "mine.yaml"
     scenario.write_text("# my short run\n" + yaml_dump_typed(
