@@ -1,16 +1,18 @@
-"""The report page and the 3D replay in a real browser: headless Chromium (Debian's `chromium` package) takes a
-screenshot of each; the test checks that the page drew what it should (the figures; the robot on the WebGL
-canvas) and that it fetched nothing from the network.
+"""The report page and the 3D replay in a real browser: Debian's Chromium, driven over the DevTools protocol by
+Playwright (no browser is downloaded). Each test waits for an explicit sign that the page drew (every image
+loaded; every Meshcat command applied, the robot's meshes in the scene, the animation played and rendered), then
+checks the pixels (the figures; the robot on the WebGL canvas) and that nothing but file: and data: was fetched.
 
-Network: Chromium runs with every host name unresolvable (--host-resolver-rules) and writes a net log; every
-request the page started (initiator other than the browser itself) must be file: or data:. A control page that
-does fetch from the web shows that the check sees such requests."""
+Network: every request is routed through Playwright; any other than file: or data: is recorded and aborted, and
+so is any WebSocket. Host names do not resolve either (--host-resolver-rules). A control page that fetches from
+the web shows that the check sees such requests. On a failed step the screenshot and the console log are written
+to the test's tmp_path and named in the message."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -20,47 +22,165 @@ from pydrake.common.yaml import yaml_dump_typed
 
 from ffdrake.cli import main as cli
 from ffdrake.scenario import load_scenario, with_changes
+from ffdrake.traces import Traces
+
+try:
+    from playwright.sync_api import Error as PlaywrightError
+    from playwright.sync_api import sync_playwright
+except ImportError:
+    sync_playwright = None
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install "
-                                "chromium); CI installs it for this test")
-BROWSER_ITSELF = "not an origin"  # the net log's initiator of the browser's own requests (update checks etc.)
+# Each Playwright step (launch, load, wait, screenshot) has STEP_MS; a test takes a few of them, and takes about
+# 5 s here. The per-test timeout covers the test's body only (func_only): the run_folder fixture (a short
+# simulation, numba compiling on a fresh clone) keeps the project's 600 s default.
+STEP_MS = 30_000
+TEST_TIMEOUT_S = 180
+pytestmark = [
+    pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)"),
+    pytest.mark.skipif(sync_playwright is None, reason="Playwright is not installed (pip install -e '.[test]')"),
+    pytest.mark.slow,
+    pytest.mark.timeout(TEST_TIMEOUT_S, func_only=True),
+]
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-extensions",
+         # WebGL without a GPU: ANGLE on SwiftShader (software)
+         "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+         "--host-resolver-rules=MAP * ~NOTFOUND"]
+LOCAL = ("file:", "data:")
+STEADY_FRAMES = 3  # a condition must hold on this many animation frames in a row: two frames after it held
+# Counts the commands Meshcat's viewer applied (window.__meshcat_commands): wraps Viewer.handle_command as soon as
+# the page's MeshCat bundle defines its global.
+COUNT_MESHCAT_COMMANDS = """
+(() => {
+  let meshcat;
+  window.__meshcat_commands = 0;
+  Object.defineProperty(window, "MeshCat", {configurable: true, get: () => meshcat, set: (m) => {
+    meshcat = m;
+    const apply = m.Viewer.prototype.handle_command;
+    m.Viewer.prototype.handle_command = function (cmd) {
+      const out = apply.call(this, cmd);
+      window.__meshcat_commands += 1;
+      return out;
+    };
+  }});
+})();
+"""
+# The replay drew: every command applied, the robot's meshes in the scene (arg.meshes: one per SDF visual), the
+# recorded animation played to its end and the scene rendered since the last change.
+REPLAY_DREW = """(arg) => {
+  if (typeof viewer === "undefined" || window.__meshcat_commands !== arg.commands) return false;
+  const robot = viewer.scene.getObjectByName("drake")?.getObjectByName("robot");
+  let meshes = 0;
+  robot?.traverse((o) => { if (o.isMesh) meshes += 1; });
+  const a = viewer.animator;
+  return meshes === arg.meshes && a.duration > 0 && !a.playing && !viewer.needs_render;
+}"""
+# The report drew: it has images and every one of them loaded.
+IMAGES_LOADED = """() => document.images.length > 0
+  && Array.from(document.images).every((img) => img.complete && img.naturalWidth > 0)"""
 
 
-def chromium(url: str, tmp: Path, name: str, *, size=(1000, 700), budget_ms: int = 3000) -> tuple[Path, Path]:
-    """Load `url` in headless Chromium; returns (screenshot PNG, net log JSON)."""
-    shot, netlog = tmp / f"{name}.png", tmp / f"{name}.netlog.json"
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-           "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-extensions",
-           "--disable-dev-shm-usage", "--hide-scrollbars", "--mute-audio", f"--user-data-dir={tmp / (name + '.prof')}",
-           # WebGL without a GPU: ANGLE on SwiftShader (software)
-           "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-           '--host-resolver-rules=MAP * ~NOTFOUND', f"--log-net-log={netlog}",
-           f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}", url]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert shot.is_file(), f"no screenshot (exit {res.returncode}): {res.stderr[-2000:]}"
-    return shot, netlog
+def steady(condition: str) -> str:
+    """A predicate (for wait_for_function, polled on every animation frame) true once the JS function
+    `condition` held on STEADY_FRAMES frames in a row."""
+    return f"""(arg) => {{
+  window.__steady = ({condition})(arg) ? (window.__steady || 0) + 1 : 0;
+  return window.__steady >= {STEADY_FRAMES};
+}}"""
 
 
-def page_requests(netlog: Path) -> list[tuple[str, str]]:
-    """(initiator, url) of every request in the net log that the browser did not start itself."""
-    text = netlog.read_text()
-    try:
-        log = json.loads(text)
-    except json.JSONDecodeError:  # a log cut short at exit lacks its closing brackets
-        log = json.loads(text.rstrip().rstrip(",") + "]}")
-    names = {v: k for k, v in log["constants"]["logEventTypes"].items()}
-    out = []
-    for e in log["events"]:
-        p = e.get("params") or {}
-        if names.get(e["type"]) == "URL_REQUEST_START_JOB" and "url" in p and p.get("initiator") != BROWSER_ITSELF:
-            out.append((p.get("initiator", "?"), p["url"]))
-    return out
+class Tab:
+    """A page of the system Chromium with what it did: its console log and every request other than file: or
+    data: (`fetched`: aborted by the route, or a WebSocket, which is not connected)."""
+
+    def __init__(self, context, folder: Path, name: str):
+        self.folder, self.name = folder, name
+        self.console: list[str] = []
+        self.fetched: list[str] = []
+        context.route(lambda url: True, self._route)
+        context.route_web_socket(lambda url: True, self._websocket)
+        self.page = context.new_page()
+        self.page.on("console", lambda m: self.console.append(f"console.{m.type}: {m.text}"))
+        self.page.on("pageerror", lambda e: self.console.append(f"page error: {e}"))
+        self.page.on("requestfailed", lambda r: self.console.append(f"request failed: {r.url} ({r.failure})"))
+
+    def _route(self, route) -> None:
+        url = route.request.url
+        if url.startswith(LOCAL):
+            route.continue_()
+        else:
+            self.fetched.append(url)
+            route.abort("blockedbyclient")
+
+    def _websocket(self, ws) -> None:
+        self.fetched.append(ws.url)
+        ws.close()
+
+    @property
+    def console_log(self) -> Path:
+        return self.folder / f"{self.name}.console.log"
+
+    def write_console_log(self) -> None:
+        lines = self.console + [f"blocked: {url}" for url in self.fetched]
+        self.console_log.write_text("".join(f"{line}\n" for line in lines))
+
+    def evidence(self) -> str:
+        """Write the screenshot and the console log; where they are, for an assertion message."""
+        shot = self.folder / f"{self.name}.failed.png"
+        try:
+            self.page.screenshot(path=shot, timeout=STEP_MS)
+            where = f"screenshot {shot}"
+        except PlaywrightError as exc:
+            where = f"no screenshot ({exc.message.splitlines()[0]})"
+        self.write_console_log()
+        return f"{where}, console log {self.console_log}"
+
+    def step(self, what: str, action, *args, **kwargs):
+        """Run one Playwright call (each has its timeout); a failure names the step and the evidence."""
+        try:
+            return action(*args, **kwargs)
+        except PlaywrightError as exc:
+            raise AssertionError(f"{what} failed: {exc.message.splitlines()[0]}; {self.evidence()}") from None
+
+    def check(self, ok: bool, what: str) -> None:
+        if not ok:
+            raise AssertionError(f"{what}; {self.evidence()}")
+
+    def goto(self, url: str) -> None:
+        self.step(f"loading {url}", self.page.goto, url, wait_until="load", timeout=STEP_MS)
+
+    def wait_drawn(self, condition: str, arg=None) -> None:
+        self.step("waiting for the page to draw", self.page.wait_for_function, steady(condition), arg=arg,
+                  polling="raf", timeout=STEP_MS)
+
+    def screenshot_rgb(self, *, full_page: bool = False) -> np.ndarray:
+        """The page's pixels (RGB in [0, 1]), also written to NAME.png."""
+        shot = self.folder / f"{self.name}.png"
+        self.step("the screenshot", self.page.screenshot, path=shot, full_page=full_page, timeout=STEP_MS)
+        return mpimg.imread(shot)[..., :3]
+
+    def assert_offline(self) -> None:
+        fetched = [u for u in self.fetched if not u.startswith(LOCAL)]
+        self.check(fetched == [], f"the page fetched from the network: {fetched}")
 
 
-def assert_offline(netlog: Path) -> None:
-    fetched = [(i, u) for i, u in page_requests(netlog) if not u.startswith(("file:", "data:"))]
-    assert fetched == [], f"the page fetched from the network: {fetched}"
+@contextlib.contextmanager
+def browser_tab(folder: Path, name: str, size: tuple[int, int] = (1000, 700), init_script: str | None = None):
+    """A Tab in a fresh headless Chromium (the system one); its console log is written at the end."""
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS, timeout=STEP_MS)
+        try:
+            context = browser.new_context(viewport={"width": size[0], "height": size[1]}, service_workers="block")
+            if init_script:
+                context.add_init_script(init_script)
+            tab = Tab(context, folder, name)
+            try:
+                yield tab
+            finally:
+                tab.write_console_log()
+        finally:
+            browser.close()
 
 
 def fraction(mask: np.ndarray) -> float:
@@ -79,33 +199,48 @@ def run_folder(tmp_path_factory) -> Path:
 
 def test_the_network_check_sees_a_page_that_fetches(tmp_path):
     page = tmp_path / "fetches.html"
-    page.write_text('<html><body><img src="http://example.com/x.png">'
-                    '<script>fetch("https://cdn.example.org/lib.js").catch(() => {});</script></body></html>')
-    _, netlog = chromium(page.as_uri(), tmp_path, "control", size=(300, 200), budget_ms=1500)
-    urls = {u for _, u in page_requests(netlog)}
-    assert {"http://example.com/x.png", "https://cdn.example.org/lib.js"} <= urls
-    with pytest.raises(AssertionError, match="fetched from the network"):
-        assert_offline(netlog)
+    page.write_text('<html><body><img src="http://example.com/x.png"><script>'
+                    'fetch("https://cdn.example.org/lib.js").then(() => "loaded", () => "failed")'
+                    '.then((r) => { window.fetchResult = r; });</script></body></html>')
+    with browser_tab(tmp_path, "control", size=(300, 200)) as tab:
+        tab.goto(page.as_uri())
+        tab.wait_drawn("() => document.images[0].complete && window.fetchResult !== undefined")
+        assert {"http://example.com/x.png", "https://cdn.example.org/lib.js"} <= set(tab.fetched), tab.fetched
+        assert tab.page.evaluate("() => [window.fetchResult, document.images[0].naturalWidth]") == ["failed", 0]
+        with pytest.raises(AssertionError, match="fetched from the network"):
+            tab.assert_offline()
 
 
 def test_report_page_shows_its_figures_offline(run_folder, tmp_path):
-    shot, netlog = chromium((run_folder / "index.html").as_uri(), tmp_path, "report", size=(1200, 2400))
-    rgb = mpimg.imread(shot)[..., :3]
-    assert fraction((rgb < 0.9).any(axis=-1)) > 0.01, "the page is blank"
-    # matplotlib's first line colour (C0, #1f77b4) is in every figure: the PNGs were loaded and drawn
-    c0 = np.array([0x1F, 0x77, 0xB4]) / 255.0
-    assert (np.abs(rgb - c0).max(axis=-1) < 0.08).sum() > 300, "no figure drawn"
-    assert_offline(netlog)
+    figures = json.loads((run_folder / "summary.json").read_text())["figures"].values()
+    with browser_tab(tmp_path, "report", size=(1200, 900)) as tab:
+        tab.goto((run_folder / "index.html").as_uri())
+        tab.wait_drawn(IMAGES_LOADED)
+        loaded = tab.page.evaluate("() => Array.from(document.images).map((img) => img.getAttribute('src'))")
+        tab.check(set(figures) <= set(loaded), f"figures {sorted(figures)} not all among the images {loaded}")
+        rgb = tab.screenshot_rgb(full_page=True)
+        tab.check(fraction((rgb < 0.9).any(axis=-1)) > 0.01, "the page is blank")
+        # matplotlib's first line colour (C0, #1f77b4) is in every figure: the PNGs were decoded and drawn
+        c0 = np.array([0x1F, 0x77, 0xB4]) / 255.0
+        tab.check((np.abs(rgb - c0).max(axis=-1) < 0.08).sum() > 300, "no figure drawn")
+        tab.assert_offline()
 
 
 def test_replay_shows_the_robot_offline(run_folder, tmp_path):
     """The Meshcat replay (StaticHtml) on its WebGL canvas: the base (yellow box) and the arm (blue cylinders)
     are drawn over the grey background."""
-    shot, netlog = chromium((run_folder / "short_replay.html").as_uri(), tmp_path, "replay", budget_ms=4000)
-    rgb = mpimg.imread(shot)[..., :3]
-    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    yellow = (r > b + 0.25) & (g > b + 0.15)  # the base, lit or shaded
-    blue = (b > r + 0.2) & (b > g + 0.1)  # the links
-    assert fraction(yellow) > 0.01, "no base on the canvas"
-    assert fraction(blue) > 0.002, "no arm on the canvas"
-    assert_offline(netlog)
+    replay = run_folder / "short_replay.html"
+    # the page applies one Meshcat command per inline `fetch("data:...")` ... handle_command_bytearray
+    commands = replay.read_text().count("viewer.handle_command_bytearray(")
+    visuals = Traces.load(run_folder / "short.npz").model_sdf.count("<visual")
+    assert commands > 0 and visuals > 0, (commands, visuals)
+    with browser_tab(tmp_path, "replay", init_script=COUNT_MESHCAT_COMMANDS) as tab:
+        tab.goto(replay.as_uri())
+        tab.wait_drawn(REPLAY_DREW, {"commands": commands, "meshes": visuals})
+        rgb = tab.screenshot_rgb()
+        r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+        yellow = (r > b + 0.25) & (g > b + 0.15)  # the base, lit or shaded
+        blue = (b > r + 0.2) & (b > g + 0.1)  # the links
+        tab.check(fraction(yellow) > 0.01, "no base on the canvas")
+        tab.check(fraction(blue) > 0.002, "no arm on the canvas")
+        tab.assert_offline()
