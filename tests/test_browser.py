@@ -11,6 +11,7 @@ to the test's tmp_path and named in the message."""
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import shutil
 from pathlib import Path
@@ -165,22 +166,41 @@ class Tab:
         self.check(fetched == [], f"the page fetched from the network: {fetched}")
 
 
+@pytest.fixture(scope="module")
+def driver():
+    """One Playwright driver for the module, its objects collected on the main thread when it stops.
+
+    Why: Playwright's sync API runs on greenlets of the main thread, and a stopped driver leaves its objects in
+    reference cycles. With a driver per test the process aborted once in 20 runs ("Fatal Python error: Aborted"
+    in a garbage collection run by the thread that asyncio starts to watch the next driver, while the previous
+    driver's objects were uncollected garbage). One start per module, and the collection done here, on the main
+    thread, leave no such garbage for another thread."""
+    manager = sync_playwright()
+    pw = manager.start()
+    try:
+        yield pw
+    finally:
+        pw.stop()
+        del pw, manager
+        gc.collect()
+
+
 @contextlib.contextmanager
-def browser_tab(folder: Path, name: str, size: tuple[int, int] = (1000, 700), init_script: str | None = None):
+def browser_tab(driver, folder: Path, name: str, size: tuple[int, int] = (1000, 700),
+                init_script: str | None = None):
     """A Tab in a fresh headless Chromium (the system one); its console log is written at the end."""
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS, timeout=STEP_MS)
+    browser = driver.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS, timeout=STEP_MS)
+    try:
+        context = browser.new_context(viewport={"width": size[0], "height": size[1]}, service_workers="block")
+        if init_script:
+            context.add_init_script(init_script)
+        tab = Tab(context, folder, name)
         try:
-            context = browser.new_context(viewport={"width": size[0], "height": size[1]}, service_workers="block")
-            if init_script:
-                context.add_init_script(init_script)
-            tab = Tab(context, folder, name)
-            try:
-                yield tab
-            finally:
-                tab.write_console_log()
+            yield tab
         finally:
-            browser.close()
+            tab.write_console_log()
+    finally:
+        browser.close()
 
 
 def fraction(mask: np.ndarray) -> float:
@@ -197,12 +217,12 @@ def run_folder(tmp_path_factory) -> Path:
     return out
 
 
-def test_the_network_check_sees_a_page_that_fetches(tmp_path):
+def test_the_network_check_sees_a_page_that_fetches(driver, tmp_path):
     page = tmp_path / "fetches.html"
     page.write_text('<html><body><img src="http://example.com/x.png"><script>'
                     'fetch("https://cdn.example.org/lib.js").then(() => "loaded", () => "failed")'
                     '.then((r) => { window.fetchResult = r; });</script></body></html>')
-    with browser_tab(tmp_path, "control", size=(300, 200)) as tab:
+    with browser_tab(driver, tmp_path, "control", size=(300, 200)) as tab:
         tab.goto(page.as_uri())
         tab.wait_drawn("() => document.images[0].complete && window.fetchResult !== undefined")
         assert {"http://example.com/x.png", "https://cdn.example.org/lib.js"} <= set(tab.fetched), tab.fetched
@@ -211,9 +231,9 @@ def test_the_network_check_sees_a_page_that_fetches(tmp_path):
             tab.assert_offline()
 
 
-def test_report_page_shows_its_figures_offline(run_folder, tmp_path):
+def test_report_page_shows_its_figures_offline(driver, run_folder, tmp_path):
     figures = json.loads((run_folder / "summary.json").read_text())["figures"].values()
-    with browser_tab(tmp_path, "report", size=(1200, 900)) as tab:
+    with browser_tab(driver, tmp_path, "report", size=(1200, 900)) as tab:
         tab.goto((run_folder / "index.html").as_uri())
         tab.wait_drawn(IMAGES_LOADED)
         loaded = tab.page.evaluate("() => Array.from(document.images).map((img) => img.getAttribute('src'))")
@@ -226,7 +246,7 @@ def test_report_page_shows_its_figures_offline(run_folder, tmp_path):
         tab.assert_offline()
 
 
-def test_replay_shows_the_robot_offline(run_folder, tmp_path):
+def test_replay_shows_the_robot_offline(driver, run_folder, tmp_path):
     """The Meshcat replay (StaticHtml) on its WebGL canvas: the base (yellow box) and the arm (blue cylinders)
     are drawn over the grey background."""
     replay = run_folder / "short_replay.html"
@@ -234,7 +254,7 @@ def test_replay_shows_the_robot_offline(run_folder, tmp_path):
     commands = replay.read_text().count("viewer.handle_command_bytearray(")
     visuals = Traces.load(run_folder / "short.npz").model_sdf.count("<visual")
     assert commands > 0 and visuals > 0, (commands, visuals)
-    with browser_tab(tmp_path, "replay", init_script=COUNT_MESHCAT_COMMANDS) as tab:
+    with browser_tab(driver, tmp_path, "replay", init_script=COUNT_MESHCAT_COMMANDS) as tab:
         tab.goto(replay.as_uri())
         tab.wait_drawn(REPLAY_DREW, {"commands": commands, "meshes": visuals})
         rgb = tab.screenshot_rgb()
