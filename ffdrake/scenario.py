@@ -148,10 +148,14 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario YAML file (a packaged name such as `paper_sec7` also works) and validate it. Model file
     paths in it are relative to its folder: the Scenario returned holds them absolute."""
     p = Path(path)
-    if not p.suffix and not p.exists():
+    if p.name == str(path) and not p.suffix and not p.exists():  # a bare name: a packaged scenario
         p = packaged_scenarios().get(p.name, p)
+    if p.is_dir():
+        raise ScenarioError(f"scenario file {p} is a folder; give a scenario YAML file or a packaged name "
+                            f"({', '.join(sorted(packaged_scenarios()))}).")
     if not p.is_file():
-        raise ScenarioError(f"scenario file {p} does not exist (packaged: {sorted(packaged_scenarios())}).")
+        raise ScenarioError(f"scenario file {p} does not exist; give a YAML file or a packaged name "
+                            f"({', '.join(sorted(packaged_scenarios()))}).")
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(p))
     except Exception as exc:  # unknown keys name themselves; a wrong type does not: find its key

@@ -466,3 +466,12 @@ def test_cli_refuses_bad_combinations(tmp_path, capsys):
     assert cli_main(base + ["--out", str(tmp_path / "s"), "--sweep", "nope=1"]) == 2
     with pytest.raises(SystemExit):
         cli_main(base + ["--out", str(tmp_path / "d"), "--dask-local", "2"])  # --workers and --dask-local
+
+
+def test_a_damaged_campaign_file_on_resume_is_one_line(tmp_path, capsys):
+    (tmp_path / "campaign.json").write_text("{not json")
+    code = cli_main(["montecarlo", "--n", "1", "--workers", "0", "--quiet", "--resume", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and err[-1].startswith("ffdrake montecarlo: error: --resume: ") and \
+        "campaign.json is not a campaign file" in err[-1], err  # after the campaign's one-line announcement
+

@@ -253,3 +253,13 @@ def test_visualize_refuses_bad_traces_files(bad, says, files, capsys):
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"python -m ffdrake.visualize: error: {files[bad]} ")
     assert says in lines[0]
+
+
+@pytest.mark.parametrize("given", ["folder/missing", "a_folder"])
+def test_a_scenario_path_is_never_taken_for_a_packaged_name(tmp_path, monkeypatch, capsys, given):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_folder").mkdir()
+    code = main(["run", given, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1 and f"scenario file {given} " in err[0], err
+    assert not (tmp_path / "out").exists()

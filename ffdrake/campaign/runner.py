@@ -32,7 +32,11 @@ def prepare(c: Campaign, resume: bool) -> None:
     cfg_path = c.out / "campaign.json"
     cfg = c.config()
     if resume and cfg_path.is_file():
-        old = json.loads(cfg_path.read_text())
+        try:
+            old = json.loads(cfg_path.read_text())
+        except json.JSONDecodeError:
+            raise CampaignError(f"--resume: {cfg_path} is not a campaign file written by ffdrake (damaged?); give "
+                                "--overwrite to start afresh or another --out.") from None
         old_cfg = {k: old.get(k) for k in cfg}
         diff = _differences(json.loads(json.dumps(old_cfg)), json.loads(json.dumps(cfg)))
         if diff:
