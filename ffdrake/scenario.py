@@ -53,7 +53,7 @@ class GainsConfig:
 class CameraConfig:
     """The end-effector camera: white Gaussian noise (per axis), bias, sampling and transport delay. Args:
         position [m], angle [rad], linear_velocity [m/s], angular_velocity [rad/s]: noise standard deviations.
-        bias_position [m] (in T), bias_angle [rad] (rotation vector in E), bias_twist [m/s, rad/s] (6).
+        bias_position [m] (in T), bias_angle [rad] (rotation vector in E), bias_twist [m/s, rad/s] (6): biases.
         sample_rate_hz: 0 = continuous; else a zero-order hold at that rate (and the noise is drawn per sample).
         delay_s: transport delay [s], a whole number of samples. period: noise sample period when continuous [s].
     """

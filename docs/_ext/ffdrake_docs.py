@@ -1,0 +1,518 @@
+"""Sphinx extension of ffdrake's documentation: the pages' tables are generated from the package at build time.
+
+At `config-inited` it writes Markdown (and one reST) fragments into docs/_generated/, which the pages include:
+
+- `docs/api.rst` (not committed): the autosummary list of every public module of ffdrake (found by pkgutil; a module or package
+  whose name has a leading underscore is private and left out), so a module moved or added needs no edit here.
+- `equations.md`: the table of docs/equations.yaml (the paper's equations, the code that computes each one and the
+  tests that check it). Every dotted name must import and every test node id must exist: a missing one is a
+  warning, so the build (run with -W) fails where the code moved and the table did not follow.
+- `systems.md`: the port tables of the Drake systems of ffdrake.systems, read from instances of the systems.
+- `scenario_fields.md` and `scenario_defaults.md`: the fields of ffdrake.scenario.Scenario and its nested configs
+  (type, default, unit, description from the class docstring's Args), and the defaults as YAML.
+- `results_*.md`: the tables of the measured results committed under docs/results/ (written by
+  scripts/docs_results.py), with the machine, date and versions they came from.
+
+The generators are plain functions (tested in tests/test_docs.py); `setup` wires them into Sphinx.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import inspect
+import io
+import json
+import pkgutil
+import re
+import tokenize
+import typing
+from pathlib import Path
+
+import yaml
+
+DOCS = Path(__file__).resolve().parent.parent
+ROOT = DOCS.parent
+GENERATED = DOCS / "_generated"
+RESULTS = DOCS / "results"
+PAPER_EQUATIONS = 50  # the table covers (1) to (50): (51)-(54) are the appendix's proof of Lemma 1
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The API: public modules.
+
+
+def public_modules(package: str = "ffdrake") -> list[str]:
+    """Every module and package under `package` with no private (leading underscore) part in its name, sorted."""
+    pkg = importlib.import_module(package)
+    names = [package]
+    for info in pkgutil.walk_packages(pkg.__path__, prefix=f"{package}."):
+        if not any(part.startswith("_") for part in info.name.split(".")):
+            names.append(info.name)
+    return sorted(names)
+
+
+def api_page(modules: list[str]) -> str:
+    """docs/api.rst: the autosummary of `modules`, one generated page each (docs/_templates/autosummary)."""
+    lines = ["API reference", "=============", "",
+             "Every public module of the package, listed at build time from the package itself (a module whose name",
+             "starts with an underscore is private and not listed). Each page shows the module's documented classes",
+             "and functions; equations are cited by the paper's numbers.", "",
+             ".. autosummary::", "   :toctree: generated", ""]
+    return "\n".join(lines + [f"   {m}" for m in modules]) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The equation table.
+
+
+def resolve(dotted: str):
+    """Import `a.b.c.d` as the longest importable module prefix and attributes after it; raise ImportError or
+    AttributeError naming what is missing."""
+    parts = dotted.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[k:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ImportError(f"no module in {dotted!r}")
+
+
+def test_exists(nodeid: str, root: Path = ROOT) -> bool:
+    """Whether `tests/test_x.py::test_name` (or `...::TestClass::test_name`) is defined in that file (read with
+    ast, not collected: the check costs no import of the tests)."""
+    path, *names = nodeid.split("::")
+    file = root / path
+    if not file.is_file() or not names:
+        return False
+    body = ast.parse(file.read_text()).body
+    for name in names:
+        found = [n for n in body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == name]
+        if not found:
+            return False
+        body = found[0].body if isinstance(found[0], ast.ClassDef) else []
+    return True
+
+
+def load_equations(path: Path = DOCS / "equations.yaml") -> list[dict]:
+    return yaml.safe_load(path.read_text())["equations"]
+
+
+def equation_numbers(label: str) -> list[int]:
+    """'24a-b' -> [24], '34-44' -> [34, ..., 44], '45a' -> [45]."""
+    nums = [int(x) for x in re.findall(r"\d+", label)]
+    return list(range(nums[0], nums[-1] + 1))
+
+
+def check_equations(rows: list[dict], root: Path = ROOT) -> list[str]:
+    """The problems of the table: dotted names that do not import, test node ids that do not exist, equations of
+    (1)-(50) without a row."""
+    problems = []
+    covered = set()
+    for row in rows:
+        covered.update(equation_numbers(str(row["eq"])))
+        for dotted in row.get("code", []):
+            try:
+                resolve(dotted)
+            except (ImportError, AttributeError) as exc:
+                problems.append(f"equation ({row['eq']}): code {dotted} does not import ({exc})")
+        for nodeid in row.get("tests", []):
+            if not test_exists(nodeid, root):
+                problems.append(f"equation ({row['eq']}): test {nodeid} does not exist")
+        if not row.get("code") and not row.get("note"):
+            problems.append(f"equation ({row['eq']}): no code and no note saying why")
+    missing = sorted(set(range(1, PAPER_EQUATIONS + 1)) - covered)
+    if missing:
+        problems.append(f"equations without a row in docs/equations.yaml: {missing}")
+    return problems
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def equations_markdown(rows: list[dict]) -> str:
+    out = ["| eq. | what | computed by | checked by |", "| --- | --- | --- | --- |"]
+    for row in rows:
+        code = "<br>".join(f"{{py:obj}}`{c}`" for c in row.get("code", [])) or _cell(row.get("note", ""))
+        if row.get("code") and row.get("note"):
+            code += f"<br>{_cell(row['note'])}"
+        tests = "<br>".join(f"`{t.removeprefix('tests/')}`" for t in row.get("tests", [])) or "-"
+        out.append(f"| ({row['eq']}) | {_cell(row['what'])} | {code} | {tests} |")
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The systems and their ports.
+
+
+def system_arguments():
+    """The arguments the systems' constructors are built with: the paper's robot (7 joints, r = 1)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from ffdrake.plant import add_free_floating_plant, robot_model
+    from ffdrake.scenario import initial_state, linear_target, load_scenario, scenario_gains, target_pose
+
+    scenario = load_scenario("paper_sec7")
+    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    x0 = initial_state(scenario, model)
+    X_WT = target_pose(scenario, model, x0)
+    gains = scenario_gains(scenario, model.r)
+    return {"model": model, "n": model.n, "X_WT": X_WT, "gains": gains,
+            "target": linear_target(model, x0, X_WT, gains)}
+
+
+def public_systems() -> list[type]:
+    """The System classes that ffdrake.systems exports."""
+    from pydrake.systems.framework import System
+
+    import ffdrake.systems as systems
+    names = getattr(systems, "__all__", [n for n in dir(systems) if not n.startswith("_")])
+    return [getattr(systems, n) for n in names if inspect.isclass(getattr(systems, n))
+            and issubclass(getattr(systems, n), System)]
+
+
+def instantiate(cls: type, arguments: dict):
+    """An instance of `cls` from the required parameters of its constructor, by name."""
+    sig = inspect.signature(cls.__init__)
+    kwargs = {}
+    for name, p in list(sig.parameters.items())[1:]:
+        if p.default is inspect.Parameter.empty and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            if name not in arguments:
+                raise KeyError(f"{cls.__name__}({name}=...): docs/_ext/ffdrake_docs.system_arguments has no "
+                               f"value for {name!r}")
+            kwargs[name] = arguments[name]
+    return cls(**kwargs)
+
+
+def first_paragraph(obj) -> str:
+    doc = inspect.getdoc(obj) or ""
+    return " ".join(doc.split("\n\n")[0].split())
+
+
+def ports_markdown(classes: list[type], arguments: dict) -> str:
+    out = []
+    for cls in classes:
+        system = instantiate(cls, arguments)
+        out += [f"### {cls.__name__}", "", f"{{py:class}}`{cls.__module__}.{cls.__name__}`: "
+                f"{_cell(first_paragraph(cls))}", "", "| port | direction | size |", "| --- | --- | --- |"]
+        for i in range(system.num_input_ports()):
+            port = system.get_input_port(i)
+            out.append(f"| `{port.get_name()}` | input | {port.size()} |")
+        for i in range(system.num_output_ports()):
+            port = system.get_output_port(i)
+            out.append(f"| `{port.get_name()}` | output | {port.size()} |")
+        out.append("")
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The scenario fields.
+
+
+def _source_comments(cls: type) -> dict[str, str]:
+    """field name -> the comment at the end of its line in the class source (the unit, e.g. `# deg`)."""
+    out = {}
+    tokens = tokenize.generate_tokens(io.StringIO(inspect.getsource(cls)).readline)
+    current = None
+    for tok in tokens:
+        if tok.type == tokenize.NAME and tok.start[1] == 4 and current is None:
+            current = tok.string
+        elif tok.type == tokenize.COMMENT and current:
+            out[current] = tok.string.lstrip("# ").strip()
+        if tok.type == tokenize.NEWLINE:
+            current = None
+    return out
+
+
+def args_descriptions(cls: type) -> dict[str, tuple[str, str]]:
+    """field name -> (unit, description) from the class docstring's `Args:` text. Fields listed together
+    (`a [m], b [rad]: noise`) share the description; a `[unit]` right after a name is its unit."""
+    doc = inspect.getdoc(cls) or ""
+    text = " ".join(doc.split("Args:", 1)[-1].split())
+    names = [f.name for f in dataclasses.fields(cls)]
+    label = re.compile(r"(?:^|(?<=\. )|(?<=, )|(?<=; ))(" + "|".join(map(re.escape, names)) +
+                       r")(?: (\[[^\]]*\]))?(?: \(([^)]*)\))?(?=[,:])")
+    hits = list(label.finditer(text))
+    out, group = {}, []
+    for k, m in enumerate(hits):
+        end = hits[k + 1].start() if k + 1 < len(hits) else len(text)
+        rest = text[m.end():end].strip()
+        group.append((m.group(1), (m.group(2) or "").strip("[]"), m.group(3)))
+        if rest.startswith(":"):
+            desc = rest[1:].strip()
+            for name, unit, aside in group:
+                out.setdefault(name, (unit, f"{desc} ({aside})" if aside else desc))
+            group = []
+    return out
+
+
+def _type_name(t) -> str:
+    if isinstance(t, str):
+        return t
+    if typing.get_origin(t) is not None:
+        return str(t).replace("typing.", "")
+    return getattr(t, "__name__", str(t))
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return f.default_factory()
+
+
+def scenario_configs() -> list[type]:
+    """Scenario and the dataclasses nested in it, in the order met."""
+    from ffdrake.scenario import Scenario
+    out, todo = [], [Scenario]
+    while todo:
+        cls = todo.pop(0)
+        out.append(cls)
+        hints = typing.get_type_hints(cls)
+        todo += [hints[f.name] for f in dataclasses.fields(cls)
+                 if dataclasses.is_dataclass(hints[f.name]) and hints[f.name] not in out + todo]
+    return out
+
+
+def _short(comment: str) -> str:
+    """A source comment used as the unit column only if it is one (short, no explanation)."""
+    return comment if len(comment) <= 24 and ":" not in comment else ""
+
+
+def fields_markdown(classes: list[type]) -> tuple[str, list[str]]:
+    """The tables of the fields and the problems (a field without a description)."""
+    out, problems = [], []
+    for cls in classes:
+        hints = typing.get_type_hints(cls)
+        units = _source_comments(cls)
+        desc = args_descriptions(cls)
+        out += [f"### {cls.__name__}", "", f"{{py:class}}`{cls.__module__}.{cls.__name__}`", "",
+                "| field | type | default | unit | meaning |", "| --- | --- | --- | --- | --- |"]
+        for f in dataclasses.fields(cls):
+            unit, text = desc.get(f.name, ("", ""))
+            if not text:
+                problems.append(f"{cls.__name__}.{f.name} has no description in the docstring's Args")
+            default = _default(f)
+            shown = f"{type(default).__name__} (below)" if dataclasses.is_dataclass(default) else f"`{default!r}`"
+            out.append(f"| `{f.name}` | `{_type_name(hints[f.name])}` | {_cell(shown)} | "
+                       f"{_cell(unit or _short(units.get(f.name, '')))} | {_cell(text)} |")
+        out.append("")
+    return "\n".join(out), problems
+
+
+def scenario_defaults_yaml() -> str:
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from ffdrake.scenario import Scenario
+    return "```yaml\n" + yaml_dump_typed(Scenario()) + "```\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Committed results.
+
+
+def _fmt(x, digits: int = 3) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def provenance_markdown(meta: dict) -> str:
+    v = ", ".join(f"{k} {val}" for k, val in meta.get("versions", {}).items())
+    m = meta.get("machine", {})
+    return (f"*Measured {meta.get('date', '?')} by `{meta.get('command', '?')}` ({_fmt(meta.get('wall_s'))} s wall) "
+            f"on {m.get('cpus', '?')} CPUs ({m.get('processor') or m.get('machine', '?')}, {m.get('platform', '?')}, "
+            f"load {m.get('load_before', '?')}), commit {meta.get('commit', '?')}; {v}.*\n")
+
+
+def read_results(name: str) -> tuple[dict, dict] | None:
+    folder = RESULTS / name
+    if not (folder / "meta.json").is_file():
+        return None
+    meta = json.loads((folder / "meta.json").read_text())
+    data = {p.stem: json.loads(p.read_text()) for p in folder.glob("*.json") if p.name != "meta.json"}
+    return meta, data
+
+
+def reproduce_markdown(summary: dict) -> str:
+    out = ["| run | error at 1 / 2 / 5 / 10 / 15 s [mm] | below 0.05 mm from [s] | stops [s] | leaves Q, "
+           "predicted [s] | momentum drift | estimator error |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, s in summary["runs"].items():
+        err = " / ".join(_fmt(s["error_mm_at"][t]) for t in ("1", "2", "5", "10", "15"))
+        out.append(f"| `{name}` | {err} | {_fmt(s['t_converged_0p05mm'], 4)} | {_fmt(s['t_stop'], 5)} "
+                   f"({_cell(s['stop_reason'])}) | {_fmt(s['t_leave_Q_predicted'], 5)} | "
+                   f"{_fmt(s['momentum_drift_rel'], 2)} | {_fmt(s['estimator_error_rel'], 2)} |")
+    return "\n".join(out) + "\n"
+
+
+def campaign_markdown(summary: dict) -> str:
+    rows = [("members", summary.get("n")), ("failed", summary.get("failed")),
+            ("worst deviation from the nominal response [mm]", summary.get("worst_deviation_mm")),
+            ("worst member", summary.get("worst_member")),
+            ("median deviation [mm]", summary.get("median_deviation_mm")),
+            ("mean deviation [mm]", summary.get("mean_deviation_mm")),
+            ("the paper's worst deviation (Fig. 6) [mm]", summary.get("paper_worst_deviation_mm")),
+            ("simulated time per member [s]", summary.get("duration_s")),
+            ("wall time [s]", summary.get("wall_s"))]
+    return "\n".join(["| | |", "| --- | --- |"] + [f"| {k} | {_fmt(v)} |" for k, v in rows]) + "\n"
+
+
+def bench_markdown(bench: dict) -> str:
+    out = ["| figure | median | min - max |", "| --- | --- | --- |"]
+    spread = bench.get("eval_us_spread", {})
+    for key, value in bench.get("eval_us", {}).items():
+        s = spread.get(key, {})
+        out.append(f"| one evaluation of `{key}` [us] | {_fmt(value)} | {_fmt(s.get('min'))} - {_fmt(s.get('max'))} |")
+    for ctl, modes in bench.get("wall_per_sim_s", {}).items():
+        for mode, value in modes.items():
+            s = bench.get("wall_per_sim_s_spread", {}).get(ctl, {}).get(mode, {})
+            out.append(f"| `{ctl}`, `{mode}`: wall s per simulated s | {_fmt(value)} | {_fmt(s.get('min'))} - "
+                       f"{_fmt(s.get('max'))} |")
+    for key in ("plant_floor_per_sim_s", "campaign_20_s"):
+        if key in bench:
+            out.append(f"| `{key}` | {_fmt(bench[key])} | |")
+    for n, us in bench.get("scaling_us", {}).items():
+        out.append(f"| one evaluation, generated chain of {n} joints [us] | {_fmt(us)} | |")
+    return "\n".join(out) + "\n"
+
+
+def compare_markdown(data: dict) -> str:
+    rows = data.get("cases", data.get("rows", []))
+    if not rows:
+        return "*(no cases in compare.json)*\n"
+    keys = [k for k in rows[0] if not isinstance(rows[0][k], (dict, list))]
+    out = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    out += ["| " + " | ".join(_cell(_fmt(r.get(k))) for k in keys) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
+                 "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown)}
+
+
+def results_markdown(name: str) -> str:
+    got = read_results(name)
+    if got is None:
+        return (f"```{{note}}\nNo committed results for `{name}` yet: `python scripts/docs_results.py {name}` "
+                "writes them.\n```\n")
+    meta, data = got
+    key, render = RESULT_TABLES[name]
+    return provenance_markdown(meta) + "\n" + render(data[key])
+
+
+def substitutions() -> dict:
+    """The committed results as MyST substitutions ({{ reproduce.runs.decoupling.t_stop }} in a page)."""
+    out = {}
+    for name in RESULT_TABLES:
+        got = read_results(name)
+        if got is not None:
+            meta, data = got
+            out[name] = {**data.get(RESULT_TABLES[name][0], {}), "meta": meta}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Sphinx.
+
+
+def write_generated(warn) -> None:
+    GENERATED.mkdir(exist_ok=True)
+    (DOCS / "api.rst").write_text(api_page(public_modules()))
+    rows = load_equations()
+    for problem in check_equations(rows):
+        warn(problem)
+    (GENERATED / "equations.md").write_text(equations_markdown(rows))
+    (GENERATED / "systems.md").write_text(ports_markdown(public_systems(), system_arguments()))
+    fields, problems = fields_markdown(scenario_configs())
+    for problem in problems:
+        warn(problem)
+    (GENERATED / "scenario_fields.md").write_text(fields)
+    (GENERATED / "scenario_defaults.md").write_text(scenario_defaults_yaml())
+    for name in RESULT_TABLES:
+        (GENERATED / f"results_{name}.md").write_text(results_markdown(name))
+
+
+def _config_inited(app, config) -> None:
+    from sphinx.util import logging
+    log = logging.getLogger("ffdrake_docs")
+    write_generated(lambda msg: log.warning(msg, type="ffdrake", subtype="docs"))
+    config.myst_substitutions = {**config.myst_substitutions, **substitutions()}
+
+
+_ARGS = re.compile(r"^(?P<indent>\s*)(?P<head>.*?)\s*\bArgs:\s*(?P<rest>.*)$")
+_ENTRY = re.compile(r"^[A-Za-z_]\w*(?:, [A-Za-z_]\w*)*(?: \([^)]*\))?: ")
+_SPECIAL = re.compile(r"([*|\\])")
+
+
+def _escape(line: str) -> str:
+    """Escape reST's inline markup characters outside `code` spans: ffdrake's docstrings are plain text
+    (|x| is a norm, * a product)."""
+    parts = line.split("`")
+    if len(parts) % 2 == 0:  # an unpaired backtick: escape everything
+        return _SPECIAL.sub(r"\\\1", line)
+    return "`".join(_SPECIAL.sub(r"\\\1", p) if i % 2 == 0 else p for i, p in enumerate(parts))
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
+
+
+def plain_docstring_to_rst(lines: list[str]) -> list[str]:
+    """ffdrake's plain-text docstring as reST for Napoleon: an `Args:` that ends (or starts) a line of text gets a
+    section of its own, with its entries indented under it; an indented block after a line of text (a formula)
+    becomes a block quote; inline markup characters are escaped."""
+    out: list[str] = []
+    i, bullet = 0, None  # bullet: the indentation of the list item being continued
+    while i < len(lines):
+        line = lines[i]
+        m = _ARGS.match(line)
+        if m and not line.strip().startswith(">>>"):
+            if m.group("head"):
+                out += [m.group("indent") + _escape(m.group("head")), ""]
+            base = _indent(line)
+            out.append(" " * base + "Args:")
+            body = [m.group("rest")] if m.group("rest") else []
+            i += 1
+            while i < len(lines) and lines[i].strip() and (_indent(lines[i]) >= base):
+                body.append(lines[i][base:] if _indent(lines[i]) >= base else lines[i].lstrip())
+                i += 1
+            entries = [b for b in body if not b.startswith(" ")]
+            if entries and all(_ENTRY.match(b) for b in entries):
+                # Google-style entries under the header; continuation lines (indented in the source) further in
+                out += [" " * (base + 4) + _escape(b) for b in body]
+            else:  # free text after "Args:": a paragraph
+                out[-1] = " " * base + "*Args:* " + " ".join(_escape(b.strip()) for b in body)
+            out.append("")
+            continue
+        prev = out[-1] if out else ""
+        stripped = line.lstrip()
+        if stripped[:2] in ("* ", "- "):  # a bullet: a list, with a blank line before it
+            if prev.strip() and bullet is None:
+                out.append("")
+            bullet = _indent(line)
+            out.append(line[:bullet + 2] + _escape(line[bullet + 2:]))
+            i += 1
+            continue
+        if not (bullet is not None and stripped and _indent(line) == bullet + 2):  # not a bullet's continuation
+            bullet = None if stripped else bullet
+            if stripped and prev.strip() and _indent(line) != _indent(prev):
+                out.append("")  # a block quote (a formula) needs a blank line before and after
+        out.append(_escape(line))
+        i += 1
+    return out
+
+
+def _docstring_to_rst(app, what, name, obj, options, lines) -> None:
+    lines[:] = plain_docstring_to_rst(list(lines))
+
+
+def setup(app):
+    app.connect("config-inited", _config_inited)
+    app.connect("autodoc-process-docstring", _docstring_to_rst, priority=400)  # before Napoleon (500)
+    return {"version": "1", "parallel_read_safe": True}
