@@ -63,6 +63,29 @@ def api_page(modules: list[str]) -> str:
     return "\n".join(lines + [f"   {m}" for m in modules]) + "\n"
 
 
+def cli_parser():
+    """ffdrake.cli.parser() with its help texts escaped for reST (for sphinx-argparse on the CLI page): the help
+    strings are plain text (`scenarios/*.yaml`)."""
+    import argparse
+
+    from ffdrake.cli import parser
+
+    def escape(p: argparse.ArgumentParser) -> None:
+        p.description = p.description and _escape(p.description)
+        for action in p._actions:
+            if action.help:
+                action.help = _escape(action.help)
+            if isinstance(action, argparse._SubParsersAction):
+                for choice in action._get_subactions():
+                    choice.help = choice.help and _escape(choice.help)
+                for sub in action.choices.values():
+                    escape(sub)
+
+    p = parser()
+    escape(p)
+    return p
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # The equation table.
 
@@ -382,17 +405,55 @@ def bench_markdown(bench: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+COMPARE_COLUMNS = (("level", "level"), ("controller", "controller"),
+                   ("nominal_final_error_mm", "final error [mm]"),
+                   ("members_final_error_median_mm", "members: median final error [mm]"),
+                   ("members_final_error_max_mm", "members: max final error [mm]"),
+                   ("worst_deviation_mm", "worst deviation [mm]"),
+                   ("nominal_peak_tau_late_Nm", "peak tau after 2 s [N m]"),
+                   ("nominal_t_leave_Q_s", "leaves Q [s]"), ("failed", "stopped"), ("runs_done", "runs"),
+                   ("stop_reasons", "why"))
+
+
 def compare_markdown(data: dict) -> str:
-    rows = data.get("cases", data.get("rows", []))
-    if not rows:
-        return "*(no cases in compare.json)*\n"
-    keys = [k for k in rows[0] if not isinstance(rows[0][k], (dict, list))]
-    out = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
-    out += ["| " + " | ".join(_cell(_fmt(r.get(k))) for k in keys) + " |" for r in rows]
+    out = ["| " + " | ".join(label for _, label in COMPARE_COLUMNS) + " |", "|" + " --- |" * len(COMPARE_COLUMNS)]
+    for row in data["cases"]:
+        out.append("| " + " | ".join(_cell(_fmt(row.get(key))) for key, _ in COMPARE_COLUMNS) + " |")
+    f = data.get("findings", {})
+    if f:
+        out += ["", "**Where the decoupling control's advantage over PD is lost first**, per family of levels: " +
+                ", ".join(f"{fam}: `{lv}`" for fam, lv in f.get("advantage_lost_at", {}).items()) + "."]
+    return "\n".join(out) + "\n"
+
+
+def singularity_markdown(summary: dict) -> str:
+    pf = summary.get("preflight", {})
+    rows = [("sigma_min(Jhat_m(q(0)))", summary.get("sigma_min_initial"), ""), ("sigma_0", summary.get("sigma_0"), ""),
+            ("leaves Q [s]", summary.get("t_leave_Q_predicted"), summary.get("t_leave_Q_simulated")),
+            (f"joint {summary.get('joint_at_limit')} reaches its limit [s]", summary.get("t_joint_limit_predicted"),
+             summary.get("t_joint_limit_simulated")),
+            ("leaves Q, pre-flight (from q(0), EE at its initial pose) [s]", pf.get("t_leave_Q"), ""),
+            (f"joint {pf.get('joint_at_limit')} at its limit, pre-flight [s]", pf.get("t_joint_limit"), "")]
+    out = ["| | predicted | simulated |", "| --- | --- | --- |"]
+    out += [f"| {k} | {_fmt(a, 6)} | {_fmt(b, 6) if b != '' else ''} |" for k, a, b in rows]
+    out += ["", f"Prediction from: {_cell(summary.get('prediction_start', '-'))}.", "",
+            "**Sweep** (pre-flight; `-` = not within the horizon; jK = joint K reaches its limit first):", ""]
+    sweep = summary.get("sweep", [])
+    kinds = list(dict.fromkeys(r["kind"] for r in sweep))
+    out += ["| scale | " + " | ".join(f"{k}: leaves Q [s] | {k}: joint limit [s]" for k in kinds) + " |",
+            "|" + " --- |" * (1 + 2 * len(kinds))]
+    for scale in dict.fromkeys(r["scale"] for r in sweep):
+        cells = []
+        for k in kinds:
+            r = next(x for x in sweep if x["scale"] == scale and x["kind"] == k)
+            lim = _fmt(r["t_joint_limit_predicted"], 4)
+            cells += [_fmt(r["t_leave_Q_predicted"], 4), lim + (f" (j{r['joint_at_limit']})" if lim != "-" else "")]
+        out.append(f"| {scale:g} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 
 
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
+                 "singularity": ("summary", singularity_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown)}
 
 
@@ -403,7 +464,8 @@ def results_markdown(name: str) -> str:
                 "writes them.\n```\n")
     meta, data = got
     key, render = RESULT_TABLES[name]
-    return provenance_markdown(meta) + "\n" + render(data[key])
+    images = [f"```{{image}} /results/{name}/{f}\n:alt: {f}\n```\n" for f in meta["files"] if f.endswith(".png")]
+    return provenance_markdown(meta) + "\n" + render(data[key]) + "\n" + "".join(images)
 
 
 def substitutions() -> dict:
@@ -448,15 +510,19 @@ def _config_inited(app, config) -> None:
 _ARGS = re.compile(r"^(?P<indent>\s*)(?P<head>.*?)\s*\bArgs:\s*(?P<rest>.*)$")
 _ENTRY = re.compile(r"^[A-Za-z_]\w*(?:, [A-Za-z_]\w*)*(?: \([^)]*\))?: ")
 _SPECIAL = re.compile(r"([*|\\])")
+_TRAILING_UNDERSCORE = re.compile(r"(?<=\w)_(?=[^\w]|$)")
 
 
 def _escape(line: str) -> str:
     """Escape reST's inline markup characters outside `code` spans: ffdrake's docstrings are plain text
     (|x| is a norm, * a product)."""
+    def esc(text: str) -> str:  # also a word's trailing underscore (`name_` is a reference in reST)
+        return _TRAILING_UNDERSCORE.sub(r"\\_", _SPECIAL.sub(r"\\\1", text))
+
     parts = line.split("`")
     if len(parts) % 2 == 0:  # an unpaired backtick: escape everything
-        return _SPECIAL.sub(r"\\\1", line)
-    return "`".join(_SPECIAL.sub(r"\\\1", p) if i % 2 == 0 else p for i, p in enumerate(parts))
+        return esc(line)
+    return "`".join(esc(p) if i % 2 == 0 else p for i, p in enumerate(parts))
 
 
 def _indent(line: str) -> int:
@@ -479,9 +545,11 @@ def plain_docstring_to_rst(lines: list[str]) -> list[str]:
             out.append(" " * base + "Args:")
             body = [m.group("rest")] if m.group("rest") else []
             i += 1
-            while i < len(lines) and lines[i].strip() and (_indent(lines[i]) >= base):
-                body.append(lines[i][base:] if _indent(lines[i]) >= base else lines[i].lstrip())
+            start = i
+            while i < len(lines) and lines[i].strip():
                 i += 1
+            inner = min((_indent(x) for x in lines[start:i]), default=0)
+            body += [x[inner:] for x in lines[start:i]]
             entries = [b for b in body if not b.startswith(" ")]
             if entries and all(_ENTRY.match(b) for b in entries):
                 # Google-style entries under the header; continuation lines (indented in the source) further in

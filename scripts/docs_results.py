@@ -1,0 +1,122 @@
+"""Write the measured results that the documentation shows, under docs/results/NAME/ (small JSON and PNG only),
+each with meta.json: the command, the date, the machine, the load, the versions and the commit they came from.
+
+    python scripts/docs_results.py reproduce          # ffdrake reproduce (~30 s): summary.json, Figs. 2-5
+    python scripts/docs_results.py campaign           # ffdrake montecarlo, the paper's 20 members (~1 min)
+    python scripts/docs_results.py singularity        # ffdrake singularity on paper_sec7 (~1-2 min)
+    python scripts/docs_results.py bench              # ffdrake bench, full (~4 min; run it on an idle machine)
+    python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
+    python scripts/docs_results.py all
+
+Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
+the documentation builds: no measured figure is typed into a page. tests/test_docs.py checks that the committed
+reproduce summary is what the code produces.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results"
+
+# name -> (ffdrake arguments before --out, files to keep from the output folder, whether --out is a file)
+JOBS = {
+    "reproduce": (["reproduce"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
+                                  "fig4_base_attitude.png", "fig5_nullspace_velocity.png"], False),
+    "campaign": (["montecarlo", "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
+    "bench": (["bench"], ["bench.json"], True),
+    "singularity": (["singularity", "--scenario", "paper_sec7"], ["summary.json", "sigma_min_slice.png",
+                                                                 "sigma_min_time.png", "leave_Q_sweep.png"], False),
+    "compare": (["compare", "--workers", "2"], ["compare.json", "compare.csv", "compare_metrics.png",
+                                                "compare_responses.png", "compare_uncertainty.png"], False),
+}
+VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in VERSIONS:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _commit() -> str:
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "ffdrake"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return sha + ("+changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _cpu_model() -> str:
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor()
+    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+                platform.processor())
+
+
+def machine(load_before: float) -> dict:
+    return {"platform": platform.platform(terse=True), "machine": platform.machine(),
+            "processor": _cpu_model(), "cpus": os.cpu_count(), "load_before": round(load_before, 2),
+            "load_after": round(os.getloadavg()[0], 2)}
+
+
+def run(name: str, extra: list[str]) -> Path:
+    """Run one job into a scratch folder and copy its small outputs with meta.json into docs/results/NAME/."""
+    args, keep, out_is_file = JOBS[name]
+    dest = RESULTS / name
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / (keep[0] if out_is_file else "out")
+        cmd = [sys.executable, "-m", "ffdrake.cli", *args, "--out", str(out), *extra]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+               "MPLBACKEND": "Agg"}
+        load, t0 = os.getloadavg()[0], time.perf_counter()
+        print(f"docs_results: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
+        subprocess.run(cmd, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        folder = out.parent if out_is_file else out
+        if dest.exists():
+            shutil.rmtree(dest)
+        dest.mkdir(parents=True)
+        for f in keep:
+            shutil.copyfile(folder / f, dest / f)
+    meta = {"command": "ffdrake " + " ".join(args + ["--out", "OUT"] + extra), "date":
+            datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "wall_s": round(wall, 1),
+            "machine": machine(load), "versions": _versions(), "commit": _commit(), "files": keep}
+    (dest / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"docs_results: wrote {dest} ({wall:.0f} s)", file=sys.stderr)
+    return dest
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("job", choices=[*JOBS, "all"])
+    p.add_argument("extra", nargs="*", help="arguments for the ffdrake command (after --)")
+    a = p.parse_args(argv)
+    for name in (JOBS if a.job == "all" else [a.job]):
+        run(name, a.extra)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
