@@ -49,6 +49,7 @@ napoleon_numpy_docstring = False
 html_theme = "furo"
 html_title = f"ffdrake {ffdrake.__dict__.get('__version__', '')}".strip()
 html_static_path = ["_static"]
+html_css_files = ["custom.css"]
 
 # MathJax from the docs extra's local copy (the `django-static-mathjax` package on PyPI, MathJax 3 with SVG output in
 # one file), so that the pages show their equations without a network connection.

@@ -161,10 +161,11 @@ def _cell(text: str) -> str:
 def equations_markdown(rows: list[dict]) -> str:
     out = ["| eq. | what | computed by | checked by |", "| --- | --- | --- | --- |"]
     for row in rows:
-        code = "<br>".join(f"{{py:obj}}`{c}`" for c in row.get("code", [])) or _cell(row.get("note", ""))
+        code = "<br>".join(f"{{py:obj}}`{c.removeprefix('ffdrake.')} <{c}>`" for c in row.get("code", [])) \
+            or _cell(row.get("note", ""))
         if row.get("code") and row.get("note"):
             code += f"<br>{_cell(row['note'])}"
-        tests = "<br>".join(f"`{t.removeprefix('tests/')}`" for t in row.get("tests", [])) or "-"
+        tests = "<br>".join(f"`{t.removeprefix('tests/').replace('.py::', '::')}`" for t in row.get("tests", [])) or "-"
         out.append(f"| ({row['eq']}) | {_cell(row['what'])} | {code} | {tests} |")
     return "\n".join(out) + "\n"
 
