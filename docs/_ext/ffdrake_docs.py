@@ -370,7 +370,7 @@ def reproduce_markdown(summary: dict) -> str:
     for name, s in summary["runs"].items():
         err = " / ".join(_fmt(s["error_mm_at"][t]) for t in ("1", "2", "5", "10", "15"))
         out.append(f"| `{name}` | {err} | {_fmt(s['t_converged_0p05mm'], 4)} | {_fmt(s['t_stop'], 5)} "
-                   f"({_cell(s['stop_reason'])}) | {_fmt(s['t_leave_Q_predicted'], 5)} | "
+                   f"({_cell(s['stop_reason'].split(':')[0])}) | {_fmt(s['t_leave_Q_predicted'], 5)} | "
                    f"{_fmt(s['momentum_drift_rel'], 2)} | {_fmt(s['estimator_error_rel'], 2)} |")
     return "\n".join(out) + "\n"
 
