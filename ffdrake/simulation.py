@@ -1,5 +1,5 @@
 """Running a scenario: `simulate(scenario) -> Traces`, stopping cleanly when the arm leaves Q, a value becomes
-non-finite, the integrator or a controller fails, or one of the caller's `StopCondition`s holds.
+non-finite, the integrator or a controller fails, or one of the caller's stop conditions (`StopCondition`) holds.
 
 Every stop reason but "duration reached" reads "KIND: WHAT at t = T s" (`stop_reason`); `stop_kind` gives KIND back:
 "left Q", "non-finite", "error" (Drake or a controller raised), or the kind of a caller's condition."""
