@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up ffdrake on a fresh Debian machine: system tools (Graphviz for diagrams, Chromium for the browser test),
-# a virtual environment in .venv, and the package with its test and cluster extras.
+# a virtual environment in .venv, and the package with its test, cluster and docs extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if command -v apt-get >/dev/null 2>&1; then
