@@ -2,6 +2,7 @@
 
 
 import dataclasses
+import functools
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -272,6 +273,26 @@ def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTrans
     R_WE, p_WE = x0.R_WB @ R_BE, x0.p_WB + x0.R_WB @ p_BE
     R_step = RollPitchYaw(np.deg2rad(s.target_dphi_deg)).ToRotationMatrix().matrix()
     return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
+
+
+def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str | None = None) -> dy.RobotModel:
+    """The numeric model of a scenario's plant (`s.model`) or of its controller and estimator (which="controller":
+    `s.controller_model`, else the plant's; `model_text`, SDF text, overrides it for robustness studies), with the
+    scenario's `redundant_joints` (footnote 3). Built once per process for each model and choice of redundant
+    joints; the models are shared, not modified."""
+    if which not in ("plant", "controller"):
+        raise ValueError(f"which = {which!r}: give 'plant' or 'controller'.")
+    if model_text is not None and which != "controller":
+        raise ValueError("model_text overrides the controller's model; give which='controller'.")
+    redundant = tuple(j - 1 for j in s.redundant_joints) or None
+    name = s.model if which == "plant" else (s.controller_model or s.model)
+    return _robot_model(str(model_path(name).resolve()), model_text, redundant)
+
+
+@functools.lru_cache(maxsize=32)
+def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None) -> dy.RobotModel:
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+    return robot_model(ffp, redundant=redundant)
 
 
 def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, rate_hz: float) -> float:

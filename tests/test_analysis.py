@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
@@ -20,7 +21,7 @@ from ffdrake import analysis as an
 from ffdrake import dynamics as dy
 from ffdrake.cli import main as cli_main
 from ffdrake.plant import add_free_floating_plant, robot_model
-from ffdrake.scenario import load_scenario
+from ffdrake.scenario import build_diagram, load_scenario, scenario_robot_model, with_changes
 
 SIGMA_0 = 0.02  # the paper's scenario's bound
 
@@ -29,7 +30,7 @@ SIGMA_0 = 0.02  # the paper's scenario's bound
 def paper():
     """The paper's scenario, its 7-DoF model and its start in the target frame with h at momentum scale 1."""
     s = load_scenario("paper_sec7")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), s.model))
+    model = scenario_robot_model(s)
     q0, R_TB, p_TB, ((_, h),) = an.scenario_start(s, model, [1.0])
     return dict(scenario=s, model=model, q0=q0, R_TB=R_TB, p_TB=p_TB, h=h)
 
@@ -131,6 +132,41 @@ def test_steady_drift_is_T_pinv_and_equals_45ab(robot, draw, rng):
         Z = dy.nullspace_basis(dy.transformation(J, L), model.redundant)
         Tinv = dy.T_N_inverse_explicit(J, H, kin.R_RE, kin.p_RE, Z)
         assert np.abs(Tinv[:, 6:12] @ h - d.v).max() <= 1e-9 * scale
+
+
+def test_the_drift_has_no_null_space_motion_whichever_joints_are_redundant(robot7, draw, rng):
+    """v = T^# [0; h] has v_n = N v = 0 (N of (23)) for every choice of the redundant joint (footnote 3's T_r, which
+    sets the null-space basis Z): the steady drift (45a)-(45b) is the same motion whatever `redundant_joints` says,
+    so the region-Q predictions do not depend on it (the simulation does: the controller damps v_n)."""
+    model = robot7.model
+    for _ in range(3):
+        R, p, q, _ = draw.state(model)
+        h = np.concatenate([rng.normal(scale=20.0, size=3), rng.normal(scale=30.0, size=3)])
+        d = an.steady_drift(model, q, R, p, h)
+        kin = model.kinematics(R, p, q, d.v)
+        J, H, L = dy.ee_jacobian(kin), dy.mass_matrix(kin), dy.momentum_matrix_direct(kin)
+        for redundant in ((0,), (2,), (4,), (6,)):
+            N = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), redundant), H)
+            assert np.abs(N @ d.v).max() <= 1e-9 * np.abs(d.v).max(), redundant
+
+
+def test_scenario_robot_model_is_the_simulations():
+    """`scenario_robot_model` honours `redundant_joints` (1-based in the scenario) and gives the model the
+    simulation's diagram is built with (the same inertias, bit for bit, and the same null-space basis)."""
+    default = load_scenario("paper_sec7")
+    s = with_changes(default, redundant_joints=[5])
+    m = scenario_robot_model(s)
+    assert m.redundant == (4,) and scenario_robot_model(default).redundant == (2,)
+    assert scenario_robot_model(s) is m  # built once per process
+    sim = build_diagram(s).plant_model
+    assert sim.redundant == m.redundant
+    q = np.deg2rad(s.q0_deg)
+    kin, kin_sim = (x.kinematics(np.eye(3), np.zeros(3), q, np.zeros(13)) for x in (m, sim))
+    assert np.array_equal(dy.mass_matrix(kin), dy.mass_matrix(kin_sim))
+    T = dy.transformation(dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin))
+    assert np.array_equal(dy.nullspace_basis(T, m.redundant), dy.nullspace_basis(T, sim.redundant))
+    with pytest.raises(ValueError, match="'plant' or 'controller'"):
+        scenario_robot_model(s, "estimator")
 
 
 def test_zero_momentum_does_not_drift(paper):
@@ -311,6 +347,26 @@ def test_cli_without_simulation(tmp_path, capsys):
     assert cli_main(["singularity", "--scenario", "paper_sec7", "--out", str(tmp_path / "x"), "--no-simulation",
                      "--joints", "3", "3"]) == 2
     assert "two different joints" in capsys.readouterr().err
+
+
+def test_cli_uses_the_scenarios_redundant_joints(tmp_path, monkeypatch, preflight):
+    """`ffdrake singularity` predicts with the scenario's model, redundant_joints included (it used to build the
+    model with the default joint 3); its numbers are those of the default scenario, as the drift does not depend on
+    the choice (the test above)."""
+    path = tmp_path / "redundant5.yaml"
+    path.write_text(yaml_dump_typed(with_changes(load_scenario("paper_sec7"), redundant_joints=[5])))
+    seen = []
+    predict = an.predict_drift
+
+    def recording(model, *args, **kwargs):
+        seen.append(model.redundant)
+        return predict(model, *args, **kwargs)
+    monkeypatch.setattr(an, "predict_drift", recording)
+    rc = cli_main(["singularity", "--scenario", str(path), "--out", str(tmp_path / "sing"), "--no-simulation",
+                   "--grid", "3", "--scales", "0"])
+    assert rc == 0 and seen and set(seen) == {(4,)}
+    s = json.loads((tmp_path / "sing" / "summary.json").read_text())
+    assert s["t_leave_Q_predicted"] == pytest.approx(preflight.t_leave_Q, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------------------------

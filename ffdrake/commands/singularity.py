@@ -51,12 +51,9 @@ def _say(msg: str) -> None:
 
 
 def run(args) -> int:
-    from pydrake.systems.framework import DiagramBuilder
-
     from ffdrake import analysis as an
     from ffdrake.commands import output_dir
-    from ffdrake.plant import add_free_floating_plant, robot_model
-    from ffdrake.scenario import load_scenario
+    from ffdrake.scenario import load_scenario, scenario_robot_model
     from ffdrake.traces import Traces
 
     scenario = load_scenario(args.scenario)
@@ -66,7 +63,7 @@ def run(args) -> int:
         raise ValueError(f"--grid {args.grid}: give at least 2 points per joint.")
     if args.traces and not Path(args.traces).is_file():
         raise FileNotFoundError(f"--traces {args.traces} does not exist; give an .npz written by `ffdrake run`.")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    model = scenario_robot_model(scenario)
     joints = None
     if args.joints is not None:
         if not all(1 <= j <= model.n for j in args.joints):
