@@ -66,7 +66,8 @@ def _check_pose(R, p) -> tuple[np.ndarray, np.ndarray]:
     return R, p
 
 
-def _check_horizon(horizon_s) -> float:
+def check_horizon(horizon_s) -> float:
+    """A prediction horizon [s]: positive and finite (ValueError otherwise)."""
     t = float(horizon_s)
     if not (math.isfinite(t) and t > 0):
         raise ValueError(f"horizon_s = {horizon_s}: give a positive, finite prediction horizon [s].")
@@ -238,20 +239,7 @@ def steady_drift_formula(model: dy.RobotModel, q, R_TB, p_TB, h) -> Drift:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The drift integrated: an adaptive Dormand-Prince 5(4) on y = [q; p_TB; vec(R_TB)].
-
-_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
-_DP_A = [
-    [],
-    [1 / 5],
-    [3 / 40, 9 / 40],
-    [44 / 45, -56 / 15, 32 / 9],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-    [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
-]
-_DP_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0])
-_DP_E = _DP_B - np.array([5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40])
+# The drift integrated (scipy's solve_ivp) on y = [q; p_TB; vec(R_TB)].
 
 
 @dataclass
@@ -316,148 +304,78 @@ def rotation_angle(R: np.ndarray) -> float:
     return float(math.atan2(np.linalg.norm(w), 0.5 * (np.trace(R) - 1.0)))
 
 
-def _orthonormalize(R: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(R)
-    return U @ Vt
-
-
-def _hermite(y0, y1, f0, f1, h, theta):
-    """Cubic Hermite interpolation on [t, t + h] at t + theta h (error O(h^4), used for event location)."""
-    t2, t3 = theta * theta, theta * theta * theta
-    return ((2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + theta) * h * f0 + (-2 * t3 + 3 * t2) * y1
-            + (t3 - t2) * h * f1)
-
-
-def _root(g, lo: float, hi: float, g_lo: float, g_hi: float, tol: float) -> float:
-    """A root of g in [lo, hi] with g(lo) > 0 >= g(hi) (Illinois regula falsi, then bisection safeguard)."""
-    side = 0
-    for _ in range(100):
-        if hi - lo <= tol:
-            break
-        x = (lo * g_hi - hi * g_lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
-        if not lo < x < hi:
-            x = 0.5 * (lo + hi)
-        gx = g(x)
-        if gx > 0:
-            lo, g_lo = x, gx
-            if side == -1:
-                g_hi *= 0.5
-            side = -1
-        else:
-            hi, g_hi = x, gx
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-    return hi
-
-
 def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
-                  horizon_s: float = DEFAULT_HORIZON_S, rtol: float = 1e-8, atol: float = 1e-10,
-                  max_dq: float = 0.05, time_tol: float = 1e-6) -> DriftPrediction:
+                  horizon_s: float = DEFAULT_HORIZON_S, method: str = "RK45", rtol: float = 1e-8,
+                  atol: float = 1e-10) -> DriftPrediction:
     """Integrate the steady drift (45a)-(45b) from (q0, X_TB0) with the EE held at its pose there and constant h.
 
     The joints follow (45b), the base pose X_TB integrates the base body twist of (45a) (d/dt R_TB = R_TB [w_b]^,
-    d/dt p_TB = R_TB v_b). Both depend on q and the (held) EE pose only. Integrator: Dormand-Prince 5(4) with
-    error control (rtol, atol on every component) and steps of at most `max_dq` rad of joint motion, so that a dip
-    of sigma_min is not stepped over. Events (crossings of sigma_min = sigma_0 and of the joint limits) are located
-    on the step's cubic Hermite interpolant to `time_tol` [s]. The integration stops on leaving Q or at the
+    d/dt p_TB = R_TB v_b). Both depend on q and the (held) EE pose only. Integrator: `scipy.integrate.solve_ivp`
+    (`method`, Dormand-Prince 5(4) by default) with error control (rtol, atol on every component); its events locate
+    the crossings of sigma_min = sigma_0 (terminal) and of the joint limits on the dense output. Events are seen at
+    the steps' ends, so a dip below sigma_0 and back within one step would be missed; the error control keeps the
+    steps to at most 0.17 rad of joint motion on the paper's drifts. The integration stops on leaving Q or at the
     horizon; a joint limit reached on the way is recorded (the prediction goes on, as the plant does).
 
     Raises ValueError for a start outside Q (sigma_min(q0) <= sigma_0) and for malformed inputs."""
+    from scipy.integrate import solve_ivp  # imported here: 0.3-0.5 s, paid by the commands that predict only
+
     q0 = _check_q(model, q0, "q0")
     R_TB0, p_TB0 = _check_pose(R_TB0, p_TB0)
     h = _check_h(h)
     sigma_0 = _check_sigma_0(sigma_0)
-    horizon_s = _check_horizon(horizon_s)
+    horizon_s = check_horizon(horizon_s)
     n = model.n
     R_TE, p_TE = ee_pose(model, q0, R_TB0, p_TB0)
-    evals = 0
+    sigma_of: dict[bytes, float] = {}  # sigma_min at each q the rates saw: the events and the output reuse them
 
-    def rates(y):
-        nonlocal evals
-        evals += 1
+    def rates(t: float, y: np.ndarray) -> np.ndarray:
         d = _drift_at(model, y[:n], R_TE, p_TE, h)
+        sigma_of[y[:n].tobytes()] = d.sigma_min
         R = y[n + 3:].reshape(3, 3)
-        f = np.empty_like(y)
-        f[:n] = d.qdot
-        f[n:n + 3] = R @ d.nu_b[:3]
-        f[n + 3:] = (R @ dy.skew(d.nu_b[3:])).ravel()
-        return f, d.sigma_min
+        return np.concatenate([d.qdot, R @ d.nu_b[:3], (R @ dy.skew(d.nu_b[3:])).ravel()])
 
-    y = np.concatenate([q0, p_TB0, R_TB0.ravel()])
-    f, s = rates(y)
-    if not s > sigma_0:
-        raise ValueError(f"the prediction starts outside Q: sigma_min(Jhat_m(q0)) = {s:.4g} <= sigma_0 = "
+    def sigma(q: np.ndarray) -> float:
+        s = sigma_of.get(q.tobytes())
+        return sigma_min_at(model, q) if s is None else s
+
+    def leaves_Q(t: float, y: np.ndarray) -> float:
+        return sigma(y[:n]) - sigma_0
+
+    def reaches_limit(t: float, y: np.ndarray) -> float:
+        return float(np.min(np.minimum(y[:n] - model.q_lower, model.q_upper - y[:n])))
+
+    leaves_Q.terminal, leaves_Q.direction = True, -1.0
+    reaches_limit.terminal, reaches_limit.direction = False, -1.0
+
+    y0 = np.concatenate([q0, p_TB0, R_TB0.ravel()])
+    f0 = rates(0.0, y0)
+    s0 = sigma(q0)
+    if not s0 > sigma_0:
+        raise ValueError(f"the prediction starts outside Q: sigma_min(Jhat_m(q0)) = {s0:.4g} <= sigma_0 = "
                          f"{sigma_0:g} at q0 = {np.round(np.rad2deg(q0), 3).tolist()} deg; nothing to predict "
                          "(start from a configuration inside Q, or lower sigma_0).")
+    t_Q = q_Q = t_J = j_J = q_J = None
     lim_d0 = np.minimum(q0 - model.q_lower, model.q_upper - q0)
-    ts, ys, ss = [0.0], [y.copy()], [s]
-    t_Q = q_Q = None
-    t_J = j_J = q_J = None
     if np.any(lim_d0 <= 0):  # already at or beyond a limit: reached at t = 0
-        j = int(np.argmin(lim_d0))
-        t_J, j_J, q_J = 0.0, j, q0.copy()
-    stop = "horizon"
-    if not np.any(f[:n]) and not np.any(f[n:]):
-        stop = "no drift"  # h = 0: v = T^# 0 = 0 for every q, the configuration never changes
-        t = horizon_s
-        ts.append(t), ys.append(y.copy()), ss.append(s)
+        t_J, j_J, q_J = 0.0, int(np.argmin(lim_d0)), q0.copy()
+    if not np.any(f0):  # h = 0: v = T^# 0 = 0 for every q, the configuration never changes
+        stop, ts, Y, evals = "no drift", np.array([0.0, horizon_s]), np.array([y0, y0]), 1
     else:
-        t = 0.0
-        qd_max = float(np.abs(f[:n]).max())
-        dt = min(horizon_s, max_dq / qd_max if qd_max > 0 else horizon_s, 0.1)
-        while horizon_s - t > 1e-12 * horizon_s:
-            qd_max = float(np.abs(f[:n]).max())
-            dt = min(dt, horizon_s - t, max_dq / qd_max if qd_max > 0 else np.inf)
-            k = [f]
-            for i in range(1, 7):
-                yi = y + dt * sum(a * kj for a, kj in zip(_DP_A[i], k))
-                if i < 6:
-                    k.append(rates(yi)[0])
-            y_new = yi  # the 7th row of A is B: the 5th-order solution (FSAL)
-            f_new, s_new = rates(y_new)
-            k.append(f_new)
-            err_vec = dt * sum(e * kj for e, kj in zip(_DP_E, k))
-            scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
-            err = float(np.sqrt(np.mean((err_vec / scale) ** 2)))
-            if not np.isfinite(err) or err > 1.0:
-                dt *= max(0.2, 0.9 * err ** -0.2) if np.isfinite(err) else 0.2
-                if dt < 1e-9:
-                    raise RuntimeError(f"predict_drift: step size underflow at t = {t:.6g} s (sigma_min = "
-                                       f"{ss[-1]:.3g}); the drift is not smooth here.")
-                continue
-            y_new[n + 3:] = _orthonormalize(y_new[n + 3:].reshape(3, 3)).ravel()
-            t_new = t + dt
-            y_of = (lambda th, y0=y, y1=y_new, f0=f, f1=f_new, dt=dt: _hermite(y0, y1, f0, f1, dt, th))
-            # joint limits crossed in this step (first one only is kept)
-            if t_J is None:
-                d_old = np.minimum(y[:n] - model.q_lower, model.q_upper - y[:n])
-                d_new = np.minimum(y_new[:n] - model.q_lower, model.q_upper - y_new[:n])
-                hits = np.nonzero((d_old > 0) & (d_new <= 0))[0]
-                best = None
-                for j in hits:
-                    gj = (lambda th, j=j: float(min(y_of(th)[j] - model.q_lower[j], model.q_upper[j] - y_of(th)[j])))
-                    th = _root(gj, 0.0, 1.0, float(d_old[j]), float(d_new[j]), time_tol / dt)
-                    if best is None or th < best[0]:
-                        best = (th, j)
-                if best is not None:
-                    th, j = best
-                    t_J, j_J, q_J = t + th * dt, int(j), y_of(th)[:n].copy()
-            if s_new <= sigma_0:
-                gs = (lambda th: sigma_min_at(model, y_of(th)[:n]) - sigma_0)
-                th = _root(gs, 0.0, 1.0, ss[-1] - sigma_0, s_new - sigma_0, time_tol / dt)
-                y_e = y_of(th)
-                y_e[n + 3:] = _orthonormalize(y_e[n + 3:].reshape(3, 3)).ravel()
-                t_Q, q_Q = t + th * dt, y_e[:n].copy()
-                if t_J is not None and t_J > t_Q:  # a limit "reached" after leaving Q does not count
-                    t_J = j_J = q_J = None
-                ts.append(t_Q), ys.append(y_e), ss.append(sigma_0)
-                stop = "left Q"
-                break
-            t, y, f, s = t_new, y_new, f_new, s_new
-            ts.append(t), ys.append(y.copy()), ss.append(s)
-            dt *= min(5.0, max(0.2, 0.9 * err ** -0.2)) if err > 0 else 5.0
-    Y = np.array(ys)
+        events = [leaves_Q] + ([reaches_limit] if t_J is None else [])
+        sol = solve_ivp(rates, (0.0, horizon_s), y0, method=method, rtol=rtol, atol=atol, events=events)
+        if sol.status < 0:
+            raise RuntimeError(f"predict_drift: {sol.message} (at t = {sol.t[-1]:.6g} s, sigma_min = "
+                               f"{sigma(sol.y[:n, -1]):.3g}); the drift is not smooth here.")
+        ts, Y, evals = sol.t, sol.y.T, sol.nfev + 1
+        if len(sol.t_events[0]):
+            stop, t_Q, q_Q = "left Q", float(sol.t_events[0][0]), sol.y_events[0][0][:n].copy()
+        else:
+            stop = "horizon"
+        if t_J is None and len(sol.t_events[1]):
+            q_J = sol.y_events[1][0][:n].copy()
+            t_J, j_J = float(sol.t_events[1][0]), int(np.argmin(np.minimum(q_J - model.q_lower,
+                                                                              model.q_upper - q_J)))
     Rs = Y[:, n + 3:].reshape(-1, 3, 3)
     ps = Y[:, n:n + 3]
     dev_p = dev_r = 0.0
@@ -466,9 +384,9 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
         dev_p = max(dev_p, float(np.linalg.norm(p_e - p_TE)))
         dev_r = max(dev_r, rotation_angle(R_TE.T @ R_e))
     return DriftPrediction(
-        t=np.array(ts), q=Y[:, :n].copy(), R_TB=Rs.copy(), p_TB=ps.copy(), sigma_min=np.array(ss),
-        t_leave_Q=None if t_Q is None else float(t_Q), q_leave_Q=q_Q,
-        t_joint_limit=None if t_J is None else float(t_J), joint_at_limit=j_J, q_joint_limit=q_J,
+        t=np.array(ts), q=Y[:, :n].copy(), R_TB=Rs.copy(), p_TB=ps.copy(),
+        sigma_min=np.array([sigma(qk) for qk in Y[:, :n]]),
+        t_leave_Q=t_Q, q_leave_Q=q_Q, t_joint_limit=t_J, joint_at_limit=j_J, q_joint_limit=q_J,
         horizon_s=horizon_s, sigma_0=sigma_0, h=h.copy(), stop_reason=stop, ee_drift_m=dev_p, ee_drift_rad=dev_r,
         evaluations=evals, joint_names=list(model.joint_names))
 
@@ -501,7 +419,8 @@ def split_momentum(model: dy.RobotModel, q, R_TB, p_TB, h) -> dict[str, np.ndarr
             "both": h.copy()}
 
 
-def _check_scales(scales) -> np.ndarray:
+def check_scales(scales) -> np.ndarray:
+    """Momentum scales: a non-empty sequence of finite numbers (ValueError otherwise)."""
     s = np.atleast_1d(np.asarray(scales, dtype=float))
     if s.ndim != 1 or s.size == 0:
         raise ValueError("the momentum sweep has no points; give at least one scale (e.g. 0, 0.5, 1, 1.5, 2).")
@@ -554,7 +473,7 @@ def scenario_start(scenario, model: dy.RobotModel, scales=(1.0,)):
     twist, or base_momentum, times `momentum_scale` = scale) and T from `target_pose`. The EE starts at its initial
     pose; a drift predicted from here holds it there (not at the target, 4.6 cm and 5 deg away in the paper)."""
     from ffdrake.scenario import initial_state, target_pose, with_changes
-    scales = _check_scales(scales)
+    scales = check_scales(scales)
     x0 = initial_state(scenario, model)
     X_WT = target_pose(scenario, model, x0)
     R_WT, p_WT = X_WT.rotation().matrix(), np.asarray(X_WT.translation())

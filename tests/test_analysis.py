@@ -3,7 +3,7 @@
 Tolerances, and why:
 * Round-off (1e-9 relative and tighter): two algebraically equal forms of the same quantity, e.g. T^# [0; h] and
   (45a)-(45b); both cost a few 6x6 / 13x13 solves with condition numbers below 1e4 at the states drawn.
-* Integration (1e-6): the drift predictor's error control (rtol 1e-8, atol 1e-10) on paths of ~1 rad.
+* Integration (1e-6): the drift predictor's error control (solve_ivp, rtol 1e-8, atol 1e-10) on paths of ~1 rad.
 * Against the simulation: see the two tests at the end (agreement measured, bound stated there).
 """
 
@@ -210,14 +210,61 @@ def test_preflight_prediction_of_the_paper(paper, preflight):
 
 def test_prediction_scales_inversely_with_momentum_and_converges(paper, preflight):
     """(45b) is linear in h, so twice the momentum follows the same path in half the time: the time to leave Q
-    halves (the paper's "sooner for larger momentum", exactly). A tighter integration changes it by < 1e-6 s."""
+    halves (the paper's "sooner for larger momentum", exactly). Another method (DOP853, order 8) at tolerances 1e4
+    tighter changes the event times by < 1e-6 s (measured 2e-7 s)."""
     model = paper["model"]
     args = (model, paper["q0"], paper["R_TB"], paper["p_TB"])
     double = an.predict_drift(*args, 2.0 * paper["h"], SIGMA_0)
     assert double.t_leave_Q == pytest.approx(preflight.t_leave_Q / 2, rel=1e-6)
     assert np.allclose(double.q_leave_Q, preflight.q_leave_Q, atol=1e-6)
-    tight = an.predict_drift(*args, paper["h"], SIGMA_0, rtol=1e-10, atol=1e-12, max_dq=0.02)
+    tight = an.predict_drift(*args, paper["h"], SIGMA_0, method="DOP853", rtol=1e-12, atol=1e-14)
     assert tight.t_leave_Q == pytest.approx(preflight.t_leave_Q, abs=1e-6)
+    assert tight.t_joint_limit == pytest.approx(preflight.t_joint_limit, abs=1e-6)
+
+
+def _rk4_crossings(f, gs, q0: np.ndarray, dt: float) -> list[tuple[float, np.ndarray]]:
+    """(t, q) at the first zero of each g(q(t)) of `gs` (all > 0 at q0) along qdot = f(q), by classical RK4 with
+    fixed steps dt, the step of a crossing cut by bisection on its own length (an RK4 step of length tau
+    approximates q(t + tau) to O(tau^5))."""
+    def step(q, tau):
+        k1 = f(q)
+        k2 = f(q + tau / 2 * k1)
+        k3 = f(q + tau / 2 * k2)
+        return q + tau / 6 * (k1 + 2 * k2 + 2 * k3 + f(q + tau * k3))
+    found: dict[int, tuple[float, np.ndarray]] = {}
+    t, q = 0.0, q0
+    while len(found) < len(gs):
+        q_new = step(q, dt)
+        for k, g in enumerate(gs):
+            if k not in found and g(q_new) <= 0:
+                lo, hi = 0.0, dt
+                for _ in range(30):
+                    lo, hi = ((lo + hi) / 2, hi) if g(step(q, (lo + hi) / 2)) > 0 else (lo, (lo + hi) / 2)
+                found[k] = (t + hi, step(q, hi))
+        t, q = t + dt, q_new
+    return [found[k] for k in range(len(gs))]
+
+
+def test_event_times_match_a_fixed_step_integration(paper):
+    """solve_ivp's event times against an independent integration of (45b) (q's rates depend on q alone): RK4 with
+    200 fixed steps of 10 ms and bisection on the last one, for the paper's path at 10x its momentum (the same path
+    in a tenth of the time, so that 200 steps cover it). Leaving Q (sigma_min = sigma_0) and joint 5 reaching its
+    170 deg limit: measured 3e-7 s apart (RK4's own error: 4e-8 s with 5 ms steps), on times of ~2 s; bound 2e-6 s.
+    The configurations there: 5e-5 rad apart (the roll joints 3 and 5 turn at 27 rad/s where the arm leaves Q, so
+    that is 2e-6 s of their motion); bound 2e-4 rad."""
+    model, h = paper["model"], 10.0 * paper["h"]
+    pr = an.predict_drift(model, paper["q0"], paper["R_TB"], paper["p_TB"], h, SIGMA_0)
+    R_TE, p_TE = an.ee_pose(model, paper["q0"], paper["R_TB"], paper["p_TB"])
+
+    def f(q):  # (45b) with the EE held at (R_TE, p_TE): the base pose follows from q
+        R_BE, p_BE = model.ee_pose_in_base(q)
+        R_TB = R_TE @ R_BE.T
+        return an.steady_drift(model, q, R_TB, p_TE - R_TB @ p_BE, h).qdot
+    (t_Q, q_Q), (t_J, q_J) = _rk4_crossings(f, [lambda q: an.sigma_min_at(model, q) - SIGMA_0,
+                                                 lambda q: model.q_upper[4] - q[4]], paper["q0"], 0.01)
+    assert pr.stop_reason == "left Q" and pr.joint_at_limit == 4
+    assert abs(pr.t_leave_Q - t_Q) < 2e-6 and abs(pr.t_joint_limit - t_J) < 2e-6
+    assert np.abs(pr.q_leave_Q - q_Q).max() < 2e-4 and np.abs(pr.q_joint_limit - q_J).max() < 2e-4
 
 
 def test_momentum_split_about_the_com(paper):

@@ -57,8 +57,8 @@ def run(args) -> int:
     from ffdrake.traces import Traces
 
     scenario = load_scenario(args.scenario)
-    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else an._check_horizon(args.horizon)
-    an._check_scales(args.scales)
+    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else an.check_horizon(args.horizon)
+    an.check_scales(args.scales)
     if args.grid < 2:
         raise ValueError(f"--grid {args.grid}: give at least 2 points per joint.")
     if args.traces and not Path(args.traces).is_file():
