@@ -427,6 +427,7 @@ def paper_run(paper):
     return tr
 
 
+@pytest.mark.slow
 def test_simulated_run_leaves_Q_and_trace_margins(paper, paper_run):
     tr = paper_run
     assert tr.stop_reason.startswith("left Q")
@@ -435,6 +436,7 @@ def test_simulated_run_leaves_Q_and_trace_margins(paper, paper_run):
     assert m.first_outside_Q() is None or t[m.first_outside_Q()] >= tr.t_stop - 0.011
 
 
+@pytest.mark.slow
 def test_simulated_joint_rates_match_45b_after_convergence(paper, paper_run):
     """From the convergence (EE error below 0.05 mm from then on, t = 5.65 s) to the stop, the simulated joint
     rates equal (45b) with the run's true h and simulated base pose. Measured: 2.5e-3 relative at the convergence
@@ -448,6 +450,7 @@ def test_simulated_joint_rates_match_45b_after_convergence(paper, paper_run):
     assert agree["median_rel_error"] < 1e-4
 
 
+@pytest.mark.slow
 def test_predicted_time_of_leaving_Q_matches_the_simulation(paper, paper_run):
     """The drift predicted from the converged state (t_c = 5.65 s) with the run's h_true leaves Q at 18.118 s;
     the simulation stops at 18.117 s (its stop check runs every 1 ms). Measured difference 1 ms = 8e-5 of the
@@ -466,6 +469,7 @@ def test_predicted_time_of_leaving_Q_matches_the_simulation(paper, paper_run):
     assert 0.0 <= s["t_joint_limit_simulated"] - s["t_joint_limit_predicted"] <= 0.02
 
 
+@pytest.mark.slow
 def test_cli_with_a_simulated_run(tmp_path, paper_run):
     run_file = paper_run.save(tmp_path / "run.npz")
     out = tmp_path / "sing"
