@@ -3,7 +3,7 @@
 Tolerances, and why:
 * Round-off (1e-9 relative and tighter): two algebraically equal forms of the same quantity, e.g. T^# [0; h] and
   (45a)-(45b); both cost a few 6x6 / 13x13 solves with condition numbers below 1e4 at the states drawn.
-* Integration (1e-6): the drift predictor's error control (rtol 1e-8, atol 1e-10) on paths of ~1 rad.
+* Integration (1e-6): the drift predictor's error control (solve_ivp, rtol 1e-8, atol 1e-10) on paths of ~1 rad.
 * Against the simulation: see the two tests at the end (agreement measured, bound stated there).
 """
 
@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
@@ -20,7 +21,7 @@ from ffdrake import analysis as an
 from ffdrake import dynamics as dy
 from ffdrake.cli import main as cli_main
 from ffdrake.plant import add_free_floating_plant, robot_model
-from ffdrake.scenario import load_scenario
+from ffdrake.scenario import build_diagram, load_scenario, scenario_robot_model, with_changes
 
 SIGMA_0 = 0.02  # the paper's scenario's bound
 
@@ -29,7 +30,7 @@ SIGMA_0 = 0.02  # the paper's scenario's bound
 def paper():
     """The paper's scenario, its 7-DoF model and its start in the target frame with h at momentum scale 1."""
     s = load_scenario("paper_sec7")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), s.model))
+    model = scenario_robot_model(s)
     q0, R_TB, p_TB, ((_, h),) = an.scenario_start(s, model, [1.0])
     return dict(scenario=s, model=model, q0=q0, R_TB=R_TB, p_TB=p_TB, h=h)
 
@@ -133,6 +134,41 @@ def test_steady_drift_is_T_pinv_and_equals_45ab(robot, draw, rng):
         assert np.abs(Tinv[:, 6:12] @ h - d.v).max() <= 1e-9 * scale
 
 
+def test_the_drift_has_no_null_space_motion_whichever_joints_are_redundant(robot7, draw, rng):
+    """v = T^# [0; h] has v_n = N v = 0 (N of (23)) for every choice of the redundant joint (footnote 3's T_r, which
+    sets the null-space basis Z): the steady drift (45a)-(45b) is the same motion whatever `redundant_joints` says,
+    so the region-Q predictions do not depend on it (the simulation does: the controller damps v_n)."""
+    model = robot7.model
+    for _ in range(3):
+        R, p, q, _ = draw.state(model)
+        h = np.concatenate([rng.normal(scale=20.0, size=3), rng.normal(scale=30.0, size=3)])
+        d = an.steady_drift(model, q, R, p, h)
+        kin = model.kinematics(R, p, q, d.v)
+        J, H, L = dy.ee_jacobian(kin), dy.mass_matrix(kin), dy.momentum_matrix_direct(kin)
+        for redundant in ((0,), (2,), (4,), (6,)):
+            N = dy.nullspace_matrix(dy.nullspace_basis(dy.transformation(J, L), redundant), H)
+            assert np.abs(N @ d.v).max() <= 1e-9 * np.abs(d.v).max(), redundant
+
+
+def test_scenario_robot_model_is_the_simulations():
+    """`scenario_robot_model` honours `redundant_joints` (1-based in the scenario) and gives the model the
+    simulation's diagram is built with (the same inertias, bit for bit, and the same null-space basis)."""
+    default = load_scenario("paper_sec7")
+    s = with_changes(default, redundant_joints=[5])
+    m = scenario_robot_model(s)
+    assert m.redundant == (4,) and scenario_robot_model(default).redundant == (2,)
+    assert scenario_robot_model(s) is m  # built once per process
+    sim = build_diagram(s).plant_model
+    assert sim.redundant == m.redundant
+    q = np.deg2rad(s.q0_deg)
+    kin, kin_sim = (x.kinematics(np.eye(3), np.zeros(3), q, np.zeros(13)) for x in (m, sim))
+    assert np.array_equal(dy.mass_matrix(kin), dy.mass_matrix(kin_sim))
+    T = dy.transformation(dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin))
+    assert np.array_equal(dy.nullspace_basis(T, m.redundant), dy.nullspace_basis(T, sim.redundant))
+    with pytest.raises(ValueError, match="'plant' or 'controller'"):
+        scenario_robot_model(s, "estimator")
+
+
 def test_zero_momentum_does_not_drift(paper):
     model = paper["model"]
     d = an.steady_drift(model, paper["q0"], paper["R_TB"], paper["p_TB"], np.zeros(6))
@@ -174,14 +210,61 @@ def test_preflight_prediction_of_the_paper(paper, preflight):
 
 def test_prediction_scales_inversely_with_momentum_and_converges(paper, preflight):
     """(45b) is linear in h, so twice the momentum follows the same path in half the time: the time to leave Q
-    halves (the paper's "sooner for larger momentum", exactly). A tighter integration changes it by < 1e-6 s."""
+    halves (the paper's "sooner for larger momentum", exactly). Another method (DOP853, order 8) at tolerances 1e4
+    tighter changes the event times by < 1e-6 s (measured 2e-7 s)."""
     model = paper["model"]
     args = (model, paper["q0"], paper["R_TB"], paper["p_TB"])
     double = an.predict_drift(*args, 2.0 * paper["h"], SIGMA_0)
     assert double.t_leave_Q == pytest.approx(preflight.t_leave_Q / 2, rel=1e-6)
     assert np.allclose(double.q_leave_Q, preflight.q_leave_Q, atol=1e-6)
-    tight = an.predict_drift(*args, paper["h"], SIGMA_0, rtol=1e-10, atol=1e-12, max_dq=0.02)
+    tight = an.predict_drift(*args, paper["h"], SIGMA_0, method="DOP853", rtol=1e-12, atol=1e-14)
     assert tight.t_leave_Q == pytest.approx(preflight.t_leave_Q, abs=1e-6)
+    assert tight.t_joint_limit == pytest.approx(preflight.t_joint_limit, abs=1e-6)
+
+
+def _rk4_crossings(f, gs, q0: np.ndarray, dt: float) -> list[tuple[float, np.ndarray]]:
+    """(t, q) at the first zero of each g(q(t)) of `gs` (all > 0 at q0) along qdot = f(q), by classical RK4 with
+    fixed steps dt, the step of a crossing cut by bisection on its own length (an RK4 step of length tau
+    approximates q(t + tau) to O(tau^5))."""
+    def step(q, tau):
+        k1 = f(q)
+        k2 = f(q + tau / 2 * k1)
+        k3 = f(q + tau / 2 * k2)
+        return q + tau / 6 * (k1 + 2 * k2 + 2 * k3 + f(q + tau * k3))
+    found: dict[int, tuple[float, np.ndarray]] = {}
+    t, q = 0.0, q0
+    while len(found) < len(gs):
+        q_new = step(q, dt)
+        for k, g in enumerate(gs):
+            if k not in found and g(q_new) <= 0:
+                lo, hi = 0.0, dt
+                for _ in range(30):
+                    lo, hi = ((lo + hi) / 2, hi) if g(step(q, (lo + hi) / 2)) > 0 else (lo, (lo + hi) / 2)
+                found[k] = (t + hi, step(q, hi))
+        t, q = t + dt, q_new
+    return [found[k] for k in range(len(gs))]
+
+
+def test_event_times_match_a_fixed_step_integration(paper):
+    """solve_ivp's event times against an independent integration of (45b) (q's rates depend on q alone): RK4 with
+    200 fixed steps of 10 ms and bisection on the last one, for the paper's path at 10x its momentum (the same path
+    in a tenth of the time, so that 200 steps cover it). Leaving Q (sigma_min = sigma_0) and joint 5 reaching its
+    170 deg limit: measured 3e-7 s apart (RK4's own error: 4e-8 s with 5 ms steps), on times of ~2 s; bound 2e-6 s.
+    The configurations there: 5e-5 rad apart (the roll joints 3 and 5 turn at 27 rad/s where the arm leaves Q, so
+    that is 2e-6 s of their motion); bound 2e-4 rad."""
+    model, h = paper["model"], 10.0 * paper["h"]
+    pr = an.predict_drift(model, paper["q0"], paper["R_TB"], paper["p_TB"], h, SIGMA_0)
+    R_TE, p_TE = an.ee_pose(model, paper["q0"], paper["R_TB"], paper["p_TB"])
+
+    def f(q):  # (45b) with the EE held at (R_TE, p_TE): the base pose follows from q
+        R_BE, p_BE = model.ee_pose_in_base(q)
+        R_TB = R_TE @ R_BE.T
+        return an.steady_drift(model, q, R_TB, p_TE - R_TB @ p_BE, h).qdot
+    (t_Q, q_Q), (t_J, q_J) = _rk4_crossings(f, [lambda q: an.sigma_min_at(model, q) - SIGMA_0,
+                                                 lambda q: model.q_upper[4] - q[4]], paper["q0"], 0.01)
+    assert pr.stop_reason == "left Q" and pr.joint_at_limit == 4
+    assert abs(pr.t_leave_Q - t_Q) < 2e-6 and abs(pr.t_joint_limit - t_J) < 2e-6
+    assert np.abs(pr.q_leave_Q - q_Q).max() < 2e-4 and np.abs(pr.q_joint_limit - q_J).max() < 2e-4
 
 
 def test_momentum_split_about_the_com(paper):
@@ -313,6 +396,26 @@ def test_cli_without_simulation(tmp_path, capsys):
     assert "two different joints" in capsys.readouterr().err
 
 
+def test_cli_uses_the_scenarios_redundant_joints(tmp_path, monkeypatch, preflight):
+    """`ffdrake singularity` predicts with the scenario's model, redundant_joints included (it used to build the
+    model with the default joint 3); its numbers are those of the default scenario, as the drift does not depend on
+    the choice (the test above)."""
+    path = tmp_path / "redundant5.yaml"
+    path.write_text(yaml_dump_typed(with_changes(load_scenario("paper_sec7"), redundant_joints=[5])))
+    seen = []
+    predict = an.predict_drift
+
+    def recording(model, *args, **kwargs):
+        seen.append(model.redundant)
+        return predict(model, *args, **kwargs)
+    monkeypatch.setattr(an, "predict_drift", recording)
+    rc = cli_main(["singularity", "--scenario", str(path), "--out", str(tmp_path / "sing"), "--no-simulation",
+                   "--grid", "3", "--scales", "0"])
+    assert rc == 0 and seen and set(seen) == {(4,)}
+    s = json.loads((tmp_path / "sing" / "summary.json").read_text())
+    assert s["t_leave_Q_predicted"] == pytest.approx(preflight.t_leave_Q, rel=1e-12)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Against the simulation of the paper's scenario (simulated once for the module).
 
@@ -324,6 +427,7 @@ def paper_run(paper):
     return tr
 
 
+@pytest.mark.slow
 def test_simulated_run_leaves_Q_and_trace_margins(paper, paper_run):
     tr = paper_run
     assert tr.stop_reason.startswith("left Q")
@@ -332,6 +436,7 @@ def test_simulated_run_leaves_Q_and_trace_margins(paper, paper_run):
     assert m.first_outside_Q() is None or t[m.first_outside_Q()] >= tr.t_stop - 0.011
 
 
+@pytest.mark.slow
 def test_simulated_joint_rates_match_45b_after_convergence(paper, paper_run):
     """From the convergence (EE error below 0.05 mm from then on, t = 5.65 s) to the stop, the simulated joint
     rates equal (45b) with the run's true h and simulated base pose. Measured: 2.5e-3 relative at the convergence
@@ -345,6 +450,7 @@ def test_simulated_joint_rates_match_45b_after_convergence(paper, paper_run):
     assert agree["median_rel_error"] < 1e-4
 
 
+@pytest.mark.slow
 def test_predicted_time_of_leaving_Q_matches_the_simulation(paper, paper_run):
     """The drift predicted from the converged state (t_c = 5.65 s) with the run's h_true leaves Q at 18.118 s;
     the simulation stops at 18.117 s (its stop check runs every 1 ms). Measured difference 1 ms = 8e-5 of the
@@ -363,6 +469,7 @@ def test_predicted_time_of_leaving_Q_matches_the_simulation(paper, paper_run):
     assert 0.0 <= s["t_joint_limit_simulated"] - s["t_joint_limit_predicted"] <= 0.02
 
 
+@pytest.mark.slow
 def test_cli_with_a_simulated_run(tmp_path, paper_run):
     run_file = paper_run.save(tmp_path / "run.npz")
     out = tmp_path / "sing"

@@ -43,24 +43,10 @@ def loop_delay_samples(lv: SensorLevel, control_rate_hz: float) -> int | None:
 def roll_prediction(scenario, lv: SensorLevel) -> dict:
     """{a, loop_delay_samples, radius}: a = dt * lambda_max(M_e^-1 D) of the scenario's gains at q(0) (the EE roll,
     scenario.sampling_stability_ratio) and `roll_loop_radius` for the level's loop delay (None if unknown)."""
-    from ffdrake.scenario import initial_state, sampling_stability_ratio, scenario_gains
-    model = plant_model(scenario)
+    from ffdrake.scenario import initial_state, sampling_stability_ratio, scenario_gains, scenario_robot_model
+    model = scenario_robot_model(scenario)
     a = sampling_stability_ratio(model, initial_state(scenario, model).q, scenario_gains(scenario, model.r),
                                  scenario.control_rate_hz)
     d = loop_delay_samples(lv, scenario.control_rate_hz)
     return {"a": a, "loop_delay_samples": d, "radius": None if d is None else roll_loop_radius(a, d)}
 
-
-_MODELS: dict = {}
-
-
-def plant_model(scenario):
-    """The plant's RobotModel of a scenario (cached per process)."""
-    key = (scenario.model, tuple(scenario.redundant_joints))
-    if key not in _MODELS:
-        from pydrake.systems.framework import DiagramBuilder
-
-        from ffdrake.plant import add_free_floating_plant, robot_model
-        redundant = tuple(j - 1 for j in scenario.redundant_joints) or None
-        _MODELS[key] = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model), redundant=redundant)
-    return _MODELS[key]

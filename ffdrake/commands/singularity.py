@@ -75,20 +75,17 @@ def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
 
 
 def run(args) -> int:
-    from pydrake.systems.framework import DiagramBuilder
-
     from ffdrake import analysis as an
     from ffdrake.commands import output_dir, traces_file
-    from ffdrake.plant import add_free_floating_plant, robot_model
-    from ffdrake.scenario import load_scenario
+    from ffdrake.scenario import load_scenario, scenario_robot_model
 
     scenario = load_scenario(args.scenario)
     traces = traces_file(args.traces) if args.traces else None
-    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an._check_horizon, args.horizon)
-    _checked("--scales", an._check_scales, args.scales)
+    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an.check_horizon, args.horizon)
+    _checked("--scales", an.check_scales, args.scales)
     if args.grid < 2:
         raise UsageError(f"--grid {args.grid}: give at least 2 points per joint.")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    model = scenario_robot_model(scenario)
     joints = None
     if args.joints is not None:
         if not all(1 <= j <= model.n for j in args.joints):
