@@ -176,13 +176,11 @@ def equations_markdown(rows: list[dict]) -> str:
 
 def system_arguments():
     """The arguments the systems' constructors are built with: the paper's robot (7 joints, r = 1)."""
-    from pydrake.systems.framework import DiagramBuilder
-
-    from ffdrake.plant import add_free_floating_plant, robot_model
-    from ffdrake.scenario import initial_state, linear_target, load_scenario, scenario_gains, target_pose
+    from ffdrake.scenario import (initial_state, linear_target, load_scenario, scenario_gains, scenario_robot_model,
+                                  target_pose)
 
     scenario = load_scenario("paper_sec7")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    model = scenario_robot_model(scenario)
     x0 = initial_state(scenario, model)
     X_WT = target_pose(scenario, model, x0)
     gains = scenario_gains(scenario, model.r)
