@@ -21,9 +21,9 @@
 
 This script calls build_diagram rather than repeating it: a copy that handles every scenario file (three
 controllers, estimated or true momentum, held state or torque, sensor sampling, delay and noise, a mismatched
-controller model, the logger layout ffdrake.simulate reads) would be build_diagram line for line. To wire your own
-Diagram, start from the README's "A Diagram by hand" (the same systems and ports in twenty lines; tests/test_readme.py
-runs it) or from build_diagram in ffdrake/scenario.py.
+controller model, the logger layout ffdrake.simulation.simulate reads) would be build_diagram line for line. To wire your own
+Diagram, start from the tutorial "The Diagram by hand" (docs/tutorials/diagram-by-hand.md: the same systems and ports,
+executed when the docs build) or from build_diagram in ffdrake/scenario.py.
 
 The .dot files are normalised (ffdrake.visualize.normalise_dot), so they change only when a Diagram does; the .svg
 files depend on the Graphviz version and are only required to exist.

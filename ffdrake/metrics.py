@@ -66,7 +66,7 @@ def first_time_below(t: np.ndarray, x: np.ndarray, level: float) -> float | None
 
 
 def run_summary(traces: Traces, traces_file: str) -> dict:
-    """The summary entry of one run (see README, "What reproduce writes")."""
+    """The summary entry of one run (docs/getting-started.md, "What ffdrake reproduce writes")."""
     return {
         "controller": traces.controller,
         "traces": traces_file,

@@ -12,7 +12,7 @@ made here, written into every generated SDF as comments:
 * The base is a cube of side 1.17 m with its frame at its CoM (the paper's frame B).
 * The mount: joint 1 sits on the base's +y face, offset along x and z (MOUNT below), its axis along base +y, turned
   about that axis by MOUNT_YAW. This mount was fitted so that the paper's initial base twist gives the paper's
-  momentum (see README, "Momentum check").
+  momentum (docs/robot-model.md, the momentum check).
 * Joint limits as on the DLR LWR: +-170 deg for roll joints, +-120 deg for pitch joints (not enforced by the plant).
 """
 

@@ -110,7 +110,7 @@ class Scenario:
         fixed_step: take steps of exactly max_step_s without error control (the accuracy is then unused; the
             schemes "runge_kutta2", "explicit_euler" always do). With sampled control and max_step_s the control
             period, RK3 takes one step per period either way; the packaged scenarios do so (the error control never
-            shrank a step in their runs; tests/test_scenario.py, and the README's performance section).
+            shrank a step in their runs; tests/test_scenario.py, and docs/performance.md).
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot

@@ -81,7 +81,7 @@ def test_paper_initial_configuration_is_in_Q(paper):
     assert s == pytest.approx(_direct_sigma_min(model, q0), rel=1e-12)
     assert s > SIGMA_0 and an.in_Q(model, q0, SIGMA_0)
     assert an.sigma_margin(model, q0, SIGMA_0) == pytest.approx(s - SIGMA_0)
-    assert s == pytest.approx(0.3261, abs=1e-4)  # the value reported in docs/analysis.md
+    assert s == pytest.approx(0.3261, abs=1e-4)  # as docs/results/singularity/summary.json records
 
 
 def test_joint_limit_distance(paper):
@@ -278,7 +278,7 @@ def test_momentum_split_about_the_com(paper):
 
 
 def test_momentum_sweep_shows_the_papers_claims(paper):
-    """A small sweep (the full one is in docs/analysis.md): no momentum never drifts; linear momentum leaves Q,
+    """A small sweep (the full one is in docs/region-q.md): no momentum never drifts; linear momentum leaves Q,
     sooner for larger momentum; angular momentum alone runs a joint into its limit before it (here) leaves Q."""
     model = paper["model"]
     s = paper["scenario"]

@@ -4,7 +4,7 @@ resumes with `resume=True`), show the progress (tqdm), and write each campaign's
 
 A campaign runs the nominal response (controller model = plant model) and N members (controller model = the
 member's perturbed SDF, plant nominal) of one scenario, each member seeded by `member_seed(campaign seed, member
-index)`, so results do not depend on where or in which order members run. See docs/robustness.md."""
+index)`, so results do not depend on where or in which order members run. See docs/campaigns.md."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """What a campaign writes from its member records: members.csv (one row per member: its deviation from the
 nominal response, status, factors), summary.json (worst, median and mean deviation, failures, what is missing)
-and envelope.png (Fig. 6). See docs/robustness.md."""
+and envelope.png (Fig. 6). See docs/campaigns.md."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """`ffdrake montecarlo --out DIR`: robustness campaigns with uncertain controller models (Fig. 6), and sweeps of one
-scenario parameter, on a local process pool or a Dask cluster (see docs/robustness.md)."""
+scenario parameter, on a local process pool or a Dask cluster (see docs/campaigns.md)."""
 
 from __future__ import annotations
 

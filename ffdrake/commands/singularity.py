@@ -1,6 +1,6 @@
 """`ffdrake singularity --scenario FILE --out DIR`: the region Q (32), the drift (45a)-(45b) and its prediction.
 
-Writes into DIR (see docs/analysis.md):
+Writes into DIR (see docs/region-q.md):
   summary.json          sigma_min_initial, sigma_0, t_leave_Q_predicted, t_leave_Q_simulated, t_joint_limit_predicted,
                         the pre-flight prediction, the joint-rate check and the momentum sweep
   sigma_min_slice.png   sigma_min over two joints (the others at the prediction's start) with the trajectories
