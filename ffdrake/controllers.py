@@ -64,6 +64,15 @@ def base_pose_in_target(model: dy.RobotModel, q: np.ndarray, R_TE: np.ndarray,
     return R_TB, p_TE - R_TB @ p_BE
 
 
+def base_twist(J: np.ndarray, m: Measurements) -> np.ndarray:
+    """(48): the base body twist nu_b = J_b^{-1} (nu_e - J_m qdot) from the EE Jacobian J = [J_b J_m] of (3) at q
+    and the measured rates. Raises SingularConfigurationError if J_b is singular (non-finite measurements)."""
+    try:
+        return np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
+    except np.linalg.LinAlgError:
+        raise dy.singular_matrix_error("J_b", m.q) from None
+
+
 def estimate(model: dy.RobotModel, m: Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The momentum estimator (46)-(48): returns (h, v_n, nu_b).
 
@@ -72,7 +81,7 @@ def estimate(model: dy.RobotModel, m: Measurements) -> tuple[np.ndarray, np.ndar
     kin = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
     H = dy.mass_matrix(kin)
     J = dy.ee_jacobian(kin)
-    nu_b = np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
+    nu_b = base_twist(J, m)
     v = np.concatenate([nu_b, m.qdot])
     L = dy.momentum_matrix(m.R_TE, m.p_TE, J, H)
     h = L @ v
@@ -107,17 +116,22 @@ class DecouplingOutput:
     sigma_min: float
 
 
+def measured_terms(model: dy.RobotModel, m: Measurements) -> dy.Terms:
+    """dynamics.evaluate at the state the measurements give: X_TB from q and the EE pose, the base twist from
+    (48). Raises SingularConfigurationError as evaluate does."""
+    R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
+    kin0 = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
+    nu_b = base_twist(dy.ee_jacobian(kin0), m)
+    return dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot]))
+
+
 def decoupling_torque(model: dy.RobotModel, m: Measurements, h: np.ndarray, v_n: np.ndarray,
                       gains: Gains) -> DecouplingOutput:
     """The momentum decoupling control: (15)-(17) for r = 0, (26), (29), (30) for r > 0.
 
     f_e = C_eh h + C_en v_n - J_x~nu^T K x~ - D nu_e;  f_n = C_nh h + C_ne nu_e - D_n v_n;
     tau = Jhat_m^T f_e + Nhat^T f_n.  The base twist in C_N comes from (48)."""
-    R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
-    kin0 = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
-    J = dy.ee_jacobian(kin0)
-    nu_b = np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
-    t = dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot]))
+    t = measured_terms(model, m)
     C = t.C_N
     f_e = C[0:6, 6:12] @ h + _fbar_e(m, gains)
     if model.r:
@@ -172,9 +186,7 @@ def feedback_linearization_torque(model: dy.RobotModel, m: Measurements, h: np.n
         a_e = J_x~nu^-1 (x~''_d - J_x~nu-dot nu_e),  x~''_d = -Lambda_x^-1 (D_x J_x~nu nu_e + K x~),
         a_n = -M_n0^-1 D_n v_n
     the pose error obeys the linear ODE Lambda_x x~'' + D_x x~' + K x~ = 0 (and M_n0 v_n' + D_n v_n = 0)."""
-    R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
-    _, _, nu_b = estimate(model, m)
-    t = dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot]))
+    t = measured_terms(model, m)
     return feedback_linearization_from_terms(t.M_N, t.C_N, t.Jhat_m, t.N[:, 6:], m, h, v_n, gains, target)
 
 

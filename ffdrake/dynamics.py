@@ -18,6 +18,9 @@ import numpy as np
 from ffdrake.conventions import skew
 from ffdrake.errors import SingularConfigurationError
 
+SIGMA_FLOOR = 1e-9  # evaluate's default floor: sigma_min(Jhat_m) at or below it is a singular configuration
+COND_LIMIT = 1e12  # evaluate's limit on cond_2(T_s) (footnote 3)
+
 
 @dataclass
 class ChainBody:
@@ -558,7 +561,7 @@ class Terms:
 
 
 def evaluate(model: RobotModel, R_TB: np.ndarray, p_TB: np.ndarray, q: np.ndarray, v: np.ndarray,
-             *, sigma_floor: float = 1e-9) -> Terms:
+             *, sigma_floor: float = SIGMA_FLOOR) -> Terms:
     """All terms at the state (base pose X_TB in the target frame T, q, v = [v_b; w_b; qdot]).
 
     Raises SingularConfigurationError when sigma_min(Jhat_m) <= sigma_floor or T_s is singular."""
@@ -573,19 +576,13 @@ def evaluate(model: RobotModel, R_TB: np.ndarray, p_TB: np.ndarray, q: np.ndarra
     Jh = generalized_jacobian(J, H)
     s = sigma_min(Jh)
     if not s > sigma_floor:
-        raise SingularConfigurationError(
-            f"sigma_min(Jhat_m) = {s:.3g} <= {sigma_floor:g} at q = {np.round(q, 6).tolist()}: the generalized "
-            "Jacobian is rank deficient; start from (or stay in) a non-singular configuration."
-        )
+        raise rank_deficient_error(s, q, sigma_floor)
     T_dot = transformation(J_dot, L_dot)
     Z = nullspace_basis(T, model.redundant)
     if model.r:
         sq, _ = _split_columns(model.n, model.redundant)
-        if np.linalg.cond(T[:, sq]) > 1e12:
-            raise SingularConfigurationError(
-                f"T_s (T without the columns of redundant joints {[j + 1 for j in model.redundant]}) is singular "
-                f"at q = {np.round(q, 6).tolist()}; choose other redundant joints."
-            )
+        if np.linalg.cond(T[:, sq]) > COND_LIMIT:
+            raise singular_T_s_error(model.redundant, q)
     Z_dot = nullspace_basis_dot(T, T_dot, model.redundant)
     H_dot = S + S.T
     N = nullspace_matrix(Z, H) if model.r else np.zeros((0, 6 + model.n))
@@ -596,3 +593,45 @@ def evaluate(model: RobotModel, R_TB: np.ndarray, p_TB: np.ndarray, q: np.ndarra
     M_N, C_N = transformed_dynamics(H, S, TN_inv, TN_inv_dot)
     return Terms(kin=kin, H=H, S=S, J=J, J_dot=J_dot, L=L, L_dot=L_dot, T=T, Jhat_m=Jh, Z=Z, N=N, T_N=TN,
                  T_N_inv=TN_inv, T_N_inv_dot=TN_inv_dot, M_N=M_N, C_N=C_N)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The singular configurations: one wording for the reference functions and the compiled kernels (ffdrake.fast).
+
+# A matrix that a solve needs, by the name the kernels report: (what it is, what to do).
+SINGULAR_MATRICES = {
+    "J_b": ("J_b, the base block of the EE Jacobian in (48)",
+            "J_b maps the base twist to the EE twist and is invertible for finite q; check the measurements "
+            "(q, qdot, ee_pose, ee_twist) for non-finite values"),
+    "H_b": ("H_b, the locked inertia of (2)",
+            "H_b is positive definite for a model with positive masses and inertias; check the model"),
+    "Z H Z^T": ("Z H Z^T, the null-space inertia of (23)",
+                "it is positive definite for a model with positive masses and inertias; check the model"),
+    "T_N": ("T_N = [J; L; N] of (20)",
+            "start from (or stay in) a non-singular configuration, or choose other redundant joints"),
+}
+
+
+def _at_q(q: np.ndarray) -> str:
+    return f"at q = {np.round(np.asarray(q, dtype=float), 6).tolist()}"
+
+
+def rank_deficient_error(sigma: float, q: np.ndarray,
+                         sigma_floor: float = SIGMA_FLOOR) -> SingularConfigurationError:
+    """The error of a rank-deficient generalized Jacobian (12): sigma_min(Jhat_m) <= sigma_floor at q."""
+    return SingularConfigurationError(
+        f"sigma_min(Jhat_m) = {sigma:.3g} <= {sigma_floor:g} {_at_q(q)}: the generalized Jacobian is rank "
+        "deficient; start from (or stay in) a non-singular configuration.")
+
+
+def singular_T_s_error(redundant: tuple[int, ...], q: np.ndarray) -> SingularConfigurationError:
+    """The error of a singular T_s (footnote 3): cond_2(T_s) > COND_LIMIT at q."""
+    return SingularConfigurationError(
+        f"T_s (T without the columns of redundant joints {[j + 1 for j in redundant]}) is singular {_at_q(q)}; "
+        "choose other redundant joints.")
+
+
+def singular_matrix_error(name: str, q: np.ndarray) -> SingularConfigurationError:
+    """The error of a singular matrix of SINGULAR_MATRICES (by name) in a solve at q."""
+    what, advice = SINGULAR_MATRICES[name]
+    return SingularConfigurationError(f"{what} is singular {_at_q(q)}; {advice}.")
