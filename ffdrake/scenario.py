@@ -17,6 +17,7 @@ from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.errors import ScenarioError
+from ffdrake.layouts import traced_signals
 from ffdrake.models import model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
@@ -394,23 +395,12 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         tau = zoh.get_output_port()
     builder.Connect(tau, plant.get_actuation_input_port())
 
-    # One logger per port; `signals` says which named signals each one holds (name, first entry, size).
-    loggers, signals = {}, {}
-
-    def log(name, port, parts):
-        logger = LogVectorOutput(port, builder, s.publish_period_s)
-        logger.set_name(f"log_{name}")
-        loggers[name], signals[name] = logger, parts
-
-    log("state", state, [("q", 7, n), ("qdot", 13 + n, n)])
-    k, parts = 0, []
-    for name, size in truth.layout():
-        parts.append((name, k, size))
-        k += size
-    log("truth", truth.GetOutputPort("all"), parts)
-    log("h_est", estimator.GetOutputPort("h"), [("h_est", 0, 6)])
-    log("v_n", estimator.GetOutputPort("v_n"), [("v_n", 0, r)])
-    log("tau", tau, [("tau", 0, n)])
+    # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
+    loggers, signals = {}, traced_signals(n, r)
+    for name, port in (("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+                       ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)):
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,

@@ -13,6 +13,7 @@ otherwise), so the expected difference is <~ 1e-11 and 1e-10 leaves a margin of 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake import fast, models
+from ffdrake import fast, layouts, models
 from ffdrake.plant import add_free_floating_plant, robot_model
 
 RTOL = 1e-10
@@ -206,21 +207,22 @@ def test_truth_kernel(case):
     from ffdrake.plant import PaperState, paper_state_to_vector
     from ffdrake.systems import _kernels as kern
     fm, n, r = case.fm, case.model.n, case.model.r
+    state, signals = layouts.plant_state(n), layouts.truth(r)
     for s in case.states:
         t = s.terms
         x = paper_state_to_vector(PaperState(R_WB=s.R, p_WB=s.p, nu_b=s.v[:6], q=s.q, qdot=s.v[6:]))
-        y = np.full(30 + r, np.nan)
-        st, sig = kern.packed_into(*kern.packed_arguments(fast.MODE_TRUTH, fm.kernel_args, n, X_WT=RigidTransform()),
-                                   x, y)
-        assert st == fast.OK and sig == y[23 + r]
+        y = np.full(signals.size, np.nan)
+        st, sig = kern.packed_into(*kern.packed_arguments(fast.MODE_TRUTH, fm.kernel_args, n, state, signals,
+                                                          X_WT=RigidTransform()), x, y)
+        got = signals.unpack(y)
+        assert st == fast.OK and sig == got["sigma_min"][0]
         aa = RotationMatrix(t.kin.R_RE).ToAngleAxis()
-        for name, a, b in (("p_WE - p_WT", y[0:3], t.kin.p_RE), ("norm", y[3], np.linalg.norm(t.kin.p_RE)),
-                           ("rotation vector", y[4:7], aa.axis() * aa.angle()), ("p_WB", y[7:10], s.p),
-                           ("quaternion", y[10:14], RotationMatrix(s.R).ToQuaternion().wxyz()),
-                           ("h", y[17:23], t.L @ s.v), ("v_n", y[23:23 + r], t.N @ s.v),
-                           ("sigma_min", sig, dy.sigma_min(t.Jhat_m)), ("nu_e", y[24 + r:], t.J @ s.v)):
-            assert_close(a, b, name)
-        assert np.all(np.isnan(y[14:17]))
+        for name, b in (("ee_position_error", t.kin.p_RE), ("ee_position_error_norm", [np.linalg.norm(t.kin.p_RE)]),
+                        ("ee_orientation_error", aa.axis() * aa.angle()), ("base_position", s.p),
+                        ("base_quaternion", RotationMatrix(s.R).ToQuaternion().wxyz()), ("h_true", t.L @ s.v),
+                        ("v_n_true", t.N @ s.v), ("sigma_min", [dy.sigma_min(t.Jhat_m)]), ("nu_e_true", t.J @ s.v)):
+            assert_close(got[name], b, name)
+        assert np.all(np.isnan(got["base_rpy"]))
 
 
 def test_packed_system_kernels_equal_the_methods(case):
@@ -231,26 +233,41 @@ def test_packed_system_kernels_equal_the_methods(case):
     from ffdrake.systems import _kernels as kern
     from ffdrake.systems.common import pose_to_port
     fm, n, r, g = case.fm, case.model.n, case.model.r, case.gains
+    meas, est, law = layouts.measurements(n), layouts.estimator_outputs(r), layouts.law_outputs(n, r)
     for s in case.states:
         m = s.m
         u = np.concatenate([m.q, m.qdot, pose_to_port(m.R_TE, m.p_TE), m.nu_e])
-        y = np.full(12 + r, np.nan)
-        assert kern.packed_into(*kern.packed_arguments(fast.MODE_ESTIMATE, fm.kernel_args, n), u, y)[0] == fast.OK
+        y = np.full(est.size, np.nan)
+        args = kern.packed_arguments(fast.MODE_ESTIMATE, fm.kernel_args, n, meas, est)
+        assert kern.packed_into(*args, u, y)[0] == fast.OK
         np.testing.assert_array_equal(y, np.concatenate(fm.estimate(m)))
         y = np.full(n, np.nan)
-        kern.packed_into(*kern.packed_arguments(fast.MODE_PD, fm.kernel_args, n, K=g.K, D=g.D), u, y)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_PD, fm.kernel_args, n, meas, layouts.pd_outputs(n), K=g.K,
+                                                D=g.D), u, y)
         np.testing.assert_array_equal(y, fm.pd_torque(m, g))
         h, v_n = case.rng.normal(scale=50.0, size=6), case.rng.normal(scale=0.2, size=r)
-        y = np.full(n + 7 + r, np.nan)
-        kern.packed_into(*kern.packed_arguments(fast.MODE_DECOUPLING, fm.kernel_args, n, K=g.K, D=g.D, Dn=g.D_n),
-                         np.concatenate([u, h, v_n]), y)
+        y = np.full(law.size, np.nan)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_DECOUPLING, fm.kernel_args, n, layouts.law_inputs(n, r),
+                                                law, K=g.K, D=g.D, Dn=g.D_n), np.concatenate([u, h, v_n]), y)
         out = fm.decoupling_torque(m, h, v_n, g)
         np.testing.assert_array_equal(y, np.concatenate([out.tau, out.f_e, out.f_n, [out.sigma_min]]))
         x = paper_state_to_vector(PaperState(R_WB=s.R, p_WB=s.p, nu_b=s.v[:6], q=s.q, qdot=s.v[6:]))
-        y = np.full(18, np.nan)
-        kern.packed_into(*kern.packed_arguments(fast.MODE_EE_STATE, fm.kernel_args, n, X_WT=RigidTransform()), x, y)
+        y = np.full(layouts.CAMERA.size, np.nan)
+        kern.packed_into(*kern.packed_arguments(fast.MODE_EE_STATE, fm.kernel_args, n, layouts.plant_state(n),
+                                                layouts.CAMERA, X_WT=RigidTransform()), x, y)
         R_TE, p_TE, nu_e = fm.ee_state(s.R, s.p, s.q, s.v)
         assert_close(y, np.concatenate([pose_to_port(R_TE, p_TE), nu_e]), "camera")
+
+
+def test_measured_terms_match_the_reference(case):
+    """FastModel.measured_terms (X_TB from the EE pose and q, nu_b from (48), in one compiled call) against
+    controllers.measured_terms, and against the terms at the true state (exact measurements)."""
+    for s in case.states:
+        f = case.fm.measured_terms(s.m)
+        ref = ctl.measured_terms(case.model, s.m)
+        for name in TERMS:
+            assert_close(f[name], getattr(ref, name), name)
+            assert_close(f[name], getattr(s.terms, name), f"{name} (true state)")
 
 
 def test_calls_carry_no_state(case):
@@ -281,20 +298,31 @@ def _measure(model, R, p, q, v) -> ctl.Measurements:
     return ctl.Measurements(q=q, qdot=v[6:], R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ v)
 
 
+def _without_sigma(message: str) -> str:
+    """A singular-configuration message with the value of sigma_min masked (the compiled Jacobi and LAPACK's SVD
+    give different round-off at a rank-deficient Jhat_m, ~1e-17)."""
+    return re.sub(r"sigma_min\(Jhat_m\) = \S+ <=", "sigma_min(Jhat_m) = ... <=", message)
+
+
 def test_singular_generalized_jacobian_raises_as_reference(robot7, fm7):
+    """At the stretched arm both paths raise SingularConfigurationError with the same message (what, q, what to
+    do; sigma_min's round-off aside)."""
     model = robot7.model
     q, v = np.zeros(7), np.full(13, 0.05)  # the stretched arm
     R, p = np.eye(3), np.array([0.1, -0.2, 0.3])
-    with pytest.raises(dy.SingularConfigurationError):
+    with pytest.raises(dy.SingularConfigurationError) as ref:
         dy.evaluate(model, R, p, q, v)
-    with pytest.raises(dy.SingularConfigurationError, match="sigma_min"):
+    with pytest.raises(dy.SingularConfigurationError) as got:
         fm7.terms(R, p, q, v)
+    assert "sigma_min(Jhat_m)" in str(ref.value) and "q = [0.0, 0.0" in str(ref.value)
+    assert _without_sigma(str(got.value)) == _without_sigma(str(ref.value))
     m = _measure(model, R, p, q, v)
     gains = ctl.Gains.diagonal(100.0, 50.0, 40.0, 20.0, 5.0, 1)
-    with pytest.raises(dy.SingularConfigurationError):
+    with pytest.raises(dy.SingularConfigurationError) as ref:
         ctl.decoupling_torque(model, m, np.zeros(6), np.zeros(1), gains)
-    with pytest.raises(dy.SingularConfigurationError, match="sigma_min"):
+    with pytest.raises(dy.SingularConfigurationError) as got:
         fm7.decoupling_torque(m, np.zeros(6), np.zeros(1), gains)
+    assert _without_sigma(str(got.value)) == _without_sigma(str(ref.value))
     assert fm7.sigma_min(q) < 1e-12
     assert_close(fm7.pd_torque(m, gains), ctl.pd_torque(model, m, gains), "tau (PD) at a singularity")
 
@@ -336,16 +364,17 @@ def test_T_s_condition_check_matches_reference(robot7, fm7):
                 continue  # within round-off of the threshold
             try:
                 dy.evaluate(model, R, p, at(x), v)
-                ref_raises = False
-            except (dy.SingularConfigurationError, np.linalg.LinAlgError):
-                ref_raises = True
+                ref_raises = None
+            except dy.SingularConfigurationError as e:
+                ref_raises = str(e)
             try:
                 fm7.terms(R, p, at(x), v)
-                fast_raises = False
-            except dy.SingularConfigurationError:
-                fast_raises = True
-            assert fast_raises == ref_raises == (c > 1e12), (x - root, c)
-            decisions.append(ref_raises)
+                fast_raises = None
+            except dy.SingularConfigurationError as e:
+                fast_raises = str(e)
+            assert fast_raises == ref_raises, (x - root, c)  # the same message (T_s, q, what to do), or none
+            assert (ref_raises is not None) == (c > 1e12), (x - root, c)
+            decisions.append(ref_raises is not None)
     assert any(decisions) and not all(decisions)
 
 
@@ -365,4 +394,19 @@ def test_input_shapes_are_checked(robot7, fm7):
 
 def test_one_compiled_kernel_serves_every_model(case):
     """n and r are data: one specialization of the numba entry point for every model and every method."""
-    assert len(fast._run.signatures) == 1
+    assert len(fast.evaluate.signatures) == 1
+
+
+def test_refresh_stale_caches_gives_every_kernel_module_the_newest_time(tmp_path):
+    """Numba checks a cache entry against its own module file only: an edit of one kernel module must make every
+    module that calls it recompile, so they all take the newest modification time (and a second call changes
+    nothing)."""
+    import os
+    files = [tmp_path / f"m{i}.py" for i in range(3)]
+    for i, f in enumerate(files):
+        f.write_text("x = 1\n")
+        os.utime(f, (1000.0 + i, 1000.0 + i))
+    fast.refresh_stale_caches(files)
+    assert [f.stat().st_mtime for f in files] == [1002.0] * 3
+    fast.refresh_stale_caches(files)
+    assert [f.stat().st_mtime for f in files] == [1002.0] * 3

@@ -127,3 +127,32 @@ def test_every_packaged_scenario_builds_and_simulates_briefly(name):
     names = {st.diagram.GetSubsystemByName(k).get_name() for k in
              ("plant", "joint_sensors", "camera", "estimator", "controller", "truth")}
     assert len(names) == 6
+
+
+def test_singular_configuration_error_names_system_time_and_q(robot):
+    """At the stretched arm (Jhat_m rank deficient) the decoupling controller raises SingularConfigurationError
+    naming where (its block's path and the time), what (sigma_min(Jhat_m)), q and what to do, with the compiled
+    kernels and with the reference functions alike (sigma_min's round-off, ~1e-17, aside)."""
+    import re
+    from ffdrake.errors import SingularConfigurationError
+    from ffdrake.systems import pose_to_port
+    _, m = robot
+    n = m.n
+    q, v = np.zeros(n), np.full(6 + n, 0.05)
+    kin = m.kinematics(np.eye(3), np.array([0.1, -0.2, 0.3]), q, v)
+    inputs = {"q": q, "qdot": v[6:], "ee_pose": pose_to_port(kin.R_RE, kin.p_RE), "ee_twist": dy.ee_jacobian(kin) @ v,
+              "h": np.zeros(6), "v_n": np.zeros(m.r)}
+    messages = []
+    for fast in (True, False):
+        dec = MomentumDecouplingController(m, ctl.Gains.diagonal(165, 20, 175, 20, 40, m.r), fast=fast)
+        dec.set_name("controller")
+        ctx = dec.CreateDefaultContext()
+        ctx.SetTime(0.25)
+        for name, value in inputs.items():
+            dec.GetInputPort(name).FixValue(ctx, value)
+        with pytest.raises(SingularConfigurationError) as e:
+            dec.GetOutputPort("tau").Eval(ctx)
+        messages.append(re.sub(r"= \S+ <=", "= ... <=", str(e.value)))
+    assert messages[0] == messages[1]
+    assert messages[0].startswith("::controller::law at t = 0.2500 s: sigma_min(Jhat_m) = ... <= 1e-09 at q = [0.0")
+    assert "non-singular configuration" in messages[0]

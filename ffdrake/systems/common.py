@@ -1,4 +1,4 @@
-"""What the systems share: the pose port layout, the measurement inputs, the packed Python block and Selectors."""
+"""What the systems share: the pose port, the measurements, the packed Python block and Selectors."""
 
 from __future__ import annotations
 
@@ -7,40 +7,39 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Selector, SelectorParams
 
 from ffdrake.controllers import Measurements
-from ffdrake.systems import _kernels as kern
+from ffdrake.errors import SingularConfigurationError
+from ffdrake.layouts import POSE, Layout
 
-POSE_SIZE = 12  # [p_TE (3); R_TE column-major (9)]
+_P, _R = POSE.slice("position"), POSE.slice("rotation")
 
 
 def pose_to_port(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """A pose as the 12-vector of the `ee_pose` ports: [p (3); R column-major (9)]."""
-    return np.concatenate([p, R.reshape(-1, order="F")])
+    """A pose as the vector of the `ee_pose` ports (layouts.POSE): [p (3); R column-major (9)]."""
+    x = np.empty(POSE.size)
+    x[_P], x[_R] = p, R.reshape(-1, order="F")
+    return x
 
 
 def pose_from_port(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of `pose_to_port`: (R, p)."""
-    return np.asarray(x[3:12]).reshape(3, 3, order="F"), np.asarray(x[0:3])
+    return np.asarray(x[_R]).reshape(3, 3, order="F"), np.asarray(x[_P])
 
 
-def measurements_from_vector(u: np.ndarray, n: int) -> Measurements:
-    """The Measurements in the vector [q (n); qdot (n); ee_pose (12); ee_twist (6); ...] (the concatenated inputs
-    of `build_packed` with the ports of `measurement_input_sizes` first); views of u except R_TE."""
-    R = np.empty((3, 3))
-    kern.rotation_from_port(u, 2 * n, R)
-    return Measurements(q=u[0:n], qdot=u[n:2 * n], R_TE=R, p_TE=u[2 * n:2 * n + 3],
-                        nu_e=u[2 * n + POSE_SIZE:2 * n + POSE_SIZE + 6])
-
-
-def measurement_input_sizes(n: int) -> list[tuple[str, int]]:
-    """The measurement inputs (name, size): `q` (n), `qdot` (n), `ee_pose` (12), `ee_twist` (6)."""
-    return [("q", n), ("qdot", n), ("ee_pose", POSE_SIZE), ("ee_twist", 6)]
+def measurements_from_vector(u: np.ndarray, layout: Layout) -> Measurements:
+    """The Measurements in u, a vector of `layout` (with the fields of layouts.measurements); views of u except
+    R_TE."""
+    pose = u[layout.slice("ee_pose")]
+    R, p = pose_from_port(pose)
+    return Measurements(q=u[layout.slice("q")], qdot=u[layout.slice("qdot")], R_TE=np.ascontiguousarray(R), p_TE=p,
+                        nu_e=u[layout.slice("ee_twist")])
 
 
 class PackedLeaf(LeafSystem):
     """The computing block of a system built by `build_packed`: one vector input `u` (the system's inputs,
     concatenated in order) and one vector output `y` (its outputs, concatenated). calc(context, u, y) writes y,
     the output's own storage (a float64 array of out_size: no allocation, no copy); it must write every entry.
-    `depends_on_time` adds the time to the output's prerequisites."""
+    `depends_on_time` adds the time to the output's prerequisites. A SingularConfigurationError of calc is raised
+    again with where it happened: the system's path and the time."""
 
     def __init__(self, in_size: int, out_size: int, calc, *, depends_on_time: bool = False):
         super().__init__()
@@ -52,7 +51,11 @@ class PackedLeaf(LeafSystem):
         self.DeclareVectorOutputPort("y", out_size, self._calc_y, prerequisites_of_calc=prereq)
 
     def _calc_y(self, context, output):
-        self._calc(context, self._u.Eval(context), output.get_mutable_value())
+        try:
+            self._calc(context, self._u.Eval(context), output.get_mutable_value())
+        except SingularConfigurationError as e:
+            raise SingularConfigurationError(
+                f"{self.GetSystemPathname()} at t = {context.get_time():.4f} s: {e}") from None
 
 
 def selector(inputs: list[tuple[str, int]], outputs: list[tuple[str, list[tuple[int, int]]]]) -> Selector:
@@ -81,8 +84,8 @@ def split(input_: str, outputs: list[tuple[str, int]]) -> Selector:
     return selector([(input_, k)], entries)
 
 
-def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: list[tuple[str, int]],
-                 outputs: list[tuple[str, int]], *, packed_output: str | None = None) -> None:
+def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: Layout, outputs: Layout, *,
+                 packed_output: str | None = None) -> None:
     """Build `diagram` (a Diagram subclass in its __init__) around one Python LeafSystem with a single vector
     input and a single vector output (a PackedLeaf): a Selector (Drake's C++ primitive, see `selector`) gathers
     the named inputs into the leaf's input and another splits its output into the named outputs (one input or
@@ -93,19 +96,19 @@ def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: list[tup
     several outputs share is computed once (the leaf's output is cached by Drake) and split in C++."""
     b = DiagramBuilder()
     b.AddNamedSystem(name, leaf)
-    if len(inputs) == 1:
-        b.ExportInput(leaf.get_input_port(0), inputs[0][0])
+    if len(inputs.fields) == 1:
+        b.ExportInput(leaf.get_input_port(0), inputs.names[0])
     else:
-        gather = b.AddNamedSystem(f"{name}_inputs", concatenation(inputs))
+        gather = b.AddNamedSystem(f"{name}_inputs", concatenation(list(inputs.fields)))
         b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
-        for i, (port, _) in enumerate(inputs):
+        for i, port in enumerate(inputs.names):
             b.ExportInput(gather.get_input_port(i), port)
-    if len(outputs) == 1:
-        b.ExportOutput(leaf.get_output_port(0), outputs[0][0])
+    if len(outputs.fields) == 1:
+        b.ExportOutput(leaf.get_output_port(0), outputs.names[0])
     else:
-        parts = b.AddNamedSystem(f"{name}_outputs", split("y", outputs))
+        parts = b.AddNamedSystem(f"{name}_outputs", split("y", list(outputs.fields)))
         b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
-        for i, (port, _) in enumerate(outputs):
+        for i, port in enumerate(outputs.names):
             b.ExportOutput(parts.get_output_port(i), port)
     if packed_output is not None:
         b.ExportOutput(leaf.get_output_port(0), packed_output)

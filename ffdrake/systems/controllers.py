@@ -6,41 +6,40 @@ import numpy as np
 from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
+from ffdrake import layouts
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import MODE_DECOUPLING, MODE_PD, OK, FastModel
-from ffdrake.systems import _kernels as kern
-from ffdrake.systems.common import (POSE_SIZE, PackedLeaf, build_packed, measurement_input_sizes,
-                                    measurements_from_vector)
+from ffdrake.fast import MODE_DECOUPLING, MODE_PD, FastModel
+from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector
+from ffdrake.systems.evaluators import Compiled, Computed, law_fields
 
 
 class _MomentumLawController(Diagram):
-    """Ports shared by the laws that use h and v_n (see the subclasses). A Diagram (see common.build_packed): a
-    Selector gathers the inputs, the Python block `law` computes [tau; f_e; f_n; sigma_min] once per
-    evaluation, a Selector splits it."""
+    """Ports shared by the laws that use h and v_n (see the subclasses; layouts.law_inputs, law_outputs). A Diagram
+    (see common.build_packed): a Selector gathers the inputs, the Python block `law` computes [tau; f_e; f_n;
+    sigma_min] once per evaluation (its evaluator, chosen by `fast`), a Selector splits it."""
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
-        self._fast = FastModel(model) if fast else None
         n, r = model.n, model.r
-        self._n, self._r = n, r
-        inputs = measurement_input_sizes(n) + [("h", 6), ("v_n", r)]
-        outputs = [("tau", n), ("f_e", 6), ("f_n", r), ("sigma_min", 1)]
-        self._in = sum(s for _, s in inputs)
-        self._kernel = kern.packed_arguments(MODE_DECOUPLING, self._fast.kernel_args, n, K=gains.K, D=gains.D,
-                                             Dn=gains.D_n) if fast else None
-        leaf = PackedLeaf(self._in, n + 7 + r, self._calc)
-        build_packed(self, leaf, "law", inputs, outputs)
+        self._inputs, outputs = layouts.law_inputs(n, r), layouts.law_outputs(n, r)
+        self._h, self._v_n = self._inputs.slice("h"), self._inputs.slice("v_n")
+        self._evaluate = self._compiled(FastModel(model), outputs) if fast else Computed(self._reference, outputs)
+        build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "law", self._inputs, outputs)
 
-    def _law(self, m: ctl.Measurements, h, v_n) -> ctl.DecouplingOutput:
+    def _compiled(self, fast: FastModel, outputs: layouts.Layout):
         raise NotImplementedError
 
+    def _law(self, m: ctl.Measurements, h: np.ndarray, v_n: np.ndarray) -> ctl.DecouplingOutput:
+        """The reference law."""
+        raise NotImplementedError
+
+    def _reference(self, u: np.ndarray) -> dict:
+        return law_fields(self._law(measurements_from_vector(u, self._inputs), u[self._h], u[self._v_n]))
+
     def _calc(self, context, u, y):
-        n, r = self._n, self._r
-        o = 2 * n + POSE_SIZE + 6
-        out = self._law(measurements_from_vector(u, n), u[o:o + 6], u[o + 6:o + 6 + r])
-        y[0:n], y[n:n + 6], y[n + 6:n + 6 + r], y[n + 6 + r] = out.tau, out.f_e, out.f_n, out.sigma_min
+        self._evaluate(u, y)
 
 
 class MomentumDecouplingController(_MomentumLawController):
@@ -55,12 +54,9 @@ class MomentumDecouplingController(_MomentumLawController):
     compiled kernels of ffdrake.fast (else the reference functions of ffdrake.controllers).
     """
 
-    def _calc(self, context, u, y):
-        f = self._fast
-        if f is None:
-            return super()._calc(context, u, y)
-        st, sig = kern.packed_into(*self._kernel, u, y)
-        f.check_status(st, sig, u[:self._n])
+    def _compiled(self, fast, outputs):
+        g = self._gains
+        return Compiled(MODE_DECOUPLING, fast, self._inputs, outputs, K=g.K, D=g.D, Dn=g.D_n)
 
     def _law(self, m, h, v_n):
         return ctl.decoupling_torque(self._model, m, h, v_n, self._gains)
@@ -74,23 +70,25 @@ class FeedbackLinearizationController(_MomentumLawController):
         tau = Jhat_m^T f_e + Nhat^T f_n,
 
     imposing Lambda_x x~'' + D_x x~' + K x~ = 0 and M_n0 v_n' + D_n v_n = 0 (`target`, fixed at the initial state).
-    Ports as MomentumDecouplingController.
+    Ports as MomentumDecouplingController; `fast`: the transformed dynamics by the compiled kernels
+    (FastModel.measured_terms) under the same numpy law (controllers.feedback_linearization_from_terms).
     """
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, target: ctl.LinearTarget, *, fast: bool = True):
-        super().__init__(model, gains, fast=fast)
         self._target = target
+        super().__init__(model, gains, fast=fast)
+
+    def _compiled(self, fast, outputs):
+        def law(u):
+            m = measurements_from_vector(u, self._inputs)
+            t = fast.measured_terms(m)
+            return law_fields(ctl.feedback_linearization_from_terms(
+                t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m, u[self._h], u[self._v_n], self._gains,
+                self._target))
+        return Computed(law, outputs)
 
     def _law(self, m, h, v_n):
-        if self._fast is None:
-            return ctl.feedback_linearization_torque(self._model, m, h, v_n, self._gains, self._target)
-        f = self._fast
-        R_BE, p_BE = f.ee_pose_in_base(m.q)
-        R_TB = m.R_TE @ R_BE.T
-        _, _, nu_b = f.estimate(m)
-        t = f.terms(R_TB, m.p_TE - R_TB @ p_BE, m.q, np.concatenate([nu_b, m.qdot]))
-        return ctl.feedback_linearization_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m, h, v_n,
-                                                     self._gains, self._target)
+        return ctl.feedback_linearization_torque(self._model, m, h, v_n, self._gains, self._target)
 
 
 class GeneralizedJacobianPD(Diagram):
@@ -104,14 +102,14 @@ class GeneralizedJacobianPD(Diagram):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
-        self._n = n = model.n
-        self._kernel = kern.packed_arguments(MODE_PD, FastModel(model).kernel_args, n, K=gains.K,
-                                             D=gains.D) if fast else None
-        inputs = measurement_input_sizes(n)
-        build_packed(self, PackedLeaf(sum(s for _, s in inputs), n, self._calc), "law", inputs, [("tau", n)])
+        inputs, outputs = layouts.measurements(model.n), layouts.pd_outputs(model.n)
+        self._inputs = inputs
+        self._evaluate = (Compiled(MODE_PD, FastModel(model), inputs, outputs, K=gains.K, D=gains.D) if fast else
+                          Computed(self._reference, outputs))
+        build_packed(self, PackedLeaf(inputs.size, outputs.size, self._calc), "law", inputs, outputs)
+
+    def _reference(self, u: np.ndarray) -> dict:
+        return {"tau": ctl.pd_torque(self._model, measurements_from_vector(u, self._inputs), self._gains)}
 
     def _calc(self, context, u, y):
-        if self._kernel is None:
-            y[:] = ctl.pd_torque(self._model, measurements_from_vector(u, self._n), self._gains)
-        elif kern.packed_into(*self._kernel, u, y)[0] != OK:
-            raise np.linalg.LinAlgError("Singular matrix")
+        self._evaluate(u, y)

@@ -6,10 +6,11 @@ import numpy as np
 from pydrake.systems.framework import Diagram
 
 from ffdrake import controllers as ctl
+from ffdrake import layouts
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import MODE_ESTIMATE, OK, FastModel
-from ffdrake.systems import _kernels as kern
-from ffdrake.systems.common import PackedLeaf, build_packed, measurement_input_sizes, measurements_from_vector
+from ffdrake.fast import MODE_ESTIMATE, FastModel
+from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector
+from ffdrake.systems.evaluators import Compiled, Computed
 
 
 class MomentumEstimator(Diagram):
@@ -29,20 +30,16 @@ class MomentumEstimator(Diagram):
     def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
-        n, r = model.n, model.r
-        self._n = n
-        # the compiled kernel's arguments and buffers (the model-data split: allocated once, reused every tick)
-        self._kernel = kern.packed_arguments(MODE_ESTIMATE, FastModel(model).kernel_args, n) if fast else None
-        inputs = measurement_input_sizes(n)
-        outputs = [("h", 6), ("v_n", r), ("nu_b", 6)]
-        leaf = PackedLeaf(sum(s for _, s in inputs), 12 + r, self._calc)
-        build_packed(self, leaf, "estimate", inputs, outputs)
+        inputs, outputs = layouts.measurements(model.n), layouts.estimator_outputs(model.r)
+        self._inputs = inputs
+        # the compiled kernel's arguments and buffers are allocated once (the model-data split), reused every tick
+        self._evaluate = (Compiled(MODE_ESTIMATE, FastModel(model), inputs, outputs) if fast else
+                          Computed(self._reference, outputs))
+        build_packed(self, PackedLeaf(inputs.size, outputs.size, self._calc), "estimate", inputs, outputs)
+
+    def _reference(self, u: np.ndarray) -> dict:
+        h, v_n, nu_b = ctl.estimate(self._model, measurements_from_vector(u, self._inputs))
+        return {"h": h, "v_n": v_n, "nu_b": nu_b}
 
     def _calc(self, context, u, y):
-        if self._kernel is not None:
-            if kern.packed_into(*self._kernel, u, y)[0] != OK:
-                raise np.linalg.LinAlgError("Singular matrix")
-            return
-        h, v_n, nu_b = ctl.estimate(self._model, measurements_from_vector(u, self._n))
-        r = self._model.r
-        y[0:6], y[6:6 + r], y[6 + r:] = h, v_n, nu_b
+        self._evaluate(u, y)

@@ -7,18 +7,17 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
+from ffdrake import layouts
 from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import MODE_EE_STATE, OK, FastModel
+from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems import _kernels as kern
-from ffdrake.systems.common import POSE_SIZE, PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
+from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
+from ffdrake.systems.evaluators import Compiled, Computed
 
 _CAMERA_STREAM, _JOINT_STREAM = 1, 2
 
@@ -73,19 +72,21 @@ class JointSensors(Diagram):
         self._bias_qdot = np.broadcast_to(np.asarray(bias_qdot, dtype=float), (n,)).copy()
         self._period, self._seed = noise_period, seed
         self._draws = _Draws(seed, _JOINT_STREAM, noise_period, 2 * n)
+        state, outputs = layouts.plant_state(n), layouts.joint_sensors(n)
+        self._q, self._qdot = state.slice("q"), state.slice("qdot")
         if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
             b = DiagramBuilder()
-            # x = [quat_WB (4); p_WB (3); q (n); w_WB_W (3); v_WBo_W (3); qdot (n)]
             sel = b.AddNamedSystem("select", selector(
-                [("plant_state", 2 * n + 13)],
-                [("q", [(0, 7 + j) for j in range(n)]), ("qdot", [(0, 13 + n + j) for j in range(n)])]))
+                [("plant_state", state.size)],
+                [(name, [(0, k) for k in range(state.start(name), state.start(name) + size)])
+                 for name, _, size in outputs]))
             b.ExportInput(sel.get_input_port(0), "plant_state")
-            b.ExportOutput(sel.get_output_port(0), "q")
-            b.ExportOutput(sel.get_output_port(1), "qdot")
+            for i, name in enumerate(outputs.names):
+                b.ExportOutput(sel.get_output_port(i), name)
             b.BuildInto(self)
         else:
-            leaf = PackedLeaf(2 * n + 13, 2 * n, self._calc, depends_on_time=bool(self._std.any()))
-            build_packed(self, leaf, "noise", [("plant_state", 2 * n + 13)], [("q", n), ("qdot", n)])
+            leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+            build_packed(self, leaf, "noise", state.as_port("plant_state"), outputs)
 
     def _noise(self, context, part: int) -> np.ndarray:
         if not self._std[part]:
@@ -95,8 +96,8 @@ class JointSensors(Diagram):
 
     def _calc(self, context, x, y):
         n = self._n
-        y[:n] = x[7:7 + n] + self._bias_q + self._noise(context, 0)
-        y[n:] = x[13 + n:] + self._bias_qdot + self._noise(context, 1)
+        y[:n] = x[self._q] + self._bias_q + self._noise(context, 0)
+        y[n:] = x[self._qdot] + self._bias_qdot + self._noise(context, 1)
 
 
 class EndEffectorCamera(Diagram):
@@ -118,7 +119,6 @@ class EndEffectorCamera(Diagram):
                  bias_position=(0.0, 0.0, 0.0), bias_angle=(0.0, 0.0, 0.0), bias_twist=(0.0,) * 6,
                  noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
-        self._ee_state = partial(ee_state, model)  # the reference path
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
         _check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
@@ -131,43 +131,34 @@ class EndEffectorCamera(Diagram):
         self._period = noise_period
         self._seed = int(seed)
         self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
-        self._n = n = model.n
-        # the compiled kernel's arguments and buffers (allocated once, reused every evaluation)
-        self._kernel = kern.packed_arguments(MODE_EE_STATE, FastModel(model).kernel_args, n, X_WT=X_WT) if fast \
-            else None
-        leaf = PackedLeaf(2 * n + 13, POSE_SIZE + 6, self._calc, depends_on_time=bool(self._std.any()))
-        build_packed(self, leaf, "kinematics", [("plant_state", 2 * n + 13)],
-                     [("ee_pose", POSE_SIZE), ("ee_twist", 6)])
+        self._model = model
+        state, outputs = layouts.plant_state(model.n), layouts.CAMERA
+        self._pose, self._twist = outputs.slice("ee_pose"), outputs.slice("ee_twist")
+        # the true outputs (the compiled kernel's arguments and buffers are allocated once, reused every evaluation)
+        self._evaluate = (Compiled(MODE_EE_STATE, FastModel(model), state, outputs, X_WT=X_WT) if fast else
+                          Computed(self._reference, outputs))
+        leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+        build_packed(self, leaf, "kinematics", state.as_port("plant_state"), outputs)
 
-    def true_ee(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(R_TE, p_TE, nu_e) at Drake's plant state x, without noise or bias."""
-        if self._kernel is not None:
-            y = np.empty(POSE_SIZE + 6)
-            self._camera_into(x, y)
-            R, p = pose_from_port(y)
-            return R.copy(), p.copy(), y[POSE_SIZE:].copy()
-        s = paper_state_from_vector(x, self._n)
+    def _reference(self, x: np.ndarray) -> dict:
+        s = paper_state_from_vector(x, self._model.n)
         R_TB, p_TB = X_TB_from_world(self._X_WT, s.R_WB, s.p_WB)
-        return self._ee_state(R_TB, p_TB, s.q, s.v)
+        R_TE, p_TE, nu_e = ee_state(self._model, R_TB, p_TB, s.q, s.v)
+        return {"ee_pose": pose_to_port(R_TE, p_TE), "ee_twist": nu_e}
 
     def _noise(self, context) -> np.ndarray:
         if not self._std.any():
             return np.zeros(12)
         return self._draws(context.get_time()) * np.repeat(self._std, 3)
 
-    def _camera_into(self, x, y) -> None:
-        """y = the true [ee_pose; ee_twist] at x (compiled path)."""
-        if kern.packed_into(*self._kernel, x, y)[0] != OK:
-            raise np.linalg.LinAlgError("Singular matrix")
-
     def _calc(self, context, x, y):
-        if self._ideal and self._kernel is not None:
-            self._camera_into(x, y)
+        self._evaluate(x, y)  # the true pose and twist
+        if self._ideal:
             return
-        R, p, nu = self.true_ee(x)
+        R, p = pose_from_port(y[self._pose])
         e = self._noise(context)
-        y[:POSE_SIZE] = pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3])
-        y[POSE_SIZE:] = nu + self._bias_twist + e[6:12]
+        y[self._pose] = pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3])
+        y[self._twist] = y[self._twist] + self._bias_twist + e[6:12]
 
 
 def ee_state(model: RobotModel, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

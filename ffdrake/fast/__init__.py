@@ -1,0 +1,295 @@
+"""Fast evaluation of Sections II-IV, the estimator (46)-(48) and both control laws: numba kernels.
+
+`FastModel(model)` packs a `dynamics.RobotModel` into flat arrays once (the *model*) and preallocates every work
+array (the *data*, Pinocchio-style; named views in `buffers`); its methods compute exactly the quantities of
+`dynamics.evaluate` and of `controllers.estimate / pd_torque / decoupling_torque`, in the same conventions (v = [v_b;
+w_b; qdot] with the base body twist in B, the EE twist [v_e; w_e] in E, everything else in the target frame T given
+X_TB), agreeing with them to round-off. The kernels are @njit(cache=True) functions with explicit loops over the
+chain (bodies parents first) and over 3x3 entries; n, r and the chain's topology are data, so one compilation
+serves every model. Modules by topic: `rotations`, `linalg`, `kinematics`, `terms` (the dynamics terms), `laws`
+(the estimator and the control laws), `buffers` (the named views) and `entry` (the one entry point, `evaluate`).
+
+Costs (N = 6 + n): the body Jacobians O(n N), H and S O(n N^2) (each body's rows and columns restricted to its
+ancestors' joints), the null-space terms O(r N^2), T_N's LU O(N^3). Where the reference forms matrices only to apply
+them, the kernels apply them to vectors instead:
+
+* estimate: h = A^{-T} J_b^{-T} (H_top v) (no L), and Z from [J; H_top], whose null space with the normalisation of
+  footnote 3 equals that of T = [J; L] = diag(I, A^{-T} J_b^{-T}) [J; H_top]: Z and N depend on q alone.
+* decoupling_torque: f_e and f_n need C_N only times [0; h; v_n] and [nu_e; h; 0]; with C_N = T_N^{-T} (S T_N^{-1}
+  + H d/dt T_N^{-1}) and d/dt T_N^{-1} = -T_N^{-1} (d/dt T_N) T_N^{-1}, C_N u costs three solves with one LU of
+  T_N and three matrix-vector products; T_N^{-1} itself is never formed.
+* pd_torque and sigma_min: J and H at q only; sigma_min by one-sided Jacobi on the 6 rows of Jhat_m.
+
+`terms` forms everything (for tests and logging), with T_N^{-1} from the LU of T_N (equal to [T^#, Z^T] of
+Appendix A: T_N [T^#, Z^T] = I since T Z^T = 0 and N T^# = 0).
+
+The singularity checks of `dynamics.evaluate` are kept: sigma_min(Jhat_m) <= SIGMA_FLOOR raises
+SingularConfigurationError, and so does cond_2(T_s) > COND_LIMIT; the kernels bound cond_2 <= ||T_s||_F ||U^{-1}||_F
+||L^{-1}||_F (T_s = P^T L U) and only when that bound exceeds the limit is cond_2 itself computed (one-sided
+Jacobi), so the decision is the reference's. Any other singular matrix of a solve (J_b, H_b, Z H Z^T, T_N) raises
+SingularConfigurationError too, worded in ffdrake.dynamics as the reference path words it.
+
+`entry.evaluate` is compiled once per process for every model on the first FastModel(...): ~21 s of CPU without
+numba's on-disk cache (ffdrake/fast/__pycache__), ~0.4 s with it (the Drake systems call it through
+ffdrake.systems._kernels.packed_into, ~9 s more once). Numba keys a cache entry on its own module file only, so
+`refresh_stale_caches` (at import) gives every kernel module the newest modification time among them when they
+differ: an edit of one kernel module recompiles them all instead of leaving stale copies in the entries' caches.
+Every call is self-contained: it writes its results into new arrays and leaves nothing in the shared work arrays
+that a later call reads; and it holds the GIL throughout (no nogil), so one FastModel may serve several systems.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ffdrake import controllers as ctl
+from ffdrake import dynamics as dy
+from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_FLOATS, WORK_INTS, model_length, work_lengths,
+                                  work_views)
+from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_MEASURED_TERMS,
+                                MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
+from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
+
+
+def refresh_stale_caches(files: list[Path]) -> None:
+    """Give every file of `files` the newest modification time among them (see the module docstring); nothing if
+    they cannot be touched (a read-only installation, whose files do not change)."""
+    times = [f.stat().st_mtime for f in files]
+    newest = max(times)
+    for f, t in zip(files, times):
+        if t < newest:
+            try:
+                os.utime(f, (newest, newest))
+            except OSError:
+                return
+
+
+# every module of compiled kernels (systems._kernels calls entry.evaluate)
+KERNEL_FILES = sorted(Path(__file__).parent.glob("*.py")) + [Path(__file__).parents[1] / "systems" / "_kernels.py"]
+refresh_stale_caches(KERNEL_FILES)
+
+__all__ = ["FastModel", "OK", "MODE_DECOUPLING", "MODE_EE_POSE", "MODE_EE_STATE", "MODE_ESTIMATE",
+           "MODE_MEASURED_TERMS", "MODE_PD", "MODE_SIGMA", "MODE_TERMS", "MODE_TRUTH", "evaluate"]
+
+_F8 = np.dtype(np.float64)
+
+
+def _vec(x, size: int, name: str) -> np.ndarray:
+    """x as a C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels do not
+    check bounds, so every input's shape is checked here."""
+    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.shape != (size,):
+        raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
+    return x
+
+
+def _mat(x, rows: int, cols: int, name: str) -> np.ndarray:
+    """x as a C-contiguous float64 rows x cols matrix (no copy when it is one already)."""
+    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.shape != (rows, cols):
+        raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")
+    return x
+
+
+def _shape(shape: str, nb: int, n: int) -> tuple[int, ...]:
+    """A shape of the declarations of `buffers` and TERMS_OUT as numbers."""
+    sizes = {"nb": nb, "nb + 1": nb + 1, "n": n, "N": 6 + n, "r": n - 6}
+    return tuple(sizes[d] if d in sizes else int(d) for d in shape.split(" x "))
+
+
+def _pack(parts: dict[str, np.ndarray], declared, nb: int, n: int, dtype) -> np.ndarray:
+    """The arrays of `parts` flattened in the order of the declaration `declared` ((name, shape), ...)."""
+    for name, shape in declared:
+        if parts[name].shape != _shape(shape, nb, n):
+            raise AssertionError(f"ffdrake.fast: {name} has shape {parts[name].shape}, declared {shape}")
+    return np.concatenate([np.ravel(parts[name]) for name, _ in declared]).astype(dtype)
+
+
+class FastModel:
+    """A `dynamics.RobotModel` packed for the numba kernels, with its preallocated work arrays (see the module
+    docstring). Methods mirror `dynamics.evaluate` and `controllers.estimate / pd_torque / decoupling_torque`."""
+
+    def __init__(self, model: dy.RobotModel):
+        self.model = model
+        n, r = model.n, model.r
+        nb = len(model.bodies) + 1
+        N = 6 + n
+        self.n, self.r, self.nb = n, r, nb
+        parent = np.full(nb, -1, dtype=np.int64)
+        joint = np.full(nb, -1, dtype=np.int64)
+        for k, b in enumerate(model.bodies, start=1):
+            if not 0 <= b.parent < k:
+                raise ValueError(f"body {k} has parent {b.parent}: bodies must come after their parents.")
+            parent[k] = b.parent
+            joint[k] = -1 if b.joint is None else b.joint
+        cols = np.zeros((nb, N), dtype=np.int64)
+        ncol = np.zeros(nb, dtype=np.int64)
+        for k in range(nb):
+            c = list(range(6)) + [6 + j for j in range(n) if model._ancestors[k, j]]
+            cols[k, :len(c)] = c
+            ncol[k] = len(c)
+        sq, red = dy._split_columns(n, model.redundant)
+        ints = {"parent": parent, "joint": joint, "ncol": ncol, "cols": cols, "split": np.concatenate([sq, red])}
+        self._mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
+        eye = np.broadcast_to(np.eye(3), (nb, 3, 3))
+        bodies = [None] + list(model.bodies)  # the base (body 0): identity frames
+        floats = {
+            "R_PF": eye.copy(), "R_MC": eye.copy(), "I_C": np.array([model.base_I_B] + [b.I_C for b in bodies[1:]]),
+            "p_PF": np.array([np.zeros(3)] + [b.p_PF for b in bodies[1:]]),
+            "axis_F": np.array([np.zeros(3)] + [b.axis_F for b in bodies[1:]]),
+            "p_MC": np.array([np.zeros(3)] + [b.p_MC for b in bodies[1:]]),
+            "com_C": np.array([model.base_com_B] + [b.com_C for b in bodies[1:]]),
+            "mass": np.array([model.base_mass] + [b.mass for b in bodies[1:]], dtype=float),
+            "R_CE": np.asarray(model.R_CE, dtype=float), "p_CE": np.asarray(model.p_CE, dtype=float),
+        }
+        for k, b in enumerate(model.bodies, start=1):
+            floats["R_PF"][k], floats["R_MC"][k] = b.R_PF, b.R_MC
+        self._mf = _pack(floats, MODEL_FLOATS, nb, n, np.float64)
+        assert self._mf.size == model_length(nb, n)
+        nf, ni = work_lengths(nb, n)
+        self._wf = np.zeros(nf)
+        self._wi = np.zeros(ni, dtype=np.int64)
+        # the packed model and work arrays: the first arguments of every kernel (systems._kernels)
+        self.kernel_args = (self._mi, self._mf, self._wf, self._wi)
+        self._check_work_layout()
+        z1, z2 = np.zeros(0), np.zeros((0, 0))
+        self._z1, self._z2 = z1, z2
+        self._terms_shapes = [(name, _shape(s, nb, n)) for name, s in TERMS_OUT]
+        self._terms_size = sum(int(np.prod(s)) for _, s in self._terms_shapes)
+
+    def _check_work_layout(self) -> None:
+        """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe."""
+        views, used = work_views(self._wf, self._wi, self.nb, self.n)
+        offsets = {"f": 0, "i": 0}
+        for (name, shape), view in zip(WORK_FLOATS + WORK_INTS, views):
+            kind = "f" if view.dtype == np.float64 else "i"
+            base = self._wf if kind == "f" else self._wi
+            start = (view.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // view.itemsize
+            if view.shape != _shape(shape, self.nb, self.n) or start != offsets[kind]:
+                raise AssertionError(f"ffdrake.fast: the work buffer {name} is not where buffers declares it")
+            offsets[kind] += view.size
+        if used != self._wf.size or offsets["i"] != self._wi.size:
+            raise AssertionError("ffdrake.fast: the work layout and its length disagree")
+
+    # -- kinematics ---------------------------------------------------------------------------------------------
+
+    def ee_pose_in_base(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """(R_BE, p_BE): the EE pose in the base frame (RobotModel.ee_pose_in_base)."""
+        R, p = np.empty((3, 3)), np.empty(3)
+        z1, z2 = self._z1, self._z2
+        evaluate(MODE_EE_POSE, *self.kernel_args, _vec(q, self.n, "q"), z1, z1, z2, z1, R, p, z1, z1, z1, z2, z2,
+                 z2, z1, z1, z1, z1, z1)
+        return R, p
+
+    def ee_state(self, R_TB, p_TB, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R_TE, p_TE, nu_e = [v_e; w_e] in E) at the state (base pose X_TB, q, v = [v_b; w_b; qdot])."""
+        R, p, nu = np.empty((3, 3)), np.empty(3), np.empty(6)
+        z1, z2 = self._z1, self._z2
+        evaluate(MODE_EE_STATE, *self.kernel_args, _vec(q, self.n, "q"), z1, _vec(v, 6 + self.n, "v"),
+                 _mat(R_TB, 3, 3, "R_TB"), _vec(p_TB, 3, "p_TB"), R, p, nu, z1, z1, z2, z2, z2, z1, z1, z1, z1, z1)
+        return R, p, nu
+
+    def sigma_min(self, q) -> float:
+        """sigma_min(Jhat_m(q)) (dynamics.sigma_min of dynamics.generalized_jacobian)."""
+        z1, z2 = self._z1, self._z2
+        q = _vec(q, self.n, "q")
+        st, s = evaluate(MODE_SIGMA, *self.kernel_args, q, z1, z1, z2, z1, z2, z1, z1, z1, z1, z2, z2, z2, z1, z1,
+                         z1, z1, z1)
+        self.check_status(st, s, q)
+        return float(s)
+
+    # -- everything ---------------------------------------------------------------------------------------------
+
+    def _terms(self, out: np.ndarray) -> dict[str, np.ndarray]:
+        """The dict of `terms` from the kernel's output (views of out)."""
+        views, o = {}, 0
+        for name, shape in self._terms_shapes:
+            size = int(np.prod(shape))
+            views[name] = out[o:o + size].reshape(shape)
+            o += size
+        TN, TNd = views["T_N"], views["T_N_dot"]
+        return {**views, "J": TN[0:6], "J_dot": TNd[0:6], "L": TN[6:12], "L_dot": TNd[6:12], "T": TN[0:12],
+                "N": TN[12:]}
+
+    def terms(self, R_TB, p_TB, q, v) -> dict[str, np.ndarray]:
+        """The matrices of `dynamics.evaluate` (same names and meaning): H, S, J, J_dot, L, L_dot, T, Jhat_m, Z, N,
+        T_N, T_N_inv, T_N_inv_dot, M_N, C_N (and T_N_dot); new arrays (views into one new buffer). Raises
+        SingularConfigurationError as evaluate does."""
+        n = self.n
+        z1, z2 = self._z1, self._z2
+        q = _vec(q, n, "q")
+        out = np.empty(self._terms_size)
+        st, sig = evaluate(MODE_TERMS, *self.kernel_args, q, z1, _vec(v, 6 + n, "v"), _mat(R_TB, 3, 3, "R_TB"),
+                           _vec(p_TB, 3, "p_TB"), z2, z1, z1, z1, z1, z2, z2, z2, z1, z1, z1, z1, out)
+        self.check_status(st, sig, q)
+        return self._terms(out)
+
+    def measured_terms(self, m: ctl.Measurements) -> dict[str, np.ndarray]:
+        """`terms` at the state the measurements give (controllers.measured_terms): X_TB from q and the EE pose,
+        the base twist from (48)."""
+        q, qd, R, p, nu = self._measurements(m)
+        z1, z2 = self._z1, self._z2
+        out = np.empty(self._terms_size)
+        st, sig = evaluate(MODE_MEASURED_TERMS, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, z2, z2, z2,
+                           z1, z1, z1, z1, out)
+        self.check_status(st, sig, q)
+        return self._terms(out)
+
+    def check_status(self, status: int, sigma: float, q: np.ndarray) -> None:
+        """Raise as the reference path does for a kernel's status (nothing for OK): SingularConfigurationError
+        worded by ffdrake.dynamics."""
+        if status == OK:
+            return
+        raise self.error(status, sigma, q)
+
+    def error(self, status: int, sigma: float, q: np.ndarray) -> dy.SingularConfigurationError:
+        """The SingularConfigurationError of a kernel's status other than OK."""
+        if status == SINGULAR_JHAT:
+            return dy.rank_deficient_error(sigma, q)
+        if status == SINGULAR_TS:
+            return dy.singular_T_s_error(self.model.redundant, q)
+        return dy.singular_matrix_error(SINGULAR_MATRIX[status], q)
+
+    # -- estimator and control laws -----------------------------------------------------------------------------
+
+    def _measurements(self, m: ctl.Measurements):
+        n = self.n
+        return (_vec(m.q, n, "q"), _vec(m.qdot, n, "qdot"), _mat(m.R_TE, 3, 3, "R_TE"), _vec(m.p_TE, 3, "p_TE"),
+                _vec(m.nu_e, 6, "nu_e"))
+
+    def estimate(self, m: ctl.Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate)."""
+        q, qd, R, p, nu = self._measurements(m)
+        h, vn, nub = np.empty(6), np.empty(self.r), np.empty(6)
+        z1, z2 = self._z1, self._z2
+        st, sig = evaluate(MODE_ESTIMATE, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, h, vn, z2, z2, z2, z1, z1,
+                           z1, nub, z1)
+        self.check_status(st, sig, q)
+        return h, vn, nub
+
+    def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
+        """The baseline (49) (controllers.pd_torque)."""
+        q, qd, R, p, nu = self._measurements(m)
+        tau = np.empty(self.n)
+        z1, z2 = self._z1, self._z2
+        st, sig = evaluate(MODE_PD, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, _mat(gains.K, 6, 6, "K"),
+                           _mat(gains.D, 6, 6, "D"), z2, tau, z1, z1, z1, z1)
+        self.check_status(st, sig, q)
+        return tau
+
+    def decoupling_torque(self, m: ctl.Measurements, h, v_n, gains: ctl.Gains) -> ctl.DecouplingOutput:
+        """The momentum decoupling control (controllers.decoupling_torque); raises SingularConfigurationError as
+        dynamics.evaluate does."""
+        q, qd, R, p, nu = self._measurements(m)
+        r = self.r
+        tau, f_e, f_n = np.empty(self.n), np.empty(6), np.empty(r)
+        st, sig = evaluate(MODE_DECOUPLING, *self.kernel_args, q, qd, self._z1, self._z2, self._z1, R, p, nu,
+                           _vec(h, 6, "h"), _vec(v_n, r, "v_n"), _mat(gains.K, 6, 6, "K"), _mat(gains.D, 6, 6, "D"),
+                           _mat(gains.D_n, r, r, "D_n"), tau, f_e, f_n, self._z1, self._z1)
+        self.check_status(st, sig, q)
+        return ctl.DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=float(sig))

@@ -1,0 +1,181 @@
+"""The one compiled entry point, `evaluate`, of every FastModel method and of the systems' kernels.
+
+A single jitted entry keeps the first compilation short: numba types and lowers every entry with all it calls, so
+one entry per method would compile the shared kernels' call sites once each. Flags passed to the kernels are
+runtime values (`yes`, `no`), not literals, so that each kernel is compiled once; and callers pass `mode` as a
+runtime value too (numba would type a constant as a literal and compile `evaluate` once more for each).
+
+Arguments, each with one meaning; which a mode reads (in) and writes (out):
+
+    mode             in                                          out
+    EE_POSE          q                                           R_TE, p_TE <- X_BE (the EE pose in B)
+    EE_STATE         q, v, R_TB, p_TB                            R_TE, p_TE, nu_e
+    SIGMA            q                                           (returns sigma_min(Jhat_m))
+    PD               q, R_TE, p_TE, nu_e, K, D                   tau (49)
+    ESTIMATE         q, qdot, R_TE, p_TE, nu_e                   h, v_n, nu_b (46)-(48)
+    TERMS            q, v, R_TB, p_TB                            terms (TERMS_OUT)
+    MEASURED_TERMS   q, qdot, R_TE, p_TE, nu_e                   terms, at X_TB from X_TE and q, nu_b from (48)
+    DECOUPLING       q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n  tau, f_e, f_n (26), (29), (30)
+    TRUTH            q, v, R_TB, p_TB                            h = L v, v_n = N v, nu_e = J v, R_TE, p_TE
+
+(q, qdot: n; v = [v_b; w_b; qdot] with the base body twist in B; X_TB, X_TE: the base and EE poses in T; nu_e =
+[v_e; w_e] in E; h (6) about To in T; v_n (r); gains K, D (6 x 6), D_n (r x r); the unused arguments are empty
+arrays.) Returns (status, sigma_min): sigma_min for SIGMA, TERMS, MEASURED_TERMS, DECOUPLING and TRUTH, else 0.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ffdrake.dynamics import SIGMA_FLOOR
+from ffdrake.fast.buffers import model_views, work_views
+from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
+from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
+from ffdrake.fast.linalg import sv_extremes
+from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
+from ffdrake.fast.terms import (coriolis_matrix, generalized_jacobian, mass_matrix, momentum_matrix, nullspace,
+                                transformed_dynamics)
+
+(MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_MEASURED_TERMS, MODE_DECOUPLING,
+ MODE_TRUTH) = range(9)
+
+# The output `terms`, in order: (name, shape; N = 6 + n, r = n - 6).
+TERMS_OUT = (("H", "N x N"), ("S", "N x N"), ("T_N", "N x N"), ("T_N_dot", "N x N"), ("T_N_inv", "N x N"),
+             ("T_N_inv_dot", "N x N"), ("M_N", "N x N"), ("C_N", "N x N"), ("Jhat_m", "6 x n"), ("Z", "r x N"))
+
+
+@njit(cache=True)
+def _copy_terms(b, out):
+    """The matrices of TERMS_OUT, in its order, into out."""
+    o = 0
+    for M in (b.H, b.S, b.T_N, b.T_N_dot, b.T_N_inv, b.T_N_inv_dot, b.M_N, b.C_N, b.Jhat, b.Z):
+        for i in range(M.shape[0]):
+            for j in range(M.shape[1]):
+                out[o] = M[i, j]
+                o += 1
+
+
+@njit(cache=True)
+def _times_v(T, row, v):
+    """(T v)[row] (the rows of T_N: J v, L v, N v)."""
+    s = 0.0
+    for j in range(v.shape[0]):
+        s += T[row, j] * v[j]
+    return s
+
+
+@njit(cache=True)
+def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n,
+             nu_b, terms):
+    """Every FastModel method and system kernel, by `mode` (see the module docstring)."""
+    m = model_views(mi, mf)
+    b, _ = work_views(wf, wi, m.nb, m.n)
+    n, r = m.n, m.r
+    yes = mode >= 0  # True and False as runtime values (see the module docstring)
+    no = mode < 0
+    TN = b.T_N
+    state = mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH
+    measured = mode == MODE_DECOUPLING or mode == MODE_MEASURED_TERMS
+    # Positions: the base at X_TB (the state modes) or at the identity (J and H do not depend on the base pose).
+    R0, p0, vb = b.R0, b.p0, b.v
+    for i in range(3):
+        for j in range(3):
+            R0[i, j] = R_TB[i, j] if state else (1.0 if i == j else 0.0)
+        p0[i] = p_TB[i] if state else 0.0
+    positions(m, b, q)
+    if mode == MODE_EE_POSE:
+        for i in range(3):
+            for j in range(3):
+                R_TE[i, j] = b.R_E[i, j]
+            p_TE[i] = b.p_E[i]
+        return OK, 0.0
+    if measured:
+        # X_TB = X_TE X_BE(q)^{-1}, then the positions again at X_TB
+        RE, pE = b.R_E, b.p_E
+        for i in range(3):
+            for j in range(3):
+                R0[i, j] = R_TE[i, 0] * RE[j, 0] + R_TE[i, 1] * RE[j, 1] + R_TE[i, 2] * RE[j, 2]  # R_TE R_BE^T
+        for i in range(3):
+            p0[i] = p_TE[i] - (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
+        positions(m, b, q)
+        # (48) from J (q only), and the state v = [nu_b; qdot]
+        body_jacobians(m, b, yes, no)
+        ee_jacobian(m, b, yes, no)
+        if not base_twist(b, qdot, nu_e, vb[0:6]):
+            return SINGULAR_JB, 0.0
+        for j in range(n):
+            vb[6 + j] = qdot[j]
+    elif state:
+        for j in range(6 + n):
+            vb[j] = v[j]
+    if mode == MODE_EE_STATE:
+        velocities(m, b, vb)
+        RE = b.R_E
+        for i in range(3):  # nu_e = [R_E^T v_E; R_E^T w_E]
+            for j in range(3):
+                R_TE[i, j] = RE[i, j]
+            p_TE[i] = b.p_E[i]
+            nu_e[i] = RE[0, i] * b.v_E[0] + RE[1, i] * b.v_E[1] + RE[2, i] * b.v_E[2]
+            nu_e[3 + i] = RE[0, i] * b.w_E[0] + RE[1, i] * b.w_E[1] + RE[2, i] * b.w_E[2]
+        return OK, 0.0
+    # Velocities (the modes with rates) and the Jacobians; H; Jhat_m (all but the estimator).
+    rates = mode == MODE_TERMS or measured
+    if rates:
+        velocities(m, b, vb)
+    body_jacobians(m, b, no, rates)
+    ee_jacobian(m, b, not measured, rates)  # the measured modes have J already
+    mass_matrix(m, b)
+    if mode != MODE_ESTIMATE and not generalized_jacobian(b):
+        return SINGULAR_HB, 0.0
+    if mode == MODE_SIGMA:
+        return OK, sv_extremes(b.Jhat, b.Jhat_copy)[0]
+    if mode == MODE_PD:
+        pd_law(b, R_TE, p_TE, nu_e, K, D, tau)
+        return OK, 0.0
+    if mode == MODE_ESTIMATE:
+        if not base_twist(b, qdot, nu_e, nu_b):
+            return SINGULAR_JB, 0.0
+        for i in range(6):
+            vb[i] = nu_b[i]
+        for j in range(n):
+            vb[6 + j] = qdot[j]
+        momentum(b, R_TE, p_TE, h)
+        if r > 0:  # (47): v_n = N v, Z from T' = [J; H_top]
+            st = nullspace(m, b, no, no)
+            if st != OK:
+                return st, 0.0
+            for t in range(r):
+                v_n[t] = _times_v(TN, 12 + t, vb)
+        return OK, 0.0
+    if mode == MODE_TRUTH:
+        momentum_matrix(m, b, no)
+        sig = sv_extremes(b.Jhat, b.Jhat_copy)[0]
+        if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
+            st = nullspace(m, b, no, no)
+            if st != OK:
+                return st, sig
+        for i in range(6):
+            h[i] = _times_v(TN, 6 + i, vb)
+            nu_e[i] = _times_v(TN, i, vb)
+        for t in range(r):
+            v_n[t] = _times_v(TN, 12 + t, vb)
+        for i in range(3):
+            for j in range(3):
+                R_TE[i, j] = b.R_E[i, j]
+            p_TE[i] = b.p_E[i]
+        return OK, sig
+    coriolis_matrix(m, b)
+    momentum_matrix(m, b, yes)
+    sig = sv_extremes(b.Jhat, b.Jhat_copy)[0]
+    if not sig > SIGMA_FLOOR:
+        return SINGULAR_JHAT, sig
+    if r > 0:
+        st = nullspace(m, b, yes, yes)
+        if st != OK:
+            return st, sig
+    if mode == MODE_TERMS or mode == MODE_MEASURED_TERMS:
+        st = transformed_dynamics(b)
+        if st == OK:
+            _copy_terms(b, terms)
+        return st, sig
+    return decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n), sig

@@ -1,0 +1,170 @@
+"""The estimator and the control laws as kernels: the base twist (48), the momentum (46), the baseline (49) and the
+momentum decoupling control (26), (29), (30) / (15)-(17), after the terms they need (on the named buffers `b`)."""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_v
+from ffdrake.fast.rotations import quaternion
+from ffdrake.fast.status import OK, SINGULAR_TN
+
+
+@njit(cache=True)
+def base_twist(b, qdot, nu_e, nu_b):
+    """(48): nu_b = J_b^{-1} (nu_e - J_m qdot) with J = rows 0:6 of b.T_N (it depends on q alone); J_b's LU factors
+    stay in b.A6, b.piv_6 (controllers.base_twist). False if J_b is singular."""
+    TN = b.T_N
+    n = qdot.shape[0]
+    for i in range(6):
+        s = nu_e[i]
+        for j in range(n):
+            s -= TN[i, 6 + j] * qdot[j]
+        nu_b[i] = s
+        for j in range(6):
+            b.A6[i, j] = TN[i, j]
+    if not lu(b.A6, b.piv_6):
+        return False
+    lu_solve_v(b.A6, b.piv_6, nu_b)
+    return True
+
+
+@njit(cache=True)
+def momentum(b, R_TE, p_TE, h):
+    """(46) with L of (7), after `base_twist` (J_b's factors in b.A6) and with v = [nu_b; qdot] in b.v:
+    h = A^{-T} J_b^{-T} (H_top v); then T' = [J; H_top] into rows 0:12 of b.T_N for Z (the same null space as
+    T = [J; L], since T = diag(I, A^{-T} J_b^{-T}) T')."""
+    TN, H, v = b.T_N, b.H, b.v
+    N = H.shape[0]
+    lam = b.u
+    for i in range(6):
+        s = 0.0
+        for j in range(N):
+            s += H[i, j] * v[j]
+        lam[i] = s
+    lu_solve_tv(b.A6, b.piv_6, lam)
+    for i in range(3):
+        h[i] = R_TE[i, 0] * lam[0] + R_TE[i, 1] * lam[1] + R_TE[i, 2] * lam[2]
+    for i in range(3):
+        lam[i] = R_TE[i, 0] * lam[3] + R_TE[i, 1] * lam[4] + R_TE[i, 2] * lam[5]
+    h[3] = p_TE[1] * h[2] - p_TE[2] * h[1] + lam[0]
+    h[4] = p_TE[2] * h[0] - p_TE[0] * h[2] + lam[1]
+    h[5] = p_TE[0] * h[1] - p_TE[1] * h[0] + lam[2]
+    for i in range(6):
+        for j in range(N):
+            TN[6 + i, j] = H[i, j]
+
+
+@njit(cache=True)
+def fbar(R_TE, p_TE, nu_e, K, D, out, y):
+    """f_bar_e = -J_x~nu^T K x~ - D nu_e of (17)/(30a), x~ = [p_TE; 2 eps] (controllers._fbar_e); y: 12 scratch."""
+    eta, e0, e1, e2 = quaternion(R_TE)
+    for i in range(3):
+        y[i] = p_TE[i]
+    y[3], y[4], y[5] = 2.0 * e0, 2.0 * e1, 2.0 * e2  # x~
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += K[i, j] * y[j]
+        y[6 + i] = s
+    for i in range(6):
+        y[i] = y[6 + i]  # y = K x~
+    for i in range(3):
+        out[i] = -(R_TE[0, i] * y[0] + R_TE[1, i] * y[1] + R_TE[2, i] * y[2])
+    # (eta I + [eps]^)^T y = eta y - eps x y
+    out[3] = -(eta * y[3] - (e1 * y[5] - e2 * y[4]))
+    out[4] = -(eta * y[4] - (e2 * y[3] - e0 * y[5]))
+    out[5] = -(eta * y[5] - (e0 * y[4] - e1 * y[3]))
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += D[i, j] * nu_e[j]
+        out[i] -= s
+
+
+@njit(cache=True)
+def pd_law(b, R_TE, p_TE, nu_e, K, D, tau):
+    """The baseline (49): tau = Jhat_m^T f_bar_e, with Jhat_m in b.Jhat."""
+    fb = b.u
+    fbar(R_TE, p_TE, nu_e, K, D, fb, b.f12)
+    Jh = b.Jhat
+    for j in range(tau.shape[0]):
+        s = 0.0
+        for i in range(6):
+            s += Jh[i, j] * fb[i]
+        tau[j] = s
+
+
+@njit(cache=True)
+def cn_times(b, u, y):
+    """y <- C_N u = T_N^{-T} (S a - H T_N^{-1} T_N_dot a) with a = T_N^{-1} u (T_N's factors in b.LU, b.piv_N);
+    b.a, b.d scratch."""
+    LU, piv, TNd, H, S, a, d = b.LU, b.piv_N, b.T_N_dot, b.H, b.S, b.a, b.d
+    N = H.shape[0]
+    for i in range(N):
+        a[i] = u[i]
+    lu_solve_v(LU, piv, a)
+    for i in range(N):
+        s = 0.0
+        for j in range(N):
+            s += TNd[i, j] * a[j]
+        d[i] = s
+    lu_solve_v(LU, piv, d)  # d = -(d/dt T_N^{-1}) u
+    for i in range(N):
+        s = 0.0
+        for j in range(N):
+            s += S[i, j] * a[j] - H[i, j] * d[j]
+        y[i] = s
+    lu_solve_tv(LU, piv, y)
+
+
+@njit(cache=True)
+def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
+    """(26), (29), (30) (r > 0) or (15)-(17) (r = 0) after the state terms (entry.evaluate); SINGULAR_TN if T_N
+    is singular."""
+    TN, LU = b.T_N, b.LU
+    N = TN.shape[0]
+    n = N - 6
+    r = N - 12
+    for i in range(N):
+        for j in range(N):
+            LU[i, j] = TN[i, j]
+    if not lu(LU, b.piv_N):
+        return SINGULAR_TN
+    u = b.u
+    y = b.y
+    fbar(R_TE, p_TE, nu_e, K, D, f_e, b.f12)
+    # f_e = C_eh h + C_en v_n + f_bar: rows e of C_N [0; h; v_n]
+    for i in range(6):
+        u[i] = 0.0
+        u[6 + i] = h[i]
+    for t in range(r):
+        u[12 + t] = v_n[t]
+    cn_times(b, u, y)
+    for i in range(6):
+        f_e[i] += y[i]
+    Jh = b.Jhat
+    for j in range(n):
+        s = 0.0
+        for i in range(6):
+            s += Jh[i, j] * f_e[i]
+        tau[j] = s
+    if r > 0:
+        # f_n = C_ne nu_e + C_nh h - D_n v_n: rows n of C_N [nu_e; h; 0]
+        for i in range(6):
+            u[i] = nu_e[i]
+        for t in range(r):
+            u[12 + t] = 0.0
+        cn_times(b, u, y)
+        for t in range(r):
+            s = y[12 + t]
+            for l in range(r):
+                s -= D_n[t, l] * v_n[l]
+            f_n[t] = s
+        # tau += Nhat^T f_n, Nhat = N's joint block (27)
+        for j in range(n):
+            s = 0.0
+            for t in range(r):
+                s += TN[12 + t, 6 + j] * f_n[t]
+            tau[j] += s
+    return OK

@@ -1,0 +1,73 @@
+"""Rotations in the compiled path: one kernel each for the quaternion of a rotation matrix, the rotation matrix of a
+quaternion and Rodrigues' formula (the reference path uses Drake's RotationMatrix and dynamics' Rodrigues)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def quaternion(R):
+    """(w, x, y, z) of the unit quaternion of R, w >= 0 (Shepperd's method: conventions.quaternion_eta_eps; equal to
+    Drake's RotationMatrix.ToQuaternion to rounding)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    k = 0
+    best = tr
+    if R[0, 0] > best:
+        k = 1
+        best = R[0, 0]
+    if R[1, 1] > best:
+        k = 2
+        best = R[1, 1]
+    if R[2, 2] > best:
+        k = 3
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        w, x, y, z = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif k == 1:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[0, 0] - tr)
+        w, x, y, z = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif k == 2:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[1, 1] - tr)
+        w, x, y, z = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = 2.0 * np.sqrt(1.0 + 2 * R[2, 2] - tr)
+        w, x, y, z = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if w < 0:
+        return -w, -x, -y, -z
+    return w, x, y, z
+
+
+@njit(cache=True)
+def rotation_from_quaternion(x, R):
+    """R <- the rotation matrix of the quaternion x[0:4] = (w, x, y, z), normalised first
+    (conventions.rotation_from_quaternion)."""
+    nrm = np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
+    w, a, b, c = x[0] / nrm, x[1] / nrm, x[2] / nrm, x[3] / nrm
+    R[0, 0] = 1 - 2 * (b * b + c * c)
+    R[0, 1] = 2 * (a * b - w * c)
+    R[0, 2] = 2 * (a * c + w * b)
+    R[1, 0] = 2 * (a * b + w * c)
+    R[1, 1] = 1 - 2 * (a * a + c * c)
+    R[1, 2] = 2 * (b * c - w * a)
+    R[2, 0] = 2 * (a * c - w * b)
+    R[2, 1] = 2 * (b * c + w * a)
+    R[2, 2] = 1 - 2 * (a * a + b * b)
+
+
+@njit(cache=True)
+def axis_rotation(a0, a1, a2, angle, R):
+    """R <- the rotation by `angle` about the unit axis (a0, a1, a2): Rodrigues' I + s K + (1 - cos) K^2 with
+    K = [a]^ (dynamics._axis_rotation)."""
+    s = np.sin(angle)
+    c1 = 1.0 - np.cos(angle)
+    R[0, 0] = 1.0 + c1 * (-a2 * a2 - a1 * a1)
+    R[0, 1] = -s * a2 + c1 * (a1 * a0)
+    R[0, 2] = s * a1 + c1 * (a2 * a0)
+    R[1, 0] = s * a2 + c1 * (a0 * a1)
+    R[1, 1] = 1.0 + c1 * (-a2 * a2 - a0 * a0)
+    R[1, 2] = -s * a0 + c1 * (a2 * a1)
+    R[2, 0] = -s * a1 + c1 * (a0 * a2)
+    R[2, 1] = s * a0 + c1 * (a1 * a2)
+    R[2, 2] = 1.0 + c1 * (-a1 * a1 - a0 * a0)

@@ -1,0 +1,140 @@
+"""Every vector layout of the systems, declared once as data: named consecutive slices built from n and r.
+
+The systems declare their ports from these, the compiled kernels read their offsets (`Layout.starts`), the loggers
+record them and `Traces` names its signals after them. Sizes: n joints, r = n - 6.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Named consecutive slices of a vector: `fields` ((name, size), ...) in order; `units` (name -> description
+    with units) where known."""
+
+    fields: tuple[tuple[str, int], ...]
+    units: dict[str, str] = field(default_factory=dict, compare=False)
+
+    @property
+    def size(self) -> int:
+        return sum(size for _, size in self.fields)
+
+    @property
+    def names(self) -> list[str]:
+        return [name for name, _ in self.fields]
+
+    def __iter__(self):
+        """(name, first entry, size) of each field."""
+        k = 0
+        for name, size in self.fields:
+            yield name, k, size
+            k += size
+
+    def __add__(self, other: Layout) -> Layout:
+        """This layout followed by `other`."""
+        return Layout(self.fields + other.fields, {**self.units, **other.units})
+
+    def as_port(self, name: str) -> Layout:
+        """The whole vector as one field `name` (one port carrying it)."""
+        return Layout(((name, self.size),))
+
+    def start(self, name: str) -> int:
+        return next(k for field_name, k, _ in self if field_name == name)
+
+    def slice(self, name: str) -> slice:
+        k = self.start(name)
+        return slice(k, k + dict(self.fields)[name])
+
+    def starts(self, *names: str) -> np.ndarray:
+        """The first entries of the named fields (all, in order, by default): the offsets the kernels read."""
+        first = {name: k for name, k, _ in self}
+        return np.array([first[name] for name in (names or self.names)], dtype=np.int64)
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The fields of x (views)."""
+        return {name: x[k:k + size] for name, k, size in self}
+
+
+# Drake's state of the free-floating plant: the base pose (quaternion [w, x, y, z] of R_WB, p_WB), q, Drake's base
+# velocities (angular, then linear, in W) and qdot (see ffdrake.conventions).
+def plant_state(n: int) -> Layout:
+    return Layout((("base_quaternion", 4), ("base_position", 3), ("q", n), ("base_angular_velocity", 3),
+                   ("base_linear_velocity", 3), ("qdot", n)))
+
+
+# A pose port: [p (3); R column-major (9)].
+POSE = Layout((("position", 3), ("rotation", 9)))
+
+# The camera's outputs: the EE pose in T and its body twist [v_e; w_e] in E.
+CAMERA = Layout((("ee_pose", POSE.size), ("ee_twist", 6)))
+
+
+def joint_sensors(n: int) -> Layout:
+    return Layout((("q", n), ("qdot", n)))
+
+
+def measurements(n: int) -> Layout:
+    """What the estimator and the controllers measure: the joint sensors' and the camera's outputs."""
+    return joint_sensors(n) + CAMERA
+
+
+def momentum(r: int) -> Layout:
+    """The momentum h (46) and the null-space velocity v_n (47)."""
+    return Layout((("h", 6), ("v_n", r)))
+
+
+def estimator_outputs(r: int) -> Layout:
+    return momentum(r) + Layout((("nu_b", 6),))
+
+
+def law_inputs(n: int, r: int) -> Layout:
+    """The inputs of the momentum laws (decoupling, feedback linearization)."""
+    return measurements(n) + momentum(r)
+
+
+def law_outputs(n: int, r: int) -> Layout:
+    """The outputs of the momentum laws: the torque and its parts."""
+    return Layout((("tau", n), ("f_e", 6), ("f_n", r), ("sigma_min", 1)))
+
+
+def pd_outputs(n: int) -> Layout:
+    return Layout((("tau", n),))
+
+
+# The truth monitor's signals, in order: name -> (size, None for r; description with units).
+_TRUTH = (
+    ("ee_position_error", 3, "p_WE - p_WT in W [m]"),
+    ("ee_position_error_norm", 1, "|p_WE - p_WT| [m]"),
+    ("ee_orientation_error", 3, "rotation vector of R_TE [rad]"),
+    ("base_position", 3, "p_WB [m]"),
+    ("base_quaternion", 4, "quaternion of R_WB [w, x, y, z]"),
+    ("base_rpy", 3, "roll-pitch-yaw of R_WB [rad]"),
+    ("h_true", 6, "momentum about To in T [kg m/s; kg m^2/s]"),
+    ("v_n_true", None, "null-space velocity N v [rad/s]"),
+    ("sigma_min", 1, "sigma_min(Jhat_m) of the plant's model"),
+    ("nu_e_true", 6, "EE body twist [v_e; w_e] in E [m/s; rad/s]"),
+)
+
+
+def truth(r: int) -> Layout:
+    """The truth monitor's signals (one output port each, and all of them concatenated)."""
+    return Layout(tuple((name, r if size is None else size) for name, size, _ in _TRUTH),
+                  {name: units for name, _, units in _TRUTH})
+
+
+def logged_signals(n: int, r: int) -> dict[str, Layout]:
+    """What each logger of a scenario's Diagram records, by logger name: the layout of the logged port, of which
+    Traces keeps the named signals of `traced_signals`."""
+    return {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
+            "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
+
+
+def traced_signals(n: int, r: int) -> dict[str, list[tuple[str, int, int]]]:
+    """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout."""
+    out = {name: list(layout) for name, layout in logged_signals(n, r).items()}
+    out["state"] = [s for s in out["state"] if s[0] in ("q", "qdot")]
+    return out
