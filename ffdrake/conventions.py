@@ -9,6 +9,8 @@ Wrenches and momenta follow their twists: the paper's momentum h_b = [linear; an
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.math import RotationMatrix
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -64,12 +66,9 @@ def quaternion_wxyz_normalized(q: np.ndarray, *, tol: float = 1e-6) -> np.ndarra
 
 
 def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """The rotation matrix of the quaternion [w, x, y, z] (normalised first), as Drake's RotationMatrix."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    """The rotation matrix of the quaternion [w, x, y, z] (normalised first): Drake's RotationMatrix."""
+    q = np.asarray(q, dtype=float)
+    return RotationMatrix(Quaternion(q / np.sqrt(q @ q))).matrix()
 
 
 def pose_error(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:
@@ -93,22 +92,6 @@ def representation_jacobian(R_TE: np.ndarray) -> np.ndarray:
 
 
 def quaternion_eta_eps(R: np.ndarray) -> tuple[float, np.ndarray]:
-    """(eta, eps) of the unit quaternion of R with eta >= 0 (Shepperd's method)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    d = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])
-    k = int(np.argmax(d))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + 2 * R[0, 0] - tr)
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 + 2 * R[1, 1] - tr)
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
-    else:
-        s = 2.0 * np.sqrt(1.0 + 2 * R[2, 2] - tr)
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    if q[0] < 0:
-        q = -q
+    """(eta, eps) of the unit quaternion of R with eta >= 0 (Drake's RotationMatrix.ToQuaternion, canonical)."""
+    q = RotationMatrix(np.asarray(R, dtype=float)).ToQuaternion().wxyz()
     return float(q[0]), q[1:]

@@ -235,7 +235,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _axis_rotation(a: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by `angle` about the unit axis a (Rodrigues)."""
+    """Rotation by `angle` about the unit axis a (Rodrigues; not Drake's AngleAxis, which rounds otherwise and would
+    move the region-Q predictions of `ffdrake reproduce` by ~4e-9 relative)."""
     K = skew(a)
     return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 

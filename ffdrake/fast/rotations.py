@@ -1,5 +1,6 @@
 """Rotations in the compiled path: one kernel each for the quaternion of a rotation matrix, the rotation matrix of a
-quaternion and Rodrigues' formula (the reference path uses Drake's RotationMatrix and dynamics' Rodrigues)."""
+quaternion and Rodrigues' formula. The reference path uses Drake's RotationMatrix, Quaternion and AngleAxis, except
+for the joint rotations of RobotModel (dynamics._axis_rotation), whose rounding the analyses' figures depend on."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from numba import njit
 
 @njit(cache=True)
 def quaternion(R):
-    """(w, x, y, z) of the unit quaternion of R, w >= 0 (Shepperd's method: conventions.quaternion_eta_eps; equal to
-    Drake's RotationMatrix.ToQuaternion to rounding)."""
+    """(w, x, y, z) of the unit quaternion of R, w >= 0, by Shepperd's method: the compiled counterpart of Drake's
+    RotationMatrix.ToQuaternion (conventions.quaternion_eta_eps), equal to it to rounding."""
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     k = 0
     best = tr

@@ -8,11 +8,12 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake import layouts
-from ffdrake.conventions import skew
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
@@ -193,9 +194,8 @@ def add_sampling_and_delay(builder: DiagramBuilder, port: OutputPort, name: str,
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """The rotation of the rotation vector w (Drake's RotationMatrix of an AngleAxis)."""
     th = float(np.linalg.norm(w))
     if th < 1e-12:
         return np.eye(3)
-    K = skew(w / th)
-    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
-
+    return RotationMatrix(AngleAxis(th, w / th)).matrix()
