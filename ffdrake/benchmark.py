@@ -15,20 +15,24 @@ import platform
 import statistics
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem, ValueProducer
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake.fast import FastModel
+from ffdrake import layouts
+from ffdrake.fast import MODE_DECOUPLING, FastModel
 from ffdrake.models import chain_sdf, generated_chain
 from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
                               with_changes)
 from ffdrake.simulation import set_integrator, simulate
+from ffdrake.systems.evaluators import Compiled
 
 SCENARIO = "paper_sec7"
 CONTROLLERS = ("pd", "decoupling", "fl")
@@ -103,9 +107,8 @@ def eval_figures(*, quick: bool) -> tuple[dict, dict]:
     reps, num = (3, 50) if quick else (9, 2000)
     rnum = 5 if quick else 40
 
-    def fast_fl():
-        _, _, nb = fm.estimate(meas)
-        t = fm.terms(R_TB, p_TB, meas.q, np.concatenate([nb, meas.qdot]))
+    def fast_fl():  # as the FeedbackLinearizationController's compiled evaluator
+        t = fm.measured_terms(meas)
         return ctl.feedback_linearization_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], meas, h, v_n,
                                                      gains, target)
 
@@ -244,6 +247,70 @@ def wall_figures(*, quick: bool) -> tuple[dict, dict]:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# The packed systems against a plain LeafSystem (issue 13, item 11).
+
+
+class PlainDecouplingController(LeafSystem):
+    """MomentumDecouplingController as one plain LeafSystem: its named input ports, one cache entry (the packed
+    input and the law's outputs, computed by the same compiled evaluator) that the named output ports read. What a
+    Drake user expects to read; measured against the packed Diagram (a Python block between two Selectors) by
+    `packed_vs_plain`."""
+
+    def __init__(self, model: dy.RobotModel, gains: ctl.Gains):
+        super().__init__()
+        gains.check(model.r)
+        n, r = model.n, model.r
+        inputs, outputs = layouts.law_inputs(n, r), layouts.law_outputs(n, r)
+        self._ports = [(self.DeclareVectorInputPort(name, size), slice(k, k + size)) for name, k, size in inputs]
+        self._u, self._y = slice(0, inputs.size), slice(inputs.size, inputs.size + outputs.size)
+        self._evaluate = Compiled(MODE_DECOUPLING, FastModel(model), inputs, outputs, K=gains.K, D=gains.D,
+                                  Dn=gains.D_n)
+        value = AbstractValue.Make(BasicVector(inputs.size + outputs.size))
+        self._cache = self.DeclareCacheEntry("[u; y]", ValueProducer(allocate=value.Clone, calc=self._calc),
+                                             {self.all_input_ports_ticket()})
+        for name, k, size in outputs:
+            self.DeclareVectorOutputPort(name, size, partial(self._output, slice(inputs.size + k,
+                                                                                 inputs.size + k + size)),
+                                         prerequisites_of_calc={self._cache.ticket()})
+
+    def _calc(self, context, value):
+        x = value.get_mutable_value().get_mutable_value()
+        u = x[self._u]
+        for port, sl in self._ports:
+            u[sl] = port.Eval(context)
+        self._evaluate(u, x[self._y])
+
+    def _output(self, part: slice, context, output):
+        output.get_mutable_value()[:] = self._cache.Eval(context).get_value()[part]
+
+
+def packed_vs_plain(*, quick: bool) -> dict:
+    """Wall time [s] per simulated second of the paper's scenario (decoupling, its packaged 2 kHz sampled loop)
+    with the packed MomentumDecouplingController and with PlainDecouplingController, alternating in one process,
+    and whether their traces are the same."""
+    from unittest import mock
+
+    from ffdrake import scenario as sc
+    duration, repeats = (0.5, 3) if quick else (5.0, 5)
+    s = with_changes(load_scenario(SCENARIO), duration_s=duration)
+    samples: dict[str, list[float]] = {"packed": [], "plain": []}
+    states = {}
+    for _ in range(repeats):
+        for label in ("packed", "plain"):
+            cls = PlainDecouplingController if label == "plain" else sc.MomentumDecouplingController
+            with mock.patch.object(sc, "MomentumDecouplingController", cls):
+                st = build_diagram(s)
+            t0 = time.perf_counter()
+            tr = simulate(s, setup=st, progress=False)
+            samples[label].append((time.perf_counter() - t0) / tr.t_stop)
+            states[label] = tr.state
+    out = {label: _spread(v) for label, v in samples.items()}
+    out["plain_over_packed"] = out["plain"]["median"] / out["packed"]["median"]
+    out["same_traces"] = bool(np.array_equal(states["packed"], states["plain"]))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # Growth with the number of joints.
 
 
@@ -328,6 +395,8 @@ def run(*, quick: bool = False, log: Callable[[str], None] | None = None) -> dic
     say("wall time per simulated second ...")
     result["wall_per_sim_s"], result["wall_per_sim_s_spread"] = wall_figures(quick=quick)
     result["plant_floor_per_sim_s"] = plant_floor(duration_s=0.2 if quick else 3.0, repeats=1 if quick else 3)
+    say("packed systems against a plain LeafSystem ...")
+    result["packed_vs_plain"] = packed_vs_plain(quick=quick)
     say("scaling with the number of joints ...")
     sc = scaling_figures(quick=quick)
     result["scaling_us"] = sc["fast"]
@@ -365,6 +434,9 @@ def table(result: dict) -> str:
                                           for k in labels))
     f = result["plant_floor_per_sim_s"]
     lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
+    pp = result["packed_vs_plain"]
+    lines.append(f"  decoupling 2 kHz, packed Diagram {pp['packed']['median']:8.3f}, plain LeafSystem "
+                 f"{pp['plain']['median']:8.3f} (x{pp['plain_over_packed']:.3f}; same traces: {pp['same_traces']})")
     sc = result["scaling"]
     lines.append("decoupling + estimator vs joints [us]     fast      reference")
     for n, v in sc["fast"].items():

@@ -19,7 +19,8 @@ class Traces:
         state: the plant state per sample in Drake's order (`state_names`), so anything can be recomputed.
         X_WT: the 4x4 target pose in the world. model_sdf: the SDF text simulated. ee_frame: its EE frame name.
         controller: "decoupling" or "pd". stop_reason: why the run ended ("duration reached", "left Q ...", ...).
-        t_stop: when it ended [s]. signals: the logged signals by name (see ffdrake.simulation.SIGNAL_UNITS).
+        t_stop: when it ended [s]. signals: the logged signals by name, as ffdrake.layouts.traced_signals declares
+            them (their sizes, and the truth signals' units in layouts.truth).
     """
 
     t: np.ndarray

@@ -7,7 +7,7 @@ from pydrake.systems.framework import DiagramBuilder
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
 from ffdrake.plant import add_free_floating_plant, paper_state_to_vector, robot_model, PaperState
-from ffdrake.scenario import load_scenario, packaged_scenarios, build_diagram, with_changes, target_pose
+from ffdrake.scenario import load_scenario, packaged_scenarios, build_diagram, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.systems import (EndEffectorCamera, GeneralizedJacobianPD, JointSensors, MomentumDecouplingController,
                              MomentumEstimator, TruthMonitor, pose_from_port)

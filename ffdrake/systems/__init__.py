@@ -7,6 +7,6 @@ from ffdrake.systems.monitor import TruthMonitor
 from ffdrake.systems.common import pose_from_port, pose_to_port
 from ffdrake.systems.sensors import EndEffectorCamera, JointSensors, add_sampling_and_delay
 
-__all__ = ["EndEffectorCamera", "FeedbackLinearizationController", "GeneralizedJacobianPD", "JointSensors", "MomentumDecouplingController",
-           "MomentumEstimator", "TruthMonitor", "add_sampling_and_delay", "pose_from_port",
-           "pose_to_port"]
+__all__ = ["EndEffectorCamera", "FeedbackLinearizationController", "GeneralizedJacobianPD", "JointSensors",
+           "MomentumDecouplingController", "MomentumEstimator", "TruthMonitor", "add_sampling_and_delay",
+           "pose_from_port", "pose_to_port"]
