@@ -394,6 +394,9 @@ def test_input_shapes_are_checked(robot7, fm7):
 
 def test_one_compiled_kernel_serves_every_model(case):
     """n and r are data: one specialization of the numba entry point for every model and every method."""
+    s = case.states[0]
+    case.fm.sigma_min(s.q)
+    case.fm.terms(s.R, s.p, s.q, s.v)
     assert len(fast.evaluate.signatures) == 1
 
 

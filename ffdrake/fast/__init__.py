@@ -47,8 +47,8 @@ import numpy as np
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_FLOATS, WORK_INTS, model_length, work_lengths,
-                                  work_views)
+from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
+                                  work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_MEASURED_TERMS,
                                 MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
@@ -80,19 +80,19 @@ _F8 = np.dtype(np.float64)
 def _vec(x, size: int, name: str) -> np.ndarray:
     """x as a C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels do not
     check bounds, so every input's shape is checked here."""
-    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (size,) or not x.flags.c_contiguous:
         x = np.ascontiguousarray(x, dtype=np.float64)
-    if x.shape != (size,):
-        raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
+        if x.shape != (size,):
+            raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
     return x
 
 
 def _mat(x, rows: int, cols: int, name: str) -> np.ndarray:
     """x as a C-contiguous float64 rows x cols matrix (no copy when it is one already)."""
-    if type(x) is not np.ndarray or x.dtype != _F8 or not x.flags.c_contiguous:
+    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.c_contiguous:
         x = np.ascontiguousarray(x, dtype=np.float64)
-    if x.shape != (rows, cols):
-        raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")
+        if x.shape != (rows, cols):
+            raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")
     return x
 
 
@@ -159,18 +159,27 @@ class FastModel:
         self._check_work_layout()
         z1, z2 = np.zeros(0), np.zeros((0, 0))
         self._z1, self._z2 = z1, z2
-        self._terms_shapes = [(name, _shape(s, nb, n)) for name, s in TERMS_OUT]
-        self._terms_size = sum(int(np.prod(s)) for _, s in self._terms_shapes)
+        self._terms_at, o = [], 0  # (name, first entry, last entry + 1, shape) of TERMS_OUT in `terms`' buffer
+        for name, shape in TERMS_OUT:
+            dims = _shape(shape, nb, n)
+            self._terms_at.append((name, o, o + int(np.prod(dims)), dims))
+            o += int(np.prod(dims))
+        self._terms_size = o
+        self._square_names = [name for name, shape in TERMS_OUT if shape == "N x N"]
+        assert [name for name, _ in TERMS_OUT[:len(self._square_names)]] == self._square_names
+        self._square_end = len(self._square_names) * N * N
 
     def _check_work_layout(self) -> None:
         """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe."""
         views, used = work_views(self._wf, self._wi, self.nb, self.n)
+        declared = [(len(members), shape) for _, shape, members in WORK_GROUPS] + [(1, s) for _, s in WORK_INTS]
         offsets = {"f": 0, "i": 0}
-        for (name, shape), view in zip(WORK_FLOATS + WORK_INTS, views):
+        for (name, (count, shape)), view in zip(zip(Work._fields, declared), views):
             kind = "f" if view.dtype == np.float64 else "i"
             base = self._wf if kind == "f" else self._wi
             start = (view.__array_interface__["data"][0] - base.__array_interface__["data"][0]) // view.itemsize
-            if view.shape != _shape(shape, self.nb, self.n) or start != offsets[kind]:
+            dims = _shape(shape, self.nb, self.n)
+            if view.shape not in (dims, (count,) + dims) or start != offsets[kind]:
                 raise AssertionError(f"ffdrake.fast: the work buffer {name} is not where buffers declares it")
             offsets[kind] += view.size
         if used != self._wf.size or offsets["i"] != self._wi.size:
@@ -207,11 +216,11 @@ class FastModel:
 
     def _terms(self, out: np.ndarray) -> dict[str, np.ndarray]:
         """The dict of `terms` from the kernel's output (views of out)."""
-        views, o = {}, 0
-        for name, shape in self._terms_shapes:
-            size = int(np.prod(shape))
-            views[name] = out[o:o + size].reshape(shape)
-            o += size
+        N = 6 + self.n
+        square = out[:self._square_end].reshape(-1, N, N)  # the N x N matrices first (TERMS_OUT), one reshape
+        views = dict(zip(self._square_names, square))
+        for name, a, b, shape in self._terms_at[len(self._square_names):]:
+            views[name] = out[a:b].reshape(shape)
         TN, TNd = views["T_N"], views["T_N_dot"]
         return {**views, "J": TN[0:6], "J_dot": TNd[0:6], "L": TN[6:12], "L_dot": TNd[6:12], "T": TN[0:12],
                 "N": TN[12:]}

@@ -22,36 +22,81 @@ MODEL_FLOATS = (("R_PF", "nb x 3 x 3"), ("R_MC", "nb x 3 x 3"), ("I_C", "nb x 3 
 # redundant columns] (dynamics._split_columns). Per body: the joint frame F in the parent (R_PF, p_PF), the unit
 # axis in F, the body frame C in the joint's child frame M (R_MC, p_MC), the inertia about the CoM in C, the CoM in
 # C, the mass (body 0: the base, identity frames). E in its body's frame: R_CE, p_CE.
-Model = namedtuple("Model", ("nb", "n", "r", "N", "ee") + tuple(name for name, _ in MODEL_INTS + MODEL_FLOATS))
+# The model as views: the ints; frames = (R_PF, R_MC, I_C) and vectors = (p_PF, axis_F, p_MC, com_C), each nb x ...;
+# mass, R_CE, p_CE.
+Model = namedtuple("Model", ("nb", "n", "r", "N", "ee") + tuple(name for name, _ in MODEL_INTS)
+                   + ("frames", "vectors", "mass", "R_CE", "p_CE"))
 
-# The work buffers, in allocation order: (name, shape; r = N - 12). In the reference frame R of the call (T, or
-# the base frame for the quantities that depend on q alone):
-WORK_FLOATS = (
-    ("R", "nb x 3 x 3"), ("I", "nb x 3 x 3"),  # per body: rotation, inertia about the CoM
-    ("p", "nb x 3"), ("c", "nb x 3"), ("w", "nb x 3"), ("v_o", "nb x 3"), ("c_dot", "nb x 3"),
-    ("o_F", "nb x 3"),  # per body: origin, CoM, angular velocity, origin and CoM velocity, joint frame origin
-    ("axis", "n x 3"), ("origin", "n x 3"), ("axis_dot", "n x 3"), ("origin_dot", "n x 3"),  # per joint
-    ("R_E", "3 x 3"), ("p_E", "3"), ("w_E", "3"), ("v_E", "3"),  # the EE frame
-    # Jacobians of each body's angular velocity and CoM velocity, and their rates; row nb: the EE point p_E
-    ("Jw", "nb + 1 x 3 x N"), ("Jv", "nb + 1 x 3 x N"), ("Jw_dot", "nb + 1 x 3 x N"), ("Jv_dot", "nb + 1 x 3 x N"),
-    # rows 0:6 of T_N (and T_N_dot) hold J (J_dot), rows 6:12 L (L_dot), rows 12: N (N_dot); LU: T_N's factors
-    ("H", "N x N"), ("S", "N x N"), ("T_N", "N x N"), ("T_N_dot", "N x N"), ("T_N_inv", "N x N"),
-    ("T_N_inv_dot", "N x N"), ("M_N", "N x N"), ("C_N", "N x N"), ("LU", "N x N"), ("X", "N x N"), ("Y", "N x N"),
-    ("H_dot", "N x N"),
-    # the null space: Z, Z_dot, Z H, Z H_dot, N (before its copy into T_N), the rate's right-hand side
-    ("Z", "r x N"), ("Z_dot", "r x N"), ("ZH", "r x N"), ("ZH_dot", "r x N"), ("N_rows", "r x N"),
-    ("N_rhs", "r x N"),
-    ("G", "r x r"), ("G_dot", "r x r"), ("G_lu", "r x r"),  # G = Z H Z^T, its rate, its LU factors
-    ("W", "12 x r"), ("W_dot", "12 x r"),  # W = T_s^{-1} T_r (Z = -W^T on T_s's columns), its rate
-    ("T_s", "12 x 12"), ("T_s_copy", "12 x 12"),  # T_s's LU factors; its copy for cond_2
-    ("Hb_inv_Hbm", "6 x n"), ("Jhat", "6 x n"), ("Jhat_copy", "6 x n"),  # (12) and the Jacobi scratch
-    ("A6", "6 x 6"),  # LU factors of J_b (48) or H_b (12)
-    ("R0", "3 x 3"), ("M3a", "3 x 3"), ("M3b", "3 x 3"),  # the base rotation; 3x3 scratch
-    ("P", "3 x N"),  # per-body products (I Jw)
-    ("v", "N"), ("p0", "3"), ("u", "N"), ("a", "N"), ("d", "N"), ("y", "N"), ("f12", "12"),  # vectors
+# The work buffers, in allocation order: groups of members of one shape (r = N - 12), in the reference frame R of
+# the call (T, or the base frame for the quantities that depend on q alone). A kernel reads a member as
+# b.<group>[<member>_] (b.square[H_] is H), or b.<group> for a group of one.
+WORK_GROUPS = (  # (group, shape of each member, members)
+    # per body: rotation, inertia about the CoM
+    ("frames", "nb x 3 x 3", ("R", "I")),
+    # per body: origin, CoM, angular velocity, origin and CoM velocity, joint frame origin
+    ("body_vectors", "nb x 3", ("p", "c", "w", "v_o", "c_dot", "o_F")),
+    # per joint: axis, origin, their rates
+    ("joint_vectors", "n x 3", ("axis", "origin", "axis_dot", "origin_dot")),
+    # E's rotation, the base's; 3x3 scratch
+    ("rotations", "3 x 3", ("R_E", "R0", "M3a", "M3b")),
+    # E's position and velocities; the base position
+    ("points", "3", ("p_E", "w_E", "v_E", "p0")),
+    # Jacobians of each body's angular and CoM velocity, and their rates; row nb: the EE point p_E
+    ("jacobians", "nb + 1 x 3 x N", ("Jw", "Jv", "Jw_dot", "Jv_dot")),
+    # rows 0:6 of T_N (T_N_dot) hold J (J_dot), rows 6:12 L (L_dot), rows 12: N (N_dot); LU: T_N's factors
+    ("square", "N x N", ("H", "S", "T_N", "T_N_dot", "T_N_inv", "T_N_inv_dot", "M_N", "C_N", "LU", "X", "Y", "H_dot")),
+    # Z, Z_dot, Z H, Z H_dot, N (before its copy into T_N), the right-hand side of N_dot
+    ("null_rows", "r x N", ("Z", "Z_dot", "ZH", "ZH_dot", "N_rows", "N_rhs")),
+    # G = Z H Z^T, its rate, its LU factors
+    ("null_inertia", "r x r", ("G", "G_dot", "G_lu")),
+    # W = T_s^{-1} T_r (Z = -W^T on T_s's columns), its rate
+    ("split_columns", "12 x r", ("W", "W_dot")),
+    # T_s's LU factors; its copy for cond_2
+    ("squares12", "12 x 12", ("T_s", "T_s_copy")),
+    # H_b^{-1} H_bm and Jhat_m of (12), Jacobi scratch
+    ("joint_blocks", "6 x n", ("Hb_inv_Hbm", "Jhat", "Jhat_copy")),
+    # LU factors of J_b (48) or H_b (12)
+    ("A6", "6 x 6", ("A6",)),
+    # per-body products (I Jw)
+    ("P", "3 x N", ("P",)),
+    # v = [nu_b; qdot] and scratch vectors
+    ("vectors", "N", ("v", "u", "a", "d", "y")),
+    # f_bar's scratch
+    ("f12", "12", ("f12",)),
 )
-WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"))
-Work = namedtuple("Work", tuple(name for name, _ in WORK_FLOATS + WORK_INTS))
+WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"))  # LU pivots
+WORK_FLOATS = tuple((name, shape) for _, shape, members in WORK_GROUPS for name in members)  # member by member
+Work = namedtuple("Work", tuple(group for group, _, _ in WORK_GROUPS) + tuple(name for name, _ in WORK_INTS))
+
+# The index of each member in its group (numba reads module-level ints as constants; checked below).
+R_, I_ = range(2)  # frames
+p_, c_, w_, v_o_, c_dot_, o_F_ = range(6)  # body_vectors
+axis_, origin_, axis_dot_, origin_dot_ = range(4)  # joint_vectors
+R_E_, R0_, M3a_, M3b_ = range(4)  # rotations
+p_E_, w_E_, v_E_, p0_ = range(4)  # points
+Jw_, Jv_, Jw_dot_, Jv_dot_ = range(4)  # jacobians
+H_, S_, T_N_, T_N_dot_, T_N_inv_, T_N_inv_dot_, M_N_, C_N_, LU_, X_, Y_, H_dot_ = range(12)  # square
+Z_, Z_dot_, ZH_, ZH_dot_, N_rows_, N_rhs_ = range(6)  # null_rows
+G_, G_dot_, G_lu_ = range(3)  # null_inertia
+W_, W_dot_ = range(2)  # split_columns
+T_s_, T_s_copy_ = range(2)  # squares12
+Hb_inv_Hbm_, Jhat_, Jhat_copy_ = range(3)  # joint_blocks
+v_, u_, a_, d_, y_ = range(5)  # vectors
+R_PF_, R_MC_, I_C_ = range(3)  # Model.frames
+p_PF_, axis_F_, p_MC_, com_C_ = range(4)  # Model.vectors
+
+
+def _check_indices() -> None:
+    """The member indices above are the positions in WORK_GROUPS and MODEL_FLOATS."""
+    groups = [members for _, _, members in WORK_GROUPS if len(members) > 1]
+    groups += [("R_PF", "R_MC", "I_C"), ("p_PF", "axis_F", "p_MC", "com_C")]
+    for members in groups:
+        for k, name in enumerate(members):
+            if globals()[name + "_"] != k:
+                raise AssertionError(f"ffdrake.fast.buffers: {name}_ is not the index of {name}")
+
+
+_check_indices()
 
 
 def _count(shape: str, nb: int, n: int) -> int:
@@ -74,9 +119,10 @@ def model_length(nb: int, n: int) -> int:
     return sum(_count(s, nb, n) for _, s in MODEL_FLOATS)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def model_views(mi, mf) -> Model:
-    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS)."""
+    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS). Arrays of one shape are cut from
+    one block (one reshape each block, indexing for its members: a reshape costs ~30 ns, an index ~1 ns)."""
     nb, n, r, ee = mi[0], mi[1], mi[2], mi[3]
     N = 6 + n
     o = 4
@@ -89,117 +135,59 @@ def model_views(mi, mf) -> Model:
     cols = mi[o:o + nb * N].reshape((nb, N))
     o += nb * N
     split = mi[o:o + N]
-    f = 0
-    R_PF = mf[f:f + nb * 9].reshape((nb, 3, 3))
-    f += nb * 9
-    R_MC = mf[f:f + nb * 9].reshape((nb, 3, 3))
-    f += nb * 9
-    I_C = mf[f:f + nb * 9].reshape((nb, 3, 3))
-    f += nb * 9
-    p_PF = mf[f:f + nb * 3].reshape((nb, 3))
-    f += nb * 3
-    axis_F = mf[f:f + nb * 3].reshape((nb, 3))
-    f += nb * 3
-    p_MC = mf[f:f + nb * 3].reshape((nb, 3))
-    f += nb * 3
-    com_C = mf[f:f + nb * 3].reshape((nb, 3))
-    f += nb * 3
+    R3 = mf[0:nb * 27].reshape((3, nb, 3, 3))
+    f = nb * 27
+    v3 = mf[f:f + nb * 12].reshape((4, nb, 3))
+    f += nb * 12
     mass = mf[f:f + nb]
     f += nb
     R_CE = mf[f:f + 9].reshape((3, 3))
     f += 9
     p_CE = mf[f:f + 3]
-    return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, R_PF, R_MC, I_C, p_PF, axis_F, p_MC, com_C,
-                 mass, R_CE, p_CE)
+    return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, R3, v3, mass, R_CE, p_CE)
 
 
-@njit(cache=True)
-def _take3(wf, o, a, b, c):
-    return wf[o:o + a * b * c].reshape((a, b, c)), o + a * b * c
-
-
-@njit(cache=True)
-def _take2(wf, o, a, b):
-    return wf[o:o + a * b].reshape((a, b)), o + a * b
-
-
-@njit(cache=True)
-def _take1(wf, o, a):
-    return wf[o:o + a], o + a
-
-
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def work_views(wf, wi, nb, n):
-    """The work buffers (wf, wi) as named views (see WORK_FLOATS, WORK_INTS), and the number of floats used."""
+    """The work buffers (wf, wi) as named views (see WORK_FLOATS, WORK_INTS), and the number of floats used; cut
+    by shape as model_views."""
     N = 6 + n
     r = N - 12
     o = 0
-    R, o = _take3(wf, o, nb, 3, 3)
-    I, o = _take3(wf, o, nb, 3, 3)
-    p, o = _take2(wf, o, nb, 3)
-    c, o = _take2(wf, o, nb, 3)
-    w, o = _take2(wf, o, nb, 3)
-    v_o, o = _take2(wf, o, nb, 3)
-    c_dot, o = _take2(wf, o, nb, 3)
-    o_F, o = _take2(wf, o, nb, 3)
-    axis, o = _take2(wf, o, n, 3)
-    origin, o = _take2(wf, o, n, 3)
-    axis_dot, o = _take2(wf, o, n, 3)
-    origin_dot, o = _take2(wf, o, n, 3)
-    R_E, o = _take2(wf, o, 3, 3)
-    p_E, o = _take1(wf, o, 3)
-    w_E, o = _take1(wf, o, 3)
-    v_E, o = _take1(wf, o, 3)
-    Jw, o = _take3(wf, o, nb + 1, 3, N)
-    Jv, o = _take3(wf, o, nb + 1, 3, N)
-    Jw_dot, o = _take3(wf, o, nb + 1, 3, N)
-    Jv_dot, o = _take3(wf, o, nb + 1, 3, N)
-    H, o = _take2(wf, o, N, N)
-    S, o = _take2(wf, o, N, N)
-    T_N, o = _take2(wf, o, N, N)
-    T_N_dot, o = _take2(wf, o, N, N)
-    T_N_inv, o = _take2(wf, o, N, N)
-    T_N_inv_dot, o = _take2(wf, o, N, N)
-    M_N, o = _take2(wf, o, N, N)
-    C_N, o = _take2(wf, o, N, N)
-    LU, o = _take2(wf, o, N, N)
-    X, o = _take2(wf, o, N, N)
-    Y, o = _take2(wf, o, N, N)
-    H_dot, o = _take2(wf, o, N, N)
-    Z, o = _take2(wf, o, r, N)
-    Z_dot, o = _take2(wf, o, r, N)
-    ZH, o = _take2(wf, o, r, N)
-    ZH_dot, o = _take2(wf, o, r, N)
-    N_rows, o = _take2(wf, o, r, N)
-    N_rhs, o = _take2(wf, o, r, N)
-    G, o = _take2(wf, o, r, r)
-    G_dot, o = _take2(wf, o, r, r)
-    G_lu, o = _take2(wf, o, r, r)
-    W, o = _take2(wf, o, 12, r)
-    W_dot, o = _take2(wf, o, 12, r)
-    T_s, o = _take2(wf, o, 12, 12)
-    T_s_copy, o = _take2(wf, o, 12, 12)
-    Hb_inv_Hbm, o = _take2(wf, o, 6, n)
-    Jhat, o = _take2(wf, o, 6, n)
-    Jhat_copy, o = _take2(wf, o, 6, n)
-    A6, o = _take2(wf, o, 6, 6)
-    R0, o = _take2(wf, o, 3, 3)
-    M3a, o = _take2(wf, o, 3, 3)
-    M3b, o = _take2(wf, o, 3, 3)
-    P, o = _take2(wf, o, 3, N)
-    v, o = _take1(wf, o, N)
-    p0, o = _take1(wf, o, 3)
-    u, o = _take1(wf, o, N)
-    a, o = _take1(wf, o, N)
-    d, o = _take1(wf, o, N)
-    y, o = _take1(wf, o, N)
-    f12, o = _take1(wf, o, 12)
-    k = 0
-    piv_N, k = _take1(wi, k, N)
-    piv_12, k = _take1(wi, k, 12)
-    piv_r, k = _take1(wi, k, r)
-    piv_6, k = _take1(wi, k, 6)
-    return Work(R, I, p, c, w, v_o, c_dot, o_F, axis, origin, axis_dot, origin_dot, R_E, p_E, w_E, v_E, Jw, Jv,
-                Jw_dot, Jv_dot, H, S, T_N, T_N_dot, T_N_inv, T_N_inv_dot, M_N, C_N, LU, X, Y, H_dot, Z, Z_dot, ZH,
-                ZH_dot, N_rows, N_rhs, G, G_dot, G_lu, W, W_dot, T_s, T_s_copy, Hb_inv_Hbm, Jhat, Jhat_copy, A6, R0,
-                M3a, M3b, P, v, p0, u, a, d, y, f12, piv_N, piv_12, piv_r, piv_6), o
+    B33 = wf[o:o + 2 * nb * 9].reshape((2, nb, 3, 3))
+    o += 2 * nb * 9
+    B3 = wf[o:o + 6 * nb * 3].reshape((6, nb, 3))
+    o += 6 * nb * 3
+    J3 = wf[o:o + 4 * n * 3].reshape((4, n, 3))
+    o += 4 * n * 3
+    M33 = wf[o:o + 36].reshape((4, 3, 3))
+    o += 36
+    V3 = wf[o:o + 12].reshape((4, 3))
+    o += 12
+    Jac = wf[o:o + 4 * (nb + 1) * 3 * N].reshape((4, nb + 1, 3, N))
+    o += 4 * (nb + 1) * 3 * N
+    NN = wf[o:o + 12 * N * N].reshape((12, N, N))
+    o += 12 * N * N
+    RN = wf[o:o + 6 * r * N].reshape((6, r, N))
+    o += 6 * r * N
+    RR = wf[o:o + 3 * r * r].reshape((3, r, r))
+    o += 3 * r * r
+    TR = wf[o:o + 2 * 12 * r].reshape((2, 12, r))
+    o += 2 * 12 * r
+    TS = wf[o:o + 2 * 144].reshape((2, 12, 12))
+    o += 2 * 144
+    SN = wf[o:o + 3 * 6 * n].reshape((3, 6, n))
+    o += 3 * 6 * n
+    A6 = wf[o:o + 36].reshape((6, 6))
+    o += 36
+    P = wf[o:o + 3 * N].reshape((3, N))
+    o += 3 * N
+    VN = wf[o:o + 5 * N].reshape((5, N))
+    o += 5 * N
+    f12 = wf[o:o + 12]
+    o += 12
+    piv_N = wi[0:N]
+    piv_12 = wi[N:N + 12]
+    piv_r = wi[N + 12:N + 12 + r]
+    piv_6 = wi[N + 12 + r:N + 18 + r]
+    return Work(B33, B3, J3, M33, V3, Jac, NN, RN, RR, TR, TS, SN, A6, P, VN, f12, piv_N, piv_12, piv_r, piv_6), o

@@ -28,6 +28,8 @@ from __future__ import annotations
 from numba import njit
 
 from ffdrake.dynamics import SIGMA_FLOOR
+from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
+                                  T_N_inv_dot_, Z_, p0_, p_E_, v_, v_E_, w_E_)
 from ffdrake.fast.buffers import model_views, work_views
 from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
@@ -47,8 +49,11 @@ TERMS_OUT = (("H", "N x N"), ("S", "N x N"), ("T_N", "N x N"), ("T_N_dot", "N x 
 @njit(cache=True)
 def _copy_terms(b, out):
     """The matrices of TERMS_OUT, in its order, into out."""
+    H, S, T_N, T_N_dot, T_N_inv = b.square[H_], b.square[S_], b.square[T_N_], b.square[T_N_dot_], b.square[T_N_inv_]
+    T_N_inv_dot, M_N = b.square[T_N_inv_dot_], b.square[M_N_]
+    C_N, Jhat, Z = b.square[C_N_], b.joint_blocks[Jhat_], b.null_rows[Z_]
     o = 0
-    for M in (b.H, b.S, b.T_N, b.T_N_dot, b.T_N_inv, b.T_N_inv_dot, b.M_N, b.C_N, b.Jhat, b.Z):
+    for M in (H, S, T_N, T_N_dot, T_N_inv, T_N_inv_dot, M_N, C_N, Jhat, Z):
         for i in range(M.shape[0]):
             for j in range(M.shape[1]):
                 out[o] = M[i, j]
@@ -73,11 +78,11 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     n, r = m.n, m.r
     yes = mode >= 0  # True and False as runtime values (see the module docstring)
     no = mode < 0
-    TN = b.T_N
+    TN = b.square[T_N_]
     state = mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH
     measured = mode == MODE_DECOUPLING or mode == MODE_MEASURED_TERMS
     # Positions: the base at X_TB (the state modes) or at the identity (J and H do not depend on the base pose).
-    R0, p0, vb = b.R0, b.p0, b.v
+    R0, p0, vb = b.rotations[R0_], b.points[p0_], b.vectors[v_]
     for i in range(3):
         for j in range(3):
             R0[i, j] = R_TB[i, j] if state else (1.0 if i == j else 0.0)
@@ -86,12 +91,12 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     if mode == MODE_EE_POSE:
         for i in range(3):
             for j in range(3):
-                R_TE[i, j] = b.R_E[i, j]
-            p_TE[i] = b.p_E[i]
+                R_TE[i, j] = b.rotations[R_E_][i, j]
+            p_TE[i] = b.points[p_E_][i]
         return OK, 0.0
     if measured:
         # X_TB = X_TE X_BE(q)^{-1}, then the positions again at X_TB
-        RE, pE = b.R_E, b.p_E
+        RE, pE = b.rotations[R_E_], b.points[p_E_]
         for i in range(3):
             for j in range(3):
                 R0[i, j] = R_TE[i, 0] * RE[j, 0] + R_TE[i, 1] * RE[j, 1] + R_TE[i, 2] * RE[j, 2]  # R_TE R_BE^T
@@ -110,13 +115,13 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             vb[j] = v[j]
     if mode == MODE_EE_STATE:
         velocities(m, b, vb)
-        RE = b.R_E
+        RE = b.rotations[R_E_]
         for i in range(3):  # nu_e = [R_E^T v_E; R_E^T w_E]
             for j in range(3):
                 R_TE[i, j] = RE[i, j]
-            p_TE[i] = b.p_E[i]
-            nu_e[i] = RE[0, i] * b.v_E[0] + RE[1, i] * b.v_E[1] + RE[2, i] * b.v_E[2]
-            nu_e[3 + i] = RE[0, i] * b.w_E[0] + RE[1, i] * b.w_E[1] + RE[2, i] * b.w_E[2]
+            p_TE[i] = b.points[p_E_][i]
+            nu_e[i] = RE[0, i] * b.points[v_E_][0] + RE[1, i] * b.points[v_E_][1] + RE[2, i] * b.points[v_E_][2]
+            nu_e[3 + i] = RE[0, i] * b.points[w_E_][0] + RE[1, i] * b.points[w_E_][1] + RE[2, i] * b.points[w_E_][2]
         return OK, 0.0
     # Velocities (the modes with rates) and the Jacobians; H; Jhat_m (all but the estimator).
     rates = mode == MODE_TERMS or measured
@@ -128,7 +133,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     if mode != MODE_ESTIMATE and not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
     if mode == MODE_SIGMA:
-        return OK, sv_extremes(b.Jhat, b.Jhat_copy)[0]
+        return OK, sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
     if mode == MODE_PD:
         pd_law(b, R_TE, p_TE, nu_e, K, D, tau)
         return OK, 0.0
@@ -149,7 +154,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         return OK, 0.0
     if mode == MODE_TRUTH:
         momentum_matrix(m, b, no)
-        sig = sv_extremes(b.Jhat, b.Jhat_copy)[0]
+        sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
         if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
             st = nullspace(m, b, no, no)
             if st != OK:
@@ -161,12 +166,12 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             v_n[t] = _times_v(TN, 12 + t, vb)
         for i in range(3):
             for j in range(3):
-                R_TE[i, j] = b.R_E[i, j]
-            p_TE[i] = b.p_E[i]
+                R_TE[i, j] = b.rotations[R_E_][i, j]
+            p_TE[i] = b.points[p_E_][i]
         return OK, sig
     coriolis_matrix(m, b)
     momentum_matrix(m, b, yes)
-    sig = sv_extremes(b.Jhat, b.Jhat_copy)[0]
+    sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
     if not sig > SIGMA_FLOOR:
         return SINGULAR_JHAT, sig
     if r > 0:

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 from numba import njit
 
+from ffdrake.fast.buffers import (I_, I_C_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, M3b_, R0_, R_, R_E_, R_MC_, R_PF_, T_N_,
+                                  T_N_dot_, axis_, axis_F_, axis_dot_, c_, c_dot_, com_C_, o_F_, origin_, origin_dot_,
+                                  p0_, p_, p_E_, p_MC_, p_PF_, v_E_, v_o_, w_, w_E_)
 from ffdrake.fast.rotations import axis_rotation
 
 
@@ -14,62 +17,70 @@ def positions(m, b, q):
     """Poses of every body with the base at (b.R0, b.p0): R, p, c, I, the joint axes and origins, and E's pose.
     Per body: R_F = R_P R_PF, o = p_P + R_P p_PF, R_M = R_F Rot(axis, q_j), R = R_M R_MC, p = o + R_M p_MC (as
     RobotModel.kinematics)."""
-    R, p, o_F, I, c = b.R, b.p, b.o_F, b.I, b.c
-    RF = b.M3a
-    RM = b.M3b
+    nb, ee, parent, joint, R_PF, p_PF = m.nb, m.ee, m.parent, m.joint, m.frames[R_PF_], m.vectors[p_PF_]
+    axis_F = m.vectors[axis_F_]
+    R_MC, p_MC, com_C, I_C, R_CE = m.frames[R_MC_], m.vectors[p_MC_], m.vectors[com_C_], m.frames[I_C_], m.R_CE
+    p_CE = m.p_CE
+    R, p, o_F, I, c = b.frames[R_], b.body_vectors[p_], b.body_vectors[o_F_], b.frames[I_], b.body_vectors[c_]
+    M3a, M3b, p0, R0 = b.rotations[M3a_], b.rotations[M3b_], b.points[p0_], b.rotations[R0_]
+    axis, origin, R_E, p_E = b.joint_vectors[axis_], b.joint_vectors[origin_], b.rotations[R_E_], b.points[p_E_]
+    RF = M3a
+    RM = M3b
     for i in range(3):
-        p[0, i] = b.p0[i]
-        o_F[0, i] = b.p0[i]
+        p[0, i] = p0[i]
+        o_F[0, i] = p0[i]
         for j in range(3):
-            R[0, i, j] = b.R0[i, j]
-    for k in range(1, m.nb):
-        P = m.parent[k]
-        jn = m.joint[k]
+            R[0, i, j] = R0[i, j]
+    for k in range(1, nb):
+        P = parent[k]
+        jn = joint[k]
         for i in range(3):
             for j in range(3):
-                RF[i, j] = R[P, i, 0] * m.R_PF[k, 0, j] + R[P, i, 1] * m.R_PF[k, 1, j] + R[P, i, 2] * m.R_PF[k, 2, j]
-            o_F[k, i] = p[P, i] + (R[P, i, 0] * m.p_PF[k, 0] + R[P, i, 1] * m.p_PF[k, 1] + R[P, i, 2] * m.p_PF[k, 2])
+                RF[i, j] = R[P, i, 0] * R_PF[k, 0, j] + R[P, i, 1] * R_PF[k, 1, j] + R[P, i, 2] * R_PF[k, 2, j]
+            o_F[k, i] = p[P, i] + (R[P, i, 0] * p_PF[k, 0] + R[P, i, 1] * p_PF[k, 1] + R[P, i, 2] * p_PF[k, 2])
         if jn >= 0:
-            a0, a1, a2 = m.axis_F[k, 0], m.axis_F[k, 1], m.axis_F[k, 2]
+            a0, a1, a2 = axis_F[k, 0], axis_F[k, 1], axis_F[k, 2]
             axis_rotation(a0, a1, a2, q[jn], RM)
             for i in range(3):
-                b.axis[jn, i] = RF[i, 0] * a0 + RF[i, 1] * a1 + RF[i, 2] * a2
-                b.origin[jn, i] = o_F[k, i]
+                axis[jn, i] = RF[i, 0] * a0 + RF[i, 1] * a1 + RF[i, 2] * a2
+                origin[jn, i] = o_F[k, i]
                 r0, r1, r2 = RF[i, 0], RF[i, 1], RF[i, 2]
                 for j in range(3):  # row i of R_F Rot, in place (row i of R_F is saved)
                     RF[i, j] = r0 * RM[0, j] + r1 * RM[1, j] + r2 * RM[2, j]
         # RF now holds R_M
         for i in range(3):
             for j in range(3):
-                R[k, i, j] = RF[i, 0] * m.R_MC[k, 0, j] + RF[i, 1] * m.R_MC[k, 1, j] + RF[i, 2] * m.R_MC[k, 2, j]
-            p[k, i] = o_F[k, i] + (RF[i, 0] * m.p_MC[k, 0] + RF[i, 1] * m.p_MC[k, 1] + RF[i, 2] * m.p_MC[k, 2])
-    for k in range(m.nb):
+                R[k, i, j] = RF[i, 0] * R_MC[k, 0, j] + RF[i, 1] * R_MC[k, 1, j] + RF[i, 2] * R_MC[k, 2, j]
+            p[k, i] = o_F[k, i] + (RF[i, 0] * p_MC[k, 0] + RF[i, 1] * p_MC[k, 1] + RF[i, 2] * p_MC[k, 2])
+    for k in range(nb):
         for i in range(3):  # c = p + R com; I_R = (R I) R^T
-            c[k, i] = p[k, i] + (R[k, i, 0] * m.com_C[k, 0] + R[k, i, 1] * m.com_C[k, 1] + R[k, i, 2] * m.com_C[k, 2])
+            c[k, i] = p[k, i] + (R[k, i, 0] * com_C[k, 0] + R[k, i, 1] * com_C[k, 1] + R[k, i, 2] * com_C[k, 2])
             for j in range(3):
-                RF[i, j] = R[k, i, 0] * m.I_C[k, 0, j] + R[k, i, 1] * m.I_C[k, 1, j] + R[k, i, 2] * m.I_C[k, 2, j]
+                RF[i, j] = R[k, i, 0] * I_C[k, 0, j] + R[k, i, 1] * I_C[k, 1, j] + R[k, i, 2] * I_C[k, 2, j]
         for i in range(3):
             for j in range(3):
                 I[k, i, j] = RF[i, 0] * R[k, j, 0] + RF[i, 1] * R[k, j, 1] + RF[i, 2] * R[k, j, 2]
-    ee = m.ee
     for i in range(3):
         for j in range(3):
-            b.R_E[i, j] = R[ee, i, 0] * m.R_CE[0, j] + R[ee, i, 1] * m.R_CE[1, j] + R[ee, i, 2] * m.R_CE[2, j]
-        b.p_E[i] = p[ee, i] + (R[ee, i, 0] * m.p_CE[0] + R[ee, i, 1] * m.p_CE[1] + R[ee, i, 2] * m.p_CE[2])
+            R_E[i, j] = R[ee, i, 0] * R_CE[0, j] + R[ee, i, 1] * R_CE[1, j] + R[ee, i, 2] * R_CE[2, j]
+        p_E[i] = p[ee, i] + (R[ee, i, 0] * p_CE[0] + R[ee, i, 1] * p_CE[1] + R[ee, i, 2] * p_CE[2])
 
 
 @njit(cache=True)
 def velocities(m, b, v):
     """Velocities for v = [v_b; w_b; qdot] (after `positions`): w, v_o, c_dot per body, axis and origin rates per
     joint, and w_E, v_E."""
-    R0 = b.R[0]
-    w, v_o, p, o_F = b.w, b.v_o, b.p, b.o_F
+    nb, parent, joint, ee, R, w = m.nb, m.parent, m.joint, m.ee, b.frames[R_], b.body_vectors[w_]
+    v_o, p, o_F, axis = b.body_vectors[v_o_], b.body_vectors[p_], b.body_vectors[o_F_], b.joint_vectors[axis_]
+    axis_dot, origin_dot, c = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_], b.body_vectors[c_]
+    c_dot, p_E, w_E, v_E = b.body_vectors[c_dot_], b.points[p_E_], b.points[w_E_], b.points[v_E_]
+    R0 = R[0]
     for i in range(3):
         w[0, i] = R0[i, 0] * v[3] + R0[i, 1] * v[4] + R0[i, 2] * v[5]
         v_o[0, i] = R0[i, 0] * v[0] + R0[i, 1] * v[1] + R0[i, 2] * v[2]
-    for k in range(1, m.nb):
-        P = m.parent[k]
-        jn = m.joint[k]
+    for k in range(1, nb):
+        P = parent[k]
+        jn = joint[k]
         o = o_F[k]
         wP = w[P]
         pP = p[P]
@@ -79,16 +90,16 @@ def velocities(m, b, v):
         od2 = v_o[P, 2] + (wP[0] * d1 - wP[1] * d0)
         wk = w[k]
         if jn >= 0:
-            a = b.axis[jn]
+            a = axis[jn]
             qd = v[6 + jn]
             for i in range(3):
                 wk[i] = wP[i] + a[i] * qd
-            b.axis_dot[jn, 0] = wP[1] * a[2] - wP[2] * a[1]
-            b.axis_dot[jn, 1] = wP[2] * a[0] - wP[0] * a[2]
-            b.axis_dot[jn, 2] = wP[0] * a[1] - wP[1] * a[0]
-            b.origin_dot[jn, 0] = od0
-            b.origin_dot[jn, 1] = od1
-            b.origin_dot[jn, 2] = od2
+            axis_dot[jn, 0] = wP[1] * a[2] - wP[2] * a[1]
+            axis_dot[jn, 1] = wP[2] * a[0] - wP[0] * a[2]
+            axis_dot[jn, 2] = wP[0] * a[1] - wP[1] * a[0]
+            origin_dot[jn, 0] = od0
+            origin_dot[jn, 1] = od1
+            origin_dot[jn, 2] = od2
         else:
             for i in range(3):
                 wk[i] = wP[i]
@@ -97,21 +108,19 @@ def velocities(m, b, v):
         v_o[k, 0] = od0 + (wk[1] * d2 - wk[2] * d1)
         v_o[k, 1] = od1 + (wk[2] * d0 - wk[0] * d2)
         v_o[k, 2] = od2 + (wk[0] * d1 - wk[1] * d0)
-    c = b.c
-    for k in range(m.nb):
+    for k in range(nb):
         wk = w[k]
         d0, d1, d2 = c[k, 0] - p[k, 0], c[k, 1] - p[k, 1], c[k, 2] - p[k, 2]
-        b.c_dot[k, 0] = v_o[k, 0] + (wk[1] * d2 - wk[2] * d1)
-        b.c_dot[k, 1] = v_o[k, 1] + (wk[2] * d0 - wk[0] * d2)
-        b.c_dot[k, 2] = v_o[k, 2] + (wk[0] * d1 - wk[1] * d0)
-    ee = m.ee
+        c_dot[k, 0] = v_o[k, 0] + (wk[1] * d2 - wk[2] * d1)
+        c_dot[k, 1] = v_o[k, 1] + (wk[2] * d0 - wk[0] * d2)
+        c_dot[k, 2] = v_o[k, 2] + (wk[0] * d1 - wk[1] * d0)
     we = w[ee]
-    d0, d1, d2 = b.p_E[0] - p[ee, 0], b.p_E[1] - p[ee, 1], b.p_E[2] - p[ee, 2]
+    d0, d1, d2 = p_E[0] - p[ee, 0], p_E[1] - p[ee, 1], p_E[2] - p[ee, 2]
     for i in range(3):
-        b.w_E[i] = we[i]
-    b.v_E[0] = v_o[ee, 0] + (we[1] * d2 - we[2] * d1)
-    b.v_E[1] = v_o[ee, 1] + (we[2] * d0 - we[0] * d2)
-    b.v_E[2] = v_o[ee, 2] + (we[0] * d1 - we[1] * d0)
+        w_E[i] = we[i]
+    v_E[0] = v_o[ee, 0] + (we[1] * d2 - we[2] * d1)
+    v_E[1] = v_o[ee, 1] + (we[2] * d0 - we[0] * d2)
+    v_E[2] = v_o[ee, 2] + (we[0] * d1 - we[1] * d0)
 
 
 @njit(cache=True)
@@ -121,18 +130,22 @@ def body_jacobians(m, b, only_ee, with_dot):
     (0..5 and the ancestors' joints); the others stay zero from the allocation. Base columns: Jw = R_B,
     Jv = [R_B, -[x - p_B]^ R_B]; joint columns: Jw = a_j, Jv = a_j x (x - o_j); their rates as
     RobotModel.kinematics."""
-    nb = m.nb
-    Jw, Jv, Jw_dot, Jv_dot = b.Jw, b.Jv, b.Jw_dot, b.Jv_dot
-    R0, p, w, v_o = b.R[0], b.p, b.w, b.v_o
+    nb, ee, cols, ncol, Jw, Jv = m.nb, m.ee, m.cols, m.ncol, b.jacobians[Jw_], b.jacobians[Jv_]
+    Jw_dot, Jv_dot, R = b.jacobians[Jw_dot_], b.jacobians[Jv_dot_], b.frames[R_]
+    p, w, v_o, c = b.body_vectors[p_], b.body_vectors[w_], b.body_vectors[v_o_], b.body_vectors[c_]
+    c_dot, p_E, v_E, axis = b.body_vectors[c_dot_], b.points[p_E_], b.points[v_E_], b.joint_vectors[axis_]
+    origin = b.joint_vectors[origin_]
+    axis_dot, origin_dot = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_]
+    R0, p, w, v_o, c, c_dot, p_E, v_E = R[0], p, w, v_o, c, c_dot, p_E, v_E
     w0, w1, w2 = w[0, 0], w[0, 1], w[0, 2]
     for k in range(nb if only_ee else 0, nb + 1):
-        kc = m.ee if k == nb else k
+        kc = ee if k == nb else k
         if k == nb:
-            x0, x1, x2 = b.p_E[0], b.p_E[1], b.p_E[2]
-            y0, y1, y2 = b.v_E[0], b.v_E[1], b.v_E[2]
+            x0, x1, x2 = p_E[0], p_E[1], p_E[2]
+            y0, y1, y2 = v_E[0], v_E[1], v_E[2]
         else:
-            x0, x1, x2 = b.c[k, 0], b.c[k, 1], b.c[k, 2]
-            y0, y1, y2 = b.c_dot[k, 0], b.c_dot[k, 1], b.c_dot[k, 2]
+            x0, x1, x2 = c[k, 0], c[k, 1], c[k, 2]
+            y0, y1, y2 = c_dot[k, 0], c_dot[k, 1], c_dot[k, 2]
         d0, d1, d2 = x0 - p[0, 0], x1 - p[0, 1], x2 - p[0, 2]
         e0, e1, e2 = y0 - v_o[0, 0], y1 - v_o[0, 1], y2 - v_o[0, 2]
         for i in range(3):  # the base columns
@@ -159,11 +172,11 @@ def body_jacobians(m, b, only_ee, with_dot):
                 Jv_dot[k, 0, 3 + i] = -(e1 * r2 - e2 * r1) - (d1 * rd2 - d2 * rd1)
                 Jv_dot[k, 1, 3 + i] = -(e2 * r0 - e0 * r2) - (d2 * rd0 - d0 * rd2)
                 Jv_dot[k, 2, 3 + i] = -(e0 * r1 - e1 * r0) - (d0 * rd1 - d1 * rd0)
-        for ic in range(6, m.ncol[kc]):  # the ancestors' joints
-            col = m.cols[kc, ic]
+        for ic in range(6, ncol[kc]):  # the ancestors' joints
+            col = cols[kc, ic]
             j = col - 6
-            a0, a1, a2 = b.axis[j, 0], b.axis[j, 1], b.axis[j, 2]
-            f0, f1, f2 = x0 - b.origin[j, 0], x1 - b.origin[j, 1], x2 - b.origin[j, 2]
+            a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+            f0, f1, f2 = x0 - origin[j, 0], x1 - origin[j, 1], x2 - origin[j, 2]
             Jw[k, 0, col] = a0
             Jw[k, 1, col] = a1
             Jw[k, 2, col] = a2
@@ -171,8 +184,8 @@ def body_jacobians(m, b, only_ee, with_dot):
             Jv[k, 1, col] = a2 * f0 - a0 * f2
             Jv[k, 2, col] = a0 * f1 - a1 * f0
             if with_dot:
-                b0, b1, b2 = b.axis_dot[j, 0], b.axis_dot[j, 1], b.axis_dot[j, 2]
-                g0, g1, g2 = y0 - b.origin_dot[j, 0], y1 - b.origin_dot[j, 1], y2 - b.origin_dot[j, 2]
+                b0, b1, b2 = axis_dot[j, 0], axis_dot[j, 1], axis_dot[j, 2]
+                g0, g1, g2 = y0 - origin_dot[j, 0], y1 - origin_dot[j, 1], y2 - origin_dot[j, 2]
                 Jw_dot[k, 0, col] = b0
                 Jw_dot[k, 1, col] = b1
                 Jw_dot[k, 2, col] = b2
@@ -186,20 +199,22 @@ def ee_jacobian(m, b, with_J, with_dot):
     """J = [R_E^T Jv_E; R_E^T Jw_E] of (3) into rows 0:6 of b.T_N (with_J), and J_dot (dynamics.ee_jacobian_dot)
     into rows 0:6 of b.T_N_dot (with_dot), from the EE point's Jacobians (row nb of b.Jw, ...):
     d/dt (R_E^T x) = R_E^T (x_dot - w_E x x)."""
-    J, Jd, RE = b.T_N, b.T_N_dot, b.R_E
+    nb, ee, ncol, cols, T_N, T_N_dot = m.nb, m.ee, m.ncol, m.cols, b.square[T_N_], b.square[T_N_dot_]
+    R_E, w_E, Jws = b.rotations[R_E_], b.points[w_E_], b.jacobians[Jw_]
+    Jvs, Jw_dots, Jv_dots = b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
+    J, Jd, RE = T_N, T_N_dot, R_E
     N = J.shape[1]
-    e = m.nb
-    ee = m.ee
+    e = nb
     for i in range(6):
         for c in range(N):
             if with_J:
                 J[i, c] = 0.0
             if with_dot:
                 Jd[i, c] = 0.0
-    w0, w1, w2 = b.w_E[0], b.w_E[1], b.w_E[2]
-    Jw, Jv, Jw_dot, Jv_dot = b.Jw[e], b.Jv[e], b.Jw_dot[e], b.Jv_dot[e]
-    for ic in range(m.ncol[ee]):
-        col = m.cols[ee, ic]
+    w0, w1, w2 = w_E[0], w_E[1], w_E[2]
+    Jw, Jv, Jw_dot, Jv_dot = Jws[e], Jvs[e], Jw_dots[e], Jv_dots[e]
+    for ic in range(ncol[ee]):
+        col = cols[ee, ic]
         if with_J:
             for i in range(3):
                 J[i, col] = RE[0, i] * Jv[0, col] + RE[1, i] * Jv[1, col] + RE[2, i] * Jv[2, col]

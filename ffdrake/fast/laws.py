@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from numba import njit
 
+from ffdrake.fast.buffers import H_, Jhat_, LU_, S_, T_N_, T_N_dot_, a_, d_, u_, v_, y_
 from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_v
 from ffdrake.fast.rotations import quaternion
 from ffdrake.fast.status import OK, SINGULAR_TN
@@ -14,7 +15,8 @@ from ffdrake.fast.status import OK, SINGULAR_TN
 def base_twist(b, qdot, nu_e, nu_b):
     """(48): nu_b = J_b^{-1} (nu_e - J_m qdot) with J = rows 0:6 of b.T_N (it depends on q alone); J_b's LU factors
     stay in b.A6, b.piv_6 (controllers.base_twist). False if J_b is singular."""
-    TN = b.T_N
+    T_N, A6, piv_6 = b.square[T_N_], b.A6, b.piv_6
+    TN = T_N
     n = qdot.shape[0]
     for i in range(6):
         s = nu_e[i]
@@ -22,10 +24,10 @@ def base_twist(b, qdot, nu_e, nu_b):
             s -= TN[i, 6 + j] * qdot[j]
         nu_b[i] = s
         for j in range(6):
-            b.A6[i, j] = TN[i, j]
-    if not lu(b.A6, b.piv_6):
+            A6[i, j] = TN[i, j]
+    if not lu(A6, piv_6):
         return False
-    lu_solve_v(b.A6, b.piv_6, nu_b)
+    lu_solve_v(A6, piv_6, nu_b)
     return True
 
 
@@ -34,15 +36,16 @@ def momentum(b, R_TE, p_TE, h):
     """(46) with L of (7), after `base_twist` (J_b's factors in b.A6) and with v = [nu_b; qdot] in b.v:
     h = A^{-T} J_b^{-T} (H_top v); then T' = [J; H_top] into rows 0:12 of b.T_N for Z (the same null space as
     T = [J; L], since T = diag(I, A^{-T} J_b^{-T}) T')."""
-    TN, H, v = b.T_N, b.H, b.v
+    T_N, H, v, u, A6, piv_6 = b.square[T_N_], b.square[H_], b.vectors[v_], b.vectors[u_], b.A6, b.piv_6
+    TN, H, v = T_N, H, v
     N = H.shape[0]
-    lam = b.u
+    lam = u
     for i in range(6):
         s = 0.0
         for j in range(N):
             s += H[i, j] * v[j]
         lam[i] = s
-    lu_solve_tv(b.A6, b.piv_6, lam)
+    lu_solve_tv(A6, piv_6, lam)
     for i in range(3):
         h[i] = R_TE[i, 0] * lam[0] + R_TE[i, 1] * lam[1] + R_TE[i, 2] * lam[2]
     for i in range(3):
@@ -85,9 +88,10 @@ def fbar(R_TE, p_TE, nu_e, K, D, out, y):
 @njit(cache=True)
 def pd_law(b, R_TE, p_TE, nu_e, K, D, tau):
     """The baseline (49): tau = Jhat_m^T f_bar_e, with Jhat_m in b.Jhat."""
-    fb = b.u
-    fbar(R_TE, p_TE, nu_e, K, D, fb, b.f12)
-    Jh = b.Jhat
+    u, f12, Jhat = b.vectors[u_], b.f12, b.joint_blocks[Jhat_]
+    fb = u
+    fbar(R_TE, p_TE, nu_e, K, D, fb, f12)
+    Jh = Jhat
     for j in range(tau.shape[0]):
         s = 0.0
         for i in range(6):
@@ -99,7 +103,9 @@ def pd_law(b, R_TE, p_TE, nu_e, K, D, tau):
 def cn_times(b, u, y):
     """y <- C_N u = T_N^{-T} (S a - H T_N^{-1} T_N_dot a) with a = T_N^{-1} u (T_N's factors in b.LU, b.piv_N);
     b.a, b.d scratch."""
-    LU, piv, TNd, H, S, a, d = b.LU, b.piv_N, b.T_N_dot, b.H, b.S, b.a, b.d
+    LU, piv_N, T_N_dot, H, S = b.square[LU_], b.piv_N, b.square[T_N_dot_], b.square[H_], b.square[S_]
+    a, d = b.vectors[a_], b.vectors[d_]
+    LU, piv, TNd, H, S, a, d = LU, piv_N, T_N_dot, H, S, a, d
     N = H.shape[0]
     for i in range(N):
         a[i] = u[i]
@@ -122,18 +128,18 @@ def cn_times(b, u, y):
 def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
     """(26), (29), (30) (r > 0) or (15)-(17) (r = 0) after the state terms (entry.evaluate); SINGULAR_TN if T_N
     is singular."""
-    TN, LU = b.T_N, b.LU
+    T_N, LU, piv_N, u, y, f12 = b.square[T_N_], b.square[LU_], b.piv_N, b.vectors[u_], b.vectors[y_], b.f12
+    Jhat = b.joint_blocks[Jhat_]
+    TN, LU = T_N, LU
     N = TN.shape[0]
     n = N - 6
     r = N - 12
     for i in range(N):
         for j in range(N):
             LU[i, j] = TN[i, j]
-    if not lu(LU, b.piv_N):
+    if not lu(LU, piv_N):
         return SINGULAR_TN
-    u = b.u
-    y = b.y
-    fbar(R_TE, p_TE, nu_e, K, D, f_e, b.f12)
+    fbar(R_TE, p_TE, nu_e, K, D, f_e, f12)
     # f_e = C_eh h + C_en v_n + f_bar: rows e of C_N [0; h; v_n]
     for i in range(6):
         u[i] = 0.0
@@ -143,7 +149,7 @@ def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
     cn_times(b, u, y)
     for i in range(6):
         f_e[i] += y[i]
-    Jh = b.Jhat
+    Jh = Jhat
     for j in range(n):
         s = 0.0
         for i in range(6):

@@ -102,7 +102,7 @@ def rotation_from_port(x, iR, R):
 # ---------------------------------------------------------------------------------------------------------------
 # The systems' whole evaluations, in one entry point (each further entry calling fast.evaluate would add ~5-9 s to
 # the first compilation): `mode` selects the system, `u` is its packed input, `y` its packed output (the output
-# port's own storage), written; u_at and y_at say where each quantity is (input_offsets, output_offsets). mi, mf,
+# port's own storage), written; at = [u_at; y_at] says where each quantity is (input_offsets, output_offsets). mi, mf,
 # wf, wi: FastModel.kernel_args; z1, z2: empty 1-D and 2-D arrays (the unused arguments of fast.evaluate, and of
 # this function for the modes that take fewer); B3 (3 x 3 x 3) and b3 (3 x 3): 3x3 and 3-vector buffers; q (n) and
 # v (6 + n) buffers.
@@ -116,12 +116,13 @@ def rotation_from_port(x, iR, R):
 
 
 @njit(cache=True)
-def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2, u_at, y_at, u, y):
+def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2, at, u, y):
     """The evaluation of one system (see above): as FastModel.estimate, .pd_torque, .decoupling_torque, .ee_state
     after state_in_target, and the truth monitor's quantities (L v, N v, J v, ...). (fast.evaluate gets the
     runtime `mode`, never a constant: numba would type a constant as a literal and compile it once more for
     each.)"""
     n, r = mi[1], mi[2]
+    u_at, y_at = at[0], at[1]
     if mode == MODE_EE_STATE:
         state_in_target(u, u_at, n, R_WT, p_WT, B3[0], b3[0], B3[1], b3[1], q, v)
         k = y_at[E_TWIST]
@@ -186,5 +187,8 @@ def packed_arguments(mode: int, kernel_args: tuple, n: int, inputs: layouts.Layo
 
     R_WT = z2 if X_WT is None else np.ascontiguousarray(X_WT.rotation().matrix())
     p_WT = z1 if X_WT is None else np.ascontiguousarray(X_WT.translation())
+    u_at, y_at = input_offsets(inputs), output_offsets(outputs)
+    at = np.full((2, max(len(u_at), len(y_at))), -1, dtype=np.int64)
+    at[0, :len(u_at)], at[1, :len(y_at)] = u_at, y_at
     return (mode, *kernel_args, mat(K), mat(D), mat(Dn), R_WT, p_WT, np.empty((3, 3, 3)), np.empty((3, 3)),
-            np.empty(n), np.empty(6 + n), z1, z2, input_offsets(inputs), output_offsets(outputs))
+            np.empty(n), np.empty(6 + n), z1, z2, at)

@@ -9,6 +9,7 @@ numpy on compiled terms (feedback linearization).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -27,11 +28,12 @@ class Compiled:
 
     def __init__(self, mode: int, fast: FastModel, inputs: Layout, outputs: Layout, **kernel_options):
         self._fast = fast
-        self._args = kern.packed_arguments(mode, fast.kernel_args, fast.n, inputs, outputs, **kernel_options)
+        self._kernel = partial(kern.packed_into, *kern.packed_arguments(mode, fast.kernel_args, fast.n, inputs, outputs,
+                                                                        **kernel_options))
         self._q = inputs.slice("q")
 
     def __call__(self, u: np.ndarray, y: np.ndarray) -> None:
-        st, sig = kern.packed_into(*self._args, u, y)  # looked up at each call (a test replaces it)
+        st, sig = self._kernel(u, y)
         if st != OK:
             raise self._fast.error(st, sig, u[self._q])
 
