@@ -3,6 +3,8 @@
 import json
 import math
 
+import pytest
+
 from ffdrake.cli import main
 
 
