@@ -208,6 +208,7 @@ def test_preflight_prediction_of_the_paper(paper, preflight):
     assert pr.summary()["joint_at_limit"] == 5 and pr.summary()["joint_at_limit_name"] == "joint5"
 
 
+@pytest.mark.slow
 def test_prediction_scales_inversely_with_momentum_and_converges(paper, preflight):
     """(45b) is linear in h, so twice the momentum follows the same path in half the time: the time to leave Q
     halves (the paper's "sooner for larger momentum", exactly). Another method (DOP853, order 8) at tolerances 1e4
@@ -245,6 +246,7 @@ def _rk4_crossings(f, gs, q0: np.ndarray, dt: float) -> list[tuple[float, np.nda
     return [found[k] for k in range(len(gs))]
 
 
+@pytest.mark.slow
 def test_event_times_match_a_fixed_step_integration(paper):
     """solve_ivp's event times against an independent integration of (45b) (q's rates depend on q alone): RK4 with
     200 fixed steps of 10 ms and bisection on the last one, for the paper's path at 10x its momentum (the same path
@@ -277,6 +279,7 @@ def test_momentum_split_about_the_com(paper):
     assert np.allclose(parts["linear"][3:] - np.cross(c, parts["linear"][:3]), 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_momentum_sweep_shows_the_papers_claims(paper):
     """A small sweep (the full one is in docs/region-q.md): no momentum never drifts; linear momentum leaves Q,
     sooner for larger momentum; angular momentum alone runs a joint into its limit before it (here) leaves Q."""
@@ -370,6 +373,7 @@ def test_prediction_outside_Q_says_so(paper):
 # The command line without a simulation (fast).
 
 
+@pytest.mark.slow
 def test_cli_without_simulation(tmp_path, capsys):
     out = tmp_path / "sing"
     rc = cli_main(["singularity", "--scenario", "paper_sec7", "--out", str(out), "--no-simulation",
@@ -396,6 +400,7 @@ def test_cli_without_simulation(tmp_path, capsys):
     assert "two different joints" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_uses_the_scenarios_redundant_joints(tmp_path, monkeypatch, preflight):
     """`ffdrake singularity` predicts with the scenario's model, redundant_joints included (it used to build the
     model with the default joint 3); its numbers are those of the default scenario, as the drift does not depend on

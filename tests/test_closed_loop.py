@@ -12,6 +12,8 @@ from ffdrake.scenario import build_diagram, load_scenario, scenario_gains, with_
 from ffdrake.simulation import simulate
 from ffdrake.conventions import pose_error, representation_jacobian
 
+pytestmark = pytest.mark.slow  # every test here simulates the closed loop for seconds
+
 CONVERGED_M = 0.05e-3  # the convergence level: 0.05 mm
 
 

@@ -33,6 +33,7 @@ def test_zero_noise_zero_delay_reproduce_the_ideal_run_exactly():
     assert np.array_equal(ideal.state, zero.state)
 
 
+@pytest.mark.slow
 def test_joint_noise_statistics_and_bias(model):
     std, bias = 1e-3, 2e-3
     js = JointSensors(7, noise_q=std, bias_q=bias, noise_period=1e-3, seed=5)
@@ -60,6 +61,7 @@ def test_joint_noise_statistics_and_bias(model):
     assert not np.array_equal(a, other.GetOutputPort("q").Eval(octx))
 
 
+@pytest.mark.slow
 def test_camera_noise_statistics(model):
     sp, sa = 2e-4, 1e-3
     cam = EndEffectorCamera(model, RigidTransform(), noise_position=sp, noise_angle=sa, seed=1)
