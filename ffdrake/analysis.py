@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ffdrake import dynamics as dy
+from ffdrake import metrics
 
 DEFAULT_HORIZON_S = 300.0  # s: a prediction that has not left Q by then reports None ("not within horizon")
 CONVERGED_ERROR_M = 0.05e-3  # m: the EE has converged once its position error stays below this
@@ -590,10 +591,7 @@ def state_in_target(x: np.ndarray, X_WT: np.ndarray, n: int):
 
 def converged_index(traces, threshold_m: float = CONVERGED_ERROR_M) -> int | None:
     """The first sample from which the EE position error stays below threshold_m until the end (None: never)."""
-    e = np.asarray(traces["ee_position_error_norm"])[:, 0]
-    above = np.nonzero(e >= threshold_m)[0]
-    k = 0 if len(above) == 0 else int(above[-1]) + 1
-    return k if k < len(e) else None
+    return metrics.first_index_below(metrics.error_norm(traces), threshold_m)
 
 
 def joint_rate_agreement(traces, model: dy.RobotModel, start: int, *, stride: int = 10) -> dict:
@@ -622,7 +620,8 @@ def leave_Q_check(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: fl
     """`leave_Q_summary`'s dict and the prediction behind it (None when there is none; its times are from the
     convergence time, the dict's from the start of the run)."""
     sigma_0 = _check_sigma_0(sigma_0)
-    t_sim = float(traces.t_stop) if str(traces.stop_reason).startswith("left Q") else None
+    from ffdrake.simulation import stop_kind
+    t_sim = float(traces.t_stop) if stop_kind(str(traces.stop_reason)) == "left Q" else None
     out = {"t_leave_Q_predicted": None, "t_leave_Q_simulated": t_sim, "t_converged": None,
            "t_joint_limit_predicted": None, "joint_at_limit": None, "rel_error": None, "rel_error_of_drift": None,
            "joint_rate_rel_error_max": None, "horizon_s": float(horizon_s), "stop_reason": str(traces.stop_reason)}

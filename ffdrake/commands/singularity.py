@@ -304,12 +304,13 @@ def _plot_slice(model, joints, vi, vj, S, sigma_0, paths, ref, path: Path) -> Pa
 
 
 def _plot_sigma_time(sig_paths, sigma_0, traces, path: Path) -> Path:
+    from ffdrake.simulation import stop_kind
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, (t, s) in sig_paths.items():
         ax.plot(t, s, ls="-" if name == "simulated" else "--", label=name)
     ax.axhline(sigma_0, color="red", lw=1, label=f"sigma_0 = {sigma_0:g}")
-    if traces is not None and str(traces.stop_reason).startswith("left Q"):
+    if traces is not None and stop_kind(str(traces.stop_reason)) == "left Q":
         ax.axvline(traces.t_stop, color="gray", ls=":", label=f"simulation left Q at {traces.t_stop:.3f} s")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("sigma_min(Jhat_m)")
