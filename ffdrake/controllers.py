@@ -198,3 +198,80 @@ def feedback_linearization_from_terms(M_N: np.ndarray, C_N: np.ndarray, Jhat_m: 
         f_n = np.zeros(0)
         tau = Jhat_m.T @ f_e
     return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(Jhat_m))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Base thrusters: the decoupling control with the full (28), h-dot != 0.
+
+
+@dataclass
+class ThrustCompensation:
+    """What a known base wrench F_b adds to the decoupling law (see `thrust_compensation`): the torque tau (n) and
+    its parts f_e (6) and f_n (r), and h_dot (6, the momentum rate it causes, about To in T)."""
+
+    tau: np.ndarray
+    f_e: np.ndarray
+    f_n: np.ndarray
+    h_dot: np.ndarray
+
+
+def thrust_compensation(t: dy.Terms, R_TB: np.ndarray, p_TB: np.ndarray, F_b: np.ndarray) -> ThrustCompensation:
+    """The decoupling law's extra terms for a known base wrench F_b = [force; torque about Bo] in B (the achieved
+    thrust), from (28) with h-dot != 0. `t` = dynamics.evaluate at the state, with the base pose X_TB = (R_TB, p_TB).
+
+    With the base actuated, (1) reads H v' + S v = [F_b; tau]. Transformed by T_N^-T as (24), and with tau of (26)
+    (which gives T_N^-T [0; tau] = [f_e; -A J_b H_b^-1 J_b^T f_e; f_n], the right side of (28)), the wrench adds
+    g = T_N^-T [F_b; 0] = (T_N^-1)[:6, :]^T F_b = [g_e; g_h; g_n]:
+
+        M_e nu_e' + M_eh h' + C_e nu_e + C_eh h + C_en v_n = f_e + g_e            (28, first row)
+        M_eh^T nu_e' + M_h h' + C_he nu_e + C_h h + C_hn v_n = -A J_b H_b^-1 J_b^T f_e + g_h
+        M_n v_n' + C_ne nu_e + C_nh h + C_n v_n = f_n + g_n                       (M_nh = 0, (23))
+
+    Inserting the first row into the second no longer gives h' = 0 but h' = G F_b (the wrench moved to To in T,
+    momentum_management.wrench_to_target; the internal f_e cancels as before), so the term M_eh h' of the first row
+    no longer vanishes. The law (29) extended by
+
+        f_e += M_eh h' - g_e,   f_n += -g_n,   h' = G F_b,   tau += Jhat_m^T (M_eh h' - g_e) - Nhat^T g_n
+
+    leaves (31a)-(31b) exactly as without thrust: the end effector and the null-space motion do not feel F_b. For
+    F_b = 0 every extra term is zero and the law is the paper's. `thrust_compensation_torque` computes the same
+    torque from q alone."""
+    F_b = np.asarray(F_b, dtype=float)
+    r = t.r
+    b = t.blocks()
+    h_dot = dy.adjoint_inverse_transpose(R_TB, p_TB) @ F_b
+    g = t.T_N_inv[:6, :].T @ F_b
+    f_e = b["M_eh"] @ h_dot - g[0:6]
+    f_n = -g[12:12 + r]
+    return ThrustCompensation(tau=t.Jhat_m.T @ f_e + t.N[:, 6:].T @ f_n, f_e=f_e, f_n=f_n, h_dot=h_dot)
+
+
+def thrust_compensation_matrix(H: np.ndarray, T_N_inv: np.ndarray) -> np.ndarray:
+    """Gamma (n x 6) with tau_c = Gamma F_b, the torque of `thrust_compensation`, from H and T_N^-1 evaluated with
+    the base frame as the reference (X_TB = identity, where G = I): Gamma = (H T_N^-1)[6:, 6:12].
+
+    Why: the extra terms make the wrench change the generalized acceleration by the delta with J delta = 0 (no EE
+    acceleration), N delta = 0 (no null-space acceleration) and L delta = h' = G F_b, i.e. delta = T_N^-1 [0; G F_b;
+    0], which the generalized force H delta = [F_b; tau_c] produces. delta, hence tau_c, depends on q alone (the
+    frame of h cancels), so it can be computed in B."""
+    return (H @ T_N_inv)[6:, 6:12]
+
+
+def thrust_compensation_torque(model: dy.RobotModel, q: np.ndarray, F_b: np.ndarray) -> np.ndarray:
+    """tau_c = Gamma(q) F_b of `thrust_compensation_matrix` (reference path: dynamics.evaluate in B)."""
+    n = model.n
+    t = dy.evaluate(model, np.eye(3), np.zeros(3), q, np.zeros(6 + n))
+    return thrust_compensation_matrix(t.H, t.T_N_inv) @ np.asarray(F_b, dtype=float)
+
+
+def compensated_decoupling_torque(model: dy.RobotModel, m: Measurements, h: np.ndarray, v_n: np.ndarray,
+                                  gains: Gains, F_b: np.ndarray) -> DecouplingOutput:
+    """The decoupling law (26), (29), (30) with the thrust terms of `thrust_compensation` for the achieved base
+    wrench F_b ([force; torque about Bo] in B): tau = tau_paper + Jhat_m^T (M_eh h' - g_e) - Nhat^T g_n."""
+    out = decoupling_torque(model, m, h, v_n, gains)
+    R_TB, p_TB = base_pose_in_target(model, m.q, m.R_TE, m.p_TE)
+    kin0 = model.kinematics(R_TB, p_TB, m.q, np.concatenate([np.zeros(6), m.qdot]))
+    J = dy.ee_jacobian(kin0)
+    nu_b = np.linalg.solve(J[:, :6], m.nu_e - J[:, 6:] @ m.qdot)
+    c = thrust_compensation(dy.evaluate(model, R_TB, p_TB, m.q, np.concatenate([nu_b, m.qdot])), R_TB, p_TB, F_b)
+    return DecouplingOutput(tau=out.tau + c.tau, f_e=out.f_e + c.f_e, f_n=out.f_n + c.f_n, sigma_min=out.sigma_min)

@@ -23,6 +23,7 @@ from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
+from ffdrake.thrusters import LAYOUTS
 
 MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
 CONTROLLERS = ("decoupling", "pd", "fl")
@@ -88,6 +89,33 @@ class JointSensorConfig:
 
 
 @dataclass
+class ThrusterConfig:
+    """Base thrusters that dump the momentum (ffdrake.thrusters, ffdrake.momentum_management). Args:
+        enabled: add the thrusters (off: the paper's free-floating plant).
+        compensate: the arm's law cancels the thrust (controllers.thrust_compensation, from (28) with h-dot != 0);
+            False: the naive variant, the paper's law unchanged (h-dot = 0 assumed).
+        layout: the thruster layout (thrusters.LAYOUTS). size_m: the base cube's side [m] (Table I). lever_m: the
+            thrusters' offset on a face [m] (0 = 0.4 size_m). f_max_N: the largest thrust of each [N].
+        start_s: when the dumping starts [s] (the first command sample at or after it). rate_hz: the command rate.
+        k_linear, k_angular: K_h of the momentum law [1/s]. h_cmd: the commanded momentum about To in T
+            [kg m/s (3); kg m^2/s (3)] (empty = zero). isp_s: the specific impulse of the propellant [s].
+    """
+
+    enabled: bool = False
+    compensate: bool = True
+    layout: str = "faces12"
+    size_m: float = 1.17  # m
+    lever_m: float = 0.0  # m (0 = 0.4 size_m)
+    f_max_N: float = 10.0  # N
+    start_s: float = 0.0  # s
+    rate_hz: float = 10.0  # Hz
+    k_linear: float = 1.0  # 1/s
+    k_angular: float = 1.0  # 1/s
+    h_cmd: list[float] = field(default_factory=list)  # kg m/s, kg m^2/s
+    isp_s: float = 220.0  # s (hydrazine)
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -115,6 +143,7 @@ class Scenario:
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
+        thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
     """
 
     model: str = "free_floating_7dof"
@@ -142,6 +171,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
+    thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -240,6 +270,29 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
+    _validate_thrusters(s, source)
+
+
+def _validate_thrusters(s: Scenario, source: str) -> None:
+    th = s.thrusters
+    if th.layout not in LAYOUTS:
+        _fail(source, "thrusters.layout", f"is {th.layout!r}; choose one of {LAYOUTS}.")
+    for key in ("size_m", "f_max_N", "rate_hz", "k_linear", "k_angular", "isp_s"):
+        v = getattr(th, key)
+        if not (math.isfinite(v) and v > 0):
+            _fail(source, f"thrusters.{key}", f"is {v}; it must be a positive number.")
+    for key in ("start_s", "lever_m"):
+        if not (math.isfinite(getattr(th, key)) and getattr(th, key) >= 0):
+            _fail(source, f"thrusters.{key}", f"is {getattr(th, key)}; it must be >= 0.")
+    if th.lever_m > th.size_m / 2:
+        _fail(source, "thrusters.lever_m", f"is {th.lever_m} m; the thrusters sit on a face: at most size_m / 2 = "
+              f"{th.size_m / 2:g} m.")
+    if th.h_cmd and (len(th.h_cmd) != 6 or not all(math.isfinite(x) for x in th.h_cmd)):
+        _fail(source, "thrusters.h_cmd", f"has {len(th.h_cmd)} entries; give 6 finite numbers ([linear; angular "
+              "about To] in T) or none (zero).")
+    if th.enabled and s.controller != "decoupling":
+        _fail(source, "thrusters.enabled", f"is true with controller {s.controller!r}; the thrusters fire only "
+              "with the decoupling law (compensate: true for its thrust terms, false for the naive variant).")
 
 
 @dataclass
@@ -448,7 +501,7 @@ def holds_state(s: Scenario) -> bool:
 
 def with_changes(s: Scenario, **changes) -> Scenario:
     """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera", "joint_sensors"):
+    for key in ("gains", "camera", "joint_sensors", "thrusters"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
     out = dataclasses.replace(s, **changes)

@@ -1,0 +1,262 @@
+"""Base thrusters (issue 14): the layout and its allocation, the momentum-management law, the compensated arm law
+derived from (28) with h-dot != 0, checked against Drake's own dynamics, and the closed-loop scenario.
+
+Conventions: F_b = [force; torque about Bo] in B (paper, linear first); h about To in T; Drake's velocities
+[w_WB_W; v_WBo_W; qdot] (angular first, world), mapped by conventions.base_velocity_map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import Propeller
+from pydrake.systems.framework import DiagramBuilder
+
+from ffdrake import controllers as ctl
+from ffdrake import dynamics as dy
+from ffdrake.conventions import base_velocity_map, rotation_from_quaternion
+from ffdrake.momentum_management import MomentumGains, dumping_thrusts, momentum_rate_command, wrench_to_target
+from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_vector
+from ffdrake.systems.common import pose_to_port
+from ffdrake.systems.thrusters import MomentumManager, ThrustCompensation, propeller_infos
+from ffdrake.thrusters import allocate, faces12
+
+LAYOUT = faces12()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Layout and allocation.
+
+
+def test_layout_spans_the_wrench_space_positively():
+    """Every wrench direction is a non-negative combination: +-e_k (small) is met exactly, and the largest force and
+    torque on their own are 2 f_max and 2 f_max lever (two thrusters of one axis)."""
+    B = LAYOUT.wrench_matrix()
+    assert np.linalg.matrix_rank(B) == 6
+    for k in range(6):
+        for s in (1.0, -1.0):
+            w = np.zeros(6)
+            w[k] = 0.3 * s
+            f = allocate(B, w, LAYOUT.f_max)
+            np.testing.assert_allclose(B @ f, w, atol=1e-8)  # the |f| weight's bias is ~1e-10 relative
+    lever = 0.4 * 1.17
+    np.testing.assert_allclose(LAYOUT.max_wrench(), [20, 20, 20] + [20 * lever] * 3, rtol=1e-6)
+
+
+def test_allocation_respects_bounds_and_never_opposes_the_command(rng):
+    """Large commands saturate: 0 <= f <= f_max, and the achieved wrench is the (weighted) projection of the command
+    onto the achievable set, so (W w).(W B f) >= |W B f|^2 (to the fuel term's bias); small ones are met."""
+    B = LAYOUT.wrench_matrix()
+    for _ in range(20):
+        W = np.eye(6) + 0.3 * rng.normal(size=(6, 6))
+        w = rng.normal(size=6) * 100.0
+        f = allocate(B, w, LAYOUT.f_max, weight=W)
+        assert f.min() >= 0.0 and f.max() <= LAYOUT.f_max
+        a = W @ (B @ f)
+        assert (W @ w) @ a >= a @ a * (1 - 1e-6)
+        small = 1e-2 * rng.normal(size=6)
+        np.testing.assert_allclose(B @ allocate(B, small, LAYOUT.f_max, weight=W), small, atol=1e-8)
+
+
+def test_momentum_law_decreases_V_under_saturation(rng):
+    """V = (1/2) e^T K_h e, e = h - h_cmd: dV/dt = e^T K_h G B f <= -|G B f|^2 for commands far beyond the thrusters
+    (saturated), and G B f = -K_h e exactly where they can give it."""
+    gains = MomentumGains(k_linear=1.0, k_angular=0.5)
+    K = gains.matrix()
+    for _ in range(10):
+        R = RotationMatrix.MakeXRotation(rng.normal()) @ RotationMatrix.MakeZRotation(rng.normal())
+        R_TB, p_TB = R.matrix(), rng.normal(size=3)
+        h_cmd = rng.normal(size=6)
+        for scale in (50.0, 1e-3):
+            e = scale * rng.normal(size=6)
+            f, F_b = dumping_thrusts(LAYOUT, R_TB, p_TB, h_cmd + e, h_cmd, gains)
+            hdot = wrench_to_target(R_TB, p_TB) @ F_b
+            assert 0.0 <= f.min() and f.max() <= LAYOUT.f_max
+            assert e @ K @ hdot <= -(hdot @ hdot) * (1 - 1e-6)
+            if scale < 1:
+                np.testing.assert_allclose(hdot, momentum_rate_command(h_cmd + e, h_cmd, gains), atol=1e-8)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The thrust terms of (28), against Drake.
+
+
+class ThrusterPlant:
+    """A Drake plant with the thrusters (Propeller into applied_spatial_force), thrusts and torques fixed: its
+    state derivatives and spatial momentum are Drake's, independent of ffdrake.dynamics."""
+
+    def __init__(self, name: str):
+        builder = DiagramBuilder()
+        self.ffp = add_free_floating_plant(builder, name)
+        plant = self.ffp.plant
+        prop = builder.AddSystem(Propeller(propeller_infos(plant, LAYOUT)))
+        builder.Connect(plant.get_body_poses_output_port(), prop.get_body_poses_input_port())
+        builder.Connect(prop.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
+        builder.ExportInput(prop.get_command_input_port(), "thrust")
+        builder.ExportInput(plant.get_actuation_input_port(), "tau")
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        self.n = self.ffp.n
+
+    def xdot(self, x, f, tau) -> np.ndarray:
+        self.ffp.plant.SetPositionsAndVelocities(self.plant_context, x)
+        self.diagram.GetInputPort("thrust").FixValue(self.context, f)
+        self.diagram.GetInputPort("tau").FixValue(self.context, tau)
+        return self.diagram.EvalTimeDerivatives(self.context).CopyToVector()
+
+    def momentum_T(self, x, X_WT: RigidTransform) -> np.ndarray:
+        """Drake's spatial momentum about To, as the paper's [linear; angular] in T."""
+        self.ffp.plant.SetPositionsAndVelocities(self.plant_context, x)
+        L = self.ffp.plant.CalcSpatialMomentumInWorldAboutPoint(self.plant_context, X_WT.translation())
+        R = X_WT.rotation().matrix()
+        return np.concatenate([R.T @ L.translational(), R.T @ L.rotational()])
+
+
+_PLANTS: dict[str, ThrusterPlant] = {}
+
+
+@pytest.fixture
+def thruster_plant(robot) -> ThrusterPlant:
+    """The ThrusterPlant of the `robot` fixture's model (built once per model)."""
+    if robot.name not in _PLANTS:
+        _PLANTS[robot.name] = ThrusterPlant(robot.name)
+    return _PLANTS[robot.name]
+
+
+def _state(draw, model):
+    R_WB, p_WB, q, v = draw.state(model)
+    x = paper_state_to_vector(PaperState(R_WB=R_WB, p_WB=p_WB, nu_b=v[:6], q=q, qdot=v[6:]))
+    X_WT = RigidTransform(RotationMatrix(draw.rotation()), draw.rng.normal(size=3))
+    R_TB = X_WT.rotation().matrix().T @ R_WB
+    p_TB = X_WT.rotation().matrix().T @ (p_WB - X_WT.translation())
+    return x, X_WT, R_TB, p_TB, q, v
+
+
+def test_momentum_rate_is_the_thruster_wrench_moved_to_To(thruster_plant, robot, draw):
+    """dh/dt of Drake's spatial momentum about To (central difference along Drake's own state derivative) equals
+    G(X_TB) B f, the thrusters' wrench moved to To in T, whatever the joint torques (they are internal). Tolerance
+    1e-8 of |h-dot|: the difference's truncation (O(eps^2), eps = 1e-5 s) and rounding (1e-16 |h| / eps) are
+    ~1e-9 of it."""
+    tp, model = thruster_plant, robot.model
+    x, X_WT, R_TB, p_TB, q, v = _state(draw, model)
+    f = draw.rng.uniform(0, LAYOUT.f_max, size=LAYOUT.m)
+    tau = draw.rng.normal(scale=5.0, size=tp.n)
+    xd = tp.xdot(x, f, tau)
+    eps = 1e-5
+    hdot = (tp.momentum_T(x + eps * xd, X_WT) - tp.momentum_T(x - eps * xd, X_WT)) / (2 * eps)
+    expected = wrench_to_target(R_TB, p_TB) @ LAYOUT.wrench_matrix() @ f
+    np.testing.assert_allclose(hdot, expected, rtol=0, atol=1e-8 * np.abs(expected).max())
+
+
+def test_compensated_law_removes_the_thrust_from_ee_and_nullspace(thruster_plant, robot, draw):
+    """Drake's accelerations with the thrust f and tau + tau_c differ from those without thrust and with tau by a
+    delta that moves neither the end effector (J delta = 0) nor the null space (N delta = 0) and changes h by
+    G B f: (31a)-(31b) hold as without thrust. The naive law (tau alone) does disturb the end effector. Tolerance
+    1e-9 relative (rounding in two forward dynamics)."""
+    tp, model = thruster_plant, robot.model
+    x, X_WT, R_TB, p_TB, q, v = _state(draw, model)
+    f = draw.rng.uniform(0, LAYOUT.f_max, size=LAYOUT.m)
+    F_b = LAYOUT.wrench_matrix() @ f
+    tau = draw.rng.normal(scale=5.0, size=tp.n)
+    tau_c = ctl.thrust_compensation_torque(model, q, F_b)
+    P = base_velocity_map(rotation_from_quaternion(x[0:4]), tp.n)  # Drake's velocities -> the paper's
+    nq = 7 + tp.n
+    a0 = P @ tp.xdot(x, np.zeros(LAYOUT.m), tau)[nq:]
+    a1 = P @ tp.xdot(x, f, tau + tau_c)[nq:]
+    a_naive = P @ tp.xdot(x, f, tau)[nq:]
+    t = dy.evaluate(model, R_TB, p_TB, q, v)
+    d, d_naive = t.T_N @ (a1 - a0), t.T_N @ (a_naive - a0)
+    scale = np.abs(d).max()
+    np.testing.assert_allclose(d[0:6], 0.0, atol=1e-9 * scale)
+    np.testing.assert_allclose(d[12:], 0.0, atol=1e-9 * scale)
+    np.testing.assert_allclose(d[6:12], wrench_to_target(R_TB, p_TB) @ F_b, atol=1e-9 * scale)
+    assert np.abs(d_naive[0:6]).max() > 1e-3 * scale  # without the terms, the thrust reaches the end effector
+
+
+def test_two_forms_of_the_compensation_agree_and_vanish_without_thrust(robot, draw):
+    """tau_c from the (28) blocks at the state (any X_TB, any velocity) equals Gamma(q) F_b computed in B from q
+    alone; with F_b = 0 the compensated law is the paper's, bit for bit."""
+    model = robot.model
+    R_TB, p_TB, q, v = draw.state(model)
+    F_b = draw.rng.normal(size=6) * [10, 10, 10, 5, 5, 5]
+    c = ctl.thrust_compensation(dy.evaluate(model, R_TB, p_TB, q, v), R_TB, p_TB, F_b)
+    tau_q = ctl.thrust_compensation_torque(model, q, F_b)
+    np.testing.assert_allclose(c.tau, tau_q, atol=1e-10 * np.abs(tau_q).max())
+    kin = model.kinematics(R_TB, p_TB, q, v)
+    m = ctl.Measurements(q=q, qdot=v[6:], R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ v)
+    gains = ctl.Gains.diagonal(165, 20, 175, 20, 40, model.r)
+    h, v_n, _ = ctl.estimate(model, m)
+    paper = ctl.decoupling_torque(model, m, h, v_n, gains)
+    zero = ctl.compensated_decoupling_torque(model, m, h, v_n, gains, np.zeros(6))
+    assert np.array_equal(paper.tau, zero.tau) and np.array_equal(paper.f_e, zero.f_e)
+    full = ctl.compensated_decoupling_torque(model, m, h, v_n, gains, F_b)
+    np.testing.assert_allclose(full.tau - paper.tau, tau_q, atol=1e-10 * np.abs(tau_q).max())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The systems.
+
+
+def test_thrust_compensation_system_matches_the_reference(robot, draw):
+    """The system's compiled path gives the reference tau_c (1e-10 relative) and exact zeros for F_b = 0."""
+    model = robot.model
+    _, _, q, _ = draw.state(model)
+    F_b = draw.rng.normal(size=6)
+    for fast in (True, False):
+        sys = ThrustCompensation(model, fast=fast)
+        ctx = sys.CreateDefaultContext()
+        sys.GetInputPort("q").FixValue(ctx, q)
+        sys.GetInputPort("wrench").FixValue(ctx, F_b)
+        ref = ctl.thrust_compensation_torque(model, q, F_b)
+        np.testing.assert_allclose(sys.GetOutputPort("tau").Eval(ctx), ref, atol=1e-10 * np.abs(ref).max())
+        sys.GetInputPort("wrench").FixValue(ctx, np.zeros(6))
+        assert not sys.GetOutputPort("tau").Eval(ctx).any()
+
+
+def test_momentum_manager_waits_for_its_start_then_follows_the_law(robot, draw):
+    """No thrust before start_s; from the first sample after it, the thrusts of dumping_thrusts at the base pose
+    that q and the EE pose give, and the wrench output B f."""
+    model = robot.model
+    R_TB, p_TB, q, v = draw.state(model)
+    kin = model.kinematics(R_TB, p_TB, q, v)
+    h = draw.rng.normal(size=6) * 20
+    gains = MomentumGains()
+    sys = MomentumManager(model, LAYOUT, gains, start_s=1.0, rate_hz=10.0)
+    ctx = sys.CreateDefaultContext()
+    sys.GetInputPort("q").FixValue(ctx, q)
+    sys.GetInputPort("ee_pose").FixValue(ctx, pose_to_port(kin.R_RE, kin.p_RE))
+    sys.GetInputPort("h").FixValue(ctx, h)
+    update = sys.EvalUniquePeriodicDiscreteUpdate(ctx)
+    assert not update.get_vector().value().any()
+    ctx.SetTime(1.0)
+    f = sys.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector().value().copy()
+    f_ref, F_ref = dumping_thrusts(LAYOUT, R_TB, p_TB, h, np.zeros(6), gains)
+    np.testing.assert_allclose(f, f_ref, atol=1e-9)
+    ctx.SetDiscreteState(f)
+    np.testing.assert_allclose(sys.GetOutputPort("wrench").Eval(ctx), F_ref, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The scenario fields.
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"f_max_N": 0.0}, "thrusters.f_max_N"), ({"start_s": -1.0}, "thrusters.start_s"),
+    ({"lever_m": 0.7}, "thrusters.lever_m"), ({"layout": "hex"}, "thrusters.layout"),
+    ({"h_cmd": [0.0, 1.0]}, "thrusters.h_cmd"), ({"isp_s": float("nan")}, "thrusters.isp_s"),
+])
+def test_bad_thruster_fields_are_refused_naming_the_key(changes, key):
+    from ffdrake.errors import ScenarioError
+    from ffdrake.scenario import Scenario, with_changes
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        with_changes(Scenario(), thrusters={"enabled": True, **changes})
+
+
+def test_thrusters_need_the_decoupling_law():
+    from ffdrake.errors import ScenarioError
+    from ffdrake.scenario import Scenario, with_changes
+    with pytest.raises(ScenarioError, match="thrusters.enabled"):
+        with_changes(Scenario(), controller="pd", thrusters={"enabled": True})
+    with_changes(Scenario(), controller="pd", thrusters={"enabled": False})  # off: any controller
