@@ -13,7 +13,7 @@ from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import GetIntegrationSchemes
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
+from pydrake.systems.primitives import Adder, LogVectorOutput, ZeroOrderHold
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
@@ -23,7 +23,9 @@ from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
-from ffdrake.thrusters import LAYOUTS
+from ffdrake.momentum_management import MomentumGains
+from ffdrake.systems.thrusters import ThrusterPorts, ThrustCompensation, add_thrusters
+from ffdrake.thrusters import LAYOUTS, ThrusterLayout, layout_named
 
 MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
 CONTROLLERS = ("decoupling", "pd", "fl")
@@ -453,6 +455,16 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         for name, port in measured.items():
             builder.Connect(port, sys.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
+    thrusters = add_scenario_thrusters(builder, s, plant, controller_model, X_WT, measured, estimator) \
+        if s.thrusters.enabled else None
+    if thrusters is not None and s.thrusters.compensate:
+        compensation = builder.AddNamedSystem("thrust_compensation", ThrustCompensation(controller_model))
+        builder.Connect(measured["q"], compensation.GetInputPort("q"))
+        builder.Connect(thrusters.wrench, compensation.GetInputPort("wrench"))
+        total = builder.AddNamedSystem("torque_sum", Adder(2, n))
+        builder.Connect(tau, total.get_input_port(0))
+        builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
+        tau = total.get_output_port()
     if s.control_rate_hz > 0 and not hold_state:
         zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
         builder.Connect(tau, zoh.get_input_port())
@@ -476,10 +488,36 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     log("h_est", estimator.GetOutputPort("h"), [("h_est", 0, 6)])
     log("v_n", estimator.GetOutputPort("v_n"), [("v_n", 0, r)])
     log("tau", tau, [("tau", 0, n)])
+    if thrusters is not None:
+        m = thrusters.manager.layout.m
+        log("thrust", thrusters.thrust, [("thrust", 0, m)])
+        log("thruster_wrench", thrusters.wrench, [("thruster_wrench", 0, 6)])
+        log("thruster_impulse", thrusters.impulse, [("thruster_impulse", 0, m)])
+        log("thrust_momentum", thrusters.thrust_momentum, [("thrust_momentum", 0, 6)])
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
+
+
+def scenario_layout(s: Scenario) -> ThrusterLayout:
+    """The thruster layout of s.thrusters."""
+    th = s.thrusters
+    return layout_named(th.layout, size_m=th.size_m, f_max=th.f_max_N, lever_m=th.lever_m or None)
+
+
+def add_scenario_thrusters(builder: DiagramBuilder, s: Scenario, plant, model: dy.RobotModel, X_WT: RigidTransform,
+                           measured: dict, estimator) -> ThrusterPorts:
+    """The thrusters of s.thrusters (systems.thrusters.add_thrusters), the manager fed by the measurements and the
+    estimated h."""
+    th = s.thrusters
+    ports = add_thrusters(builder, plant, model, scenario_layout(s),
+                          MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular), X_WT,
+                          h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz)
+    for name in ("q", "ee_pose"):
+        builder.Connect(measured[name], ports.manager.GetInputPort(name))
+    builder.Connect(estimator.GetOutputPort("h"), ports.manager.GetInputPort("h"))
+    return ports
 
 
 def holds_state(s: Scenario) -> bool:

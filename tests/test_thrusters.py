@@ -260,3 +260,17 @@ def test_thrusters_need_the_decoupling_law():
     with pytest.raises(ScenarioError, match="thrusters.enabled"):
         with_changes(Scenario(), controller="pd", thrusters={"enabled": True})
     with_changes(Scenario(), controller="pd", thrusters={"enabled": False})  # off: any controller
+
+
+def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
+    """WrenchInTarget (compiled) = G(X_TB) F_b of the reference (numpy, conventions.rotation_from_quaternion), to
+    rounding (1e-13 relative)."""
+    from ffdrake.systems.thrusters import WrenchInTarget, wrench_in_target
+    x, X_WT, _, _, _, _ = _state(draw, robot.model)
+    F_b = draw.rng.normal(size=6)
+    sys = WrenchInTarget(robot.n, X_WT)
+    ctx = sys.CreateDefaultContext()
+    sys.GetInputPort("plant_state").FixValue(ctx, x)
+    sys.GetInputPort("wrench").FixValue(ctx, F_b)
+    ref = wrench_in_target(x, X_WT, F_b)
+    np.testing.assert_allclose(sys.GetOutputPort("wrench_T").Eval(ctx), ref, atol=1e-13 * np.abs(ref).max())

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant, Propeller, PropellerInfo
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
@@ -50,6 +51,10 @@ class MomentumManager(LeafSystem):
         self.DeclareStateOutputPort("thrust", state)
         self.DeclareVectorOutputPort("wrench", 6, self._calc_wrench, prerequisites_of_calc={self.xd_ticket()})
 
+    @property
+    def layout(self) -> ThrusterLayout:
+        return self._layout
+
     def _update(self, context, discrete_state):
         if context.get_time() < self._start_s - 1e-9:
             discrete_state.set_value(np.zeros(self._layout.m))
@@ -79,7 +84,7 @@ class ThrustCompensation(LeafSystem):
         self._I3, self._z3, self._v0 = np.eye(3), np.zeros(3), np.zeros(6 + n)
         self._q = self.DeclareVectorInputPort("q", n)
         self._F = self.DeclareVectorInputPort("wrench", 6)
-        self.DeclareVectorOutputPort("tau", n, self._calc)
+        self.DeclareVectorOutputPort("tau", n, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         F = self._F.Eval(context)
@@ -102,18 +107,41 @@ class WrenchInTarget(LeafSystem):
     def __init__(self, n: int, X_WT: RigidTransform):
         super().__init__()
         self._n, self._X_WT = n, X_WT
+        self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
+        self._p_WT = np.ascontiguousarray(X_WT.translation())
         self._x = self.DeclareVectorInputPort("plant_state", 13 + 2 * n)
         self._F = self.DeclareVectorInputPort("wrench", 6)
-        self.DeclareVectorOutputPort("wrench_T", 6, self._calc)
+        self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         F = self._F.Eval(context)
         if not F.any():
             output.SetZero()
             return
-        x = self._x.Eval(context)
-        R_TB, p_TB = X_TB_from_world(self._X_WT, rotation_from_quaternion(x[0:4]), x[4:7])
-        output.SetFromVector(wrench_to_target(R_TB, p_TB) @ F)
+        _wrench_in_target(self._x.Eval(context), self._R_WT, self._p_WT, F, output.get_mutable_value())
+
+
+def wrench_in_target(x: np.ndarray, X_WT: RigidTransform, F_b: np.ndarray) -> np.ndarray:
+    """G(X_TB) F_b at Drake's plant state x (the reference of WrenchInTarget's compiled path)."""
+    R_TB, p_TB = X_TB_from_world(X_WT, rotation_from_quaternion(x[0:4]), x[4:7])
+    return wrench_to_target(R_TB, p_TB) @ F_b
+
+
+@njit(cache=True)
+def _wrench_in_target(x, R_WT, p_WT, F, out):
+    """out = G(X_TB) F as wrench_in_target: the force R_TB f and the torque p_TB x (R_TB f) + R_TB n, with R_TB =
+    R_WT^T R_WB (R_WB of the normalised quaternion x[0:4], as conventions.rotation_from_quaternion) and p_TB =
+    R_WT^T (p_WB - p_WT)."""
+    nrm = np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
+    w, a, b, c = x[0] / nrm, x[1] / nrm, x[2] / nrm, x[3] / nrm
+    R = np.array([[1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)],
+                  [2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)],
+                  [2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)]])
+    R_TB = R_WT.T @ R
+    p = R_WT.T @ (x[4:7] - p_WT)
+    f = R_TB @ F[0:3]
+    out[0:3] = f
+    out[3:6] = np.cross(p, f) + R_TB @ F[3:6]
 
 
 def propeller_infos(plant: MultibodyPlant, layout: ThrusterLayout) -> list[PropellerInfo]:
