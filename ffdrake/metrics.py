@@ -173,3 +173,42 @@ def run_metrics(traces: Traces, model, sigma_0: float, peak: TorquePeak | None =
     else:
         out["t_leave_Q_note"] = f"the run stopped: {traces.stop_reason}"
     return out
+
+
+MOMENTUM_DUMPED_REL = 0.01  # the momentum counts as dumped below this fraction of its initial norm
+
+
+def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:
+    """The thrusters' entry of a run's summary (issue 14): the total impulse sum_i integral f_i dt [N s] (the
+    integrators of the thrusts) and the propellant at isp_s (thrusters.propellant_mass); the momentum left at the
+    end, linear and angular, relative to their initial norms, and when each fell below MOMENTUM_DUMPED_REL for good;
+    the momentum balance max_t |h(t) - h(0) - integral of the thrusters' wrench about To| / |h(0)| (zero up to the
+    integrator: the arm's torques are internal); the smallest sigma_min(Jhat_m); the EE error's largest value from
+    its convergence (0.05 mm, as t_converged_0p05mm) to the end and from the dumping's start `start_s` on [mm]; the
+    peak thrust [N]."""
+    from ffdrake.thrusters import propellant_mass
+    t = np.asarray(traces.t, float)
+    h = np.asarray(traces["h_true"], float)
+    rel = {}
+    for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
+        norm = np.linalg.norm(h[:, sl], axis=1)
+        scale = norm[0] or 1.0
+        rel[part] = (norm / scale, first_time_below(t, norm / scale, MOMENTUM_DUMPED_REL))
+    impulse = float(np.asarray(traces["thruster_impulse"], float)[-1].sum())
+    balance = np.linalg.norm(h - h[0] - np.asarray(traces["thrust_momentum"], float), axis=1)
+    e = error_norm(traces)
+    k = first_index_below(e, 0.05e-3)
+    return {
+        "total_impulse_Ns": impulse,
+        "propellant_kg": propellant_mass(impulse, isp_s),
+        "isp_s": isp_s,
+        "momentum_left_linear_rel": float(rel["linear"][0][-1]),
+        "momentum_left_angular_rel": float(rel["angular"][0][-1]),
+        "t_linear_dumped_s": rel["linear"][1],
+        "t_angular_dumped_s": rel["angular"][1],
+        "momentum_balance_rel": float(balance.max() / (np.linalg.norm(h[0]) or 1.0)),
+        "sigma_min_min": float(np.asarray(traces["sigma_min"], float)[:, 0].min()),
+        "max_error_mm_after_converged": None if k is None else float(e[k:].max() * 1e3),
+        "max_error_mm_after_start": max_error_mm_after(traces, start_s),
+        "peak_thrust_N": float(np.asarray(traces["thrust"], float).max()),
+    }

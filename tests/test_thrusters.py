@@ -274,3 +274,104 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
     sys.GetInputPort("wrench").FixValue(ctx, F_b)
     ref = wrench_in_target(x, X_WT, F_b)
     np.testing.assert_allclose(sys.GetOutputPort("wrench_T").Eval(ctx), ref, atol=1e-13 * np.abs(ref).max())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Closed loop (slow): the packaged scenario and the checks of issue 14.
+
+
+@pytest.fixture(scope="module")
+def thruster_runs():
+    """The packaged run (compensated, 120 s), the naive variant until the disturbance has died out (20 s), and the
+    paper's run without thrusters until it leaves Q (~18 s)."""
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    s = load_scenario("paper_sec7_thrusters")
+    return {
+        "scenario": s,
+        "compensated": simulate(s, progress=False),
+        "naive": simulate(with_changes(s, duration_s=20.0, thrusters={"compensate": False}), progress=False),
+        "none": simulate(load_scenario("paper_sec7"), progress=False),
+    }
+
+
+@pytest.mark.slow
+def test_dumping_keeps_the_arm_in_Q_for_120_s(thruster_runs):
+    """The momentum falls below 1 % of its initial norm (linear and angular), the run reaches 120 s with sigma_min
+    above 5 sigma_0 (the paper's run leaves Q at ~18 s), and the EE error stays below 0.05 mm from convergence."""
+    from ffdrake.metrics import thruster_summary
+    s, tr = thruster_runs["scenario"], thruster_runs["compensated"]
+    summary = thruster_summary(tr, s.thrusters.isp_s, s.thrusters.start_s)
+    assert tr.stop_reason == "duration reached" and tr.t_stop == pytest.approx(120.0)
+    assert thruster_runs["none"].stop_reason.startswith("left Q")
+    assert summary["momentum_left_linear_rel"] < 0.01 and summary["momentum_left_angular_rel"] < 0.01
+    assert summary["t_linear_dumped_s"] < 60 and summary["t_angular_dumped_s"] < 60
+    assert summary["sigma_min_min"] > 5 * s.sigma_0
+    assert summary["max_error_mm_after_converged"] < 0.05
+
+
+@pytest.mark.slow
+def test_momentum_changes_exactly_by_the_thrusters_impulse(thruster_runs):
+    """h(t) - h(0) = integral of the thrusters' wrench about To (1e-8 of |h(0)|: both integrated by one RK3 step
+    sequence), so the arm's torques put in no momentum; the plant's h (ffdrake.dynamics) is Drake's
+    (CalcSpatialMomentumInWorldAboutPoint) at the end. The total impulse bounds the linear momentum removed."""
+    from ffdrake.metrics import thruster_summary
+    s, tr = thruster_runs["scenario"], thruster_runs["compensated"]
+    summary = thruster_summary(tr, s.thrusters.isp_s, s.thrusters.start_s)
+    assert summary["momentum_balance_rel"] < 1e-8
+    h = tr["h_true"]
+    assert np.linalg.norm(h[-1] - h[0]) > 0.99 * np.linalg.norm(h[0])  # the balance is not trivially met
+    assert summary["total_impulse_Ns"] >= np.linalg.norm(h[-1, :3] - h[0, :3])
+    tp = ThrusterPlant("free_floating_7dof")
+    X_WT = RigidTransform(tr.X_WT)
+    np.testing.assert_allclose(tp.momentum_T(tr.state[1000], X_WT), h[1000], atol=1e-9 * np.linalg.norm(h[0]))
+
+
+@pytest.mark.slow
+def test_compensation_keeps_the_converged_error_naive_law_does_not(thruster_runs):
+    """Against the run without thrusters (same law, same start), the compensated dumping raises the converged EE
+    error by less than 0.05 mm (in fact by ~1e-6 mm: the sampling of the law at 2 kHz); the naive law (h-dot = 0
+    assumed) is pushed off by more than 0.5 mm."""
+    comp, naive, none = thruster_runs["compensated"], thruster_runs["naive"], thruster_runs["none"]
+    t_conv = 5.65  # paper_sec7's t_converged_0p05mm
+    k = (none.t >= t_conv)
+    e_none = none["ee_position_error_norm"][k, 0]
+    n = len(e_none)
+    sel = (comp.t >= t_conv)
+    raised = comp["ee_position_error_norm"][sel, 0][:n] - e_none
+    assert np.abs(raised).max() < 0.05e-3
+    peak_naive = naive["ee_position_error_norm"][naive.t >= t_conv, 0].max()
+    assert peak_naive > 0.5e-3
+
+
+@pytest.mark.slow
+def test_estimator_follows_the_changing_momentum():
+    """(46)-(48) are kinematic: under thrust (h changing by most of itself) the estimate equals the true h to
+    rounding (1e-9 of |h(0)|), with continuous control (sampled, the estimate would lag by the control period)."""
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    s = with_changes(load_scenario("paper_sec7_thrusters"), duration_s=3.0, control_rate_hz=0.0, fixed_step=False,
+                     max_step_s=0.01, thrusters={"start_s": 0.5})
+    tr = simulate(s, progress=False)
+    h, h_est = tr["h_true"], tr["h_est"]
+    assert np.linalg.norm(h[-1] - h[0]) > 0.5 * np.linalg.norm(h[0])
+    assert np.abs(h_est - h).max() < 1e-9 * np.linalg.norm(h[0])
+
+
+@pytest.mark.slow
+def test_ee_at_rest_feels_no_thrust_with_the_compensated_law():
+    """The EE at rest on the target (no step, no momentum) while the thrusters push the base at their limit (a
+    commanded momentum far beyond reach): with the compensated law (continuous) the EE stays put to integrator
+    accuracy (1e-9 m); with the naive law it is pushed off by more than 0.1 mm."""
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    base = with_changes(load_scenario("paper_sec7_thrusters"), duration_s=2.0, control_rate_hz=0.0,
+                        fixed_step=False, max_step_s=0.01, momentum_scale=0.0, target_dp_cm=[0.0, 0.0, 0.0],
+                        target_dphi_deg=[0.0, 0.0, 0.0],
+                        thrusters={"start_s": 0.0, "h_cmd": [0.0, 0.0, 1e3, 0.0, 1e3, 0.0]})
+    comp = simulate(base, progress=False)
+    naive = simulate(with_changes(base, thrusters={"compensate": False}), progress=False)
+    assert comp.stop_reason == "duration reached"
+    assert np.abs(comp["thruster_wrench"][-1]).max() > 5.0  # the base really is pushed
+    assert comp["ee_position_error_norm"].max() < 1e-9
+    assert naive["ee_position_error_norm"].max() > 1e-4
