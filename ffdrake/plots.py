@@ -77,3 +77,50 @@ def nullspace_velocity(runs: dict[str, Traces], path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title("Null-space velocity")
     return _save(fig, path)
+
+
+def thruster_figures(runs: dict[str, Traces], folder: Path, *, sigma_0: float) -> dict[str, Path]:
+    """The thrusters' figures (issue 14) of the runs by name (those with thrusters have the signal `thrust`):
+    |h| over time (linear and angular, log scale), the thrusts of the first run with thrusters, the EE position
+    error and sigma_min(Jhat_m) with sigma_0. Returns name -> file."""
+    out = {}
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, tr in runs.items():
+        h = tr["h_true"]
+        a1.plot(tr.t, np.linalg.norm(h[:, :3], axis=1), label=name)
+        a2.plot(tr.t, np.linalg.norm(h[:, 3:], axis=1), label=name)
+    for ax, what in ((a1, "|h_linear| [kg m/s]"), (a2, "|h_angular about To| [kg m^2/s]")):
+        ax.set_yscale("log")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(what)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Momentum (true, in T)")
+    out["thrusters_momentum"] = _save(fig, folder / "thrusters_momentum.png")
+    with_thrust = [(name, tr) for name, tr in runs.items() if "thrust" in tr.signals]
+    if with_thrust:
+        name, tr = with_thrust[0]
+        fig, ax = plt.subplots(figsize=(7, 4))
+        f = tr["thrust"]
+        for i in range(f.shape[1]):
+            ax.step(tr.t, f[:, i], where="post", lw=0.8, label=f"f{i + 1}")
+        ax.set_xlim(tr.t[0], min(tr.t[-1], tr.t[np.nonzero(f.max(axis=1) > 1e-3 * f.max())[0][-1]] + 2.0)
+                    if f.max() > 0 else tr.t[-1])
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("thrust [N]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(ncol=6, fontsize=7)
+        ax.set_title(f"Thrusts ({name})")
+        out["thrusters_thrusts"] = _save(fig, folder / "thrusters_thrusts.png")
+    out["thrusters_error_norm"] = error_norm(runs, folder / "thrusters_error_norm.png")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, tr in runs.items():
+        ax.plot(tr.t, tr["sigma_min"][:, 0], label=f"{name} (stop {tr.t_stop:.1f} s)")
+    ax.axhline(sigma_0, color="k", ls="--", lw=0.8, label="sigma_0")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("sigma_min(Jhat_m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Distance to the boundary of Q")
+    out["thrusters_sigma_min"] = _save(fig, folder / "thrusters_sigma_min.png")
+    return out

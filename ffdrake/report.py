@@ -22,6 +22,10 @@ FIGURE_CAPTIONS = {
     "fig3_joint_angles": "Joint angles (Fig. 3).",
     "fig4_base_attitude": "Base attitude, roll-pitch-yaw (Fig. 4).",
     "fig5_nullspace_velocity": "Null-space velocity v_n (Fig. 5).",
+    "thrusters_momentum": "Base thrusters: the true momentum, linear and angular about To (without thrusters: constant).",
+    "thrusters_thrusts": "Base thrusters: the thrusts of the compensated run.",
+    "thrusters_error_norm": "Base thrusters: the EE position error, compensated and naive law, and without thrusters.",
+    "thrusters_sigma_min": "Base thrusters: sigma_min(Jhat_m) against sigma_0 (the run without thrusters leaves Q).",
 }
 # summary.json keys (flattened with ".") -> row label; rows come in this order, unknown keys after them.
 METRIC_LABELS = {
@@ -37,6 +41,13 @@ METRIC_LABELS = {
     "t_converged_0p05mm": "error below 0.05 mm for good from [s]",
     "momentum_drift_rel": "momentum drift max |h - h(0)| / |h(0)| [-]",
     "estimator_error_rel": "estimator error max |h_est - h| / max |h| [-]",
+    "thrusters.total_impulse_Ns": "thrusters: total impulse [N s]",
+    "thrusters.propellant_kg": "thrusters: propellant [kg]",
+    "thrusters.t_linear_dumped_s": "thrusters: linear momentum below 1 % from [s]",
+    "thrusters.t_angular_dumped_s": "thrusters: angular momentum below 1 % from [s]",
+    "thrusters.momentum_balance_rel": "thrusters: max |h - h(0) - thrust impulse| / |h(0)| [-]",
+    "thrusters.sigma_min_min": "thrusters: smallest sigma_min(Jhat_m) [-]",
+    "thrusters.max_error_mm_after_start": "thrusters: largest EE error after the dump starts [mm]",
     "traces": "traces (.npz)",
 }
 STYLE = """

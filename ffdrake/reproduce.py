@@ -1,4 +1,5 @@
-"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay."""
+"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay, and
+beyond it (issue 14): base thrusters that dump the momentum, with the compensated and the naive law."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 from ffdrake import plots
 from ffdrake.analysis import leave_Q_summary
 from ffdrake.atomic import write_json
-from ffdrake.metrics import run_summary
+from ffdrake.metrics import run_summary, thruster_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
@@ -19,6 +20,8 @@ RUNS = {
     "pd": ("paper_sec7_pd", {}),
     "decoupling_6dof": ("paper_sec7_6dof", {}),
     "decoupling_nullspace": ("paper_sec7_nullspace", {}),
+    "thrusters": ("paper_sec7_thrusters", {}),
+    "thrusters_naive": ("paper_sec7_thrusters", {"thrusters": {"compensate": False}}),
 }
 
 
@@ -37,6 +40,8 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
         summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
                              t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
+        if scenario.thrusters.enabled:
+            summary[name]["thrusters"] = thruster_summary(tr, scenario.thrusters.isp_s, scenario.thrusters.start_s)
     figures = {}
     main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or traces
     figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
@@ -46,6 +51,11 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
     ns = {k: v for k, v in traces.items() if v["v_n"].shape[1] and v.controller == "decoupling"}
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
+    thrust_runs = {k: v for k, v in traces.items() if "thrust" in v.signals}
+    if thrust_runs:
+        compared = {**thrust_runs, **({"no thrusters": traces["decoupling"]} if "decoupling" in traces else {})}
+        sigma_0 = next(runs[k].sigma_0 for k in thrust_runs)
+        figures.update(plots.thruster_figures(compared, out, sigma_0=sigma_0))
     summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
     write_json(out / "summary.json", summary_all, indent=2)
     return summary_all
