@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -265,7 +266,9 @@ class DriftPrediction:
         t_joint_limit, joint_at_limit, q_joint_limit: when a joint first reaches one of its limits, which
             (0-based index), and q there (None: not before leaving Q or the horizon; the plant does not enforce
             joint limits, so the prediction carries on through a limit until it leaves Q).
-        horizon_s, sigma_0, h: the prediction's inputs. stop_reason: "left Q", "horizon" or "no drift" (h = 0).
+        horizon_s, sigma_0, h: the prediction's inputs. stop_reason: "left Q", "horizon", "no drift" (h = 0) or
+            "momentum dumped" (with a momentum rate). h_path: h per point (points x 6) with a momentum rate, else
+            empty.
         ee_drift_m, ee_drift_rad: the largest deviation of the EE pose computed from the integrated base pose
             (45a) and q (45b) from the EE pose held; zero up to integration error.
         evaluations: number of drift evaluations (each one kinematics and T^#).
@@ -289,6 +292,7 @@ class DriftPrediction:
     ee_drift_rad: float = 0.0
     evaluations: int = 0
     joint_names: list[str] = field(default_factory=list)
+    h_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
 
     def summary(self) -> dict:
         """The JSON-able numbers (None = not within the horizon; joint_at_limit counts joints from 1)."""
@@ -353,8 +357,16 @@ def _root(g, lo: float, hi: float, g_lo: float, g_hi: float, tol: float) -> floa
 
 def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
                   horizon_s: float = DEFAULT_HORIZON_S, rtol: float = 1e-8, atol: float = 1e-10,
-                  max_dq: float = 0.05, time_tol: float = 1e-6) -> DriftPrediction:
+                  max_dq: float = 0.05, time_tol: float = 1e-6,
+                  momentum_rate: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+                  dumped_rel: float = 1e-6) -> DriftPrediction:
     """Integrate the steady drift (45a)-(45b) from (q0, X_TB0) with the EE held at its pose there and constant h.
+
+    With `momentum_rate` (h, R_TB, p_TB) -> dh/dt (base thrusters dumping the momentum, e.g. the wrench of
+    momentum_management.dumping_thrusts moved to To), h is integrated with the rest: the compensated law keeps
+    nu_e = 0 and v_n = 0 under thrust (controllers.thrust_compensation), so v = T^# [0; h(t)] still holds at every
+    instant. The prediction then also stops ("momentum dumped") once |h| <= dumped_rel |h(0)|: the drift left is
+    too slow to matter.
 
     The joints follow (45b), the base pose X_TB integrates the base body twist of (45a) (d/dt R_TB = R_TB [w_b]^,
     d/dt p_TB = R_TB v_b). Both depend on q and the (held) EE pose only. Integrator: Dormand-Prince 5(4) with
@@ -372,19 +384,24 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
     n = model.n
     R_TE, p_TE = ee_pose(model, q0, R_TB0, p_TB0)
     evals = 0
+    nh = n + 12  # y = [q; p_TB; vec(R_TB)] (and h with momentum_rate)
+    h_dumped = dumped_rel * float(np.linalg.norm(h))
 
     def rates(y):
         nonlocal evals
         evals += 1
-        d = _drift_at(model, y[:n], R_TE, p_TE, h)
-        R = y[n + 3:].reshape(3, 3)
+        h_y = h if momentum_rate is None else y[nh:]
+        d = _drift_at(model, y[:n], R_TE, p_TE, h_y)
+        R = y[n + 3:nh].reshape(3, 3)
         f = np.empty_like(y)
         f[:n] = d.qdot
         f[n:n + 3] = R @ d.nu_b[:3]
-        f[n + 3:] = (R @ dy.skew(d.nu_b[3:])).ravel()
+        f[n + 3:nh] = (R @ dy.skew(d.nu_b[3:])).ravel()
+        if momentum_rate is not None:
+            f[nh:] = momentum_rate(h_y, R, y[n:n + 3])
         return f, d.sigma_min
 
-    y = np.concatenate([q0, p_TB0, R_TB0.ravel()])
+    y = np.concatenate([q0, p_TB0, R_TB0.ravel()] + ([] if momentum_rate is None else [h]))
     f, s = rates(y)
     if not s > sigma_0:
         raise ValueError(f"the prediction starts outside Q: sigma_min(Jhat_m(q0)) = {s:.4g} <= sigma_0 = "
@@ -398,7 +415,7 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
         j = int(np.argmin(lim_d0))
         t_J, j_J, q_J = 0.0, j, q0.copy()
     stop = "horizon"
-    if not np.any(f[:n]) and not np.any(f[n:]):
+    if not np.any(f[:n]) and not np.any(f[n:]) and momentum_rate is None:
         stop = "no drift"  # h = 0: v = T^# 0 = 0 for every q, the configuration never changes
         t = horizon_s
         ts.append(t), ys.append(y.copy()), ss.append(s)
@@ -426,7 +443,7 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
                     raise RuntimeError(f"predict_drift: step size underflow at t = {t:.6g} s (sigma_min = "
                                        f"{ss[-1]:.3g}); the drift is not smooth here.")
                 continue
-            y_new[n + 3:] = _orthonormalize(y_new[n + 3:].reshape(3, 3)).ravel()
+            y_new[n + 3:nh] = _orthonormalize(y_new[n + 3:nh].reshape(3, 3)).ravel()
             t_new = t + dt
             y_of = (lambda th, y0=y, y1=y_new, f0=f, f1=f_new, dt=dt: _hermite(y0, y1, f0, f1, dt, th))
             # joint limits crossed in this step (first one only is kept)
@@ -447,7 +464,7 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
                 gs = (lambda th: sigma_min_at(model, y_of(th)[:n]) - sigma_0)
                 th = _root(gs, 0.0, 1.0, ss[-1] - sigma_0, s_new - sigma_0, time_tol / dt)
                 y_e = y_of(th)
-                y_e[n + 3:] = _orthonormalize(y_e[n + 3:].reshape(3, 3)).ravel()
+                y_e[n + 3:nh] = _orthonormalize(y_e[n + 3:nh].reshape(3, 3)).ravel()
                 t_Q, q_Q = t + th * dt, y_e[:n].copy()
                 if t_J is not None and t_J > t_Q:  # a limit "reached" after leaving Q does not count
                     t_J = j_J = q_J = None
@@ -457,8 +474,11 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
             t, y, f, s = t_new, y_new, f_new, s_new
             ts.append(t), ys.append(y.copy()), ss.append(s)
             dt *= min(5.0, max(0.2, 0.9 * err ** -0.2)) if err > 0 else 5.0
+            if momentum_rate is not None and np.linalg.norm(y[nh:]) <= h_dumped:
+                stop = "momentum dumped"
+                break
     Y = np.array(ys)
-    Rs = Y[:, n + 3:].reshape(-1, 3, 3)
+    Rs = Y[:, n + 3:nh].reshape(-1, 3, 3)
     ps = Y[:, n:n + 3]
     dev_p = dev_r = 0.0
     for qk, Rk, pk in zip(Y[:, :n], Rs, ps):
@@ -470,7 +490,8 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
         t_leave_Q=None if t_Q is None else float(t_Q), q_leave_Q=q_Q,
         t_joint_limit=None if t_J is None else float(t_J), joint_at_limit=j_J, q_joint_limit=q_J,
         horizon_s=horizon_s, sigma_0=sigma_0, h=h.copy(), stop_reason=stop, ee_drift_m=dev_p, ee_drift_rad=dev_r,
-        evaluations=evals, joint_names=list(model.joint_names))
+        evaluations=evals, joint_names=list(model.joint_names),
+        h_path=Y[:, nh:].copy() if momentum_rate is not None else np.zeros((0, 6)))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -760,3 +781,63 @@ def leave_Q_summary(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: 
     t_leave_Q_simulated - t_converged), joint_rate_rel_error_max (`joint_rate_agreement`), horizon_s,
     stop_reason (the run's), and "note" when there is no prediction."""
     return leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s, threshold_m=threshold_m)[0]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Dumping the momentum with base thrusters: when to start so that the arm stays in Q (issue 14).
+
+
+@dataclass
+class DumpOutcome:
+    """The drift with a dump starting at start_s (from the prediction's start) [s]: left_Q, t_leave_Q (None: not
+    within the horizon), sigma_min_min along the drift, stop_reason of the dumping phase ("left Q" if it left
+    before the dump started)."""
+
+    start_s: float
+    left_Q: bool
+    t_leave_Q: float | None
+    sigma_min_min: float
+    stop_reason: str
+
+
+def predict_with_dumping(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, start_s: float,
+                         momentum_rate, *, horizon_s: float = DEFAULT_HORIZON_S) -> DumpOutcome:
+    """`predict_drift` with constant h until start_s, then with `momentum_rate` (the thrusters dumping h) until
+    the horizon, the momentum dumped or leaving Q. The EE stays held at its pose at the start."""
+    t0, q, R, p, smin = 0.0, q0, R_TB0, p_TB0, np.inf
+    if start_s > 0:
+        pre = predict_drift(model, q0, R_TB0, p_TB0, h, sigma_0, horizon_s=min(start_s, horizon_s))
+        smin = float(pre.sigma_min.min())
+        if pre.t_leave_Q is not None:
+            return DumpOutcome(start_s, True, pre.t_leave_Q, smin, "left Q")
+        t0, q, R, p = float(pre.t[-1]), pre.q[-1], pre.R_TB[-1], pre.p_TB[-1]
+    if horizon_s - t0 <= 0:
+        return DumpOutcome(start_s, False, None, smin, "horizon")
+    post = predict_drift(model, q, R, p, h, sigma_0, horizon_s=horizon_s - t0, momentum_rate=momentum_rate)
+    smin = min(smin, float(post.sigma_min.min()))
+    t_leave = None if post.t_leave_Q is None else t0 + post.t_leave_Q
+    return DumpOutcome(start_s, t_leave is not None, t_leave, smin, post.stop_reason)
+
+
+def latest_dump_start(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, momentum_rate, *,
+                      horizon_s: float = DEFAULT_HORIZON_S, tol_s: float = 0.01) -> dict:
+    """The latest start of the dump (from the prediction's start [s]) that keeps the arm in Q to the horizon, by
+    bisection on `predict_with_dumping` between 0 and the time the drift leaves Q without thrusters (assumes that a
+    later start never helps). Returns {"latest_start_s", "t_leave_Q_without_s", "note"}: latest_start_s None with
+    a note when even a dump at once leaves Q, or when the drift never leaves Q (any start does)."""
+    free = predict_drift(model, q0, R_TB0, p_TB0, h, sigma_0, horizon_s=horizon_s)
+    out = {"latest_start_s": None, "t_leave_Q_without_s": free.t_leave_Q, "note": ""}
+    if free.t_leave_Q is None:
+        out["note"] = f"the drift stays in Q for {horizon_s:g} s without thrusters: any start keeps it there"
+        return out
+    lo, hi = 0.0, float(free.t_leave_Q)
+    if predict_with_dumping(model, q0, R_TB0, p_TB0, h, sigma_0, lo, momentum_rate, horizon_s=horizon_s).left_Q:
+        out["note"] = "even a dump at once does not keep the arm in Q"
+        return out
+    while hi - lo > tol_s:
+        mid = 0.5 * (lo + hi)
+        left = predict_with_dumping(model, q0, R_TB0, p_TB0, h, sigma_0, mid, momentum_rate,
+                                    horizon_s=horizon_s).left_Q
+        lo, hi = (lo, mid) if left else (mid, hi)
+    out["latest_start_s"] = lo
+    return out

@@ -202,6 +202,7 @@ def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:
         "total_impulse_Ns": impulse,
         "propellant_kg": propellant_mass(impulse, isp_s),
         "isp_s": isp_s,
+        "t_dump_start_s": float(start_s),
         "momentum_left_linear_rel": float(rel["linear"][0][-1]),
         "momentum_left_angular_rel": float(rel["angular"][0][-1]),
         "t_linear_dumped_s": rel["linear"][1],

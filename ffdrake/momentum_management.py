@@ -60,3 +60,15 @@ def dumping_thrusts(layout: ThrusterLayout, R_TB: np.ndarray, p_TB: np.ndarray, 
     F_cmd = np.linalg.solve(G, momentum_rate_command(h, h_cmd, gains))
     f = allocate(B, F_cmd, layout.f_max, weight=G)
     return f, B @ f
+
+
+def momentum_rate(layout: ThrusterLayout, gains: MomentumGains, h_cmd=(0.0,) * 6):
+    """The law as a momentum rate, (h, R_TB, p_TB) -> dh/dt = G B f (continuous, unsampled): for
+    analysis.predict_drift's momentum_rate."""
+    h_cmd = np.asarray(h_cmd, dtype=float)
+
+    def rate(h: np.ndarray, R_TB: np.ndarray, p_TB: np.ndarray) -> np.ndarray:
+        _, F_b = dumping_thrusts(layout, R_TB, p_TB, h, h_cmd, gains)
+        return wrench_to_target(R_TB, p_TB) @ F_b
+
+    return rate
