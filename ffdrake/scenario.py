@@ -2,6 +2,7 @@
 
 
 import dataclasses
+import functools
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from pydrake.systems.primitives import Adder, LogVectorOutput, ZeroOrderHold
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.errors import ModelError, ScenarioError
+from ffdrake.layouts import traced_signals
 from ffdrake.models import absolute_model, model_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
@@ -139,7 +141,7 @@ class Scenario:
         fixed_step: take steps of exactly max_step_s without error control (the accuracy is then unused; the
             schemes "runge_kutta2", "explicit_euler" always do). With sampled control and max_step_s the control
             period, RK3 takes one step per period either way; the packaged scenarios do so (the error control never
-            shrank a step in their runs; tests/test_scenario.py, and the README's performance section).
+            shrank a step in their runs; tests/test_scenario.py, and docs/performance.md).
         publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
         redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
@@ -341,6 +343,26 @@ def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTrans
     return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
 
 
+def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str | None = None) -> dy.RobotModel:
+    """The numeric model of a scenario's plant (`s.model`) or of its controller and estimator (which="controller":
+    `s.controller_model`, else the plant's; `model_text`, SDF text, overrides it for robustness studies), with the
+    scenario's `redundant_joints` (footnote 3). Built once per process for each model and choice of redundant
+    joints; the models are shared, not modified."""
+    if which not in ("plant", "controller"):
+        raise ValueError(f"which = {which!r}: give 'plant' or 'controller'.")
+    if model_text is not None and which != "controller":
+        raise ValueError("model_text overrides the controller's model; give which='controller'.")
+    redundant = tuple(j - 1 for j in s.redundant_joints) or None
+    name = s.model if which == "plant" else (s.controller_model or s.model)
+    return _robot_model(str(model_path(name).resolve()), model_text, redundant)
+
+
+@functools.lru_cache(maxsize=32)
+def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None) -> dy.RobotModel:
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+    return robot_model(ffp, redundant=redundant)
+
+
 def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, rate_hz: float) -> float:
     """dt * lambda_max(M_e^{-1} D) (and of M_n^{-1} D_n): a zero-order hold of the damping term is unstable when
     this reaches 2 (an explicit Euler step of the fastest damped mode). At q, zero velocity."""
@@ -383,14 +405,12 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     ffp = add_free_floating_plant(builder, s.model)
     plant = ffp.plant
     plant.set_name("plant")
-    redundant = tuple(j - 1 for j in s.redundant_joints) or None
-    plant_model = robot_model(ffp, redundant=redundant)
+    plant_model = scenario_robot_model(s)
     if controller_model_text is not None or s.controller_model:
-        scratch = DiagramBuilder()
-        cffp = add_free_floating_plant(scratch, s.controller_model or s.model, model_text=controller_model_text)
-        if cffp.n != ffp.n:
-            raise ScenarioError(f"scenario: the controller model has {cffp.n} joints, the plant {ffp.n}.")
-        controller_model = robot_model(cffp, redundant=redundant)
+        controller_model = scenario_robot_model(s, "controller", model_text=controller_model_text)
+        if controller_model.n != plant_model.n:
+            raise ScenarioError(f"scenario: the controller model has {controller_model.n} joints, the plant "
+                                f"{plant_model.n}.")
     else:
         controller_model = plant_model
     x0 = initial_state(s, plant_model)
@@ -471,29 +491,17 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         tau = zoh.get_output_port()
     builder.Connect(tau, plant.get_actuation_input_port())
 
-    # One logger per port; `signals` says which named signals each one holds (name, first entry, size).
-    loggers, signals = {}, {}
-
-    def log(name, port, parts):
-        logger = LogVectorOutput(port, builder, s.publish_period_s)
-        logger.set_name(f"log_{name}")
-        loggers[name], signals[name] = logger, parts
-
-    log("state", state, [("q", 7, n), ("qdot", 13 + n, n)])
-    k, parts = 0, []
-    for name, size in truth.layout():
-        parts.append((name, k, size))
-        k += size
-    log("truth", truth.GetOutputPort("all"), parts)
-    log("h_est", estimator.GetOutputPort("h"), [("h_est", 0, 6)])
-    log("v_n", estimator.GetOutputPort("v_n"), [("v_n", 0, r)])
-    log("tau", tau, [("tau", 0, n)])
+    # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
+    m = thrusters.manager.layout.m if thrusters is not None else 0
+    loggers, signals = {}, traced_signals(n, r, thrusters=m)
+    ports = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+             ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
     if thrusters is not None:
-        m = thrusters.manager.layout.m
-        log("thrust", thrusters.thrust, [("thrust", 0, m)])
-        log("thruster_wrench", thrusters.wrench, [("thruster_wrench", 0, 6)])
-        log("thruster_impulse", thrusters.impulse, [("thruster_impulse", 0, m)])
-        log("thrust_momentum", thrusters.thrust_momentum, [("thrust_momentum", 0, 6)])
+        ports += [("thrust", thrusters.thrust), ("thruster_wrench", thrusters.wrench),
+                  ("thruster_impulse", thrusters.impulse), ("thrust_momentum", thrusters.thrust_momentum)]
+    for name, port in ports:
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,

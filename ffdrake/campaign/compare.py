@@ -36,7 +36,6 @@ from ffdrake import metrics
 from ffdrake.atomic import jsonable, write_csv, write_json
 from ffdrake.campaign import compare_plots, compare_tables, records, runner
 from ffdrake.campaign.perturbation import Uncertainty
-from ffdrake.campaign.roll_mode import plant_model
 from ffdrake.campaign.sensor_levels import ANGLE_PER_M, JOINT_RAD_PER_M, RATE_PER_S, SensorLevel, default_levels
 from ffdrake.campaign.summary import finish_campaign
 from ffdrake.errors import CampaignError
@@ -153,12 +152,14 @@ class _Capture:
 def execute_compare_member(task: records.MemberTask, max_wall_s: float | None = None) -> dict:
     """One run of a case: records.execute_member's record (status, reason, the response, the factors, ...) with
     `noise_seed` and the `compare` metrics of `metrics.run_metrics`. Never raises for the run's own failures."""
+    from ffdrake.scenario import scenario_robot_model
     cap = _Capture(max_wall_s)
     rec = records.execute_member(task, cap)
     rec["noise_seed"] = int(task.scenario.seed)
     rec["compare"] = {}
     if cap.traces is not None:
-        rec["compare"] = metrics.run_metrics(cap.traces, plant_model(task.scenario), task.scenario.sigma_0, cap.peak)
+        model = scenario_robot_model(task.scenario)
+        rec["compare"] = metrics.run_metrics(cap.traces, model, task.scenario.sigma_0, cap.peak)
     return jsonable(rec)
 
 

@@ -23,7 +23,8 @@ from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
 from ffdrake.plant import X_TB_from_world
-from ffdrake.systems.common import POSE_SIZE, pose_from_port
+from ffdrake import layouts
+from ffdrake.systems.common import pose_from_port
 from ffdrake.thrusters import ThrusterLayout
 
 
@@ -43,9 +44,8 @@ class MomentumManager(LeafSystem):
         self._h_cmd = np.asarray(h_cmd, dtype=float)
         self._start_s = float(start_s)
         self._B = layout.wrench_matrix()
-        self._q = self.DeclareVectorInputPort("q", model.n)
-        self._pose = self.DeclareVectorInputPort("ee_pose", POSE_SIZE)
-        self._h = self.DeclareVectorInputPort("h", 6)
+        self._q, self._pose, self._h = (self.DeclareVectorInputPort(name, size)
+                                        for name, _, size in layouts.momentum_manager_inputs(model.n))
         state = self.DeclareDiscreteState(layout.m)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort("thrust", state)
@@ -82,8 +82,8 @@ class ThrustCompensation(LeafSystem):
         self._fast = FastModel(model) if fast else None
         n = model.n
         self._I3, self._z3, self._v0 = np.eye(3), np.zeros(3), np.zeros(6 + n)
-        self._q = self.DeclareVectorInputPort("q", n)
-        self._F = self.DeclareVectorInputPort("wrench", 6)
+        self._q, self._F = (self.DeclareVectorInputPort(name, size)
+                            for name, _, size in layouts.thrust_compensation_inputs(n))
         self.DeclareVectorOutputPort("tau", n, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
@@ -109,8 +109,8 @@ class WrenchInTarget(LeafSystem):
         self._n, self._X_WT = n, X_WT
         self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
         self._p_WT = np.ascontiguousarray(X_WT.translation())
-        self._x = self.DeclareVectorInputPort("plant_state", 13 + 2 * n)
-        self._F = self.DeclareVectorInputPort("wrench", 6)
+        self._x, self._F = (self.DeclareVectorInputPort(name, size)
+                            for name, _, size in layouts.wrench_in_target_inputs(n))
         self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
