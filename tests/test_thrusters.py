@@ -375,3 +375,32 @@ def test_ee_at_rest_feels_no_thrust_with_the_compensated_law():
     assert np.abs(comp["thruster_wrench"][-1]).max() > 5.0  # the base really is pushed
     assert comp["ee_position_error_norm"].max() < 1e-9
     assert naive["ee_position_error_norm"].max() > 1e-4
+
+
+@pytest.mark.slow
+def test_latest_dump_start_predicted_is_checked_by_simulation(thruster_runs):
+    """analysis.latest_dump_start from the converged state of the paper's run (10 N): a simulated dump starting
+    5 % earlier (of the time from the run's start) keeps the arm in Q, one starting 5 % later leaves Q. And the
+    predicted smallest sigma_min of the packaged run's dump (from 6 s) is the simulated one within 1 %."""
+    from ffdrake import analysis as an
+    from ffdrake.momentum_management import momentum_rate
+    from ffdrake.scenario import scenario_robot_model, with_changes
+    from ffdrake.simulation import simulate
+    s, none = thruster_runs["scenario"], thruster_runs["none"]
+    model = scenario_robot_model(s)
+    k = an.converged_index(none)
+    t_c = float(none.t[k])
+    q, R_TB, p_TB, _ = an.state_in_target(none.state[k], none.X_WT, model.n)
+    h = none["h_true"][k]
+    rate = momentum_rate(LAYOUT, MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
+    plan = an.latest_dump_start(model, q, R_TB, p_TB, h, s.sigma_0, rate, horizon_s=60.0, tol_s=0.02)
+    latest = t_c + plan["latest_start_s"]
+    assert t_c < latest < none.t_stop
+    for factor, leaves in ((0.95, False), (1.05, True)):
+        start = factor * latest
+        tr = simulate(with_changes(s, duration_s=start + 20.0, thrusters={"start_s": start}), progress=False)
+        assert tr.stop_reason.startswith("left Q") == leaves, (start, tr.stop_reason)
+    outcome = an.predict_with_dumping(model, q, R_TB, p_TB, h, s.sigma_0, s.thrusters.start_s - t_c, rate,
+                                      horizon_s=60.0)
+    simulated = thruster_runs["compensated"]["sigma_min"][:, 0].min()
+    assert outcome.sigma_min_min == pytest.approx(simulated, rel=0.01)
