@@ -139,6 +139,16 @@ equations:
     code: [ffdrake.controllers.decoupling_torque, ffdrake.systems.MomentumDecouplingController]
     tests: [tests/test_closed_loop.py::test_decoupled_closed_loop_31a_holds_along_the_trajectory,
             tests/test_closed_loop.py::test_decoupling_converges_and_stays_until_it_leaves_Q]
+  - eq: "28-29, thrust"
+    what: '(28)-(29) with base thrusters: $\dot h = G F_b$ (the wrench moved to To), $f_e \mathrel{+}= M_{eh} G F_b - g_e$, $f_n \mathrel{+}= -g_n$ with $g = T_N^{-T} [F_b; 0]$ (see the thrusters page)'
+    code: [ffdrake.controllers.thrust_compensation, ffdrake.controllers.thrust_compensation_matrix,
+           ffdrake.controllers.compensated_decoupling_torque, ffdrake.momentum_management.wrench_to_target,
+           ffdrake.systems.thrusters.ThrustCompensation]
+    tests: [tests/test_thrusters.py::test_momentum_rate_is_the_thruster_wrench_moved_to_To,
+            tests/test_thrusters.py::test_compensated_law_removes_the_thrust_from_ee_and_nullspace,
+            tests/test_thrusters.py::test_two_forms_of_the_compensation_agree_and_vanish_without_thrust,
+            tests/test_thrusters.py::test_ee_at_rest_feels_no_thrust_with_the_compensated_law]
+    note: "an extension beyond the paper (issue 14), not one of its equations"
   - eq: "30a-b"
     what: '$\bar f_e = -J_{\tilde x\nu}^T K \tilde x - D \nu_e$, $\bar f_n = -D_n v_n$'
     code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.Gains]
