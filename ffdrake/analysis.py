@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -254,7 +255,9 @@ class DriftPrediction:
         t_joint_limit, joint_at_limit, q_joint_limit: when a joint first reaches one of its limits, which
             (0-based index), and q there (None: not before leaving Q or the horizon; the plant does not enforce
             joint limits, so the prediction carries on through a limit until it leaves Q).
-        horizon_s, sigma_0, h: the prediction's inputs. stop_reason: "left Q", "horizon" or "no drift" (h = 0).
+        horizon_s, sigma_0, h: the prediction's inputs. stop_reason: "left Q", "horizon", "no drift" (h = 0) or
+            "momentum dumped" (with a momentum rate). h_path: h per point (points x 6) with a momentum rate, else
+            empty.
         ee_drift_m, ee_drift_rad: the largest deviation of the EE pose computed from the integrated base pose
             (45a) and q (45b) from the EE pose held; zero up to integration error.
         evaluations: number of drift evaluations (each one kinematics and T^#).
@@ -278,6 +281,7 @@ class DriftPrediction:
     ee_drift_rad: float = 0.0
     evaluations: int = 0
     joint_names: list[str] = field(default_factory=list)
+    h_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
 
     def summary(self) -> dict:
         """The JSON-able numbers (None = not within the horizon; joint_at_limit counts joints from 1)."""
@@ -307,8 +311,16 @@ def rotation_angle(R: np.ndarray) -> float:
 
 def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
                   horizon_s: float = DEFAULT_HORIZON_S, method: str = "RK45", rtol: float = 1e-8,
-                  atol: float = 1e-10) -> DriftPrediction:
+                  atol: float = 1e-10,
+                  momentum_rate: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
+                  dumped_rel: float = 1e-6) -> DriftPrediction:
     """Integrate the steady drift (45a)-(45b) from (q0, X_TB0) with the EE held at its pose there and constant h.
+
+    With `momentum_rate` (h, R_TB, p_TB) -> dh/dt (base thrusters dumping the momentum, e.g. the wrench of
+    momentum_management.dumping_thrusts moved to To: momentum_management.momentum_rate), h is integrated with the
+    rest: the compensated law keeps nu_e = 0 and v_n = 0 under thrust (controllers.thrust_compensation), so
+    v = T^# [0; h(t)] still holds at every instant. The prediction then also stops ("momentum dumped") once
+    |h| <= dumped_rel |h(0)|: the drift left is too slow to matter.
 
     The joints follow (45b), the base pose X_TB integrates the base body twist of (45a) (d/dt R_TB = R_TB [w_b]^,
     d/dt p_TB = R_TB v_b). Both depend on q and the (held) EE pose only. Integrator: `scipy.integrate.solve_ivp`
@@ -329,12 +341,18 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
     n = model.n
     R_TE, p_TE = ee_pose(model, q0, R_TB0, p_TB0)
     sigma_of: dict[bytes, float] = {}  # sigma_min at each q the rates saw: the events and the output reuse them
+    nh = n + 12  # y = [q; p_TB; vec(R_TB)], and h with a momentum rate
+    h_dumped = dumped_rel * float(np.linalg.norm(h))
 
     def rates(t: float, y: np.ndarray) -> np.ndarray:
-        d = _drift_at(model, y[:n], R_TE, p_TE, h)
+        h_y = h if momentum_rate is None else y[nh:]
+        d = _drift_at(model, y[:n], R_TE, p_TE, h_y)
         sigma_of[y[:n].tobytes()] = d.sigma_min
-        R = y[n + 3:].reshape(3, 3)
-        return np.concatenate([d.qdot, R @ d.nu_b[:3], (R @ dy.skew(d.nu_b[3:])).ravel()])
+        R = y[n + 3:nh].reshape(3, 3)
+        parts = [d.qdot, R @ d.nu_b[:3], (R @ dy.skew(d.nu_b[3:])).ravel()]
+        if momentum_rate is not None:
+            parts.append(momentum_rate(h_y, R, y[n:n + 3]))
+        return np.concatenate(parts)
 
     def sigma(q: np.ndarray) -> float:
         s = sigma_of.get(q.tobytes())
@@ -346,10 +364,14 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
     def reaches_limit(t: float, y: np.ndarray) -> float:
         return float(np.min(np.minimum(y[:n] - model.q_lower, model.q_upper - y[:n])))
 
+    def dumped(t: float, y: np.ndarray) -> float:
+        return float(np.linalg.norm(y[nh:])) - h_dumped
+
     leaves_Q.terminal, leaves_Q.direction = True, -1.0
     reaches_limit.terminal, reaches_limit.direction = False, -1.0
+    dumped.terminal, dumped.direction = True, -1.0
 
-    y0 = np.concatenate([q0, p_TB0, R_TB0.ravel()])
+    y0 = np.concatenate([q0, p_TB0, R_TB0.ravel()] + ([] if momentum_rate is None else [h]))
     f0 = rates(0.0, y0)
     s0 = sigma(q0)
     if not s0 > sigma_0:
@@ -360,10 +382,10 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
     lim_d0 = np.minimum(q0 - model.q_lower, model.q_upper - q0)
     if np.any(lim_d0 <= 0):  # already at or beyond a limit: reached at t = 0
         t_J, j_J, q_J = 0.0, int(np.argmin(lim_d0)), q0.copy()
-    if not np.any(f0):  # h = 0: v = T^# 0 = 0 for every q, the configuration never changes
+    if not np.any(f0) and momentum_rate is None:  # h = 0: v = T^# 0 = 0 for every q, nothing changes
         stop, ts, Y, evals = "no drift", np.array([0.0, horizon_s]), np.array([y0, y0]), 1
     else:
-        events = [leaves_Q] + ([reaches_limit] if t_J is None else [])
+        events = [leaves_Q] + ([reaches_limit] if t_J is None else []) + ([dumped] if momentum_rate else [])
         sol = solve_ivp(rates, (0.0, horizon_s), y0, method=method, rtol=rtol, atol=atol, events=events)
         if sol.status < 0:
             raise RuntimeError(f"predict_drift: {sol.message} (at t = {sol.t[-1]:.6g} s, sigma_min = "
@@ -371,13 +393,15 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
         ts, Y, evals = sol.t, sol.y.T, sol.nfev + 1
         if len(sol.t_events[0]):
             stop, t_Q, q_Q = "left Q", float(sol.t_events[0][0]), sol.y_events[0][0][:n].copy()
+        elif momentum_rate is not None and len(sol.t_events[-1]):
+            stop = "momentum dumped"
         else:
             stop = "horizon"
         if t_J is None and len(sol.t_events[1]):
             q_J = sol.y_events[1][0][:n].copy()
             t_J, j_J = float(sol.t_events[1][0]), int(np.argmin(np.minimum(q_J - model.q_lower,
                                                                               model.q_upper - q_J)))
-    Rs = Y[:, n + 3:].reshape(-1, 3, 3)
+    Rs = Y[:, n + 3:nh].reshape(-1, 3, 3)
     ps = Y[:, n:n + 3]
     dev_p = dev_r = 0.0
     for qk, Rk, pk in zip(Y[:, :n], Rs, ps):
@@ -389,7 +413,8 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
         sigma_min=np.array([sigma(qk) for qk in Y[:, :n]]),
         t_leave_Q=t_Q, q_leave_Q=q_Q, t_joint_limit=t_J, joint_at_limit=j_J, q_joint_limit=q_J,
         horizon_s=horizon_s, sigma_0=sigma_0, h=h.copy(), stop_reason=stop, ee_drift_m=dev_p, ee_drift_rad=dev_r,
-        evaluations=evals, joint_names=list(model.joint_names))
+        evaluations=evals, joint_names=list(model.joint_names),
+        h_path=Y[:, nh:].copy() if momentum_rate is not None else np.zeros((0, 6)))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -678,3 +703,63 @@ def leave_Q_summary(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: 
     t_leave_Q_simulated - t_converged), joint_rate_rel_error_max (`joint_rate_agreement`), horizon_s,
     stop_reason (the run's), and "note" when there is no prediction."""
     return leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s, threshold_m=threshold_m)[0]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Dumping the momentum with base thrusters: when to start so that the arm stays in Q (issue 14).
+
+
+@dataclass
+class DumpOutcome:
+    """The drift with a dump starting at start_s (from the prediction's start) [s]: left_Q, t_leave_Q (None: not
+    within the horizon), sigma_min_min along the drift, stop_reason of the dumping phase ("left Q" if it left
+    before the dump started)."""
+
+    start_s: float
+    left_Q: bool
+    t_leave_Q: float | None
+    sigma_min_min: float
+    stop_reason: str
+
+
+def predict_with_dumping(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, start_s: float,
+                         momentum_rate, *, horizon_s: float = DEFAULT_HORIZON_S) -> DumpOutcome:
+    """`predict_drift` with constant h until start_s, then with `momentum_rate` (the thrusters dumping h) until
+    the horizon, the momentum dumped or leaving Q. The EE stays held at its pose at the start."""
+    t0, q, R, p, smin = 0.0, q0, R_TB0, p_TB0, np.inf
+    if start_s > 0:
+        pre = predict_drift(model, q0, R_TB0, p_TB0, h, sigma_0, horizon_s=min(start_s, horizon_s))
+        smin = float(pre.sigma_min.min())
+        if pre.t_leave_Q is not None:
+            return DumpOutcome(start_s, True, pre.t_leave_Q, smin, "left Q")
+        t0, q, R, p = float(pre.t[-1]), pre.q[-1], pre.R_TB[-1], pre.p_TB[-1]
+    if horizon_s - t0 <= 0:
+        return DumpOutcome(start_s, False, None, smin, "horizon")
+    post = predict_drift(model, q, R, p, h, sigma_0, horizon_s=horizon_s - t0, momentum_rate=momentum_rate)
+    smin = min(smin, float(post.sigma_min.min()))
+    t_leave = None if post.t_leave_Q is None else t0 + post.t_leave_Q
+    return DumpOutcome(start_s, t_leave is not None, t_leave, smin, post.stop_reason)
+
+
+def latest_dump_start(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, momentum_rate, *,
+                      horizon_s: float = DEFAULT_HORIZON_S, tol_s: float = 0.01) -> dict:
+    """The latest start of the dump (from the prediction's start [s]) that keeps the arm in Q to the horizon, by
+    bisection on `predict_with_dumping` between 0 and the time the drift leaves Q without thrusters (assumes that a
+    later start never helps). Returns {"latest_start_s", "t_leave_Q_without_s", "note"}: latest_start_s None with
+    a note when even a dump at once leaves Q, or when the drift never leaves Q (any start does)."""
+    free = predict_drift(model, q0, R_TB0, p_TB0, h, sigma_0, horizon_s=horizon_s)
+    out = {"latest_start_s": None, "t_leave_Q_without_s": free.t_leave_Q, "note": ""}
+    if free.t_leave_Q is None:
+        out["note"] = f"the drift stays in Q for {horizon_s:g} s without thrusters: any start keeps it there"
+        return out
+    lo, hi = 0.0, float(free.t_leave_Q)
+    if predict_with_dumping(model, q0, R_TB0, p_TB0, h, sigma_0, lo, momentum_rate, horizon_s=horizon_s).left_Q:
+        out["note"] = "even a dump at once does not keep the arm in Q"
+        return out
+    while hi - lo > tol_s:
+        mid = 0.5 * (lo + hi)
+        left = predict_with_dumping(model, q0, R_TB0, p_TB0, h, sigma_0, mid, momentum_rate,
+                                    horizon_s=horizon_s).left_Q
+        lo, hi = (lo, mid) if left else (mid, hi)
+    out["latest_start_s"] = lo
+    return out

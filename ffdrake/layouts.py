@@ -126,15 +126,45 @@ def truth(r: int) -> Layout:
                   {name: units for name, _, units in _TRUTH})
 
 
-def logged_signals(n: int, r: int) -> dict[str, Layout]:
+def momentum_manager_inputs(n: int) -> Layout:
+    """The momentum manager's inputs (systems.thrusters.MomentumManager): q, the EE pose in T and the estimated h."""
+    return Layout((("q", n), ("ee_pose", POSE.size), ("h", 6)))
+
+
+def thrust_compensation_inputs(n: int) -> Layout:
+    """The thrust compensation's inputs (systems.thrusters.ThrustCompensation): q and the achieved base wrench."""
+    return Layout((("q", n), ("wrench", 6)))
+
+
+def wrench_in_target_inputs(n: int) -> Layout:
+    """The inputs of systems.thrusters.WrenchInTarget: Drake's plant state and the achieved base wrench."""
+    return Layout((("plant_state", plant_state(n).size), ("wrench", 6)))
+
+
+# The base thrusters' logged signals (ffdrake.systems.thrusters), m thrusters: name -> (size, None for m; units).
+_THRUSTERS = (
+    ("thrust", None, "thrust of each thruster [N]"),
+    ("thruster_wrench", 6, "the base wrench they give, [force; torque about Bo] in B [N; N m]"),
+    ("thruster_impulse", None, "integral of each thrust [N s]"),
+    ("thrust_momentum", 6, "integral of their wrench about To in T [N s; N m s]"),
+)
+
+
+def thruster_signals(m: int) -> dict[str, Layout]:
+    """The thrusters' logged ports, one signal each, by logger name (m thrusters)."""
+    return {name: Layout(((name, m if size is None else size),), {name: units}) for name, size, units in _THRUSTERS}
+
+
+def logged_signals(n: int, r: int, *, thrusters: int = 0) -> dict[str, Layout]:
     """What each logger of a scenario's Diagram records, by logger name: the layout of the logged port, of which
-    Traces keeps the named signals of `traced_signals`."""
-    return {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
-            "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
+    Traces keeps the named signals of `traced_signals` (`thrusters`: their number, 0 without)."""
+    out = {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
+           "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
+    return {**out, **(thruster_signals(thrusters) if thrusters else {})}
 
 
-def traced_signals(n: int, r: int) -> dict[str, list[tuple[str, int, int]]]:
+def traced_signals(n: int, r: int, *, thrusters: int = 0) -> dict[str, list[tuple[str, int, int]]]:
     """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout."""
-    out = {name: list(layout) for name, layout in logged_signals(n, r).items()}
+    out = {name: list(layout) for name, layout in logged_signals(n, r, thrusters=thrusters).items()}
     out["state"] = [s for s in out["state"] if s[0] in ("q", "qdot")]
     return out

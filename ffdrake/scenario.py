@@ -14,7 +14,7 @@ from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import GetIntegrationSchemes
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
+from pydrake.systems.primitives import Adder, LogVectorOutput, ZeroOrderHold
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
@@ -25,6 +25,9 @@ from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
+from ffdrake.momentum_management import MomentumGains
+from ffdrake.systems.thrusters import ThrusterPorts, ThrustCompensation, add_thrusters
+from ffdrake.thrusters import LAYOUTS, ThrusterLayout, layout_named
 
 MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
 CONTROLLERS = ("decoupling", "pd", "fl")
@@ -90,6 +93,33 @@ class JointSensorConfig:
 
 
 @dataclass
+class ThrusterConfig:
+    """Base thrusters that dump the momentum (ffdrake.thrusters, ffdrake.momentum_management). Args:
+        enabled: add the thrusters (off: the paper's free-floating plant).
+        compensate: the arm's law cancels the thrust (controllers.thrust_compensation, from (28) with h-dot != 0);
+            False: the naive variant, the paper's law unchanged (h-dot = 0 assumed).
+        layout: the thruster layout (thrusters.LAYOUTS). size_m: the base cube's side [m] (Table I). lever_m: the
+            thrusters' offset on a face [m] (0 = 0.4 size_m). f_max_N: the largest thrust of each [N].
+        start_s: when the dumping starts [s] (the first command sample at or after it). rate_hz: the command rate.
+        k_linear, k_angular: K_h of the momentum law [1/s]. h_cmd: the commanded momentum about To in T
+            [kg m/s (3); kg m^2/s (3)] (empty = zero). isp_s: the specific impulse of the propellant [s].
+    """
+
+    enabled: bool = False
+    compensate: bool = True
+    layout: str = "faces12"
+    size_m: float = 1.17  # m
+    lever_m: float = 0.0  # m (0 = 0.4 size_m)
+    f_max_N: float = 10.0  # N
+    start_s: float = 0.0  # s
+    rate_hz: float = 10.0  # Hz
+    k_linear: float = 1.0  # 1/s
+    k_angular: float = 1.0  # 1/s
+    h_cmd: list[float] = field(default_factory=list)  # kg m/s, kg m^2/s
+    isp_s: float = 220.0  # s (hydrazine)
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -117,6 +147,7 @@ class Scenario:
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
+        thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
     """
 
     model: str = "free_floating_7dof"
@@ -144,6 +175,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
+    thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -242,6 +274,29 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
+    _validate_thrusters(s, source)
+
+
+def _validate_thrusters(s: Scenario, source: str) -> None:
+    th = s.thrusters
+    if th.layout not in LAYOUTS:
+        _fail(source, "thrusters.layout", f"is {th.layout!r}; choose one of {LAYOUTS}.")
+    for key in ("size_m", "f_max_N", "rate_hz", "k_linear", "k_angular", "isp_s"):
+        v = getattr(th, key)
+        if not (math.isfinite(v) and v > 0):
+            _fail(source, f"thrusters.{key}", f"is {v}; it must be a positive number.")
+    for key in ("start_s", "lever_m"):
+        if not (math.isfinite(getattr(th, key)) and getattr(th, key) >= 0):
+            _fail(source, f"thrusters.{key}", f"is {getattr(th, key)}; it must be >= 0.")
+    if th.lever_m > th.size_m / 2:
+        _fail(source, "thrusters.lever_m", f"is {th.lever_m} m; the thrusters sit on a face: at most size_m / 2 = "
+              f"{th.size_m / 2:g} m.")
+    if th.h_cmd and (len(th.h_cmd) != 6 or not all(math.isfinite(x) for x in th.h_cmd)):
+        _fail(source, "thrusters.h_cmd", f"has {len(th.h_cmd)} entries; give 6 finite numbers ([linear; angular "
+              "about To] in T) or none (zero).")
+    if th.enabled and s.controller != "decoupling":
+        _fail(source, "thrusters.enabled", f"is true with controller {s.controller!r}; the thrusters fire only "
+              "with the decoupling law (compensate: true for its thrust terms, false for the naive variant).")
 
 
 @dataclass
@@ -420,6 +475,16 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         for name, port in measured.items():
             builder.Connect(port, sys.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
+    thrusters = add_scenario_thrusters(builder, s, plant, controller_model, X_WT, measured, estimator) \
+        if s.thrusters.enabled else None
+    if thrusters is not None and s.thrusters.compensate:
+        compensation = builder.AddNamedSystem("thrust_compensation", ThrustCompensation(controller_model))
+        builder.Connect(measured["q"], compensation.GetInputPort("q"))
+        builder.Connect(thrusters.wrench, compensation.GetInputPort("wrench"))
+        total = builder.AddNamedSystem("torque_sum", Adder(2, n))
+        builder.Connect(tau, total.get_input_port(0))
+        builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
+        tau = total.get_output_port()
     if s.control_rate_hz > 0 and not hold_state:
         zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
         builder.Connect(tau, zoh.get_input_port())
@@ -427,15 +492,40 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     builder.Connect(tau, plant.get_actuation_input_port())
 
     # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
-    loggers, signals = {}, traced_signals(n, r)
-    for name, port in (("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
-                       ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)):
+    m = thrusters.manager.layout.m if thrusters is not None else 0
+    loggers, signals = {}, traced_signals(n, r, thrusters=m)
+    ports = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+             ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
+    if thrusters is not None:
+        ports += [("thrust", thrusters.thrust), ("thruster_wrench", thrusters.wrench),
+                  ("thruster_impulse", thrusters.impulse), ("thrust_momentum", thrusters.thrust_momentum)]
+    for name, port in ports:
         loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
         loggers[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
+
+
+def scenario_layout(s: Scenario) -> ThrusterLayout:
+    """The thruster layout of s.thrusters."""
+    th = s.thrusters
+    return layout_named(th.layout, size_m=th.size_m, f_max=th.f_max_N, lever_m=th.lever_m or None)
+
+
+def add_scenario_thrusters(builder: DiagramBuilder, s: Scenario, plant, model: dy.RobotModel, X_WT: RigidTransform,
+                           measured: dict, estimator) -> ThrusterPorts:
+    """The thrusters of s.thrusters (systems.thrusters.add_thrusters), the manager fed by the measurements and the
+    estimated h."""
+    th = s.thrusters
+    ports = add_thrusters(builder, plant, model, scenario_layout(s),
+                          MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular), X_WT,
+                          h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz)
+    for name in ("q", "ee_pose"):
+        builder.Connect(measured[name], ports.manager.GetInputPort(name))
+    builder.Connect(estimator.GetOutputPort("h"), ports.manager.GetInputPort("h"))
+    return ports
 
 
 def holds_state(s: Scenario) -> bool:
@@ -457,7 +547,7 @@ def holds_state(s: Scenario) -> bool:
 
 def with_changes(s: Scenario, **changes) -> Scenario:
     """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera", "joint_sensors"):
+    for key in ("gains", "camera", "joint_sensors", "thrusters"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
     out = dataclasses.replace(s, **changes)
