@@ -413,3 +413,13 @@ def test_refresh_stale_caches_gives_every_kernel_module_the_newest_time(tmp_path
     assert [f.stat().st_mtime for f in files] == [1002.0] * 3
     fast.refresh_stale_caches(files)
     assert [f.stat().st_mtime for f in files] == [1002.0] * 3
+
+
+def test_read_only_inputs_do_not_compile_the_entry_point_again(case):
+    """A port's value is a read-only array; numba types it apart, so FastModel copies it (one specialization)."""
+    s = case.states[0]
+    q, v = s.q.copy(), s.v.copy()
+    q.flags.writeable = v.flags.writeable = False
+    case.fm.terms(s.R, s.p, q, v)
+    case.fm.sigma_min(q)
+    assert len(fast.evaluate.signatures) == 1

@@ -78,19 +78,22 @@ _F8 = np.dtype(np.float64)
 
 
 def _vec(x, size: int, name: str) -> np.ndarray:
-    """x as a C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels do not
-    check bounds, so every input's shape is checked here."""
-    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (size,) or not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x, dtype=np.float64)
+    """x as a writeable C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels
+    do not check bounds, so every input's shape is checked here; a read-only array (a port's value) is copied, since
+    numba would compile the entry point once more for it."""
+    if (x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (size,) or not x.flags.c_contiguous
+            or not x.flags.writeable):
+        x = np.array(x, dtype=np.float64, order="C")
         if x.shape != (size,):
             raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
     return x
 
 
 def _mat(x, rows: int, cols: int, name: str) -> np.ndarray:
-    """x as a C-contiguous float64 rows x cols matrix (no copy when it is one already)."""
-    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.c_contiguous:
-        x = np.ascontiguousarray(x, dtype=np.float64)
+    """x as a writeable C-contiguous float64 rows x cols matrix (no copy when it is one already; as `_vec`)."""
+    if (x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.c_contiguous
+            or not x.flags.writeable):
+        x = np.array(x, dtype=np.float64, order="C")
         if x.shape != (rows, cols):
             raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")
     return x
