@@ -713,13 +713,15 @@ def leave_Q_summary(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: 
 class DumpOutcome:
     """The drift with a dump starting at start_s (from the prediction's start) [s]: left_Q, t_leave_Q (None: not
     within the horizon), sigma_min_min along the drift, stop_reason of the dumping phase ("left Q" if it left
-    before the dump started)."""
+    before the dump started); t [s] and sigma_min: the path, both phases."""
 
     start_s: float
     left_Q: bool
     t_leave_Q: float | None
     sigma_min_min: float
     stop_reason: str
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sigma_min: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def predict_with_dumping(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, start_s: float,
@@ -727,18 +729,21 @@ def predict_with_dumping(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: flo
     """`predict_drift` with constant h until start_s, then with `momentum_rate` (the thrusters dumping h) until
     the horizon, the momentum dumped or leaving Q. The EE stays held at its pose at the start."""
     t0, q, R, p, smin = 0.0, q0, R_TB0, p_TB0, np.inf
+    ts, sigmas = [np.zeros(0)], [np.zeros(0)]
     if start_s > 0:
         pre = predict_drift(model, q0, R_TB0, p_TB0, h, sigma_0, horizon_s=min(start_s, horizon_s))
         smin = float(pre.sigma_min.min())
         if pre.t_leave_Q is not None:
-            return DumpOutcome(start_s, True, pre.t_leave_Q, smin, "left Q")
+            return DumpOutcome(start_s, True, pre.t_leave_Q, smin, "left Q", pre.t, pre.sigma_min)
         t0, q, R, p = float(pre.t[-1]), pre.q[-1], pre.R_TB[-1], pre.p_TB[-1]
+        ts, sigmas = [pre.t[:-1]], [pre.sigma_min[:-1]]  # its last point starts the dumping phase
     if horizon_s - t0 <= 0:
-        return DumpOutcome(start_s, False, None, smin, "horizon")
+        return DumpOutcome(start_s, False, None, smin, "horizon", pre.t, pre.sigma_min)
     post = predict_drift(model, q, R, p, h, sigma_0, horizon_s=horizon_s - t0, momentum_rate=momentum_rate)
     smin = min(smin, float(post.sigma_min.min()))
     t_leave = None if post.t_leave_Q is None else t0 + post.t_leave_Q
-    return DumpOutcome(start_s, t_leave is not None, t_leave, smin, post.stop_reason)
+    return DumpOutcome(start_s, t_leave is not None, t_leave, smin, post.stop_reason,
+                       np.concatenate(ts + [t0 + post.t]), np.concatenate(sigmas + [post.sigma_min]))
 
 
 def latest_dump_start(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, momentum_rate, *,

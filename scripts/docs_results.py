@@ -6,6 +6,8 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py singularity        # ffdrake singularity on paper_sec7 (~1-2 min)
     python scripts/docs_results.py bench              # ffdrake bench, full (~4 min; run it on an idle machine)
     python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
+    python scripts/docs_results.py thrusters          # ffdrake singularity --dumping 2,5,10,20 (~5 min)
+    python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
     python scripts/docs_results.py all
 
 Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
@@ -43,6 +45,12 @@ JOBS = {
                                                                  "sigma_min_time.png", "leave_Q_sweep.png"], False),
     "compare": (["compare", "--workers", "2"], ["compare.json", "compare.csv", "compare_metrics.png",
                                                 "compare_responses.png", "compare_uncertainty.png"], False),
+    # the latest dump start per thrust level (the maps of the singularity job kept small: not kept here)
+    "thrusters": (["singularity", "--scenario", "paper_sec7", "--dumping", "2,5,10,20", "--grid", "5", "--scales",
+                   "1"], ["dumping.json", "dumping.png"], False),
+    # 30 s: the dump (from 6 s, done by ~11 s) and past 18.1 s, where the run without thrusters leaves Q
+    "thrusters_campaign": (["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "4", "--duration", "30",
+                            "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
 }
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 

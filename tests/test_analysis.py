@@ -400,6 +400,26 @@ def test_cli_without_simulation(tmp_path, capsys):
     assert "two different joints" in capsys.readouterr().err
 
 
+def test_cli_dumping_option_writes_its_files(tmp_path, capsys):
+    """--dumping F1,F2: dumping.json has one row per level, in order, and the figure is written. The horizon (1 s)
+    ends before the drift leaves Q (19 s pre-flight), so every start keeps the arm in Q and each row says so rather
+    than inventing a latest start. Malformed levels are refused naming the option."""
+    out = tmp_path / "sing"
+    rc = cli_main(["singularity", "--scenario", "paper_sec7", "--out", str(out), "--no-simulation", "--grid", "3",
+                   "--scales", "0", "--horizon", "1", "--dumping", "5,20"])
+    assert rc == 0
+    d = json.loads((out / "dumping.json").read_text())
+    assert [r["f_max_N"] for r in d["levels"]] == [5.0, 20.0]
+    assert d["t_start_s"] == 0.0 and d["t_leave_Q_without_s"] is None
+    assert all(r["latest_start_s"] is None and "any start" in r["note"] for r in d["levels"])
+    assert (out / "dumping.png").stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["files"]["dumping_json"] == "dumping.json"
+    for bad in ("0,5", "5,x", ""):
+        assert cli_main(["singularity", "--scenario", "paper_sec7", "--out", str(tmp_path / "bad"),
+                         "--no-simulation", "--dumping", bad]) == 2
+        assert "--dumping" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_cli_uses_the_scenarios_redundant_joints(tmp_path, monkeypatch, preflight):
     """`ffdrake singularity` predicts with the scenario's model, redundant_joints included (it used to build the

@@ -281,9 +281,17 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
 
 
 @pytest.fixture(scope="module")
-def thruster_runs():
+def paper_run():
+    """The paper's run without thrusters, until it leaves Q (~18 s)."""
+    from ffdrake.scenario import load_scenario
+    from ffdrake.simulation import simulate
+    return simulate(load_scenario("paper_sec7"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def thruster_runs(paper_run):
     """The packaged run (compensated, 120 s), the naive variant until the disturbance has died out (20 s), and the
-    paper's run without thrusters until it leaves Q (~18 s)."""
+    paper's run without thrusters."""
     from ffdrake.scenario import load_scenario, with_changes
     from ffdrake.simulation import simulate
     s = load_scenario("paper_sec7_thrusters")
@@ -291,7 +299,7 @@ def thruster_runs():
         "scenario": s,
         "compensated": simulate(s, progress=False),
         "naive": simulate(with_changes(s, duration_s=20.0, thrusters={"compensate": False}), progress=False),
-        "none": simulate(load_scenario("paper_sec7"), progress=False),
+        "none": paper_run,
     }
 
 
@@ -377,30 +385,52 @@ def test_ee_at_rest_feels_no_thrust_with_the_compensated_law():
     assert naive["ee_position_error_norm"].max() > 1e-4
 
 
+def _converged_start(run, model):
+    """The state of a run at its convergence: (t_c, q, R_TB, p_TB, h_true), as `ffdrake singularity` predicts."""
+    from ffdrake import analysis as an
+    k = an.converged_index(run)
+    q, R_TB, p_TB, _ = an.state_in_target(run.state[k], run.X_WT, model.n)
+    return float(run.t[k]), q, R_TB, p_TB, run["h_true"][k]
+
+
 @pytest.mark.slow
-def test_latest_dump_start_predicted_is_checked_by_simulation(thruster_runs):
-    """analysis.latest_dump_start from the converged state of the paper's run (10 N): a simulated dump starting
-    5 % earlier (of the time from the run's start) keeps the arm in Q, one starting 5 % later leaves Q. And the
-    predicted smallest sigma_min of the packaged run's dump (from 6 s) is the simulated one within 1 %."""
+@pytest.mark.parametrize("f_max", [10.0, 20.0])
+def test_latest_dump_start_predicted_is_checked_by_simulation(paper_run, f_max):
+    """analysis.latest_dump_start from the converged state of the paper's run, at the packaged 10 N and at 20 N (as
+    `ffdrake singularity --dumping` predicts it): a simulated dump starting 5 % earlier (of the time from the run's
+    start) keeps the arm in Q, one starting 5 % later leaves Q. So the prediction is within 5 % of the simulated
+    latest start; the simulation samples the law at 10 Hz from the first sample at or after start_s, the
+    prediction is continuous."""
     from ffdrake import analysis as an
     from ffdrake.momentum_management import momentum_rate
-    from ffdrake.scenario import scenario_robot_model, with_changes
+    from ffdrake.scenario import load_scenario, scenario_layout, scenario_robot_model, with_changes
     from ffdrake.simulation import simulate
-    s, none = thruster_runs["scenario"], thruster_runs["none"]
+    s = with_changes(load_scenario("paper_sec7_thrusters"), thrusters={"f_max_N": f_max})
     model = scenario_robot_model(s)
-    k = an.converged_index(none)
-    t_c = float(none.t[k])
-    q, R_TB, p_TB, _ = an.state_in_target(none.state[k], none.X_WT, model.n)
-    h = none["h_true"][k]
-    rate = momentum_rate(LAYOUT, MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
+    t_c, q, R_TB, p_TB, h = _converged_start(paper_run, model)
+    rate = momentum_rate(scenario_layout(s), MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
     plan = an.latest_dump_start(model, q, R_TB, p_TB, h, s.sigma_0, rate, horizon_s=60.0, tol_s=0.02)
     latest = t_c + plan["latest_start_s"]
-    assert t_c < latest < none.t_stop
+    assert t_c < latest < paper_run.t_stop
     for factor, leaves in ((0.95, False), (1.05, True)):
         start = factor * latest
         tr = simulate(with_changes(s, duration_s=start + 20.0, thrusters={"start_s": start}), progress=False)
         assert tr.stop_reason.startswith("left Q") == leaves, (start, tr.stop_reason)
+
+
+@pytest.mark.slow
+def test_predicted_sigma_min_of_the_packaged_dump_is_the_simulated(thruster_runs):
+    """The smallest sigma_min that analysis.predict_with_dumping predicts for the packaged run's dump (from 6 s,
+    from the converged state of the paper's run) is the simulated one within 1 %."""
+    from ffdrake import analysis as an
+    from ffdrake.momentum_management import momentum_rate
+    from ffdrake.scenario import scenario_robot_model
+    s = thruster_runs["scenario"]
+    model = scenario_robot_model(s)
+    t_c, q, R_TB, p_TB, h = _converged_start(thruster_runs["none"], model)
+    rate = momentum_rate(LAYOUT, MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
     outcome = an.predict_with_dumping(model, q, R_TB, p_TB, h, s.sigma_0, s.thrusters.start_s - t_c, rate,
                                       horizon_s=60.0)
     simulated = thruster_runs["compensated"]["sigma_min"][:, 0].min()
     assert outcome.sigma_min_min == pytest.approx(simulated, rel=0.01)
+

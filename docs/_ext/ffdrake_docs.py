@@ -175,17 +175,22 @@ def equations_markdown(rows: list[dict]) -> str:
 
 
 def system_arguments():
-    """The arguments the systems' constructors are built with: the paper's robot (7 joints, r = 1)."""
-    from ffdrake.scenario import (initial_state, linear_target, load_scenario, scenario_gains, scenario_robot_model,
-                                  target_pose)
+    """The arguments the systems' constructors are built with: the paper's robot (7 joints, r = 1) and the
+    thrusters of paper_sec7_thrusters (12)."""
+    from ffdrake.momentum_management import MomentumGains
+    from ffdrake.scenario import (initial_state, linear_target, load_scenario, scenario_gains, scenario_layout,
+                                  scenario_robot_model, target_pose)
 
     scenario = load_scenario("paper_sec7")
     model = scenario_robot_model(scenario)
     x0 = initial_state(scenario, model)
     X_WT = target_pose(scenario, model, x0)
     gains = scenario_gains(scenario, model.r)
+    thrusters = load_scenario("paper_sec7_thrusters")
+    th = thrusters.thrusters
     return {"model": model, "n": model.n, "X_WT": X_WT, "gains": gains,
-            "target": linear_target(model, x0, X_WT, gains)}
+            "target": linear_target(model, x0, X_WT, gains), "layout": scenario_layout(thrusters),
+            "momentum_gains": MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular)}
 
 
 def public_systems() -> list[type]:
@@ -451,8 +456,21 @@ def singularity_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def dumping_markdown(dumping: dict) -> str:
+    """The latest start of the thrusters' dump per thrust level (`ffdrake singularity --dumping`)."""
+    out = ["| f_max per thruster [N] | latest start [s] | smallest sigma_min from it | note |",
+           "| --- | --- | --- | --- |"]
+    for r in dumping.get("levels", []):
+        out.append(f"| {r['f_max_N']:g} | {_fmt(r['latest_start_s'], 4)} | {_fmt(r.get('sigma_min_min'), 4)} | "
+                   f"{_cell(r.get('note') or '')} |")
+    out += ["", f"Without thrusters the drift leaves Q at {_fmt(dumping.get('t_leave_Q_without_s'), 4)} s. "
+            f"Prediction from: {_cell(dumping.get('start', '-'))}."]
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
-                 "singularity": ("summary", singularity_markdown),
+                 "singularity": ("summary", singularity_markdown), "thrusters": ("dumping", dumping_markdown),
+                 "thrusters_campaign": ("summary", campaign_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown)}
 
 

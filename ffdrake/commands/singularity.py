@@ -10,6 +10,9 @@ Writes into DIR (see docs/region-q.md):
   leave_Q_sweep.json    its numbers
   drift_prediction.json the predicted drift paths (t, q, sigma_min)
   traces.npz            the simulated run (unless --traces or --no-simulation)
+  dumping.json          with --dumping: per thrust level f_max, the latest start of the thrusters' dump that keeps
+                        the arm in Q (analysis.latest_dump_start) and sigma_min along the drift dumped from then
+  dumping.png           its figure: latest start against f_max; sigma_min(t) for those starts
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from ffdrake.errors import UsageError
 
 DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
+DUMP_TOL_S = 0.01  # s: the bisection's bracket on the latest start of the dump
 
 
 def register(sub) -> None:
@@ -45,6 +49,10 @@ def register(sub) -> None:
                    help="momentum scales of the sweep: values of the scenario's momentum_scale (1 = the "
                         "scenario's base twist or base_momentum as written; default 0 to 2 by 0.25)")
     p.add_argument("--horizon", type=float, default=None, help="prediction horizon [s] (default 300)")
+    p.add_argument("--dumping", default=None, metavar="F1,F2,...",
+                   help="thrust levels f_max [N] of base thrusters dumping the momentum (the scenario's thrusters: "
+                        "layout, gains and h_cmd, f_max_N replaced): the latest start of the dump that keeps the "
+                        "arm in Q, from the prediction's start (dumping.json, dumping.png); see docs/thrusters.md")
     p.set_defaults(func=run)
 
 
@@ -83,6 +91,7 @@ def run(args) -> int:
     traces = traces_file(args.traces) if args.traces else None
     horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an.check_horizon, args.horizon)
     _checked("--scales", an.check_scales, args.scales)
+    levels = _thrust_levels(args.dumping) if args.dumping is not None else None
     if args.grid < 2:
         raise UsageError(f"--grid {args.grid}: give at least 2 points per joint.")
     model = scenario_robot_model(scenario)
@@ -227,6 +236,20 @@ def run(args) -> int:
                                 "sigma_min": pr.sigma_min.tolist(), **pr.summary()}
     (out / "drift_prediction.json").write_text(json.dumps(drift_json))
     files["drift_prediction_json"] = "drift_prediction.json"
+    if levels is not None:
+        if from_convergence is not None:
+            t_c, pr = from_convergence
+            start = (t_c, pr.q[0], pr.R_TB[0], pr.p_TB[0], pr.h, summary["prediction_start"])
+        elif preflight is not None:
+            start = (0.0, q0, R_TB0, p_TB0, h0, "initial configuration, EE held at its initial pose (t = 0)")
+        else:
+            start = None
+        dumping = _dumping(scenario, model, start, levels, horizon)
+        (out / "dumping.json").write_text(json.dumps(dumping, indent=1))
+        files["dumping_json"] = "dumping.json"
+        files["dumping_png"] = _plot_dumping(dumping, out / "dumping.png").name
+        summary["dumping"] = {"latest_start_s": {f"{r['f_max_N']:g}": r["latest_start_s"]
+                                                 for r in dumping["levels"]}}
     if traces is not None and not args.traces:
         files["traces"] = "traces.npz"
     summary["files"] = files
@@ -240,6 +263,88 @@ def run(args) -> int:
         print(f"sigma_min(q0) = {sigma_init:.4g} <= sigma_0 = {sigma_0:g}: the scenario starts outside Q, there is "
               f"no drift to predict (the maps are written); results in {out}")
     return 0
+
+
+def _thrust_levels(text: str) -> list[float]:
+    """--dumping F1,F2,...: positive thrusts [N]."""
+    try:
+        levels = [float(x) for x in text.split(",")]
+    except ValueError:
+        levels = []
+    if not levels or not all(np.isfinite(f) and f > 0 for f in levels):
+        raise UsageError(f"--dumping {text}: give thrust levels f_max [N] > 0, comma-separated (e.g. 2,5,10,20).")
+    return levels
+
+
+def _dumping(scenario, model, start, levels: list[float], horizon: float) -> dict:
+    """dumping.json: per thrust level, the latest start of the dump (analysis.latest_dump_start, times from the
+    run's start [s]) and sigma_min along the drift dumped from it (analysis.predict_with_dumping). `start`: (t0 [s],
+    q, R_TB, p_TB, h, description) of the prediction's start, None when there is none (outside Q)."""
+    from ffdrake import analysis as an
+    from ffdrake.momentum_management import MomentumGains, momentum_rate
+    from ffdrake.scenario import scenario_layout, with_changes
+
+    th = scenario.thrusters
+    out = {"sigma_0": scenario.sigma_0, "horizon_s": horizon, "tol_s": DUMP_TOL_S, "layout": th.layout,
+           "k_linear": th.k_linear, "k_angular": th.k_angular, "levels": [],
+           "about": "the dump is continuous in the prediction (the simulation samples it at thrusters.rate_hz); "
+                    "times from the run's start"}
+    if start is None:
+        out["note"] = "the scenario starts outside Q: nothing to predict"
+        return out
+    t0, q, R_TB, p_TB, h, what = start
+    out.update({"start": what, "t_start_s": t0})
+    gains = MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular)
+    free = an.predict_drift(model, q, R_TB, p_TB, h, scenario.sigma_0, horizon_s=horizon)
+    out["t_leave_Q_without_s"] = None if free.t_leave_Q is None else t0 + free.t_leave_Q
+    out["without"] = {"t": (t0 + free.t).tolist(), "sigma_min": free.sigma_min.tolist()}
+    for f_max in levels:
+        _say(f"dumping at f_max = {f_max:g} N: the latest start that keeps the arm in Q ...")
+        layout = scenario_layout(with_changes(scenario, thrusters={"f_max_N": f_max}))
+        rate = momentum_rate(layout, gains, th.h_cmd or (0.0,) * 6)
+        plan = an.latest_dump_start(model, q, R_TB, p_TB, h, scenario.sigma_0, rate, horizon_s=horizon,
+                                    tol_s=DUMP_TOL_S)
+        row = {"f_max_N": f_max, "latest_start_s": None, "note": plan["note"]}
+        if plan["latest_start_s"] is not None:
+            dump = an.predict_with_dumping(model, q, R_TB, p_TB, h, scenario.sigma_0, plan["latest_start_s"], rate,
+                                           horizon_s=horizon)
+            row.update({"latest_start_s": t0 + plan["latest_start_s"], "sigma_min_min": dump.sigma_min_min,
+                        "stop_reason": dump.stop_reason, "t": (t0 + dump.t).tolist(),
+                        "sigma_min": dump.sigma_min.tolist()})
+        out["levels"].append(row)
+    return out
+
+
+def _plot_dumping(dumping: dict, path: Path) -> Path:
+    plt = _plt()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    rows = [r for r in dumping["levels"] if r["latest_start_s"] is not None]
+    t_free = dumping.get("t_leave_Q_without_s")
+    ax.plot([r["f_max_N"] for r in rows], [r["latest_start_s"] for r in rows], "o-",
+            label="latest start that keeps the arm in Q")
+    if t_free is not None:
+        ax.axhline(t_free, color="red", lw=1, ls="--", label=f"leaves Q without thrusters ({t_free:.2f} s)")
+    if "t_start_s" in dumping:
+        ax.axhline(dumping["t_start_s"], color="gray", lw=1, ls=":", label="prediction's start")
+    ax.set_xlabel("f_max per thruster [N]")
+    ax.set_ylabel("t [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Latest start of the dump", fontsize=9)
+    if "without" in dumping:
+        ax2.plot(dumping["without"]["t"], dumping["without"]["sigma_min"], color="k", label="no thrusters")
+    for r in rows:
+        ax2.plot(r["t"], r["sigma_min"], label=f"{r['f_max_N']:g} N from {r['latest_start_s']:.2f} s")
+    ax2.axhline(dumping["sigma_0"], color="k", lw=1, ls=":", label=f"sigma_0 = {dumping['sigma_0']:g}")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("sigma_min(Jhat_m)")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=8)
+    ax2.set_title("sigma_min along the drift, the dump from its latest start", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _fmt(t) -> str:
