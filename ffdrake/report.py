@@ -209,7 +209,7 @@ def finish_folder(out: str | Path, runs: dict[str, Scenario], *, title: str, htm
     """After `ffdrake.reproduce.run_all` wrote NAME.npz, the figures and summary.json into `out`: write each run's
     diagram (diagram_NAME.dot, .svg and .png with Graphviz), the replays NAME_replay.html (if `html_replays`) and
     index.html. Returns the path of index.html."""
-    from ffdrake.scenario import build_diagram
+    from ffdrake.scenario import build_diagram, scenario_layout
     from ffdrake.visualize import offline_meshcat, render_diagram, save_replay_html
 
     out = Path(out)
@@ -230,7 +230,8 @@ def finish_folder(out: str | Path, runs: dict[str, Scenario], *, title: str, htm
             notes.append(d.message)
             print(f"diagram: {d.message}", file=log)
         if meshcat is not None and traces.is_file():
-            f.replay = save_replay_html(traces, out / f"{name}_replay.html", meshcat).name
+            layout = scenario_layout(scenario) if scenario.thrusters.enabled else None
+            f.replay = save_replay_html(traces, out / f"{name}_replay.html", meshcat, thrusters=layout).name
         files[name] = f
     return write_report(out, ReportInput(title=title, runs=runs, summary=summary, files=files,
                                          sources=sources or {}, notes=notes))

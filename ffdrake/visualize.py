@@ -21,13 +21,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import (Cylinder, Meshcat, MeshcatParams, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
-                              Sphere)
+from pydrake.geometry import (Cylinder, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
+                              MeshcatVisualizerParams, Rgba, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake.errors import FfdrakeError, VisualizeError
+from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.plant import add_free_floating_plant
+from ffdrake.thrusters import ThrusterLayout, faces12
 from ffdrake.traces import Traces
 
 LOOPBACK = "localhost"
@@ -38,6 +40,10 @@ EE_PATH_RGBA = Rgba(0.85, 0.1, 0.75, 1.0)  # magenta
 BASE_PATH_RGBA = Rgba(1.0, 0.45, 0.0, 1.0)  # orange: the base frame's origin (its CoM)
 TRIAD_LENGTH = 0.25  # m
 TRIAD_RADIUS = 0.012  # m
+THRUSTERS = f"{SCENE}/thrusters"  # Meshcat path of the thruster plumes (moves with the base)
+PLUME_M_PER_N = 0.05  # m/N: a plume's length per newton of thrust (10 N: 0.5 m, half the base's side)
+PLUME_RADIUS = 0.06  # m: the plume cone's radius at its full length
+PLUME_RGBA = Rgba(1.0, 0.55, 0.1, 0.75)
 
 # Diagrams: depth 1 shows every block of build_diagram (plant, scene graph, joint sensors, camera, estimator, truth
 # monitor, controller, zero-order holds, loggers) with its port names; the plant is split into an input node and an
@@ -100,12 +106,14 @@ class Replay:
         frames: the sample indices of `Traces` that became animation frames.
         ee_path, base_path: the end-effector and base positions in W per sample [m] (3 x N), as drawn.
         duration_s: the simulated time the animation covers [s].
+        thrusters: the thruster layout drawn (None: the traces hold no `thrust`).
     """
 
     frames: np.ndarray
     ee_path: np.ndarray
     base_path: np.ndarray
     duration_s: float
+    thrusters: ThrusterLayout | None = None
 
 
 @dataclass
@@ -190,12 +198,54 @@ def _set_camera(meshcat: Meshcat, points: np.ndarray, margin: float = 0.6) -> No
     meshcat.SetCameraPose(center + 1.4 * radius * direction / np.linalg.norm(direction), center)
 
 
-def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, prefix: str = "robot") -> Replay:
+def _thruster_layout(traces: Traces, layout: ThrusterLayout | None) -> ThrusterLayout | None:
+    """The layout to draw: None without a `thrust` trace; `layout`, else the packaged faces12, if it has as many
+    thrusters as the trace."""
+    if "thrust" not in traces.signals:
+        return None
+    layout = layout or faces12()
+    m = np.asarray(traces["thrust"]).shape[1]
+    if layout.m != m:
+        raise VisualizeError(f"the traces hold {m} thrusts and the thruster layout has {layout.m}; give the "
+                             "scenario's layout (ffdrake.scenario.scenario_layout).")
+    return layout
+
+
+def plume_pose(position: np.ndarray, direction: np.ndarray) -> RigidTransform:
+    """X_BP of a thruster's plume in B: at the thruster, +z_P along the plume (-d_i: the gas leaves opposite to the
+    force on the base)."""
+    return RigidTransform(RotationMatrix.MakeFromOneVector(-np.asarray(direction, float), 2), position)
+
+
+def _draw_thrusters(meshcat: Meshcat, layout: ThrusterLayout) -> None:
+    """A plume cone per thruster under THRUSTERS/i (apex at the nozzle, unit length along +z_P, scaled per frame)."""
+    for i, (p, d) in enumerate(zip(np.asarray(layout.positions), np.asarray(layout.directions))):
+        meshcat.SetTransform(f"{THRUSTERS}/{i}", plume_pose(p, d))
+        meshcat.SetObject(f"{THRUSTERS}/{i}/plume/cone", MeshcatCone(1.0, PLUME_RADIUS, PLUME_RADIUS), PLUME_RGBA)
+
+
+def _animate_thrusters(meshcat: Meshcat, x: np.ndarray, thrust: np.ndarray, t: float) -> None:
+    """One frame: the plumes at the base pose of plant state x, plume i PLUME_M_PER_N * thrust[i] long (hidden at
+    zero thrust)."""
+    meshcat.SetTransform(THRUSTERS, RigidTransform(RotationMatrix(rotation_from_quaternion(x[0:4])), x[4:7]),
+                         time_in_recording=t)
+    for i, f in enumerate(thrust):
+        length = PLUME_M_PER_N * float(f)
+        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "visible", length > 0, time_in_recording=t)
+        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "scale", [1.0, 1.0, max(length, 1e-6)], time_in_recording=t)
+
+
+def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, prefix: str = "robot",
+                  thrusters: ThrusterLayout | None = None) -> Replay:
     """Record `traces` into `meshcat` as an animation (StartRecording / PublishRecording): the robot from the SDF's
     visual geometry at every logged plant state, the target frame as a triad, the end-effector path and the base
-    path as lines, the camera set to show it all. Any previous content of `meshcat` is deleted."""
+    path as lines, the camera set to show it all. Any previous content of `meshcat` is deleted.
+
+    When the traces hold `thrust` (base thrusters), a plume cone per thruster of `thrusters` (default: the packaged
+    faces12 layout) rides on the base, PLUME_M_PER_N times the logged thrust long at each frame."""
     if len(traces.t) == 0:
         raise VisualizeError("the traces hold no samples; nothing to replay.")
+    layout = _thruster_layout(traces, thrusters)
     _clear(meshcat)
     rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix)
     ee, base, bodies = paths_from_states(rp, traces.state)
@@ -207,31 +257,37 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
         meshcat.SetProperty(f"{SCENE}/{name}/<object>", "material.depthTest", False)
         meshcat.SetProperty(f"{SCENE}/{name}/<object>", "renderOrder", 10.0)
     _set_camera(meshcat, np.vstack([bodies, ee.T, base.T, X_WT.translation()[None, :]]))
+    if layout is not None:
+        _draw_thrusters(meshcat, layout)
     frames = _frame_indices(np.asarray(traces.t), fps)
     meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=True)
     t0 = float(traces.t[0])
     for k in frames:
-        rp.context.SetTime(float(traces.t[k]) - t0)
+        t = float(traces.t[k]) - t0
+        rp.context.SetTime(t)
         rp.plant.SetPositionsAndVelocities(rp.plant_context, traces.state[k])
         rp.diagram.ForcedPublish(rp.context)
+        if layout is not None:
+            _animate_thrusters(meshcat, traces.state[k], traces["thrust"][k], t)
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    return Replay(frames=frames, ee_path=ee, base_path=base, duration_s=float(traces.t[-1] - t0))
+    return Replay(frames=frames, ee_path=ee, base_path=base, duration_s=float(traces.t[-1] - t0), thrusters=layout)
 
 
-def replay_html(traces: Traces, meshcat: Meshcat | None = None, *, fps: float = REPLAY_FPS) -> str:
+def replay_html(traces: Traces, meshcat: Meshcat | None = None, *, fps: float = REPLAY_FPS,
+                thrusters: ThrusterLayout | None = None) -> str:
     """A standalone HTML page (Meshcat's StaticHtml: everything inline, no server needed) that plays the run."""
     mc = meshcat or offline_meshcat()
-    record_replay(traces, mc, fps=fps)
+    record_replay(traces, mc, fps=fps, thrusters=thrusters)
     return mc.StaticHtml()
 
 
 def save_replay_html(traces: Traces | str | Path, path: str | Path, meshcat: Meshcat | None = None, *,
-                     fps: float = REPLAY_FPS) -> Path:
-    """Write the replay of `traces` (or of an .npz file) to `path`."""
+                     fps: float = REPLAY_FPS, thrusters: ThrusterLayout | None = None) -> Path:
+    """Write the replay of `traces` (or of an .npz file) to `path` (`thrusters`: see record_replay)."""
     tr = traces if isinstance(traces, Traces) else Traces.load(traces)
     path = Path(path)
-    path.write_text(replay_html(tr, meshcat, fps=fps), encoding="utf-8")
+    path.write_text(replay_html(tr, meshcat, fps=fps, thrusters=thrusters), encoding="utf-8")
     return path
 
 

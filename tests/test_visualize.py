@@ -173,6 +173,54 @@ def test_replay_draws_the_logged_motion(short_traces, tmp_path):
     assert all(link.startswith("data:") for link in parser.links), parser.links
 
 
+def _animation_tracks(page: str) -> dict[tuple[str, str], list[dict]]:
+    """(path, property) -> the keys [{time (frame), value}] of the animation in a StaticHtml page: its Meshcat
+    commands are inline msgpack (base64); the set_animation command holds one clip per path."""
+    import base64
+    import re
+    msgpack = pytest.importorskip("msgpack")
+    tracks = {}
+    for blob in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", page):
+        cmd = msgpack.unpackb(base64.b64decode(blob), strict_map_key=False)
+        if isinstance(cmd, dict) and cmd.get("type") == "set_animation":
+            for anim in cmd["animations"]:
+                for track in anim["clip"]["tracks"]:
+                    tracks[(anim["path"], track["name"].lstrip("."))] = track["keys"]
+    return tracks
+
+
+def test_replay_shows_the_thrusters_following_the_logged_thrust(tmp_path):
+    """A run with base thrusters (dumping from 0.1 s): the replay holds a plume cone per thruster, and the
+    recording's animation (read from the standalone page) gives plume i, at each frame, the length
+    PLUME_M_PER_N x its logged thrust (hidden at zero thrust) and the plumes' frame the base pose logged."""
+    from pydrake.geometry import MeshcatAnimation
+
+    from ffdrake.visualize import PLUME_M_PER_N, REPLAY_FPS, THRUSTERS
+    tr = simulate(with_changes(load_scenario("paper_sec7_thrusters"), duration_s=0.4,
+                               thrusters={"start_s": 0.1}), progress=False)
+    thrust = np.asarray(tr["thrust"])
+    assert thrust[-1].max() > 1.0 and not thrust[0].any()  # off, then firing
+    meshcat = offline_meshcat()
+    rep = record_replay(tr, meshcat)
+    assert rep.thrusters is not None and rep.thrusters.m == thrust.shape[1] == 12
+    for i in range(12):
+        assert meshcat.HasPath(f"{THRUSTERS}/{i}/plume/cone")
+    tracks = _animation_tracks(meshcat.StaticHtml())
+    # the sample each animation frame shows (Meshcat's frame number of the sample's time)
+    sample = {MeshcatAnimation(REPLAY_FPS).frame(tr.t[k] - tr.t[0]): k for k in rep.frames}
+    for i in range(12):
+        scale = tracks[(f"{THRUSTERS}/{i}/plume", "scale")]
+        visible = tracks[(f"{THRUSTERS}/{i}/plume", "visible")]
+        assert [k["time"] for k in scale] == sorted(sample)
+        f = thrust[[sample[k["time"]] for k in scale], i]
+        lengths = np.array([k["value"][2] for k in scale])
+        np.testing.assert_allclose(lengths[f > 0], PLUME_M_PER_N * f[f > 0], rtol=1e-12)
+        assert [k["value"] for k in visible] == list(f > 0)
+    position = tracks[(THRUSTERS, "position")]
+    np.testing.assert_allclose([k["value"] for k in position], tr.state[[sample[k["time"]] for k in position], 4:7],
+                               atol=1e-12)
+
+
 def test_meshcat_port_in_use_is_reported_and_another_taken(capsys):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
