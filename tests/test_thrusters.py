@@ -434,3 +434,74 @@ def test_predicted_sigma_min_of_the_packaged_dump_is_the_simulated(thruster_runs
     simulated = thruster_runs["compensated"]["sigma_min"][:, 0].min()
     assert outcome.sigma_min_min == pytest.approx(simulated, rel=0.01)
 
+
+# ---------------------------------------------------------------------------------------------------------------
+# Robustness campaigns with the thrusters on (Fig. 6's uncertain models).
+
+
+def test_thruster_blocks_use_the_controllers_model_the_plant_the_nominal():
+    """With a perturbed controller model (a campaign member), the thrust compensation computes with that model, as
+    the law and the estimator do, while the plant keeps the nominal one: fed q and a wrench, it gives tau_c of the
+    perturbed model, not of the nominal one. The momentum manager gives the reference thrusts at the base pose its
+    model's kinematics put under the measured EE pose (a perturbation of masses, inertias and CoMs leaves the
+    kinematics, so the base pose, as it is; the h it dumps is the estimate, computed with the perturbed model)."""
+    from ffdrake.campaign.perturbation import nominal_sdf, perturb_sdf
+    from ffdrake.scenario import build_diagram, load_scenario
+    s = load_scenario("paper_sec7_thrusters")
+    setup = build_diagram(s, controller_model_text=perturb_sdf(nominal_sdf(s), 3).sdf)
+    model, nominal = setup.controller_model, setup.plant_model
+    rng = np.random.default_rng(7)
+    q = np.deg2rad(np.asarray(s.q0_deg)) + 0.1 * rng.normal(size=model.n)
+    R_TB, p_TB = RotationMatrix.MakeYRotation(0.3).matrix(), np.array([0.2, -0.1, 1.5])
+    kin = nominal.kinematics(R_TB, p_TB, q, np.zeros(6 + model.n))
+    assert not np.allclose(model.kinematics(R_TB, p_TB, q, np.zeros(6 + model.n)).masses, kin.masses)
+    R_TE, p_TE = kin.R_RE, kin.p_RE
+    h, F_b = 5.0 * rng.normal(size=6), rng.normal(size=6)
+    manager = setup.diagram.GetSubsystemByName("momentum_manager")
+    compensation = setup.diagram.GetSubsystemByName("thrust_compensation")
+    ctx = manager.CreateDefaultContext()
+    for name, value in (("q", q), ("ee_pose", pose_to_port(R_TE, p_TE)), ("h", h)):
+        manager.GetInputPort(name).FixValue(ctx, value)
+    ctx.SetTime(s.thrusters.start_s)
+    f = manager.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector().value()
+    gains = MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular)
+    R, p = ctl.base_pose_in_target(model, q, R_TE, p_TE)
+    np.testing.assert_allclose(R, R_TB, atol=1e-12)
+    np.testing.assert_allclose(f, dumping_thrusts(LAYOUT, R, p, h, np.zeros(6), gains)[0], atol=1e-9)
+    assert f.any()
+    ctx = compensation.CreateDefaultContext()
+    compensation.GetInputPort("q").FixValue(ctx, q)
+    compensation.GetInputPort("wrench").FixValue(ctx, F_b)
+    tau = compensation.GetOutputPort("tau").Eval(ctx)
+    for m, same in ((model, True), (nominal, False)):
+        ref = ctl.thrust_compensation_torque(m, q, F_b)
+        assert np.allclose(tau, ref, rtol=0, atol=1e-10 * np.abs(ref).max()) == same
+
+
+@pytest.mark.slow
+def test_campaign_on_the_thruster_scenario(tmp_path):
+    """`ffdrake montecarlo --scenario paper_sec7_thrusters` with 2 members over 8 s (the dump starts at 6 s): every
+    record is written and ran to the end, and each member's deviation from the nominal response is finite and
+    below the paper's worst (3.5 mm, Fig. 6). After the dump starts, the deviation stays below the naive law's push
+    (0.5 mm, test_compensation_keeps_the_converged_error_naive_law_does_not): a compensation computed with a model
+    40 % off still removes most of the thrust from the end effector."""
+    import json
+
+    from ffdrake.cli import main as cli_main
+    from ffdrake.metrics import deviation_mm
+    out = tmp_path / "camp"
+    assert cli_main(["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "2", "--duration", "8",
+                     "--workers", "2", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["members_done"] == 2 and summary["failed"] == 0 and summary["duration_s"] == 8.0
+    assert np.isfinite(summary["worst_deviation_mm"]) and 0 < summary["worst_deviation_mm"] < 3.5
+    records = {p.stem: json.loads(p.read_text()) for p in (out / "members").glob("*.json")}
+    assert set(records) == {"nominal", "member_0000", "member_0001"}
+    nominal = records.pop("nominal")
+    t0, e0 = np.asarray(nominal["t"]), np.asarray(nominal["error_norm_m"])
+    after = t0 >= 6.0
+    for rec in records.values():
+        t, e = np.asarray(rec["t"]), np.asarray(rec["error_norm_m"])
+        assert rec["status"] == "ok" and t[-1] == pytest.approx(8.0)
+        late = deviation_mm(t[t >= 6.0], e[t >= 6.0], t0[after], e0[after])
+        assert late is not None and late < 0.5
