@@ -88,13 +88,20 @@ def test_scenario_fields_table_has_every_field_with_its_meaning():
 
 def test_port_tables_show_the_papers_sizes():
     """For the 7-joint robot (r = 1): the decoupling controller reads h (6) and v_n (1) and writes tau (7); the
-    estimator reads the 12-number EE pose."""
+    estimator reads the 12-number EE pose; the momentum manager of the 12 thrusters writes 12 thrusts and the
+    6-number base wrench, which the thrust compensation turns into 7 torques."""
     table = fd.ports_markdown(fd.public_systems(), fd.system_arguments())
     sections = {s.split("\n", 1)[0]: s for s in table.split("### ")[1:]}
     ctl = sections["MomentumDecouplingController"]
     assert "| `h` | input | 6 |" in ctl and "| `v_n` | input | 1 |" in ctl and "| `tau` | output | 7 |" in ctl
     assert "| `ee_pose` | input | 12 |" in sections["MomentumEstimator"]
     assert "| `v_n` | input |" not in sections["GeneralizedJacobianPD"]
+    manager = sections["MomentumManager"]
+    assert "| `thrust` | output | 12 |" in manager and "| `wrench` | output | 6 |" in manager
+    assert "| `h` | input | 6 |" in manager and "| `ee_pose` | input | 12 |" in manager
+    comp = sections["ThrustCompensation"]
+    assert "| `wrench` | input | 6 |" in comp and "| `tau` | output | 7 |" in comp
+    assert "| `plant_state` | input | 27 |" in sections["WrenchInTarget"]
 
 
 def test_plain_docstrings_become_valid_rst():

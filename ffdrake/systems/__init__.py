@@ -6,7 +6,9 @@ from ffdrake.systems.estimator import MomentumEstimator
 from ffdrake.systems.monitor import TruthMonitor
 from ffdrake.systems.common import pose_from_port, pose_to_port
 from ffdrake.systems.sensors import EndEffectorCamera, JointSensors, add_sampling_and_delay
+from ffdrake.systems.thrusters import MomentumManager, ThrustCompensation, WrenchInTarget, add_thrusters
 
 __all__ = ["EndEffectorCamera", "FeedbackLinearizationController", "GeneralizedJacobianPD", "JointSensors",
-           "MomentumDecouplingController", "MomentumEstimator", "TruthMonitor", "add_sampling_and_delay",
-           "pose_from_port", "pose_to_port"]
+           "MomentumDecouplingController", "MomentumEstimator", "MomentumManager", "ThrustCompensation",
+           "TruthMonitor", "WrenchInTarget", "add_sampling_and_delay", "add_thrusters", "pose_from_port",
+           "pose_to_port"]

@@ -37,10 +37,10 @@ class MomentumManager(LeafSystem):
     wrench B f they give ([force; torque about Bo] in B [N; N m]): what the thrusters really give after saturation.
     The base pose X_TB comes from q and the EE pose (controllers.base_pose_in_target), never from the base state."""
 
-    def __init__(self, model: RobotModel, layout: ThrusterLayout, gains: MomentumGains, *, h_cmd=(0.0,) * 6,
-                 start_s: float = 0.0, rate_hz: float = 10.0):
+    def __init__(self, model: RobotModel, layout: ThrusterLayout, momentum_gains: MomentumGains, *,
+                 h_cmd=(0.0,) * 6, start_s: float = 0.0, rate_hz: float = 10.0):
         super().__init__()
-        self._model, self._layout, self._gains = model, layout, gains
+        self._model, self._layout, self._gains = model, layout, momentum_gains
         self._h_cmd = np.asarray(h_cmd, dtype=float)
         self._start_s = float(start_s)
         self._B = layout.wrench_matrix()
