@@ -281,9 +281,17 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
 
 
 @pytest.fixture(scope="module")
-def thruster_runs():
+def paper_run():
+    """The paper's run without thrusters, until it leaves Q (~18 s)."""
+    from ffdrake.scenario import load_scenario
+    from ffdrake.simulation import simulate
+    return simulate(load_scenario("paper_sec7"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def thruster_runs(paper_run):
     """The packaged run (compensated, 120 s), the naive variant until the disturbance has died out (20 s), and the
-    paper's run without thrusters until it leaves Q (~18 s)."""
+    paper's run without thrusters."""
     from ffdrake.scenario import load_scenario, with_changes
     from ffdrake.simulation import simulate
     s = load_scenario("paper_sec7_thrusters")
@@ -291,7 +299,7 @@ def thruster_runs():
         "scenario": s,
         "compensated": simulate(s, progress=False),
         "naive": simulate(with_changes(s, duration_s=20.0, thrusters={"compensate": False}), progress=False),
-        "none": simulate(load_scenario("paper_sec7"), progress=False),
+        "none": paper_run,
     }
 
 
@@ -377,30 +385,123 @@ def test_ee_at_rest_feels_no_thrust_with_the_compensated_law():
     assert naive["ee_position_error_norm"].max() > 1e-4
 
 
+def _converged_start(run, model):
+    """The state of a run at its convergence: (t_c, q, R_TB, p_TB, h_true), as `ffdrake singularity` predicts."""
+    from ffdrake import analysis as an
+    k = an.converged_index(run)
+    q, R_TB, p_TB, _ = an.state_in_target(run.state[k], run.X_WT, model.n)
+    return float(run.t[k]), q, R_TB, p_TB, run["h_true"][k]
+
+
 @pytest.mark.slow
-def test_latest_dump_start_predicted_is_checked_by_simulation(thruster_runs):
-    """analysis.latest_dump_start from the converged state of the paper's run (10 N): a simulated dump starting
-    5 % earlier (of the time from the run's start) keeps the arm in Q, one starting 5 % later leaves Q. And the
-    predicted smallest sigma_min of the packaged run's dump (from 6 s) is the simulated one within 1 %."""
+@pytest.mark.parametrize("f_max", [10.0, 20.0])
+def test_latest_dump_start_predicted_is_checked_by_simulation(paper_run, f_max):
+    """analysis.latest_dump_start from the converged state of the paper's run, at the packaged 10 N and at 20 N (as
+    `ffdrake singularity --dumping` predicts it): a simulated dump starting 5 % earlier (of the time from the run's
+    start) keeps the arm in Q, one starting 5 % later leaves Q. So the prediction is within 5 % of the simulated
+    latest start; the simulation samples the law at 10 Hz from the first sample at or after start_s, the
+    prediction is continuous."""
     from ffdrake import analysis as an
     from ffdrake.momentum_management import momentum_rate
-    from ffdrake.scenario import scenario_robot_model, with_changes
+    from ffdrake.scenario import load_scenario, scenario_layout, scenario_robot_model, with_changes
     from ffdrake.simulation import simulate
-    s, none = thruster_runs["scenario"], thruster_runs["none"]
+    s = with_changes(load_scenario("paper_sec7_thrusters"), thrusters={"f_max_N": f_max})
     model = scenario_robot_model(s)
-    k = an.converged_index(none)
-    t_c = float(none.t[k])
-    q, R_TB, p_TB, _ = an.state_in_target(none.state[k], none.X_WT, model.n)
-    h = none["h_true"][k]
-    rate = momentum_rate(LAYOUT, MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
+    t_c, q, R_TB, p_TB, h = _converged_start(paper_run, model)
+    rate = momentum_rate(scenario_layout(s), MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
     plan = an.latest_dump_start(model, q, R_TB, p_TB, h, s.sigma_0, rate, horizon_s=60.0, tol_s=0.02)
     latest = t_c + plan["latest_start_s"]
-    assert t_c < latest < none.t_stop
+    assert t_c < latest < paper_run.t_stop
     for factor, leaves in ((0.95, False), (1.05, True)):
         start = factor * latest
         tr = simulate(with_changes(s, duration_s=start + 20.0, thrusters={"start_s": start}), progress=False)
         assert tr.stop_reason.startswith("left Q") == leaves, (start, tr.stop_reason)
+
+
+@pytest.mark.slow
+def test_predicted_sigma_min_of_the_packaged_dump_is_the_simulated(thruster_runs):
+    """The smallest sigma_min that analysis.predict_with_dumping predicts for the packaged run's dump (from 6 s,
+    from the converged state of the paper's run) is the simulated one within 1 %."""
+    from ffdrake import analysis as an
+    from ffdrake.momentum_management import momentum_rate
+    from ffdrake.scenario import scenario_robot_model
+    s = thruster_runs["scenario"]
+    model = scenario_robot_model(s)
+    t_c, q, R_TB, p_TB, h = _converged_start(thruster_runs["none"], model)
+    rate = momentum_rate(LAYOUT, MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular))
     outcome = an.predict_with_dumping(model, q, R_TB, p_TB, h, s.sigma_0, s.thrusters.start_s - t_c, rate,
                                       horizon_s=60.0)
     simulated = thruster_runs["compensated"]["sigma_min"][:, 0].min()
     assert outcome.sigma_min_min == pytest.approx(simulated, rel=0.01)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Robustness campaigns with the thrusters on (Fig. 6's uncertain models).
+
+
+def test_thruster_blocks_use_the_controllers_model_the_plant_the_nominal():
+    """With a perturbed controller model (a campaign member), the thrust compensation computes with that model, as
+    the law and the estimator do, while the plant keeps the nominal one: fed q and a wrench, it gives tau_c of the
+    perturbed model, not of the nominal one. The momentum manager gives the reference thrusts at the base pose its
+    model's kinematics put under the measured EE pose (a perturbation of masses, inertias and CoMs leaves the
+    kinematics, so the base pose, as it is; the h it dumps is the estimate, computed with the perturbed model)."""
+    from ffdrake.campaign.perturbation import nominal_sdf, perturb_sdf
+    from ffdrake.scenario import build_diagram, load_scenario
+    s = load_scenario("paper_sec7_thrusters")
+    setup = build_diagram(s, controller_model_text=perturb_sdf(nominal_sdf(s), 3).sdf)
+    model, nominal = setup.controller_model, setup.plant_model
+    rng = np.random.default_rng(7)
+    q = np.deg2rad(np.asarray(s.q0_deg)) + 0.1 * rng.normal(size=model.n)
+    R_TB, p_TB = RotationMatrix.MakeYRotation(0.3).matrix(), np.array([0.2, -0.1, 1.5])
+    kin = nominal.kinematics(R_TB, p_TB, q, np.zeros(6 + model.n))
+    assert not np.allclose(model.kinematics(R_TB, p_TB, q, np.zeros(6 + model.n)).masses, kin.masses)
+    R_TE, p_TE = kin.R_RE, kin.p_RE
+    h, F_b = 5.0 * rng.normal(size=6), rng.normal(size=6)
+    manager = setup.diagram.GetSubsystemByName("momentum_manager")
+    compensation = setup.diagram.GetSubsystemByName("thrust_compensation")
+    ctx = manager.CreateDefaultContext()
+    for name, value in (("q", q), ("ee_pose", pose_to_port(R_TE, p_TE)), ("h", h)):
+        manager.GetInputPort(name).FixValue(ctx, value)
+    ctx.SetTime(s.thrusters.start_s)
+    f = manager.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector().value()
+    gains = MomentumGains(s.thrusters.k_linear, s.thrusters.k_angular)
+    R, p = ctl.base_pose_in_target(model, q, R_TE, p_TE)
+    np.testing.assert_allclose(R, R_TB, atol=1e-12)
+    np.testing.assert_allclose(f, dumping_thrusts(LAYOUT, R, p, h, np.zeros(6), gains)[0], atol=1e-9)
+    assert f.any()
+    ctx = compensation.CreateDefaultContext()
+    compensation.GetInputPort("q").FixValue(ctx, q)
+    compensation.GetInputPort("wrench").FixValue(ctx, F_b)
+    tau = compensation.GetOutputPort("tau").Eval(ctx)
+    for m, same in ((model, True), (nominal, False)):
+        ref = ctl.thrust_compensation_torque(m, q, F_b)
+        assert np.allclose(tau, ref, rtol=0, atol=1e-10 * np.abs(ref).max()) == same
+
+
+@pytest.mark.slow
+def test_campaign_on_the_thruster_scenario(tmp_path):
+    """`ffdrake montecarlo --scenario paper_sec7_thrusters` with 2 members over 8 s (the dump starts at 6 s): every
+    record is written and ran to the end, and each member's deviation from the nominal response is finite and
+    below the paper's worst (3.5 mm, Fig. 6). After the dump starts, the deviation stays below the naive law's push
+    (0.5 mm, test_compensation_keeps_the_converged_error_naive_law_does_not): a compensation computed with a model
+    40 % off still removes most of the thrust from the end effector."""
+    import json
+
+    from ffdrake.cli import main as cli_main
+    from ffdrake.metrics import deviation_mm
+    out = tmp_path / "camp"
+    assert cli_main(["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "2", "--duration", "8",
+                     "--workers", "2", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["members_done"] == 2 and summary["failed"] == 0 and summary["duration_s"] == 8.0
+    assert np.isfinite(summary["worst_deviation_mm"]) and 0 < summary["worst_deviation_mm"] < 3.5
+    records = {p.stem: json.loads(p.read_text()) for p in (out / "members").glob("*.json")}
+    assert set(records) == {"nominal", "member_0000", "member_0001"}
+    nominal = records.pop("nominal")
+    t0, e0 = np.asarray(nominal["t"]), np.asarray(nominal["error_norm_m"])
+    after = t0 >= 6.0
+    for rec in records.values():
+        t, e = np.asarray(rec["t"]), np.asarray(rec["error_norm_m"])
+        assert rec["status"] == "ok" and t[-1] == pytest.approx(8.0)
+        late = deviation_mm(t[t >= 6.0], e[t >= 6.0], t0[after], e0[after])
+        assert late is not None and late < 0.5
