@@ -1,0 +1,426 @@
+"""The momentum-aware observer (issue 16) as pure numpy: an error-state extended Kalman filter on the base pose X_TB
+and the momentum h, propagated at the control rate with the measured joints and corrected by delayed camera frames.
+
+Why this form. Between camera frames the free-floating model needs no torque and no dynamics integration: with the
+momentum h conserved (Sec. II, h-dot = 0) and the joints measured, the base twist is a function of the state,
+
+    nu_b = H_b^{-1} (h_b - H_bm qdot),   h_b = Ad_TB^T h  (the inverse of (4)-(5); `base_twist_from_momentum`),
+
+and the base pose follows kinematically (R_TB-dot = R_TB [w_b]^, p_TB-dot = R_TB v_b). The EE pose and twist the
+controllers need follow from it and q: X_TE = X_TB X_BE(q), nu_e = J [nu_b; qdot] (3), v_n = N [nu_b; qdot] (47).
+So the filter state is x = (X_TB, h) (error state [dp_TB (3, in T); dtheta_B (3, R = R^ exp([dtheta]^)); dh (6)],
+12), with h a state of zero (or small, tunable) process noise: the camera noise averages out of h instead of
+entering it sample by sample as in the static map (46)-(48). The propagation uses the measured joints, so the
+filter's error dynamics do not depend on the torque or on the controller (the estimate is the plant's kinematics,
+not a model of the closed loop).
+
+A camera frame (the EE pose in T, taken at a control tick `latency` ticks before it arrives) corrects the state
+*at the tick it was taken*: the filter keeps a history of the control-rate states (a ring buffer, `History`), makes
+the EKF update there and re-propagates to the present with the stored joints (no approximation of the delay).
+The first frame initialises the filter: X_TB from the frame and q at its tick, h from (46)-(48) with the frame's
+twist (its only use of the camera twist), the covariance from the sensors' noise.
+
+Conventions: p_TB, h_linear in T; the base twist [v_b; w_b] in B (the paper's order); the EE twist [v_e; w_e] in E;
+the camera's position noise in T, its angle noise a rotation vector in E (as `systems.sensors.EndEffectorCamera`).
+Propagation: Heun's method on SO(3) x R^3 (second order: with exact joints the state is exact to ~1e-11 over a
+camera period at 2 kHz); covariance: Phi = I + F dt + (F dt)^2 / 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ffdrake.conventions import skew
+
+NX = 12  # error state: [dp_TB (3, in T); dtheta_B (3); dh (6)]
+STD_FLOOR = 1e-9  # m, rad: the camera noise the filter assumes at least (an exact camera still gives S > 0)
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """exp([w]^) (Rodrigues), with the Taylor coefficients for tiny angles."""
+    th = float(np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]))
+    K = skew(w)
+    if th < 1e-4:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """The rotation vector w with exp([w]^) = R (angles below pi)."""
+    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    th = float(np.arccos(c))
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-4:
+        return v * (1.0 + th * th / 6.0)
+    return v * (th / np.sin(th))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors (np.cross costs ~40 us of dispatch)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def momentum_about_base(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """h_b = Ad_TB^T h: the momentum about Bo in B from h about To in T (the inverse of (5))."""
+    return np.concatenate([R_TB.T @ h[:3], R_TB.T @ (h[3:] - _cross(p_TB, h[:3]))])
+
+
+def momentum_about_target(R_TB: np.ndarray, p_TB: np.ndarray, h_b: np.ndarray) -> np.ndarray:
+    """h = Ad_TB^{-T} h_b (5): the momentum about To in T from h_b about Bo in B."""
+    lin = R_TB @ h_b[:3]
+    return np.concatenate([lin, R_TB @ h_b[3:] + _cross(p_TB, lin)])
+
+
+def base_twist_from_momentum(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray, Hb_inv: np.ndarray,
+                             c: np.ndarray) -> np.ndarray:
+    """nu_b = [v_b; w_b] (in B) = H_b^{-1} (Ad_TB^T h - H_bm qdot), with c = H_bm qdot: the base twist that the
+    momentum h (about To, in T) and the joint rates impose (the first block row of T_N^{-1}, from (4)-(5))."""
+    return Hb_inv @ (momentum_about_base(R_TB, p_TB, h) - c)
+
+
+@dataclass
+class JointTerms:
+    """What the filter needs from the joints at one tick (all independent of the base pose). Args:
+        Hb_inv: H_b(q)^{-1} (6x6). H_bm: the coupling inertia (2), 6 x n. J: the EE Jacobian (3), 6 x (6+n),
+            [v_e; w_e] in E.
+        N: the null-space matrix (23), r x (6+n) (null(T) = null([J; H_b H_bm]) does not depend on the pose).
+        R_BE, p_BE: the EE pose in B.
+    """
+
+    Hb_inv: np.ndarray
+    H_bm: np.ndarray
+    J: np.ndarray
+    N: np.ndarray
+    R_BE: np.ndarray
+    p_BE: np.ndarray
+
+
+TermsFn = Callable[[np.ndarray], JointTerms]
+
+
+def joint_terms(model, q: np.ndarray) -> JointTerms:
+    """JointTerms from the reference dynamics (numpy; `fast_joint_terms` is the compiled equivalent)."""
+    from ffdrake import dynamics as dy
+    n = model.n
+    kin = model.kinematics(np.eye(3), np.zeros(3), q, np.zeros(6 + n))
+    H, J = dy.mass_matrix(kin), dy.ee_jacobian(kin)
+    if model.r:
+        N = dy.nullspace_matrix(dy.nullspace_basis(np.vstack([J, H[:6]]), model.redundant), H)
+    else:
+        N = np.zeros((0, 6 + n))
+    R_BE, p_BE = model.ee_pose_in_base(q)
+    return JointTerms(np.linalg.inv(H[:6, :6]), H[:6, 6:], J, N, R_BE, p_BE)
+
+
+def fast_joint_terms(fast) -> TermsFn:
+    """A TermsFn on a `FastModel` (its compiled `terms` at the identity base pose and `ee_pose_in_base`)."""
+    eye, zero = np.eye(3), np.zeros(3)
+    v = np.zeros(6 + fast.n)
+
+    def terms(q: np.ndarray) -> JointTerms:
+        t = fast.terms(eye, zero, q, v)
+        H = t["H"]
+        R_BE, p_BE = fast.ee_pose_in_base(q)
+        return JointTerms(np.linalg.inv(H[:6, :6]), H[:6, 6:].copy(), t["J"].copy(), t["N"].copy(), R_BE, p_BE)
+
+    return terms
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Propagation, update, initialisation (one tick, one frame).
+
+
+def propagate(R: np.ndarray, p: np.ndarray, h: np.ndarray, P: np.ndarray, Hi0: np.ndarray, c0: np.ndarray,
+              Hi1: np.ndarray, c1: np.ndarray, dt: float, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One control period from tick k-1 (H_b^{-1} = Hi0, H_bm qdot = c0) to tick k (Hi1, c1): Heun's method on
+    SO(3) x R^3 for the base pose with nu_b = base_twist_from_momentum (h constant), and P <- Phi P Phi^T + Q with
+    Phi from the error dynamics F at tick k-1 (`error_dynamics`). Returns (R, p, P)."""
+    nu0 = base_twist_from_momentum(R, p, h, Hi0, c0)
+    R1 = R @ exp_so3(dt * nu0[3:])
+    p1 = p + dt * (R @ nu0[:3])
+    nu1 = base_twist_from_momentum(R1, p1, h, Hi1, c1)
+    R_new = R @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
+    p_new = p + 0.5 * dt * (R @ nu0[:3] + R1 @ nu1[:3])
+    Fd = error_dynamics(R, p, h, Hi0, nu0) * dt
+    Phi = np.eye(NX) + Fd + 0.5 * Fd @ Fd
+    return R_new, p_new, Phi @ P @ Phi.T + Q
+
+
+def error_dynamics(R: np.ndarray, p: np.ndarray, h: np.ndarray, Hb_inv: np.ndarray, nu_b: np.ndarray) -> np.ndarray:
+    """F (12x12) of d/dt [dp; dtheta; dh] = F [dp; dtheta; dh] at the estimate:
+
+        dp-dot = R dv_b - R [v_b]^ dtheta,   dtheta-dot = dw_b - [w_b]^ dtheta,   dh-dot = 0,
+        dnu_b = H_b^{-1} (G_p dp + G_theta dtheta + Ad^T dh)  (h_b = Ad_TB^T h linearised)."""
+    hl, ha = h[:3], h[3:]
+    Rt = R.T
+    G = np.zeros((6, NX))
+    G[3:, 0:3] = Rt @ skew(hl)  # d h_b / d p
+    G[0:3, 3:6] = skew(Rt @ hl)  # d h_b / d theta
+    G[3:, 3:6] = skew(Rt @ (ha - _cross(p, hl)))
+    G[0:3, 6:9] = Rt  # Ad_TB^T
+    G[3:, 6:9] = -Rt @ skew(p)
+    G[3:, 9:12] = Rt
+    dnu = Hb_inv @ G
+    F = np.zeros((NX, NX))
+    F[0:3] = R @ dnu[:3]
+    F[0:3, 3:6] -= R @ skew(nu_b[:3])
+    F[3:6] = dnu[3:]
+    F[3:6, 3:6] -= skew(nu_b[3:])
+    return F
+
+
+def process_noise(R: np.ndarray, Hb_inv: np.ndarray, H_bm: np.ndarray, dt: float, *, qdot_std: float,
+                  pose_rw: tuple[float, float], momentum_rw: tuple[float, float]) -> np.ndarray:
+    """Q of one period: the joint-rate noise through nu_b (dnu_b = -H_b^{-1} H_bm dqdot, held over dt), and random
+    walks of the pose (pose_rw = (position [m/sqrt(s)], angle [rad/sqrt(s)])) and of h (momentum_rw = (linear
+    [kg m/s/sqrt(s)], angular [kg m^2/s/sqrt(s)]), 0 = h strictly conserved)."""
+    Q = np.zeros((NX, NX))
+    if qdot_std:
+        B = -Hb_inv @ H_bm * dt
+        B[:3] = R @ B[:3]
+        Q[:6, :6] = qdot_std ** 2 * B @ B.T
+    d = np.concatenate([np.full(3, pose_rw[0] ** 2), np.full(3, pose_rw[1] ** 2), np.full(3, momentum_rw[0] ** 2),
+                        np.full(3, momentum_rw[1] ** 2)]) * dt
+    return Q + np.diag(d)
+
+
+def camera_noise(R_TB: np.ndarray, terms: JointTerms, n: int, *, position_std: float, angle_std: float,
+                 q_std: float) -> np.ndarray:
+    """The covariance (6x6) of a frame's residual [p_TE (in T); rotation vector in E]: the camera's own noise (at
+    least STD_FLOOR) and the encoder noise through X_BE(q) (d[p_BE; theta_E] = J_m dq, in E)."""
+    Rc = np.diag([max(position_std, STD_FLOOR) ** 2] * 3 + [max(angle_std, STD_FLOOR) ** 2] * 3)
+    if q_std:
+        R_TE = R_TB @ terms.R_BE
+        G = np.vstack([R_TE @ terms.J[:3, 6:6 + n], terms.J[3:, 6:6 + n]])
+        Rc = Rc + q_std ** 2 * G @ G.T
+    return Rc
+
+
+def frame_residual(R_TB: np.ndarray, p_TB: np.ndarray, terms: JointTerms, R_TE: np.ndarray,
+                   p_TE: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(y, Hm): the innovation y = [p_TE - p^_TE (in T); log(R^_TE^T R_TE) (in E)] of a frame against the estimate
+    at its tick, and its Jacobian Hm (6x12) with respect to the error state."""
+    p_hat = p_TB + R_TB @ terms.p_BE
+    R_hat = R_TB @ terms.R_BE
+    y = np.concatenate([p_TE - p_hat, log_so3(R_hat.T @ R_TE)])
+    Hm = np.zeros((6, NX))
+    Hm[0:3, 0:3] = np.eye(3)
+    Hm[0:3, 3:6] = -R_TB @ skew(terms.p_BE)
+    Hm[3:6, 3:6] = terms.R_BE.T
+    return y, Hm
+
+
+def update(R: np.ndarray, p: np.ndarray, h: np.ndarray, P: np.ndarray, y: np.ndarray, Hm: np.ndarray,
+           Rn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The EKF update with innovation y, Jacobian Hm and noise Rn (Joseph form). Returns (R, p, h, P, S)."""
+    S = Hm @ P @ Hm.T + Rn
+    K = np.linalg.solve(S, Hm @ P).T
+    dx = K @ y
+    IKH = np.eye(NX) - K @ Hm
+    P = IKH @ P @ IKH.T + K @ Rn @ K.T
+    return R @ exp_so3(dx[3:6]), p + dx[0:3], h + dx[6:], 0.5 * (P + P.T), S
+
+
+def initial_state(terms: JointTerms, qdot: np.ndarray, R_TE: np.ndarray, p_TE: np.ndarray, nu_e: np.ndarray,
+                  n: int, *, position_std: float, angle_std: float, q_std: float, twist_std: tuple[float, float],
+                  momentum_std: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R_TB, p_TB, h, P) from the first frame (pose and twist at its tick) and the joints there:
+    X_TB = X_TE X_BE(q)^{-1}; h from (46)-(48), nu_b = J_b^{-1} (nu_e - J_m qdot), h = Ad_TB^{-T} (H_b nu_b + H_bm
+    qdot); P: the frame's pose noise mapped to the base pose, and for h the twist noise (twist_std = (linear [m/s],
+    angular [rad/s])) through (46)-(48) plus momentum_std = (linear, angular) (uncorrelated)."""
+    R_TB = R_TE @ terms.R_BE.T
+    p_TB = p_TE - R_TB @ terms.p_BE
+    Jb = terms.J[:, :6]
+    nu_b = np.linalg.solve(Jb, nu_e - terms.J[:, 6:6 + n] @ qdot)
+    Hb = np.linalg.inv(terms.Hb_inv)
+    h = momentum_about_target(R_TB, p_TB, Hb @ nu_b + terms.H_bm @ qdot)
+    _, Hm = frame_residual(R_TB, p_TB, terms, R_TE, p_TE)
+    Hp = np.linalg.inv(Hm[:, :6])
+    P = np.zeros((NX, NX))
+    P[:6, :6] = Hp @ camera_noise(R_TB, terms, n, position_std=position_std, angle_std=angle_std, q_std=q_std) @ Hp.T
+    Ad_inv_T = np.zeros((6, 6))  # h = Ad^{-T} h_b
+    Ad_inv_T[:3, :3] = R_TB
+    Ad_inv_T[3:, 3:] = R_TB
+    Ad_inv_T[3:, :3] = skew(p_TB) @ R_TB
+    G = Ad_inv_T @ Hb @ np.linalg.inv(Jb)
+    Sv = np.diag([twist_std[0] ** 2] * 3 + [twist_std[1] ** 2] * 3)
+    P[6:, 6:] = G @ Sv @ G.T + np.diag([momentum_std[0] ** 2] * 3 + [momentum_std[1] ** 2] * 3)
+    return R_TB, p_TB, h, P
+
+
+def estimate_outputs(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray, terms: JointTerms,
+                     qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What the controllers need from the state at one tick: (R_TE, p_TE, nu_e (3), v_n (47), nu_b)."""
+    nu_b = base_twist_from_momentum(R_TB, p_TB, h, terms.Hb_inv, terms.H_bm @ qdot)
+    v = np.concatenate([nu_b, qdot])
+    return R_TB @ terms.R_BE, p_TB + R_TB @ terms.p_BE, terms.J @ v, terms.N @ v, nu_b
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The filter with its history: one flat state vector (a Drake discrete state), laid out as data.
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The filter's constants. Args:
+        n, r: joints, redundancy. dt: the control period [s]. history: ticks kept (at least latency + 2).
+        position_std [m], angle_std [rad]: the camera pose noise assumed (1 sigma; position in T, angle in E).
+        twist_std: (linear [m/s], angular [rad/s]) of the camera twist, used once, at initialisation.
+        q_std [rad], qdot_std [rad/s]: the encoders' noise assumed.
+        pose_rw: random walk of the base pose (position [m/sqrt(s)], angle [rad/sqrt(s)]): model error.
+        momentum_rw: random walk of h (linear, angular, per sqrt(s)); 0 = h strictly conserved.
+        momentum_std: (linear, angular) added to the initial h covariance.
+    """
+
+    n: int
+    r: int
+    dt: float
+    history: int
+    position_std: float
+    angle_std: float
+    twist_std: tuple[float, float]
+    q_std: float
+    qdot_std: float
+    pose_rw: tuple[float, float] = (0.0, 0.0)
+    momentum_rw: tuple[float, float] = (0.0, 0.0)
+    momentum_std: tuple[float, float] = (0.0, 0.0)
+
+
+def header_fields() -> list[tuple[str, tuple[int, ...]]]:
+    """The header of the filter's state: the last tick, initialised flag, last frame index processed, the last
+    frame's innovation [p (T); rotation vector (E)] and the square roots of diag(S) at it."""
+    return [("tick", (1,)), ("ready", (1,)), ("frame", (1,)), ("innovation", (6,)), ("innovation_std", (6,))]
+
+
+def slot_fields(n: int) -> list[tuple[str, tuple[int, ...]]]:
+    """One tick of the history: its index, the joints, the filter state (R_TB, p_TB, h, P) after that tick, and
+    the joint terms the propagation and the update need."""
+    return [("tick", ()), ("q", (n,)), ("qdot", (n,)), ("R", (3, 3)), ("p", (3,)), ("h", (6,)), ("P", (NX, NX)),
+            ("Hb_inv", (6, 6)), ("H_bm", (6, n)), ("J", (6, 6 + n)), ("R_BE", (3, 3)), ("p_BE", (3,))]
+
+
+@functools.lru_cache(maxsize=16)
+def _layout(n: int, history: int) -> tuple[tuple, tuple, int]:
+    """((name, start, stop, shape) of the header, the same of the slots (shape with the history first), size)."""
+    head, slots, o = [], [], 0
+    for name, shape in header_fields():
+        k = math.prod(shape)
+        head.append((name, o, o + k, shape))
+        o += k
+    for name, shape in slot_fields(n):
+        k = history * math.prod(shape)
+        slots.append((name, o, o + k, (history,) + shape))
+        o += k
+    return tuple(head), tuple(slots), o
+
+
+def state_size(n: int, history: int) -> int:
+    return _layout(n, history)[2]
+
+
+def state_views(x: np.ndarray, n: int, history: int) -> tuple[dict, dict]:
+    """(header, slots): named views into the flat state x; slots[name] has shape (history, *shape)."""
+    head, slots, _ = _layout(n, history)
+    return ({name: x[a:b] for name, a, b, _ in head},
+            {name: x[a:b].reshape(shape) for name, a, b, shape in slots})
+
+
+def initial_vector(n: int, history: int) -> np.ndarray:
+    """The state before the first tick: no tick, not initialised, no frame (-1), every slot empty (tick -1)."""
+    x = np.zeros(state_size(n, history))
+    head, slots = state_views(x, n, history)
+    head["tick"][0], head["frame"][0] = -1, -1
+    slots["tick"][:] = -1
+    return x
+
+
+@dataclass
+class Frame:
+    """A camera frame: its index, the tick it was taken at, the EE pose in T and twist in E measured then."""
+
+    index: int
+    tick: int
+    R_TE: np.ndarray
+    p_TE: np.ndarray
+    nu_e: np.ndarray
+
+
+class HistoryTooShort(RuntimeError):
+    """A frame refers to a tick the history no longer holds (latency longer than the history)."""
+
+
+def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
+         frame: Frame | None) -> None:
+    """Tick k of the filter, in place on its state x: store the joints and their terms, propagate from tick k-1,
+    and if `frame` is new (its index above the last one processed) initialise from it or correct the state at the
+    frame's tick and re-propagate to k with the stored joints."""
+    K, n = cfg.history, cfg.n
+    head, sl = state_views(x, n, K)
+    s = k % K
+    sl["tick"][s] = k
+    sl["q"][s], sl["qdot"][s] = q, qdot
+    sl["Hb_inv"][s], sl["H_bm"][s], sl["J"][s] = terms.Hb_inv, terms.H_bm, terms.J
+    sl["R_BE"][s], sl["p_BE"][s] = terms.R_BE, terms.p_BE
+    ready = head["ready"][0] > 0
+    if ready:
+        _propagate_slot(sl, cfg, k)
+    head["tick"][0] = k
+    if frame is None or frame.index <= head["frame"][0]:
+        return
+    m = frame.tick % K
+    if not frame.tick <= k or sl["tick"][m] != frame.tick:
+        raise HistoryTooShort(f"observer: the frame of tick {frame.tick} arrived at tick {k}, beyond the history of "
+                              f"{K} ticks; give observer.history_s of at least the camera latency plus 2 periods.")
+    t = _slot_terms(sl, m)
+    if not ready:
+        R, p, h, P = initial_state(t, sl["qdot"][m], frame.R_TE, frame.p_TE, frame.nu_e, n,
+                                   position_std=cfg.position_std, angle_std=cfg.angle_std, q_std=cfg.q_std,
+                                   twist_std=cfg.twist_std, momentum_std=cfg.momentum_std)
+        head["innovation"][:] = 0.0
+        head["innovation_std"][:] = 0.0
+        head["ready"][0] = 1.0
+    else:
+        y, Hm = frame_residual(sl["R"][m], sl["p"][m], t, frame.R_TE, frame.p_TE)
+        Rn = camera_noise(sl["R"][m], t, n, position_std=cfg.position_std, angle_std=cfg.angle_std,
+                          q_std=cfg.q_std)
+        R, p, h, P, S = update(sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m], y, Hm, Rn)
+        head["innovation"][:] = y
+        head["innovation_std"][:] = np.sqrt(np.diag(S))
+    sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m] = R, p, h, P
+    head["frame"][0] = frame.index
+    for j in range(frame.tick + 1, k + 1):
+        _propagate_slot(sl, cfg, j)
+
+
+def _slot_terms(sl: dict, s: int) -> JointTerms:
+    return JointTerms(sl["Hb_inv"][s], sl["H_bm"][s], sl["J"][s], np.zeros((0, 0)), sl["R_BE"][s], sl["p_BE"][s])
+
+
+def _propagate_slot(sl: dict, cfg: Settings, j: int) -> None:
+    """Slot of tick j <- the propagation of slot j-1 (which must hold tick j-1) with the joints of both."""
+    K = cfg.history
+    a, b = (j - 1) % K, j % K
+    if sl["tick"][a] != j - 1:
+        raise HistoryTooShort(f"observer: tick {j - 1} is not in the history (holds {sl['tick'][a]:g}).")
+    Hi0, Hbm0, qd0 = sl["Hb_inv"][a], sl["H_bm"][a], sl["qdot"][a]
+    Q = process_noise(sl["R"][a], Hi0, Hbm0, cfg.dt, qdot_std=cfg.qdot_std, pose_rw=cfg.pose_rw,
+                      momentum_rw=cfg.momentum_rw)
+    R, p, P = propagate(sl["R"][a], sl["p"][a], sl["h"][a], sl["P"][a], Hi0, Hbm0 @ qd0, sl["Hb_inv"][b],
+                        sl["H_bm"][b] @ sl["qdot"][b], cfg.dt, Q)
+    sl["R"][b], sl["p"][b], sl["h"][b], sl["P"][b] = R, p, sl["h"][a], P
+
+
+def current(x: np.ndarray, cfg: Settings) -> dict:
+    """The estimate at the state's last tick: {ready, R_TB, p_TB, h, P, q, qdot} (views) ."""
+    head, sl = state_views(x, cfg.n, cfg.history)
+    s = int(head["tick"][0]) % cfg.history
+    return {"ready": head["ready"][0] > 0, "R_TB": sl["R"][s], "p_TB": sl["p"][s], "h": sl["h"][s], "P": sl["P"][s],
+            "q": sl["q"][s], "qdot": sl["qdot"][s], "innovation": head["innovation"],
+            "innovation_std": head["innovation_std"]}

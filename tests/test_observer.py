@@ -1,0 +1,166 @@
+"""The momentum-aware observer (ffdrake.observer, ffdrake.systems.observer): the filter against an exact free-floating
+motion, its momentum estimate under noise, and the closed loop with a slow, late camera.
+
+The reference motion: prescribed smooth joint trajectories q(t) (any q(t) is feasible for a free-floating robot), the
+base pose integrated from the conserved momentum h by scipy's DOP853 to rtol 1e-13, the camera sampled from it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ffdrake import observer as ob
+from ffdrake.conventions import skew
+from ffdrake.fast import FastModel
+
+
+@dataclass
+class Motion:
+    """An exact free-floating motion sampled at control ticks: q, qdot, R_TB, p_TB per tick; h; the joint terms."""
+
+    dt: float
+    q: np.ndarray
+    qdot: np.ndarray
+    R: np.ndarray
+    p: np.ndarray
+    h: np.ndarray
+    terms: list
+    terms_of: object  # q -> JointTerms
+
+
+def exact_motion(model, q0, nu_b0, *, rate_hz: float, duration_s: float, seed: int = 1) -> Motion:
+    terms_of = ob.fast_joint_terms(FastModel(model))
+    n = model.n
+    rng = np.random.default_rng(seed)
+    A, w, ph = 0.05 * rng.uniform(-1, 1, n), rng.uniform(0.5, 1.5, n), rng.uniform(0, 6, n)
+
+    def q_of(t):
+        return q0 + A * np.sin(w * t + ph)
+
+    def qd_of(t):
+        return A * w * np.cos(w * t + ph)
+
+    R0, p0 = ob.exp_so3(np.array([0.1, -0.2, 0.3])), np.array([0.5, -1.0, 2.0])
+    t0 = terms_of(q_of(0.0))
+    h = ob.momentum_about_target(R0, p0, np.linalg.inv(t0.Hb_inv) @ nu_b0 + t0.H_bm @ qd_of(0.0))
+
+    def rhs(t, y):
+        R = y[3:].reshape(3, 3)
+        tt = terms_of(q_of(t))
+        nu = ob.base_twist_from_momentum(R, y[:3], h, tt.Hb_inv, tt.H_bm @ qd_of(t))
+        return np.concatenate([R @ nu[:3], (R @ skew(nu[3:])).ravel()])
+
+    dt = 1.0 / rate_hz
+    t = np.arange(int(round(duration_s * rate_hz)) + 1) * dt
+    sol = solve_ivp(rhs, (0, t[-1]), np.concatenate([p0, R0.ravel()]), method="DOP853", rtol=1e-13, atol=1e-15,
+                    max_step=0.01, t_eval=t)
+    q = np.array([q_of(x) for x in t])
+    return Motion(dt, q, np.array([qd_of(x) for x in t]), sol.y[3:].T.reshape(-1, 3, 3), sol.y[:3].T, h,
+                  [terms_of(x) for x in q], terms_of)
+
+
+def camera_ticks(rate_hz: float, camera_hz: float, last: int) -> list[int]:
+    """The ticks a camera at camera_hz triggered by the control clock takes frames at (the first tick at or after
+    each frame time i / camera_hz)."""
+    out, i = [], 0
+    while (k := math.ceil(i * rate_hz / camera_hz - 1e-9)) <= last:
+        out.append(k)
+        i += 1
+    return out
+
+
+def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, noise: dict | None = None,
+               seed: int = 0) -> dict:
+    """Feed the filter with the motion's joints (plus encoder noise) and its camera frames (pose, twist, noise)
+    `latency` ticks late; returns per-tick arrays of the estimate (NaN before it is ready)."""
+    noise = noise or {}
+    rng = np.random.default_rng(seed)
+    n, K = m.q.shape[1], len(m.q)
+    frames = {k + latency: (i, k) for i, k in enumerate(camera_ticks(1.0 / m.dt, camera_hz, K - 1))}
+    x = ob.initial_vector(n, cfg.history)
+    out = {name: np.full((K,) + shape, np.nan) for name, shape in
+           (("p_TB", (3,)), ("R_TB", (3, 3)), ("h", (6,)), ("P_h", (6,)), ("p_TE", (3,)), ("nu_e", (6,)))}
+    for k in range(K):
+        q = m.q[k] + noise.get("q", 0.0) * rng.standard_normal(n)
+        qd = m.qdot[k] + noise.get("qdot", 0.0) * rng.standard_normal(n)
+        fr = None
+        if k in frames:
+            i, j = frames[k]
+            t = m.terms[j]
+            nu_b = ob.base_twist_from_momentum(m.R[j], m.p[j], m.h, t.Hb_inv, t.H_bm @ m.qdot[j])
+            e = rng.standard_normal(12)
+            R_TE = m.R[j] @ t.R_BE @ ob.exp_so3(noise.get("angle", 0.0) * e[3:6])
+            p_TE = m.p[j] + m.R[j] @ t.p_BE + noise.get("position", 0.0) * e[:3]
+            nu_e = t.J @ np.concatenate([nu_b, m.qdot[j]]) + np.repeat(noise.get("twist", (0.0, 0.0)), 3) * e[6:]
+            fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
+        terms = m.terms_of(q) if noise.get("q") else m.terms[k]
+        ob.step(x, cfg, k, q, qd, terms, fr)
+        c = ob.current(x, cfg)
+        if c["ready"]:
+            R_TE, p_TE, nu_e, _, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qd)
+            out["p_TB"][k], out["R_TB"][k], out["h"][k] = c["p_TB"], c["R_TB"], c["h"]
+            out["P_h"][k] = np.diag(c["P"])[6:]
+            out["p_TE"][k], out["nu_e"][k] = p_TE, nu_e
+    return out
+
+
+@pytest.fixture(scope="module")
+def sec7():
+    from ffdrake.scenario import initial_state, load_scenario, scenario_robot_model
+    s = load_scenario("paper_sec7")
+    model = scenario_robot_model(s)
+    return model, initial_state(s, model)
+
+
+def settings(model, rate_hz: float, latency: int, **kw) -> ob.Settings:
+    base = dict(position_std=0.0, angle_std=0.0, twist_std=(0.0, 0.0), q_std=0.0, qdot_std=0.0)
+    base.update(kw)
+    return ob.Settings(n=model.n, r=model.r, dt=1.0 / rate_hz, history=latency + 4, **base)
+
+
+@pytest.mark.parametrize("latency", [0, 100], ids=["no latency", "50 ms late"])
+def test_exact_sensors_give_the_true_state(sec7, latency):
+    """With exact joints and an exact camera (30 Hz), the estimate is the true state to 1e-9 at every tick from the
+    first frame on, with or without latency (the delayed frame corrects the state at its own tick and the history
+    is re-propagated). 1e-9: Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here."""
+    model, x0 = sec7
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=1.0)
+    est = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency)
+    ready = ~np.isnan(est["h"][:, 0])
+    assert np.argmax(ready) == latency  # initialised when the first frame arrives
+    k = np.nonzero(ready)[0]
+    assert np.abs(est["p_TB"][k] - m.p[k]).max() < 1e-9
+    assert np.abs(est["R_TB"][k] - m.R[k]).max() < 1e-9
+    assert np.abs(est["h"][k] - m.h).max() < 1e-9 * np.abs(m.h).max()
+    nu_e = np.array([t.J @ np.concatenate([ob.base_twist_from_momentum(m.R[j], m.p[j], m.h, t.Hb_inv,
+                                                                        t.H_bm @ m.qdot[j]), m.qdot[j]])
+                     for j, t in zip(k, [m.terms[j] for j in k])])
+    assert np.abs(est["nu_e"][k] - nu_e).max() < 1e-9
+
+
+CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2), q=1e-5, qdot=3e-4)
+
+
+def test_momentum_estimate_is_unbiased_under_noise(sec7):
+    """Camera at 30 Hz, 50 ms late, noise 0.1 mm / 0.05 deg (twist 3 mm/s, 0.026 rad/s at initialisation), encoders
+    1e-5 rad and 3e-4 rad/s, at a 500 Hz tick (cheaper than 2 kHz; the filter's math is the same). Over 12 seeds
+    the final h error has a mean within 3 standard errors of zero in every component (a bias of the kind of the
+    static map (46), quadratic in the noise, would show), and its spread agrees with the filter's own covariance
+    within a factor 2.5 (a filter that mis-scaled its noise by 10 would fail)."""
+    model, x0 = sec7
+    rate, latency = 500.0, 25
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=2.0)
+    cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
+                   twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"])
+    runs = [run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=seed) for seed in range(12)]
+    err = np.array([r["h"][-1] - m.h for r in runs])
+    se = err.std(axis=0, ddof=1) / np.sqrt(len(err))
+    assert np.all(np.abs(err.mean(axis=0)) < 3 * se), (err.mean(axis=0), se)
+    ratio = err.std(axis=0, ddof=1) / np.sqrt(np.mean([r["P_h"][-1] for r in runs], axis=0))
+    assert np.all((ratio > 1 / 2.5) & (ratio < 2.5)), ratio
+    assert np.median(np.linalg.norm(err, axis=1)) < 0.02 * np.linalg.norm(m.h)
