@@ -360,9 +360,11 @@ def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, 
          frame: Frame | None) -> None:
     """Tick k of the filter, in place on its state x: store the joints and their terms, propagate from tick k-1,
     and if `frame` is new (its index above the last one processed) initialise from it or correct the state at the
-    frame's tick and re-propagate to k with the stored joints."""
+    frame's tick and re-propagate to k with the stored joints. A tick already done is left as it is."""
     K, n = cfg.history, cfg.n
     head, sl = state_views(x, n, K)
+    if k == head["tick"][0]:  # this tick is done (an initialisation event and the periodic one at t = 0)
+        return
     s = k % K
     sl["tick"][s] = k
     sl["q"][s], sl["qdot"][s] = q, qdot

@@ -89,6 +89,28 @@ class JointSensorConfig:
 
 
 @dataclass
+class ObserverConfig:
+    """The momentum-aware observer (ffdrake.observer; docs/observer.md): when enabled, the controllers read its
+    estimate at the control rate instead of the sensors and (46)-(48). The camera's rate and latency are
+    camera.sample_rate_hz and camera.delay_s (a whole number of control periods); the encoders are read at every
+    control tick. Args:
+        enabled: use the observer (needs control_rate_hz > 0 and camera.sample_rate_hz > 0).
+        position_std [m], angle_std [rad]: the camera noise the filter assumes (0 = the camera's own, camera.position
+            and camera.angle); the encoder and twist noise it assumes are the sensors' own.
+        pose_random_walk: [position m/sqrt(s), angle rad/sqrt(s)]: process noise on the base pose (model error).
+        momentum_random_walk: [linear kg m/s/sqrt(s), angular kg m^2/s/sqrt(s)]: process noise on h (0 = conserved).
+        initial_momentum_std: [linear kg m/s, angular kg m^2/s]: added to h's initial covariance.
+    """
+
+    enabled: bool = False
+    position_std: float = 0.0  # m
+    angle_std: float = 0.0  # rad
+    pose_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # m/sqrt(s), rad/sqrt(s)
+    momentum_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s/sqrt(s), kg m^2/s/sqrt(s)
+    initial_momentum_std: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s, kg m^2/s
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -116,6 +138,7 @@ class Scenario:
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
+        observer: the momentum-aware observer between the sensors and the controller (ObserverConfig).
     """
 
     model: str = "free_floating_7dof"
@@ -143,6 +166,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -233,7 +257,7 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             v = getattr(cfg, key)
             if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
                 _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
-        if cfg.delay_s > 0:
+        if cfg.delay_s > 0 and not (group == "camera" and s.observer.enabled):
             steps = cfg.delay_s * cfg.sample_rate_hz
             if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
                 _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
@@ -241,6 +265,30 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
+    if s.observer.enabled:
+        _validate_observer(s, source)
+
+
+def _validate_observer(s: Scenario, source: str) -> None:
+    o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    if not f > 0:
+        _fail(source, "control_rate_hz", "must be > 0 with observer.enabled (the observer runs at the control rate).")
+    if not 0 < c.sample_rate_hz <= f:
+        _fail(source, "camera.sample_rate_hz", f"is {c.sample_rate_hz:g}; with observer.enabled give the camera's "
+              f"frame rate, in (0, control_rate_hz = {f:g}] Hz.")
+    if abs(c.delay_s * f - round(c.delay_s * f)) > 1e-6:
+        _fail(source, "camera.delay_s", f"is {c.delay_s:g} s; with observer.enabled it must be a whole number of "
+              f"control periods (1/{f:g} s).")
+    if js.sample_rate_hz not in (0.0, f) or js.delay_s:
+        _fail(source, "joint_sensors", "with observer.enabled the encoders are read at every control tick: give "
+              "sample_rate_hz 0 (or control_rate_hz) and delay_s 0.")
+    for key, size in (("pose_random_walk", 2), ("momentum_random_walk", 2), ("initial_momentum_std", 2)):
+        v = getattr(o, key)
+        if len(v) != size or not all(math.isfinite(x) and x >= 0 for x in v):
+            _fail(source, f"observer.{key}", f"is {v}; give {size} numbers >= 0.")
+    for key in ("position_std", "angle_std"):
+        if not (math.isfinite(getattr(o, key)) and getattr(o, key) >= 0):
+            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the camera's).")
 
 
 @dataclass
@@ -377,33 +425,17 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)
 
-    js, c = s.joint_sensors, s.camera
     state = plant.get_state_output_port()
-    hold_state = holds_state(s) if sample_state is None else sample_state
-    if hold_state and s.control_rate_hz <= 0:
-        raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
-    sensed = state
-    if hold_state:
-        sampler = builder.AddNamedSystem("state_sampler", ZeroOrderHold(1.0 / s.control_rate_hz, state.size()))
-        builder.Connect(state, sampler.get_input_port())
-        sensed = sampler.get_output_port()
-    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
-        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
-        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
-    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
-        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
-        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
-        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
-        seed=s.seed))
-    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
-                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
-    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
-                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
-                     for name in ("ee_pose", "ee_twist")})
-    estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
+    if s.observer.enabled:
+        if sample_state:
+            raise ScenarioError("scenario: with observer.enabled the sensors read the plant at the control ticks; "
+                                "the plant state is not held.")
+        hold_state = False
+        measured, estimator = add_observed_measurements(builder, s, plant_model, controller_model, X_WT, state)
+    else:
+        hold_state = holds_state(s) if sample_state is None else sample_state
+        measured, estimator = _add_measurements(builder, s, plant_model, controller_model, X_WT, state, hold_state)
     truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
-    for sys in (joints, camera):
-        builder.Connect(sensed, sys.GetInputPort("plant_state"))
     builder.Connect(state, truth.GetInputPort("plant_state"))
     if s.controller in ("decoupling", "fl"):
         if s.controller == "decoupling":
@@ -417,11 +449,10 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
     else:
         controller = builder.AddNamedSystem("controller", GeneralizedJacobianPD(controller_model, gains))
-    for sys in (estimator, controller):
-        for name, port in measured.items():
-            builder.Connect(port, sys.GetInputPort(name))
+    for name, port in measured.items():
+        builder.Connect(port, controller.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
-    if s.control_rate_hz > 0 and not hold_state:
+    if s.control_rate_hz > 0 and not hold_state and not s.observer.enabled:  # the observer's output is held
         zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
         builder.Connect(tau, zoh.get_input_port())
         tau = zoh.get_output_port()
@@ -450,6 +481,83 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
 
 
+def _add_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.RobotModel,
+                      controller_model: dy.RobotModel, X_WT: RigidTransform, state, hold_state: bool):
+    """The sensors (sampled and delayed as configured, behind a state hold if hold_state) and the estimator
+    (46)-(48): ({measurement name: port}, estimator)."""
+    js, c = s.joint_sensors, s.camera
+    n = plant_model.n
+    if hold_state and s.control_rate_hz <= 0:
+        raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
+    sensed = state
+    if hold_state:
+        sampler = builder.AddNamedSystem("state_sampler", ZeroOrderHold(1.0 / s.control_rate_hz, state.size()))
+        builder.Connect(state, sampler.get_input_port())
+        sensed = sampler.get_output_port()
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
+        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
+        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
+        seed=s.seed))
+    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
+                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
+    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
+                     for name in ("ee_pose", "ee_twist")})
+    estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
+    for name, port in measured.items():
+        builder.Connect(port, estimator.GetInputPort(name))
+    for sys in (joints, camera):
+        builder.Connect(sensed, sys.GetInputPort("plant_state"))
+    return measured, estimator
+
+
+def add_observed_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.RobotModel,
+                              controller_model: dy.RobotModel, X_WT: RigidTransform, state):
+    """The observer's chain (observer.enabled): the encoders and the camera on the continuous plant state, the
+    camera's frames at camera.sample_rate_hz arriving camera.delay_s late (CameraFrames), and the observer
+    (MomentumObserver, on the controller's model) reading both at every control tick: ({name: port} of the
+    controllers' measurement inputs, the observer, whose `h` and `v_n` replace the estimator's)."""
+    from ffdrake.systems.observer import CameraFrames, MomentumObserver
+    js, c = s.joint_sensors, s.camera
+    n, f = plant_model.n, s.control_rate_hz
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot, noise_period=1.0 / f,
+        seed=s.seed))
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
+        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz, seed=s.seed))
+    latency = int(round(c.delay_s * f))
+    frames = builder.AddNamedSystem("camera_frames", CameraFrames(f, c.sample_rate_hz, latency))
+    observer = builder.AddNamedSystem("observer", MomentumObserver(controller_model, observer_settings(
+        s, controller_model)))
+    for sys in (joints, camera):
+        builder.Connect(state, sys.GetInputPort("plant_state"))
+    for name in ("ee_pose", "ee_twist"):
+        builder.Connect(camera.GetOutputPort(name), frames.GetInputPort(name))
+    builder.Connect(frames.GetOutputPort("frame"), observer.GetInputPort("frame"))
+    for name in ("q", "qdot"):
+        builder.Connect(joints.GetOutputPort(name), observer.GetInputPort(name))
+    return {name: observer.GetOutputPort(name) for name in ("q", "qdot", "ee_pose", "ee_twist")}, observer
+
+
+def observer_settings(s: Scenario, model: dy.RobotModel):
+    """The filter's constants (ffdrake.observer.Settings) of a scenario with observer.enabled: its noise the
+    sensors' (or observer.position_std / angle_std), its history the camera latency plus two frame periods."""
+    from ffdrake.observer import Settings
+    o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    latency = int(round(c.delay_s * f))
+    return Settings(n=model.n, r=model.r, dt=1.0 / f, history=latency + int(math.ceil(2 * f / c.sample_rate_hz)) + 2,
+                    position_std=o.position_std or c.position, angle_std=o.angle_std or c.angle,
+                    twist_std=(c.linear_velocity, c.angular_velocity), q_std=js.q, qdot_std=js.qdot,
+                    pose_rw=tuple(o.pose_random_walk), momentum_rw=tuple(o.momentum_random_walk),
+                    momentum_std=tuple(o.initial_momentum_std))
+
+
 def holds_state(s: Scenario) -> bool:
     """Whether build_diagram samples the plant state at the control rate (a ZeroOrderHold `state_sampler` in front
     of the sensors, the torque driving the plant directly) instead of holding the torque (`torque_hold`).
@@ -469,7 +577,7 @@ def holds_state(s: Scenario) -> bool:
 
 def with_changes(s: Scenario, **changes) -> Scenario:
     """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera", "joint_sensors"):
+    for key in ("gains", "camera", "joint_sensors", "observer"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
     out = dataclasses.replace(s, **changes)
