@@ -1,0 +1,193 @@
+"""The packed model and the work buffers of the kernels, as named views (numba namedtuples).
+
+The model is two flat arrays (ints `mi`, floats `mf`) packed once by `FastModel`; the work buffers (the *data*,
+Pinocchio-style) are two flat arrays (floats `wf`, ints `wi`) allocated once. `model_views` and `work_views` cut
+them into named arrays, in the order of MODEL_INTS / MODEL_FLOATS and WORK (the declarations below, which
+`FastModel` packs and sizes from): a kernel reads `w.H`, `m.axis_F[k]`, never an offset.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+from numba import njit
+
+# The packed model, in packing order: (name, shape in nb bodies (the base is body 0), n joints, N = 6 + n).
+MODEL_INTS = (("parent", "nb"), ("joint", "nb"), ("ncol", "nb"), ("cols", "nb x N"), ("split", "N"))
+MODEL_FLOATS = (("R_PF", "nb x 3 x 3"), ("R_MC", "nb x 3 x 3"), ("I_C", "nb x 3 x 3"), ("p_PF", "nb x 3"),
+                ("axis_F", "nb x 3"), ("p_MC", "nb x 3"), ("com_C", "nb x 3"), ("mass", "nb"), ("R_CE", "3 x 3"),
+                ("p_CE", "3"))
+# mi starts with [nb, n, r, ee]. parent, joint (-1: none) per body; cols[k, :ncol[k]] are the columns of v that
+# body k's Jacobians depend on (0..5, then its ancestors' joints, ascending); split = [the 12 columns of T_s, the r
+# redundant columns] (dynamics._split_columns). Per body: the joint frame F in the parent (R_PF, p_PF), the unit
+# axis in F, the body frame C in the joint's child frame M (R_MC, p_MC), the inertia about the CoM in C, the CoM in
+# C, the mass (body 0: the base, identity frames). E in its body's frame: R_CE, p_CE.
+# The model as views: the ints; frames = (R_PF, R_MC, I_C) and vectors = (p_PF, axis_F, p_MC, com_C), each nb x ...;
+# mass, R_CE, p_CE.
+Model = namedtuple("Model", ("nb", "n", "r", "N", "ee") + tuple(name for name, _ in MODEL_INTS)
+                   + ("frames", "vectors", "mass", "R_CE", "p_CE"))
+
+# The work buffers, in allocation order: groups of members of one shape (r = N - 12), in the reference frame R of
+# the call (T, or the base frame for the quantities that depend on q alone). A kernel reads a member as
+# b.<group>[<member>_] (b.square[H_] is H), or b.<group> for a group of one.
+WORK_GROUPS = (  # (group, shape of each member, members)
+    # per body: rotation, inertia about the CoM
+    ("frames", "nb x 3 x 3", ("R", "I")),
+    # per body: origin, CoM, angular velocity, origin and CoM velocity, joint frame origin
+    ("body_vectors", "nb x 3", ("p", "c", "w", "v_o", "c_dot", "o_F")),
+    # per joint: axis, origin, their rates
+    ("joint_vectors", "n x 3", ("axis", "origin", "axis_dot", "origin_dot")),
+    # E's rotation, the base's; 3x3 scratch
+    ("rotations", "3 x 3", ("R_E", "R0", "M3a", "M3b")),
+    # E's position and velocities; the base position
+    ("points", "3", ("p_E", "w_E", "v_E", "p0")),
+    # Jacobians of each body's angular and CoM velocity, and their rates; row nb: the EE point p_E
+    ("jacobians", "nb + 1 x 3 x N", ("Jw", "Jv", "Jw_dot", "Jv_dot")),
+    # rows 0:6 of T_N (T_N_dot) hold J (J_dot), rows 6:12 L (L_dot), rows 12: N (N_dot); LU: T_N's factors
+    ("square", "N x N", ("H", "S", "T_N", "T_N_dot", "T_N_inv", "T_N_inv_dot", "M_N", "C_N", "LU", "X", "Y", "H_dot")),
+    # Z, Z_dot, Z H, Z H_dot, N (before its copy into T_N), the right-hand side of N_dot
+    ("null_rows", "r x N", ("Z", "Z_dot", "ZH", "ZH_dot", "N_rows", "N_rhs")),
+    # G = Z H Z^T, its rate, its LU factors
+    ("null_inertia", "r x r", ("G", "G_dot", "G_lu")),
+    # W = T_s^{-1} T_r (Z = -W^T on T_s's columns), its rate
+    ("split_columns", "12 x r", ("W", "W_dot")),
+    # T_s's LU factors; its copy for cond_2
+    ("squares12", "12 x 12", ("T_s", "T_s_copy")),
+    # H_b^{-1} H_bm and Jhat_m of (12), Jacobi scratch
+    ("joint_blocks", "6 x n", ("Hb_inv_Hbm", "Jhat", "Jhat_copy")),
+    # LU factors of J_b (48) or H_b (12)
+    ("A6", "6 x 6", ("A6",)),
+    # per-body products (I Jw)
+    ("P", "3 x N", ("P",)),
+    # v = [nu_b; qdot] and scratch vectors
+    ("vectors", "N", ("v", "u", "a", "d", "y")),
+    # f_bar's scratch
+    ("f12", "12", ("f12",)),
+)
+WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"))  # LU pivots
+WORK_FLOATS = tuple((name, shape) for _, shape, members in WORK_GROUPS for name in members)  # member by member
+Work = namedtuple("Work", tuple(group for group, _, _ in WORK_GROUPS) + tuple(name for name, _ in WORK_INTS))
+
+# The index of each member in its group (numba reads module-level ints as constants; checked below).
+R_, I_ = range(2)  # frames
+p_, c_, w_, v_o_, c_dot_, o_F_ = range(6)  # body_vectors
+axis_, origin_, axis_dot_, origin_dot_ = range(4)  # joint_vectors
+R_E_, R0_, M3a_, M3b_ = range(4)  # rotations
+p_E_, w_E_, v_E_, p0_ = range(4)  # points
+Jw_, Jv_, Jw_dot_, Jv_dot_ = range(4)  # jacobians
+H_, S_, T_N_, T_N_dot_, T_N_inv_, T_N_inv_dot_, M_N_, C_N_, LU_, X_, Y_, H_dot_ = range(12)  # square
+Z_, Z_dot_, ZH_, ZH_dot_, N_rows_, N_rhs_ = range(6)  # null_rows
+G_, G_dot_, G_lu_ = range(3)  # null_inertia
+W_, W_dot_ = range(2)  # split_columns
+T_s_, T_s_copy_ = range(2)  # squares12
+Hb_inv_Hbm_, Jhat_, Jhat_copy_ = range(3)  # joint_blocks
+v_, u_, a_, d_, y_ = range(5)  # vectors
+R_PF_, R_MC_, I_C_ = range(3)  # Model.frames
+p_PF_, axis_F_, p_MC_, com_C_ = range(4)  # Model.vectors
+
+
+def _check_indices() -> None:
+    """The member indices above are the positions in WORK_GROUPS and MODEL_FLOATS."""
+    groups = [members for _, _, members in WORK_GROUPS if len(members) > 1]
+    groups += [("R_PF", "R_MC", "I_C"), ("p_PF", "axis_F", "p_MC", "com_C")]
+    for members in groups:
+        for k, name in enumerate(members):
+            if globals()[name + "_"] != k:
+                raise AssertionError(f"ffdrake.fast.buffers: {name}_ is not the index of {name}")
+
+
+_check_indices()
+
+
+def _count(shape: str, nb: int, n: int) -> int:
+    """The number of entries of a shape of the declarations above."""
+    N = 6 + n
+    sizes = {"nb": nb, "nb + 1": nb + 1, "n": n, "N": N, "r": N - 12}
+    out = 1
+    for dim in shape.split(" x "):
+        out *= sizes[dim] if dim in sizes else int(dim)
+    return out
+
+
+def work_lengths(nb: int, n: int) -> tuple[int, int]:
+    """(floats, ints) of the work buffers."""
+    return (sum(_count(s, nb, n) for _, s in WORK_FLOATS), sum(_count(s, nb, n) for _, s in WORK_INTS))
+
+
+def model_length(nb: int, n: int) -> int:
+    """The number of floats of the packed model."""
+    return sum(_count(s, nb, n) for _, s in MODEL_FLOATS)
+
+
+@njit(cache=True, inline="always")
+def model_views(mi, mf) -> Model:
+    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS). Arrays of one shape are cut from
+    one block (one reshape each block, indexing for its members: a reshape costs ~30 ns, an index ~1 ns)."""
+    nb, n, r, ee = mi[0], mi[1], mi[2], mi[3]
+    N = 6 + n
+    o = 4
+    parent = mi[o:o + nb]
+    o += nb
+    joint = mi[o:o + nb]
+    o += nb
+    ncol = mi[o:o + nb]
+    o += nb
+    cols = mi[o:o + nb * N].reshape((nb, N))
+    o += nb * N
+    split = mi[o:o + N]
+    R3 = mf[0:nb * 27].reshape((3, nb, 3, 3))
+    f = nb * 27
+    v3 = mf[f:f + nb * 12].reshape((4, nb, 3))
+    f += nb * 12
+    mass = mf[f:f + nb]
+    f += nb
+    R_CE = mf[f:f + 9].reshape((3, 3))
+    f += 9
+    p_CE = mf[f:f + 3]
+    return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, R3, v3, mass, R_CE, p_CE)
+
+
+@njit(cache=True, inline="always")
+def work_views(wf, wi, nb, n):
+    """The work buffers (wf, wi) as named views (see WORK_FLOATS, WORK_INTS), and the number of floats used; cut
+    by shape as model_views."""
+    N = 6 + n
+    r = N - 12
+    o = 0
+    B33 = wf[o:o + 2 * nb * 9].reshape((2, nb, 3, 3))
+    o += 2 * nb * 9
+    B3 = wf[o:o + 6 * nb * 3].reshape((6, nb, 3))
+    o += 6 * nb * 3
+    J3 = wf[o:o + 4 * n * 3].reshape((4, n, 3))
+    o += 4 * n * 3
+    M33 = wf[o:o + 36].reshape((4, 3, 3))
+    o += 36
+    V3 = wf[o:o + 12].reshape((4, 3))
+    o += 12
+    Jac = wf[o:o + 4 * (nb + 1) * 3 * N].reshape((4, nb + 1, 3, N))
+    o += 4 * (nb + 1) * 3 * N
+    NN = wf[o:o + 12 * N * N].reshape((12, N, N))
+    o += 12 * N * N
+    RN = wf[o:o + 6 * r * N].reshape((6, r, N))
+    o += 6 * r * N
+    RR = wf[o:o + 3 * r * r].reshape((3, r, r))
+    o += 3 * r * r
+    TR = wf[o:o + 2 * 12 * r].reshape((2, 12, r))
+    o += 2 * 12 * r
+    TS = wf[o:o + 2 * 144].reshape((2, 12, 12))
+    o += 2 * 144
+    SN = wf[o:o + 3 * 6 * n].reshape((3, 6, n))
+    o += 3 * 6 * n
+    A6 = wf[o:o + 36].reshape((6, 6))
+    o += 36
+    P = wf[o:o + 3 * N].reshape((3, N))
+    o += 3 * N
+    VN = wf[o:o + 5 * N].reshape((5, N))
+    o += 5 * N
+    f12 = wf[o:o + 12]
+    o += 12
+    piv_N = wi[0:N]
+    piv_12 = wi[N:N + 12]
+    piv_r = wi[N + 12:N + 12 + r]
+    piv_6 = wi[N + 12 + r:N + 18 + r]
+    return Work(B33, B3, J3, M33, V3, Jac, NN, RN, RR, TR, TS, SN, A6, P, VN, f12, piv_N, piv_12, piv_r, piv_6), o
