@@ -126,15 +126,54 @@ def truth(r: int) -> Layout:
                   {name: units for name, _, units in _TRUTH})
 
 
-def logged_signals(n: int, r: int) -> dict[str, Layout]:
+# A camera frame as systems.observer.CameraFrames outputs it: its index (-1 before the first), the control tick it
+# was taken at, and the camera's outputs then.
+CAMERA_FRAME = Layout((("index", 1), ("tick", 1))) + CAMERA
+
+
+def observer_inputs(n: int) -> Layout:
+    """The momentum-aware observer's inputs: the encoders at the tick and the newest camera frame."""
+    return joint_sensors(n) + CAMERA_FRAME.as_port("frame")
+
+
+_OBSERVER_LOG = (
+    ("ready", 1, "1 once the first camera frame has initialised the observer"),
+    ("base_pose", POSE.size, "the estimated base pose X_TB as a pose port"),
+    ("innovation", 6, "the last frame's residual [p_TE (in T) m; rotation vector (in E) rad]"),
+    ("innovation_std", 6, "its predicted standard deviation, sqrt diag S [m; rad]"),
+    ("h_std", 6, "the estimated standard deviation of h, sqrt diag P_h [kg m/s; kg m^2/s]"),
+)
+
+
+def observer_outputs(n: int, r: int) -> Layout:
+    """The observer's outputs: what the momentum laws read (the measurements and h, v_n, estimated at the tick),
+    then what is logged of the filter."""
+    return law_inputs(n, r) + Layout(tuple((name, size) for name, size, _ in _OBSERVER_LOG),
+                                     {name: units for name, _, units in _OBSERVER_LOG})
+
+
+# Names in Traces of the observer's logged outputs (the rest are the state's, or logged by "h_est" and "v_n").
+_OBSERVER_TRACED = {"ee_pose": "ee_pose_est", "ee_twist": "ee_twist_est", "ready": "observer_ready",
+                    "base_pose": "base_pose_est", "innovation": "innovation", "innovation_std": "innovation_std",
+                    "h_std": "h_std"}
+
+
+def logged_signals(n: int, r: int, *, observer: bool = False) -> dict[str, Layout]:
     """What each logger of a scenario's Diagram records, by logger name: the layout of the logged port, of which
-    Traces keeps the named signals of `traced_signals`."""
-    return {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
-            "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
+    Traces keeps the named signals of `traced_signals`. With the observer, `h_est` and `v_n` are its estimates and
+    `observer` records all its outputs."""
+    out = {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
+           "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
+    if observer:
+        out["observer"] = observer_outputs(n, r)
+    return out
 
 
-def traced_signals(n: int, r: int) -> dict[str, list[tuple[str, int, int]]]:
+def traced_signals(n: int, r: int, *, observer: bool = False) -> dict[str, list[tuple[str, int, int]]]:
     """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout."""
-    out = {name: list(layout) for name, layout in logged_signals(n, r).items()}
+    out = {name: list(layout) for name, layout in logged_signals(n, r, observer=observer).items()}
     out["state"] = [s for s in out["state"] if s[0] in ("q", "qdot")]
+    if observer:
+        out["observer"] = [(_OBSERVER_TRACED[name], k, size) for name, k, size in out["observer"]
+                           if name in _OBSERVER_TRACED]
     return out

@@ -35,6 +35,7 @@ from typing import Callable
 
 import numpy as np
 
+from ffdrake.controllers import Measurements, base_twist
 from ffdrake.conventions import skew
 
 NX = 12  # error state: [dp_TB (3, in T); dtheta_B (3); dh (6)]
@@ -238,7 +239,7 @@ def initial_state(terms: JointTerms, qdot: np.ndarray, R_TE: np.ndarray, p_TE: n
     R_TB = R_TE @ terms.R_BE.T
     p_TB = p_TE - R_TB @ terms.p_BE
     Jb = terms.J[:, :6]
-    nu_b = np.linalg.solve(Jb, nu_e - terms.J[:, 6:6 + n] @ qdot)
+    nu_b = base_twist(terms.J, Measurements(q=np.zeros(n), qdot=qdot, R_TE=R_TE, p_TE=p_TE, nu_e=nu_e))
     Hb = np.linalg.inv(terms.Hb_inv)
     h = momentum_about_target(R_TB, p_TB, Hb @ nu_b + terms.H_bm @ qdot)
     _, Hm = frame_residual(R_TB, p_TB, terms, R_TE, p_TE)

@@ -458,9 +458,12 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     builder.Connect(tau, plant.get_actuation_input_port())
 
     # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
-    loggers, signals = {}, traced_signals(n, r)
-    for name, port in (("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
-                       ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)):
+    loggers, signals = {}, traced_signals(n, r, observer=s.observer.enabled)
+    logged = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+              ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
+    if s.observer.enabled:
+        logged.append(("observer", estimator.GetOutputPort("all")))
+    for name, port in logged:
         loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
         loggers[name].set_name(f"log_{name}")
     diagram = builder.Build()

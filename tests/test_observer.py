@@ -164,3 +164,39 @@ def test_momentum_estimate_is_unbiased_under_noise(sec7):
     ratio = err.std(axis=0, ddof=1) / np.sqrt(np.mean([r["P_h"][-1] for r in runs], axis=0))
     assert np.all((ratio > 1 / 2.5) & (ratio < 2.5)), ratio
     assert np.median(np.linalg.norm(err, axis=1)) < 0.02 * np.linalg.norm(m.h)
+
+
+@pytest.fixture(scope="module")
+def camera_runs():
+    """The packaged scenario paper_sec7_camera30hz with the decoupling control (until it leaves Q) and PD (12 s)."""
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    s = load_scenario("paper_sec7_camera30hz")
+    return {"decoupling": simulate(s, progress=False),
+            "pd": simulate(with_changes(s, controller="pd", duration_s=12.0), progress=False)}
+
+
+def _rms_after(traces, t0: float) -> float:
+    e = traces["ee_position_error_norm"][:, 0]
+    return float(np.sqrt(np.mean(e[traces.t >= t0] ** 2)))
+
+
+@pytest.mark.slow
+def test_camera30hz_decoupling_holds_below_0p1mm_and_pd_is_10x_worse(camera_runs):
+    """Issue 16's numbers on the packaged scenario: the decoupling control with the observer holds the EE error below
+    0.1 mm RMS from 10 s until it leaves Q, PD with the same observer stays at >= 10 times that over 10-12 s."""
+    dec, pd = camera_runs["decoupling"], camera_runs["pd"]
+    assert dec.t[-1] > 15.0 and dec.stop_reason.startswith(("left Q", "duration"))
+    assert _rms_after(dec, 10.0) < 1e-4
+    assert _rms_after(pd, 10.0) >= 10 * _rms_after(dec, 10.0)
+
+
+@pytest.mark.slow
+def test_camera30hz_momentum_estimate_within_1pc_by_5s(camera_runs):
+    """The observer's h is within 1 % of the true momentum from 5 s on (relative to |h|), and before the first frame
+    arrives (50 ms) it outputs nothing (h = 0)."""
+    tr = camera_runs["decoupling"]
+    h, ht = tr["h_est"], tr["h_true"]
+    rel = np.linalg.norm(h - ht, axis=1) / np.linalg.norm(ht, axis=1)
+    assert rel[tr.t >= 5.0].max() < 0.01
+    assert np.all(h[tr.t < 0.05 - 1e-9] == 0) and np.all(tr["observer_ready"][tr.t >= 0.05 + 1e-9] == 1)
