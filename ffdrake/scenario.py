@@ -370,6 +370,44 @@ def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, 
     return float(lam / rate_hz)
 
 
+def camera_loop_delay_ticks(s: Scenario) -> int | None:
+    """The age, in control periods, of the camera measurement the fastest loop (the EE roll) acts on, at worst:
+    0 through the observer (it closes on the encoders, read at the tick, and propagates the camera's correction);
+    else, for a camera sampled at f_c with delay L read by a torque hold at f: 1 + L f for f_c = f (the two holds
+    update at the same instants, campaign.roll_mode) and ceil((1 / f_c + L) f) for a slower camera (a frame is
+    used until the next one arrives). None for continuous control or a continuous, undelayed camera."""
+    f, c = s.control_rate_hz, s.camera
+    if not f:
+        return None
+    if s.observer.enabled:
+        return 0
+    if not c.sample_rate_hz:
+        return None if not c.delay_s else int(round(c.delay_s * f))
+    if abs(c.sample_rate_hz - f) <= 1e-9 * f:
+        return 1 + int(round(c.delay_s * f))
+    return int(math.ceil((1.0 / c.sample_rate_hz + c.delay_s) * f - 1e-9))
+
+
+def check_camera_loop(s: Scenario, a: float) -> None:
+    """The sampling-stability check extended to the camera: the EE roll (a = dt lambda_max(M^-1 D), see
+    sampling_stability_ratio) behind `camera_loop_delay_ticks` d of delay has the spectral radius
+    campaign.roll_mode.roll_loop_radius(a, d). With the observer d = 0 and the control-rate check is the whole
+    condition (the camera's rate and latency only set how large the estimate's error grows between frames). Without
+    it, a radius above 1 cannot be stable: a warning names the radius and the remedies (the observer, or D_r and
+    K_r detuned until a < the limit for that delay); the comparison's delay levels are run to show exactly this."""
+    from ffdrake.campaign.roll_mode import roll_loop_radius
+    d = camera_loop_delay_ticks(s)
+    if d is None or s.observer.enabled:
+        return
+    rho = roll_loop_radius(a, d)
+    if rho > 1.0 + 1e-6:
+        c = s.camera
+        warnings.warn(f"camera at {c.sample_rate_hz:g} Hz with delay {c.delay_s * 1e3:g} ms read directly by a "
+                      f"{s.control_rate_hz:g} Hz loop: the end-effector roll (dt * lambda_max(M^-1 D) = {a:.2f}) "
+                      f"behind {d} samples of delay has spectral radius {rho:.3g} > 1 and cannot be stable; enable "
+                      "the observer (observer.enabled: true) or detune gains.D_r and gains.K_r.", stacklevel=3)
+
+
 def linear_target(model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform, gains: Gains) -> LinearTarget:
     """The linear closed loop that feedback linearization imposes, fixed at the initial state."""
     from ffdrake.plant import X_TB_from_world
@@ -423,6 +461,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     if ratio > WARN_SAMPLING_RATIO:
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)
+    check_camera_loop(s, ratio)
 
     state = plant.get_state_output_port()
     if s.observer.enabled:

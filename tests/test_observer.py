@@ -200,3 +200,39 @@ def test_camera30hz_momentum_estimate_within_1pc_by_5s(camera_runs):
     rel = np.linalg.norm(h - ht, axis=1) / np.linalg.norm(ht, axis=1)
     assert rel[tr.t >= 5.0].max() < 0.01
     assert np.all(h[tr.t < 0.05 - 1e-9] == 0) and np.all(tr["observer_ready"][tr.t >= 0.05 + 1e-9] == 1)
+
+
+def test_camera_loop_check():
+    """The sampling-stability check extended to the camera: a 30 Hz camera 50 ms late read directly by the 2 kHz
+    loop cannot be stable (the EE roll behind 167 samples of delay) and warns, naming the observer; through the
+    observer the roll loop has no delay (d = 0) and nothing is said; sensors at the control rate with no delay
+    (d = 1, radius sqrt(a) = 1, marginal: the comparison's `sampled` level) are not refused either."""
+    import warnings
+    from ffdrake.scenario import build_diagram, camera_loop_delay_ticks, load_scenario, with_changes
+    s = load_scenario("paper_sec7_camera30hz")
+    assert camera_loop_delay_ticks(s) == 0
+    raw = with_changes(s, observer={"enabled": False}, camera={"delay_s": 1 / 30})
+    assert camera_loop_delay_ticks(raw) == math.ceil(2000 * 2 / 30)
+    with pytest.warns(UserWarning, match="cannot be stable.*observer.enabled"):
+        build_diagram(raw)
+    sampled = with_changes(load_scenario("paper_sec7"), camera={"sample_rate_hz": 2000.0},
+                           joint_sensors={"sample_rate_hz": 2000.0})
+    assert camera_loop_delay_ticks(sampled) == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        build_diagram(s)
+        build_diagram(sampled)
+
+
+def test_observer_scenario_refusals():
+    """A latency that is not a whole number of control periods, a camera faster than the control, or encoders with
+    their own sampling are refused with the key named."""
+    from ffdrake.errors import ScenarioError
+    from ffdrake.scenario import load_scenario, with_changes
+    s = load_scenario("paper_sec7_camera30hz")
+    for changes, key in (({"camera": {"delay_s": 0.00025}}, "camera.delay_s"),
+                         ({"camera": {"sample_rate_hz": 4000.0}}, "camera.sample_rate_hz"),
+                         ({"joint_sensors": {"sample_rate_hz": 500.0}}, "joint_sensors"),
+                         ({"control_rate_hz": 0.0}, "control_rate_hz")):
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            with_changes(s, **changes)
