@@ -6,6 +6,8 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py singularity        # ffdrake singularity on paper_sec7 (~1-2 min)
     python scripts/docs_results.py bench              # ffdrake bench, full (~4 min; run it on an idle machine)
     python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
+    python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
+    python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, reduced (~20 min on 2 cores)
     python scripts/docs_results.py all
 
 Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
@@ -41,6 +43,11 @@ JOBS = {
                                                                  "sigma_min_time.png", "leave_Q_sweep.png"], False),
     "compare": (["compare", "--workers", "2"], ["compare.json", "compare.csv", "compare_metrics.png",
                                                 "compare_responses.png", "compare_uncertainty.png"], False),
+    "observer": (["observer"], ["summary.json", "h_estimate.png", "ee_error.png", "innovations.png"], False),
+    # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
+    "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "1", "--duration", "8",
+                        "--noise", "1"], ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"],
+                       False),
 }
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 

@@ -451,9 +451,35 @@ def singularity_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def observer_markdown(summary: dict) -> str:
+    names = {"with_observer": "decoupling + observer", "pd_with_observer": "PD + observer",
+             "without_observer": "decoupling on the camera directly"}
+    out = [f"| run | EE error RMS after {summary['settled_t_s']:g} s [mm] | final error [mm] | stops [s] | "
+           f"max h error after {summary['h_t_s']:g} s | h error < 1 % from [s] |", "|" + " --- |" * 6]
+    for name, r in summary["runs"].items():
+        out.append(f"| {names.get(name, name)} | {_fmt(r['rms_error_after_settled_mm'])} | "
+                   f"{_fmt(r['final_error_mm'])} | {_fmt(r['t_stop_s'], 4)} ({_cell(r['stop_reason'].split(':')[0])})"
+                   f" | {_fmt(r.get('h_error_rel_after_h_t'))} | {_fmt(r.get('t_h_error_below_1pc_s'))} |")
+    out += ["", f"PD's RMS error over the decoupling control's: {_fmt(summary['pd_over_decoupling_rms'])}."]
+    return "\n".join(out) + "\n"
+
+
+def observer_sweep_markdown(data: dict) -> str:
+    out = [f"{data['n']} uncertain model(s) per case, {data['duration_s']:g} s per run.", "",
+           "| camera [Hz] | latency [ms] | noise | controller | final error [mm] | members: max final error [mm] | "
+           "status | advantage over PD |", "|" + " --- |" * 8]
+    for r in data["rows"]:
+        out.append(f"| {r['camera_hz']:g} | {r['latency_ms']:g} | x{r['noise_factor']:g} | {r['controller']} | "
+                   f"{_fmt(r['nominal_final_error_mm'])} | {_fmt(r['members_final_error_max_mm'])} | "
+                   f"{r['nominal_status']} | {_cell(_fmt(r['advantage_over_pd']))} |")
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
                  "singularity": ("summary", singularity_markdown),
-                 "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown)}
+                 "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown),
+                 "observer": ("summary", observer_markdown),
+                 "observer_sweep": ("observer_sweep", observer_sweep_markdown)}
 
 
 def results_markdown(name: str) -> str:
