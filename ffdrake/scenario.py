@@ -21,11 +21,11 @@ from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.errors import ModelError, ScenarioError
 from ffdrake.layouts import traced_signals
 from ffdrake.models import absolute_model, model_path
+from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
-from ffdrake.momentum_management import MomentumGains
 from ffdrake.systems.thrusters import ThrusterPorts, ThrustCompensation, add_thrusters
 from ffdrake.thrusters import LAYOUTS, ThrusterLayout, layout_named
 
@@ -120,6 +120,28 @@ class ThrusterConfig:
 
 
 @dataclass
+class ObserverConfig:
+    """The momentum-aware observer (ffdrake.observer; docs/observer.md): when enabled, the controllers read its
+    estimate at the control rate instead of the sensors and (46)-(48). The camera's rate and latency are
+    camera.sample_rate_hz and camera.delay_s (a whole number of control periods); the encoders are read at every
+    control tick. Args:
+        enabled: use the observer (needs control_rate_hz > 0 and camera.sample_rate_hz > 0).
+        position_std [m], angle_std [rad]: the camera noise the filter assumes (0 = the camera's own, camera.position
+            and camera.angle); the encoder and twist noise it assumes are the sensors' own.
+        pose_random_walk: [position m/sqrt(s), angle rad/sqrt(s)]: process noise on the base pose (model error).
+        momentum_random_walk: [linear kg m/s/sqrt(s), angular kg m^2/s/sqrt(s)]: process noise on h (0 = conserved).
+        initial_momentum_std: [linear kg m/s, angular kg m^2/s]: added to h's initial covariance.
+    """
+
+    enabled: bool = False
+    position_std: float = 0.0  # m
+    angle_std: float = 0.0  # rad
+    pose_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # m/sqrt(s), rad/sqrt(s)
+    momentum_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s/sqrt(s), kg m^2/s/sqrt(s)
+    initial_momentum_std: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s, kg m^2/s
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -148,6 +170,7 @@ class Scenario:
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
         thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
+        observer: the momentum-aware observer between the sensors and the controller (ObserverConfig).
     """
 
     model: str = "free_floating_7dof"
@@ -176,6 +199,7 @@ class Scenario:
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
     thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -266,7 +290,7 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             v = getattr(cfg, key)
             if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
                 _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
-        if cfg.delay_s > 0:
+        if cfg.delay_s > 0 and not (group == "camera" and s.observer.enabled):
             steps = cfg.delay_s * cfg.sample_rate_hz
             if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
                 _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
@@ -275,6 +299,8 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
     _validate_thrusters(s, source)
+    if s.observer.enabled:
+        _validate_observer(s, source)
 
 
 def _validate_thrusters(s: Scenario, source: str) -> None:
@@ -297,6 +323,28 @@ def _validate_thrusters(s: Scenario, source: str) -> None:
     if th.enabled and s.controller != "decoupling":
         _fail(source, "thrusters.enabled", f"is true with controller {s.controller!r}; the thrusters fire only "
               "with the decoupling law (compensate: true for its thrust terms, false for the naive variant).")
+
+
+def _validate_observer(s: Scenario, source: str) -> None:
+    o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    if not f > 0:
+        _fail(source, "control_rate_hz", "must be > 0 with observer.enabled (the observer runs at the control rate).")
+    if not 0 < c.sample_rate_hz <= f:
+        _fail(source, "camera.sample_rate_hz", f"is {c.sample_rate_hz:g}; with observer.enabled give the camera's "
+              f"frame rate, in (0, control_rate_hz = {f:g}] Hz.")
+    if abs(c.delay_s * f - round(c.delay_s * f)) > 1e-6:
+        _fail(source, "camera.delay_s", f"is {c.delay_s:g} s; with observer.enabled it must be a whole number of "
+              f"control periods (1/{f:g} s).")
+    if js.sample_rate_hz not in (0.0, f) or js.delay_s:
+        _fail(source, "joint_sensors", "with observer.enabled the encoders are read at every control tick: give "
+              "sample_rate_hz 0 (or control_rate_hz) and delay_s 0.")
+    for key, size in (("pose_random_walk", 2), ("momentum_random_walk", 2), ("initial_momentum_std", 2)):
+        v = getattr(o, key)
+        if len(v) != size or not all(math.isfinite(x) and x >= 0 for x in v):
+            _fail(source, f"observer.{key}", f"is {v}; give {size} numbers >= 0.")
+    for key in ("position_std", "angle_std"):
+        if not (math.isfinite(getattr(o, key)) and getattr(o, key) >= 0):
+            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the camera's).")
 
 
 @dataclass
@@ -377,6 +425,44 @@ def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, 
     return float(lam / rate_hz)
 
 
+def camera_loop_delay_ticks(s: Scenario) -> int | None:
+    """The age, in control periods, of the camera measurement the fastest loop (the EE roll) acts on, at worst:
+    0 through the observer (it closes on the encoders, read at the tick, and propagates the camera's correction);
+    else, for a camera sampled at f_c with delay L read by a torque hold at f: 1 + L f for f_c = f (the two holds
+    update at the same instants, campaign.roll_mode) and ceil((1 / f_c + L) f) for a slower camera (a frame is
+    used until the next one arrives). None for continuous control or a continuous, undelayed camera."""
+    f, c = s.control_rate_hz, s.camera
+    if not f:
+        return None
+    if s.observer.enabled:
+        return 0
+    if not c.sample_rate_hz:
+        return None if not c.delay_s else int(round(c.delay_s * f))
+    if abs(c.sample_rate_hz - f) <= 1e-9 * f:
+        return 1 + int(round(c.delay_s * f))
+    return int(math.ceil((1.0 / c.sample_rate_hz + c.delay_s) * f - 1e-9))
+
+
+def check_camera_loop(s: Scenario, a: float) -> None:
+    """The sampling-stability check extended to the camera: the EE roll (a = dt lambda_max(M^-1 D), see
+    sampling_stability_ratio) behind `camera_loop_delay_ticks` d of delay has the spectral radius
+    campaign.roll_mode.roll_loop_radius(a, d). With the observer d = 0 and the control-rate check is the whole
+    condition (the camera's rate and latency only set how large the estimate's error grows between frames). Without
+    it, a radius above 1 cannot be stable: a warning names the radius and the remedies (the observer, or D_r and
+    K_r detuned until a < the limit for that delay); the comparison's delay levels are run to show exactly this."""
+    from ffdrake.campaign.roll_mode import roll_loop_radius
+    d = camera_loop_delay_ticks(s)
+    if d is None or s.observer.enabled:
+        return
+    rho = roll_loop_radius(a, d)
+    if rho > 1.0 + 1e-6:
+        c = s.camera
+        warnings.warn(f"camera at {c.sample_rate_hz:g} Hz with delay {c.delay_s * 1e3:g} ms read directly by a "
+                      f"{s.control_rate_hz:g} Hz loop: the end-effector roll (dt * lambda_max(M^-1 D) = {a:.2f}) "
+                      f"behind {d} samples of delay has spectral radius {rho:.3g} > 1 and cannot be stable; enable "
+                      "the observer (observer.enabled: true) or detune gains.D_r and gains.K_r.", stacklevel=3)
+
+
 def linear_target(model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform, gains: Gains) -> LinearTarget:
     """The linear closed loop that feedback linearization imposes, fixed at the initial state."""
     from ffdrake.plant import X_TB_from_world
@@ -430,10 +516,76 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     if ratio > WARN_SAMPLING_RATIO:
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=2)
+    check_camera_loop(s, ratio)
 
-    js, c = s.joint_sensors, s.camera
     state = plant.get_state_output_port()
-    hold_state = holds_state(s) if sample_state is None else sample_state
+    if s.observer.enabled:
+        if sample_state:
+            raise ScenarioError("scenario: with observer.enabled the sensors read the plant at the control ticks; "
+                                "the plant state is not held.")
+        hold_state = False
+        measured, estimator = add_observed_measurements(builder, s, plant_model, controller_model, X_WT, state)
+    else:
+        hold_state = holds_state(s) if sample_state is None else sample_state
+        measured, estimator = _add_measurements(builder, s, plant_model, controller_model, X_WT, state, hold_state)
+    truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
+    builder.Connect(state, truth.GetInputPort("plant_state"))
+    if s.controller in ("decoupling", "fl"):
+        if s.controller == "decoupling":
+            law = MomentumDecouplingController(controller_model, gains)
+        else:
+            law = FeedbackLinearizationController(controller_model, gains, linear_target(controller_model, x0, X_WT,
+                                                                                          gains))
+        controller = builder.AddNamedSystem("controller", law)
+        src = estimator if s.momentum_source == "estimator" else truth
+        builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
+        builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
+    else:
+        controller = builder.AddNamedSystem("controller", GeneralizedJacobianPD(controller_model, gains))
+    for name, port in measured.items():
+        builder.Connect(port, controller.GetInputPort(name))
+    tau = controller.GetOutputPort("tau")
+    thrusters = add_scenario_thrusters(builder, s, plant, controller_model, X_WT, measured, estimator) \
+        if s.thrusters.enabled else None
+    if thrusters is not None and s.thrusters.compensate:
+        compensation = builder.AddNamedSystem("thrust_compensation", ThrustCompensation(controller_model))
+        builder.Connect(measured["q"], compensation.GetInputPort("q"))
+        builder.Connect(thrusters.wrench, compensation.GetInputPort("wrench"))
+        total = builder.AddNamedSystem("torque_sum", Adder(2, n))
+        builder.Connect(tau, total.get_input_port(0))
+        builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
+        tau = total.get_output_port()
+    if s.control_rate_hz > 0 and not hold_state and not s.observer.enabled:  # the observer's output is held
+        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+        builder.Connect(tau, zoh.get_input_port())
+        tau = zoh.get_output_port()
+    builder.Connect(tau, plant.get_actuation_input_port())
+
+    # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
+    m = thrusters.manager.layout.m if thrusters is not None else 0
+    loggers, signals = {}, traced_signals(n, r, thrusters=m, observer=s.observer.enabled)
+    logged = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+              ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
+    if s.observer.enabled:
+        logged.append(("observer", estimator.GetOutputPort("all")))
+    if thrusters is not None:
+        logged += [("thrust", thrusters.thrust), ("thruster_wrench", thrusters.wrench),
+                   ("thruster_impulse", thrusters.impulse), ("thrust_momentum", thrusters.thrust_momentum)]
+    for name, port in logged:
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
+    diagram = builder.Build()
+    diagram.set_name(f"ffdrake_{s.controller}")
+    return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
+                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
+
+
+def _add_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.RobotModel,
+                      controller_model: dy.RobotModel, X_WT: RigidTransform, state, hold_state: bool):
+    """The sensors (sampled and delayed as configured, behind a state hold if hold_state) and the estimator
+    (46)-(48): ({measurement name: port}, estimator)."""
+    js, c = s.joint_sensors, s.camera
+    n = plant_model.n
     if hold_state and s.control_rate_hz <= 0:
         raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
     sensed = state
@@ -455,57 +607,54 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                                                   rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
                      for name in ("ee_pose", "ee_twist")})
     estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
-    truth = builder.AddNamedSystem("truth", TruthMonitor(plant_model, X_WT))
+    for name, port in measured.items():
+        builder.Connect(port, estimator.GetInputPort(name))
     for sys in (joints, camera):
         builder.Connect(sensed, sys.GetInputPort("plant_state"))
-    builder.Connect(state, truth.GetInputPort("plant_state"))
-    if s.controller in ("decoupling", "fl"):
-        if s.controller == "decoupling":
-            law = MomentumDecouplingController(controller_model, gains)
-        else:
-            law = FeedbackLinearizationController(controller_model, gains, linear_target(controller_model, x0, X_WT,
-                                                                                          gains))
-        controller = builder.AddNamedSystem("controller", law)
-        src = estimator if s.momentum_source == "estimator" else truth
-        builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
-        builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
-    else:
-        controller = builder.AddNamedSystem("controller", GeneralizedJacobianPD(controller_model, gains))
-    for sys in (estimator, controller):
-        for name, port in measured.items():
-            builder.Connect(port, sys.GetInputPort(name))
-    tau = controller.GetOutputPort("tau")
-    thrusters = add_scenario_thrusters(builder, s, plant, controller_model, X_WT, measured, estimator) \
-        if s.thrusters.enabled else None
-    if thrusters is not None and s.thrusters.compensate:
-        compensation = builder.AddNamedSystem("thrust_compensation", ThrustCompensation(controller_model))
-        builder.Connect(measured["q"], compensation.GetInputPort("q"))
-        builder.Connect(thrusters.wrench, compensation.GetInputPort("wrench"))
-        total = builder.AddNamedSystem("torque_sum", Adder(2, n))
-        builder.Connect(tau, total.get_input_port(0))
-        builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
-        tau = total.get_output_port()
-    if s.control_rate_hz > 0 and not hold_state:
-        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
-        builder.Connect(tau, zoh.get_input_port())
-        tau = zoh.get_output_port()
-    builder.Connect(tau, plant.get_actuation_input_port())
+    return measured, estimator
 
-    # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
-    m = thrusters.manager.layout.m if thrusters is not None else 0
-    loggers, signals = {}, traced_signals(n, r, thrusters=m)
-    ports = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
-             ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
-    if thrusters is not None:
-        ports += [("thrust", thrusters.thrust), ("thruster_wrench", thrusters.wrench),
-                  ("thruster_impulse", thrusters.impulse), ("thrust_momentum", thrusters.thrust_momentum)]
-    for name, port in ports:
-        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
-        loggers[name].set_name(f"log_{name}")
-    diagram = builder.Build()
-    diagram.set_name(f"ffdrake_{s.controller}")
-    return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
-                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
+
+def add_observed_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.RobotModel,
+                              controller_model: dy.RobotModel, X_WT: RigidTransform, state):
+    """The observer's chain (observer.enabled): the encoders and the camera on the continuous plant state, the
+    camera's frames at camera.sample_rate_hz arriving camera.delay_s late (CameraFrames), and the observer
+    (MomentumObserver, on the controller's model) reading both at every control tick: ({name: port} of the
+    controllers' measurement inputs, the observer, whose `h` and `v_n` replace the estimator's)."""
+    from ffdrake.systems.observer import CameraFrames, MomentumObserver
+    js, c = s.joint_sensors, s.camera
+    n, f = plant_model.n, s.control_rate_hz
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot, noise_period=1.0 / f,
+        seed=s.seed))
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
+        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz, seed=s.seed))
+    latency = int(round(c.delay_s * f))
+    frames = builder.AddNamedSystem("camera_frames", CameraFrames(f, c.sample_rate_hz, latency))
+    observer = builder.AddNamedSystem("observer", MomentumObserver(controller_model, observer_settings(
+        s, controller_model)))
+    for sys in (joints, camera):
+        builder.Connect(state, sys.GetInputPort("plant_state"))
+    for name in ("ee_pose", "ee_twist"):
+        builder.Connect(camera.GetOutputPort(name), frames.GetInputPort(name))
+    builder.Connect(frames.GetOutputPort("frame"), observer.GetInputPort("frame"))
+    for name in ("q", "qdot"):
+        builder.Connect(joints.GetOutputPort(name), observer.GetInputPort(name))
+    return {name: observer.GetOutputPort(name) for name in ("q", "qdot", "ee_pose", "ee_twist")}, observer
+
+
+def observer_settings(s: Scenario, model: dy.RobotModel):
+    """The filter's constants (ffdrake.observer.Settings) of a scenario with observer.enabled: its noise the
+    sensors' (or observer.position_std / angle_std), its history the camera latency plus two frame periods."""
+    from ffdrake.observer import Settings
+    o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    latency = int(round(c.delay_s * f))
+    return Settings(n=model.n, r=model.r, dt=1.0 / f, history=latency + int(math.ceil(2 * f / c.sample_rate_hz)) + 2,
+                    position_std=o.position_std or c.position, angle_std=o.angle_std or c.angle,
+                    twist_std=(c.linear_velocity, c.angular_velocity), q_std=js.q, qdot_std=js.qdot,
+                    pose_rw=tuple(o.pose_random_walk), momentum_rw=tuple(o.momentum_random_walk),
+                    momentum_std=tuple(o.initial_momentum_std))
 
 
 def scenario_layout(s: Scenario) -> ThrusterLayout:
@@ -547,7 +696,7 @@ def holds_state(s: Scenario) -> bool:
 
 def with_changes(s: Scenario, **changes) -> Scenario:
     """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera", "joint_sensors", "thrusters"):
+    for key in ("gains", "camera", "joint_sensors", "thrusters", "observer"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
     out = dataclasses.replace(s, **changes)

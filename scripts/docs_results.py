@@ -8,6 +8,8 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
     python scripts/docs_results.py thrusters          # ffdrake singularity --dumping 2,5,10,20 (~5 min)
     python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
+    python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
+    python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, reduced (~20 min on 2 cores)
     python scripts/docs_results.py all
 
 Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
@@ -51,6 +53,11 @@ JOBS = {
     # 30 s: the dump (from 6 s, done by ~11 s) and past 18.1 s, where the run without thrusters leaves Q
     "thrusters_campaign": (["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "4", "--duration", "30",
                             "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
+    "observer": (["observer"], ["summary.json", "h_estimate.png", "ee_error.png", "innovations.png"], False),
+    # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
+    "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "1", "--duration", "8",
+                        "--noise", "1"], ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"],
+                       False),
 }
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 

@@ -1,0 +1,159 @@
+"""The camera's frames (slow, late) and the momentum-aware observer (ffdrake.observer) as Drake systems.
+
+Both are discrete at the control rate and read the continuous plant's sensors at the tick itself, so the observer's
+estimate of tick k (held over [t_k, t_k+1), a discrete state) comes from the joints measured at t_k: the control
+loop through the encoders has no sample of delay (the roll mode of campaign.roll_mode stays deadbeat at 2 kHz).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+
+from ffdrake import layouts
+from ffdrake import observer as ob
+from ffdrake.dynamics import RobotModel
+from ffdrake.fast import FastModel
+from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
+
+_F = layouts.CAMERA_FRAME
+
+FRAME_SIZE = layouts.CAMERA_FRAME.size
+
+
+def frame_index(k: int, ratio: float) -> int | None:
+    """The index of the frame a camera triggered by the control clock takes at tick k, or None: frame i is taken
+    at the first tick at or after i / camera rate (ratio = control rate / camera rate >= 1)."""
+    i = math.floor(k / ratio + 1e-9)
+    return i if k == 0 or i > math.floor((k - 1) / ratio + 1e-9) else None
+
+
+class CameraFrames(LeafSystem):
+    """A camera at `camera_hz` (triggered by the control clock: a frame at the first tick at or after each frame
+    time) whose frames arrive `latency_ticks` control periods after they were taken. Inputs `ee_pose` (12) and
+    `ee_twist` (6): the camera's measurement now (EndEffectorCamera with its noise drawn per frame). Output
+    `frame` (layouts.CAMERA_FRAME): the newest frame that has arrived (index -1 before the first). State: the
+    frames in flight (a FIFO, newest first)."""
+
+    def __init__(self, control_hz: float, camera_hz: float, latency_ticks: int):
+        super().__init__()
+        if not 0 < camera_hz <= control_hz:
+            raise ValueError(f"CameraFrames: camera rate {camera_hz} Hz must be in (0, {control_hz}] Hz.")
+        self._dt, self._ratio, self._L = 1.0 / control_hz, control_hz / camera_hz, int(latency_ticks)
+        self._depth = int(math.ceil(self._L / self._ratio)) + 2
+        init = np.zeros(self._depth * FRAME_SIZE)
+        init[_F.start("index")::FRAME_SIZE] = -1.0
+        self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
+        self._twist = self.DeclareVectorInputPort("ee_twist", 6)
+        self._state = self.DeclareDiscreteState(BasicVector(init))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._push)
+        self.DeclareVectorOutputPort("frame", FRAME_SIZE, self._calc_frame,
+                                     prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
+                                                            self.all_input_ports_ticket()})
+
+    def _tick(self, context) -> int:
+        return int(round(context.get_time() / self._dt))
+
+    def _push(self, context, discrete_state):
+        k = self._tick(context)
+        i = frame_index(k, self._ratio)
+        if i is None:
+            return
+        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
+        x[FRAME_SIZE:] = x[:-FRAME_SIZE].copy()
+        self._fill(x[:FRAME_SIZE], i, k, context)
+
+    def _fill(self, y, i: int, k: int, context) -> None:
+        y[_F.slice("index")], y[_F.slice("tick")] = i, k
+        y[_F.slice("ee_pose")], y[_F.slice("ee_twist")] = self._pose.Eval(context), self._twist.Eval(context)
+
+    def _calc_frame(self, context, output):
+        y = output.get_mutable_value()
+        k = self._tick(context)
+        if self._L == 0 and frame_index(k, self._ratio) is not None:  # taken now and not late
+            self._fill(y, frame_index(k, self._ratio), k, context)
+            return
+        x = context.get_discrete_state(self._state).get_value().reshape(self._depth, FRAME_SIZE)
+        for f in x:
+            if f[_F.start("index")] >= 0 and f[_F.start("tick")] + self._L <= k:
+                y[:] = f
+                return
+        y[:] = -1.0
+
+
+class _ObserverLeaf(LeafSystem):
+    """The filter: input `u` = [q; qdot; frame], discrete state groups `estimate` (the packed outputs) and
+    `filter` (ffdrake.observer's flat state with its history), updated once per control period."""
+
+    def __init__(self, model: RobotModel, settings: ob.Settings):
+        super().__init__()
+        n, r = model.n, model.r
+        self._cfg = settings
+        self._terms = ob.fast_joint_terms(FastModel(model))
+        self._in, out = layouts.observer_inputs(n), layouts.observer_outputs(n, r)
+        self._u = self.DeclareVectorInputPort("u", self._in.size)
+        self._o = {name: out.slice(name) for name in out.names}
+        est0 = np.zeros(out.size)
+        est0[self._o["ee_pose"]] = pose_to_port(np.eye(3), np.zeros(3))
+        self._est = self.DeclareDiscreteState(BasicVector(est0))
+        self._filter = self.DeclareDiscreteState(BasicVector(ob.initial_vector(n, settings.history)))
+        self.DeclarePeriodicDiscreteUpdateEvent(settings.dt, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)  # tick 0 before anything reads the estimate
+        self.DeclareStateOutputPort("y", self._est)
+
+    def _update(self, context, discrete_state):
+        cfg = self._cfg
+        u = self._u.Eval(context)
+        q, qdot, fr = u[self._in.slice("q")], u[self._in.slice("qdot")], _F.unpack(u[self._in.slice("frame")])
+        k = int(round(context.get_time() / cfg.dt))
+        frame = None
+        if fr["index"][0] >= 0:
+            R_TE, p_TE = pose_from_port(fr["ee_pose"])
+            frame = ob.Frame(int(fr["index"][0]), int(fr["tick"][0]), R_TE, p_TE, fr["ee_twist"])
+        terms = self._terms(q)
+        x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
+        ob.step(x, cfg, k, q, qdot, terms, frame)
+        c = ob.current(x, cfg)
+        y = discrete_state.get_mutable_vector(self._est).get_mutable_value()
+        o = self._o
+        y[o["q"]], y[o["qdot"]] = q, qdot
+        if not c["ready"]:  # the target pose at rest, h = v_n = 0: every law of ffdrake.controllers gives tau = 0
+            return
+        R_TE, p_TE, nu_e, v_n, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qdot)
+        y[o["ee_pose"]], y[o["ee_twist"]], y[o["h"]], y[o["v_n"]] = pose_to_port(R_TE, p_TE), nu_e, c["h"], v_n
+        y[o["ready"]] = 1.0
+        y[o["base_pose"]] = pose_to_port(c["R_TB"], c["p_TB"])
+        y[o["innovation"]], y[o["innovation_std"]] = c["innovation"], c["innovation_std"]
+        y[o["h_std"]] = np.sqrt(np.diag(c["P"])[6:])
+
+
+class MomentumObserver(Diagram):
+    """The momentum-aware observer of ffdrake.observer (an error-state EKF on X_TB and h) at the control rate.
+
+    Inputs (layouts.observer_inputs): `q` (n) [rad], `qdot` (n) [rad/s] (the encoders at the tick), `frame`
+    (CameraFrames). Outputs (layouts.observer_outputs), and `all` (them concatenated): `q`, `qdot`, `ee_pose` (12), `ee_twist` (6, [v_e; w_e] in E), `h` (6, about To in T),
+    `v_n` (r): the inputs of the controllers, estimated at the tick (the EE from the propagated base pose and q,
+    (3), (47)); `ready`, `base_pose`, `innovation`, `innovation_std`, `h_std` for logging. Until the first frame
+    arrives the EE outputs are the target pose at rest and h = v_n = 0, for which every controller gives zero
+    torque. `model` is the observer's own (the controller's) robot model. A Diagram: a Selector gathers the
+    inputs, the Python block `filter` updates once per period, a Selector splits its state."""
+
+    def __init__(self, model: RobotModel, settings: ob.Settings):
+        super().__init__()
+        n, r = model.n, model.r
+        b = DiagramBuilder()
+        leaf = b.AddNamedSystem("filter", _ObserverLeaf(model, settings))
+        inputs = list(layouts.observer_inputs(n).fields)
+        gather = b.AddNamedSystem("filter_inputs", concatenation(inputs))
+        b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
+        for i, (port, _) in enumerate(inputs):
+            b.ExportInput(gather.get_input_port(i), port)
+        outputs = list(layouts.observer_outputs(n, r).fields)
+        parts = b.AddNamedSystem("filter_outputs", split("y", outputs))
+        b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
+        for i, (port, _) in enumerate(outputs):
+            b.ExportOutput(parts.get_output_port(i), port)
+        b.ExportOutput(leaf.get_output_port(0), "all")
+        b.BuildInto(self)
