@@ -21,7 +21,7 @@ from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocit
                                  rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
 from ffdrake.errors import ModelError
-from ffdrake.models import EE_FRAME, model_path
+from ffdrake.models import EE_FRAME, model_path, target_path
 
 DEFAULT_MODEL = "free_floating_7dof"
 # Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
@@ -38,6 +38,8 @@ class FreeFloatingPlant:
         model_file: the model file parsed, SDF or URDF (None for model text).
         ee_frame: the name of the end-effector frame.
         model_text: the model's text (SDF or URDF).
+        target: the target's model instance (a second free body, issue 15), or None.
+        target_text: the target's SDF text ("" without a target).
     """
 
     plant: MultibodyPlant
@@ -46,18 +48,26 @@ class FreeFloatingPlant:
     model_file: Path | None
     ee_frame: str
     model_text: str
+    target: ModelInstanceIndex | None = None
+    target_text: str = ""
 
     @property
     def n(self) -> int:
-        return self.plant.num_positions() - 7
+        return self.plant.num_positions(self.instance) - 7
+
+    def robot_state_port(self):
+        """The robot's own state output port: Drake's state vector of the robot alone (the target's apart)."""
+        return self.plant.get_state_output_port(self.instance)
 
 
 def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,
                             time_step: float = 0.0, ee_frame: str = EE_FRAME,
-                            model_text: str | None = None) -> FreeFloatingPlant:
+                            model_text: str | None = None, target: str | Path | None = None) -> FreeFloatingPlant:
     """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
     the robot (a packaged model name, or an SDF or URDF file, see `ffdrake.models.model_path`; or `model_text`, SDF
-    or URDF text told apart by its root element), set gravity to zero and finalize.
+    or URDF text told apart by its root element), set gravity to zero and finalize. `target` (a packaged target
+    name or an SDF file, see `ffdrake.models.target_path`) adds the target as a second free body after the robot
+    (so the robot's coordinates come first; its state is the robot's own port, `robot_state_port`).
 
     Raises ModelError for a file that does not exist or does not parse, has no single floating base, has joints
     other than revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's
@@ -83,13 +93,24 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         joint = plant.get_joint(ji)
         if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort> limit
             plant.AddJointActuator(f"{joint.name()}_motor", joint)
+    target_instance, target_text = None, ""
+    if target is not None:
+        tpath = target_path(target)
+        target_text = tpath.read_text()
+        try:
+            (target_instance,) = Parser(plant).AddModels(str(tpath))
+        except Exception as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ModelError(f"could not add the target {tpath}: {first}. It must hold one model, named apart "
+                             "from the robot's.") from None
     plant.Finalize()
     path = path or "<model text>"
     _check_structure(plant, instance, path, ee_frame)
     B = plant.MakeActuationMatrix()
-    if B.shape[1] and not np.array_equal(B[6:, :], np.eye(B.shape[1])):
+    if B.shape[1] and not np.array_equal(B[6:6 + B.shape[1], :], np.eye(B.shape[1])):
         raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
-    return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text)
+    return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text,
+                             target_instance, target_text)
 
 
 def _text_format(text: str) -> str:
@@ -100,13 +121,18 @@ def _text_format(text: str) -> str:
         return "sdf"
 
 
+def _floating_bodies(plant: MultibodyPlant, instance) -> list:
+    """The floating bodies of one model instance."""
+    return [b for b in plant.GetFloatingBaseBodies() if plant.get_body(b).model_instance() == instance]
+
+
 def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> None:
-    floating = list(plant.GetFloatingBaseBodies())
+    floating = _floating_bodies(plant, instance)
     if len(floating) != 1:
         raise ModelError(f"model {path} has {len(floating)} floating bodies; a free-floating robot needs exactly one "
                          "body not joined to the world (its base). Remove any joint from the world to the base.")
     base = plant.get_body(floating[0])
-    if plant.num_positions() < 7 or base.floating_positions_start() != 0:
+    if plant.num_positions(instance) < 7 or base.floating_positions_start() != 0:
         raise ModelError(f"model {path}: the floating base must come first in the state; use one serial chain.")
     kinds = {}
     for ji in plant.GetJointIndices(instance):
@@ -131,7 +157,7 @@ def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
     (default: the plant's default parameters). Joint order is Drake's order of q."""
     plant = ffp.plant
     ctx = context if context is not None else plant.CreateDefaultContext()
-    base = plant.get_body(list(plant.GetFloatingBaseBodies())[0])
+    base = plant.get_body(_floating_bodies(plant, ffp.instance)[0])
     order = {base.index(): 0}
     bodies: list[ChainBody] = []
     revolute = []
@@ -208,8 +234,8 @@ class PaperState:
 
 
 def get_paper_state(ffp: FreeFloatingPlant, context: Context) -> PaperState:
-    """Read the plant state of `context` (the plant's own context) in the paper's terms."""
-    x = ffp.plant.GetPositionsAndVelocities(context)
+    """Read the robot's state of `context` (the plant's own context) in the paper's terms."""
+    x = ffp.plant.GetPositionsAndVelocities(context, ffp.instance)
     return paper_state_from_vector(x, ffp.n)
 
 
@@ -228,15 +254,16 @@ def paper_state_to_vector(s: PaperState) -> np.ndarray:
 
 
 def set_paper_state(ffp: FreeFloatingPlant, context: Context, s: PaperState) -> None:
-    """Write `s` into the plant's context."""
-    ffp.plant.SetPositionsAndVelocities(context, paper_state_to_vector(s))
+    """Write `s` into the plant's context (the robot's state)."""
+    ffp.plant.SetPositionsAndVelocities(context, ffp.instance, paper_state_to_vector(s))
 
 
 def set_state_vector(ffp: FreeFloatingPlant, context: Context, x: np.ndarray, *, tol: float = 1e-6) -> None:
-    """Write Drake's state vector x; a base quaternion within `tol` of unit norm is normalised, others refused."""
+    """Write the robot's Drake state vector x; a base quaternion within `tol` of unit norm is normalised, others
+    refused."""
     x = np.array(x, dtype=float)
     x[0:4] = quaternion_wxyz_normalized(x[0:4], tol=tol)
-    ffp.plant.SetPositionsAndVelocities(context, x)
+    ffp.plant.SetPositionsAndVelocities(context, ffp.instance, x)
 
 
 def X_TB_from_world(X_WT: RigidTransform, R_WB: np.ndarray, p_WB: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,152 @@
+"""The tumbling target (issue 15): its rigid-body model, read from its SDF, and its torque-free motion.
+
+Frames: W inertial; B the target's body (link) frame; G the grasp frame, fixed on B (`TargetBody.X_BG`).
+Conventions: the target's twists and accelerations here are *body* quantities in the paper's order, linear first:
+V_G = [v_G; w_G], G's velocity (of its origin) and angular velocity relative to W, expressed in G; A_G = d/dt V_G,
+the time derivative of those components. Drake's free-body state is [quat_WB (w, x, y, z); p_WBo; w_WB_W; v_WBo_W]
+(angular first, in W). No force acts on the target: its CoM moves uniformly and its rotation obeys Euler's
+equations I w_B' + w_B x I w_B = 0 (I about the CoM, in B).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from scipy.integrate import solve_ivp
+
+from ffdrake.conventions import rotation_from_quaternion, skew
+from ffdrake.dynamics import adjoint
+from ffdrake.errors import ModelError
+from ffdrake.models import GRASP_FRAME
+
+
+@dataclass(frozen=True)
+class TargetBody:
+    """The target as one rigid body. Args:
+        name: its model (instance) name; body: its link's name; grasp_frame: the name of G.
+        mass [kg]; com_B: the CoM in B [m]; I_B: the rotational inertia about the CoM, in B [kg m^2].
+        R_BG, p_BG: the pose of G in B.
+    """
+
+    name: str
+    body: str
+    grasp_frame: str
+    mass: float
+    com_B: np.ndarray
+    I_B: np.ndarray
+    R_BG: np.ndarray
+    p_BG: np.ndarray
+
+    def twist_map(self) -> np.ndarray:
+        """Ad_{X_GB} (6): V_G = Ad_{X_GB} V_B for body twists [v; w] of B (in B) and of G (in G)."""
+        R_GB = self.R_BG.T
+        return adjoint(R_GB, -R_GB @ self.p_BG)
+
+
+def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
+    """The TargetBody of an SDF with one model of one link and a frame `grasp_frame` on it (parsed by Drake).
+    Raises ModelError otherwise."""
+    plant = MultibodyPlant(0.0)
+    try:
+        (instance,) = Parser(plant).AddModels(str(path))
+    except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"could not parse the target model {path}: {first}. It must hold one model.") from None
+    bodies = plant.GetBodyIndices(instance)
+    if len(bodies) != 1:
+        raise ModelError(f"target model {path} has {len(bodies)} links; a target is one rigid body (one link).")
+    if not plant.HasFrameNamed(grasp_frame, instance):
+        raise ModelError(f"target model {path} has no frame named '{grasp_frame}'; add <frame name=\"{grasp_frame}\""
+                         " attached_to=\"LINK\"> for the grasp point.")
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    body = plant.get_body(bodies[0])
+    M = body.CalcSpatialInertiaInBodyFrame(ctx)
+    com = np.asarray(M.get_com())
+    X_BG = plant.GetFrameByName(grasp_frame, instance).GetFixedPoseInBodyFrame()
+    return TargetBody(name=plant.GetModelInstanceName(instance), body=body.name(), grasp_frame=grasp_frame,
+                      mass=float(M.get_mass()), com_B=com,
+                      I_B=M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3(),
+                      R_BG=X_BG.rotation().matrix(), p_BG=X_BG.translation())
+
+
+def euler_acceleration(I_B: np.ndarray, w_B: np.ndarray) -> np.ndarray:
+    """Torque-free Euler's equations: w_B' = -I_B^{-1} (w_B x I_B w_B) (body frame B, I about the CoM)."""
+    return -np.linalg.solve(I_B, np.cross(w_B, I_B @ w_B))
+
+
+def body_twist_and_acceleration(body: TargetBody, R_WB: np.ndarray, w_WB_W: np.ndarray,
+                                v_WBo_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V_B, A_B): B's body twist [v_B; w_B] in B and its time derivative, for a free body (no force, no torque).
+
+    With c = com_B: v_B = R_WB^T v_WBo_W, w_B = R_WB^T w_WB_W; the CoM velocity v_cm = v_WBo + w x R c is constant
+    in W, so d/dt v_B = d/dt (R^T v_cm - w_B x c) = -w_B x (v_B + w_B x c) - w_B' x c, and w_B' is Euler's."""
+    w_B = R_WB.T @ w_WB_W
+    v_B = R_WB.T @ v_WBo_W
+    wd = euler_acceleration(body.I_B, w_B)
+    c = body.com_B
+    vd = -np.cross(w_B, v_B + np.cross(w_B, c)) - np.cross(wd, c)
+    return np.concatenate([v_B, w_B]), np.concatenate([vd, wd])
+
+
+def grasp_motion(body: TargetBody, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R_WG, p_WG, V_G, A_G) of G at the target's Drake state x = [quat_WB; p_WBo; w_WB_W; v_WBo_W] (13): its pose
+    in W, its body twist [v_G; w_G] in G and that twist's time derivative (G is fixed on B, so both map by the
+    constant Ad_{X_GB})."""
+    x = np.asarray(x, dtype=float)
+    R_WB = rotation_from_quaternion(x[0:4])
+    V_B, A_B = body_twist_and_acceleration(body, R_WB, x[7:10], x[10:13])
+    Ad = body.twist_map()
+    return R_WB @ body.R_BG, x[4:7] + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
+
+
+def initial_body_pose(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R_WB, p_WBo) that puts G at the pose (R_WG, p_WG): X_WB = X_WG X_BG^{-1}."""
+    R_WB = R_WG @ body.R_BG.T
+    return R_WB, p_WG - R_WB @ body.p_BG
+
+
+def tumble_velocity(body: TargetBody, R_WB: np.ndarray, rate_deg_s: float, axis_B,
+                    v_cm_W=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(w_WB_W, v_WBo_W), Drake's spatial velocity of B in W (angular first), for a tumble of `rate_deg_s` about
+    `axis_B` (in B; normalised; a non-principal axis nutates) with the CoM moving at v_cm_W [m/s]."""
+    a = np.asarray(axis_B, dtype=float)
+    if a.shape != (3,) or not np.linalg.norm(a) > 0:
+        raise ValueError(f"tumble axis {a.tolist()} must be a nonzero 3-vector (in the target's body frame).")
+    w_W = R_WB @ (np.deg2rad(rate_deg_s) * a / np.linalg.norm(a))
+    return w_W, np.asarray(v_cm_W, dtype=float) - np.cross(w_W, R_WB @ body.com_B)
+
+
+def propagate(body: TargetBody, x0: np.ndarray, t: np.ndarray, *, rtol: float = 1e-11,
+              atol: float = 1e-13) -> np.ndarray:
+    """The target's Drake state (13) at the times t (increasing, from 0), from x0 at t = 0: R_WB' = R_WB [w_B]^,
+    Euler's equations for w_B, the CoM uniform (scipy's DOP853). Rows: [quat_WB; p_WBo; w_WB_W; v_WBo_W]."""
+    x0 = np.asarray(x0, dtype=float)
+    R0 = rotation_from_quaternion(x0[0:4])
+    c = body.com_B
+    w0 = R0.T @ x0[7:10]
+    p_cm0 = x0[4:7] + R0 @ c
+    v_cm = x0[10:13] + np.cross(x0[7:10], R0 @ c)
+
+    def rates(_, y):
+        R = y[0:9].reshape(3, 3)
+        w = y[9:12]
+        return np.concatenate([(R @ skew(w)).ravel(), euler_acceleration(body.I_B, w)])
+
+    sol = solve_ivp(rates, (0.0, float(t[-1])), np.concatenate([R0.ravel(), w0]), method="DOP853", t_eval=t,
+                    rtol=rtol, atol=atol)
+    out = np.empty((len(t), 13))
+    for k, (tk, y) in enumerate(zip(sol.t, sol.y.T)):
+        U, _, Vt = np.linalg.svd(y[0:9].reshape(3, 3))
+        R = U @ Vt
+        w_W = R @ y[9:12]
+        out[k, 0:4] = RotationMatrix(R).ToQuaternion().wxyz()
+        out[k, 4:7] = p_cm0 + v_cm * tk - R @ c
+        out[k, 7:10] = w_W
+        out[k, 10:13] = v_cm - np.cross(w_W, R @ c)
+    return out
