@@ -18,7 +18,7 @@ from pydrake.systems.primitives import LogVectorOutput, ZeroOrderHold
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.errors import ModelError, ScenarioError
-from ffdrake.models import absolute_model, model_path
+from ffdrake.models import absolute_model, model_path, target_path
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
@@ -88,6 +88,45 @@ class JointSensorConfig:
 
 
 @dataclass
+class TargetSensorConfig:
+    """The target-state input: G's pose, twist and acceleration relative to the inertial frame as the controller
+    reads them (the truth by default). White noise (standard deviations, per axis) on the twist V_G and the
+    acceleration A_G (body frame G) and a bias on the twist; sampling and transport delay. Args:
+        linear_velocity [m/s], angular_velocity [rad/s], linear_acceleration [m/s^2], angular_acceleration
+        [rad/s^2]: noise. bias_twist [m/s, rad/s] (6). sample_rate_hz, delay_s, period: as CameraConfig.
+    """
+
+    linear_velocity: float = 0.0  # m/s
+    angular_velocity: float = 0.0  # rad/s
+    linear_acceleration: float = 0.0  # m/s^2
+    angular_acceleration: float = 0.0  # rad/s^2
+    bias_twist: list[float] = field(default_factory=lambda: [0.0] * 6)  # m/s, rad/s
+    sample_rate_hz: float = 0.0  # Hz
+    delay_s: float = 0.0  # s
+    period: float = 1e-3  # s
+
+
+@dataclass
+class TargetConfig:
+    """A tumbling target (issue 15): the target becomes a second free body whose grasp frame G the end effector
+    must reach and hold; G starts at the paper's target pose (target_dp_cm, target_dphi_deg). Args:
+        model: "" = no target body (T fixed in inertial space, as in the paper); else a packaged target
+            (`target_satellite`) or an SDF file (in a scenario file, relative to its folder) of one link.
+        grasp_frame: the name of G in the target's model.
+        rate_deg_s: the initial tumble rate [deg/s]. axis: its axis in the target's body frame (normalised; a
+            non-principal axis nutates). com_velocity_mm_s: the target CoM's initial velocity in W [mm/s].
+        sensor: the target-state input's noise, bias, rate and delay (TargetSensorConfig).
+    """
+
+    model: str = ""
+    grasp_frame: str = "grasp"
+    rate_deg_s: float = 0.0  # deg/s
+    axis: list[float] = field(default_factory=lambda: [1.0, 0.6, 0.3])  # in the target's body frame
+    com_velocity_mm_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # mm/s
+    sensor: TargetSensorConfig = field(default_factory=TargetSensorConfig)
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -115,6 +154,7 @@ class Scenario:
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
+        target: a tumbling target (TargetConfig; none by default).
     """
 
     model: str = "free_floating_7dof"
@@ -142,6 +182,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
+    target: TargetConfig = field(default_factory=TargetConfig)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -162,6 +203,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario file {p}: {_bad_key(p) or ''}{exc}") from None
     for key in MODEL_KEYS:
         setattr(scenario, key, absolute_model(getattr(scenario, key), p.parent))
+    scenario.target.model = absolute_model(scenario.target.model, p.parent)
     validate(scenario, source=str(p))
     return scenario
 
@@ -240,6 +282,37 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
+    if s.target.model:
+        _validate_target(s.target, source)
+
+
+def _validate_target(t: TargetConfig, source: str) -> None:
+    """Refuse a tumbling target that cannot run (see validate)."""
+    try:
+        target_path(t.model)
+    except ModelError as exc:
+        raise ScenarioError(f"scenario {source}: 'target.model': {exc}") from None
+    for key, size in (("axis", 3), ("com_velocity_mm_s", 3)):
+        x = getattr(t, key)
+        if len(x) != size or not all(math.isfinite(v) for v in x):
+            _fail(source, f"target.{key}", f"is {x}; give {size} finite numbers.")
+    if not math.isfinite(t.rate_deg_s):
+        _fail(source, "target.rate_deg_s", f"is {t.rate_deg_s}; give a finite rate [deg/s].")
+    if t.rate_deg_s and not any(t.axis):
+        _fail(source, "target.axis", "is zero; give the tumble axis in the target's body frame.")
+    cfg = t.sensor
+    for key in ("linear_velocity", "angular_velocity", "linear_acceleration", "angular_acceleration",
+                "sample_rate_hz", "delay_s", "period"):
+        v = getattr(cfg, key)
+        if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
+            _fail(source, f"target.sensor.{key}", f"is {v}; it must be >= 0 (period > 0).")
+    if len(cfg.bias_twist) != 6:
+        _fail(source, "target.sensor.bias_twist", f"has {len(cfg.bias_twist)} entries; give 6.")
+    if cfg.delay_s > 0:
+        steps = cfg.delay_s * cfg.sample_rate_hz
+        if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
+            _fail(source, "target.sensor.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
+                  "be a whole number of samples.")
 
 
 @dataclass
@@ -451,6 +524,11 @@ def with_changes(s: Scenario, **changes) -> Scenario:
     for key in ("gains", "camera", "joint_sensors"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
+    if isinstance(changes.get("target"), dict):
+        target = dict(changes["target"])
+        if isinstance(target.get("sensor"), dict):
+            target["sensor"] = dataclasses.replace(s.target.sensor, **target["sensor"])
+        changes["target"] = dataclasses.replace(s.target, **target)
     out = dataclasses.replace(s, **changes)
     validate(out)
     return out

@@ -99,10 +99,15 @@ def grasp_motion(body: TargetBody, x: np.ndarray) -> tuple[np.ndarray, np.ndarra
     in W, its body twist [v_G; w_G] in G and that twist's time derivative (G is fixed on B, so both map by the
     constant Ad_{X_GB})."""
     x = np.asarray(x, dtype=float)
-    R_WB = rotation_from_quaternion(x[0:4])
-    V_B, A_B = body_twist_and_acceleration(body, R_WB, x[7:10], x[10:13])
+    return grasp_motion_at(body, rotation_from_quaternion(x[0:4]), x[4:7], x[7:10], x[10:13])
+
+
+def grasp_motion_at(body: TargetBody, R_WB: np.ndarray, p_WBo: np.ndarray, w_WB_W: np.ndarray,
+                    v_WBo_W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`grasp_motion` from the body's pose and Drake's spatial velocity (angular, linear; in W)."""
+    V_B, A_B = body_twist_and_acceleration(body, R_WB, w_WB_W, v_WBo_W)
     Ad = body.twist_map()
-    return R_WB @ body.R_BG, x[4:7] + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
+    return R_WB @ body.R_BG, p_WBo + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
 
 
 def initial_body_pose(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,6 +125,15 @@ def tumble_velocity(body: TargetBody, R_WB: np.ndarray, rate_deg_s: float, axis_
         raise ValueError(f"tumble axis {a.tolist()} must be a nonzero 3-vector (in the target's body frame).")
     w_W = R_WB @ (np.deg2rad(rate_deg_s) * a / np.linalg.norm(a))
     return w_W, np.asarray(v_cm_W, dtype=float) - np.cross(w_W, R_WB @ body.com_B)
+
+
+def start_state(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray, rate_deg_s: float, axis_B,
+                v_cm_W=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The target's Drake state (13) with G at (R_WG, p_WG), tumbling at `rate_deg_s` about `axis_B` (in B), its CoM
+    moving at v_cm_W [m/s] (initial_body_pose, tumble_velocity)."""
+    R_WB, p_WB = initial_body_pose(body, R_WG, p_WG)
+    w_W, v_W = tumble_velocity(body, R_WB, rate_deg_s, axis_B, v_cm_W)
+    return np.concatenate([RotationMatrix(R_WB).ToQuaternion().wxyz(), p_WB, w_W, v_W])
 
 
 def propagate(body: TargetBody, x0: np.ndarray, t: np.ndarray, *, rtol: float = 1e-11,

@@ -12,6 +12,7 @@ from ffdrake.errors import UsageError
 
 _GIVE = "give an .npz written by `ffdrake run` or `ffdrake reproduce` (Traces.save)."
 _META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
+_OPTIONAL = ("target_sdf", "grasp_frame")  # written since issue 15; older traces load without them
 
 
 @dataclass
@@ -24,6 +25,9 @@ class Traces:
         X_WT: the 4x4 target pose in the world. model_sdf: the SDF text simulated. ee_frame: its EE frame name.
         controller: "decoupling" or "pd". stop_reason: why the run ended ("duration reached", "left Q ...", ...).
         t_stop: when it ended [s]. signals: the logged signals by name (see ffdrake.simulation.SIGNAL_UNITS).
+        target_sdf: the target's SDF text ("" without a tumbling target); grasp_frame: its grasp frame's name. With
+            a target, `state` is the state of a plant holding the robot and then the target (Drake's order, robot
+            first: load model_sdf, then target_sdf, into one plant); `robot_state` is the robot's part.
     """
 
     t: np.ndarray
@@ -36,6 +40,24 @@ class Traces:
     stop_reason: str
     t_stop: float
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    target_sdf: str = ""
+    grasp_frame: str = ""
+
+    @property
+    def robot_state(self) -> np.ndarray:
+        """The robot's state per sample (its positions and velocities of `state`, without the target's)."""
+        if not self.target_sdf:
+            return self.state
+        n = (self.state.shape[1] - 26) // 2  # [robot 7 + n; target 7; robot 6 + n; target 6]
+        return np.hstack([self.state[:, :7 + n], self.state[:, 14 + n:20 + 2 * n]])
+
+    @property
+    def target_state(self) -> np.ndarray:
+        """The target's Drake state per sample, [quat_WB; p_WBo; w_WB_W; v_WBo_W] (13); empty without a target."""
+        if not self.target_sdf:
+            return np.zeros((len(self.t), 0))
+        n = (self.state.shape[1] - 26) // 2
+        return np.hstack([self.state[:, 7 + n:14 + n], self.state[:, 20 + 2 * n:]])
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
@@ -43,14 +65,15 @@ class Traces:
     def save(self, path: str | Path) -> Path:
         """Write an .npz: the fields under their names and each signal under its own name."""
         path = Path(path)
-        clash = set(self.signals) & set(_META)
+        clash = set(self.signals) & set(_META + _OPTIONAL)
         if clash:
             raise ValueError(f"signal names {sorted(clash)} clash with trace fields.")
         np.savez_compressed(
             path, t=self.t, state=self.state, state_names=np.array(self.state_names), X_WT=self.X_WT,
             model_sdf=np.array(self.model_sdf), ee_frame=np.array(self.ee_frame),
             controller=np.array(self.controller), stop_reason=np.array(self.stop_reason),
-            t_stop=np.array(self.t_stop), **self.signals)
+            t_stop=np.array(self.t_stop), target_sdf=np.array(self.target_sdf),
+            grasp_frame=np.array(self.grasp_frame), **self.signals)
         return path
 
     @staticmethod
@@ -73,7 +96,8 @@ class Traces:
             t=d.pop("t"), state=d.pop("state"), state_names=[str(s) for s in d.pop("state_names")],
             X_WT=d.pop("X_WT"), model_sdf=str(d.pop("model_sdf")), ee_frame=str(d.pop("ee_frame")),
             controller=str(d.pop("controller")), stop_reason=str(d.pop("stop_reason")),
-            t_stop=float(d.pop("t_stop")), signals=d)
+            t_stop=float(d.pop("t_stop")), target_sdf=str(d.pop("target_sdf", "")),
+            grasp_frame=str(d.pop("grasp_frame", "")), signals=d)
 
     def at(self, t: float) -> dict[str, np.ndarray]:
         """The signals at the last sample not after t."""

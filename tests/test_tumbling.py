@@ -17,8 +17,7 @@ from ffdrake.conventions import pose_error, representation_jacobian, rotation_fr
 from ffdrake.models import (MODELS_DIR, TargetSpec, packaged_models, packaged_targets, target_path,
                             target_sdf)
 from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
-from ffdrake.target import (euler_acceleration, grasp_motion, initial_body_pose, propagate, target_body,
-                            tumble_velocity)
+from ffdrake.target import euler_acceleration, grasp_motion, propagate, start_state, target_body
 
 PAPER_GAINS = ctl.Gains.diagonal(165.0, 20.0, 175.0, 20.0, 40.0, 1)
 NON_PRINCIPAL_AXIS = (1.0, 0.6, 0.3)  # in the target's body frame
@@ -33,12 +32,6 @@ def combined_plant(model: str = "free_floating_7dof"):
     ffp = add_free_floating_plant(builder, model, target="target_satellite")
     diagram = builder.Build()
     return ffp, diagram
-
-
-def target_state(body, R_WG, p_WG, rate_deg_s, axis, v_cm=(0.0, 0.0, 0.0)) -> np.ndarray:
-    R_WB, p_WB = initial_body_pose(body, R_WG, p_WG)
-    w_W, v_W = tumble_velocity(body, R_WB, rate_deg_s, axis, v_cm)
-    return np.concatenate([RotationMatrix(R_WB).ToQuaternion().wxyz(), p_WB, w_W, v_W])
 
 
 def generic_robot_state(model: dy.RobotModel, seed: int) -> PaperState:
@@ -62,8 +55,8 @@ def setup_state(model_name: str = "free_floating_7dof", seed: int = 0, rate_deg_
     X_WE = plant.GetFrameByName(ffp.ee_frame, ffp.instance).CalcPoseInWorld(pctx)
     X_EG = RigidTransform(RollPitchYaw([0.04, -0.05, 0.03]), [0.03, -0.02, 0.04])
     X_WG = X_WE @ X_EG
-    x_t = target_state(body, X_WG.rotation().matrix(), X_WG.translation(), rate_deg_s, NON_PRINCIPAL_AXIS,
-                       v_cm=(0.01, -0.02, 0.005))
+    x_t = start_state(body, X_WG.rotation().matrix(), X_WG.translation(), rate_deg_s, NON_PRINCIPAL_AXIS,
+                       v_cm_W=(0.01, -0.02, 0.005))
     plant.SetPositionsAndVelocities(pctx, ffp.target, x_t)
     plant.get_actuation_input_port().FixValue(pctx, np.zeros(model.n))
     return ffp, diagram, ctx, pctx, model, body, s
@@ -141,8 +134,8 @@ def test_propagated_tumble_matches_drake_and_nutates():
     pctx = ffp.plant.GetMyMutableContextFromRoot(ctx)
     ffp.plant.get_actuation_input_port().FixValue(pctx, np.zeros(7))
     body = target_body(target_path())
-    x0 = target_state(body, RotationMatrix(RollPitchYaw([0.2, -0.4, 0.5])).matrix(), np.array([1.0, 2.0, 0.5]),
-                      4.0, NON_PRINCIPAL_AXIS, v_cm=(0.01, 0.0, -0.02))
+    x0 = start_state(body, RotationMatrix(RollPitchYaw([0.2, -0.4, 0.5])).matrix(), np.array([1.0, 2.0, 0.5]),
+                      4.0, NON_PRINCIPAL_AXIS, v_cm_W=(0.01, 0.0, -0.02))
     ffp.plant.SetPositionsAndVelocities(pctx, ffp.target, x0)
     sim.get_mutable_integrator().set_target_accuracy(1e-12)
     sim.AdvanceTo(30.0)
@@ -309,3 +302,71 @@ def test_feedback_linearization_tracking_imposes_the_linear_relative_error_dynam
     xdd_d = -np.linalg.solve(target.Lambda_x, target.D_x @ (Jx @ m.nu_e) + gains.K @ x)
     xdd = Jx @ nu_r_dot + ctl.representation_jacobian_dot(m.R_TE, m.nu_e[3:]) @ m.nu_e
     np.testing.assert_allclose(xdd, xdd_d, rtol=0, atol=1e-9 * np.abs(xdd_d).max())
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The synchronization window (ffdrake.synchronization).
+
+
+def _paper_start():
+    from ffdrake.scenario import initial_state, load_scenario, target_pose
+    s = load_scenario("paper_sec7")
+    ffp, _ = combined_plant()
+    model = robot_model(ffp)
+    x0 = initial_state(s, model)
+    return s, model, x0, target_pose(s, model, x0)
+
+
+def test_held_motion_holds_E_on_the_moving_G():
+    """v = T^# [Ad_{X_EG} V_G; h_W]: J v is G's twist at E, L_W v = h_W, N v = 0; and the base pose the prediction
+    derives from q and G's pose moves with the base twist of v (finite differences along the motion)."""
+    from ffdrake.synchronization import held_motion, robot_momentum_W
+    s, model, x0, X_WT = _paper_start()
+    body = target_body(target_path())
+    h_W = robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, x0.v)
+    xt = start_state(body, X_WT.rotation().matrix(), X_WT.translation(), 2.0, NON_PRINCIPAL_AXIS)
+    R_GE, p_GE = RollPitchYaw([0.01, 0.02, -0.01]).ToRotationMatrix().matrix(), np.array([0.02, -0.01, 0.03])
+
+    def at(dt):
+        x = propagate(body, xt, np.array([0.0, abs(dt)]))[-1] if dt else xt
+        if dt < 0:  # backwards: the torque-free motion reversed
+            xr = xt.copy()
+            xr[7:] = -xt[7:]
+            x = propagate(body, xr, np.array([0.0, -dt]))[-1]
+            x[7:] = -x[7:]
+        R_WG, p_WG, V_G, _ = grasp_motion(body, x)
+        return R_WG, p_WG, V_G
+
+    R_WG, p_WG, V_G = at(0.0)
+    m = held_motion(model, x0.q, R_WG, p_WG, V_G, R_GE, p_GE, h_W)
+    t = dy.evaluate(model, m.R_WB, m.p_WB, x0.q, m.v)
+    np.testing.assert_allclose(t.J @ m.v, trk.reference_twist(R_GE, p_GE, V_G), atol=1e-12)
+    np.testing.assert_allclose(t.L @ m.v, h_W, atol=1e-10 * np.linalg.norm(h_W))
+    np.testing.assert_allclose(t.N @ m.v, 0.0, atol=1e-12)
+    dt = 1e-4
+    poses = [held_motion(model, x0.q + k * dt * m.v[6:], *at(k * dt), R_GE, p_GE, h_W) for k in (-1, 1)]
+    p_dot = (poses[1].p_WB - poses[0].p_WB) / (2 * dt)
+    W = m.R_WB.T @ (poses[1].R_WB - poses[0].R_WB) / (2 * dt)
+    np.testing.assert_allclose(m.R_WB.T @ p_dot, m.v[:3], atol=1e-7)  # central differences, O(dt^2)
+    np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], m.v[3:6], atol=1e-7)
+
+
+def test_window_of_a_still_target_is_the_papers_drift_prediction():
+    """A still target (rate 0) held at the start's offset: predict_window (scipy's DOP853 on q alone) and
+    analysis.predict_drift (its own Dormand-Prince on q and the base pose) leave Q at the same time."""
+    from ffdrake.analysis import predict_drift
+    from ffdrake.synchronization import predict_window, robot_momentum_W
+    s, model, x0, X_WT = _paper_start()
+    body = target_body(target_path())
+    R_WT, p_WT = X_WT.rotation().matrix(), X_WT.translation()
+    R_BE, p_BE = model.ee_pose_in_base(x0.q)
+    R_GE, p_GE = R_WT.T @ R_BE, R_WT.T @ (p_BE - p_WT)  # the base at the origin, unrotated (initial_state)
+    xt = start_state(body, R_WT, p_WT, 0.0, NON_PRINCIPAL_AXIS)
+    w = predict_window(model, body, x0.q, xt, R_GE, p_GE, robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, x0.v),
+                       s.sigma_0, horizon_s=60.0)
+    R_TB, p_TB = R_WT.T, -R_WT.T @ p_WT
+    h_T = dy.momentum_matrix_direct(model.kinematics(R_TB, p_TB, x0.q, x0.v)) @ x0.v
+    d = predict_drift(model, x0.q, R_TB, p_TB, h_T, s.sigma_0, horizon_s=60.0)
+    assert w.t_leave_Q is not None and d.t_leave_Q is not None
+    assert abs(w.t_leave_Q - d.t_leave_Q) < 1e-5 * d.t_leave_Q  # both integrate to rtol ~1e-8; events to 1e-6 s
+    assert w.joint_at_limit == d.joint_at_limit and abs(w.t_joint_limit - d.t_joint_limit) < 1e-4
