@@ -359,6 +359,15 @@ def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTrans
     return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
 
 
+def initial_target_state(s: Scenario, body, X_WT: RigidTransform) -> np.ndarray:
+    """The target's initial Drake state (13, see ffdrake.target): G at X_WT (the paper's target pose), tumbling at
+    s.target.rate_deg_s about s.target.axis (body frame), its CoM at s.target.com_velocity_mm_s."""
+    from ffdrake.target import start_state
+    t = s.target
+    return start_state(body, X_WT.rotation().matrix(), X_WT.translation(), t.rate_deg_s, t.axis,
+                       1e-3 * np.asarray(t.com_velocity_mm_s, dtype=float))
+
+
 def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, rate_hz: float) -> float:
     """dt * lambda_max(M_e^{-1} D) (and of M_n^{-1} D_n): a zero-order hold of the damping term is unstable when
     this reaches 2 (an explicit Euler step of the fastest damped mode). At q, zero velocity."""

@@ -159,3 +159,156 @@ def robot_momentum_W(model: dy.RobotModel, R_WB: np.ndarray, p_WB: np.ndarray, q
                      v: np.ndarray) -> np.ndarray:
     """h_W = [linear; angular about Wo] in W of the robot at (X_WB, q, v = [nu_b; qdot]) (7) with T := W."""
     return dy.momentum_matrix_direct(model.kinematics(R_WB, p_WB, q, v)) @ v
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A scenario's window: from its start (pre-flight), from a run's converged state, against the tumble rate, and the
+# initial momentum that makes it longest.
+
+
+@dataclass
+class WindowStart:
+    """Where a window prediction starts. Args: t0 [s]; q [rad]; x_target: the target's Drake state (13); R_GE,
+    p_GE: E's (held) pose in G; h_W: the robot's momentum about Wo in W."""
+
+    t0: float
+    q: np.ndarray
+    x_target: np.ndarray
+    R_GE: np.ndarray
+    p_GE: np.ndarray
+    h_W: np.ndarray
+
+
+def scenario_target(s) -> TargetBody:
+    """The TargetBody of a scenario's target (s.target.model, its grasp frame)."""
+    from ffdrake.models import target_path
+    from ffdrake.target import target_body
+    return target_body(target_path(s.target.model), s.target.grasp_frame)
+
+
+def scenario_window_start(s, model: dy.RobotModel, body: TargetBody) -> WindowStart:
+    """Pre-flight: the scenario's initial state, E held at its initial offset from G (it has not reached G yet:
+    the approach of the first seconds is left out, as in analysis.predict_drift's pre-flight)."""
+    from ffdrake.scenario import initial_state, initial_target_state, target_pose
+    x0 = initial_state(s, model)
+    X_WT = target_pose(s, model, x0)
+    R_BE, p_BE = model.ee_pose_in_base(x0.q)
+    R_WG, p_WG = X_WT.rotation().matrix(), X_WT.translation()
+    R_WE, p_WE = x0.R_WB @ R_BE, x0.p_WB + x0.R_WB @ p_BE
+    return WindowStart(t0=0.0, q=x0.q, x_target=initial_target_state(s, body, X_WT), R_GE=R_WG.T @ R_WE,
+                       p_GE=R_WG.T @ (p_WE - p_WG), h_W=robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, x0.v))
+
+
+def traces_window_start(traces, model: dy.RobotModel, body: TargetBody, k: int) -> WindowStart:
+    """From sample k of a run with a target: its q, target state, E's pose in G (converged: ~identity) and the
+    robot's momentum there."""
+    from ffdrake.plant import paper_state_from_vector
+    from ffdrake.target import grasp_motion
+    x = paper_state_from_vector(traces.robot_state[k], model.n)
+    xt = traces.target_state[k]
+    R_WG, p_WG, _, _ = grasp_motion(body, xt)
+    R_BE, p_BE = model.ee_pose_in_base(x.q)
+    R_WE, p_WE = x.R_WB @ R_BE, x.p_WB + x.R_WB @ p_BE
+    return WindowStart(t0=float(traces.t[k]), q=x.q, x_target=xt, R_GE=R_WG.T @ R_WE, p_GE=R_WG.T @ (p_WE - p_WG),
+                       h_W=robot_momentum_W(model, x.R_WB, x.p_WB, x.q, x.v))
+
+
+def predict_from(start: WindowStart, model: dy.RobotModel, body: TargetBody, sigma_0: float, *,
+                 horizon_s: float = DEFAULT_HORIZON_S) -> WindowPrediction:
+    """predict_window from a WindowStart (its times from start.t0)."""
+    return predict_window(model, body, start.q, start.x_target, start.R_GE, start.p_GE, start.h_W, sigma_0,
+                          horizon_s=horizon_s)
+
+
+def window_against_rate(s, model: dy.RobotModel, rates, *, horizon_s: float = DEFAULT_HORIZON_S) -> list[dict]:
+    """The pre-flight window [s] for each tumble rate [deg/s] (the scenario's axis, momentum and start)."""
+    from ffdrake.scenario import with_changes
+    body = scenario_target(s)
+    out = []
+    for rate in rates:
+        sr = with_changes(s, target={"rate_deg_s": float(rate)})
+        p = predict_from(scenario_window_start(sr, model, body), model, body, s.sigma_0, horizon_s=horizon_s)
+        out.append({"rate_deg_s": float(rate), "t_leave_Q_predicted": p.t_leave_Q, "window_s": p.window_s(),
+                    "t_joint_limit_predicted": p.t_joint_limit,
+                    "joint_at_limit": None if p.joint_at_limit is None else p.joint_at_limit + 1})
+    return out
+
+
+@dataclass
+class MomentumSearch:
+    """The initial base twist [v_b; w_b] (in B, qdot0 as the scenario's) with the longest predicted window.
+    Args: nu_b; h_W: its momentum; window_s; v_max [m/s], w_max [rad/s]: the bounds |v_b| <= v_max,
+    |w_b| <= w_max; horizon_s; evaluations: predictions made; compared: {name: window_s} for the paper's and
+    zero momentum."""
+
+    nu_b: np.ndarray
+    h_W: np.ndarray
+    window_s: float
+    v_max: float
+    w_max: float
+    horizon_s: float
+    evaluations: int
+    compared: dict
+
+    def summary(self) -> dict:
+        return {"base_linear_velocity_mm_s": (1e3 * self.nu_b[:3]).tolist(),
+                "base_angular_velocity_deg_s": np.rad2deg(self.nu_b[3:]).tolist(), "h_W": self.h_W.tolist(),
+                "window_s": self.window_s, "bounds": {"v_max_mm_s": 1e3 * self.v_max,
+                                                       "w_max_deg_s": float(np.rad2deg(self.w_max))},
+                "horizon_s": self.horizon_s, "evaluations": self.evaluations, "compared_window_s": self.compared}
+
+
+def _in_ball(x: np.ndarray, radius: float) -> np.ndarray:
+    """A smooth map of R^3 onto the open ball of `radius` (x tanh|x| / |x|), for an unconstrained search."""
+    r = float(np.linalg.norm(x))
+    return x * (radius * np.tanh(r) / r) if r > 0 else x * radius
+
+
+def _from_ball(y: np.ndarray, radius: float) -> np.ndarray:
+    r = float(np.linalg.norm(y))
+    return y * (np.arctanh(min(r / radius, 1 - 1e-9)) / r) if r > 0 else y
+
+
+def best_initial_momentum(s, model: dy.RobotModel, *, horizon_s: float = 120.0, max_evaluations: int = 120,
+                          v_max: float | None = None, w_max: float | None = None) -> MomentumSearch:
+    """The initial base twist within the scenario's bounds (default: the magnitudes of its own base twist, |v_b| and
+    |w_b|) that maximizes the pre-flight window (capped at horizon_s), by scipy's Powell from the scenario's twist
+    and from zero. The windows of the scenario's and of zero momentum are reported alongside."""
+    from scipy.optimize import minimize
+
+    from ffdrake.scenario import initial_state, with_changes
+    body = scenario_target(s)
+    nu0 = initial_state(s, model).nu_b
+    v_max = float(np.linalg.norm(nu0[:3])) if v_max is None else v_max
+    w_max = float(np.linalg.norm(nu0[3:])) if w_max is None else w_max
+    seen: dict[tuple, float] = {}
+
+    def window(nu_b: np.ndarray) -> float:
+        key = tuple(np.round(nu_b, 12))
+        if key not in seen:
+            sv = with_changes(s, base_momentum=[], momentum_scale=1.0,
+                              base_linear_velocity_mm_s=(1e3 * nu_b[:3]).tolist(),
+                              base_angular_velocity_deg_s=np.rad2deg(nu_b[3:]).tolist())
+            try:
+                seen[key] = predict_from(scenario_window_start(sv, model, body), model, body, s.sigma_0,
+                                         horizon_s=horizon_s).window_s()
+            except ValueError:  # starts outside Q
+                seen[key] = 0.0
+        return seen[key]
+
+    def twist(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([_in_ball(x[:3], v_max), _in_ball(x[3:], w_max)])
+
+    compared = {"scenario": window(nu0), "zero": window(np.zeros(6))}
+    best = max(((compared["scenario"], nu0), (compared["zero"], np.zeros(6))), key=lambda p: p[0])
+    for start in (0.999 * nu0, np.zeros(6)):
+        x0 = np.concatenate([_from_ball(start[:3], v_max), _from_ball(start[3:], w_max)])
+        res = minimize(lambda x: -window(twist(x)), x0, method="Powell",
+                       options={"maxfev": max_evaluations // 2, "xtol": 1e-2, "ftol": 1e-3})
+        if -res.fun > best[0]:
+            best = (-res.fun, twist(res.x))
+    nu_b = best[1]
+    x0 = initial_state(s, model)
+    h_W = robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, np.concatenate([nu_b, x0.qdot]))
+    return MomentumSearch(nu_b=nu_b, h_W=h_W, window_s=best[0], v_max=v_max, w_max=w_max, horizon_s=horizon_s,
+                          evaluations=len(seen), compared=compared)
