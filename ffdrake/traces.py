@@ -24,7 +24,8 @@ class Traces:
         state: the plant state per sample in Drake's order (`state_names`), so anything can be recomputed.
         X_WT: the 4x4 target pose in the world. model_sdf: the SDF text simulated. ee_frame: its EE frame name.
         controller: "decoupling" or "pd". stop_reason: why the run ended ("duration reached", "left Q ...", ...).
-        t_stop: when it ended [s]. signals: the logged signals by name (see ffdrake.simulation.SIGNAL_UNITS).
+        t_stop: when it ended [s]. signals: the logged signals by name, as ffdrake.layouts.traced_signals declares
+            them (their sizes, and the truth signals' units in layouts.truth).
         target_sdf: the target's SDF text ("" without a tumbling target); grasp_frame: its grasp frame's name. With
             a target, `state` is the state of a plant holding the robot and then the target (Drake's order, robot
             first: load model_sdf, then target_sdf, into one plant); `robot_state` is the robot's part.

@@ -1,6 +1,6 @@
 """`ffdrake singularity --scenario FILE --out DIR`: the region Q (32), the drift (45a)-(45b) and its prediction.
 
-Writes into DIR (see docs/analysis.md):
+Writes into DIR (see docs/region-q.md):
   summary.json          sigma_min_initial, sigma_0, t_leave_Q_predicted, t_leave_Q_simulated, t_joint_limit_predicted,
                         the pre-flight prediction, the joint-rate check and the momentum sweep
   sigma_min_slice.png   sigma_min over two joints (the others at the prediction's start) with the trajectories
@@ -75,20 +75,17 @@ def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
 
 
 def run(args) -> int:
-    from pydrake.systems.framework import DiagramBuilder
-
     from ffdrake import analysis as an
     from ffdrake.commands import output_dir, traces_file
-    from ffdrake.plant import add_free_floating_plant, robot_model
-    from ffdrake.scenario import load_scenario
+    from ffdrake.scenario import load_scenario, scenario_robot_model
 
     scenario = load_scenario(args.scenario)
     traces = traces_file(args.traces) if args.traces else None
-    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an._check_horizon, args.horizon)
-    _checked("--scales", an._check_scales, args.scales)
+    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an.check_horizon, args.horizon)
+    _checked("--scales", an.check_scales, args.scales)
     if args.grid < 2:
         raise UsageError(f"--grid {args.grid}: give at least 2 points per joint.")
-    model = robot_model(add_free_floating_plant(DiagramBuilder(), scenario.model))
+    model = scenario_robot_model(scenario)
     joints = None
     if args.joints is not None:
         if not all(1 <= j <= model.n for j in args.joints):
