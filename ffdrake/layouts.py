@@ -126,15 +126,73 @@ def truth(r: int) -> Layout:
                   {name: units for name, _, units in _TRUTH})
 
 
-def logged_signals(n: int, r: int) -> dict[str, Layout]:
+# ---------------------------------------------------------------------------------------------------------------
+# A tumbling target (issue 15): a second free body, its grasp frame G, and the laws that track G.
+
+# The target's Drake state (a free body): the pose of its body frame (quaternion [w, x, y, z], p_WBo) and its spatial
+# velocity (angular, then linear, in W).
+TARGET_STATE = Layout((("target_quaternion", 4), ("target_position", 3), ("target_angular_velocity", 3),
+                       ("target_linear_velocity", 3)))
+
+# The target-state input: G's pose in W, its body twist V_G = [v_G; w_G] in G and that twist's rate A_G.
+GRASP_MOTION = Layout((("grasp_pose", POSE.size), ("grasp_twist", 6), ("grasp_acceleration", 6)))
+
+
+def plant_state_with_target(n: int) -> Layout:
+    """Drake's state of the plant holding the robot and then the target: positions (the robot's, the target's),
+    then velocities (the robot's, the target's)."""
+    robot, target = plant_state(n), TARGET_STATE
+    pos = lambda layout, k: layout.fields[:k]  # noqa: E731
+    vel = lambda layout, k: layout.fields[k:]  # noqa: E731
+    return Layout(pos(robot, 3) + pos(target, 2) + vel(robot, 3) + vel(target, 2))
+
+
+def tracking_measurements(n: int) -> Layout:
+    """What the tracking estimator and laws read: the joint sensors, the camera (E relative to G: `ee_pose` X_GE,
+    `ee_twist` nu_r in E) and the target-state input."""
+    return measurements(n) + GRASP_MOTION
+
+
+def tracking_law_inputs(n: int, r: int) -> Layout:
+    """The inputs of the tracking laws with momentum (decoupling, feedback linearization)."""
+    return tracking_measurements(n) + momentum(r)
+
+
+# The tracking truth monitor's signals: the truth signals with G's current frame as T, and each body's momentum.
+_TRACKING_TRUTH = (
+    ("ee_position_error", 3, "p_WE - p_WG in W [m]"),
+    ("ee_position_error_norm", 1, "|p_WE - p_WG| [m]"),
+    ("ee_orientation_error", 3, "rotation vector of R_GE [rad]"),
+    ("base_position", 3, "p_WB [m]"),
+    ("base_quaternion", 4, "quaternion of R_WB [w, x, y, z]"),
+    ("base_rpy", 3, "roll-pitch-yaw of R_WB [rad]"),
+    ("h_true", 6, "the robot's momentum about Go in G (G's current frame) [kg m/s; kg m^2/s]"),
+    ("v_n_true", None, "null-space velocity N v [rad/s]"),
+    ("sigma_min", 1, "sigma_min(Jhat_m) of the plant's model"),
+    ("nu_e_true", 6, "EE body twist relative to G, nu_r = [v_r; w_r] in E [m/s; rad/s]"),
+    ("robot_momentum_W", 6, "the robot's momentum about Wo in W [kg m/s; kg m^2/s]"),
+    ("target_momentum_W", 6, "the target's momentum about Wo in W [kg m/s; kg m^2/s]"),
+)
+
+
+def tracking_truth(r: int) -> Layout:
+    """The tracking truth monitor's signals (one output port each, and all of them concatenated)."""
+    return Layout(tuple((name, r if size is None else size) for name, size, _ in _TRACKING_TRUTH),
+                  {name: units for name, _, units in _TRACKING_TRUTH})
+
+
+def logged_signals(n: int, r: int, *, target: bool = False) -> dict[str, Layout]:
     """What each logger of a scenario's Diagram records, by logger name: the layout of the logged port, of which
-    Traces keeps the named signals of `traced_signals`."""
+    Traces keeps the named signals of `traced_signals` (`target`: a scenario with a tumbling target)."""
+    if target:
+        return {"state": plant_state_with_target(n), "truth": tracking_truth(r), "h_est": Layout((("h_est", 6),)),
+                "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
     return {"state": plant_state(n), "truth": truth(r), "h_est": Layout((("h_est", 6),)),
             "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
 
 
-def traced_signals(n: int, r: int) -> dict[str, list[tuple[str, int, int]]]:
+def traced_signals(n: int, r: int, *, target: bool = False) -> dict[str, list[tuple[str, int, int]]]:
     """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout."""
-    out = {name: list(layout) for name, layout in logged_signals(n, r).items()}
+    out = {name: list(layout) for name, layout in logged_signals(n, r, target=target).items()}
     out["state"] = [s for s in out["state"] if s[0] in ("q", "qdot")]
     return out

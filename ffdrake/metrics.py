@@ -38,9 +38,12 @@ def max_error_mm_after(traces: Traces, t0: float) -> float | None:
     return float(error_norm(traces)[sel].max() * 1e3)
 
 
-def momentum_drift_rel(traces: Traces) -> float:
-    """max_t |h(t) - h(0)| / |h(0)| of the true momentum (absolute if h(0) = 0)."""
-    h = traces["h_true"]
+def momentum_drift_rel(traces: Traces, signal: str | None = None) -> float:
+    """max_t |h(t) - h(0)| / |h(0)| of the true momentum (absolute if h(0) = 0): `signal`, by default h_true, or the
+    robot's momentum in W with a tumbling target (whose h_true is about the moving G)."""
+    if signal is None:
+        signal = "robot_momentum_W" if "robot_momentum_W" in traces.signals else "h_true"
+    h = traces[signal]
     scale = np.linalg.norm(h[0]) or 1.0
     return float(np.linalg.norm(h - h[0], axis=1).max() / scale)
 

@@ -62,12 +62,14 @@ class FreeFloatingPlant:
 
 def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,
                             time_step: float = 0.0, ee_frame: str = EE_FRAME,
-                            model_text: str | None = None, target: str | Path | None = None) -> FreeFloatingPlant:
+                            model_text: str | None = None, target: str | Path | None = None,
+                            target_text: str | None = None) -> FreeFloatingPlant:
     """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
     the robot (a packaged model name, or an SDF or URDF file, see `ffdrake.models.model_path`; or `model_text`, SDF
     or URDF text told apart by its root element), set gravity to zero and finalize. `target` (a packaged target
     name or an SDF file, see `ffdrake.models.target_path`) adds the target as a second free body after the robot
-    (so the robot's coordinates come first; its state is the robot's own port, `robot_state_port`).
+    (so the robot's coordinates come first; its state is the robot's own port, `robot_state_port`); or
+    `target_text`, the target's SDF text.
 
     Raises ModelError for a file that does not exist or does not parse, has no single floating base, has joints
     other than revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's
@@ -93,12 +95,12 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         joint = plant.get_joint(ji)
         if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort> limit
             plant.AddJointActuator(f"{joint.name()}_motor", joint)
-    target_instance, target_text = None, ""
-    if target is not None:
-        tpath = target_path(target)
-        target_text = tpath.read_text()
+    target_instance = None
+    if target is not None or target_text is not None:
+        tpath = target_path(target) if target_text is None else "<target text>"
+        target_text = tpath.read_text() if target_text is None else target_text
         try:
-            (target_instance,) = Parser(plant).AddModels(str(tpath))
+            (target_instance,) = Parser(plant).AddModelsFromString(target_text, "sdf")
         except Exception as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ModelError(f"could not add the target {tpath}: {first}. It must hold one model, named apart "
@@ -110,7 +112,7 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     if B.shape[1] and not np.array_equal(B[6:6 + B.shape[1], :], np.eye(B.shape[1])):
         raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
     return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text,
-                             target_instance, target_text)
+                             target_instance, target_text or "")
 
 
 def _text_format(text: str) -> str:

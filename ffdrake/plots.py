@@ -77,3 +77,59 @@ def nullspace_velocity(runs: dict[str, Traces], path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title("Null-space velocity")
     return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A tumbling target (issue 15).
+
+
+def relative_errors(runs: dict[str, Traces], path: Path, *, position_mm: float | None = None,
+                    angle_deg: float | None = None) -> Path:
+    """E's position [mm] and attitude [deg] error relative to the moving G, log scale; dotted: the bounds given."""
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for name, tr in runs.items():
+        axes[0].plot(tr.t, tr["ee_position_error_norm"][:, 0] * 1e3, label=f"{name} (stop {tr.t_stop:.1f} s)")
+        axes[1].plot(tr.t, np.rad2deg(np.linalg.norm(tr["ee_orientation_error"], axis=1)), label=name)
+    for ax, bound, label in ((axes[0], position_mm, "|p_E - p_G| [mm]"), (axes[1], angle_deg, "angle of R_GE [deg]")):
+        if bound is not None:
+            ax.axhline(bound, color="gray", ls=":", lw=1)
+        ax.set_yscale("log")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    axes[0].set_title("End effector relative to the tumbling grasp frame G")
+    return _save(fig, path)
+
+
+def sigma_min(runs: dict[str, Traces], path: Path, sigma_0: float) -> Path:
+    """sigma_min(Jhat_m) along each run, and sigma_0 (the run leaves Q there)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, tr in runs.items():
+        ax.plot(tr.t, tr["sigma_min"][:, 0], label=name)
+    ax.axhline(sigma_0, color="red", lw=1, label=f"sigma_0 = {sigma_0:g}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("sigma_min(Jhat_m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Distance to the singularities of the generalized Jacobian")
+    return _save(fig, path)
+
+
+def window_against_rate(series: dict[str, list[dict]], path: Path, horizon_s: float) -> Path:
+    """The synchronization window [s] against the tumble rate [deg/s]: one line per series of rows {rate_deg_s,
+    window_s}, simulated points (rows with `window_simulated_s`) as crosses."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, rows in series.items():
+        rates = [r["rate_deg_s"] for r in rows]
+        line, = ax.plot(rates, [r["window_s"] for r in rows], "o-", label=f"{name}: predicted")
+        sim = [(r["rate_deg_s"], r["window_simulated_s"]) for r in rows if r.get("window_simulated_s") is not None]
+        if sim:
+            ax.plot(*zip(*sim), "x", ms=10, color=line.get_color(), label=f"{name}: simulated")
+    ax.axhline(horizon_s, color="gray", lw=0.8, ls="--", label=f"horizon {horizon_s:g} s")
+    ax.set_xlabel("tumble rate [deg/s]")
+    ax.set_ylabel("window before leaving Q [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("How long the servicer holds the grasp point")
+    return _save(fig, path)

@@ -1,4 +1,5 @@
-"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay."""
+"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay; and
+the paper's robot synchronizing with a tumbling target (issue 15)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from ffdrake.atomic import write_json
 from ffdrake.metrics import run_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
+from ffdrake.synchronization import ANGLE_BOUND_DEG, POSITION_BOUND_M, tumbling_summary
 from ffdrake.traces import Traces
 
 # run name -> (packaged scenario, changes)
@@ -19,6 +21,7 @@ RUNS = {
     "pd": ("paper_sec7_pd", {}),
     "decoupling_6dof": ("paper_sec7_6dof", {}),
     "decoupling_nullspace": ("paper_sec7_nullspace", {}),
+    "tumbling_target": ("tumbling_target", {}),
 }
 
 
@@ -34,18 +37,31 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         tr.save(out / f"{name}.npz")
         traces[name] = tr
         summary[name] = run_summary(tr, f"{name}.npz")
+        if setup.target is not None:  # a tumbling target: the window, predicted from convergence and simulated
+            tumbling = tumbling_summary(tr, setup.plant_model, setup.target, scenario.sigma_0)
+            summary[name].update(t_leave_Q_predicted=tumbling["window_predicted_s"],
+                                 t_leave_Q_simulated=tumbling["window_simulated_s"], tumbling=tumbling)
+            continue
         region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
         summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
                              t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
     figures = {}
-    main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or traces
+    tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
+    fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
+    main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or fixed
     figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
-    first = traces.get("decoupling") or next(iter(traces.values()))
+    first = traces.get("decoupling") or next(iter(fixed.values()))
     figures["fig3_joint_angles"] = plots.joint_angles(first, out / "fig3_joint_angles.png")
     figures["fig4_base_attitude"] = plots.base_attitude(first, out / "fig4_base_attitude.png")
     ns = {k: v for k, v in traces.items() if v["v_n"].shape[1] and v.controller == "decoupling"}
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
+    if tumbling:
+        figures["tumbling_errors"] = plots.relative_errors(tumbling, out / "tumbling_errors.png",
+                                                           position_mm=POSITION_BOUND_M * 1e3,
+                                                           angle_deg=ANGLE_BOUND_DEG)
+        figures["tumbling_sigma_min"] = plots.sigma_min(tumbling, out / "tumbling_sigma_min.png",
+                                                        runs[next(iter(tumbling))].sigma_0)
     summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
     write_json(out / "summary.json", summary_all, indent=2)
     return summary_all

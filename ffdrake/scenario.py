@@ -95,7 +95,8 @@ class TargetSensorConfig:
     reads them (the truth by default). White noise (standard deviations, per axis) on the twist V_G and the
     acceleration A_G (body frame G) and a bias on the twist; sampling and transport delay. Args:
         linear_velocity [m/s], angular_velocity [rad/s], linear_acceleration [m/s^2], angular_acceleration
-        [rad/s^2]: noise. bias_twist [m/s, rad/s] (6). sample_rate_hz, delay_s, period: as CameraConfig.
+        [rad/s^2]: noise. bias_twist [m/s, rad/s] (6): a bias on the twist. sample_rate_hz, delay_s, period: as
+        CameraConfig.
     """
 
     linear_velocity: float = 0.0  # m/s
@@ -320,7 +321,9 @@ def _validate_target(t: TargetConfig, source: str) -> None:
 @dataclass
 class Setup:
     """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles. `loggers`:
-    name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)]."""
+    name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)].
+    x0: the robot's initial state; with a tumbling target, x0_target its initial state and target its TargetBody
+    (X_WT is then G's initial pose)."""
 
     diagram: Diagram
     ffp: FreeFloatingPlant
@@ -331,6 +334,8 @@ class Setup:
     loggers: dict
     signals: dict
     scenario: Scenario
+    x0_target: np.ndarray | None = None
+    target: object = None
 
 
 def initial_state(s: Scenario, model: dy.RobotModel) -> PaperState:
@@ -418,6 +423,24 @@ def scenario_gains(s: Scenario, r: int) -> Gains:
     return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
 
 
+def _check_sampling(s: Scenario, controller_model: dy.RobotModel, x0: PaperState, gains: Gains) -> None:
+    """Refuse a control rate whose sampled damping diverges; warn near it, and for fixed steps without error control
+    under continuous control."""
+    ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
+    if ratio >= MAX_SAMPLING_RATIO:
+        raise ScenarioError(
+            f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
+            f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
+            f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
+    if (s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS) and s.control_rate_hz == 0:
+        warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
+                      "bounds its error under continuous control; use error control (fixed_step: false, "
+                      "an error-controlled scheme such as runge_kutta3).", stacklevel=3)
+    if ratio > WARN_SAMPLING_RATIO:
+        warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
+                      "the stability limit; expect chatter.", stacklevel=3)
+
+
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                   sample_state: bool | None = None) -> Setup:
     """The Diagram of a scenario: plant (continuous, zero gravity), joint sensors, EE camera, momentum
@@ -429,7 +452,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     the same loop; True on request, for a test of their agreement)."""
     validate(s)
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, s.model)
+    ffp = add_free_floating_plant(builder, s.model, target=s.target.model or None)
     plant = ffp.plant
     plant.set_name("plant")
     plant_model = scenario_robot_model(s)
@@ -444,20 +467,11 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     X_WT = target_pose(s, plant_model, x0)
     gains = scenario_gains(s, plant_model.r)
     n, r = plant_model.n, plant_model.r
-    ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
-    if ratio >= MAX_SAMPLING_RATIO:
-        raise ScenarioError(
-            f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
-            f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
-            f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
-    if (s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS) and s.control_rate_hz == 0:
-        warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
-                      "bounds its error under continuous control; use error control (fixed_step: false, "
-                      "an error-controlled scheme such as runge_kutta3).", stacklevel=2)
-    if ratio > WARN_SAMPLING_RATIO:
-        warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
-                      "the stability limit; expect chatter.", stacklevel=2)
+    _check_sampling(s, controller_model, x0, gains)
+    if s.target.model:
+        return _build_tumbling_diagram(s, builder, ffp, plant_model, controller_model, x0, X_WT, gains)
 
+    js, c = s.joint_sensors, s.camera
     js, c = s.joint_sensors, s.camera
     state = plant.get_state_output_port()
     hold_state = holds_state(s) if sample_state is None else sample_state
@@ -518,6 +532,79 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
+
+
+def _build_tumbling_diagram(s: Scenario, builder: DiagramBuilder, ffp: FreeFloatingPlant, plant_model: dy.RobotModel,
+                            controller_model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform,
+                            gains: Gains) -> Setup:
+    """build_diagram's Diagram with a tumbling target (issue 15): the target a second free body whose grasp frame G
+    starts at X_WT; the camera sees E relative to G (GraspCamera), the target-state input gives G's motion
+    (TargetStateSensor, with its noise, sampling and delay), the estimator and the law track G (ffdrake.tracking),
+    the truth monitor is relative to G. The torque is held at the control rate (the state is never sampled)."""
+    from ffdrake.systems.target import (GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator,
+                                        TrackingTruthMonitor)
+    from ffdrake.target import target_body
+    plant = ffp.plant
+    n, r = plant_model.n, plant_model.r
+    body = target_body(target_path(s.target.model), s.target.grasp_frame)
+    state, target_state = ffp.robot_state_port(), plant.get_state_output_port(ffp.target)
+    js, c, ts = s.joint_sensors, s.camera, s.target.sensor
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
+        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
+    camera = builder.AddNamedSystem("camera", GraspCamera(
+        plant_model, body, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
+        seed=s.seed))
+    grasp = builder.AddNamedSystem("target_sensor", TargetStateSensor(
+        body, noise_linear_velocity=ts.linear_velocity, noise_angular_velocity=ts.angular_velocity,
+        noise_linear_acceleration=ts.linear_acceleration, noise_angular_acceleration=ts.angular_acceleration,
+        bias_twist=ts.bias_twist, noise_period=1.0 / ts.sample_rate_hz if ts.sample_rate_hz else ts.period,
+        seed=s.seed))
+    builder.Connect(state, joints.GetInputPort("plant_state"))
+    for sys in (camera, grasp):
+        builder.Connect(target_state, sys.GetInputPort("target_state"))
+    builder.Connect(state, camera.GetInputPort("plant_state"))
+    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
+                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
+    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
+                     for name in ("ee_pose", "ee_twist")})
+    measured.update({name: add_sampling_and_delay(builder, grasp.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=ts.sample_rate_hz, delay_s=ts.delay_s)
+                     for name in ("grasp_pose", "grasp_twist", "grasp_acceleration")})
+    estimator = builder.AddNamedSystem("estimator", TrackingEstimator(controller_model))
+    truth = builder.AddNamedSystem("truth", TrackingTruthMonitor(plant_model, body))
+    builder.Connect(state, truth.GetInputPort("plant_state"))
+    builder.Connect(target_state, truth.GetInputPort("target_state"))
+    target = linear_target(controller_model, x0, X_WT, gains) if s.controller == "fl" else None
+    controller = builder.AddNamedSystem("controller", TrackingController(controller_model, gains, s.controller,
+                                                                         target=target))
+    if s.controller != "pd":
+        src = estimator if s.momentum_source == "estimator" else truth
+        builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
+        builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
+    for sys in (estimator, controller):
+        for name, port in measured.items():
+            builder.Connect(port, sys.GetInputPort(name))
+    tau = controller.GetOutputPort("tau")
+    if s.control_rate_hz > 0:
+        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+        builder.Connect(tau, zoh.get_input_port())
+        tau = zoh.get_output_port()
+    builder.Connect(tau, plant.get_actuation_input_port())
+    loggers, signals = {}, traced_signals(n, r, target=True)
+    for name, port in (("state", plant.get_state_output_port()), ("truth", truth.GetOutputPort("all")),
+                       ("h_est", estimator.GetOutputPort("h")), ("v_n", estimator.GetOutputPort("v_n")),
+                       ("tau", tau)):
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
+    diagram = builder.Build()
+    diagram.set_name(f"ffdrake_{s.controller}_tumbling")
+    return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
+                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s,
+                 x0_target=initial_target_state(s, body, X_WT), target=body)
 
 
 def holds_state(s: Scenario) -> bool:

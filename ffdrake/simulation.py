@@ -32,8 +32,8 @@ class StopCondition:
     """A reason for `simulate` to stop besides its own. Args:
         kind: the first word(s) of the stop reason ("diverged", "wall limit").
         check: check(t, x) -> what happened (e.g. "|qdot|_inf = 12 rad/s > 10 rad/s") or None, with t [s] and x
-            the plant's state [q; v] in Drake's order (base quaternion wxyz and position in W, joint angles; base
-            angular then linear velocity in W, joint rates).
+            the robot's state [q; v] (without a target's) in Drake's order (base quaternion wxyz and position in W,
+            joint angles; base angular then linear velocity in W, joint rates).
         period_s: the condition is checked at least this often [s of simulated time] (with the built-in ones).
     """
 
@@ -84,7 +84,10 @@ def start_simulator(st: Setup) -> Simulator:
     initial values, the scenario's integrator."""
     simulator = Simulator(st.diagram)
     context = simulator.get_mutable_context()
-    st.ffp.plant.SetPositionsAndVelocities(st.ffp.plant.GetMyMutableContextFromRoot(context), st.x0)
+    plant_context = st.ffp.plant.GetMyMutableContextFromRoot(context)
+    st.ffp.plant.SetPositionsAndVelocities(plant_context, st.ffp.instance, st.x0)
+    if st.ffp.target is not None:
+        st.ffp.plant.SetPositionsAndVelocities(plant_context, st.ffp.target, st.x0_target)
     initialize_held_states(st.diagram, context)
     set_integrator(simulator, st.scenario)
     return simulator
@@ -126,6 +129,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     simulator = start_simulator(st)
     plant = st.ffp.plant
     plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+    robot = st.ffp.instance
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
     n = st.plant_model.n
@@ -146,7 +150,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         t = root_context.get_time()
         if t + 1e-12 < stop["next_check"]:
             return did_nothing()
-        x = plant.GetPositionsAndVelocities(plant_context)
+        x = plant.GetPositionsAndVelocities(plant_context, robot)
         if non_finite(x):
             return terminate("non-finite", "state", t)
         for condition in stop_conditions:
@@ -189,4 +193,5 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
         t=t, state=logs["state"].data()[:, :k].T.copy(), state_names=list(plant.GetStateNames()),
         X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_text, ee_frame=st.ffp.ee_frame,
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
-        signals=signals)
+        signals=signals, target_sdf=st.ffp.target_text,
+        grasp_frame=st.scenario.target.grasp_frame if st.ffp.target is not None else "")

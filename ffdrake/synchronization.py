@@ -312,3 +312,50 @@ def best_initial_momentum(s, model: dy.RobotModel, *, horizon_s: float = 120.0, 
     h_W = robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, np.concatenate([nu_b, x0.qdot]))
     return MomentumSearch(nu_b=nu_b, h_W=h_W, window_s=best[0], v_max=v_max, w_max=w_max, horizon_s=horizon_s,
                           evaluations=len(seen), compared=compared)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A run with a tumbling target, summarised.
+
+POSITION_BOUND_M = 0.1e-3  # m: the issue's bound on E's position error relative to G once converged
+ANGLE_BOUND_DEG = 0.01  # deg: and on its attitude error
+CONVERGED_ERROR_M = 0.05e-3  # m: the prediction starts once the position error stays below this (as analysis)
+
+
+def relative_errors(traces) -> tuple[np.ndarray, np.ndarray]:
+    """E's position error [m] and attitude error [deg] relative to G per sample of a tumbling run."""
+    e = np.asarray(traces["ee_position_error_norm"], float)[:, 0]
+    return e, np.rad2deg(np.linalg.norm(np.asarray(traces["ee_orientation_error"], float), axis=1))
+
+
+def tumbling_summary(traces, model: dy.RobotModel, body: TargetBody, sigma_0: float, *,
+                     horizon_s: float = DEFAULT_HORIZON_S) -> dict:
+    """The numbers of a run with a tumbling target: when E's errors relative to G fall below the bounds for good
+    (t_position_below_s, t_angle_below_s) and their largest values from then on; each body's momentum drift about
+    Wo (relative); the window simulated (the time the run left Q, None if it did not) and predicted (predict_window
+    from the state where the position error stays below CONVERGED_ERROR_M, with the run's momentum there)."""
+    from ffdrake.metrics import first_index_below, momentum_drift_rel
+    from ffdrake.simulation import stop_kind
+    t = np.asarray(traces.t, float)
+    e, ang = relative_errors(traces)
+    out = {"position_bound_mm": POSITION_BOUND_M * 1e3, "angle_bound_deg": ANGLE_BOUND_DEG}
+    for key, x, bound, scale in (("position", e, POSITION_BOUND_M, 1e3), ("angle", ang, ANGLE_BOUND_DEG, 1.0)):
+        k = first_index_below(x, bound)
+        out[f"t_{key}_below_s"] = None if k is None else float(t[k])
+        out[f"max_{key}_after_{'mm' if key == 'position' else 'deg'}"] = None if k is None else float(x[k:].max() * scale)
+    out["final_position_error_mm"], out["final_angle_error_deg"] = float(e[-1] * 1e3), float(ang[-1])
+    out["momentum_drift_rel_robot"] = momentum_drift_rel(traces, "robot_momentum_W")
+    out["momentum_drift_rel_target"] = momentum_drift_rel(traces, "target_momentum_W")
+    out["window_simulated_s"] = float(traces.t_stop) if stop_kind(str(traces.stop_reason)) == "left Q" else None
+    k = first_index_below(e, CONVERGED_ERROR_M)
+    out["t_converged_s"] = None if k is None else float(t[k])
+    out["window_predicted_s"] = out["window_rel_error"] = None
+    if k is not None:
+        start = traces_window_start(traces, model, body, k)
+        p = predict_from(start, model, body, sigma_0, horizon_s=horizon_s)
+        out["window_predicted_s"] = None if p.t_leave_Q is None else start.t0 + p.t_leave_Q
+        out["prediction"] = p.summary()
+        if out["window_predicted_s"] is not None and out["window_simulated_s"] is not None:
+            out["window_rel_error"] = abs(out["window_predicted_s"] - out["window_simulated_s"]) / \
+                out["window_simulated_s"]
+    return out

@@ -11,6 +11,7 @@ equations I w_B' + w_B x I w_B = 0 (I about the CoM, in B).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +43,15 @@ class TargetBody:
     R_BG: np.ndarray
     p_BG: np.ndarray
 
+    @cached_property
     def twist_map(self) -> np.ndarray:
         """Ad_{X_GB} (6): V_G = Ad_{X_GB} V_B for body twists [v; w] of B (in B) and of G (in G)."""
         R_GB = self.R_BG.T
         return adjoint(R_GB, -R_GB @ self.p_BG)
+
+    @cached_property
+    def I_B_inv(self) -> np.ndarray:
+        return np.linalg.inv(self.I_B)
 
 
 def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
@@ -75,9 +81,15 @@ def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
                       R_BG=X_BG.rotation().matrix(), p_BG=X_BG.translation())
 
 
-def euler_acceleration(I_B: np.ndarray, w_B: np.ndarray) -> np.ndarray:
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of 3-vectors (np.cross costs ~50 us of dispatch per call)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def euler_acceleration(I_B: np.ndarray, w_B: np.ndarray, I_B_inv: np.ndarray | None = None) -> np.ndarray:
     """Torque-free Euler's equations: w_B' = -I_B^{-1} (w_B x I_B w_B) (body frame B, I about the CoM)."""
-    return -np.linalg.solve(I_B, np.cross(w_B, I_B @ w_B))
+    g = _cross(w_B, I_B @ w_B)
+    return -(I_B_inv @ g) if I_B_inv is not None else -np.linalg.solve(I_B, g)
 
 
 def body_twist_and_acceleration(body: TargetBody, R_WB: np.ndarray, w_WB_W: np.ndarray,
@@ -88,9 +100,9 @@ def body_twist_and_acceleration(body: TargetBody, R_WB: np.ndarray, w_WB_W: np.n
     in W, so d/dt v_B = d/dt (R^T v_cm - w_B x c) = -w_B x (v_B + w_B x c) - w_B' x c, and w_B' is Euler's."""
     w_B = R_WB.T @ w_WB_W
     v_B = R_WB.T @ v_WBo_W
-    wd = euler_acceleration(body.I_B, w_B)
+    wd = euler_acceleration(body.I_B, w_B, body.I_B_inv)
     c = body.com_B
-    vd = -np.cross(w_B, v_B + np.cross(w_B, c)) - np.cross(wd, c)
+    vd = -_cross(w_B, v_B + _cross(w_B, c)) - _cross(wd, c)
     return np.concatenate([v_B, w_B]), np.concatenate([vd, wd])
 
 
@@ -106,7 +118,7 @@ def grasp_motion_at(body: TargetBody, R_WB: np.ndarray, p_WBo: np.ndarray, w_WB_
                     v_WBo_W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """`grasp_motion` from the body's pose and Drake's spatial velocity (angular, linear; in W)."""
     V_B, A_B = body_twist_and_acceleration(body, R_WB, w_WB_W, v_WBo_W)
-    Ad = body.twist_map()
+    Ad = body.twist_map
     return R_WB @ body.R_BG, p_WBo + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
 
 

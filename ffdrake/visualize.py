@@ -121,10 +121,12 @@ class _ReplayPlant:
         return self.ffp.plant
 
 
-def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix: str = "robot") -> _ReplayPlant:
-    """A plant of the SDF (its visual geometry) with its SceneGraph and, given `meshcat`, a MeshcatVisualizer."""
+def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix: str = "robot",
+                  target_sdf: str = "") -> _ReplayPlant:
+    """A plant of the SDF (its visual geometry), and of the target's SDF if any (a tumbling target: its state follows
+    the robot's in Traces.state), with its SceneGraph and, given `meshcat`, a MeshcatVisualizer."""
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame)
+    ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame, target_text=target_sdf or None)
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, ffp.scene_graph, meshcat, MeshcatVisualizerParams(prefix=prefix))
     diagram = builder.Build()
@@ -145,8 +147,9 @@ def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray,
         ee[:, i] = rp.ee_frame.CalcPoseInWorld(pc).translation()
         base[:, i] = x[4:7]
         if i % stride == 0 or i == len(states) - 1:
+            instances = [rp.ffp.instance] + ([rp.ffp.target] if rp.ffp.target is not None else [])
             bodies += [plant.EvalBodyPoseInWorld(pc, plant.get_body(b)).translation()
-                       for b in plant.GetBodyIndices(rp.ffp.instance)]
+                       for i in instances for b in plant.GetBodyIndices(i)]
     return ee, base, np.array(bodies)
 
 
@@ -192,12 +195,13 @@ def _set_camera(meshcat: Meshcat, points: np.ndarray, margin: float = 0.6) -> No
 
 def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, prefix: str = "robot") -> Replay:
     """Record `traces` into `meshcat` as an animation (StartRecording / PublishRecording): the robot from the SDF's
-    visual geometry at every logged plant state, the target frame as a triad, the end-effector path and the base
-    path as lines, the camera set to show it all. Any previous content of `meshcat` is deleted."""
+    visual geometry at every logged plant state (and a tumbling target's, both bodies), the target frame as a triad
+    (a tumbling target's G at t = 0), the end-effector path and the base path as lines, the camera set to show it
+    all. Any previous content of `meshcat` is deleted."""
     if len(traces.t) == 0:
         raise VisualizeError("the traces hold no samples; nothing to replay.")
     _clear(meshcat)
-    rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix)
+    rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix, traces.target_sdf)
     ee, base, bodies = paths_from_states(rp, traces.state)
     X_WT = RigidTransform(np.asarray(traces.X_WT))
     draw_triad(meshcat, f"{SCENE}/target", X_WT)

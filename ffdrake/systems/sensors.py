@@ -133,13 +133,22 @@ class EndEffectorCamera(Diagram):
         self._seed = int(seed)
         self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
         self._model = model
-        state, outputs = layouts.plant_state(model.n), layouts.CAMERA
+        inputs, outputs = self._input_layout(model.n), layouts.CAMERA
         self._pose, self._twist = outputs.slice("ee_pose"), outputs.slice("ee_twist")
-        # the true outputs (the compiled kernel's arguments and buffers are allocated once, reused every evaluation)
-        self._evaluate = (Compiled(MODE_EE_STATE, FastModel(model), state, outputs, X_WT=X_WT) if fast else
-                          Computed(self._reference, outputs))
-        leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
-        build_packed(self, leaf, "kinematics", state.as_port("plant_state"), outputs)
+        self._evaluate = self._true_outputs(model, outputs, fast)
+        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+        build_packed(self, leaf, "kinematics", inputs, outputs)
+
+    def _input_layout(self, n: int) -> layouts.Layout:
+        """The camera's input ports: `plant_state`."""
+        return layouts.plant_state(n).as_port("plant_state")
+
+    def _true_outputs(self, model: RobotModel, outputs: layouts.Layout, fast: bool):
+        """The evaluator of the true pose and twist (the compiled kernel's arguments and buffers are allocated once,
+        reused every evaluation)."""
+        state = layouts.plant_state(model.n)
+        return (Compiled(MODE_EE_STATE, FastModel(model), state, outputs, X_WT=self._X_WT) if fast else
+                Computed(self._reference, outputs))
 
     def _reference(self, x: np.ndarray) -> dict:
         s = paper_state_from_vector(x, self._model.n)

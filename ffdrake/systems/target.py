@@ -1,0 +1,242 @@
+"""The tumbling target's systems (issue 15): the target-state input, the camera that sees E relative to G, the
+estimator and the laws with a moving reference (ffdrake.tracking), and the truth monitor relative to G.
+
+Inputs `plant_state` are the robot's own state (FreeFloatingPlant.robot_state_port, layouts.plant_state);
+`target_state` is the target instance's Drake state (layouts.TARGET_STATE). G's motion travels on the ports of
+layouts.GRASP_MOTION: `grasp_pose` (G's pose in W, a pose port), `grasp_twist` (V_G = [v_G; w_G] in G) and
+`grasp_acceleration` (A_G = d/dt V_G). Paper order (linear first) and body frames for every twist.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import Diagram
+
+from ffdrake import controllers as ctl
+from ffdrake import layouts
+from ffdrake import tracking as trk
+from ffdrake.conventions import rotation_from_quaternion
+from ffdrake.dynamics import RobotModel
+from ffdrake.fast import FastModel
+from ffdrake.plant import paper_state_from_vector
+from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector, pose_to_port
+from ffdrake.systems.evaluators import Computed, law_fields
+from ffdrake.systems.monitor import truth
+from ffdrake.systems.sensors import EndEffectorCamera, _check_levels, _Draws, ee_state
+from ffdrake.target import TargetBody, grasp_motion
+
+_TARGET_STREAM = 3
+
+
+class TargetStateSensor(Diagram):
+    """The target-state input: G's pose, twist and acceleration relative to W from the target's state (the truth),
+    with optional white noise (standard deviations `noise_linear_velocity` [m/s], `noise_angular_velocity`
+    [rad/s], `noise_linear_acceleration` [m/s^2], `noise_angular_acceleration` [rad/s^2], per axis, in G) and a
+    constant `bias_twist` (6). Input `target_state` (13); outputs `grasp_pose`, `grasp_twist`,
+    `grasp_acceleration` (layouts.GRASP_MOTION). Sampling and delay: sensors.add_sampling_and_delay after it."""
+
+    def __init__(self, body: TargetBody, *, noise_linear_velocity: float = 0.0, noise_angular_velocity: float = 0.0,
+                 noise_linear_acceleration: float = 0.0, noise_angular_acceleration: float = 0.0,
+                 bias_twist=(0.0,) * 6, noise_period: float = 1e-3, seed: int = 0):
+        super().__init__()
+        self._body = body
+        self._std = np.repeat([noise_linear_velocity, noise_angular_velocity, noise_linear_acceleration,
+                               noise_angular_acceleration], 3)
+        _check_levels("TargetStateSensor", noise_period, self._std)
+        self._bias = np.concatenate([np.asarray(bias_twist, dtype=float), np.zeros(6)])
+        self._draws = _Draws(seed, _TARGET_STREAM, noise_period, 12)
+        inputs, outputs = layouts.TARGET_STATE.as_port("target_state"), layouts.GRASP_MOTION
+        self._pose = outputs.slice("grasp_pose")
+        self._rates = slice(self._pose.stop, outputs.size)
+        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+        build_packed(self, leaf, "grasp", inputs, outputs)
+
+    def _calc(self, context, x, y):
+        R_WG, p_WG, V_G, A_G = grasp_motion(self._body, x)
+        y[self._pose] = pose_to_port(R_WG, p_WG)
+        y[self._rates] = np.concatenate([V_G, A_G]) + self._bias
+        if self._std.any():
+            y[self._rates] += self._std * self._draws(context.get_time())
+
+
+def relative_ee_state(body: TargetBody, n: int, ee, x: np.ndarray, x_target: np.ndarray):
+    """(R_GE, p_GE, nu_r): E's pose in G and its twist relative to G (in E) at the robot's state x and the target's
+    x_target; `ee(R_GB, p_GB, q, v)` is an ee_state (FastModel.ee_state or sensors.ee_state)."""
+    R_WG, p_WG, V_G, _ = grasp_motion(body, x_target)
+    s = paper_state_from_vector(x, n)
+    R_GE, p_GE, nu_e = ee(R_WG.T @ s.R_WB, R_WG.T @ (s.p_WB - p_WG), s.q, s.v)
+    return R_GE, p_GE, nu_e - trk.reference_twist(R_GE, p_GE, V_G)
+
+
+class GraspCamera(EndEffectorCamera):
+    """The tip camera looking at the grasp frame G of a moving target: `ee_pose` is E's pose in G ([p_GE; R_GE]),
+    `ee_twist` E's twist relative to G, nu_r = [v_r; w_r] in E. Inputs `plant_state` (the robot's) and
+    `target_state` (the target's); noise and bias as EndEffectorCamera (`bias_position` in G)."""
+
+    def __init__(self, model: RobotModel, body: TargetBody, **noise):
+        self._body = body
+        super().__init__(model, None, **noise)
+
+    def _input_layout(self, n: int) -> layouts.Layout:
+        return layouts.plant_state(n).as_port("plant_state") + layouts.TARGET_STATE.as_port("target_state")
+
+    def _true_outputs(self, model: RobotModel, outputs: layouts.Layout, fast: bool):
+        n = model.n
+        ee = FastModel(model).ee_state if fast else (lambda *a: ee_state(model, *a))
+        split = layouts.plant_state(n).size
+
+        def outputs_of(u):
+            R, p, nu_r = relative_ee_state(self._body, n, ee, u[:split], u[split:])
+            return {"ee_pose": pose_to_port(R, p), "ee_twist": nu_r}
+        return Computed(outputs_of, outputs)
+
+
+class _Reader:
+    """The Measurements, GraspMotion, h and v_n in a vector of `layout` (slices found once)."""
+
+    def __init__(self, layout: layouts.Layout):
+        self.layout = layout
+        names = layout.names
+        self._V, self._A = layout.slice("grasp_twist"), layout.slice("grasp_acceleration")
+        self._h = layout.slice("h") if "h" in names else None
+        self._v_n = layout.slice("v_n") if "v_n" in names else None
+
+    def measurements(self, u: np.ndarray) -> ctl.Measurements:
+        return measurements_from_vector(u, self.layout)
+
+    def grasp(self, u: np.ndarray) -> trk.GraspMotion:
+        return trk.GraspMotion(V_G=u[self._V], A_G=u[self._A])
+
+    def momentum(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return u[self._h], u[self._v_n]
+
+
+class TrackingEstimator(Diagram):
+    """(46)-(48) for a moving G (tracking.estimate): h about G's current origin in G, v_n and nu_b from the joint
+    sensors, the camera's relative measurements and the target-state input. Inputs: layouts.tracking_measurements;
+    outputs: layouts.estimator_outputs. `fast`: the compiled estimator (FastModel.estimate) on the inertial
+    measurements, else the reference."""
+
+    def __init__(self, model: RobotModel, *, fast: bool = True):
+        super().__init__()
+        self._model = model
+        self._inputs, outputs = layouts.tracking_measurements(model.n), layouts.estimator_outputs(model.r)
+        f = FastModel(model) if fast else None
+        read = _Reader(self._inputs)
+
+        def outputs_of(u):
+            m, g = read.measurements(u), read.grasp(u)
+            if f is None:
+                h, v_n, nu_b = trk.estimate(self._model, m, g)
+            else:
+                h, v_n, nu_b = f.estimate(trk.inertial_measurements(m, trk.reference_twist(m.R_TE, m.p_TE, g.V_G)))
+            return {"h": h, "v_n": v_n, "nu_b": nu_b}
+        self._evaluate = Computed(outputs_of, outputs)
+        build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "estimate", self._inputs, outputs)
+
+    def _calc(self, context, u, y):
+        self._evaluate(u, y)
+
+
+class TrackingController(Diagram):
+    """The laws with a moving reference G (ffdrake.tracking): `law` = "decoupling" ((26), (29), (30) with the
+    feedforward of G's twist and acceleration), "pd" ((49) with the same feedforward) or "fl" (feedback
+    linearization; `target` its LinearTarget). Inputs: layouts.tracking_law_inputs ("pd": without `h`, `v_n`);
+    outputs: layouts.law_outputs ("pd": `tau`). `fast`: the transformed dynamics by the compiled kernels
+    (FastModel.measured_terms at the inertial measurements) under the numpy law, else the reference functions."""
+
+    def __init__(self, model: RobotModel, gains: ctl.Gains, law: str, *, target: ctl.LinearTarget | None = None,
+                 fast: bool = True):
+        super().__init__()
+        gains.check(model.r)
+        if law not in ("decoupling", "pd", "fl"):
+            raise ValueError(f"law = {law!r}: give 'decoupling', 'pd' or 'fl'.")
+        self._model, self._gains, self._law, self._target = model, gains, law, target
+        n, r = model.n, model.r
+        if law == "pd":
+            self._inputs, outputs = layouts.tracking_measurements(n), layouts.pd_outputs(n)
+        else:
+            self._inputs, outputs = layouts.tracking_law_inputs(n, r), layouts.law_outputs(n, r)
+        self._fast = FastModel(model) if fast else None
+        self._read = _Reader(self._inputs)
+        self._evaluate = Computed(self._outputs_of, outputs)
+        build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "law", self._inputs, outputs)
+
+    def _outputs_of(self, u: np.ndarray) -> dict:
+        m, g = self._read.measurements(u), self._read.grasp(u)
+        model, gains, f = self._model, self._gains, self._fast
+        if self._law == "pd":
+            if f is None:
+                return {"tau": trk.pd_tracking_torque(model, m, g, gains)}
+            ff = trk.feedforward(m, g)
+            t = f.measured_terms(ff.inertial)
+            return {"tau": trk.pd_tracking_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], m, ff, gains)}
+        h, v_n = self._read.momentum(u)
+        if f is None:
+            out = (trk.decoupling_tracking_torque(model, m, g, h, v_n, gains) if self._law == "decoupling" else
+                   trk.feedback_linearization_tracking_torque(model, m, g, h, v_n, gains, self._target))
+            return law_fields(out)
+        ff = trk.feedforward(m, g)
+        t = f.measured_terms(ff.inertial)
+        if self._law == "decoupling":
+            out = trk.decoupling_tracking_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m, ff, h, v_n,
+                                                     gains)
+        else:
+            out = trk.feedback_linearization_tracking_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m,
+                                                                 ff, h, v_n, gains, self._target)
+        return law_fields(out)
+
+    def _calc(self, context, u, y):
+        self._evaluate(u, y)
+
+
+def tracking_truth(model: RobotModel, body: TargetBody, x: np.ndarray, x_target: np.ndarray) -> dict:
+    """The signals of layouts.tracking_truth at the robot's state x and the target's x_target: monitor.truth with
+    G's current frame as T (errors, h about Go in G; nu_e_true becomes the twist relative to G) and each body's
+    momentum about Wo in W (both conserved: no force between them)."""
+    R_WG, p_WG, V_G, _ = grasp_motion(body, x_target)
+    out = truth(model, RigidTransform(RotationMatrix(R_WG), p_WG), x)
+    R_BE, p_BE = model.ee_pose_in_base(np.asarray(x[7:7 + model.n]))
+    s = paper_state_from_vector(x, model.n)
+    R_GE = R_WG.T @ s.R_WB @ R_BE
+    p_GE = R_WG.T @ (s.p_WB + s.R_WB @ p_BE - p_WG)
+    out["nu_e_true"] = out["nu_e_true"] - trk.reference_twist(R_GE, p_GE, V_G)
+    h_G = out["h_true"]  # [p; L about Go] in G -> about Wo in W
+    p_W, L_W = R_WG @ h_G[:3], R_WG @ h_G[3:]
+    out["robot_momentum_W"] = np.concatenate([p_W, L_W + np.cross(p_WG, p_W)])
+    out["target_momentum_W"] = target_momentum_W(body, x_target)
+    return out
+
+
+def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
+    """The target's momentum [m v_cm; I_W w + c x m v_cm] about Wo in W from its Drake state."""
+    R = rotation_from_quaternion(x_target[0:4])
+    w = x_target[7:10]
+    c = x_target[4:7] + R @ body.com_B
+    p = body.mass * (x_target[10:13] + np.cross(w, R @ body.com_B))
+    return np.concatenate([p, R @ body.I_B @ R.T @ w + np.cross(c, p)])
+
+
+class TrackingTruthMonitor(Diagram):
+    """True signals of the robot relative to the moving G, and each body's momentum (layouts.tracking_truth), for
+    logging and stop checks (fed back only with momentum_source "truth": `h_true`, `v_n_true`). Inputs
+    `plant_state` (the robot's), `target_state`; one output per signal and `all`. The reference functions
+    (numpy, pydrake): it is evaluated at the logging period."""
+
+    def __init__(self, model: RobotModel, body: TargetBody):
+        super().__init__()
+        self._model, self._body = model, body
+        self._split = layouts.plant_state(model.n).size
+        inputs = layouts.plant_state(model.n).as_port("plant_state") + layouts.TARGET_STATE.as_port("target_state")
+        self._layout = layouts.tracking_truth(model.r)
+        self._evaluate = Computed(lambda u: tracking_truth(self._model, self._body, u[:self._split],
+                                                           u[self._split:]), self._layout)
+        build_packed(self, PackedLeaf(inputs.size, self._layout.size, self._calc), "signals", inputs, self._layout,
+                     packed_output="all")
+
+    def layout(self) -> layouts.Layout:
+        return self._layout
+
+    def _calc(self, context, u, y):
+        self._evaluate(u, y)
