@@ -272,8 +272,9 @@ def _from_ball(y: np.ndarray, radius: float) -> np.ndarray:
 def best_initial_momentum(s, model: dy.RobotModel, *, horizon_s: float = 120.0, max_evaluations: int = 120,
                           v_max: float | None = None, w_max: float | None = None) -> MomentumSearch:
     """The initial base twist within the scenario's bounds (default: the magnitudes of its own base twist, |v_b| and
-    |w_b|) that maximizes the pre-flight window (capped at horizon_s), by scipy's Powell from the scenario's twist
-    and from zero. The windows of the scenario's and of zero momentum are reported alongside."""
+    |w_b|) that maximizes the pre-flight window (capped at horizon_s: the search stops at the first twist that
+    reaches it), by scipy's Powell from the scenario's twist and from zero. The windows of the scenario's and of
+    zero momentum are reported alongside."""
     from scipy.optimize import minimize
 
     from ffdrake.scenario import initial_state, with_changes
@@ -282,6 +283,9 @@ def best_initial_momentum(s, model: dy.RobotModel, *, horizon_s: float = 120.0, 
     v_max = float(np.linalg.norm(nu0[:3])) if v_max is None else v_max
     w_max = float(np.linalg.norm(nu0[3:])) if w_max is None else w_max
     seen: dict[tuple, float] = {}
+
+    class Reached(Exception):
+        """The window reached the horizon: nothing can be longer."""
 
     def window(nu_b: np.ndarray) -> float:
         key = tuple(np.round(nu_b, 12))
@@ -301,12 +305,24 @@ def best_initial_momentum(s, model: dy.RobotModel, *, horizon_s: float = 120.0, 
 
     compared = {"scenario": window(nu0), "zero": window(np.zeros(6))}
     best = max(((compared["scenario"], nu0), (compared["zero"], np.zeros(6))), key=lambda p: p[0])
+    def objective(x: np.ndarray) -> float:
+        w = window(twist(x))
+        if w > best[0]:
+            best[:] = [w, twist(x)]
+        if w >= horizon_s:
+            raise Reached
+        return -w
+
+    best = list(best)
     for start in (0.999 * nu0, np.zeros(6)):
+        if best[0] >= horizon_s:
+            break
         x0 = np.concatenate([_from_ball(start[:3], v_max), _from_ball(start[3:], w_max)])
-        res = minimize(lambda x: -window(twist(x)), x0, method="Powell",
-                       options={"maxfev": max_evaluations // 2, "xtol": 1e-2, "ftol": 1e-3})
-        if -res.fun > best[0]:
-            best = (-res.fun, twist(res.x))
+        try:
+            minimize(objective, x0, method="Powell",
+                     options={"maxfev": max_evaluations // 2, "xtol": 1e-2, "ftol": 1e-3})
+        except Reached:
+            break
     nu_b = best[1]
     x0 = initial_state(s, model)
     h_W = robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, np.concatenate([nu_b, x0.qdot]))

@@ -1,9 +1,10 @@
 """Write the measured results that the documentation shows, under docs/results/NAME/ (small JSON and PNG only),
 each with meta.json: the command, the date, the machine, the load, the versions and the commit they came from.
 
-    python scripts/docs_results.py reproduce          # ffdrake reproduce (~30 s): summary.json, Figs. 2-5
+    python scripts/docs_results.py reproduce          # ffdrake reproduce (~3 min): summary.json, Figs. 2-5, tumbling
     python scripts/docs_results.py campaign           # ffdrake montecarlo, the paper's 20 members (~1 min)
     python scripts/docs_results.py singularity        # ffdrake singularity on paper_sec7 (~1-2 min)
+    python scripts/docs_results.py tumbling           # ffdrake singularity on tumbling_target: the window (~20 min)
     python scripts/docs_results.py bench              # ffdrake bench, full (~4 min; run it on an idle machine)
     python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
     python scripts/docs_results.py all
@@ -34,11 +35,14 @@ RESULTS = ROOT / "docs" / "results"
 # name -> (ffdrake arguments before --out, files to keep from the output folder, whether --out is a file)
 JOBS = {
     "reproduce": (["reproduce"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
-                                  "fig4_base_attitude.png", "fig5_nullspace_velocity.png"], False),
+                                  "fig4_base_attitude.png", "fig5_nullspace_velocity.png", "tumbling_errors.png",
+                                  "tumbling_sigma_min.png"], False),
     "campaign": (["montecarlo", "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "bench": (["bench"], ["bench.json"], True),
     "singularity": (["singularity", "--scenario", "paper_sec7"], ["summary.json", "sigma_min_slice.png",
                                                                  "sigma_min_time.png", "leave_Q_sweep.png"], False),
+    "tumbling": (["singularity", "--scenario", "tumbling_target", "--simulate-rates", "--best-momentum"],
+                 ["summary.json", "window_against_rate.png", "sigma_min_time.png", "tumbling_errors.png"], False),
     "compare": (["compare", "--workers", "2"], ["compare.json", "compare.csv", "compare_metrics.png",
                                                 "compare_responses.png", "compare_uncertainty.png"], False),
 }

@@ -1,4 +1,5 @@
-"""`ffdrake singularity --scenario FILE --out DIR`: the region Q (32), the drift (45a)-(45b) and its prediction.
+"""`ffdrake singularity --scenario FILE --out DIR`: the region Q (32), the drift (45a)-(45b) and its prediction
+(for a scenario with a tumbling target: the synchronization window, `run_tumbling`).
 
 Writes into DIR (see docs/region-q.md):
   summary.json          sigma_min_initial, sigma_0, t_leave_Q_predicted, t_leave_Q_simulated, t_joint_limit_predicted,
@@ -24,6 +25,7 @@ import numpy as np
 from ffdrake.errors import UsageError
 
 DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
+DEFAULT_RATES = (0.5, 1.0, 2.0, 4.0)  # deg/s: the tumble rates of the window against the rate
 
 
 def register(sub) -> None:
@@ -45,6 +47,15 @@ def register(sub) -> None:
                    help="momentum scales of the sweep: values of the scenario's momentum_scale (1 = the "
                         "scenario's base twist or base_momentum as written; default 0 to 2 by 0.25)")
     p.add_argument("--horizon", type=float, default=None, help="prediction horizon [s] (default 300)")
+    tumbling = p.add_argument_group("a scenario with a tumbling target (the synchronization window)")
+    tumbling.add_argument("--rates", type=float, nargs="+", default=list(DEFAULT_RATES),
+                          help="tumble rates [deg/s] of the window against the rate (default 0.5 1 2 4)")
+    tumbling.add_argument("--simulate-rates", action="store_true", help="simulate each rate too")
+    tumbling.add_argument("--best-momentum", action="store_true",
+                          help="search the initial momentum (within the scenario's base twist magnitudes) with the "
+                               "longest window, and simulate it and zero momentum")
+    tumbling.add_argument("--best-horizon", type=float, default=120.0,
+                          help="the search's horizon [s] (default 120): it stops at a window this long")
     p.set_defaults(func=run)
 
 
@@ -80,6 +91,8 @@ def run(args) -> int:
     from ffdrake.scenario import load_scenario, scenario_robot_model
 
     scenario = load_scenario(args.scenario)
+    if scenario.target.model:
+        return run_tumbling(args, scenario)
     traces = traces_file(args.traces) if args.traces else None
     horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an.check_horizon, args.horizon)
     _checked("--scales", an.check_scales, args.scales)
@@ -239,6 +252,100 @@ def run(args) -> int:
     else:
         print(f"sigma_min(q0) = {sigma_init:.4g} <= sigma_0 = {sigma_0:g}: the scenario starts outside Q, there is "
               f"no drift to predict (the maps are written); results in {out}")
+    return 0
+
+
+def _simulated(s, model, body, horizon: float) -> tuple[dict, object]:
+    from ffdrake.simulation import simulate
+    from ffdrake.synchronization import tumbling_summary
+    tr = simulate(s, progress=False)
+    return tumbling_summary(tr, model, body, s.sigma_0, horizon_s=horizon), tr
+
+
+def run_tumbling(args, scenario) -> int:
+    """A scenario with a tumbling target (issue 15): the synchronization window, predicted (pre-flight; from the
+    run's converged state) and simulated; against the tumble rate for the scenario's and zero momentum (predicted;
+    simulated with --simulate-rates); the best initial momentum (--best-momentum). Writes summary.json,
+    window_against_rate.png, sigma_min_time.png, tumbling_errors.png and traces.npz."""
+    from ffdrake import plots
+    from ffdrake import synchronization as sy
+    from ffdrake.commands import output_dir, traces_file
+    from ffdrake.scenario import scenario_robot_model, with_changes
+    from ffdrake.synchronization import tumbling_summary
+
+    model = scenario_robot_model(scenario)
+    body = sy.scenario_target(scenario)
+    horizon = sy.DEFAULT_HORIZON_S if args.horizon is None else float(args.horizon)
+    rates = list(args.rates)
+    traces = traces_file(args.traces) if args.traces else None
+    out = output_dir(args.out, args.overwrite)
+    wall0 = time.perf_counter()
+    s = scenario
+    _say("pre-flight prediction from the initial configuration ...")
+    pre = sy.predict_from(sy.scenario_window_start(s, model, body), model, body, s.sigma_0, horizon_s=horizon)
+    summary = {"scenario": str(args.scenario), "sigma_0": s.sigma_0, "horizon_s": horizon,
+               "rate_deg_s": s.target.rate_deg_s, "axis": list(s.target.axis),
+               "preflight": {"start": "initial configuration, E held at its initial offset from G (t = 0)",
+                             **pre.summary()}}
+    runs = {}
+    if traces is None and not args.no_simulation:
+        _say(f"simulating {args.scenario} ({s.duration_s:g} s) ...")
+        summary["run"], traces = _simulated(s, model, body, horizon)
+        traces.save(out / "traces.npz")
+    elif traces is not None:
+        summary["run"] = tumbling_summary(traces, model, body, s.sigma_0, horizon_s=horizon)
+    if traces is not None:
+        runs[f"{s.target.rate_deg_s:g} deg/s"] = traces
+        summary["t_leave_Q_predicted"] = summary["run"]["window_predicted_s"]
+        summary["t_leave_Q_simulated"] = summary["run"]["window_simulated_s"]
+    else:
+        summary["t_leave_Q_predicted"], summary["t_leave_Q_simulated"] = pre.t_leave_Q, None
+
+    _say(f"window against the rate {rates} deg/s (predicted; the scenario's and zero momentum) ...")
+    zero = with_changes(s, base_momentum=[], momentum_scale=0.0)
+    series = {"scenario's momentum": sy.window_against_rate(s, model, rates, horizon_s=horizon),
+              "zero momentum": sy.window_against_rate(zero, model, rates, horizon_s=horizon)}
+    if args.simulate_rates and not args.no_simulation:
+        for row in series["scenario's momentum"]:
+            _say(f"  simulating {row['rate_deg_s']:g} deg/s ...")
+            sr = with_changes(s, target={"rate_deg_s": row["rate_deg_s"]})
+            res, tr = _simulated(sr, model, body, horizon)
+            row.update(window_simulated_s=res["window_simulated_s"],
+                       window_predicted_from_convergence_s=res["window_predicted_s"],
+                       window_rel_error=res["window_rel_error"])
+            runs.setdefault(f"{row['rate_deg_s']:g} deg/s", tr)
+    summary["against_rate"] = series
+    if args.best_momentum:
+        _say(f"the initial momentum with the longest window at {s.target.rate_deg_s:g} deg/s (up to "
+             f"{args.best_horizon:g} s) ...")
+        best = sy.best_initial_momentum(s, model, horizon_s=args.best_horizon)
+        summary["best_momentum"] = best.summary()
+        if not args.no_simulation:
+            sb = with_changes(s, base_momentum=[], momentum_scale=1.0,
+                              base_linear_velocity_mm_s=(1e3 * best.nu_b[:3]).tolist(),
+                              base_angular_velocity_deg_s=np.rad2deg(best.nu_b[3:]).tolist())
+            _say(f"  simulating it ({s.duration_s:g} s) ...")
+            res, tr = _simulated(sb, model, body, horizon)
+            summary["best_momentum"]["run"] = res
+            _say("  simulating zero momentum ...")
+            summary["best_momentum"]["zero_momentum_run"], tr0 = _simulated(zero, model, body, horizon)
+            runs["best momentum"], runs["zero momentum"] = tr, tr0
+    files = {"window_against_rate_png": plots.window_against_rate(series, out / "window_against_rate.png",
+                                                                  horizon).name}
+    if runs:
+        files["sigma_min_time_png"] = plots.sigma_min(runs, out / "sigma_min_time.png", s.sigma_0).name
+        files["errors_png"] = plots.relative_errors(runs, out / "tumbling_errors.png",
+                                                    position_mm=sy.POSITION_BOUND_M * 1e3,
+                                                    angle_deg=sy.ANGLE_BOUND_DEG).name
+    if traces is not None and not args.traces:
+        files["traces"] = "traces.npz"
+    summary["files"] = files
+    summary["wall_time_s"] = time.perf_counter() - wall0
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    simulated = ("(not simulated)" if traces is None else _fmt(summary["t_leave_Q_simulated"])
+                 if summary["t_leave_Q_simulated"] is not None else f"did not leave Q ({traces.stop_reason})")
+    print(f"window at {s.target.rate_deg_s:g} deg/s: predicted {_fmt(summary['t_leave_Q_predicted'])}, simulated "
+          f"{simulated}; results in {Path(out)}")
     return 0
 
 
