@@ -123,8 +123,10 @@ equations:
   - eq: "26"
     what: '$\tau = \hat J_m^T f_e + \hat N^T f_n$'
     code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.feedback_linearization_torque,
-           ffdrake.systems.MomentumDecouplingController]
-    tests: [tests/test_fast.py::test_decoupling_torque, tests/test_systems.py::test_blocks_evaluate_the_pure_functions]
+           ffdrake.systems.MomentumDecouplingController,
+           ffdrake.tracking.decoupling_tracking_torque, ffdrake.systems.TrackingController]
+    tests: [tests/test_fast.py::test_decoupling_torque, tests/test_systems.py::test_blocks_evaluate_the_pure_functions,
+            tests/test_tumbling.py::test_still_target_gives_the_papers_laws_exactly]
   - eq: "27"
     what: '$\hat N = (Z_m \hat H_m Z_m^T)^{-1} Z_m \hat H_m$'
     code: [ffdrake.dynamics.generalized_nullspace_matrix]
@@ -136,13 +138,17 @@ equations:
             tests/test_dynamics.py::test_internal_force_conserves_momentum]
   - eq: "29a-b"
     what: '$f_e = C_{eh} h + C_{en} v_n + \bar f_e$, $f_n = C_{nh} h + C_{ne} \nu_e + \bar f_n$'
-    code: [ffdrake.controllers.decoupling_torque, ffdrake.systems.MomentumDecouplingController]
+    code: [ffdrake.controllers.decoupling_torque, ffdrake.systems.MomentumDecouplingController,
+           ffdrake.tracking.decoupling_tracking_from_terms]
     tests: [tests/test_closed_loop.py::test_decoupled_closed_loop_31a_holds_along_the_trajectory,
-            tests/test_closed_loop.py::test_decoupling_converges_and_stays_until_it_leaves_Q]
+            tests/test_closed_loop.py::test_decoupling_converges_and_stays_until_it_leaves_Q,
+            tests/test_tumbling.py::test_decoupling_tracking_law_gives_the_papers_closed_loop_in_relative_coordinates]
   - eq: "30a-b"
     what: '$\bar f_e = -J_{\tilde x\nu}^T K \tilde x - D \nu_e$, $\bar f_n = -D_n v_n$'
-    code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.Gains]
-    tests: [tests/test_closed_loop.py::test_nullspace_velocity_estimated_and_decays]
+    code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.Gains,
+           ffdrake.tracking.feedforward]
+    tests: [tests/test_closed_loop.py::test_nullspace_velocity_estimated_and_decays,
+            tests/test_tumbling.py::test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q]
   - eq: "31a-b"
     what: 'closed-loop EE and null-space dynamics'
     tests: [tests/test_closed_loop.py::test_decoupled_closed_loop_31a_holds_along_the_trajectory,
@@ -166,14 +172,18 @@ equations:
     tests: [tests/test_closed_loop.py::test_decoupling_converges_and_stays_until_it_leaves_Q]
   - eq: "45a-b"
     what: 'steady drift of base and joints once $\nu_e = 0$, $v_n = 0$'
-    code: [ffdrake.analysis.steady_drift_formula, ffdrake.analysis.steady_drift, ffdrake.analysis.predict_drift]
+    code: [ffdrake.analysis.steady_drift_formula, ffdrake.analysis.steady_drift, ffdrake.analysis.predict_drift,
+           ffdrake.synchronization.held_motion, ffdrake.synchronization.predict_window]
     tests: [tests/test_analysis.py::test_steady_drift_is_T_pinv_and_equals_45ab,
             tests/test_analysis.py::test_simulated_joint_rates_match_45b_after_convergence,
-            tests/test_analysis.py::test_predicted_time_of_leaving_Q_matches_the_simulation]
+            tests/test_analysis.py::test_predicted_time_of_leaving_Q_matches_the_simulation,
+            tests/test_tumbling.py::test_held_motion_holds_E_on_the_moving_G, tests/test_tumbling.py::test_window_of_a_still_target_is_the_papers_drift_prediction]
   - eq: "46"
     what: '$h = L_b \nu_b + L_m \dot q$'
-    code: [ffdrake.controllers.estimate, ffdrake.systems.MomentumEstimator]
-    tests: [tests/test_closed_loop.py::test_momentum_conserved_and_estimated_exactly, tests/test_fast.py::test_estimate]
+    code: [ffdrake.controllers.estimate, ffdrake.systems.MomentumEstimator,
+           ffdrake.tracking.estimate, ffdrake.systems.TrackingEstimator]
+    tests: [tests/test_closed_loop.py::test_momentum_conserved_and_estimated_exactly, tests/test_fast.py::test_estimate,
+            tests/test_tumbling.py::test_decoupling_tracking_law_gives_the_papers_closed_loop_in_relative_coordinates]
   - eq: "47"
     what: '$v_n = N_b \nu_b + N_m \dot q$'
     code: [ffdrake.controllers.estimate, ffdrake.systems.MomentumEstimator]
@@ -184,8 +194,10 @@ equations:
     tests: [tests/test_closed_loop.py::test_momentum_conserved_and_estimated_exactly, tests/test_fast.py::test_estimate]
   - eq: "49"
     what: 'PD baseline $\tau = \hat J_m^T (-J_{\tilde x\nu}^T K \tilde x - D \nu_e)$'
-    code: [ffdrake.controllers.pd_torque, ffdrake.systems.GeneralizedJacobianPD]
-    tests: [tests/test_closed_loop.py::test_pd_keeps_a_time_varying_deviation, tests/test_fast.py::test_pd_torque]
+    code: [ffdrake.controllers.pd_torque, ffdrake.systems.GeneralizedJacobianPD,
+           ffdrake.tracking.pd_tracking_torque]
+    tests: [tests/test_closed_loop.py::test_pd_keeps_a_time_varying_deviation, tests/test_fast.py::test_pd_torque,
+            tests/test_tumbling.py::test_still_target_gives_the_papers_laws_exactly]
   - eq: "50"
     what: 'explicit $H$-weighted pseudoinverse $T^\#$ (Appendix A)'
     code: [ffdrake.dynamics.T_N_inverse_explicit, ffdrake.dynamics.weighted_pseudoinverse]

@@ -370,3 +370,125 @@ def test_window_of_a_still_target_is_the_papers_drift_prediction():
     assert w.t_leave_Q is not None and d.t_leave_Q is not None
     assert abs(w.t_leave_Q - d.t_leave_Q) < 1e-5 * d.t_leave_Q  # both integrate to rtol ~1e-8; events to 1e-6 s
     assert w.joint_at_limit == d.joint_at_limit and abs(w.t_joint_limit - d.t_joint_limit) < 1e-4
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The systems: compiled and reference evaluations agree; the camera sees what Drake sees.
+
+
+def _fix(system, ctx, values: dict):
+    for name, v in values.items():
+        system.GetInputPort(name).FixValue(ctx, np.asarray(v, dtype=float))
+
+
+def test_tracking_systems_compiled_and_reference_agree_and_the_camera_sees_drakes_relative_motion():
+    """GraspCamera, TrackingEstimator and TrackingController (decoupling, pd, fl) with the compiled terms against
+    the reference functions at a generic state; the camera's outputs against Drake's frames."""
+    from ffdrake.systems.common import pose_to_port
+    from ffdrake.systems.target import GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator
+    ffp, diagram, ctx, pctx, model, body, s = setup_state(seed=2)
+    plant = ffp.plant
+    x = plant.GetPositionsAndVelocities(pctx, ffp.instance)
+    xt = plant.GetPositionsAndVelocities(pctx, ffp.target)
+    m, E, G = relative_measurements(ffp, pctx)
+    outs = {}
+    for fast in (True, False):
+        cam = GraspCamera(model, body, fast=fast)
+        c = cam.CreateDefaultContext()
+        _fix(cam, c, {"plant_state": x, "target_state": xt})
+        outs[fast] = [cam.GetOutputPort("ee_pose").Eval(c), cam.GetOutputPort("ee_twist").Eval(c)]
+    np.testing.assert_allclose(outs[True][0], pose_to_port(m.R_TE, m.p_TE), atol=1e-13)
+    np.testing.assert_allclose(outs[True][1], m.nu_e, atol=1e-13)
+    np.testing.assert_allclose(outs[False][1], outs[True][1], atol=1e-13)
+    sensor = TargetStateSensor(body)
+    sc = sensor.CreateDefaultContext()
+    sensor.GetInputPort("target_state").FixValue(sc, xt)
+    inputs = {"q": m.q, "qdot": m.qdot, "ee_pose": outs[True][0], "ee_twist": outs[True][1],
+              **{k: sensor.GetOutputPort(k).Eval(sc) for k in ("grasp_pose", "grasp_twist", "grasp_acceleration")}}
+    est = {}
+    for fast in (True, False):
+        e = TrackingEstimator(model, fast=fast)
+        ec = e.CreateDefaultContext()
+        _fix(e, ec, inputs)
+        est[fast] = (e.GetOutputPort("h").Eval(ec), e.GetOutputPort("v_n").Eval(ec))
+    np.testing.assert_allclose(est[True][0], est[False][0], rtol=0, atol=1e-10 * np.linalg.norm(est[False][0]))
+    np.testing.assert_allclose(est[True][1], est[False][1], atol=1e-12)
+    gains = ctl.Gains.diagonal(165.0, 20.0, 175.0, 20.0, 40.0, model.r)
+    target = ctl.LinearTarget.at(model, m, gains)
+    for law in ("decoupling", "pd", "fl"):
+        tau = {}
+        for fast in (True, False):
+            sys_ = TrackingController(model, gains, law, target=target, fast=fast)
+            cc = sys_.CreateDefaultContext()
+            _fix(sys_, cc, {**inputs, **({} if law == "pd" else {"h": est[False][0], "v_n": est[False][1]})})
+            tau[fast] = sys_.GetOutputPort("tau").Eval(cc)
+        assert np.abs(tau[False]).max() > 1.0  # N m: not a zero torque
+        np.testing.assert_allclose(tau[True], tau[False], rtol=0, atol=1e-9 * np.abs(tau[False]).max(), err_msg=law)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Closed-loop runs (slow).
+
+
+@pytest.mark.slow
+def test_still_target_body_gives_the_papers_run():
+    """tumbling_target at 0 deg/s (the target a free body at rest, G at the paper's T) and paper_sec7 are the same
+    run: the moving-reference law reduces to the paper's, the relative camera to the fixed one (2 s; the two
+    Diagrams compute X_TE by different float operations, so to 1e-9 rad, not bit for bit)."""
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    still = simulate(with_changes(load_scenario("tumbling_target"), duration_s=2.0, target={"rate_deg_s": 0.0}),
+                     progress=False)
+    paper = simulate(with_changes(load_scenario("paper_sec7"), duration_s=2.0), progress=False)
+    assert still.target_sdf and not paper.target_sdf
+    np.testing.assert_allclose(still.robot_state, paper.state, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(still["ee_position_error_norm"], paper["ee_position_error_norm"], rtol=0, atol=1e-12)
+    assert np.abs(still.target_state[:, 7:]).max() < 1e-12  # the target stays at rest
+
+
+@pytest.fixture(scope="module")
+def tumbling_run():
+    from ffdrake.scenario import build_diagram, load_scenario
+    from ffdrake.simulation import simulate
+    s = load_scenario("tumbling_target")
+    setup = build_diagram(s)
+    return s, setup, simulate(s, setup=setup, progress=False)
+
+
+@pytest.mark.slow
+def test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q(tumbling_run):
+    """The issue's numbers on the packaged 60 s run at 2 deg/s: E's error relative to G falls below 0.1 mm and
+    0.01 deg and stays there until the run leaves Q (or ends); each body's momentum about Wo is conserved to 1e-8
+    relative; the window predicted from the converged state is within 5 % of the simulated one."""
+    from ffdrake.synchronization import tumbling_summary
+    s, setup, tr = tumbling_run
+    out = tumbling_summary(tr, setup.plant_model, setup.target, s.sigma_0)
+    assert out["t_position_below_s"] is not None and out["t_position_below_s"] < 10.0
+    assert out["t_angle_below_s"] is not None and out["t_angle_below_s"] < 10.0
+    assert out["max_position_after_mm"] < 0.1 and out["max_angle_after_deg"] < 0.01
+    assert out["momentum_drift_rel_robot"] < 1e-8 and out["momentum_drift_rel_target"] < 1e-8
+    assert np.linalg.norm(tr["target_momentum_W"][0, 3:]) > 1.0  # the target's angular momentum is not nothing
+    if out["window_simulated_s"] is not None:
+        assert out["window_rel_error"] < 0.05
+    else:
+        assert tr.t_stop == pytest.approx(s.duration_s)
+
+
+@pytest.mark.slow
+def test_tumbling_traces_load_into_a_plant_with_both_bodies(tumbling_run, tmp_path):
+    """Traces.save/load keep target_sdf, grasp_frame and the full state: a plant parsed from model_sdf and
+    target_sdf at state[k] puts E relative to G where the truth monitor logged it."""
+    from ffdrake.traces import Traces
+    s, setup, tr = tumbling_run
+    back = Traces.load(tr.save(tmp_path / "t.npz"))
+    assert back.grasp_frame == "grasp" and back.target_sdf == tr.target_sdf
+    builder = DiagramBuilder()
+    ffp = add_free_floating_plant(builder, model_text=back.model_sdf, target_text=back.target_sdf)
+    ctx = ffp.plant.CreateDefaultContext()
+    E = ffp.plant.GetFrameByName(back.ee_frame, ffp.instance)
+    G = ffp.plant.GetFrameByName(back.grasp_frame, ffp.target)
+    for k in (0, len(back.t) // 2, len(back.t) - 1):
+        ffp.plant.SetPositionsAndVelocities(ctx, back.state[k])
+        X_WG = G.CalcPoseInWorld(ctx)
+        p_err = E.CalcPoseInWorld(ctx).translation() - X_WG.translation()
+        np.testing.assert_allclose(p_err, back["ee_position_error"][k], atol=1e-12)

@@ -184,8 +184,10 @@ def system_arguments():
     x0 = initial_state(scenario, model)
     X_WT = target_pose(scenario, model, x0)
     gains = scenario_gains(scenario, model.r)
+    from ffdrake.models import target_path
+    from ffdrake.target import target_body
     return {"model": model, "n": model.n, "X_WT": X_WT, "gains": gains,
-            "target": linear_target(model, x0, X_WT, gains)}
+            "target": linear_target(model, x0, X_WT, gains), "body": target_body(target_path()), "law": "decoupling"}
 
 
 def public_systems() -> list[type]:
@@ -451,8 +453,58 @@ def singularity_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def tumbling_markdown(summary: dict) -> str:
+    run = summary.get("run", {})
+    rows = [("relative position error below 0.1 mm from [s]", run.get("t_position_below_s")),
+            ("largest relative position error from then on [mm]", run.get("max_position_after_mm")),
+            ("relative attitude error below 0.01 deg from [s]", run.get("t_angle_below_s")),
+            ("largest relative attitude error from then on [deg]", run.get("max_angle_after_deg")),
+            ("momentum drift, servicer (relative, about Wo)", run.get("momentum_drift_rel_robot")),
+            ("momentum drift, target (relative, about Wo)", run.get("momentum_drift_rel_target")),
+            ("window, simulated [s]", run.get("window_simulated_s")),
+            ("window, predicted from convergence [s]", run.get("window_predicted_s")),
+            ("window, relative difference", run.get("window_rel_error")),
+            ("window, pre-flight prediction [s]", summary.get("preflight", {}).get("t_leave_Q"))]
+    out = [f"**The run at {summary.get('rate_deg_s')} deg/s:**", "", "| | |", "| --- | --- |"]
+    out += [f"| {k} | {_fmt(v, 6)} |" for k, v in rows]
+    series = summary.get("against_rate", {})
+    if series:
+        names = list(series)
+        out += ["", "**The window against the rate** [s] (predicted pre-flight; simulated, and predicted from the "
+                "run's convergence, where simulated; `-`: did not leave Q in the run):", "",
+                "| rate [deg/s] | " + " | ".join(f"{n}: predicted" for n in names) +
+                " | simulated | predicted from convergence | difference |", "|" + " --- |" * (len(names) + 4)]
+        for i, row in enumerate(series[names[0]]):
+            cells = [_fmt(series[n][i]["window_s"], 4) for n in names]
+            cells += [_fmt(row.get("window_simulated_s"), 5), _fmt(row.get("window_predicted_from_convergence_s"), 5),
+                      _fmt(row.get("window_rel_error"), 2)]
+            out.append(f"| {row['rate_deg_s']:g} | " + " | ".join(cells) + " |")
+    best = summary.get("best_momentum")
+    if best:
+        cmp_ = best.get("compared_window_s", {})
+        out += ["", f"**The best initial momentum** at {summary.get('rate_deg_s')} deg/s (pre-flight windows, search "
+                f"horizon {_fmt(best.get('horizon_s'))} s, {best.get('evaluations')} predictions; bounds |v_b| <= "
+                f"{_fmt(best['bounds']['v_max_mm_s'])} mm/s, |w_b| <= {_fmt(best['bounds']['w_max_deg_s'])} deg/s):",
+                "", "| initial momentum | base twist v_b [mm/s], w_b [deg/s] | window, predicted [s] | "
+                "window, simulated [s] |", "| --- | --- | --- | --- |",
+                f"| the scenario's (the paper's) | - | {_fmt(cmp_.get('scenario'), 4)} | "
+                f"{_fmt(summary.get('run', {}).get('window_simulated_s'), 5)} |",
+                f"| zero | 0 | {_fmt(cmp_.get('zero'), 4)} | "
+                f"{_fmt(best.get('zero_momentum_run', {}).get('window_simulated_s'), 5)} |",
+                f"| the best found | {[round(x, 2) for x in best['base_linear_velocity_mm_s']]}, "
+                f"{[round(x, 3) for x in best['base_angular_velocity_deg_s']]} | {_fmt(best.get('window_s'), 4)} | "
+                f"{_fmt(best.get('run', {}).get('window_simulated_s'), 5)} |"]
+        if best.get("run"):
+            r = best["run"]
+            out += ["", f"With the best momentum the run's relative errors stay below "
+                    f"{_fmt(r.get('max_position_after_mm'))} mm and {_fmt(r.get('max_angle_after_deg'))} deg from "
+                    f"{_fmt(r.get('t_angle_below_s'))} s on (`-` in the simulated column: it held the grasp point "
+                    "for the whole run)."]
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
-                 "singularity": ("summary", singularity_markdown),
+                 "singularity": ("summary", singularity_markdown), "tumbling": ("summary", tumbling_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown)}
 
 

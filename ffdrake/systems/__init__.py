@@ -6,7 +6,10 @@ from ffdrake.systems.estimator import MomentumEstimator
 from ffdrake.systems.monitor import TruthMonitor
 from ffdrake.systems.common import pose_from_port, pose_to_port
 from ffdrake.systems.sensors import EndEffectorCamera, JointSensors, add_sampling_and_delay
+from ffdrake.systems.target import (GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator,
+                                    TrackingTruthMonitor)
 
-__all__ = ["EndEffectorCamera", "FeedbackLinearizationController", "GeneralizedJacobianPD", "JointSensors",
-           "MomentumDecouplingController", "MomentumEstimator", "TruthMonitor", "add_sampling_and_delay",
-           "pose_from_port", "pose_to_port"]
+__all__ = ["EndEffectorCamera", "FeedbackLinearizationController", "GeneralizedJacobianPD", "GraspCamera",
+           "JointSensors", "MomentumDecouplingController", "MomentumEstimator", "TargetStateSensor",
+           "TrackingController", "TrackingEstimator", "TrackingTruthMonitor", "TruthMonitor",
+           "add_sampling_and_delay", "pose_from_port", "pose_to_port"]
