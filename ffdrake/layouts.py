@@ -158,27 +158,24 @@ def tracking_law_inputs(n: int, r: int) -> Layout:
     return tracking_measurements(n) + momentum(r)
 
 
-# The tracking truth monitor's signals: the truth signals with G's current frame as T, and each body's momentum.
-_TRACKING_TRUTH = (
-    ("ee_position_error", 3, "p_WE - p_WG in W [m]"),
-    ("ee_position_error_norm", 1, "|p_WE - p_WG| [m]"),
-    ("ee_orientation_error", 3, "rotation vector of R_GE [rad]"),
-    ("base_position", 3, "p_WB [m]"),
-    ("base_quaternion", 4, "quaternion of R_WB [w, x, y, z]"),
-    ("base_rpy", 3, "roll-pitch-yaw of R_WB [rad]"),
-    ("h_true", 6, "the robot's momentum about Go in G (G's current frame) [kg m/s; kg m^2/s]"),
-    ("v_n_true", None, "null-space velocity N v [rad/s]"),
-    ("sigma_min", 1, "sigma_min(Jhat_m) of the plant's model"),
-    ("nu_e_true", 6, "EE body twist relative to G, nu_r = [v_r; w_r] in E [m/s; rad/s]"),
-    ("robot_momentum_W", 6, "the robot's momentum about Wo in W [kg m/s; kg m^2/s]"),
-    ("target_momentum_W", 6, "the target's momentum about Wo in W [kg m/s; kg m^2/s]"),
-)
+# The tracking truth monitor's signals: the truth signals with G's current frame as T (their meaning changes where
+# named here), then each body's momentum about Wo in W.
+_TRACKING_TRUTH_UNITS = {
+    "ee_position_error": "p_WE - p_WG in W [m]",
+    "ee_position_error_norm": "|p_WE - p_WG| [m]",
+    "ee_orientation_error": "rotation vector of R_GE [rad]",
+    "h_true": "the robot's momentum about Go in G (G's current frame) [kg m/s; kg m^2/s]",
+    "nu_e_true": "EE body twist relative to G, nu_r = [v_r; w_r] in E [m/s; rad/s]",
+    "robot_momentum_W": "the robot's momentum about Wo in W [kg m/s; kg m^2/s]",
+    "target_momentum_W": "the target's momentum about Wo in W [kg m/s; kg m^2/s]",
+}
 
 
 def tracking_truth(r: int) -> Layout:
     """The tracking truth monitor's signals (one output port each, and all of them concatenated)."""
-    return Layout(tuple((name, r if size is None else size) for name, size, _ in _TRACKING_TRUTH),
-                  {name: units for name, _, units in _TRACKING_TRUTH})
+    base = truth(r)
+    return Layout(base.fields + (("robot_momentum_W", 6), ("target_momentum_W", 6)),
+                  {**base.units, **_TRACKING_TRUTH_UNITS})
 
 
 def logged_signals(n: int, r: int, *, target: bool = False) -> dict[str, Layout]:

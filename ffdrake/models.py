@@ -312,19 +312,9 @@ def packaged_targets() -> dict[str, Path]:
 
 
 def target_path(target: str | Path = "target_satellite") -> Path:
-    """The file of a target model: a packaged target by name, or the path of an SDF file (relative: from the
-    current directory). Raises ModelError for an unknown name or a file that does not exist."""
-    if is_model_name(target):
-        targets = packaged_targets()
-        if str(target) not in targets:
-            raise ModelError(f"no packaged target named '{target}' (packaged: {', '.join(targets)}); to load a "
-                             "file, give its path ending in .sdf.")
-        return targets[str(target)]
-    path = Path(absolute_model(str(target), Path.cwd()))
-    if path.suffix != ".sdf" or not path.is_file():
-        raise ModelError(f"target model {path} is not an existing SDF file; give one or a packaged target name "
-                         f"({', '.join(packaged_targets())}).")
-    return path
+    """The file of a target model: a packaged target by name (`target_satellite`), or the path of an SDF file (as
+    model_path). Raises ModelError for an unknown name, another format or a file that does not exist."""
+    return _model_file(target, packaged_targets(), "target", (".sdf",))
 
 
 def is_model_name(model: str | Path) -> bool:
@@ -346,19 +336,25 @@ def model_path(model: str | Path = "free_floating_7dof") -> Path:
     an SDF or URDF file (a relative one is taken from the current directory; load_scenario has already made a
     scenario file's paths absolute against its folder). Raises ModelError for an unknown name, another format or
     a file that does not exist."""
+    return _model_file(model, packaged_models(), "model", MODEL_SUFFIXES)
+
+
+def _model_file(model: str | Path, packaged: dict[str, Path], what: str, suffixes: tuple[str, ...]) -> Path:
+    """The file of a packaged `what` (model or target) named `model`, or the file at the path `model`."""
+    kinds = [s.strip(".").upper() for s in suffixes]  # SDF (.sdf), URDF (.urdf)
+    named = [f"{k} ({s})" for k, s in zip(kinds, suffixes)]
+    is_not = f"neither {named[0]} nor {named[1]}" if len(named) == 2 else f"not {named[0]}"
     if is_model_name(model):
-        models = packaged_models()
-        if str(model) not in models:
-            raise ModelError(f"no packaged model named '{model}' (packaged: {', '.join(models)}); to load a file, give "
-                             "its path ending in .sdf or .urdf.")
-        return models[str(model)]
+        if str(model) not in packaged:
+            raise ModelError(f"no packaged {what} named '{model}' (packaged: {', '.join(packaged)}); to load a file, "
+                             f"give its path ending in {' or '.join(suffixes)}.")
+        return packaged[str(model)]
     path = Path(absolute_model(str(model), Path.cwd()))
-    if path.suffix not in MODEL_SUFFIXES:
-        raise ModelError(f"model file {path} is neither SDF (.sdf) nor URDF (.urdf); give such a file or a packaged "
-                         "model name.")
+    if path.suffix not in suffixes:
+        raise ModelError(f"{what} file {path} is {is_not}; give such a file or a packaged {what} name.")
     if not path.is_file():
-        raise ModelError(f"model file {path} does not exist; give an existing SDF or URDF file or a packaged model "
-                         f"name ({', '.join(packaged_models())}).")
+        raise ModelError(f"{what} file {path} does not exist; give an existing {' or '.join(kinds)} file or a "
+                         f"packaged {what} name ({', '.join(packaged)}).")
     return path
 
 

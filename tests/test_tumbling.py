@@ -492,3 +492,18 @@ def test_tumbling_traces_load_into_a_plant_with_both_bodies(tumbling_run, tmp_pa
         X_WG = G.CalcPoseInWorld(ctx)
         p_err = E.CalcPoseInWorld(ctx).translation() - X_WG.translation()
         np.testing.assert_allclose(p_err, back["ee_position_error"][k], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_replay_shows_both_bodies(tumbling_run):
+    """The 3D replay of a tumbling run draws the robot and the target from the traces, the EE where the truth
+    monitor logged it (relative to the moving G: p_WG + the logged error)."""
+    from ffdrake.target import grasp_motion
+    from ffdrake.visualize import offline_meshcat, record_replay
+    s, setup, tr = tumbling_run
+    meshcat = offline_meshcat()
+    rep = record_replay(tr, meshcat)
+    for path in ("/drake/robot/free_floating_7dof/base", "/drake/robot/target_satellite/body"):
+        assert meshcat.HasPath(path), path
+    p_WG = np.array([grasp_motion(setup.target, x)[1] for x in tr.target_state])
+    np.testing.assert_allclose(rep.ee_path.T, p_WG + tr["ee_position_error"], atol=1e-9)
