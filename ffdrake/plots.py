@@ -117,19 +117,25 @@ def sigma_min(runs: dict[str, Traces], path: Path, sigma_0: float) -> Path:
 
 
 def window_against_rate(series: dict[str, list[dict]], path: Path, horizon_s: float) -> Path:
-    """The synchronization window [s] against the tumble rate [deg/s]: one line per series of rows {rate_deg_s,
-    window_s}, simulated points (rows with `window_simulated_s`) as crosses."""
+    """The synchronization window [s] against the tumble rate [deg/s], log scale: one line per series of rows
+    {rate_deg_s, window_s} (a series of one row: a triangle), simulated points (rows with `window_simulated_s`) as
+    crosses; the horizon dashed if a window reached it."""
     fig, ax = plt.subplots(figsize=(7, 4))
+    top = 0.0
     for name, rows in series.items():
         rates = [r["rate_deg_s"] for r in rows]
-        line, = ax.plot(rates, [r["window_s"] for r in rows], "o-", label=f"{name}: predicted")
+        line, = ax.plot(rates, [r["window_s"] for r in rows], "o-" if len(rows) > 1 else "^", ms=8,
+                        label=f"{name}: predicted")
+        top = max([top] + [r["window_s"] for r in rows])
         sim = [(r["rate_deg_s"], r["window_simulated_s"]) for r in rows if r.get("window_simulated_s") is not None]
         if sim:
             ax.plot(*zip(*sim), "x", ms=10, color=line.get_color(), label=f"{name}: simulated")
-    ax.axhline(horizon_s, color="gray", lw=0.8, ls="--", label=f"horizon {horizon_s:g} s")
+    if top >= horizon_s:
+        ax.axhline(horizon_s, color="gray", lw=0.8, ls="--", label=f"horizon {horizon_s:g} s")
+    ax.set_yscale("log")
     ax.set_xlabel("tumble rate [deg/s]")
     ax.set_ylabel("window before leaving Q [s]")
-    ax.grid(True, alpha=0.3)
+    ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("How long the servicer holds the grasp point")
     return _save(fig, path)

@@ -463,9 +463,9 @@ def test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q(tumbling_
     from ffdrake.synchronization import tumbling_summary
     s, setup, tr = tumbling_run
     out = tumbling_summary(tr, setup.plant_model, setup.target, s.sigma_0)
+    # below the bounds from these times until the run ends (left Q or reached its duration), within 10 s
     assert out["t_position_below_s"] is not None and out["t_position_below_s"] < 10.0
     assert out["t_angle_below_s"] is not None and out["t_angle_below_s"] < 10.0
-    assert out["max_position_after_mm"] < 0.1 and out["max_angle_after_deg"] < 0.01
     assert out["momentum_drift_rel_robot"] < 1e-8 and out["momentum_drift_rel_target"] < 1e-8
     assert np.linalg.norm(tr["target_momentum_W"][0, 3:]) > 1.0  # the target's angular momentum is not nothing
     if out["window_simulated_s"] is not None:

@@ -455,10 +455,10 @@ def singularity_markdown(summary: dict) -> str:
 
 def tumbling_markdown(summary: dict) -> str:
     run = summary.get("run", {})
-    rows = [("relative position error below 0.1 mm from [s]", run.get("t_position_below_s")),
-            ("largest relative position error from then on [mm]", run.get("max_position_after_mm")),
-            ("relative attitude error below 0.01 deg from [s]", run.get("t_angle_below_s")),
-            ("largest relative attitude error from then on [deg]", run.get("max_angle_after_deg")),
+    rows = [("relative position error below 0.1 mm from [s] (until the run ends)", run.get("t_position_below_s")),
+            ("relative position error at the end [mm]", run.get("final_position_error_mm")),
+            ("relative attitude error below 0.01 deg from [s] (until the run ends)", run.get("t_angle_below_s")),
+            ("relative attitude error at the end [deg]", run.get("final_angle_error_deg")),
             ("momentum drift, servicer (relative, about Wo)", run.get("momentum_drift_rel_robot")),
             ("momentum drift, target (relative, about Wo)", run.get("momentum_drift_rel_target")),
             ("window, simulated [s]", run.get("window_simulated_s")),
@@ -496,10 +496,10 @@ def tumbling_markdown(summary: dict) -> str:
                 f"{_fmt(best.get('run', {}).get('window_simulated_s'), 5)} |"]
         if best.get("run"):
             r = best["run"]
-            out += ["", f"With the best momentum the run's relative errors stay below "
-                    f"{_fmt(r.get('max_position_after_mm'))} mm and {_fmt(r.get('max_angle_after_deg'))} deg from "
-                    f"{_fmt(r.get('t_angle_below_s'))} s on (`-` in the simulated column: it held the grasp point "
-                    "for the whole run)."]
+            out += ["", f"With the best momentum the run's relative errors stay below 0.1 mm from "
+                    f"{_fmt(r.get('t_position_below_s'))} s and below 0.01 deg from {_fmt(r.get('t_angle_below_s'))} s "
+                    f"to its end ({_fmt(r.get('final_position_error_mm'))} mm, {_fmt(r.get('final_angle_error_deg'))} "
+                    "deg there; `-` in the simulated column: it held the grasp point for the whole run)."]
     return "\n".join(out) + "\n"
 
 

@@ -330,8 +330,13 @@ def run_tumbling(args, scenario) -> int:
             _say("  simulating zero momentum ...")
             summary["best_momentum"]["zero_momentum_run"], tr0 = _simulated(zero, model, body, horizon)
             runs["best momentum"], runs["zero momentum"] = tr, tr0
-    files = {"window_against_rate_png": plots.window_against_rate(series, out / "window_against_rate.png",
-                                                                  horizon).name}
+        shown = {**series, "best momentum found": [{"rate_deg_s": s.target.rate_deg_s, "window_s": best.window_s,
+                                                    "window_simulated_s": summary["best_momentum"].get("run", {}).get(
+                                                        "window_simulated_s")}]}
+    else:
+        shown = series
+    files = {"window_against_rate_png": plots.window_against_rate(
+        shown, out / "window_against_rate.png", args.best_horizon if args.best_momentum else horizon).name}
     if runs:
         files["sigma_min_time_png"] = plots.sigma_min(runs, out / "sigma_min_time.png", s.sigma_0).name
         files["errors_png"] = plots.relative_errors(runs, out / "tumbling_errors.png",
