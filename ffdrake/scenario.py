@@ -269,19 +269,9 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
     if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
         _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
-    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity", "sample_rate_hz",
-                                     "delay_s", "period")),
-                        ("joint_sensors", ("q", "qdot", "sample_rate_hz", "delay_s", "period"))):
-        cfg = getattr(s, group)
-        for key in keys:
-            v = getattr(cfg, key)
-            if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
-                _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
-        if cfg.delay_s > 0:
-            steps = cfg.delay_s * cfg.sample_rate_hz
-            if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
-                _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
-                      "be a whole number of samples.")
+    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity")),
+                        ("joint_sensors", ("q", "qdot"))):
+        _validate_sensor(getattr(s, group), group, keys, source)
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
@@ -303,18 +293,23 @@ def _validate_target(t: TargetConfig, source: str) -> None:
         _fail(source, "target.rate_deg_s", f"is {t.rate_deg_s}; give a finite rate [deg/s].")
     if t.rate_deg_s and not any(t.axis):
         _fail(source, "target.axis", "is zero; give the tumble axis in the target's body frame.")
-    cfg = t.sensor
-    for key in ("linear_velocity", "angular_velocity", "linear_acceleration", "angular_acceleration",
-                "sample_rate_hz", "delay_s", "period"):
+    _validate_sensor(t.sensor, "target.sensor", ("linear_velocity", "angular_velocity", "linear_acceleration",
+                                                 "angular_acceleration"), source)
+    if len(t.sensor.bias_twist) != 6:
+        _fail(source, "target.sensor.bias_twist", f"has {len(t.sensor.bias_twist)} entries; give 6.")
+
+
+def _validate_sensor(cfg, group: str, noise_keys: tuple[str, ...], source: str) -> None:
+    """Refuse a sensor whose noise levels, rate or period are negative, or whose delay is not a whole number of
+    samples."""
+    for key in noise_keys + ("sample_rate_hz", "delay_s", "period"):
         v = getattr(cfg, key)
         if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
-            _fail(source, f"target.sensor.{key}", f"is {v}; it must be >= 0 (period > 0).")
-    if len(cfg.bias_twist) != 6:
-        _fail(source, "target.sensor.bias_twist", f"has {len(cfg.bias_twist)} entries; give 6.")
+            _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
     if cfg.delay_s > 0:
         steps = cfg.delay_s * cfg.sample_rate_hz
         if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
-            _fail(source, "target.sensor.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
+            _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
                   "be a whole number of samples.")
 
 

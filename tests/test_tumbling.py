@@ -507,3 +507,50 @@ def test_replay_shows_both_bodies(tumbling_run):
         assert meshcat.HasPath(path), path
     p_WG = np.array([grasp_motion(setup.target, x)[1] for x in tr.target_state])
     np.testing.assert_allclose(rep.ee_path.T, p_WG + tr["ee_position_error"], atol=1e-9)
+
+
+@pytest.mark.parametrize("change, key", [({"model": "no_such_target"}, "target.model"),
+                                         ({"axis": [1.0, 0.0]}, "target.axis"),
+                                         ({"rate_deg_s": 2.0, "axis": [0.0, 0.0, 0.0]}, "target.axis"),
+                                         ({"sensor": {"delay_s": 0.01}}, "target.sensor.delay_s"),
+                                         ({"sensor": {"angular_velocity": -1.0}}, "target.sensor.angular_velocity")])
+def test_bad_target_fields_are_refused_naming_the_key(change, key):
+    from ffdrake.errors import ScenarioError
+    from ffdrake.scenario import load_scenario, with_changes
+    with pytest.raises(ScenarioError, match=f"'{key}'"):
+        with_changes(load_scenario("tumbling_target"), target=change)
+
+
+def test_target_state_sensor_noise_and_bias():
+    """The target-state input with noise: its error against the truth has the given standard deviations per axis
+    (2000 draws: the sample std is within 10 % at 5 sigma of its own spread, ~3 %), the bias as its mean; the
+    same seed and time give the same reading; the pose is left exact."""
+    from ffdrake.systems.target import TargetStateSensor
+    body = target_body(target_path())
+    xt = start_state(body, np.eye(3), np.zeros(3), 2.0, NON_PRINCIPAL_AXIS)
+    _, _, V_G, A_G = grasp_motion(body, xt)
+    std = (1e-3, 2e-3, 3e-3, 4e-3)
+    bias = np.array([1e-2, 0.0, 0.0, 0.0, 0.0, -1e-2])
+    sensor = TargetStateSensor(body, noise_linear_velocity=std[0], noise_angular_velocity=std[1],
+                               noise_linear_acceleration=std[2], noise_angular_acceleration=std[3], bias_twist=bias,
+                               noise_period=1e-3, seed=7)
+    ctx = sensor.CreateDefaultContext()
+    sensor.GetInputPort("target_state").FixValue(ctx, xt)
+    errors = []
+    for k in range(2000):
+        ctx.SetTime(k * 1e-3)
+        errors.append(np.concatenate([sensor.GetOutputPort("grasp_twist").Eval(ctx) - V_G - bias,
+                                      sensor.GetOutputPort("grasp_acceleration").Eval(ctx) - A_G]))
+        if k == 5:
+            first = (sensor.GetOutputPort("grasp_pose").Eval(ctx).copy(),
+                     sensor.GetOutputPort("grasp_twist").Eval(ctx).copy())
+    errors = np.array(errors)
+    np.testing.assert_allclose(errors.std(axis=0), np.repeat(std, 3), rtol=0.1)
+    assert np.all(np.abs(errors.mean(axis=0)) < 5 * np.repeat(std, 3) / np.sqrt(2000))  # zero mean: 5 sigma
+    ctx.SetTime(5e-3)
+    fresh = sensor.CreateDefaultContext()  # the same seed and time, another context: the same reading
+    sensor.GetInputPort("target_state").FixValue(fresh, xt)
+    fresh.SetTime(5e-3)
+    np.testing.assert_array_equal(sensor.GetOutputPort("grasp_twist").Eval(fresh), first[1])
+    _, p_WG, _, _ = grasp_motion(body, xt)
+    np.testing.assert_array_equal(first[0][:3], p_WG)
