@@ -1,5 +1,6 @@
-"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay; and
-the paper's robot synchronizing with a tumbling target (issue 15)."""
+"""Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay, and
+beyond it: base thrusters that dump the momentum, with the compensated and the naive law (issue 14), and the
+paper's robot synchronizing with a tumbling target (issue 15)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 from ffdrake import plots
 from ffdrake.analysis import leave_Q_summary
 from ffdrake.atomic import write_json
-from ffdrake.metrics import run_summary
+from ffdrake.metrics import run_summary, thruster_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.synchronization import ANGLE_BOUND_DEG, POSITION_BOUND_M, tumbling_summary
@@ -21,6 +22,8 @@ RUNS = {
     "pd": ("paper_sec7_pd", {}),
     "decoupling_6dof": ("paper_sec7_6dof", {}),
     "decoupling_nullspace": ("paper_sec7_nullspace", {}),
+    "thrusters": ("paper_sec7_thrusters", {}),
+    "thrusters_naive": ("paper_sec7_thrusters", {"thrusters": {"compensate": False}}),
     "tumbling_target": ("tumbling_target", {}),
 }
 
@@ -38,13 +41,15 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         traces[name] = tr
         summary[name] = run_summary(tr, f"{name}.npz")
         if setup.target is not None:  # a tumbling target: the window, predicted from convergence and simulated
-            tumbling = tumbling_summary(tr, setup.plant_model, setup.target, scenario.sigma_0)
-            summary[name].update(t_leave_Q_predicted=tumbling["window_predicted_s"],
-                                 t_leave_Q_simulated=tumbling["window_simulated_s"], tumbling=tumbling)
+            window = tumbling_summary(tr, setup.plant_model, setup.target, scenario.sigma_0)
+            summary[name].update(t_leave_Q_predicted=window["window_predicted_s"],
+                                 t_leave_Q_simulated=window["window_simulated_s"], tumbling=window)
             continue
         region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
         summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
                              t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
+        if scenario.thrusters.enabled:
+            summary[name]["thrusters"] = thruster_summary(tr, scenario.thrusters.isp_s, scenario.thrusters.start_s)
     figures = {}
     tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
     fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
@@ -56,6 +61,11 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
     ns = {k: v for k, v in traces.items() if v["v_n"].shape[1] and v.controller == "decoupling"}
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
+    thrust_runs = {k: v for k, v in traces.items() if "thrust" in v.signals}
+    if thrust_runs:
+        compared = {**thrust_runs, **({"no thrusters": traces["decoupling"]} if "decoupling" in traces else {})}
+        sigma_0 = next(runs[k].sigma_0 for k in thrust_runs)
+        figures.update(plots.thruster_figures(compared, out, sigma_0=sigma_0))
     if tumbling:
         figures["tumbling_errors"] = plots.relative_errors(tumbling, out / "tumbling_errors.png",
                                                            position_mm=POSITION_BOUND_M * 1e3,

@@ -1,12 +1,14 @@
 """Write the measured results that the documentation shows, under docs/results/NAME/ (small JSON and PNG only),
 each with meta.json: the command, the date, the machine, the load, the versions and the commit they came from.
 
-    python scripts/docs_results.py reproduce          # ffdrake reproduce (~3 min): summary.json, Figs. 2-5, tumbling
+    python scripts/docs_results.py reproduce          # ffdrake reproduce (~6 min): summary.json, Figs. 2-5, thrusters, tumbling
     python scripts/docs_results.py campaign           # ffdrake montecarlo, the paper's 20 members (~1 min)
     python scripts/docs_results.py singularity        # ffdrake singularity on paper_sec7 (~1-2 min)
     python scripts/docs_results.py tumbling           # ffdrake singularity on tumbling_target: the window (~20 min)
     python scripts/docs_results.py bench              # ffdrake bench, full (~4 min; run it on an idle machine)
     python scripts/docs_results.py compare            # ffdrake compare, full (~25 min on 2 busy cores)
+    python scripts/docs_results.py thrusters          # ffdrake singularity --dumping 2,5,10,20 (~5 min)
+    python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
     python scripts/docs_results.py all
 
 Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
@@ -35,8 +37,9 @@ RESULTS = ROOT / "docs" / "results"
 # name -> (ffdrake arguments before --out, files to keep from the output folder, whether --out is a file)
 JOBS = {
     "reproduce": (["reproduce"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
-                                  "fig4_base_attitude.png", "fig5_nullspace_velocity.png", "tumbling_errors.png",
-                                  "tumbling_sigma_min.png"], False),
+                                  "fig4_base_attitude.png", "fig5_nullspace_velocity.png", "thrusters_momentum.png",
+                                  "thrusters_thrusts.png", "thrusters_error_norm.png", "thrusters_sigma_min.png",
+                                  "tumbling_errors.png", "tumbling_sigma_min.png"], False),
     "campaign": (["montecarlo", "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "bench": (["bench"], ["bench.json"], True),
     "singularity": (["singularity", "--scenario", "paper_sec7"], ["summary.json", "sigma_min_slice.png",
@@ -45,6 +48,12 @@ JOBS = {
                  ["summary.json", "window_against_rate.png", "sigma_min_time.png", "tumbling_errors.png"], False),
     "compare": (["compare", "--workers", "2"], ["compare.json", "compare.csv", "compare_metrics.png",
                                                 "compare_responses.png", "compare_uncertainty.png"], False),
+    # the latest dump start per thrust level (the maps of the singularity job kept small: not kept here)
+    "thrusters": (["singularity", "--scenario", "paper_sec7", "--dumping", "2,5,10,20", "--grid", "5", "--scales",
+                   "1"], ["dumping.json", "dumping.png"], False),
+    # 30 s: the dump (from 6 s, done by ~11 s) and past 18.1 s, where the run without thrusters leaves Q
+    "thrusters_campaign": (["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "4", "--duration", "30",
+                            "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
 }
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 
