@@ -55,7 +55,7 @@ import numpy as np
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
 from ffdrake.controllers import (DecouplingOutput, Gains, LinearTarget, Measurements, _fbar_e,
-                                 base_pose_in_target, representation_jacobian_dot)
+                                 representation_jacobian_dot)
 from ffdrake.conventions import pose_error, representation_jacobian, skew
 
 
@@ -107,15 +107,6 @@ def estimate(model: dy.RobotModel, m: Measurements, g: GraspMotion) -> tuple[np.
     return ctl.estimate(model, inertial_measurements(m, reference_twist(m.R_TE, m.p_TE, g.V_G)))
 
 
-def _terms(model: dy.RobotModel, mi: Measurements) -> dy.Terms:
-    """dynamics.evaluate at the state the (inertial) measurements give: X_TB from q and X_TE, nu_b from (48)."""
-    R_TB, p_TB = base_pose_in_target(model, mi.q, mi.R_TE, mi.p_TE)
-    kin0 = model.kinematics(R_TB, p_TB, mi.q, np.concatenate([np.zeros(6), mi.qdot]))
-    J = dy.ee_jacobian(kin0)
-    nu_b = np.linalg.solve(J[:, :6], mi.nu_e - J[:, 6:] @ mi.qdot)
-    return dy.evaluate(model, R_TB, p_TB, mi.q, np.concatenate([nu_b, mi.qdot]))
-
-
 @dataclass
 class Feedforward:
     """The reference's twist nu_f and acceleration a_f at E (in E), and the inertial measurements."""
@@ -160,7 +151,7 @@ def decoupling_tracking_torque(model: dy.RobotModel, m: Measurements, g: GraspMo
     G and the feedforward of G's twist and acceleration (module docstring). `m` holds the relative measurements
     (X_GE, nu_r), `h` and `v_n` come from `estimate` (or the truth) about G's current frame."""
     ff = feedforward(m, g)
-    t = _terms(model, ff.inertial)
+    t = ctl.measured_terms(model, ff.inertial)
     return decoupling_tracking_from_terms(t.M_N, t.C_N, t.Jhat_m, t.N[:, 6:], m, ff, h, v_n, gains)
 
 
@@ -173,7 +164,7 @@ def pd_tracking_from_terms(M_N: np.ndarray, C_N: np.ndarray, Jhat_m: np.ndarray,
 def pd_tracking_torque(model: dy.RobotModel, m: Measurements, g: GraspMotion, gains: Gains) -> np.ndarray:
     """`pd_tracking_from_terms` at the state the measurements give."""
     ff = feedforward(m, g)
-    t = _terms(model, ff.inertial)
+    t = ctl.measured_terms(model, ff.inertial)
     return pd_tracking_from_terms(t.M_N, t.C_N, t.Jhat_m, m, ff, gains)
 
 
@@ -208,6 +199,6 @@ def feedback_linearization_tracking_torque(model: dy.RobotModel, m: Measurements
                                            target: LinearTarget) -> DecouplingOutput:
     """`feedback_linearization_tracking_from_terms` at the state the measurements give."""
     ff = feedforward(m, g)
-    t = _terms(model, ff.inertial)
+    t = ctl.measured_terms(model, ff.inertial)
     return feedback_linearization_tracking_from_terms(t.M_N, t.C_N, t.Jhat_m, t.N[:, 6:], m, ff, h, v_n, gains,
                                                       target)
