@@ -20,7 +20,7 @@ from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
 from ffdrake.errors import ModelError, ScenarioError
 from ffdrake.layouts import traced_signals
-from ffdrake.models import absolute_model, model_path
+from ffdrake.models import absolute_model, model_path, target_path
 from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
@@ -90,6 +90,46 @@ class JointSensorConfig:
     sample_rate_hz: float = 0.0  # Hz
     delay_s: float = 0.0  # s
     period: float = 1e-3  # s
+
+
+@dataclass
+class TargetSensorConfig:
+    """The target-state input: G's pose, twist and acceleration relative to the inertial frame as the controller
+    reads them (the truth by default). White noise (standard deviations, per axis) on the twist V_G and the
+    acceleration A_G (body frame G) and a bias on the twist; sampling and transport delay. Args:
+        linear_velocity [m/s], angular_velocity [rad/s], linear_acceleration [m/s^2], angular_acceleration
+        [rad/s^2]: noise. bias_twist [m/s, rad/s] (6): a bias on the twist. sample_rate_hz, delay_s, period: as
+        CameraConfig.
+    """
+
+    linear_velocity: float = 0.0  # m/s
+    angular_velocity: float = 0.0  # rad/s
+    linear_acceleration: float = 0.0  # m/s^2
+    angular_acceleration: float = 0.0  # rad/s^2
+    bias_twist: list[float] = field(default_factory=lambda: [0.0] * 6)  # m/s, rad/s
+    sample_rate_hz: float = 0.0  # Hz
+    delay_s: float = 0.0  # s
+    period: float = 1e-3  # s
+
+
+@dataclass
+class TargetConfig:
+    """A tumbling target (issue 15): the target becomes a second free body whose grasp frame G the end effector
+    must reach and hold; G starts at the paper's target pose (target_dp_cm, target_dphi_deg). Args:
+        model: "" = no target body (T fixed in inertial space, as in the paper); else a packaged target
+            (`target_satellite`) or an SDF file (in a scenario file, relative to its folder) of one link.
+        grasp_frame: the name of G in the target's model.
+        rate_deg_s: the initial tumble rate [deg/s]. axis: its axis in the target's body frame (normalised; a
+            non-principal axis nutates). com_velocity_mm_s: the target CoM's initial velocity in W [mm/s].
+        sensor: the target-state input's noise, bias, rate and delay (TargetSensorConfig).
+    """
+
+    model: str = ""
+    grasp_frame: str = "grasp"
+    rate_deg_s: float = 0.0  # deg/s
+    axis: list[float] = field(default_factory=lambda: [1.0, 0.6, 0.3])  # in the target's body frame
+    com_velocity_mm_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # mm/s
+    sensor: TargetSensorConfig = field(default_factory=TargetSensorConfig)
 
 
 @dataclass
@@ -169,6 +209,7 @@ class Scenario:
         camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
             (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
         seed: seeds every random draw of the run.
+        target: a tumbling target (TargetConfig; none by default).
         thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
         observer: the momentum-aware observer between the sensors and the controller (ObserverConfig).
     """
@@ -198,6 +239,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
     seed: int = 0
+    target: TargetConfig = field(default_factory=TargetConfig)
     thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
 
@@ -220,6 +262,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario file {p}: {_bad_key(p) or ''}{exc}") from None
     for key in MODEL_KEYS:
         setattr(scenario, key, absolute_model(getattr(scenario, key), p.parent))
+    scenario.target.model = absolute_model(scenario.target.model, p.parent)
     validate(scenario, source=str(p))
     return scenario
 
@@ -282,22 +325,22 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
     if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
         _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
-    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity", "sample_rate_hz",
-                                     "delay_s", "period")),
-                        ("joint_sensors", ("q", "qdot", "sample_rate_hz", "delay_s", "period"))):
-        cfg = getattr(s, group)
-        for key in keys:
-            v = getattr(cfg, key)
-            if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
-                _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
-        if cfg.delay_s > 0 and not (group == "camera" and s.observer.enabled):
-            steps = cfg.delay_s * cfg.sample_rate_hz
-            if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
-                _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
-                      "be a whole number of samples.")
+    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity")),
+                        ("joint_sensors", ("q", "qdot"))):
+        # with the observer the camera's latency counts control periods, not camera samples (_validate_observer)
+        _validate_sensor(getattr(s, group), group, keys, source,
+                         whole_samples=not (group == "camera" and s.observer.enabled))
     for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
         if len(getattr(s.camera, key)) != size:
             _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
+    if s.target.model:
+        _validate_target(s.target, source)
+        if s.thrusters.enabled:
+            _fail(source, "thrusters.enabled", "is true with a tumbling target (target.model); the thrusters are "
+                  "not wired into the tumbling Diagram: use one or the other.")
+        if s.observer.enabled:
+            _fail(source, "observer.enabled", "is true with a tumbling target (target.model); the observer is not "
+                  "wired into the tumbling Diagram: use one or the other.")
     _validate_thrusters(s, source)
     if s.observer.enabled:
         _validate_observer(s, source)
@@ -347,10 +390,47 @@ def _validate_observer(s: Scenario, source: str) -> None:
             _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the camera's).")
 
 
+def _validate_target(t: TargetConfig, source: str) -> None:
+    """Refuse a tumbling target that cannot run (see validate)."""
+    try:
+        target_path(t.model)
+    except ModelError as exc:
+        raise ScenarioError(f"scenario {source}: 'target.model': {exc}") from None
+    for key, size in (("axis", 3), ("com_velocity_mm_s", 3)):
+        x = getattr(t, key)
+        if len(x) != size or not all(math.isfinite(v) for v in x):
+            _fail(source, f"target.{key}", f"is {x}; give {size} finite numbers.")
+    if not math.isfinite(t.rate_deg_s):
+        _fail(source, "target.rate_deg_s", f"is {t.rate_deg_s}; give a finite rate [deg/s].")
+    if t.rate_deg_s and not any(t.axis):
+        _fail(source, "target.axis", "is zero; give the tumble axis in the target's body frame.")
+    _validate_sensor(t.sensor, "target.sensor", ("linear_velocity", "angular_velocity", "linear_acceleration",
+                                                 "angular_acceleration"), source)
+    if len(t.sensor.bias_twist) != 6:
+        _fail(source, "target.sensor.bias_twist", f"has {len(t.sensor.bias_twist)} entries; give 6.")
+
+
+def _validate_sensor(cfg, group: str, noise_keys: tuple[str, ...], source: str, *,
+                     whole_samples: bool = True) -> None:
+    """Refuse a sensor whose noise levels, rate or period are negative, or (whole_samples) whose delay is not a
+    whole number of samples."""
+    for key in noise_keys + ("sample_rate_hz", "delay_s", "period"):
+        v = getattr(cfg, key)
+        if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
+            _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
+    if cfg.delay_s > 0 and whole_samples:
+        steps = cfg.delay_s * cfg.sample_rate_hz
+        if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
+            _fail(source, f"{group}.delay_s", f"is {cfg.delay_s} s; a delay needs sample_rate_hz > 0 and must "
+                  "be a whole number of samples.")
+
+
 @dataclass
 class Setup:
     """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles. `loggers`:
-    name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)]."""
+    name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)].
+    x0: the robot's initial state; with a tumbling target, x0_target its initial state and target its TargetBody
+    (X_WT is then G's initial pose)."""
 
     diagram: Diagram
     ffp: FreeFloatingPlant
@@ -361,6 +441,8 @@ class Setup:
     loggers: dict
     signals: dict
     scenario: Scenario
+    x0_target: np.ndarray | None = None
+    target: object = None
 
 
 def initial_state(s: Scenario, model: dy.RobotModel) -> PaperState:
@@ -389,6 +471,15 @@ def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTrans
     R_WE, p_WE = x0.R_WB @ R_BE, x0.p_WB + x0.R_WB @ p_BE
     R_step = RollPitchYaw(np.deg2rad(s.target_dphi_deg)).ToRotationMatrix().matrix()
     return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
+
+
+def initial_target_state(s: Scenario, body, X_WT: RigidTransform) -> np.ndarray:
+    """The target's initial Drake state (13, see ffdrake.target): G at X_WT (the paper's target pose), tumbling at
+    s.target.rate_deg_s about s.target.axis (body frame), its CoM at s.target.com_velocity_mm_s."""
+    from ffdrake.target import start_state
+    t = s.target
+    return start_state(body, X_WT.rotation().matrix(), X_WT.translation(), t.rate_deg_s, t.axis,
+                       1e-3 * np.asarray(t.com_velocity_mm_s, dtype=float))
 
 
 def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str | None = None) -> dy.RobotModel:
@@ -477,6 +568,25 @@ def scenario_gains(s: Scenario, r: int) -> Gains:
     return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
 
 
+def _check_sampling(s: Scenario, controller_model: dy.RobotModel, x0: PaperState, gains: Gains) -> None:
+    """Refuse a control rate whose sampled damping diverges; warn near it, and for fixed steps without error control
+    under continuous control."""
+    ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
+    if ratio >= MAX_SAMPLING_RATIO:
+        raise ScenarioError(
+            f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
+            f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
+            f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
+    if (s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS) and s.control_rate_hz == 0:
+        warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
+                      "bounds its error under continuous control; use error control (fixed_step: false, "
+                      "an error-controlled scheme such as runge_kutta3).", stacklevel=3)
+    if ratio > WARN_SAMPLING_RATIO:
+        warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
+                      "the stability limit; expect chatter.", stacklevel=3)
+    check_camera_loop(s, ratio)
+
+
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                   sample_state: bool | None = None) -> Setup:
     """The Diagram of a scenario: plant (continuous, zero gravity), joint sensors, EE camera, momentum
@@ -488,7 +598,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     the same loop; True on request, for a test of their agreement)."""
     validate(s)
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, s.model)
+    ffp = add_free_floating_plant(builder, s.model, target=s.target.model or None)
     plant = ffp.plant
     plant.set_name("plant")
     plant_model = scenario_robot_model(s)
@@ -503,20 +613,9 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     X_WT = target_pose(s, plant_model, x0)
     gains = scenario_gains(s, plant_model.r)
     n, r = plant_model.n, plant_model.r
-    ratio = sampling_stability_ratio(controller_model, x0.q, gains, s.control_rate_hz)
-    if ratio >= MAX_SAMPLING_RATIO:
-        raise ScenarioError(
-            f"scenario: 'control_rate_hz' = {s.control_rate_hz:g} cannot be stable: dt * lambda_max(M^-1 D) = "
-            f"{ratio:.2f} (the end-effector roll is carried by the last link alone; the sampled damping diverges "
-            f"near 2). Use at least {math.ceil(ratio * s.control_rate_hz):d} Hz, 0 (continuous), or less damping.")
-    if (s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS) and s.control_rate_hz == 0:
-        warnings.warn(f"integrator {s.integrator!r} takes fixed steps of max_step_s = {s.max_step_s:g} s and nothing "
-                      "bounds its error under continuous control; use error control (fixed_step: false, "
-                      "an error-controlled scheme such as runge_kutta3).", stacklevel=2)
-    if ratio > WARN_SAMPLING_RATIO:
-        warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
-                      "the stability limit; expect chatter.", stacklevel=2)
-    check_camera_loop(s, ratio)
+    _check_sampling(s, controller_model, x0, gains)
+    if s.target.model:
+        return _build_tumbling_diagram(s, builder, ffp, plant_model, controller_model, x0, X_WT, gains)
 
     state = plant.get_state_output_port()
     if s.observer.enabled:
@@ -657,6 +756,79 @@ def observer_settings(s: Scenario, model: dy.RobotModel):
                     momentum_std=tuple(o.initial_momentum_std))
 
 
+def _build_tumbling_diagram(s: Scenario, builder: DiagramBuilder, ffp: FreeFloatingPlant, plant_model: dy.RobotModel,
+                            controller_model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform,
+                            gains: Gains) -> Setup:
+    """build_diagram's Diagram with a tumbling target (issue 15): the target a second free body whose grasp frame G
+    starts at X_WT; the camera sees E relative to G (GraspCamera), the target-state input gives G's motion
+    (TargetStateSensor, with its noise, sampling and delay), the estimator and the law track G (ffdrake.tracking),
+    the truth monitor is relative to G. The torque is held at the control rate (the state is never sampled)."""
+    from ffdrake.systems.target import (GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator,
+                                        TrackingTruthMonitor)
+    from ffdrake.target import target_body
+    plant = ffp.plant
+    n, r = plant_model.n, plant_model.r
+    body = target_body(target_path(s.target.model), s.target.grasp_frame)
+    state, target_state = ffp.robot_state_port(), plant.get_state_output_port(ffp.target)
+    js, c, ts = s.joint_sensors, s.camera, s.target.sensor
+    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
+        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
+    camera = builder.AddNamedSystem("camera", GraspCamera(
+        plant_model, body, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
+        seed=s.seed))
+    grasp = builder.AddNamedSystem("target_sensor", TargetStateSensor(
+        body, noise_linear_velocity=ts.linear_velocity, noise_angular_velocity=ts.angular_velocity,
+        noise_linear_acceleration=ts.linear_acceleration, noise_angular_acceleration=ts.angular_acceleration,
+        bias_twist=ts.bias_twist, noise_period=1.0 / ts.sample_rate_hz if ts.sample_rate_hz else ts.period,
+        seed=s.seed))
+    builder.Connect(state, joints.GetInputPort("plant_state"))
+    for sys in (camera, grasp):
+        builder.Connect(target_state, sys.GetInputPort("target_state"))
+    builder.Connect(state, camera.GetInputPort("plant_state"))
+    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
+                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
+    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
+                     for name in ("ee_pose", "ee_twist")})
+    measured.update({name: add_sampling_and_delay(builder, grasp.GetOutputPort(name), f"{name}_sensor",
+                                                  rate_hz=ts.sample_rate_hz, delay_s=ts.delay_s)
+                     for name in ("grasp_pose", "grasp_twist", "grasp_acceleration")})
+    estimator = builder.AddNamedSystem("estimator", TrackingEstimator(controller_model))
+    truth = builder.AddNamedSystem("truth", TrackingTruthMonitor(plant_model, body))
+    builder.Connect(state, truth.GetInputPort("plant_state"))
+    builder.Connect(target_state, truth.GetInputPort("target_state"))
+    target = linear_target(controller_model, x0, X_WT, gains) if s.controller == "fl" else None
+    controller = builder.AddNamedSystem("controller", TrackingController(controller_model, gains, s.controller,
+                                                                         target=target))
+    if s.controller != "pd":
+        src = estimator if s.momentum_source == "estimator" else truth
+        builder.Connect(src.GetOutputPort("h" if src is estimator else "h_true"), controller.GetInputPort("h"))
+        builder.Connect(src.GetOutputPort("v_n" if src is estimator else "v_n_true"), controller.GetInputPort("v_n"))
+    for sys in (estimator, controller):
+        for name, port in measured.items():
+            builder.Connect(port, sys.GetInputPort(name))
+    tau = controller.GetOutputPort("tau")
+    if s.control_rate_hz > 0:
+        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+        builder.Connect(tau, zoh.get_input_port())
+        tau = zoh.get_output_port()
+    builder.Connect(tau, plant.get_actuation_input_port())
+    loggers, signals = {}, traced_signals(n, r, target=True)
+    for name, port in (("state", plant.get_state_output_port()), ("truth", truth.GetOutputPort("all")),
+                       ("h_est", estimator.GetOutputPort("h")), ("v_n", estimator.GetOutputPort("v_n")),
+                       ("tau", tau)):
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
+    diagram = builder.Build()
+    diagram.set_name(f"ffdrake_{s.controller}_tumbling")
+    return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
+                 x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s,
+                 x0_target=initial_target_state(s, body, X_WT), target=body)
+
+
 def scenario_layout(s: Scenario) -> ThrusterLayout:
     """The thruster layout of s.thrusters."""
     th = s.thrusters
@@ -699,6 +871,11 @@ def with_changes(s: Scenario, **changes) -> Scenario:
     for key in ("gains", "camera", "joint_sensors", "thrusters", "observer"):
         if isinstance(changes.get(key), dict):
             changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
+    if isinstance(changes.get("target"), dict):
+        target = dict(changes["target"])
+        if isinstance(target.get("sensor"), dict):
+            target["sensor"] = dataclasses.replace(s.target.sensor, **target["sensor"])
+        changes["target"] = dataclasses.replace(s.target, **target)
     out = dataclasses.replace(s, **changes)
     validate(out)
     return out
