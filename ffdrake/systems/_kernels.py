@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from ffdrake import layouts
-from ffdrake.fast import MODE_DECOUPLING, MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, MODE_TRUTH, evaluate
+from ffdrake.fast import MODE_EE_STATE, MODE_ESTIMATE, MODE_PD, MODE_TRUTH, evaluate
 from ffdrake.fast.rotations import quaternion, rotation_from_quaternion
 
 # The quantities the kernels read from u, in the order of `input_offsets`: the measurements (and the momentum of
@@ -169,7 +169,9 @@ def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2
         return st, 0.0
     ih, iv = u_at[IN_H], u_at[IN_V_N]
     kt, ke, kn = y_at[O_TAU], y_at[O_F_E], y_at[O_F_N]
-    st, sig = evaluate(MODE_DECOUPLING, mi, mf, wf, wi, qm, qdm, z1, z2, z1, R, pm, num, u[ih:ih + 6], u[iv:iv + r],
+    # the runtime `mode` (MODE_DECOUPLING here), never the constant: numba would type it as a literal and compile
+    # the entry point once more
+    st, sig = evaluate(mode, mi, mf, wf, wi, qm, qdm, z1, z2, z1, R, pm, num, u[ih:ih + 6], u[iv:iv + r],
                        K, D, Dn, y[kt:kt + n], y[ke:ke + 6], y[kn:kn + r], z1, z1)
     y[y_at[O_SIGMA]] = sig
     return st, sig
