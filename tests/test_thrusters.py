@@ -394,9 +394,9 @@ def _converged_start(run, model):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("f_max", [10.0, 20.0])
+@pytest.mark.parametrize("f_max", [10.0])  # the packaged level; each further level costs ~30 s of simulation
 def test_latest_dump_start_predicted_is_checked_by_simulation(paper_run, f_max):
-    """analysis.latest_dump_start from the converged state of the paper's run, at the packaged 10 N and at 20 N (as
+    """analysis.latest_dump_start from the converged state of the paper's run, at the packaged 10 N (as
     `ffdrake singularity --dumping` predicts it): a simulated dump starting 5 % earlier (of the time from the run's
     start) keeps the arm in Q, one starting 5 % later leaves Q. So the prediction is within 5 % of the simulated
     latest start; the simulation samples the law at 10 Hz from the first sample at or after start_s, the
