@@ -1,4 +1,4 @@
-"""Write the measured results that the documentation shows, under docs/results/NAME/ (small JSON and PNG only),
+"""Write the measured results that the documentation shows, under docs/measurements/NAME/ (small JSON and PNG only),
 each with meta.json: the command, the date, the machine, the load, the versions and the commit they came from.
 
     python scripts/docs_results.py reproduce          # ffdrake reproduce (~6 min): summary.json, Figs. 2-5, thrusters, tumbling
@@ -34,7 +34,7 @@ from importlib import metadata
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "docs" / "results"
+RESULTS = ROOT / "docs" / "measurements"
 
 # name -> (ffdrake arguments before --out, files to keep from the output folder, whether --out is a file)
 JOBS = {
@@ -102,7 +102,7 @@ def machine(load_before: float) -> dict:
 
 
 def run(name: str, extra: list[str]) -> Path:
-    """Run one job into a scratch folder and copy its small outputs with meta.json into docs/results/NAME/."""
+    """Run one job into a scratch folder and copy its small outputs with meta.json into docs/measurements/NAME/."""
     args, keep, out_is_file = JOBS[name]
     dest = RESULTS / name
     with tempfile.TemporaryDirectory() as tmp:

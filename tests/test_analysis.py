@@ -81,7 +81,7 @@ def test_paper_initial_configuration_is_in_Q(paper):
     assert s == pytest.approx(_direct_sigma_min(model, q0), rel=1e-12)
     assert s > SIGMA_0 and an.in_Q(model, q0, SIGMA_0)
     assert an.sigma_margin(model, q0, SIGMA_0) == pytest.approx(s - SIGMA_0)
-    assert s == pytest.approx(0.3261, abs=1e-4)  # as docs/results/singularity/summary.json records
+    assert s == pytest.approx(0.3261, abs=1e-4)  # as docs/measurements/singularity/summary.json records
 
 
 def test_joint_limit_distance(paper):

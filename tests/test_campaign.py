@@ -3,7 +3,7 @@ sweeps.
 
 Campaigns here are reduced (a few members, a fraction of a second of simulated time): what is tested is the
 machinery (seeding, executors, files, resume, failure handling), which does not depend on the length of a run.
-The paper-sized campaign (20 members, full step response) is in docs/campaigns.md (its committed results: docs/results/campaign).
+The paper-sized campaign (20 members, full step response) is in docs/campaigns.md (its committed results: docs/measurements/campaign).
 
 Tolerances:
 * Same seed, same results across executors: exact equality of the member records (JSON floats round-trip

@@ -15,12 +15,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "docs" / "_ext"))
 import ffdrake_docs as fd  # noqa: E402
 
-RESULTS = ROOT / "docs" / "results"
+RESULTS = ROOT / "docs" / "measurements"
 
 
 def test_every_committed_result_has_its_files_and_provenance():
     folders = [p for p in RESULTS.iterdir() if p.is_dir()]
-    assert folders, "docs/results/ is empty: python scripts/docs_results.py all"
+    assert folders, "docs/measurements/ is empty: python scripts/docs_results.py all"
     for folder in folders:
         meta = json.loads((folder / "meta.json").read_text())
         assert {"command", "date", "machine", "versions", "commit", "files"} <= meta.keys()

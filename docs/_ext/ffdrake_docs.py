@@ -10,7 +10,7 @@ At `config-inited` it writes Markdown (and one reST) fragments into docs/_genera
 - `systems.md`: the port tables of the Drake systems of ffdrake.systems, read from instances of the systems.
 - `scenario_fields.md` and `scenario_defaults.md`: the fields of ffdrake.scenario.Scenario and its nested configs
   (type, default, unit, description from the class docstring's Args), and the defaults as YAML.
-- `results_*.md`: the tables of the measured results committed under docs/results/ (written by
+- `results_*.md`: the tables of the measured results committed under docs/measurements/ (written by
   scripts/docs_results.py), with the machine, date and versions they came from.
 
 The generators are plain functions (tested in tests/test_docs.py); `setup` wires them into Sphinx.
@@ -35,7 +35,7 @@ import yaml
 DOCS = Path(__file__).resolve().parent.parent
 ROOT = DOCS.parent
 GENERATED = DOCS / "_generated"
-RESULTS = DOCS / "results"
+RESULTS = DOCS / "measurements"
 PAPER_EQUATIONS = 50  # the table covers (1) to (50): (51)-(54) are the appendix's proof of Lemma 1
 
 
@@ -560,7 +560,7 @@ def results_markdown(name: str) -> str:
                 "writes them.\n```\n")
     meta, data = got
     key, render = RESULT_TABLES[name]
-    images = [f"```{{image}} /results/{name}/{f}\n:alt: {f}\n```\n" for f in meta["files"] if f.endswith(".png")]
+    images = [f"```{{image}} /measurements/{name}/{f}\n:alt: {f}\n```\n" for f in meta["files"] if f.endswith(".png")]
     return provenance_markdown(meta) + "\n" + render(data[key]) + "\n" + "".join(images)
 
 
