@@ -387,7 +387,8 @@ def _validate_observer(s: Scenario, source: str) -> None:
             _fail(source, f"observer.{key}", f"is {v}; give {size} numbers >= 0.")
     for key in ("position_std", "angle_std"):
         if not (math.isfinite(getattr(o, key)) and getattr(o, key) >= 0):
-            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the camera's).")
+            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the "
+                  "camera's).")
 
 
 def _validate_target(t: TargetConfig, source: str) -> None:
@@ -655,14 +656,12 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
         tau = total.get_output_port()
     if s.control_rate_hz > 0 and not hold_state and not s.observer.enabled:  # the observer's output is held
-        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
-        builder.Connect(tau, zoh.get_input_port())
-        tau = zoh.get_output_port()
+        tau = _hold_torque(builder, s, tau, n)
     builder.Connect(tau, plant.get_actuation_input_port())
 
     # One logger per port; `signals` says which named signals each one holds (layouts.traced_signals).
     m = thrusters.manager.layout.m if thrusters is not None else 0
-    loggers, signals = {}, traced_signals(n, r, thrusters=m, observer=s.observer.enabled)
+    signals = traced_signals(n, r, thrusters=m, observer=s.observer.enabled)
     logged = [("state", state), ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
               ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)]
     if s.observer.enabled:
@@ -670,20 +669,60 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     if thrusters is not None:
         logged += [("thrust", thrusters.thrust), ("thruster_wrench", thrusters.wrench),
                    ("thruster_impulse", thrusters.impulse), ("thrust_momentum", thrusters.thrust_momentum)]
-    for name, port in logged:
-        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
-        loggers[name].set_name(f"log_{name}")
+    loggers = _add_loggers(builder, s, logged)
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
                  x0=paper_state_to_vector(x0), X_WT=X_WT, loggers=loggers, signals=signals, scenario=s)
 
 
+def _noise_period(cfg) -> float:
+    """The period of a sensor's noise draws [s]: its sample period where it samples, else cfg.period."""
+    return 1.0 / cfg.sample_rate_hz if cfg.sample_rate_hz else cfg.period
+
+
+def _add_joint_sensors(builder: DiagramBuilder, s: Scenario, n: int, noise_period: float):
+    """The joint sensors of s.joint_sensors (systems.JointSensors, named "joint_sensors")."""
+    js = s.joint_sensors
+    return builder.AddNamedSystem("joint_sensors", JointSensors(
+        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot, noise_period=noise_period,
+        seed=s.seed))
+
+
+def _camera_noise(s: Scenario, noise_period: float) -> dict:
+    """The noise and bias arguments of a camera system (EndEffectorCamera, GraspCamera) from s.camera."""
+    c = s.camera
+    return dict(noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+                noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+                bias_twist=c.bias_twist, noise_period=noise_period, seed=s.seed)
+
+
+def _sampled(builder: DiagramBuilder, system, names: tuple[str, ...], cfg) -> dict:
+    """{name: the output port `name` of `system` behind cfg's sampling and delay (add_sampling_and_delay)}."""
+    return {name: add_sampling_and_delay(builder, system.GetOutputPort(name), f"{name}_sensor",
+                                         rate_hz=cfg.sample_rate_hz, delay_s=cfg.delay_s) for name in names}
+
+
+def _hold_torque(builder: DiagramBuilder, s: Scenario, tau, n: int):
+    """tau behind a zero-order hold at the control rate ("torque_hold")."""
+    zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+    builder.Connect(tau, zoh.get_input_port())
+    return zoh.get_output_port()
+
+
+def _add_loggers(builder: DiagramBuilder, s: Scenario, ports) -> dict:
+    """One LogVectorOutput ("log_NAME") per (name, port), at s.publish_period_s: {name: logger}."""
+    loggers = {}
+    for name, port in ports:
+        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
+        loggers[name].set_name(f"log_{name}")
+    return loggers
+
+
 def _add_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.RobotModel,
                       controller_model: dy.RobotModel, X_WT: RigidTransform, state, hold_state: bool):
     """The sensors (sampled and delayed as configured, behind a state hold if hold_state) and the estimator
     (46)-(48): ({measurement name: port}, estimator)."""
-    js, c = s.joint_sensors, s.camera
     n = plant_model.n
     if hold_state and s.control_rate_hz <= 0:
         raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
@@ -692,19 +731,11 @@ def _add_measurements(builder: DiagramBuilder, s: Scenario, plant_model: dy.Robo
         sampler = builder.AddNamedSystem("state_sampler", ZeroOrderHold(1.0 / s.control_rate_hz, state.size()))
         builder.Connect(state, sampler.get_input_port())
         sensed = sampler.get_output_port()
-    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
-        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
-        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
-    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
-        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
-        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
-        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
-        seed=s.seed))
-    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
-                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
-    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
-                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
-                     for name in ("ee_pose", "ee_twist")})
+    joints = _add_joint_sensors(builder, s, n, _noise_period(s.joint_sensors))
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(plant_model, X_WT,
+                                                                **_camera_noise(s, _noise_period(s.camera))))
+    measured = {**_sampled(builder, joints, ("q", "qdot"), s.joint_sensors),
+                **_sampled(builder, camera, ("ee_pose", "ee_twist"), s.camera)}
     estimator = builder.AddNamedSystem("estimator", MomentumEstimator(controller_model))
     for name, port in measured.items():
         builder.Connect(port, estimator.GetInputPort(name))
@@ -720,15 +751,11 @@ def add_observed_measurements(builder: DiagramBuilder, s: Scenario, plant_model:
     (MomentumObserver, on the controller's model) reading both at every control tick: ({name: port} of the
     controllers' measurement inputs, the observer, whose `h` and `v_n` replace the estimator's)."""
     from ffdrake.systems.observer import CameraFrames, MomentumObserver
-    js, c = s.joint_sensors, s.camera
+    c = s.camera
     n, f = plant_model.n, s.control_rate_hz
-    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
-        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot, noise_period=1.0 / f,
-        seed=s.seed))
-    camera = builder.AddNamedSystem("camera", EndEffectorCamera(
-        plant_model, X_WT, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
-        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
-        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz, seed=s.seed))
+    joints = _add_joint_sensors(builder, s, n, 1.0 / f)  # read at every control tick
+    camera = builder.AddNamedSystem("camera", EndEffectorCamera(plant_model, X_WT,
+                                                                **_camera_noise(s, 1.0 / c.sample_rate_hz)))
     latency = int(round(c.delay_s * f))
     frames = builder.AddNamedSystem("camera_frames", CameraFrames(f, c.sample_rate_hz, latency))
     observer = builder.AddNamedSystem("observer", MomentumObserver(controller_model, observer_settings(
@@ -770,32 +797,21 @@ def _build_tumbling_diagram(s: Scenario, builder: DiagramBuilder, ffp: FreeFloat
     n, r = plant_model.n, plant_model.r
     body = target_body(target_path(s.target.model), s.target.grasp_frame)
     state, target_state = ffp.robot_state_port(), plant.get_state_output_port(ffp.target)
-    js, c, ts = s.joint_sensors, s.camera, s.target.sensor
-    joints = builder.AddNamedSystem("joint_sensors", JointSensors(
-        n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
-        noise_period=1.0 / js.sample_rate_hz if js.sample_rate_hz else js.period, seed=s.seed))
-    camera = builder.AddNamedSystem("camera", GraspCamera(
-        plant_model, body, noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
-        noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
-        bias_twist=c.bias_twist, noise_period=1.0 / c.sample_rate_hz if c.sample_rate_hz else c.period,
-        seed=s.seed))
+    ts = s.target.sensor
+    joints = _add_joint_sensors(builder, s, n, _noise_period(s.joint_sensors))
+    camera = builder.AddNamedSystem("camera", GraspCamera(plant_model, body,
+                                                          **_camera_noise(s, _noise_period(s.camera))))
     grasp = builder.AddNamedSystem("target_sensor", TargetStateSensor(
         body, noise_linear_velocity=ts.linear_velocity, noise_angular_velocity=ts.angular_velocity,
         noise_linear_acceleration=ts.linear_acceleration, noise_angular_acceleration=ts.angular_acceleration,
-        bias_twist=ts.bias_twist, noise_period=1.0 / ts.sample_rate_hz if ts.sample_rate_hz else ts.period,
-        seed=s.seed))
+        bias_twist=ts.bias_twist, noise_period=_noise_period(ts), seed=s.seed))
     builder.Connect(state, joints.GetInputPort("plant_state"))
     for sys in (camera, grasp):
         builder.Connect(target_state, sys.GetInputPort("target_state"))
     builder.Connect(state, camera.GetInputPort("plant_state"))
-    measured = {name: add_sampling_and_delay(builder, joints.GetOutputPort(name), f"{name}_sensor",
-                                             rate_hz=js.sample_rate_hz, delay_s=js.delay_s) for name in ("q", "qdot")}
-    measured.update({name: add_sampling_and_delay(builder, camera.GetOutputPort(name), f"{name}_sensor",
-                                                  rate_hz=c.sample_rate_hz, delay_s=c.delay_s)
-                     for name in ("ee_pose", "ee_twist")})
-    measured.update({name: add_sampling_and_delay(builder, grasp.GetOutputPort(name), f"{name}_sensor",
-                                                  rate_hz=ts.sample_rate_hz, delay_s=ts.delay_s)
-                     for name in ("grasp_pose", "grasp_twist", "grasp_acceleration")})
+    measured = {**_sampled(builder, joints, ("q", "qdot"), s.joint_sensors),
+                **_sampled(builder, camera, ("ee_pose", "ee_twist"), s.camera),
+                **_sampled(builder, grasp, ("grasp_pose", "grasp_twist", "grasp_acceleration"), ts)}
     estimator = builder.AddNamedSystem("estimator", TrackingEstimator(controller_model))
     truth = builder.AddNamedSystem("truth", TrackingTruthMonitor(plant_model, body))
     builder.Connect(state, truth.GetInputPort("plant_state"))
@@ -812,16 +828,12 @@ def _build_tumbling_diagram(s: Scenario, builder: DiagramBuilder, ffp: FreeFloat
             builder.Connect(port, sys.GetInputPort(name))
     tau = controller.GetOutputPort("tau")
     if s.control_rate_hz > 0:
-        zoh = builder.AddNamedSystem("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
-        builder.Connect(tau, zoh.get_input_port())
-        tau = zoh.get_output_port()
+        tau = _hold_torque(builder, s, tau, n)
     builder.Connect(tau, plant.get_actuation_input_port())
-    loggers, signals = {}, traced_signals(n, r, target=True)
-    for name, port in (("state", plant.get_state_output_port()), ("truth", truth.GetOutputPort("all")),
-                       ("h_est", estimator.GetOutputPort("h")), ("v_n", estimator.GetOutputPort("v_n")),
-                       ("tau", tau)):
-        loggers[name] = LogVectorOutput(port, builder, s.publish_period_s)
-        loggers[name].set_name(f"log_{name}")
+    signals = traced_signals(n, r, target=True)
+    loggers = _add_loggers(builder, s, (("state", plant.get_state_output_port()),
+                                        ("truth", truth.GetOutputPort("all")), ("h_est", estimator.GetOutputPort("h")),
+                                        ("v_n", estimator.GetOutputPort("v_n")), ("tau", tau)))
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}_tumbling")
     return Setup(diagram=diagram, ffp=ffp, plant_model=plant_model, controller_model=controller_model,
