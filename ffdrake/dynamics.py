@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ffdrake.conventions import skew
+from ffdrake.conventions import cross, skew
 from ffdrake.errors import SingularConfigurationError
 
 SIGMA_FLOOR = 1e-9  # evaluate's default floor: sigma_min(Jhat_m) at or below it is a singular configuration
@@ -144,7 +144,7 @@ class RobotModel:
             P = b.parent
             R_F = R[P] @ b.R_PF
             o = p[P] + R[P] @ b.p_PF
-            o_dot = vo[P] + _cross(w[P], o - p[P])
+            o_dot = vo[P] + cross(w[P], o - p[P])
             if b.joint is None:
                 R_M = R_F
                 w[k] = w[P]
@@ -154,15 +154,15 @@ class RobotModel:
                 R_M = R_F @ _axis_rotation(b.axis_F, q[j])
                 w[k] = w[P] + a * qd[j]
                 axes[j], origins[j], origins_dot[j] = a, o, o_dot
-                axes_dot[j] = _cross(w[P], a)
+                axes_dot[j] = cross(w[P], a)
             R[k] = R_M @ b.R_MC
             p[k] = o + R_M @ b.p_MC
-            vo[k] = o_dot + _cross(w[k], p[k] - o)
+            vo[k] = o_dot + cross(w[k], p[k] - o)
         masses = np.array([self.base_mass] + [b.mass for b in self.bodies])
         com_local = np.array([self.base_com_B] + [b.com_C for b in self.bodies])
         I_local = np.array([self.base_I_B] + [b.I_C for b in self.bodies])
         c = p + np.einsum("kij,kj->ki", R, com_local)
-        c_dot = vo + _cross(w, c - p)
+        c_dot = vo + cross(w, c - p)
         I_R = np.einsum("kij,kjl,kml->kim", R, I_local, R)
         # Jacobians of [w_k; v_ck] (in R) with respect to v, and their time derivatives.
         Jw = np.zeros((nb, 3, 6 + n))
@@ -180,15 +180,15 @@ class RobotModel:
             Jv_dot[k, :, 3:6] = -skew(c_dot[k] - vo[0]) @ RB - skew(c[k] - p[0]) @ RB_dot
             m = self._ancestors[k]
             Jw[k, :, 6:][:, m] = axes[m].T
-            Jv[k, :, 6:][:, m] = _cross(axes[m], c[k] - origins[m]).T
+            Jv[k, :, 6:][:, m] = cross(axes[m], c[k] - origins[m]).T
             Jw_dot[k, :, 6:][:, m] = axes_dot[m].T
             Jv_dot[k, :, 6:][:, m] = (
-                _cross(axes_dot[m], c[k] - origins[m]) + _cross(axes[m], c_dot[k] - origins_dot[m])
+                cross(axes_dot[m], c[k] - origins[m]) + cross(axes[m], c_dot[k] - origins_dot[m])
             ).T
         e = self.ee_body
         R_E = R[e] @ self.R_CE
         p_E = p[e] + R[e] @ self.p_CE
-        vE = vo[e] + _cross(w[e], p_E - p[e])
+        vE = vo[e] + cross(w[e], p_E - p[e])
         return Kinematics(
             model=self, q=q, v=v, R=R, p=p, w=w, c=c, c_dot=c_dot, masses=masses, I_R=I_R,
             Jw=Jw, Jv=Jv, Jw_dot=Jw_dot, Jv_dot=Jv_dot, axes=axes, axes_dot=axes_dot, origins=origins,
@@ -225,13 +225,6 @@ class Kinematics:
     p_RE: np.ndarray
     w_E: np.ndarray
     v_E: np.ndarray
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis of (..., 3) arrays (np.cross costs ~50 us of dispatch per call)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _axis_rotation(a: np.ndarray, angle: float) -> np.ndarray:
@@ -306,7 +299,7 @@ def _ee_world_jacobian(kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
     Jv[:, 3:6] = -skew(kin.p_RE - kin.p[0]) @ RB
     mask = m._ancestors[e]
     Jw[:, 6:][:, mask] = kin.axes[mask].T
-    Jv[:, 6:][:, mask] = _cross(kin.axes[mask], kin.p_RE - kin.origins[mask]).T
+    Jv[:, 6:][:, mask] = cross(kin.axes[mask], kin.p_RE - kin.origins[mask]).T
     return Jw, Jv
 
 
@@ -324,8 +317,8 @@ def _ee_world_jacobian_dot(kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
     Jv_dot[:, 3:6] = -skew(kin.v_E - vB) @ RB - skew(kin.p_RE - kin.p[0]) @ RB_dot
     Jw_dot[:, 6:][:, mask] = kin.axes_dot[mask].T
     Jv_dot[:, 6:][:, mask] = (
-        _cross(kin.axes_dot[mask], kin.p_RE - kin.origins[mask])
-        + _cross(kin.axes[mask], kin.v_E - kin.origins_dot[mask])
+        cross(kin.axes_dot[mask], kin.p_RE - kin.origins[mask])
+        + cross(kin.axes[mask], kin.v_E - kin.origins_dot[mask])
     ).T
     return Jw_dot, Jv_dot
 

@@ -36,7 +36,7 @@ from typing import Callable
 import numpy as np
 
 from ffdrake.controllers import Measurements, base_twist
-from ffdrake.conventions import skew
+from ffdrake.conventions import cross, skew
 
 NX = 12  # error state: [dp_TB (3, in T); dtheta_B (3); dh (6)]
 STD_FLOOR = 1e-9  # m, rad: the camera noise the filter assumes at least (an exact camera still gives S > 0)
@@ -63,20 +63,15 @@ def log_so3(R: np.ndarray) -> np.ndarray:
     return v * (th / np.sin(th))
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of two 3-vectors (np.cross costs ~40 us of dispatch)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def momentum_about_base(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray) -> np.ndarray:
     """h_b = Ad_TB^T h: the momentum about Bo in B from h about To in T (the inverse of (5))."""
-    return np.concatenate([R_TB.T @ h[:3], R_TB.T @ (h[3:] - _cross(p_TB, h[:3]))])
+    return np.concatenate([R_TB.T @ h[:3], R_TB.T @ (h[3:] - cross(p_TB, h[:3]))])
 
 
 def momentum_about_target(R_TB: np.ndarray, p_TB: np.ndarray, h_b: np.ndarray) -> np.ndarray:
     """h = Ad_TB^{-T} h_b (5): the momentum about To in T from h_b about Bo in B."""
     lin = R_TB @ h_b[:3]
-    return np.concatenate([lin, R_TB @ h_b[3:] + _cross(p_TB, lin)])
+    return np.concatenate([lin, R_TB @ h_b[3:] + cross(p_TB, lin)])
 
 
 def base_twist_from_momentum(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray, Hb_inv: np.ndarray,
@@ -164,7 +159,7 @@ def error_dynamics(R: np.ndarray, p: np.ndarray, h: np.ndarray, Hb_inv: np.ndarr
     G = np.zeros((6, NX))
     G[3:, 0:3] = Rt @ skew(hl)  # d h_b / d p
     G[0:3, 3:6] = skew(Rt @ hl)  # d h_b / d theta
-    G[3:, 3:6] = skew(Rt @ (ha - _cross(p, hl)))
+    G[3:, 3:6] = skew(Rt @ (ha - cross(p, hl)))
     G[0:3, 6:9] = Rt  # Ad_TB^T
     G[3:, 6:9] = -Rt @ skew(p)
     G[3:, 9:12] = Rt

@@ -20,7 +20,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from scipy.integrate import solve_ivp
 
-from ffdrake.conventions import rotation_from_quaternion, skew
+from ffdrake.conventions import cross, rotation_from_quaternion, skew
 from ffdrake.dynamics import adjoint
 from ffdrake.errors import ModelError
 from ffdrake.models import GRASP_FRAME
@@ -81,14 +81,9 @@ def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
                       R_BG=X_BG.rotation().matrix(), p_BG=X_BG.translation())
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of 3-vectors (np.cross costs ~50 us of dispatch per call)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def euler_acceleration(I_B: np.ndarray, w_B: np.ndarray, I_B_inv: np.ndarray | None = None) -> np.ndarray:
     """Torque-free Euler's equations: w_B' = -I_B^{-1} (w_B x I_B w_B) (body frame B, I about the CoM)."""
-    g = _cross(w_B, I_B @ w_B)
+    g = cross(w_B, I_B @ w_B)
     return -(I_B_inv @ g) if I_B_inv is not None else -np.linalg.solve(I_B, g)
 
 
@@ -102,7 +97,7 @@ def body_twist_and_acceleration(body: TargetBody, R_WB: np.ndarray, w_WB_W: np.n
     v_B = R_WB.T @ v_WBo_W
     wd = euler_acceleration(body.I_B, w_B, body.I_B_inv)
     c = body.com_B
-    vd = -_cross(w_B, v_B + _cross(w_B, c)) - _cross(wd, c)
+    vd = -cross(w_B, v_B + cross(w_B, c)) - cross(wd, c)
     return np.concatenate([v_B, w_B]), np.concatenate([vd, wd])
 
 

@@ -9,6 +9,7 @@ from pydrake.math import RotationMatrix
 
 from ffdrake.conventions import (
     base_velocity_map,
+    cross,
     drake_to_paper_velocity,
     paper_to_drake_velocity,
     pose_error,
@@ -29,6 +30,9 @@ def test_skew_is_the_cross_product(rng):
         a, b = rng.normal(size=3), rng.normal(size=3)
         np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=EXACT)
         np.testing.assert_allclose(skew(a), -skew(a).T, atol=0.0)
+        np.testing.assert_allclose(cross(a, b), np.cross(a, b), atol=EXACT)
+    A, B = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))  # over the last axis, as dynamics uses it
+    np.testing.assert_allclose(cross(A, B), np.cross(A, B), atol=EXACT)
 
 
 @pytest.mark.parametrize("n", [6, 7])
