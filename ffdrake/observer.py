@@ -37,9 +37,8 @@ import numpy as np
 
 from ffdrake.controllers import Measurements, base_twist
 from ffdrake.conventions import cross, skew
-
-NX = 12  # error state: [dp_TB (3, in T); dtheta_B (3); dh (6)]
-STD_FLOOR = 1e-9  # m, rad: the camera noise the filter assumes at least (an exact camera still gives S > 0)
+from ffdrake.fast import observer as kernels
+from ffdrake.fast.observer import NX, STD_FLOOR  # noqa: F401  (NX: the error state [dp_TB (T); dtheta_B; dh])
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
@@ -84,18 +83,32 @@ def base_twist_from_momentum(R_TB: np.ndarray, p_TB: np.ndarray, h: np.ndarray, 
 @dataclass
 class JointTerms:
     """What the filter needs from the joints at one tick (all independent of the base pose). Args:
-        Hb_inv: H_b(q)^{-1} (6x6). H_bm: the coupling inertia (2), 6 x n. J: the EE Jacobian (3), 6 x (6+n),
-            [v_e; w_e] in E.
+        H_top: the first six rows of the mass matrix (2), 6 x (6+n): [H_b, H_bm].
+        J: the EE Jacobian (3), 6 x (6+n), [v_e; w_e] in E.
         N: the null-space matrix (23), r x (6+n) (null(T) = null([J; H_b H_bm]) does not depend on the pose).
         R_BE, p_BE: the EE pose in B.
     """
 
-    Hb_inv: np.ndarray
-    H_bm: np.ndarray
+    H_top: np.ndarray
     J: np.ndarray
     N: np.ndarray
     R_BE: np.ndarray
     p_BE: np.ndarray
+
+    @functools.cached_property
+    def Hb_inv(self) -> np.ndarray:
+        """H_b(q)^{-1} (6x6), computed once (or given: `terms.Hb_inv = ...`)."""
+        return np.linalg.inv(self.H_b)
+
+    @property
+    def H_b(self) -> np.ndarray:
+        """The base's locked inertia H_b (2), 6x6."""
+        return self.H_top[:, :6]
+
+    @property
+    def H_bm(self) -> np.ndarray:
+        """The coupling inertia H_bm (2), 6 x n."""
+        return self.H_top[:, 6:]
 
 
 TermsFn = Callable[[np.ndarray], JointTerms]
@@ -112,19 +125,15 @@ def joint_terms(model, q: np.ndarray) -> JointTerms:
     else:
         N = np.zeros((0, 6 + n))
     R_BE, p_BE = model.ee_pose_in_base(q)
-    return JointTerms(np.linalg.inv(H[:6, :6]), H[:6, 6:], J, N, R_BE, p_BE)
+    return JointTerms(H[:6].copy(), J, N, R_BE, p_BE)
 
 
 def fast_joint_terms(fast) -> TermsFn:
-    """A TermsFn on a `FastModel` (its compiled `terms` at the identity base pose and `ee_pose_in_base`)."""
-    eye, zero = np.eye(3), np.zeros(3)
-    v = np.zeros(6 + fast.n)
+    """A TermsFn on a `FastModel` (its compiled `joint_terms`)."""
 
     def terms(q: np.ndarray) -> JointTerms:
-        t = fast.terms(eye, zero, q, v)
-        H = t["H"]
-        R_BE, p_BE = fast.ee_pose_in_base(q)
-        return JointTerms(np.linalg.inv(H[:6, :6]), H[:6, 6:].copy(), t["J"].copy(), t["N"].copy(), R_BE, p_BE)
+        T, R_BE, p_BE = fast.joint_terms(q)
+        return JointTerms(T[6:12], T[0:6], T[12:], R_BE, p_BE)
 
     return terms
 
@@ -235,7 +244,7 @@ def initial_state(terms: JointTerms, qdot: np.ndarray, R_TE: np.ndarray, p_TE: n
     p_TB = p_TE - R_TB @ terms.p_BE
     Jb = terms.J[:, :6]
     nu_b = base_twist(terms.J, Measurements(q=np.zeros(n), qdot=qdot, R_TE=R_TE, p_TE=p_TE, nu_e=nu_e))
-    Hb = np.linalg.inv(terms.Hb_inv)
+    Hb = terms.H_b
     h = momentum_about_target(R_TB, p_TB, Hb @ nu_b + terms.H_bm @ qdot)
     _, Hm = frame_residual(R_TB, p_TB, terms, R_TE, p_TE)
     Hp = np.linalg.inv(Hm[:, :6])
@@ -289,17 +298,30 @@ class Settings:
     momentum_std: tuple[float, float] = (0.0, 0.0)
 
 
+@functools.lru_cache(maxsize=64)
+def kernel_settings(cfg: Settings) -> np.ndarray:
+    """The settings array of the compiled kernels (ffdrake.fast.observer.SETTINGS, in its order); read-only."""
+    a = np.array([cfg.dt, cfg.qdot_std, cfg.position_std, cfg.angle_std, cfg.q_std, *cfg.pose_rw,
+                  *cfg.momentum_rw], dtype=float)
+    assert a.size == len(kernels.SETTINGS)
+    a.flags.writeable = False
+    return a
+
+
 def header_fields() -> list[tuple[str, tuple[int, ...]]]:
-    """The header of the filter's state: the last tick, initialised flag, last frame index processed, the last
-    frame's innovation [p (T); rotation vector (E)] and the square roots of diag(S) at it."""
-    return [("tick", (1,)), ("ready", (1,)), ("frame", (1,)), ("innovation", (6,)), ("innovation_std", (6,))]
+    """The header of the filter's state, in the kernels' order (fast.observer.HEADER): the last tick, initialised
+    flag, last frame index processed, the last frame's innovation [p (T); rotation vector (E)] and the square roots
+    of diag(S) at it."""
+    shapes = {"tick": (1,), "ready": (1,), "frame": (1,), "innovation": (6,), "innovation_std": (6,)}
+    return [(name, shapes[name]) for name in kernels.HEADER]
 
 
 def slot_fields(n: int) -> list[tuple[str, tuple[int, ...]]]:
-    """One tick of the history: its index, the joints, the filter state (R_TB, p_TB, h, P) after that tick, and
-    the joint terms the propagation and the update need."""
-    return [("tick", ()), ("q", (n,)), ("qdot", (n,)), ("R", (3, 3)), ("p", (3,)), ("h", (6,)), ("P", (NX, NX)),
-            ("Hb_inv", (6, 6)), ("H_bm", (6, n)), ("J", (6, 6 + n)), ("R_BE", (3, 3)), ("p_BE", (3,))]
+    """One tick of the history, in the kernels' order (fast.observer.SLOTS): its index, the joints, the filter
+    state (R_TB, p_TB, h, P) after that tick, and the joint terms the propagation and the update need."""
+    shapes = {"tick": (), "q": (n,), "qdot": (n,), "R": (3, 3), "p": (3,), "h": (6,), "P": (NX, NX),
+              "Hb_inv": (6, 6), "H_bm": (6, n), "J": (6, 6 + n), "R_BE": (3, 3), "p_BE": (3,)}
+    return [(name, shapes[name]) for name in kernels.SLOTS]
 
 
 @functools.lru_cache(maxsize=16)
@@ -319,6 +341,16 @@ def _layout(n: int, history: int) -> tuple[tuple, tuple, int]:
 
 def state_size(n: int, history: int) -> int:
     return _layout(n, history)[2]
+
+
+@functools.lru_cache(maxsize=16)
+def kernel_offsets(n: int, history: int) -> tuple[np.ndarray, np.ndarray]:
+    """(header, slots): the first entry of each field in the flat state, in the kernels' order; read-only."""
+    head, slots, _ = _layout(n, history)
+    out = tuple(np.array([a for _, a, _, _ in fields], dtype=np.int64) for fields in (head, slots))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def state_views(x: np.ndarray, n: int, history: int) -> tuple[dict, dict]:
@@ -353,10 +385,14 @@ class HistoryTooShort(RuntimeError):
 
 
 def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
-         frame: Frame | None) -> None:
+         frame: Frame | None, *, compiled: bool = True) -> None:
     """Tick k of the filter, in place on its state x: store the joints and their terms, propagate from tick k-1,
     and if `frame` is new (its index above the last one processed) initialise from it or correct the state at the
-    frame's tick and re-propagate to k with the stored joints. A tick already done is left as it is."""
+    frame's tick and re-propagate to k with the stored joints. A tick already done is left as it is.
+    `compiled`: by ffdrake.fast.observer.advance (else the numpy functions above); both raise HistoryTooShort."""
+    if compiled:
+        _step_compiled(x, cfg, k, q, qdot, terms, frame)
+        return
     K, n = cfg.history, cfg.n
     head, sl = state_views(x, n, K)
     if k == head["tick"][0]:  # this tick is done (an initialisation event and the periodic one at t = 0)
@@ -368,51 +404,130 @@ def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, 
     sl["R_BE"][s], sl["p_BE"][s] = terms.R_BE, terms.p_BE
     ready = head["ready"][0] > 0
     if ready:
-        _propagate_slot(sl, cfg, k)
+        _propagate_ticks(sl, cfg, k, k)
     head["tick"][0] = k
     if frame is None or frame.index <= head["frame"][0]:
         return
     m = frame.tick % K
     if not frame.tick <= k or sl["tick"][m] != frame.tick:
-        raise HistoryTooShort(f"observer: the frame of tick {frame.tick} arrived at tick {k}, beyond the history of "
-                              f"{K} ticks; give observer.history_s of at least the camera latency plus 2 periods.")
-    t = _slot_terms(sl, m)
+        raise _too_old(frame.tick, k, K)
     if not ready:
-        R, p, h, P = initial_state(t, sl["qdot"][m], frame.R_TE, frame.p_TE, frame.nu_e, n,
-                                   position_std=cfg.position_std, angle_std=cfg.angle_std, q_std=cfg.q_std,
-                                   twist_std=cfg.twist_std, momentum_std=cfg.momentum_std)
-        head["innovation"][:] = 0.0
-        head["innovation_std"][:] = 0.0
-        head["ready"][0] = 1.0
+        _initialise(head, sl, cfg, frame)
     else:
+        t = _slot_terms(sl, m)
         y, Hm = frame_residual(sl["R"][m], sl["p"][m], t, frame.R_TE, frame.p_TE)
         Rn = camera_noise(sl["R"][m], t, n, position_std=cfg.position_std, angle_std=cfg.angle_std,
                           q_std=cfg.q_std)
-        R, p, h, P, S = update(sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m], y, Hm, Rn)
+        sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m], S = update(sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m],
+                                                                   y, Hm, Rn)
         head["innovation"][:] = y
         head["innovation_std"][:] = np.sqrt(np.diag(S))
-    sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m] = R, p, h, P
-    head["frame"][0] = frame.index
-    for j in range(frame.tick + 1, k + 1):
+        head["frame"][0] = frame.index
+    _propagate_ticks(sl, cfg, frame.tick + 1, k)
+
+
+def _propagate_ticks(sl: dict, cfg: Settings, j0: int, j1: int) -> None:
+    """Slots of ticks j0..j1 <- each the propagation of the one before (numpy; HistoryTooShort if one is missing)."""
+    for j in range(j0, j1 + 1):
         _propagate_slot(sl, cfg, j)
 
 
+def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
+                   frame: Frame | None) -> None:
+    K, n = cfg.history, cfg.n
+    ho, so = kernel_offsets(n, K)
+    c = kernel_settings(cfg)
+    if frame is None:
+        fi, ft, R_TE, p_TE = -1, -1, _NO_R, _NO_P
+    else:
+        fi, ft = frame.index, frame.tick
+        R_TE, p_TE = np.array(frame.R_TE, dtype=float), np.array(frame.p_TE, dtype=float)
+    status, j = kernels.advance(x, ho, so, K, n, k, _f(q), _f(qdot), _f(terms.H_top), _f(terms.J), _f(terms.R_BE),
+                                _f(terms.p_BE), fi, ft, R_TE, p_TE, c)
+    if status == kernels.DONE:
+        return
+    if status == kernels.INITIALISE:
+        head, sl = state_views(x, n, K)
+        _initialise(head, sl, cfg, frame)
+        j = kernels.propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"],
+                                    sl["H_bm"], frame.tick + 1, k, c)
+        if j < 0:
+            return
+        status = kernels.TICK_MISSING
+    if status == kernels.FRAME_TOO_OLD:
+        raise _too_old(j, k, K)
+    if status == kernels.TICK_MISSING:
+        raise HistoryTooShort(f"observer: tick {j} is not in the history of {K} ticks.")
+    raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
+
+
+_NO_R, _NO_P = np.eye(3), np.zeros(3)
+
+
+def _f(a: np.ndarray) -> np.ndarray:
+    """a as a C-contiguous, writable float array (one numba signature for every caller)."""
+    return a if a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64 else np.array(a, dtype=float)
+
+
+def _too_old(frame_tick: int, k: int, K: int) -> HistoryTooShort:
+    return HistoryTooShort(f"observer: the frame of tick {frame_tick} arrived at tick {k}, beyond the history of {K} "
+                           "ticks; give Settings.history of at least the camera latency (in ticks) plus 2.")
+
+
+def _initialise(head: dict, sl: dict, cfg: Settings, frame: Frame) -> None:
+    """The slot of the frame's tick <- the filter's initial state from the frame (initial_state); ready."""
+    m = frame.tick % cfg.history
+    R, p, h, P = initial_state(_slot_terms(sl, m), sl["qdot"][m], frame.R_TE, frame.p_TE, frame.nu_e, cfg.n,
+                               position_std=cfg.position_std, angle_std=cfg.angle_std, q_std=cfg.q_std,
+                               twist_std=cfg.twist_std, momentum_std=cfg.momentum_std)
+    sl["R"][m], sl["p"][m], sl["h"][m], sl["P"][m] = R, p, h, P
+    head["innovation"][:] = 0.0
+    head["innovation_std"][:] = 0.0
+    head["ready"][0] = 1.0
+    head["frame"][0] = frame.index
+
+
 def _slot_terms(sl: dict, s: int) -> JointTerms:
-    return JointTerms(sl["Hb_inv"][s], sl["H_bm"][s], sl["J"][s], np.zeros((0, 0)), sl["R_BE"][s], sl["p_BE"][s])
+    """The JointTerms a slot holds (its H_b from the stored inverse; no N: the slots' users need none)."""
+    Hi = sl["Hb_inv"][s]
+    t = JointTerms(np.hstack([np.linalg.inv(Hi), sl["H_bm"][s]]), sl["J"][s], np.zeros((0, 0)), sl["R_BE"][s],
+                   sl["p_BE"][s])
+    t.Hb_inv = Hi
+    return t
+
+
+def _missing(sl: dict, cfg: Settings, j: int) -> HistoryTooShort:
+    return HistoryTooShort(f"observer: tick {j} is not in the history (holds {sl['tick'][j % cfg.history]:g}).")
 
 
 def _propagate_slot(sl: dict, cfg: Settings, j: int) -> None:
-    """Slot of tick j <- the propagation of slot j-1 (which must hold tick j-1) with the joints of both."""
+    """Slot of tick j <- the propagation of slot j-1 (which must hold tick j-1) with the joints of both (numpy)."""
     K = cfg.history
     a, b = (j - 1) % K, j % K
     if sl["tick"][a] != j - 1:
-        raise HistoryTooShort(f"observer: tick {j - 1} is not in the history (holds {sl['tick'][a]:g}).")
+        raise _missing(sl, cfg, j - 1)
     Hi0, Hbm0, qd0 = sl["Hb_inv"][a], sl["H_bm"][a], sl["qdot"][a]
     Q = process_noise(sl["R"][a], Hi0, Hbm0, cfg.dt, qdot_std=cfg.qdot_std, pose_rw=cfg.pose_rw,
                       momentum_rw=cfg.momentum_rw)
     R, p, P = propagate(sl["R"][a], sl["p"][a], sl["h"][a], sl["P"][a], Hi0, Hbm0 @ qd0, sl["Hb_inv"][b],
                         sl["H_bm"][b] @ sl["qdot"][b], cfg.dt, Q)
     sl["R"][b], sl["p"][b], sl["h"][b], sl["P"][b] = R, p, sl["h"][a], P
+
+
+def output_offsets(layout) -> np.ndarray:
+    """The offsets in the observer's output vector (a Layout with the names of fast.observer.OUTPUTS, e.g.
+    layouts.observer_outputs) of the fields `write_outputs` fills, in the kernels' order; read-only."""
+    a = layout.starts(*kernels.OUTPUTS)
+    a.flags.writeable = False
+    return a
+
+
+def write_outputs(x: np.ndarray, cfg: Settings, terms: JointTerms, y: np.ndarray, offsets: np.ndarray) -> None:
+    """y <- the estimate at the state's last tick (fast.observer.outputs: q, qdot, and once ready
+    `estimate_outputs`, h, the base pose, the innovation, its and h's standard deviations), with `terms` the joint
+    terms of that tick; y's other entries are left as they are. Poses as layouts.POSE."""
+    ho, so = kernel_offsets(cfg.n, cfg.history)
+    kernels.outputs(x, ho, so, cfg.history, cfg.n, _f(terms.J), _f(terms.N), y, offsets)
 
 
 def current(x: np.ndarray, cfg: Settings) -> dict:

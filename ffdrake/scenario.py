@@ -772,11 +772,12 @@ def add_observed_measurements(builder: DiagramBuilder, s: Scenario, plant_model:
 
 def observer_settings(s: Scenario, model: dy.RobotModel):
     """The filter's constants (ffdrake.observer.Settings) of a scenario with observer.enabled: its noise the
-    sensors' (or observer.position_std / angle_std), its history the camera latency plus two frame periods."""
+    sensors' (or observer.position_std / angle_std), its history the camera latency plus two ticks (a frame is
+    processed at the tick it arrives, `latency` ticks after the one it was taken at)."""
     from ffdrake.observer import Settings
     o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
     latency = int(round(c.delay_s * f))
-    return Settings(n=model.n, r=model.r, dt=1.0 / f, history=latency + int(math.ceil(2 * f / c.sample_rate_hz)) + 2,
+    return Settings(n=model.n, r=model.r, dt=1.0 / f, history=latency + 2,
                     position_std=o.position_std or c.position, angle_std=o.angle_std or c.angle,
                     twist_std=(c.linear_velocity, c.angular_velocity), q_std=js.q, qdot_std=js.qdot,
                     pose_rw=tuple(o.pose_random_walk), momentum_rw=tuple(o.momentum_random_walk),

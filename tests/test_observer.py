@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from ffdrake import layouts
 from ffdrake import observer as ob
 from ffdrake.conventions import skew
 from ffdrake.fast import FastModel
@@ -75,16 +76,20 @@ def camera_ticks(rate_hz: float, camera_hz: float, last: int) -> list[int]:
 
 
 def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, noise: dict | None = None,
-               seed: int = 0) -> dict:
+               seed: int = 0, compiled: bool = True) -> dict:
     """Feed the filter with the motion's joints (plus encoder noise) and its camera frames (pose, twist, noise)
-    `latency` ticks late; returns per-tick arrays of the estimate (NaN before it is ready)."""
+    `latency` ticks late; returns per-tick arrays of the estimate (NaN before it is ready) and of the last
+    frame's innovation. `compiled`: ob.step's kernels (else its numpy reference)."""
     noise = noise or {}
     rng = np.random.default_rng(seed)
     n, K = m.q.shape[1], len(m.q)
     frames = {k + latency: (i, k) for i, k in enumerate(camera_ticks(1.0 / m.dt, camera_hz, K - 1))}
     x = ob.initial_vector(n, cfg.history)
+    out_layout = layouts.observer_outputs(n, cfg.r)
+    offsets = ob.output_offsets(out_layout)
     out = {name: np.full((K,) + shape, np.nan) for name, shape in
-           (("p_TB", (3,)), ("R_TB", (3, 3)), ("h", (6,)), ("P_h", (6,)), ("p_TE", (3,)), ("nu_e", (6,)))}
+           (("p_TB", (3,)), ("R_TB", (3, 3)), ("h", (6,)), ("P", (12, 12)), ("P_h", (6,)), ("p_TE", (3,)),
+            ("nu_e", (6,)), ("innovation", (6,)), ("innovation_std", (6,)), ("y", (out_layout.size,)))}
     for k in range(K):
         q = m.q[k] + noise.get("q", 0.0) * rng.standard_normal(n)
         qd = m.qdot[k] + noise.get("qdot", 0.0) * rng.standard_normal(n)
@@ -99,12 +104,14 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
             nu_e = t.J @ np.concatenate([nu_b, m.qdot[j]]) + np.repeat(noise.get("twist", (0.0, 0.0)), 3) * e[6:]
             fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
         terms = m.terms_of(q) if noise.get("q") else m.terms[k]
-        ob.step(x, cfg, k, q, qd, terms, fr)
+        ob.step(x, cfg, k, q, qd, terms, fr, compiled=compiled)
         c = ob.current(x, cfg)
         if c["ready"]:
             R_TE, p_TE, nu_e, _, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qd)
             out["p_TB"][k], out["R_TB"][k], out["h"][k] = c["p_TB"], c["R_TB"], c["h"]
-            out["P_h"][k] = np.diag(c["P"])[6:]
+            out["P"][k], out["P_h"][k] = c["P"], np.diag(c["P"])[6:]
+            out["innovation"][k], out["innovation_std"][k] = c["innovation"], c["innovation_std"]
+            ob.write_outputs(x, cfg, terms, out["y"][k], offsets)  # the compiled outputs, for comparison
             out["p_TE"][k], out["nu_e"][k] = p_TE, nu_e
     return out
 
@@ -144,6 +151,46 @@ def test_exact_sensors_give_the_true_state(sec7, latency):
 
 
 CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2), q=1e-5, qdot=3e-4)
+
+
+def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
+    """ffdrake.fast.observer's propagation and correction against ffdrake.observer's numpy functions, on a noisy run
+    (camera 30 Hz, 20 ms late, encoder noise, random walks on) at 500 Hz: the pose, h, P and the innovations agree at
+    every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500 ticks of
+    a stable filter). The numpy reference is the one the other tests of this module check against the exact
+    motion with `compiled=False` too."""
+    model, x0 = sec7
+    rate, latency = 500.0, 10
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=1.0)
+    cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
+                   twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"],
+                   pose_rw=(1e-5, 1e-5), momentum_rw=(1e-4, 1e-4))
+    fast, ref = (run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=3, compiled=c)
+                 for c in (True, False))
+    k = ~np.isnan(ref["h"][:, 0])
+    assert k.sum() > 0.9 * len(k)
+    for name in ("p_TB", "R_TB", "h", "P", "innovation", "innovation_std"):
+        a, b = fast[name][k], ref[name][k]
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+    # the compiled outputs (fast.observer.outputs) against estimate_outputs and the state, on the same state
+    y = layouts.observer_outputs(model.n, model.r).unpack(np.where(np.isnan(fast["y"]), 0.0, fast["y"]).T)
+    for name, want in (("h", ref["h"]), ("ee_twist", ref["nu_e"]), ("innovation", ref["innovation"]),
+                       ("innovation_std", ref["innovation_std"]), ("h_std", np.sqrt(ref["P_h"]))):
+        got = y[name].T[k]
+        assert np.abs(got - want[k]).max() <= 1e-12 * np.abs(want[k]).max(), name
+    assert np.abs(y["ee_pose"].T[k][:, :3] - ref["p_TE"][k]).max() <= 1e-12 * np.abs(ref["p_TE"][k]).max()
+    assert np.all(y["ready"][0][k] == 1.0) and np.all(y["ready"][0][~k] == 0.0)
+
+
+def test_history_too_short_is_named_by_both_paths(sec7):
+    """A frame older than the history raises HistoryTooShort naming the remedy, compiled or not."""
+    model, x0 = sec7
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=500.0, duration_s=0.2)
+    cfg = ob.Settings(n=model.n, r=model.r, dt=1.0 / 500.0, history=5, position_std=0.0, angle_std=0.0,
+                      twist_std=(0.0, 0.0), q_std=0.0, qdot_std=0.0)
+    for compiled in (True, False):
+        with pytest.raises(ob.HistoryTooShort, match="history"):
+            run_filter(m, cfg, camera_hz=30.0, latency=8, compiled=compiled)
 
 
 def test_momentum_estimate_is_unbiased_under_noise(sec7):

@@ -49,8 +49,8 @@ from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
 from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
                                   work_lengths, work_views)
-from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_MEASURED_TERMS,
-                                MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
+from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
+                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
 
 
@@ -72,7 +72,7 @@ KERNEL_FILES = sorted(Path(__file__).parent.glob("*.py")) + [Path(__file__).pare
 refresh_stale_caches(KERNEL_FILES)
 
 __all__ = ["FastModel", "OK", "MODE_DECOUPLING", "MODE_EE_POSE", "MODE_EE_STATE", "MODE_ESTIMATE",
-           "MODE_MEASURED_TERMS", "MODE_PD", "MODE_SIGMA", "MODE_TERMS", "MODE_TRUTH", "evaluate"]
+           "MODE_JOINT_TERMS", "MODE_MEASURED_TERMS", "MODE_PD", "MODE_SIGMA", "MODE_TERMS", "MODE_TRUTH", "evaluate"]
 
 _F8 = np.dtype(np.float64)
 
@@ -240,6 +240,19 @@ class FastModel:
                            _vec(p_TB, 3, "p_TB"), z2, z1, z1, z1, z1, z2, z2, z2, z1, z1, z1, z1, out)
         self.check_status(st, sig, q)
         return self._terms(out)
+
+    def joint_terms(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(T', R_BE, p_BE): T' = [J; H_top; N] (N x N: the EE Jacobian (3), the first six rows of H (2), N (23),
+        all at q alone, the base at the identity) and the EE pose in B; new arrays. Raises
+        SingularConfigurationError if the null-space inertia is singular."""
+        n = self.n
+        z1, z2 = self._z1, self._z2
+        q = _vec(q, n, "q")
+        out, R, p = np.empty((6 + n) * (6 + n)), np.empty((3, 3)), np.empty(3)
+        st, sig = evaluate(MODE_JOINT_TERMS, *self.kernel_args, q, z1, z1, z2, z1, R, p, z1, z1, z1, z2, z2, z2, z1,
+                           z1, z1, z1, out)
+        self.check_status(st, sig, q)
+        return out.reshape(6 + n, 6 + n), R, p
 
     def measured_terms(self, m: ctl.Measurements) -> dict[str, np.ndarray]:
         """`terms` at the state the measurements give (controllers.measured_terms): X_TB from q and the EE pose,

@@ -17,7 +17,10 @@ Arguments, each with one meaning; which a mode reads (in) and writes (out):
     MEASURED_TERMS   q, qdot, R_TE, p_TE, nu_e                   terms, at X_TB from X_TE and q, nu_b from (48)
     DECOUPLING       q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n  tau, f_e, f_n (26), (29), (30)
     TRUTH            q, v, R_TB, p_TB                            h = L v, v_n = N v, nu_e = J v, R_TE, p_TE
+    JOINT_TERMS      q                                           terms <- [J; H_top; N] (N x N), R_TE, p_TE <- X_BE
 
+(JOINT_TERMS: what depends on q alone, at the identity base pose: J (3), the first six rows of H (2) and N (23)
+from T' = [J; H_top], whose null space is that of T = [J; L]; the momentum-aware observer's terms.)
 (q, qdot: n; v = [v_b; w_b; qdot] with the base body twist in B; X_TB, X_TE: the base and EE poses in T; nu_e =
 [v_e; w_e] in E; h (6) about To in T; v_n (r); gains K, D (6 x 6), D_n (r x r); the unused arguments are empty
 arrays.) Returns (status, sigma_min): sigma_min for SIGMA, TERMS, MEASURED_TERMS, DECOUPLING and TRUTH, else 0.
@@ -39,7 +42,7 @@ from ffdrake.fast.terms import (coriolis_matrix, generalized_jacobian, mass_matr
                                 transformed_dynamics)
 
 (MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_MEASURED_TERMS, MODE_DECOUPLING,
- MODE_TRUTH) = range(9)
+ MODE_TRUTH, MODE_JOINT_TERMS) = range(10)
 
 # The output `terms`, in order: (name, shape; N = 6 + n, r = n - 6).
 TERMS_OUT = (("H", "N x N"), ("S", "N x N"), ("T_N", "N x N"), ("T_N_dot", "N x N"), ("T_N_inv", "N x N"),
@@ -130,6 +133,25 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     body_jacobians(m, b, no, rates)
     ee_jacobian(m, b, not measured, rates)  # the measured modes have J already
     mass_matrix(m, b)
+    if mode == MODE_JOINT_TERMS:
+        H = b.square[H_]
+        for i in range(6):
+            for j in range(6 + n):
+                TN[6 + i, j] = H[i, j]
+        if r > 0:
+            st = nullspace(m, b, no, no)
+            if st != OK:
+                return st, 0.0
+        o = 0
+        for i in range(6 + n):
+            for j in range(6 + n):
+                terms[o] = TN[i, j]
+                o += 1
+        for i in range(3):
+            for j in range(3):
+                R_TE[i, j] = b.rotations[R_E_][i, j]
+            p_TE[i] = b.points[p_E_][i]
+        return OK, 0.0
     if mode != MODE_ESTIMATE and not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
     if mode == MODE_SIGMA:

@@ -19,6 +19,7 @@ from ffdrake.fast import FastModel
 from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
 
 _F = layouts.CAMERA_FRAME
+_INDEX, _TICK, _POSE, _TWIST = _F.start("index"), _F.start("tick"), _F.slice("ee_pose"), _F.slice("ee_twist")
 
 FRAME_SIZE = layouts.CAMERA_FRAME.size
 
@@ -44,7 +45,7 @@ class CameraFrames(LeafSystem):
         self._dt, self._ratio, self._L = 1.0 / control_hz, control_hz / camera_hz, int(latency_ticks)
         self._depth = int(math.ceil(self._L / self._ratio)) + 2
         init = np.zeros(self._depth * FRAME_SIZE)
-        init[_F.start("index")::FRAME_SIZE] = -1.0
+        init[_INDEX::FRAME_SIZE] = -1.0
         self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
         self._twist = self.DeclareVectorInputPort("ee_twist", 6)
         self._state = self.DeclareDiscreteState(BasicVector(init))
@@ -66,8 +67,8 @@ class CameraFrames(LeafSystem):
         self._fill(x[:FRAME_SIZE], i, k, context)
 
     def _fill(self, y, i: int, k: int, context) -> None:
-        y[_F.slice("index")], y[_F.slice("tick")] = i, k
-        y[_F.slice("ee_pose")], y[_F.slice("ee_twist")] = self._pose.Eval(context), self._twist.Eval(context)
+        y[_INDEX], y[_TICK] = i, k
+        y[_POSE], y[_TWIST] = self._pose.Eval(context), self._twist.Eval(context)
 
     def _calc_frame(self, context, output):
         y = output.get_mutable_value()
@@ -77,7 +78,7 @@ class CameraFrames(LeafSystem):
             return
         x = context.get_discrete_state(self._state).get_value().reshape(self._depth, FRAME_SIZE)
         for f in x:
-            if f[_F.start("index")] >= 0 and f[_F.start("tick")] + self._L <= k:
+            if f[_INDEX] >= 0 and f[_TICK] + self._L <= k:
                 y[:] = f
                 return
         y[:] = -1.0
@@ -94,9 +95,10 @@ class _ObserverLeaf(LeafSystem):
         self._terms = ob.fast_joint_terms(FastModel(model))
         self._in, out = layouts.observer_inputs(n), layouts.observer_outputs(n, r)
         self._u = self.DeclareVectorInputPort("u", self._in.size)
-        self._o = {name: out.slice(name) for name in out.names}
+        self._q, self._qdot, self._frame = (self._in.slice(name) for name in ("q", "qdot", "frame"))
+        self._offsets = ob.output_offsets(out)
         est0 = np.zeros(out.size)
-        est0[self._o["ee_pose"]] = pose_to_port(np.eye(3), np.zeros(3))
+        est0[out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
         self._est = self.DeclareDiscreteState(BasicVector(est0))
         self._filter = self.DeclareDiscreteState(BasicVector(ob.initial_vector(n, settings.history)))
         self.DeclarePeriodicDiscreteUpdateEvent(settings.dt, 0.0, self._update)
@@ -106,27 +108,17 @@ class _ObserverLeaf(LeafSystem):
     def _update(self, context, discrete_state):
         cfg = self._cfg
         u = self._u.Eval(context)
-        q, qdot, fr = u[self._in.slice("q")], u[self._in.slice("qdot")], _F.unpack(u[self._in.slice("frame")])
+        q, qdot, fr = u[self._q], u[self._qdot], u[self._frame]
         k = int(round(context.get_time() / cfg.dt))
         frame = None
-        if fr["index"][0] >= 0:
-            R_TE, p_TE = pose_from_port(fr["ee_pose"])
-            frame = ob.Frame(int(fr["index"][0]), int(fr["tick"][0]), R_TE, p_TE, fr["ee_twist"])
+        if fr[_INDEX] >= 0:
+            R_TE, p_TE = pose_from_port(fr[_POSE])
+            frame = ob.Frame(int(fr[_INDEX]), int(fr[_TICK]), R_TE, p_TE, fr[_TWIST])
         terms = self._terms(q)
         x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
         ob.step(x, cfg, k, q, qdot, terms, frame)
-        c = ob.current(x, cfg)
-        y = discrete_state.get_mutable_vector(self._est).get_mutable_value()
-        o = self._o
-        y[o["q"]], y[o["qdot"]] = q, qdot
-        if not c["ready"]:  # the target pose at rest, h = v_n = 0: every law of ffdrake.controllers gives tau = 0
-            return
-        R_TE, p_TE, nu_e, v_n, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qdot)
-        y[o["ee_pose"]], y[o["ee_twist"]], y[o["h"]], y[o["v_n"]] = pose_to_port(R_TE, p_TE), nu_e, c["h"], v_n
-        y[o["ready"]] = 1.0
-        y[o["base_pose"]] = pose_to_port(c["R_TB"], c["p_TB"])
-        y[o["innovation"]], y[o["innovation_std"]] = c["innovation"], c["innovation_std"]
-        y[o["h_std"]] = np.sqrt(np.diag(c["P"])[6:])
+        ob.write_outputs(x, cfg, terms, discrete_state.get_mutable_vector(self._est).get_mutable_value(),
+                         self._offsets)
 
 
 class MomentumObserver(Diagram):

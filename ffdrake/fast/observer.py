@@ -1,0 +1,305 @@
+"""The momentum-aware observer's tick (ffdrake.observer) as numba kernels.
+
+`advance` is one control tick of the filter on its flat state (ffdrake.observer's layout, passed as data: the
+offsets of HEADER and SLOTS, in their order): store the joints and their terms, propagate from the tick before,
+and correct the state at a new camera frame's tick and re-propagate the history to now. `outputs` writes what the
+controllers read (and what is logged) from the state at the tick, in the order OUTPUTS. `propagate_slots` and
+`correct_slot` are their parts, on the (history, ...) views of ffdrake.observer.state_views. The arithmetic is
+that of the numpy reference in ffdrake.observer (`propagate`, `error_dynamics`, `process_noise`, `frame_residual`,
+`camera_noise`, `update`, `estimate_outputs`), which tests/test_observer.py compares them against; only the
+initialisation from the first frame (once a run) stays in numpy.
+
+Settings arrive as one float array, SETTINGS (named below): dt, the noise levels and the random walks.
+Conventions as ffdrake.observer: p_TB and h in T, the base twist [v_b; w_b] in B, the error state [dp_TB (T);
+dtheta_B; dh]; a pose output as layouts.POSE ([p; R column-major]).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ffdrake.fast.linalg import lu, lu_solve
+
+NX = 12
+STD_FLOOR = 1e-9  # m, rad: ffdrake.observer.STD_FLOOR (which imports it from here)
+# The entries of the settings array the kernels read (ffdrake.observer.kernel_settings packs it).
+SETTINGS = ("dt", "qdot_std", "position_std", "angle_std", "q_std", "pose_rw_position", "pose_rw_angle",
+            "momentum_rw_linear", "momentum_rw_angular")
+(DT, QDOT_STD, POSITION_STD, ANGLE_STD, Q_STD, POSE_RW_P, POSE_RW_A, MOMENTUM_RW_L,
+ MOMENTUM_RW_A) = range(len(SETTINGS))
+# The filter state's fields (ffdrake.observer declares their shapes): the header, then one array per slot field.
+HEADER = ("tick", "ready", "frame", "innovation", "innovation_std")
+SLOTS = ("tick", "q", "qdot", "R", "p", "h", "P", "Hb_inv", "H_bm", "J", "R_BE", "p_BE")
+# The outputs `outputs` writes, by their offsets in the observer's output vector (layouts.observer_outputs).
+OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "innovation", "innovation_std",
+           "h_std")
+# advance's status: done; the frame is the first (ffdrake.observer initialises from it, then calls
+# `propagate_slots` from its tick); the frame's tick is not in the history; a tick before is missing; S singular.
+DONE, INITIALISE, FRAME_TOO_OLD, TICK_MISSING, SINGULAR_S = range(5)
+
+
+@njit(cache=True)
+def _skew(w):
+    S = np.zeros((3, 3))
+    S[0, 1], S[0, 2], S[1, 2] = -w[2], w[1], -w[0]
+    S[1, 0], S[2, 0], S[2, 1] = w[2], -w[1], w[0]
+    return S
+
+
+@njit(cache=True)
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def exp_so3(w):
+    """exp([w]^) (ffdrake.observer.exp_so3)."""
+    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    K = _skew(w)
+    if th < 1e-4:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+@njit(cache=True)
+def log_so3(R):
+    """The rotation vector of R (ffdrake.observer.log_so3)."""
+    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    th = np.arccos(c)
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-4:
+        return v * (1.0 + th * th / 6.0)
+    return v * (th / np.sin(th))
+
+
+@njit(cache=True)
+def _base_twist(R, p, h, Hb_inv, c):
+    """nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
+    hb = np.empty(6)
+    hb[:3] = R.T @ h[:3]
+    hb[3:] = R.T @ (h[3:] - _cross(p, h[:3]))
+    return Hb_inv @ (hb - c)
+
+
+@njit(cache=True)
+def _error_dynamics(R, p, h, Hb_inv, nu_b):
+    """F of ffdrake.observer.error_dynamics."""
+    hl, ha = h[:3], h[3:]
+    Rt = R.T
+    G = np.zeros((6, NX))
+    G[3:, 0:3] = Rt @ _skew(hl)
+    G[0:3, 3:6] = _skew(Rt @ hl)
+    G[3:, 3:6] = _skew(Rt @ (ha - _cross(p, hl)))
+    G[0:3, 6:9] = Rt
+    G[3:, 6:9] = -Rt @ _skew(p)
+    G[3:, 9:12] = Rt
+    dnu = Hb_inv @ G
+    F = np.zeros((NX, NX))
+    F[0:3] = R @ dnu[:3]
+    F[0:3, 3:6] -= R @ _skew(nu_b[:3])
+    F[3:6] = dnu[3:]
+    F[3:6, 3:6] -= _skew(nu_b[3:])
+    return F
+
+
+@njit(cache=True)
+def _process_noise(R, Hb_inv, H_bm, cfg):
+    """Q of ffdrake.observer.process_noise."""
+    dt = cfg[DT]
+    Q = np.zeros((NX, NX))
+    if cfg[QDOT_STD] != 0.0:
+        B = -(Hb_inv @ H_bm) * dt
+        B[:3] = R @ B[:3]
+        Q[:6, :6] = cfg[QDOT_STD] ** 2 * (B @ B.T)
+    for i in range(3):
+        Q[i, i] += cfg[POSE_RW_P] ** 2 * dt
+        Q[3 + i, 3 + i] += cfg[POSE_RW_A] ** 2 * dt
+        Q[6 + i, 6 + i] += cfg[MOMENTUM_RW_L] ** 2 * dt
+        Q[9 + i, 9 + i] += cfg[MOMENTUM_RW_A] ** 2 * dt
+    return Q
+
+
+@njit(cache=True)
+def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, j0, j1, cfg):
+    """Slots of ticks j0..j1 <- the propagation of each previous slot (ffdrake.observer.propagate with h held),
+    in place. Returns -1, or the tick j - 1 missing from the history where the run stopped."""
+    K = tick.shape[0]
+    dt = cfg[DT]
+    for j in range(j0, j1 + 1):
+        a, b = (j - 1) % K, j % K
+        if tick[a] != j - 1:
+            return j - 1
+        Ra, pa, ha = R[a], p[a], h[a]
+        c0 = H_bm[a] @ qdot[a]
+        c1 = H_bm[b] @ qdot[b]
+        Q = _process_noise(Ra, Hb_inv[a], H_bm[a], cfg)
+        nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
+        R1 = Ra @ exp_so3(dt * nu0[3:])
+        p1 = pa + dt * (Ra @ nu0[:3])
+        nu1 = _base_twist(R1, p1, ha, Hb_inv[b], c1)
+        Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0) * dt
+        Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
+        P[b] = Phi @ P[a] @ Phi.T + Q
+        R[b] = Ra @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
+        p[b] = pa + 0.5 * dt * (Ra @ nu0[:3] + R1 @ nu1[:3])
+        h[b] = ha
+    return -1
+
+
+@njit(cache=True)
+def correct_slot(m, R, p, h, P, J, R_BE, p_BE, R_TE, p_TE, n, cfg, innovation, innovation_std):
+    """The EKF update of slot m by a frame (R_TE, p_TE) (ffdrake.observer.frame_residual, camera_noise and update,
+    Joseph form), in place; the innovation and sqrt(diag S) into the two 6-vectors. False if S is singular (it
+    cannot be: the camera noise is at least 1e-9, ffdrake.observer.STD_FLOOR)."""
+    Rm, pm, RBE, pBE = R[m], p[m], R_BE[m], p_BE[m]
+    R_hat = Rm @ RBE
+    y = np.empty(6)
+    y[:3] = p_TE - (pm + Rm @ pBE)
+    y[3:] = log_so3(R_hat.T @ R_TE)
+    Hm = np.zeros((6, NX))
+    for i in range(3):
+        Hm[i, i] = 1.0
+    Hm[0:3, 3:6] = -Rm @ _skew(pBE)
+    Hm[3:6, 3:6] = RBE.T
+    Rn = np.zeros((6, 6))
+    for i in range(3):
+        Rn[i, i] = max(cfg[POSITION_STD], STD_FLOOR) ** 2
+        Rn[3 + i, 3 + i] = max(cfg[ANGLE_STD], STD_FLOOR) ** 2
+    if cfg[Q_STD] != 0.0:
+        G = np.empty((6, n))
+        Jm = np.ascontiguousarray(J[m][:, 6:6 + n])
+        G[:3] = R_hat @ Jm[:3]
+        G[3:] = Jm[3:]
+        Rn += cfg[Q_STD] ** 2 * (G @ G.T)
+    Pm = P[m]
+    HP = Hm @ Pm
+    S = HP @ Hm.T + Rn
+    A = S.copy()
+    piv = np.empty(6, dtype=np.int64)
+    if not lu(A, piv):
+        return False
+    Kt = HP.copy()  # K^T = S^{-1} H P
+    lu_solve(A, piv, Kt)
+    Kg = Kt.T.copy()
+    dx = Kg @ y
+    IKH = np.eye(NX) - Kg @ Hm
+    Pn = IKH @ Pm @ IKH.T + Kg @ Rn @ Kg.T
+    P[m] = 0.5 * (Pn + Pn.T)
+    R[m] = Rm @ exp_so3(dx[3:6])
+    p[m] = pm + dx[0:3]
+    h[m] = h[m] + dx[6:]
+    for i in range(6):
+        innovation[i] = y[i]
+        innovation_std[i] = np.sqrt(S[i, i])
+    return True
+
+
+@njit(cache=True)
+def _views(x, ho, so, K, n):
+    """The header's and the slots' views of the flat state x (offsets ho, so in the order of HEADER, SLOTS)."""
+    N = 6 + n
+    head = (x[ho[0]:ho[0] + 1], x[ho[1]:ho[1] + 1], x[ho[2]:ho[2] + 1], x[ho[3]:ho[3] + 6], x[ho[4]:ho[4] + 6])
+    tick = x[so[0]:so[0] + K]
+    q = x[so[1]:so[1] + K * n].reshape((K, n))
+    qdot = x[so[2]:so[2] + K * n].reshape((K, n))
+    R = x[so[3]:so[3] + K * 9].reshape((K, 3, 3))
+    p = x[so[4]:so[4] + K * 3].reshape((K, 3))
+    h = x[so[5]:so[5] + K * 6].reshape((K, 6))
+    P = x[so[6]:so[6] + K * NX * NX].reshape((K, NX, NX))
+    Hb_inv = x[so[7]:so[7] + K * 36].reshape((K, 6, 6))
+    H_bm = x[so[8]:so[8] + K * 6 * n].reshape((K, 6, n))
+    J = x[so[9]:so[9] + K * 6 * N].reshape((K, 6, N))
+    R_BE = x[so[10]:so[10] + K * 9].reshape((K, 3, 3))
+    p_BE = x[so[11]:so[11] + K * 3].reshape((K, 3))
+    return head, (tick, q, qdot, R, p, h, P, Hb_inv, H_bm, J, R_BE, p_BE)
+
+
+@njit(cache=True)
+def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, frame_index, frame_tick, R_TE, p_TE, cfg):
+    """Tick k of the filter in place on x (ffdrake.observer.step): the slot of k <- the joints and the terms (H_top
+    = the first six rows of H, 6 x (6+n), whose first block H_b is inverted here; J the EE Jacobian), propagation
+    from k-1 once the filter is ready, and a frame (index >= 0 and above the last processed, taken at frame_tick)
+    corrects its tick's slot and the history is re-propagated to k. A tick already done is left as it is.
+    Returns (status, tick): DONE, INITIALISE (the caller initialises from the frame), FRAME_TOO_OLD (tick: the
+    frame's), TICK_MISSING (tick: the one not in the history) or SINGULAR_S."""
+    head, sl = _views(x, ho, so, K, n)
+    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs = sl
+    if k == head[0][0]:
+        return DONE, k
+    s = k % K
+    tick[s] = k
+    qs[s], qds[s] = q, qdot
+    A = np.ascontiguousarray(H_top[:, :6])
+    piv = np.empty(6, dtype=np.int64)
+    if not lu(A, piv):
+        return SINGULAR_S, k
+    Hi = np.eye(6)
+    lu_solve(A, piv, Hi)
+    Hb_inv[s] = Hi
+    H_bm[s] = H_top[:, 6:]
+    Js[s], R_BEs[s], p_BEs[s] = J, R_BE, p_BE
+    ready = head[1][0] > 0
+    if ready:
+        j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, k, k, cfg)
+        if j >= 0:
+            return TICK_MISSING, j
+    head[0][0] = k
+    if frame_index < 0 or frame_index <= head[2][0]:
+        return DONE, k
+    m = frame_tick % K
+    if not frame_tick <= k or tick[m] != frame_tick:
+        return FRAME_TOO_OLD, frame_tick
+    if not ready:
+        return INITIALISE, frame_tick
+    if not correct_slot(m, R, p, h, P, Js, R_BEs, p_BEs, R_TE, p_TE, n, cfg, head[3], head[4]):
+        return SINGULAR_S, frame_tick
+    head[2][0] = frame_index
+    j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, frame_tick + 1, k, cfg)
+    if j >= 0:
+        return TICK_MISSING, j
+    return DONE, k
+
+
+@njit(cache=True)
+def outputs(x, ho, so, K, n, J, N, y, yo):
+    """The estimate at the state's last tick into y (ffdrake.observer.estimate_outputs), at the offsets yo of
+    OUTPUTS: q, qdot; once ready the EE pose, nu_e = J v, h, v_n = N v (v = [nu_b; qdot], nu_b from h), ready = 1,
+    the base pose, the last innovation and its standard deviation, sqrt(diag P_h). Before, only q and qdot."""
+    head, sl = _views(x, ho, so, K, n)
+    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs = sl
+    s = int(head[0][0]) % K
+    qd = qds[s]
+    for i in range(n):
+        y[yo[0] + i] = qs[s][i]
+        y[yo[1] + i] = qd[i]
+    if not head[1][0] > 0:
+        return
+    Rb, pb, hs = R[s], p[s], h[s]
+    nu = _base_twist(Rb, pb, hs, Hb_inv[s], H_bm[s] @ qd)
+    v = np.empty(6 + n)
+    v[:6] = nu
+    v[6:] = qd
+    R_TE = Rb @ R_BEs[s]
+    p_TE = pb + Rb @ p_BEs[s]
+    nu_e = J @ v
+    for i in range(3):
+        y[yo[2] + i] = p_TE[i]
+        y[yo[7] + i] = pb[i]
+        for j in range(3):  # column-major
+            y[yo[2] + 3 + 3 * j + i] = R_TE[i, j]
+            y[yo[7] + 3 + 3 * j + i] = Rb[i, j]
+    for i in range(6):
+        y[yo[3] + i] = nu_e[i]
+        y[yo[4] + i] = hs[i]
+        y[yo[8] + i] = head[3][i]
+        y[yo[9] + i] = head[4][i]
+        y[yo[10] + i] = np.sqrt(P[s][6 + i, 6 + i])
+    for t in range(N.shape[0]):  # v_n = N v (r rows; none at r = 0)
+        a = 0.0
+        for j in range(6 + n):
+            a += N[t, j] * v[j]
+        y[yo[5] + t] = a
+    y[yo[6]] = 1.0
