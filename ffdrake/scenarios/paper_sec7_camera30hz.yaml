@@ -22,5 +22,8 @@ sigma_0: 0.02
 camera: {position: 1.0e-4, angle: 8.726646259971648e-4, linear_velocity: 3.0e-3, angular_velocity: 2.6e-2,
          sample_rate_hz: 30.0, delay_s: 0.05}
 joint_sensors: {q: 1.0e-5, qdot: 3.0e-4}
-observer: {enabled: true}
+# h is a state of the filter with a small random walk (1e-2 kg m/s and kg m^2/s per sqrt(s)): with an uncertain
+# model the kinematics propagated between frames disagree with the plant's, and a strictly conserved h cannot absorb
+# that (the uncertain member of the sweep ended at 0.59 mm with 0, 0.10 mm with 1e-2; docs/observer.md).
+observer: {enabled: true, momentum_random_walk: [1.0e-2, 1.0e-2]}
 seed: 0
