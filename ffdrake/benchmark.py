@@ -35,6 +35,7 @@ from ffdrake.simulation import set_integrator, simulate
 from ffdrake.systems.evaluators import Compiled
 
 SCENARIO = "paper_sec7"
+OBSERVER_SCENARIO = "paper_sec7_camera30hz"  # the momentum-aware observer with a 30 Hz camera 50 ms late
 CONTROLLERS = ("pd", "decoupling", "fl")
 # (label, control rate [Hz], scenario changes). The packaged scenario takes fixed RK3 steps of its 0.5 ms control
 # period; continuous control needs the error control (to 1e-8, steps up to 10 ms). The last two: the sampled run
@@ -246,6 +247,25 @@ def wall_figures(*, quick: bool) -> tuple[dict, dict]:
     return medians, details
 
 
+def observer_figures(*, quick: bool) -> dict:
+    """Wall time [s] per simulated second of the observer's scenario (OBSERVER_SCENARIO: encoders at 2 kHz, the
+    camera at 30 Hz 50 ms late, the observer re-propagating its history at each frame), per controller of the
+    comparison (decoupling, PD): median and spread of `repeats` runs."""
+    duration, repeats = (0.2, 1) if quick else (3.0, 3)
+    base = load_scenario(OBSERVER_SCENARIO)
+    simulate(with_changes(base, duration_s=0.01), progress=False)  # warm-up (numba cache load)
+    out = {}
+    for controller in ("decoupling", "pd"):
+        s = with_changes(base, controller=controller, duration_s=duration)
+        samples = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            tr = simulate(s, progress=False)
+            samples.append((time.perf_counter() - t0) / tr.t_stop)
+        out[controller] = _spread(samples)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # The packed systems against a plain LeafSystem (issue 13, item 11).
 
@@ -396,6 +416,8 @@ def run(*, quick: bool = False, log: Callable[[str], None] | None = None) -> dic
     say("wall time per simulated second ...")
     result["wall_per_sim_s"], result["wall_per_sim_s_spread"] = wall_figures(quick=quick)
     result["plant_floor_per_sim_s"] = plant_floor(duration_s=0.2 if quick else 3.0, repeats=1 if quick else 3)
+    say("the observer's scenario ...")
+    result["observer_per_sim_s"] = observer_figures(quick=quick)
     say("packed systems against a plain LeafSystem ...")
     result["packed_vs_plain"] = packed_vs_plain(quick=quick)
     say("scaling with the number of joints ...")
@@ -435,6 +457,9 @@ def table(result: dict) -> str:
                                           for k in labels))
     f = result["plant_floor_per_sim_s"]
     lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
+    ob = result["observer_per_sim_s"]
+    lines.append("  observer (camera 30 Hz, 50 ms late)        " + "".join(
+        f"{c} {d['median']:.3f} ({d['min']:.3f}-{d['max']:.3f})  " for c, d in ob.items()))
     pp = result["packed_vs_plain"]
     lines.append(f"  decoupling 2 kHz, packed Diagram {pp['packed']['median']:8.3f}, plain LeafSystem "
                  f"{pp['plain']['median']:8.3f} (x{pp['plain_over_packed']:.3f}; same traces: {pp['same_traces']})")
