@@ -160,9 +160,11 @@ def thruster_signals(m: int) -> dict[str, Layout]:
 CAMERA_FRAME = Layout((("index", 1), ("tick", 1))) + CAMERA
 
 
-def observer_inputs(n: int) -> Layout:
-    """The momentum-aware observer's inputs: the encoders at the tick and the newest camera frame."""
-    return joint_sensors(n) + CAMERA_FRAME.as_port("frame")
+def observer_inputs(n: int, *, wrench: bool = False) -> Layout:
+    """The momentum-aware observer's inputs: the encoders at the tick and the newest camera frame, and with
+    `wrench` the base thrusters' wrench (F_b [force; torque about Bo] in B, as the momentum manager's `wrench`)."""
+    base = joint_sensors(n) + CAMERA_FRAME.as_port("frame")
+    return base + Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"}) if wrench else base
 
 
 _OBSERVER_LOG = (

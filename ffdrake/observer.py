@@ -1,8 +1,10 @@
-"""The momentum-aware observer (issue 16) as pure numpy: an error-state extended Kalman filter on the base pose X_TB
-and the momentum h, propagated at the control rate with the measured joints and corrected by delayed camera frames.
+"""The momentum-aware observer (issue 16): an error-state extended Kalman filter on the base pose X_TB and the
+momentum h, propagated at the control rate with the measured joints and corrected by delayed camera frames. The
+functions here are the numpy reference; `step` runs the tick compiled (ffdrake.fast.observer) unless told not to.
 
 Why this form. Between camera frames the free-floating model needs no torque and no dynamics integration: with the
-momentum h conserved (Sec. II, h-dot = 0) and the joints measured, the base twist is a function of the state,
+momentum h conserved (Sec. II, h-dot = 0; with base thrusters, h-dot = G(X_TB) F_b, their known wrench) and the
+joints measured, the base twist is a function of the state,
 
     nu_b = H_b^{-1} (h_b - H_bm qdot),   h_b = Ad_TB^T h  (the inverse of (4)-(5); `base_twist_from_momentum`),
 
@@ -15,14 +17,15 @@ filter's error dynamics do not depend on the torque or on the controller (the es
 not a model of the closed loop).
 
 A camera frame (the EE pose in T, taken at a control tick `latency` ticks before it arrives) corrects the state
-*at the tick it was taken*: the filter keeps a history of the control-rate states (a ring buffer, `History`), makes
-the EKF update there and re-propagates to the present with the stored joints (no approximation of the delay).
+*at the tick it was taken*: the filter keeps a history of the control-rate states (a ring buffer in its flat state,
+`state_views`), makes the EKF update there and re-propagates to the present with the stored joints and wrenches
+(no approximation of the delay).
 The first frame initialises the filter: X_TB from the frame and q at its tick, h from (46)-(48) with the frame's
 twist (its only use of the camera twist), the covariance from the sensors' noise.
 
 Conventions: p_TB, h_linear in T; the base twist [v_b; w_b] in B (the paper's order); the EE twist [v_e; w_e] in E;
 the camera's position noise in T, its angle noise a rotation vector in E (as `systems.sensors.EndEffectorCamera`).
-Propagation: Heun's method on SO(3) x R^3 (second order: with exact joints the state is exact to ~1e-11 over a
+Propagation: Heun's method on SO(3) x R^3 x R^6 (second order: with exact joints the state is exact to ~1e-11 over a
 camera period at 2 kHz); covariance: Phi = I + F dt + (F dt)^2 / 2.
 """
 
@@ -39,6 +42,7 @@ from ffdrake.controllers import Measurements, base_twist
 from ffdrake.conventions import cross, skew
 from ffdrake.fast import observer as kernels
 from ffdrake.fast.observer import NX, STD_FLOOR  # noqa: F401  (NX: the error state [dp_TB (T); dtheta_B; dh])
+from ffdrake.momentum_management import wrench_to_target
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
@@ -143,25 +147,33 @@ def fast_joint_terms(fast) -> TermsFn:
 
 
 def propagate(R: np.ndarray, p: np.ndarray, h: np.ndarray, P: np.ndarray, Hi0: np.ndarray, c0: np.ndarray,
-              Hi1: np.ndarray, c1: np.ndarray, dt: float, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One control period from tick k-1 (H_b^{-1} = Hi0, H_bm qdot = c0) to tick k (Hi1, c1): Heun's method on
-    SO(3) x R^3 for the base pose with nu_b = base_twist_from_momentum (h constant), and P <- Phi P Phi^T + Q with
-    Phi from the error dynamics F at tick k-1 (`error_dynamics`). Returns (R, p, P)."""
+              Hi1: np.ndarray, c1: np.ndarray, dt: float, Q: np.ndarray,
+              F_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One control period from tick k-1 (H_b^{-1} = Hi0, H_bm qdot = c0) to tick k (Hi1, c1) with the base wrench
+    F_b ([force; torque about Bo] in B, held over the period; the thrusters'): Heun's method on SO(3) x R^3 x R^6
+    for the base pose with nu_b = base_twist_from_momentum and h-dot = G(X_TB) F_b (momentum_management.
+    wrench_to_target; h constant when F_b = 0), and P <- Phi P Phi^T + Q with Phi from the error dynamics F at
+    tick k-1 (`error_dynamics`). Returns (R, p, h, P)."""
+    w0 = wrench_to_target(R, p) @ F_b
     nu0 = base_twist_from_momentum(R, p, h, Hi0, c0)
     R1 = R @ exp_so3(dt * nu0[3:])
     p1 = p + dt * (R @ nu0[:3])
-    nu1 = base_twist_from_momentum(R1, p1, h, Hi1, c1)
+    nu1 = base_twist_from_momentum(R1, p1, h + dt * w0, Hi1, c1)
     R_new = R @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
     p_new = p + 0.5 * dt * (R @ nu0[:3] + R1 @ nu1[:3])
-    Fd = error_dynamics(R, p, h, Hi0, nu0) * dt
+    h_new = h + 0.5 * dt * (w0 + wrench_to_target(R1, p1) @ F_b)
+    Fd = error_dynamics(R, p, h, Hi0, nu0, F_b) * dt
     Phi = np.eye(NX) + Fd + 0.5 * Fd @ Fd
-    return R_new, p_new, Phi @ P @ Phi.T + Q
+    return R_new, p_new, h_new, Phi @ P @ Phi.T + Q
 
 
-def error_dynamics(R: np.ndarray, p: np.ndarray, h: np.ndarray, Hb_inv: np.ndarray, nu_b: np.ndarray) -> np.ndarray:
-    """F (12x12) of d/dt [dp; dtheta; dh] = F [dp; dtheta; dh] at the estimate:
+def error_dynamics(R: np.ndarray, p: np.ndarray, h: np.ndarray, Hb_inv: np.ndarray, nu_b: np.ndarray,
+                   F_b: np.ndarray) -> np.ndarray:
+    """F (12x12) of d/dt [dp; dtheta; dh] = F [dp; dtheta; dh] at the estimate, with the base wrench F_b = [f; m]
+    (in B) whose h-dot = [R f; R m + p x R f] depends on the pose:
 
-        dp-dot = R dv_b - R [v_b]^ dtheta,   dtheta-dot = dw_b - [w_b]^ dtheta,   dh-dot = 0,
+        dp-dot = R dv_b - R [v_b]^ dtheta,   dtheta-dot = dw_b - [w_b]^ dtheta,
+        dh-dot = [-R [f]^ dtheta;  -[R f]^ dp - (R [m]^ + [p]^ R [f]^) dtheta],
         dnu_b = H_b^{-1} (G_p dp + G_theta dtheta + Ad^T dh)  (h_b = Ad_TB^T h linearised)."""
     hl, ha = h[:3], h[3:]
     Rt = R.T
@@ -178,6 +190,10 @@ def error_dynamics(R: np.ndarray, p: np.ndarray, h: np.ndarray, Hb_inv: np.ndarr
     F[0:3, 3:6] -= R @ skew(nu_b[:3])
     F[3:6] = dnu[3:]
     F[3:6, 3:6] -= skew(nu_b[3:])
+    Rf = R @ skew(F_b[:3])
+    F[6:9, 3:6] = -Rf
+    F[9:12, 0:3] = -skew(R @ F_b[:3])
+    F[9:12, 3:6] = -(R @ skew(F_b[3:]) + skew(p) @ Rf)
     return F
 
 
@@ -318,9 +334,10 @@ def header_fields() -> list[tuple[str, tuple[int, ...]]]:
 
 def slot_fields(n: int) -> list[tuple[str, tuple[int, ...]]]:
     """One tick of the history, in the kernels' order (fast.observer.SLOTS): its index, the joints, the filter
-    state (R_TB, p_TB, h, P) after that tick, and the joint terms the propagation and the update need."""
+    state (R_TB, p_TB, h, P) after that tick, the joint terms the propagation and the update need, and the base
+    wrench read at the tick (the one applied over the period that ends there)."""
     shapes = {"tick": (), "q": (n,), "qdot": (n,), "R": (3, 3), "p": (3,), "h": (6,), "P": (NX, NX),
-              "Hb_inv": (6, 6), "H_bm": (6, n), "J": (6, 6 + n), "R_BE": (3, 3), "p_BE": (3,)}
+              "Hb_inv": (6, 6), "H_bm": (6, n), "J": (6, 6 + n), "R_BE": (3, 3), "p_BE": (3,), "wrench": (6,)}
     return [(name, shapes[name]) for name in kernels.SLOTS]
 
 
@@ -385,13 +402,15 @@ class HistoryTooShort(RuntimeError):
 
 
 def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
-         frame: Frame | None, *, compiled: bool = True) -> None:
-    """Tick k of the filter, in place on its state x: store the joints and their terms, propagate from tick k-1,
-    and if `frame` is new (its index above the last one processed) initialise from it or correct the state at the
-    frame's tick and re-propagate to k with the stored joints. A tick already done is left as it is.
+         frame: Frame | None, *, wrench: np.ndarray | None = None, compiled: bool = True) -> None:
+    """Tick k of the filter, in place on its state x: store the joints, their terms and the base wrench (F_b in B
+    at Bo [N; N m], the one applied since tick k-1; None = 0), propagate from tick k-1, and if `frame` is new (its
+    index above the last one processed) initialise from it or correct the state at the frame's tick and
+    re-propagate to k with the stored joints and wrenches. A tick already done is left as it is.
     `compiled`: by ffdrake.fast.observer.advance (else the numpy functions above); both raise HistoryTooShort."""
+    F_b = _NO_WRENCH if wrench is None else wrench
     if compiled:
-        _step_compiled(x, cfg, k, q, qdot, terms, frame)
+        _step_compiled(x, cfg, k, q, qdot, terms, frame, F_b)
         return
     K, n = cfg.history, cfg.n
     head, sl = state_views(x, n, K)
@@ -401,7 +420,7 @@ def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, 
     sl["tick"][s] = k
     sl["q"][s], sl["qdot"][s] = q, qdot
     sl["Hb_inv"][s], sl["H_bm"][s], sl["J"][s] = terms.Hb_inv, terms.H_bm, terms.J
-    sl["R_BE"][s], sl["p_BE"][s] = terms.R_BE, terms.p_BE
+    sl["R_BE"][s], sl["p_BE"][s], sl["wrench"][s] = terms.R_BE, terms.p_BE, F_b
     ready = head["ready"][0] > 0
     if ready:
         _propagate_ticks(sl, cfg, k, k)
@@ -433,7 +452,7 @@ def _propagate_ticks(sl: dict, cfg: Settings, j0: int, j1: int) -> None:
 
 
 def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
-                   frame: Frame | None) -> None:
+                   frame: Frame | None, F_b: np.ndarray) -> None:
     K, n = cfg.history, cfg.n
     ho, so = kernel_offsets(n, K)
     c = kernel_settings(cfg)
@@ -443,14 +462,14 @@ def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np
         fi, ft = frame.index, frame.tick
         R_TE, p_TE = np.array(frame.R_TE, dtype=float), np.array(frame.p_TE, dtype=float)
     status, j = kernels.advance(x, ho, so, K, n, k, _f(q), _f(qdot), _f(terms.H_top), _f(terms.J), _f(terms.R_BE),
-                                _f(terms.p_BE), fi, ft, R_TE, p_TE, c)
+                                _f(terms.p_BE), _f(F_b), fi, ft, R_TE, p_TE, c)
     if status == kernels.DONE:
         return
     if status == kernels.INITIALISE:
         head, sl = state_views(x, n, K)
         _initialise(head, sl, cfg, frame)
         j = kernels.propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"],
-                                    sl["H_bm"], frame.tick + 1, k, c)
+                                    sl["H_bm"], sl["wrench"], frame.tick + 1, k, c)
         if j < 0:
             return
         status = kernels.TICK_MISSING
@@ -461,7 +480,7 @@ def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np
     raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
 
 
-_NO_R, _NO_P = np.eye(3), np.zeros(3)
+_NO_R, _NO_P, _NO_WRENCH = np.eye(3), np.zeros(3), np.zeros(6)
 
 
 def _f(a: np.ndarray) -> np.ndarray:
@@ -509,9 +528,9 @@ def _propagate_slot(sl: dict, cfg: Settings, j: int) -> None:
     Hi0, Hbm0, qd0 = sl["Hb_inv"][a], sl["H_bm"][a], sl["qdot"][a]
     Q = process_noise(sl["R"][a], Hi0, Hbm0, cfg.dt, qdot_std=cfg.qdot_std, pose_rw=cfg.pose_rw,
                       momentum_rw=cfg.momentum_rw)
-    R, p, P = propagate(sl["R"][a], sl["p"][a], sl["h"][a], sl["P"][a], Hi0, Hbm0 @ qd0, sl["Hb_inv"][b],
-                        sl["H_bm"][b] @ sl["qdot"][b], cfg.dt, Q)
-    sl["R"][b], sl["p"][b], sl["h"][b], sl["P"][b] = R, p, sl["h"][a], P
+    sl["R"][b], sl["p"][b], sl["h"][b], sl["P"][b] = propagate(
+        sl["R"][a], sl["p"][a], sl["h"][a], sl["P"][a], Hi0, Hbm0 @ qd0, sl["Hb_inv"][b], sl["H_bm"][b] @ sl["qdot"][b],
+        cfg.dt, Q, sl["wrench"][b])
 
 
 def output_offsets(layout) -> np.ndarray:

@@ -647,6 +647,8 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     tau = controller.GetOutputPort("tau")
     thrusters = add_scenario_thrusters(builder, s, plant, controller_model, X_WT, measured, estimator) \
         if s.thrusters.enabled else None
+    if thrusters is not None and s.observer.enabled:  # h follows the thrust in the observer's propagation
+        builder.Connect(thrusters.wrench, estimator.GetInputPort("wrench"))
     if thrusters is not None and s.thrusters.compensate:
         compensation = builder.AddNamedSystem("thrust_compensation", ThrustCompensation(controller_model))
         builder.Connect(measured["q"], compensation.GetInputPort("q"))
@@ -759,7 +761,7 @@ def add_observed_measurements(builder: DiagramBuilder, s: Scenario, plant_model:
     latency = int(round(c.delay_s * f))
     frames = builder.AddNamedSystem("camera_frames", CameraFrames(f, c.sample_rate_hz, latency))
     observer = builder.AddNamedSystem("observer", MomentumObserver(controller_model, observer_settings(
-        s, controller_model)))
+        s, controller_model), wrench=s.thrusters.enabled))  # build_diagram connects the thrusters' wrench
     for sys in (joints, camera):
         builder.Connect(state, sys.GetInputPort("plant_state"))
     for name in ("ee_pose", "ee_twist"):

@@ -10,10 +10,12 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py thrusters          # ffdrake singularity --dumping 2,5,10,20 (~5 min)
     python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
     python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
-    python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, reduced (~20 min on 2 cores)
+    python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
     python scripts/docs_results.py all
 
-Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). The pages read these files when
+Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). A long job may be run apart
+(into any folder, with the job's command as meta.json will state it) and imported with `--from DIR --commit SHA`:
+the files are copied as the job would, with the wall time of the folder's own compare.json or campaign.json. The pages read these files when
 the documentation builds: no measured figure is typed into a page. tests/test_docs.py checks that the committed
 reproduce summary is what the code produces.
 """
@@ -58,9 +60,8 @@ JOBS = {
                             "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "observer": (["observer"], ["summary.json", "h_estimate.png", "ee_error.png", "innovations.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
-    "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "1", "--duration", "8",
-                        "--noise", "1"], ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"],
-                       False),
+    "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
+                       ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"], False),
 }
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 
@@ -104,7 +105,6 @@ def machine(load_before: float) -> dict:
 def run(name: str, extra: list[str]) -> Path:
     """Run one job into a scratch folder and copy its small outputs with meta.json into docs/measurements/NAME/."""
     args, keep, out_is_file = JOBS[name]
-    dest = RESULTS / name
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / (keep[0] if out_is_file else "out")
         cmd = [sys.executable, "-m", "ffdrake.cli", *args, "--out", str(out), *extra]
@@ -114,25 +114,52 @@ def run(name: str, extra: list[str]) -> Path:
         print(f"docs_results: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
         subprocess.run(cmd, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
-        folder = out.parent if out_is_file else out
-        if dest.exists():
-            shutil.rmtree(dest)
-        dest.mkdir(parents=True)
-        for f in keep:
-            shutil.copyfile(folder / f, dest / f)
+        return _keep(name, out.parent if out_is_file else out, extra, wall=wall, machine_info=machine(load),
+                     commit=_commit())
+
+
+def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, machine_info: dict, commit: str) -> Path:
+    """docs/measurements/NAME/ <- the job's files from `folder`, and meta.json."""
+    args, keep, _ = JOBS[name]
+    dest = RESULTS / name
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    for f in keep:
+        shutil.copyfile(folder / f, dest / f)
     meta = {"command": "ffdrake " + " ".join(args + ["--out", "OUT"] + extra), "date":
-            datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "wall_s": round(wall, 1),
-            "machine": machine(load), "versions": _versions(), "commit": _commit(), "files": keep}
+            datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "wall_s": None if wall is None else round(wall, 1), "machine": machine_info, "versions": _versions(),
+            "commit": commit, "files": keep}
     (dest / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    print(f"docs_results: wrote {dest} ({wall:.0f} s)", file=sys.stderr)
+    print(f"docs_results: wrote {dest}" + ("" if wall is None else f" ({wall:.0f} s)"), file=sys.stderr)
     return dest
+
+
+def imported(name: str, folder: Path, extra: list[str], commit: str) -> Path:
+    """docs/measurements/NAME/ from a folder the job's command wrote apart (`--from`): its wall time from the
+    folder's compare.json or campaign.json; the machine is this one, the load unknown."""
+    wall = None
+    for record in ("compare.json", "campaign.json"):
+        if (folder / record).exists():
+            wall = json.loads((folder / record).read_text()).get("wall_s")
+            break
+    info = {**machine(0.0), "load_before": None, "load_after": None}
+    return _keep(name, folder, extra, wall=wall, machine_info=info, commit=commit)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("job", choices=[*JOBS, "all"])
     p.add_argument("extra", nargs="*", help="arguments for the ffdrake command (after --)")
+    p.add_argument("--from", dest="source", type=Path, help="import the output folder of a run made apart")
+    p.add_argument("--commit", help="with --from: the commit the run was made at")
     a = p.parse_args(argv)
+    if a.source is not None:
+        if a.job == "all" or not a.commit:
+            p.error("--from takes one job and --commit")
+        imported(a.job, a.source, a.extra, a.commit)
+        return 0
     for name in (JOBS if a.job == "all" else [a.job]):
         run(name, a.extra)
     return 0

@@ -34,5 +34,6 @@ def test_bench_quick_writes_json_with_the_keys(tmp_path, capsys):
     assert all(_positive(v) for v in result["scaling_us"].values())
     assert math.isfinite(result["scaling"]["exponent_fast"])
     assert _positive(result["plant_floor_per_sim_s"]["median"])
+    assert all(_positive(result["observer_per_sim_s"][c]["median"]) for c in ("decoupling", "pd"))
     printed = capsys.readouterr().out
     assert "wall time per simulated second" in printed and str(out) in printed

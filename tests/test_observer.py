@@ -22,7 +22,8 @@ from ffdrake.fast import FastModel
 
 @dataclass
 class Motion:
-    """An exact free-floating motion sampled at control ticks: q, qdot, R_TB, p_TB per tick; h; the joint terms."""
+    """An exact free-floating motion sampled at control ticks: q, qdot, R_TB, p_TB, h per tick; the base wrench
+    (constant, in B at Bo); the joint terms."""
 
     dt: float
     q: np.ndarray
@@ -30,11 +31,13 @@ class Motion:
     R: np.ndarray
     p: np.ndarray
     h: np.ndarray
+    F_b: np.ndarray
     terms: list
     terms_of: object  # q -> JointTerms
 
 
-def exact_motion(model, q0, nu_b0, *, rate_hz: float, duration_s: float, seed: int = 1) -> Motion:
+def exact_motion(model, q0, nu_b0, *, rate_hz: float, duration_s: float, seed: int = 1,
+                 F_b: np.ndarray | None = None) -> Motion:
     terms_of = ob.fast_joint_terms(FastModel(model))
     n = model.n
     rng = np.random.default_rng(seed)
@@ -48,21 +51,23 @@ def exact_motion(model, q0, nu_b0, *, rate_hz: float, duration_s: float, seed: i
 
     R0, p0 = ob.exp_so3(np.array([0.1, -0.2, 0.3])), np.array([0.5, -1.0, 2.0])
     t0 = terms_of(q_of(0.0))
-    h = ob.momentum_about_target(R0, p0, np.linalg.inv(t0.Hb_inv) @ nu_b0 + t0.H_bm @ qd_of(0.0))
+    h0 = ob.momentum_about_target(R0, p0, np.linalg.inv(t0.Hb_inv) @ nu_b0 + t0.H_bm @ qd_of(0.0))
+    F = np.zeros(6) if F_b is None else np.asarray(F_b, dtype=float)
 
-    def rhs(t, y):
-        R = y[3:].reshape(3, 3)
+    def rhs(t, y):  # y = [p_TB; R_TB; h]: h-dot = G(X_TB) F_b, the wrench moved to To in T
+        R, h = y[3:12].reshape(3, 3), y[12:]
         tt = terms_of(q_of(t))
         nu = ob.base_twist_from_momentum(R, y[:3], h, tt.Hb_inv, tt.H_bm @ qd_of(t))
-        return np.concatenate([R @ nu[:3], (R @ skew(nu[3:])).ravel()])
+        f = R @ F[:3]
+        return np.concatenate([R @ nu[:3], (R @ skew(nu[3:])).ravel(), f, R @ F[3:] + np.cross(y[:3], f)])
 
     dt = 1.0 / rate_hz
     t = np.arange(int(round(duration_s * rate_hz)) + 1) * dt
-    sol = solve_ivp(rhs, (0, t[-1]), np.concatenate([p0, R0.ravel()]), method="DOP853", rtol=1e-13, atol=1e-15,
-                    max_step=0.01, t_eval=t)
+    sol = solve_ivp(rhs, (0, t[-1]), np.concatenate([p0, R0.ravel(), h0]), method="DOP853", rtol=1e-13,
+                    atol=1e-15, max_step=0.01, t_eval=t)
     q = np.array([q_of(x) for x in t])
-    return Motion(dt, q, np.array([qd_of(x) for x in t]), sol.y[3:].T.reshape(-1, 3, 3), sol.y[:3].T, h,
-                  [terms_of(x) for x in q], terms_of)
+    return Motion(dt, q, np.array([qd_of(x) for x in t]), sol.y[3:12].T.reshape(-1, 3, 3), sol.y[:3].T,
+                  sol.y[12:].T, F, [terms_of(x) for x in q], terms_of)
 
 
 def camera_ticks(rate_hz: float, camera_hz: float, last: int) -> list[int]:
@@ -76,10 +81,11 @@ def camera_ticks(rate_hz: float, camera_hz: float, last: int) -> list[int]:
 
 
 def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, noise: dict | None = None,
-               seed: int = 0, compiled: bool = True) -> dict:
-    """Feed the filter with the motion's joints (plus encoder noise) and its camera frames (pose, twist, noise)
-    `latency` ticks late; returns per-tick arrays of the estimate (NaN before it is ready) and of the last
-    frame's innovation. `compiled`: ob.step's kernels (else its numpy reference)."""
+               seed: int = 0, compiled: bool = True, tell_wrench: bool = True) -> dict:
+    """Feed the filter with the motion's joints (plus encoder noise), its base wrench (unless not `tell_wrench`)
+    and its camera frames (pose, twist, noise) `latency` ticks late; returns per-tick arrays of the estimate (NaN
+    before it is ready) and of the last frame's innovation. `compiled`: ob.step's kernels (else its numpy
+    reference)."""
     noise = noise or {}
     rng = np.random.default_rng(seed)
     n, K = m.q.shape[1], len(m.q)
@@ -97,14 +103,14 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
         if k in frames:
             i, j = frames[k]
             t = m.terms[j]
-            nu_b = ob.base_twist_from_momentum(m.R[j], m.p[j], m.h, t.Hb_inv, t.H_bm @ m.qdot[j])
+            nu_b = ob.base_twist_from_momentum(m.R[j], m.p[j], m.h[j], t.Hb_inv, t.H_bm @ m.qdot[j])
             e = rng.standard_normal(12)
             R_TE = m.R[j] @ t.R_BE @ ob.exp_so3(noise.get("angle", 0.0) * e[3:6])
             p_TE = m.p[j] + m.R[j] @ t.p_BE + noise.get("position", 0.0) * e[:3]
             nu_e = t.J @ np.concatenate([nu_b, m.qdot[j]]) + np.repeat(noise.get("twist", (0.0, 0.0)), 3) * e[6:]
             fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
         terms = m.terms_of(q) if noise.get("q") else m.terms[k]
-        ob.step(x, cfg, k, q, qd, terms, fr, compiled=compiled)
+        ob.step(x, cfg, k, q, qd, terms, fr, wrench=m.F_b if tell_wrench else None, compiled=compiled)
         c = ob.current(x, cfg)
         if c["ready"]:
             R_TE, p_TE, nu_e, _, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qd)
@@ -130,24 +136,48 @@ def settings(model, rate_hz: float, latency: int, **kw) -> ob.Settings:
     return ob.Settings(n=model.n, r=model.r, dt=1.0 / rate_hz, history=latency + 4, **base)
 
 
-@pytest.mark.parametrize("latency", [0, 100], ids=["no latency", "50 ms late"])
-def test_exact_sensors_give_the_true_state(sec7, latency):
+THRUST = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8])  # a base wrench [N; N m] in B at Bo, of the 10 N thrusters' order
+
+
+@pytest.mark.parametrize("latency, F_b", [(0, None), (100, None), (100, THRUST)],
+                         ids=["no latency", "50 ms late", "50 ms late, thrusting"])
+def test_exact_sensors_give_the_true_state(sec7, latency, F_b):
     """With exact joints and an exact camera (30 Hz), the estimate is the true state to 1e-9 at every tick from the
     first frame on, with or without latency (the delayed frame corrects the state at its own tick and the history
-    is re-propagated). 1e-9: Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here."""
+    is re-propagated), and with a base wrench, which h follows (h-dot = G(X_TB) F_b in the propagation). 1e-9:
+    Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here."""
     model, x0 = sec7
-    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=1.0)
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=1.0, F_b=F_b)
     est = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency)
     ready = ~np.isnan(est["h"][:, 0])
     assert np.argmax(ready) == latency  # initialised when the first frame arrives
     k = np.nonzero(ready)[0]
     assert np.abs(est["p_TB"][k] - m.p[k]).max() < 1e-9
     assert np.abs(est["R_TB"][k] - m.R[k]).max() < 1e-9
-    assert np.abs(est["h"][k] - m.h).max() < 1e-9 * np.abs(m.h).max()
-    nu_e = np.array([t.J @ np.concatenate([ob.base_twist_from_momentum(m.R[j], m.p[j], m.h, t.Hb_inv,
+    assert np.abs(est["h"][k] - m.h[k]).max() < 1e-9 * np.abs(m.h).max()
+    nu_e = np.array([t.J @ np.concatenate([ob.base_twist_from_momentum(m.R[j], m.p[j], m.h[j], t.Hb_inv,
                                                                         t.H_bm @ m.qdot[j]), m.qdot[j]])
                      for j, t in zip(k, [m.terms[j] for j in k])])
     assert np.abs(est["nu_e"][k] - nu_e).max() < 1e-9
+    if F_b is not None:  # the check can fail: told nothing of the thrust, the filter's h is off by far more
+        blind = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency, tell_wrench=False)
+        assert np.abs(blind["h"][-1] - m.h[-1]).max() > 1e-2 * np.abs(m.h[-1]).max()
+
+
+def test_exact_sensors_6dof_no_redundancy():
+    """The 6-DoF arm (r = 0: N has no rows, v_n is empty): exact sensors, 50 ms late, give the true state to 1e-9."""
+    from ffdrake.scenario import initial_state, load_scenario, scenario_robot_model
+    s = load_scenario("paper_sec7_6dof")
+    model = scenario_robot_model(s)
+    assert model.r == 0
+    x0 = initial_state(s, model)
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=0.5)
+    cfg = settings(model, 2000.0, 100)
+    est = run_filter(m, cfg, camera_hz=30.0, latency=100)
+    k = ~np.isnan(est["h"][:, 0])
+    assert np.abs(est["p_TB"][k] - m.p[k]).max() < 1e-9 and np.abs(est["h"][k] - m.h[k]).max() < 1e-9
+    y = layouts.observer_outputs(model.n, model.r).unpack(est["y"][k].T)
+    assert y["v_n"].shape[0] == 0 and np.abs(y["ee_pose"].T[:, :3] - est["p_TE"][k]).max() < 1e-12
 
 
 CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2), q=1e-5, qdot=3e-4)
@@ -155,13 +185,13 @@ CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2),
 
 def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     """ffdrake.fast.observer's propagation and correction against ffdrake.observer's numpy functions, on a noisy run
-    (camera 30 Hz, 20 ms late, encoder noise, random walks on) at 500 Hz: the pose, h, P and the innovations agree at
+    (camera 30 Hz, 20 ms late, encoder noise, random walks on, a base wrench) at 500 Hz: the pose, h, P and the innovations agree at
     every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500 ticks of
     a stable filter). The numpy reference is the one the other tests of this module check against the exact
     motion with `compiled=False` too."""
     model, x0 = sec7
     rate, latency = 500.0, 10
-    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=1.0)
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=1.0, F_b=THRUST)
     cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
                    twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"],
                    pose_rw=(1e-5, 1e-5), momentum_rw=(1e-4, 1e-4))
@@ -205,12 +235,12 @@ def test_momentum_estimate_is_unbiased_under_noise(sec7):
     cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
                    twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"])
     runs = [run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=seed) for seed in range(12)]
-    err = np.array([r["h"][-1] - m.h for r in runs])
+    err = np.array([r["h"][-1] - m.h[-1] for r in runs])
     se = err.std(axis=0, ddof=1) / np.sqrt(len(err))
     assert np.all(np.abs(err.mean(axis=0)) < 3 * se), (err.mean(axis=0), se)
     ratio = err.std(axis=0, ddof=1) / np.sqrt(np.mean([r["P_h"][-1] for r in runs], axis=0))
     assert np.all((ratio > 1 / 2.5) & (ratio < 2.5)), ratio
-    assert np.median(np.linalg.norm(err, axis=1)) < 0.02 * np.linalg.norm(m.h)
+    assert np.median(np.linalg.norm(err, axis=1)) < 0.02 * np.linalg.norm(m.h[-1])
 
 
 @pytest.fixture(scope="module")
@@ -247,6 +277,47 @@ def test_camera30hz_momentum_estimate_within_1pc_by_5s(camera_runs):
     rel = np.linalg.norm(h - ht, axis=1) / np.linalg.norm(ht, axis=1)
     assert rel[tr.t >= 5.0].max() < 0.01
     assert np.all(h[tr.t < 0.05 - 1e-9] == 0) and np.all(tr["observer_ready"][tr.t >= 0.05 + 1e-9] == 1)
+
+
+def _observed(name: str, **changes):
+    """The packaged scenario `name` with paper_sec7_camera30hz's camera, encoders and observer, and `changes`."""
+    import dataclasses
+    from ffdrake.scenario import load_scenario, with_changes
+    c = load_scenario("paper_sec7_camera30hz")
+    return with_changes(load_scenario(name), camera=dataclasses.asdict(c.camera),
+                        joint_sensors=dataclasses.asdict(c.joint_sensors), observer=dataclasses.asdict(c.observer),
+                        **changes)
+
+
+@pytest.mark.slow
+def test_6dof_with_the_observer_converges():
+    """The 6-DoF arm (no redundancy) with the observer and paper_sec7_camera30hz's sensors: h within 1 % of the
+    true momentum from 5 s on, and the decoupling control holds the EE error below 0.3 mm RMS over 10-12 s (0.14 mm
+    measured; PD gives 1.2 mm there, docs/observer.md)."""
+    from ffdrake.simulation import simulate
+    tr = simulate(_observed("paper_sec7_6dof", duration_s=12.0), progress=False)
+    assert tr.stop_reason.startswith("duration")
+    rel = np.linalg.norm(tr["h_est"] - tr["h_true"], axis=1) / np.linalg.norm(tr["h_true"], axis=1)
+    assert rel[tr.t >= 5.0].max() < 0.01
+    assert _rms_after(tr, 10.0) < 3e-4
+
+
+@pytest.mark.slow
+def test_observer_momentum_follows_the_thrust():
+    """paper_sec7_camera30hz with the thrusters of paper_sec7_thrusters firing from 1 s: they take out over half of
+    the momentum by 5 s, and the observer's h (propagated with the thrusters' wrench, corrected by the camera) stays
+    within 1 % of |h(0)| of the true momentum from 4 s on. (Told nothing of the thrust, its error would be the
+    momentum taken out: test_exact_sensors_give_the_true_state checks that the filter without the wrench misses.)"""
+    import dataclasses
+    from ffdrake.scenario import load_scenario
+    from ffdrake.simulation import simulate
+    th = dataclasses.asdict(load_scenario("paper_sec7_thrusters").thrusters)
+    tr = simulate(_observed("paper_sec7_camera30hz", duration_s=5.0, thrusters={**th, "start_s": 1.0}),
+                  progress=False)
+    h, ht = tr["h_est"], tr["h_true"]
+    h0 = np.linalg.norm(ht[0])
+    assert np.linalg.norm(ht[-1] - ht[np.searchsorted(tr.t, 1.0)]) > 0.5 * h0
+    assert (np.linalg.norm(h - ht, axis=1)[tr.t >= 4.0] / h0).max() < 0.01
 
 
 def test_camera_loop_check():

@@ -404,6 +404,9 @@ def bench_markdown(bench: dict) -> str:
             s = bench.get("wall_per_sim_s_spread", {}).get(ctl, {}).get(mode, {})
             out.append(f"| `{ctl}`, `{mode}`: wall s per simulated s | {_fmt(value)} | {_fmt(s.get('min'))} - "
                        f"{_fmt(s.get('max'))} |")
+    for ctl, d in bench.get("observer_per_sim_s", {}).items():
+        out.append(f"| `{ctl}` with the observer (`paper_sec7_camera30hz`): wall s per simulated s | "
+                   f"{_fmt(d['median'])} | {_fmt(d['min'])} - {_fmt(d['max'])} |")
     for key in ("plant_floor_per_sim_s", "campaign_20_s"):
         if key in bench:
             out.append(f"| `{key}` | {_fmt(bench[key])} | |")
@@ -536,12 +539,13 @@ def observer_markdown(summary: dict) -> str:
 
 def observer_sweep_markdown(data: dict) -> str:
     out = [f"{data['n']} uncertain model(s) per case, {data['duration_s']:g} s per run.", "",
-           "| camera [Hz] | latency [ms] | noise | controller | final error [mm] | members: max final error [mm] | "
-           "status | advantage over PD |", "|" + " --- |" * 8]
+           "| camera [Hz] | latency [ms] | noise | controller | final error [mm] | members: median final error "
+           "[mm] | members: max final error [mm] | status | advantage over PD |", "|" + " --- |" * 9]
     for r in data["rows"]:
         out.append(f"| {r['camera_hz']:g} | {r['latency_ms']:g} | x{r['noise_factor']:g} | {r['controller']} | "
-                   f"{_fmt(r['nominal_final_error_mm'])} | {_fmt(r['members_final_error_max_mm'])} | "
-                   f"{r['nominal_status']} | {_cell(_fmt(r['advantage_over_pd']))} |")
+                   f"{_fmt(r['nominal_final_error_mm'])} | {_fmt(r['members_final_error_median_mm'])} | "
+                   f"{_fmt(r['members_final_error_max_mm'])} | {r['nominal_status']} | "
+                   f"{_cell(_fmt(r['advantage_over_pd']))} |")
     return "\n".join(out) + "\n"
 
 

@@ -30,7 +30,7 @@ SETTINGS = ("dt", "qdot_std", "position_std", "angle_std", "q_std", "pose_rw_pos
  MOMENTUM_RW_A) = range(len(SETTINGS))
 # The filter state's fields (ffdrake.observer declares their shapes): the header, then one array per slot field.
 HEADER = ("tick", "ready", "frame", "innovation", "innovation_std")
-SLOTS = ("tick", "q", "qdot", "R", "p", "h", "P", "Hb_inv", "H_bm", "J", "R_BE", "p_BE")
+SLOTS = ("tick", "q", "qdot", "R", "p", "h", "P", "Hb_inv", "H_bm", "J", "R_BE", "p_BE", "wrench")
 # The outputs `outputs` writes, by their offsets in the observer's output vector (layouts.observer_outputs).
 OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "innovation", "innovation_std",
            "h_std")
@@ -85,7 +85,17 @@ def _base_twist(R, p, h, Hb_inv, c):
 
 
 @njit(cache=True)
-def _error_dynamics(R, p, h, Hb_inv, nu_b):
+def _wrench_to_target(R, p, F_b):
+    """G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
+    w = np.empty(6)
+    f = R @ F_b[:3]
+    w[:3] = f
+    w[3:] = R @ F_b[3:] + _cross(p, f)
+    return w
+
+
+@njit(cache=True)
+def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b):
     """F of ffdrake.observer.error_dynamics."""
     hl, ha = h[:3], h[3:]
     Rt = R.T
@@ -102,6 +112,10 @@ def _error_dynamics(R, p, h, Hb_inv, nu_b):
     F[0:3, 3:6] -= R @ _skew(nu_b[:3])
     F[3:6] = dnu[3:]
     F[3:6, 3:6] -= _skew(nu_b[3:])
+    Rf = R @ _skew(F_b[:3])
+    F[6:9, 3:6] = -Rf
+    F[9:12, 0:3] = -_skew(R @ F_b[:3])
+    F[9:12, 3:6] = -(R @ _skew(F_b[3:]) + _skew(p) @ Rf)
     return F
 
 
@@ -123,9 +137,10 @@ def _process_noise(R, Hb_inv, H_bm, cfg):
 
 
 @njit(cache=True)
-def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, j0, j1, cfg):
-    """Slots of ticks j0..j1 <- the propagation of each previous slot (ffdrake.observer.propagate with h held),
-    in place. Returns -1, or the tick j - 1 missing from the history where the run stopped."""
+def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
+    """Slots of ticks j0..j1 <- the propagation of each previous slot (ffdrake.observer.propagate, with the wrench
+    stored at each slot's tick), in place. Returns -1, or the tick j - 1 missing from the history where the run
+    stopped."""
     K = tick.shape[0]
     dt = cfg[DT]
     for j in range(j0, j1 + 1):
@@ -136,16 +151,18 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, j0, j1, cfg):
         c0 = H_bm[a] @ qdot[a]
         c1 = H_bm[b] @ qdot[b]
         Q = _process_noise(Ra, Hb_inv[a], H_bm[a], cfg)
+        F_b = wrench[b]
+        w0 = _wrench_to_target(Ra, pa, F_b)
         nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
         R1 = Ra @ exp_so3(dt * nu0[3:])
         p1 = pa + dt * (Ra @ nu0[:3])
-        nu1 = _base_twist(R1, p1, ha, Hb_inv[b], c1)
-        Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0) * dt
+        nu1 = _base_twist(R1, p1, ha + dt * w0, Hb_inv[b], c1)
+        Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b) * dt
         Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
         P[b] = Phi @ P[a] @ Phi.T + Q
         R[b] = Ra @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
         p[b] = pa + 0.5 * dt * (Ra @ nu0[:3] + R1 @ nu1[:3])
-        h[b] = ha
+        h[b] = ha + 0.5 * dt * (w0 + _wrench_to_target(R1, p1, F_b))
     return -1
 
 
@@ -214,19 +231,20 @@ def _views(x, ho, so, K, n):
     J = x[so[9]:so[9] + K * 6 * N].reshape((K, 6, N))
     R_BE = x[so[10]:so[10] + K * 9].reshape((K, 3, 3))
     p_BE = x[so[11]:so[11] + K * 3].reshape((K, 3))
-    return head, (tick, q, qdot, R, p, h, P, Hb_inv, H_bm, J, R_BE, p_BE)
+    wrench = x[so[12]:so[12] + K * 6].reshape((K, 6))
+    return head, (tick, q, qdot, R, p, h, P, Hb_inv, H_bm, J, R_BE, p_BE, wrench)
 
 
 @njit(cache=True)
-def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, frame_index, frame_tick, R_TE, p_TE, cfg):
+def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, F_b, frame_index, frame_tick, R_TE, p_TE, cfg):
     """Tick k of the filter in place on x (ffdrake.observer.step): the slot of k <- the joints and the terms (H_top
-    = the first six rows of H, 6 x (6+n), whose first block H_b is inverted here; J the EE Jacobian), propagation
-    from k-1 once the filter is ready, and a frame (index >= 0 and above the last processed, taken at frame_tick)
+    = the first six rows of H, 6 x (6+n), whose first block H_b is inverted here; J the EE Jacobian) and the base
+    wrench F_b (in B at Bo, applied since k-1), propagation from k-1 once the filter is ready, and a frame (index >= 0 and above the last processed, taken at frame_tick)
     corrects its tick's slot and the history is re-propagated to k. A tick already done is left as it is.
     Returns (status, tick): DONE, INITIALISE (the caller initialises from the frame), FRAME_TOO_OLD (tick: the
     frame's), TICK_MISSING (tick: the one not in the history) or SINGULAR_S."""
     head, sl = _views(x, ho, so, K, n)
-    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs = sl
+    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs, wrench = sl
     if k == head[0][0]:
         return DONE, k
     s = k % K
@@ -240,10 +258,10 @@ def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, frame_index, fram
     lu_solve(A, piv, Hi)
     Hb_inv[s] = Hi
     H_bm[s] = H_top[:, 6:]
-    Js[s], R_BEs[s], p_BEs[s] = J, R_BE, p_BE
+    Js[s], R_BEs[s], p_BEs[s], wrench[s] = J, R_BE, p_BE, F_b
     ready = head[1][0] > 0
     if ready:
-        j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, k, k, cfg)
+        j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, wrench, k, k, cfg)
         if j >= 0:
             return TICK_MISSING, j
     head[0][0] = k
@@ -257,7 +275,7 @@ def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, frame_index, fram
     if not correct_slot(m, R, p, h, P, Js, R_BEs, p_BEs, R_TE, p_TE, n, cfg, head[3], head[4]):
         return SINGULAR_S, frame_tick
     head[2][0] = frame_index
-    j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, frame_tick + 1, k, cfg)
+    j = propagate_slots(tick, qds, R, p, h, P, Hb_inv, H_bm, wrench, frame_tick + 1, k, cfg)
     if j >= 0:
         return TICK_MISSING, j
     return DONE, k
@@ -269,7 +287,7 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
     OUTPUTS: q, qdot; once ready the EE pose, nu_e = J v, h, v_n = N v (v = [nu_b; qdot], nu_b from h), ready = 1,
     the base pose, the last innovation and its standard deviation, sqrt(diag P_h). Before, only q and qdot."""
     head, sl = _views(x, ho, so, K, n)
-    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs = sl
+    tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs, _ = sl
     s = int(head[0][0]) % K
     qd = qds[s]
     for i in range(n):

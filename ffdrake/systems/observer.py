@@ -85,17 +85,18 @@ class CameraFrames(LeafSystem):
 
 
 class _ObserverLeaf(LeafSystem):
-    """The filter: input `u` = [q; qdot; frame], discrete state groups `estimate` (the packed outputs) and
+    """The filter: input `u` = [q; qdot; frame] (and the base wrench with `wrench`), discrete state groups `estimate` (the packed outputs) and
     `filter` (ffdrake.observer's flat state with its history), updated once per control period."""
 
-    def __init__(self, model: RobotModel, settings: ob.Settings):
+    def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
         n, r = model.n, model.r
         self._cfg = settings
         self._terms = ob.fast_joint_terms(FastModel(model))
-        self._in, out = layouts.observer_inputs(n), layouts.observer_outputs(n, r)
+        self._in, out = layouts.observer_inputs(n, wrench=wrench), layouts.observer_outputs(n, r)
         self._u = self.DeclareVectorInputPort("u", self._in.size)
         self._q, self._qdot, self._frame = (self._in.slice(name) for name in ("q", "qdot", "frame"))
+        self._wrench = self._in.slice("wrench") if wrench else None
         self._offsets = ob.output_offsets(out)
         est0 = np.zeros(out.size)
         est0[out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
@@ -116,7 +117,7 @@ class _ObserverLeaf(LeafSystem):
             frame = ob.Frame(int(fr[_INDEX]), int(fr[_TICK]), R_TE, p_TE, fr[_TWIST])
         terms = self._terms(q)
         x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
-        ob.step(x, cfg, k, q, qdot, terms, frame)
+        ob.step(x, cfg, k, q, qdot, terms, frame, wrench=None if self._wrench is None else u[self._wrench])
         ob.write_outputs(x, cfg, terms, discrete_state.get_mutable_vector(self._est).get_mutable_value(),
                          self._offsets)
 
@@ -129,15 +130,17 @@ class MomentumObserver(Diagram):
     `v_n` (r): the inputs of the controllers, estimated at the tick (the EE from the propagated base pose and q,
     (3), (47)); `ready`, `base_pose`, `innovation`, `innovation_std`, `h_std` for logging. Until the first frame
     arrives the EE outputs are the target pose at rest and h = v_n = 0, for which every controller gives zero
-    torque. `model` is the observer's own (the controller's) robot model. A Diagram: a Selector gathers the
-    inputs, the Python block `filter` updates once per period, a Selector splits its state."""
+    torque. `model` is the observer's own (the controller's) robot model. With `wrench`, an input `wrench` (6, the
+    thrusters' F_b in B at Bo, [N; N m]) makes h follow the thrust in the propagation (h-dot = G(X_TB) F_b);
+    without it h is conserved. A Diagram: a Selector gathers the inputs, the Python block `filter` updates once
+    per period, a Selector splits its state."""
 
-    def __init__(self, model: RobotModel, settings: ob.Settings):
+    def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
         n, r = model.n, model.r
         b = DiagramBuilder()
-        leaf = b.AddNamedSystem("filter", _ObserverLeaf(model, settings))
-        inputs = list(layouts.observer_inputs(n).fields)
+        leaf = b.AddNamedSystem("filter", _ObserverLeaf(model, settings, wrench=wrench))
+        inputs = list(layouts.observer_inputs(n, wrench=wrench).fields)
         gather = b.AddNamedSystem("filter_inputs", concatenation(inputs))
         b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
         for i, (port, _) in enumerate(inputs):
