@@ -145,10 +145,19 @@ def test_exact_sensors_give_the_true_state(sec7, latency, F_b):
     """With exact joints and an exact camera (30 Hz), the estimate is the true state to 1e-9 at every tick from the
     first frame on, with or without latency (the delayed frame corrects the state at its own tick and the history
     is re-propagated), and with a base wrench, which h follows (h-dot = G(X_TB) F_b in the propagation). 1e-9:
-    Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here."""
+    Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here. The compiled tick and the numpy reference
+    both."""
     model, x0 = sec7
     m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=1.0, F_b=F_b)
-    est = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency)
+    for compiled in (True, False):
+        _check_exact(m, run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency,
+                                   compiled=compiled), latency)
+    if F_b is not None:  # the check can fail: told nothing of the thrust, the filter's h is off by far more
+        blind = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency, tell_wrench=False)
+        assert np.abs(blind["h"][-1] - m.h[-1]).max() > 1e-2 * np.abs(m.h[-1]).max()
+
+
+def _check_exact(m: Motion, est: dict, latency: int) -> None:
     ready = ~np.isnan(est["h"][:, 0])
     assert np.argmax(ready) == latency  # initialised when the first frame arrives
     k = np.nonzero(ready)[0]
@@ -159,9 +168,6 @@ def test_exact_sensors_give_the_true_state(sec7, latency, F_b):
                                                                         t.H_bm @ m.qdot[j]), m.qdot[j]])
                      for j, t in zip(k, [m.terms[j] for j in k])])
     assert np.abs(est["nu_e"][k] - nu_e).max() < 1e-9
-    if F_b is not None:  # the check can fail: told nothing of the thrust, the filter's h is off by far more
-        blind = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency, tell_wrench=False)
-        assert np.abs(blind["h"][-1] - m.h[-1]).max() > 1e-2 * np.abs(m.h[-1]).max()
 
 
 def test_exact_sensors_6dof_no_redundancy():
@@ -184,11 +190,10 @@ CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2),
 
 
 def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
-    """ffdrake.fast.observer's propagation and correction against ffdrake.observer's numpy functions, on a noisy run
-    (camera 30 Hz, 20 ms late, encoder noise, random walks on, a base wrench) at 500 Hz: the pose, h, P and the innovations agree at
-    every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500 ticks of
-    a stable filter). The numpy reference is the one the other tests of this module check against the exact
-    motion with `compiled=False` too."""
+    """ffdrake.fast.observer's tick against ffdrake.observer's numpy functions, on a noisy run (camera 30 Hz, 20 ms
+    late, encoder noise, random walks on, a base wrench) at 500 Hz: the pose, h, P, the innovations and the outputs
+    agree at every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500
+    ticks of a stable filter). test_exact_sensors_give_the_true_state checks both against the exact motion."""
     model, x0 = sec7
     rate, latency = 500.0, 10
     m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=1.0, F_b=THRUST)

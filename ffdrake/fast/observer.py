@@ -239,10 +239,11 @@ def _views(x, ho, so, K, n):
 def advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, F_b, frame_index, frame_tick, R_TE, p_TE, cfg):
     """Tick k of the filter in place on x (ffdrake.observer.step): the slot of k <- the joints and the terms (H_top
     = the first six rows of H, 6 x (6+n), whose first block H_b is inverted here; J the EE Jacobian) and the base
-    wrench F_b (in B at Bo, applied since k-1), propagation from k-1 once the filter is ready, and a frame (index >= 0 and above the last processed, taken at frame_tick)
-    corrects its tick's slot and the history is re-propagated to k. A tick already done is left as it is.
-    Returns (status, tick): DONE, INITIALISE (the caller initialises from the frame), FRAME_TOO_OLD (tick: the
-    frame's), TICK_MISSING (tick: the one not in the history) or SINGULAR_S."""
+    wrench F_b (in B at Bo, applied since k-1); propagation from k-1 once the filter is ready; and a new frame
+    (index >= 0 and above the last processed, taken at frame_tick) corrects its tick's slot, then the history is
+    re-propagated to k. A tick already done is left as it is. Returns (status, tick): DONE, INITIALISE (the caller
+    initialises from the frame), FRAME_TOO_OLD (tick: the frame's), TICK_MISSING (tick: the one not in the history)
+    or SINGULAR_S."""
     head, sl = _views(x, ho, so, K, n)
     tick, qs, qds, R, p, h, P, Hb_inv, H_bm, Js, R_BEs, p_BEs, wrench = sl
     if k == head[0][0]:

@@ -85,8 +85,9 @@ class CameraFrames(LeafSystem):
 
 
 class _ObserverLeaf(LeafSystem):
-    """The filter: input `u` = [q; qdot; frame] (and the base wrench with `wrench`), discrete state groups `estimate` (the packed outputs) and
-    `filter` (ffdrake.observer's flat state with its history), updated once per control period."""
+    """The filter: input `u` = [q; qdot; frame] (and the base wrench with `wrench`), discrete state groups
+    `estimate` (the packed outputs) and `filter` (ffdrake.observer's flat state with its history), updated once per
+    control period."""
 
     def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
@@ -126,7 +127,8 @@ class MomentumObserver(Diagram):
     """The momentum-aware observer of ffdrake.observer (an error-state EKF on X_TB and h) at the control rate.
 
     Inputs (layouts.observer_inputs): `q` (n) [rad], `qdot` (n) [rad/s] (the encoders at the tick), `frame`
-    (CameraFrames). Outputs (layouts.observer_outputs), and `all` (them concatenated): `q`, `qdot`, `ee_pose` (12), `ee_twist` (6, [v_e; w_e] in E), `h` (6, about To in T),
+    (CameraFrames). Outputs (layouts.observer_outputs), and `all` (them concatenated): `q`, `qdot`, `ee_pose`
+    (12), `ee_twist` (6, [v_e; w_e] in E), `h` (6, about To in T),
     `v_n` (r): the inputs of the controllers, estimated at the tick (the EE from the propagated base pose and q,
     (3), (47)); `ready`, `base_pose`, `innovation`, `innovation_std`, `h_std` for logging. Until the first frame
     arrives the EE outputs are the target pose at rest and h = v_n = 0, for which every controller gives zero
