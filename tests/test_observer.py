@@ -215,6 +215,9 @@ def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
         assert np.abs(got - want[k]).max() <= 1e-12 * np.abs(want[k]).max(), name
     assert np.abs(y["ee_pose"].T[k][:, :3] - ref["p_TE"][k]).max() <= 1e-12 * np.abs(ref["p_TE"][k]).max()
     assert np.all(y["ready"][0][k] == 1.0) and np.all(y["ready"][0][~k] == 0.0)
+    # one compilation of each entry for every caller (a read-only or strided argument would add one: CI time)
+    from ffdrake.fast import observer as kernels
+    assert [len(f.signatures) for f in (kernels.advance, kernels.outputs, kernels.propagate_slots)] == [1, 1, 1]
 
 
 def test_history_too_short_is_named_by_both_paths(sec7):
