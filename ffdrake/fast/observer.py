@@ -11,7 +11,8 @@ initialisation from the first frame (once a run) stays in numpy.
 
 Settings arrive as one float array, SETTINGS (named below): dt, the noise levels and the random walks.
 Conventions as ffdrake.observer: p_TB and h in T, the base twist [v_b; w_b] in B, the error state [dp_TB (T);
-dtheta_B; dh]; a pose output as layouts.POSE ([p; R column-major]).
+dtheta_B; dh]; the base wrench F_b [force; torque about Bo] in B; a pose output as layouts.POSE ([p; R
+column-major]).
 """
 
 from __future__ import annotations
