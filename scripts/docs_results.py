@@ -118,7 +118,8 @@ def run(name: str, extra: list[str]) -> Path:
                      commit=_commit())
 
 
-def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, machine_info: dict, commit: str) -> Path:
+def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, machine_info: dict, commit: str,
+          note: str = "") -> Path:
     """docs/measurements/NAME/ <- the job's files from `folder`, and meta.json."""
     args, keep, _ = JOBS[name]
     dest = RESULTS / name
@@ -130,7 +131,7 @@ def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, mach
     meta = {"command": "ffdrake " + " ".join(args + ["--out", "OUT"] + extra), "date":
             datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "wall_s": None if wall is None else round(wall, 1), "machine": machine_info, "versions": _versions(),
-            "commit": commit, "files": keep}
+            "commit": commit, "files": keep, **({"note": note} if note else {})}
     (dest / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     print(f"docs_results: wrote {dest}" + ("" if wall is None else f" ({wall:.0f} s)"), file=sys.stderr)
     return dest
@@ -145,7 +146,8 @@ def imported(name: str, folder: Path, extra: list[str], commit: str) -> Path:
             wall = json.loads((folder / record).read_text()).get("wall_s")
             break
     info = {**machine(0.0), "load_before": None, "load_after": None}
-    return _keep(name, folder, extra, wall=wall, machine_info=info, commit=commit)
+    return _keep(name, folder, extra, wall=wall, machine_info=info, commit=commit,
+                 note="Run apart and imported with `scripts/docs_results.py --from` (the date is the import's).")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -356,9 +356,11 @@ def _fmt(x, digits: int = 3) -> str:
 def provenance_markdown(meta: dict) -> str:
     v = ", ".join(f"{k} {val}" for k, val in meta.get("versions", {}).items())
     m = meta.get("machine", {})
+    load = "load not recorded" if m.get("load_before", "?") is None else f"load {m.get('load_before', '?')}"
+    note = f" {meta['note']}" if meta.get("note") else ""
     return (f"*Measured {meta.get('date', '?')} by `{meta.get('command', '?')}` ({_fmt(meta.get('wall_s'))} s wall) "
             f"on {m.get('cpus', '?')} CPUs ({m.get('processor') or m.get('machine', '?')}, {m.get('platform', '?')}, "
-            f"load {m.get('load_before', '?')}), commit {meta.get('commit', '?')}; {v}.*\n")
+            f"{load}), commit {meta.get('commit', '?')}; {v}.{note}*\n")
 
 
 def read_results(name: str) -> tuple[dict, dict] | None:
