@@ -460,7 +460,8 @@ def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np
         fi, ft, R_TE, p_TE = -1, -1, _NO_R, _NO_P
     else:
         fi, ft = frame.index, frame.tick
-        R_TE, p_TE = np.array(frame.R_TE, dtype=float), np.array(frame.p_TE, dtype=float)
+        # new C-ordered arrays: a pose port's R is a column-major view, which numba would compile for again
+        R_TE, p_TE = np.array(frame.R_TE, dtype=float, order="C"), np.array(frame.p_TE, dtype=float, order="C")
     status, j = kernels.advance(x, ho, so, K, n, k, _f(q), _f(qdot), _f(terms.H_top), _f(terms.J), _f(terms.R_BE),
                                 _f(terms.p_BE), _f(F_b), fi, ft, R_TE, p_TE, c)
     if status == kernels.DONE:
