@@ -471,13 +471,13 @@ def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np
         _initialise(head, sl, cfg, frame)
         j = kernels.propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"],
                                     sl["H_bm"], sl["wrench"], frame.tick + 1, k, c)
-        if j < 0:
-            return
-        status = kernels.TICK_MISSING
+        if j >= 0:
+            raise _missing(sl, cfg, j)
+        return
     if status == kernels.FRAME_TOO_OLD:
         raise _too_old(j, k, K)
     if status == kernels.TICK_MISSING:
-        raise HistoryTooShort(f"observer: tick {j} is not in the history of {K} ticks.")
+        raise _missing(state_views(x, n, K)[1], cfg, j)
     raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
 
 
@@ -517,6 +517,7 @@ def _slot_terms(sl: dict, s: int) -> JointTerms:
 
 
 def _missing(sl: dict, cfg: Settings, j: int) -> HistoryTooShort:
+    """Tick j is not in the history (both paths): its slot holds another tick."""
     return HistoryTooShort(f"observer: tick {j} is not in the history (holds {sl['tick'][j % cfg.history]:g}).")
 
 
