@@ -22,6 +22,7 @@ from ffdrake.errors import ModelError, ScenarioError
 from ffdrake.layouts import traced_signals
 from ffdrake.models import absolute_model, model_path, target_path
 from ffdrake.momentum_management import MomentumGains
+from ffdrake.sampled_loop import roll_loop_radius, sampling_stability_ratio
 from ffdrake.plant import FreeFloatingPlant, PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
@@ -503,20 +504,6 @@ def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, 
     return robot_model(ffp, redundant=redundant)
 
 
-def sampling_stability_ratio(model: dy.RobotModel, q: np.ndarray, gains: Gains, rate_hz: float) -> float:
-    """dt * lambda_max(M_e^{-1} D) (and of M_n^{-1} D_n): a zero-order hold of the damping term is unstable when
-    this reaches 2 (an explicit Euler step of the fastest damped mode). At q, zero velocity."""
-    if rate_hz <= 0:
-        return 0.0
-    R_TB, p_TB = np.eye(3), np.zeros(3)
-    t = dy.evaluate(model, R_TB, p_TB, q, np.zeros(6 + model.n))
-    b = t.blocks()
-    lam = np.linalg.eigvals(np.linalg.solve(b["M_e"], gains.D)).real.max()
-    if model.r:
-        lam = max(lam, np.linalg.eigvals(np.linalg.solve(b["M_n"], gains.D_n)).real.max())
-    return float(lam / rate_hz)
-
-
 def camera_loop_delay_ticks(s: Scenario) -> int | None:
     """The age, in control periods, of the camera measurement the fastest loop (the EE roll) acts on, at worst:
     0 through the observer (it closes on the encoders, read at the tick, and propagates the camera's correction);
@@ -538,11 +525,10 @@ def camera_loop_delay_ticks(s: Scenario) -> int | None:
 def check_camera_loop(s: Scenario, a: float) -> None:
     """The sampling-stability check extended to the camera: the EE roll (a = dt lambda_max(M^-1 D), see
     sampling_stability_ratio) behind `camera_loop_delay_ticks` d of delay has the spectral radius
-    campaign.roll_mode.roll_loop_radius(a, d). With the observer d = 0 and the control-rate check is the whole
+    sampled_loop.roll_loop_radius(a, d). With the observer d = 0 and the control-rate check is the whole
     condition (the camera's rate and latency only set how large the estimate's error grows between frames). Without
     it, a radius above 1 cannot be stable: a warning names the radius and the remedies (the observer, or D_r and
     K_r detuned until a < the limit for that delay); the comparison's delay levels are run to show exactly this."""
-    from ffdrake.campaign.roll_mode import roll_loop_radius
     d = camera_loop_delay_ticks(s)
     if d is None or s.observer.enabled:
         return

@@ -26,6 +26,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from scipy.linalg import expm
 
+from ffdrake import sampled_loop
 from ffdrake.analysis import state_in_target
 from ffdrake.campaign import compare as cmp
 from ffdrake.campaign import compare_tables, perturbation, records, roll_mode, sensor_levels
@@ -92,10 +93,10 @@ def test_the_decoupling_control_does_not_follow_that_ode():
 
 
 def test_roll_loop_radius_and_the_paper_gains_at_2khz():
-    assert roll_mode.roll_loop_radius(1.0, 0) == pytest.approx(0.0, abs=1e-12)  # deadbeat
-    assert roll_mode.roll_loop_radius(1.0, 1) == pytest.approx(1.0, abs=1e-12)  # |z|^2 = a
-    assert roll_mode.roll_loop_radius(1.0, 2) == pytest.approx(1.1509, abs=1e-4)  # z^3 - z^2 + 1
-    assert roll_mode.roll_loop_radius(0.25, 1) == pytest.approx(0.5, abs=1e-12)
+    assert sampled_loop.roll_loop_radius(1.0, 0) == pytest.approx(0.0, abs=1e-12)  # deadbeat
+    assert sampled_loop.roll_loop_radius(1.0, 1) == pytest.approx(1.0, abs=1e-12)  # |z|^2 = a
+    assert sampled_loop.roll_loop_radius(1.0, 2) == pytest.approx(1.1509, abs=1e-4)  # z^3 - z^2 + 1
+    assert sampled_loop.roll_loop_radius(0.25, 1) == pytest.approx(0.5, abs=1e-12)
     s = load_scenario("paper_sec7")
     lv = {x.name: x for x in sensor_levels.default_levels()}
     assert roll_mode.loop_delay_samples(lv["ideal"], 2000.0) == 0
