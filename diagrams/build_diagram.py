@@ -23,7 +23,7 @@ This script calls build_diagram rather than repeating it: a copy that handles ev
 controllers, estimated or true momentum, held state or torque, sensor sampling, delay and noise, a mismatched
 controller model, the logger layout ffdrake.simulation.simulate reads) would be build_diagram line for line. To wire your own
 Diagram, start from the tutorial "The Diagram by hand" (docs/tutorials/diagram-by-hand.md: the same systems and ports,
-executed when the docs build) or from build_diagram in ffdrake/scenario.py.
+executed when the docs build) or from the stages of build_diagram in ffdrake/scenario/stages.py.
 
 The .dot files are normalised (ffdrake.visualize.normalise_dot), so they change only when a Diagram does; the .svg
 files depend on the Graphviz version and are only required to exist.

@@ -28,7 +28,8 @@ from ffdrake.plant import (
     set_state_vector,
 )
 from ffdrake.campaign.perturbation import nominal_sdf
-from ffdrake.scenario import ScenarioError, load_scenario, with_changes
+from ffdrake.errors import ScenarioError
+from ffdrake.scenario import load_scenario, with_changes
 
 # Table I of the paper, typed in from the paper (not from ffdrake.models): l [m], m [kg], (I_x, I_y, I_z) [kg m^2].
 TABLE_I = {

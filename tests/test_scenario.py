@@ -20,7 +20,8 @@ import pytest
 
 from ffdrake import fast
 from ffdrake.metrics import momentum_drift_rel
-from ffdrake.scenario import ScenarioError, build_diagram, holds_state, load_scenario, with_changes
+from ffdrake.errors import ScenarioError
+from ffdrake.scenario import build_diagram, holds_state, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.systems import _kernels
 

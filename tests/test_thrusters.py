@@ -254,12 +254,14 @@ def test_bad_thruster_fields_are_refused_naming_the_key(changes, key):
         with_changes(Scenario(), thrusters={"enabled": True, **changes})
 
 
-def test_thrusters_need_the_decoupling_law():
-    from ffdrake.errors import ScenarioError
-    from ffdrake.scenario import Scenario, with_changes
-    with pytest.raises(ScenarioError, match="thrusters.enabled"):
-        with_changes(Scenario(), controller="pd", thrusters={"enabled": True})
-    with_changes(Scenario(), controller="pd", thrusters={"enabled": False})  # off: any controller
+def test_pd_with_thrusters_is_the_baseline_under_the_same_actuation():
+    """PD (49) ignores h: with thrusters it gets no thrust compensation, the plant still feels the thrust."""
+    from ffdrake.scenario import Scenario, build_diagram, with_changes
+    names = lambda s: {system.get_name() for system in build_diagram(s).diagram.GetSystems()}  # noqa: E731
+    pd = names(with_changes(Scenario(), controller="pd", thrusters={"enabled": True}))
+    decoupling = names(with_changes(Scenario(), thrusters={"enabled": True}))
+    assert {"thrusters", "momentum_manager"} <= pd
+    assert "thrust_compensation" in decoupling and "thrust_compensation" not in pd
 
 
 def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):

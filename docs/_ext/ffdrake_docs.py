@@ -245,24 +245,35 @@ def ports_markdown(classes: list[type], arguments: dict) -> str:
 
 
 def _source_comments(cls: type) -> dict[str, str]:
-    """field name -> the comment at the end of its line in the class source (the unit, e.g. `# deg`)."""
+    """field name -> the comment at the end of its line in the class source (the unit, e.g. `# deg`), and in its
+    dataclass bases' for the fields it inherits."""
     out = {}
-    tokens = tokenize.generate_tokens(io.StringIO(inspect.getsource(cls)).readline)
-    current = None
-    for tok in tokens:
-        if tok.type == tokenize.NAME and tok.start[1] == 4 and current is None:
-            current = tok.string
-        elif tok.type == tokenize.COMMENT and current:
-            out[current] = tok.string.lstrip("# ").strip()
-        if tok.type == tokenize.NEWLINE:
-            current = None
+    for source in [c for c in reversed(cls.__mro__) if dataclasses.is_dataclass(c)]:
+        tokens = tokenize.generate_tokens(io.StringIO(inspect.getsource(source)).readline)
+        current = None
+        for tok in tokens:
+            if tok.type == tokenize.NAME and tok.start[1] == 4 and current is None:
+                current = tok.string
+            elif tok.type == tokenize.COMMENT and current:
+                out[current] = tok.string.lstrip("# ").strip()
+            if tok.type == tokenize.NEWLINE:
+                current = None
     return out
 
 
 def args_descriptions(cls: type) -> dict[str, tuple[str, str]]:
-    """field name -> (unit, description) from the class docstring's `Args:` text. Fields listed together
-    (`a [m], b [rad]: noise`) share the description; a `[unit]` right after a name is its unit."""
-    doc = inspect.getdoc(cls) or ""
+    """field name -> (unit, description) from the class docstring's `Args:` text, and its dataclass bases' for the
+    fields it inherits. Fields listed together (`a [m], b [rad]: noise`) share the description; a `[unit]` right
+    after a name is its unit."""
+    out = {}
+    for base in reversed(cls.__mro__[1:]):
+        if dataclasses.is_dataclass(base):
+            out.update(_own_args_descriptions(base))
+    return {**out, **_own_args_descriptions(cls)}
+
+
+def _own_args_descriptions(cls: type) -> dict[str, tuple[str, str]]:
+    doc = cls.__doc__ or ""
     text = " ".join(doc.split("Args:", 1)[-1].split())
     names = [f.name for f in dataclasses.fields(cls)]
     label = re.compile(r"(?:^|(?<=\. )|(?<=, )|(?<=; ))(" + "|".join(map(re.escape, names)) +

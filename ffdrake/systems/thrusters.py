@@ -165,11 +165,12 @@ class ThrusterPorts:
 
 
 def add_thrusters(builder: DiagramBuilder, plant: MultibodyPlant, model: RobotModel, layout: ThrusterLayout,
-                  gains: MomentumGains, X_WT: RigidTransform, *, h_cmd=(0.0,) * 6, start_s: float = 0.0,
-                  rate_hz: float = 10.0) -> ThrusterPorts:
+                  gains: MomentumGains, X_WT: RigidTransform, robot_state: OutputPort, *, h_cmd=(0.0,) * 6,
+                  start_s: float = 0.0, rate_hz: float = 10.0) -> ThrusterPorts:
     """Add the momentum manager (`model`: the controller's), Drake's Propeller into the plant's
-    applied_spatial_force port, and the integrators of the thrusts and of the wrench about To. The caller connects
-    the manager's inputs `q`, `ee_pose`, `h` (measurements and the estimate)."""
+    applied_spatial_force port, and the integrators of the thrusts and of the wrench about To (from the robot's
+    own Drake state `robot_state`: the plant's state port, or the robot instance's where the plant holds a target
+    too). The caller connects the manager's inputs `q`, `ee_pose`, `h` (the measurements and the estimate in T)."""
     manager = builder.AddNamedSystem("momentum_manager", MomentumManager(model, layout, gains, h_cmd=h_cmd,
                                                                          start_s=start_s, rate_hz=rate_hz))
     propeller = builder.AddNamedSystem("thrusters", Propeller(propeller_infos(plant, layout)))
@@ -179,7 +180,7 @@ def add_thrusters(builder: DiagramBuilder, plant: MultibodyPlant, model: RobotMo
     impulse = builder.AddNamedSystem("thruster_impulse", Integrator(layout.m))
     builder.Connect(manager.GetOutputPort("thrust"), impulse.get_input_port())
     to_target = builder.AddNamedSystem("thruster_wrench_T", WrenchInTarget(model.n, X_WT))
-    builder.Connect(plant.get_state_output_port(), to_target.GetInputPort("plant_state"))
+    builder.Connect(robot_state, to_target.GetInputPort("plant_state"))
     builder.Connect(manager.GetOutputPort("wrench"), to_target.GetInputPort("wrench"))
     momentum = builder.AddNamedSystem("thruster_momentum", Integrator(6))
     builder.Connect(to_target.GetOutputPort("wrench_T"), momentum.get_input_port())

@@ -1,0 +1,211 @@
+"""The scenario schema: the dataclasses a scenario YAML file is read into (pydrake.common.yaml.yaml_load_typed),
+every field with its unit and default."""
+
+from dataclasses import dataclass, field
+
+@dataclass
+class GainsConfig:
+    """Gains of (17)/(30)/(49). Args:
+        K_t: translational stiffness [N/m]. K_r: rotational stiffness [N m/rad].
+        D_t: translational damping [N s/m]. D_r: rotational damping [N m s/rad].
+        D_n: null-space damping [N m s/rad] on v_n (the redundant joints' rate, see dynamics.nullspace_basis).
+    """
+
+    K_t: float = 165.0  # N/m
+    K_r: float = 20.0  # N m/rad
+    D_t: float = 175.0  # N s/m
+    D_r: float = 20.0  # N m s/rad
+    D_n: float = 40.0  # N m s/rad
+
+
+@dataclass
+class SamplingConfig:
+    """A sensor's sampling and transport delay (the fields every sensor config starts with). Args:
+        sample_rate_hz: 0 = continuous; else a zero-order hold at that rate (and the noise is drawn per sample).
+        delay_s: transport delay [s], a whole number of samples. period: noise sample period when continuous [s].
+    """
+
+    sample_rate_hz: float = 0.0  # Hz
+    delay_s: float = 0.0  # s
+    period: float = 1e-3  # s
+
+
+@dataclass
+class CameraConfig(SamplingConfig):
+    """The end-effector camera: white Gaussian noise (per axis), bias, sampling and transport delay. Args:
+        position [m], angle [rad], linear_velocity [m/s], angular_velocity [rad/s]: noise standard deviations.
+        bias_position [m] (in T), bias_angle [rad] (rotation vector in E), bias_twist [m/s, rad/s] (6): biases.
+        The sampling and delay: SamplingConfig.
+    """
+
+    position: float = 0.0  # m
+    angle: float = 0.0  # rad
+    linear_velocity: float = 0.0  # m/s
+    angular_velocity: float = 0.0  # rad/s
+    bias_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m
+    bias_angle: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad
+    bias_twist: list[float] = field(default_factory=lambda: [0.0] * 6)  # m/s, rad/s
+
+
+@dataclass
+class JointSensorConfig(SamplingConfig):
+    """The joint encoders and rate sensors. Args:
+        q [rad], qdot [rad/s]: noise standard deviations. bias_q [rad], bias_qdot [rad/s]: biases (all joints).
+        The sampling and delay: SamplingConfig.
+    """
+
+    q: float = 0.0  # rad
+    qdot: float = 0.0  # rad/s
+    bias_q: float = 0.0  # rad
+    bias_qdot: float = 0.0  # rad/s
+
+
+@dataclass
+class TargetSensorConfig(SamplingConfig):
+    """The target-state input: G's pose, twist and acceleration relative to the inertial frame as the controller
+    reads them (the truth by default). White noise (standard deviations, per axis) on the twist V_G and the
+    acceleration A_G (body frame G) and a bias on the twist; sampling and transport delay. Args:
+        linear_velocity [m/s], angular_velocity [rad/s], linear_acceleration [m/s^2], angular_acceleration
+        [rad/s^2]: noise. bias_twist [m/s, rad/s] (6): a bias on the twist. The sampling and delay:
+        SamplingConfig.
+    """
+
+    linear_velocity: float = 0.0  # m/s
+    angular_velocity: float = 0.0  # rad/s
+    linear_acceleration: float = 0.0  # m/s^2
+    angular_acceleration: float = 0.0  # rad/s^2
+    bias_twist: list[float] = field(default_factory=lambda: [0.0] * 6)  # m/s, rad/s
+
+
+@dataclass
+class TargetConfig:
+    """A tumbling target: the target becomes a second free body whose grasp frame G the end effector
+    must reach and hold; G starts at the paper's target pose (target_dp_cm, target_dphi_deg). Args:
+        model: "" = no target body (T fixed in inertial space, as in the paper); else a packaged target
+            (`target_satellite`) or an SDF file (in a scenario file, relative to its folder) of one link.
+        grasp_frame: the name of G in the target's model.
+        rate_deg_s: the initial tumble rate [deg/s]. axis: its axis in the target's body frame (normalised; a
+            non-principal axis nutates). com_velocity_mm_s: the target CoM's initial velocity in W [mm/s].
+        sensor: the target-state input's noise, bias, rate and delay (TargetSensorConfig).
+    """
+
+    model: str = ""
+    grasp_frame: str = "grasp"
+    rate_deg_s: float = 0.0  # deg/s
+    axis: list[float] = field(default_factory=lambda: [1.0, 0.6, 0.3])  # in the target's body frame
+    com_velocity_mm_s: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # mm/s
+    sensor: TargetSensorConfig = field(default_factory=TargetSensorConfig)
+
+
+@dataclass
+class ThrusterConfig:
+    """Base thrusters that dump the momentum (ffdrake.thrusters, ffdrake.momentum_management). Args:
+        enabled: add the thrusters (off: the paper's free-floating plant).
+        compensate: the laws with momentum (decoupling, fl) cancel the thrust (controllers.thrust_compensation,
+            from (28) with h-dot != 0); False: the naive variant, the law unchanged (h-dot = 0 assumed). PD (49)
+            ignores h and is never compensated: the baseline under the same actuation.
+        layout: the thruster layout (thrusters.LAYOUTS). size_m: the base cube's side [m] (Table I). lever_m: the
+            thrusters' offset on a face [m] (0 = 0.4 size_m). f_max_N: the largest thrust of each [N].
+        start_s: when the dumping starts [s] (the first command sample at or after it). rate_hz: the command rate.
+        k_linear, k_angular: K_h of the momentum law [1/s]. h_cmd: the commanded momentum about To in T (with a
+            tumbling target, T is the inertial frame G occupies at t = 0) [kg m/s (3); kg m^2/s (3)] (empty =
+            zero). isp_s: the specific impulse of the propellant [s].
+    """
+
+    enabled: bool = False
+    compensate: bool = True
+    layout: str = "faces12"
+    size_m: float = 1.17  # m
+    lever_m: float = 0.0  # m (0 = 0.4 size_m)
+    f_max_N: float = 10.0  # N
+    start_s: float = 0.0  # s
+    rate_hz: float = 10.0  # Hz
+    k_linear: float = 1.0  # 1/s
+    k_angular: float = 1.0  # 1/s
+    h_cmd: list[float] = field(default_factory=list)  # kg m/s, kg m^2/s
+    isp_s: float = 220.0  # s (hydrazine)
+
+
+@dataclass
+class ObserverConfig:
+    """The momentum-aware observer (ffdrake.observer; docs/observer.md): when enabled, the controllers read its
+    estimate at the control rate instead of the sensors and (46)-(48). The camera's rate and latency are
+    camera.sample_rate_hz and camera.delay_s (a whole number of control periods); the encoders are read at every
+    control tick. Args:
+        enabled: use the observer (needs control_rate_hz > 0 and camera.sample_rate_hz > 0).
+        position_std [m], angle_std [rad]: the camera noise the filter assumes (0 = the camera's own, camera.position
+            and camera.angle); the encoder and twist noise it assumes are the sensors' own.
+        pose_random_walk: [position m/sqrt(s), angle rad/sqrt(s)]: process noise on the base pose (model error).
+        momentum_random_walk: [linear kg m/s/sqrt(s), angular kg m^2/s/sqrt(s)]: process noise on h (0 = conserved).
+        initial_momentum_std: [linear kg m/s, angular kg m^2/s]: added to h's initial covariance.
+    """
+
+    enabled: bool = False
+    position_std: float = 0.0  # m
+    angle_std: float = 0.0  # rad
+    pose_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # m/sqrt(s), rad/sqrt(s)
+    momentum_random_walk: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s/sqrt(s), kg m^2/s/sqrt(s)
+    initial_momentum_std: list[float] = field(default_factory=lambda: [0.0, 0.0])  # kg m/s, kg m^2/s
+
+
+@dataclass
+class Scenario:
+    """One run. Args:
+        model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
+            file (in a scenario file, relative to that file's folder; load_scenario makes it absolute).
+        controller_model: the same for the controller's and estimator's own model ("" = the plant's).
+        q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
+        base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
+        base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
+            base twist is then solved from (4) for the given joint rates (and the two fields above are ignored).
+        momentum_scale: multiplies the initial base twist (or base_momentum) (0 = no momentum for zero rates).
+        target_dp_cm: target position step from the initial EE position, in the world frame [cm].
+        target_dphi_deg: target rotation step, roll-pitch-yaw about world axes through the EE [deg].
+        gains: see GainsConfig. controller: "decoupling", "pd" (49) or "fl" (exact feedback linearization).
+        momentum_source: where the decoupling (and fl) controller gets h and v_n: "estimator" (46)-(48) or "truth".
+        control_rate_hz: 0 for continuous control, else the controller's sample rate (a zero-order hold on the plant
+            state it measures, or on its torques: see holds_state).
+        duration_s: simulated time [s]. accuracy: the error-controlled integrator's target accuracy.
+        integrator: Drake integrator scheme (e.g. "runge_kutta3", "radau3"). max_step_s: its largest step [s].
+        fixed_step: take steps of exactly max_step_s without error control (the accuracy is then unused; the
+            schemes "runge_kutta2", "explicit_euler" always do). With sampled control and max_step_s the control
+            period, RK3 takes one step per period either way; the packaged scenarios do so (the error control never
+            shrank a step in their runs; tests/test_scenario.py, and docs/performance.md).
+        publish_period_s: logging period [s]. sigma_0: the bound of the region Q (32); a run stops below it.
+        redundant_joints: 1-based joints forming T_r of footnote 3 (empty = the model's default: joint 3).
+        camera: the EE camera's noise, bias, rate, delay (CameraConfig). joint_sensors: the same for q, qdot
+            (JointSensorConfig). The estimator and controllers see the measured signals, the analysis the true ones.
+        seed: seeds every random draw of the run.
+        target: a tumbling target (TargetConfig; none by default).
+        thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
+        observer: the momentum-aware observer between the sensors and the controller (ObserverConfig).
+    """
+
+    model: str = "free_floating_7dof"
+    controller_model: str = ""
+    q0_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # deg
+    qdot0_deg_s: list[float] = field(default_factory=list)  # deg/s
+    base_linear_velocity_mm_s: list[float] = field(default_factory=lambda: [-2.0, 1.0, 53.0])  # mm/s
+    base_angular_velocity_deg_s: list[float] = field(default_factory=lambda: [-0.2, -3.3, 0.2])  # deg/s
+    base_momentum: list[float] = field(default_factory=list)  # kg m/s (3), kg m^2/s (3)
+    momentum_scale: float = 1.0  # -
+    target_dp_cm: list[float] = field(default_factory=lambda: [-3.5, 0.0, -3.0])  # cm
+    target_dphi_deg: list[float] = field(default_factory=lambda: [0.0, 5.0, 0.0])  # deg
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    controller: str = "decoupling"
+    momentum_source: str = "estimator"
+    control_rate_hz: float = 2000.0  # Hz (0 = continuous)
+    duration_s: float = 30.0  # s
+    accuracy: float = 1e-8  # -
+    integrator: str = "runge_kutta3"
+    max_step_s: float = 0.01  # s
+    fixed_step: bool = False  # True: steps of exactly max_step_s, no error control
+    publish_period_s: float = 0.01  # s
+    sigma_0: float = 0.02  # -
+    redundant_joints: list[int] = field(default_factory=list)  # 1-based
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    joint_sensors: JointSensorConfig = field(default_factory=JointSensorConfig)
+    seed: int = 0
+    target: TargetConfig = field(default_factory=TargetConfig)
+    thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)

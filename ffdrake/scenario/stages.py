@@ -1,0 +1,387 @@
+"""The stages of a scenario's Diagram. build_diagram adds the plant, then runs STAGES in their order: each adds its
+systems to the builder, connects them to the named ports that earlier stages provided and provides its own.
+
+- reference: the target pose X_WT is data; a tumbling target adds the target-state input (G's pose, twist and
+  acceleration, with its noise, sampling and delay);
+- sensing: the joint sensors and the camera (E in T, or E relative to G), then the estimator (46)-(48) or the
+  camera's frames and the observer; the truth monitor;
+- law: decoupling (26), (29), (30), PD (49) or feedback linearization, with a fixed or a moving reference;
+- actuation: the base thrusters where enabled (the momentum manager in the fixed T, the thrust compensation), the
+  torque hold of sampled control, the plant's actuation;
+- logging: one logger per traced port.
+
+A stage's `needs` and `provides` (port names, for a scenario) are data: build_diagram checks them, so a stage that
+reads a port no earlier stage provided fails at once, naming both. A combination that cannot work is refused by
+ffdrake.scenario.checks before any stage runs, never by a missing branch here.
+
+Port names: `plant_state` (the whole plant's Drake state), `robot_state` (the robot's own), `target_state`; the
+law's measurements `q`, `qdot`, `ee_pose`, `ee_twist` (E in T, or E relative to G) and momentum `h`, `v_n` (about
+To in T, or about Go in G); `h_est`, `v_n_est` (the estimate, logged whatever the law reads); `ee_pose_T`, `h_T`
+(in the fixed T, for the momentum manager, where there are thrusters); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`,
+`grasp_acceleration` (as the laws read them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant
+a camera frame is taken); `estimate_all` (the observer's outputs); `tau_law`, `tau`; `thrust`, `thruster_wrench`,
+`thruster_impulse`, `thrust_momentum`. An input port that a later stage must feed (the observer's `wrench`, fed by
+the thrusters) is left in `Wiring.open_inputs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.primitives import Adder, LogVectorOutput, ZeroOrderHold
+
+from ffdrake.errors import ScenarioError
+from ffdrake.layouts import GRASP_MOTION, traced_signals
+from ffdrake.momentum_management import MomentumGains
+from ffdrake.plant import FreeFloatingPlant
+from ffdrake.scenario.schema import Scenario
+from ffdrake.scenario.start import Start, linear_target, observer_settings, scenario_layout
+from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
+                             JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
+                             add_sampling_and_delay)
+from ffdrake.systems.frames import GraspFrameChange
+from ffdrake.systems.observer import CameraFrames, MomentumObserver
+from ffdrake.systems.target import (GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator,
+                                    TrackingTruthMonitor)
+from ffdrake.systems.thrusters import ThrustCompensation, add_thrusters
+
+MEASUREMENTS = ("q", "qdot", "ee_pose", "ee_twist")
+GRASP = tuple(name for name, _ in GRASP_MOTION.fields)
+THRUSTER_PORTS = ("thrust", "thruster_wrench", "thruster_impulse", "thrust_momentum")
+
+
+@dataclass
+class Wiring:
+    """What the stages share while a Diagram is built: the builder, the scenario, its plant and start, whether the
+    plant state is held at the control rate (`hold_state`), the named ports provided so far, the input ports a
+    later stage must connect, and the loggers."""
+
+    builder: DiagramBuilder
+    s: Scenario
+    ffp: FreeFloatingPlant
+    start: Start
+    hold_state: bool
+    ports: dict[str, OutputPort] = field(default_factory=dict)
+    open_inputs: dict[str, InputPort] = field(default_factory=dict)
+    loggers: dict = field(default_factory=dict)
+
+    def port(self, name: str) -> OutputPort:
+        return self.ports[name]
+
+    def connect(self, name: str, system, input_name: str | None = None) -> None:
+        """Connect the provided port `name` to `system`'s input `input_name` (default: the same name)."""
+        self.builder.Connect(self.ports[name], system.GetInputPort(input_name or name))
+
+    def add(self, name: str, system):
+        return self.builder.AddNamedSystem(name, system)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage: its name, the ports it needs and provides for a scenario, and the function that adds it."""
+
+    name: str
+    needs: Callable[[Scenario], tuple[str, ...]]
+    provides: Callable[[Scenario], tuple[str, ...]]
+    add: Callable[[Wiring], None]
+
+
+def _sampled(w: Wiring, system, names: tuple[str, ...], cfg, *, rate_hz: float | None = None) -> dict:
+    """{name: the output port `name` of `system` behind cfg's sampling and delay (add_sampling_and_delay; rate_hz
+    overrides cfg.sample_rate_hz)}."""
+    rate = cfg.sample_rate_hz if rate_hz is None else rate_hz
+    return {name: add_sampling_and_delay(w.builder, system.GetOutputPort(name), f"{name}_sensor", rate_hz=rate,
+                                         delay_s=cfg.delay_s) for name in names}
+
+
+def _noise_period(cfg) -> float:
+    """The period of a sensor's noise draws [s]: its sample period where it samples, else cfg.period."""
+    return 1.0 / cfg.sample_rate_hz if cfg.sample_rate_hz else cfg.period
+
+
+# --- reference --------------------------------------------------------------------------------------------------
+
+def _reference_needs(s: Scenario) -> tuple[str, ...]:
+    return ("target_state",) if s.target.model else ()
+
+
+def _reference_provides(s: Scenario) -> tuple[str, ...]:
+    return GRASP + ("grasp_pose_now", "grasp_twist_now") if s.target.model else ()
+
+
+def _add_reference(w: Wiring) -> None:
+    """A tumbling target's target-state input (TargetStateSensor "target_sensor"), sampled and delayed as
+    target.sensor says; with the observer it is read at the control ticks at least (the laws' inputs are then held
+    between ticks, as the observer's outputs are)."""
+    s = w.s
+    if not s.target.model:
+        return
+    ts = s.target.sensor
+    sensor = w.add("target_sensor", TargetStateSensor(
+        w.start.body, noise_linear_velocity=ts.linear_velocity, noise_angular_velocity=ts.angular_velocity,
+        noise_linear_acceleration=ts.linear_acceleration, noise_angular_acceleration=ts.angular_acceleration,
+        bias_twist=ts.bias_twist, noise_period=_noise_period(ts), seed=s.seed))
+    w.connect("target_state", sensor)
+    rate = ts.sample_rate_hz or (s.control_rate_hz if s.observer.enabled else 0.0)
+    w.ports.update(_sampled(w, sensor, GRASP, ts, rate_hz=rate))
+    w.ports["grasp_pose_now"] = sensor.GetOutputPort("grasp_pose")
+    w.ports["grasp_twist_now"] = sensor.GetOutputPort("grasp_twist")
+
+
+# --- sensing ----------------------------------------------------------------------------------------------------
+
+def _sensing_needs(s: Scenario) -> tuple[str, ...]:
+    return ("plant_state", "robot_state") + (_reference_provides(s) + ("target_state",) if s.target.model else ())
+
+
+def _sensing_provides(s: Scenario) -> tuple[str, ...]:
+    observer = ("estimate_all",) if s.observer.enabled else ()
+    in_T = ("ee_pose_T", "h_T") if s.thrusters.enabled else ()
+    return MEASUREMENTS + ("h", "v_n", "h_est", "v_n_est", "truth", "h_true", "v_n_true") + observer + in_T
+
+
+def _joint_sensors(w: Wiring, noise_period: float):
+    js = w.s.joint_sensors
+    return w.add("joint_sensors", JointSensors(
+        w.start.plant_model.n, noise_q=js.q, noise_qdot=js.qdot, bias_q=js.bias_q, bias_qdot=js.bias_qdot,
+        noise_period=noise_period, seed=w.s.seed))
+
+
+def _camera(w: Wiring, noise_period: float):
+    """The tip camera: E in T (EndEffectorCamera), or E relative to G (GraspCamera, with `target_state`)."""
+    c = w.s.camera
+    noise = dict(noise_position=c.position, noise_angle=c.angle, noise_linear_velocity=c.linear_velocity,
+                 noise_angular_velocity=c.angular_velocity, bias_position=c.bias_position, bias_angle=c.bias_angle,
+                 bias_twist=c.bias_twist, noise_period=noise_period, seed=w.s.seed)
+    model = w.start.plant_model
+    if w.s.target.model:
+        camera = w.add("camera", GraspCamera(model, w.start.body, **noise))
+        w.connect("target_state", camera)
+        return camera
+    return w.add("camera", EndEffectorCamera(model, w.start.X_WT, **noise))
+
+
+def _add_sensing(w: Wiring) -> None:
+    s = w.s
+    measured, estimator = _observed(w) if s.observer.enabled else _estimated(w)
+    w.ports.update(measured)
+    model, target = w.start.plant_model, s.target.model
+    truth = w.add("truth", TrackingTruthMonitor(model, w.start.body) if target else TruthMonitor(model, w.start.X_WT))
+    w.connect("robot_state", truth, "plant_state")
+    if target:
+        w.connect("target_state", truth)
+    w.ports.update(truth=truth.GetOutputPort("all"), h_true=truth.GetOutputPort("h_true"),
+                   v_n_true=truth.GetOutputPort("v_n_true"))
+    truth_source = s.momentum_source == "truth" and s.controller != "pd"
+    w.ports["h"] = w.ports["h_true"] if truth_source else w.ports["h_est"]
+    w.ports["v_n"] = w.ports["v_n_true"] if truth_source else w.ports["v_n_est"]
+    if target and s.thrusters.enabled and not s.observer.enabled:  # the manager works in the fixed T
+        to_T = w.add("estimate_in_target", GraspFrameChange(w.start.X_WT, to="T", twist=False))
+        w.connect("grasp_pose", to_T)
+        w.connect("ee_pose", to_T)
+        w.connect("h_est", to_T, "h")
+        w.ports.update(ee_pose_T=to_T.GetOutputPort("ee_pose"), h_T=to_T.GetOutputPort("h"))
+    elif not target:
+        w.ports.update(ee_pose_T=w.ports["ee_pose"], h_T=w.ports["h_est"])
+
+
+def _estimated(w: Wiring):
+    """The sensors (sampled and delayed as configured, behind a state hold where `hold_state`) and the estimator
+    (46)-(48) (TrackingEstimator with a target): ({port name: port}, the estimator)."""
+    s, start = w.s, w.start
+    sensed = w.port("robot_state")
+    if w.hold_state:
+        sampler = w.add("state_sampler", ZeroOrderHold(1.0 / s.control_rate_hz, sensed.size()))
+        w.builder.Connect(sensed, sampler.get_input_port())
+        sensed = sampler.get_output_port()
+    joints = _joint_sensors(w, _noise_period(s.joint_sensors))
+    camera = _camera(w, _noise_period(s.camera))
+    measured = {**_sampled(w, joints, ("q", "qdot"), s.joint_sensors),
+                **_sampled(w, camera, ("ee_pose", "ee_twist"), s.camera)}
+    if s.target.model:
+        estimator = w.add("estimator", TrackingEstimator(start.controller_model))
+        for name in GRASP:
+            w.connect(name, estimator)
+    else:
+        estimator = w.add("estimator", MomentumEstimator(start.controller_model))
+    for name, port in measured.items():
+        w.builder.Connect(port, estimator.GetInputPort(name))
+    for system in (joints, camera):
+        w.builder.Connect(sensed, system.GetInputPort("plant_state"))
+    return {**measured, "h_est": estimator.GetOutputPort("h"), "v_n_est": estimator.GetOutputPort("v_n")}, estimator
+
+
+def _observed(w: Wiring):
+    """The observer's chain: the encoders read at every control tick, the camera's frames at camera.sample_rate_hz
+    arriving camera.delay_s late (CameraFrames), the observer (MomentumObserver, the controller's model) in the
+    fixed T. With a tumbling target the camera sees E relative to G: each frame is moved into T with G's pose and
+    twist at the instant it is taken (GraspFrameChange "frame_in_target", before CameraFrames), so a late frame is
+    a frame of the fixed T and is re-propagated as one; the observer's estimate is moved back to G at each tick for
+    the laws ("estimate_in_grasp", with G's motion as the laws read it). ({port name: port}, the observer)."""
+    s, start = w.s, w.start
+    c, f = s.camera, s.control_rate_hz
+    joints = _joint_sensors(w, 1.0 / f)
+    camera = _camera(w, 1.0 / c.sample_rate_hz)
+    frames = w.add("camera_frames", CameraFrames(f, c.sample_rate_hz, int(round(c.delay_s * f))))
+    observer = w.add("observer", MomentumObserver(start.controller_model,
+                                                  observer_settings(s, start.controller_model),
+                                                  wrench=s.thrusters.enabled))
+    for system in (joints, camera):
+        w.connect("robot_state", system, "plant_state")
+    frame = {name: camera.GetOutputPort(name) for name in ("ee_pose", "ee_twist")}
+    if s.target.model:
+        to_T = w.add("frame_in_target", GraspFrameChange(start.X_WT, to="T", momentum=False))
+        w.connect("grasp_pose_now", to_T, "grasp_pose")
+        w.connect("grasp_twist_now", to_T, "grasp_twist")
+        for name, port in frame.items():
+            w.builder.Connect(port, to_T.GetInputPort(name))
+        frame = {name: to_T.GetOutputPort(name) for name in frame}
+    for name, port in frame.items():
+        w.builder.Connect(port, frames.GetInputPort(name))
+    w.builder.Connect(frames.GetOutputPort("frame"), observer.GetInputPort("frame"))
+    for name in ("q", "qdot"):
+        w.builder.Connect(joints.GetOutputPort(name), observer.GetInputPort(name))
+    if s.thrusters.enabled:  # h follows the thrust in the observer's propagation
+        w.open_inputs["wrench"] = observer.GetInputPort("wrench")
+    out = {name: observer.GetOutputPort(name) for name in MEASUREMENTS}
+    out.update(h_est=observer.GetOutputPort("h"), v_n_est=observer.GetOutputPort("v_n"),
+               estimate_all=observer.GetOutputPort("all"))
+    if s.target.model:
+        w.ports.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
+        to_G = w.add("estimate_in_grasp", GraspFrameChange(start.X_WT, to="G", ready=True))
+        for name in ("grasp_pose", "grasp_twist"):
+            w.connect(name, to_G)
+        for name in ("ee_pose", "ee_twist"):
+            w.builder.Connect(out[name], to_G.GetInputPort(name))
+        w.builder.Connect(out["h_est"], to_G.GetInputPort("h"))
+        w.builder.Connect(observer.GetOutputPort("ready"), to_G.GetInputPort("ready"))
+        out.update(ee_pose=to_G.GetOutputPort("ee_pose"), ee_twist=to_G.GetOutputPort("ee_twist"),
+                   h_est=to_G.GetOutputPort("h"))
+    return out, observer
+
+
+# --- law --------------------------------------------------------------------------------------------------------
+
+def _law_needs(s: Scenario) -> tuple[str, ...]:
+    return MEASUREMENTS + (() if s.controller == "pd" else ("h", "v_n")) + (GRASP if s.target.model else ())
+
+
+def _add_law(w: Wiring) -> None:
+    s, start = w.s, w.start
+    model, gains = start.controller_model, start.gains
+    target = linear_target(model, start.x0, start.X_WT, gains) if s.controller == "fl" else None
+    if s.target.model:
+        law = TrackingController(model, gains, s.controller, target=target)
+    elif s.controller == "decoupling":
+        law = MomentumDecouplingController(model, gains)
+    elif s.controller == "fl":
+        law = FeedbackLinearizationController(model, gains, target)
+    else:
+        law = GeneralizedJacobianPD(model, gains)
+    controller = w.add("controller", law)
+    for name in _law_needs(s):
+        w.connect(name, controller)
+    w.ports["tau_law"] = controller.GetOutputPort("tau")
+
+
+# --- actuation --------------------------------------------------------------------------------------------------
+
+def _actuation_needs(s: Scenario) -> tuple[str, ...]:
+    return ("tau_law",) + (("robot_state", "q", "ee_pose_T", "h_T") if s.thrusters.enabled else ())
+
+
+def _actuation_provides(s: Scenario) -> tuple[str, ...]:
+    return ("tau",) + (THRUSTER_PORTS if s.thrusters.enabled else ())
+
+
+def _add_actuation(w: Wiring) -> None:
+    """The thrusters (their manager on the measurements in the fixed T), the thrust compensation of the laws with
+    momentum, the torque hold (sampled control, unless the state is held or the observer's outputs are), and the
+    plant's actuation input."""
+    s, start, n = w.s, w.start, w.start.plant_model.n
+    tau = w.port("tau_law")
+    if s.thrusters.enabled:
+        th = s.thrusters
+        ports = add_thrusters(w.builder, w.ffp.plant, start.controller_model, scenario_layout(s),
+                              MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular), start.X_WT,
+                              w.port("robot_state"), h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s,
+                              rate_hz=th.rate_hz)
+        for name, port in (("q", "q"), ("ee_pose", "ee_pose_T"), ("h", "h_T")):
+            w.connect(port, ports.manager, name)
+        if "wrench" in w.open_inputs:
+            w.builder.Connect(ports.wrench, w.open_inputs.pop("wrench"))
+        w.ports.update(thrust=ports.thrust, thruster_wrench=ports.wrench, thruster_impulse=ports.impulse,
+                       thrust_momentum=ports.thrust_momentum)
+        if th.compensate and s.controller != "pd":
+            compensation = w.add("thrust_compensation", ThrustCompensation(start.controller_model))
+            w.connect("q", compensation)
+            w.builder.Connect(ports.wrench, compensation.GetInputPort("wrench"))
+            total = w.add("torque_sum", Adder(2, n))
+            w.builder.Connect(tau, total.get_input_port(0))
+            w.builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
+            tau = total.get_output_port()
+    if s.control_rate_hz > 0 and not w.hold_state and not s.observer.enabled:
+        hold = w.add("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
+        w.builder.Connect(tau, hold.get_input_port())
+        tau = hold.get_output_port()
+    w.builder.Connect(tau, w.ffp.plant.get_actuation_input_port())
+    w.ports["tau"] = tau
+
+
+# --- logging ----------------------------------------------------------------------------------------------------
+
+def logged_ports(s: Scenario) -> tuple[tuple[str, str], ...]:
+    """(logger name, port name) of every logger, in order (layouts.logged_signals gives their layouts)."""
+    out = (("state", "plant_state"), ("truth", "truth"), ("h_est", "h_est"), ("v_n", "v_n_est"), ("tau", "tau"))
+    if s.observer.enabled:
+        out += (("observer", "estimate_all"),)
+    if s.thrusters.enabled:
+        out += tuple((name, name) for name in THRUSTER_PORTS)
+    return out
+
+
+def _add_logging(w: Wiring) -> None:
+    """One LogVectorOutput ("log_NAME") per logged port, at publish_period_s."""
+    for name, port in logged_ports(w.s):
+        w.loggers[name] = LogVectorOutput(w.port(port), w.builder, w.s.publish_period_s)
+        w.loggers[name].set_name(f"log_{name}")
+
+
+STAGES = (
+    Stage("reference", _reference_needs, _reference_provides, _add_reference),
+    Stage("sensing", _sensing_needs, _sensing_provides, _add_sensing),
+    Stage("law", _law_needs, lambda s: ("tau_law",), _add_law),
+    Stage("actuation", _actuation_needs, _actuation_provides, _add_actuation),
+    Stage("logging", lambda s: tuple(port for _, port in logged_ports(s)), lambda s: (), _add_logging),
+)
+
+
+def run_stages(w: Wiring, stages=STAGES) -> None:
+    """Run the stages in order, checking that each finds what it needs and provides what it declares, and that no
+    input port is left open at the end (a wiring bug: it names the stage and the ports)."""
+    for stage in stages:
+        missing = [name for name in stage.needs(w.s) if name not in w.ports]
+        if missing:
+            raise RuntimeError(f"stage {stage.name!r} needs {missing}, which no earlier stage provided")
+        stage.add(w)
+        absent = [name for name in stage.provides(w.s) if name not in w.ports]
+        if absent:
+            raise RuntimeError(f"stage {stage.name!r} did not provide {absent}")
+    if w.open_inputs:
+        raise RuntimeError(f"input ports left unconnected after the stages: {sorted(w.open_inputs)}")
+
+
+def check_hold_state(s: Scenario, hold_state: bool) -> None:
+    """Refuse a held plant state where the sensors cannot read one."""
+    if not hold_state:
+        return
+    if s.control_rate_hz <= 0:
+        raise ScenarioError("scenario: the plant state can be held only with control_rate_hz > 0.")
+    if s.observer.enabled:
+        raise ScenarioError("scenario: with observer.enabled the sensors read the plant at the control ticks; the "
+                            "plant state is not held.")
+    if s.target.model:
+        raise ScenarioError("scenario: with a tumbling target (target.model) the torque is held, not the plant "
+                            "state (the camera reads the target's state too).")

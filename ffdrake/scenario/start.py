@@ -1,0 +1,138 @@
+"""A scenario's start: the numeric models of its plant and controller, the initial state, the target pose X_WT,
+the gains, the tumbling target's body and its initial state, and the constants of the observer and the thrusters."""
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.framework import DiagramBuilder
+
+from ffdrake import dynamics as dy
+from ffdrake.controllers import Gains, LinearTarget, Measurements
+from ffdrake.errors import ScenarioError
+from ffdrake.models import model_path, target_path
+from ffdrake.observer import Settings
+from ffdrake.plant import PaperState, X_TB_from_world, add_free_floating_plant, robot_model
+from ffdrake.scenario.schema import Scenario
+from ffdrake.target import TargetBody, start_state, target_body
+from ffdrake.thrusters import ThrusterLayout, layout_named
+
+
+@dataclass(frozen=True)
+class Start:
+    """What every stage of build_diagram reads about a scenario's start. plant_model, controller_model: the numeric
+    models (the controller's may differ: robustness studies); x0: the robot's initial state; X_WT: the target pose
+    (with a tumbling target, G's initial pose, the fixed frame T); gains: the laws'; body: the tumbling target's
+    TargetBody (None without one)."""
+
+    plant_model: dy.RobotModel
+    controller_model: dy.RobotModel
+    x0: PaperState
+    X_WT: RigidTransform
+    gains: Gains
+    body: TargetBody | None
+
+
+def scenario_start(s: Scenario, *, controller_model_text: str | None = None) -> Start:
+    """The Start of a validated scenario (`controller_model_text`: SDF text overriding the controller's model)."""
+    plant_model = scenario_robot_model(s)
+    if controller_model_text is not None or s.controller_model:
+        controller_model = scenario_robot_model(s, "controller", model_text=controller_model_text)
+        if controller_model.n != plant_model.n:
+            raise ScenarioError(f"scenario: the controller model has {controller_model.n} joints, the plant "
+                                f"{plant_model.n}.")
+    else:
+        controller_model = plant_model
+    x0 = initial_state(s, plant_model)
+    body = target_body(target_path(s.target.model), s.target.grasp_frame) if s.target.model else None
+    return Start(plant_model=plant_model, controller_model=controller_model, x0=x0,
+                 X_WT=target_pose(s, plant_model, x0), gains=scenario_gains(s, plant_model.r), body=body)
+
+
+def initial_state(s: Scenario, model: dy.RobotModel) -> PaperState:
+    """The initial state: base at the world origin (so B and W coincide at t = 0), q0, qdot0, and the base twist
+    (or the base twist solved from base_momentum through (4)), times momentum_scale."""
+    n = model.n
+    q0 = np.deg2rad(np.asarray(s.q0_deg, dtype=float))
+    qd0 = np.deg2rad(np.asarray(s.qdot0_deg_s, dtype=float)) if s.qdot0_deg_s else np.zeros(n)
+    for key, x in (("q0_deg", q0), ("qdot0_deg_s", qd0)):
+        if x.shape != (n,):
+            raise ScenarioError(f"scenario: '{key}' has {x.size} entries; the model has {n} joints.")
+    if s.base_momentum:
+        kin = model.kinematics(np.eye(3), np.zeros(3), q0, np.zeros(6 + n))
+        H = dy.mass_matrix(kin)
+        hb = s.momentum_scale * np.asarray(s.base_momentum, dtype=float)
+        nu_b = np.linalg.solve(H[:6, :6], hb - H[:6, 6:] @ qd0)
+    else:
+        nu_b = s.momentum_scale * np.concatenate([1e-3 * np.asarray(s.base_linear_velocity_mm_s, dtype=float),
+                                                  np.deg2rad(np.asarray(s.base_angular_velocity_deg_s))])
+    return PaperState(R_WB=np.eye(3), p_WB=np.zeros(3), nu_b=nu_b, q=q0, qdot=qd0)
+
+
+def target_pose(s: Scenario, model: dy.RobotModel, x0: PaperState) -> RigidTransform:
+    """X_WT: the initial EE pose stepped by target_dp_cm (world) and target_dphi_deg (world axes through E)."""
+    R_BE, p_BE = model.ee_pose_in_base(x0.q)
+    R_WE, p_WE = x0.R_WB @ R_BE, x0.p_WB + x0.R_WB @ p_BE
+    R_step = RollPitchYaw(np.deg2rad(s.target_dphi_deg)).ToRotationMatrix().matrix()
+    return RigidTransform(RotationMatrix(R_step @ R_WE), p_WE + 1e-2 * np.asarray(s.target_dp_cm))
+
+
+def initial_target_state(s: Scenario, body, X_WT: RigidTransform) -> np.ndarray:
+    """The target's initial Drake state (13, see ffdrake.target): G at X_WT (the paper's target pose), tumbling at
+    s.target.rate_deg_s about s.target.axis (body frame), its CoM at s.target.com_velocity_mm_s."""
+    t = s.target
+    return start_state(body, X_WT.rotation().matrix(), X_WT.translation(), t.rate_deg_s, t.axis,
+                       1e-3 * np.asarray(t.com_velocity_mm_s, dtype=float))
+
+
+def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str | None = None) -> dy.RobotModel:
+    """The numeric model of a scenario's plant (`s.model`) or of its controller and estimator (which="controller":
+    `s.controller_model`, else the plant's; `model_text`, SDF text, overrides it for robustness studies), with the
+    scenario's `redundant_joints` (footnote 3). Built once per process for each model and choice of redundant
+    joints; the models are shared, not modified."""
+    if which not in ("plant", "controller"):
+        raise ValueError(f"which = {which!r}: give 'plant' or 'controller'.")
+    if model_text is not None and which != "controller":
+        raise ValueError("model_text overrides the controller's model; give which='controller'.")
+    redundant = tuple(j - 1 for j in s.redundant_joints) or None
+    name = s.model if which == "plant" else (s.controller_model or s.model)
+    return _robot_model(str(model_path(name).resolve()), model_text, redundant)
+
+
+@functools.lru_cache(maxsize=32)
+def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None) -> dy.RobotModel:
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+    return robot_model(ffp, redundant=redundant)
+
+
+def linear_target(model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform, gains: Gains) -> LinearTarget:
+    """The linear closed loop that feedback linearization imposes, fixed at the initial state."""
+    R_TB, p_TB = X_TB_from_world(X_WT, x0.R_WB, x0.p_WB)
+    kin = model.kinematics(R_TB, p_TB, x0.q, x0.v)
+    meas = Measurements(q=x0.q, qdot=x0.qdot, R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ x0.v)
+    return LinearTarget.at(model, meas, gains)
+
+
+def scenario_gains(s: Scenario, r: int) -> Gains:
+    g = s.gains
+    return Gains.diagonal(g.K_t, g.K_r, g.D_t, g.D_r, g.D_n, r)
+
+
+def observer_settings(s: Scenario, model: dy.RobotModel):
+    """The filter's constants (ffdrake.observer.Settings) of a scenario with observer.enabled: its noise the
+    sensors' (or observer.position_std / angle_std), its history the camera latency plus two ticks (a frame is
+    processed at the tick it arrives, `latency` ticks after the one it was taken at)."""
+    o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    latency = int(round(c.delay_s * f))
+    return Settings(n=model.n, r=model.r, dt=1.0 / f, history=latency + 2,
+                    position_std=o.position_std or c.position, angle_std=o.angle_std or c.angle,
+                    twist_std=(c.linear_velocity, c.angular_velocity), q_std=js.q, qdot_std=js.qdot,
+                    pose_rw=tuple(o.pose_random_walk), momentum_rw=tuple(o.momentum_random_walk),
+                    momentum_std=tuple(o.initial_momentum_std))
+
+
+def scenario_layout(s: Scenario) -> ThrusterLayout:
+    """The thruster layout of s.thrusters."""
+    th = s.thrusters
+    return layout_named(th.layout, size_m=th.size_m, f_max=th.f_max_N, lever_m=th.lever_m or None)

@@ -1,0 +1,81 @@
+"""The change of frame between the fixed target frame T and a tumbling target's grasp frame G, as a Drake system
+(ffdrake.grasp_frames): what lets the observer and the momentum manager, which work in T, sit beside the tracking
+laws, which read E relative to G."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from ffdrake import grasp_frames as gf
+from ffdrake import layouts
+from ffdrake.systems.common import pose_from_port, pose_to_port
+
+_Z6 = np.zeros(6)
+
+
+class GraspFrameChange(LeafSystem):
+    """E's pose, E's twist and the momentum h moved between G and T at G's current pose.
+
+    `to="T"`: inputs `ee_pose` (X_GE), `ee_twist` (nu_r, E's twist relative to G in E), `h` (about Go in G); outputs
+    `ee_pose` (X_TE), `ee_twist` (nu_e, E's inertial twist in E), `h` (about To in T). `to="G"`: the inverse. Both
+    read `grasp_pose` (X_WG, layouts.POSE) and, with `twist`, `grasp_twist` (V_G = [v_G; w_G] in G); `twist` and
+    `momentum` say which of ee_twist and h it moves. With `ready` (to="G", behind the observer), an input `ready`:
+    while it is 0 the outputs are E at G at rest relative to G and h = 0. Paper order, body frames."""
+
+    def __init__(self, X_WT: RigidTransform, *, to: str, twist: bool = True, momentum: bool = True,
+                 ready: bool = False):
+        super().__init__()
+        if to not in ("T", "G"):
+            raise ValueError(f"to = {to!r}: give 'T' or 'G'.")
+        self._to = to
+        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
+        self._grasp = self.DeclareVectorInputPort("grasp_pose", layouts.POSE.size)
+        self._V_G = self.DeclareVectorInputPort("grasp_twist", 6) if twist else None
+        self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
+        self._nu = self.DeclareVectorInputPort("ee_twist", 6) if twist else None
+        self._h = self.DeclareVectorInputPort("h", 6) if momentum else None
+        self._ready = self.DeclareVectorInputPort("ready", 1) if ready else None
+        inputs = {self.all_input_ports_ticket()}
+        self.DeclareVectorOutputPort("ee_pose", layouts.POSE.size, self._calc_pose, prerequisites_of_calc=inputs)
+        if twist:
+            self.DeclareVectorOutputPort("ee_twist", 6, self._calc_twist, prerequisites_of_calc=inputs)
+        if momentum:
+            self.DeclareVectorOutputPort("h", 6, self._calc_h, prerequisites_of_calc=inputs)
+
+    def _X_TG(self, context):
+        R_WG, p_WG = pose_from_port(self._grasp.Eval(context))
+        return gf.grasp_in_target(self._R_WT, self._p_WT, R_WG, p_WG)
+
+    def _waiting(self, context) -> bool:
+        return self._ready is not None and not self._ready.Eval(context)[0]
+
+    def _moved(self, context):
+        """(R, p, nu) of E in the output frame (nu = 0 without `twist`)."""
+        R_TG, p_TG = self._X_TG(context)
+        R, p = pose_from_port(self._pose.Eval(context))
+        nu, V_G = (self._nu.Eval(context), self._V_G.Eval(context)) if self._nu is not None else (_Z6, _Z6)
+        move = gf.ee_in_target if self._to == "T" else gf.ee_in_grasp
+        return move(R_TG, p_TG, R, p, nu, V_G)
+
+    def _calc_pose(self, context, output):
+        if self._waiting(context):
+            output.SetFromVector(pose_to_port(np.eye(3), np.zeros(3)))
+            return
+        R, p, _ = self._moved(context)
+        output.SetFromVector(pose_to_port(R, p))
+
+    def _calc_twist(self, context, output):
+        if self._waiting(context):
+            output.SetZero()
+            return
+        output.SetFromVector(self._moved(context)[2])
+
+    def _calc_h(self, context, output):
+        if self._waiting(context):
+            output.SetZero()
+            return
+        R_TG, p_TG = self._X_TG(context)
+        move = gf.momentum_in_target if self._to == "T" else gf.momentum_in_grasp
+        output.SetFromVector(move(R_TG, p_TG, self._h.Eval(context)))
