@@ -73,9 +73,41 @@ def quaternion_wxyz_normalized(q: np.ndarray, *, tol: float = 1e-6) -> np.ndarra
 
 
 def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """The rotation matrix of the quaternion [w, x, y, z] (normalised first): Drake's RotationMatrix."""
+    """The rotation matrix of the quaternion q in Drake's order [w, x, y, z] (scalar first), normalised first (any
+    nonzero norm): Drake's RotationMatrix(Quaternion(q / |q|)). Compiled: fast.rotations.rotation_from_quaternion."""
     q = np.asarray(q, dtype=float)
     return RotationMatrix(Quaternion(q / np.sqrt(q @ q))).matrix()
+
+
+# Below this angle [rad] the coefficients sin(t)/t and (1 - cos t)/t^2 of exp([w]^) are their Taylor series to t^2:
+# the series' error (t^4/120) is below 1e-18 there, while (1 - cos t)/t^2 itself cancels to ~1e-16/t^2 relative.
+SMALL_ANGLE = 1e-4
+
+
+def _rodrigues(K: np.ndarray, a: float, b: float) -> np.ndarray:
+    """I + a K + b K^2: Rodrigues' formula, the one home of the rotation of an axis and angle."""
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def rotation_from_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """exp(angle [axis]^): the rotation by `angle` [rad] (any sign) about the unit vector `axis`, as Drake's
+    RotationMatrix(AngleAxis(angle, axis)), by Rodrigues' I + sin K + (1 - cos) K^2 with K = [axis]^ (this rounding,
+    not Eigen's, is the one the region-Q figures of `ffdrake reproduce` were computed with). Compiled:
+    fast.rotations.axis_rotation."""
+    return _rodrigues(skew(axis), np.sin(angle), 1.0 - np.cos(angle))
+
+
+def rotation_from_rotation_vector(w: np.ndarray) -> np.ndarray:
+    """exp([w]^): the rotation by |w| [rad] about w / |w| (the identity at w = 0), as Drake's
+    RotationMatrix(AngleAxis(|w|, w / |w|)), by Rodrigues' I + (sin t / t) [w]^ + ((1 - cos t) / t^2) [w]^2 with
+    t = |w|, the coefficients by their Taylor series below SMALL_ANGLE. Compiled:
+    fast.rotations.rotation_from_rotation_vector."""
+    th = float(np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]))
+    if th < SMALL_ANGLE:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+    return _rodrigues(skew(w), a, b)
 
 
 def pose_error(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:

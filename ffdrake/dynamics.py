@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ffdrake.conventions import cross, skew
+from ffdrake.conventions import cross, rotation_from_axis_angle, skew
 from ffdrake.errors import SingularConfigurationError
 
 SIGMA_FLOOR = 1e-9  # evaluate's default floor: sigma_min(Jhat_m) at or below it is a singular configuration
@@ -110,7 +110,7 @@ class RobotModel:
         for b in self.bodies:
             R_F = R[b.parent] @ b.R_PF
             o = p[b.parent] + R[b.parent] @ b.p_PF
-            R_M = R_F if b.joint is None else R_F @ _axis_rotation(b.axis_F, q[b.joint])
+            R_M = R_F if b.joint is None else R_F @ rotation_from_axis_angle(b.axis_F, q[b.joint])
             R.append(R_M @ b.R_MC)
             p.append(o + R_M @ b.p_MC)
         e = self.ee_body
@@ -151,7 +151,7 @@ class RobotModel:
             else:
                 j = b.joint
                 a = R_F @ b.axis_F
-                R_M = R_F @ _axis_rotation(b.axis_F, q[j])
+                R_M = R_F @ rotation_from_axis_angle(b.axis_F, q[j])
                 w[k] = w[P] + a * qd[j]
                 axes[j], origins[j], origins_dot[j] = a, o, o_dot
                 axes_dot[j] = cross(w[P], a)
@@ -225,13 +225,6 @@ class Kinematics:
     p_RE: np.ndarray
     w_E: np.ndarray
     v_E: np.ndarray
-
-
-def _axis_rotation(a: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by `angle` about the unit axis a (Rodrigues; not Drake's AngleAxis, which rounds otherwise and would
-    move the region-Q predictions of `ffdrake reproduce` by ~4e-9 relative)."""
-    K = skew(a)
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 # ---------------------------------------------------------------------------------------------------------------

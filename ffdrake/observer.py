@@ -1,6 +1,7 @@
-"""The momentum-aware observer (issue 16): an error-state extended Kalman filter on the base pose X_TB and the
-momentum h, propagated at the control rate with the measured joints and corrected by delayed camera frames. The
-functions here are the numpy reference; `step` runs the tick compiled (ffdrake.fast.observer) unless told not to.
+"""The momentum-aware observer for real sensors (a slow, delayed camera and noisy encoders): an error-state extended
+Kalman filter on the base pose X_TB and the momentum h, propagated at the control rate with the measured joints and
+corrected by delayed camera frames. The functions here are the numpy reference; `step` runs the tick compiled
+(ffdrake.fast.observer) unless told not to.
 
 Why this form. Between camera frames the free-floating model needs no torque and no dynamics integration: with the
 momentum h conserved (Sec. II, h-dot = 0; with base thrusters, h-dot = G(X_TB) F_b, their known wrench) and the
@@ -39,21 +40,10 @@ from typing import Callable
 import numpy as np
 
 from ffdrake.controllers import Measurements, base_twist
-from ffdrake.conventions import cross, skew
+from ffdrake.conventions import cross, rotation_from_rotation_vector, skew
 from ffdrake.fast import observer as kernels
 from ffdrake.fast.observer import NX, STD_FLOOR  # noqa: F401  (NX: the error state [dp_TB (T); dtheta_B; dh])
 from ffdrake.momentum_management import wrench_to_target
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """exp([w]^) (Rodrigues), with the Taylor coefficients for tiny angles."""
-    th = float(np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]))
-    K = skew(w)
-    if th < 1e-4:
-        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
-    else:
-        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
-    return np.eye(3) + a * K + b * (K @ K)
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
@@ -156,10 +146,10 @@ def propagate(R: np.ndarray, p: np.ndarray, h: np.ndarray, P: np.ndarray, Hi0: n
     tick k-1 (`error_dynamics`). Returns (R, p, h, P)."""
     w0 = wrench_to_target(R, p) @ F_b
     nu0 = base_twist_from_momentum(R, p, h, Hi0, c0)
-    R1 = R @ exp_so3(dt * nu0[3:])
+    R1 = R @ rotation_from_rotation_vector(dt * nu0[3:])
     p1 = p + dt * (R @ nu0[:3])
     nu1 = base_twist_from_momentum(R1, p1, h + dt * w0, Hi1, c1)
-    R_new = R @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
+    R_new = R @ rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:]))
     p_new = p + 0.5 * dt * (R @ nu0[:3] + R1 @ nu1[:3])
     h_new = h + 0.5 * dt * (w0 + wrench_to_target(R1, p1) @ F_b)
     Fd = error_dynamics(R, p, h, Hi0, nu0, F_b) * dt
@@ -246,7 +236,7 @@ def update(R: np.ndarray, p: np.ndarray, h: np.ndarray, P: np.ndarray, y: np.nda
     dx = K @ y
     IKH = np.eye(NX) - K @ Hm
     P = IKH @ P @ IKH.T + K @ Rn @ K.T
-    return R @ exp_so3(dx[3:6]), p + dx[0:3], h + dx[6:], 0.5 * (P + P.T), S
+    return R @ rotation_from_rotation_vector(dx[3:6]), p + dx[0:3], h + dx[6:], 0.5 * (P + P.T), S
 
 
 def initial_state(terms: JointTerms, qdot: np.ndarray, R_TE: np.ndarray, p_TE: np.ndarray, nu_e: np.ndarray,

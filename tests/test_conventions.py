@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RotationMatrix
+
+from ffdrake.fast import rotations as kernels
 
 from ffdrake.conventions import (
     base_velocity_map,
@@ -15,6 +18,10 @@ from ffdrake.conventions import (
     pose_error,
     quaternion_wxyz_normalized,
     representation_jacobian,
+    rotation_from_axis_angle,
+    rotation_from_quaternion,
+    rotation_from_rotation_vector,
+    SMALL_ANGLE,
     skew,
     spatial_momentum_to_paper,
     spatial_to_body_twist,
@@ -95,8 +102,7 @@ def test_spatial_to_body_twist_and_momentum_to_paper(draw):
 
 def _axis_angle(axis, angle):
     axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    K = skew(axis)
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    return RotationMatrix(AngleAxis(angle, axis)).matrix()
 
 
 def _poses(draw):
@@ -185,3 +191,96 @@ def test_motion_helper_is_the_se3_exponential(draw, motion):
     R_t, p_t = motion.se3_exp(np.concatenate([nu[:3], w]), 0.9e-4)
     np.testing.assert_allclose(R_t, R_closed, atol=1e-12)
     np.testing.assert_allclose(p_t, V_closed @ (nu[:3] * 0.9e-4), atol=1e-12)
+
+
+# The rotations (conventions' numpy references and fast.rotations' kernels) against Drake's RotationMatrix of an
+# AngleAxis / a Quaternion, and the kernel quaternion against RotationMatrix.ToQuaternion. Every entry is O(1) and
+# formed by a handful of products and sums of O(1) numbers, each rounded to half an ulp (1.1e-16): the two
+# computations agree to a few ulps (measured: below 1.3e-15); ROTATION = 1e-14 leaves a margin of ~8x while any wrong
+# sign, transpose, order of [w, x, y, z] or missing half angle is an O(angle) error.
+ROTATION = 1e-14
+
+
+def _edge_angles():
+    """Zero, tiny (below 1e-8, where 1 - cos t rounds to 0), both sides of SMALL_ANGLE, a generic angle, and
+    near and at a half turn."""
+    return [0.0, 1e-300, 1e-12, 1e-9, 3e-8, SMALL_ANGLE * (1 - 1e-12), SMALL_ANGLE, SMALL_ANGLE * (1 + 1e-12),
+            0.3, 2.0, np.pi - 1e-9, np.pi]
+
+
+def _axes(rng):
+    return [e for e in np.eye(3)] + [a / np.linalg.norm(a) for a in rng.normal(size=(4, 3))]
+
+
+def _drake_axis_angle(axis, angle):
+    return RotationMatrix(AngleAxis(angle, axis)).matrix()
+
+
+def test_rotation_vector_matches_drake_angle_axis(rng):
+    cases = [(a, t) for a in _axes(rng) for t in _edge_angles()]
+    cases += [(a / np.linalg.norm(a), np.linalg.norm(a)) for a in rng.normal(size=(20, 3)) * 1.5]
+    for axis, th in cases:
+        w = th * axis
+        expected = _drake_axis_angle(axis, th)
+        np.testing.assert_allclose(rotation_from_rotation_vector(w), expected, rtol=0, atol=ROTATION,
+                                   err_msg=f"w = {w}")
+        np.testing.assert_allclose(kernels.rotation_from_rotation_vector(w), expected, rtol=0, atol=ROTATION,
+                                   err_msg=f"w = {w}")
+    assert np.array_equal(rotation_from_rotation_vector(np.zeros(3)), np.eye(3))
+    assert np.array_equal(kernels.rotation_from_rotation_vector(np.zeros(3)), np.eye(3))
+
+
+def test_rotation_vector_keeps_the_second_order_term_of_tiny_angles():
+    """Below SMALL_ANGLE the Taylor coefficients keep the second-order term [w]^2 / 2 to relative precision, where
+    (1 - cos t) / t^2 would have cancelled (Drake's AngleAxis loses it the same way, so this is checked apart)."""
+    w = 1e-6 * np.array([0.6, -0.8, 0.0])
+    K = skew(w)
+    for R in (rotation_from_rotation_vector(w), kernels.rotation_from_rotation_vector(w)):
+        # With w_2 = 0, R[0, 1] = b K^2[0, 1] alone (no 1 beside it to round against): the Taylor b is exact to
+        # 1e-16 relative, while (1 - cos t) / t^2 at t = 1e-6 is off by ~2e-4 relative (1.1e-16 / 5e-13).
+        np.testing.assert_allclose(R[0, 1], (K @ K)[0, 1] / 2, rtol=1e-9)
+
+
+def test_axis_angle_matches_drake_angle_axis(rng):
+    angles = _edge_angles() + [-a for a in _edge_angles()] + list(rng.uniform(-2 * np.pi, 2 * np.pi, size=8))
+    for axis in _axes(rng):
+        for angle in angles:
+            expected = _drake_axis_angle(axis, angle)
+            np.testing.assert_allclose(rotation_from_axis_angle(axis, angle), expected, rtol=0, atol=ROTATION,
+                                       err_msg=f"axis {axis}, angle {angle}")
+            R = np.empty((3, 3))
+            kernels.axis_rotation(axis[0], axis[1], axis[2], angle, R)
+            # The kernel writes the same products and sums as the numpy reference: equal to rounding.
+            np.testing.assert_allclose(R, expected, rtol=0, atol=ROTATION, err_msg=f"axis {axis}, angle {angle}")
+
+
+def _quaternions(rng):
+    """Random unit quaternions scaled by 0.3-3 (the functions normalise any nonzero norm), both signs of w, the
+    identity, and the half turns (w = 0) about each axis."""
+    out = [np.array([1.0, 0, 0, 0]), np.array([-2.0, 0, 0, 0])] + [np.concatenate([[0.0], e]) for e in np.eye(3)]
+    for q in rng.normal(size=(20, 4)):
+        out.append(q / np.linalg.norm(q) * rng.uniform(0.3, 3.0))
+    out.append(np.array([1e-9, 1.0, -2.0, 0.5]))  # near a half turn
+    return out
+
+
+def test_rotation_from_quaternion_matches_drake(rng):
+    for q in _quaternions(rng):
+        expected = RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
+        np.testing.assert_allclose(rotation_from_quaternion(q), expected, rtol=0, atol=ROTATION, err_msg=f"q = {q}")
+        R = np.empty((3, 3))
+        kernels.rotation_from_quaternion(q, R)
+        np.testing.assert_allclose(R, expected, rtol=0, atol=ROTATION, err_msg=f"q = {q}")
+        # Drake's order is [w, x, y, z]: the scalar part is the cosine of half the angle.
+        assert abs(np.trace(expected) - (4 * (q[0] / np.linalg.norm(q)) ** 2 - 1)) < ROTATION
+
+
+def test_kernel_quaternion_matches_drake_to_quaternion(rng):
+    """Each branch of Shepperd's method (trace largest, R_xx, R_yy, R_zz largest), near half turns, the identity."""
+    rots = [np.eye(3)] + [_drake_axis_angle(e, t) for e in np.eye(3) for t in (2.6, np.pi - 1e-7)]
+    rots += [_drake_axis_angle(a, t) for a in _axes(rng) for t in (1e-9, 0.3, 2.0, 3.1)]
+    for R in rots:
+        expected = RotationMatrix(R).ToQuaternion().wxyz()
+        expected = expected if expected[0] >= 0 else -expected
+        np.testing.assert_allclose(np.array(kernels.quaternion(R)), expected, rtol=0, atol=ROTATION,
+                                   err_msg=f"R =\n{R}")

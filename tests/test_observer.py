@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 
 from ffdrake import layouts
 from ffdrake import observer as ob
-from ffdrake.conventions import skew
+from ffdrake.conventions import rotation_from_rotation_vector, skew
 from ffdrake.fast import FastModel
 
 
@@ -49,7 +49,7 @@ def exact_motion(model, q0, nu_b0, *, rate_hz: float, duration_s: float, seed: i
     def qd_of(t):
         return A * w * np.cos(w * t + ph)
 
-    R0, p0 = ob.exp_so3(np.array([0.1, -0.2, 0.3])), np.array([0.5, -1.0, 2.0])
+    R0, p0 = rotation_from_rotation_vector(np.array([0.1, -0.2, 0.3])), np.array([0.5, -1.0, 2.0])
     t0 = terms_of(q_of(0.0))
     h0 = ob.momentum_about_target(R0, p0, np.linalg.inv(t0.Hb_inv) @ nu_b0 + t0.H_bm @ qd_of(0.0))
     F = np.zeros(6) if F_b is None else np.asarray(F_b, dtype=float)
@@ -105,7 +105,7 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
             t = m.terms[j]
             nu_b = ob.base_twist_from_momentum(m.R[j], m.p[j], m.h[j], t.Hb_inv, t.H_bm @ m.qdot[j])
             e = rng.standard_normal(12)
-            R_TE = m.R[j] @ t.R_BE @ ob.exp_so3(noise.get("angle", 0.0) * e[3:6])
+            R_TE = m.R[j] @ t.R_BE @ rotation_from_rotation_vector(noise.get("angle", 0.0) * e[3:6])
             p_TE = m.p[j] + m.R[j] @ t.p_BE + noise.get("position", 0.0) * e[:3]
             nu_e = t.J @ np.concatenate([nu_b, m.qdot[j]]) + np.repeat(noise.get("twist", (0.0, 0.0)), 3) * e[6:]
             fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
@@ -268,7 +268,7 @@ def _rms_after(traces, t0: float) -> float:
 
 @pytest.mark.slow
 def test_camera30hz_decoupling_holds_below_0p1mm_and_pd_is_10x_worse(camera_runs):
-    """Issue 16's numbers on the packaged scenario: the decoupling control with the observer holds the EE error below
+    """The observer's claims on the packaged scenario: the decoupling control with the observer holds the EE error below
     0.1 mm RMS from 10 s until it leaves Q, PD with the same observer stays at >= 10 times that over 10-12 s."""
     dec, pd = camera_runs["decoupling"], camera_runs["pd"]
     assert dec.t[-1] > 15.0 and dec.stop_reason.startswith(("left Q", "duration"))

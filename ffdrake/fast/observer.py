@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ffdrake.fast.linalg import lu, lu_solve
+from ffdrake.fast.rotations import rotation_from_rotation_vector
 
 NX = 12
 STD_FLOOR = 1e-9  # m, rad: ffdrake.observer.STD_FLOOR (which imports it from here)
@@ -51,18 +52,6 @@ def _skew(w):
 @njit(cache=True)
 def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True)
-def exp_so3(w):
-    """exp([w]^) (ffdrake.observer.exp_so3)."""
-    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    K = _skew(w)
-    if th < 1e-4:
-        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
-    else:
-        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
-    return np.eye(3) + a * K + b * (K @ K)
 
 
 @njit(cache=True)
@@ -155,13 +144,13 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
         F_b = wrench[b]
         w0 = _wrench_to_target(Ra, pa, F_b)
         nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
-        R1 = Ra @ exp_so3(dt * nu0[3:])
+        R1 = Ra @ rotation_from_rotation_vector(dt * nu0[3:])
         p1 = pa + dt * (Ra @ nu0[:3])
         nu1 = _base_twist(R1, p1, ha + dt * w0, Hb_inv[b], c1)
         Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b) * dt
         Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
         P[b] = Phi @ P[a] @ Phi.T + Q
-        R[b] = Ra @ exp_so3(0.5 * dt * (nu0[3:] + nu1[3:]))
+        R[b] = Ra @ rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:]))
         p[b] = pa + 0.5 * dt * (Ra @ nu0[:3] + R1 @ nu1[:3])
         h[b] = ha + 0.5 * dt * (w0 + _wrench_to_target(R1, p1, F_b))
     return -1
@@ -206,7 +195,7 @@ def correct_slot(m, R, p, h, P, J, R_BE, p_BE, R_TE, p_TE, n, cfg, innovation, i
     IKH = np.eye(NX) - Kg @ Hm
     Pn = IKH @ Pm @ IKH.T + Kg @ Rn @ Kg.T
     P[m] = 0.5 * (Pn + Pn.T)
-    R[m] = Rm @ exp_so3(dx[3:6])
+    R[m] = Rm @ rotation_from_rotation_vector(dx[3:6])
     p[m] = pm + dx[0:3]
     h[m] = h[m] + dx[6:]
     for i in range(6):

@@ -1,11 +1,14 @@
-"""Rotations in the compiled path: one kernel each for the quaternion of a rotation matrix, the rotation matrix of a
-quaternion and Rodrigues' formula. The reference path uses Drake's RotationMatrix, Quaternion and AngleAxis, except
-for the joint rotations of RobotModel (dynamics._axis_rotation), whose rounding the analyses' figures depend on."""
+"""Rotations in the compiled path, one kernel each: the quaternion of a rotation matrix, the rotation matrix of a
+quaternion (Drake's order [w, x, y, z]) and Rodrigues' formula, for an axis and angle or a rotation vector. Their
+numpy references are in ffdrake.conventions (Drake's RotationMatrix, Quaternion, and Rodrigues' formula with the
+same rounding as here)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from ffdrake.conventions import SMALL_ANGLE
 
 
 @njit(cache=True)
@@ -57,18 +60,36 @@ def rotation_from_quaternion(x, R):
     R[2, 2] = 1 - 2 * (a * a + b * b)
 
 
+@njit(cache=True, inline="always")
+def _rodrigues(k0, k1, k2, a, b, R):
+    """R <- I + a K + b K^2 with K = [k]^, entry by entry (conventions._rodrigues)."""
+    R[0, 0] = 1.0 + b * (-k2 * k2 - k1 * k1)
+    R[0, 1] = -a * k2 + b * (k1 * k0)
+    R[0, 2] = a * k1 + b * (k2 * k0)
+    R[1, 0] = a * k2 + b * (k0 * k1)
+    R[1, 1] = 1.0 + b * (-k2 * k2 - k0 * k0)
+    R[1, 2] = -a * k0 + b * (k2 * k1)
+    R[2, 0] = -a * k1 + b * (k0 * k2)
+    R[2, 1] = a * k0 + b * (k1 * k2)
+    R[2, 2] = 1.0 + b * (-k1 * k1 - k0 * k0)
+
+
 @njit(cache=True)
 def axis_rotation(a0, a1, a2, angle, R):
-    """R <- the rotation by `angle` about the unit axis (a0, a1, a2): Rodrigues' I + s K + (1 - cos) K^2 with
-    K = [a]^ (dynamics._axis_rotation)."""
-    s = np.sin(angle)
-    c1 = 1.0 - np.cos(angle)
-    R[0, 0] = 1.0 + c1 * (-a2 * a2 - a1 * a1)
-    R[0, 1] = -s * a2 + c1 * (a1 * a0)
-    R[0, 2] = s * a1 + c1 * (a2 * a0)
-    R[1, 0] = s * a2 + c1 * (a0 * a1)
-    R[1, 1] = 1.0 + c1 * (-a2 * a2 - a0 * a0)
-    R[1, 2] = -s * a0 + c1 * (a2 * a1)
-    R[2, 0] = -s * a1 + c1 * (a0 * a2)
-    R[2, 1] = s * a0 + c1 * (a1 * a2)
-    R[2, 2] = 1.0 + c1 * (-a1 * a1 - a0 * a0)
+    """R <- the rotation by `angle` about the unit axis (a0, a1, a2): Rodrigues' I + sin K + (1 - cos) K^2 with
+    K = [a]^ (conventions.rotation_from_axis_angle)."""
+    _rodrigues(a0, a1, a2, np.sin(angle), 1.0 - np.cos(angle), R)
+
+
+@njit(cache=True)
+def rotation_from_rotation_vector(w):
+    """exp([w]^), a new 3x3 array: Rodrigues' formula with the Taylor coefficients below SMALL_ANGLE
+    (conventions.rotation_from_rotation_vector)."""
+    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if th < SMALL_ANGLE:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
+    R = np.empty((3, 3))
+    _rodrigues(w[0], w[1], w[2], a, b, R)
+    return R

@@ -8,12 +8,11 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.eigen_geometry import AngleAxis
-from pydrake.math import RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 from ffdrake import layouts
+from ffdrake.conventions import rotation_from_rotation_vector
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
@@ -23,16 +22,10 @@ from ffdrake.systems.evaluators import Compiled, Computed
 _CAMERA_STREAM, _JOINT_STREAM = 1, 2
 
 
-def white_noise(seed: int, stream: int, t: float, period: float, size: int) -> np.ndarray:
-    """Standard normal noise held over [k period, (k+1) period), seeded by (seed, stream, k)."""
-    k = int(np.floor(t / period + 1e-9))
-    return np.random.default_rng([int(seed), stream, k]).standard_normal(size)
-
-
 class _Draws:
-    """white_noise(seed, stream, t, period, size), remembering the last sample drawn: the outputs of a sensor
-    (and their repeated evaluations within one sample period) share one draw instead of seeding a generator each.
-    Still a pure function of t (the draw depends on the sample index k alone); read-only result."""
+    """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k),
+    remembering the last sample drawn: the outputs of a sensor (and their repeated evaluations within one sample
+    period) share one draw instead of seeding a generator each. A pure function of t; read-only result."""
 
     def __init__(self, seed: int, stream: int, period: float, size: int):
         self._seed, self._stream, self._period, self._size = int(seed), stream, period, size
@@ -124,7 +117,7 @@ class EndEffectorCamera(Diagram):
         _check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
         self._bias_p = np.asarray(bias_position, dtype=float)
-        self._bias_R = _exp_so3(np.asarray(bias_angle, dtype=float))
+        self._bias_R = rotation_from_rotation_vector(np.asarray(bias_angle, dtype=float))
         self._bias_twist = np.asarray(bias_twist, dtype=float)
         # Neither noise nor bias: the outputs are the true pose and twist, which the general formulas below give
         # exactly (R I I = R, p + 0 + 0 = p), so they are packed without them.
@@ -167,7 +160,8 @@ class EndEffectorCamera(Diagram):
             return
         R, p = pose_from_port(y[self._pose])
         e = self._noise(context)
-        y[self._pose] = pose_to_port(R @ self._bias_R @ _exp_so3(e[3:6]), p + self._bias_p + e[0:3])
+        R_noisy = R @ self._bias_R @ rotation_from_rotation_vector(e[3:6])
+        y[self._pose] = pose_to_port(R_noisy, p + self._bias_p + e[0:3])
         y[self._twist] = y[self._twist] + self._bias_twist + e[6:12]
 
 
@@ -200,11 +194,3 @@ def add_sampling_and_delay(builder: DiagramBuilder, port: OutputPort, name: str,
     builder.Connect(port, sampler.get_input_port())
     out = sampler.get_output_port()
     return out
-
-
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    """The rotation of the rotation vector w (Drake's RotationMatrix of an AngleAxis)."""
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    return RotationMatrix(AngleAxis(th, w / th)).matrix()
