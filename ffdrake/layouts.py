@@ -6,6 +6,7 @@ record them and `Traces` names its signals after them. Sizes: n joints, r = n - 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +50,15 @@ class Layout:
         k = self.start(name)
         return slice(k, k + dict(self.fields)[name])
 
+    @functools.cached_property
+    def slices(self) -> dict[str, slice]:
+        """The slice of each field, by name (computed once per layout)."""
+        return {name: slice(k, k + size) for name, k, size in self}
+
+    def span(self, first: str, last: str) -> slice:
+        """The slice from the field `first` through the field `last` (consecutive fields)."""
+        return slice(self.slices[first].start, self.slices[last].stop)
+
     def starts(self, *names: str) -> np.ndarray:
         """The first entries of the named fields (all, in order, by default): the offsets the kernels read."""
         first = {name: k for name, k, _ in self}
@@ -59,11 +69,17 @@ class Layout:
         return {name: x[k:k + size] for name, k, size in self}
 
 
-# Drake's state of the free-floating plant: the base pose (quaternion [w, x, y, z] of R_WB, p_WB), q, Drake's base
-# velocities (angular, then linear, in W) and qdot (see ffdrake.conventions).
+# The base pose, the first entries of Drake's state of the free-floating plant whatever n: the quaternion
+# [w, x, y, z] of R_WB (Drake's order, scalar first) and p_WB.
+BASE_POSE = Layout((("base_quaternion", 4), ("base_position", 3)))
+
+
+@functools.lru_cache(maxsize=None)
 def plant_state(n: int) -> Layout:
-    return Layout((("base_quaternion", 4), ("base_position", 3), ("q", n), ("base_angular_velocity", 3),
-                   ("base_linear_velocity", 3), ("qdot", n)))
+    """Drake's state of the free-floating plant: the base pose (BASE_POSE), q, Drake's base velocities (angular, then
+    linear, in W) and qdot (see ffdrake.conventions). Drake's positions are span("base_quaternion", "q"), its
+    velocities span("base_angular_velocity", "qdot")."""
+    return BASE_POSE + Layout((("q", n), ("base_angular_velocity", 3), ("base_linear_velocity", 3), ("qdot", n)))
 
 
 # A pose port: [p (3); R column-major (9)].
@@ -190,7 +206,7 @@ _OBSERVER_TRACED = {"ee_pose": "ee_pose_est", "ee_twist": "ee_twist_est", "ready
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# A tumbling target (issue 15): a second free body, its grasp frame G, and the laws that track G.
+# A tumbling target: a second free body, its grasp frame G, and the laws that track G.
 
 # The target's Drake state (a free body): the pose of its body frame (quaternion [w, x, y, z], p_WBo) and its spatial
 # velocity (angular, then linear, in W).

@@ -7,6 +7,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
+from ffdrake import layouts
 from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
 from ffdrake.scenario import load_scenario, with_changes
 from ffdrake.simulation import simulate
@@ -43,7 +44,7 @@ def test_joint_noise_statistics_and_bias(model):
     e = np.empty((N_SAMPLES, 7))
     for k in range(N_SAMPLES):
         ctx.SetTime(k * 1e-3)
-        e[k] = js.GetOutputPort("q").Eval(ctx) - x[7:14]
+        e[k] = js.GetOutputPort("q").Eval(ctx) - x[layouts.plant_state(7).slices["q"]]
     # mean within 4 standard errors of the bias; std within 3 % (the std's standard error is std / sqrt(2N) = 0.5 %)
     assert np.abs(e.mean(axis=0) - bias).max() < 4 * std / np.sqrt(N_SAMPLES)
     assert np.abs(e.std(axis=0) / std - 1).max() < 0.03

@@ -6,6 +6,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
+from ffdrake import layouts
 from ffdrake.plant import add_free_floating_plant, paper_state_to_vector, robot_model, PaperState
 from ffdrake.scenario import load_scenario, packaged_scenarios, build_diagram, with_changes
 from ffdrake.simulation import simulate
@@ -38,7 +39,7 @@ def test_ports_and_sizes(robot):
     assert _ports(dec) == ({**meas, "h": 6, "v_n": r}, {"tau": n, "f_e": 6, "f_n": r, "sigma_min": 1})
     pd = GeneralizedJacobianPD(m, gains)
     assert _ports(pd) == (meas, {"tau": n})
-    nx = 2 * n + 13
+    nx = layouts.plant_state(n).size
     assert _ports(JointSensors(n)) == ({"plant_state": nx}, {"q": n, "qdot": n})
     from pydrake.math import RigidTransform
     cam = EndEffectorCamera(m, RigidTransform())

@@ -3,7 +3,7 @@ base), the thrust compensation of the arm's law, the thruster wrench about To (f
 impulse integrators. `add_thrusters` wires them into a scenario's builder.
 
 Conventions: F_b = [force; torque about Bo] in B (the paper's f_b, linear first); h about To in T; Drake's
-plant state x = [quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot].
+plant state x as layouts.plant_state ([quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot]).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from pydrake.systems.primitives import Integrator
 
 from ffdrake import controllers as ctl
 from ffdrake.conventions import rotation_from_quaternion
+from ffdrake.fast import rotations
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
@@ -118,27 +119,29 @@ class WrenchInTarget(LeafSystem):
         if not F.any():
             output.SetZero()
             return
-        _wrench_in_target(self._x.Eval(context), self._R_WT, self._p_WT, F, output.get_mutable_value())
+        x = self._x.Eval(context)
+        _wrench_in_target(x[_QUATERNION], x[_POSITION], self._R_WT, self._p_WT, F, output.get_mutable_value())
+
+
+# Where the base pose is in Drake's plant state x (whatever n).
+_QUATERNION, _POSITION = layouts.BASE_POSE.slices["base_quaternion"], layouts.BASE_POSE.slices["base_position"]
 
 
 def wrench_in_target(x: np.ndarray, X_WT: RigidTransform, F_b: np.ndarray) -> np.ndarray:
     """G(X_TB) F_b at Drake's plant state x (the reference of WrenchInTarget's compiled path)."""
-    R_TB, p_TB = X_TB_from_world(X_WT, rotation_from_quaternion(x[0:4]), x[4:7])
+    R_TB, p_TB = X_TB_from_world(X_WT, rotation_from_quaternion(x[_QUATERNION]), x[_POSITION])
     return wrench_to_target(R_TB, p_TB) @ F_b
 
 
 @njit(cache=True)
-def _wrench_in_target(x, R_WT, p_WT, F, out):
+def _wrench_in_target(quat, p_WB, R_WT, p_WT, F, out):
     """out = G(X_TB) F as wrench_in_target: the force R_TB f and the torque p_TB x (R_TB f) + R_TB n, with R_TB =
-    R_WT^T R_WB (R_WB of the normalised quaternion x[0:4], as conventions.rotation_from_quaternion) and p_TB =
-    R_WT^T (p_WB - p_WT)."""
-    nrm = np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
-    w, a, b, c = x[0] / nrm, x[1] / nrm, x[2] / nrm, x[3] / nrm
-    R = np.array([[1 - 2 * (b * b + c * c), 2 * (a * b - w * c), 2 * (a * c + w * b)],
-                  [2 * (a * b + w * c), 1 - 2 * (a * a + c * c), 2 * (b * c - w * a)],
-                  [2 * (a * c - w * b), 2 * (b * c + w * a), 1 - 2 * (a * a + b * b)]])
+    R_WT^T R_WB (R_WB of the quaternion `quat` [w, x, y, z], normalised: fast.rotations.rotation_from_quaternion)
+    and p_TB = R_WT^T (p_WB - p_WT)."""
+    R = np.empty((3, 3))
+    rotations.rotation_from_quaternion(quat, R)
     R_TB = R_WT.T @ R
-    p = R_WT.T @ (x[4:7] - p_WT)
+    p = R_WT.T @ (p_WB - p_WT)
     f = R_TB @ F[0:3]
     out[0:3] = f
     out[3:6] = np.cross(p, f) + R_TB @ F[3:6]
