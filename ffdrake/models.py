@@ -202,7 +202,7 @@ def generated_chain(n: int) -> ChainSpec:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The tumbling target (issue 15): a defunct-satellite-like free body with a grasp frame on a handle.
+# The tumbling target: a defunct-satellite-like free body with a grasp frame on a handle.
 
 TARGET_PREFIX = "target_"  # packaged target models are named target_*: not robots (packaged_models leaves them out)
 GRASP_FRAME = "grasp"

@@ -11,12 +11,14 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
+from pydrake.geometry import Box
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
 from pydrake.systems.framework import Context, DiagramBuilder
 
+from ffdrake import layouts
 from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized,
                                  rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
@@ -38,7 +40,7 @@ class FreeFloatingPlant:
         model_file: the model file parsed, SDF or URDF (None for model text).
         ee_frame: the name of the end-effector frame.
         model_text: the model's text (SDF or URDF).
-        target: the target's model instance (a second free body, issue 15), or None.
+        target: the target's model instance (a second free body, the tumbling target), or None.
         target_text: the target's SDF text ("" without a target).
     """
 
@@ -153,6 +155,30 @@ def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> No
                          "attached_to=\"LAST_LINK\"> or name the end-effector frame.")
 
 
+def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | None = None) -> float:
+    """The side [m] of the robot's base, read from the model (a packaged model name or a file, or `model_text`, as
+    add_free_floating_plant): the size of the box geometry (visual or collision, Drake's SceneGraph) of the floating
+    base body, which must be a cube centred on the base frame Bo with its axes along B's. Raises ModelError
+    otherwise (a base with no box, another shape, a box that is not a cube or not at Bo): then give
+    thrusters.size_m in the scenario."""
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+    plant, inspector = ffp.plant, ffp.scene_graph.model_inspector()
+    base = plant.get_body(_floating_bodies(plant, ffp.instance)[0])
+    geometries = plant.GetCollisionGeometriesForBody(base) + plant.GetVisualGeometriesForBody(base)
+    shapes = {inspector.GetShape(g).__class__.__name__ for g in geometries}
+    boxes = [g for g in geometries if isinstance(inspector.GetShape(g), Box)]
+    where = f"model {ffp.model_file or '<model text>'}: the base body '{base.name()}'"
+    if not boxes:
+        raise ModelError(f"{where} has no box geometry (it has {sorted(shapes) or 'none'}), so its size cannot be "
+                         "read; give thrusters.size_m in the scenario.")
+    sizes = sorted({tuple(float(v) for v in inspector.GetShape(g).size()) for g in boxes})
+    centred = all(inspector.GetPoseInFrame(g).IsNearlyEqualTo(RigidTransform(), 1e-12) for g in boxes)
+    if len(sizes) != 1 or len(set(sizes[0])) != 1 or not centred:
+        raise ModelError(f"{where} is not one cube centred on its frame (boxes {sizes}); give thrusters.size_m in "
+                         "the scenario.")
+    return sizes[0][0]
+
+
 def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
                 redundant: tuple[int, ...] | None = None) -> RobotModel:
     """The numeric model (`ffdrake.dynamics.RobotModel`) of the plant's robot, with the inertias of `context`
@@ -243,9 +269,11 @@ def get_paper_state(ffp: FreeFloatingPlant, context: Context) -> PaperState:
 
 def paper_state_from_vector(x: np.ndarray, n: int) -> PaperState:
     """Drake's state vector x -> PaperState (the quaternion is normalised)."""
-    R = rotation_from_quaternion(x[0:4])
-    v = drake_to_paper_velocity(R, x[7 + n:])
-    return PaperState(R_WB=R, p_WB=np.array(x[4:7]), nu_b=v[:6], q=np.array(x[7:7 + n]), qdot=v[6:])
+    layout = layouts.plant_state(n)
+    at = layout.slices
+    R = rotation_from_quaternion(x[at["base_quaternion"]])
+    v = drake_to_paper_velocity(R, x[layout.span("base_angular_velocity", "qdot")])
+    return PaperState(R_WB=R, p_WB=np.array(x[at["base_position"]]), nu_b=v[:6], q=np.array(x[at["q"]]), qdot=v[6:])
 
 
 def paper_state_to_vector(s: PaperState) -> np.ndarray:
@@ -264,7 +292,8 @@ def set_state_vector(ffp: FreeFloatingPlant, context: Context, x: np.ndarray, *,
     """Write the robot's Drake state vector x; a base quaternion within `tol` of unit norm is normalised, others
     refused."""
     x = np.array(x, dtype=float)
-    x[0:4] = quaternion_wxyz_normalized(x[0:4], tol=tol)
+    quat = layouts.BASE_POSE.slices["base_quaternion"]
+    x[quat] = quaternion_wxyz_normalized(x[quat], tol=tol)
     ffp.plant.SetPositionsAndVelocities(context, ffp.instance, x)
 
 

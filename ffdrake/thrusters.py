@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import lsq_linear
 
+from ffdrake.models import BASE_SIDE
+
 G0 = 9.80665  # m/s^2: standard gravity, in the definition of the specific impulse
-BASE_SIZE_M = 1.17  # m: the base of Table I (l), a cube in the packaged models
 LAYOUTS = ("faces12",)
 
 
@@ -60,12 +61,13 @@ class ThrusterLayout:
         return out
 
 
-def faces12(size_m: float = BASE_SIZE_M, f_max: float = 10.0, lever_m: float | None = None) -> ThrusterLayout:
-    """The 12-thruster layout on the faces of a cube of side `size_m` centred on Bo: for each axis a of B and each
-    sign s, two thrusters on the face at -s a/2 pushing along s a, offset by +-lever_m (default 0.4 size_m) along
-    the next axis b (x -> y -> z -> x). A pair fired together gives the force 2 f along s a; fired apart, the torque
-    about the third axis c. Every wrench is a non-negative combination (the layout spans R^6 positively): at most
-    2 f_max of force along each axis and 2 f_max lever_m of torque about each, on their own."""
+def faces12(size_m: float = BASE_SIDE, f_max: float = 10.0, lever_m: float | None = None) -> ThrusterLayout:
+    """The 12-thruster layout on the faces of a cube of side `size_m` centred on Bo (default: the packaged models'
+    base, Table I; a loaded model's is plant.base_cube_side): for each axis a of B and each sign s, two thrusters on
+    the face at -s a/2 pushing along s a, offset by +-lever_m (default 0.4 size_m) along the next axis b (x -> y ->
+    z -> x). A pair fired together gives the force 2 f along s a; fired apart, the torque about the third axis c.
+    Every wrench is a non-negative combination (the layout spans R^6 positively): at most 2 f_max of force along
+    each axis and 2 f_max lever_m of torque about each, on their own."""
     half = 0.5 * size_m
     lever = 0.4 * size_m if lever_m is None else lever_m
     if not 0 < lever <= half:
@@ -81,9 +83,8 @@ def faces12(size_m: float = BASE_SIZE_M, f_max: float = 10.0, lever_m: float | N
     return ThrusterLayout(np.array(positions), np.array(directions), float(f_max))
 
 
-def layout_named(name: str, *, size_m: float = BASE_SIZE_M, f_max: float = 10.0,
-                 lever_m: float | None = None) -> ThrusterLayout:
-    """The layout of LAYOUTS by name."""
+def layout_named(name: str, *, size_m: float, f_max: float = 10.0, lever_m: float | None = None) -> ThrusterLayout:
+    """The layout of LAYOUTS by name, on a base cube of side `size_m` [m] (plant.base_cube_side reads a model's)."""
     if name == "faces12":
         return faces12(size_m, f_max, lever_m)
     raise ValueError(f"thruster layout {name!r}: choose one of {LAYOUTS}.")

@@ -10,16 +10,19 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
+from ffdrake import layouts
 from ffdrake.errors import CampaignError
 from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
 from ffdrake.plant import (
     ModelError,
     PaperState,
     add_free_floating_plant,
+    base_cube_side,
     get_paper_state,
     paper_state_from_vector,
     paper_state_to_vector,
@@ -202,7 +205,9 @@ def test_both_models_load(robot7, robot6):
     for r, n in ((robot7, 7), (robot6, 6)):
         plant = r.ffp.plant
         assert r.ffp.n == n and r.model.n == n
-        assert plant.num_positions() == 7 + n and plant.num_velocities() == 6 + n
+        state = layouts.plant_state(n)
+        assert plant.num_positions() == state.span("base_quaternion", "q").stop
+        assert plant.num_velocities() == state.size - plant.num_positions()
         assert plant.time_step() == 0.0  # continuous plant by default
         floating = list(plant.GetFloatingBaseBodies())
         assert len(floating) == 1 and plant.get_body(floating[0]).name() == "base"
@@ -320,14 +325,17 @@ def test_paper_state_round_trip(robot, draw):
         for name in ("R_WB", "p_WB", "nu_b", "q", "qdot"):
             np.testing.assert_allclose(getattr(t, name), getattr(s, name), atol=1e-14, err_msg=name)
         np.testing.assert_allclose(t.v, s.v, atol=1e-14)
-        # The Drake state written is the documented layout [quat_WB; p_WB; q; w_WB_W; v_WBo_W; qdot].
+        # The Drake state written is the declared layout [quat_WB; p_WB; q; w_WB_W; v_WBo_W; qdot].
         x = plant.GetPositionsAndVelocities(ctx)
         n = robot.n
-        np.testing.assert_allclose(x[4:7], s.p_WB, atol=0.0)
-        np.testing.assert_allclose(x[7:7 + n], s.q, atol=0.0)
-        np.testing.assert_allclose(x[7 + n:10 + n], s.R_WB @ s.nu_b[3:], atol=1e-14)
-        np.testing.assert_allclose(x[10 + n:13 + n], s.R_WB @ s.nu_b[:3], atol=1e-14)
-        np.testing.assert_allclose(x[13 + n:], s.qdot, atol=0.0)
+        at = layouts.plant_state(n).slices
+        assert layouts.plant_state(n).size == x.size
+        np.testing.assert_allclose(RotationMatrix(Quaternion(x[at["base_quaternion"]])).matrix(), s.R_WB, atol=1e-14)
+        np.testing.assert_allclose(x[at["base_position"]], s.p_WB, atol=0.0)
+        np.testing.assert_allclose(x[at["q"]], s.q, atol=0.0)
+        np.testing.assert_allclose(x[at["base_angular_velocity"]], s.R_WB @ s.nu_b[3:], atol=1e-14)
+        np.testing.assert_allclose(x[at["base_linear_velocity"]], s.R_WB @ s.nu_b[:3], atol=1e-14)
+        np.testing.assert_allclose(x[at["qdot"]], s.qdot, atol=0.0)
         np.testing.assert_allclose(paper_state_to_vector(paper_state_from_vector(x, n)), x, atol=1e-14)
 
 
@@ -340,9 +348,10 @@ def test_set_state_vector_normalises_nearly_unit_quaternion(robot7, rng):
     set_state_vector(ffp, ctx, x)
     y = ffp.plant.GetPositionsAndVelocities(ctx)
     # 1e-15: normalisation by the computed norm leaves a unit quaternion along u to ~1 ulp.
-    assert abs(np.linalg.norm(y[:4]) - 1.0) < 1e-15
-    np.testing.assert_allclose(y[:4], u, atol=1e-15)
-    np.testing.assert_array_equal(y[4:], x[4:])
+    quat = layouts.BASE_POSE.slices["base_quaternion"]
+    assert abs(np.linalg.norm(y[quat]) - 1.0) < 1e-15
+    np.testing.assert_allclose(y[quat], u, atol=1e-15)
+    np.testing.assert_array_equal(y[quat.stop:], x[quat.stop:])
 
 
 def test_set_state_vector_refuses_non_unit_quaternion(robot7):
@@ -438,3 +447,31 @@ def test_robot_model_refuses_bad_redundant_joints(robot7, robot6):
     with pytest.raises(ValueError, match="need 0 distinct"):
         robot_model(robot6.ffp, redundant=(0,))
     assert robot_model(robot7.ffp, redundant=(4,)).redundant == (4,)
+
+
+def _sdf_base_box(text: str) -> list[float]:
+    """The <box><size> of the link named "base", read from the SDF's XML (independently of Drake)."""
+    base = next(link for link in ElementTree.fromstring(text).iter("link") if link.get("name") == "base")
+    return [float(v) for v in base.find(".//box/size").text.split()]
+
+
+@pytest.mark.parametrize("name", ["free_floating_7dof", "free_floating_6dof"])
+def test_base_cube_side_is_the_sdf_box(name):
+    text = model_path(name).read_text()
+    box = _sdf_base_box(text)
+    assert len(set(box)) == 1  # the packaged bases are cubes
+    assert base_cube_side(name) == box[0]  # the same decimal number parsed twice: equal exactly
+    # Another side in the model text is read, not a constant.
+    assert base_cube_side(model_text=text.replace("<size>1.17 1.17 1.17</size>", "<size>0.9 0.9 0.9</size>")) == 0.9
+
+
+@pytest.mark.parametrize("shape", ["<sphere><radius>0.5</radius></sphere>",
+                                   "<cylinder><radius>0.5</radius><length>1.0</length></cylinder>",
+                                   "<box><size>1.0 1.2 1.0</size></box>"])
+def test_base_cube_side_refuses_a_base_that_is_not_a_cube(shape):
+    text = model_path("free_floating_7dof").read_text()
+    box = "<box><size>1.17 1.17 1.17</size></box>"
+    assert box in text
+    with pytest.raises(ModelError, match="give thrusters.size_m in the scenario") as err:
+        base_cube_side(model_text=text.replace(box, shape))
+    assert "\n" not in str(err.value)

@@ -1,4 +1,4 @@
-"""Base thrusters (issue 14): the layout and its allocation, the momentum-management law, the compensated arm law
+"""Base thrusters: the layout and its allocation, the momentum-management law, the compensated arm law
 derived from (28) with h-dot != 0, checked against Drake's own dynamics, and the closed-loop scenario.
 
 Conventions: F_b = [force; torque about Bo] in B (paper, linear first); h about To in T; Drake's velocities
@@ -15,9 +15,10 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
+from ffdrake import layouts
 from ffdrake.conventions import base_velocity_map, rotation_from_quaternion
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, momentum_rate_command, wrench_to_target
-from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_vector
+from ffdrake.plant import PaperState, add_free_floating_plant, base_cube_side, paper_state_to_vector
 from ffdrake.systems.common import pose_to_port
 from ffdrake.systems.thrusters import MomentumManager, ThrustCompensation, propeller_infos
 from ffdrake.thrusters import allocate, faces12
@@ -40,7 +41,7 @@ def test_layout_spans_the_wrench_space_positively():
             w[k] = 0.3 * s
             f = allocate(B, w, LAYOUT.f_max)
             np.testing.assert_allclose(B @ f, w, atol=1e-8)  # the |f| weight's bias is ~1e-10 relative
-    lever = 0.4 * 1.17
+    lever = 0.4 * base_cube_side("free_floating_7dof")  # faces12's default base is the packaged models'
     np.testing.assert_allclose(LAYOUT.max_wrench(), [20, 20, 20] + [20 * lever] * 3, rtol=1e-6)
 
 
@@ -161,8 +162,9 @@ def test_compensated_law_removes_the_thrust_from_ee_and_nullspace(thruster_plant
     F_b = LAYOUT.wrench_matrix() @ f
     tau = draw.rng.normal(scale=5.0, size=tp.n)
     tau_c = ctl.thrust_compensation_torque(model, q, F_b)
-    P = base_velocity_map(rotation_from_quaternion(x[0:4]), tp.n)  # Drake's velocities -> the paper's
-    nq = 7 + tp.n
+    at = layouts.plant_state(tp.n)
+    P = base_velocity_map(rotation_from_quaternion(x[at.slices["base_quaternion"]]), tp.n)  # Drake's v -> the paper's
+    nq = at.span("base_quaternion", "q").stop
     a0 = P @ tp.xdot(x, np.zeros(LAYOUT.m), tau)[nq:]
     a1 = P @ tp.xdot(x, f, tau + tau_c)[nq:]
     a_naive = P @ tp.xdot(x, f, tau)[nq:]
@@ -277,7 +279,8 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Closed loop (slow): the packaged scenario and the checks of issue 14.
+# Closed loop (slow): the packaged scenario paper_sec7_thrusters: the arm stays in Q while the thrusters dump the
+# momentum, and the momentum changes by their impulse alone.
 
 
 @pytest.fixture(scope="module")
