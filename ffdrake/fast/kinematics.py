@@ -123,6 +123,18 @@ def velocities(m, b, v):
     v_E[2] = v_o[ee, 2] + (we[0] * d1 - we[1] * d0)
 
 
+@njit(cache=True, inline="always")
+def _base_column(Jw, Jv, k, i, r0, r1, r2):
+    """Base column i of body k's Jacobians (or of their rates): the base's angular velocity w_b[i] turns the body at
+    r (Jw[k, :, 3 + i]) and its linear velocity v_b[i] moves it along r (Jv[k, :, i]), r = R0's column i."""
+    Jw[k, 0, 3 + i] = r0
+    Jw[k, 1, 3 + i] = r1
+    Jw[k, 2, 3 + i] = r2
+    Jv[k, 0, i] = r0
+    Jv[k, 1, i] = r1
+    Jv[k, 2, i] = r2
+
+
 @njit(cache=True)
 def body_jacobians(m, b, only_ee, with_dot):
     """Jw, Jv (and their rates) of the angular velocity and the CoM velocity of every body k into b.Jw[k], ...,
@@ -150,12 +162,7 @@ def body_jacobians(m, b, only_ee, with_dot):
         e0, e1, e2 = y0 - v_o[0, 0], y1 - v_o[0, 1], y2 - v_o[0, 2]
         for i in range(3):  # the base columns
             r0, r1, r2 = R0[0, i], R0[1, i], R0[2, i]
-            Jw[k, 0, 3 + i] = r0
-            Jw[k, 1, 3 + i] = r1
-            Jw[k, 2, 3 + i] = r2
-            Jv[k, 0, i] = r0
-            Jv[k, 1, i] = r1
-            Jv[k, 2, i] = r2
+            _base_column(Jw, Jv, k, i, r0, r1, r2)
             Jv[k, 0, 3 + i] = -(d1 * r2 - d2 * r1)
             Jv[k, 1, 3 + i] = -(d2 * r0 - d0 * r2)
             Jv[k, 2, 3 + i] = -(d0 * r1 - d1 * r0)
@@ -163,12 +170,7 @@ def body_jacobians(m, b, only_ee, with_dot):
                 rd0 = w1 * r2 - w2 * r1
                 rd1 = w2 * r0 - w0 * r2
                 rd2 = w0 * r1 - w1 * r0
-                Jw_dot[k, 0, 3 + i] = rd0
-                Jw_dot[k, 1, 3 + i] = rd1
-                Jw_dot[k, 2, 3 + i] = rd2
-                Jv_dot[k, 0, i] = rd0
-                Jv_dot[k, 1, i] = rd1
-                Jv_dot[k, 2, i] = rd2
+                _base_column(Jw_dot, Jv_dot, k, i, rd0, rd1, rd2)
                 Jv_dot[k, 0, 3 + i] = -(e1 * r2 - e2 * r1) - (d1 * rd2 - d2 * rd1)
                 Jv_dot[k, 1, 3 + i] = -(e2 * r0 - e0 * r2) - (d2 * rd0 - d0 * rd2)
                 Jv_dot[k, 2, 3 + i] = -(e0 * r1 - e1 * r0) - (d0 * rd1 - d1 * rd0)

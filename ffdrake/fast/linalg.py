@@ -158,27 +158,13 @@ def sv_extremes(A, W):
 
 @njit(cache=True)
 def matmul(A, B, C):
-    """C = A @ B (square N x N)."""
+    """C = A @ B (square N x N), each C[i, j] summed over l in order; C = A^T @ B is matmul(A.T, B, C)."""
     N = A.shape[0]
     for i in range(N):
         for j in range(N):
             C[i, j] = 0.0
         for l in range(N):
             a = A[i, l]
-            for j in range(N):
-                C[i, j] += a * B[l, j]
-
-
-@njit(cache=True)
-def matmul_tn(A, B, C):
-    """C = A^T @ B (square N x N)."""
-    N = A.shape[0]
-    for i in range(N):
-        for j in range(N):
-            C[i, j] = 0.0
-    for l in range(N):
-        for i in range(N):
-            a = A[l, i]
             for j in range(N):
                 C[i, j] += a * B[l, j]
 

@@ -10,8 +10,22 @@ from ffdrake.fast.buffers import (C_N_, G_, G_dot_, G_lu_, H_, H_dot_, Hb_inv_Hb
                                   Jw_dot_, LU_, M3a_, M3b_, M_N_, N_rhs_, N_rows_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, T_s_, T_s_copy_, W_, W_dot_, X_, Y_, ZH_, ZH_dot_, Z_, Z_dot_, c_,
                                   c_dot_, w_)
-from ffdrake.fast.linalg import lu, lu_solve, matmul, matmul_tn, sv_extremes
+from ffdrake.fast.linalg import lu, lu_solve, matmul, sv_extremes
 from ffdrake.fast.status import OK, SINGULAR_G, SINGULAR_TN, SINGULAR_TS
+
+
+@njit(cache=True, inline="always")
+def _add_body_term(M, P, Jw, Jv, Jv2, mk, cols, nc, upper):
+    """M[ca, cb] += Jw[:, ca] . P[:, ib] + mk Jv[:, ca] . Jv2[:, cb] over body k's columns ca = cols[ia], cb = cols[ib]
+    (ib >= ia only, for `upper`): one body's part of H (Jv2 = Jv, P = I Jw) or of S (Jv2 = Jv_dot)."""
+    for ia in range(nc):
+        ca = cols[ia]
+        w0, w1, w2 = Jw[0, ca], Jw[1, ca], Jw[2, ca]
+        v0, v1, v2 = mk * Jv[0, ca], mk * Jv[1, ca], mk * Jv[2, ca]
+        for ib in range(ia if upper else 0, nc):
+            cb = cols[ib]
+            M[ca, cb] += (w0 * P[0, ib] + w1 * P[1, ib] + w2 * P[2, ib]
+                          + v0 * Jv2[0, cb] + v1 * Jv2[1, cb] + v2 * Jv2[2, cb])
 
 
 @njit(cache=True)
@@ -34,14 +48,7 @@ def mass_matrix(m, b):
             x0, x1, x2 = Jw[0, cb], Jw[1, cb], Jw[2, cb]
             for i in range(3):
                 P[i, ib] = I[i, 0] * x0 + I[i, 1] * x1 + I[i, 2] * x2
-        for ia in range(nc):
-            ca = cols[k, ia]
-            w0, w1, w2 = Jw[0, ca], Jw[1, ca], Jw[2, ca]
-            v0, v1, v2 = mk * Jv[0, ca], mk * Jv[1, ca], mk * Jv[2, ca]
-            for ib in range(ia, nc):
-                cb = cols[k, ib]
-                H[ca, cb] += (w0 * P[0, ib] + w1 * P[1, ib] + w2 * P[2, ib]
-                              + v0 * Jv[0, cb] + v1 * Jv[1, cb] + v2 * Jv[2, cb])
+        _add_body_term(H, P, Jw, Jv, Jv, mk, cols[k], nc, True)
     for a in range(N):
         for j in range(a + 1, N):
             H[j, a] = H[a, j]
@@ -94,14 +101,7 @@ def coriolis_matrix(m, b):
             y0, y1, y2 = Jw[0, cb], Jw[1, cb], Jw[2, cb]
             for i in range(3):
                 P[i, ib] = (I[i, 0] * x0 + I[i, 1] * x1 + I[i, 2] * x2) + (B[i, 0] * y0 + B[i, 1] * y1 + B[i, 2] * y2)
-        for ia in range(nc):
-            ca = cols[k, ia]
-            w0, w1, w2 = Jw[0, ca], Jw[1, ca], Jw[2, ca]
-            v0, v1, v2 = mk * Jv[0, ca], mk * Jv[1, ca], mk * Jv[2, ca]
-            for ib in range(nc):
-                cb = cols[k, ib]
-                S[ca, cb] += (w0 * P[0, ib] + w1 * P[1, ib] + w2 * P[2, ib]
-                              + v0 * Jvd[0, cb] + v1 * Jvd[1, cb] + v2 * Jvd[2, cb])
+        _add_body_term(S, P, Jw, Jv, Jvd, mk, cols[k], nc, False)
 
 
 @njit(cache=True)
@@ -333,7 +333,7 @@ def transformed_dynamics(b):
     MN = M_N
     CN = C_N
     matmul(H, Ti, Y)
-    matmul_tn(Ti, Y, MN)
+    matmul(Ti.T, Y, MN)
     for i in range(N):
         for j in range(i + 1, N):
             s = 0.5 * (MN[i, j] + MN[j, i])
@@ -344,7 +344,7 @@ def transformed_dynamics(b):
     for i in range(N):
         for j in range(N):
             Y[i, j] += X[i, j]
-    matmul_tn(Ti, Y, CN)
+    matmul(Ti.T, Y, CN)
     return OK
 
 
