@@ -6,7 +6,9 @@
   and the joints keep moving with v = T^# [0; h] (Appendix A), which is (45a)-(45b) (`steady_drift_formula`).
 * `predict_drift`: that motion integrated in time (a kinematic model, no dynamic simulation): when the arm leaves
   Q and when a joint reaches a limit, with the configuration there.
-* `sigma_min_slice`, `momentum_sweep`, `leave_Q_summary`: the maps and the check against a simulated run.
+* `sigma_min_slice`, `momentum_sweep`: the maps; `joint_rate_agreement`, `first_joint_limit`, `trace_margins`:
+  a simulated run's samples against them (its Traces read, not imported). A scenario's start and the whole check
+  against its run, which need a Scenario and a simulation, are in `ffdrake.drift_study`.
 
 Frames and units as in `ffdrake.dynamics`: the base pose X_TB in the target frame T; the base body twist
 nu_b = [v_b; w_b] in B [m/s, rad/s]; q [rad]; h = [linear; angular about To] in T [kg m/s; kg m^2/s]. Joint
@@ -22,7 +24,6 @@ from typing import Callable
 import numpy as np
 
 from ffdrake import dynamics as dy
-from ffdrake import metrics
 
 DEFAULT_HORIZON_S = 300.0  # s: a prediction that has not left Q by then reports None ("not within horizon")
 CONVERGED_ERROR_M = 0.05e-3  # m: the EE has converged once its position error stays below this
@@ -43,7 +44,8 @@ def _check_q(model: dy.RobotModel, q, what: str = "q") -> np.ndarray:
     return q
 
 
-def _check_sigma_0(sigma_0) -> float:
+def check_sigma_0(sigma_0) -> float:
+    """The bound sigma_0 of the region Q (32): a positive finite number (ValueError otherwise)."""
     s = float(sigma_0)
     if not (math.isfinite(s) and s > 0):
         raise ValueError(f"sigma_0 = {sigma_0}: the bound of the region Q (32) must be a positive number.")
@@ -95,7 +97,7 @@ def sigma_min_at(model: dy.RobotModel, q) -> float:
 
 def sigma_margin(model: dy.RobotModel, q, sigma_0: float) -> float:
     """sigma_min(Jhat_m(q)) - sigma_0: positive inside Q, negative outside."""
-    sigma_0 = _check_sigma_0(sigma_0)
+    sigma_0 = check_sigma_0(sigma_0)
     return sigma_min_at(model, q) - sigma_0
 
 
@@ -149,7 +151,7 @@ class Margins:
 
 def margins_along(model: dy.RobotModel, q_samples, sigma_0: float) -> Margins:
     """`Margins` for configurations q_samples (samples x n)."""
-    sigma_0 = _check_sigma_0(sigma_0)
+    sigma_0 = check_sigma_0(sigma_0)
     Q = np.atleast_2d(np.asarray(q_samples, dtype=float))
     if Q.ndim != 2 or Q.shape[1] != model.n:
         raise ValueError(f"q_samples has shape {Q.shape}; expected (samples, {model.n}).")
@@ -336,7 +338,7 @@ def predict_drift(model: dy.RobotModel, q0, R_TB0, p_TB0, h, sigma_0: float, *,
     q0 = _check_q(model, q0, "q0")
     R_TB0, p_TB0 = _check_pose(R_TB0, p_TB0)
     h = _check_h(h)
-    sigma_0 = _check_sigma_0(sigma_0)
+    sigma_0 = check_sigma_0(sigma_0)
     horizon_s = check_horizon(horizon_s)
     n = model.n
     R_TE, p_TE = ee_pose(model, q0, R_TB0, p_TB0)
@@ -478,7 +480,7 @@ def momentum_sweep(model: dy.RobotModel, q0, R_TB0, p_TB0, momenta, sigma_0: flo
     if not momenta:
         raise ValueError("the momentum sweep has no points; give at least one (scale, h).")
     kinds = _check_kinds(kinds)
-    sigma_0 = _check_sigma_0(sigma_0)
+    sigma_0 = check_sigma_0(sigma_0)
     out = []
     for scale, h in momenta:
         parts = split_momentum(model, q0, R_TB0, p_TB0, h)
@@ -491,25 +493,6 @@ def momentum_sweep(model: dy.RobotModel, q0, R_TB0, p_TB0, momenta, sigma_0: flo
                 "sigma_min_end": float(pr.sigma_min[-1]), "stop_reason": pr.stop_reason,
             })
     return out
-
-
-def scenario_start(scenario, model: dy.RobotModel, scales=(1.0,)):
-    """The start of a scenario in the target frame and its momentum for each momentum scale:
-    (q0, R_TB0, p_TB0, [(scale, h), ...]) with h about To in T from `ffdrake.scenario.initial_state` (the base
-    twist, or base_momentum, times `momentum_scale` = scale) and T from `target_pose`. The EE starts at its initial
-    pose; a drift predicted from here holds it there (not at the target, 4.6 cm and 5 deg away in the paper)."""
-    from ffdrake.scenario import initial_state, target_pose, with_changes
-    scales = check_scales(scales)
-    x0 = initial_state(scenario, model)
-    X_WT = target_pose(scenario, model, x0)
-    R_WT, p_WT = X_WT.rotation().matrix(), np.asarray(X_WT.translation())
-    R_TB, p_TB = R_WT.T @ x0.R_WB, R_WT.T @ (x0.p_WB - p_WT)
-    momenta = []
-    for k in scales:
-        xk = initial_state(with_changes(scenario, momentum_scale=float(k)), model)
-        kin = model.kinematics(R_TB, p_TB, xk.q, xk.v)
-        momenta.append((float(k), dy.momentum_matrix_direct(kin) @ xk.v))
-    return x0.q, R_TB, p_TB, momenta
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -614,11 +597,6 @@ def state_in_target(x: np.ndarray, X_WT: np.ndarray, n: int):
     return x[7:7 + n].copy(), R_WT.T @ R_WB, R_WT.T @ (x[4:7] - p_WT), x[13 + n:13 + 2 * n].copy()
 
 
-def converged_index(traces, threshold_m: float = CONVERGED_ERROR_M) -> int | None:
-    """The first sample from which the EE position error stays below threshold_m until the end (None: never)."""
-    return metrics.first_index_below(metrics.error_norm(traces), threshold_m)
-
-
 def joint_rate_agreement(traces, model: dy.RobotModel, start: int, *, stride: int = 10) -> dict:
     """How well the simulated joint rates match (45b) from sample `start` on (every `stride`-th sample), with the
     run's true momentum (traces["h_true"]) and the simulated base pose. Per sample, the error is
@@ -640,42 +618,6 @@ def joint_rate_agreement(traces, model: dy.RobotModel, start: int, *, stride: in
             "max_abs_error_rad_s": max(err), "max_rate_rad_s": max(rate), "samples": len(rel)}
 
 
-def leave_Q_check(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: float = DEFAULT_HORIZON_S,
-                  threshold_m: float = CONVERGED_ERROR_M) -> tuple[dict, DriftPrediction | None]:
-    """`leave_Q_summary`'s dict and the prediction behind it (None when there is none; its times are from the
-    convergence time, the dict's from the start of the run)."""
-    sigma_0 = _check_sigma_0(sigma_0)
-    from ffdrake.simulation import stop_kind
-    t_sim = float(traces.t_stop) if stop_kind(str(traces.stop_reason)) == "left Q" else None
-    out = {"t_leave_Q_predicted": None, "t_leave_Q_simulated": t_sim, "t_converged": None,
-           "t_joint_limit_predicted": None, "joint_at_limit": None, "rel_error": None, "rel_error_of_drift": None,
-           "joint_rate_rel_error_max": None, "horizon_s": float(horizon_s), "stop_reason": str(traces.stop_reason)}
-    out["t_joint_limit_simulated"], out["joint_at_limit_simulated"] = first_joint_limit(traces, model)
-    k = converged_index(traces, threshold_m)
-    if k is None:
-        out["note"] = f"the EE never stayed below {threshold_m * 1e3:g} mm of position error; no prediction."
-        return out, None
-    t_c = float(traces.t[k])
-    q, R_TB, p_TB, _ = state_in_target(traces.state[k], traces.X_WT, model.n)
-    h = np.asarray(traces["h_true"])[k]
-    out["t_converged"] = t_c
-    if not sigma_min_at(model, q) > sigma_0:
-        out["note"] = "the run was already outside Q when the EE converged."
-        return out, None
-    pr = predict_drift(model, q, R_TB, p_TB, h, sigma_0, horizon_s=horizon_s)
-    if pr.t_leave_Q is not None:
-        out["t_leave_Q_predicted"] = t_c + pr.t_leave_Q
-    if pr.t_joint_limit is not None:
-        out["t_joint_limit_predicted"] = t_c + pr.t_joint_limit
-        out["joint_at_limit"] = pr.joint_at_limit + 1
-    if out["t_leave_Q_predicted"] is not None and t_sim is not None:
-        d = out["t_leave_Q_predicted"] - t_sim
-        out["rel_error"] = d / t_sim
-        out["rel_error_of_drift"] = d / (t_sim - t_c) if t_sim > t_c else None
-    out["joint_rate_rel_error_max"] = joint_rate_agreement(traces, model, k)["max_rel_error"]
-    return out, pr
-
-
 def first_joint_limit(traces, model: dy.RobotModel) -> tuple[float | None, int | None]:
     """(time [s], 1-based joint) of the first sample of a run at or beyond a joint limit (the plant does not
     enforce them); (None, None) if no joint reaches one."""
@@ -688,25 +630,8 @@ def first_joint_limit(traces, model: dy.RobotModel) -> tuple[float | None, int |
     return float(traces.t[k]), int(np.argmin(d[k])) + 1
 
 
-def leave_Q_summary(traces, model: dy.RobotModel, sigma_0: float, *, horizon_s: float = DEFAULT_HORIZON_S,
-                    threshold_m: float = CONVERGED_ERROR_M) -> dict:
-    """The predicted and the simulated time of leaving Q for a simulated run (`ffdrake.traces.Traces`).
-
-    The prediction starts from the simulated state at convergence (the first sample from which the EE position
-    error stays below threshold_m = 0.05 mm) with the run's true momentum there (traces["h_true"]) and holds the
-    EE at its pose there. Times are from the start of the run [s]; None: the EE never converged or the prediction
-    does not leave Q within the horizon (predicted), or the run did not stop by leaving Q (simulated).
-
-    Keys: t_leave_Q_predicted, t_leave_Q_simulated, t_converged, t_joint_limit_predicted, joint_at_limit
-    (1-based), t_joint_limit_simulated and joint_at_limit_simulated (`first_joint_limit`), rel_error
-    ((predicted - simulated) / simulated), rel_error_of_drift (the same over the drift's duration
-    t_leave_Q_simulated - t_converged), joint_rate_rel_error_max (`joint_rate_agreement`), horizon_s,
-    stop_reason (the run's), and "note" when there is no prediction."""
-    return leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s, threshold_m=threshold_m)[0]
-
-
 # ---------------------------------------------------------------------------------------------------------------
-# Dumping the momentum with base thrusters: when to start so that the arm stays in Q (issue 14).
+# Dumping the momentum with base thrusters: when to start so that the arm stays in Q.
 
 
 @dataclass

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ffdrake.analysis import DEFAULT_HORIZON_S, predict_drift, sigma_min_at, state_in_target
+from ffdrake.simulation import stop_kind
+from ffdrake.thrusters import propellant_mass
 from ffdrake.traces import Traces
 
 REPORT_TIMES_S = (1.0, 2.0, 5.0, 10.0, 15.0)
@@ -132,8 +135,6 @@ def run_metrics(traces: Traces, model, sigma_0: float, peak: TorquePeak | None =
     otherwise. The prediction assumes the EE at rest, so it is made only if the error norm changed by less than
     EE_STILL_MM over the last LAST_WINDOW_S (PD, whose EE keeps drifting, gets none: source "not predicted").
     `model`: the plant's RobotModel."""
-    from ffdrake.analysis import DEFAULT_HORIZON_S, predict_drift, sigma_min_at, state_in_target
-    from ffdrake.simulation import stop_kind
     kind = stop_kind(str(traces.stop_reason))
     t = np.asarray(traces.t, float)
     out = {"stop_kind": kind, "peak_tau_Nm": peak.peak if peak else None,
@@ -182,14 +183,13 @@ MOMENTUM_DUMPED_REL = 0.01  # the momentum counts as dumped below this fraction 
 
 
 def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:
-    """The thrusters' entry of a run's summary (issue 14): the total impulse sum_i integral f_i dt [N s] (the
+    """The thrusters' entry of a run's summary: the total impulse sum_i integral f_i dt [N s] (the
     integrators of the thrusts) and the propellant at isp_s (thrusters.propellant_mass); the momentum left at the
     end, linear and angular, relative to their initial norms, and when each fell below MOMENTUM_DUMPED_REL for good;
     the momentum balance max_t |h(t) - h(0) - integral of the thrusters' wrench about To| / |h(0)| (zero up to the
     integrator: the arm's torques are internal); the smallest sigma_min(Jhat_m); the EE error's largest value from
     its convergence (0.05 mm, as t_converged_0p05mm) to the end and from the dumping's start `start_s` on [mm]; the
     peak thrust [N]."""
-    from ffdrake.thrusters import propellant_mass
     t = np.asarray(traces.t, float)
     h = np.asarray(traces["h_true"], float)
     rel = {}

@@ -1,15 +1,18 @@
-"""The observer's report (issue 16): the packaged scenario `paper_sec7_camera30hz` with the decoupling control and
+"""The observer's report: the packaged scenario `paper_sec7_camera30hz` with the decoupling control and
 PD through the observer, and the decoupling control fed the camera directly (no observer); summary.json and the
 figures h_estimate.png, ee_error.png, innovations.png (`ffdrake observer --out DIR`, docs/observer.md)."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ffdrake import metrics
 from ffdrake.atomic import write_json
+from ffdrake.campaign.compare import simulate_case
+from ffdrake.scenario import with_changes
 
 DEFAULT_SCENARIO = "paper_sec7_camera30hz"
 SETTLED_T_S = 10.0  # s: the RMS error is taken from here to the end of the run
@@ -22,9 +25,6 @@ def runs(scenario) -> dict:
     decoupling control on the camera read directly: its latency rounded to whole frames, at least one, as the
     sensor model requires; a warning says it cannot be stable). Simulated by compare.simulate_case (a diverging run
     stops at |qdot| > 10 rad/s)."""
-    import warnings
-    from ffdrake.campaign.compare import simulate_case
-    from ffdrake.scenario import with_changes
     c = scenario.camera
     frames = max(1, round(c.delay_s * c.sample_rate_hz))
     raw = with_changes(scenario, controller="decoupling", observer={"enabled": False},

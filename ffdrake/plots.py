@@ -20,6 +20,15 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _label(ax, xlabel: str, ylabel: str, title: str, **legend) -> None:
+    """One panel's axis labels, a light grid, its legend (matplotlib's legend keywords) and its title."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend(**legend)
+    ax.set_title(title)
+
+
 def error_norm(runs: dict[str, Traces], path: Path, *, log: bool = True) -> Path:
     """Fig. 2: the EE position error norm [mm] of each run."""
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -41,11 +50,7 @@ def joint_angles(tr: Traces, path: Path, names: list[str] | None = None) -> Path
     q = np.rad2deg(tr["q"])
     for j in range(q.shape[1]):
         ax.plot(tr.t, q[:, j], label=names[j] if names else f"q{j + 1}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("q [deg]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(ncol=4, fontsize=8)
-    ax.set_title(f"Joint angles ({tr.controller})")
+    _label(ax, "t [s]", "q [deg]", f"Joint angles ({tr.controller})", ncol=4, fontsize=8)
     return _save(fig, path)
 
 
@@ -55,11 +60,7 @@ def base_attitude(tr: Traces, path: Path) -> Path:
     rpy = np.rad2deg(tr["base_rpy"])
     for j, name in enumerate(("roll", "pitch", "yaw")):
         ax.plot(tr.t, rpy[:, j], label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("base attitude [deg]")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax.set_title(f"Base attitude ({tr.controller})")
+    _label(ax, "t [s]", "base attitude [deg]", f"Base attitude ({tr.controller})")
     return _save(fig, path)
 
 
@@ -71,16 +72,12 @@ def nullspace_velocity(runs: dict[str, Traces], path: Path) -> Path:
             continue
         line, = ax.plot(tr.t, tr["v_n"][:, 0], label=f"{name}: v_n (estimated)")
         ax.plot(tr.t, tr["v_n_true"][:, 0], "--", color=line.get_color(), alpha=0.6, label=f"{name}: true")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("v_n [rad/s]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Null-space velocity")
+    _label(ax, "t [s]", "v_n [rad/s]", "Null-space velocity", fontsize=8)
     return _save(fig, path)
 
 
 def thruster_figures(runs: dict[str, Traces], folder: Path, *, sigma_0: float) -> dict[str, Path]:
-    """The thrusters' figures (issue 14) of the runs by name (those with thrusters have the signal `thrust`):
+    """The thrusters' figures of the runs by name (those with thrusters have the signal `thrust`):
     |h| over time (linear and angular, log scale), the thrusts of the first run with thrusters, the EE position
     error and sigma_min(Jhat_m) with sigma_0. Returns name -> file."""
     out = {}
@@ -106,28 +103,20 @@ def thruster_figures(runs: dict[str, Traces], folder: Path, *, sigma_0: float) -
             ax.step(tr.t, f[:, i], where="post", lw=0.8, label=f"f{i + 1}")
         ax.set_xlim(tr.t[0], min(tr.t[-1], tr.t[np.nonzero(f.max(axis=1) > 1e-3 * f.max())[0][-1]] + 2.0)
                     if f.max() > 0 else tr.t[-1])
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("thrust [N]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(ncol=6, fontsize=7)
-        ax.set_title(f"Thrusts ({name})")
+        _label(ax, "t [s]", "thrust [N]", f"Thrusts ({name})", ncol=6, fontsize=7)
         out["thrusters_thrusts"] = _save(fig, folder / "thrusters_thrusts.png")
     out["thrusters_error_norm"] = error_norm(runs, folder / "thrusters_error_norm.png")
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, tr in runs.items():
         ax.plot(tr.t, tr["sigma_min"][:, 0], label=f"{name} (stop {tr.t_stop:.1f} s)")
     ax.axhline(sigma_0, color="k", ls="--", lw=0.8, label="sigma_0")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("sigma_min(Jhat_m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Distance to the boundary of Q")
+    _label(ax, "t [s]", "sigma_min(Jhat_m)", "Distance to the boundary of Q", fontsize=8)
     out["thrusters_sigma_min"] = _save(fig, folder / "thrusters_sigma_min.png")
     return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# A tumbling target (issue 15).
+# A tumbling target.
 
 
 def relative_errors(runs: dict[str, Traces], path: Path, *, position_mm: float | None = None,
@@ -155,11 +144,7 @@ def sigma_min(runs: dict[str, Traces], path: Path, sigma_0: float) -> Path:
     for name, tr in runs.items():
         ax.plot(tr.t, tr["sigma_min"][:, 0], label=name)
     ax.axhline(sigma_0, color="red", lw=1, label=f"sigma_0 = {sigma_0:g}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("sigma_min(Jhat_m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Distance to the singularities of the generalized Jacobian")
+    _label(ax, "t [s]", "sigma_min(Jhat_m)", "Distance to the singularities of the generalized Jacobian", fontsize=8)
     return _save(fig, path)
 
 

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
-from ffdrake.scenario import Scenario
+from ffdrake.scenario import Scenario, build_diagram, scenario_layout
+from ffdrake.visualize import offline_meshcat, render_diagram, save_replay_html
 
 INDEX = "index.html"
 FIGURE_CAPTIONS = {
@@ -209,9 +210,6 @@ def finish_folder(out: str | Path, runs: dict[str, Scenario], *, title: str, htm
     """After `ffdrake.reproduce.run_all` wrote NAME.npz, the figures and summary.json into `out`: write each run's
     diagram (diagram_NAME.dot, .svg and .png with Graphviz), the replays NAME_replay.html (if `html_replays`) and
     index.html. Returns the path of index.html."""
-    from ffdrake.scenario import build_diagram, scenario_layout
-    from ffdrake.visualize import offline_meshcat, render_diagram, save_replay_html
-
     out = Path(out)
     summary = json.loads((out / "summary.json").read_text())
     files: dict[str, RunFiles] = {}

@@ -1,6 +1,6 @@
 """Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay, and
-beyond it: base thrusters that dump the momentum, with the compensated and the naive law (issue 14), and the
-paper's robot synchronizing with a tumbling target (issue 15)."""
+beyond it: base thrusters that dump the momentum, with the compensated and the naive law, and the
+paper's robot synchronizing with a tumbling target."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import sys
 from pathlib import Path
 
 from ffdrake import plots
-from ffdrake.analysis import leave_Q_summary
 from ffdrake.atomic import write_json
+from ffdrake.drift_study import leave_Q_summary
 from ffdrake.metrics import run_summary, thruster_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
-from ffdrake.synchronization import ANGLE_BOUND_DEG, POSITION_BOUND_M, tumbling_summary
 from ffdrake.traces import Traces
+from ffdrake.window_study import ANGLE_BOUND_DEG, POSITION_BOUND_M, tumbling_summary
 
 # run name -> (packaged scenario, changes)
 RUNS = {

@@ -12,7 +12,7 @@ from ffdrake.errors import UsageError
 
 _GIVE = "give an .npz written by `ffdrake run` or `ffdrake reproduce` (Traces.save)."
 _META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
-_OPTIONAL = ("target_sdf", "grasp_frame")  # written since issue 15; older traces load without them
+_OPTIONAL = ("target_sdf", "grasp_frame")  # written since the tumbling target; older traces load without them
 
 
 @dataclass

@@ -18,6 +18,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
 from ffdrake import analysis as an
+from ffdrake import drift_study as ds
 from ffdrake import dynamics as dy
 from ffdrake.cli import main as cli_main
 from ffdrake.plant import add_free_floating_plant, robot_model
@@ -31,7 +32,7 @@ def paper():
     """The paper's scenario, its 7-DoF model and its start in the target frame with h at momentum scale 1."""
     s = load_scenario("paper_sec7")
     model = scenario_robot_model(s)
-    q0, R_TB, p_TB, ((_, h),) = an.scenario_start(s, model, [1.0])
+    q0, R_TB, p_TB, ((_, h),) = ds.scenario_start(s, model, [1.0])
     return dict(scenario=s, model=model, q0=q0, R_TB=R_TB, p_TB=p_TB, h=h)
 
 
@@ -285,7 +286,7 @@ def test_momentum_sweep_shows_the_papers_claims(paper):
     sooner for larger momentum; angular momentum alone runs a joint into its limit before it (here) leaves Q."""
     model = paper["model"]
     s = paper["scenario"]
-    q0, R, p, momenta = an.scenario_start(s, model, [0.0, 1.0, 2.0])
+    q0, R, p, momenta = ds.scenario_start(s, model, [0.0, 1.0, 2.0])
     assert np.allclose(momenta[1][1], paper["h"]) and np.allclose(momenta[2][1], 2 * paper["h"])
     rows = an.momentum_sweep(model, q0, R, p, momenta, SIGMA_0, kinds=("linear", "angular"))
     got = {(r["scale"], r["kind"]): r for r in rows}
@@ -344,7 +345,7 @@ def test_bad_input_is_refused(paper):
     with pytest.raises(ValueError, match="no points"):
         an.momentum_sweep(model, q0, R, p, [], SIGMA_0)
     with pytest.raises(ValueError, match="no points"):
-        an.scenario_start(paper["scenario"], model, [])
+        ds.scenario_start(paper["scenario"], model, [])
     with pytest.raises(ValueError, match="unknown"):
         an.momentum_sweep(model, q0, R, p, [(1.0, h)], SIGMA_0, kinds=("rotational",))
     with pytest.raises(ValueError, match="no points"):
@@ -468,7 +469,7 @@ def test_simulated_joint_rates_match_45b_after_convergence(paper, paper_run):
     instant (the EE still moves there at ~2e-4 m/s while it settles), 8e-6 in the median, 8e-4 just before the
     stop (near the singularity the controller loses authority and the EE error grows to 6 um). Bound: 1 %."""
     model = paper["model"]
-    k = an.converged_index(paper_run)
+    k = ds.converged_index(paper_run)
     assert k is not None and 4.0 < paper_run.t[k] < 8.0
     agree = an.joint_rate_agreement(paper_run, model, k, stride=10)
     assert agree["max_rel_error"] < 1e-2
@@ -482,7 +483,7 @@ def test_predicted_time_of_leaving_Q_matches_the_simulation(paper, paper_run):
     drift's 12.5 s. Bound: 0.5 % of the drift's duration (~60 ms), well inside "a few percent" and loose enough
     for a change of the simulator's integrator or stop-check period. The first joint limit: to one logging
     period (10 ms; the logged sample comes at or after the crossing)."""
-    s = an.leave_Q_summary(paper_run, paper["model"], SIGMA_0)
+    s = ds.leave_Q_summary(paper_run, paper["model"], SIGMA_0)
     assert {"t_leave_Q_predicted", "t_leave_Q_simulated"} <= set(s)
     assert s["t_leave_Q_simulated"] == pytest.approx(paper_run.t_stop)
     drift = s["t_leave_Q_simulated"] - s["t_converged"]

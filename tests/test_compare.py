@@ -131,11 +131,11 @@ def test_loop_delay_of_sensors_sampled_at_the_control_rate(name):
 
 
 def test_noise_seeds_are_independent_of_model_seeds_and_of_each_other():
-    seeds = [cmp.noise_seed(3, k) for k in range(-1, 50)]
+    seeds = [sensor_levels.noise_seed(3, k) for k in range(-1, 50)]
     assert len(set(seeds)) == len(seeds)
     assert all(0 <= x < 2 ** 31 for x in seeds)
-    assert cmp.noise_seed(3, 5) == cmp.noise_seed(3, 5) and cmp.noise_seed(3, 5) != cmp.noise_seed(4, 5)
-    assert cmp.noise_seed(3, 5) != perturbation.member_seed(3, 5) >> 33
+    assert sensor_levels.noise_seed(3, 5) == sensor_levels.noise_seed(3, 5) and sensor_levels.noise_seed(3, 5) != sensor_levels.noise_seed(4, 5)
+    assert sensor_levels.noise_seed(3, 5) != perturbation.member_seed(3, 5) >> 33
 
 
 @pytest.mark.slow
@@ -167,8 +167,8 @@ def test_reduced_comparison_writes_its_table(tmp_path):
         assert len(runs) == 9 * 2
     # member 0 has the same model and noise seeds in every case; the nominal its own noise seed
     m0 = {(r["seed"], r["noise_seed"]) for r in runs if r["member"] == "0"}
-    assert m0 == {(str(perturbation.member_seed(0, 0)), str(cmp.noise_seed(0, 0)))}
-    assert {r["noise_seed"] for r in runs if r["member"] == records.NOMINAL} == {str(cmp.noise_seed(0, -1))}
+    assert m0 == {(str(perturbation.member_seed(0, 0)), str(sensor_levels.noise_seed(0, 0)))}
+    assert {r["noise_seed"] for r in runs if r["member"] == records.NOMINAL} == {str(sensor_levels.noise_seed(0, -1))}
     summary = json.loads((out / "compare.json").read_text())
     assert summary["runs"] == 18 and len(summary["cases"]) == 9
     assert set(summary["findings"]["advantage"]) == set(levels)

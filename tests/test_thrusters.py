@@ -388,7 +388,8 @@ def test_ee_at_rest_feels_no_thrust_with_the_compensated_law():
 def _converged_start(run, model):
     """The state of a run at its convergence: (t_c, q, R_TB, p_TB, h_true), as `ffdrake singularity` predicts."""
     from ffdrake import analysis as an
-    k = an.converged_index(run)
+    from ffdrake.drift_study import converged_index
+    k = converged_index(run)
     q, R_TB, p_TB, _ = an.state_in_target(run.state[k], run.X_WT, model.n)
     return float(run.t[k]), q, R_TB, p_TB, run["h_true"][k]
 

@@ -460,7 +460,7 @@ def test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q(tumbling_
     """The issue's numbers on the packaged 60 s run at 2 deg/s: E's error relative to G falls below 0.1 mm and
     0.01 deg and stays there until the run leaves Q (or ends); each body's momentum about Wo is conserved to 1e-8
     relative; the window predicted from the converged state is within 5 % of the simulated one."""
-    from ffdrake.synchronization import tumbling_summary
+    from ffdrake.window_study import tumbling_summary
     s, setup, tr = tumbling_run
     out = tumbling_summary(tr, setup.plant_model, setup.target, s.sigma_0)
     # below the bounds from these times until the run ends (left Q or reached its duration), within 10 s

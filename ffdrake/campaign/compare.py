@@ -1,4 +1,4 @@
-"""The controller comparison (issue 8): the momentum decoupling control, the generalized-Jacobian PD (49) and exact
+"""The controller comparison: the momentum decoupling control, the generalized-Jacobian PD (49) and exact
 feedback linearization (`fl`), on the same plant, with the nominal model, uncertain models and imperfect sensors.
 
 A comparison is a grid of *cases*: controller x sensor level (`ffdrake.campaign.sensor_levels`). Each case is a
@@ -26,7 +26,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -36,56 +35,27 @@ from ffdrake import metrics
 from ffdrake.atomic import jsonable, write_csv, write_json
 from ffdrake.campaign import compare_plots, compare_tables, records, runner
 from ffdrake.campaign.perturbation import Uncertainty
-from ffdrake.campaign.sensor_levels import ANGLE_PER_M, JOINT_RAD_PER_M, RATE_PER_S, SensorLevel, default_levels
+from ffdrake.campaign.sensor_levels import (ANGLE_PER_M, JOINT_RAD_PER_M, RATE_PER_S, Case, SensorLevel,
+                                            default_levels)
 from ffdrake.campaign.summary import finish_campaign
 from ffdrake.errors import CampaignError
 from ffdrake.metrics import LATE_T_S
+from ffdrake.scenario import CONTROLLERS, build_diagram, load_scenario, scenario_robot_model, with_changes
+from ffdrake.simulation import StopCondition, simulate
 
-CONTROLLERS = ("decoupling", "pd", "fl")  # ffdrake.scenario.CONTROLLERS, without importing Drake for the CLI
 DEFAULT_SCENARIO = "paper_sec7"
 DEFAULT_DURATION_S = 12.0  # s: the step response (the decoupling control is below 0.05 mm from 5.7 s)
 QUICK_DURATION_S = 2.0  # s
 DIVERGED_QDOT_RAD_S = 10.0  # rad/s: a joint rate 100 times the step response's largest (~0.1 rad/s)
-NOMINAL_NOISE_KEY = 2 ** 31  # the spawn key of the nominal response's noise seed
 COST_ORDER = {"fl": 0, "decoupling": 1, "pd": 2}  # submit the slowest controller's runs first
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Seeds, cases, tasks.
-
-
-def noise_seed(campaign_seed: int, index: int) -> int:
-    """The sensor-noise seed of member `index` (-1: the nominal response): 31 bits of
-    SeedSequence(campaign_seed, spawn_key=(index, 1)), independent of member_seed's stream (spawn key (index,))."""
-    if campaign_seed < 0:
-        raise CampaignError(f"seed {campaign_seed}: give a seed >= 0.")
-    key = int(index) if index >= 0 else NOMINAL_NOISE_KEY
-    ss = np.random.SeedSequence(int(campaign_seed), spawn_key=(key, 1))
-    return int(ss.generate_state(1, dtype=np.uint32)[0] >> 1)
-
-
-@dataclass
-class Case:
-    """One controller at one level: a campaign in OUT/cases/LEVEL/CONTROLLER."""
-
-    controller: str
-    level: SensorLevel
-    campaign: records.Campaign
-
-    @property
-    def key(self) -> tuple[str, str]:
-        return self.level.name, self.controller
-
-    def tasks(self) -> list[records.MemberTask]:
-        """The campaign's tasks, each with its own noise seed in its scenario."""
-        c = self.campaign
-        return [dataclasses.replace(t, scenario=dataclasses.replace(t.scenario, seed=noise_seed(c.seed, t.index)))
-                for t in c.tasks()]
+# Cases.
 
 
 def case_scenario(base, controller: str, lv: SensorLevel):
     """The scenario of a case: `base` with the controller, the level's sensors and gains."""
-    from ffdrake.scenario import with_changes
     changes = {"controller": controller, "camera": dict(lv.camera), "joint_sensors": dict(lv.joint_sensors)}
     if lv.gains:
         changes["gains"] = dict(lv.gains)
@@ -117,8 +87,6 @@ def simulate_case(scenario, *, controller_model_text: str | None = None, qdot_li
     """One run of a case: `ffdrake.simulation.simulate` with two more stop conditions, |qdot|_inf > qdot_limit
     [rad/s] ("diverged: ...") and, if given, a wall-clock limit ("wall limit: ..."), and the torque's peak tracked at
     every integrator step. Returns (Traces, metrics.TorquePeak)."""
-    from ffdrake.scenario import build_diagram
-    from ffdrake.simulation import StopCondition, simulate
 
     st = build_diagram(scenario, controller_model_text=controller_model_text)
     n = st.plant_model.n
@@ -152,7 +120,6 @@ class _Capture:
 def execute_compare_member(task: records.MemberTask, max_wall_s: float | None = None) -> dict:
     """One run of a case: records.execute_member's record (status, reason, the response, the factors, ...) with
     `noise_seed` and the `compare` metrics of `metrics.run_metrics`. Never raises for the run's own failures."""
-    from ffdrake.scenario import scenario_robot_model
     cap = _Capture(max_wall_s)
     rec = records.execute_member(task, cap)
     rec["noise_seed"] = int(task.scenario.seed)
@@ -178,7 +145,6 @@ def run_comparison(out, *, scenario=None, n: int = records.PAPER_MEMBERS, durati
     uncertain models of the `ideal` level (other levels run at most their own `members`). executor: anything
     with submit(fn, *args) -> Future (default: a process pool over all cores). resume: keep the runs on disk.
     max_wall_s: a wall-clock limit per run. Returns the summary (also OUT/compare.json)."""
-    from ffdrake.scenario import load_scenario, with_changes
     out = Path(out)
     base = scenario if scenario is not None else load_scenario(DEFAULT_SCENARIO)
     if duration_s:

@@ -4,15 +4,13 @@ compare_responses.png (the nominal responses) and compare_uncertainty.png (Fig. 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ffdrake.campaign import records
+from ffdrake.campaign.sensor_levels import Case
 from ffdrake.metrics import LATE_T_S
-
-if TYPE_CHECKING:
-    from ffdrake.campaign.compare import Case
 
 COLORS = {"decoupling": "C0", "pd": "C1", "fl": "C2"}
 

@@ -7,17 +7,15 @@ from __future__ import annotations
 import json
 import math
 import sys
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ffdrake import metrics
 from ffdrake.campaign import records
 from ffdrake.campaign.roll_mode import roll_prediction
+from ffdrake.campaign.sensor_levels import Case
 from ffdrake.metrics import EE_STILL_MM
-
-if TYPE_CHECKING:
-    from ffdrake.campaign.compare import Case
 
 ADVANTAGE_FACTOR = 2.0  # the decoupling control "has an advantage" while its final error is < PD's / this
 

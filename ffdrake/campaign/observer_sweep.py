@@ -1,4 +1,4 @@
-"""The observer's sweep (issue 16): camera rate x latency x noise, the decoupling control and PD, each with the
+"""The observer's sweep: camera rate x latency x noise, the decoupling control and PD, each with the
 uncertain models of Sec. VII, on the comparison's machinery (`compare.run_comparison`: one campaign per case, the
 same member models and noise seeds in every case, resumable). Writes the comparison's files and
 OUT/observer_sweep.csv and .json (one row per case: rate, latency, noise, controller, final errors) and

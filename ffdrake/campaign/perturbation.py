@@ -34,6 +34,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from ffdrake.errors import CampaignError
+from ffdrake.models import model_path
 
 # Bodies whose nominal CoM offset is below this are "at the frame origin" (a scale factor does nothing) [m].
 ZERO_OFFSET_M = 1e-12
@@ -237,7 +238,6 @@ def _write_inertial(el: ET.Element, mass: float, com: np.ndarray, inertia: np.nd
 
 def nominal_sdf(scenario) -> str:
     """The SDF text the campaign perturbs: the scenario's controller model if it names one, else its plant model."""
-    from ffdrake.models import model_path
     path = model_path(scenario.controller_model or scenario.model)
     if path.suffix != ".sdf":
         raise CampaignError(f"model file {path}: the campaign perturbs SDF inertials; give the model as SDF.")

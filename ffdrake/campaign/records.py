@@ -24,6 +24,7 @@ from ffdrake import metrics
 from ffdrake.atomic import jsonable
 from ffdrake.campaign.perturbation import Uncertainty, member_seed, nominal_sdf, perturb_sdf
 from ffdrake.errors import CampaignError, FfdrakeError
+from ffdrake.simulation import DURATION_REACHED, simulate
 
 PAPER_MEMBERS = 20
 RECORD_VERSION = 1
@@ -98,7 +99,6 @@ class Campaign:
 def simulate_member(task: MemberTask, model_text: str | None):
     """Simulate one member: the plant on the scenario's model, the controller and estimator on `model_text`
     (None: the nominal response). Returns ffdrake.traces.Traces."""
-    from ffdrake.simulation import simulate
     return simulate(task.scenario, progress=False, controller_model_text=model_text)
 
 
@@ -107,7 +107,6 @@ def execute_member(task: MemberTask, member_fn: Callable = simulate_member) -> d
     FfdrakeError (a scenario refused, a singular configuration, a model that cannot be drawn), a non-finite error or
     a run stopped before its duration (e.g. it left Q near a singularity) gives status "failed" and the reason.
     Any other exception is a bug and propagates."""
-    from ffdrake.simulation import DURATION_REACHED
     wall0 = time.perf_counter()
     rec: dict = {"version": RECORD_VERSION, "member": task.index if task.index >= 0 else NOMINAL,
                  "seed": task.seed, "status": "failed", "reason": "", "stop_reason": "", "t_stop": None,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from ffdrake.campaign.sensor_levels import SensorLevel
 from ffdrake.sampled_loop import roll_loop_radius, sampling_stability_ratio
+from ffdrake.scenario import initial_state, scenario_gains, scenario_robot_model
 
 
 def loop_delay_samples(lv: SensorLevel, control_rate_hz: float) -> int | None:
@@ -25,7 +26,6 @@ def loop_delay_samples(lv: SensorLevel, control_rate_hz: float) -> int | None:
 def roll_prediction(scenario, lv: SensorLevel) -> dict:
     """{a, loop_delay_samples, radius}: a = dt * lambda_max(M_e^-1 D) of the scenario's gains at q(0) (the EE roll,
     sampled_loop.sampling_stability_ratio) and `roll_loop_radius` for the level's loop delay (None if unknown)."""
-    from ffdrake.scenario import initial_state, scenario_gains, scenario_robot_model
     model = scenario_robot_model(scenario)
     a = sampling_stability_ratio(model, initial_state(scenario, model).q, scenario_gains(scenario, model.r),
                                  scenario.control_rate_hz)

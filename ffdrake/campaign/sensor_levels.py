@@ -1,5 +1,6 @@
 """The sensor levels of the controller comparison (`ffdrake.campaign.compare`): one sensor condition (sampling,
-transport delay, noise, and optionally detuned rotational gains) each.
+transport delay, noise, and optionally detuned rotational gains) each; a case is one controller at one level
+(`Case`), its members' sensor noise seeded by `noise_seed`.
 
 The levels of `default_levels` (names are folder names):
 
@@ -17,10 +18,15 @@ The levels of `default_levels` (names are folder names):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
+import numpy as np
+
+from ffdrake.campaign import records
 from ffdrake.errors import CampaignError
+from ffdrake.scenario import GainsConfig
 
 SENSOR_RATE_HZ = 2000.0  # Hz: the sensors' sample rate (the paper's control rate)
 DETUNE = 0.1  # the detuned levels' factor on K_r and D_r
@@ -29,6 +35,7 @@ DETUNE = 0.1  # the detuned levels' factor on K_r and D_r
 ANGLE_PER_M = 10.0  # rad/m: angle noise = sigma_p / 0.1 m (target features 0.1 m apart)
 RATE_PER_S = 30.0  # 1/s: velocity noise = 30 * position noise (a ~30 Hz second-order filtered derivative at 2 kHz)
 JOINT_RAD_PER_M = 1.0  # rad/m: encoder noise = sigma_p / 1 m (the same EE error over a 1 m arm)
+NOMINAL_NOISE_KEY = 2 ** 31  # the spawn key of the nominal response's noise seed
 
 
 @dataclass(frozen=True)
@@ -89,7 +96,6 @@ def default_levels(*, noise_members: int = 2, sampled_members: int = 4, delay_me
                    gains=None) -> list[SensorLevel]:
     """The levels of the full comparison (see the module docstring). `gains` (a GainsConfig, default the
     paper's) sets the detuned levels' K_r, D_r (DETUNE times its own)."""
-    from ffdrake.scenario import GainsConfig
     g = gains or GainsConfig()
     detuned = {"K_r": g.K_r * DETUNE, "D_r": g.D_r * DETUNE}
     r = SENSOR_RATE_HZ
@@ -127,3 +133,36 @@ def select_levels(levels: Sequence[SensorLevel], names: Sequence[str] | None) ->
         raise CampaignError(f"unknown level(s) {bad}; choose from {list(by)}.")
     keep = set(names) | {by[x].reference for x in names if by[x].reference in by}
     return [lv for lv in levels if lv.name in keep]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A case of the comparison: one controller at one level, its members' noise seeds.
+
+
+def noise_seed(campaign_seed: int, index: int) -> int:
+    """The sensor-noise seed of member `index` (-1: the nominal response): 31 bits of
+    SeedSequence(campaign_seed, spawn_key=(index, 1)), independent of member_seed's stream (spawn key (index,))."""
+    if campaign_seed < 0:
+        raise CampaignError(f"seed {campaign_seed}: give a seed >= 0.")
+    key = int(index) if index >= 0 else NOMINAL_NOISE_KEY
+    ss = np.random.SeedSequence(int(campaign_seed), spawn_key=(key, 1))
+    return int(ss.generate_state(1, dtype=np.uint32)[0] >> 1)
+
+
+@dataclass
+class Case:
+    """One controller at one level: a campaign in OUT/cases/LEVEL/CONTROLLER."""
+
+    controller: str
+    level: SensorLevel
+    campaign: records.Campaign
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return self.level.name, self.controller
+
+    def tasks(self) -> list[records.MemberTask]:
+        """The campaign's tasks, each with its own noise seed in its scenario."""
+        c = self.campaign
+        return [dataclasses.replace(t, scenario=dataclasses.replace(t.scenario, seed=noise_seed(c.seed, t.index)))
+                for t in c.tasks()]
