@@ -250,10 +250,12 @@ def test_momentum_manager_waits_for_its_start_then_follows_the_law(robot, draw):
     ({"h_cmd": [0.0, 1.0]}, "thrusters.h_cmd"), ({"isp_s": float("nan")}, "thrusters.isp_s"),
 ])
 def test_bad_thruster_fields_are_refused_naming_the_key(changes, key):
+    """Refused before anything runs: by validation, or (a lever on the model's own base size) when the layout is
+    made from the model."""
     from ffdrake.errors import ScenarioError
-    from ffdrake.scenario import Scenario, with_changes
+    from ffdrake.scenario import Scenario, build_diagram, with_changes
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
-        with_changes(Scenario(), thrusters={"enabled": True, **changes})
+        build_diagram(with_changes(Scenario(), thrusters={"enabled": True, **changes}))
 
 
 def test_pd_with_thrusters_is_the_baseline_under_the_same_actuation():

@@ -81,14 +81,14 @@ def _validate_thrusters(s: Scenario, source: str) -> None:
     th = s.thrusters
     if th.layout not in LAYOUTS:
         _fail(source, "thrusters.layout", f"is {th.layout!r}; choose one of {LAYOUTS}.")
-    for key in ("size_m", "f_max_N", "rate_hz", "k_linear", "k_angular", "isp_s"):
+    for key in ("f_max_N", "rate_hz", "k_linear", "k_angular", "isp_s"):
         v = getattr(th, key)
         if not (math.isfinite(v) and v > 0):
             _fail(source, f"thrusters.{key}", f"is {v}; it must be a positive number.")
-    for key in ("start_s", "lever_m"):
+    for key in ("start_s", "lever_m", "size_m"):
         if not (math.isfinite(getattr(th, key)) and getattr(th, key) >= 0):
             _fail(source, f"thrusters.{key}", f"is {getattr(th, key)}; it must be >= 0.")
-    if th.lever_m > th.size_m / 2:
+    if th.size_m and th.lever_m > th.size_m / 2:
         _fail(source, "thrusters.lever_m", f"is {th.lever_m} m; the thrusters sit on a face: at most size_m / 2 = "
               f"{th.size_m / 2:g} m.")
     if th.h_cmd and (len(th.h_cmd) != 6 or not all(math.isfinite(x) for x in th.h_cmd)):

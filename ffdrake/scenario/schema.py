@@ -104,7 +104,8 @@ class ThrusterConfig:
         compensate: the laws with momentum (decoupling, fl) cancel the thrust (controllers.thrust_compensation,
             from (28) with h-dot != 0); False: the naive variant, the law unchanged (h-dot = 0 assumed). PD (49)
             ignores h and is never compensated: the baseline under the same actuation.
-        layout: the thruster layout (thrusters.LAYOUTS). size_m: the base cube's side [m] (Table I). lever_m: the
+        layout: the thruster layout (thrusters.LAYOUTS). size_m: the base cube's side [m] (0 = read from the model's
+            base box, plant.base_cube_side; give it for a base of another shape). lever_m: the
             thrusters' offset on a face [m] (0 = 0.4 size_m). f_max_N: the largest thrust of each [N].
         start_s: when the dumping starts [s] (the first command sample at or after it). rate_hz: the command rate.
         k_linear, k_angular: K_h of the momentum law [1/s]. h_cmd: the commanded momentum about To in T (with a
@@ -115,7 +116,7 @@ class ThrusterConfig:
     enabled: bool = False
     compensate: bool = True
     layout: str = "faces12"
-    size_m: float = 1.17  # m
+    size_m: float = 0.0  # m (0 = the model's base cube)
     lever_m: float = 0.0  # m (0 = 0.4 size_m)
     f_max_N: float = 10.0  # N
     start_s: float = 0.0  # s

@@ -10,10 +10,10 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
-from ffdrake.errors import ScenarioError
+from ffdrake.errors import ModelError, ScenarioError
 from ffdrake.models import model_path, target_path
 from ffdrake.observer import Settings
-from ffdrake.plant import PaperState, X_TB_from_world, add_free_floating_plant, robot_model
+from ffdrake.plant import PaperState, X_TB_from_world, add_free_floating_plant, base_cube_side, robot_model
 from ffdrake.scenario.schema import Scenario
 from ffdrake.target import TargetBody, start_state, target_body
 from ffdrake.thrusters import ThrusterLayout, layout_named
@@ -133,6 +133,19 @@ def observer_settings(s: Scenario, model: dy.RobotModel):
 
 
 def scenario_layout(s: Scenario) -> ThrusterLayout:
-    """The thruster layout of s.thrusters."""
+    """The thruster layout of s.thrusters, on the base cube of side thrusters.size_m (0: the model's, read once per
+    model file)."""
     th = s.thrusters
-    return layout_named(th.layout, size_m=th.size_m, f_max=th.f_max_N, lever_m=th.lever_m or None)
+    side = th.size_m or _base_side(str(model_path(s.model).resolve()))
+    if th.lever_m > side / 2:
+        raise ScenarioError(f"scenario: 'thrusters.lever_m' is {th.lever_m} m; the thrusters sit on a face of the "
+                            f"{side:g} m base: at most {side / 2:g} m.")
+    return layout_named(th.layout, size_m=side, f_max=th.f_max_N, lever_m=th.lever_m or None)
+
+
+@functools.lru_cache(maxsize=32)
+def _base_side(model_file: str) -> float:
+    try:
+        return base_cube_side(model_file)
+    except ModelError as exc:
+        raise ScenarioError(f"scenario: 'thrusters.size_m' is 0 (read from the model), but {exc}") from None
