@@ -26,16 +26,21 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem, V
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
 from ffdrake import layouts
+from ffdrake.atomic import write_json
+from ffdrake.errors import UsageError
 from ffdrake.fast import MODE_DECOUPLING, FastModel
 from ffdrake.models import chain_sdf, generated_chain
 from ffdrake.plant import add_free_floating_plant, robot_model
-from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
-                              with_changes)
+from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, packaged_scenarios,
+                              scenario_gains, target_pose, with_changes)
 from ffdrake.simulation import set_integrator, simulate
 from ffdrake.systems.evaluators import Compiled
 
 SCENARIO = "paper_sec7"
 OBSERVER_SCENARIO = "paper_sec7_camera30hz"  # the momentum-aware observer with a 30 Hz camera 50 ms late
+# The tumbling target's scenarios, timed in one run with SCENARIO: the target-state input and the tracking laws
+# (ffdrake.systems.target), and the same seen by the 30 Hz / 50 ms camera through the observer, with thrusters.
+TRACKING_SCENARIOS = ("tumbling_target", "tumbling_target_camera30hz")
 CONTROLLERS = ("pd", "decoupling", "fl")
 # (label, control rate [Hz], scenario changes). The packaged scenario takes fixed RK3 steps of its 0.5 ms control
 # period; continuous control needs the error control (to 1e-8, steps up to 10 ms). The last two: the sampled run
@@ -266,8 +271,34 @@ def observer_figures(*, quick: bool) -> dict:
     return out
 
 
+def tracking_figures(*, quick: bool) -> dict:
+    """Wall time [s] per simulated second of the tumbling target's scenarios (TRACKING_SCENARIOS) and of the
+    paper's decoupling scenario (SCENARIO, packaged) in the same run, alternating: median and spread of `repeats`
+    runs of each (the whole `simulate` call, setup included), and each one's ratio to the paper's. A scenario not
+    packaged is skipped with a note."""
+    duration, repeats = (0.2, 1) if quick else (3.0, 3)
+    packaged = packaged_scenarios()
+    names = (SCENARIO,) + TRACKING_SCENARIOS
+    runs = {name: with_changes(load_scenario(name), duration_s=duration) for name in names if name in packaged}
+    for s in runs.values():
+        simulate(with_changes(s, duration_s=0.01), progress=False)  # warm-up (numba cache load)
+    samples: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, s in runs.items():
+            t0 = time.perf_counter()
+            tr = simulate(s, progress=False)
+            samples[name].append((time.perf_counter() - t0) / tr.t_stop)
+    out: dict = {name: _spread(v) for name, v in samples.items()}
+    for name in TRACKING_SCENARIOS:
+        if name in out:
+            out[name]["over_paper"] = out[name]["median"] / out[SCENARIO]["median"]
+        else:
+            out[name] = {"skipped": f"scenario {name} is not packaged (ffdrake/scenarios/{name}.yaml)"}
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------------
-# The packed systems against a plain LeafSystem (issue 13, item 11).
+# The packed systems against a plain LeafSystem.
 
 
 class PlainDecouplingController(LeafSystem):
@@ -396,81 +427,120 @@ def _versions() -> dict:
             "drake": version("drake")}
 
 
-def run(*, quick: bool = False, log: Callable[[str], None] | None = None) -> dict:
-    """All figures, as the JSON of `ffdrake bench` (`log` reports progress)."""
+# The sections of `run`, in order (`only` selects some).
+SECTIONS = ("eval", "tick", "wall", "observer", "tracking", "packed_vs_plain", "scaling", "campaign")
+
+
+def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=None) -> dict:
+    """All figures, as the JSON of `ffdrake bench` (`log` reports progress); `only`: the SECTIONS to run (all by
+    default). Raises UsageError for an unknown section."""
     say = log or (lambda msg: None)
+    chosen = set(SECTIONS if only is None else only)
+    if chosen - set(SECTIONS):
+        raise UsageError(f"unknown bench section(s) {sorted(chosen - set(SECTIONS))}: give some of {list(SECTIONS)}.")
     t_start = time.perf_counter()
     result: dict = {
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                     "load_average_before": list(os.getloadavg()), **_versions()},
-        "quick": quick,
+        "quick": quick, "sections": [k for k in SECTIONS if k in chosen],
     }
-    say("one evaluation of each block ...")
-    fast, ref = eval_figures(quick=quick)
-    result["eval_us"] = {k: v["median"] for k, v in fast.items()}
-    result["eval_us_spread"] = fast
-    result["eval_us_reference"] = {k: v["median"] for k, v in ref.items()}
-    result["eval_us_reference_spread"] = ref
-    say("one control tick through the systems ...")
-    result["tick_us"] = tick_figures(quick=quick)
-    say("wall time per simulated second ...")
-    result["wall_per_sim_s"], result["wall_per_sim_s_spread"] = wall_figures(quick=quick)
-    result["plant_floor_per_sim_s"] = plant_floor(duration_s=0.2 if quick else 3.0, repeats=1 if quick else 3)
-    say("the observer's scenario ...")
-    result["observer_per_sim_s"] = observer_figures(quick=quick)
-    say("packed systems against a plain LeafSystem ...")
-    result["packed_vs_plain"] = packed_vs_plain(quick=quick)
-    say("scaling with the number of joints ...")
-    sc = scaling_figures(quick=quick)
-    result["scaling_us"] = sc["fast"]
-    result["scaling"] = sc
-    say("robustness campaign on all cores ...")
-    result["campaign"] = campaign_figure(quick=quick)
-    result["campaign_20_s"] = result["campaign"]["wall_s"]
+    if "eval" in chosen:
+        say("one evaluation of each block ...")
+        fast, ref = eval_figures(quick=quick)
+        result["eval_us"] = {k: v["median"] for k, v in fast.items()}
+        result["eval_us_spread"] = fast
+        result["eval_us_reference"] = {k: v["median"] for k, v in ref.items()}
+        result["eval_us_reference_spread"] = ref
+    if "tick" in chosen:
+        say("one control tick through the systems ...")
+        result["tick_us"] = tick_figures(quick=quick)
+    if "wall" in chosen:
+        say("wall time per simulated second ...")
+        result["wall_per_sim_s"], result["wall_per_sim_s_spread"] = wall_figures(quick=quick)
+        result["plant_floor_per_sim_s"] = plant_floor(duration_s=0.2 if quick else 3.0, repeats=1 if quick else 3)
+    if "observer" in chosen:
+        say("the observer's scenario ...")
+        result["observer_per_sim_s"] = observer_figures(quick=quick)
+    if "tracking" in chosen:
+        say("the tumbling target's scenarios ...")
+        result["tracking_per_sim_s"] = tracking_figures(quick=quick)
+    if "packed_vs_plain" in chosen:
+        say("packed systems against a plain LeafSystem ...")
+        result["packed_vs_plain"] = packed_vs_plain(quick=quick)
+    if "scaling" in chosen:
+        say("scaling with the number of joints ...")
+        sc = scaling_figures(quick=quick)
+        result["scaling_us"] = sc["fast"]
+        result["scaling"] = sc
+    if "campaign" in chosen:
+        say("robustness campaign on all cores ...")
+        result["campaign"] = campaign_figure(quick=quick)
+        result["campaign_20_s"] = result["campaign"]["wall_s"]
     result["machine"]["load_average_after"] = list(os.getloadavg())
     result["bench_wall_s"] = time.perf_counter() - t_start
     return result
 
 
+def write(path: Path, result: dict) -> None:
+    """The figures as strict JSON in `path`, written atomically (ffdrake.atomic: a non-finite figure is null)."""
+    write_json(path, result, indent=2)
+
+
 def table(result: dict) -> str:
-    """The figures as a plain-text table."""
+    """The figures as a plain-text table (the sections the result holds)."""
     m = result["machine"]
     lines = [f"ffdrake bench{' --quick' if result.get('quick') else ''}: {m['cpus']} CPUs, load average "
-             f"{m['load_average_before'][0]:.2f} -> {m['load_average_after'][0]:.2f}",
-             "one evaluation [us, median (min-max)]      fast                   reference"]
-    ref = result["eval_us_reference"]
-    spread = result["eval_us_spread"]
-    for k, v in result["eval_us"].items():
-        r = ref.get(k.replace("_with_estimator", ""))
-        s = spread[k]
-        lines.append(f"  {k:34s}{v:8.1f} ({s['min']:.1f}-{s['max']:.1f})" + ("" if r is None else f"{r:12.1f}"))
-    for k in ("kinematics", "H", "S", "T_N_inv", "T_N_inv_dot", "C_N", "evaluate_all"):
-        lines.append(f"  reference {k:24s}{'':22s}{ref[k]:12.1f}")
-    lines.append("one control tick through the systems [us]")
-    for c, d in result["tick_us"].items():
-        lines.append(f"  {c:34s}{d['median']:8.1f}")
-    labels = [label for label, _, _ in MODES]
-    lines.append("wall time per simulated second [s/s, median (min-max)]: " + ", ".join(labels))
-    sp = result["wall_per_sim_s_spread"]
-    for c, d in result["wall_per_sim_s"].items():
-        lines.append(f"  {c:12s}" + "".join(f"{d[k]:8.3f} ({sp[c][k]['min']:.3f}-{sp[c][k]['max']:.3f})"
-                                          for k in labels))
-    f = result["plant_floor_per_sim_s"]
-    lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
-    ob = result["observer_per_sim_s"]
-    lines.append("  observer (camera 30 Hz, 50 ms late)        " + "".join(
-        f"{c} {d['median']:.3f} ({d['min']:.3f}-{d['max']:.3f})  " for c, d in ob.items()))
-    pp = result["packed_vs_plain"]
-    lines.append(f"  decoupling 2 kHz, packed Diagram {pp['packed']['median']:8.3f}, plain LeafSystem "
-                 f"{pp['plain']['median']:8.3f} (x{pp['plain_over_packed']:.3f}; same traces: {pp['same_traces']})")
-    sc = result["scaling"]
-    lines.append("decoupling + estimator vs joints [us]     fast      reference")
-    for n, v in sc["fast"].items():
-        lines.append(f"  n = {n:30s}{v:8.1f}   {sc['reference'][n]:10.1f}")
-    lines.append(f"  growth exponent (log-log fit): fast {sc['exponent_fast']:.2f}, reference "
-                 f"{sc['exponent_reference']:.2f}")
-    c = result["campaign"]
-    lines.append(f"campaign: {c['members']} members x {c['duration_s']:g} s on {c['workers']} workers: "
-                 f"{c['wall_s']:.1f} s")
-    lines.append(f"  ({c['method']})")
+             f"{m['load_average_before'][0]:.2f} -> {m['load_average_after'][0]:.2f}"]
+    if "eval_us" in result:
+        lines.append("one evaluation [us, median (min-max)]      fast                   reference")
+        ref = result["eval_us_reference"]
+        spread = result["eval_us_spread"]
+        for k, v in result["eval_us"].items():
+            r = ref.get(k.replace("_with_estimator", ""))
+            s = spread[k]
+            lines.append(f"  {k:34s}{v:8.1f} ({s['min']:.1f}-{s['max']:.1f})" + ("" if r is None else f"{r:12.1f}"))
+        for k in ("kinematics", "H", "S", "T_N_inv", "T_N_inv_dot", "C_N", "evaluate_all"):
+            lines.append(f"  reference {k:24s}{'':22s}{ref[k]:12.1f}")
+    if "tick_us" in result:
+        lines.append("one control tick through the systems [us]")
+        for c, d in result["tick_us"].items():
+            lines.append(f"  {c:34s}{d['median']:8.1f}")
+    if "wall_per_sim_s" in result:
+        labels = [label for label, _, _ in MODES]
+        lines.append("wall time per simulated second [s/s, median (min-max)]: " + ", ".join(labels))
+        sp = result["wall_per_sim_s_spread"]
+        for c, d in result["wall_per_sim_s"].items():
+            lines.append(f"  {c:12s}" + "".join(f"{d[k]:8.3f} ({sp[c][k]['min']:.3f}-{sp[c][k]['max']:.3f})"
+                                              for k in labels))
+        f = result["plant_floor_per_sim_s"]
+        lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
+    if "observer_per_sim_s" in result:
+        ob = result["observer_per_sim_s"]
+        lines.append("  observer (camera 30 Hz, 50 ms late)        " + "".join(
+            f"{c} {d['median']:.3f} ({d['min']:.3f}-{d['max']:.3f})  " for c, d in ob.items()))
+    if "tracking_per_sim_s" in result:
+        lines.append("tumbling target, wall time per simulated second [s/s, median (min-max)], with the paper's")
+        for name, d in result["tracking_per_sim_s"].items():
+            if "skipped" in d:
+                lines.append(f"  {name:34s}skipped: {d['skipped']}")
+                continue
+            ratio = f"  (x{d['over_paper']:.2f} the paper's)" if "over_paper" in d else ""
+            lines.append(f"  {name:34s}{d['median']:8.3f} ({d['min']:.3f}-{d['max']:.3f}){ratio}")
+    if "packed_vs_plain" in result:
+        pp = result["packed_vs_plain"]
+        lines.append(f"  decoupling 2 kHz, packed Diagram {pp['packed']['median']:8.3f}, plain LeafSystem "
+                     f"{pp['plain']['median']:8.3f} (x{pp['plain_over_packed']:.3f}; same traces: "
+                     f"{pp['same_traces']})")
+    if "scaling" in result:
+        sc = result["scaling"]
+        lines.append("decoupling + estimator vs joints [us]     fast      reference")
+        for n, v in sc["fast"].items():
+            lines.append(f"  n = {n:30s}{v:8.1f}   {sc['reference'][n]:10.1f}")
+        lines.append(f"  growth exponent (log-log fit): fast {sc['exponent_fast']:.2f}, reference "
+                     f"{sc['exponent_reference']:.2f}")
+    if "campaign" in result:
+        c = result["campaign"]
+        lines.append(f"campaign: {c['members']} members x {c['duration_s']:g} s on {c['workers']} workers: "
+                     f"{c['wall_s']:.1f} s")
+        lines.append(f"  ({c['method']})")
     return "\n".join(lines)
