@@ -1,4 +1,4 @@
-"""The tumbling target (issue 15): its rigid-body model, read from its SDF, and its torque-free motion.
+"""The tumbling target, a second free body the end effector synchronizes with: its rigid-body model, read from its SDF, and its torque-free motion.
 
 Frames: W inertial; B the target's body (link) frame; G the grasp frame, fixed on B (`TargetBody.X_BG`).
 Conventions: the target's twists and accelerations here are *body* quantities in the paper's order, linear first:
@@ -20,9 +20,11 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from scipy.integrate import solve_ivp
 
+from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_quaternion, skew
 from ffdrake.dynamics import adjoint
 from ffdrake.errors import ModelError
+from ffdrake.fast.tracking import BODY_FIELDS, GRASP_SIZE
 from ffdrake.models import GRASP_FRAME
 
 
@@ -52,6 +54,16 @@ class TargetBody:
     @cached_property
     def I_B_inv(self) -> np.ndarray:
         return np.linalg.inv(self.I_B)
+
+    @cached_property
+    def kernel_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """(tb, grasp) for the compiled tracking kernels (ffdrake.fast.tracking): the body packed in the order of
+        BODY_FIELDS, and the grasp array the systems of this body share (G's motion at the last target state)."""
+        parts = {"com_B": self.com_B, "I_B": self.I_B, "I_B_inv": self.I_B_inv, "R_BG": self.R_BG,
+                 "p_BG": self.p_BG, "Ad_GB": self.twist_map}
+        tb = np.concatenate([np.ravel(np.asarray(parts[name], dtype=float)) for name, _ in BODY_FIELDS])
+        assert tb.size == sum(size for _, size in BODY_FIELDS)
+        return tb, np.zeros(GRASP_SIZE)
 
 
 def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
@@ -105,8 +117,9 @@ def grasp_motion(body: TargetBody, x: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """(R_WG, p_WG, V_G, A_G) of G at the target's Drake state x = [quat_WB; p_WBo; w_WB_W; v_WBo_W] (13): its pose
     in W, its body twist [v_G; w_G] in G and that twist's time derivative (G is fixed on B, so both map by the
     constant Ad_{X_GB})."""
-    x = np.asarray(x, dtype=float)
-    return grasp_motion_at(body, rotation_from_quaternion(x[0:4]), x[4:7], x[7:10], x[10:13])
+    f = layouts.TARGET_STATE.unpack(np.asarray(x, dtype=float))
+    return grasp_motion_at(body, rotation_from_quaternion(f["target_quaternion"]), f["target_position"],
+                           f["target_angular_velocity"], f["target_linear_velocity"])
 
 
 def grasp_motion_at(body: TargetBody, R_WB: np.ndarray, p_WBo: np.ndarray, w_WB_W: np.ndarray,
@@ -147,12 +160,12 @@ def propagate(body: TargetBody, x0: np.ndarray, t: np.ndarray, *, rtol: float = 
               atol: float = 1e-13) -> np.ndarray:
     """The target's Drake state (13) at the times t (increasing, from 0), from x0 at t = 0: R_WB' = R_WB [w_B]^,
     Euler's equations for w_B, the CoM uniform (scipy's DOP853). Rows: [quat_WB; p_WBo; w_WB_W; v_WBo_W]."""
-    x0 = np.asarray(x0, dtype=float)
-    R0 = rotation_from_quaternion(x0[0:4])
+    f = layouts.TARGET_STATE.unpack(np.asarray(x0, dtype=float))
+    R0 = rotation_from_quaternion(f["target_quaternion"])
     c = body.com_B
-    w0 = R0.T @ x0[7:10]
-    p_cm0 = x0[4:7] + R0 @ c
-    v_cm = x0[10:13] + np.cross(x0[7:10], R0 @ c)
+    w0 = R0.T @ f["target_angular_velocity"]
+    p_cm0 = f["target_position"] + R0 @ c
+    v_cm = f["target_linear_velocity"] + np.cross(f["target_angular_velocity"], R0 @ c)
 
     def rates(_, y):
         R = y[0:9].reshape(3, 3)
@@ -161,13 +174,14 @@ def propagate(body: TargetBody, x0: np.ndarray, t: np.ndarray, *, rtol: float = 
 
     sol = solve_ivp(rates, (0.0, float(t[-1])), np.concatenate([R0.ravel(), w0]), method="DOP853", t_eval=t,
                     rtol=rtol, atol=atol)
-    out = np.empty((len(t), 13))
+    out = np.empty((len(t), layouts.TARGET_STATE.size))
+    rows = layouts.TARGET_STATE.unpack(out.T)
     for k, (tk, y) in enumerate(zip(sol.t, sol.y.T)):
         U, _, Vt = np.linalg.svd(y[0:9].reshape(3, 3))
         R = U @ Vt
         w_W = R @ y[9:12]
-        out[k, 0:4] = RotationMatrix(R).ToQuaternion().wxyz()
-        out[k, 4:7] = p_cm0 + v_cm * tk - R @ c
-        out[k, 7:10] = w_W
-        out[k, 10:13] = v_cm - np.cross(w_W, R @ c)
+        rows["target_quaternion"][:, k] = RotationMatrix(R).ToQuaternion().wxyz()
+        rows["target_position"][:, k] = p_cm0 + v_cm * tk - R @ c
+        rows["target_angular_velocity"][:, k] = w_W
+        rows["target_linear_velocity"][:, k] = v_cm - np.cross(w_W, R @ c)
     return out

@@ -1,5 +1,5 @@
 """The momentum decoupling control extended to a moving reference: the end effector E holds a grasp frame G that
-moves (a tumbling target, issue 15). Pure numeric functions, numpy in, numpy out.
+moves (a tumbling target). Pure numeric functions, numpy in, numpy out.
 
 Measurements (what a tip camera sees): q, qdot, the pose of E in G (R_GE, p_GE) and the twist of E relative to G,
 nu_r = [v_r; w_r] in E (body twist of X_GE); they travel in `controllers.Measurements` with R_TE := R_GE,

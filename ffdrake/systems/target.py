@@ -1,10 +1,15 @@
-"""The tumbling target's systems (issue 15): the target-state input, the camera that sees E relative to G, the
-estimator and the laws with a moving reference (ffdrake.tracking), and the truth monitor relative to G.
+"""The tumbling target's systems: the target-state input, the camera that sees E relative to G, the estimator and
+the laws with a moving reference (ffdrake.tracking), and the truth monitor relative to G.
 
 Inputs `plant_state` are the robot's own state (FreeFloatingPlant.robot_state_port, layouts.plant_state);
 `target_state` is the target instance's Drake state (layouts.TARGET_STATE). G's motion travels on the ports of
 layouts.GRASP_MOTION: `grasp_pose` (G's pose in W, a pose port), `grasp_twist` (V_G = [v_G; w_G] in G) and
 `grasp_acceleration` (A_G = d/dt V_G). Paper order (linear first) and body frames for every twist.
+
+Each system but the truth monitor evaluates, with `fast` (the default), by one call of the compiled tracking kernels
+(ffdrake.fast.tracking, `CompiledTracking`) per tick on work arrays allocated once; with fast=False by the reference
+functions of ffdrake.tracking and ffdrake.target (numpy) over FastModel's methods for the robot (ee_state, estimate,
+measured_terms). The truth monitor, evaluated at the logging period, stays on the reference functions.
 """
 
 from __future__ import annotations
@@ -17,16 +22,95 @@ from ffdrake import controllers as ctl
 from ffdrake import layouts
 from ffdrake import tracking as trk
 from ffdrake.conventions import rotation_from_quaternion
-from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.dynamics import RobotModel, SingularConfigurationError
+from ffdrake.fast import MODE_DECOUPLING as FAST_DECOUPLING
+from ffdrake.fast import MODE_EE_STATE, MODE_ESTIMATE, OK, FastModel
+from ffdrake.fast import tracking as kernels
+from ffdrake.systems import _kernels
 from ffdrake.plant import paper_state_from_vector
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector, pose_to_port
 from ffdrake.systems.evaluators import Computed, law_fields
 from ffdrake.systems.monitor import truth
-from ffdrake.systems.sensors import EndEffectorCamera, _check_levels, _Draws, ee_state
+from ffdrake.systems.sensors import EndEffectorCamera, _check_levels, _Draws
 from ffdrake.target import TargetBody, grasp_motion
 
 _TARGET_STREAM = 3
+
+
+def _plant_q(n: int) -> slice:
+    """The slice of q in Drake's plant state (layouts.plant_state)."""
+    return layouts.plant_state(n).slice("q")
+
+
+def _input_offsets(mode: int, inputs: layouts.Layout, n: int) -> tuple[np.ndarray, int]:
+    """(offsets of fast.tracking's quantities in u, the first entry of the target state in u) for a system's
+    input layout."""
+    if mode == kernels.MODE_GRASP:
+        return np.zeros(0, dtype=np.int64), 0
+    if mode == kernels.MODE_CAMERA:
+        state = layouts.plant_state(n)
+        return state.starts(*_kernels.STATE), state.size
+    names = inputs.names
+    k = inputs.start("ee_pose")
+    first = {"p_TE": k + layouts.POSE.start("position"), "R_TE": k + layouts.POSE.start("rotation"),
+             "nu_e": inputs.start("ee_twist")}
+    return np.array([first[q] if q in first else inputs.start(q) if q in names else -1 for q in kernels.MEASURED],
+                    dtype=np.int64), 0
+
+
+def _output_offsets(mode: int, outputs: layouts.Layout) -> np.ndarray:
+    """Where fast.tracking writes each output in y (kernels.GRASP_OUT for the sensor)."""
+    if mode == kernels.MODE_GRASP:
+        k = outputs.start("grasp_pose")
+        return np.array([k + layouts.POSE.start("position"), k + layouts.POSE.start("rotation"),
+                         outputs.start("grasp_twist"), outputs.start("grasp_acceleration")], dtype=np.int64)
+    return _kernels.output_offsets(outputs)
+
+
+class CompiledTracking:
+    """y = a tracking system's outputs at u by one call of fast.tracking.tracking_into in `mode` (its arguments,
+    work arrays and offsets allocated once). `fast`: the robot's FastModel (none for the target-state sensor);
+    `body`: the target (the sensor, the camera); `gains`, `target`: the laws' gains and feedback linearization's
+    LinearTarget. Raises SingularConfigurationError as the reference does."""
+
+    _FAST_MODE = {kernels.MODE_GRASP: MODE_EE_STATE, kernels.MODE_CAMERA: MODE_EE_STATE,
+                  kernels.MODE_ESTIMATE: MODE_ESTIMATE, kernels.MODE_DECOUPLING: FAST_DECOUPLING,
+                  kernels.MODE_PD: FAST_DECOUPLING, kernels.MODE_FL: FAST_DECOUPLING}
+
+    def __init__(self, mode: int, fast: FastModel | None, body: TargetBody | None, inputs: layouts.Layout,
+                 outputs: layouts.Layout, *, gains: ctl.Gains | None = None, target: ctl.LinearTarget | None = None):
+        self._fast = fast
+        z1, z2 = np.zeros(0), np.zeros((0, 0))
+        n = fast.n if fast is not None else 0
+        robot = fast.kernel_args if fast is not None else (np.zeros(0, dtype=np.int64), z1, z1.copy(),
+                                                             np.zeros(0, dtype=np.int64))
+        tb, grasp = body.kernel_data if body is not None else (z1, z1)
+
+        def mat(x):
+            return z2 if x is None else np.ascontiguousarray(x, dtype=np.float64)
+
+        g = gains
+        fl = (np.linalg.inv(target.Lambda_x), target.D_x, np.linalg.inv(target.M_n0)) if target is not None else \
+            (None, None, None)
+        u_at, start = _input_offsets(mode, inputs, n)
+        y_at = _output_offsets(mode, outputs)
+        at = np.full((3, max(len(u_at), len(y_at), 1)), -1, dtype=np.int64)
+        at[0, :len(u_at)], at[1, :len(y_at)], at[2, 0] = u_at, y_at, start
+        tw = np.zeros(kernels.work_size(n) if fast is not None else 0)
+        self._args = (mode, self._FAST_MODE[mode], *robot, tb, grasp, tw, np.zeros(kernels.WORK_INTS, dtype=np.int64),
+                      mat(g and g.K), mat(g and g.D), mat(g and g.D_n), *(mat(x) for x in fl), z1, z2, at)
+        self._q = _plant_q(n) if mode == kernels.MODE_CAMERA else inputs.slice("q") if fast is not None else None
+
+    def __call__(self, u: np.ndarray, y: np.ndarray) -> None:
+        st, sig = kernels.tracking_into(*self._args, u, y)
+        if st == OK:
+            return
+        q = u[self._q]
+        if st == kernels.SINGULAR_JX:
+            raise SingularConfigurationError(
+                f"J_x~nu of (18) is singular at q = {np.round(q, 4).tolist()}: the EE is turned by 180 deg from G, "
+                "where feedback linearization cannot invert it; start closer to G or use the decoupling law.")
+        raise self._fast.error(st, sig, q)
 
 
 class TargetStateSensor(Diagram):
@@ -34,11 +118,12 @@ class TargetStateSensor(Diagram):
     with optional white noise (standard deviations `noise_linear_velocity` [m/s], `noise_angular_velocity`
     [rad/s], `noise_linear_acceleration` [m/s^2], `noise_angular_acceleration` [rad/s^2], per axis, in G) and a
     constant `bias_twist` (6). Input `target_state` (13); outputs `grasp_pose`, `grasp_twist`,
-    `grasp_acceleration` (layouts.GRASP_MOTION). Sampling and delay: sensors.add_sampling_and_delay after it."""
+    `grasp_acceleration` (layouts.GRASP_MOTION). Sampling and delay: sensors.add_sampling_and_delay after it.
+    `fast`: G's motion by the compiled kernel (fast.tracking.grasp_motion), else target.grasp_motion."""
 
     def __init__(self, body: TargetBody, *, noise_linear_velocity: float = 0.0, noise_angular_velocity: float = 0.0,
                  noise_linear_acceleration: float = 0.0, noise_angular_acceleration: float = 0.0,
-                 bias_twist=(0.0,) * 6, noise_period: float = 1e-3, seed: int = 0):
+                 bias_twist=(0.0,) * 6, noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
         self._body = body
         self._std = np.repeat([noise_linear_velocity, noise_angular_velocity, noise_linear_acceleration,
@@ -49,13 +134,19 @@ class TargetStateSensor(Diagram):
         inputs, outputs = layouts.TARGET_STATE.as_port("target_state"), layouts.GRASP_MOTION
         self._pose = outputs.slice("grasp_pose")
         self._rates = slice(self._pose.stop, outputs.size)
+        self._compiled = CompiledTracking(kernels.MODE_GRASP, None, body, inputs, outputs) if fast else None
         leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
         build_packed(self, leaf, "grasp", inputs, outputs)
 
     def _calc(self, context, x, y):
-        R_WG, p_WG, V_G, A_G = grasp_motion(self._body, x)
-        y[self._pose] = pose_to_port(R_WG, p_WG)
-        y[self._rates] = np.concatenate([V_G, A_G]) + self._bias
+        if self._compiled is None:
+            R_WG, p_WG, V_G, A_G = grasp_motion(self._body, x)
+            y[self._pose] = pose_to_port(R_WG, p_WG)
+            y[self._rates] = np.concatenate([V_G, A_G]) + self._bias
+        else:
+            self._compiled(x, y)
+            if self._bias.any():
+                y[self._rates] += self._bias
         if self._std.any():
             y[self._rates] += self._std * self._draws(context.get_time())
 
@@ -72,7 +163,9 @@ def relative_ee_state(body: TargetBody, n: int, ee, x: np.ndarray, x_target: np.
 class GraspCamera(EndEffectorCamera):
     """The tip camera looking at the grasp frame G of a moving target: `ee_pose` is E's pose in G ([p_GE; R_GE]),
     `ee_twist` E's twist relative to G, nu_r = [v_r; w_r] in E. Inputs `plant_state` (the robot's) and
-    `target_state` (the target's); noise and bias as EndEffectorCamera (`bias_position` in G)."""
+    `target_state` (the target's); noise and bias as EndEffectorCamera (`bias_position` in G). `fast`: one call
+    of the compiled kernels (fast.tracking, G's motion shared with the target-state sensor), else
+    `relative_ee_state` with FastModel.ee_state."""
 
     def __init__(self, model: RobotModel, body: TargetBody, **noise):
         self._body = body
@@ -83,8 +176,10 @@ class GraspCamera(EndEffectorCamera):
 
     def _true_outputs(self, model: RobotModel, outputs: layouts.Layout, fast: bool):
         n = model.n
-        ee = FastModel(model).ee_state if fast else (lambda *a: ee_state(model, *a))
+        if fast:
+            return CompiledTracking(kernels.MODE_CAMERA, FastModel(model), self._body, self._input_layout(n), outputs)
         split = layouts.plant_state(n).size
+        ee = FastModel(model).ee_state
 
         def outputs_of(u):
             R, p, nu_r = relative_ee_state(self._body, n, ee, u[:split], u[split:])
@@ -115,24 +210,23 @@ class _Reader:
 class TrackingEstimator(Diagram):
     """(46)-(48) for a moving G (tracking.estimate): h about G's current origin in G, v_n and nu_b from the joint
     sensors, the camera's relative measurements and the target-state input. Inputs: layouts.tracking_measurements;
-    outputs: layouts.estimator_outputs. `fast`: the compiled estimator (FastModel.estimate) on the inertial
-    measurements, else the reference."""
+    outputs: layouts.estimator_outputs. `fast`: one call of the compiled kernels (fast.tracking: nu_f, then
+    (46)-(48) at the inertial measurements), else the reference: tracking.reference_twist and FastModel.estimate
+    at the inertial measurements."""
 
     def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
         self._inputs, outputs = layouts.tracking_measurements(model.n), layouts.estimator_outputs(model.r)
-        f = FastModel(model) if fast else None
         read = _Reader(self._inputs)
+        f = FastModel(model)
 
         def outputs_of(u):
             m, g = read.measurements(u), read.grasp(u)
-            if f is None:
-                h, v_n, nu_b = trk.estimate(self._model, m, g)
-            else:
-                h, v_n, nu_b = f.estimate(trk.inertial_measurements(m, trk.reference_twist(m.R_TE, m.p_TE, g.V_G)))
+            h, v_n, nu_b = f.estimate(trk.inertial_measurements(m, trk.reference_twist(m.R_TE, m.p_TE, g.V_G)))
             return {"h": h, "v_n": v_n, "nu_b": nu_b}
-        self._evaluate = Computed(outputs_of, outputs)
+        self._evaluate = (CompiledTracking(kernels.MODE_ESTIMATE, FastModel(model), None, self._inputs, outputs)
+                          if fast else Computed(outputs_of, outputs))
         build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "estimate", self._inputs, outputs)
 
     def _calc(self, context, u, y):
@@ -143,8 +237,9 @@ class TrackingController(Diagram):
     """The laws with a moving reference G (ffdrake.tracking): `law` = "decoupling" ((26), (29), (30) with the
     feedforward of G's twist and acceleration), "pd" ((49) with the same feedforward) or "fl" (feedback
     linearization; `target` its LinearTarget). Inputs: layouts.tracking_law_inputs ("pd": without `h`, `v_n`);
-    outputs: layouts.law_outputs ("pd": `tau`). `fast`: the transformed dynamics by the compiled kernels
-    (FastModel.measured_terms at the inertial measurements) under the numpy law, else the reference functions."""
+    outputs: layouts.law_outputs ("pd": `tau`). `fast`: one call of the compiled kernels (fast.tracking: the
+    feedforward, the paper's terms and the law), else the reference functions of ffdrake.tracking (the terms by
+    FastModel.measured_terms at the inertial measurements, the law in numpy)."""
 
     def __init__(self, model: RobotModel, gains: ctl.Gains, law: str, *, target: ctl.LinearTarget | None = None,
                  fast: bool = True):
@@ -158,26 +253,23 @@ class TrackingController(Diagram):
             self._inputs, outputs = layouts.tracking_measurements(n), layouts.pd_outputs(n)
         else:
             self._inputs, outputs = layouts.tracking_law_inputs(n, r), layouts.law_outputs(n, r)
-        self._fast = FastModel(model) if fast else None
+        self._fast = FastModel(model)
         self._read = _Reader(self._inputs)
-        self._evaluate = Computed(self._outputs_of, outputs)
+        mode = {"decoupling": kernels.MODE_DECOUPLING, "pd": kernels.MODE_PD, "fl": kernels.MODE_FL}[law]
+        self._evaluate = (CompiledTracking(mode, self._fast, None, self._inputs, outputs, gains=gains,
+                                           target=target if law == "fl" else None)
+                          if fast else Computed(self._outputs_of, outputs))
         build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "law", self._inputs, outputs)
 
     def _outputs_of(self, u: np.ndarray) -> dict:
+        """The reference: ffdrake.tracking's law on the terms of FastModel.measured_terms."""
         m, g = self._read.measurements(u), self._read.grasp(u)
-        model, gains, f = self._model, self._gains, self._fast
+        gains, f = self._gains, self._fast
+        ff = trk.feedforward(m, g)
         if self._law == "pd":
-            if f is None:
-                return {"tau": trk.pd_tracking_torque(model, m, g, gains)}
-            ff = trk.feedforward(m, g)
             t = f.measured_terms(ff.inertial)
             return {"tau": trk.pd_tracking_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], m, ff, gains)}
         h, v_n = self._read.momentum(u)
-        if f is None:
-            out = (trk.decoupling_tracking_torque(model, m, g, h, v_n, gains) if self._law == "decoupling" else
-                   trk.feedback_linearization_tracking_torque(model, m, g, h, v_n, gains, self._target))
-            return law_fields(out)
-        ff = trk.feedforward(m, g)
         t = f.measured_terms(ff.inertial)
         if self._law == "decoupling":
             out = trk.decoupling_tracking_from_terms(t["M_N"], t["C_N"], t["Jhat_m"], t["N"][:, 6:], m, ff, h, v_n,
@@ -197,7 +289,7 @@ def tracking_truth(model: RobotModel, body: TargetBody, x: np.ndarray, x_target:
     momentum about Wo in W (both conserved: no force between them)."""
     R_WG, p_WG, V_G, _ = grasp_motion(body, x_target)
     out = truth(model, RigidTransform(RotationMatrix(R_WG), p_WG), x)
-    R_BE, p_BE = model.ee_pose_in_base(np.asarray(x[7:7 + model.n]))
+    R_BE, p_BE = model.ee_pose_in_base(np.asarray(x[_plant_q(model.n)]))
     s = paper_state_from_vector(x, model.n)
     R_GE = R_WG.T @ s.R_WB @ R_BE
     p_GE = R_WG.T @ (s.p_WB + s.R_WB @ p_BE - p_WG)
@@ -211,10 +303,11 @@ def tracking_truth(model: RobotModel, body: TargetBody, x: np.ndarray, x_target:
 
 def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
     """The target's momentum [m v_cm; I_W w + c x m v_cm] about Wo in W from its Drake state."""
-    R = rotation_from_quaternion(x_target[0:4])
-    w = x_target[7:10]
-    c = x_target[4:7] + R @ body.com_B
-    p = body.mass * (x_target[10:13] + np.cross(w, R @ body.com_B))
+    f = layouts.TARGET_STATE.unpack(np.asarray(x_target))
+    R = rotation_from_quaternion(f["target_quaternion"])
+    w = f["target_angular_velocity"]
+    c = f["target_position"] + R @ body.com_B
+    p = body.mass * (f["target_linear_velocity"] + np.cross(w, R @ body.com_B))
     return np.concatenate([p, R @ body.I_B @ R.T @ w + np.cross(c, p)])
 
 
