@@ -192,3 +192,27 @@ def test_each_kernel_compiles_once(robot):
                                                   p_TE=np.zeros(3), nu_e=np.zeros(6)))
     assert len(kernels.tracking_into.signatures) == 1
     assert len(fast_evaluate.signatures) == 1
+
+
+@pytest.mark.slow
+def test_packaged_tumbling_run_compiled_reproduces_the_numpy_path(monkeypatch):
+    """tumbling_target over 3 s through the compiled systems and through the numpy path (fast=False: today's
+    reference) gives the same traces to 1e-8 relative: round-off differences (~1e-13 per tick, see the module
+    docstring) stay small in the converging closed loop over 6000 ticks."""
+    from functools import partial
+
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    from ffdrake.systems import target as systems
+
+    s = with_changes(load_scenario("tumbling_target"), duration_s=3.0)
+    compiled = simulate(s, progress=False)
+    for name in ("GraspCamera", "TargetStateSensor", "TrackingEstimator", "TrackingController"):
+        monkeypatch.setattr(systems, name, partial(getattr(systems, name), fast=False))
+    reference = simulate(s, progress=False)
+    assert compiled.t_stop == reference.t_stop
+    for signal in ("q", "qdot", "tau", "h_est", "ee_position_error", "sigma_min"):
+        a, b = np.asarray(compiled[signal]), np.asarray(reference[signal])
+        assert a.shape == b.shape and a.size, signal
+        scale = np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-8 * scale, (signal, np.abs(a - b).max(), scale)
