@@ -5,7 +5,9 @@ import math
 
 import pytest
 
+from ffdrake import benchmark
 from ffdrake.cli import main
+from ffdrake.errors import UsageError
 
 
 def _positive(x) -> bool:
@@ -35,5 +37,17 @@ def test_bench_quick_writes_json_with_the_keys(tmp_path, capsys):
     assert math.isfinite(result["scaling"]["exponent_fast"])
     assert _positive(result["plant_floor_per_sim_s"]["median"])
     assert all(_positive(result["observer_per_sim_s"][c]["median"]) for c in ("decoupling", "pd"))
+    tracking = result["tracking_per_sim_s"]
+    assert _positive(tracking[benchmark.SCENARIO]["median"])
+    for name in benchmark.TRACKING_SCENARIOS:  # timed against the paper's, or skipped with a note
+        assert _positive(tracking[name]["over_paper"]) or tracking[name]["skipped"], name
     printed = capsys.readouterr().out
     assert "wall time per simulated second" in printed and str(out) in printed
+
+
+def test_bench_refuses_an_unknown_section_and_writes_strict_json(tmp_path):
+    with pytest.raises(UsageError, match="unknown bench section"):
+        benchmark.run(only=["tracking", "no_such_section"])
+    out = tmp_path / "bench.json"
+    benchmark.write(out, {"figure": float("nan"), "ok": 1.5})
+    assert json.loads(out.read_text()) == {"figure": None, "ok": 1.5}

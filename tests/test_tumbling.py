@@ -1,4 +1,4 @@
-"""Issue 15, the tumbling target: its model and torque-free motion against Drake, the relative measurement and the
+"""The tumbling target: its model and torque-free motion against Drake, the relative measurement and the
 feedforward against Drake and finite differences, and the moving-reference laws (identical to the paper's for a
 still target; the closed loop (31) with the relative twist, checked against Drake's forward dynamics)."""
 
@@ -457,7 +457,7 @@ def tumbling_run():
 
 @pytest.mark.slow
 def test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q(tumbling_run):
-    """The issue's numbers on the packaged 60 s run at 2 deg/s: E's error relative to G falls below 0.1 mm and
+    """The synchronization criteria on the packaged 60 s run at 2 deg/s: E's error relative to G falls below 0.1 mm and
     0.01 deg and stays there until the run leaves Q (or ends); each body's momentum about Wo is conserved to 1e-8
     relative; the window predicted from the converged state is within 5 % of the simulated one."""
     from ffdrake.synchronization import tumbling_summary

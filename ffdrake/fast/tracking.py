@@ -105,17 +105,12 @@ def tracking_views(tw, n):
     o = 81
     Jx = tw[o:o + 36].reshape((6, 6))
     o += 36
-    q = tw[o:o + n]
-    o += n
-    tau = tw[o:o + n]
-    o += n
-    f_n = tw[o:o + r]
-    o += r
-    a_n = tw[o:o + r]
-    o += r
-    NV = tw[o:o + 4 * N].reshape((4, N))
-    return Tracking(M[0], M[1], M[2], M[3], V[0], V[1], V[2], S[0], S[1], S[2], S[3], S[4], S[5], Jx, q, tau, f_n,
-                    a_n, NV[0], NV[1], NV[2], NV[3], tw[o + 4 * N:o + 5 * N])
+    J = tw[o:o + 2 * n].reshape((2, n))  # q, tau
+    R = tw[o + 2 * n:o + 2 * n + 2 * r].reshape((2, r))  # f_n, a_n
+    o += 2 * (n + r)
+    NV = tw[o:o + 5 * N].reshape((5, N))
+    return Tracking(M[0], M[1], M[2], M[3], V[0], V[1], V[2], S[0], S[1], S[2], S[3], S[4], S[5], Jx, J[0], J[1],
+                    R[0], R[1], NV[0], NV[1], NV[2], NV[3], NV[4])
 
 
 # ---------------------------------------------------------------------------------------------------------------
