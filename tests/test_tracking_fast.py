@@ -22,7 +22,7 @@ from ffdrake.fast import FastModel
 from ffdrake.fast import evaluate as fast_evaluate
 from ffdrake.fast import tracking as kernels
 from ffdrake.models import target_path
-from ffdrake.plant import add_free_floating_plant, robot_model
+from ffdrake.plant import add_free_floating_plant, paper_state_from_vector, robot_model
 from ffdrake.systems.common import pose_to_port
 from ffdrake.systems.sensors import ee_state
 from ffdrake.systems.target import CompiledTracking, relative_ee_state
@@ -61,7 +61,6 @@ def _states(model, seed: int):
     f["base_angular_velocity"][:] = 0.05 * rng.standard_normal(3)
     f["base_linear_velocity"][:] = 0.05 * rng.standard_normal(3)
     f["qdot"][:] = 0.1 * rng.standard_normal(n)
-    from ffdrake.plant import paper_state_from_vector
     s = paper_state_from_vector(x, n)
     R_BE, p_BE = model.ee_pose_in_base(s.q)
     R_WE, p_WE = s.R_WB @ R_BE, s.p_WB + s.R_WB @ p_BE
