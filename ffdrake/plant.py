@@ -58,8 +58,15 @@ class FreeFloatingPlant:
         return self.plant.num_positions(self.instance) - 7
 
     def robot_state_port(self):
-        """The robot's own state output port: Drake's state vector of the robot alone (the target's apart)."""
+        """The robot's own state output port: Drake's state vector of the robot alone (the plant's state port when
+        the plant holds the robot alone; the robot instance's when it holds a target too)."""
+        if self.target is None:
+            return self.plant.get_state_output_port()
         return self.plant.get_state_output_port(self.instance)
+
+    def base_body(self):
+        """The robot's floating base (the plant may hold a second floating body, the target)."""
+        return self.plant.get_body(_floating_bodies(self.plant, self.instance)[0])
 
 
 def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,

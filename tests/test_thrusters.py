@@ -91,7 +91,7 @@ class ThrusterPlant:
         builder = DiagramBuilder()
         self.ffp = add_free_floating_plant(builder, name)
         plant = self.ffp.plant
-        prop = builder.AddSystem(Propeller(propeller_infos(plant, LAYOUT)))
+        prop = builder.AddSystem(Propeller(propeller_infos(self.ffp, LAYOUT)))
         builder.Connect(plant.get_body_poses_output_port(), prop.get_body_poses_input_port())
         builder.Connect(prop.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
         builder.ExportInput(prop.get_command_input_port(), "thrust")

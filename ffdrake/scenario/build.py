@@ -55,7 +55,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     check_hold_state(s, hold_state)
     w = Wiring(builder=builder, s=s, ffp=ffp, start=start, hold_state=hold_state)
     w.ports["plant_state"] = plant.get_state_output_port()
-    w.ports["robot_state"] = ffp.robot_state_port() if s.target.model else plant.get_state_output_port()
+    w.ports["robot_state"] = ffp.robot_state_port()
     if s.target.model:
         w.ports["target_state"] = plant.get_state_output_port(ffp.target)
     run_stages(w)

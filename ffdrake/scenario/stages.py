@@ -289,7 +289,7 @@ def _add_law(w: Wiring) -> None:
 # --- actuation --------------------------------------------------------------------------------------------------
 
 def _actuation_needs(s: Scenario) -> tuple[str, ...]:
-    return ("tau_law",) + (("robot_state", "q", "ee_pose_T", "h_T") if s.thrusters.enabled else ())
+    return ("tau_law",) + (("q", "ee_pose_T", "h_T") if s.thrusters.enabled else ())
 
 
 def _actuation_provides(s: Scenario) -> tuple[str, ...]:
@@ -304,10 +304,9 @@ def _add_actuation(w: Wiring) -> None:
     tau = w.port("tau_law")
     if s.thrusters.enabled:
         th = s.thrusters
-        ports = add_thrusters(w.builder, w.ffp.plant, start.controller_model, scenario_layout(s),
+        ports = add_thrusters(w.builder, w.ffp, start.controller_model, scenario_layout(s),
                               MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular), start.X_WT,
-                              w.port("robot_state"), h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s,
-                              rate_hz=th.rate_hz)
+                              h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz)
         for name, port in (("q", "q"), ("ee_pose", "ee_pose_T"), ("h", "h_T")):
             w.connect(port, ports.manager, name)
         if "wrench" in w.open_inputs:

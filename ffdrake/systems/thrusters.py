@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import MultibodyPlant, Propeller, PropellerInfo
+from pydrake.multibody.plant import Propeller, PropellerInfo
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import Integrator
 
@@ -23,7 +23,7 @@ from ffdrake.fast import rotations
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
-from ffdrake.plant import X_TB_from_world
+from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
 from ffdrake import layouts
 from ffdrake.systems.common import pose_from_port
 from ffdrake.thrusters import ThrusterLayout
@@ -147,10 +147,10 @@ def _wrench_in_target(quat, p_WB, R_WT, p_WT, F, out):
     out[3:6] = np.cross(p, f) + R_TB @ F[3:6]
 
 
-def propeller_infos(plant: MultibodyPlant, layout: ThrusterLayout) -> list[PropellerInfo]:
-    """One PropellerInfo per thruster on the floating base: frame P at p_i with +z_P = d_i (Propeller pushes the
-    body along +z_P with thrust = command, thrust_ratio 1), moment_ratio 0 (no reaction torque)."""
-    base = plant.get_body(list(plant.GetFloatingBaseBodies())[0])
+def propeller_infos(ffp: FreeFloatingPlant, layout: ThrusterLayout) -> list[PropellerInfo]:
+    """One PropellerInfo per thruster on the robot's floating base: frame P at p_i with +z_P = d_i (Propeller
+    pushes the body along +z_P with thrust = command, thrust_ratio 1), moment_ratio 0 (no reaction torque)."""
+    base = ffp.base_body()
     return [PropellerInfo(base.index(), RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), p), 1.0, 0.0)
             for p, d in zip(np.asarray(layout.positions), np.asarray(layout.directions))]
 
@@ -167,23 +167,24 @@ class ThrusterPorts:
     thrust_momentum: OutputPort
 
 
-def add_thrusters(builder: DiagramBuilder, plant: MultibodyPlant, model: RobotModel, layout: ThrusterLayout,
-                  gains: MomentumGains, X_WT: RigidTransform, robot_state: OutputPort, *, h_cmd=(0.0,) * 6,
-                  start_s: float = 0.0, rate_hz: float = 10.0) -> ThrusterPorts:
-    """Add the momentum manager (`model`: the controller's), Drake's Propeller into the plant's
-    applied_spatial_force port, and the integrators of the thrusts and of the wrench about To (from the robot's
-    own Drake state `robot_state`: the plant's state port, or the robot instance's where the plant holds a target
-    too). The caller connects the manager's inputs `q`, `ee_pose`, `h` (the measurements and the estimate in T)."""
+def add_thrusters(builder: DiagramBuilder, ffp: FreeFloatingPlant, model: RobotModel, layout: ThrusterLayout,
+                  gains: MomentumGains, X_WT: RigidTransform, *, h_cmd=(0.0,) * 6, start_s: float = 0.0,
+                  rate_hz: float = 10.0) -> ThrusterPorts:
+    """Add the momentum manager (`model`: the controller's), Drake's Propeller on the robot's base into the plant's
+    applied_spatial_force port, and the integrators of the thrusts and of the wrench about To (from the robot's own
+    state). The caller connects the manager's inputs `q`, `ee_pose`, `h` (the measurements and the estimate in
+    T)."""
+    plant = ffp.plant
     manager = builder.AddNamedSystem("momentum_manager", MomentumManager(model, layout, gains, h_cmd=h_cmd,
                                                                          start_s=start_s, rate_hz=rate_hz))
-    propeller = builder.AddNamedSystem("thrusters", Propeller(propeller_infos(plant, layout)))
+    propeller = builder.AddNamedSystem("thrusters", Propeller(propeller_infos(ffp, layout)))
     builder.Connect(manager.GetOutputPort("thrust"), propeller.get_command_input_port())
     builder.Connect(plant.get_body_poses_output_port(), propeller.get_body_poses_input_port())
     builder.Connect(propeller.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
     impulse = builder.AddNamedSystem("thruster_impulse", Integrator(layout.m))
     builder.Connect(manager.GetOutputPort("thrust"), impulse.get_input_port())
     to_target = builder.AddNamedSystem("thruster_wrench_T", WrenchInTarget(model.n, X_WT))
-    builder.Connect(robot_state, to_target.GetInputPort("plant_state"))
+    builder.Connect(ffp.robot_state_port(), to_target.GetInputPort("plant_state"))
     builder.Connect(manager.GetOutputPort("wrench"), to_target.GetInputPort("wrench"))
     momentum = builder.AddNamedSystem("thruster_momentum", Integrator(6))
     builder.Connect(to_target.GetOutputPort("wrench_T"), momentum.get_input_port())
