@@ -18,6 +18,8 @@ from ffdrake.errors import CampaignError
 
 SWEEP_COLUMNS = ("key", "value", "folder", "n", "worst_deviation_mm", "worst_member", "median_deviation_mm", "failed",
                  "missing", "nominal_status", "nominal_final_error_mm", "nominal_stop_reason")
+SWEEP_CSV, SWEEP_JSON, SWEEP_PNG = "sweep.csv", "sweep.json", "sweep.png"  # in the sweep's folder
+SWEEP_FILES = (SWEEP_CSV, SWEEP_JSON, SWEEP_PNG)
 
 
 def parse_sweep(text: str) -> tuple[str, list[str]]:
@@ -84,13 +86,15 @@ def sweep_campaigns(scenario, out: Path, key: str, values: Sequence[str], **kw) 
 def run_sweep(scenario, out, key: str, values: Sequence[str], *, n: int = PAPER_MEMBERS, seed: int = 0,
               uncertainty: Uncertainty = Uncertainty(), executor: cf.Executor | None = None, resume: bool = False,
               progress: bool = True, member_fn: Callable = simulate_member) -> dict:
-    """A campaign per value of one scenario field, all members through one executor; writes out/sweep.csv,
-    out/sweep.json (one row per value) and out/sweep.png. Returns the sweep summary."""
+    """A campaign per value of one scenario field (sweep_campaigns), all members through one executor (run_campaigns:
+    resume keeps the members on disk); writes out/sweep.csv, out/sweep.json (one row per value) and out/sweep.png.
+    Returns the sweep summary (what sweep.json holds) with, under "campaigns", each value's campaign summary."""
     out = Path(out)
     camps = sweep_campaigns(scenario, out, key, values, n=n, seed=seed, uncertainty=uncertainty)
     wall0 = time.perf_counter()
     sums = run_campaigns(camps, executor=executor, resume=resume, progress=progress, member_fn=member_fn)
-    return write_sweep(out, key, values, camps, sums, wall_s=time.perf_counter() - wall0)
+    summary = write_sweep(out, key, values, camps, sums, wall_s=time.perf_counter() - wall0)
+    return {**summary, "campaigns": sums}
 
 
 def write_sweep(out: Path, key: str, values: Sequence[str], camps: Sequence[Campaign], sums: Sequence[dict], *,
@@ -106,10 +110,10 @@ def write_sweep(out: Path, key: str, values: Sequence[str], camps: Sequence[Camp
                      "missing": len(s["missing"]), "nominal_status": nom.get("status"),
                      "nominal_final_error_mm": nom.get("final_error_mm"),
                      "nominal_stop_reason": nom.get("stop_reason")})
-    write_csv(out / "sweep.csv", rows, SWEEP_COLUMNS)
+    write_csv(out / SWEEP_CSV, rows, SWEEP_COLUMNS)
     summary = {"key": key, "values": list(values), "points": rows, "wall_s": wall_s}
-    write_json(out / "sweep.json", summary)
-    _sweep_plot(rows, key, out / "sweep.png")
+    write_json(out / SWEEP_JSON, summary)
+    _sweep_plot(rows, key, out / SWEEP_PNG)
     return summary
 
 

@@ -99,13 +99,14 @@ def run(args) -> int:
     if duration > 0:
         scenario = with_changes(scenario, duration_s=duration)
     unc = Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
-                         com_abs_m=args.com_abs_mm * 1e-3)
+                      com_abs_m=args.com_abs_mm * 1e-3)
     out = Path(args.out)
+    plan = dict(n=args.n, seed=args.seed, uncertainty=unc)
     if args.sweep:
         key, values = sweeps.parse_sweep(args.sweep)
-        camps = sweeps.sweep_campaigns(scenario, out, key, values, n=args.n, seed=args.seed, uncertainty=unc)
+        camps = sweeps.sweep_campaigns(scenario, out, key, values, **plan)
     else:
-        camps = [records.Campaign(scenario, out, n=args.n, seed=args.seed, uncertainty=unc)]
+        camps = [records.Campaign(scenario, out, **plan)]
     for c in camps:
         c.tasks()  # fail early on a missing model file
     campaign_out(args)  # the folder last: nothing is created for a campaign refused above
@@ -114,10 +115,11 @@ def run(args) -> int:
     with make_executor(args) as (executor, where):  # on Ctrl-C run_campaigns says what is kept, then cli.main
         print(f"montecarlo: {len(camps)} campaign(s) x ({args.n} members + nominal), "
               f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
-        sums = runner.run_campaigns(camps, executor=executor, resume=args.resume, progress=not args.quiet)
-    sweep = None
-    if args.sweep:
-        sweep = sweeps.write_sweep(out, key, values, camps, sums, wall_s=max(s["wall_s"] for s in sums))
+        how = dict(executor=executor, resume=args.resume, progress=not args.quiet)
+        if args.sweep:
+            sums = sweeps.run_sweep(scenario, out, key, values, **plan, **how)["campaigns"]
+        else:
+            sums = runner.run_campaigns(camps, **how)
     missing = 0
     for c, s in zip(camps, sums):
         missing += len(s["missing"])
@@ -134,13 +136,14 @@ def run(args) -> int:
     if missing:
         print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
               "to compute only those.", file=sys.stderr)
-    print(json.dumps({"out": str(out), "sweep": sweep is not None}))
+    print(json.dumps({"out": str(out), "sweep": bool(args.sweep)}))
     return 3 if missing else 0
 
 
 def _clear(out: Path, camps) -> None:
     """--overwrite: remove what a campaign writes (and nothing else) before starting afresh."""
     from ffdrake.campaign.records import MEMBERS_DIR, OUTPUT_FILES
+    from ffdrake.campaign.sweeps import SWEEP_FILES
     for c in camps:
         for name in OUTPUT_FILES:
             (c.out / name).unlink(missing_ok=True)
@@ -148,7 +151,7 @@ def _clear(out: Path, camps) -> None:
         if mdir.is_dir():
             for p in list(mdir.glob("*.json")) + list(mdir.glob(".*.tmp")):
                 p.unlink()
-    for name in ("sweep.csv", "sweep.json", "sweep.png"):
+    for name in SWEEP_FILES:
         (out / name).unlink(missing_ok=True)
 
 
