@@ -3,7 +3,6 @@ and docs/performance.md."""
 
 from __future__ import annotations
 
-import json
 import sys
 
 
@@ -22,11 +21,12 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ffdrake.atomic import write_json
     from ffdrake.benchmark import run as bench, table
     from ffdrake.commands import output_file
     out = output_file(args.out)
     result = bench(quick=args.quick, log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(out, result, indent=2)
     print(table(result))
     print(f"written {out}")
     return 0
