@@ -3,14 +3,12 @@ scenario's Diagram rendered with pydot and Graphviz.
 
 Replays are recorded from `Traces.state` after the run, with a fresh plant built from `Traces.model_sdf` (its
 visual geometry) and a `MeshcatVisualizer`: the poses shown are exactly the simulated ones and recording costs
-nothing during the simulation. Meshcat serves on loopback (`localhost`) unless told otherwise.
-
-    python -m ffdrake.visualize OUT/decoupling.npz          # writes OUT/decoupling_replay.html
+nothing during the simulation. Meshcat serves on loopback (`localhost`) unless told otherwise. The command line:
+`ffdrake replay` (ffdrake/commands/replay.py).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import logging
 import re
@@ -26,7 +24,7 @@ from pydrake.geometry import (Cylinder, Meshcat, MeshcatCone, MeshcatParams, Mes
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
-from ffdrake.errors import FfdrakeError, VisualizeError
+from ffdrake.errors import VisualizeError
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.plant import add_free_floating_plant
 from ffdrake.thrusters import ThrusterLayout, faces12
@@ -362,7 +360,7 @@ def serve_folder(folder: str | Path, *, port: int | None = DEFAULT_PORT, host: s
 
 
 class LiveView:
-    """The --meshcat view of a run: a child process (`python -m ffdrake.visualize --serve FOLDER`) serving Meshcat
+    """The --meshcat view of a run: a child process (`ffdrake replay --serve FOLDER`) serving Meshcat
     on loopback by default, showing the first scenario's initial pose and target at once and each run's replay as
     soon as its traces (NAME.npz) are written.
 
@@ -382,7 +380,7 @@ class LiveView:
         self.failed: dict[str, str] = {}
         self._before = _npz_mtimes(self.folder)
         self._initial_file = None
-        cmd = [sys.executable, "-m", "ffdrake.visualize", "--serve", str(self.folder), "--host", host,
+        cmd = [sys.executable, "-m", "ffdrake.cli", "replay", "--serve", str(self.folder), "--host", host,
                "--port", "none" if port is None else str(port), "--new-only", "--messages"]
         if initial is not None:
             fd, name = tempfile.mkstemp(prefix="ffdrake_live_", suffix=".yaml")
@@ -577,51 +575,3 @@ def finish_live_view(live: LiveView | None) -> None:
     live.wait_idle()
     live.hold()
     live.close()
-
-
-# ---------------------------------------------------------------------------------------------------------------
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m ffdrake.visualize",
-                                description="Write the standalone 3D replay (HTML) of saved traces, or serve an "
-                                            "output folder's runs in Meshcat (--serve).")
-    p.add_argument("traces", nargs="*", help="traces files (.npz) written by ffdrake run / reproduce")
-    p.add_argument("--out", default=None, help="output file (one traces file only; default: NAME_replay.html)")
-    p.add_argument("--serve", metavar="FOLDER", default=None,
-                   help="serve a Meshcat view of FOLDER: each NAME.npz's replay as it appears; Enter stops")
-    p.add_argument("--port", default=str(DEFAULT_PORT), help="--serve: port (a port in use: another is taken)")
-    p.add_argument("--host", default=LOOPBACK, help="--serve: address to listen on (default localhost)")
-    p.add_argument("--initial", default=None, help="--serve: scenario file whose initial pose to show first")
-    p.add_argument("--new-only", action="store_true", help="--serve: ignore the .npz files there already")
-    p.add_argument("--messages", action="store_true", help="--serve: JSON lines on stdout (for LiveView)")
-    args = p.parse_args(argv)
-    if args.serve:
-        port = None if args.port.lower() == "none" else int(args.port)
-        try:
-            serve_folder(args.serve, port=port, host=args.host, initial=args.initial, new_only=args.new_only,
-                         messages=sys.stdout if args.messages else None)
-        except (RuntimeError, FfdrakeError) as exc:  # Meshcat's port or host; a bad --initial scenario
-            print(f"Meshcat live view: error: {exc}", file=sys.stderr)
-            return 2
-        return 0
-    if not args.traces:
-        p.error("give traces files, or --serve FOLDER")
-    if args.out and len(args.traces) > 1:
-        p.error("--out takes one traces file")
-    from ffdrake.commands import output_file
-    try:
-        out = output_file(args.out) if args.out else None
-        traces = {Path(name): Traces.load(name) for name in args.traces}  # all checked before any is replayed
-        meshcat = offline_meshcat()
-        for src, tr in traces.items():
-            dst = out or src.with_name(f"{src.stem}_replay.html")
-            print(save_replay_html(tr, dst, meshcat))
-    except FfdrakeError as exc:
-        print(f"{p.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
