@@ -25,8 +25,10 @@ WORK = {
     "compare": ("ffdrake.campaign.compare", "run_comparison"),
     "diagram": ("ffdrake.commands.diagram", "render_scenarios"),
     "montecarlo": ("ffdrake.campaign.runner", "run_campaigns"),
+    "replay": ("ffdrake.visualize", "save_replay_html"),
     "reproduce": ("ffdrake.reproduce", "run_all"),
     "run": ("ffdrake.reproduce", "run_all"),
+    "replay --serve": ("ffdrake.visualize", "serve_folder"),
     "singularity": ("ffdrake.analysis", "predict_drift"),
 }
 # The arguments of each command apart from --out (the scenario: a packaged one), and the kind of --out.
@@ -177,7 +179,8 @@ def test_traces_of_another_run_are_refused_before_the_out_folder_is_made(joints,
 
 @pytest.mark.slow
 def test_the_command_line_names_an_existing_out_file_without_a_traceback(files):
-    """The case of issue 12: `ffdrake run paper_sec7 --out FILE` ended in NotADirectoryError."""
+    """`ffdrake run paper_sec7 --out FILE` (an existing file) is one line, not a NotADirectoryError traceback, and
+    the file is left as it was."""
     root = str(Path(ffdrake.__file__).parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     r = subprocess.run([sys.executable, "-m", "ffdrake.cli", "run", "paper_sec7", "--out", str(files["file"])],
@@ -242,18 +245,33 @@ def test_an_ffdrake_error_from_deep_inside_is_one_line(monkeypatch, tmp_path, ca
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# python -m ffdrake.visualize (replays of traces files)
+# ffdrake replay (replays of traces files, the --serve view)
 
 
 @pytest.mark.parametrize("bad, says", [("missing", "does not exist"), ("text_npz", "not an .npz archive"),
                                        ("other_npz", "not traces written")])
-def test_visualize_refuses_bad_traces_files(bad, says, files, capsys):
-    from ffdrake.visualize import main as visualize
+def test_replay_refuses_bad_traces_files(bad, says, files, capsys):
+    line = refused(["replay", str(files[bad])], capsys)
+    assert line.startswith(f"ffdrake replay: error: {files[bad]} ") and says in line
 
-    assert visualize([str(files[bad])]) == 2
-    lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"python -m ffdrake.visualize: error: {files[bad]} ")
-    assert says in lines[0]
+
+@pytest.mark.parametrize("argv, says", [([], "give traces files"),
+                                        (["a.npz", "b.npz", "--out", "r.html"], "--out takes one traces file"),
+                                        (["a.npz", "--serve", "."], "--serve FOLDER takes no traces files"),
+                                        (["--serve", ".", "--port", "x"], "--port x")])
+def test_replay_refuses_bad_combinations(argv, says, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    line = refused(["replay", *argv], capsys)
+    assert says in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_meshcat_that_cannot_serve_is_one_line(tmp_path, monkeypatch, capsys):
+    def cannot(*args, **kw):
+        raise RuntimeError("Meshcat failed to open a websocket port")
+    monkeypatch.setattr("ffdrake.visualize.serve_folder", cannot)
+    line = refused(["replay", "--serve", str(tmp_path), "--host", "no.such.host"], capsys)
+    assert "--serve: Meshcat could not serve (Meshcat failed to open a websocket port)" in line
 
 
 @pytest.mark.parametrize("given", ["folder/missing", "a_folder"])

@@ -1,4 +1,4 @@
-"""`ffdrake observer --out DIR`: the momentum-aware observer with a slow, late camera (issue 16, docs/observer.md).
+"""`ffdrake observer --out DIR`: the momentum-aware observer with a slow, late camera (docs/observer.md).
 
 Without --sweep: the report of ffdrake.observer_report (summary.json, h_estimate.png, ee_error.png,
 innovations.png). With --sweep: camera rate x latency x noise for the decoupling control and PD with uncertain
