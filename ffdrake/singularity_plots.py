@@ -21,6 +21,15 @@ PATH_STYLES = {"simulated": dict(color="white", lw=1.6),
 KIND_COLORS = {"linear": "C0", "angular": "C1", "both": "C2"}
 
 
+def _label(ax, xlabel: str, ylabel: str, title: str, *, title_size: float | None = None, which: str = "major",
+           ncol: int = 1) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which=which, alpha=0.3)
+    ax.legend(fontsize=8, ncol=ncol)
+    ax.set_title(title, **({} if title_size is None else {"fontsize": title_size}))
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -64,11 +73,7 @@ def sigma_min_time(sig_paths: dict, sigma_0: float, traces, path: Path) -> Path:
     ax.axhline(sigma_0, color="red", lw=1, label=f"sigma_0 = {sigma_0:g}")
     if traces is not None and stop_kind(str(traces.stop_reason)) == "left Q":
         ax.axvline(traces.t_stop, color="gray", ls=":", label=f"simulation left Q at {traces.t_stop:.3f} s")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("sigma_min(Jhat_m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("The drift forced by the momentum: sigma_min along the run")
+    _label(ax, "t [s]", "sigma_min(Jhat_m)", "The drift forced by the momentum: sigma_min along the run")
     return _save(fig, path)
 
 
@@ -90,11 +95,9 @@ def leave_Q_sweep(sweep: list[dict], horizon_s: float, path: Path) -> Path:
     ax.text(0.01, horizon_s, " horizon (triangles: not within it)", va="bottom", fontsize=8, color="gray",
             transform=ax.get_yaxis_transform())
     ax.set_yscale("log")
-    ax.set_xlabel("momentum scale (x the scenario's)")
-    ax.set_ylabel("predicted time [s]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    ax.set_title("Time until the drift leaves Q / reaches a joint limit (EE held at its initial pose)", fontsize=9)
+    _label(ax, "momentum scale (x the scenario's)", "predicted time [s]",
+           "Time until the drift leaves Q / reaches a joint limit (EE held at its initial pose)", title_size=9,
+           which="both", ncol=2)
     return _save(fig, path)
 
 
@@ -110,19 +113,12 @@ def dumping(dump: dict, path: Path) -> Path:
         ax.axhline(t_free, color="red", lw=1, ls="--", label=f"leaves Q without thrusters ({t_free:.2f} s)")
     if "t_start_s" in dump:
         ax.axhline(dump["t_start_s"], color="gray", lw=1, ls=":", label="prediction's start")
-    ax.set_xlabel("f_max per thruster [N]")
-    ax.set_ylabel("t [s]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Latest start of the dump", fontsize=9)
+    _label(ax, "f_max per thruster [N]", "t [s]", "Latest start of the dump", title_size=9)
     if "without" in dump:
         ax2.plot(dump["without"]["t"], dump["without"]["sigma_min"], color="k", label="no thrusters")
     for r in rows:
         ax2.plot(r["t"], r["sigma_min"], label=f"{r['f_max_N']:g} N from {r['latest_start_s']:.2f} s")
     ax2.axhline(dump["sigma_0"], color="k", lw=1, ls=":", label=f"sigma_0 = {dump['sigma_0']:g}")
-    ax2.set_xlabel("t [s]")
-    ax2.set_ylabel("sigma_min(Jhat_m)")
-    ax2.grid(True, alpha=0.3)
-    ax2.legend(fontsize=8)
-    ax2.set_title("sigma_min along the drift, the dump from its latest start", fontsize=9)
+    _label(ax2, "t [s]", "sigma_min(Jhat_m)", "sigma_min along the drift, the dump from its latest start",
+           title_size=9)
     return _save(fig, path)

@@ -182,6 +182,13 @@ def drift_study(scenario, model: RobotModel, out: Path, *, name: str, scales: Se
         files["dumping_json"] = "dumping.json"
         files["dumping_png"] = singularity_plots.dumping(dump, out / "dumping.png").name
         summary["dumping"] = {"latest_start_s": {f"{r['f_max_N']:g}": r["latest_start_s"] for r in dump["levels"]}}
+    return _finished(out, summary, files, traces, traces_file, wall0)
+
+
+def _finished(out: Path, summary: dict, files: dict, traces: Traces | None, traces_file: str | None,
+              wall0: float) -> tuple[dict, Traces | None]:
+    """summary.json: `summary` with the files written (traces.npz when simulated here) and the wall time since
+    `wall0` [s]."""
     if traces is not None and not traces_file:
         files["traces"] = "traces.npz"
     summary["files"] = files
@@ -345,9 +352,4 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
         files["errors_png"] = plots.relative_errors(runs, out / "tumbling_errors.png",
                                                     position_mm=sy.POSITION_BOUND_M * 1e3,
                                                     angle_deg=sy.ANGLE_BOUND_DEG).name
-    if traces is not None and not traces_file:
-        files["traces"] = "traces.npz"
-    summary["files"] = files
-    summary["wall_time_s"] = time.perf_counter() - wall0
-    write_json(out / "summary.json", summary, indent=2)
-    return summary, traces
+    return _finished(out, summary, files, traces, traces_file, wall0)
