@@ -213,6 +213,13 @@ _OBSERVER_TRACED = {"ee_pose": "ee_pose_est", "ee_twist": "ee_twist_est", "ready
 TARGET_STATE = Layout((("target_quaternion", 4), ("target_position", 3), ("target_angular_velocity", 3),
                        ("target_linear_velocity", 3)))
 
+# The target body packed for the compiled tracking kernels (TargetBody.kernel_data, ffdrake.fast.tracking).
+TARGET_BODY = Layout((("com_B", 3), ("I_B", 9), ("I_B_inv", 9), ("R_BG", 9), ("p_BG", 3), ("Ad_GB", 36)))
+# G's motion at one target state, the array the tracking systems of one body share: the state it is at, R_WB, G's
+# pose in W, V_B, A_B, V_G, A_G, scratch, and 1 once set.
+GRASP_CACHE = Layout((("state", 13), ("R_WB", 9), ("R_WG", 9), ("p_WG", 3), ("V_B", 6), ("A_B", 6), ("V_G", 6),
+                      ("A_G", 6), ("scratch", 6), ("set", 1)))
+
 # The target-state input: G's pose in W, its body twist V_G = [v_G; w_G] in G and that twist's rate A_G.
 GRASP_MOTION = Layout((("grasp_pose", POSE.size), ("grasp_twist", 6), ("grasp_acceleration", 6)))
 

@@ -33,9 +33,11 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ffdrake import analysis as an
+from ffdrake import drift_study as ds
 from ffdrake import plots
 from ffdrake import singularity_plots
 from ffdrake import synchronization as sy
+from ffdrake import window_study as ws
 from ffdrake.atomic import write_json
 from ffdrake.dynamics import RobotModel
 from ffdrake.momentum_management import MomentumGains, momentum_rate
@@ -79,8 +81,8 @@ def drift_study(scenario, model: RobotModel, out: Path, *, name: str, scales: Se
     scenario as given. Returns summary.json's content and the run (None if there is none)."""
     sigma_0 = scenario.sigma_0
     wall0 = time.perf_counter()
-    q0, R_TB0, p_TB0, momenta = an.scenario_start(scenario, model, scales)
-    h0 = an.scenario_start(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
+    q0, R_TB0, p_TB0, momenta = ds.scenario_start(scenario, model, scales)
+    h0 = ds.scenario_start(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
     sigma_init = an.sigma_min_at(model, q0)
     lim_d, lim_j = an.joint_limit_margin(model, q0)
     summary = {
@@ -104,10 +106,10 @@ def drift_study(scenario, model: RobotModel, out: Path, *, name: str, scales: Se
     from_convergence = None
     if traces is not None:
         say("prediction from the converged state of the run ...")
-        check, pr_c = an.leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s)
+        check, pr_c = ds.leave_Q_check(traces, model, sigma_0, horizon_s=horizon_s)
         if pr_c is not None:
             from_convergence = (check["t_converged"], pr_c)
-            check["joint_rate_agreement"] = an.joint_rate_agreement(traces, model, an.converged_index(traces))
+            check["joint_rate_agreement"] = an.joint_rate_agreement(traces, model, ds.converged_index(traces))
         summary.update({
             "t_leave_Q_predicted": check["t_leave_Q_predicted"],
             "t_leave_Q_simulated": check["t_leave_Q_simulated"],
@@ -273,7 +275,7 @@ def dumping_study(scenario, model: RobotModel, start, levels: Sequence[float], h
 def _simulated(s, model: RobotModel, body, horizon_s: float) -> tuple[dict, Traces]:
     """A run of `s` with a target and its synchronization.tumbling_summary."""
     tr = simulate(s, progress=False)
-    return sy.tumbling_summary(tr, model, body, s.sigma_0, horizon_s=horizon_s), tr
+    return ws.tumbling_summary(tr, model, body, s.sigma_0, horizon_s=horizon_s), tr
 
 
 def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], horizon_s: float | None = None,
@@ -288,12 +290,12 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
     None: synchronization.DEFAULT_HORIZON_S. Returns summary.json's content and the run (None if there is none)."""
     s = scenario
     model = scenario_robot_model(s)
-    body = sy.scenario_target(s)
+    body = ws.scenario_target(s)
     horizon = sy.DEFAULT_HORIZON_S if horizon_s is None else float(horizon_s)
     rates = list(rates)
     wall0 = time.perf_counter()
     say("pre-flight prediction from the initial configuration ...")
-    pre = sy.predict_from(sy.scenario_window_start(s, model, body), model, body, s.sigma_0, horizon_s=horizon)
+    pre = sy.predict_from(ws.scenario_window_start(s, model, body), model, body, s.sigma_0, horizon_s=horizon)
     summary = {"scenario": name, "sigma_0": s.sigma_0, "horizon_s": horizon,
                "rate_deg_s": s.target.rate_deg_s, "axis": list(s.target.axis),
                "preflight": {"start": "initial configuration, E held at its initial offset from G (t = 0)",
@@ -304,7 +306,7 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
         summary["run"], traces = _simulated(s, model, body, horizon)
         traces.save(out / "traces.npz")
     elif traces is not None:
-        summary["run"] = sy.tumbling_summary(traces, model, body, s.sigma_0, horizon_s=horizon)
+        summary["run"] = ws.tumbling_summary(traces, model, body, s.sigma_0, horizon_s=horizon)
     if traces is not None:
         runs[f"{s.target.rate_deg_s:g} deg/s"] = traces
         summary["t_leave_Q_predicted"] = summary["run"]["window_predicted_s"]
@@ -314,8 +316,8 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
 
     say(f"window against the rate {rates} deg/s (predicted; the scenario's and zero momentum) ...")
     zero = with_changes(s, base_momentum=[], momentum_scale=0.0)
-    series = {"scenario's momentum": sy.window_against_rate(s, model, rates, horizon_s=horizon),
-              "zero momentum": sy.window_against_rate(zero, model, rates, horizon_s=horizon)}
+    series = {"scenario's momentum": ws.window_against_rate(s, model, rates, horizon_s=horizon),
+              "zero momentum": ws.window_against_rate(zero, model, rates, horizon_s=horizon)}
     if simulate_rates and simulate_run:
         for row in series["scenario's momentum"]:
             say(f"  simulating {row['rate_deg_s']:g} deg/s ...")
@@ -330,7 +332,7 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
     if best_momentum:
         say(f"the initial momentum with the longest window at {s.target.rate_deg_s:g} deg/s (up to "
             f"{best_horizon_s:g} s) ...")
-        best = sy.best_initial_momentum(s, model, horizon_s=best_horizon_s)
+        best = ws.best_initial_momentum(s, model, horizon_s=best_horizon_s)
         summary["best_momentum"] = best.summary()
         if simulate_run:
             sb = with_changes(s, base_momentum=[], momentum_scale=1.0,
@@ -350,6 +352,6 @@ def tumbling_study(scenario, out: Path, *, name: str, rates: Sequence[float], ho
     if runs:
         files["sigma_min_time_png"] = plots.sigma_min(runs, out / "sigma_min_time.png", s.sigma_0).name
         files["errors_png"] = plots.relative_errors(runs, out / "tumbling_errors.png",
-                                                    position_mm=sy.POSITION_BOUND_M * 1e3,
-                                                    angle_deg=sy.ANGLE_BOUND_DEG).name
+                                                    position_mm=ws.POSITION_BOUND_M * 1e3,
+                                                    angle_deg=ws.ANGLE_BOUND_DEG).name
     return _finished(out, summary, files, traces, traces_file, wall0)

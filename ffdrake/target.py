@@ -24,7 +24,6 @@ from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_quaternion, skew
 from ffdrake.dynamics import adjoint
 from ffdrake.errors import ModelError
-from ffdrake.fast.tracking import BODY_FIELDS, GRASP_SIZE
 from ffdrake.models import GRASP_FRAME
 
 
@@ -58,12 +57,13 @@ class TargetBody:
     @cached_property
     def kernel_data(self) -> tuple[np.ndarray, np.ndarray]:
         """(tb, grasp) for the compiled tracking kernels (ffdrake.fast.tracking): the body packed in the order of
-        BODY_FIELDS, and the grasp array the systems of this body share (G's motion at the last target state)."""
+        layouts.TARGET_BODY, and the grasp array the systems of this body share (layouts.GRASP_CACHE: G's motion at
+        the last target state)."""
         parts = {"com_B": self.com_B, "I_B": self.I_B, "I_B_inv": self.I_B_inv, "R_BG": self.R_BG,
                  "p_BG": self.p_BG, "Ad_GB": self.twist_map}
-        tb = np.concatenate([np.ravel(np.asarray(parts[name], dtype=float)) for name, _ in BODY_FIELDS])
-        assert tb.size == sum(size for _, size in BODY_FIELDS)
-        return tb, np.zeros(GRASP_SIZE)
+        tb = np.concatenate([np.ravel(np.asarray(parts[name], dtype=float)) for name, _ in layouts.TARGET_BODY.fields])
+        assert tb.size == layouts.TARGET_BODY.size
+        return tb, np.zeros(layouts.GRASP_CACHE.size)
 
 
 def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:

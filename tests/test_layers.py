@@ -1,5 +1,5 @@
 """The package's layers (docs/architecture.md, "Layers") as import-linter contracts in pyproject.toml: the tree keeps
-them, and they do catch what they forbid (an upward import, a cycle) and hold for ffdrake.scenario as a package.
+them, and they do catch what they forbid (an upward import, a cycle, one from a submodule of a package).
 
 Each check runs `lint-imports` on a source tree in a subprocess (under a second: grimp parses every module, imports none),
 so the copies in tmp_path are checked exactly as the tree is."""
@@ -53,9 +53,9 @@ def test_a_new_module_must_be_given_a_layer(tmp_path):
     assert r.returncode == 1 and "ffdrake.unplaced" in r.stdout, r.stdout + r.stderr
 
 
-def test_the_layers_hold_for_scenario_as_a_package(tmp_path):
+def test_a_submodule_of_the_scenario_package_is_held_to_its_layer(tmp_path):
     pkg = copy_package(tmp_path)
-    (pkg / "scenario").mkdir()
-    (pkg / "scenario.py").rename(pkg / "scenario" / "__init__.py")
+    with open(pkg / "scenario" / "stages.py", "a") as f:  # the scenarios' layer importing a study
+        f.write("\nfrom ffdrake import campaign as _upward  # noqa\n")
     r = lint(tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 1 and "ffdrake.scenario.stages -> ffdrake.campaign" in r.stdout, r.stdout + r.stderr

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 
+from ffdrake import layouts
 from ffdrake.errors import UsageError
 
 DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)  # momentum scales of the sweep
@@ -65,9 +66,10 @@ def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
     """--traces must be a run of the scenario: states of its robot, starting at its q0 [rad]."""
     from ffdrake import analysis as an
     width = traces.state.shape[1] if traces.state.ndim == 2 else 0
-    if len(traces.state) == 0 or width != 2 * model.n + 13:
+    size = layouts.plant_state(model.n).size
+    if len(traces.state) == 0 or width != size:
         raise UsageError(f"--traces {path} holds {len(traces.state)} states of {width} entries, not a run of the "
-                         f"scenario's robot ({model.n} joints: {2 * model.n + 13} entries); give a run of this "
+                         f"scenario's robot ({model.n} joints: {size} entries); give a run of this "
                          "scenario.")
     q_first = an.q_from_states(traces.state[:1], model.n)[0]
     if not np.allclose(q_first, q0, atol=1e-6):
@@ -88,6 +90,7 @@ def _thrust_levels(text: str) -> list[float]:
 
 def run(args) -> int:
     from ffdrake import analysis as an
+    from ffdrake import drift_study
     from ffdrake import singularity_study as study
     from ffdrake.commands import output_dir, traces_file
     from ffdrake.scenario import load_scenario, scenario_robot_model
@@ -110,7 +113,7 @@ def run(args) -> int:
         if joints[0] == joints[1]:
             raise UsageError(f"--joints {args.joints[0]} {args.joints[1]}: give two different joints.")
     if traces is not None:
-        _check_run_of(traces, args.traces, model, an.scenario_start(scenario, model)[0])
+        _check_run_of(traces, args.traces, model, drift_study.scenario_start(scenario, model)[0])
     out = output_dir(args.out, args.overwrite)
     s, traces = study.drift_study(scenario, model, out, name=str(args.scenario), scales=args.scales, horizon_s=horizon,
                           traces=traces, traces_file=args.traces, simulate_run=not args.no_simulation,

@@ -29,6 +29,7 @@ from collections import namedtuple
 
 from numba import njit
 
+from ffdrake import layouts
 from ffdrake.fast.buffers import H_, Jhat_, LU_, T_N_, model_views, work_views
 from ffdrake.fast.entry import evaluate
 from ffdrake.fast.laws import cn_times
@@ -50,19 +51,14 @@ def _starts(fields) -> dict[str, int]:
     return out
 
 
-# The target body, packed (TargetBody.kernel_data): (name, size), in order.
-BODY_FIELDS = (("com_B", 3), ("I_B", 9), ("I_B_inv", 9), ("R_BG", 9), ("p_BG", 3), ("Ad_GB", 36))
-# G's motion at one target state (the shared `grasp` array): the state it is at, R_WB, G's pose in W, V_B, A_B,
-# V_G, A_G, scratch, and 1 once set.
-GRASP_FIELDS = (("state", 13), ("R_WB", 9), ("R_WG", 9), ("p_WG", 3), ("V_B", 6), ("A_B", 6), ("V_G", 6), ("A_G", 6),
-                ("scratch", 6), ("set", 1))
+BODY_FIELDS, GRASP_FIELDS = layouts.TARGET_BODY.fields, layouts.GRASP_CACHE.fields
 _B, _G = _starts(BODY_FIELDS), _starts(GRASP_FIELDS)
 B_COM, B_I, B_IINV, B_RBG, B_PBG, B_AD, BODY_SIZE = (_B[k] for k in ("com_B", "I_B", "I_B_inv", "R_BG", "p_BG",
                                                                     "Ad_GB", "size"))
 (G_STATE, G_RWB, G_RWG, G_PWG, G_VB, G_AB, G_V, G_A, G_S, G_SET, GRASP_SIZE) = (
     _G[k] for k in ("state", "R_WB", "R_WG", "p_WG", "V_B", "A_B", "V_G", "A_G", "scratch", "set", "size"))
 # the first entry of each field of layouts.TARGET_STATE in the state (quaternion, position, w_WB_W, v_WBo_W)
-_TQ, _TP, _TW, _TV = 0, 4, 7, 10
+_TQ, _TP, _TW, _TV = (layouts.TARGET_STATE.start(name) for name in layouts.TARGET_STATE.names)
 
 # What tracking_into reads from u (row 0 of `at`), in order: the measurements, the momentum, G's twist and rate
 # (-1: absent); for the camera Drake's plant state (systems._kernels.STATE's order) and, in row 2, the first entry
