@@ -24,6 +24,8 @@ from typing import Callable
 import numpy as np
 
 from ffdrake import dynamics as dy
+from ffdrake.conventions import rotation_from_quaternion
+from ffdrake.layouts import plant_state
 
 DEFAULT_HORIZON_S = 300.0  # s: a prediction that has not left Q by then reports None ("not within horizon")
 CONVERGED_ERROR_M = 0.05e-3  # m: the EE has converged once its position error stays below this
@@ -122,11 +124,12 @@ def joint_limit_margin(model: dy.RobotModel, q) -> tuple[float, int]:
 
 
 def q_from_states(states: np.ndarray, n: int) -> np.ndarray:
-    """The joint angles of Drake plant states x = [quat_WB (wxyz); p_WB; q; w_WB_W; v_WB_W; qdot] (one per row)."""
-    x = np.atleast_2d(np.asarray(states, dtype=float))
-    if x.shape[1] != 2 * n + 13:
-        raise ValueError(f"plant states have {x.shape[1]} entries per row; a robot with {n} joints has {2 * n + 13}.")
-    return x[:, 7:7 + n]
+    """The joint angles of Drake plant states x (layouts.plant_state: [quat_WB (wxyz); p_WB; q; w_WB_W; v_WB_W;
+    qdot], Drake's velocities), one per row."""
+    x, layout = np.atleast_2d(np.asarray(states, dtype=float)), plant_state(n)
+    if x.shape[1] != layout.size:
+        raise ValueError(f"plant states have {x.shape[1]} entries per row; a robot with {n} joints has {layout.size}.")
+    return x[:, layout.slices["q"]]
 
 
 @dataclass
@@ -576,25 +579,17 @@ def most_moving_joints(q_path: np.ndarray) -> tuple[int, int]:
 # 3. The check against a simulated run.
 
 
-def _R_from_quat_wxyz(quat: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(quat, dtype=float) / np.linalg.norm(quat)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def state_in_target(x: np.ndarray, X_WT: np.ndarray, n: int):
     """(q, R_TB, p_TB, qdot) of a Drake plant state x = [quat_WB (wxyz); p_WB; q; w_WB_W; v_WB_W; qdot], with the
     target pose X_WT a 4x4 homogeneous matrix (as `Traces.X_WT`)."""
-    x = np.asarray(x, dtype=float)
-    if x.shape != (2 * n + 13,):
-        raise ValueError(f"plant state has shape {x.shape}; a robot with {n} joints has {2 * n + 13} entries.")
+    x, layout = np.asarray(x, dtype=float), plant_state(n)
+    if x.shape != (layout.size,):
+        raise ValueError(f"plant state has shape {x.shape}; a robot with {n} joints has {layout.size} entries.")
     X_WT = np.asarray(X_WT, dtype=float)
     R_WT, p_WT = X_WT[:3, :3], X_WT[:3, 3]
-    R_WB = _R_from_quat_wxyz(x[0:4])
-    return x[7:7 + n].copy(), R_WT.T @ R_WB, R_WT.T @ (x[4:7] - p_WT), x[13 + n:13 + 2 * n].copy()
+    at = layout.slices
+    R_WB = rotation_from_quaternion(x[at["base_quaternion"]])
+    return x[at["q"]].copy(), R_WT.T @ R_WB, R_WT.T @ (x[at["base_position"]] - p_WT), x[at["qdot"]].copy()
 
 
 def joint_rate_agreement(traces, model: dy.RobotModel, start: int, *, stride: int = 10) -> dict:

@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from ffdrake import dynamics as dy
 from ffdrake.analysis import sigma_min_at
 from ffdrake.conventions import rotation_from_quaternion, skew
+from ffdrake.layouts import TARGET_STATE
 from ffdrake.target import TargetBody, euler_acceleration, grasp_motion_at
 from ffdrake.tracking import reference_twist
 
@@ -98,11 +99,12 @@ def predict_window(model: dy.RobotModel, body: TargetBody, q0: np.ndarray, x_tar
     Raises ValueError for a start outside Q."""
     n = model.n
     q0 = np.asarray(q0, dtype=float)
-    x0 = np.asarray(x_target0, dtype=float)
-    R0 = rotation_from_quaternion(x0[0:4])
+    x0 = TARGET_STATE.unpack(np.asarray(x_target0, dtype=float))
+    R0 = rotation_from_quaternion(x0["target_quaternion"])
+    w0 = x0["target_angular_velocity"]
     c = body.com_B
-    p_cm0 = x0[4:7] + R0 @ c
-    v_cm = x0[10:13] + np.cross(x0[7:10], R0 @ c)
+    p_cm0 = x0["target_position"] + R0 @ c
+    v_cm = x0["target_linear_velocity"] + np.cross(w0, R0 @ c)
     evals = 0
 
     def motion(t, y):
@@ -131,7 +133,7 @@ def predict_window(model: dy.RobotModel, body: TargetBody, q0: np.ndarray, x_tar
         return event
 
     limits = [limit_event(j, upper) for j in range(n) for upper in (False, True)]
-    y0 = np.concatenate([q0, R0.ravel(), R0.T @ x0[7:10]])
+    y0 = np.concatenate([q0, R0.ravel(), R0.T @ w0])
     s0 = leave_Q(0.0, y0) + sigma_0
     if not s0 > sigma_0:
         raise ValueError(f"the prediction starts outside Q: sigma_min = {s0:.4g} <= sigma_0 = {sigma_0:g}.")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ffdrake.errors import UsageError
+from ffdrake.layouts import TARGET_STATE, Layout, plant_state, plant_state_with_target
 
 _GIVE = "give an .npz written by `ffdrake run` or `ffdrake reproduce` (Traces.save)."
 _META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
@@ -44,21 +45,28 @@ class Traces:
     target_sdf: str = ""
     grasp_frame: str = ""
 
+    def _with_target(self) -> Layout:
+        """The layout of `state` with a target (layouts.plant_state_with_target), its n read from the width."""
+        n = (self.state.shape[1] - plant_state(0).size - TARGET_STATE.size) // 2
+        return plant_state_with_target(n)
+
     @property
     def robot_state(self) -> np.ndarray:
         """The robot's state per sample (its positions and velocities of `state`, without the target's)."""
         if not self.target_sdf:
             return self.state
-        n = (self.state.shape[1] - 26) // 2  # [robot 7 + n; target 7; robot 6 + n; target 6]
-        return np.hstack([self.state[:, :7 + n], self.state[:, 14 + n:20 + 2 * n]])
+        at = self._with_target()
+        return np.hstack([self.state[:, at.span("base_quaternion", "q")],
+                          self.state[:, at.span("base_angular_velocity", "qdot")]])
 
     @property
     def target_state(self) -> np.ndarray:
         """The target's Drake state per sample, [quat_WB; p_WBo; w_WB_W; v_WBo_W] (13); empty without a target."""
         if not self.target_sdf:
             return np.zeros((len(self.t), 0))
-        n = (self.state.shape[1] - 26) // 2
-        return np.hstack([self.state[:, 7 + n:14 + n], self.state[:, 20 + 2 * n:]])
+        at = self._with_target()
+        return np.hstack([self.state[:, at.span("target_quaternion", "target_position")],
+                          self.state[:, at.span("target_angular_velocity", "target_linear_velocity")]])
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
