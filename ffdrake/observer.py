@@ -1,7 +1,8 @@
 """The momentum-aware observer for real sensors (a slow, delayed camera and noisy encoders): an error-state extended
 Kalman filter on the base pose X_TB and the momentum h, propagated at the control rate with the measured joints and
-corrected by delayed camera frames. The functions here are the numpy reference; `step` runs the tick compiled
-(ffdrake.fast.observer) unless told not to.
+corrected by delayed camera frames. The functions here are the numpy reference, `step` its tick, and the layout of
+the filter's flat state and settings (`header_fields`, `slot_fields`, `SETTINGS`); ffdrake.fast.observer compiles the
+tick on that layout.
 
 Why this form. Between camera frames the free-floating model needs no torque and no dynamics integration: with the
 momentum h conserved (Sec. II, h-dot = 0; with base thrusters, h-dot = G(X_TB) F_b, their known wrench) and the
@@ -41,9 +42,10 @@ import numpy as np
 
 from ffdrake.controllers import Measurements, base_twist
 from ffdrake.conventions import cross, rotation_from_rotation_vector, skew
-from ffdrake.fast import observer as kernels
-from ffdrake.fast.observer import NX, STD_FLOOR  # noqa: F401  (NX: the error state [dp_TB (T); dtheta_B; dh])
 from ffdrake.momentum_management import wrench_to_target
+
+NX = 12  # the error state [dp_TB (in T); dtheta_B; dh]
+STD_FLOOR = 1e-9  # m, rad: the least camera noise assumed (S stays invertible)
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
@@ -304,31 +306,40 @@ class Settings:
     momentum_std: tuple[float, float] = (0.0, 0.0)
 
 
+# The entries of the compiled kernels' settings array (kernel_settings packs it).
+SETTINGS = ("dt", "qdot_std", "position_std", "angle_std", "q_std", "pose_rw_position", "pose_rw_angle",
+            "momentum_rw_linear", "momentum_rw_angular")
+# The filter state's fields, in order: the header, then one array per slot field (shapes in header_fields and
+# slot_fields; the compiled kernels take their offsets, `kernel_offsets`, in this order).
+HEADER = ("tick", "ready", "frame", "innovation", "innovation_std")
+SLOTS = ("tick", "q", "qdot", "R", "p", "h", "P", "Hb_inv", "H_bm", "J", "R_BE", "p_BE", "wrench")
+
+
 @functools.lru_cache(maxsize=64)
 def kernel_settings(cfg: Settings) -> np.ndarray:
-    """The settings array of the compiled kernels (ffdrake.fast.observer.SETTINGS, in its order); read-only."""
-    a = np.array([cfg.dt, cfg.qdot_std, cfg.position_std, cfg.angle_std, cfg.q_std, *cfg.pose_rw,
-                  *cfg.momentum_rw], dtype=float)
-    assert a.size == len(kernels.SETTINGS)
+    """The settings array of the compiled kernels (SETTINGS, in its order; the camera noise at least STD_FLOOR, as
+    `camera_noise` takes it); read-only."""
+    a = np.array([cfg.dt, cfg.qdot_std, max(cfg.position_std, STD_FLOOR), max(cfg.angle_std, STD_FLOOR), cfg.q_std,
+                  *cfg.pose_rw, *cfg.momentum_rw], dtype=float)
+    assert a.size == len(SETTINGS)
     a.flags.writeable = False
     return a
 
 
 def header_fields() -> list[tuple[str, tuple[int, ...]]]:
-    """The header of the filter's state, in the kernels' order (fast.observer.HEADER): the last tick, initialised
-    flag, last frame index processed, the last frame's innovation [p (T); rotation vector (E)] and the square roots
-    of diag(S) at it."""
+    """The header of the filter's state, in the order HEADER: the last tick, initialised flag, last frame index
+    processed, the last frame's innovation [p (T); rotation vector (E)] and the square roots of diag(S) at it."""
     shapes = {"tick": (1,), "ready": (1,), "frame": (1,), "innovation": (6,), "innovation_std": (6,)}
-    return [(name, shapes[name]) for name in kernels.HEADER]
+    return [(name, shapes[name]) for name in HEADER]
 
 
 def slot_fields(n: int) -> list[tuple[str, tuple[int, ...]]]:
-    """One tick of the history, in the kernels' order (fast.observer.SLOTS): its index, the joints, the filter
-    state (R_TB, p_TB, h, P) after that tick, the joint terms the propagation and the update need, and the base
-    wrench read at the tick (the one applied over the period that ends there)."""
+    """One tick of the history, in the order SLOTS: its index, the joints, the filter state (R_TB, p_TB, h, P)
+    after that tick, the joint terms the propagation and the update need, and the base wrench read at the tick (the
+    one applied over the period that ends there)."""
     shapes = {"tick": (), "q": (n,), "qdot": (n,), "R": (3, 3), "p": (3,), "h": (6,), "P": (NX, NX),
               "Hb_inv": (6, 6), "H_bm": (6, n), "J": (6, 6 + n), "R_BE": (3, 3), "p_BE": (3,), "wrench": (6,)}
-    return [(name, shapes[name]) for name in kernels.SLOTS]
+    return [(name, shapes[name]) for name in SLOTS]
 
 
 @functools.lru_cache(maxsize=16)
@@ -390,18 +401,25 @@ class Frame:
 class HistoryTooShort(RuntimeError):
     """A frame refers to a tick the history no longer holds (latency longer than the history)."""
 
+    @classmethod
+    def frame_too_old(cls, frame_tick: int, k: int, K: int) -> HistoryTooShort:
+        return cls(f"observer: the frame of tick {frame_tick} arrived at tick {k}, beyond the history of {K} ticks; "
+                   "give Settings.history of at least the camera latency (in ticks) plus 2.")
+
+    @classmethod
+    def tick_missing(cls, slots: dict, cfg: Settings, j: int) -> HistoryTooShort:
+        """Tick j is not in the history: its slot holds another tick."""
+        return cls(f"observer: tick {j} is not in the history (holds {slots['tick'][j % cfg.history]:g}).")
+
 
 def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
-         frame: Frame | None, *, wrench: np.ndarray | None = None, compiled: bool = True) -> None:
+         frame: Frame | None, *, wrench: np.ndarray | None = None) -> None:
     """Tick k of the filter, in place on its state x: store the joints, their terms and the base wrench (F_b in B
     at Bo [N; N m], the one applied since tick k-1; None = 0), propagate from tick k-1, and if `frame` is new (its
     index above the last one processed) initialise from it or correct the state at the frame's tick and
-    re-propagate to k with the stored joints and wrenches. A tick already done is left as it is.
-    `compiled`: by ffdrake.fast.observer.advance (else the numpy functions above); both raise HistoryTooShort."""
-    F_b = _NO_WRENCH if wrench is None else wrench
-    if compiled:
-        _step_compiled(x, cfg, k, q, qdot, terms, frame, F_b)
-        return
+    re-propagate to k with the stored joints and wrenches. A tick already done is left as it is. The numpy
+    reference of ffdrake.fast.observer.step; both raise HistoryTooShort."""
+    F_b = np.zeros(6) if wrench is None else wrench
     K, n = cfg.history, cfg.n
     head, sl = state_views(x, n, K)
     if k == head["tick"][0]:  # this tick is done (an initialisation event and the periodic one at t = 0)
@@ -419,9 +437,9 @@ def step(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, 
         return
     m = frame.tick % K
     if not frame.tick <= k or sl["tick"][m] != frame.tick:
-        raise _too_old(frame.tick, k, K)
+        raise HistoryTooShort.frame_too_old(frame.tick, k, K)
     if not ready:
-        _initialise(head, sl, cfg, frame)
+        initialise(head, sl, cfg, frame)
     else:
         t = _slot_terms(sl, m)
         y, Hm = frame_residual(sl["R"][m], sl["p"][m], t, frame.R_TE, frame.p_TE)
@@ -441,50 +459,7 @@ def _propagate_ticks(sl: dict, cfg: Settings, j0: int, j1: int) -> None:
         _propagate_slot(sl, cfg, j)
 
 
-def _step_compiled(x: np.ndarray, cfg: Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: JointTerms,
-                   frame: Frame | None, F_b: np.ndarray) -> None:
-    K, n = cfg.history, cfg.n
-    ho, so = kernel_offsets(n, K)
-    c = kernel_settings(cfg)
-    if frame is None:
-        fi, ft, R_TE, p_TE = -1, -1, _NO_R, _NO_P
-    else:
-        fi, ft = frame.index, frame.tick
-        # new C-ordered arrays: a pose port's R is a column-major view, which numba would compile for again
-        R_TE, p_TE = np.array(frame.R_TE, dtype=float, order="C"), np.array(frame.p_TE, dtype=float, order="C")
-    status, j = kernels.advance(x, ho, so, K, n, k, _f(q), _f(qdot), _f(terms.H_top), _f(terms.J), _f(terms.R_BE),
-                                _f(terms.p_BE), _f(F_b), fi, ft, R_TE, p_TE, c)
-    if status == kernels.DONE:
-        return
-    if status == kernels.INITIALISE:
-        head, sl = state_views(x, n, K)
-        _initialise(head, sl, cfg, frame)
-        j = kernels.propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"],
-                                    sl["H_bm"], sl["wrench"], frame.tick + 1, k, c)
-        if j >= 0:
-            raise _missing(sl, cfg, j)
-        return
-    if status == kernels.FRAME_TOO_OLD:
-        raise _too_old(j, k, K)
-    if status == kernels.TICK_MISSING:
-        raise _missing(state_views(x, n, K)[1], cfg, j)
-    raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
-
-
-_NO_R, _NO_P, _NO_WRENCH = np.eye(3), np.zeros(3), np.zeros(6)
-
-
-def _f(a: np.ndarray) -> np.ndarray:
-    """a as a C-contiguous, writable float array (one numba signature for every caller)."""
-    return a if a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64 else np.array(a, dtype=float)
-
-
-def _too_old(frame_tick: int, k: int, K: int) -> HistoryTooShort:
-    return HistoryTooShort(f"observer: the frame of tick {frame_tick} arrived at tick {k}, beyond the history of {K} "
-                           "ticks; give Settings.history of at least the camera latency (in ticks) plus 2.")
-
-
-def _initialise(head: dict, sl: dict, cfg: Settings, frame: Frame) -> None:
+def initialise(head: dict, sl: dict, cfg: Settings, frame: Frame) -> None:
     """The slot of the frame's tick <- the filter's initial state from the frame (initial_state); ready."""
     m = frame.tick % cfg.history
     R, p, h, P = initial_state(_slot_terms(sl, m), sl["qdot"][m], frame.R_TE, frame.p_TE, frame.nu_e, cfg.n,
@@ -506,39 +481,18 @@ def _slot_terms(sl: dict, s: int) -> JointTerms:
     return t
 
 
-def _missing(sl: dict, cfg: Settings, j: int) -> HistoryTooShort:
-    """Tick j is not in the history (both paths): its slot holds another tick."""
-    return HistoryTooShort(f"observer: tick {j} is not in the history (holds {sl['tick'][j % cfg.history]:g}).")
-
-
 def _propagate_slot(sl: dict, cfg: Settings, j: int) -> None:
     """Slot of tick j <- the propagation of slot j-1 (which must hold tick j-1) with the joints of both (numpy)."""
     K = cfg.history
     a, b = (j - 1) % K, j % K
     if sl["tick"][a] != j - 1:
-        raise _missing(sl, cfg, j - 1)
+        raise HistoryTooShort.tick_missing(sl, cfg, j - 1)
     Hi0, Hbm0, qd0 = sl["Hb_inv"][a], sl["H_bm"][a], sl["qdot"][a]
     Q = process_noise(sl["R"][a], Hi0, Hbm0, cfg.dt, qdot_std=cfg.qdot_std, pose_rw=cfg.pose_rw,
                       momentum_rw=cfg.momentum_rw)
     sl["R"][b], sl["p"][b], sl["h"][b], sl["P"][b] = propagate(
         sl["R"][a], sl["p"][a], sl["h"][a], sl["P"][a], Hi0, Hbm0 @ qd0, sl["Hb_inv"][b], sl["H_bm"][b] @ sl["qdot"][b],
         cfg.dt, Q, sl["wrench"][b])
-
-
-def output_offsets(layout) -> np.ndarray:
-    """The offsets in the observer's output vector (a Layout with the names of fast.observer.OUTPUTS, e.g.
-    layouts.observer_outputs) of the fields `write_outputs` fills, in the kernels' order; read-only."""
-    a = layout.starts(*kernels.OUTPUTS)
-    a.flags.writeable = False
-    return a
-
-
-def write_outputs(x: np.ndarray, cfg: Settings, terms: JointTerms, y: np.ndarray, offsets: np.ndarray) -> None:
-    """y <- the estimate at the state's last tick (fast.observer.outputs: q, qdot, and once ready
-    `estimate_outputs`, h, the base pose, the innovation, its and h's standard deviations), with `terms` the joint
-    terms of that tick; y's other entries are left as they are. Poses as layouts.POSE."""
-    ho, so = kernel_offsets(cfg.n, cfg.history)
-    kernels.outputs(x, ho, so, cfg.history, cfg.n, _f(terms.J), _f(terms.N), y, offsets)
 
 
 def current(x: np.ndarray, cfg: Settings) -> dict:

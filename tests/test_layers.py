@@ -1,5 +1,6 @@
 """The package's layers (docs/architecture.md, "Layers") as import-linter contracts in pyproject.toml: the tree keeps
-them, and they do catch what they forbid (an upward import, a cycle) and hold for ffdrake.scenario as a package.
+them (ffdrake.scenario is a package: its row covers its submodules), and they do catch what they forbid (an upward
+import, a cycle, a module without a layer).
 
 Each check runs `lint-imports` on a source tree in a subprocess (under a second: grimp parses every module, imports none),
 so the copies in tmp_path are checked exactly as the tree is."""
@@ -51,11 +52,3 @@ def test_a_new_module_must_be_given_a_layer(tmp_path):
     (pkg / "unplaced.py").write_text('"""A module no layer names."""\n')
     r = lint(tmp_path)
     assert r.returncode == 1 and "ffdrake.unplaced" in r.stdout, r.stdout + r.stderr
-
-
-def test_the_layers_hold_for_scenario_as_a_package(tmp_path):
-    pkg = copy_package(tmp_path)
-    (pkg / "scenario").mkdir()
-    (pkg / "scenario.py").rename(pkg / "scenario" / "__init__.py")
-    r = lint(tmp_path)
-    assert r.returncode == 0, r.stdout + r.stderr

@@ -18,6 +18,7 @@ from ffdrake import layouts
 from ffdrake import observer as ob
 from ffdrake.conventions import rotation_from_rotation_vector, skew
 from ffdrake.fast import FastModel
+from ffdrake.fast import observer as fast_ob
 
 
 @dataclass
@@ -84,15 +85,15 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
                seed: int = 0, compiled: bool = True, tell_wrench: bool = True) -> dict:
     """Feed the filter with the motion's joints (plus encoder noise), its base wrench (unless not `tell_wrench`)
     and its camera frames (pose, twist, noise) `latency` ticks late; returns per-tick arrays of the estimate (NaN
-    before it is ready) and of the last frame's innovation. `compiled`: ob.step's kernels (else its numpy
-    reference)."""
+    before it is ready) and of the last frame's innovation. `compiled`: the compiled tick (fast.observer.step, else
+    its numpy reference ob.step)."""
     noise = noise or {}
     rng = np.random.default_rng(seed)
     n, K = m.q.shape[1], len(m.q)
     frames = {k + latency: (i, k) for i, k in enumerate(camera_ticks(1.0 / m.dt, camera_hz, K - 1))}
     x = ob.initial_vector(n, cfg.history)
     out_layout = layouts.observer_outputs(n, cfg.r)
-    offsets = ob.output_offsets(out_layout)
+    offsets = fast_ob.output_offsets(out_layout)
     out = {name: np.full((K,) + shape, np.nan) for name, shape in
            (("p_TB", (3,)), ("R_TB", (3, 3)), ("h", (6,)), ("P", (12, 12)), ("P_h", (6,)), ("p_TE", (3,)),
             ("nu_e", (6,)), ("innovation", (6,)), ("innovation_std", (6,)), ("y", (out_layout.size,)))}
@@ -110,14 +111,14 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
             nu_e = t.J @ np.concatenate([nu_b, m.qdot[j]]) + np.repeat(noise.get("twist", (0.0, 0.0)), 3) * e[6:]
             fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
         terms = m.terms_of(q) if noise.get("q") else m.terms[k]
-        ob.step(x, cfg, k, q, qd, terms, fr, wrench=m.F_b if tell_wrench else None, compiled=compiled)
+        (fast_ob.step if compiled else ob.step)(x, cfg, k, q, qd, terms, fr, wrench=m.F_b if tell_wrench else None)
         c = ob.current(x, cfg)
         if c["ready"]:
             R_TE, p_TE, nu_e, _, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qd)
             out["p_TB"][k], out["R_TB"][k], out["h"][k] = c["p_TB"], c["R_TB"], c["h"]
             out["P"][k], out["P_h"][k] = c["P"], np.diag(c["P"])[6:]
             out["innovation"][k], out["innovation_std"][k] = c["innovation"], c["innovation_std"]
-            ob.write_outputs(x, cfg, terms, out["y"][k], offsets)  # the compiled outputs, for comparison
+            fast_ob.write_outputs(x, cfg, terms, out["y"][k], offsets)  # the compiled outputs, for comparison
             out["p_TE"][k], out["nu_e"][k] = p_TE, nu_e
     return out
 
@@ -216,8 +217,7 @@ def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     assert np.abs(y["ee_pose"].T[k][:, :3] - ref["p_TE"][k]).max() <= 1e-12 * np.abs(ref["p_TE"][k]).max()
     assert np.all(y["ready"][0][k] == 1.0) and np.all(y["ready"][0][~k] == 0.0)
     # one compilation of each entry for every caller (a read-only or strided argument would add one: CI time)
-    from ffdrake.fast import observer as kernels
-    assert [len(f.signatures) for f in (kernels.advance, kernels.outputs, kernels.propagate_slots)] == [1, 1, 1]
+    assert [len(f.signatures) for f in (fast_ob.advance, fast_ob.outputs, fast_ob.propagate_slots)] == [1, 1, 1]
 
 
 def test_history_too_short_is_named_by_both_paths(sec7):

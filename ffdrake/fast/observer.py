@@ -1,15 +1,17 @@
 """The momentum-aware observer's tick (ffdrake.observer) as numba kernels.
 
 `advance` is one control tick of the filter on its flat state (ffdrake.observer's layout, passed as data: the
-offsets of HEADER and SLOTS, in their order): store the joints and their terms, propagate from the tick before,
-and correct the state at a new camera frame's tick and re-propagate the history to now. `outputs` writes what the
-controllers read (and what is logged) from the state at the tick, in the order OUTPUTS. `propagate_slots` and
-`correct_slot` are their parts, on the (history, ...) views of ffdrake.observer.state_views. The arithmetic is
-that of the numpy reference in ffdrake.observer (`propagate`, `error_dynamics`, `process_noise`, `frame_residual`,
-`camera_noise`, `update`, `estimate_outputs`), which tests/test_observer.py compares them against; only the
-initialisation from the first frame (once a run) stays in numpy.
+offsets of ffdrake.observer.HEADER and SLOTS, in their order): store the joints and their terms, propagate from the
+tick before, and correct the state at a new camera frame's tick and re-propagate the history to now. `outputs`
+writes what the controllers read (and what is logged) from the state at the tick, in the order OUTPUTS.
+`propagate_slots` and `correct_slot` are their parts, on the (history, ...) views of ffdrake.observer.state_views.
+The arithmetic is that of the numpy reference in ffdrake.observer (`propagate`, `error_dynamics`, `process_noise`,
+`frame_residual`, `camera_noise`, `update`, `estimate_outputs`; its `step` is the reference of `step` here), which
+tests/test_observer.py compares them against; only the initialisation from the first frame (once a run) stays in
+numpy. `step` and `write_outputs` call the kernels on ffdrake.observer's state and settings.
 
-Settings arrive as one float array, SETTINGS (named below): dt, the noise levels and the random walks.
+Settings arrive as one float array (ffdrake.observer.SETTINGS, packed by kernel_settings): dt, the noise levels (the
+camera's at least ffdrake.observer.STD_FLOOR) and the random walks.
 Conventions as ffdrake.observer: p_TB and h in T, the base twist [v_b; w_b] in B, the error state [dp_TB (T);
 dtheta_B; dh]; the base wrench F_b [force; torque about Bo] in B; a pose output as layouts.POSE ([p; R
 column-major]).
@@ -20,19 +22,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ffdrake import observer as ob
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.rotations import rotation_from_rotation_vector
 
-NX = 12
-STD_FLOOR = 1e-9  # m, rad: ffdrake.observer.STD_FLOOR (which imports it from here)
-# The entries of the settings array the kernels read (ffdrake.observer.kernel_settings packs it).
-SETTINGS = ("dt", "qdot_std", "position_std", "angle_std", "q_std", "pose_rw_position", "pose_rw_angle",
-            "momentum_rw_linear", "momentum_rw_angular")
-(DT, QDOT_STD, POSITION_STD, ANGLE_STD, Q_STD, POSE_RW_P, POSE_RW_A, MOMENTUM_RW_L,
- MOMENTUM_RW_A) = range(len(SETTINGS))
-# The filter state's fields (ffdrake.observer declares their shapes): the header, then one array per slot field.
-HEADER = ("tick", "ready", "frame", "innovation", "innovation_std")
-SLOTS = ("tick", "q", "qdot", "R", "p", "h", "P", "Hb_inv", "H_bm", "J", "R_BE", "p_BE", "wrench")
+NX = ob.NX
+# The settings' entries the kernels read (their indices in ffdrake.observer.SETTINGS).
+(DT, QDOT_STD, POSITION_STD, ANGLE_STD, Q_STD, POSE_RW_P, POSE_RW_A, MOMENTUM_RW_L, MOMENTUM_RW_A) = (
+    ob.SETTINGS.index(name) for name in ("dt", "qdot_std", "position_std", "angle_std", "q_std", "pose_rw_position",
+                                         "pose_rw_angle", "momentum_rw_linear", "momentum_rw_angular"))
 # The outputs `outputs` writes, by their offsets in the observer's output vector (layouts.observer_outputs).
 OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "innovation", "innovation_std",
            "h_std")
@@ -160,7 +158,7 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
 def correct_slot(m, R, p, h, P, J, R_BE, p_BE, R_TE, p_TE, n, cfg, innovation, innovation_std):
     """The EKF update of slot m by a frame (R_TE, p_TE) (ffdrake.observer.frame_residual, camera_noise and update,
     Joseph form), in place; the innovation and sqrt(diag S) into the two 6-vectors. False if S is singular (it
-    cannot be: the camera noise is at least 1e-9, ffdrake.observer.STD_FLOOR)."""
+    cannot be: the settings' camera noise is at least ffdrake.observer.STD_FLOOR)."""
     Rm, pm, RBE, pBE = R[m], p[m], R_BE[m], p_BE[m]
     R_hat = Rm @ RBE
     y = np.empty(6)
@@ -173,8 +171,8 @@ def correct_slot(m, R, p, h, P, J, R_BE, p_BE, R_TE, p_TE, n, cfg, innovation, i
     Hm[3:6, 3:6] = RBE.T
     Rn = np.zeros((6, 6))
     for i in range(3):
-        Rn[i, i] = max(cfg[POSITION_STD], STD_FLOOR) ** 2
-        Rn[3 + i, 3 + i] = max(cfg[ANGLE_STD], STD_FLOOR) ** 2
+        Rn[i, i] = cfg[POSITION_STD] ** 2
+        Rn[3 + i, 3 + i] = cfg[ANGLE_STD] ** 2
     if cfg[Q_STD] != 0.0:
         G = np.empty((6, n))
         Jm = np.ascontiguousarray(J[m][:, 6:6 + n])
@@ -206,7 +204,8 @@ def correct_slot(m, R, p, h, P, J, R_BE, p_BE, R_TE, p_TE, n, cfg, innovation, i
 
 @njit(cache=True)
 def _views(x, ho, so, K, n):
-    """The header's and the slots' views of the flat state x (offsets ho, so in the order of HEADER, SLOTS)."""
+    """The header's and the slots' views of the flat state x (offsets ho, so in the order of ffdrake.observer.HEADER,
+    SLOTS)."""
     N = 6 + n
     head = (x[ho[0]:ho[0] + 1], x[ho[1]:ho[1] + 1], x[ho[2]:ho[2] + 1], x[ho[3]:ho[3] + 6], x[ho[4]:ho[4] + 6])
     tick = x[so[0]:so[0] + K]
@@ -312,3 +311,60 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
             a += N[t, j] * v[j]
         y[yo[5] + t] = a
     y[yo[6]] = 1.0
+
+
+def step(x: np.ndarray, cfg: ob.Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: ob.JointTerms,
+         frame: ob.Frame | None, *, wrench: np.ndarray | None = None) -> None:
+    """ffdrake.observer.step compiled (`advance`; the initialisation from the first frame in numpy): tick k of the
+    filter in place on its state x, with the base wrench F_b in B at Bo (None = 0). Raises HistoryTooShort."""
+    K, n = cfg.history, cfg.n
+    ho, so = ob.kernel_offsets(n, K)
+    c = ob.kernel_settings(cfg)
+    F_b = _NO_WRENCH if wrench is None else wrench
+    if frame is None:
+        fi, ft, R_TE, p_TE = -1, -1, _NO_R, _NO_P
+    else:
+        fi, ft = frame.index, frame.tick
+        # new C-ordered arrays: a pose port's R is a column-major view, which numba would compile for again
+        R_TE, p_TE = np.array(frame.R_TE, dtype=float, order="C"), np.array(frame.p_TE, dtype=float, order="C")
+    status, j = advance(x, ho, so, K, n, k, _f(q), _f(qdot), _f(terms.H_top), _f(terms.J), _f(terms.R_BE),
+                        _f(terms.p_BE), _f(F_b), fi, ft, R_TE, p_TE, c)
+    if status == DONE:
+        return
+    if status == INITIALISE:
+        head, sl = ob.state_views(x, n, K)
+        ob.initialise(head, sl, cfg, frame)
+        j = propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"], sl["H_bm"],
+                            sl["wrench"], frame.tick + 1, k, c)
+        if j >= 0:
+            raise ob.HistoryTooShort.tick_missing(sl, cfg, j)
+        return
+    if status == FRAME_TOO_OLD:
+        raise ob.HistoryTooShort.frame_too_old(j, k, K)
+    if status == TICK_MISSING:
+        raise ob.HistoryTooShort.tick_missing(ob.state_views(x, n, K)[1], cfg, j)
+    raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
+
+
+_NO_R, _NO_P, _NO_WRENCH = np.eye(3), np.zeros(3), np.zeros(6)
+
+
+def _f(a: np.ndarray) -> np.ndarray:
+    """a as a C-contiguous, writable float array (one numba signature for every caller)."""
+    return a if a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64 else np.array(a, dtype=float)
+
+
+def output_offsets(layout) -> np.ndarray:
+    """The offsets in the observer's output vector (a Layout with the names of OUTPUTS, e.g.
+    layouts.observer_outputs) of the fields `write_outputs` fills, in the kernels' order; read-only."""
+    a = layout.starts(*OUTPUTS)
+    a.flags.writeable = False
+    return a
+
+
+def write_outputs(x: np.ndarray, cfg: ob.Settings, terms: ob.JointTerms, y: np.ndarray, offsets: np.ndarray) -> None:
+    """y <- the estimate at the state's last tick (`outputs`: q, qdot, and once ready ffdrake.observer's
+    `estimate_outputs`, h, the base pose, the innovation, its and h's standard deviations), with `terms` the joint
+    terms of that tick; y's other entries are left as they are. Poses as layouts.POSE."""
+    ho, so = ob.kernel_offsets(cfg.n, cfg.history)
+    outputs(x, ho, so, cfg.history, cfg.n, _f(terms.J), _f(terms.N), y, offsets)

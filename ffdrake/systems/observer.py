@@ -16,6 +16,7 @@ from ffdrake import layouts
 from ffdrake import observer as ob
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
+from ffdrake.fast import observer as compiled
 from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
 
 _F = layouts.CAMERA_FRAME
@@ -87,7 +88,7 @@ class CameraFrames(LeafSystem):
 class _ObserverLeaf(LeafSystem):
     """The filter: input `u` = [q; qdot; frame] (and the base wrench with `wrench`), discrete state groups
     `estimate` (the packed outputs) and `filter` (ffdrake.observer's flat state with its history), updated once per
-    control period."""
+    control period by the compiled tick (ffdrake.fast.observer.step; ffdrake.observer.step is its numpy reference)."""
 
     def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
@@ -98,7 +99,7 @@ class _ObserverLeaf(LeafSystem):
         self._u = self.DeclareVectorInputPort("u", self._in.size)
         self._q, self._qdot, self._frame = (self._in.slice(name) for name in ("q", "qdot", "frame"))
         self._wrench = self._in.slice("wrench") if wrench else None
-        self._offsets = ob.output_offsets(out)
+        self._offsets = compiled.output_offsets(out)
         est0 = np.zeros(out.size)
         est0[out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
         self._est = self.DeclareDiscreteState(BasicVector(est0))
@@ -118,8 +119,8 @@ class _ObserverLeaf(LeafSystem):
             frame = ob.Frame(int(fr[_INDEX]), int(fr[_TICK]), R_TE, p_TE, fr[_TWIST])
         terms = self._terms(q)
         x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
-        ob.step(x, cfg, k, q, qdot, terms, frame, wrench=None if self._wrench is None else u[self._wrench])
-        ob.write_outputs(x, cfg, terms, discrete_state.get_mutable_vector(self._est).get_mutable_value(),
+        compiled.step(x, cfg, k, q, qdot, terms, frame, wrench=None if self._wrench is None else u[self._wrench])
+        compiled.write_outputs(x, cfg, terms, discrete_state.get_mutable_vector(self._est).get_mutable_value(),
                          self._offsets)
 
 
