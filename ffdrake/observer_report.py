@@ -12,6 +12,7 @@ import numpy as np
 from ffdrake import metrics
 from ffdrake.atomic import write_json
 from ffdrake.campaign.compare import simulate_case
+from ffdrake.plots import pyplot
 from ffdrake.scenario import with_changes
 
 DEFAULT_SCENARIO = "paper_sec7_camera30hz"
@@ -71,16 +72,9 @@ def summary(rs: dict, scenario) -> dict:
     return out
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def plot_h(tr, path: Path) -> Path:
     """Estimated vs true h (components) and the relative error of the estimate."""
-    plt = _plt()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     ready = tr["observer_ready"][:, 0] > 0
     labels = ["h_x", "h_y", "h_z", "h_ax", "h_ay", "h_az"]
@@ -104,7 +98,7 @@ def plot_h(tr, path: Path) -> Path:
 
 def plot_error(rs: dict, path: Path) -> Path:
     """The EE position error norm of the runs (log scale)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     names = {"with_observer": "decoupling + observer", "pd_with_observer": "PD + observer",
              "without_observer": "decoupling on the raw camera"}
@@ -123,7 +117,7 @@ def plot_error(rs: dict, path: Path) -> Path:
 
 def plot_innovations(tr, path: Path) -> Path:
     """The camera frames' innovations (position in T, rotation vector in E) with their predicted 2 sigma."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     ready = tr["observer_ready"][:, 0] > 0
     t, y, s = tr.t[ready], tr["innovation"][ready], tr["innovation_std"][ready]

@@ -4,19 +4,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from ffdrake.traces import Traces
 
-from ffdrake.traces import Traces  # noqa: E402
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (it writes files and needs no display), imported on the first call:
+    matplotlib is heavy to import, and a command that draws nothing does not pay for it."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -31,6 +36,7 @@ def _label(ax, xlabel: str, ylabel: str, title: str, **legend) -> None:
 
 def error_norm(runs: dict[str, Traces], path: Path, *, log: bool = True) -> Path:
     """Fig. 2: the EE position error norm [mm] of each run."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, tr in runs.items():
         ax.plot(tr.t, tr["ee_position_error_norm"][:, 0] * 1e3, label=f"{name} (stop {tr.t_stop:.1f} s)")
@@ -46,6 +52,7 @@ def error_norm(runs: dict[str, Traces], path: Path, *, log: bool = True) -> Path
 
 def joint_angles(tr: Traces, path: Path, names: list[str] | None = None) -> Path:
     """Fig. 3: joint angles [deg]."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     q = np.rad2deg(tr["q"])
     for j in range(q.shape[1]):
@@ -56,6 +63,7 @@ def joint_angles(tr: Traces, path: Path, names: list[str] | None = None) -> Path
 
 def base_attitude(tr: Traces, path: Path) -> Path:
     """Fig. 4: base attitude, roll-pitch-yaw [deg]."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     rpy = np.rad2deg(tr["base_rpy"])
     for j, name in enumerate(("roll", "pitch", "yaw")):
@@ -66,6 +74,7 @@ def base_attitude(tr: Traces, path: Path) -> Path:
 
 def nullspace_velocity(runs: dict[str, Traces], path: Path) -> Path:
     """Fig. 5: the null-space velocity v_n [rad/s] (estimated; the true one dashed)."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, tr in runs.items():
         if tr["v_n"].shape[1] == 0:
@@ -80,6 +89,7 @@ def thruster_figures(runs: dict[str, Traces], folder: Path, *, sigma_0: float) -
     """The thrusters' figures of the runs by name (those with thrusters have the signal `thrust`):
     |h| over time (linear and angular, log scale), the thrusts of the first run with thrusters, the EE position
     error and sigma_min(Jhat_m) with sigma_0. Returns name -> file."""
+    plt = pyplot()
     out = {}
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     for name, tr in runs.items():
@@ -122,6 +132,7 @@ def thruster_figures(runs: dict[str, Traces], folder: Path, *, sigma_0: float) -
 def relative_errors(runs: dict[str, Traces], path: Path, *, position_mm: float | None = None,
                     angle_deg: float | None = None) -> Path:
     """E's position [mm] and attitude [deg] error relative to the moving G, log scale; dotted: the bounds given."""
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for name, tr in runs.items():
         axes[0].plot(tr.t, tr["ee_position_error_norm"][:, 0] * 1e3, label=f"{name} (stop {tr.t_stop:.1f} s)")
@@ -140,6 +151,7 @@ def relative_errors(runs: dict[str, Traces], path: Path, *, position_mm: float |
 
 def sigma_min(runs: dict[str, Traces], path: Path, sigma_0: float) -> Path:
     """sigma_min(Jhat_m) along each run, and sigma_0 (the run leaves Q there)."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, tr in runs.items():
         ax.plot(tr.t, tr["sigma_min"][:, 0], label=name)
@@ -152,6 +164,7 @@ def window_against_rate(series: dict[str, list[dict]], path: Path, horizon_s: fl
     """The synchronization window [s] against the tumble rate [deg/s], log scale: one line per series of rows
     {rate_deg_s, window_s} (a series of one row: a triangle), simulated points (rows with `window_simulated_s`) as
     crosses; the horizon dashed if a window reached it."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     top = 0.0
     for name, rows in series.items():

@@ -177,7 +177,7 @@ def test_traces_of_another_run_are_refused_before_the_out_folder_is_made(joints,
 
 @pytest.mark.slow
 def test_the_command_line_names_an_existing_out_file_without_a_traceback(files):
-    """The case of issue 12: `ffdrake run paper_sec7 --out FILE` ended in NotADirectoryError."""
+    """`ffdrake run paper_sec7 --out FILE` with FILE an existing file once ended in NotADirectoryError."""
     root = str(Path(ffdrake.__file__).parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     r = subprocess.run([sys.executable, "-m", "ffdrake.cli", "run", "paper_sec7", "--out", str(files["file"])],

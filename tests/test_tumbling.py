@@ -1,4 +1,4 @@
-"""Issue 15, the tumbling target: its model and torque-free motion against Drake, the relative measurement and the
+"""The tumbling target: its model and torque-free motion against Drake, the relative measurement and the
 feedforward against Drake and finite differences, and the moving-reference laws (identical to the paper's for a
 still target; the closed loop (31) with the relative twist, checked against Drake's forward dynamics)."""
 

@@ -11,22 +11,16 @@ import numpy as np
 from ffdrake.campaign import records
 from ffdrake.campaign.sensor_levels import Case
 from ffdrake.metrics import LATE_T_S
+from ffdrake.plots import pyplot
 
 COLORS = {"decoupling": "C0", "pd": "C1", "fl": "C2"}
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def metrics_plot(runs: Sequence[dict], levels: Sequence[str], path: Path) -> Path:
     """Four panels against the level: final error, deviation from the case's nominal, late peak torque and the time
     to leave Q. Per controller: the nominal run (filled marker), the members (small dots); runs that did not reach
     their duration are drawn as x at the top of the first panel."""
-    plt = _plt()
+    plt = pyplot()
     panels = (("final_error_mm", "final |p_E - p_T| [mm]", True),
               ("deviation_mm", "deviation from own nominal [mm]", True),
               ("peak_tau_late_Nm", f"peak |tau|_inf after {LATE_T_S:g} s [N m]", True),
@@ -79,7 +73,7 @@ def _response_mm(rec) -> tuple[np.ndarray, np.ndarray]:
 
 def responses_plot(cases: Sequence[Case], recs: dict, path: Path) -> Path:
     """The nominal model's EE position error norm against time, one panel per controller, one line per level."""
-    plt = _plt()
+    plt = pyplot()
     ctls = list(dict.fromkeys(c.controller for c in cases))
     levels = list(dict.fromkeys(c.level.name for c in cases))
     fig, axes = plt.subplots(1, len(ctls), figsize=(5 * len(ctls), 4.2), sharey=True, squeeze=False)
@@ -107,7 +101,7 @@ def responses_plot(cases: Sequence[Case], recs: dict, path: Path) -> Path:
 def uncertainty_plot(cases: Sequence[Case], recs: dict, path: Path, level_name: str = "ideal") -> Path | None:
     """Fig. 6 for each controller at `level_name`: the nominal error norm (black), every member (faint), and below
     member - nominal."""
-    plt = _plt()
+    plt = pyplot()
     ctls = [c.controller for c in cases if c.level.name == level_name]
     if not ctls:
         return None

@@ -16,6 +16,7 @@ from typing import Sequence
 from ffdrake.atomic import write_csv, write_json
 from ffdrake.campaign.sensor_levels import SensorLevel
 from ffdrake.errors import CampaignError
+from ffdrake.plots import pyplot
 
 DEFAULT_SCENARIO = "paper_sec7_camera30hz"
 RATES_HZ = (10.0, 30.0, 100.0)
@@ -79,9 +80,7 @@ def write_sweep(out: Path, summary: dict, levels: Sequence[SensorLevel]) -> list
 def latency_plot(rows: list[dict], path: Path) -> Path:
     """The final EE error (nominal: line; members' median: dots) against the camera latency, one line per camera
     rate and controller, one panel per noise factor; runs that failed are drawn at the top as x."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     factors = sorted({r["noise_factor"] for r in rows})
     fig, axes = plt.subplots(1, len(factors), figsize=(5.5 * len(factors), 4), squeeze=False, sharey=True)
     styles = {"decoupling": "-", "pd": "--", "fl": ":"}

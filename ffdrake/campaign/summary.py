@@ -12,6 +12,7 @@ import numpy as np
 
 from ffdrake.atomic import write_csv, write_json
 from ffdrake.campaign.records import MEMBERS_DIR, Campaign, deviation_mm, load_records, response
+from ffdrake.plots import pyplot
 
 PAPER_WORST_DEVIATION_MM = 3.5  # Section VII, Fig. 6
 # members.csv: these columns, then factor_columns' (by body, in document order).
@@ -94,9 +95,7 @@ def finish_campaign(c: Campaign, *, wall_s: float, lost: Sequence[str] = (), plo
 def envelope_plot(nominal: dict, members: Sequence[dict], path: Path, *, title: str = "") -> Path:
     """Fig. 6: the EE position error norm of the nominal response, the min/max band of the members that ran to
     the end, and every member faint (failed ones dashed red); below, e_member - e_nominal."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     tn, en = response(nominal)
     en = en * 1e3
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [2, 1]})

@@ -1,4 +1,4 @@
-# Section VII with real sensors (issue 16): a tip camera at 30 Hz whose frames arrive 50 ms late, with noise
+# Section VII with real sensors: a tip camera at 30 Hz whose frames arrive 50 ms late, with noise
 # 0.1 mm and 0.05 deg (1 sigma per axis), joint encoders read at the 2 kHz control rate with 1e-5 rad noise (the
 # rates a filtered derivative of them: 3e-4 rad/s, the comparison's noise model), fused by the momentum-aware
 # observer (ffdrake.observer; docs/observer.md). The paper's gains, unchanged: through the observer the roll loop

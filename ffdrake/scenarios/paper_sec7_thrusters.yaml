@@ -1,4 +1,4 @@
-# Beyond the paper's limit (issue 14): Section VII's scenario (paper_sec7), with base thrusters that dump the
+# Beyond the paper's limit: Section VII's scenario (paper_sec7), with base thrusters that dump the
 # momentum once the end effector has converged, so the arm holds the target for 120 s and never leaves Q. The
 # decoupling law cancels the thrust (its terms of (28) with h-dot != 0, from the achieved thrust).
 model: free_floating_7dof

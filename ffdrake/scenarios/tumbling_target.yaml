@@ -1,4 +1,4 @@
-# Issue 15: synchronizing with a tumbling target. The paper's robot, start and momentum (Section VII); the target
+# Synchronizing with a tumbling target. The paper's robot, start and momentum (Section VII); the target
 # is a free 800 kg satellite-like body (target_satellite) whose grasp frame G starts at the paper's target pose
 # (the step target_dp_cm, target_dphi_deg from the initial EE pose) and tumbles at 2 deg/s about a non-principal
 # axis (it nutates). The moving-reference decoupling law (ffdrake.tracking) holds E on G until the arm leaves Q.
