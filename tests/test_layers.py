@@ -1,5 +1,6 @@
 """The package's layers (docs/architecture.md, "Layers") as import-linter contracts in pyproject.toml: the tree keeps
-them, and they do catch what they forbid (an upward import, a cycle, one from a submodule of a package).
+them (ffdrake.scenario is a package: its row covers its submodules), and they do catch what they forbid (an upward
+import, a cycle, a module without a layer, an upward import from a submodule).
 
 Each check runs `lint-imports` on a source tree in a subprocess (under a second: grimp parses every module, imports none),
 so the copies in tmp_path are checked exactly as the tree is."""
