@@ -152,7 +152,7 @@ equations:
             tests/test_thrusters.py::test_compensated_law_removes_the_thrust_from_ee_and_nullspace,
             tests/test_thrusters.py::test_two_forms_of_the_compensation_agree_and_vanish_without_thrust,
             tests/test_thrusters.py::test_ee_at_rest_feels_no_thrust_with_the_compensated_law]
-    note: "an extension beyond the paper (issue 14), not one of its equations"
+    note: "an extension beyond the paper (base thrusters), not one of its equations"
   - eq: "30a-b"
     what: '$\bar f_e = -J_{\tilde x\nu}^T K \tilde x - D \nu_e$, $\bar f_n = -D_n v_n$'
     code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.Gains,

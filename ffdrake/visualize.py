@@ -24,6 +24,7 @@ from pydrake.geometry import (Cylinder, Meshcat, MeshcatCone, MeshcatParams, Mes
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
+from ffdrake import layouts
 from ffdrake.errors import VisualizeError
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.plant import add_free_floating_plant
@@ -41,6 +42,7 @@ TRIAD_RADIUS = 0.012  # m
 THRUSTERS = f"{SCENE}/thrusters"  # Meshcat path of the thruster plumes (moves with the base)
 PLUME_M_PER_N = 0.05  # m/N: a plume's length per newton of thrust (10 N: 0.5 m, half the base's side)
 PLUME_RADIUS = 0.06  # m: the plume cone's radius at its full length
+PLUME_MIN_N = 1e-9  # N: a plume shows above this thrust (below it a thrust is the allocation's rounding, ~1e-16 N)
 PLUME_RGBA = Rgba(1.0, 0.55, 0.1, 0.75)
 
 # Diagrams: depth 1 shows every block of build_diagram (plant, scene graph, joint sensors, camera, estimator, truth
@@ -151,7 +153,7 @@ def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray,
     for i, x in enumerate(states):
         plant.SetPositionsAndVelocities(pc, x)
         ee[:, i] = rp.ee_frame.CalcPoseInWorld(pc).translation()
-        base[:, i] = x[4:7]
+        base[:, i] = x[layouts.BASE_POSE.slices["base_position"]]
         if i % stride == 0 or i == len(states) - 1:
             instances = [rp.ffp.instance] + ([rp.ffp.target] if rp.ffp.target is not None else [])
             bodies += [plant.EvalBodyPoseInWorld(pc, plant.get_body(b)).translation()
@@ -227,13 +229,15 @@ def _draw_thrusters(meshcat: Meshcat, layout: ThrusterLayout) -> None:
 
 def _animate_thrusters(meshcat: Meshcat, x: np.ndarray, thrust: np.ndarray, t: float) -> None:
     """One frame: the plumes at the base pose of plant state x, plume i PLUME_M_PER_N * thrust[i] long (hidden at
-    zero thrust)."""
-    meshcat.SetTransform(THRUSTERS, RigidTransform(RotationMatrix(rotation_from_quaternion(x[0:4])), x[4:7]),
-                         time_in_recording=t)
+    thrusts up to PLUME_MIN_N)."""
+    base = layouts.BASE_POSE.slices
+    meshcat.SetTransform(THRUSTERS, RigidTransform(RotationMatrix(rotation_from_quaternion(x[base["base_quaternion"]])),
+                                                   x[base["base_position"]]), time_in_recording=t)
     for i, f in enumerate(thrust):
-        length = PLUME_M_PER_N * float(f)
-        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "visible", length > 0, time_in_recording=t)
-        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "scale", [1.0, 1.0, max(length, 1e-6)], time_in_recording=t)
+        on = float(f) > PLUME_MIN_N
+        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "visible", on, time_in_recording=t)
+        meshcat.SetProperty(f"{THRUSTERS}/{i}/plume", "scale", [1.0, 1.0, PLUME_M_PER_N * float(f) if on else 1e-6],
+                            time_in_recording=t)
 
 
 def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, prefix: str = "robot",

@@ -195,7 +195,7 @@ def test_replay_shows_the_thrusters_following_the_logged_thrust(tmp_path):
     PLUME_M_PER_N x its logged thrust (hidden at zero thrust) and the plumes' frame the base pose logged."""
     from pydrake.geometry import MeshcatAnimation
 
-    from ffdrake.visualize import PLUME_M_PER_N, REPLAY_FPS, THRUSTERS
+    from ffdrake.visualize import PLUME_M_PER_N, PLUME_MIN_N, REPLAY_FPS, THRUSTERS
     tr = simulate(with_changes(load_scenario("paper_sec7_thrusters"), duration_s=0.4,
                                thrusters={"start_s": 0.1}), progress=False)
     thrust = np.asarray(tr["thrust"])
@@ -214,8 +214,9 @@ def test_replay_shows_the_thrusters_following_the_logged_thrust(tmp_path):
         assert [k["time"] for k in scale] == sorted(sample)
         f = thrust[[sample[k["time"]] for k in scale], i]
         lengths = np.array([k["value"][2] for k in scale])
-        np.testing.assert_allclose(lengths[f > 0], PLUME_M_PER_N * f[f > 0], rtol=1e-12)
-        assert [k["value"] for k in visible] == list(f > 0)
+        on = f > PLUME_MIN_N
+        np.testing.assert_allclose(lengths[on], PLUME_M_PER_N * f[on], rtol=1e-12)
+        assert [k["value"] for k in visible] == list(on)
     position = tracks[(THRUSTERS, "position")]
     np.testing.assert_allclose([k["value"] for k in position], tr.state[[sample[k["time"]] for k in position], 4:7],
                                atol=1e-12)
