@@ -12,7 +12,7 @@ from ffdrake.errors import ModelError, ScenarioError
 from ffdrake.models import model_path, target_path
 from ffdrake.plant import PaperState
 from ffdrake.sampled_loop import roll_loop_radius, sampling_stability_ratio
-from ffdrake.scenario.schema import Scenario, TargetConfig
+from ffdrake.scenario.schema import Scenario
 from ffdrake.thrusters import LAYOUTS
 
 MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
@@ -25,9 +25,93 @@ WARN_SAMPLING_RATIO = 1.05
 # Drake's schemes without an error estimate: they take fixed steps of max_step_s (no target accuracy).
 FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
 
+# Bounds: what is physical on a servicing mission, or what the steps and the control rate can resolve. A value
+# beyond one is refused naming the key, the value, the bound and what to do (docs/scenarios.md, "Bounds").
+# A body turning at w moves w dt per control period or fixed step dt: the sampled laws feed G's twist forward
+# through a zero-order hold and RK3 integrates the rotation explicitly, so w dt must stay small (tumbling_target,
+# 0.5 ms: 0.05 rad per step runs clean, 0.1 rad diverges within 0.05 s, 17 rad ends in NaN).
+MAX_ROTATION_PER_STEP_RAD = 0.05  # rad
+# Capture targets tumble at a few deg/s and servicers and arms turn slower; 10 rev/s puts 400 g on a point 1 m from
+# the axis, which no satellite structure (qualified to some 20 g) survives.
+MAX_ANGULAR_RATE_DEG_S = 3600.0  # deg/s
+# Proximity operations close at cm/s (< 0.1 m/s at contact); 10 m/s relative to the target frame is no capture.
+MAX_SPEED_MM_S = 1.0e4  # mm/s
+# A 10 t spacecraft at 10 m/s, or 1000 kg m^2 at 10 rad/s: the momentum of anything a servicer meets.
+MAX_MOMENTUM = 1.0e5  # kg m/s, kg m^2/s
+# Sensor noise and bias (standard deviations, per axis) beyond these carry no information about the motion: a
+# position beyond the arm's workspace, an angle beyond pi, a speed or rate beyond the bounds above, an acceleration
+# beyond 10 g (linear) or MAX_ANGULAR_RATE per 0.1 s (angular).
+MAX_POSITION_NOISE_M = 1.0  # m
+MAX_ANGLE_NOISE_RAD = math.pi  # rad
+MAX_SPEED_NOISE_M_S = 1e-3 * MAX_SPEED_MM_S  # m/s
+MAX_RATE_NOISE_RAD_S = math.radians(MAX_ANGULAR_RATE_DEG_S)  # rad/s
+MAX_LINEAR_ACCELERATION_NOISE = 100.0  # m/s^2
+MAX_ANGULAR_ACCELERATION_NOISE = 10.0 * MAX_RATE_NOISE_RAD_S  # rad/s^2
+# The rigid model has nothing faster than the sampled loop's damped modes (lambda_max(M^-1 D) ~ 2000 1/s at the
+# paper's gains): no structural, actuator or sensor bandwidth. A rate above 100 kHz (a period below 10 us) resolves
+# nothing more and costs over 1e5 steps per simulated second; this bounds every rate and period of a scenario.
+MAX_RATE_HZ = 1.0e5  # Hz
+MIN_PERIOD_S = 1.0 / MAX_RATE_HZ  # s
+# A latency beyond 1 s closes no feedback loop at these rates (the packaged 30 Hz camera: 33 ms), and a delay line
+# holds delay * rate samples.
+MAX_DELAY_S = 1.0  # s
+# The traces hold some 100 numbers per logged sample: 1e6 samples are about 1 GB.
+MAX_LOGGED_SAMPLES = 1.0e6
+# The error control's relative accuracy: below ~100 eps it cannot be met in double precision; above 1 it is none.
+MIN_ACCURACY, MAX_ACCURACY = 1e-14, 1.0
+# The largest attitude-control thrusters flown (the Space Shuttle's primary RCS jets, 3.9 kN).
+MAX_THRUST_N = 4000.0  # N
+# The momentum law h_k+1 = (1 - k T) h_k at the command period T = 1 / rate_hz overshoots for k T > 1 (and
+# diverges at 2): k T at most 1 (deadbeat).
+MAX_MOMENTUM_GAIN_PER_PERIOD = 1.0
+# No arm reaches a target step beyond 100 m.
+MAX_TARGET_STEP_CM = 1.0e4  # cm
+
 
 def _fail(source: str, key: str, problem: str) -> None:
     raise ScenarioError(f"scenario {source}: '{key}' {problem}")
+
+
+def _at_most(source: str, key: str, value: float, bound: float, unit: str, why: str, remedy: str) -> None:
+    """Refuse |value| > bound (or a NaN): "'key' is V unit; at most B unit (why); remedy"."""
+    if not abs(value) <= bound:
+        unit = f" {unit}" if unit else ""
+        _fail(source, key, f"is {value:g}{unit}; at most {bound:g}{unit} ({why}); {remedy}.")
+
+
+def _finite_list(source: str, key: str, x: list[float], size: int | None = None) -> None:
+    if (size is not None and len(x) != size) or not all(math.isfinite(v) for v in x):
+        _fail(source, key, f"is {x}; give {size if size is not None else 'only'} finite numbers.")
+
+
+def resolved_step_s(s: Scenario, *sample_rates_hz: float) -> float:
+    """The longest step a motion is followed in [s]: the control period (sampled control), the fixed step
+    (fixed_step or a scheme of FIXED_STEP_INTEGRATORS) and the periods of the given sample rates (0 = none); 0 when
+    none applies (continuous control with error control: the integrator shrinks its steps to resolve the motion)."""
+    fixed = s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS
+    periods = [1.0 / f for f in (s.control_rate_hz,) + sample_rates_hz if f > 0] + ([s.max_step_s] if fixed else [])
+    return max(periods, default=0.0)
+
+
+def max_angular_rate_deg_s(s: Scenario, *sample_rates_hz: float) -> float:
+    """The largest rate [deg/s] a body of the scenario may turn at: MAX_ANGULAR_RATE_DEG_S, and at most
+    MAX_ROTATION_PER_STEP_RAD per resolved_step_s(s, *sample_rates_hz)."""
+    dt = resolved_step_s(s, *sample_rates_hz)
+    return min(MAX_ANGULAR_RATE_DEG_S, math.degrees(MAX_ROTATION_PER_STEP_RAD / dt) if dt else math.inf)
+
+
+def max_tumble_rate_deg_s(s: Scenario) -> float:
+    """The largest target.rate_deg_s accepted for s (max_angular_rate_deg_s with the target sensor's rate)."""
+    return max_angular_rate_deg_s(s, s.target.sensor.sample_rate_hz)
+
+
+def _rate_bound(source: str, key: str, rate_deg_s: float, s: Scenario, *sample_rates_hz: float) -> None:
+    bound = max_angular_rate_deg_s(s, *sample_rates_hz)
+    dt = resolved_step_s(s, *sample_rates_hz)
+    steps = f", and {MAX_ROTATION_PER_STEP_RAD:g} rad per {dt:g} s step is what the control period and the " \
+        "steps resolve" if dt else ""
+    _at_most(source, key, rate_deg_s, bound, "deg/s", f"10 rev/s is beyond any satellite{steps}",
+             "give a slower rate" + (", or raise control_rate_hz (and lower max_step_s)" if dt else ""))
 
 
 def validate(s: Scenario, *, source: str = "<scenario>") -> None:
@@ -50,6 +134,7 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             _fail(source, key, f"is {v}; it must be a positive number.")
     if not (math.isfinite(s.control_rate_hz) and s.control_rate_hz >= 0):
         _fail(source, "control_rate_hz", f"is {s.control_rate_hz}; use 0 (continuous) or a positive rate.")
+    _validate_times(s, source)
     for key in ("K_t", "K_r", "D_t", "D_r", "D_n"):
         v = getattr(s.gains, key)
         if not (math.isfinite(v) and v > 0):
@@ -62,19 +147,88 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
     if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
         _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
-    for group, keys in (("camera", ("position", "angle", "linear_velocity", "angular_velocity")),
-                        ("joint_sensors", ("q", "qdot"))):
-        # with the observer the camera's latency counts control periods, not camera samples (_validate_observer)
-        _validate_sensor(getattr(s, group), group, keys, source,
-                         whole_samples=not (group == "camera" and s.observer.enabled))
-    for key, size in (("bias_position", 3), ("bias_angle", 3), ("bias_twist", 6)):
-        if len(getattr(s.camera, key)) != size:
-            _fail(source, f"camera.{key}", f"has {len(getattr(s.camera, key))} entries; give {size}.")
-    if s.target.model:
-        _validate_target(s.target, source)
+    _validate_start(s, source)
+    _validate_sensor(s.camera, "camera", CAMERA_NOISE, source, whole_samples=not s.observer.enabled)
+    _validate_sensor(s.joint_sensors, "joint_sensors", JOINT_NOISE, source)
+    for key, bound in (("bias_q", MAX_ANGLE_NOISE_RAD), ("bias_qdot", MAX_RATE_NOISE_RAD_S)):
+        _at_most(source, f"joint_sensors.{key}", getattr(s.joint_sensors, key), bound, "", "a bias beyond it "
+                 "carries no information about the motion", "give a smaller bias")
+    _validate_biases(source, "camera", (("bias_position", 3, MAX_POSITION_NOISE_M),
+                                        ("bias_angle", 3, MAX_ANGLE_NOISE_RAD)), s.camera)
+    _validate_twist_bias(source, "camera.bias_twist", s.camera.bias_twist)
+    # every block's fields are checked whether or not its feature is on (a NaN in a file is a mistake anywhere)
+    _validate_target(s, source)
     _validate_thrusters(s, source)
-    if s.observer.enabled:
-        _validate_observer(s, source)
+    _validate_observer(s, source)
+
+
+# The noise levels of each sensor [unit] and their bounds.
+CAMERA_NOISE = {"position": MAX_POSITION_NOISE_M, "angle": MAX_ANGLE_NOISE_RAD,
+                "linear_velocity": MAX_SPEED_NOISE_M_S, "angular_velocity": MAX_RATE_NOISE_RAD_S}
+JOINT_NOISE = {"q": MAX_ANGLE_NOISE_RAD, "qdot": MAX_RATE_NOISE_RAD_S}
+TARGET_NOISE = {"linear_velocity": MAX_SPEED_NOISE_M_S, "angular_velocity": MAX_RATE_NOISE_RAD_S,
+                "linear_acceleration": MAX_LINEAR_ACCELERATION_NOISE,
+                "angular_acceleration": MAX_ANGULAR_ACCELERATION_NOISE}
+
+
+def _validate_times(s: Scenario, source: str) -> None:
+    """The accuracy, the rates and periods (MAX_RATE_HZ), the number of logged samples and the seed."""
+    if not MIN_ACCURACY <= s.accuracy <= MAX_ACCURACY:
+        _fail(source, "accuracy", f"is {s.accuracy:g}; give a relative accuracy in [{MIN_ACCURACY:g}, "
+              f"{MAX_ACCURACY:g}] (below, double precision cannot meet it).")
+    for key in ("max_step_s", "publish_period_s"):
+        if getattr(s, key) < MIN_PERIOD_S:
+            _fail(source, key, f"is {getattr(s, key):g} s; at least {MIN_PERIOD_S:g} s (the model has nothing "
+                  "faster to resolve); give a longer period.")
+    _at_most(source, "control_rate_hz", s.control_rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing faster to "
+             "resolve", "give a slower rate, or 0 (continuous)")
+    samples = s.duration_s / s.publish_period_s
+    if samples > MAX_LOGGED_SAMPLES:
+        _fail(source, "duration_s", f"is {s.duration_s:g} s: {samples:.3g} logged samples at publish_period_s = "
+              f"{s.publish_period_s:g} s; at most {MAX_LOGGED_SAMPLES:g} (about 1 GB of traces); raise "
+              "publish_period_s or shorten the run.")
+    if s.seed < 0:
+        _fail(source, "seed", f"is {s.seed}; give a seed >= 0.")
+
+
+def _validate_start(s: Scenario, source: str) -> None:
+    """The initial motion (times momentum_scale) and the target step, within the bounds of the mission."""
+    for key in ("base_linear_velocity_mm_s", "base_angular_velocity_deg_s", "target_dp_cm", "target_dphi_deg"):
+        _finite_list(source, key, getattr(s, key), 3)
+    _at_most(source, "target_dp_cm", _norm(s.target_dp_cm), MAX_TARGET_STEP_CM, "cm", "no arm reaches farther",
+             "give a step within the arm's reach")
+    scale = abs(s.momentum_scale)
+    if s.base_momentum:
+        for part, h in (("linear", s.base_momentum[:3]), ("angular", s.base_momentum[3:])):
+            _at_most(source, "base_momentum", scale * _norm(h), MAX_MOMENTUM, "(|h| times momentum_scale, "
+                     f"{part})", "a 10 t spacecraft at 10 m/s", "give a smaller momentum or momentum_scale")
+    else:
+        _at_most(source, "base_linear_velocity_mm_s", scale * _norm(s.base_linear_velocity_mm_s), MAX_SPEED_MM_S,
+                 "mm/s (times momentum_scale)", "proximity operations close at cm/s",
+                 "give a slower base or a smaller momentum_scale")
+        _rate_bound(source, "base_angular_velocity_deg_s", scale * _norm(s.base_angular_velocity_deg_s), s)
+    if s.qdot0_deg_s:
+        _rate_bound(source, "qdot0_deg_s", max(abs(x) for x in s.qdot0_deg_s), s)
+
+
+def _norm(x) -> float:
+    return math.sqrt(sum(v * v for v in x))
+
+
+def _validate_biases(source: str, group: str, keys, cfg) -> None:
+    for key, size, bound in keys:
+        x = getattr(cfg, key)
+        _finite_list(source, f"{group}.{key}", x, size)
+        _at_most(source, f"{group}.{key}", _norm(x), bound, "(norm)", "a bias beyond it carries no information "
+                 "about the motion", "give a smaller bias")
+
+
+def _validate_twist_bias(source: str, key: str, x: list[float]) -> None:
+    _finite_list(source, key, x, 6)
+    _at_most(source, key, _norm(x[:3]), MAX_SPEED_NOISE_M_S, "m/s (norm, linear)", "a bias beyond it carries no "
+             "information about the motion", "give a smaller bias")
+    _at_most(source, key, _norm(x[3:]), MAX_RATE_NOISE_RAD_S, "rad/s (norm, angular)", "a bias beyond it carries "
+             "no information about the motion", "give a smaller bias")
 
 
 def _validate_thrusters(s: Scenario, source: str) -> None:
@@ -88,16 +242,40 @@ def _validate_thrusters(s: Scenario, source: str) -> None:
     for key in ("start_s", "lever_m", "size_m"):
         if not (math.isfinite(getattr(th, key)) and getattr(th, key) >= 0):
             _fail(source, f"thrusters.{key}", f"is {getattr(th, key)}; it must be >= 0.")
+    _at_most(source, "thrusters.f_max_N", th.f_max_N, MAX_THRUST_N, "N", "the largest attitude-control thrusters "
+             "flown", "give a smaller thrust")
+    _at_most(source, "thrusters.rate_hz", th.rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing faster to resolve",
+             "give a slower rate")
+    for key in ("k_linear", "k_angular"):
+        _at_most(source, f"thrusters.{key}", getattr(th, key), MAX_MOMENTUM_GAIN_PER_PERIOD * th.rate_hz, "1/s",
+                 f"k / rate_hz at most {MAX_MOMENTUM_GAIN_PER_PERIOD:g}: the sampled momentum law overshoots beyond",
+                 "give a smaller gain or raise thrusters.rate_hz")
     if th.size_m and th.lever_m > th.size_m / 2:
         _fail(source, "thrusters.lever_m", f"is {th.lever_m} m; the thrusters sit on a face: at most size_m / 2 = "
               f"{th.size_m / 2:g} m.")
     if th.h_cmd and (len(th.h_cmd) != 6 or not all(math.isfinite(x) for x in th.h_cmd)):
         _fail(source, "thrusters.h_cmd", f"has {len(th.h_cmd)} entries; give 6 finite numbers ([linear; angular "
               "about To] in T) or none (zero).")
+    for part, h in (("linear", th.h_cmd[:3]), ("angular", th.h_cmd[3:])):
+        _at_most(source, "thrusters.h_cmd", _norm(h), MAX_MOMENTUM, f"(|h|, {part})", "a 10 t spacecraft at "
+                 "10 m/s", "give a smaller momentum")
 
 
 def _validate_observer(s: Scenario, source: str) -> None:
     o, c, js, f = s.observer, s.camera, s.joint_sensors, s.control_rate_hz
+    for key, bounds in (("pose_random_walk", (MAX_POSITION_NOISE_M, MAX_ANGLE_NOISE_RAD)),
+                        ("momentum_random_walk", (MAX_MOMENTUM, MAX_MOMENTUM)),
+                        ("initial_momentum_std", (MAX_MOMENTUM, MAX_MOMENTUM))):
+        v = getattr(o, key)
+        if len(v) != 2 or not all(0 <= x <= b for x, b in zip(v, bounds)):
+            _fail(source, f"observer.{key}", f"is {v}; give 2 numbers in [0, {bounds[0]:g}] and [0, {bounds[1]:g}] "
+                  "(beyond, the filter assumes nothing about the motion).")
+    for key, bound in (("position_std", MAX_POSITION_NOISE_M), ("angle_std", MAX_ANGLE_NOISE_RAD)):
+        if not 0 <= getattr(o, key) <= bound:
+            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation in [0, {bound:g}] "
+                  "(0 = the camera's).")
+    if not o.enabled:
+        return
     if not f > 0:
         _fail(source, "control_rate_hz", "must be > 0 with observer.enabled (the observer runs at the control rate).")
     if not 0 < c.sample_rate_hz <= f:
@@ -109,22 +287,16 @@ def _validate_observer(s: Scenario, source: str) -> None:
     if js.sample_rate_hz not in (0.0, f) or js.delay_s:
         _fail(source, "joint_sensors", "with observer.enabled the encoders are read at every control tick: give "
               "sample_rate_hz 0 (or control_rate_hz) and delay_s 0.")
-    for key, size in (("pose_random_walk", 2), ("momentum_random_walk", 2), ("initial_momentum_std", 2)):
-        v = getattr(o, key)
-        if len(v) != size or not all(math.isfinite(x) and x >= 0 for x in v):
-            _fail(source, f"observer.{key}", f"is {v}; give {size} numbers >= 0.")
-    for key in ("position_std", "angle_std"):
-        if not (math.isfinite(getattr(o, key)) and getattr(o, key) >= 0):
-            _fail(source, f"observer.{key}", f"is {getattr(o, key)}; give a standard deviation >= 0 (0 = the "
-                  "camera's).")
 
 
-def _validate_target(t: TargetConfig, source: str) -> None:
-    """Refuse a tumbling target that cannot run (see validate)."""
-    try:
-        target_path(t.model)
-    except ModelError as exc:
-        raise ScenarioError(f"scenario {source}: 'target.model': {exc}") from None
+def _validate_target(s: Scenario, source: str) -> None:
+    """Refuse a tumbling target that cannot run or is not physical (see validate)."""
+    t = s.target
+    if t.model:
+        try:
+            target_path(t.model)
+        except ModelError as exc:
+            raise ScenarioError(f"scenario {source}: 'target.model': {exc}") from None
     for key, size in (("axis", 3), ("com_velocity_mm_s", 3)):
         x = getattr(t, key)
         if len(x) != size or not all(math.isfinite(v) for v in x):
@@ -133,20 +305,31 @@ def _validate_target(t: TargetConfig, source: str) -> None:
         _fail(source, "target.rate_deg_s", f"is {t.rate_deg_s}; give a finite rate [deg/s].")
     if t.rate_deg_s and not any(t.axis):
         _fail(source, "target.axis", "is zero; give the tumble axis in the target's body frame.")
-    _validate_sensor(t.sensor, "target.sensor", ("linear_velocity", "angular_velocity", "linear_acceleration",
-                                                 "angular_acceleration"), source)
-    if len(t.sensor.bias_twist) != 6:
-        _fail(source, "target.sensor.bias_twist", f"has {len(t.sensor.bias_twist)} entries; give 6.")
+    _validate_sensor(t.sensor, "target.sensor", TARGET_NOISE, source)
+    _rate_bound(source, "target.rate_deg_s", t.rate_deg_s, s, t.sensor.sample_rate_hz)
+    _at_most(source, "target.com_velocity_mm_s", _norm(t.com_velocity_mm_s), MAX_SPEED_MM_S, "mm/s (norm)",
+             "proximity operations close at cm/s", "give a slower target")
+    _validate_twist_bias(source, "target.sensor.bias_twist", t.sensor.bias_twist)
 
 
-def _validate_sensor(cfg, group: str, noise_keys: tuple[str, ...], source: str, *,
+def _validate_sensor(cfg, group: str, noise: dict[str, float], source: str, *,
                      whole_samples: bool = True) -> None:
-    """Refuse a sensor whose noise levels, rate or period are negative, or (whole_samples) whose delay is not a
-    whole number of samples."""
-    for key in noise_keys + ("sample_rate_hz", "delay_s", "period"):
+    """Refuse a sensor whose noise levels (`noise`: key -> bound), rate, period or delay are negative or beyond
+    their bounds, or (whole_samples) whose delay is not a whole number of samples."""
+    for key in tuple(noise) + ("sample_rate_hz", "delay_s", "period"):
         v = getattr(cfg, key)
         if not (math.isfinite(v) and v >= 0) or (key == "period" and v <= 0):
             _fail(source, f"{group}.{key}", f"is {v}; it must be >= 0 (period > 0).")
+    for key, bound in noise.items():
+        _at_most(source, f"{group}.{key}", getattr(cfg, key), bound, "", "noise beyond it carries no information "
+                 "about the motion", "give a smaller standard deviation")
+    _at_most(source, f"{group}.sample_rate_hz", cfg.sample_rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing "
+             "faster to resolve", "give a slower rate, or 0 (continuous)")
+    if cfg.period < MIN_PERIOD_S:
+        _fail(source, f"{group}.period", f"is {cfg.period:g} s; at least {MIN_PERIOD_S:g} s (the model has nothing "
+              "faster to resolve); give a longer period.")
+    _at_most(source, f"{group}.delay_s", cfg.delay_s, MAX_DELAY_S, "s", "a latency that closes no feedback loop",
+             "give a shorter delay")
     if cfg.delay_s > 0 and whole_samples:
         steps = cfg.delay_s * cfg.sample_rate_hz
         if cfg.sample_rate_hz == 0 or abs(steps - round(steps)) > 1e-6:
