@@ -2,7 +2,18 @@
 non-finite, the integrator or a controller fails, or one of the caller's stop conditions (`StopCondition`) holds.
 
 Every stop reason but "duration reached" reads "KIND: WHAT at t = T s" (`stop_reason`); `stop_kind` gives KIND back:
-"left Q", "non-finite", "error" (Drake or a controller raised), or the kind of a caller's condition."""
+"left Q", "non-finite", "error" (Drake or a controller raised), or the kind of a caller's condition.
+
+Which exceptions raised during a run become a stop (`advance`), the traces up to then kept:
+- RuntimeError (Drake: an integrator failure, a NaN actuation input) and SingularConfigurationError (a law at a
+  singular configuration): "error: FIRST LINE at t = T s".
+- NUMERIC_FAILURES (numpy's LinAlgError: a matrix of the state that is singular, not positive definite or whose
+  SVD or eigenvalues do not converge, e.g. on NaN entries; FloatingPointError: an overflow or invalid operation
+  where numpy was told to raise, np.seterr) are failures of the numbers the state and the input produce:
+  "non-finite: state (TYPE: MESSAGE) at t = T s" when the plant's state is then non-finite, else "error: TYPE:
+  MESSAGE at t = T s". A LinAlgError about the arguments' shapes (ARGUMENT_ERRORS: a wrong-sized array) is a bug.
+- Anything else (TypeError, IndexError, ZeroDivisionError, ValueError, ...) is a bug in ffdrake and propagates with
+  its traceback; so does an FfdrakeError raised mid-run (the checks before the run must refuse bad input)."""
 
 from __future__ import annotations
 
@@ -25,6 +36,10 @@ STOP_CHECK_PERIOD_S = 1e-3  # s (simulated): how often the stop conditions are c
 STOP_CHECK_FAR_PERIOD_S = 1e-2  # s: how often while sigma_min(Jhat_m) > STOP_CHECK_FAR_FACTOR * sigma_0
 STOP_CHECK_FAR_FACTOR = 2.0
 DURATION_REACHED = "duration reached"
+NUMERIC_FAILURES = (np.linalg.LinAlgError, FloatingPointError)
+# numpy's LinAlgError messages about the arguments (not the values): bugs, never stops
+ARGUMENT_ERRORS = ("dimensional array given", "must be square", "Incompatible dimensions", "empty arrays",
+                   "Incorrect argument")
 
 
 @dataclass(frozen=True)
@@ -94,16 +109,27 @@ def start_simulator(st: Setup) -> Simulator:
 
 
 def advance(simulator: Simulator, duration_s: float) -> str | None:
-    """Initialize and advance to duration_s (or to a monitor's termination); the stop reason if Drake (an
-    integrator failure, a NaN actuation: RuntimeError) or a controller (SingularConfigurationError) raised
-    ("error: first line of the message at t = ..."), else None. Any other exception is a bug and propagates."""
+    """Initialize and advance to duration_s (or to a monitor's termination); the stop reason if Drake or a
+    controller raised, or a numeric failure (NUMERIC_FAILURES) of the state's numbers did (see the module's
+    docstring), else None. Any other exception is a bug and propagates."""
     simulator.Initialize()
     try:
         simulator.AdvanceTo(duration_s)
     except (RuntimeError, SingularConfigurationError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return stop_reason("error", first, simulator.get_context().get_time())
+        return stop_reason("error", _first_line(exc), simulator.get_context().get_time())
+    except NUMERIC_FAILURES as exc:
+        if isinstance(exc, np.linalg.LinAlgError) and any(a in str(exc) for a in ARGUMENT_ERRORS):
+            raise
+        context = simulator.get_context()
+        what = f"{type(exc).__name__}: {_first_line(exc)}"
+        if non_finite(context.get_continuous_state_vector().CopyToVector()):
+            return stop_reason("non-finite", f"state ({what})", context.get_time())
+        return stop_reason("error", what, context.get_time())
     return None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
 def non_finite(x: np.ndarray) -> bool:

@@ -13,6 +13,7 @@ analysis reads (convergence at 5e-5 m).
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -21,8 +22,8 @@ import pytest
 from ffdrake import fast
 from ffdrake.metrics import momentum_drift_rel
 from ffdrake.errors import ScenarioError
-from ffdrake.scenario import build_diagram, holds_state, load_scenario, with_changes
-from ffdrake.simulation import simulate
+from ffdrake.scenario import build_diagram, holds_state, initial_target_state, load_scenario, with_changes
+from ffdrake.simulation import simulate, stop_kind
 from ffdrake.systems import _kernels
 
 
@@ -120,3 +121,56 @@ def test_a_non_finite_torque_stops_the_run_cleanly(monkeypatch, controller):
     assert f"t = {tr.t_stop:.4f} s" in tr.stop_reason
     assert len(tr.t) >= 10 and tr.t[-1] <= tr.t_stop
     assert np.all(np.isfinite(tr.state[tr.t < inject_at]))
+
+
+@pytest.fixture(scope="module")
+def paper_setup():
+    s = with_changes(load_scenario("paper_sec7"), duration_s=0.01)
+    return s, build_diagram(s)
+
+
+@pytest.mark.parametrize("exc, stops", [
+    (np.linalg.LinAlgError("SVD did not converge"), True),
+    (FloatingPointError("overflow encountered in matmul"), True),
+    (np.linalg.LinAlgError("Last 2 dimensions of the array must be square"), False),
+    (ZeroDivisionError("float division by zero"), False),
+])
+def test_numeric_failures_inside_a_system_stop_and_bugs_propagate(paper_setup, exc, stops):
+    """From t = 5 ms the controller's block raises `exc`: a numeric failure of the numbers (a LinAlgError on the
+    values, a FloatingPointError) stops the run there naming it, with the traces up to then; a LinAlgError about
+    shapes or any other exception is a bug and keeps its traceback."""
+    s, st = paper_setup
+    leaf = st.diagram.GetSubsystemByName("controller").GetSubsystemByName("law")
+    calc = leaf._calc
+
+    def failing(context, u, y):
+        if context.get_time() >= 5e-3:
+            raise exc
+        calc(context, u, y)
+
+    leaf._calc = failing
+    try:
+        if not stops:
+            with pytest.raises(type(exc), match=str(exc)):
+                simulate(s, setup=st, progress=False)
+            return
+        tr = simulate(s, setup=st, progress=False)
+    finally:
+        leaf._calc = calc
+    assert tr.stop_reason == f"error: {type(exc).__name__}: {exc} at t = {tr.t_stop:.4f} s", tr.stop_reason
+    assert 5e-3 <= tr.t_stop < 5e-3 + 1e-3 and tr.t[-1] <= tr.t_stop and np.all(np.isfinite(tr.state))
+
+
+@pytest.mark.slow
+def test_a_tumble_past_the_bound_ends_in_a_clean_non_finite_stop():
+    """A tumble of 2e6 deg/s (17 rad per 0.5 ms step; refused by the checks, built here without them) drives RK3 to
+    NaN, and the law's SVD on the NaN state fails: a clean stop naming it, not a traceback."""
+    s = load_scenario("tumbling_target")
+    s = dataclasses.replace(s, duration_s=0.05, target=dataclasses.replace(s.target, rate_deg_s=2.0e6))
+    with pytest.raises(ScenarioError, match="target.rate_deg_s"):
+        with_changes(s)
+    st = build_diagram(dataclasses.replace(s, target=dataclasses.replace(s.target, rate_deg_s=2.0)))
+    st.x0_target = initial_target_state(s, st.target, st.X_WT)
+    tr = simulate(s, setup=st, progress=False)
+    assert stop_kind(tr.stop_reason) == "non-finite" and "LinAlgError" in tr.stop_reason, tr.stop_reason
+    assert tr.t_stop < s.duration_s
