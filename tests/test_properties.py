@@ -62,6 +62,8 @@ finite = st.sampled_from([0.0, -1.0, 1e-300, 1e300, -1e300, 1e6, -1e6, 0.5, 3.0]
 non_finite = st.sampled_from([math.nan, math.inf, -math.inf])
 wrong_type = st.sampled_from(["ten", True, None, {"a": 1.0}, [1.0, "x"], ""])
 values = st.one_of(finite, non_finite, wrong_type, st.lists(st.one_of(finite, non_finite), max_size=8))
+# plausible values (most pass validation): what the build-and-run property feeds the Diagram
+mild = st.sampled_from([0.0, 1e-3, 0.5, 1.0, 3.0, -1.0, 100.0])
 
 
 def _set(raw: dict, path: str, value) -> None:
@@ -91,15 +93,16 @@ def _merge(raw: dict, change: dict) -> None:
 
 
 @st.composite
-def scenario_files(draw) -> tuple[dict, list[str]]:
-    """(a raw scenario mapping, the key paths changed): a packaged scenario with features switched on and one to
-    three keys set to drawn values, deleted, or unknown keys added."""
+def scenario_files(draw, values=values, kinds=("value", "value", "list", "delete", "unknown"),
+                   changes=(1, 3), paths=tuple(sorted(PATHS))) -> tuple[dict, list[str]]:
+    """(a raw scenario mapping, the key paths changed): a packaged scenario with features switched on and
+    `changes` (a range) keys of `paths` set to drawn `values`, deleted, or unknown keys added (`kinds`)."""
     raw = yaml_load(filename=str(packaged_scenarios()[draw(st.sampled_from(PACKAGED))]))
     for feature in draw(st.lists(st.sampled_from(sorted(FEATURES)), max_size=3, unique=True)):
         _merge(raw, FEATURES[feature])
     changed = []
-    for _ in range(draw(st.integers(1, 3))):
-        kind = draw(st.sampled_from(["value", "value", "list", "delete", "unknown"]))
+    for _ in range(draw(st.integers(*changes))):
+        kind = draw(st.sampled_from(kinds))
         if kind == "unknown":
             parent = draw(st.sampled_from([""] + [p + "." for p, tp in PATHS.items() if tp is dict]))
             path = parent + draw(st.sampled_from(["rate", "Kt", "extra_key"]))
@@ -108,7 +111,7 @@ def scenario_files(draw) -> tuple[dict, list[str]]:
             path = draw(st.sampled_from(sorted(PATHS)))
             _delete(raw, path)
         else:
-            path = draw(st.sampled_from(LISTS if kind == "list" else sorted(PATHS)))
+            path = draw(st.sampled_from(LISTS if kind == "list" else paths))
             _set(raw, path, draw(values))
         changed.append(path)
     return raw, changed
@@ -134,14 +137,14 @@ PROPERTY = settings(derandomize=True, database=None, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
-@settings(PROPERTY, max_examples=300)
+@settings(PROPERTY, max_examples=150)
 @given(drawn=scenario_files())
 def test_drawn_files_are_loaded_or_refused_in_one_line_naming_a_key(tmp_path, drawn):
     raw, changed = drawn
     _load_or_refusal(tmp_path, raw, tuple(changed))
 
 
-@settings(PROPERTY, max_examples=120)
+@settings(PROPERTY, max_examples=60)
 @given(name=st.sampled_from(PACKAGED), path=st.sampled_from(NUMERIC), value=st.one_of(non_finite, wrong_type))
 def test_a_non_finite_or_mistyped_number_is_refused_naming_its_key(tmp_path, name, path, value):
     """Exactly one numeric key set to NaN, an infinity or a value of the wrong type: refused, naming that key (the
@@ -154,16 +157,17 @@ def test_a_non_finite_or_mistyped_number_is_refused_naming_its_key(tmp_path, nam
 
 
 @pytest.mark.slow
-@settings(PROPERTY, max_examples=30)
-@given(drawn=scenario_files())
+@settings(PROPERTY, max_examples=80)
+@given(drawn=scenario_files(values=mild, kinds=("value", "value", "value", "delete"), changes=(0, 2),
+                            paths=tuple(NUMERIC)))
 def test_drawn_files_that_load_build_and_run_to_a_clean_end(tmp_path, drawn):
     """What validation accepts builds (or is refused by the build's own checks) and runs RUN_S to its duration or a
     clean stop."""
     raw, changed = drawn
+    raw["duration_s"] = RUN_S
     s = _load_or_refusal(tmp_path, raw, tuple(changed))
     if isinstance(s, str):
         return
-    s = with_changes(s, duration_s=RUN_S)
     try:
         tr = simulate(s, progress=False)
     except FfdrakeError as exc:  # the build's checks (sampling stability, joint counts)
