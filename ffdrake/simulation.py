@@ -29,6 +29,7 @@ from pydrake.systems.framework import Context, EventStatus
 
 from ffdrake.errors import SingularConfigurationError
 from ffdrake.fast import FastModel
+from ffdrake.layouts import plant_state
 from ffdrake.scenario import FIXED_STEP_INTEGRATORS, Scenario, Setup, build_diagram
 from ffdrake.traces import Traces
 
@@ -158,7 +159,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     robot = st.ffp.instance
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
-    n = st.plant_model.n
+    q_at = plant_state(st.plant_model.n).slices["q"]
     near_period = min([STOP_CHECK_PERIOD_S] + [c.period_s for c in stop_conditions])
     far_period = min([STOP_CHECK_FAR_PERIOD_S] + [c.period_s for c in stop_conditions])
     stop = {"reason": DURATION_REACHED, "next_check": 0.0, "next_print": 0.0}
@@ -183,7 +184,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
             what = condition.check(t, x)
             if what is not None:
                 return terminate(condition.kind, what, t)
-        sig = plant_fast.sigma_min(x[7:7 + n])
+        sig = plant_fast.sigma_min(x[q_at])
         far = sig > STOP_CHECK_FAR_FACTOR * s.sigma_0
         stop["next_check"] = t + (far_period if far else near_period)
         if sig < s.sigma_0:

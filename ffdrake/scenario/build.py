@@ -9,7 +9,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from ffdrake import dynamics as dy
 from ffdrake.layouts import traced_signals
 from ffdrake.plant import FreeFloatingPlant, add_free_floating_plant, paper_state_to_vector
-from ffdrake.scenario.checks import check_sampling, validate
+from ffdrake.scenario.checks import check_sampling, check_start, validate
 from ffdrake.scenario.schema import Scenario
 from ffdrake.scenario.stages import Wiring, check_hold_state, run_stages
 from ffdrake.scenario.start import initial_target_state, scenario_start
@@ -50,6 +50,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     plant = ffp.plant
     plant.set_name("plant")
     start = scenario_start(s, controller_model_text=controller_model_text)
+    check_start(s, start.x0)
     check_sampling(s, start.controller_model, start.x0, start.gains)
     hold_state = holds_state(s) if sample_state is None else sample_state
     check_hold_state(s, hold_state)

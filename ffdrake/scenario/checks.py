@@ -4,6 +4,7 @@ the stability of the sampled loop (the control rate against the damping, the cam
 import math
 import warnings
 
+import numpy as np
 from pydrake.systems.analysis import GetIntegrationSchemes
 
 from ffdrake import dynamics as dy
@@ -145,8 +146,10 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             _fail(source, key, f"has {len(getattr(s, key))} entries; give {size}.")
     if s.base_momentum and len(s.base_momentum) != 6:
         _fail(source, "base_momentum", f"has {len(s.base_momentum)} entries; give 6 ([h_bt; h_br]) or none.")
-    if not all(math.isfinite(x) for x in s.q0_deg + s.qdot0_deg_s + s.base_momentum + [s.momentum_scale]):
-        _fail(source, "q0_deg/qdot0_deg_s/base_momentum/momentum_scale", "hold a non-finite number.")
+    for key in ("q0_deg", "qdot0_deg_s", "base_momentum", "momentum_scale"):
+        values = getattr(s, key)
+        if not all(math.isfinite(x) for x in (values if isinstance(values, list) else [values])):
+            _fail(source, key, f"is {values}; give finite numbers.")
     _validate_start(s, source)
     _validate_sensor(s.camera, "camera", CAMERA_NOISE, source, whole_samples=not s.observer.enabled)
     _validate_sensor(s.joint_sensors, "joint_sensors", JOINT_NOISE, source)
@@ -393,3 +396,10 @@ def check_sampling(s: Scenario, controller_model: dy.RobotModel, x0: PaperState,
     check_camera_loop(s, ratio)
 
 
+
+
+def check_start(s: Scenario, x0: PaperState) -> None:
+    """Refuse an initial base rate solved from base_momentum through (4) that turns faster than the steps resolve
+    (the fields themselves are checked by validate; this one needs the model's mass matrix)."""
+    if s.base_momentum:
+        _rate_bound("<scenario>", "base_momentum", math.degrees(float(np.linalg.norm(x0.nu_b[3:]))), s)
