@@ -165,7 +165,7 @@ def render(r: ReportInput) -> str:
                   "path; the triad: the target frame.</p>", '<ul class="links">', *links, "</ul>"]
     else:
         parts.append("<p>No replays in this folder: run again with <code>--html</code>, or write them from the "
-                     "traces with <code>python -m ffdrake.visualize NAME.npz</code>.</p>")
+                     "traces with <code>ffdrake replay NAME.npz</code>.</p>")
 
     parts += ['<h2 id="summary">Summary</h2>', '<p>From <a href="summary.json">summary.json</a>.</p>',
               summary_table(r.summary)]

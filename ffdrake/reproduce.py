@@ -42,12 +42,14 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         summary[name] = run_summary(tr, f"{name}.npz")
         if setup.target is not None:  # a tumbling target: the window, predicted from convergence and simulated
             window = tumbling_summary(tr, setup.plant_model, setup.target, scenario.sigma_0)
-            summary[name].update(t_leave_Q_predicted=window["window_predicted_s"],
+            # the window's prediction is the drift without thrust: with thrusters it predicts nothing
+            predicted = None if scenario.thrusters.enabled else window["window_predicted_s"]
+            summary[name].update(t_leave_Q_predicted=predicted,
                                  t_leave_Q_simulated=window["window_simulated_s"], tumbling=window)
-            continue
-        region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
-        summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
-                             t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
+        else:
+            region_q = leave_Q_summary(tr, setup.plant_model, scenario.sigma_0)
+            summary[name].update(t_leave_Q_predicted=region_q["t_leave_Q_predicted"],
+                                 t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
         if scenario.thrusters.enabled:
             summary[name]["thrusters"] = thruster_summary(tr, scenario.thrusters.isp_s, scenario.thrusters.start_s)
     figures = {}

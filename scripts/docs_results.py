@@ -10,6 +10,7 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py thrusters          # ffdrake singularity --dumping 2,5,10,20 (~5 min)
     python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
     python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
+    python scripts/docs_results.py composed           # ffdrake run tumbling_target_camera30hz (~3 min)
     python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
     python scripts/docs_results.py all
 
@@ -35,6 +36,8 @@ from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
+from ffdrake.atomic import write_json
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "measurements"
 
@@ -59,6 +62,10 @@ JOBS = {
     "thrusters_campaign": (["montecarlo", "--scenario", "paper_sec7_thrusters", "--n", "4", "--duration", "30",
                             "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "observer": (["observer"], ["summary.json", "h_estimate.png", "ee_error.png", "innovations.png"], False),
+    # every feature at once: a tumbling target, the 30 Hz camera 50 ms late through the observer, the thrusters
+    "composed": (["run", "tumbling_target_camera30hz"],
+                 ["summary.json", "tumbling_errors.png", "tumbling_sigma_min.png", "thrusters_momentum.png",
+                  "thrusters_thrusts.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
                        ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"], False),
@@ -132,7 +139,7 @@ def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, mach
             datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "wall_s": None if wall is None else round(wall, 1), "machine": machine_info, "versions": _versions(),
             "commit": commit, "files": keep, **({"note": note} if note else {})}
-    (dest / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_json(dest / "meta.json", meta, indent=2)
     print(f"docs_results: wrote {dest}" + ("" if wall is None else f" ({wall:.0f} s)"), file=sys.stderr)
     return dest
 

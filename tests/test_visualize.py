@@ -296,7 +296,7 @@ def test_run_writes_a_report_without_replays_and_keeps_the_file_text(tmp_path):
     out = tmp_path / "out"
     assert cli(["run", str(scenario), "--out", str(out)]) == 0
     page = (out / "index.html").read_text()
-    assert "# my short run" in page and "python -m ffdrake.visualize" in page
+    assert "# my short run" in page and "ffdrake replay" in page
     assert not list(out.glob("*_replay.html"))
     assert (out / "diagram_mine.dot").is_file()
 

@@ -566,7 +566,7 @@ RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("sum
                  "singularity": ("summary", singularity_markdown), "thrusters": ("dumping", dumping_markdown),
                  "thrusters_campaign": ("summary", campaign_markdown), "tumbling": ("summary", tumbling_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown),
-                 "observer": ("summary", observer_markdown),
+                 "observer": ("summary", observer_markdown), "composed": ("summary", reproduce_markdown),
                  "observer_sweep": ("observer_sweep", observer_sweep_markdown)}
 
 

@@ -17,11 +17,11 @@ ffdrake.scenario.checks before any stage runs, never by a missing branch here.
 Port names: `plant_state` (the whole plant's Drake state), `robot_state` (the robot's own), `target_state`; the
 law's measurements `q`, `qdot`, `ee_pose`, `ee_twist` (E in T, or E relative to G) and momentum `h`, `v_n` (about
 To in T, or about Go in G); `h_est`, `v_n_est` (the estimate, logged whatever the law reads); `ee_pose_T`, `h_T`
-(in the fixed T, for the momentum manager, where there are thrusters); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`,
-`grasp_acceleration` (as the laws read them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant
-a camera frame is taken); `estimate_all` (the observer's outputs); `tau_law`, `tau`; `thrust`, `thruster_wrench`,
-`thruster_impulse`, `thrust_momentum`. An input port that a later stage must feed (the observer's `wrench`, fed by
-the thrusters) is left in `Wiring.open_inputs`.
+(in the fixed T, for the momentum manager, where there are thrusters); `truth`, `h_true`, `v_n_true`;
+`grasp_pose`, `grasp_twist`, `grasp_acceleration` (as the laws read them) and `grasp_pose_now`, `grasp_twist_now`
+(unsampled: G at the instant a camera frame is taken); `estimate_all` (the observer's outputs); `tau_law`, `tau`;
+`thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`. An input port that a later stage must feed
+(the observer's `wrench`, fed by the thrusters) is left in `Wiring.open_inputs`.
 """
 
 from __future__ import annotations
