@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ffdrake.analysis import DEFAULT_HORIZON_S, predict_drift, sigma_min_at, state_in_target
+from ffdrake.dynamics import adjoint_inverse_transpose
 from ffdrake.simulation import stop_kind
 from ffdrake.thrusters import propellant_mass
 from ffdrake.traces import Traces
@@ -182,16 +183,25 @@ def run_metrics(traces: Traces, model, sigma_0: float, peak: TorquePeak | None =
 MOMENTUM_DUMPED_REL = 0.01  # the momentum counts as dumped below this fraction of its initial norm
 
 
+def momentum_in_target(traces: Traces) -> np.ndarray:
+    """The robot's momentum about To in T, the fixed target frame, over the run [p; L] (N x 6): `h_true`, or with a
+    tumbling target (whose `h_true` is about G's current origin, in G) `robot_momentum_W` moved from Wo in W to T."""
+    if "robot_momentum_W" not in traces.signals:
+        return np.asarray(traces["h_true"], float)
+    R_WT, p_WT = traces.X_WT[:3, :3], traces.X_WT[:3, 3]
+    return np.asarray(traces["robot_momentum_W"], float) @ adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT).T
+
+
 def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:
     """The thrusters' entry of a run's summary: the total impulse sum_i integral f_i dt [N s] (the
     integrators of the thrusts) and the propellant at isp_s (thrusters.propellant_mass); the momentum left at the
     end, linear and angular, relative to their initial norms, and when each fell below MOMENTUM_DUMPED_REL for good;
     the momentum balance max_t |h(t) - h(0) - integral of the thrusters' wrench about To| / |h(0)| (zero up to the
-    integrator: the arm's torques are internal); the smallest sigma_min(Jhat_m); the EE error's largest value from
+    integrator: the arm's torques are internal; h about To in T, momentum_in_target); the smallest sigma_min(Jhat_m); the EE error's largest value from
     its convergence (0.05 mm, as t_converged_0p05mm) to the end and from the dumping's start `start_s` on [mm]; the
     peak thrust [N]."""
     t = np.asarray(traces.t, float)
-    h = np.asarray(traces["h_true"], float)
+    h = momentum_in_target(traces)
     rel = {}
     for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
         norm = np.linalg.norm(h[:, sl], axis=1)

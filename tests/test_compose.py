@@ -69,6 +69,12 @@ def test_every_combination_builds_from_its_stages(features):
     assert "digraph" in diagram_dot(st.diagram)
 
 
+def test_feedback_linearization_composes_too():
+    """FL with every feature: the tracking law's FL variant, compensated for the thrust like decoupling."""
+    names = {system.get_name() for system in build_diagram(combination(True, True, True, "fl")).diagram.GetSystems()}
+    assert {"target_sensor", "observer", "estimate_in_grasp", "thrust_compensation", "controller"} <= names
+
+
 def test_a_stage_that_needs_what_no_stage_provided_names_both():
     s = combination(False, False, False, "decoupling")
     early_law = (next(x for x in STAGES if x.name == "law"),)
@@ -124,11 +130,33 @@ def run_combination(features: dict) -> dict:
                 final_m=float(traces["ee_position_error_norm"][-1, 0]))
 
 
+def run_packaged() -> dict:
+    """The packaged tumbling_target_camera30hz (60 s): where it ends, and the EE's errors relative to G from 8 s on
+    and from 20 s on (worst and RMS, position [m] and attitude [deg])."""
+    from ffdrake.metrics import thruster_summary
+    from ffdrake.simulation import simulate
+
+    s = load_scenario("tumbling_target_camera30hz")
+    traces = simulate(s)
+    position = traces["ee_position_error_norm"][:, 0]
+    angle = np.rad2deg(np.linalg.norm(traces["ee_orientation_error"], axis=1))
+    thrusters = thruster_summary(traces, s.thrusters.isp_s, s.thrusters.start_s)
+    out = dict(stop=traces.stop_reason, t_end=float(traces.t[-1]), balance=thrusters["momentum_balance_rel"])
+    for start in (HOLD_FROM_S, 20.0):
+        after = traces.t >= start
+        out[start] = dict(position_max=float(position[after].max()), angle_max=float(angle[after].max()),
+                          angle_rms=float(np.sqrt(np.mean(angle[after] ** 2))))
+    return out
+
+
 @pytest.fixture(scope="module")
 def runs():
-    """The 16 runs, on the machine's 2 cores."""
+    """The 16 runs and the packaged composed run, on the machine's 2 cores (the longest first)."""
     with ProcessPoolExecutor(max_workers=2) as pool:
-        return dict(zip(IDS, pool.map(run_combination, COMBINATIONS)))
+        packaged = pool.submit(run_packaged)
+        out = dict(zip(IDS, pool.map(run_combination, COMBINATIONS)))
+        out["packaged"] = packaged.result()
+    return out
 
 
 @pytest.mark.slow
@@ -148,8 +176,9 @@ def test_the_decoupling_law_holds_in_every_combination_and_pd_does_not(runs):
     before 20 s, and the stop says so; with thrust it stays in Q for the 20 s. PD without thrust drifts (the
     momentum term (49) leaves uncompensated): 10 times the decoupling error at the end, at least; the thrusters,
     dumping the momentum, take that drift away: PD with thrust ends 10 times closer than PD without."""
-    summary = {name: (run["stop"], run["t_end"], run["worst_after_m"]) for name, run in runs.items()}
-    for name, run in runs.items():
+    combinations = {name: runs[name] for name in IDS}
+    summary = {name: (run["stop"], run["t_end"], run["worst_after_m"]) for name, run in combinations.items()}
+    for name, run in combinations.items():
         if run["t_end"] < RUN_S - 1e-9:
             assert run["stop"].startswith("left Q"), (name, run["stop"])
         if name.startswith("decoupling"):
@@ -158,3 +187,17 @@ def test_the_decoupling_law_holds_in_every_combination_and_pd_does_not(runs):
         elif "+thrusters" not in name:
             assert run["final_m"] > 10 * runs["decoupling" + name[len("pd"):]]["final_m"], (name, summary[name])
             assert run["final_m"] > 10 * runs[name + "+thrusters"]["final_m"], (name, summary[name])
+
+
+@pytest.mark.slow
+def test_the_composed_scenario_holds_the_grasp_frame_for_a_minute(runs):
+    """tumbling_target_camera30hz: the servicer's momentum managed by the thrusters keeps the arm in Q for the 60 s,
+    and E holds G within 0.1 mm from 8 s on. The run's own momentum balance (the truth monitor's momentum about Wo,
+    moved to T, against the thrust's integral) holds to 1e-8, as Drake's does in the combinations above. The attitude error is the camera's 0.05 deg noise averaged by the
+    observer: below 0.01 deg from 20 s on and in RMS from 8 s on, its worst from 8 s on below 0.015 deg."""
+    run = runs["packaged"]
+    assert run["stop"] == "duration reached" and run["t_end"] == pytest.approx(60.0), run
+    assert run["balance"] < MOMENTUM_RTOL, run
+    assert run[HOLD_FROM_S]["position_max"] < HOLD_M, run
+    assert run[20.0]["angle_max"] < 0.01 and run[HOLD_FROM_S]["angle_rms"] < 0.01, run
+    assert run[HOLD_FROM_S]["angle_max"] < 0.015, run

@@ -20,7 +20,9 @@ sigma_0: 0.02
 camera: {position: 1.0e-4, angle: 8.726646259971648e-4, linear_velocity: 3.0e-3, angular_velocity: 2.6e-2,
          sample_rate_hz: 30.0, delay_s: 0.05}
 joint_sensors: {q: 1.0e-5, qdot: 3.0e-4}
-observer: {enabled: true, momentum_random_walk: [1.0e-2, 1.0e-2]}
+# h conserved in the filter but for the thrust, which it is told (its wrench input): the model is the plant's here,
+# and what remains of the EE error is the camera's noise, averaged by the filter (docs/tumbling-target.md).
+observer: {enabled: true}
 seed: 0
 target:
   model: target_satellite
