@@ -341,15 +341,15 @@ def packed_vs_plain(*, quick: bool) -> dict:
     and whether their traces are the same."""
     from unittest import mock
 
-    from ffdrake import scenario as sc
+    from ffdrake.scenario import stages
     duration, repeats = (0.5, 3) if quick else (5.0, 5)
     s = with_changes(load_scenario(SCENARIO), duration_s=duration)
     samples: dict[str, list[float]] = {"packed": [], "plain": []}
     states = {}
     for _ in range(repeats):
         for label in ("packed", "plain"):
-            cls = PlainDecouplingController if label == "plain" else sc.MomentumDecouplingController
-            with mock.patch.object(sc, "MomentumDecouplingController", cls):
+            cls = PlainDecouplingController if label == "plain" else stages.MomentumDecouplingController
+            with mock.patch.object(stages, "MomentumDecouplingController", cls):  # the law stage's class
                 st = build_diagram(s)
             t0 = time.perf_counter()
             tr = simulate(s, setup=st, progress=False)

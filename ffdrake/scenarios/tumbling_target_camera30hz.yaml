@@ -30,10 +30,10 @@ target:
   rate_deg_s: 2.0
   axis: [1.0, 0.6, 0.3]
   com_velocity_mm_s: [0.0, 0.0, 0.0]
-# Zero momentum would leave Q at about 23 s: the servicer would stay still while G swings about the target's CoM.
-# h_cmd is the momentum with the longest window at 2 deg/s (120 s: `ffdrake singularity --tumbling`, the best
-# initial momentum of docs/measurements/tumbling), moved from Wo in W to To in T (the inertial frame G occupies at
-# t = 0) [kg m/s; kg m^2/s]: the servicer drifts along with the grasp point.
+# Zero momentum would soon leave Q: the servicer would stay still while G swings about the target's CoM. h_cmd is
+# the momentum with the longest window at 2 deg/s (the best initial momentum of `ffdrake singularity --scenario
+# tumbling_target --best-momentum`, docs/measurements/tumbling), moved from Wo in W to To in T (the inertial frame G
+# occupies at t = 0) [kg m/s; kg m^2/s]: the servicer drifts along with the grasp point.
 thrusters: {enabled: true, compensate: true, layout: faces12, f_max_N: 10.0, start_s: 6.0, rate_hz: 10.0,
             k_linear: 1.0, k_angular: 1.0, isp_s: 220.0,
             h_cmd: [2.8074, -2.313, 22.4305, 16.309, -24.8257, -15.7049]}
