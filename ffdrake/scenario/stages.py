@@ -165,8 +165,7 @@ def _camera(w: Wiring, noise_period: float):
 
 def _add_sensing(w: Wiring) -> None:
     s = w.s
-    measured, estimator = _observed(w) if s.observer.enabled else _estimated(w)
-    w.ports.update(measured)
+    w.ports.update(_observed(w) if s.observer.enabled else _estimated(w))
     model, target = w.start.plant_model, s.target.model
     truth = w.add("truth", TrackingTruthMonitor(model, w.start.body) if target else TruthMonitor(model, w.start.X_WT))
     w.connect("robot_state", truth, "plant_state")
@@ -183,13 +182,13 @@ def _add_sensing(w: Wiring) -> None:
         w.connect("ee_pose", to_T)
         w.connect("h_est", to_T, "h")
         w.ports.update(ee_pose_T=to_T.GetOutputPort("ee_pose"), h_T=to_T.GetOutputPort("h"))
-    elif not target:
+    elif not target and s.thrusters.enabled:
         w.ports.update(ee_pose_T=w.ports["ee_pose"], h_T=w.ports["h_est"])
 
 
 def _estimated(w: Wiring):
     """The sensors (sampled and delayed as configured, behind a state hold where `hold_state`) and the estimator
-    (46)-(48) (TrackingEstimator with a target): ({port name: port}, the estimator)."""
+    (46)-(48) (TrackingEstimator with a target): {port name: port}."""
     s, start = w.s, w.start
     sensed = w.port("robot_state")
     if w.hold_state:
@@ -210,7 +209,7 @@ def _estimated(w: Wiring):
         w.builder.Connect(port, estimator.GetInputPort(name))
     for system in (joints, camera):
         w.builder.Connect(sensed, system.GetInputPort("plant_state"))
-    return {**measured, "h_est": estimator.GetOutputPort("h"), "v_n_est": estimator.GetOutputPort("v_n")}, estimator
+    return {**measured, "h_est": estimator.GetOutputPort("h"), "v_n_est": estimator.GetOutputPort("v_n")}
 
 
 def _observed(w: Wiring):
@@ -219,7 +218,7 @@ def _observed(w: Wiring):
     fixed T. With a tumbling target the camera sees E relative to G: each frame is moved into T with G's pose and
     twist at the instant it is taken (GraspFrameChange "frame_in_target", before CameraFrames), so a late frame is
     a frame of the fixed T and is re-propagated as one; the observer's estimate is moved back to G at each tick for
-    the laws ("estimate_in_grasp", with G's motion as the laws read it). ({port name: port}, the observer)."""
+    the laws ("estimate_in_grasp", with G's motion as the laws read it). {port name: port}."""
     s, start = w.s, w.start
     c, f = s.camera, s.control_rate_hz
     joints = _joint_sensors(w, 1.0 / f)
@@ -249,7 +248,8 @@ def _observed(w: Wiring):
     out.update(h_est=observer.GetOutputPort("h"), v_n_est=observer.GetOutputPort("v_n"),
                estimate_all=observer.GetOutputPort("all"))
     if s.target.model:
-        w.ports.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
+        if s.thrusters.enabled:  # the manager works in the fixed T, as the observer does
+            w.ports.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
         to_G = w.add("estimate_in_grasp", GraspFrameChange(start.X_WT, to="G", ready=True))
         for name in ("grasp_pose", "grasp_twist"):
             w.connect(name, to_G)
@@ -259,7 +259,7 @@ def _observed(w: Wiring):
         w.builder.Connect(observer.GetOutputPort("ready"), to_G.GetInputPort("ready"))
         out.update(ee_pose=to_G.GetOutputPort("ee_pose"), ee_twist=to_G.GetOutputPort("ee_twist"),
                    h_est=to_G.GetOutputPort("h"))
-    return out, observer
+    return out
 
 
 # --- law --------------------------------------------------------------------------------------------------------
