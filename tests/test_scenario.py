@@ -164,7 +164,8 @@ def test_numeric_failures_inside_a_system_stop_and_bugs_propagate(paper_setup, e
 @pytest.mark.slow
 def test_a_tumble_past_the_bound_ends_in_a_clean_non_finite_stop():
     """A tumble of 2e6 deg/s (17 rad per 0.5 ms step; refused by the checks, built here without them) drives RK3 to
-    NaN, and the law's SVD on the NaN state fails: a clean stop naming it, not a traceback."""
+    NaN: a clean stop naming it (the compiled law's NaN torque, caught by Drake at the actuation port, or a numpy
+    LinAlgError on the reference path), not a traceback."""
     s = load_scenario("tumbling_target")
     s = dataclasses.replace(s, duration_s=0.05, target=dataclasses.replace(s.target, rate_deg_s=2.0e6))
     with pytest.raises(ScenarioError, match="target.rate_deg_s"):
@@ -172,5 +173,6 @@ def test_a_tumble_past_the_bound_ends_in_a_clean_non_finite_stop():
     st = build_diagram(dataclasses.replace(s, target=dataclasses.replace(s.target, rate_deg_s=2.0)))
     st.x0_target = initial_target_state(s, st.target, st.X_WT)
     tr = simulate(s, setup=st, progress=False)
-    assert stop_kind(tr.stop_reason) == "non-finite" and "LinAlgError" in tr.stop_reason, tr.stop_reason
+    assert stop_kind(tr.stop_reason) in ("non-finite", "error"), tr.stop_reason
+    assert "NaN" in tr.stop_reason or "LinAlgError" in tr.stop_reason, tr.stop_reason
     assert tr.t_stop < s.duration_s
