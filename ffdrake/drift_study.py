@@ -1,5 +1,5 @@
 """The drift (ffdrake.analysis) of a scenario and checked against its simulated run: where a scenario starts in
-the target frame with its momentum for each momentum scale (`scenario_start`), when a run's EE has converged
+the target frame with its momentum for each momentum scale (`start_in_target`), when a run's EE has converged
 (`converged_index`), and the predicted against the simulated time of leaving Q (`leave_Q_check`,
 `leave_Q_summary`). Frames and units as in ffdrake.analysis (X_TB in the target frame T; h = [linear; angular about
 To] in T; q [rad]); joints are counted from 1 in the dicts."""
@@ -16,7 +16,7 @@ from ffdrake.scenario import initial_state, target_pose, with_changes
 from ffdrake.simulation import stop_kind
 
 
-def scenario_start(scenario, model: dy.RobotModel, scales=(1.0,)):
+def start_in_target(scenario, model: dy.RobotModel, scales=(1.0,)):
     """The start of a scenario in the target frame and its momentum for each momentum scale:
     (q0, R_TB0, p_TB0, [(scale, h), ...]) with h about To in T from `ffdrake.scenario.initial_state` (the base
     twist, or base_momentum, times `momentum_scale` = scale) and T from `target_pose`. The EE starts at its initial

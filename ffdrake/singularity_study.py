@@ -81,8 +81,8 @@ def drift_study(scenario, model: RobotModel, out: Path, *, name: str, scales: Se
     scenario as given. Returns summary.json's content and the run (None if there is none)."""
     sigma_0 = scenario.sigma_0
     wall0 = time.perf_counter()
-    q0, R_TB0, p_TB0, momenta = ds.scenario_start(scenario, model, scales)
-    h0 = ds.scenario_start(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
+    q0, R_TB0, p_TB0, momenta = ds.start_in_target(scenario, model, scales)
+    h0 = ds.start_in_target(scenario, model, [scenario.momentum_scale])[3][0][1]  # the scenario's own momentum
     sigma_init = an.sigma_min_at(model, q0)
     lim_d, lim_j = an.joint_limit_margin(model, q0)
     summary = {

@@ -32,7 +32,7 @@ def paper():
     """The paper's scenario, its 7-DoF model and its start in the target frame with h at momentum scale 1."""
     s = load_scenario("paper_sec7")
     model = scenario_robot_model(s)
-    q0, R_TB, p_TB, ((_, h),) = ds.scenario_start(s, model, [1.0])
+    q0, R_TB, p_TB, ((_, h),) = ds.start_in_target(s, model, [1.0])
     return dict(scenario=s, model=model, q0=q0, R_TB=R_TB, p_TB=p_TB, h=h)
 
 
@@ -286,7 +286,7 @@ def test_momentum_sweep_shows_the_papers_claims(paper):
     sooner for larger momentum; angular momentum alone runs a joint into its limit before it (here) leaves Q."""
     model = paper["model"]
     s = paper["scenario"]
-    q0, R, p, momenta = ds.scenario_start(s, model, [0.0, 1.0, 2.0])
+    q0, R, p, momenta = ds.start_in_target(s, model, [0.0, 1.0, 2.0])
     assert np.allclose(momenta[1][1], paper["h"]) and np.allclose(momenta[2][1], 2 * paper["h"])
     rows = an.momentum_sweep(model, q0, R, p, momenta, SIGMA_0, kinds=("linear", "angular"))
     got = {(r["scale"], r["kind"]): r for r in rows}
@@ -345,7 +345,7 @@ def test_bad_input_is_refused(paper):
     with pytest.raises(ValueError, match="no points"):
         an.momentum_sweep(model, q0, R, p, [], SIGMA_0)
     with pytest.raises(ValueError, match="no points"):
-        ds.scenario_start(paper["scenario"], model, [])
+        ds.start_in_target(paper["scenario"], model, [])
     with pytest.raises(ValueError, match="unknown"):
         an.momentum_sweep(model, q0, R, p, [(1.0, h)], SIGMA_0, kinds=("rotational",))
     with pytest.raises(ValueError, match="no points"):

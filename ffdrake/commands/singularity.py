@@ -113,7 +113,7 @@ def run(args) -> int:
         if joints[0] == joints[1]:
             raise UsageError(f"--joints {args.joints[0]} {args.joints[1]}: give two different joints.")
     if traces is not None:
-        _check_run_of(traces, args.traces, model, drift_study.scenario_start(scenario, model)[0])
+        _check_run_of(traces, args.traces, model, drift_study.start_in_target(scenario, model)[0])
     out = output_dir(args.out, args.overwrite)
     s, traces = study.drift_study(scenario, model, out, name=str(args.scenario), scales=args.scales, horizon_s=horizon,
                           traces=traces, traces_file=args.traces, simulate_run=not args.no_simulation,
