@@ -13,6 +13,7 @@ from ffdrake.scenario.checks import check_sampling, check_start, validate
 from ffdrake.scenario.schema import Scenario
 from ffdrake.scenario.stages import Wiring, check_hold_state, run_stages
 from ffdrake.scenario.start import initial_target_state, scenario_start
+from ffdrake.target import TargetBody
 
 
 @dataclass
@@ -32,7 +33,7 @@ class Setup:
     signals: dict
     scenario: Scenario
     x0_target: np.ndarray | None = None
-    target: object = None
+    target: TargetBody | None = None
 
 
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
