@@ -42,6 +42,7 @@ def test_grid_covering_spans_the_limits_and_the_paths(paper):
     assert study.grid_covering(model, 1, 7, [beyond])[-1] > hi + 0.5
 
 
+@pytest.mark.slow  # the study's predictions: seconds each
 def test_the_preflight_drift_starts_at_q0_and_ends_on_the_boundary_of_Q(drift):
     s, out = drift
     pf = json.loads((out / "drift_prediction.json").read_text())["preflight"]
@@ -52,6 +53,7 @@ def test_the_preflight_drift_starts_at_q0_and_ends_on_the_boundary_of_Q(drift):
     assert s["t_leave_Q_simulated"] is None and "traces" not in s["files"]
 
 
+@pytest.mark.slow  # the study's predictions: seconds each
 def test_the_drift_is_linear_in_the_momentum(drift):
     """(45a)-(45b) with the EE held: qdot is linear in h, so twice the momentum leaves Q in half the time, and zero
     momentum never does."""
@@ -64,6 +66,7 @@ def test_the_drift_is_linear_in_the_momentum(drift):
     assert t[(1.0, "both")] is not None
 
 
+@pytest.mark.slow  # the study's predictions: seconds each
 def test_the_momentum_split_adds_up_to_the_momentum(drift):
     s, _ = drift
     split = s["momentum_split"]
@@ -71,6 +74,7 @@ def test_the_momentum_split_adds_up_to_the_momentum(drift):
     assert np.allclose(np.array(split["linear"]) + np.array(split["angular"]), h, rtol=0, atol=1e-12 * np.abs(h).max())
 
 
+@pytest.mark.slow  # the study's predictions: seconds each
 def test_the_slice_covers_the_paths_drawn_on_it(drift):
     _, out = drift
     sl = json.loads((out / "sigma_min_slice.json").read_text())
@@ -88,6 +92,7 @@ def test_dumping_with_no_start_predicts_nothing(paper):
     assert d["levels"] == [] and "outside Q" in d["note"]
 
 
+@pytest.mark.slow  # the study's predictions: seconds each
 def test_the_window_at_the_scenarios_own_rate_is_its_preflight_window(tmp_path):
     """Two routes to one prediction: the pre-flight window of the scenario, and the window against the rate at the
     scenario's own rate (a copy of the scenario with that rate, through synchronization.window_against_rate)."""
