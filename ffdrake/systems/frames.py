@@ -4,9 +4,12 @@ laws, which read E relative to G."""
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from ffdrake import grasp_frames as gf
 from ffdrake import layouts
@@ -37,45 +40,35 @@ class GraspFrameChange(LeafSystem):
         self._nu = self.DeclareVectorInputPort("ee_twist", 6) if twist else None
         self._h = self.DeclareVectorInputPort("h", 6) if momentum else None
         self._ready = self.DeclareVectorInputPort("ready", 1) if ready else None
-        inputs = {self.all_input_ports_ticket()}
-        self.DeclareVectorOutputPort("ee_pose", layouts.POSE.size, self._calc_pose, prerequisites_of_calc=inputs)
-        if twist:
-            self.DeclareVectorOutputPort("ee_twist", 6, self._calc_twist, prerequisites_of_calc=inputs)
-        if momentum:
-            self.DeclareVectorOutputPort("h", 6, self._calc_h, prerequisites_of_calc=inputs)
+        # the outputs, computed once per change of the inputs into one cache entry that the ports read
+        self._out = layouts.Layout((("ee_pose", layouts.POSE.size),) + ((("ee_twist", 6),) if twist else ())
+                                   + ((("h", 6),) if momentum else ()))
+        value = AbstractValue.Make(BasicVector(self._out.size))
+        self._cache = self.DeclareCacheEntry("moved", ValueProducer(allocate=value.Clone, calc=self._calc),
+                                             {self.all_input_ports_ticket()})
+        for name, k, size in self._out:
+            self.DeclareVectorOutputPort(name, size, partial(self._output, slice(k, k + size)),
+                                         prerequisites_of_calc={self._cache.ticket()})
 
-    def _X_TG(self, context):
+    def _calc(self, context, value):
+        y = value.get_mutable_value().get_mutable_value()
+        at = self._out.slices
+        if self._ready is not None and not self._ready.Eval(context)[0]:  # E at G, at rest relative to G; h = 0
+            y[:] = 0.0
+            y[at["ee_pose"]] = pose_to_port(np.eye(3), np.zeros(3))
+            return
         R_WG, p_WG = pose_from_port(self._grasp.Eval(context))
-        return gf.grasp_in_target(self._R_WT, self._p_WT, R_WG, p_WG)
-
-    def _waiting(self, context) -> bool:
-        return self._ready is not None and not self._ready.Eval(context)[0]
-
-    def _moved(self, context):
-        """(R, p, nu) of E in the output frame (nu = 0 without `twist`)."""
-        R_TG, p_TG = self._X_TG(context)
+        R_TG, p_TG = gf.grasp_in_target(self._R_WT, self._p_WT, R_WG, p_WG)
         R, p = pose_from_port(self._pose.Eval(context))
         nu, V_G = (self._nu.Eval(context), self._V_G.Eval(context)) if self._nu is not None else (_Z6, _Z6)
         move = gf.ee_in_target if self._to == "T" else gf.ee_in_grasp
-        return move(R_TG, p_TG, R, p, nu, V_G)
+        R, p, nu = move(R_TG, p_TG, R, p, nu, V_G)
+        y[at["ee_pose"]] = pose_to_port(R, p)
+        if self._nu is not None:
+            y[at["ee_twist"]] = nu
+        if self._h is not None:
+            move = gf.momentum_in_target if self._to == "T" else gf.momentum_in_grasp
+            y[at["h"]] = move(R_TG, p_TG, self._h.Eval(context))
 
-    def _calc_pose(self, context, output):
-        if self._waiting(context):
-            output.SetFromVector(pose_to_port(np.eye(3), np.zeros(3)))
-            return
-        R, p, _ = self._moved(context)
-        output.SetFromVector(pose_to_port(R, p))
-
-    def _calc_twist(self, context, output):
-        if self._waiting(context):
-            output.SetZero()
-            return
-        output.SetFromVector(self._moved(context)[2])
-
-    def _calc_h(self, context, output):
-        if self._waiting(context):
-            output.SetZero()
-            return
-        R_TG, p_TG = self._X_TG(context)
-        move = gf.momentum_in_target if self._to == "T" else gf.momentum_in_grasp
-        output.SetFromVector(move(R_TG, p_TG, self._h.Eval(context)))
+    def _output(self, part: slice, context, output):
+        output.get_mutable_value()[:] = self._cache.Eval(context).get_value()[part]
