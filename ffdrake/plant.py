@@ -169,8 +169,7 @@ def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | 
     otherwise (a base with no box, another shape, a box that is not a cube or not at Bo): then give
     thrusters.size_m in the scenario."""
     ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
-    plant, inspector = ffp.plant, ffp.scene_graph.model_inspector()
-    base = plant.get_body(_floating_bodies(plant, ffp.instance)[0])
+    plant, inspector, base = ffp.plant, ffp.scene_graph.model_inspector(), ffp.base_body()
     geometries = plant.GetCollisionGeometriesForBody(base) + plant.GetVisualGeometriesForBody(base)
     shapes = {inspector.GetShape(g).__class__.__name__ for g in geometries}
     boxes = [g for g in geometries if isinstance(inspector.GetShape(g), Box)]
@@ -192,7 +191,7 @@ def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
     (default: the plant's default parameters). Joint order is Drake's order of q."""
     plant = ffp.plant
     ctx = context if context is not None else plant.CreateDefaultContext()
-    base = plant.get_body(_floating_bodies(plant, ffp.instance)[0])
+    base = ffp.base_body()
     order = {base.index(): 0}
     bodies: list[ChainBody] = []
     revolute = []

@@ -19,9 +19,8 @@ from pydrake.systems.primitives import Integrator
 
 from ffdrake import controllers as ctl
 from ffdrake.conventions import rotation_from_quaternion
-from ffdrake.fast import rotations
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.fast import FastModel, rotations
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
 from ffdrake import layouts
