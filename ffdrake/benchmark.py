@@ -31,8 +31,8 @@ from ffdrake.errors import UsageError
 from ffdrake.fast import MODE_DECOUPLING, FastModel
 from ffdrake.models import chain_sdf, generated_chain
 from ffdrake.plant import add_free_floating_plant, robot_model
-from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, packaged_scenarios,
-                              scenario_gains, target_pose, with_changes)
+from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
+                              with_changes)
 from ffdrake.simulation import set_integrator, simulate
 from ffdrake.systems.evaluators import Compiled
 
@@ -274,12 +274,9 @@ def observer_figures(*, quick: bool) -> dict:
 def tracking_figures(*, quick: bool) -> dict:
     """Wall time [s] per simulated second of the tumbling target's scenarios (TRACKING_SCENARIOS) and of the
     paper's decoupling scenario (SCENARIO, packaged) in the same run, alternating: median and spread of `repeats`
-    runs of each (the whole `simulate` call, setup included), and each one's ratio to the paper's. A scenario not
-    packaged is skipped with a note."""
+    runs of each (the whole `simulate` call, setup included), and each one's ratio to the paper's."""
     duration, repeats = (0.2, 1) if quick else (3.0, 3)
-    packaged = packaged_scenarios()
-    names = (SCENARIO,) + TRACKING_SCENARIOS
-    runs = {name: with_changes(load_scenario(name), duration_s=duration) for name in names if name in packaged}
+    runs = {name: with_changes(load_scenario(name), duration_s=duration) for name in (SCENARIO,) + TRACKING_SCENARIOS}
     for s in runs.values():
         simulate(with_changes(s, duration_s=0.01), progress=False)  # warm-up (numba cache load)
     samples: dict[str, list[float]] = {name: [] for name in runs}
@@ -290,10 +287,7 @@ def tracking_figures(*, quick: bool) -> dict:
             samples[name].append((time.perf_counter() - t0) / tr.t_stop)
     out: dict = {name: _spread(v) for name, v in samples.items()}
     for name in TRACKING_SCENARIOS:
-        if name in out:
-            out[name]["over_paper"] = out[name]["median"] / out[SCENARIO]["median"]
-        else:
-            out[name] = {"skipped": f"scenario {name} is not packaged (ffdrake/scenarios/{name}.yaml)"}
+        out[name]["over_paper"] = out[name]["median"] / out[SCENARIO]["median"]
     return out
 
 
@@ -521,9 +515,6 @@ def table(result: dict) -> str:
     if "tracking_per_sim_s" in result:
         lines.append("tumbling target, wall time per simulated second [s/s, median (min-max)], with the paper's")
         for name, d in result["tracking_per_sim_s"].items():
-            if "skipped" in d:
-                lines.append(f"  {name:34s}skipped: {d['skipped']}")
-                continue
             ratio = f"  (x{d['over_paper']:.2f} the paper's)" if "over_paper" in d else ""
             lines.append(f"  {name:34s}{d['median']:8.3f} ({d['min']:.3f}-{d['max']:.3f}){ratio}")
     if "packed_vs_plain" in result:

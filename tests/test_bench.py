@@ -39,8 +39,8 @@ def test_bench_quick_writes_json_with_the_keys(tmp_path, capsys):
     assert all(_positive(result["observer_per_sim_s"][c]["median"]) for c in ("decoupling", "pd"))
     tracking = result["tracking_per_sim_s"]
     assert _positive(tracking[benchmark.SCENARIO]["median"])
-    for name in benchmark.TRACKING_SCENARIOS:  # timed against the paper's, or skipped with a note
-        assert _positive(tracking[name]["over_paper"]) or tracking[name]["skipped"], name
+    for name in benchmark.TRACKING_SCENARIOS:  # timed against the paper's
+        assert _positive(tracking[name]["over_paper"]), name
     printed = capsys.readouterr().out
     assert "wall time per simulated second" in printed and str(out) in printed
 

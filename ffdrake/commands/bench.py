@@ -21,12 +21,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ffdrake.atomic import write_json
-    from ffdrake.benchmark import run as bench, table
+    from ffdrake.benchmark import run as bench, table, write
     from ffdrake.commands import output_file
     out = output_file(args.out)
     result = bench(quick=args.quick, log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
-    write_json(out, result, indent=2)
+    write(out, result)
     print(table(result))
     print(f"written {out}")
     return 0
