@@ -197,9 +197,9 @@ def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:
     integrators of the thrusts) and the propellant at isp_s (thrusters.propellant_mass); the momentum left at the
     end, linear and angular, relative to their initial norms, and when each fell below MOMENTUM_DUMPED_REL for good;
     the momentum balance max_t |h(t) - h(0) - integral of the thrusters' wrench about To| / |h(0)| (zero up to the
-    integrator: the arm's torques are internal; h about To in T, momentum_in_target); the smallest sigma_min(Jhat_m); the EE error's largest value from
-    its convergence (0.05 mm, as t_converged_0p05mm) to the end and from the dumping's start `start_s` on [mm]; the
-    peak thrust [N]."""
+    integrator: the arm's torques are internal; h about To in T, momentum_in_target); the smallest sigma_min(Jhat_m);
+    the EE error's largest value from its convergence (0.05 mm, as t_converged_0p05mm) to the end and from the
+    dumping's start `start_s` on [mm]; the peak thrust [N]."""
     t = np.asarray(traces.t, float)
     h = momentum_in_target(traces)
     rel = {}

@@ -1,4 +1,5 @@
-"""The tumbling target, a second free body the end effector synchronizes with: its rigid-body model, read from its SDF, and its torque-free motion.
+"""The tumbling target, a second free body the end effector synchronizes with: its rigid-body model, read from its
+SDF, and its torque-free motion.
 
 Frames: W inertial; B the target's body (link) frame; G the grasp frame, fixed on B (`TargetBody.X_BG`).
 Conventions: the target's twists and accelerations here are *body* quantities in the paper's order, linear first:

@@ -187,7 +187,8 @@ def tumbling_summary(traces, model: dy.RobotModel, body: TargetBody, sigma_0: fl
     for key, x, bound, scale in (("position", e, POSITION_BOUND_M, 1e3), ("angle", ang, ANGLE_BOUND_DEG, 1.0)):
         k = first_index_below(x, bound)
         out[f"t_{key}_below_s"] = None if k is None else float(t[k])
-        out[f"max_{key}_after_{'mm' if key == 'position' else 'deg'}"] = None if k is None else float(x[k:].max() * scale)
+        unit = "mm" if key == "position" else "deg"
+        out[f"max_{key}_after_{unit}"] = None if k is None else float(x[k:].max() * scale)
     out["final_position_error_mm"], out["final_angle_error_deg"] = float(e[-1] * 1e3), float(ang[-1])
     out["momentum_drift_rel_robot"] = momentum_drift_rel(traces, "robot_momentum_W")
     out["momentum_drift_rel_target"] = momentum_drift_rel(traces, "target_momentum_W")

@@ -134,7 +134,8 @@ def test_noise_seeds_are_independent_of_model_seeds_and_of_each_other():
     seeds = [sensor_levels.noise_seed(3, k) for k in range(-1, 50)]
     assert len(set(seeds)) == len(seeds)
     assert all(0 <= x < 2 ** 31 for x in seeds)
-    assert sensor_levels.noise_seed(3, 5) == sensor_levels.noise_seed(3, 5) and sensor_levels.noise_seed(3, 5) != sensor_levels.noise_seed(4, 5)
+    seed = sensor_levels.noise_seed
+    assert seed(3, 5) == seed(3, 5) and seed(3, 5) != seed(4, 5)
     assert sensor_levels.noise_seed(3, 5) != perturbation.member_seed(3, 5) >> 33
 
 

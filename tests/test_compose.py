@@ -193,8 +193,9 @@ def test_the_decoupling_law_holds_in_every_combination_and_pd_does_not(runs):
 def test_the_composed_scenario_holds_the_grasp_frame_for_a_minute(runs):
     """tumbling_target_camera30hz: the servicer's momentum managed by the thrusters keeps the arm in Q for the 60 s,
     and E holds G within 0.1 mm from 8 s on. The run's own momentum balance (the truth monitor's momentum about Wo,
-    moved to T, against the thrust's integral) holds to 1e-8, as Drake's does in the combinations above. The attitude error is the camera's 0.05 deg noise averaged by the
-    observer: below 0.01 deg from 20 s on and in RMS from 8 s on, its worst from 8 s on below 0.015 deg."""
+    moved to T, against the thrust's integral) holds to 1e-8, as Drake's does in the combinations above. The
+    attitude error is the camera's 0.05 deg noise averaged by the observer: below 0.01 deg from 20 s on and in RMS
+    from 8 s on, its worst from 8 s on below 0.015 deg."""
     run = runs["packaged"]
     assert run["stop"] == "duration reached" and run["t_end"] == pytest.approx(60.0), run
     assert run["balance"] < MOMENTUM_RTOL, run

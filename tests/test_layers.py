@@ -2,8 +2,8 @@
 them (ffdrake.scenario is a package: its row covers its submodules), and they do catch what they forbid (an upward
 import, a cycle, a module without a layer, an upward import from a submodule).
 
-Each check runs `lint-imports` on a source tree in a subprocess (under a second: grimp parses every module, imports none),
-so the copies in tmp_path are checked exactly as the tree is."""
+Each check runs `lint-imports` on a source tree in a subprocess (under a second: grimp parses every module, imports
+none), so the copies in tmp_path are checked exactly as the tree is."""
 
 from __future__ import annotations
 
