@@ -309,6 +309,7 @@ def _add_actuation(w: Wiring) -> None:
                               h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz)
         for name, port in (("q", "q"), ("ee_pose", "ee_pose_T"), ("h", "h_T")):
             w.connect(port, ports.manager, name)
+        w.builder.Connect(ports.spatial_forces, w.ffp.plant.get_applied_spatial_force_input_port())
         if "wrench" in w.open_inputs:
             w.builder.Connect(ports.wrench, w.open_inputs.pop("wrench"))
         w.ports.update(thrust=ports.thrust, thruster_wrench=ports.wrench, thruster_impulse=ports.impulse,

@@ -32,13 +32,14 @@ class MomentumManager(LeafSystem):
     """The momentum-management law (ffdrake.momentum_management.dumping_thrusts), sampled at `rate_hz`: from the
     first sample at or after `start_s` the thrusts drive h to `h_cmd`; before it they are zero.
 
-    Inputs: `q` (n) [rad], `ee_pose` (12, the EE pose in T), `h` (6, the estimated momentum about To in T). State:
-    the thrusts (m) held between samples. Outputs: `thrust` (m) [N], each in [0, f_max], and `wrench` (6), the base
+    Inputs: `q` (n) [rad], `ee_pose` (12, the EE pose in T), `h` (6, the estimated momentum about To in T) and, with
+    `h_cmd_port`, `h_cmd` (6, the commanded momentum about To in T, read at each sample instead of the constant
+    `h_cmd`). State: the thrusts (m) held between samples. Outputs: `thrust` (m) [N], each in [0, f_max], and `wrench` (6), the base
     wrench B f they give ([force; torque about Bo] in B [N; N m]): what the thrusters really give after saturation.
     The base pose X_TB comes from q and the EE pose (controllers.base_pose_in_target), never from the base state."""
 
     def __init__(self, model: RobotModel, layout: ThrusterLayout, momentum_gains: MomentumGains, *,
-                 h_cmd=(0.0,) * 6, start_s: float = 0.0, rate_hz: float = 10.0):
+                 h_cmd=(0.0,) * 6, start_s: float = 0.0, rate_hz: float = 10.0, h_cmd_port: bool = False):
         super().__init__()
         self._model, self._layout, self._gains = model, layout, momentum_gains
         self._h_cmd = np.asarray(h_cmd, dtype=float)
@@ -46,6 +47,7 @@ class MomentumManager(LeafSystem):
         self._B = layout.wrench_matrix()
         self._q, self._pose, self._h = (self.DeclareVectorInputPort(name, size)
                                         for name, _, size in layouts.momentum_manager_inputs(model.n))
+        self._h_cmd_in = self.DeclareVectorInputPort("h_cmd", 6) if h_cmd_port else None
         state = self.DeclareDiscreteState(layout.m)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort("thrust", state)
@@ -61,7 +63,8 @@ class MomentumManager(LeafSystem):
             return
         R_TE, p_TE = pose_from_port(self._pose.Eval(context))
         R_TB, p_TB = ctl.base_pose_in_target(self._model, self._q.Eval(context), R_TE, p_TE)
-        f, _ = dumping_thrusts(self._layout, R_TB, p_TB, self._h.Eval(context), self._h_cmd, self._gains)
+        h_cmd = self._h_cmd if self._h_cmd_in is None else self._h_cmd_in.Eval(context)
+        f, _ = dumping_thrusts(self._layout, R_TB, p_TB, self._h.Eval(context), h_cmd, self._gains)
         discrete_state.set_value(f)
 
     def _calc_wrench(self, context, output):
@@ -157,9 +160,11 @@ def propeller_infos(ffp: FreeFloatingPlant, layout: ThrusterLayout) -> list[Prop
 @dataclass
 class ThrusterPorts:
     """What `add_thrusters` made: the manager, and the ports `thrust` (m), `wrench` (6, F_b in B), `impulse` (m,
-    integral of each thrust [N s]) and `thrust_momentum` (6, integral of the wrench about To in T [N s; N m s])."""
+    integral of each thrust [N s]), `thrust_momentum` (6, integral of the wrench about To in T [N s; N m s]) and
+    `spatial_forces` (Propeller's forces on the base, for the plant's applied_spatial_force input)."""
 
     manager: MomentumManager
+    spatial_forces: OutputPort
     thrust: OutputPort
     wrench: OutputPort
     impulse: OutputPort
@@ -168,18 +173,19 @@ class ThrusterPorts:
 
 def add_thrusters(builder: DiagramBuilder, ffp: FreeFloatingPlant, model: RobotModel, layout: ThrusterLayout,
                   gains: MomentumGains, X_WT: RigidTransform, *, h_cmd=(0.0,) * 6, start_s: float = 0.0,
-                  rate_hz: float = 10.0) -> ThrusterPorts:
-    """Add the momentum manager (`model`: the controller's), Drake's Propeller on the robot's base into the plant's
-    applied_spatial_force port, and the integrators of the thrusts and of the wrench about To (from the robot's own
-    state). The caller connects the manager's inputs `q`, `ee_pose`, `h` (the measurements and the estimate in
-    T)."""
+                  rate_hz: float = 10.0, h_cmd_port: bool = False) -> ThrusterPorts:
+    """Add the momentum manager (`model`: the controller's), Drake's Propeller on the robot's base, and the
+    integrators of the thrusts and of the wrench about To (from the robot's own state). The caller connects the
+    manager's inputs `q`, `ee_pose`, `h` (the measurements and the estimate in T; `h_cmd` with h_cmd_port) and the
+    Propeller's `spatial_forces` to the plant's applied_spatial_force input (with other forces, through an
+    ExternallyAppliedSpatialForceMultiplexer)."""
     plant = ffp.plant
     manager = builder.AddNamedSystem("momentum_manager", MomentumManager(model, layout, gains, h_cmd=h_cmd,
-                                                                         start_s=start_s, rate_hz=rate_hz))
+                                                                         start_s=start_s, rate_hz=rate_hz,
+                                                                         h_cmd_port=h_cmd_port))
     propeller = builder.AddNamedSystem("thrusters", Propeller(propeller_infos(ffp, layout)))
     builder.Connect(manager.GetOutputPort("thrust"), propeller.get_command_input_port())
     builder.Connect(plant.get_body_poses_output_port(), propeller.get_body_poses_input_port())
-    builder.Connect(propeller.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
     impulse = builder.AddNamedSystem("thruster_impulse", Integrator(layout.m))
     builder.Connect(manager.GetOutputPort("thrust"), impulse.get_input_port())
     to_target = builder.AddNamedSystem("thruster_wrench_T", WrenchInTarget(model.n, X_WT))
@@ -187,6 +193,7 @@ def add_thrusters(builder: DiagramBuilder, ffp: FreeFloatingPlant, model: RobotM
     builder.Connect(manager.GetOutputPort("wrench"), to_target.GetInputPort("wrench"))
     momentum = builder.AddNamedSystem("thruster_momentum", Integrator(6))
     builder.Connect(to_target.GetOutputPort("wrench_T"), momentum.get_input_port())
-    return ThrusterPorts(manager=manager, thrust=manager.GetOutputPort("thrust"),
+    return ThrusterPorts(manager=manager, spatial_forces=propeller.get_spatial_forces_output_port(),
+                         thrust=manager.GetOutputPort("thrust"),
                          wrench=manager.GetOutputPort("wrench"), impulse=impulse.get_output_port(),
                          thrust_momentum=momentum.get_output_port())
