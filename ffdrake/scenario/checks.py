@@ -163,6 +163,10 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     _validate_target(s, source)
     _validate_thrusters(s, source)
     _validate_observer(s, source)
+    _validate_navigation(s, source)
+    _validate_target_filter(s, source)
+    _validate_gripper(s, source)
+    _validate_detumble(s, source)
 
 
 # The noise levels of each sensor [unit] and their bounds.
@@ -290,6 +294,105 @@ def _validate_observer(s: Scenario, source: str) -> None:
     if js.sample_rate_hz not in (0.0, f) or js.delay_s:
         _fail(source, "joint_sensors", "with observer.enabled the encoders are read at every control tick: give "
               "sample_rate_hz 0 (or control_rate_hz) and delay_s 0.")
+
+
+def _positive(source: str, group: str, cfg, keys) -> None:
+    for key in keys:
+        v = getattr(cfg, key)
+        if not (math.isfinite(v) and v > 0):
+            _fail(source, f"{group}.{key}", f"is {v}; it must be a positive number.")
+
+
+def _validate_navigation(s: Scenario, source: str) -> None:
+    nav, f = s.navigation, s.control_rate_hz
+    st, gy = nav.star_tracker, nav.gyro
+    _validate_sensor(st, "navigation.star_tracker", {"angle": MAX_ANGLE_NOISE_RAD}, source, whole_samples=False)
+    _at_most(source, "navigation.gyro.angular_velocity", gy.angular_velocity, MAX_RATE_NOISE_RAD_S, "rad/s",
+             "noise beyond it carries no information about the motion", "give a smaller standard deviation")
+    if not gy.angular_velocity >= 0:
+        _fail(source, "navigation.gyro.angular_velocity", f"is {gy.angular_velocity}; it must be >= 0.")
+    _validate_biases(source, "navigation.gyro", (("bias", 3, MAX_RATE_NOISE_RAD_S),), gy)
+    if nav.initial_momentum_error:
+        _finite_list(source, "navigation.initial_momentum_error", nav.initial_momentum_error, 6)
+        for part, h in (("linear", nav.initial_momentum_error[:3]), ("angular", nav.initial_momentum_error[3:])):
+            _at_most(source, "navigation.initial_momentum_error", _norm(h), MAX_MOMENTUM, f"(|h|, {part})",
+                     "a 10 t spacecraft at 10 m/s", "give a smaller error")
+    if not nav.enabled:
+        return
+    if not f > 0:
+        _fail(source, "control_rate_hz", "must be > 0 with navigation.enabled (the navigation runs at the control "
+              "rate).")
+    if s.observer.enabled:
+        _fail(source, "navigation.enabled", "and observer.enabled both estimate the servicer for the laws; enable "
+              "one (the navigation leaves the camera to the target's filter).")
+    if not 0 < st.sample_rate_hz <= f:
+        _fail(source, "navigation.star_tracker.sample_rate_hz", f"is {st.sample_rate_hz:g}; give its rate in (0, "
+              f"control_rate_hz = {f:g}] Hz.")
+    if abs(st.delay_s * f - round(st.delay_s * f)) > 1e-6:
+        _fail(source, "navigation.star_tracker.delay_s", f"is {st.delay_s:g} s; it must be a whole number of "
+              f"control periods (1/{f:g} s).")
+
+
+def _validate_target_filter(s: Scenario, source: str) -> None:
+    tf, c = s.target_filter, s.camera
+    for key, bound in (("position_std", MAX_POSITION_NOISE_M), ("angle_std", MAX_ANGLE_NOISE_RAD),
+                       ("angular_velocity_std", MAX_RATE_NOISE_RAD_S), ("linear_velocity_std", MAX_SPEED_NOISE_M_S),
+                       ("angular_acceleration_walk", MAX_ANGULAR_ACCELERATION_NOISE),
+                       ("linear_acceleration_walk", MAX_LINEAR_ACCELERATION_NOISE)):
+        v = getattr(tf, key)
+        if not 0 <= v <= bound:
+            _fail(source, f"target_filter.{key}", f"is {v}; give a number in [0, {bound:g}].")
+    if not tf.enabled:
+        return
+    if not s.target.model:
+        _fail(source, "target_filter.enabled", "needs a target to estimate; give target.model.")
+    if not s.navigation.enabled:
+        _fail(source, "target_filter.enabled", "composes each camera frame with the servicer's navigation, which "
+              "never uses the camera (so that no frame enters two filters); set navigation.enabled: true.")
+    f = s.control_rate_hz
+    if not 0 < c.sample_rate_hz <= f:
+        _fail(source, "camera.sample_rate_hz", f"is {c.sample_rate_hz:g}; with target_filter.enabled give the "
+              f"camera's frame rate, in (0, control_rate_hz = {f:g}] Hz.")
+    if abs(c.delay_s * f - round(c.delay_s * f)) > 1e-6:
+        _fail(source, "camera.delay_s", f"is {c.delay_s:g} s; with target_filter.enabled it must be a whole number "
+              f"of control periods (1/{f:g} s).")
+    if not (tf.position_std or c.position) or not (tf.angle_std or c.angle):
+        _fail(source, "target_filter", "needs the frames' noise to weigh them: give camera.position and "
+              "camera.angle, or target_filter.position_std and angle_std.")
+
+
+def _validate_gripper(s: Scenario, source: str) -> None:
+    g = s.gripper
+    _positive(source, "gripper", g, ("position_mm", "angle_deg", "linear_velocity_mm_s", "angular_velocity_deg_s",
+                                     "dwell_s", "k_t", "k_r", "d_t", "d_r"))
+    if not (math.isfinite(g.check_rate_hz) and 0 <= g.check_rate_hz <= MAX_RATE_HZ):
+        _fail(source, "gripper.check_rate_hz", f"is {g.check_rate_hz}; give a rate in [0, {MAX_RATE_HZ:g}] Hz "
+              "(0 = the control rate).")
+    if g.enabled and not s.target.model:
+        _fail(source, "gripper.enabled", "needs a target to grasp; give target.model.")
+    if g.enabled and not (g.check_rate_hz or s.control_rate_hz):
+        _fail(source, "gripper.check_rate_hz", "is 0 with continuous control; give the gripper's rate.")
+
+
+def _validate_detumble(s: Scenario, source: str) -> None:
+    d = s.detumble
+    _positive(source, "detumble", d, ("K_p", "K_d", "k_linear", "k_angular"))
+    if d.tau_max_Nm and not all(math.isfinite(x) and x > 0 for x in d.tau_max_Nm):
+        _fail(source, "detumble.tau_max_Nm", f"is {d.tau_max_Nm}; give positive limits [N m] (one, or one per "
+              "joint) or none (the model's).")
+    for key in ("k_linear", "k_angular"):
+        _at_most(source, f"detumble.{key}", getattr(d, key), MAX_MOMENTUM_GAIN_PER_PERIOD * s.thrusters.rate_hz,
+                 "1/s", f"k / thrusters.rate_hz at most {MAX_MOMENTUM_GAIN_PER_PERIOD:g}: the sampled momentum law "
+                 "overshoots beyond", "give a smaller gain or raise thrusters.rate_hz")
+    if not d.enabled:
+        return
+    if not s.gripper.enabled:
+        _fail(source, "detumble.enabled", "acts after the grasp; set gripper.enabled: true.")
+    if not s.thrusters.enabled:
+        _fail(source, "detumble.enabled", "brings the joined system to rest with the base thrusters; set "
+              "thrusters.enabled: true.")
+    if not s.control_rate_hz > 0:
+        _fail(source, "detumble.enabled", "is a sampled law; give control_rate_hz > 0.")
 
 
 def _validate_target(s: Scenario, source: str) -> None:

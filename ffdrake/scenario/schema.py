@@ -150,6 +150,107 @@ class ObserverConfig:
 
 
 @dataclass
+class StarTrackerConfig(SamplingConfig):
+    """The star tracker on the base: the base attitude R_WB with white noise `angle` [rad] (a rotation vector in
+    B, per axis); its sampling and delay (SamplingConfig; a whole number of control periods)."""
+
+    angle: float = 2.4e-5  # rad (5 arcsec)
+    sample_rate_hz: float = 10.0  # Hz
+    delay_s: float = 0.05  # s
+
+
+@dataclass
+class GyroConfig:
+    """The rate gyro on the base, read at every control tick: the base angular velocity w_B (in B) with white noise
+    `angular_velocity` [rad/s] (per axis and tick) and a constant `bias` [rad/s] (3)."""
+
+    angular_velocity: float = 1e-5  # rad/s
+    bias: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
+
+
+@dataclass
+class NavigationConfig:
+    """The servicer's navigation from the sensors a servicer carries, never the camera (ffdrake.navigation): the
+    attitude from the star tracker and the gyro (an attitude and gyro-bias filter), the linear momentum and the CoM
+    dead-reckoned from the initial state and the thrust, the joints from the encoders. When enabled the laws and the
+    momentum manager read it instead of the estimator (46)-(48) or the observer. Args:
+        enabled: use it (needs control_rate_hz > 0). star_tracker, gyro: the sensors.
+        initial_momentum_error: added to the navigation's initial servicer momentum about To in T [kg m/s (3);
+            kg m^2/s (3)] (empty = none: the initial state is known).
+    """
+
+    enabled: bool = False
+    star_tracker: StarTrackerConfig = field(default_factory=StarTrackerConfig)
+    gyro: GyroConfig = field(default_factory=GyroConfig)
+    initial_momentum_error: list[float] = field(default_factory=list)  # kg m/s, kg m^2/s
+
+
+@dataclass
+class TargetFilterConfig:
+    """The target's motion estimated from the camera (ffdrake.target_filter): each frame of E relative to G, taken at
+    camera.sample_rate_hz and camera.delay_s late, is composed with the navigation's pose of E into a measured pose of
+    G, and an EKF with the target's torque-free motion (Euler's equations, the nominal inertia) estimates its pose,
+    angular velocity and CoM velocity; the laws and the momentum manager read the estimate. Needs a target,
+    the camera sampled, and the navigation (so that no sensor enters two filters). Args:
+        enabled: estimate the target (else the target-state input, target.sensor).
+        position_std [m], angle_std [rad]: the measured pose's noise the filter assumes (0 = the camera's own).
+        angular_velocity_std [rad/s], linear_velocity_std [m/s]: the prior's standard deviations (the prior's mean
+            is a target at rest).
+        angular_acceleration_walk [rad/s^2/sqrt(Hz)], linear_acceleration_walk [m/s^2/sqrt(Hz)]: process noise.
+    """
+
+    enabled: bool = False
+    position_std: float = 0.0  # m
+    angle_std: float = 0.0  # rad
+    angular_velocity_std: float = 0.1  # rad/s
+    linear_velocity_std: float = 0.05  # m/s
+    angular_acceleration_walk: float = 0.0  # rad/s^2/sqrt(Hz)
+    linear_acceleration_walk: float = 0.0  # m/s^2/sqrt(Hz)
+
+
+@dataclass
+class GripperConfig:
+    """The gripper (ffdrake.gripper): it closes once E has held G within the tolerances for dwell_s, then joins E and
+    G with a stiff spring-damper about the pose X_EG it closed at. Args:
+        enabled: add the gripper (needs a target).
+        position_mm [mm], angle_deg [deg], linear_velocity_mm_s [mm/s], angular_velocity_deg_s [deg/s]: the
+            closing tolerances on E relative to G. dwell_s [s]: how long they must hold.
+        k_t [N/m], k_r [N m/rad], d_t [N s/m], d_r [N m s/rad]: the joint's stiffness and damping.
+        check_rate_hz: the closing logic's rate (0 = the control rate).
+    """
+
+    enabled: bool = False
+    position_mm: float = 2.0  # mm
+    angle_deg: float = 0.2  # deg
+    linear_velocity_mm_s: float = 2.0  # mm/s
+    angular_velocity_deg_s: float = 0.1  # deg/s
+    dwell_s: float = 0.5  # s
+    k_t: float = 2.0e4  # N/m
+    k_r: float = 2.0e4  # N m/rad
+    d_t: float = 2.0e3  # N s/m
+    d_r: float = 2.0e3  # N m s/rad
+    check_rate_hz: float = 0.0  # Hz
+
+
+@dataclass
+class DetumbleConfig:
+    """After the grasp (ffdrake.detumble): the joints held where they closed by computed torque on the joined
+    system's dynamics, and the thrusters driving the joined momentum to zero. Args:
+        enabled: switch to it at the grasp (needs the gripper and the thrusters).
+        K_p [1/s^2], K_d [1/s]: the joints' hold, qdd_des = -K_p (q - q_grasp) - K_d qdot.
+        tau_max_Nm: the joint torque limits [N m] (one, or one per joint; empty = the model's effort limits).
+        k_linear, k_angular: K_h of the momentum law for the joined momentum [1/s].
+    """
+
+    enabled: bool = False
+    K_p: float = 4.0  # 1/s^2
+    K_d: float = 4.0  # 1/s
+    tau_max_Nm: list[float] = field(default_factory=list)  # N m
+    k_linear: float = 1.0  # 1/s
+    k_angular: float = 1.0  # 1/s
+
+
+@dataclass
 class Scenario:
     """One run. Args:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
@@ -180,6 +281,9 @@ class Scenario:
         target: a tumbling target (TargetConfig; none by default).
         thrusters: base thrusters that dump the momentum (ThrusterConfig; off by default).
         observer: the momentum-aware observer between the sensors and the controller (ObserverConfig).
+        navigation: the servicer's navigation from a star tracker, a gyro and the encoders (NavigationConfig).
+        target_filter: the target's motion estimated from the camera (TargetFilterConfig).
+        gripper: the grasp (GripperConfig). detumble: the law after the grasp (DetumbleConfig).
     """
 
     model: str = "free_floating_7dof"
@@ -210,3 +314,7 @@ class Scenario:
     target: TargetConfig = field(default_factory=TargetConfig)
     thrusters: ThrusterConfig = field(default_factory=ThrusterConfig)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    target_filter: TargetFilterConfig = field(default_factory=TargetFilterConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    detumble: DetumbleConfig = field(default_factory=DetumbleConfig)
