@@ -21,6 +21,15 @@ def grasp_in_target(R_WT: np.ndarray, p_WT: np.ndarray, R_WG: np.ndarray,
     return R_WT.T @ R_WG, R_WT.T @ (p_WG - p_WT)
 
 
+def grasp_from_ee(R_WT: np.ndarray, p_WT: np.ndarray, R_TE: np.ndarray, p_TE: np.ndarray, R_GE: np.ndarray,
+                  p_GE: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """X_WG = X_WT X_TE X_GE^-1: G's pose in W from E's pose in T (the servicer's navigation) and E's pose in G (the
+    camera): (R_WG, p_WG)."""
+    R_WE, p_WE = R_WT @ R_TE, p_WT + R_WT @ p_TE
+    R_WG = R_WE @ R_GE.T
+    return R_WG, p_WE - R_WG @ p_GE
+
+
 def ee_in_target(R_TG: np.ndarray, p_TG: np.ndarray, R_GE: np.ndarray, p_GE: np.ndarray, nu_r: np.ndarray,
                  V_G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R_TE, p_TE, nu_e): E's pose in T and its inertial body twist nu_e = nu_r + Ad_{X_EG} V_G (in E), from E's

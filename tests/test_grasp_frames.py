@@ -14,7 +14,7 @@ from pydrake.multibody.math import SpatialMomentum, SpatialVelocity
 from ffdrake import grasp_frames as gf
 from ffdrake.conventions import rotation_from_rotation_vector
 from ffdrake.systems.common import pose_from_port, pose_to_port
-from ffdrake.systems.frames import GraspFrameChange
+from ffdrake.systems.frames import GraspFrameChange, MeasuredGrasp
 
 TOL = 1e-12
 
@@ -88,3 +88,21 @@ def test_the_system_moves_what_the_functions_move_and_waits_for_ready(draw):
     assert not system.GetOutputPort("ee_twist").Eval(ctx).any() and not system.GetOutputPort("h").Eval(ctx).any()
     with pytest.raises(ValueError, match="give 'T' or 'G'"):
         GraspFrameChange(RigidTransform(), to="W")
+
+
+def test_grasp_from_ee_agrees_with_drake(draw):
+    """X_WG from E's pose in T and in G: Drake's X_WT X_TE X_GE^-1, through the function and the system."""
+    for _ in range(5):
+        (R_WT, p_WT), (R_TE, p_TE), (R_GE, p_GE) = _pose(draw), _pose(draw), _pose(draw)
+        X_WT = RigidTransform(RotationMatrix(R_WT), p_WT)
+        X_WG = X_WT @ RigidTransform(RotationMatrix(R_TE), p_TE) @ RigidTransform(RotationMatrix(R_GE), p_GE).inverse()
+        R_WG, p_WG = gf.grasp_from_ee(R_WT, p_WT, R_TE, p_TE, R_GE, p_GE)
+        np.testing.assert_allclose(R_WG, X_WG.rotation().matrix(), atol=TOL)
+        np.testing.assert_allclose(p_WG, X_WG.translation(), atol=TOL)
+        system = MeasuredGrasp(X_WT)
+        context = system.CreateDefaultContext()
+        system.GetInputPort("ee_pose_T").FixValue(context, pose_to_port(R_TE, p_TE))
+        system.GetInputPort("ee_pose_G").FixValue(context, pose_to_port(R_GE, p_GE))
+        R, p = pose_from_port(system.GetOutputPort("grasp_pose").Eval(context))
+        np.testing.assert_allclose(R, R_WG, atol=TOL)
+        np.testing.assert_allclose(p, p_WG, atol=TOL)

@@ -72,3 +72,23 @@ class GraspFrameChange(LeafSystem):
 
     def _output(self, part: slice, context, output):
         output.get_mutable_value()[:] = self._cache.Eval(context).get_value()[part]
+
+
+class MeasuredGrasp(LeafSystem):
+    """G's pose in W measured by composing the camera's frame with the servicer's own estimate of E (grasp_frames.
+    grasp_from_ee): inputs `ee_pose_T` (X_TE, the navigation's) and `ee_pose_G` (X_GE, the camera's); output
+    `grasp_pose` (X_WG, layouts.POSE). Both inputs are read at the instant a frame is taken (before its delay)."""
+
+    def __init__(self, X_WT: RigidTransform):
+        super().__init__()
+        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
+        self._T = self.DeclareVectorInputPort("ee_pose_T", layouts.POSE.size)
+        self._G = self.DeclareVectorInputPort("ee_pose_G", layouts.POSE.size)
+        self.DeclareVectorOutputPort("grasp_pose", layouts.POSE.size, self._calc,
+                                     prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        R_TE, p_TE = pose_from_port(self._T.Eval(context))
+        R_GE, p_GE = pose_from_port(self._G.Eval(context))
+        output.get_mutable_value()[:] = pose_to_port(*gf.grasp_from_ee(self._R_WT, self._p_WT, R_TE, p_TE, R_GE,
+                                                                       p_GE))
