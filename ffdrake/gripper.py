@@ -15,6 +15,7 @@ F_G = [t; f] and on E's body with -F_G: a pair with net wrench zero about every 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -44,9 +45,10 @@ class GripperSettings:
     linear_velocity_m_s = 5 mm/s: a closing speed the joint absorbs with loads of tens of N (`load_bound`).
     angular_velocity_rad_s = 1 deg/s: the angular counterpart of 5 mm/s at a 0.3 m lever.
     dwell_s = 0.2 s: longer than two time constants of the tracking laws (~0.08 s at the paper's gains).
-    k_t = 1e5 N/m: a 20 N thrust deflects the joint by 0.2 mm; sqrt(k_t / 4.7 kg) h = 0.07 at h = 0.5 ms.
-    k_r = 2e3 N m/rad: 20 N m turns it by 10 mrad; sqrt(k_r / 5e-3 kg m^2) h = 0.32 at h = 0.5 ms (the last
-        link's inertia about its joint, 2 x conservative, see `reduced_mass_and_inertia`).
+    k_t = 1e5 N/m: a 20 N thrust deflects the joint by 0.2 mm; sqrt(k_t / 4.7 kg) h = 0.07 at h = 0.5 ms (4.7 kg,
+        the conservative reduced mass of the packaged servicer and target, `reduced_mass_and_inertia`).
+    k_r = 2e3 N m/rad: 20 N m turns it by 10 mrad; sqrt(k_r / 5e-3 kg m^2) h = 0.32 at h = 0.5 ms (5e-3 kg m^2,
+        half the last link's inertia about its joint: `reduced_mass_and_inertia` for the packaged servicer).
     d_t = 1e3 N s/m, d_r = 5 N m s/rad: damping ratios ~0.7 at those conservative reduced mass and inertia.
     check_rate_hz = 100 Hz: the dwell and the peak loads resolved to 10 ms.
     """
@@ -65,7 +67,7 @@ class GripperSettings:
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
+            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
                 raise GripperError(f"gripper setting {f.name} = {v!r}: give a positive finite number.")
 
 
