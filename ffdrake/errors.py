@@ -34,3 +34,7 @@ class UsageError(FfdrakeError):
 
 class VisualizeError(FfdrakeError):
     """A view that cannot be made (the message says what to do)."""
+
+
+class GripperError(FfdrakeError):
+    """Gripper settings that cannot be used (the message names the setting and what to do)."""

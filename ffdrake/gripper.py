@@ -22,7 +22,7 @@ import numpy as np
 from pydrake.math import RotationMatrix
 
 from ffdrake.conventions import cross
-from ffdrake.errors import FfdrakeError
+from ffdrake.errors import GripperError
 
 # The largest |lambda| h an explicit 3-stage third-order Runge-Kutta step (Drake's RungeKutta3Integrator, at a fixed
 # step h) is allowed for an eigenvalue lambda of the grasp's relative motion. The step's amplification is
@@ -30,10 +30,6 @@ from ffdrake.errors import FfdrakeError
 # real axis to |z| ~ 2.51; at |z| <= 0.5 the step is well inside both (|R(z)| <= 1 on that left half-disc) and its
 # local error |R(z) - exp(z)| <= exp(|z|) - R(|z|) < 3e-3: an oscillation is sampled by >= 12 steps per period.
 RK3_MAX_RATE_STEP = 0.5
-
-
-class GripperError(FfdrakeError):
-    """Gripper settings that cannot be used (the message names the setting and what to do)."""
 
 
 @dataclass(frozen=True)

@@ -224,6 +224,21 @@ GRASP_CACHE = Layout((("state", 13), ("R_WB", 9), ("R_WG", 9), ("p_WG", 3), ("V_
 GRASP_MOTION = Layout((("grasp_pose", POSE.size), ("grasp_twist", 6), ("grasp_acceleration", 6)))
 
 
+# The gripper's discrete state, its `status` output (systems.gripper.Gripper) (times in s, NaN until they happen).
+GRIPPER_STATUS = Layout(
+    (("closed", 1), ("tolerance_since", 1), ("close_time", 1), ("pose_at_close", POSE.size),
+     ("twist_at_close", 6), ("energy_at_close", 1), ("peak_force", 1), ("peak_torque", 1)),
+    {"closed": "1 once closed (never reopens), else 0",
+     "tolerance_since": "time since when E has held G within the tolerances at every check, NaN if not now [s]",
+     "close_time": "time of closing, NaN while open [s]",
+     "pose_at_close": "X_EG0, G's pose in E at closing (the joint's rest pose), a pose port [m; -]",
+     "twist_at_close": "G's motion relative to E's body at closing, [w; v] in W (gripper.relative_motion) "
+                       "[rad/s; m/s]",
+     "energy_at_close": "kinetic energy at closing above the locked motion's, T_rel of gripper.load_bound [J]",
+     "peak_force": "largest |f| of the joint at the checks since closing [N]",
+     "peak_torque": "largest |t| of the joint at the checks since closing [N m]"})
+
+
 def plant_state_with_target(n: int) -> Layout:
     """Drake's state of the plant holding the robot and then the target: positions (the robot's, the target's),
     then velocities (the robot's, the target's)."""

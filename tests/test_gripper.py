@@ -17,16 +17,17 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import gripper as gr
-from ffdrake.errors import FfdrakeError
+from ffdrake.errors import FfdrakeError, GripperError
 from ffdrake.models import target_path
 from ffdrake.plant import add_free_floating_plant
+from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.systems.common import pose_to_port
-from ffdrake.systems.gripper import STATUS, Gripper, grasp_mobility
+from ffdrake.systems.gripper import Gripper, grasp_mobility
 from ffdrake.target import start_state, target_body
 
 SETTINGS = gr.GripperSettings()
 Q0 = np.deg2rad([0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])
-AT = STATUS.slices
+AT = GRIPPER_STATUS.slices
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -311,9 +312,9 @@ def test_check_resolvable_refuses_a_stiff_joint_and_accepts_the_defaults():
     gr.check_resolvable(SETTINGS, mu, I, 0.5e-3)
     assert 20.0 / SETTINGS.k_t <= 0.25e-3
     stiff = gr.GripperSettings(k_t=1e4 * SETTINGS.k_t)
-    with pytest.raises(gr.GripperError, match=r"k_t = 1e\+09 N/m .* 5 ms step .* lower k_t"):
+    with pytest.raises(GripperError, match=r"k_t = 1e\+09 N/m .* 5 ms step .* lower k_t"):
         gr.check_resolvable(stiff, mu, I, 5e-3)
-    with pytest.raises(gr.GripperError, match="k_r"):
+    with pytest.raises(GripperError, match="k_r"):
         gr.check_resolvable(gr.GripperSettings(k_r=1e4 * SETTINGS.k_r), mu, I, 0.5e-3)
 
 

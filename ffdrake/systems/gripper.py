@@ -19,22 +19,9 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValuePro
 
 from ffdrake import gripper as gr
 from ffdrake import layouts
+from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.conventions import cross
 from ffdrake.systems.common import pose_from_port, pose_to_port
-
-# The gripper's discrete state, its `status` output (times in s, NaN until they happen).
-STATUS = layouts.Layout(
-    (("closed", 1), ("tolerance_since", 1), ("close_time", 1), ("pose_at_close", layouts.POSE.size),
-     ("twist_at_close", 6), ("energy_at_close", 1), ("peak_force", 1), ("peak_torque", 1)),
-    {"closed": "1 once closed (never reopens), else 0",
-     "tolerance_since": "time since when E has held G within the tolerances at every check, NaN if not now [s]",
-     "close_time": "time of closing, NaN while open [s]",
-     "pose_at_close": "X_EG0, G's pose in E at closing (the joint's rest pose), a pose port [m; -]",
-     "twist_at_close": "G's motion relative to E's body at closing, [w; v] in W (gripper.relative_motion) "
-                       "[rad/s; m/s]",
-     "energy_at_close": "kinetic energy at closing above the locked motion's, T_rel of gripper.load_bound [J]",
-     "peak_force": "largest |f| of the joint at the checks since closing [N]",
-     "peak_torque": "largest |t| of the joint at the checks since closing [N m]"})
 
 # The cache entry the outputs share: the joint's wrench on G ([t; f] in W at P) and P in E's and G's body frames.
 _CACHE = layouts.Layout((("F_G", 6), ("p_EbP", 3), ("p_GbP", 3)))
@@ -48,7 +35,7 @@ class Gripper(LeafSystem):
 
     Inputs: `body_poses`, `body_spatial_velocities` (abstract, from the plant). Outputs: `spatial_forces` (abstract
     list of two ExternallyAppliedSpatialForce, on G's body and on E's body, both at the joint's point P; zero while
-    open: feed them with the thrusters' into the plant's applied_spatial_force input), `status` (STATUS, the
+    open: feed them with the thrusters' into the plant's applied_spatial_force input), `status` (layouts.GRIPPER_STATUS, the
     discrete state) and `grasp_wrench` (6: the joint's [torque; force] on G's body, in W, the torque about P)."""
 
     def __init__(self, plant: MultibodyPlant, ee_frame: Frame, grasp_frame: Frame, settings: gr.GripperSettings):
@@ -64,8 +51,8 @@ class Gripper(LeafSystem):
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._velocities = self.DeclareAbstractInputPort("body_spatial_velocities",
                                                          AbstractValue.Make([SpatialVelocity()]))
-        x0 = np.zeros(STATUS.size)
-        at = STATUS.slices
+        x0 = np.zeros(GRIPPER_STATUS.size)
+        at = GRIPPER_STATUS.slices
         x0[at["tolerance_since"]] = x0[at["close_time"]] = math.nan
         x0[at["pose_at_close"]] = pose_to_port(np.eye(3), np.zeros(3))
         state = self.DeclareDiscreteState(x0)
@@ -103,7 +90,7 @@ class Gripper(LeafSystem):
     def _calc(self, context: Context, value) -> None:
         y = value.get_mutable_value().get_mutable_value()
         s = context.get_discrete_state_vector().value()
-        at = STATUS.slices
+        at = GRIPPER_STATUS.slices
         if not s[at["closed"]][0]:
             y[:] = 0.0
             return
@@ -127,7 +114,7 @@ class Gripper(LeafSystem):
 
     def _update(self, context: Context, discrete_state) -> None:
         s = np.array(context.get_discrete_state_vector().value())
-        at = STATUS.slices
+        at = GRIPPER_STATUS.slices
         if s[at["closed"]][0]:
             F = self._cache.Eval(context).get_value()[_CACHE.slices["F_G"]]
             s[at["peak_torque"]] = max(s[at["peak_torque"]][0], np.linalg.norm(F[0:3]))
