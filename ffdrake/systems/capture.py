@@ -1,0 +1,72 @@
+"""The switch at the grasp: what the gripper's closing changes in a scenario's Diagram. Before it the tracking law
+drives the arm and the momentum manager holds the servicer's momentum at its command; from the first tick after
+it the post-capture law drives the arm and the manager brings the joined momentum to zero. Drake's PortSwitch
+passes one of two inputs; `GraspSelector` tells it which, from the gripper's status; `LatchAtGrasp` holds a signal
+as it was at the grasp (the joints the post-capture law holds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPortIndex, LeafSystem, OutputPort
+from pydrake.systems.primitives import PortSwitch
+
+BEFORE, AFTER = "before_grasp", "after_grasp"
+
+
+class GraspSelector(LeafSystem):
+    """Input `status` (the gripper's status vector, whose entry `closed_index` is 1 once it has closed); abstract
+    output `selector`: the PortSwitch input index of `after` once closed, of `before` until then."""
+
+    def __init__(self, status_size: int, closed_index: int, before: InputPortIndex, after: InputPortIndex):
+        super().__init__()
+        self._k, self._before, self._after = int(closed_index), before, after
+        self._status = self.DeclareVectorInputPort("status", status_size)
+        self.DeclareAbstractOutputPort("selector", lambda: AbstractValue.Make(InputPortIndex(0)), self._calc,
+                                       prerequisites_of_calc={self._status.ticket()})
+
+    def _calc(self, context, output):
+        closed = self._status.Eval(context)[self._k] > 0.5
+        output.set_value(self._after if closed else self._before)
+
+
+def add_grasp_switch(builder: DiagramBuilder, name: str, status: OutputPort, closed_index: int,
+                     before: OutputPort, after: OutputPort) -> OutputPort:
+    """A PortSwitch `name` passing `before` until the gripper's `status` says closed, `after` from then on (both
+    vector ports of one size); its output port."""
+    switch = builder.AddNamedSystem(name, PortSwitch(before.size()))
+    first, second = switch.DeclareInputPort(BEFORE), switch.DeclareInputPort(AFTER)
+    selector = builder.AddNamedSystem(f"{name}_selector", GraspSelector(status.size(), closed_index,
+                                                                        first.get_index(), second.get_index()))
+    builder.Connect(status, selector.GetInputPort("status"))
+    builder.Connect(selector.GetOutputPort("selector"), switch.get_port_selector_input_port())
+    builder.Connect(before, first)
+    builder.Connect(after, second)
+    return switch.get_output_port()
+
+
+class LatchAtGrasp(LeafSystem):
+    """Input `value` (size) latched at the first update at or after the gripper's closing (`status` entry
+    `closed_index`), sampled at `rate_hz`; output `value`: the latched value (zero before the grasp). State:
+    [latched (1); value (size)]."""
+
+    def __init__(self, size: int, status_size: int, closed_index: int, rate_hz: float):
+        super().__init__()
+        self._k = int(closed_index)
+        self._value = self.DeclareVectorInputPort("value", size)
+        self._status = self.DeclareVectorInputPort("status", status_size)
+        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(1 + size)))
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
+        self.DeclareVectorOutputPort("value", size, self._calc, prerequisites_of_calc={self.xd_ticket()})
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value()
+        if x[0] or not self._status.Eval(context)[self._k] > 0.5:
+            return
+        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()
+        out[0] = 1.0
+        out[1:] = self._value.Eval(context)
+
+    def _calc(self, context, output):
+        output.get_mutable_value()[:] = context.get_discrete_state(self._state).get_value()[1:]
