@@ -1,0 +1,125 @@
+"""Detumbling after capture as Drake systems: the computed-torque joint hold (ffdrake.detumble.joint_hold_torque),
+the joined momentum h_J that the momentum manager drives to zero, and the joint torque limits read from the model.
+
+Conventions: the paper's (ffdrake.detumble): q, qdot (n); base_pose X_TB and grasp X_EG0 as pose ports
+(layouts.POSE: [p; R column-major]); base_twist nu_b = [v_b; w_b] in B; wrench F_b = [force; torque about Bo] in
+B; h_J = [linear; angular about To] in T.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from ffdrake import detumble as dt
+from ffdrake import layouts
+from ffdrake.dynamics import RobotModel
+from ffdrake.fast import FastModel
+from ffdrake.plant import FreeFloatingPlant
+from ffdrake.systems.common import pose_from_port
+from ffdrake.target import TargetBody
+
+
+def detumble_inputs(n: int) -> layouts.Layout:
+    """The inputs of DetumbleController, in order (JoinedMomentum reads the same but `wrench` and `q_hold`)."""
+    return layouts.Layout((("q", n), ("qdot", n), ("base_pose", layouts.POSE.size), ("base_twist", 6),
+                           ("wrench", 6), ("grasp", layouts.POSE.size), ("q_hold", n)))
+
+
+MOMENTUM_INPUTS = ("q", "qdot", "base_pose", "base_twist", "grasp")
+
+
+def joint_torque_limits(ffp: FreeFloatingPlant) -> np.ndarray:
+    """tau_max (n) [N m]: each joint's effort limit (the SDF's <effort>, Drake's JointActuator.effort_limit; inf for
+    an actuator without one), in the order of q."""
+    plant = ffp.plant
+    limits = np.full(ffp.n, np.inf)
+    for k in plant.GetJointActuatorIndices(ffp.instance):
+        actuator = plant.get_joint_actuator(k)
+        limits[actuator.joint().position_start() - 7] = actuator.effort_limit()
+    return limits
+
+
+class _Joined(LeafSystem):
+    """The ports and the payload cache shared by the detumble systems: M_P of the `grasp` port, recomputed only when
+    the grasp changes."""
+
+    def __init__(self, model: RobotModel, body: TargetBody, names: tuple[str, ...]):
+        super().__init__()
+        self._model, self._body = model, body
+        self._fast = FastModel(model)
+        inputs = detumble_inputs(model.n)
+        self._in = {name: self.DeclareVectorInputPort(name, size) for name, _, size in inputs if name in names}
+        payload = AbstractValue.Make(np.zeros((6, 6)))
+        self._payload = self.DeclareCacheEntry("payload", ValueProducer(allocate=payload.Clone,
+                                                                        calc=self._calc_payload),
+                                               {self._in["grasp"].ticket()})
+
+    def _calc_payload(self, context, value):
+        R_EG, p_EG = pose_from_port(self._in["grasp"].Eval(context))
+        value.set_value(dt.payload_inertia(self._body, R_EG, p_EG))
+
+    def _state(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(R_TB, p_TB, q, v) from the ports (v = [nu_b; qdot], paper order)."""
+        R_TB, p_TB = pose_from_port(self._in["base_pose"].Eval(context))
+        q = self._in["q"].Eval(context)
+        v = np.concatenate([self._in["base_twist"].Eval(context), self._in["qdot"].Eval(context)])
+        return np.ascontiguousarray(R_TB), p_TB, q, v
+
+
+class DetumbleController(_Joined):
+    """The computed-torque joint hold with thruster momentum dumping (ffdrake.detumble): the joints follow qdd_des =
+    -K_p (q - q_hold) - K_d qdot while the thrusters give the base wrench F_b, the torques solved from the joined
+    system's dynamics (J1) with the terms of ffdrake.fast (FastModel.terms) and clipped to +-tau_max.
+
+    Inputs (detumble_inputs): `q` (n) [rad], `qdot` (n) [rad/s], `base_pose` (12, X_TB), `base_twist` (6, nu_b in
+    B), `wrench` (6, F_b in B at Bo), `grasp` (12, X_EG0) and `q_hold` (n) [rad]. Outputs: `tau` (n) [N m] and
+    `saturated` (1): 1 when any joint's torque was clipped at this evaluation, else 0. Raises
+    SingularConfigurationError where FastModel.terms does (the arm at the edge of Q)."""
+
+    def __init__(self, model: RobotModel, body: TargetBody, tau_max: np.ndarray,
+                 gains: dt.HoldGains = dt.HoldGains()):
+        super().__init__(model, body, tuple(detumble_inputs(model.n).names))
+        n = model.n
+        self._tau_max = np.asarray(tau_max, dtype=float)
+        if self._tau_max.shape != (n,) or not np.all(self._tau_max > 0):
+            raise ValueError(f"tau_max {self._tau_max.tolist()}: give {n} positive joint torque limits [N m].")
+        self._gains = gains
+        law = AbstractValue.Make(BasicVector(n + 1))
+        self._law = self.DeclareCacheEntry("law", ValueProducer(allocate=law.Clone, calc=self._calc_law),
+                                           {self.all_input_ports_ticket()})
+        self.DeclareVectorOutputPort("tau", n, self._calc_tau, prerequisites_of_calc={self._law.ticket()})
+        self.DeclareVectorOutputPort("saturated", 1, self._calc_saturated,
+                                     prerequisites_of_calc={self._law.ticket()})
+
+    def _calc_law(self, context, value):
+        R_TB, p_TB, q, v = self._state(context)
+        t = self._fast.terms(R_TB, p_TB, q, v)
+        H_J, c_J = dt.joined_dynamics(t["H"], t["S"], t["J"], t["J_dot"], v, self._payload.Eval(context))
+        out = dt.joint_hold_torque(H_J, c_J, self._in["wrench"].Eval(context), q, v[6:],
+                                   self._in["q_hold"].Eval(context), self._gains, self._tau_max)
+        y = value.get_mutable_value().get_mutable_value()
+        y[:-1] = out.tau
+        y[-1] = float(out.saturated)
+
+    def _calc_tau(self, context, output):
+        output.get_mutable_value()[:] = self._law.Eval(context).get_value()[:-1]
+
+    def _calc_saturated(self, context, output):
+        output.get_mutable_value()[:] = self._law.Eval(context).get_value()[-1:]
+
+
+class JoinedMomentum(_Joined):
+    """h_J (J2) of ffdrake.detumble: the joined momentum [linear; angular about To] in T, for the momentum manager's
+    `h` input. Inputs `q`, `qdot`, `base_pose`, `base_twist`, `grasp` as DetumbleController's; output `h` (6)
+    [kg m/s; kg m^2/s]. J and H's first six rows from FastModel.joint_terms (q alone)."""
+
+    def __init__(self, model: RobotModel, body: TargetBody):
+        super().__init__(model, body, MOMENTUM_INPUTS)
+        self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        R_TB, p_TB, q, v = self._state(context)
+        T, _, _ = self._fast.joint_terms(q)
+        output.SetFromVector(dt.joined_momentum(R_TB, p_TB, T[6:12], T[0:6], v, self._payload.Eval(context)))

@@ -1,0 +1,378 @@
+"""ffdrake.detumble and ffdrake.systems.detumble against Drake's dynamics of the joined system: a plant of the servicer
+with the target's body WELDED to E at X_EP = X_EG0 X_GP (an independent computation of H_J, c_J, the forward
+dynamics and the momentum); the closed loop with Drake's Propeller; minimum_duration on a case done by hand.
+
+Conventions: Drake's velocities [w_WB_W; v_WBo_W; qdot], the paper's v = [v_b; w_b; qdot] (base body twist in B).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
+
+from ffdrake import detumble as dt
+from ffdrake import dynamics as dyn
+from ffdrake.conventions import base_velocity_map, rotation_from_quaternion, spatial_momentum_to_paper
+from ffdrake.errors import ScenarioError
+from ffdrake.models import model_path, target_path
+from ffdrake.momentum_management import MomentumGains
+from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
+from ffdrake.systems.common import pose_to_port
+from ffdrake.systems.detumble import DetumbleController, JoinedMomentum, detumble_inputs, joint_torque_limits
+from ffdrake.systems.thrusters import add_thrusters
+from ffdrake.target import target_body
+from ffdrake.thrusters import faces12
+
+N_STATES = 3
+# CLOSED_FORM: two closed-form double-precision evaluations (ffdrake's Jacobian sums plus the payload's 6 x 6 terms,
+#   Drake's recursive algorithms on the welded plant) of O(1e2-1e4) matrices; rounding ~1e-15 relative times the
+#   condition of H_Jb's solve (~1e3) in the law (measured <= 4e-15 for H_J, c_J, h_J): 1e-9 leaves >= 1e5 of margin
+#   and is ~8 orders below a missing term (without the gyroscopic term c_J is off by 0.26-3.4 relative here).
+CLOSED_FORM = 1e-9
+
+
+def rel_err(actual, expected) -> float:
+    return float(np.linalg.norm(np.asarray(actual) - np.asarray(expected)) / np.linalg.norm(expected))
+
+
+def small_pose(rng) -> tuple[np.ndarray, np.ndarray]:
+    """A random X_EG0 near the identity: a rotation of ~0.1 rad about a random axis, an offset of ~3 cm."""
+    R = dyn.rotation_from_axis_angle(*_axis_angle(rng.normal(scale=0.1, size=3)))
+    return R, rng.normal(scale=0.03, size=3)
+
+
+def _axis_angle(w):
+    return w / np.linalg.norm(w), float(np.linalg.norm(w))
+
+
+class Welded:
+    """The servicer (free_floating_7dof) with the target's body welded to E at X_EP = X_EG0 X_GP, in a plain
+    MultibodyPlant (continuous, zero gravity) added to `builder` if given."""
+
+    def __init__(self, R_EG, p_EG, builder: DiagramBuilder | None = None):
+        self.body = target_body(target_path("target_satellite"))
+        plant = MultibodyPlant(0.0)
+        if builder is not None:
+            builder.AddNamedSystem("plant", plant)
+        parser = Parser(plant)
+        (self.robot,) = parser.AddModels(str(model_path("free_floating_7dof")))
+        (self.target,) = parser.AddModels(str(target_path("target_satellite")))
+        X_EG = RigidTransform(RotationMatrix(R_EG), p_EG)
+        X_PG = RigidTransform(RotationMatrix(self.body.R_BG), self.body.p_BG)
+        plant.WeldFrames(plant.GetFrameByName("ee", self.robot),
+                         plant.GetBodyByName(self.body.body, self.target).body_frame(), X_EG @ X_PG.inverse())
+        plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))
+        plant.Finalize()
+        self.plant = plant
+        self.ffp = FreeFloatingPlant(plant, None, self.robot, None, "ee", "", target=self.target)
+        self.n = self.ffp.n
+        self.base = self.ffp.base_body()
+
+    def set_state(self, ctx, R_WB, p_WB, q, v) -> None:
+        """Drake's state from the paper's: [quat_WB; p_WB; q], [R_WB w_b; R_WB v_b; qdot]."""
+        self.plant.SetPositions(ctx, np.concatenate([RotationMatrix(R_WB).ToQuaternion().wxyz(), p_WB, q]))
+        self.plant.SetVelocities(ctx, np.concatenate([R_WB @ v[3:6], R_WB @ v[0:3], v[6:]]))
+
+    def momentum_T(self, ctx, X_WT: RigidTransform) -> np.ndarray:
+        """Drake's momentum of servicer and target about To, in T: [linear; angular]."""
+        h = self.plant.CalcSpatialMomentumInWorldAboutPoint(ctx, X_WT.translation())
+        return spatial_momentum_to_paper(X_WT.rotation().matrix(), h.rotational(), h.translational())
+
+
+@pytest.fixture
+def cases(robot7, draw):
+    """Per state: the welded plant at a random grasp, the Drake context, the state and a random X_WT (seeded)."""
+    out = []
+    for _ in range(N_STATES):
+        R_EG, p_EG = small_pose(draw.rng)
+        w = Welded(R_EG, p_EG)
+        R, p, q, v = draw.state(robot7.model)
+        ctx = w.plant.CreateDefaultContext()
+        w.set_state(ctx, R, p, q, v)
+        X_WT = RigidTransform(RotationMatrix(draw.rotation()), draw.rng.normal(scale=2.0, size=3))
+        out.append(dict(w=w, ctx=ctx, R=R, p=p, q=q, v=v, X_WT=X_WT, R_EG=R_EG, p_EG=p_EG,
+                        M_P=dt.payload_inertia(w.body, R_EG, p_EG)))
+    return out
+
+
+def reference_terms(model, c):
+    """H, S, J, J_dot of ffdrake.dynamics at the case's state (in T) and the joined (H_J, c_J)."""
+    R_TB, p_TB = X_TB_from_world(c["X_WT"], c["R"], c["p"])
+    kin = model.kinematics(R_TB, p_TB, c["q"], c["v"])
+    H, S, J, Jd = dyn.mass_matrix(kin), dyn.coriolis_matrix(kin), dyn.ee_jacobian(kin), dyn.ee_jacobian_dot(kin)
+    return R_TB, p_TB, H, J, dt.joined_dynamics(H, S, J, Jd, c["v"], c["M_P"])
+
+
+def test_payload_inertia_equals_drakes_spatial_inertia(cases):
+    """M_P against Drake's SpatialInertia of the welded body about Eo in E (angular first there)."""
+    for c in cases:
+        w = c["w"]
+        M = w.plant.GetBodyByName(w.body.body, w.target).CalcSpatialInertiaInBodyFrame(c["ctx"])
+        X_EP = w.plant.GetBodyByName(w.body.body, w.target).body_frame().CalcPose(
+            c["ctx"], w.plant.GetFrameByName("ee", w.robot))
+        M_E = M.ReExpress(X_EP.rotation()).Shift(-X_EP.translation()).CopyToFullMatrix6()  # about Eo, in E
+        swap = np.block([[np.zeros((3, 3)), np.eye(3)], [np.eye(3), np.zeros((3, 3))]])
+        assert rel_err(c["M_P"], swap @ M_E @ swap) < CLOSED_FORM
+
+
+def test_joined_dynamics_equal_drakes_welded_plant(robot7, cases):
+    """H_J = P M_drake P^T and c_J = P C_drake + P M_drake Pdot^T v (test_dynamics derives the map) to 1e-9."""
+    for c in cases:
+        w, ctx, v = c["w"], c["ctx"], c["v"]
+        P = base_velocity_map(c["R"], w.n)
+        M_d, C_d = w.plant.CalcMassMatrix(ctx), w.plant.CalcBiasTerm(ctx)
+        Pdot_T_v = np.concatenate([np.zeros(3), c["R"] @ np.cross(v[3:6], v[0:3]), np.zeros(w.n)])
+        _, _, H, J, (H_J, c_J) = reference_terms(robot7.model, c)
+        assert rel_err(H_J, P @ M_d @ P.T) < CLOSED_FORM
+        assert rel_err(c_J, P @ C_d + P @ M_d @ Pdot_T_v) < CLOSED_FORM
+        assert np.linalg.norm(J.T @ c["M_P"] @ J) > 0.1 * np.linalg.norm(H)  # the payload matters here
+
+
+def _forward_qdd(w: Welded, ctx, R_WB, tau, F_b) -> np.ndarray:
+    """Drake's joint accelerations of the welded plant under the actuation tau and the base wrench F_b (in B at
+    Bo, paper order) applied as an ExternallyAppliedSpatialForce."""
+    ctx = ctx.Clone()
+    w.plant.get_actuation_input_port().FixValue(ctx, tau)
+    force = ExternallyAppliedSpatialForce()
+    force.body_index = w.base.index()
+    force.p_BoBq_B = np.zeros(3)
+    force.F_Bq_W = SpatialForce(R_WB @ F_b[3:], R_WB @ F_b[:3])
+    w.plant.get_applied_spatial_force_input_port().FixValue(ctx, [force])
+    xdot = w.plant.EvalTimeDerivatives(ctx).CopyToVector()
+    return xdot[-w.n:]
+
+
+def test_joint_hold_gives_qdd_des_under_drakes_forward_dynamics(robot7, cases):
+    """The law's tau with a random F_b, applied to the welded plant: Drake's qdd = qdd_des (1e-9 relative)."""
+    rng = np.random.default_rng(3)
+    gains = dt.HoldGains(k_p=4.0, k_d=4.0)
+    for c in cases:
+        _, _, _, _, (H_J, c_J) = reference_terms(robot7.model, c)
+        F_b = np.concatenate([rng.normal(scale=20.0, size=3), rng.normal(scale=10.0, size=3)])
+        q_hold = c["q"] + rng.normal(scale=0.05, size=c["w"].n)
+        tau_max = joint_torque_limits(c["w"].ffp)
+        out = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
+        assert not out.saturated
+        qdd = _forward_qdd(c["w"], c["ctx"], c["R"], out.tau, F_b)
+        assert rel_err(qdd, out.qdd_des) < CLOSED_FORM
+        # clipped: the flag, and the torques at the bounds
+        small = 0.5 * np.abs(out.tau).max() * np.ones(c["w"].n)
+        clipped = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, small)
+        assert clipped.saturated and np.all(np.abs(clipped.tau) <= small)
+
+
+def test_joint_torque_limits_are_the_sdf_efforts(cases):
+    assert np.array_equal(joint_torque_limits(cases[0]["w"].ffp), np.full(7, 1e6))
+
+
+def test_joined_momentum_equals_drakes(robot7, cases):
+    """h_J (J2) against Drake's momentum of the welded plant about To in T (1e-9); and the joined CoM."""
+    for c in cases:
+        R_TB, p_TB, H, J, (H_J, _) = reference_terms(robot7.model, c)
+        h_J = dt.joined_momentum(R_TB, p_TB, H[:6], J, c["v"], c["M_P"])
+        assert rel_err(h_J, c["w"].momentum_T(c["ctx"], c["X_WT"])) < CLOSED_FORM
+        m, p_TC = dt.joined_com(R_TB, p_TB, H_J)
+        X_WT, plant = c["X_WT"], c["w"].plant
+        p_WC = plant.CalcCenterOfMassPositionInWorld(c["ctx"])
+        assert abs(m - plant.CalcTotalMass(c["ctx"])) < 1e-9 * m
+        assert rel_err(p_TC, X_WT.inverse().multiply(p_WC)) < CLOSED_FORM
+
+
+def _fixed_inputs(system, ctx, c, R_TB, p_TB, F_b, q_hold):
+    values = {"q": c["q"], "qdot": c["v"][6:], "base_pose": pose_to_port(R_TB, p_TB), "base_twist": c["v"][:6],
+              "wrench": F_b, "grasp": pose_to_port(c["R_EG"], c["p_EG"]), "q_hold": q_hold}
+    for name in detumble_inputs(c["w"].n).names:
+        if system.HasInputPort(name):
+            system.GetInputPort(name).FixValue(ctx, values[name])
+
+
+def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
+    """DetumbleController (FastModel's terms) and JoinedMomentum against the reference functions (ffdrake.dynamics)
+    to 1e-9; prints the controller's cost per evaluation."""
+    c = cases[0]
+    R_TB, p_TB, H, J, (H_J, c_J) = reference_terms(robot7.model, c)
+    F_b, q_hold = np.array([5.0, -3.0, 2.0, 1.0, 0.5, -2.0]), c["q"] + 0.01
+    gains = dt.HoldGains()
+    tau_max = joint_torque_limits(c["w"].ffp)
+    law = DetumbleController(robot7.model, c["w"].body, tau_max, gains)
+    ctx = law.CreateDefaultContext()
+    _fixed_inputs(law, ctx, c, R_TB, p_TB, F_b, q_hold)
+    expected = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
+    assert rel_err(law.GetOutputPort("tau").Eval(ctx), expected.tau) < CLOSED_FORM
+    assert law.GetOutputPort("saturated").Eval(ctx)[0] == 0.0
+    hm = JoinedMomentum(robot7.model, c["w"].body)
+    hctx = hm.CreateDefaultContext()
+    _fixed_inputs(hm, hctx, c, R_TB, p_TB, F_b, q_hold)
+    assert rel_err(hm.GetOutputPort("h").Eval(hctx), dt.joined_momentum(R_TB, p_TB, H[:6], J, c["v"], c["M_P"])) \
+        < CLOSED_FORM
+    port = law.GetInputPort("q")
+    k, t0 = 200, time.perf_counter()
+    for i in range(k):
+        port.FixValue(ctx, c["q"] + 1e-9 * i)  # a new q each time: the law's cache entry is recomputed
+        law.GetOutputPort("tau").Eval(ctx)
+    print(f"\nDetumbleController: {1e6 * (time.perf_counter() - t0) / k:.0f} us per evaluation")
+
+
+def test_minimum_duration_on_a_hand_case():
+    """faces12 with f_max = 10 N on a 1 m cube (lever 0.4 m): forces up to 20 N and torques up to 8 N m along
+    each axis, F = 20 sqrt(3) N and N = 8 sqrt(3) N m at the corners. The CoM at To, the base at d = 1 m:
+    h = [p; L] with p = (60, 0, 0) N s and L = (0, 0, 100) N m s about To = C: |p| / F = 1.732 s and |L| / (N + d F)
+    = 100 / (28 sqrt(3)) = 2.062 s, so 2.062 s; with the CoM moved to (0, 1, 0) the angular momentum about C is
+    L - p_TC x p = (0, 0, 160), 3.299 s."""
+    layout = faces12(1.0, 10.0)
+    h = np.array([60.0, 0.0, 0.0, 0.0, 0.0, 100.0])
+    t = dt.minimum_duration(h, layout, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    assert abs(t - 100.0 / (28.0 * np.sqrt(3.0))) < 1e-6
+    t_moved = dt.minimum_duration(h, layout, np.array([0.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]))
+    assert abs(t_moved - 160.0 / (28.0 * np.sqrt(3.0))) < 1e-6
+    assert abs(dt.minimum_duration(np.array([60.0, 0, 0, 0, 0, 0]), layout, np.zeros(3), np.zeros(3))
+               - 3.0 / np.sqrt(3.0)) < 1e-6
+    dt.check_duration(2.1, t)
+    with pytest.raises(ScenarioError, match=r"duration_s = 2 s is shorter than the 2.06 s"):
+        dt.check_duration(2.0, t)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The closed loop: the welded plant, Drake's Propeller, the momentum manager on h_J, the law at 2 kHz.
+
+
+class WeldedTruth(LeafSystem):
+    """The welded plant's state in the ports of the detumble systems and the momentum manager (from the robot's
+    Drake state, T at X_WT): `q`, `qdot`, `base_pose` (X_TB), `base_twist` (nu_b in B), `ee_pose` (X_TE)."""
+
+    def __init__(self, model: dyn.RobotModel, X_WT: RigidTransform):
+        super().__init__()
+        n = model.n
+        self._model, self._X_WT = model, X_WT
+        self._x = self.DeclareVectorInputPort("x", 13 + 2 * n)
+        at = {"q": slice(7, 7 + n), "qdot": slice(13 + n, 13 + 2 * n)}
+        for name in ("q", "qdot"):
+            self.DeclareVectorOutputPort(name, n, lambda ctx, out, s=at[name]: out.SetFromVector(
+                self._x.Eval(ctx)[s]), prerequisites_of_calc={self._x.ticket()})
+        self.DeclareVectorOutputPort("base_pose", 12, self._pose, prerequisites_of_calc={self._x.ticket()})
+        self.DeclareVectorOutputPort("base_twist", 6, self._twist, prerequisites_of_calc={self._x.ticket()})
+        self.DeclareVectorOutputPort("ee_pose", 12, self._ee, prerequisites_of_calc={self._x.ticket()})
+
+    def _base(self, ctx):
+        x = self._x.Eval(ctx)
+        return X_TB_from_world(self._X_WT, rotation_from_quaternion(x[0:4]), x[4:7])
+
+    def _pose(self, ctx, out):
+        out.SetFromVector(pose_to_port(*self._base(ctx)))
+
+    def _twist(self, ctx, out):
+        x = self._x.Eval(ctx)
+        n, R = self._model.n, rotation_from_quaternion(x[0:4])
+        out.SetFromVector(np.concatenate([R.T @ x[10 + n:13 + n], R.T @ x[7 + n:10 + n]]))
+
+    def _ee(self, ctx, out):
+        R_TB, p_TB = self._base(ctx)
+        R_BE, p_BE = self._model.ee_pose_in_base(self._x.Eval(ctx)[7:7 + self._model.n])
+        out.SetFromVector(pose_to_port(R_TB @ R_BE, p_TB + R_TB @ p_BE))
+
+
+LOOP_S = 20.0
+F_MAX = 50.0  # N: 100 N and 46.8 N m along each axis
+
+
+@pytest.fixture(scope="module")
+def closed_loop(robot7):
+    """20 s of the loop from the packaged paper state (q0, the paper's base twist, qdot = 0) plus a rigid 2 deg/s
+    tumble of the joined system about its CoM (axis [1, 0.6, 0.3] in W), the grasp X_EG0 near the identity."""
+    model = robot7.model
+    rng = np.random.default_rng(11)
+    R_EG, p_EG = small_pose(rng)
+    builder = DiagramBuilder()
+    w = Welded(R_EG, p_EG, builder)
+    q0 = np.deg2rad([0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])
+    nu_b = np.concatenate([1e-3 * np.array([-2.0, 1.0, 53.0]), np.deg2rad([-0.2, -3.3, 0.2])])
+    ctx = w.plant.CreateDefaultContext()
+    w.set_state(ctx, np.eye(3), np.zeros(3), q0, np.concatenate([nu_b, np.zeros(7)]))
+    p_WC = w.plant.CalcCenterOfMassPositionInWorld(ctx)
+    axis = np.array([1.0, 0.6, 0.3]) / np.linalg.norm([1.0, 0.6, 0.3])
+    w_tumble = np.deg2rad(2.0) * axis
+    v0 = np.concatenate([nu_b + np.concatenate([np.cross(w_tumble, -p_WC), w_tumble]), np.zeros(7)])
+    X_WT = RigidTransform()
+    layout = faces12(f_max=F_MAX)
+    truth = builder.AddNamedSystem("truth", WeldedTruth(model, X_WT))
+    builder.Connect(w.plant.get_state_output_port(w.robot), truth.GetInputPort("x"))
+    grasp = builder.AddNamedSystem("grasp", ConstantVectorSource(pose_to_port(R_EG, p_EG)))
+    hold = builder.AddNamedSystem("q_hold", ConstantVectorSource(q0))
+    law = builder.AddNamedSystem("law", DetumbleController(model, w.body, joint_torque_limits(w.ffp)))
+    h_J = builder.AddNamedSystem("h_J", JoinedMomentum(model, w.body))
+    for system in (law, h_J):
+        for name in ("q", "qdot", "base_pose", "base_twist"):
+            builder.Connect(truth.GetOutputPort(name), system.GetInputPort(name))
+        builder.Connect(grasp.get_output_port(), system.GetInputPort("grasp"))
+    builder.Connect(hold.get_output_port(), law.GetInputPort("q_hold"))
+    ports = add_thrusters(builder, w.ffp, model, layout, MomentumGains(1.0, 1.0), X_WT, rate_hz=100.0)
+    builder.Connect(truth.GetOutputPort("q"), ports.manager.GetInputPort("q"))
+    builder.Connect(truth.GetOutputPort("ee_pose"), ports.manager.GetInputPort("ee_pose"))
+    builder.Connect(h_J.GetOutputPort("h"), ports.manager.GetInputPort("h"))
+    builder.Connect(ports.wrench, law.GetInputPort("wrench"))
+    zoh = builder.AddNamedSystem("tau_hold", ZeroOrderHold(1.0 / 2000.0, model.n))
+    builder.Connect(law.GetOutputPort("tau"), zoh.get_input_port())
+    builder.Connect(zoh.get_output_port(), w.plant.get_actuation_input_port())
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    root = sim.get_mutable_context()
+    pc = w.plant.GetMyMutableContextFromRoot(root)
+    w.set_state(pc, np.eye(3), np.zeros(3), q0, v0)
+    integrator = sim.get_mutable_integrator()
+    integrator.set_target_accuracy(1e-10)
+    integrator.set_maximum_step_size(5e-4)
+    h0 = w.momentum_T(pc, X_WT)
+    t_min = dt.minimum_duration(h0, layout, X_WT.inverse().multiply(w.plant.CalcCenterOfMassPositionInWorld(pc)),
+                                np.zeros(3))
+    samples, t = [], 0.0
+    sim.Initialize()
+    while t < LOOP_S - 1e-9:
+        t = min(t + 0.5, LOOP_S)
+        sim.AdvanceTo(t)
+        q = w.plant.GetPositions(pc, w.robot)[7:]
+        samples.append((t, w.momentum_T(pc, X_WT), np.abs(q - q0).max(),
+                        w.plant.CalcCenterOfMassPositionInWorld(pc)))
+    return dict(h0=h0, samples=samples, t_min=t_min, thrust_momentum=ports.thrust_momentum.Eval(root),
+                p_WC0=p_WC)
+
+
+def _about_com(h, p_TC):
+    return np.concatenate([h[:3], h[3:] - np.cross(p_TC, h[:3])])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_closed_loop_brings_the_joined_system_to_rest(closed_loop):
+    """The joined momentum (linear, and angular about the joined CoM) below 1 % of its initial value at the end;
+    the joints within 1e-3 rad of q_hold throughout; the run was longer than minimum_duration's bound."""
+    h0, samples = closed_loop["h0"], closed_loop["samples"]
+    t_end, h_end, _, p_WC = samples[-1]
+    c0 = _about_com(h0, closed_loop["p_WC0"])
+    c1 = _about_com(h_end, p_WC)
+    print(f"\nt_min {closed_loop['t_min']:.2f} s; |p| {np.linalg.norm(c0[:3]):.1f} -> {np.linalg.norm(c1[:3]):.2e}, "
+          f"|L_C| {np.linalg.norm(c0[3:]):.1f} -> {np.linalg.norm(c1[3:]):.2e}; "
+          f"max |q - q_hold| {max(s[2] for s in samples):.2e} rad")
+    assert closed_loop["t_min"] < t_end
+    assert np.linalg.norm(c1[:3]) < 0.01 * np.linalg.norm(c0[:3])
+    assert np.linalg.norm(c1[3:]) < 0.01 * np.linalg.norm(c0[3:])
+    assert max(s[2] for s in samples) < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_closed_loop_momentum_changes_by_the_thrust_impulse(closed_loop):
+    """h_J(t_end) - h_J(0) (Drake's momentum of the welded plant about To in T) equals the integral of the thrust
+    wrench moved to To (WrenchInTarget, integrated): 1e-8 relative to |h_J(0)| (linear and angular apart)."""
+    h0, (_, h_end, _, _) = closed_loop["h0"], closed_loop["samples"][-1]
+    d = h_end - h0 - closed_loop["thrust_momentum"]
+    assert np.linalg.norm(d[:3]) < 1e-8 * np.linalg.norm(h0[:3])
+    assert np.linalg.norm(d[3:]) < 1e-8 * np.linalg.norm(h0[3:])
