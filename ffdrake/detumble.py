@@ -25,8 +25,8 @@ With nu_e' = J v' + J' v (the time derivative of (3)):
 
 in the servicer's coordinates, partitioned as (2): H_J = [[H_Jb, H_Jbm], [H_Jbm^T, H_Jm]], c_J = [c_b; c_m].
 
-The joined momentum. The servicer's h about To in T is (5), h = A^-T J_b^-T h_b with h_b of (4); A^-T J_b^-T =
-G(X_TB) = momentum_management.wrench_to_target (the base's adjoint: J_b = Ad_{X_EB}, A = Ad_{X_TE}). The payload's
+The joined momentum. The servicer's h about To in T is (7), h = L v = A^-T J_b^-T h_b of (5) with h_b of (4);
+A^-T J_b^-T = G(X_TB) = momentum_management.wrench_to_target (J_b = Ad_{X_EB}, A = Ad_{X_TE}). The payload's
 momentum at Eo in E, M_P nu_e, is A^-T M_P nu_e about To in T = G(X_TB) J_b^T M_P nu_e. So
 
     h_J = G(X_TB) (H[:6] v + J_b^T M_P J v) = G(X_TB) H_J[:6] v   (J2)
@@ -149,10 +149,11 @@ def joint_hold_torque(H_J: np.ndarray, c_J: np.ndarray, F_b: np.ndarray, q: np.n
 def minimum_duration(h_J: np.ndarray, layout: ThrusterLayout, p_TC: np.ndarray, p_TB: np.ndarray) -> float:
     """A lower bound [s] on the time the thrusters need to bring the joined momentum h_J (about To in T) to zero:
     the larger of |p| / F and |L_C| / (N + d F), with p the linear momentum, L_C = L_To - p_TC x p the angular
-    momentum about the joined CoM C (at p_TC in T), F = |f| and N = |n| of the largest force and torque along each
-    axis of B at once (layout.max_wrench(); for faces12 the corners of their boxes) and d = |p_TC - p_TB| the lever
-    of the force about C (constant while the arm is held). No other wrench acts on the joined system, so its linear
-    momentum changes at most at F and its angular momentum about C at most at N + d F."""
+    momentum about the joined CoM C (at p_TC in T), F = |f| and N = |n| the corners of the boxes of layout.max_wrench()
+    (the largest force along each axis of B and torque about each; the bound assumes the achievable forces and
+    torques lie in those boxes, as faces12's do) and d = |p_TC - p_TB| the lever of the force about C (constant while
+    the arm is held). No other wrench acts on the joined system, so its linear momentum changes at most at F and its
+    angular momentum about C at most at N + d F."""
     h = np.asarray(h_J, dtype=float)
     w = layout.max_wrench()
     F, N = float(np.linalg.norm(w[:3])), float(np.linalg.norm(w[3:]))

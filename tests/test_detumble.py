@@ -21,7 +21,8 @@ from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
 
 from ffdrake import detumble as dt
 from ffdrake import dynamics as dyn
-from ffdrake.conventions import base_velocity_map, rotation_from_quaternion, spatial_momentum_to_paper
+from ffdrake.conventions import (base_velocity_map, rotation_from_quaternion, rotation_from_rotation_vector,
+                                 spatial_momentum_to_paper)
 from ffdrake.errors import ScenarioError
 from ffdrake.models import model_path, target_path
 from ffdrake.momentum_management import MomentumGains
@@ -46,12 +47,7 @@ def rel_err(actual, expected) -> float:
 
 def small_pose(rng) -> tuple[np.ndarray, np.ndarray]:
     """A random X_EG0 near the identity: a rotation of ~0.1 rad about a random axis, an offset of ~3 cm."""
-    R = dyn.rotation_from_axis_angle(*_axis_angle(rng.normal(scale=0.1, size=3)))
-    return R, rng.normal(scale=0.03, size=3)
-
-
-def _axis_angle(w):
-    return w / np.linalg.norm(w), float(np.linalg.norm(w))
+    return rotation_from_rotation_vector(rng.normal(scale=0.1, size=3)), rng.normal(scale=0.03, size=3)
 
 
 class Welded:
@@ -280,13 +276,13 @@ class WeldedTruth(LeafSystem):
         out.SetFromVector(pose_to_port(R_TB @ R_BE, p_TB + R_TB @ p_BE))
 
 
-LOOP_S = 20.0
-F_MAX = 50.0  # N: 100 N and 46.8 N m along each axis
+LOOP_S = 10.0  # s: the momentum falls below 1 % at ~6.5 s, below 3e-4 by 10 s (measured)
+F_MAX = 10.0  # N: the packaged thrusters (20 N and 9.36 N m along each axis)
 
 
 @pytest.fixture(scope="module")
 def closed_loop(robot7):
-    """20 s of the loop from the packaged paper state (q0, the paper's base twist, qdot = 0) plus a rigid 2 deg/s
+    """LOOP_S of the loop from the packaged paper state (q0, the paper's base twist, qdot = 0) plus a rigid 2 deg/s
     tumble of the joined system about its CoM (axis [1, 0.6, 0.3] in W), the grasp X_EG0 near the identity."""
     model = robot7.model
     rng = np.random.default_rng(11)
@@ -341,8 +337,8 @@ def closed_loop(robot7):
         q = w.plant.GetPositions(pc, w.robot)[7:]
         samples.append((t, w.momentum_T(pc, X_WT), np.abs(q - q0).max(),
                         w.plant.CalcCenterOfMassPositionInWorld(pc)))
-    return dict(h0=h0, samples=samples, t_min=t_min, thrust_momentum=ports.thrust_momentum.Eval(root),
-                p_WC0=p_WC)
+    impulse = ports.thrust_momentum.Eval(ports.thrust_momentum.get_system().GetMyContextFromRoot(root))
+    return dict(h0=h0, samples=samples, t_min=t_min, thrust_momentum=impulse, p_WC0=p_WC)
 
 
 def _about_com(h, p_TC):
@@ -353,7 +349,9 @@ def _about_com(h, p_TC):
 @pytest.mark.timeout(900)
 def test_closed_loop_brings_the_joined_system_to_rest(closed_loop):
     """The joined momentum (linear, and angular about the joined CoM) below 1 % of its initial value at the end;
-    the joints within 1e-3 rad of q_hold throughout; the run was longer than minimum_duration's bound."""
+    the joints within 1e-4 rad of q_hold at every 0.5 s (measured <= 5e-6 rad: the torques held over a 0.5 ms tick
+    and the tick after each thrust change, when the law still feeds forward the previous F_b); the run was longer
+    than minimum_duration's bound."""
     h0, samples = closed_loop["h0"], closed_loop["samples"]
     t_end, h_end, _, p_WC = samples[-1]
     c0 = _about_com(h0, closed_loop["p_WC0"])
@@ -364,14 +362,16 @@ def test_closed_loop_brings_the_joined_system_to_rest(closed_loop):
     assert closed_loop["t_min"] < t_end
     assert np.linalg.norm(c1[:3]) < 0.01 * np.linalg.norm(c0[:3])
     assert np.linalg.norm(c1[3:]) < 0.01 * np.linalg.norm(c0[3:])
-    assert max(s[2] for s in samples) < 1e-3
+    assert max(s[2] for s in samples) < 1e-4
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_closed_loop_momentum_changes_by_the_thrust_impulse(closed_loop):
     """h_J(t_end) - h_J(0) (Drake's momentum of the welded plant about To in T) equals the integral of the thrust
-    wrench moved to To (WrenchInTarget, integrated): 1e-8 relative to |h_J(0)| (linear and angular apart)."""
+    wrench moved to To (WrenchInTarget, integrated): 1e-8 relative to |h_J(0)| (linear and angular apart; measured
+    ~1e-13: both are integrated by the same error-controlled integrator at accuracy 1e-10, so 1e-8 leaves 1e5 of
+    margin, while joint torques that were not internal, or a wrench at the wrong point, would give O(1))."""
     h0, (_, h_end, _, _) = closed_loop["h0"], closed_loop["samples"][-1]
     d = h_end - h0 - closed_loop["thrust_momentum"]
     assert np.linalg.norm(d[:3]) < 1e-8 * np.linalg.norm(h0[:3])
