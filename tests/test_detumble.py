@@ -193,7 +193,8 @@ def _fixed_inputs(system, ctx, c, R_TB, p_TB, F_b, q_hold):
 
 def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
     """DetumbleController (FastModel's terms) and JoinedMomentum against the reference functions (ffdrake.dynamics)
-    to 1e-9; prints the controller's cost per evaluation."""
+    to 1e-9, the `saturated` flag and the clipped torques at half the largest torque; prints the controller's cost
+    per evaluation."""
     c = cases[0]
     R_TB, p_TB, H, J, (H_J, c_J) = reference_terms(robot7.model, c)
     F_b, q_hold = np.array([5.0, -3.0, 2.0, 1.0, 0.5, -2.0]), c["q"] + 0.01
@@ -205,6 +206,12 @@ def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
     expected = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
     assert rel_err(law.GetOutputPort("tau").Eval(ctx), expected.tau) < CLOSED_FORM
     assert law.GetOutputPort("saturated").Eval(ctx)[0] == 0.0
+    small = 0.5 * np.abs(expected.tau).max() * np.ones(c["w"].n)
+    clipped = DetumbleController(robot7.model, c["w"].body, small, gains)
+    cctx = clipped.CreateDefaultContext()
+    _fixed_inputs(clipped, cctx, c, R_TB, p_TB, F_b, q_hold)
+    assert clipped.GetOutputPort("saturated").Eval(cctx)[0] == 1.0
+    assert rel_err(clipped.GetOutputPort("tau").Eval(cctx), np.clip(expected.tau, -small, small)) < CLOSED_FORM
     hm = JoinedMomentum(robot7.model, c["w"].body)
     hctx = hm.CreateDefaultContext()
     _fixed_inputs(hm, hctx, c, R_TB, p_TB, F_b, q_hold)
