@@ -1,0 +1,203 @@
+"""The servicer's own navigation sensors (a star tracker, a gyro) and its navigation filter (ffdrake.navigation) as
+Drake systems: the base pose, twist and momentum without the camera.
+
+All three are clocked by the control rate. The star tracker is a delay line like systems.observer.CameraFrames:
+each sample carries the tick it was taken at, so the navigation corrects the state of that tick and re-propagates.
+The gyro is read by the navigation at the tick itself (no sample of delay), as the encoders are.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+
+from ffdrake import layouts
+from ffdrake import navigation as nav
+from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
+from ffdrake.dynamics import RobotModel
+from ffdrake.fast import FastModel
+from ffdrake.observer import fast_joint_terms
+from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
+from ffdrake.systems.observer import frame_index
+from ffdrake.systems.sensors import _check_levels, _Draws
+
+_GYRO_STREAM, _STAR_STREAM = 3, 4
+_S = nav.STAR_FRAME
+_INDEX, _TICK, _ATT = _S.start("index"), _S.start("tick"), _S.slice("attitude")
+STAR_FRAME_SIZE = _S.size
+
+
+class StarTracker(LeafSystem):
+    """A star tracker at `rate_hz` (triggered by the control clock at `control_hz`: a sample at the first tick at
+    or after each sample time) whose samples arrive `latency_ticks` control periods after they were taken, each the
+    base attitude R_WB times exp([e]^), e a rotation vector in B of white noise `noise_angle` [rad] per axis (drawn
+    per sample, seeded by (seed, sample index)). Input `plant_state` (the robot's Drake state, layouts.plant_state).
+    Output `star_frame` (navigation.STAR_FRAME: index, tick, R_WB as a pose port with zero position): the newest
+    sample that has arrived (index -1 before the first). State: the samples in flight (newest first)."""
+
+    def __init__(self, n: int, control_hz: float, rate_hz: float, latency_ticks: int, *, noise_angle: float = 0.0,
+                 seed: int = 0):
+        super().__init__()
+        if not 0 < rate_hz <= control_hz:
+            raise ValueError(f"StarTracker: rate {rate_hz} Hz must be in (0, {control_hz}] Hz.")
+        if latency_ticks < 0:
+            raise ValueError(f"StarTracker: latency_ticks must be >= 0, got {latency_ticks}.")
+        _check_levels("StarTracker", 1.0, noise_angle)
+        self._dt, self._ratio, self._L = 1.0 / control_hz, control_hz / rate_hz, int(latency_ticks)
+        self._std, self._seed = float(noise_angle), int(seed)
+        self._quat = layouts.plant_state(n).slice("base_quaternion")
+        self._depth = int(math.ceil(self._L / self._ratio)) + 2
+        init = np.zeros(self._depth * STAR_FRAME_SIZE)
+        init[_INDEX::STAR_FRAME_SIZE] = -1.0
+        self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
+        self._state = self.DeclareDiscreteState(BasicVector(init))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._push)
+        self.DeclareVectorOutputPort("star_frame", STAR_FRAME_SIZE, self._calc_frame,
+                                     prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
+                                                            self.all_input_ports_ticket()})
+
+    def _tick(self, context) -> int:
+        return int(round(context.get_time() / self._dt))
+
+    def _push(self, context, discrete_state):
+        k = self._tick(context)
+        i = frame_index(k, self._ratio)
+        if i is None:
+            return
+        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
+        x[STAR_FRAME_SIZE:] = x[:-STAR_FRAME_SIZE].copy()
+        self._fill(x[:STAR_FRAME_SIZE], i, k, context)
+
+    def _fill(self, y, i: int, k: int, context) -> None:
+        R = rotation_from_quaternion(self._x.Eval(context)[self._quat])
+        if self._std:
+            R = R @ rotation_from_rotation_vector(
+                self._std * np.random.default_rng([self._seed, _STAR_STREAM, i]).standard_normal(3))
+        y[_INDEX], y[_TICK] = i, k
+        y[_ATT] = pose_to_port(R, np.zeros(3))
+
+    def _calc_frame(self, context, output):
+        y = output.get_mutable_value()
+        k = self._tick(context)
+        i = frame_index(k, self._ratio)
+        if self._L == 0 and i is not None:  # taken now and not late
+            self._fill(y, i, k, context)
+            return
+        x = context.get_discrete_state(self._state).get_value().reshape(self._depth, STAR_FRAME_SIZE)
+        for f in x:
+            if f[_INDEX] >= 0 and f[_TICK] + self._L <= k:
+                y[:] = f
+                return
+        y[:] = -1.0
+
+
+class Gyro(LeafSystem):
+    """A rate gyro on the base: w_B = R_WB^T w_WB_W (the base's angular velocity in B) plus a constant `bias` (3, in
+    B [rad/s]) and white noise of `noise` [rad/s] per axis, drawn once per `noise_period` [s] (seeded by (seed,
+    sample index); give the control period so that each tick reads its own sample). Input `plant_state` (the
+    robot's Drake state); output `w_B` (3) [rad/s]."""
+
+    def __init__(self, n: int, *, noise: float = 0.0, bias=(0.0, 0.0, 0.0), noise_period: float = 5e-4,
+                 seed: int = 0):
+        super().__init__()
+        _check_levels("Gyro", noise_period, noise)
+        state = layouts.plant_state(n)
+        self._quat, self._w = state.slice("base_quaternion"), state.slice("base_angular_velocity")
+        self._std, self._bias = float(noise), np.asarray(bias, dtype=float).reshape(3)
+        self._draws = _Draws(seed, _GYRO_STREAM, noise_period, 3)
+        self._x = self.DeclareVectorInputPort("plant_state", state.size)
+        prereq = {self.all_input_ports_ticket()} | ({self.time_ticket()} if self._std else set())
+        self.DeclareVectorOutputPort("w_B", 3, self._calc, prerequisites_of_calc=prereq)
+
+    def _calc(self, context, output):
+        x = self._x.Eval(context)
+        y = rotation_from_quaternion(x[self._quat]).T @ x[self._w] + self._bias
+        if self._std:
+            y += self._std * self._draws(context.get_time())
+        output.SetFromVector(y)
+
+
+class _NavigationLeaf(LeafSystem):
+    """The filter: input `u` (navigation.navigation_inputs), discrete state groups `estimate` (the packed outputs)
+    and `filter` (ffdrake.navigation's flat state with its history), updated once per control period."""
+
+    def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
+        super().__init__()
+        n, r = model.n, model.r
+        if settings.n != n or settings.r != r or not math.isclose(settings.mass, model.total_mass, rel_tol=1e-12):
+            raise ValueError(f"BaseNavigation: the settings are for n = {settings.n}, r = {settings.r}, mass "
+                             f"{settings.mass} kg, the model has {n}, {r}, {model.total_mass} kg; build them from it.")
+        self._cfg = settings
+        self._terms = fast_joint_terms(FastModel(model))
+        self._R_WT = X_WT.rotation().matrix()
+        self._in, self._out = nav.navigation_inputs(n, wrench=wrench), nav.navigation_outputs(n, r)
+        self._u = self.DeclareVectorInputPort("u", self._in.size)
+        self._at = {name: self._in.slice(name) for name in ("q", "qdot", "star_frame", "gyro")}
+        self._wrench = self._in.slice("wrench") if wrench else None
+        self._y = self._out.slices
+        x0 = np.asarray(x0, dtype=float)
+        q0 = x0[layouts.plant_state(n).slice("q")]
+        x = nav.initial_vector(settings, *nav.initial_state(x0, self._R_WT, X_WT.translation(), self._terms(q0),
+                                                            settings))
+        self._est = self.DeclareDiscreteState(BasicVector(np.zeros(self._out.size)))
+        self._filter = self.DeclareDiscreteState(BasicVector(x))
+        self.DeclarePeriodicDiscreteUpdateEvent(settings.dt, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)  # tick 0 before anything reads the estimate
+        self.DeclareStateOutputPort("y", self._est)
+
+    def _update(self, context, discrete_state):
+        cfg, at = self._cfg, self._at
+        u = self._u.Eval(context)
+        q, qdot, fr = u[at["q"]], u[at["qdot"]], u[at["star_frame"]]
+        k = int(round(context.get_time() / cfg.dt))
+        sample = None
+        if fr[_INDEX] >= 0:
+            sample = nav.StarSample(int(fr[_INDEX]), int(fr[_TICK]), pose_from_port(fr[_ATT])[0])
+        x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
+        nav.step(x, cfg, k, u[at["gyro"]], sample, self._R_WT,
+                 wrench=None if self._wrench is None else u[self._wrench])
+        terms = self._terms(q)
+        e, c = nav.current_estimate(x, cfg, terms, qdot)
+        y, s = discrete_state.get_mutable_vector(self._est).get_mutable_value(), self._y
+        y[s["q"]], y[s["qdot"]] = q, qdot
+        y[s["ee_pose"]], y[s["ee_twist"]] = pose_to_port(e.R_TE, e.p_TE), e.nu_e
+        y[s["h"]], y[s["v_n"]], y[s["ready"]] = e.h, e.v_n, 1.0
+        y[s["base_pose"]], y[s["base_twist"]] = pose_to_port(e.R_TB, e.p_TB), e.nu_b
+        y[s["attitude_innovation"]], y[s["attitude_innovation_std"]] = c["innovation"], c["innovation_std"]
+        y[s["attitude_std"]], y[s["gyro_bias"]] = np.sqrt(np.diag(c["cov"])[:3]), c["bias"]
+
+
+class BaseNavigation(Diagram):
+    """The servicer's navigation of ffdrake.navigation (an attitude MEKF with the gyro bias, the linear momentum and
+    the CoM dead-reckoned) at the control rate, in place of the camera-based MomentumObserver.
+
+    Inputs (navigation.navigation_inputs): `q` (n) [rad], `qdot` (n) [rad/s] (the encoders at the tick),
+    `star_frame` (StarTracker's), `gyro` (3, w_B in B [rad/s]; Gyro's `w_B`) and with `wrench` the thrusters' F_b
+    (6, in B at Bo [N; N m]; without it the thrust is zero). Outputs (navigation.navigation_outputs), and `all` (them
+    concatenated): `q`, `qdot`, `ee_pose` (12, X_TE), `ee_twist` (6, [v_e; w_e] in E), `h` (6, about To in T),
+    `v_n` (r), `ready` (1 from the first tick), `base_pose` (12, X_TB) as MomentumObserver's; `base_twist` (6, nu_b
+    = [v_b; w_b] in B); `attitude_innovation` (3), `attitude_innovation_std` (3), `attitude_std` (3),
+    `gyro_bias` (3) for logging. `model` is the controller's robot model, X_WT the fixed frame T, `x0` the nominal
+    initial robot state (Drake's, layouts.plant_state) the dead reckoning starts from, with the settings' errors.
+    A Diagram: a Selector gathers the inputs, the Python block `filter` updates once per period, a Selector splits
+    its state."""
+
+    def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
+        super().__init__()
+        n, r = model.n, model.r
+        b = DiagramBuilder()
+        leaf = b.AddNamedSystem("filter", _NavigationLeaf(model, settings, X_WT, x0, wrench=wrench))
+        inputs = list(nav.navigation_inputs(n, wrench=wrench).fields)
+        gather = b.AddNamedSystem("filter_inputs", concatenation(inputs))
+        b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
+        for i, (port, _) in enumerate(inputs):
+            b.ExportInput(gather.get_input_port(i), port)
+        outputs = list(nav.navigation_outputs(n, r).fields)
+        parts = b.AddNamedSystem("filter_outputs", split("y", outputs))
+        b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
+        for i, (port, _) in enumerate(outputs):
+            b.ExportOutput(parts.get_output_port(i), port)
+        b.ExportOutput(leaf.get_output_port(0), "all")
+        b.BuildInto(self)
