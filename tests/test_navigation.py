@@ -1,0 +1,367 @@
+"""The servicer's own navigation (ffdrake.navigation, ffdrake.systems.navigation): star tracker, gyro and encoders
+against the plant's truth, on paper_sec7's servicer free-floating with its momentum while a joint PD moves the arm.
+
+The truth is Drake's: the plant's state logged at every control tick (X_TB and nu_b by plant.paper_state_from_vector,
+h by (4)-(5) at the true state with the reference dynamics), independent of the filter's arithmetic.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from ffdrake import dynamics as dy
+from ffdrake import layouts
+from ffdrake import navigation as nav
+from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
+from ffdrake.observer import fast_joint_terms, log_so3, momentum_about_target
+from ffdrake.fast import FastModel
+from ffdrake.plant import X_TB_from_world, add_free_floating_plant, paper_state_from_vector, paper_state_to_vector
+from ffdrake.systems.common import pose_from_port
+from ffdrake.systems.navigation import BaseNavigation, Gyro, StarTracker
+
+RATE = 2000.0  # Hz: the control rate
+STAR_HZ = 10.0
+
+
+@functools.lru_cache(maxsize=1)
+def sec7():
+    from ffdrake.scenario import load_scenario, scenario_start
+    s = load_scenario("paper_sec7")
+    return s, scenario_start(s)
+
+
+def settings(model, latency: int = 0, **kw) -> nav.Settings:
+    base = dict(star_std=0.0, gyro_std=0.0, attitude_std0=1e-3, bias_std0=0.0)
+    base.update(kw)
+    return nav.Settings(n=model.n, r=model.r, dt=1.0 / RATE, history=latency + 4, mass=model.total_mass, **base)
+
+
+class JointPD(LeafSystem):
+    """tau = Kp (q_d(t) - q) - Kd qdot with q_d = q0 + A sin(w t): the arm moves, the base reacts."""
+
+    def __init__(self, n: int, q0: np.ndarray):
+        super().__init__()
+        self._q, self._qd = layouts.plant_state(n).slice("q"), layouts.plant_state(n).slice("qdot")
+        self._q0, self._A, self._w = q0, 0.3 * np.cos(np.arange(n)), 2 * np.pi * (0.2 + 0.05 * np.arange(n))
+        self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
+        self.DeclareVectorOutputPort("tau", n, self._calc)
+
+    def _calc(self, context, output):
+        x, t = self._x.Eval(context), context.get_time()
+        q_d = self._q0 + self._A * np.sin(self._w * t)
+        output.SetFromVector(20.0 * (q_d - x[self._q]) - 5.0 * x[self._qd])
+
+
+class BaseWrench(LeafSystem):
+    """A constant wrench F_b = [force; torque about Bo] in B on the base, as Drake's ExternallyAppliedSpatialForce
+    (in W, at Bo)."""
+
+    def __init__(self, n: int, body_index, F_b: np.ndarray):
+        super().__init__()
+        self._quat, self._body, self._F = layouts.plant_state(n).slice("base_quaternion"), body_index, F_b
+        self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
+        self.DeclareAbstractOutputPort("spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+                                       self._calc)
+
+    def _calc(self, context, output):
+        R = rotation_from_quaternion(self._x.Eval(context)[self._quat])
+        f = ExternallyAppliedSpatialForce()
+        f.body_index, f.p_BoBq_B = self._body, np.zeros(3)
+        f.F_Bq_W = SpatialForce(R @ self._F[3:], R @ self._F[:3])
+        output.set_value([f])
+
+
+@dataclass
+class Run:
+    """Per control tick k: the true state (Drake's vector) and the navigation's outputs of that tick."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    layout: layouts.Layout
+    model: dy.RobotModel
+    X_WT: RigidTransform
+    seconds: float
+
+
+def simulate(duration_s: float, cfg: nav.Settings, *, latency: int = 0, star_noise: float = 0.0,
+             gyro_noise: float = 0.0, gyro_bias=(0.0, 0.0, 0.0), F_b=None, seed: int = 3) -> Run:
+    import time
+    s, st = sec7()
+    model = st.plant_model
+    n = model.n
+    b = DiagramBuilder()
+    ffp = add_free_floating_plant(b, s.model)
+    x0 = paper_state_to_vector(st.x0)
+    state = ffp.robot_state_port()
+    pd = b.AddSystem(JointPD(n, st.x0.q))
+    star = b.AddSystem(StarTracker(n, RATE, STAR_HZ, latency, noise_angle=star_noise, seed=seed))
+    gyro = b.AddSystem(Gyro(n, noise=gyro_noise, bias=gyro_bias, noise_period=1.0 / RATE, seed=seed))
+    navi = b.AddSystem(BaseNavigation(model, cfg, st.X_WT, x0, wrench=F_b is not None))
+    for sys in (pd, star, gyro):
+        b.Connect(state, sys.GetInputPort("plant_state"))
+    b.Connect(pd.get_output_port(), ffp.plant.get_actuation_input_port())
+    b.Connect(star.GetOutputPort("star_frame"), navi.GetInputPort("star_frame"))
+    b.Connect(gyro.GetOutputPort("w_B"), navi.GetInputPort("gyro"))
+    for name in ("q", "qdot"):  # exact encoders
+        sel = b.AddSystem(_select(n, name))
+        b.Connect(state, sel.get_input_port())
+        b.Connect(sel.get_output_port(), navi.GetInputPort(name))
+    if F_b is not None:
+        force = b.AddSystem(BaseWrench(n, ffp.base_body().index(), np.asarray(F_b, dtype=float)))
+        b.Connect(state, force.get_input_port())
+        b.Connect(force.get_output_port(), ffp.plant.get_applied_spatial_force_input_port())
+        b.Connect(b.AddSystem(ConstantVectorSource(np.asarray(F_b, dtype=float))).get_output_port(),
+                  navi.GetInputPort("wrench"))
+    log_x = LogVectorOutput(state, b, 1.0 / RATE)
+    log_y = LogVectorOutput(navi.GetOutputPort("all"), b, 1.0 / RATE)
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    ffp.plant.SetPositionsAndVelocities(ffp.plant.GetMyMutableContextFromRoot(sim.get_mutable_context()),
+                                        ffp.instance, x0)
+    ResetIntegratorFromFlags(sim, "runge_kutta3", 1.0 / RATE).set_fixed_step_mode(True)
+    t0 = time.perf_counter()
+    sim.AdvanceTo(duration_s)
+    seconds = time.perf_counter() - t0
+    ctx = sim.get_context()
+    lx, ly = log_x.FindLog(ctx), log_y.FindLog(ctx)
+    # A logger publishes at t_k before the discrete updates of t_k: its sample k holds the plant at t_k and the
+    # navigation's output of tick k-1. Align them: truth of tick k with the estimate of tick k.
+    return Run(lx.sample_times()[:-1], lx.data().T[:-1], ly.data().T[1:], nav.navigation_outputs(n, model.r),
+               model, st.X_WT, seconds)
+
+
+def _select(n: int, name: str):
+    from pydrake.systems.primitives import MatrixGain
+    sl = layouts.plant_state(n).slice(name)
+    D = np.eye(layouts.plant_state(n).size)[sl]
+    return MatrixGain(D)
+
+
+def truth(run: Run) -> dict[str, np.ndarray]:
+    """R_TB, p_TB, nu_b (in B), h (about To in T) and the linear momentum in T at each logged tick."""
+    model, n = run.model, run.model.n
+    out = {k: [] for k in ("R_TB", "p_TB", "nu_b", "h")}
+    for x in run.x:
+        s = paper_state_from_vector(x, n)
+        R, p = X_TB_from_world(run.X_WT, s.R_WB, s.p_WB)
+        H = dy.mass_matrix(model.kinematics(np.eye(3), np.zeros(3), s.q, np.zeros(6 + n)))
+        out["R_TB"].append(R), out["p_TB"].append(p), out["nu_b"].append(s.nu_b)
+        out["h"].append(momentum_about_target(R, p, H[:6] @ s.v))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def estimates(run: Run) -> dict[str, np.ndarray]:
+    y = run.layout.unpack(run.y.T)
+    poses = [pose_from_port(v) for v in y["base_pose"].T]
+    return {"R_TB": np.array([R for R, _ in poses]), "p_TB": np.array([p for _, p in poses]),
+            **{k: v.T for k, v in y.items() if k != "base_pose"}}
+
+
+def errors(run: Run) -> dict[str, np.ndarray]:
+    """Per tick: the attitude error log(R^_TB^T R_TB) (in B), |dp_TB|, |d nu_b| and |dh| (max over entries)."""
+    tr, es = truth(run), estimates(run)
+    return {"attitude": np.array([log_so3(a.T @ b) for a, b in zip(es["R_TB"], tr["R_TB"])]),
+            "p_TB": np.abs(es["p_TB"] - tr["p_TB"]).max(axis=1),
+            "nu_b": np.abs(es["base_twist"] - tr["nu_b"]).max(axis=1),
+            "h": np.abs(es["h"] - tr["h"]).max(axis=1), "h_true": tr["h"], "est": es}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The filter alone (numpy): the initial state against Drake, late samples, refusals.
+
+
+def test_initial_state_is_drakes_com_and_momentum():
+    """navigation.initial_state's CoM (from H_b's linear rows, com_in_base) and linear momentum (P = R_TB (H_b
+    nu_b + H_bm qdot)[:3]) against Drake's CalcCenterOfMassPositionInWorld and CalcSpatialMomentumInWorldAboutPoint
+    at paper_sec7's initial state, in T: agreement to 1e-12 (round-off of the two computations)."""
+    s, st = sec7()
+    model = st.plant_model
+    b = DiagramBuilder()
+    ffp = add_free_floating_plant(b, s.model)
+    ctx = ffp.plant.CreateDefaultContext()
+    x0 = paper_state_to_vector(st.x0)
+    ffp.plant.SetPositionsAndVelocities(ctx, ffp.instance, x0)
+    p_WC = ffp.plant.CalcCenterOfMassPositionInWorld(ctx, [ffp.instance])
+    L_W = ffp.plant.CalcSpatialMomentumInWorldAboutPoint(ctx, [ffp.instance], p_WC).translational()
+    R_WT, p_WT = st.X_WT.rotation().matrix(), st.X_WT.translation()
+    cfg = settings(model)
+    R_TB, P, c, cov = nav.initial_state(x0, R_WT, p_WT, fast_joint_terms(FastModel(model))(st.x0.q), cfg)
+    assert np.abs(c - R_WT.T @ (p_WC - p_WT)).max() < 1e-12
+    assert np.abs(P - R_WT.T @ L_W).max() < 1e-12 * max(1.0, np.abs(L_W).max())
+    assert np.abs(P).max() > 1.0  # paper_sec7 has linear momentum: the check compares something
+    assert np.allclose(R_TB, R_WT.T) and np.allclose(np.diag(cov), [1e-6] * 3 + [0.0] * 3)
+
+
+def _synthetic_inputs(K: int, dt: float, seed: int = 5):
+    """A gyro record (a smooth rate, a bias and white noise, in B) and noisy attitudes R_TB at each tick."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(K) * dt
+    w = np.stack([0.05 * np.sin(1.3 * t), 0.03 * np.cos(0.7 * t), 0.02 + 0.01 * np.sin(2.1 * t)], axis=1)
+    R = [np.eye(3)]
+    for k in range(1, K):
+        R.append(R[-1] @ rotation_from_rotation_vector(nav.rotation_increment(w[k - 1], w[k], dt)))
+    gyro = w + np.array([2e-4, -1e-4, 3e-4]) + 1e-4 * rng.standard_normal((K, 3))
+    meas = [Rk @ rotation_from_rotation_vector(2.4e-5 * rng.standard_normal(3)) for Rk in R]
+    return gyro, meas
+
+
+def test_late_samples_are_reprocessed_without_loss():
+    """The same gyro, wrench and star-tracker samples given on time and 30 ticks late (history 34): at every tick a
+    late sample arrives, the late filter's state (attitude, bias, covariance, P, c) is the on-time filter's to 1e-12
+    (the update is made at the sample's tick and the history re-propagated: the same operations, so round-off);
+    between arrivals it lacks the newest sample and differs (the comparison can fail)."""
+    s, st = sec7()
+    model = st.plant_model
+    L, K, every = 30, 1200, 100
+    gyro, meas = _synthetic_inputs(K, 1.0 / RATE)
+    F_b = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8])
+    x0 = paper_state_to_vector(st.x0)
+    R_WT, p_WT = np.eye(3), np.zeros(3)
+    runs = {}
+    for lat in (0, L):
+        cfg = settings(model, L, star_std=2.4e-5, gyro_std=1e-4, bias_std0=1e-3)
+        x = nav.initial_vector(cfg, *nav.initial_state(x0, R_WT, p_WT, fast_joint_terms(FastModel(model))(st.x0.q),
+                                                       cfg))
+        states = []
+        for k in range(K):
+            j = k - lat  # the newest sample that has arrived: taken at the last multiple of `every` up to j
+            sample = nav.StarSample(j // every, j // every * every, meas[j // every * every]) if j >= 0 else None
+            nav.step(x, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
+            states.append(x.copy())
+        runs[lat] = (cfg, states)
+    arrivals = [k for k in range(L, K) if (k - L) % every == 0]
+    for k in range(K):
+        a, b = (nav.current(runs[lat][1][k], runs[lat][0]) for lat in (0, L))
+        diff = max(np.abs(a[f] - b[f]).max() / max(1.0, np.abs(a[f]).max())
+                   for f in ("R_TB", "bias", "cov", "momentum", "com"))
+        if k in arrivals:
+            assert diff < 1e-12, k
+        elif k >= every and k % every < L:  # the on-time filter has a sample the late one has not yet
+            assert diff > 1e-9, k
+
+
+def test_refusals():
+    """Bad settings are refused by name; a sample older than the history raises NavigationHistoryTooShort; settings
+    for another model are refused by BaseNavigation."""
+    s, st = sec7()
+    model = st.plant_model
+    with pytest.raises(ValueError, match="star_std"):
+        settings(model, star_std=-1.0)
+    with pytest.raises(ValueError, match="history"):
+        nav.Settings(n=7, r=1, dt=5e-4, history=1, mass=1.0, star_std=0.0, gyro_std=0.0)
+    cfg = settings(model, 0)  # history 4
+    x0 = paper_state_to_vector(st.x0)
+    x = nav.initial_vector(cfg, *nav.initial_state(x0, np.eye(3), np.zeros(3), fast_joint_terms(FastModel(model))(
+        st.x0.q), cfg))
+    for k in range(10):
+        nav.step(x, cfg, k, np.zeros(3), None, np.eye(3))
+    with pytest.raises(nav.NavigationHistoryTooShort, match="history of 4 ticks"):
+        nav.step(x, cfg, 10, np.zeros(3), nav.StarSample(0, 2, np.eye(3)), np.eye(3))
+    other = nav.Settings(n=model.n, r=model.r, dt=5e-4, history=4, mass=2 * model.total_mass, star_std=0.0,
+                         gyro_std=0.0)
+    with pytest.raises(ValueError, match="mass"):
+        BaseNavigation(model, other, st.X_WT, x0)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The Drake systems against the plant's truth.
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_exact_sensors_give_the_true_state():
+    """Exact star tracker (10 Hz, on time), exact gyro and encoders, 10 s of free floating with the arm moving:
+    X_TB, nu_b and h agree with Drake's state at every tick. Tolerances: the gyro's two-sample integration has a
+    local error dt^3 |w''| / 12 ~ 1e-13 rad at 2 kHz and the plant's RK3 steps of 0.5 ms one of the same order, so
+    the attitude is exact to ~1e-10 over a star-tracker period (the samples hold it there); the CoM and P are
+    exact up to the plant's own momentum drift (RK3, ~1e-11 m/s over the run). Bounds 10x above what those give:
+    attitude 1e-8 rad, p_TB 1e-8 m, nu_b 1e-9 (m/s, rad/s), h 1e-9 relative to |h|."""
+    s, st = sec7()
+    run = simulate(10.0, settings(st.plant_model))
+    e = errors(run)
+    assert np.linalg.norm(e["attitude"], axis=1).max() < 1e-8
+    assert e["p_TB"].max() < 1e-8 and e["nu_b"].max() < 1e-9
+    assert e["h"].max() < 1e-9 * np.abs(e["h_true"]).max()
+    q = run.x[:, layouts.plant_state(run.model.n).slice("q")]
+    moved = np.abs(q - q[0]).max()  # the arm and base moved: the check is not trivial
+    assert moved > 0.1 and np.abs(e["h_true"][-1, 3:] - e["h_true"][0, 3:]).max() < 1e-6 * np.abs(e["h_true"]).max()
+    print(f"exact run: 10 s in {run.seconds:.1f} s")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_late_star_tracker_with_an_initial_attitude_error():
+    """The star tracker 20 ticks (10 ms) late, exact gyro, the filter started 1 mrad off in attitude: the error is
+    the initial one until the first sample arrives and then is gone, as on time: from the arrival on, X_TB, nu_b
+    and h agree with the truth to the bounds of test_exact_sensors_give_the_true_state (the late sample corrected
+    the tick it was taken at and the 20 ticks since were re-propagated)."""
+    s, st = sec7()
+    L = 20
+    cfg = settings(st.plant_model, L, attitude_error0=(1e-3, -5e-4, 2e-4))
+    run = simulate(3.0, cfg, latency=L)
+    e = errors(run)
+    err = np.linalg.norm(e["attitude"], axis=1)
+    assert err[:L].min() > 9e-4  # the initial error, until the first sample (taken at tick 0) arrives at tick L
+    assert err[L:].max() < 1e-8 and e["p_TB"][L:].max() < 1e-8 and e["nu_b"][L:].max() < 1e-9
+    assert e["h"][L:].max() < 1e-9 * np.abs(e["h_true"]).max()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_noisy_sensors_are_within_the_filters_covariance_and_the_bias_converges():
+    """Star tracker 10 Hz, 5 arcsec (2.4e-5 rad) per axis, 20 ticks late; gyro white noise 1e-4 rad/s per 2 kHz
+    sample and a bias of (2, -1, 3) 1e-4 rad/s unknown to the filter (bias_std0 1e-3 rad/s); 20 s. Criterion: from
+    1 s on, the attitude error is within 3 sigma of the filter's own covariance on every axis at >= 97 % of the
+    ticks (a consistent filter: 99.2 %), and the normalised error e^T P^-1 e averages between 1.5 and 4.5 (3 for a
+    consistent filter; 200 independent star periods make its mean ~3 +- 0.5). The bias estimate ends within 3 of
+    its sigmas and within 5 % of |b| of the true bias (a slope fit of 200 samples of 2.4e-5 rad over 20 s: ~1e-6
+    rad/s, 0.3 % of |b|)."""
+    s, st = sec7()
+    L = 20
+    bias = np.array([2e-4, -1e-4, 3e-4])
+    cfg = settings(st.plant_model, L, star_std=2.4e-5, gyro_std=1e-4, bias_std0=1e-3, attitude_std0=1e-4)
+    run = simulate(20.0, cfg, latency=L, star_noise=2.4e-5, gyro_noise=1e-4, gyro_bias=bias)
+    e = errors(run)
+    est = e["est"]
+    k = run.t >= 1.0
+    sig = est["attitude_std"][k]
+    within = np.all(np.abs(e["attitude"][k]) <= 3 * sig, axis=1).mean()
+    nees = (np.sum((e["attitude"][k] / sig) ** 2, axis=1)).mean()  # diagonal approximation of e^T P^-1 e
+    print(f"noisy run: {within:.4f} within 3 sigma, mean NEES {nees:.2f}, bias error "
+          f"{est['gyro_bias'][-1] - bias}, {run.seconds:.1f} s")
+    assert within >= 0.97 and 1.5 < nees < 4.5
+    b_err = np.abs(est["gyro_bias"][-1] - bias)
+    assert b_err.max() < 0.05 * np.linalg.norm(bias)
+    assert np.abs(est["gyro_bias"][0] - bias).min() > 0.5 * np.abs(bias).min()  # it started at zero
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_dead_reckoned_momentum_follows_the_thrust():
+    """A constant base wrench F_b (in B at Bo; an ExternallyAppliedSpatialForce on the base) told to the navigation
+    as its `wrench`; exact sensors, 3 s: the linear momentum P (= h's linear part) follows Drake's (the momentum
+    balance P-dot = R_TB f, trapezoidal: its error over a period is dt^3 |d2(R f)/dt2| / 12, ~1e-12 N s here) to
+    1e-8 of the momentum the thrust put in, and X_TB and h follow the truth (bounds of the exact test scaled by
+    the larger state)."""
+    s, st = sec7()
+    F_b = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8])
+    run = simulate(3.0, settings(st.plant_model), F_b=F_b)
+    e = errors(run)
+    P_est, P_true = e["est"]["h"][:, :3], e["h_true"][:, :3]
+    gained = np.abs(P_true[-1] - P_true[0]).max()
+    assert gained > 10.0  # N s: the thrust changed P by far more than the bound
+    assert np.abs(P_est - P_true).max() < 1e-8 * gained
+    assert e["p_TB"].max() < 1e-8 and np.linalg.norm(e["attitude"], axis=1).max() < 1e-8
+    assert e["h"].max() < 1e-9 * np.abs(e["h_true"]).max()
