@@ -55,9 +55,10 @@ STD_FLOOR = 1e-9  # rad: the least star-tracker noise assumed (S stays invertibl
 _I3, _I6 = np.eye(3), np.eye(NX)
 _I3.flags.writeable = _I6.flags.writeable = False
 
-# A star-tracker sample as systems.navigation.StarTracker outputs it: its index (-1 before the first), the control
-# tick it was taken at, and the measured attitude R_WB as a pose port (layouts.POSE, zero position).
-STAR_FRAME = layouts.Layout((("index", 1), ("tick", 1), ("attitude", layouts.POSE.size)))
+# A star-tracker sample as systems.navigation.StarTracker outputs it: a camera frame (layouts.CAMERA_FRAME, from
+# systems.observer.CameraFrames: index (-1 before the first), the control tick it was taken at) whose `ee_pose`
+# holds the measured attitude R_WB as a pose port with zero position, and whose `ee_twist` is zero.
+STAR_FRAME = layouts.CAMERA_FRAME
 
 
 def navigation_inputs(n: int, *, wrench: bool = False) -> layouts.Layout:
@@ -338,13 +339,18 @@ def step(x: np.ndarray, cfg: Settings, k: int, gyro: np.ndarray, sample: StarSam
         sl["momentum"][s], sl["com"][s] = head["momentum0"], head["com0"]
         head["ready"][0] = 1.0
     head["tick"][0] = k
-    if sample is None or sample.index <= head["frame"][0]:
-        return
-    m = sample.tick % K
-    if not sample.tick <= k or sl["tick"][m] != sample.tick:
-        raise NavigationHistoryTooShort.sample_too_old(sample.tick, k, K)
-    sl["R"][m], sl["bias"][m], sl["cov"][m], y, S = attitude_update(sl["R"][m], sl["bias"][m], sl["cov"][m],
-                                                                    R_WT.T @ sample.R_WB, cfg.star_std)
+    if sample is not None and sample.index > head["frame"][0]:
+        _correct(head, sl, cfg, k, sample, R_WT)
+
+
+def _correct(head: dict, sl: dict, cfg: Settings, k: int, sample: StarSample, R_WT: np.ndarray) -> None:
+    """The attitude update at the slot of the sample's tick, then the history re-propagated from there to tick k."""
+    slot = sample.tick % cfg.history
+    if sample.tick > k or sl["tick"][slot] != sample.tick:
+        raise NavigationHistoryTooShort.sample_too_old(sample.tick, k, cfg.history)
+    R, b, cov, y, S = attitude_update(sl["R"][slot], sl["bias"][slot], sl["cov"][slot], R_WT.T @ sample.R_WB,
+                                      cfg.star_std)
+    sl["R"][slot], sl["bias"][slot], sl["cov"][slot] = R, b, cov
     head["innovation"][:], head["innovation_std"][:] = y, np.sqrt(np.diag(S))
     head["frame"][0] = sample.index
     for j in range(sample.tick + 1, k + 1):

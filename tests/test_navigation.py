@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
@@ -24,7 +24,7 @@ from ffdrake import dynamics as dy
 from ffdrake import layouts
 from ffdrake import navigation as nav
 from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
-from ffdrake.observer import fast_joint_terms, log_so3, momentum_about_target
+from ffdrake.observer import fast_joint_terms, log_so3
 from ffdrake.fast import FastModel
 from ffdrake.plant import X_TB_from_world, add_free_floating_plant, paper_state_from_vector, paper_state_to_vector
 from ffdrake.systems.common import pose_from_port
@@ -360,8 +360,8 @@ def test_dead_reckoned_momentum_follows_the_thrust():
     """A constant base wrench F_b (in B at Bo; an ExternallyAppliedSpatialForce on the base) told to the navigation
     as its `wrench`; exact sensors, 3 s: the linear momentum P (= h's linear part) follows Drake's (the momentum
     balance P-dot = R_TB f, trapezoidal: its error over a period is dt^3 |d2(R f)/dt2| / 12, ~1e-12 N s here,
-    ~1e-8 N s over the run) to 1e-8 of the momentum the thrust put in (30 N s), and X_TB and h follow the truth (bounds of the exact test scaled by
-    the larger state)."""
+    ~1e-8 N s over the run) to 1e-8 of the momentum the thrust put in (30 N s), and X_TB and h follow the truth
+    to the bounds of the exact test."""
     s, st = sec7()
     F_b = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8])
     run = simulate(3.0, settings(st.plant_model), F_b=F_b)

@@ -1,9 +1,10 @@
 """The servicer's own navigation sensors (a star tracker, a gyro) and its navigation filter (ffdrake.navigation) as
 Drake systems: the base pose, twist and momentum without the camera.
 
-All three are clocked by the control rate. The star tracker is a delay line like systems.observer.CameraFrames:
-each sample carries the tick it was taken at, so the navigation corrects the state of that tick and re-propagates.
-The gyro is read by the navigation at the tick itself (no sample of delay), as the encoders are.
+All three are clocked by the control rate. The star tracker's samples go through the camera's delay line
+(systems.observer.CameraFrames): each carries the tick it was taken at, so the navigation corrects the state of
+that tick and re-propagates. The gyro is read by the navigation at the tick itself (no sample of delay), as the
+encoders are.
 """
 
 from __future__ import annotations
@@ -19,78 +20,60 @@ from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.observer import fast_joint_terms
-from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
-from ffdrake.systems.observer import frame_index
+from ffdrake.systems.common import build_packed, pose_from_port, pose_to_port
+from ffdrake.systems.observer import CameraFrames
 from ffdrake.systems.sensors import _check_levels, _Draws
 
 _GYRO_STREAM, _STAR_STREAM = 3, 4
 _S = nav.STAR_FRAME
-_INDEX, _TICK, _ATT = _S.start("index"), _S.start("tick"), _S.slice("attitude")
-STAR_FRAME_SIZE = _S.size
+_INDEX, _TICK, _ATT = _S.start("index"), _S.start("tick"), _S.slice("ee_pose")
 
 
-class StarTracker(LeafSystem):
+class _Attitude(LeafSystem):
+    """The star tracker's measurement now: `attitude` (layouts.POSE: R_WB exp([e]^), zero position) and `twist` (6,
+    zero: the camera-frame layout's slot), e a rotation vector in B of white noise drawn once per `period`."""
+
+    def __init__(self, n: int, noise_angle: float, period: float, seed: int):
+        super().__init__()
+        self._quat = layouts.plant_state(n).slice("base_quaternion")
+        self._std = float(noise_angle)
+        self._draws = _Draws(seed, _STAR_STREAM, period, 3)
+        self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
+        prereq = {self.all_input_ports_ticket()} | ({self.time_ticket()} if self._std else set())
+        self.DeclareVectorOutputPort("attitude", layouts.POSE.size, self._calc, prerequisites_of_calc=prereq)
+        self.DeclareVectorOutputPort("twist", 6, lambda context, output: output.SetZero(),
+                                     prerequisites_of_calc={self.nothing_ticket()})
+
+    def _calc(self, context, output):
+        R = rotation_from_quaternion(self._x.Eval(context)[self._quat])
+        if self._std:
+            R = R @ rotation_from_rotation_vector(self._std * self._draws(context.get_time()))
+        output.SetFromVector(pose_to_port(R, np.zeros(3)))
+
+
+class StarTracker(Diagram):
     """A star tracker at `rate_hz` (triggered by the control clock at `control_hz`: a sample at the first tick at
     or after each sample time) whose samples arrive `latency_ticks` control periods after they were taken, each the
-    base attitude R_WB times exp([e]^), e a rotation vector in B of white noise `noise_angle` [rad] per axis (drawn
-    per sample, seeded by (seed, sample index)). Input `plant_state` (the robot's Drake state, layouts.plant_state).
-    Output `star_frame` (navigation.STAR_FRAME: index, tick, R_WB as a pose port with zero position): the newest
-    sample that has arrived (index -1 before the first). State: the samples in flight (newest first)."""
+    base attitude R_WB times exp([e]^), e a rotation vector in B of white noise `noise_angle` [rad] per axis (one
+    draw per sample, seeded by (seed, sample index)). Input `plant_state` (the robot's Drake state,
+    layouts.plant_state). Output `star_frame` (navigation.STAR_FRAME): the newest sample that has arrived, with the
+    tick it was taken at (index -1 before the first). A Diagram: the Python block `attitude` measures, the delay
+    line `samples` (systems.observer.CameraFrames) samples and delays."""
 
     def __init__(self, n: int, control_hz: float, rate_hz: float, latency_ticks: int, *, noise_angle: float = 0.0,
                  seed: int = 0):
         super().__init__()
-        if not 0 < rate_hz <= control_hz:
-            raise ValueError(f"StarTracker: rate {rate_hz} Hz must be in (0, {control_hz}] Hz.")
         if latency_ticks < 0:
             raise ValueError(f"StarTracker: latency_ticks must be >= 0, got {latency_ticks}.")
-        _check_levels("StarTracker", 1.0, noise_angle)
-        self._dt, self._ratio, self._L = 1.0 / control_hz, control_hz / rate_hz, int(latency_ticks)
-        self._std, self._seed = float(noise_angle), int(seed)
-        self._quat = layouts.plant_state(n).slice("base_quaternion")
-        self._depth = int(math.ceil(self._L / self._ratio)) + 2
-        init = np.zeros(self._depth * STAR_FRAME_SIZE)
-        init[_INDEX::STAR_FRAME_SIZE] = -1.0
-        self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
-        self._state = self.DeclareDiscreteState(BasicVector(init))
-        self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._push)
-        self.DeclareVectorOutputPort("star_frame", STAR_FRAME_SIZE, self._calc_frame,
-                                     prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
-                                                            self.all_input_ports_ticket()})
-
-    def _tick(self, context) -> int:
-        return int(round(context.get_time() / self._dt))
-
-    def _push(self, context, discrete_state):
-        k = self._tick(context)
-        i = frame_index(k, self._ratio)
-        if i is None:
-            return
-        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
-        x[STAR_FRAME_SIZE:] = x[:-STAR_FRAME_SIZE].copy()
-        self._fill(x[:STAR_FRAME_SIZE], i, k, context)
-
-    def _fill(self, y, i: int, k: int, context) -> None:
-        R = rotation_from_quaternion(self._x.Eval(context)[self._quat])
-        if self._std:
-            R = R @ rotation_from_rotation_vector(
-                self._std * np.random.default_rng([self._seed, _STAR_STREAM, i]).standard_normal(3))
-        y[_INDEX], y[_TICK] = i, k
-        y[_ATT] = pose_to_port(R, np.zeros(3))
-
-    def _calc_frame(self, context, output):
-        y = output.get_mutable_value()
-        k = self._tick(context)
-        i = frame_index(k, self._ratio)
-        if self._L == 0 and i is not None:  # taken now and not late
-            self._fill(y, i, k, context)
-            return
-        x = context.get_discrete_state(self._state).get_value().reshape(self._depth, STAR_FRAME_SIZE)
-        for f in x:
-            if f[_INDEX] >= 0 and f[_TICK] + self._L <= k:
-                y[:] = f
-                return
-        y[:] = -1.0
+        _check_levels("StarTracker", 1.0 / rate_hz if rate_hz > 0 else 1.0, noise_angle)
+        b = DiagramBuilder()
+        frames = b.AddNamedSystem("samples", CameraFrames(control_hz, rate_hz, int(latency_ticks)))
+        att = b.AddNamedSystem("attitude", _Attitude(n, noise_angle, 1.0 / rate_hz, seed))
+        b.Connect(att.GetOutputPort("attitude"), frames.GetInputPort("ee_pose"))
+        b.Connect(att.GetOutputPort("twist"), frames.GetInputPort("ee_twist"))
+        b.ExportInput(att.GetInputPort("plant_state"), "plant_state")
+        b.ExportOutput(frames.GetOutputPort("frame"), "star_frame")
+        b.BuildInto(self)
 
 
 class Gyro(LeafSystem):
@@ -181,23 +164,11 @@ class BaseNavigation(Diagram):
     = [v_b; w_b] in B); `attitude_innovation` (3), `attitude_innovation_std` (3), `attitude_std` (3),
     `gyro_bias` (3) for logging. `model` is the controller's robot model, X_WT the fixed frame T, `x0` the nominal
     initial robot state (Drake's, layouts.plant_state) the dead reckoning starts from, with the settings' errors.
-    A Diagram: a Selector gathers the inputs, the Python block `filter` updates once per period, a Selector splits
-    its state."""
+    A Diagram (common.build_packed): a Selector gathers the inputs, the Python block `filter` updates once per
+    period, a Selector splits its state."""
 
     def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
         super().__init__()
-        n, r = model.n, model.r
-        b = DiagramBuilder()
-        leaf = b.AddNamedSystem("filter", _NavigationLeaf(model, settings, X_WT, x0, wrench=wrench))
-        inputs = list(nav.navigation_inputs(n, wrench=wrench).fields)
-        gather = b.AddNamedSystem("filter_inputs", concatenation(inputs))
-        b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
-        for i, (port, _) in enumerate(inputs):
-            b.ExportInput(gather.get_input_port(i), port)
-        outputs = list(nav.navigation_outputs(n, r).fields)
-        parts = b.AddNamedSystem("filter_outputs", split("y", outputs))
-        b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
-        for i, (port, _) in enumerate(outputs):
-            b.ExportOutput(parts.get_output_port(i), port)
-        b.ExportOutput(leaf.get_output_port(0), "all")
-        b.BuildInto(self)
+        leaf = _NavigationLeaf(model, settings, X_WT, x0, wrench=wrench)
+        build_packed(self, leaf, "filter", nav.navigation_inputs(model.n, wrench=wrench),
+                     nav.navigation_outputs(model.n, model.r), packed_output="all")
