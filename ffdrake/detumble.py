@@ -42,7 +42,13 @@ joint law
     vdot_b = H_Jb^-1 (F_b - c_b - H_Jbm qdd_des),   tau = H_Jbm^T vdot_b + H_Jm qdd_des + c_m,
 
 the rows of (J1) solved for the base acceleration given the known base wrench F_b the thrusters give, then for the
-torques; then tau is clipped to [-tau_max, tau_max] joint by joint (`saturated` says whether any joint was clipped:
+torques. The controller (systems.detumble.DetumbleController) reads the payload's reaction from a wrist force-torque
+sensor at E instead of the rigid model: the servicer alone obeys H v' + S v = f + J^T F_E with F_E the measured
+wrench on E (in E at Eo), so the same solve runs with H and the bias S v - J^T F_E (`wrist_bias`) (J3). A rigid
+grasp gives F_E = -(M_P nu_e' + g_P), with which (J3) is (J1): the two agree (tests/test_detumble.py). (J3) does not
+assume the grasp rigid, and so stays stable on the stiff spring-damper the gripper closes: (J1) fed the arm's light
+links the torques that would move 800 kg rigidly, and diverged within milliseconds of the closing. Then tau is
+clipped to [-tau_max, tau_max] joint by joint (`saturated` says whether any joint was clipped:
 then qdd differs from qdd_des). Unsaturated, each joint obeys qdd = qdd_des exactly and q - q_hold decays as a
 damped oscillator; the joined system, rigid once q = q_hold, is brought to rest by the thrusters alone.
 """
@@ -109,6 +115,12 @@ def joined_com(R_TB: np.ndarray, p_TB: np.ndarray, H_J: np.ndarray) -> tuple[flo
     X = H_J[3:6, 0:3] / m  # [c]^
     c = np.array([X[2, 1], X[0, 2], X[1, 0]])
     return float(m), p_TB + R_TB @ c
+
+
+def wrist_bias(S: np.ndarray, v: np.ndarray, J: np.ndarray, F_E: np.ndarray) -> np.ndarray:
+    """The bias of (J3), S v - J^T F_E: the servicer's of (1) with the measured wrench F_E on E ([force; torque
+    about Eo] in E, paper order) moved to the other side, for joint_hold_torque with the servicer's own H."""
+    return S @ v - J.T @ F_E
 
 
 @dataclass(frozen=True)

@@ -22,12 +22,15 @@ from ffdrake.target import TargetBody
 
 
 def detumble_inputs(n: int) -> layouts.Layout:
-    """The inputs of DetumbleController, in order (JoinedMomentum reads the same but `wrench` and `q_hold`)."""
+    """The inputs of DetumbleController, in order."""
     return layouts.Layout((("q", n), ("qdot", n), ("base_pose", layouts.POSE.size), ("base_twist", 6),
-                           ("wrench", 6), ("grasp", layouts.POSE.size), ("q_hold", n)))
+                           ("wrench", 6), ("ee_wrench", 6), ("q_hold", n)))
 
 
-MOMENTUM_INPUTS = ("q", "qdot", "base_pose", "base_twist", "grasp")
+def joined_momentum_inputs(n: int) -> layouts.Layout:
+    """The inputs of JoinedMomentum, in order."""
+    return layouts.Layout((("q", n), ("qdot", n), ("base_pose", layouts.POSE.size), ("base_twist", 6),
+                           ("grasp", layouts.POSE.size)))
 
 
 def joint_torque_limits(ffp: FreeFloatingPlant) -> np.ndarray:
@@ -41,24 +44,14 @@ def joint_torque_limits(ffp: FreeFloatingPlant) -> np.ndarray:
     return limits
 
 
-class _Joined(LeafSystem):
-    """The ports and the payload cache shared by the detumble systems: M_P of the `grasp` port, recomputed only when
-    the grasp changes."""
+class _OnState(LeafSystem):
+    """The inputs of `inputs` and the servicer's FastModel, shared by the detumble systems."""
 
-    def __init__(self, model: RobotModel, body: TargetBody, names: tuple[str, ...]):
+    def __init__(self, model: RobotModel, inputs: layouts.Layout):
         super().__init__()
-        self._model, self._body = model, body
+        self._model = model
         self._fast = FastModel(model)
-        inputs = detumble_inputs(model.n)
-        self._in = {name: self.DeclareVectorInputPort(name, size) for name, _, size in inputs if name in names}
-        payload = AbstractValue.Make(np.zeros((6, 6)))
-        self._payload = self.DeclareCacheEntry("payload", ValueProducer(allocate=payload.Clone,
-                                                                        calc=self._calc_payload),
-                                               {self._in["grasp"].ticket()})
-
-    def _calc_payload(self, context, value):
-        R_EG, p_EG = pose_from_port(self._in["grasp"].Eval(context))
-        value.set_value(dt.payload_inertia(self._body, R_EG, p_EG))
+        self._in = {name: self.DeclareVectorInputPort(name, size) for name, _, size in inputs}
 
     def _state(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(R_TB, p_TB, q, v) from the ports (v = [nu_b; qdot], paper order)."""
@@ -68,19 +61,19 @@ class _Joined(LeafSystem):
         return np.ascontiguousarray(R_TB), p_TB, q, v
 
 
-class DetumbleController(_Joined):
+class DetumbleController(_OnState):
     """The computed-torque joint hold with thruster momentum dumping (ffdrake.detumble): the joints follow qdd_des =
-    -K_p (q - q_hold) - K_d qdot while the thrusters give the base wrench F_b, the torques solved from the joined
-    system's dynamics (J1) with the terms of ffdrake.fast (FastModel.terms) and clipped to +-tau_max.
+    -K_p (q - q_hold) - K_d qdot while the thrusters give the base wrench F_b, the torques solved from the
+    servicer's dynamics with the payload's reaction read by the wrist force-torque sensor (J3), with the terms of
+    ffdrake.fast (FastModel.terms), and clipped to +-tau_max.
 
     Inputs (detumble_inputs): `q` (n) [rad], `qdot` (n) [rad/s], `base_pose` (12, X_TB), `base_twist` (6, nu_b in
-    B), `wrench` (6, F_b in B at Bo), `grasp` (12, X_EG0) and `q_hold` (n) [rad]. Outputs: `tau` (n) [N m] and
-    `saturated` (1): 1 when any joint's torque was clipped at this evaluation, else 0. Raises
-    SingularConfigurationError where FastModel.terms does (the arm at the edge of Q)."""
+    B), `wrench` (6, F_b in B at Bo), `ee_wrench` (6, the wrench on E, [force; torque about Eo] in E) and `q_hold`
+    (n) [rad]. Outputs: `tau` (n) [N m] and `saturated` (1): 1 when any joint's torque was clipped at this
+    evaluation, else 0. Raises SingularConfigurationError where FastModel.terms does (the arm at the edge of Q)."""
 
-    def __init__(self, model: RobotModel, body: TargetBody, tau_max: np.ndarray,
-                 gains: dt.HoldGains = dt.HoldGains()):
-        super().__init__(model, body, tuple(detumble_inputs(model.n).names))
+    def __init__(self, model: RobotModel, tau_max: np.ndarray, gains: dt.HoldGains = dt.HoldGains()):
+        super().__init__(model, detumble_inputs(model.n))
         n = model.n
         self._tau_max = np.asarray(tau_max, dtype=float)
         if self._tau_max.shape != (n,) or not np.all(self._tau_max > 0):
@@ -96,8 +89,8 @@ class DetumbleController(_Joined):
     def _calc_law(self, context, value):
         R_TB, p_TB, q, v = self._state(context)
         t = self._fast.terms(R_TB, p_TB, q, v)
-        H_J, c_J = dt.joined_dynamics(t["H"], t["S"], t["J"], t["J_dot"], v, self._payload.Eval(context))
-        out = dt.joint_hold_torque(H_J, c_J, self._in["wrench"].Eval(context), q, v[6:],
+        c = dt.wrist_bias(t["S"], v, t["J"], self._in["ee_wrench"].Eval(context))
+        out = dt.joint_hold_torque(t["H"], c, self._in["wrench"].Eval(context), q, v[6:],
                                    self._in["q_hold"].Eval(context), self._gains, self._tau_max)
         y = value.get_mutable_value().get_mutable_value()
         y[:-1] = out.tau
@@ -110,14 +103,24 @@ class DetumbleController(_Joined):
         output.get_mutable_value()[:] = self._law.Eval(context).get_value()[-1:]
 
 
-class JoinedMomentum(_Joined):
+class JoinedMomentum(_OnState):
     """h_J (J2) of ffdrake.detumble: the joined momentum [linear; angular about To] in T, for the momentum manager's
-    `h` input. Inputs `q`, `qdot`, `base_pose`, `base_twist`, `grasp` as DetumbleController's; output `h` (6)
-    [kg m/s; kg m^2/s]. J and H's first six rows from FastModel.joint_terms (q alone)."""
+    `h` input. Inputs (joined_momentum_inputs) `q`, `qdot`, `base_pose`, `base_twist` as DetumbleController's and
+    `grasp` (12, X_EG0: the payload's pose, its inertia M_P in a cache entry recomputed only when it changes);
+    output `h` (6) [kg m/s; kg m^2/s]. J and H's first six rows from FastModel.joint_terms (q alone)."""
 
     def __init__(self, model: RobotModel, body: TargetBody):
-        super().__init__(model, body, MOMENTUM_INPUTS)
+        super().__init__(model, joined_momentum_inputs(model.n))
+        self._body = body
+        payload = AbstractValue.Make(np.zeros((6, 6)))
+        self._payload = self.DeclareCacheEntry("payload", ValueProducer(allocate=payload.Clone,
+                                                                        calc=self._calc_payload),
+                                               {self._in["grasp"].ticket()})
         self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc_payload(self, context, value):
+        R_EG, p_EG = pose_from_port(self._in["grasp"].Eval(context))
+        value.set_value(dt.payload_inertia(self._body, R_EG, p_EG))
 
     def _calc(self, context, output):
         R_TB, p_TB, q, v = self._state(context)

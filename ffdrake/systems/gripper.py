@@ -24,7 +24,7 @@ from ffdrake.conventions import cross
 from ffdrake.systems.common import pose_from_port, pose_to_port
 
 # The cache entry the outputs share: the joint's wrench on G ([t; f] in W at P) and P in E's and G's body frames.
-_CACHE = layouts.Layout((("F_G", 6), ("p_EbP", 3), ("p_GbP", 3)))
+_CACHE = layouts.Layout((("F_G", 6), ("p_EbP", 3), ("p_GbP", 3), ("F_E", 6)))
 
 
 class Gripper(LeafSystem):
@@ -35,8 +35,10 @@ class Gripper(LeafSystem):
 
     Inputs: `body_poses`, `body_spatial_velocities` (abstract, from the plant). Outputs: `spatial_forces` (abstract
     list of two ExternallyAppliedSpatialForce, on G's body and on E's body, both at the joint's point P; zero while
-    open: feed them with the thrusters' into the plant's applied_spatial_force input), `status` (layouts.GRIPPER_STATUS, the
-    discrete state) and `grasp_wrench` (6: the joint's [torque; force] on G's body, in W, the torque about P)."""
+    open: feed them with the thrusters' into the plant's applied_spatial_force input), `status`
+    (layouts.GRIPPER_STATUS, the discrete state), `grasp_wrench` (6: the joint's [torque; force] on G's body, in W,
+    the torque about P) and `ee_wrench` (6: the joint's wrench on E's body as a wrist force-torque sensor at E reads
+    it, [force; torque about Eo] in E, the paper's order)."""
 
     def __init__(self, plant: MultibodyPlant, ee_frame: Frame, grasp_frame: Frame, settings: gr.GripperSettings):
         super().__init__()
@@ -68,6 +70,7 @@ class Gripper(LeafSystem):
                                        self._calc_forces, prerequisites_of_calc={self._cache.ticket()})
         self.DeclareStateOutputPort("status", state)
         self.DeclareVectorOutputPort("grasp_wrench", 6, self._calc_wrench, prerequisites_of_calc={self._cache.ticket()})
+        self.DeclareVectorOutputPort("ee_wrench", 6, self._calc_ee_wrench, prerequisites_of_calc={self._cache.ticket()})
 
     @property
     def settings(self) -> gr.GripperSettings:
@@ -100,6 +103,9 @@ class Gripper(LeafSystem):
         y[_CACHE.slices["F_G"]] = F
         y[_CACHE.slices["p_EbP"]] = X_E.rotation().matrix().T @ (p_WP - X_E.translation())
         y[_CACHE.slices["p_GbP"]] = X_G.rotation().matrix().T @ (p_WP - X_G.translation())
+        # what a wrist force-torque sensor at E reads: the joint's wrench on E's body, [f; t about Eo] in E
+        f_E, t_E = -F[3:6], -F[0:3] + cross(p_WP - p_WE, -F[3:6])
+        y[_CACHE.slices["F_E"]] = np.concatenate([R_WE.T @ f_E, R_WE.T @ t_E])
 
     def _calc_forces(self, context: Context, output) -> None:
         y = self._cache.Eval(context).get_value()
@@ -111,6 +117,9 @@ class Gripper(LeafSystem):
 
     def _calc_wrench(self, context: Context, output) -> None:
         output.SetFromVector(self._cache.Eval(context).get_value()[_CACHE.slices["F_G"]])
+
+    def _calc_ee_wrench(self, context: Context, output) -> None:
+        output.SetFromVector(self._cache.Eval(context).get_value()[_CACHE.slices["F_E"]])
 
     def _update(self, context: Context, discrete_state) -> None:
         s = np.array(context.get_discrete_state_vector().value())
