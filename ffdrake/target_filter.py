@@ -311,7 +311,7 @@ def state_size(history: int) -> int:
 
 def state_views(x: np.ndarray, history: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """(header, slots): named views of the header and the ring buffer as a (history, SLOT.size) view."""
-    return HEADER.unpack(x), x[HEADER.size:].reshape(history, SLOT.size)
+    return {name: x[k] for name, k in HEADER.slices.items()}, x[HEADER.size:].reshape(history, SLOT.size)
 
 
 def initial_vector(history: int) -> np.ndarray:
@@ -432,7 +432,7 @@ def write_estimate(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str
     R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
     out["target_momentum"][:] = momentum_W(body, R, w, p, v)
     out["ready"][0] = 1.0
-    e = ESTIMATE.unpack(out["estimate"])
+    e = {name: out["estimate"][k] for name, k in ESTIMATE.slices.items()}
     e["w_B"][:], e["com_position"][:], e["com_velocity"][:] = w, p, v
     e["std"][:] = np.sqrt(np.diag(head["P"].reshape(NX, NX)))
     e["innovation"][:], e["innovation_std"][:] = head["innovation"], head["innovation_std"]
