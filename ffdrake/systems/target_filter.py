@@ -11,9 +11,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ffdrake import layouts
 from ffdrake import target_filter as tf
+from ffdrake.fast import tracking as kernels
 from ffdrake.systems.common import pose_from_port
 from ffdrake.systems.target import CompiledTracking, target_momentum_W
-from ffdrake.fast import tracking as kernels
 from ffdrake.target import TargetBody
 
 _F = layouts.CAMERA_FRAME
