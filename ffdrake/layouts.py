@@ -205,6 +205,40 @@ _OBSERVER_TRACED = {"ee_pose": "ee_pose_est", "ee_twist": "ee_twist_est", "ready
                     "h_std": "h_std"}
 
 
+# The servicer's navigation (ffdrake.navigation, systems.navigation.BaseNavigation).
+
+# A star-tracker sample as systems.navigation.StarTracker outputs it: a camera frame (CAMERA_FRAME, from
+# systems.observer.CameraFrames: index (-1 before the first), the control tick it was taken at) whose `ee_pose`
+# holds the measured attitude R_WB as a pose port with zero position, and whose `ee_twist` is zero.
+STAR_FRAME = CAMERA_FRAME
+
+
+def navigation_inputs(n: int, *, wrench: bool = False) -> Layout:
+    """The navigation's inputs: the encoders at the tick, the newest star-tracker sample (STAR_FRAME), the gyro
+    (w_B, 3, in B [rad/s]) and with `wrench` the base thrusters' F_b ([force; torque about Bo] in B)."""
+    base = joint_sensors(n) + STAR_FRAME.as_port("star_frame") + Layout((("gyro", 3),))
+    return base + Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"}) if wrench else base
+
+
+_NAVIGATION_LOG = (
+    ("ready", 1, "1 from the first tick (the filter starts from the nominal initial state)"),
+    ("base_pose", POSE.size, "the estimated base pose X_TB as a pose port"),
+    ("base_twist", 6, "the estimated base twist nu_b = [v_b; w_b] in B [m/s; rad/s]"),
+    ("attitude_innovation", 3, "the last star-tracker residual, a rotation vector in B [rad]"),
+    ("attitude_innovation_std", 3, "its predicted standard deviation, sqrt diag S [rad]"),
+    ("attitude_std", 3, "the attitude's estimated standard deviation, sqrt diag P_theta (in B) [rad]"),
+    ("gyro_bias", 3, "the estimated gyro bias in B [rad/s]"),
+)
+
+
+def navigation_outputs(n: int, r: int) -> Layout:
+    """The navigation's outputs: what the momentum laws read (as observer_outputs begins: the measurements
+    and h, v_n at the tick; then `ready` and `base_pose`), then the base twist and what is logged of the filter."""
+    return law_inputs(n, r) + Layout(tuple((name, size) for name, size, _ in _NAVIGATION_LOG),
+                                     {name: units for name, _, units in _NAVIGATION_LOG})
+
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # A tumbling target: a second free body, its grasp frame G, and the laws that track G.
 
@@ -222,6 +256,22 @@ GRASP_CACHE = Layout((("state", 13), ("R_WB", 9), ("R_WG", 9), ("p_WG", 3), ("V_
 
 # The target-state input: G's pose in W, its body twist V_G = [v_G; w_G] in G and that twist's rate A_G.
 GRASP_MOTION = Layout((("grasp_pose", POSE.size), ("grasp_twist", 6), ("grasp_acceleration", 6)))
+
+
+# The target filter's estimate (ffdrake.target_filter), for logging: the body state, the std of the error state at
+# the last frame's tick (sqrt diag P: [rad; rad/s; m; m/s]), the last innovation [m (W); rad (G)] and its predicted
+# std (sqrt diag S).
+TARGET_ESTIMATE = Layout((("w_B", 3), ("com_position", 3), ("com_velocity", 3), ("std", 12), ("innovation", 6),
+                          ("innovation_std", 6)),
+                         {"w_B": "the target's angular velocity in B [rad/s]", "com_position": "p_cm in W [m]",
+                          "com_velocity": "v_cm in W [m/s]",
+                          "std": "sqrt diag P at the last frame [rad; rad/s; m; m/s]",
+                          "innovation": "the last frame's residual [m (in W); rad (in G)]",
+                          "innovation_std": "its predicted std, sqrt diag S [m; rad]"})
+# The target filter's outputs: G's motion (as ffdrake.systems.target.TargetStateSensor's), the target's momentum
+# about Wo in W, 1 once the first frame has arrived, and the estimate.
+TARGET_FILTER_OUTPUTS = GRASP_MOTION + Layout((("target_momentum", 6), ("ready", 1),
+                                               ("estimate", TARGET_ESTIMATE.size)))
 
 
 # The gripper's discrete state, its `status` output (systems.gripper.Gripper) (times in s, NaN until they happen).
@@ -279,27 +329,51 @@ def tracking_truth(r: int) -> Layout:
                   {**base.units, **_TRACKING_TRUTH_UNITS})
 
 
-def logged_signals(n: int, r: int, *, thrusters: int = 0, observer: bool = False,
-                   target: bool = False) -> dict[str, Layout]:
+def logged_signals(n: int, r: int, *, thrusters: int = 0, observer: bool = False, target: bool = False,
+                   navigation: bool = False, target_filter: bool = False, gripper: bool = False,
+                   detumble: bool = False) -> dict[str, Layout]:
     """What each logger of a scenario's Diagram records, by logger name: the layout of the logged port, of which
     Traces keeps the named signals of `traced_signals` (`thrusters`: their number, 0 without; `target`: a scenario
-    with a tumbling target). With the observer, `h_est` and `v_n` are its estimates and `observer` records all its
-    outputs."""
+    with a tumbling target; the others: the features of that name). With the observer (or the navigation), `h_est`
+    and `v_n` are its estimates and `observer` (`navigation`) records all its outputs."""
     out = {"state": plant_state_with_target(n) if target else plant_state(n),
            "truth": tracking_truth(r) if target else truth(r), "h_est": Layout((("h_est", 6),)),
            "v_n": Layout((("v_n", r),)), "tau": pd_outputs(n)}
     if observer:
         out["observer"] = observer_outputs(n, r)
-    return {**out, **(thruster_signals(thrusters) if thrusters else {})}
+    if navigation:
+        out["navigation"] = navigation_outputs(n, r)
+    if target_filter:
+        out.update(target_filter=TARGET_ESTIMATE, grasp_pose_est=Layout((("grasp_pose", POSE.size),)))
+    out.update(thruster_signals(thrusters) if thrusters else {})
+    if gripper:
+        out.update(gripper=GRIPPER_STATUS, grasp_wrench=Layout((("grasp_wrench", 6),)))
+    if detumble:
+        out["joined_momentum"] = Layout((("joined_momentum", 6),))
+    return out
 
 
-def traced_signals(n: int, r: int, *, thrusters: int = 0, observer: bool = False,
-                   target: bool = False) -> dict[str, list[tuple[str, int, int]]]:
-    """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout."""
-    logged = logged_signals(n, r, thrusters=thrusters, observer=observer, target=target)
+# What Traces calls the signals of the estimators' loggers (those not listed are not kept).
+_TRACED_NAMES = {
+    "observer": _OBSERVER_TRACED,
+    "navigation": {"ee_pose": "ee_pose_est", "ee_twist": "ee_twist_est", "ready": "navigation_ready",
+                   "base_pose": "base_pose_est", "base_twist": "base_twist_est",
+                   "attitude_innovation": "attitude_innovation", "attitude_innovation_std": "attitude_innovation_std",
+                   "attitude_std": "attitude_std", "gyro_bias": "gyro_bias_est"},
+    "target_filter": {name: f"target_{name}_est" for name in TARGET_ESTIMATE.names},
+    "grasp_pose_est": {"grasp_pose": "grasp_pose_est"},
+    "gripper": {name: f"gripper_{name}" for name in GRIPPER_STATUS.names},
+    "joined_momentum": {"joined_momentum": "joined_momentum_est"},
+}
+
+
+def traced_signals(n: int, r: int, **features) -> dict[str, list[tuple[str, int, int]]]:
+    """Per logger, the signals Traces keeps: (name, first entry, size) in the logged port's layout (`features` as
+    logged_signals takes them)."""
+    logged = logged_signals(n, r, **features)
     out = {name: list(layout) for name, layout in logged.items()}
     out["state"] = [s for s in out["state"] if s[0] in ("q", "qdot")]
-    if observer:
-        out["observer"] = [(_OBSERVER_TRACED[name], k, size) for name, k, size in out["observer"]
-                           if name in _OBSERVER_TRACED]
+    for logger, names in _TRACED_NAMES.items():
+        if logger in out:
+            out[logger] = [(names[name], k, size) for name, k, size in out[logger] if name in names]
     return out

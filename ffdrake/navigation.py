@@ -55,37 +55,6 @@ STD_FLOOR = 1e-9  # rad: the least star-tracker noise assumed (S stays invertibl
 _I3, _I6 = np.eye(3), np.eye(NX)
 _I3.flags.writeable = _I6.flags.writeable = False
 
-# A star-tracker sample as systems.navigation.StarTracker outputs it: a camera frame (layouts.CAMERA_FRAME, from
-# systems.observer.CameraFrames: index (-1 before the first), the control tick it was taken at) whose `ee_pose`
-# holds the measured attitude R_WB as a pose port with zero position, and whose `ee_twist` is zero.
-STAR_FRAME = layouts.CAMERA_FRAME
-
-
-def navigation_inputs(n: int, *, wrench: bool = False) -> layouts.Layout:
-    """The navigation's inputs: the encoders at the tick, the newest star-tracker sample (STAR_FRAME), the gyro
-    (w_B, 3, in B [rad/s]) and with `wrench` the base thrusters' F_b ([force; torque about Bo] in B)."""
-    base = layouts.joint_sensors(n) + STAR_FRAME.as_port("star_frame") + layouts.Layout((("gyro", 3),))
-    return base + layouts.Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"}) if wrench else base
-
-
-_NAVIGATION_LOG = (
-    ("ready", 1, "1 from the first tick (the filter starts from the nominal initial state)"),
-    ("base_pose", layouts.POSE.size, "the estimated base pose X_TB as a pose port"),
-    ("base_twist", 6, "the estimated base twist nu_b = [v_b; w_b] in B [m/s; rad/s]"),
-    ("attitude_innovation", 3, "the last star-tracker residual, a rotation vector in B [rad]"),
-    ("attitude_innovation_std", 3, "its predicted standard deviation, sqrt diag S [rad]"),
-    ("attitude_std", 3, "the attitude's estimated standard deviation, sqrt diag P_theta (in B) [rad]"),
-    ("gyro_bias", 3, "the estimated gyro bias in B [rad/s]"),
-)
-
-
-def navigation_outputs(n: int, r: int) -> layouts.Layout:
-    """The navigation's outputs: what the momentum laws read (as layouts.observer_outputs begins: the measurements
-    and h, v_n at the tick; then `ready` and `base_pose`), then the base twist and what is logged of the filter."""
-    return layouts.law_inputs(n, r) + layouts.Layout(tuple((name, size) for name, size, _ in _NAVIGATION_LOG),
-                                                     {name: units for name, _, units in _NAVIGATION_LOG})
-
-
 @dataclass(frozen=True)
 class Settings:
     """The filter's constants. Args:

@@ -291,20 +291,6 @@ HEADER = layouts.Layout((("tick", 1), ("ready", 1), ("frame", 1), ("anchor_tick"
 SLOT = layouts.Layout((("tick", 1), ("R", 9), ("w", 3), ("wd", 3), ("p", 3), ("v", 3)))
 _TICK, _R, _W, _WD, _P, _V = (SLOT.slices[name] for name in SLOT.names)
 
-# The estimate, for logging: the body state, the std of the error state at the last frame's tick (sqrt diag P:
-# [rad; rad/s; m; m/s]), the last innovation [m (W); rad (G)] and its predicted std (sqrt diag S).
-ESTIMATE = layouts.Layout((("w_B", 3), ("com_position", 3), ("com_velocity", 3), ("std", NX), ("innovation", 6),
-                           ("innovation_std", 6)),
-                          {"w_B": "the target's angular velocity in B [rad/s]", "com_position": "p_cm in W [m]",
-                           "com_velocity": "v_cm in W [m/s]",
-                           "std": "sqrt diag P at the last frame [rad; rad/s; m; m/s]",
-                           "innovation": "the last frame's residual [m (in W); rad (in G)]",
-                           "innovation_std": "its predicted std, sqrt diag S [m; rad]"})
-# The filter's outputs: G's motion (as ffdrake.systems.target.TargetStateSensor's), the target's momentum about Wo
-# in W, 1 once the first frame has arrived, and the estimate.
-OUTPUTS = layouts.GRASP_MOTION + layouts.Layout((("target_momentum", 6), ("ready", 1), ("estimate", ESTIMATE.size)))
-
-
 def state_size(history: int) -> int:
     return HEADER.size + history * SLOT.size
 
@@ -415,7 +401,7 @@ def target_state(x: np.ndarray, cfg: Settings, body: TargetBody) -> np.ndarray:
 
 
 def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:
-    """The outputs (OUTPUTS) at the state's last tick into `out` (an array per field, e.g. OUTPUTS.unpack(y)):
+    """The outputs (layouts.TARGET_FILTER_OUTPUTS) at the state's last tick into `out` (an array per field, e.g. OUTPUTS.unpack(y)):
     G's pose [p_WG; R_WG column-major], V_G and A_G by target.grasp_motion_at, and `write_estimate`. Once ready."""
     head, sl = state_views(x, cfg.history)
     R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
@@ -427,12 +413,12 @@ def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str,
 
 
 def write_estimate(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:
-    """The outputs but G's motion: `target_momentum` (`momentum_W`), `ready` = 1 and the `estimate` (ESTIMATE)."""
+    """The outputs but G's motion: `target_momentum` (`momentum_W`), `ready` = 1 and the `estimate` (layouts.TARGET_ESTIMATE)."""
     head, sl = state_views(x, cfg.history)
     R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
     out["target_momentum"][:] = momentum_W(body, R, w, p, v)
     out["ready"][0] = 1.0
-    e = {name: out["estimate"][k] for name, k in ESTIMATE.slices.items()}
+    e = {name: out["estimate"][k] for name, k in layouts.TARGET_ESTIMATE.slices.items()}
     e["w_B"][:], e["com_position"][:], e["com_velocity"][:] = w, p, v
     e["std"][:] = np.sqrt(np.diag(head["P"].reshape(NX, NX)))
     e["innovation"][:], e["innovation_std"][:] = head["innovation"], head["innovation_std"]

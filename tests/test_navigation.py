@@ -138,7 +138,7 @@ def simulate(duration_s: float, cfg: nav.Settings, *, latency: int = 0, star_noi
     lx, ly = log_x.FindLog(ctx), log_y.FindLog(ctx)
     # A logger publishes at t_k before the discrete updates of t_k: its sample k holds the plant at t_k and the
     # navigation's output of tick k-1. Align them: truth of tick k with the estimate of tick k.
-    return Run(lx.sample_times()[:-1], lx.data().T[:-1], ly.data().T[1:], nav.navigation_outputs(n, model.r),
+    return Run(lx.sample_times()[:-1], lx.data().T[:-1], ly.data().T[1:], layouts.navigation_outputs(n, model.r),
                model, st.X_WT, seconds)
 
 

@@ -163,8 +163,8 @@ def test_started_at_the_truth_with_exact_frames_it_follows_the_truth(body):
     cfg = settings(dt, LATENCY, w_prior=tuple(w0), w_prior_std=np.deg2rad(1.0), v_prior=tuple(v0), v_prior_std=0.01)
     m = tf.model(body)
     worst = np.zeros(4)
-    y = np.zeros(tf.OUTPUTS.size)
-    out = tf.OUTPUTS.unpack(y)
+    y = np.zeros(layouts.TARGET_FILTER_OUTPUTS.size)
+    out = layouts.TARGET_FILTER_OUTPUTS.unpack(y)
 
     def check(k, x):
         if k not in checks or k < LATENCY:
@@ -291,11 +291,11 @@ def system_run(body):
     diagram, filt = filter_diagram(body, cfg, poses, LATENCY)
     sim = Simulator(diagram)
     ctx = filt.GetMyContextFromRoot(sim.get_mutable_context())
-    out = np.zeros((ticks, tf.OUTPUTS.size))
+    out = np.zeros((ticks, layouts.TARGET_FILTER_OUTPUTS.size))
     sim.Initialize()
     for k in range(ticks):
         sim.AdvanceTo((k + 0.5) * dt)  # the update of tick k done
-        out[k] = np.concatenate([filt.GetOutputPort(name).Eval(ctx) for name in tf.OUTPUTS.names])
+        out[k] = np.concatenate([filt.GetOutputPort(name).Eval(ctx) for name in layouts.TARGET_FILTER_OUTPUTS.names])
     frames = {k: pose_from_port(poses[k]) for k in frame_ticks(ticks)}
     return cfg, frames, out
 
@@ -308,8 +308,8 @@ def test_system_matches_the_reference(body, system_run):
     cfg, frames, out = system_run
     ticks = len(out)
     ref = np.zeros_like(out)
-    y = np.zeros(tf.OUTPUTS.size)
-    fields = tf.OUTPUTS.unpack(y)
+    y = np.zeros(layouts.TARGET_FILTER_OUTPUTS.size)
+    fields = layouts.TARGET_FILTER_OUTPUTS.unpack(y)
     R_WG, p_WG, V_G, A_G = grasp_motion(body, initial_target_state(body))
     nominal = np.concatenate([pose_to_port(R_WG, p_WG), V_G, A_G])
 
@@ -321,7 +321,7 @@ def test_system_matches_the_reference(body, system_run):
             ref[k] = np.nan
 
     run(cfg, tf.model(body), frames, LATENCY, ticks, record)
-    ready = out[:, tf.OUTPUTS.slice("ready")][:, 0]
+    ready = out[:, layouts.TARGET_FILTER_OUTPUTS.slice("ready")][:, 0]
     assert np.all(ready[:LATENCY] == 0.0) and np.all(ready[LATENCY:] == 1.0)
     assert np.allclose(out[:LATENCY, :layouts.GRASP_MOTION.size], nominal, rtol=0, atol=1e-12)
     assert np.allclose(out[LATENCY:], ref[LATENCY:], rtol=0.0, atol=1e-12)
@@ -333,8 +333,8 @@ def test_late_frames_are_used_at_their_tick(body, system_run):
     with the same steps): 1e-12. Its first frame's tick is one a no-latency run would have gone on from."""
     cfg, frames, out = system_run
     taken = sorted(frames)
-    y = np.zeros(tf.OUTPUTS.size)
-    fields = tf.OUTPUTS.unpack(y)
+    y = np.zeros(layouts.TARGET_FILTER_OUTPUTS.size)
+    fields = layouts.TARGET_FILTER_OUTPUTS.unpack(y)
     compared = 0
     for j in (3, len([k for k in taken if k + LATENCY < len(out)]) - 1):
         arrive = taken[j] + LATENCY

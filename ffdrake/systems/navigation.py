@@ -22,10 +22,9 @@ from ffdrake.fast import FastModel
 from ffdrake.observer import fast_joint_terms
 from ffdrake.systems.common import build_packed, pose_from_port, pose_to_port
 from ffdrake.systems.observer import CameraFrames
-from ffdrake.systems.sensors import _check_levels, _Draws
+from ffdrake.systems.sensors import STREAMS, Draws, check_levels
 
-_GYRO_STREAM, _STAR_STREAM = 3, 4
-_S = nav.STAR_FRAME
+_S = layouts.STAR_FRAME
 _INDEX, _TICK, _ATT = _S.start("index"), _S.start("tick"), _S.slice("ee_pose")
 
 
@@ -37,7 +36,7 @@ class _Attitude(LeafSystem):
         super().__init__()
         self._quat = layouts.plant_state(n).slice("base_quaternion")
         self._std = float(noise_angle)
-        self._draws = _Draws(seed, _STAR_STREAM, period, 3)
+        self._draws = Draws(seed, STREAMS["star_tracker"], period, 3)
         self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
         prereq = {self.all_input_ports_ticket()} | ({self.time_ticket()} if self._std else set())
         self.DeclareVectorOutputPort("attitude", layouts.POSE.size, self._calc, prerequisites_of_calc=prereq)
@@ -56,7 +55,7 @@ class StarTracker(Diagram):
     or after each sample time) whose samples arrive `latency_ticks` control periods after they were taken, each the
     base attitude R_WB times exp([e]^), e a rotation vector in B of white noise `noise_angle` [rad] per axis (one
     draw per sample, seeded by (seed, sample index)). Input `plant_state` (the robot's Drake state,
-    layouts.plant_state). Output `star_frame` (navigation.STAR_FRAME): the newest sample that has arrived, with the
+    layouts.plant_state). Output `star_frame` (layouts.STAR_FRAME): the newest sample that has arrived, with the
     tick it was taken at (index -1 before the first). A Diagram: the Python block `attitude` measures, the delay
     line `samples` (systems.observer.CameraFrames) samples and delays."""
 
@@ -65,7 +64,7 @@ class StarTracker(Diagram):
         super().__init__()
         if latency_ticks < 0:
             raise ValueError(f"StarTracker: latency_ticks must be >= 0, got {latency_ticks}.")
-        _check_levels("StarTracker", 1.0 / rate_hz if rate_hz > 0 else 1.0, noise_angle)
+        check_levels("StarTracker", 1.0 / rate_hz if rate_hz > 0 else 1.0, noise_angle)
         b = DiagramBuilder()
         frames = b.AddNamedSystem("samples", CameraFrames(control_hz, rate_hz, int(latency_ticks)))
         att = b.AddNamedSystem("attitude", _Attitude(n, noise_angle, 1.0 / rate_hz, seed))
@@ -85,11 +84,11 @@ class Gyro(LeafSystem):
     def __init__(self, n: int, *, noise: float = 0.0, bias=(0.0, 0.0, 0.0), noise_period: float = 5e-4,
                  seed: int = 0):
         super().__init__()
-        _check_levels("Gyro", noise_period, noise)
+        check_levels("Gyro", noise_period, noise)
         state = layouts.plant_state(n)
         self._quat, self._w = state.slice("base_quaternion"), state.slice("base_angular_velocity")
         self._std, self._bias = float(noise), np.asarray(bias, dtype=float).reshape(3)
-        self._draws = _Draws(seed, _GYRO_STREAM, noise_period, 3)
+        self._draws = Draws(seed, STREAMS["gyro"], noise_period, 3)
         self._x = self.DeclareVectorInputPort("plant_state", state.size)
         prereq = {self.all_input_ports_ticket()} | ({self.time_ticket()} if self._std else set())
         self.DeclareVectorOutputPort("w_B", 3, self._calc, prerequisites_of_calc=prereq)
@@ -103,7 +102,7 @@ class Gyro(LeafSystem):
 
 
 class _NavigationLeaf(LeafSystem):
-    """The filter: input `u` (navigation.navigation_inputs), discrete state groups `estimate` (the packed outputs)
+    """The filter: input `u` (layouts.navigation_inputs), discrete state groups `estimate` (the packed outputs)
     and `filter` (ffdrake.navigation's flat state with its history), updated once per control period."""
 
     def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
@@ -115,7 +114,7 @@ class _NavigationLeaf(LeafSystem):
         self._cfg = settings
         self._terms = fast_joint_terms(FastModel(model))
         self._R_WT = X_WT.rotation().matrix()
-        self._in, self._out = nav.navigation_inputs(n, wrench=wrench), nav.navigation_outputs(n, r)
+        self._in, self._out = layouts.navigation_inputs(n, wrench=wrench), layouts.navigation_outputs(n, r)
         self._u = self.DeclareVectorInputPort("u", self._in.size)
         self._at = {name: self._in.slice(name) for name in ("q", "qdot", "star_frame", "gyro")}
         self._wrench = self._in.slice("wrench") if wrench else None
@@ -156,9 +155,9 @@ class BaseNavigation(Diagram):
     """The servicer's navigation of ffdrake.navigation (an attitude MEKF with the gyro bias, the linear momentum and
     the CoM dead-reckoned) at the control rate, in place of the camera-based MomentumObserver.
 
-    Inputs (navigation.navigation_inputs): `q` (n) [rad], `qdot` (n) [rad/s] (the encoders at the tick),
+    Inputs (layouts.navigation_inputs): `q` (n) [rad], `qdot` (n) [rad/s] (the encoders at the tick),
     `star_frame` (StarTracker's), `gyro` (3, w_B in B [rad/s]; Gyro's `w_B`) and with `wrench` the thrusters' F_b
-    (6, in B at Bo [N; N m]; without it the thrust is zero). Outputs (navigation.navigation_outputs), and `all` (them
+    (6, in B at Bo [N; N m]; without it the thrust is zero). Outputs (layouts.navigation_outputs), and `all` (them
     concatenated): `q`, `qdot`, `ee_pose` (12, X_TE), `ee_twist` (6, [v_e; w_e] in E), `h` (6, about To in T),
     `v_n` (r), `ready` (1 from the first tick), `base_pose` (12, X_TB) as MomentumObserver's; `base_twist` (6, nu_b
     = [v_b; w_b] in B); `attitude_innovation` (3), `attitude_innovation_std` (3), `attitude_std` (3),
@@ -170,5 +169,5 @@ class BaseNavigation(Diagram):
     def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
         super().__init__()
         leaf = _NavigationLeaf(model, settings, X_WT, x0, wrench=wrench)
-        build_packed(self, leaf, "filter", nav.navigation_inputs(model.n, wrench=wrench),
-                     nav.navigation_outputs(model.n, model.r), packed_output="all")
+        build_packed(self, leaf, "filter", layouts.navigation_inputs(model.n, wrench=wrench),
+                     layouts.navigation_outputs(model.n, model.r), packed_output="all")

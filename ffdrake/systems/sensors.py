@@ -19,10 +19,11 @@ from ffdrake.plant import X_TB_from_world, paper_state_from_vector
 from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
 from ffdrake.systems.evaluators import Compiled, Computed
 
-_CAMERA_STREAM, _JOINT_STREAM = 1, 2
+# The random streams of the sensors' noise, one per sensor: the draws of one seed are independent across sensors.
+STREAMS = {"camera": 1, "joints": 2, "target": 3, "gyro": 4, "star_tracker": 5}
 
 
-class _Draws:
+class Draws:
     """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k),
     remembering the last sample drawn: the outputs of a sensor (and their repeated evaluations within one sample
     period) share one draw instead of seeding a generator each. A pure function of t; read-only result."""
@@ -40,7 +41,7 @@ class _Draws:
         return self._e
 
 
-def _check_levels(name: str, period: float, *levels) -> None:
+def check_levels(name: str, period: float, *levels) -> None:
     for x in levels:
         if np.any(np.asarray(x) < 0) or not np.all(np.isfinite(x)):
             raise ValueError(f"{name}: noise standard deviations must be finite and >= 0, got {x}.")
@@ -59,13 +60,13 @@ class JointSensors(Diagram):
     def __init__(self, n: int, *, noise_q: float = 0.0, noise_qdot: float = 0.0, bias_q=0.0, bias_qdot=0.0,
                  noise_period: float = 1e-3, seed: int = 0):
         super().__init__()
-        _check_levels("JointSensors", noise_period, noise_q, noise_qdot)
+        check_levels("JointSensors", noise_period, noise_q, noise_qdot)
         self._n = n
         self._std = np.array([noise_q, noise_qdot], dtype=float)
         self._bias_q = np.broadcast_to(np.asarray(bias_q, dtype=float), (n,)).copy()
         self._bias_qdot = np.broadcast_to(np.asarray(bias_qdot, dtype=float), (n,)).copy()
         self._period, self._seed = noise_period, seed
-        self._draws = _Draws(seed, _JOINT_STREAM, noise_period, 2 * n)
+        self._draws = Draws(seed, STREAMS["joints"], noise_period, 2 * n)
         state, outputs = layouts.plant_state(n), layouts.joint_sensors(n)
         self._q, self._qdot = state.slice("q"), state.slice("qdot")
         if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
@@ -114,7 +115,7 @@ class EndEffectorCamera(Diagram):
                  noise_period: float = 1e-3, seed: int = 0, fast: bool = True):
         super().__init__()
         self._std = np.array([noise_position, noise_angle, noise_linear_velocity, noise_angular_velocity])
-        _check_levels("EndEffectorCamera", noise_period, self._std)
+        check_levels("EndEffectorCamera", noise_period, self._std)
         self._X_WT = X_WT
         self._bias_p = np.asarray(bias_position, dtype=float)
         self._bias_R = rotation_from_rotation_vector(np.asarray(bias_angle, dtype=float))
@@ -124,7 +125,7 @@ class EndEffectorCamera(Diagram):
         self._ideal = not (self._std.any() or self._bias_p.any() or np.any(bias_angle) or self._bias_twist.any())
         self._period = noise_period
         self._seed = int(seed)
-        self._draws = _Draws(self._seed, _CAMERA_STREAM, noise_period, 12)
+        self._draws = Draws(self._seed, STREAMS["camera"], noise_period, 12)
         self._model = model
         inputs, outputs = self._input_layout(model.n), layouts.CAMERA
         self._pose, self._twist = outputs.slice("ee_pose"), outputs.slice("ee_twist")

@@ -31,10 +31,9 @@ from ffdrake.plant import paper_state_from_vector
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector, pose_to_port
 from ffdrake.systems.evaluators import Computed, law_fields
 from ffdrake.systems.monitor import truth
-from ffdrake.systems.sensors import EndEffectorCamera, _check_levels, _Draws
+from ffdrake.systems.sensors import STREAMS, Draws, EndEffectorCamera, check_levels
 from ffdrake.target import TargetBody, grasp_motion
 
-_TARGET_STREAM = 3
 
 
 def _plant_q(n: int) -> slice:
@@ -128,9 +127,9 @@ class TargetStateSensor(Diagram):
         self._body = body
         self._std = np.repeat([noise_linear_velocity, noise_angular_velocity, noise_linear_acceleration,
                                noise_angular_acceleration], 3)
-        _check_levels("TargetStateSensor", noise_period, self._std)
+        check_levels("TargetStateSensor", noise_period, self._std)
         self._bias = np.concatenate([np.asarray(bias_twist, dtype=float), np.zeros(6)])
-        self._draws = _Draws(seed, _TARGET_STREAM, noise_period, 12)
+        self._draws = Draws(seed, STREAMS["target"], noise_period, 12)
         inputs, outputs = layouts.TARGET_STATE.as_port("target_state"), layouts.GRASP_MOTION
         self._pose = outputs.slice("grasp_pose")
         self._rates = slice(self._pose.stop, outputs.size)

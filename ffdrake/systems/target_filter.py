@@ -20,7 +20,7 @@ _F = layouts.CAMERA_FRAME
 _INDEX, _TICK, _POSE = _F.start("index"), _F.start("tick"), _F.slice("ee_pose")
 _FRAME_USED = tf.HEADER.start("frame")
 _READY = tf.HEADER.start("ready")
-_OUT = tf.OUTPUTS
+_OUT = layouts.TARGET_FILTER_OUTPUTS
 
 
 class TargetFilter(LeafSystem):
@@ -28,11 +28,11 @@ class TargetFilter(LeafSystem):
     CameraFrames whose `ee_pose` carries a measured pose of G in W, X_WG_meas, at the frame's tick (its twist is
     not read). A frame taken at tick k and arriving later corrects the estimate at k, which is re-propagated to now.
 
-    Input `frame` (layouts.CAMERA_FRAME, index -1 before the first). Outputs (target_filter.OUTPUTS), held between
+    Input `frame` (layouts.CAMERA_FRAME, index -1 before the first). Outputs (layouts.TARGET_FILTER_OUTPUTS), held between
     ticks (discrete state): `grasp_pose` (12, layouts.POSE: p_WG; R_WG column-major), `grasp_twist` (6, V_G =
     [v_G; w_G] in G), `grasp_acceleration` (6, A_G = d/dt V_G) as TargetStateSensor's (by the same compiled kernel,
     fast.tracking's grasp motion, at the estimated target state); `target_momentum` (6, [linear; angular about Wo]
-    in W, the nominal mass and inertia); `ready` (1: 0 until the first frame); `estimate` (target_filter.ESTIMATE,
+    in W, the nominal mass and inertia); `ready` (1: 0 until the first frame); `estimate` (layouts.TARGET_ESTIMATE,
     for logging). Until the first frame the outputs are those of `nominal_state`, the target's nominal Drake state
     (layouts.TARGET_STATE, e.g. target.start_state of the scenario), with ready = 0. The filter's state (its ring
     buffer of the mean, the covariance at the last frame) is a discrete state group `filter`."""
