@@ -67,12 +67,14 @@ class TargetBody:
         return tb, np.zeros(layouts.GRASP_CACHE.size)
 
 
-def target_body(path: str | Path, grasp_frame: str = GRASP_FRAME) -> TargetBody:
-    """The TargetBody of an SDF with one model of one link and a frame `grasp_frame` on it (parsed by Drake).
-    Raises ModelError otherwise."""
+def target_body(path: str | Path | None, grasp_frame: str = GRASP_FRAME, *, text: str | None = None) -> TargetBody:
+    """The TargetBody of an SDF (the file `path`, or its `text`) with one model of one link and a frame
+    `grasp_frame` on it (parsed by Drake). Raises ModelError otherwise."""
     plant = MultibodyPlant(0.0)
+    path = "<target text>" if text is not None else path
     try:
-        (instance,) = Parser(plant).AddModels(str(path))
+        parser = Parser(plant)
+        (instance,) = parser.AddModels(str(path)) if text is None else parser.AddModelsFromString(text, "sdf")
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelError(f"could not parse the target model {path}: {first}. It must hold one model.") from None

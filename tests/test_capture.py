@@ -36,8 +36,8 @@ def test_switch_passes_before_until_closed_then_after(closed):
 
 
 def test_latch_holds_the_value_at_the_first_update_after_closing():
-    """The latch reads a ramp r(t) = t; the status closes at 0.25 s: the latched value is the ramp at the first
-    update at or after it (0.3 s at 10 Hz), held from then on, zero before."""
+    """The latch reads a ramp r(t) = t; the status closes at 0.25 s: the output is the ramp until the first update
+    at or after the closing (0.3 s at 10 Hz), its value then from then on."""
     b = DiagramBuilder()
     ramp = b.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, 2.0], np.array([[0.0, 2.0]]))))
     times = [0.0, 0.25, 2.0]
@@ -53,4 +53,4 @@ def test_latch_holds_the_value_at_the_first_update_after_closing():
     for t in (0.1, 0.29, 0.31, 1.0, 1.9):
         sim.AdvanceTo(t)
         seen.append(latch.GetOutputPort("value").Eval(context)[0])
-    np.testing.assert_allclose(seen, [0.0, 0.0, 0.3, 0.3, 0.3], atol=1e-12)
+    np.testing.assert_allclose(seen, [0.1, 0.29, 0.3, 0.3, 0.3], atol=1e-12)

@@ -126,8 +126,8 @@ def test_every_packaged_scenario_builds_and_simulates_briefly(name):
     assert np.all(np.isfinite(tr.state))
     st = build_diagram(s)
     names = {st.diagram.GetSubsystemByName(k).get_name() for k in
-             ("plant", "joint_sensors", "camera", "observer" if s.observer.enabled else "estimator", "controller",
-              "truth")}
+             ("plant", "joint_sensors", "camera", "observer" if s.observer.enabled else "navigation"
+              if s.navigation.enabled else "estimator", "controller", "truth")}
     assert len(names) == 6
 
 

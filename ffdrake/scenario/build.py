@@ -63,7 +63,9 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     run_stages(w)
     n, r = start.plant_model.n, start.plant_model.r
     m = w.ports["thrust"].size() if s.thrusters.enabled else 0
-    signals = traced_signals(n, r, thrusters=m, observer=s.observer.enabled, target=bool(s.target.model))
+    signals = traced_signals(n, r, thrusters=m, observer=s.observer.enabled, target=bool(s.target.model),
+                             navigation=s.navigation.enabled, target_filter=s.target_filter.enabled,
+                             gripper=s.gripper.enabled, detumble=s.detumble.enabled)
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}" + ("_tumbling" if s.target.model else ""))
     x0_target = initial_target_state(s, start.body, start.X_WT) if s.target.model else None

@@ -151,7 +151,8 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
         if not all(math.isfinite(x) for x in (values if isinstance(values, list) else [values])):
             _fail(source, key, f"is {values}; give finite numbers.")
     _validate_start(s, source)
-    _validate_sensor(s.camera, "camera", CAMERA_NOISE, source, whole_samples=not s.observer.enabled)
+    _validate_sensor(s.camera, "camera", CAMERA_NOISE, source,
+                     whole_samples=not (s.observer.enabled or s.target_filter.enabled))
     _validate_sensor(s.joint_sensors, "joint_sensors", JOINT_NOISE, source)
     for key, bound in (("bias_q", MAX_ANGLE_NOISE_RAD), ("bias_qdot", MAX_RATE_NOISE_RAD_S)):
         _at_most(source, f"joint_sensors.{key}", getattr(s.joint_sensors, key), bound, "", "a bias beyond it "
@@ -312,11 +313,11 @@ def _validate_navigation(s: Scenario, source: str) -> None:
     if not gy.angular_velocity >= 0:
         _fail(source, "navigation.gyro.angular_velocity", f"is {gy.angular_velocity}; it must be >= 0.")
     _validate_biases(source, "navigation.gyro", (("bias", 3, MAX_RATE_NOISE_RAD_S),), gy)
-    if nav.initial_momentum_error:
-        _finite_list(source, "navigation.initial_momentum_error", nav.initial_momentum_error, 6)
-        for part, h in (("linear", nav.initial_momentum_error[:3]), ("angular", nav.initial_momentum_error[3:])):
-            _at_most(source, "navigation.initial_momentum_error", _norm(h), MAX_MOMENTUM, f"(|h|, {part})",
-                     "a 10 t spacecraft at 10 m/s", "give a smaller error")
+    if nav.initial_linear_momentum_error:
+        key = "navigation.initial_linear_momentum_error"
+        _finite_list(source, key, nav.initial_linear_momentum_error, 3)
+        _at_most(source, key, _norm(nav.initial_linear_momentum_error), MAX_MOMENTUM, "kg m/s (norm)",
+                 "a 10 t spacecraft at 10 m/s", "give a smaller error")
     if not nav.enabled:
         return
     if not f > 0:
@@ -364,26 +365,19 @@ def _validate_target_filter(s: Scenario, source: str) -> None:
 def _validate_gripper(s: Scenario, source: str) -> None:
     g = s.gripper
     _positive(source, "gripper", g, ("position_mm", "angle_deg", "linear_velocity_mm_s", "angular_velocity_deg_s",
-                                     "dwell_s", "k_t", "k_r", "d_t", "d_r"))
-    if not (math.isfinite(g.check_rate_hz) and 0 <= g.check_rate_hz <= MAX_RATE_HZ):
-        _fail(source, "gripper.check_rate_hz", f"is {g.check_rate_hz}; give a rate in [0, {MAX_RATE_HZ:g}] Hz "
-              "(0 = the control rate).")
+                                     "dwell_s", "k_t", "k_r", "d_t", "d_r", "check_rate_hz"))
+    _at_most(source, "gripper.check_rate_hz", g.check_rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing faster to "
+             "resolve", "give a slower rate")
     if g.enabled and not s.target.model:
         _fail(source, "gripper.enabled", "needs a target to grasp; give target.model.")
-    if g.enabled and not (g.check_rate_hz or s.control_rate_hz):
-        _fail(source, "gripper.check_rate_hz", "is 0 with continuous control; give the gripper's rate.")
 
 
 def _validate_detumble(s: Scenario, source: str) -> None:
     d = s.detumble
-    _positive(source, "detumble", d, ("K_p", "K_d", "k_linear", "k_angular"))
+    _positive(source, "detumble", d, ("K_p", "K_d"))
     if d.tau_max_Nm and not all(math.isfinite(x) and x > 0 for x in d.tau_max_Nm):
         _fail(source, "detumble.tau_max_Nm", f"is {d.tau_max_Nm}; give positive limits [N m] (one, or one per "
               "joint) or none (the model's).")
-    for key in ("k_linear", "k_angular"):
-        _at_most(source, f"detumble.{key}", getattr(d, key), MAX_MOMENTUM_GAIN_PER_PERIOD * s.thrusters.rate_hz,
-                 "1/s", f"k / thrusters.rate_hz at most {MAX_MOMENTUM_GAIN_PER_PERIOD:g}: the sampled momentum law "
-                 "overshoots beyond", "give a smaller gain or raise thrusters.rate_hz")
     if not d.enabled:
         return
     if not s.gripper.enabled:
@@ -445,14 +439,15 @@ def _validate_sensor(cfg, group: str, noise: dict[str, float], source: str, *,
 
 def camera_loop_delay_ticks(s: Scenario) -> int | None:
     """The age, in control periods, of the camera measurement the fastest loop (the EE roll) acts on, at worst:
-    0 through the observer (it closes on the encoders, read at the tick, and propagates the camera's correction);
+    0 through the observer or the target's filter (the loop closes on the encoders, read at the tick, and the
+    filter propagates the camera's correction);
     else, for a camera sampled at f_c with delay L read by a torque hold at f: 1 + L f for f_c = f (the two holds
     update at the same instants, campaign.roll_mode) and ceil((1 / f_c + L) f) for a slower camera (a frame is
     used until the next one arrives). None for continuous control or a continuous, undelayed camera."""
     f, c = s.control_rate_hz, s.camera
     if not f:
         return None
-    if s.observer.enabled:
+    if s.observer.enabled or s.target_filter.enabled:
         return 0
     if not c.sample_rate_hz:
         return None if not c.delay_s else int(round(c.delay_s * f))
@@ -469,7 +464,7 @@ def check_camera_loop(s: Scenario, a: float) -> None:
     it, a radius above 1 cannot be stable: a warning names the radius and the remedies (the observer, or D_r and
     K_r detuned until a < the limit for that delay); the comparison's delay levels are run to show exactly this."""
     d = camera_loop_delay_ticks(s)
-    if d is None or s.observer.enabled:
+    if d is None or s.observer.enabled or s.target_filter.enabled:
         return
     rho = roll_loop_radius(a, d)
     if rho > 1.0 + 1e-6:

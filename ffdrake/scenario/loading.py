@@ -59,15 +59,17 @@ def packaged_scenarios() -> dict[str, Path]:
 
 
 def with_changes(s: Scenario, **changes) -> Scenario:
-    """A copy of `s` with fields replaced (nested: gains={"D_n": 5.0}); validated."""
-    for key in ("gains", "camera", "joint_sensors", "thrusters", "observer"):
-        if isinstance(changes.get(key), dict):
-            changes[key] = dataclasses.replace(getattr(s, key), **changes[key])
-    if isinstance(changes.get("target"), dict):
-        target = dict(changes["target"])
-        if isinstance(target.get("sensor"), dict):
-            target["sensor"] = dataclasses.replace(s.target.sensor, **target["sensor"])
-        changes["target"] = dataclasses.replace(s.target, **target)
-    out = dataclasses.replace(s, **changes)
+    """A copy of `s` with fields replaced (nested, at any depth: gains={"D_n": 5.0}, target={"sensor": {...}});
+    validated."""
+    out = _replaced(s, changes)
     validate(out)
     return out
+
+
+def _replaced(obj, changes: dict):
+    """dataclasses.replace of obj, a dict of changes given for a field that is itself a dataclass replacing into it."""
+    for key, value in list(changes.items()):
+        current = getattr(obj, key, None)
+        if isinstance(value, dict) and dataclasses.is_dataclass(current):
+            changes[key] = _replaced(current, dict(value))
+    return dataclasses.replace(obj, **changes)

@@ -151,8 +151,10 @@ class ObserverConfig:
 
 @dataclass
 class StarTrackerConfig(SamplingConfig):
-    """The star tracker on the base: the base attitude R_WB with white noise `angle` [rad] (a rotation vector in
-    B, per axis); its sampling and delay (SamplingConfig; a whole number of control periods)."""
+    """The star tracker on the base, which measures the base attitude R_WB. Args:
+        angle [rad]: white noise, a rotation vector in B (per axis and sample).
+        The sampling and delay: SamplingConfig (the delay a whole number of control periods).
+    """
 
     angle: float = 2.4e-5  # rad (5 arcsec)
     sample_rate_hz: float = 10.0  # Hz
@@ -161,8 +163,10 @@ class StarTrackerConfig(SamplingConfig):
 
 @dataclass
 class GyroConfig:
-    """The rate gyro on the base, read at every control tick: the base angular velocity w_B (in B) with white noise
-    `angular_velocity` [rad/s] (per axis and tick) and a constant `bias` [rad/s] (3)."""
+    """The rate gyro on the base, read at every control tick, which measures the base angular velocity w_B (in B).
+    Args:
+        angular_velocity [rad/s]: white noise (per axis and tick). bias [rad/s]: a constant bias (3, in B).
+    """
 
     angular_velocity: float = 1e-5  # rad/s
     bias: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad/s
@@ -175,14 +179,15 @@ class NavigationConfig:
     dead-reckoned from the initial state and the thrust, the joints from the encoders. When enabled the laws and the
     momentum manager read it instead of the estimator (46)-(48) or the observer. Args:
         enabled: use it (needs control_rate_hz > 0). star_tracker, gyro: the sensors.
-        initial_momentum_error: added to the navigation's initial servicer momentum about To in T [kg m/s (3);
-            kg m^2/s (3)] (empty = none: the initial state is known).
+        initial_linear_momentum_error: added to the navigation's initial linear momentum of the servicer, in T
+            [kg m/s] (3; empty = none: the initial state is known). The angular momentum needs no such error: the
+            gyro measures it.
     """
 
     enabled: bool = False
     star_tracker: StarTrackerConfig = field(default_factory=StarTrackerConfig)
     gyro: GyroConfig = field(default_factory=GyroConfig)
-    initial_momentum_error: list[float] = field(default_factory=list)  # kg m/s, kg m^2/s
+    initial_linear_momentum_error: list[float] = field(default_factory=list)  # kg m/s
 
 
 @dataclass
@@ -210,26 +215,27 @@ class TargetFilterConfig:
 
 @dataclass
 class GripperConfig:
-    """The gripper (ffdrake.gripper): it closes once E has held G within the tolerances for dwell_s, then joins E and
-    G with a stiff spring-damper about the pose X_EG it closed at. Args:
+    """The gripper (ffdrake.gripper; the defaults' reasons: gripper.GripperSettings): it closes once E has held G
+    within the tolerances for dwell_s, then joins E and G with a stiff spring-damper about the pose X_EG it closed
+    at. Args:
         enabled: add the gripper (needs a target).
         position_mm [mm], angle_deg [deg], linear_velocity_mm_s [mm/s], angular_velocity_deg_s [deg/s]: the
             closing tolerances on E relative to G. dwell_s [s]: how long they must hold.
         k_t [N/m], k_r [N m/rad], d_t [N s/m], d_r [N m s/rad]: the joint's stiffness and damping.
-        check_rate_hz: the closing logic's rate (0 = the control rate).
+        check_rate_hz: the closing logic's rate [Hz].
     """
 
     enabled: bool = False
-    position_mm: float = 2.0  # mm
-    angle_deg: float = 0.2  # deg
-    linear_velocity_mm_s: float = 2.0  # mm/s
-    angular_velocity_deg_s: float = 0.1  # deg/s
-    dwell_s: float = 0.5  # s
-    k_t: float = 2.0e4  # N/m
-    k_r: float = 2.0e4  # N m/rad
-    d_t: float = 2.0e3  # N s/m
-    d_r: float = 2.0e3  # N m s/rad
-    check_rate_hz: float = 0.0  # Hz
+    position_mm: float = 5.0  # mm
+    angle_deg: float = 2.0  # deg
+    linear_velocity_mm_s: float = 5.0  # mm/s
+    angular_velocity_deg_s: float = 1.0  # deg/s
+    dwell_s: float = 0.2  # s
+    k_t: float = 1.0e5  # N/m
+    k_r: float = 2.0e3  # N m/rad
+    d_t: float = 1.0e3  # N s/m
+    d_r: float = 5.0  # N m s/rad
+    check_rate_hz: float = 100.0  # Hz
 
 
 @dataclass
@@ -239,15 +245,13 @@ class DetumbleConfig:
         enabled: switch to it at the grasp (needs the gripper and the thrusters).
         K_p [1/s^2], K_d [1/s]: the joints' hold, qdd_des = -K_p (q - q_grasp) - K_d qdot.
         tau_max_Nm: the joint torque limits [N m] (one, or one per joint; empty = the model's effort limits).
-        k_linear, k_angular: K_h of the momentum law for the joined momentum [1/s].
+    The thrusters' law and gains (thrusters.k_linear, k_angular) drive the joined momentum to zero.
     """
 
     enabled: bool = False
     K_p: float = 4.0  # 1/s^2
     K_d: float = 4.0  # 1/s
     tau_max_Nm: list[float] = field(default_factory=list)  # N m
-    k_linear: float = 1.0  # 1/s
-    k_angular: float = 1.0  # 1/s
 
 
 @dataclass

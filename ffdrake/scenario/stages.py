@@ -2,12 +2,15 @@
 systems to the builder, connects them to the named ports that earlier stages provided and provides its own.
 
 - reference: the target pose X_WT is data; a tumbling target adds the target-state input (G's pose, twist and
-  acceleration, with its noise, sampling and delay);
-- sensing: the joint sensors and the camera (E in T, or E relative to G), then the estimator (46)-(48) or the
-  camera's frames and the observer; the truth monitor;
+  acceleration, with its noise, sampling and delay), unless the target's filter estimates them;
+- sensing: the joint sensors and the camera (E in T, or E relative to G), then the estimator (46)-(48), the
+  camera's frames and the observer, or the servicer's navigation (star tracker, gyro, encoders) with the target's
+  filter reading the camera; the truth monitor;
 - law: decoupling (26), (29), (30), PD (49) or feedback linearization, with a fixed or a moving reference;
+- capture: the gripper and, after the grasp, the post-capture law and the joined momentum;
 - actuation: the base thrusters where enabled (the momentum manager in the fixed T, the thrust compensation), the
-  torque hold of sampled control, the plant's actuation;
+  switch to the post-capture law at the grasp, the torque hold of sampled control, the plant's actuation and its
+  applied forces;
 - logging: one logger per traced port.
 
 A stage's `needs` and `provides` (port names, for a scenario) are data: build_diagram checks them, so a stage that
@@ -17,32 +20,44 @@ ffdrake.scenario.checks before any stage runs, never by a missing branch here.
 Port names: `plant_state` (the whole plant's Drake state), `robot_state` (the robot's own), `target_state`; the
 law's measurements `q`, `qdot`, `ee_pose`, `ee_twist` (E in T, or E relative to G) and momentum `h`, `v_n` (about
 To in T, or about Go in G); `h_est`, `v_n_est` (the estimate, logged whatever the law reads); `ee_pose_T`, `h_T`
-(in the fixed T, for the momentum manager, where there are thrusters); `truth`, `h_true`, `v_n_true`;
-`grasp_pose`, `grasp_twist`, `grasp_acceleration` (as the laws read them) and `grasp_pose_now`, `grasp_twist_now`
-(unsampled: G at the instant a camera frame is taken); `estimate_all` (the observer's outputs); `tau_law`, `tau`;
-`thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`. An input port that a later stage must feed
-(the observer's `wrench`, fed by the thrusters) is left in `Wiring.open_inputs`.
+(in the fixed T, for the momentum manager, where there are thrusters); `base_pose`, `base_twist` (the navigation's
+X_TB and nu_b); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`, `grasp_acceleration` (as the laws read
+them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant a camera frame is taken);
+`target_estimate` (the target's filter); `estimate_all` (the observer's or the navigation's outputs); `tau_law`,
+`tau`; `thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`; `gripper_status`, `grasp_wrench`,
+`gripper_forces`; `tau_detumble`, `joined_momentum` (about To in T), `h_manager`, `h_cmd` (what the momentum manager
+reads, switched at the grasp). An input port that a later stage must feed (the observer's, the navigation's and
+the post-capture law's `wrench`, fed by the thrusters) waits in `Wiring.open_inputs`.
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Callable
 
+import numpy as np
+from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
-from pydrake.systems.primitives import Adder, LogVectorOutput, ZeroOrderHold
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, ZeroOrderHold
 
 from ffdrake.errors import ScenarioError
-from ffdrake.layouts import GRASP_MOTION, traced_signals
+from ffdrake.layouts import GRASP_MOTION, GRIPPER_STATUS, traced_signals
 from ffdrake.momentum_management import MomentumGains
-from ffdrake.plant import FreeFloatingPlant
+from ffdrake.plant import FreeFloatingPlant, paper_state_to_vector
 from ffdrake.scenario.schema import Scenario
-from ffdrake.scenario.start import Start, linear_target, observer_settings, scenario_layout
+from ffdrake.scenario.start import (Start, detumble_gains, detumble_torque_limits, gripper_settings,
+                                    initial_target_state, linear_target, navigation_settings, observer_settings,
+                                    scenario_layout, target_filter_settings)
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
-from ffdrake.systems.frames import GraspFrameChange
+from ffdrake.systems.capture import LatchAtGrasp, add_grasp_switch
+from ffdrake.systems.common import split
+from ffdrake.systems.detumble import DetumbleController, JoinedMomentum, joint_torque_limits
+from ffdrake.systems.frames import GraspFrameChange, MeasuredGrasp
+from ffdrake.systems.gripper import Gripper
+from ffdrake.systems.navigation import BaseNavigation, Gyro, StarTracker
 from ffdrake.systems.observer import CameraFrames, MomentumObserver
+from ffdrake.systems.target_filter import TargetFilter
 from ffdrake.systems.target import (GraspCamera, TargetStateSensor, TrackingController, TrackingEstimator,
                                     TrackingTruthMonitor)
 from ffdrake.systems.thrusters import ThrustCompensation, add_thrusters
@@ -64,7 +79,7 @@ class Wiring:
     start: Start
     hold_state: bool
     ports: dict[str, OutputPort] = field(default_factory=dict)
-    open_inputs: dict[str, InputPort] = field(default_factory=dict)
+    open_inputs: dict[str, list[InputPort]] = field(default_factory=dict)
     loggers: dict = field(default_factory=dict)
 
     def port(self, name: str) -> OutputPort:
@@ -76,6 +91,15 @@ class Wiring:
 
     def add(self, name: str, system):
         return self.builder.AddNamedSystem(name, system)
+
+    def wait_for(self, name: str, port: InputPort) -> None:
+        """Leave `port` for a later stage to connect to the port it provides as `name`."""
+        self.open_inputs.setdefault(name, []).append(port)
+
+    def feed(self, name: str, port: OutputPort) -> None:
+        """Connect `port` to every input left waiting for `name`."""
+        for waiting in self.open_inputs.pop(name, []):
+            self.builder.Connect(port, waiting)
 
 
 @dataclass(frozen=True)
@@ -108,15 +132,16 @@ def _reference_needs(s: Scenario) -> tuple[str, ...]:
 
 
 def _reference_provides(s: Scenario) -> tuple[str, ...]:
-    return GRASP + ("grasp_pose_now", "grasp_twist_now") if s.target.model else ()
+    return GRASP + ("grasp_pose_now", "grasp_twist_now") if s.target.model and not s.target_filter.enabled else ()
 
 
 def _add_reference(w: Wiring) -> None:
     """A tumbling target's target-state input (TargetStateSensor "target_sensor"), sampled and delayed as
-    target.sensor says; with the observer it is read at the control ticks at least (the laws' inputs are then held
-    between ticks, as the observer's outputs are)."""
+    target.sensor says; with the observer or the navigation it is read at the control ticks at least (the laws'
+    inputs are then held between ticks, as the estimates are). With the target's filter G's motion is estimated in
+    the sensing stage instead."""
     s = w.s
-    if not s.target.model:
+    if not _reference_provides(s):
         return
     ts = s.target.sensor
     sensor = w.add("target_sensor", TargetStateSensor(
@@ -124,7 +149,7 @@ def _add_reference(w: Wiring) -> None:
         noise_linear_acceleration=ts.linear_acceleration, noise_angular_acceleration=ts.angular_acceleration,
         bias_twist=ts.bias_twist, noise_period=_noise_period(ts), seed=s.seed))
     w.connect("target_state", sensor)
-    rate = ts.sample_rate_hz or (s.control_rate_hz if s.observer.enabled else 0.0)
+    rate = ts.sample_rate_hz or (s.control_rate_hz if s.observer.enabled or s.navigation.enabled else 0.0)
     w.ports.update(_sampled(w, sensor, GRASP, ts, rate_hz=rate))
     w.ports["grasp_pose_now"] = sensor.GetOutputPort("grasp_pose")
     w.ports["grasp_twist_now"] = sensor.GetOutputPort("grasp_twist")
@@ -137,9 +162,12 @@ def _sensing_needs(s: Scenario) -> tuple[str, ...]:
 
 
 def _sensing_provides(s: Scenario) -> tuple[str, ...]:
-    observer = ("estimate_all",) if s.observer.enabled else ()
+    estimate = ("estimate_all",) if s.observer.enabled or s.navigation.enabled else ()
+    base = ("base_pose", "base_twist") if s.navigation.enabled else ()
     in_T = ("ee_pose_T", "h_T") if s.thrusters.enabled else ()
-    return MEASUREMENTS + ("h", "v_n", "h_est", "v_n_est", "truth", "h_true", "v_n_true") + observer + in_T
+    target = GRASP + ("target_estimate",) if s.target_filter.enabled else ()
+    return (MEASUREMENTS + ("h", "v_n", "h_est", "v_n_est", "truth", "h_true", "v_n_true") + estimate + base + in_T
+            + target)
 
 
 def _joint_sensors(w: Wiring, noise_period: float):
@@ -165,7 +193,7 @@ def _camera(w: Wiring, noise_period: float):
 
 def _add_sensing(w: Wiring) -> None:
     s = w.s
-    w.ports.update(_observed(w) if s.observer.enabled else _estimated(w))
+    w.ports.update(_navigated(w) if s.navigation.enabled else _observed(w) if s.observer.enabled else _estimated(w))
     model, target = w.start.plant_model, s.target.model
     truth = w.add("truth", TrackingTruthMonitor(model, w.start.body) if target else TruthMonitor(model, w.start.X_WT))
     w.connect("robot_state", truth, "plant_state")
@@ -176,7 +204,7 @@ def _add_sensing(w: Wiring) -> None:
     truth_source = s.momentum_source == "truth" and s.controller != "pd"
     w.ports["h"] = w.ports["h_true"] if truth_source else w.ports["h_est"]
     w.ports["v_n"] = w.ports["v_n_true"] if truth_source else w.ports["v_n_est"]
-    if target and s.thrusters.enabled and not s.observer.enabled:  # the manager works in the fixed T
+    if target and s.thrusters.enabled and not (s.observer.enabled or s.navigation.enabled):  # in the fixed T
         to_T = w.add("estimate_in_target", GraspFrameChange(w.start.X_WT, to="T", twist=False))
         w.connect("grasp_pose", to_T)
         w.connect("ee_pose", to_T)
@@ -243,22 +271,90 @@ def _observed(w: Wiring):
     for name in ("q", "qdot"):
         w.builder.Connect(joints.GetOutputPort(name), observer.GetInputPort(name))
     if s.thrusters.enabled:  # h follows the thrust in the observer's propagation
-        w.open_inputs["wrench"] = observer.GetInputPort("wrench")
+        w.wait_for("wrench", observer.GetInputPort("wrench"))
     out = {name: observer.GetOutputPort(name) for name in MEASUREMENTS}
     out.update(h_est=observer.GetOutputPort("h"), v_n_est=observer.GetOutputPort("v_n"),
                estimate_all=observer.GetOutputPort("all"))
+    if s.thrusters.enabled:  # the manager works in the fixed T, as the observer does
+        out.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
     if s.target.model:
-        if s.thrusters.enabled:  # the manager works in the fixed T, as the observer does
-            w.ports.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
-        to_G = w.add("estimate_in_grasp", GraspFrameChange(start.X_WT, to="G", ready=True))
-        for name in ("grasp_pose", "grasp_twist"):
-            w.connect(name, to_G)
-        for name in ("ee_pose", "ee_twist"):
-            w.builder.Connect(out[name], to_G.GetInputPort(name))
-        w.builder.Connect(out["h_est"], to_G.GetInputPort("h"))
-        w.builder.Connect(observer.GetOutputPort("ready"), to_G.GetInputPort("ready"))
-        out.update(ee_pose=to_G.GetOutputPort("ee_pose"), ee_twist=to_G.GetOutputPort("ee_twist"),
-                   h_est=to_G.GetOutputPort("h"))
+        _estimate_in_grasp(w, out, observer.GetOutputPort("ready"))
+    return out
+
+
+def _estimate_in_grasp(w: Wiring, out: dict, ready: OutputPort) -> None:
+    """Move the estimate in T (`out`'s ee_pose, ee_twist, h_est) to G's current frame for the laws, with G's motion
+    as the laws read it ("estimate_in_grasp"; E at G at rest and h = 0 while `ready` is 0)."""
+    to_G = w.add("estimate_in_grasp", GraspFrameChange(w.start.X_WT, to="G", ready=True))
+    for name in ("grasp_pose", "grasp_twist"):
+        w.connect(name, to_G)
+    for name in ("ee_pose", "ee_twist"):
+        w.builder.Connect(out[name], to_G.GetInputPort(name))
+    w.builder.Connect(out["h_est"], to_G.GetInputPort("h"))
+    w.builder.Connect(ready, to_G.GetInputPort("ready"))
+    out.update(ee_pose=to_G.GetOutputPort("ee_pose"), ee_twist=to_G.GetOutputPort("ee_twist"),
+               h_est=to_G.GetOutputPort("h"))
+
+
+def _navigated(w: Wiring):
+    """The servicer's navigation (BaseNavigation: a star tracker and a gyro on the base, the encoders, the thrust)
+    in the fixed T, at the control rate; with a tumbling target the estimate is moved to G for the laws, G's motion
+    from the target's filter (`_target_filter`, the camera's only reader) or from the target-state input. The
+    camera is not read by the servicer's estimate. {port name: port}."""
+    s, start = w.s, w.start
+    f, nv, n = s.control_rate_hz, s.navigation, start.plant_model.n
+    st, gy = nv.star_tracker, nv.gyro
+    joints = _joint_sensors(w, 1.0 / f)
+    star = w.add("star_tracker", StarTracker(n, f, st.sample_rate_hz, int(round(st.delay_s * f)),
+                                             noise_angle=st.angle, seed=s.seed))
+    gyro = w.add("gyro", Gyro(n, noise=gy.angular_velocity, bias=gy.bias, noise_period=1.0 / f, seed=s.seed))
+    navigation = w.add("navigation", BaseNavigation(start.controller_model, navigation_settings(s, start), start.X_WT,
+                                                    paper_state_to_vector(start.x0), wrench=s.thrusters.enabled))
+    for system in (joints, star, gyro):
+        w.connect("robot_state", system, "plant_state")
+    for name in ("q", "qdot"):
+        w.builder.Connect(joints.GetOutputPort(name), navigation.GetInputPort(name))
+    w.builder.Connect(star.GetOutputPort("star_frame"), navigation.GetInputPort("star_frame"))
+    w.builder.Connect(gyro.GetOutputPort("w_B"), navigation.GetInputPort("gyro"))
+    if s.thrusters.enabled:  # h follows the thrust in the dead reckoning
+        w.wait_for("wrench", navigation.GetInputPort("wrench"))
+    out = {name: navigation.GetOutputPort(name) for name in MEASUREMENTS + ("base_pose", "base_twist")}
+    out.update(h_est=navigation.GetOutputPort("h"), v_n_est=navigation.GetOutputPort("v_n"),
+               estimate_all=navigation.GetOutputPort("all"))
+    if s.thrusters.enabled:
+        out.update(ee_pose_T=out["ee_pose"], h_T=out["h_est"])
+    if not s.target.model:
+        return out
+    ready = navigation.GetOutputPort("ready")
+    if s.target_filter.enabled:
+        grasp = _target_filter(w, out["ee_pose"])
+        w.ports.update(grasp)
+        out.update(grasp)
+        ready = grasp["target_ready"]
+    _estimate_in_grasp(w, out, ready)
+    return out
+
+
+def _target_filter(w: Wiring, ee_pose_T: OutputPort) -> dict:
+    """The target's filter: the camera's frames of E in G (GraspCamera) composed with the navigation's E in T into G's
+    measured pose in W at the instant each is taken ("grasp_measured"), delayed as frames (CameraFrames), and the EKF
+    of the target's torque-free motion (TargetFilter). {port name: port}: G's estimated motion (GRASP), its ready flag
+    and the filter's estimate for logging."""
+    s, start = w.s, w.start
+    c, f = s.camera, s.control_rate_hz
+    camera = _camera(w, 1.0 / c.sample_rate_hz)
+    w.connect("robot_state", camera, "plant_state")
+    measured = w.add("grasp_measured", MeasuredGrasp(start.X_WT))
+    w.builder.Connect(ee_pose_T, measured.GetInputPort("ee_pose_T"))
+    w.builder.Connect(camera.GetOutputPort("ee_pose"), measured.GetInputPort("ee_pose_G"))
+    frames = w.add("camera_frames", CameraFrames(f, c.sample_rate_hz, int(round(c.delay_s * f))))
+    w.builder.Connect(measured.GetOutputPort("grasp_pose"), frames.GetInputPort("ee_pose"))
+    w.builder.Connect(camera.GetOutputPort("ee_twist"), frames.GetInputPort("ee_twist"))
+    tf = w.add("target_filter", TargetFilter(start.body, target_filter_settings(s),
+                                             initial_target_state(s, start.body, start.X_WT)))
+    w.builder.Connect(frames.GetOutputPort("frame"), tf.GetInputPort("frame"))
+    out = {name: tf.GetOutputPort(name) for name in GRASP}
+    out.update(target_ready=tf.GetOutputPort("ready"), target_estimate=tf.GetOutputPort("estimate"))
     return out
 
 
@@ -286,6 +382,66 @@ def _add_law(w: Wiring) -> None:
     w.ports["tau_law"] = controller.GetOutputPort("tau")
 
 
+# --- capture ----------------------------------------------------------------------------------------------------
+
+def _capture_needs(s: Scenario) -> tuple[str, ...]:
+    return ("q", "qdot", "base_pose", "base_twist", "h_T") if s.detumble.enabled else ()
+
+
+def _capture_provides(s: Scenario) -> tuple[str, ...]:
+    gripper = ("gripper_status", "grasp_wrench", "gripper_forces") if s.gripper.enabled else ()
+    return gripper + (("tau_detumble", "h_manager", "h_cmd", "joined_momentum") if s.detumble.enabled else ())
+
+
+def _add_capture(w: Wiring) -> None:
+    """The gripper (its forces go to the plant beside the thrusters', in the actuation stage) and, with detumble,
+    the post-capture law (DetumbleController: the joints held where they were at the grasp, LatchAtGrasp) and the
+    joined momentum, with the switches the actuation stage reads: the momentum manager's h and h_cmd become the
+    joined momentum and zero at the grasp ("manager_momentum", "manager_command")."""
+    s, start = w.s, w.start
+    if not s.gripper.enabled:
+        return
+    plant, n = w.ffp.plant, start.plant_model.n
+    gripper = w.add("gripper", Gripper(plant, plant.GetFrameByName(w.ffp.ee_frame, w.ffp.instance),
+                                       plant.GetFrameByName(s.target.grasp_frame, w.ffp.target),
+                                       gripper_settings(s)))
+    w.builder.Connect(plant.get_body_poses_output_port(), gripper.GetInputPort("body_poses"))
+    w.builder.Connect(plant.get_body_spatial_velocities_output_port(), gripper.GetInputPort("body_spatial_velocities"))
+    status = gripper.GetOutputPort("status")
+    w.ports.update(gripper_status=status, grasp_wrench=gripper.GetOutputPort("grasp_wrench"),
+                   gripper_forces=gripper.GetOutputPort("spatial_forces"))
+    if not s.detumble.enabled:
+        return
+    closed = GRIPPER_STATUS.start("closed")
+    grasp = w.add("gripper_status_parts", split("status", list(GRIPPER_STATUS.fields)))
+    w.builder.Connect(status, grasp.GetInputPort("status"))
+    hold = w.add("joints_at_grasp", LatchAtGrasp(n, status.size(), closed, s.control_rate_hz))
+    w.connect("q", hold, "value")
+    w.builder.Connect(status, hold.GetInputPort("status"))
+    model, d = start.controller_model, s.detumble
+    law = w.add("detumble_controller", DetumbleController(
+        model, detumble_torque_limits(s, joint_torque_limits(w.ffp)), detumble_gains(s)))
+    joined = w.add("joined_momentum", JoinedMomentum(model, start.body))
+    for name in ("q", "qdot", "base_pose", "base_twist"):
+        w.connect(name, law)
+        w.connect(name, joined)
+    w.builder.Connect(grasp.GetOutputPort("pose_at_close"), joined.GetInputPort("grasp"))
+    wrist = w.add("wrist_sensor", ZeroOrderHold(1.0 / s.control_rate_hz, 6))  # read at the control ticks
+    w.builder.Connect(gripper.GetOutputPort("ee_wrench"), wrist.get_input_port())
+    w.builder.Connect(wrist.get_output_port(), law.GetInputPort("ee_wrench"))
+    w.builder.Connect(hold.GetOutputPort("value"), law.GetInputPort("q_hold"))
+    w.wait_for("wrench", law.GetInputPort("wrench"))
+    h_cmd = s.thrusters.h_cmd or [0.0] * 6
+    before = w.add("servicer_momentum_command", ConstantVectorSource(np.asarray(h_cmd, dtype=float)))
+    after = w.add("joined_momentum_command", ConstantVectorSource(np.zeros(6)))
+    w.ports.update(
+        tau_detumble=law.GetOutputPort("tau"), joined_momentum=joined.GetOutputPort("h"),
+        h_manager=add_grasp_switch(w.builder, "manager_momentum", status, closed, w.port("h_T"),
+                                   joined.GetOutputPort("h")),
+        h_cmd=add_grasp_switch(w.builder, "manager_command", status, closed, before.get_output_port(),
+                               after.get_output_port()))
+
+
 # --- actuation --------------------------------------------------------------------------------------------------
 
 def _actuation_needs(s: Scenario) -> tuple[str, ...]:
@@ -297,21 +453,26 @@ def _actuation_provides(s: Scenario) -> tuple[str, ...]:
 
 
 def _add_actuation(w: Wiring) -> None:
-    """The thrusters (their manager on the measurements in the fixed T), the thrust compensation of the laws with
-    momentum, the torque hold (sampled control, unless the state is held or the observer's outputs are), and the
-    plant's actuation input."""
+    """The thrusters (their manager on the measurements in the fixed T, or on what the capture stage's switches
+    pass), the thrust compensation of the laws with momentum, the switch to the post-capture law at the grasp, the
+    torque hold (sampled control, unless the state is held or the estimate is), the plant's actuation input and
+    its applied forces (the thrusters' and the gripper's)."""
     s, start, n = w.s, w.start, w.start.plant_model.n
     tau = w.port("tau_law")
+    forces = [w.port("gripper_forces")] if "gripper_forces" in w.ports else []
     if s.thrusters.enabled:
         th = s.thrusters
+        commanded = "h_cmd" in w.ports
         ports = add_thrusters(w.builder, w.ffp, start.controller_model, scenario_layout(s),
                               MomentumGains(k_linear=th.k_linear, k_angular=th.k_angular), start.X_WT,
-                              h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz)
-        for name, port in (("q", "q"), ("ee_pose", "ee_pose_T"), ("h", "h_T")):
+                              h_cmd=th.h_cmd or (0.0,) * 6, start_s=th.start_s, rate_hz=th.rate_hz,
+                              h_cmd_port=commanded)
+        h = "h_manager" if "h_manager" in w.ports else "h_T"
+        for name, port in (("q", "q"), ("ee_pose", "ee_pose_T"), ("h", h)) + ((("h_cmd", "h_cmd"),) if commanded
+                                                                            else ()):
             w.connect(port, ports.manager, name)
-        w.builder.Connect(ports.spatial_forces, w.ffp.plant.get_applied_spatial_force_input_port())
-        if "wrench" in w.open_inputs:
-            w.builder.Connect(ports.wrench, w.open_inputs.pop("wrench"))
+        forces.insert(0, ports.spatial_forces)
+        w.feed("wrench", ports.wrench)
         w.ports.update(thrust=ports.thrust, thruster_wrench=ports.wrench, thruster_impulse=ports.impulse,
                        thrust_momentum=ports.thrust_momentum)
         if th.compensate and s.controller != "pd":
@@ -322,7 +483,17 @@ def _add_actuation(w: Wiring) -> None:
             w.builder.Connect(tau, total.get_input_port(0))
             w.builder.Connect(compensation.GetOutputPort("tau"), total.get_input_port(1))
             tau = total.get_output_port()
-    if s.control_rate_hz > 0 and not w.hold_state and not s.observer.enabled:
+    if "tau_detumble" in w.ports:
+        tau = add_grasp_switch(w.builder, "law_at_grasp", w.port("gripper_status"), GRIPPER_STATUS.start("closed"),
+                               tau, w.port("tau_detumble"))
+    if len(forces) > 1:
+        mux = w.add("applied_forces", ExternallyAppliedSpatialForceMultiplexer(len(forces)))
+        for i, port in enumerate(forces):
+            w.builder.Connect(port, mux.get_input_port(i))
+        forces = [mux.get_output_port()]
+    if forces:
+        w.builder.Connect(forces[0], w.ffp.plant.get_applied_spatial_force_input_port())
+    if s.control_rate_hz > 0 and not w.hold_state and not (s.observer.enabled or s.navigation.enabled):
         hold = w.add("torque_hold", ZeroOrderHold(1.0 / s.control_rate_hz, n))
         w.builder.Connect(tau, hold.get_input_port())
         tau = hold.get_output_port()
@@ -337,8 +508,16 @@ def logged_ports(s: Scenario) -> tuple[tuple[str, str], ...]:
     out = (("state", "plant_state"), ("truth", "truth"), ("h_est", "h_est"), ("v_n", "v_n_est"), ("tau", "tau"))
     if s.observer.enabled:
         out += (("observer", "estimate_all"),)
+    if s.navigation.enabled:
+        out += (("navigation", "estimate_all"),)
+    if s.target_filter.enabled:
+        out += (("target_filter", "target_estimate"), ("grasp_pose_est", "grasp_pose"))
     if s.thrusters.enabled:
         out += tuple((name, name) for name in THRUSTER_PORTS)
+    if s.gripper.enabled:
+        out += (("gripper", "gripper_status"), ("grasp_wrench", "grasp_wrench"))
+    if s.detumble.enabled:
+        out += (("joined_momentum", "joined_momentum"),)
     return out
 
 
@@ -353,6 +532,7 @@ STAGES = (
     Stage("reference", _reference_needs, _reference_provides, _add_reference),
     Stage("sensing", _sensing_needs, _sensing_provides, _add_sensing),
     Stage("law", _law_needs, lambda s: ("tau_law",), _add_law),
+    Stage("capture", _capture_needs, _capture_provides, _add_capture),
     Stage("actuation", _actuation_needs, _actuation_provides, _add_actuation),
     Stage("logging", lambda s: tuple(port for _, port in logged_ports(s)), lambda s: (), _add_logging),
 )

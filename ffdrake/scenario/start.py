@@ -10,9 +10,13 @@ from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
+from ffdrake.detumble import HoldGains
 from ffdrake.errors import ModelError, ScenarioError
+from ffdrake.gripper import GripperSettings
 from ffdrake.models import model_path, target_path
+from ffdrake.navigation import Settings as NavigationSettings
 from ffdrake.observer import Settings
+from ffdrake.target_filter import Settings as TargetFilterSettings
 from ffdrake.plant import PaperState, X_TB_from_world, add_free_floating_plant, base_cube_side, robot_model
 from ffdrake.scenario.schema import Scenario
 from ffdrake.target import TargetBody, start_state, target_body
@@ -149,3 +153,51 @@ def _base_side(model_file: str) -> float:
         return base_cube_side(model_file)
     except ModelError as exc:
         raise ScenarioError(f"scenario: 'thrusters.size_m' is 0 (read from the model), but {exc}") from None
+
+
+def navigation_settings(s: Scenario, start: Start) -> NavigationSettings:
+    """The navigation's constants (ffdrake.navigation.Settings) of a scenario with navigation.enabled: the sensors'
+    noise as the scenario gives it, a history of the star tracker's latency plus two ticks, the initial linear
+    momentum's error."""
+    nv, f, model = s.navigation, s.control_rate_hz, start.controller_model
+    latency = int(round(nv.star_tracker.delay_s * f))
+    return NavigationSettings(n=model.n, r=model.r, dt=1.0 / f, history=latency + 2, mass=model.total_mass,
+                              star_std=nv.star_tracker.angle, gyro_std=nv.gyro.angular_velocity,
+                              momentum_error0=tuple(nv.initial_linear_momentum_error or (0.0, 0.0, 0.0)))
+
+
+def target_filter_settings(s: Scenario) -> TargetFilterSettings:
+    """The target filter's constants (ffdrake.target_filter.Settings): the measured pose's noise the camera's (or
+    target_filter.position_std / angle_std), a prior of a target at rest with the given spreads, a history of the
+    camera's latency plus two ticks."""
+    tf, c, f = s.target_filter, s.camera, s.control_rate_hz
+    return TargetFilterSettings(dt=1.0 / f, history=int(round(c.delay_s * f)) + 2,
+                                position_std=tf.position_std or c.position, angle_std=tf.angle_std or c.angle,
+                                w_prior_std=tf.angular_velocity_std, v_prior_std=tf.linear_velocity_std,
+                                angular_acceleration_noise=tf.angular_acceleration_walk,
+                                com_acceleration_noise=tf.linear_acceleration_walk)
+
+
+def gripper_settings(s: Scenario) -> GripperSettings:
+    """The gripper's settings (ffdrake.gripper.GripperSettings) in SI units from s.gripper."""
+    g = s.gripper
+    return GripperSettings(position_m=1e-3 * g.position_mm, angle_rad=np.radians(g.angle_deg),
+                           linear_velocity_m_s=1e-3 * g.linear_velocity_mm_s,
+                           angular_velocity_rad_s=np.radians(g.angular_velocity_deg_s), dwell_s=g.dwell_s,
+                           k_t=g.k_t, k_r=g.k_r, d_t=g.d_t, d_r=g.d_r, check_rate_hz=g.check_rate_hz)
+
+
+def detumble_gains(s: Scenario) -> HoldGains:
+    return HoldGains(k_p=s.detumble.K_p, k_d=s.detumble.K_d)
+
+
+def detumble_torque_limits(s: Scenario, model_limits: np.ndarray) -> np.ndarray:
+    """The post-capture law's joint torque limits [N m] (n): detumble.tau_max_Nm (one for all, or one per joint), else
+    `model_limits` (the model's effort limits). Raises ScenarioError for a count that fits neither."""
+    given, n = s.detumble.tau_max_Nm, len(model_limits)
+    if not given:
+        return np.asarray(model_limits, dtype=float)
+    if len(given) not in (1, n):
+        raise ScenarioError(f"scenario: 'detumble.tau_max_Nm' has {len(given)} entries; give one, or {n} (one per "
+                            "joint), or none (the model's).")
+    return np.broadcast_to(np.asarray(given, dtype=float), (n,)).copy()

@@ -48,8 +48,9 @@ def add_grasp_switch(builder: DiagramBuilder, name: str, status: OutputPort, clo
 
 class LatchAtGrasp(LeafSystem):
     """Input `value` (size) latched at the first update at or after the gripper's closing (`status` entry
-    `closed_index`), sampled at `rate_hz`; output `value`: the latched value (zero before the grasp). State:
-    [latched (1); value (size)]."""
+    `closed_index`), sampled at `rate_hz`; output `value`: the latched value, and the input itself until it is
+    latched (so that a law reading it at the closing instant, before the latch's update, sees the present value).
+    State: [latched (1); value (size)]."""
 
     def __init__(self, size: int, status_size: int, closed_index: int, rate_hz: float):
         super().__init__()
@@ -58,7 +59,8 @@ class LatchAtGrasp(LeafSystem):
         self._status = self.DeclareVectorInputPort("status", status_size)
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(1 + size)))
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
-        self.DeclareVectorOutputPort("value", size, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("value", size, self._calc,
+                                     prerequisites_of_calc={self.xd_ticket(), self._value.ticket()})
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value()
@@ -69,4 +71,5 @@ class LatchAtGrasp(LeafSystem):
         out[1:] = self._value.Eval(context)
 
     def _calc(self, context, output):
-        output.get_mutable_value()[:] = context.get_discrete_state(self._state).get_value()[1:]
+        x = context.get_discrete_state(self._state).get_value()
+        output.get_mutable_value()[:] = x[1:] if x[0] else self._value.Eval(context)
