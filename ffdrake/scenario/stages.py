@@ -26,8 +26,9 @@ them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant a cam
 `target_estimate` (the target's filter); `estimate_all` (the observer's or the navigation's outputs); `tau_law`,
 `tau`; `thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`; `gripper_status`, `grasp_wrench`,
 `gripper_forces`; `tau_detumble`, `joined_momentum` (about To in T), `h_manager`, `h_cmd` (what the momentum manager
-reads, switched at the grasp). An input port that a later stage must feed (the observer's, the navigation's and
-the post-capture law's `wrench`, fed by the thrusters) waits in `Wiring.open_inputs`.
+reads, switched at the grasp). An input port that a later stage must feed waits in `Wiring.open_inputs` under the
+name of what feeds it: `wrench` (the thrust: the post-capture law's) and `base_wrench` (the thrust and the grasp's
+pull: the observer's and the navigation's).
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ from ffdrake.scenario.start import (Start, detumble_gains, detumble_torque_limit
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
-from ffdrake.systems.capture import LatchAtGrasp, add_grasp_switch
+from ffdrake.systems.capture import BaseWrench, LatchAtGrasp, add_grasp_switch
 from ffdrake.systems.common import split
 from ffdrake.systems.detumble import DetumbleController, JoinedMomentum, joint_torque_limits
 from ffdrake.systems.frames import GraspFrameChange, MeasuredGrasp
@@ -254,7 +255,7 @@ def _observed(w: Wiring):
     frames = w.add("camera_frames", CameraFrames(f, c.sample_rate_hz, int(round(c.delay_s * f))))
     observer = w.add("observer", MomentumObserver(start.controller_model,
                                                   observer_settings(s, start.controller_model),
-                                                  wrench=s.thrusters.enabled))
+                                                  wrench=_external_wrench(s)))
     for system in (joints, camera):
         w.connect("robot_state", system, "plant_state")
     frame = {name: camera.GetOutputPort(name) for name in ("ee_pose", "ee_twist")}
@@ -270,8 +271,8 @@ def _observed(w: Wiring):
     w.builder.Connect(frames.GetOutputPort("frame"), observer.GetInputPort("frame"))
     for name in ("q", "qdot"):
         w.builder.Connect(joints.GetOutputPort(name), observer.GetInputPort(name))
-    if s.thrusters.enabled:  # h follows the thrust in the observer's propagation
-        w.wait_for("wrench", observer.GetInputPort("wrench"))
+    if _external_wrench(s):  # h follows the thrust (and the grasp's pull) in the observer's propagation
+        w.wait_for("base_wrench", observer.GetInputPort("wrench"))
     out = {name: observer.GetOutputPort(name) for name in MEASUREMENTS}
     out.update(h_est=observer.GetOutputPort("h"), v_n_est=observer.GetOutputPort("v_n"),
                estimate_all=observer.GetOutputPort("all"))
@@ -280,6 +281,12 @@ def _observed(w: Wiring):
     if s.target.model:
         _estimate_in_grasp(w, out, observer.GetOutputPort("ready"))
     return out
+
+
+def _external_wrench(s: Scenario) -> bool:
+    """Whether a wrench from outside acts on the servicer (the thrusters', the grasp's): the observer and the
+    navigation then read it (`base_wrench`)."""
+    return s.thrusters.enabled or s.gripper.enabled
 
 
 def _estimate_in_grasp(w: Wiring, out: dict, ready: OutputPort) -> None:
@@ -309,15 +316,15 @@ def _navigated(w: Wiring):
                                              noise_angle=st.angle, seed=s.seed))
     gyro = w.add("gyro", Gyro(n, noise=gy.angular_velocity, bias=gy.bias, noise_period=1.0 / f, seed=s.seed))
     navigation = w.add("navigation", BaseNavigation(start.controller_model, navigation_settings(s, start), start.X_WT,
-                                                    paper_state_to_vector(start.x0), wrench=s.thrusters.enabled))
+                                                    paper_state_to_vector(start.x0), wrench=_external_wrench(s)))
     for system in (joints, star, gyro):
         w.connect("robot_state", system, "plant_state")
     for name in ("q", "qdot"):
         w.builder.Connect(joints.GetOutputPort(name), navigation.GetInputPort(name))
     w.builder.Connect(star.GetOutputPort("star_frame"), navigation.GetInputPort("star_frame"))
     w.builder.Connect(gyro.GetOutputPort("w_B"), navigation.GetInputPort("gyro"))
-    if s.thrusters.enabled:  # h follows the thrust in the dead reckoning
-        w.wait_for("wrench", navigation.GetInputPort("wrench"))
+    if _external_wrench(s):  # h follows the thrust (and the grasp's pull) in the dead reckoning
+        w.wait_for("base_wrench", navigation.GetInputPort("wrench"))
     out = {name: navigation.GetOutputPort(name) for name in MEASUREMENTS + ("base_pose", "base_twist")}
     out.update(h_est=navigation.GetOutputPort("h"), v_n_est=navigation.GetOutputPort("v_n"),
                estimate_all=navigation.GetOutputPort("all"))
@@ -389,7 +396,7 @@ def _capture_needs(s: Scenario) -> tuple[str, ...]:
 
 
 def _capture_provides(s: Scenario) -> tuple[str, ...]:
-    gripper = ("gripper_status", "grasp_wrench", "gripper_forces") if s.gripper.enabled else ()
+    gripper = ("gripper_status", "grasp_wrench", "gripper_forces", "ee_wrench") if s.gripper.enabled else ()
     return gripper + (("tau_detumble", "h_manager", "h_cmd", "joined_momentum") if s.detumble.enabled else ())
 
 
@@ -410,6 +417,19 @@ def _add_capture(w: Wiring) -> None:
     status = gripper.GetOutputPort("status")
     w.ports.update(gripper_status=status, grasp_wrench=gripper.GetOutputPort("grasp_wrench"),
                    gripper_forces=gripper.GetOutputPort("spatial_forces"))
+    wrist = w.add("wrist_sensor", ZeroOrderHold(1.0 / s.control_rate_hz, 6))  # read at the control ticks
+    w.builder.Connect(gripper.GetOutputPort("ee_wrench"), wrist.get_input_port())
+    w.ports["ee_wrench"] = wrist.get_output_port()
+    if "base_wrench" in w.open_inputs:  # the grasp's pull on the servicer, for its estimate
+        on_base = w.add("base_wrench", BaseWrench(start.controller_model))
+        w.connect("q", on_base)
+        w.connect("ee_wrench", on_base)
+        if s.thrusters.enabled:
+            w.wait_for("wrench", on_base.GetInputPort("thrust"))
+        else:
+            no_thrust = w.add("no_thrust", ConstantVectorSource(np.zeros(6)))
+            w.builder.Connect(no_thrust.get_output_port(), on_base.GetInputPort("thrust"))
+        w.feed("base_wrench", on_base.GetOutputPort("wrench"))
     if not s.detumble.enabled:
         return
     closed = GRIPPER_STATUS.start("closed")
@@ -426,9 +446,7 @@ def _add_capture(w: Wiring) -> None:
         w.connect(name, law)
         w.connect(name, joined)
     w.builder.Connect(grasp.GetOutputPort("pose_at_close"), joined.GetInputPort("grasp"))
-    wrist = w.add("wrist_sensor", ZeroOrderHold(1.0 / s.control_rate_hz, 6))  # read at the control ticks
-    w.builder.Connect(gripper.GetOutputPort("ee_wrench"), wrist.get_input_port())
-    w.builder.Connect(wrist.get_output_port(), law.GetInputPort("ee_wrench"))
+    w.connect("ee_wrench", law)
     w.builder.Connect(hold.GetOutputPort("value"), law.GetInputPort("q_hold"))
     w.wait_for("wrench", law.GetInputPort("wrench"))
     h_cmd = s.thrusters.h_cmd or [0.0] * 6
@@ -473,6 +491,7 @@ def _add_actuation(w: Wiring) -> None:
             w.connect(port, ports.manager, name)
         forces.insert(0, ports.spatial_forces)
         w.feed("wrench", ports.wrench)
+        w.feed("base_wrench", ports.wrench)  # no grasp: the thrust is all that acts on the servicer
         w.ports.update(thrust=ports.thrust, thruster_wrench=ports.wrench, thruster_impulse=ports.impulse,
                        thrust_momentum=ports.thrust_momentum)
         if th.compensate and s.controller != "pd":

@@ -2,7 +2,8 @@
 drives the arm and the momentum manager holds the servicer's momentum at its command; from the first tick after
 it the post-capture law drives the arm and the manager brings the joined momentum to zero. Drake's PortSwitch
 passes one of two inputs; `GraspSelector` tells it which, from the gripper's status; `LatchAtGrasp` holds a signal
-as it was at the grasp (the joints the post-capture law holds).
+as it was at the grasp (the joints the post-capture law holds). `BaseWrench` adds the grasp's pull to the thrust for
+the servicer's navigation.
 """
 
 from __future__ import annotations
@@ -11,6 +12,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPortIndex, LeafSystem, OutputPort
 from pydrake.systems.primitives import PortSwitch
+
+from ffdrake.conventions import cross
+from ffdrake.dynamics import RobotModel
 
 BEFORE, AFTER = "before_grasp", "after_grasp"
 
@@ -73,3 +77,30 @@ class LatchAtGrasp(LeafSystem):
     def _calc(self, context, output):
         x = context.get_discrete_state(self._state).get_value()
         output.get_mutable_value()[:] = x[1:] if x[0] else self._value.Eval(context)
+
+
+class BaseWrench(LeafSystem):
+    """The external wrench on the servicer moved to its base, what its navigation integrates: the thrusters' F_b
+    plus the grasp's wrench on E as the wrist sensor reads it, moved from Eo in E to Bo in B with the EE pose in B at
+    q (X_BE: [R_BE f; R_BE t + p_BE x R_BE f]). Inputs `q` (n) [rad], `thrust` (6, F_b in B at Bo), `ee_wrench` (6,
+    [force; torque about Eo] in E); output `wrench` (6, [force; torque about Bo] in B) [N; N m]. Before the grasp
+    the wrist reads zero and this is F_b; after it, the target's pull on the servicer enters the dead reckoning of
+    its linear momentum as the thrust does. `model`: the controller's."""
+
+    def __init__(self, model: RobotModel):
+        super().__init__()
+        self._model = model
+        self._q = self.DeclareVectorInputPort("q", model.n)
+        self._thrust = self.DeclareVectorInputPort("thrust", 6)
+        self._ee = self.DeclareVectorInputPort("ee_wrench", 6)
+        self.DeclareVectorOutputPort("wrench", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        F_E = self._ee.Eval(context)
+        y = output.get_mutable_value()
+        y[:] = self._thrust.Eval(context)
+        if F_E.any():
+            R_BE, p_BE = self._model.ee_pose_in_base(self._q.Eval(context))
+            f = R_BE @ F_E[:3]
+            y[:3] += f
+            y[3:] += R_BE @ F_E[3:] + cross(p_BE, f)
