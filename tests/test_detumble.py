@@ -1,6 +1,8 @@
-"""ffdrake.detumble and ffdrake.systems.detumble against Drake's dynamics of the joined system: a plant of the servicer
-with the target's body WELDED to E at X_EP = X_EG0 X_GP (an independent computation of H_J, c_J, the forward
-dynamics and the momentum); the closed loop with Drake's Propeller; minimum_duration on a case done by hand.
+"""ffdrake.detumble and ffdrake.systems.detumble against Drake: the joined system (J1), (J2) against a plant of the
+servicer with the target's body WELDED to E at X_EP = X_EG0 X_GP (an independent computation of H_J, c_J, the
+forward dynamics and the momentum); the wrist-sensor law (J3) against the servicer's plant alone under a wrench on E;
+(J1) = (J3) for a rigid grasp, with F_E Drake's weld reaction; the closed loop with Drake's Propeller and the weld's
+reaction as the wrist sensor; minimum_duration on a case done by hand.
 
 Conventions: Drake's velocities [w_WB_W; v_WBo_W; qdot], the paper's v = [v_b; w_b; qdot] (base body twist in B).
 """
@@ -28,7 +30,8 @@ from ffdrake.models import model_path, target_path
 from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
 from ffdrake.systems.common import pose_to_port
-from ffdrake.systems.detumble import DetumbleController, JoinedMomentum, detumble_inputs, joint_torque_limits
+from ffdrake.systems.detumble import (DetumbleController, JoinedMomentum, detumble_inputs, joined_momentum_inputs,
+                                      joint_torque_limits)
 from ffdrake.systems.thrusters import add_thrusters
 from ffdrake.target import target_body
 from ffdrake.thrusters import faces12
@@ -36,7 +39,8 @@ from ffdrake.thrusters import faces12
 N_STATES = 3
 # CLOSED_FORM: two closed-form double-precision evaluations (ffdrake's Jacobian sums plus the payload's 6 x 6 terms,
 #   Drake's recursive algorithms on the welded plant) of O(1e2-1e4) matrices; rounding ~1e-15 relative times the
-#   condition of H_Jb's solve (~1e3) in the law (measured <= 4e-15 for H_J, c_J, h_J): 1e-9 leaves >= 1e5 of margin
+#   condition of H_Jb's solve (~1e3) in the law (measured <= 4e-15 for H_J, c_J, h_J, the weld reaction and (J1) =
+#   (J3); <= 6e-13 for qdd against Drake's forward dynamics): 1e-9 leaves >= 1e3 of margin
 #   and is ~8 orders below a missing term (without the gyroscopic term c_J is off by 0.26-3.4 relative here).
 CLOSED_FORM = 1e-9
 
@@ -50,9 +54,17 @@ def small_pose(rng) -> tuple[np.ndarray, np.ndarray]:
     return rotation_from_rotation_vector(rng.normal(scale=0.1, size=3)), rng.normal(scale=0.03, size=3)
 
 
+def set_drake_state(plant: MultibodyPlant, ctx, R_WB, p_WB, q, v) -> None:
+    """Drake's state from the paper's, for a plant whose only free coordinates are the servicer's: [quat_WB; p_WB;
+    q], [R_WB w_b; R_WB v_b; qdot]."""
+    plant.SetPositions(ctx, np.concatenate([RotationMatrix(R_WB).ToQuaternion().wxyz(), p_WB, q]))
+    plant.SetVelocities(ctx, np.concatenate([R_WB @ v[3:6], R_WB @ v[0:3], v[6:]]))
+
+
 class Welded:
     """The servicer (free_floating_7dof) with the target's body welded to E at X_EP = X_EG0 X_GP, in a plain
-    MultibodyPlant (continuous, zero gravity) added to `builder` if given."""
+    MultibodyPlant (continuous, zero gravity) added to `builder` if given; `weld` the WeldJoint (parent E, child the
+    target's body) and (R_EJc, p_EJc) the pose of its child frame Jc in E."""
 
     def __init__(self, R_EG, p_EG, builder: DiagramBuilder | None = None):
         self.body = target_body(target_path("target_satellite"))
@@ -64,24 +76,30 @@ class Welded:
         (self.target,) = parser.AddModels(str(target_path("target_satellite")))
         X_EG = RigidTransform(RotationMatrix(R_EG), p_EG)
         X_PG = RigidTransform(RotationMatrix(self.body.R_BG), self.body.p_BG)
-        plant.WeldFrames(plant.GetFrameByName("ee", self.robot),
-                         plant.GetBodyByName(self.body.body, self.target).body_frame(), X_EG @ X_PG.inverse())
+        self.ee = plant.GetFrameByName("ee", self.robot)
+        self.weld = plant.WeldFrames(self.ee, plant.GetBodyByName(self.body.body, self.target).body_frame(),
+                                     X_EG @ X_PG.inverse())
         plant.mutable_gravity_field().set_gravity_vector(np.zeros(3))
         plant.Finalize()
         self.plant = plant
         self.ffp = FreeFloatingPlant(plant, None, self.robot, None, "ee", "", target=self.target)
         self.n = self.ffp.n
         self.base = self.ffp.base_body()
-
-    def set_state(self, ctx, R_WB, p_WB, q, v) -> None:
-        """Drake's state from the paper's: [quat_WB; p_WB; q], [R_WB w_b; R_WB v_b; qdot]."""
-        self.plant.SetPositions(ctx, np.concatenate([RotationMatrix(R_WB).ToQuaternion().wxyz(), p_WB, q]))
-        self.plant.SetVelocities(ctx, np.concatenate([R_WB @ v[3:6], R_WB @ v[0:3], v[6:]]))
+        X_EJc = self.weld.frame_on_child().CalcPose(plant.CreateDefaultContext(), self.ee)  # fixed by the weld
+        self.R_EJc, self.p_EJc = X_EJc.rotation().matrix(), X_EJc.translation()
 
     def momentum_T(self, ctx, X_WT: RigidTransform) -> np.ndarray:
         """Drake's momentum of servicer and target about To, in T: [linear; angular]."""
         h = self.plant.CalcSpatialMomentumInWorldAboutPoint(ctx, X_WT.translation())
         return spatial_momentum_to_paper(X_WT.rotation().matrix(), h.rotational(), h.translational())
+
+    def ee_wrench(self, reactions: list[SpatialForce]) -> np.ndarray:
+        """What a wrist force-torque sensor at E reads, [force; torque about Eo] in E (paper order), from the plant's
+        reaction_forces (per joint F_CJc_Jc: the joint's spatial force on its child body C at Jc, expressed in Jc,
+        Drake's order [torque; force]): the weld's on the target, reversed (the wrench on E's body), moved to Eo."""
+        F = reactions[int(self.weld.index())]
+        f_E = -self.R_EJc @ F.translational()
+        return np.concatenate([f_E, -self.R_EJc @ F.rotational() + np.cross(self.p_EJc, f_E)])
 
 
 @pytest.fixture
@@ -93,7 +111,7 @@ def cases(robot7, draw):
         w = Welded(R_EG, p_EG)
         R, p, q, v = draw.state(robot7.model)
         ctx = w.plant.CreateDefaultContext()
-        w.set_state(ctx, R, p, q, v)
+        set_drake_state(w.plant, ctx, R, p, q, v)
         X_WT = RigidTransform(RotationMatrix(draw.rotation()), draw.rng.normal(scale=2.0, size=3))
         out.append(dict(w=w, ctx=ctx, R=R, p=p, q=q, v=v, X_WT=X_WT, R_EG=R_EG, p_EG=p_EG,
                         M_P=dt.payload_inertia(w.body, R_EG, p_EG)))
@@ -101,11 +119,17 @@ def cases(robot7, draw):
 
 
 def reference_terms(model, c):
-    """H, S, J, J_dot of ffdrake.dynamics at the case's state (in T) and the joined (H_J, c_J)."""
+    """The servicer's H, S, J, J_dot of ffdrake.dynamics at the case's state (in T), X_TB, and the joined (H_J, c_J)
+    (paper order)."""
     R_TB, p_TB = X_TB_from_world(c["X_WT"], c["R"], c["p"])
     kin = model.kinematics(R_TB, p_TB, c["q"], c["v"])
     H, S, J, Jd = dyn.mass_matrix(kin), dyn.coriolis_matrix(kin), dyn.ee_jacobian(kin), dyn.ee_jacobian_dot(kin)
-    return R_TB, p_TB, H, J, dt.joined_dynamics(H, S, J, Jd, c["v"], c["M_P"])
+    return dict(R_TB=R_TB, p_TB=p_TB, H=H, S=S, J=J, J_dot=Jd, joined=dt.joined_dynamics(H, S, J, Jd, c["v"], c["M_P"]))
+
+
+def random_wrench(rng, force: float, torque: float) -> np.ndarray:
+    """[force; torque] with N(0, force^2) and N(0, torque^2) components (paper order)."""
+    return np.concatenate([rng.normal(scale=force, size=3), rng.normal(scale=torque, size=3)])
 
 
 def test_payload_inertia_equals_drakes_spatial_inertia(cases):
@@ -113,8 +137,7 @@ def test_payload_inertia_equals_drakes_spatial_inertia(cases):
     for c in cases:
         w = c["w"]
         M = w.plant.GetBodyByName(w.body.body, w.target).CalcSpatialInertiaInBodyFrame(c["ctx"])
-        X_EP = w.plant.GetBodyByName(w.body.body, w.target).body_frame().CalcPose(
-            c["ctx"], w.plant.GetFrameByName("ee", w.robot))
+        X_EP = w.plant.GetBodyByName(w.body.body, w.target).body_frame().CalcPose(c["ctx"], w.ee)
         M_E = M.ReExpress(X_EP.rotation()).Shift(-X_EP.translation()).CopyToFullMatrix6()  # about Eo, in E
         swap = np.block([[np.zeros((3, 3)), np.eye(3)], [np.eye(3), np.zeros((3, 3))]])
         assert rel_err(c["M_P"], swap @ M_E @ swap) < CLOSED_FORM
@@ -127,43 +150,105 @@ def test_joined_dynamics_equal_drakes_welded_plant(robot7, cases):
         P = base_velocity_map(c["R"], w.n)
         M_d, C_d = w.plant.CalcMassMatrix(ctx), w.plant.CalcBiasTerm(ctx)
         Pdot_T_v = np.concatenate([np.zeros(3), c["R"] @ np.cross(v[3:6], v[0:3]), np.zeros(w.n)])
-        _, _, H, J, (H_J, c_J) = reference_terms(robot7.model, c)
+        ref = reference_terms(robot7.model, c)
+        H_J, c_J = ref["joined"]
         assert rel_err(H_J, P @ M_d @ P.T) < CLOSED_FORM
         assert rel_err(c_J, P @ C_d + P @ M_d @ Pdot_T_v) < CLOSED_FORM
-        assert np.linalg.norm(J.T @ c["M_P"] @ J) > 0.1 * np.linalg.norm(H)  # the payload matters here
+        assert np.linalg.norm(ref["J"].T @ c["M_P"] @ ref["J"]) > 0.1 * np.linalg.norm(ref["H"])  # the payload matters
 
 
-def _forward_qdd(w: Welded, ctx, R_WB, tau, F_b) -> np.ndarray:
-    """Drake's joint accelerations of the welded plant under the actuation tau and the base wrench F_b (in B at
-    Bo, paper order) applied as an ExternallyAppliedSpatialForce."""
-    ctx = ctx.Clone()
-    w.plant.get_actuation_input_port().FixValue(ctx, tau)
+def applied_force(body, p_BoBq_B, R_WF, F) -> ExternallyAppliedSpatialForce:
+    """The wrench F = [force; torque about Bq] in frame F (paper order) on `body` at Bq, as Drake's applied force
+    ([torque; force] in W)."""
     force = ExternallyAppliedSpatialForce()
-    force.body_index = w.base.index()
-    force.p_BoBq_B = np.zeros(3)
-    force.F_Bq_W = SpatialForce(R_WB @ F_b[3:], R_WB @ F_b[:3])
-    w.plant.get_applied_spatial_force_input_port().FixValue(ctx, [force])
-    xdot = w.plant.EvalTimeDerivatives(ctx).CopyToVector()
-    return xdot[-w.n:]
+    force.body_index = body.index()
+    force.p_BoBq_B = p_BoBq_B
+    force.F_Bq_W = SpatialForce(R_WF @ F[3:], R_WF @ F[:3])
+    return force
+
+
+def forward(plant: MultibodyPlant, ctx, tau, forces: list[ExternallyAppliedSpatialForce]):
+    """A clone of ctx with the actuation tau and the applied `forces` fixed (Drake's forward dynamics and reaction
+    forces evaluate on it)."""
+    ctx = ctx.Clone()
+    plant.get_actuation_input_port().FixValue(ctx, tau)
+    plant.get_applied_spatial_force_input_port().FixValue(ctx, forces)
+    return ctx
+
+
+def forward_qdd(plant: MultibodyPlant, ctx, n: int) -> np.ndarray:
+    """Drake's joint accelerations at ctx (the servicer's joints last in the state)."""
+    return plant.EvalTimeDerivatives(ctx).CopyToVector()[-n:]
 
 
 def test_joint_hold_gives_qdd_des_under_drakes_forward_dynamics(robot7, cases):
-    """The law's tau with a random F_b, applied to the welded plant: Drake's qdd = qdd_des (1e-9 relative)."""
+    """The (J1) law's tau with a random F_b, applied to the welded plant: Drake's qdd = qdd_des (1e-9 relative)."""
     rng = np.random.default_rng(3)
     gains = dt.HoldGains(k_p=4.0, k_d=4.0)
     for c in cases:
-        _, _, _, _, (H_J, c_J) = reference_terms(robot7.model, c)
-        F_b = np.concatenate([rng.normal(scale=20.0, size=3), rng.normal(scale=10.0, size=3)])
-        q_hold = c["q"] + rng.normal(scale=0.05, size=c["w"].n)
-        tau_max = joint_torque_limits(c["w"].ffp)
+        w = c["w"]
+        H_J, c_J = reference_terms(robot7.model, c)["joined"]
+        F_b = random_wrench(rng, 20.0, 10.0)
+        q_hold = c["q"] + rng.normal(scale=0.05, size=w.n)
+        tau_max = joint_torque_limits(w.ffp)
         out = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
         assert not out.saturated
-        qdd = _forward_qdd(c["w"], c["ctx"], c["R"], out.tau, F_b)
-        assert rel_err(qdd, out.qdd_des) < CLOSED_FORM
+        ctx = forward(w.plant, c["ctx"], out.tau, [applied_force(w.base, np.zeros(3), c["R"], F_b)])
+        assert rel_err(forward_qdd(w.plant, ctx, w.n), out.qdd_des) < CLOSED_FORM
         # clipped: the flag, and the torques at the bounds
-        small = 0.5 * np.abs(out.tau).max() * np.ones(c["w"].n)
+        small = 0.5 * np.abs(out.tau).max() * np.ones(w.n)
         clipped = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, small)
         assert clipped.saturated and np.all(np.abs(clipped.tau) <= small)
+
+
+def test_wrist_law_gives_qdd_des_on_the_servicer_alone(robot7, cases):
+    """(J3): the servicer's plant without the target, a random wrench F_E on E's body at Eo (in E) and the base
+    wrench F_b; the law joint_hold_torque(H, wrist_bias(S, v, J, F_E)) gives torques under which Drake's qdd =
+    qdd_des (1e-9 relative). Without F_E on E the same torques miss qdd_des by > 100 % (measured >= 98 times
+    |qdd_des|: F_E matters here)."""
+    rng = np.random.default_rng(5)
+    plant, n, gains = robot7.ffp.plant, robot7.n, dt.HoldGains()
+    ee = plant.GetFrameByName(robot7.ffp.ee_frame, robot7.ffp.instance)
+    tau_max = joint_torque_limits(robot7.ffp)
+    for c in cases:
+        ref = reference_terms(robot7.model, c)
+        ctx = plant.CreateDefaultContext()
+        set_drake_state(plant, ctx, c["R"], c["p"], c["q"], c["v"])
+        F_b, F_E = random_wrench(rng, 20.0, 10.0), random_wrench(rng, 50.0, 20.0)
+        q_hold = c["q"] + rng.normal(scale=0.05, size=n)
+        bias = dt.wrist_bias(ref["S"], c["v"], ref["J"], F_E)
+        out = dt.joint_hold_torque(ref["H"], bias, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
+        assert not out.saturated
+        R_WE = ee.CalcPoseInWorld(ctx).rotation().matrix()
+        on_E = applied_force(ee.body(), ee.GetFixedPoseInBodyFrame().translation(), R_WE, F_E)
+        on_B = applied_force(robot7.ffp.base_body(), np.zeros(3), c["R"], F_b)
+        assert rel_err(forward_qdd(plant, forward(plant, ctx, out.tau, [on_B, on_E]), n), out.qdd_des) < CLOSED_FORM
+        assert rel_err(forward_qdd(plant, forward(plant, ctx, out.tau, [on_B]), n), out.qdd_des) > 1.0
+
+
+def test_rigid_grasp_wrist_law_equals_the_joined_law(robot7, cases):
+    """(J1) = (J3) for a rigid grasp: with F_E = -(M_P nu_e' + g_P(nu_e)) at the accelerations the (J1) law gives
+    (nu_e' = J vdot + J_dot v, vdot = [vdot_b; qdd_des]), joint_hold_torque(H, wrist_bias(S, v, J, F_E)) gives (J1)'s
+    tau and vdot_b (1e-9 relative: the same linear system rearranged). And that F_E is Drake's: the welded plant's
+    weld reaction under (J1)'s tau and F_b, read as the wrist sensor (Welded.ee_wrench), equals it to 1e-9."""
+    rng = np.random.default_rng(7)
+    gains = dt.HoldGains()
+    for c in cases:
+        w, v = c["w"], c["v"]
+        ref = reference_terms(robot7.model, c)
+        H_J, c_J = ref["joined"]
+        tau_max = joint_torque_limits(w.ffp)
+        F_b, q_hold = random_wrench(rng, 20.0, 10.0), c["q"] + rng.normal(scale=0.05, size=w.n)
+        joined = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], v[6:], q_hold, gains, tau_max)
+        vdot = np.concatenate([joined.vdot_b, joined.qdd_des])
+        J = ref["J"]
+        F_E = -(c["M_P"] @ (J @ vdot + ref["J_dot"] @ v) + dt.gyroscopic_wrench(c["M_P"], J @ v))
+        wrist = dt.joint_hold_torque(ref["H"], dt.wrist_bias(ref["S"], v, J, F_E), F_b, c["q"], v[6:], q_hold, gains,
+                                     tau_max)
+        assert rel_err(wrist.tau, joined.tau) < CLOSED_FORM
+        assert rel_err(wrist.vdot_b, joined.vdot_b) < CLOSED_FORM
+        ctx = forward(w.plant, c["ctx"], joined.tau, [applied_force(w.base, np.zeros(3), c["R"], F_b)])
+        assert rel_err(w.ee_wrench(w.plant.get_reaction_forces_output_port().Eval(ctx)), F_E) < CLOSED_FORM
 
 
 def test_joint_torque_limits_are_the_sdf_efforts(cases):
@@ -173,50 +258,55 @@ def test_joint_torque_limits_are_the_sdf_efforts(cases):
 def test_joined_momentum_equals_drakes(robot7, cases):
     """h_J (J2) against Drake's momentum of the welded plant about To in T (1e-9); and the joined CoM."""
     for c in cases:
-        R_TB, p_TB, H, J, (H_J, _) = reference_terms(robot7.model, c)
-        h_J = dt.joined_momentum(R_TB, p_TB, H[:6], J, c["v"], c["M_P"])
+        ref = reference_terms(robot7.model, c)
+        R_TB, p_TB = ref["R_TB"], ref["p_TB"]
+        h_J = dt.joined_momentum(R_TB, p_TB, ref["H"][:6], ref["J"], c["v"], c["M_P"])
         assert rel_err(h_J, c["w"].momentum_T(c["ctx"], c["X_WT"])) < CLOSED_FORM
-        m, p_TC = dt.joined_com(R_TB, p_TB, H_J)
+        m, p_TC = dt.joined_com(R_TB, p_TB, ref["joined"][0])
         X_WT, plant = c["X_WT"], c["w"].plant
         p_WC = plant.CalcCenterOfMassPositionInWorld(c["ctx"])
         assert abs(m - plant.CalcTotalMass(c["ctx"])) < 1e-9 * m
         assert rel_err(p_TC, X_WT.inverse().multiply(p_WC)) < CLOSED_FORM
 
 
-def _fixed_inputs(system, ctx, c, R_TB, p_TB, F_b, q_hold):
-    values = {"q": c["q"], "qdot": c["v"][6:], "base_pose": pose_to_port(R_TB, p_TB), "base_twist": c["v"][:6],
-              "wrench": F_b, "grasp": pose_to_port(c["R_EG"], c["p_EG"]), "q_hold": q_hold}
-    for name in detumble_inputs(c["w"].n).names:
-        if system.HasInputPort(name):
-            system.GetInputPort(name).FixValue(ctx, values[name])
+def _fixed_inputs(system, ctx, c, ref, F_b, F_E, q_hold):
+    values = {"q": c["q"], "qdot": c["v"][6:], "base_pose": pose_to_port(ref["R_TB"], ref["p_TB"]),
+              "base_twist": c["v"][:6], "wrench": F_b, "ee_wrench": F_E, "grasp": pose_to_port(c["R_EG"], c["p_EG"]),
+              "q_hold": q_hold}
+    n = c["w"].n
+    layout = detumble_inputs(n) if isinstance(system, DetumbleController) else joined_momentum_inputs(n)
+    for name in layout.names:
+        system.GetInputPort(name).FixValue(ctx, values[name])
 
 
 def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
-    """DetumbleController (FastModel's terms) and JoinedMomentum against the reference functions (ffdrake.dynamics)
-    to 1e-9, the `saturated` flag and the clipped torques at half the largest torque; prints the controller's cost
-    per evaluation."""
+    """DetumbleController (FastModel's terms) against joint_hold_torque(H, wrist_bias(S, v, J, F_E)) on the
+    reference terms (ffdrake.dynamics) and JoinedMomentum against joined_momentum, to 1e-9; the `saturated` flag
+    and the clipped torques at half the largest torque; prints the controller's cost per evaluation."""
     c = cases[0]
-    R_TB, p_TB, H, J, (H_J, c_J) = reference_terms(robot7.model, c)
+    ref = reference_terms(robot7.model, c)
     F_b, q_hold = np.array([5.0, -3.0, 2.0, 1.0, 0.5, -2.0]), c["q"] + 0.01
+    F_E = np.array([40.0, -25.0, 10.0, 6.0, -3.0, 8.0])
     gains = dt.HoldGains()
     tau_max = joint_torque_limits(c["w"].ffp)
-    law = DetumbleController(robot7.model, c["w"].body, tau_max, gains)
+    law = DetumbleController(robot7.model, tau_max, gains)
     ctx = law.CreateDefaultContext()
-    _fixed_inputs(law, ctx, c, R_TB, p_TB, F_b, q_hold)
-    expected = dt.joint_hold_torque(H_J, c_J, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
+    _fixed_inputs(law, ctx, c, ref, F_b, F_E, q_hold)
+    bias = dt.wrist_bias(ref["S"], c["v"], ref["J"], F_E)
+    expected = dt.joint_hold_torque(ref["H"], bias, F_b, c["q"], c["v"][6:], q_hold, gains, tau_max)
     assert rel_err(law.GetOutputPort("tau").Eval(ctx), expected.tau) < CLOSED_FORM
     assert law.GetOutputPort("saturated").Eval(ctx)[0] == 0.0
     small = 0.5 * np.abs(expected.tau).max() * np.ones(c["w"].n)
-    clipped = DetumbleController(robot7.model, c["w"].body, small, gains)
+    clipped = DetumbleController(robot7.model, small, gains)
     cctx = clipped.CreateDefaultContext()
-    _fixed_inputs(clipped, cctx, c, R_TB, p_TB, F_b, q_hold)
+    _fixed_inputs(clipped, cctx, c, ref, F_b, F_E, q_hold)
     assert clipped.GetOutputPort("saturated").Eval(cctx)[0] == 1.0
     assert rel_err(clipped.GetOutputPort("tau").Eval(cctx), np.clip(expected.tau, -small, small)) < CLOSED_FORM
     hm = JoinedMomentum(robot7.model, c["w"].body)
     hctx = hm.CreateDefaultContext()
-    _fixed_inputs(hm, hctx, c, R_TB, p_TB, F_b, q_hold)
-    assert rel_err(hm.GetOutputPort("h").Eval(hctx), dt.joined_momentum(R_TB, p_TB, H[:6], J, c["v"], c["M_P"])) \
-        < CLOSED_FORM
+    _fixed_inputs(hm, hctx, c, ref, F_b, F_E, q_hold)
+    h_J = dt.joined_momentum(ref["R_TB"], ref["p_TB"], ref["H"][:6], ref["J"], c["v"], c["M_P"])
+    assert rel_err(hm.GetOutputPort("h").Eval(hctx), h_J) < CLOSED_FORM
     port = law.GetInputPort("q")
     k, t0 = 200, time.perf_counter()
     for i in range(k):
