@@ -17,6 +17,7 @@ Frames: momenta about Wo in W unless named otherwise; the balance about To in T 
 from __future__ import annotations
 
 import numpy as np
+from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import layouts
@@ -24,7 +25,8 @@ from ffdrake.dynamics import adjoint_inverse_transpose
 from ffdrake.metrics import error_norm
 from ffdrake.observer import log_so3
 from ffdrake.plant import add_free_floating_plant
-from ffdrake.scenario.schema import GripperConfig
+from ffdrake.errors import UsageError
+from ffdrake.scenario.schema import GripperConfig, Scenario
 from ffdrake.systems.common import pose_from_port
 from ffdrake.target import grasp_motion, target_body
 from ffdrake.thrusters import propellant_mass
@@ -67,9 +69,18 @@ def _first_for_good(t: np.ndarray, ok: np.ndarray) -> float | None:
     return float(t[0] if not len(bad) else t[bad[-1] + 1])
 
 
-def phase_times(traces: Traces, gripper: GripperConfig, momentum: dict | None = None) -> dict[str, float | None]:
-    """The start of each phase of PHASES [s] (None if never reached). `gripper`: the scenario's (its tolerances);
-    `momentum`: joined_momentum(traces) (computed if None)."""
+def scenario_gripper(traces: Traces) -> GripperConfig:
+    """The gripper block of the scenario the traces were run with (Traces.scenario_yaml)."""
+    if not traces.scenario_yaml:
+        raise UsageError("these traces carry no scenario (written before ffdrake recorded it); rerun the scenario.")
+    return yaml_load_typed(schema=Scenario, data=traces.scenario_yaml).gripper
+
+
+def phase_times(traces: Traces, gripper: GripperConfig | None = None,
+                momentum: dict | None = None) -> dict[str, float | None]:
+    """The start of each phase of PHASES [s] (None if never reached). `gripper`: the scenario's, for its tolerances
+    (None: the one the traces were run with); `momentum`: joined_momentum(traces) (computed if None)."""
+    gripper = gripper or scenario_gripper(traces)
     t = np.asarray(traces.t, float)
     out: dict[str, float | None] = {name: None for name in PHASES}
     out["approach"] = float(t[0])

@@ -349,7 +349,8 @@ def logged_signals(n: int, r: int, *, thrusters: int = 0, observer: bool = False
     if gripper:
         out.update(gripper=GRIPPER_STATUS, grasp_wrench=Layout((("grasp_wrench", 6),)))
     if detumble:
-        out["joined_momentum"] = Layout((("joined_momentum", 6),))
+        out.update(joined_momentum=Layout((("joined_momentum", 6),)),
+                   joined_momentum_rigid=Layout((("joined_momentum_rigid", 6),)))
     return out
 
 
@@ -364,6 +365,7 @@ _TRACED_NAMES = {
     "grasp_pose_est": {"grasp_pose": "grasp_pose_est"},
     "gripper": {name: f"gripper_{name}" for name in GRIPPER_STATUS.names},
     "joined_momentum": {"joined_momentum": "joined_momentum_est"},
+    "joined_momentum_rigid": {"joined_momentum_rigid": "joined_momentum_rigid_est"},
 }
 
 

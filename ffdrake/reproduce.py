@@ -1,6 +1,6 @@
 """Section VII reproduced: the paper's scenario with both controllers, the 6-DoF case and the null-space decay, and
 beyond it: base thrusters that dump the momentum, with the compensated and the naive law, and the
-paper's robot synchronizing with a tumbling target."""
+paper's robot synchronizing with a tumbling target, and the whole capture (approach, synchronize, grasp, detumble)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from pathlib import Path
 
 from ffdrake import plots
 from ffdrake.atomic import write_json
+from ffdrake.capture_plots import capture_figures
+from ffdrake.capture_summary import capture_summary
 from ffdrake.drift_study import leave_Q_summary
 from ffdrake.metrics import run_summary, thruster_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
@@ -25,6 +27,7 @@ RUNS = {
     "thrusters": ("paper_sec7_thrusters", {}),
     "thrusters_naive": ("paper_sec7_thrusters", {"thrusters": {"compensate": False}}),
     "tumbling_target": ("tumbling_target", {}),
+    "capture_tumbling": ("capture_tumbling", {}),
 }
 
 
@@ -52,7 +55,13 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
                                  t_leave_Q_simulated=region_q["t_leave_Q_simulated"], region_Q=region_q)
         if scenario.thrusters.enabled:
             summary[name]["thrusters"] = thruster_summary(tr, scenario.thrusters.isp_s, scenario.thrusters.start_s)
+        if scenario.gripper.enabled:
+            summary[name]["capture"] = capture_summary(tr, scenario.gripper, isp_s=scenario.thrusters.isp_s)
     figures = {}
+    for name, tr in traces.items():
+        if "capture" in summary[name]:
+            figures.update(capture_figures(tr, summary[name]["capture"]["phases"], runs[name].sigma_0, out,
+                                           prefix="" if len(runs) == 1 else f"{name}_"))
     tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
     fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
     main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or fixed

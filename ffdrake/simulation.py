@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
+from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Context, EventStatus
 
@@ -221,4 +222,5 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
         X_WT=st.X_WT.GetAsMatrix4(), model_sdf=st.ffp.model_text, ee_frame=st.ffp.ee_frame,
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
         signals=signals, target_sdf=st.ffp.target_text,
-        grasp_frame=st.scenario.target.grasp_frame if st.ffp.target is not None else "")
+        grasp_frame=st.scenario.target.grasp_frame if st.ffp.target is not None else "",
+        scenario_yaml=yaml_dump_typed(st.scenario))

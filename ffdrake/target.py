@@ -133,6 +133,16 @@ def grasp_motion_at(body: TargetBody, R_WB: np.ndarray, p_WBo: np.ndarray, w_WB_
     return R_WB @ body.R_BG, p_WBo + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
 
 
+def grasp_momentum_W(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray, V_G: np.ndarray) -> np.ndarray:
+    """The target's momentum [m v_cm; I_W w + c x m v_cm] about Wo in W from G's pose in W and G's body twist V_G =
+    [v_G; w_G] (in G), as the laws read them (the target-state input or the target's filter)."""
+    R_WB = R_WG @ body.R_BG.T
+    c = p_WG + R_WB @ (body.com_B - body.p_BG)
+    w = R_WG @ V_G[3:]
+    p = body.mass * (R_WG @ V_G[:3] + cross(w, c - p_WG))
+    return np.concatenate([p, R_WB @ body.I_B @ R_WB.T @ w + cross(c, p)])
+
+
 def initial_body_pose(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R_WB, p_WBo) that puts G at the pose (R_WG, p_WG): X_WB = X_WG X_BG^{-1}."""
     R_WB = R_WG @ body.R_BG.T

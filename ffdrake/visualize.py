@@ -10,8 +10,10 @@ nothing during the simulation. Meshcat serves on loopback (`localhost`) unless t
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import re
+import select
 import shutil
 import sys
 import time
@@ -25,6 +27,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import layouts
+from ffdrake.capture_summary import PHASES, phase_times
 from ffdrake.errors import VisualizeError
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.plant import add_free_floating_plant
@@ -44,6 +47,9 @@ PLUME_M_PER_N = 0.05  # m/N: a plume's length per newton of thrust (10 N: 0.5 m,
 PLUME_RADIUS = 0.06  # m: the plume cone's radius at its full length
 PLUME_MIN_N = 1e-9  # N: a plume shows above this thrust (below it a thrust is the allocation's rounding, ~1e-16 N)
 PLUME_RGBA = Rgba(1.0, 0.55, 0.1, 0.75)
+GRASP = f"{SCENE}/grasp"  # Meshcat path of the gripper's marker at G: open (amber), closed (green)
+GRASP_RADIUS = 0.05  # m
+GRASP_RGBA = {"open": Rgba(1.0, 0.75, 0.0, 0.8), "closed": Rgba(0.1, 0.8, 0.2, 0.9)}
 
 # Diagrams: depth 1 shows every block of build_diagram (plant, scene graph, joint sensors, camera, estimator, truth
 # monitor, controller, zero-order holds, loggers) with its port names; the plant is split into an input node and an
@@ -240,6 +246,14 @@ def _animate_thrusters(meshcat: Meshcat, x: np.ndarray, thrust: np.ndarray, t: f
                             time_in_recording=t)
 
 
+def _animate_grasp(meshcat: Meshcat, rp: _ReplayPlant, G, closed: bool, t: float) -> None:
+    """One frame: the gripper's marker at the pose of the frame G in the replay plant's context, the open or the
+    closed one shown."""
+    meshcat.SetTransform(GRASP, G.CalcPoseInWorld(rp.plant_context), time_in_recording=t)
+    meshcat.SetProperty(f"{GRASP}/open", "visible", not closed, time_in_recording=t)
+    meshcat.SetProperty(f"{GRASP}/closed", "visible", closed, time_in_recording=t)
+
+
 def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, prefix: str = "robot",
                   thrusters: ThrusterLayout | None = None) -> Replay:
     """Record `traces` into `meshcat` as an animation (StartRecording / PublishRecording): the robot from the SDF's
@@ -248,7 +262,8 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
     all. Any previous content of `meshcat` is deleted.
 
     When the traces hold `thrust` (base thrusters), a plume cone per thruster of `thrusters` (default: the packaged
-    faces12 layout) rides on the base, PLUME_M_PER_N times the logged thrust long at each frame."""
+    faces12 layout) rides on the base, PLUME_M_PER_N times the logged thrust long at each frame. When they hold the
+    gripper's status, a marker rides on G, amber while the gripper is open and green from its closing."""
     if len(traces.t) == 0:
         raise VisualizeError("the traces hold no samples; nothing to replay.")
     layout = _thruster_layout(traces, thrusters)
@@ -265,6 +280,11 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
     _set_camera(meshcat, np.vstack([bodies, ee.T, base.T, X_WT.translation()[None, :]]))
     if layout is not None:
         _draw_thrusters(meshcat, layout)
+    grasp = "gripper_closed" in traces.signals
+    if grasp:
+        G = rp.plant.GetFrameByName(traces.grasp_frame, rp.ffp.target)
+        for state, rgba in GRASP_RGBA.items():
+            meshcat.SetObject(f"{GRASP}/{state}", Sphere(GRASP_RADIUS), rgba)
     frames = _frame_indices(np.asarray(traces.t), fps)
     meshcat.StartRecording(frames_per_second=fps, set_visualizations_while_recording=True)
     t0 = float(traces.t[0])
@@ -275,6 +295,8 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
         rp.diagram.ForcedPublish(rp.context)
         if layout is not None:
             _animate_thrusters(meshcat, traces.state[k], traces["thrust"][k], t)
+        if grasp:
+            _animate_grasp(meshcat, rp, G, bool(traces["gripper_closed"][k, 0] > 0.5), t)
     meshcat.StopRecording()
     meshcat.PublishRecording()
     return Replay(frames=frames, ee_path=ee, base_path=base, duration_s=float(traces.t[-1] - t0), thrusters=layout)
@@ -282,10 +304,31 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
 
 def replay_html(traces: Traces, meshcat: Meshcat | None = None, *, fps: float = REPLAY_FPS,
                 thrusters: ThrusterLayout | None = None) -> str:
-    """A standalone HTML page (Meshcat's StaticHtml: everything inline, no server needed) that plays the run."""
+    """A standalone HTML page (Meshcat's StaticHtml: everything inline, no server needed) that plays the run; for
+    a capture, with the phase and the time written over the scene (phase_overlay)."""
     mc = meshcat or offline_meshcat()
     record_replay(traces, mc, fps=fps, thrusters=thrusters)
-    return mc.StaticHtml()
+    html = mc.StaticHtml()
+    if "gripper_closed" not in traces.signals:
+        return html
+    return html.replace("</body>", phase_overlay(phase_times(traces), float(traces.t[0])) + "</body>", 1)
+
+
+PHASE_ID = "ffdrake-phase"  # the id of the overlay's element in a replay page
+
+
+def phase_overlay(phases: dict[str, float | None], t0: float = 0.0) -> str:
+    """An HTML element and a script that write the capture's phase (capture_summary.PHASES, each from its start
+    time, relative to t0 as the recording is) and the replay's time over the scene, read from Meshcat's animation
+    clock (viewer.animator.mixer.time) at every browser frame."""
+    starts = [[phases[name] - t0, name] for name in PHASES if phases.get(name) is not None]
+    return (f'<div id="{PHASE_ID}" style="position:absolute;top:10px;left:10px;z-index:10;padding:4px 8px;'
+            'font:16px sans-serif;color:#fff;background:rgba(0,0,0,0.55);border-radius:4px"></div>\n<script>\n'
+            f"(function() {{ const starts = {json.dumps(starts)}; const el = document.getElementById('{PHASE_ID}');\n"
+            "  function show() { let t = 0; try { t = viewer.animator.mixer.time; } catch (e) {}\n"
+            "    let name = starts.length ? starts[0][1] : ''; for (const [t0, n] of starts) if (t >= t0) name = n;\n"
+            "    el.textContent = name + '   t = ' + t.toFixed(1) + ' s'; requestAnimationFrame(show); }\n"
+            "  show(); })();\n</script>\n")
 
 
 def save_replay_html(traces: Traces | str | Path, path: str | Path, meshcat: Meshcat | None = None, *,
@@ -320,8 +363,6 @@ def serve_folder(folder: str | Path, *, port: int | None = DEFAULT_PORT, host: s
     left out). Runs until a line "stop", or end of file, arrives on stdin (Enter on a terminal).
 
     `messages` (a text stream) receives one JSON object per line: {"url"}, {"replayed"}, {"failed", "error"}."""
-    import json
-    import select
 
     folder = Path(folder)
     seen = _npz_mtimes(folder) if new_only else {}
@@ -400,8 +441,6 @@ class LiveView:
         self.url: str = msg["url"]
 
     def _next_message(self, timeout_s: float) -> dict | None:
-        import json
-        import select
         ready, _, _ = select.select([self._proc.stdout], [], [], timeout_s)
         if not ready:
             return None

@@ -11,6 +11,7 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py thrusters_campaign # ffdrake montecarlo on paper_sec7_thrusters, 4 members, 30 s
     python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
     python scripts/docs_results.py composed           # ffdrake run tumbling_target_camera30hz (~3 min)
+    python scripts/docs_results.py capture            # ffdrake run capture_tumbling (~8 min)
     python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
     python scripts/docs_results.py all
 
@@ -66,6 +67,10 @@ JOBS = {
     "composed": (["run", "tumbling_target_camera30hz"],
                  ["summary.json", "tumbling_errors.png", "tumbling_sigma_min.png", "thrusters_momentum.png",
                   "thrusters_thrusts.png"], False),
+    # the whole capture: approach, synchronize, grasp, detumble
+    "capture": (["run", "capture_tumbling"],
+                ["summary.json", "capture_ee_error.png", "capture_relative_twist.png", "capture_grasp_load.png",
+                 "capture_momentum.png", "capture_thrust_sigma.png", "capture_filter.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
                        ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"], False),

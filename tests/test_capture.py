@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -10,7 +12,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from ffdrake.errors import ScenarioError
 from ffdrake.layouts import GRIPPER_STATUS
+from ffdrake.scenario import build_diagram, load_scenario, with_changes
 from ffdrake.systems.capture import LatchAtGrasp, add_grasp_switch
 
 CLOSED = GRIPPER_STATUS.start("closed")
@@ -54,3 +58,34 @@ def test_latch_holds_the_value_at_the_first_update_after_closing():
         sim.AdvanceTo(t)
         seen.append(latch.GetOutputPort("value").Eval(context)[0])
     np.testing.assert_allclose(seen, [0.1, 0.29, 0.3, 0.3, 0.3], atol=1e-12)
+
+
+def test_capture_scenario_is_composed_of_the_stages():
+    """capture_tumbling: the navigation (not the observer) and the target filter read the sensors, the camera
+    reaches the filter alone, the gripper's forces and the thrusters' share the plant's applied-force input, and
+    the law, the momentum manager's h and h_cmd switch at the grasp."""
+    st = build_diagram(load_scenario("capture_tumbling"))
+    d = st.diagram
+    names = {d.GetSubsystemByName(n).get_name() for n in
+             ("navigation", "star_tracker", "gyro", "target_filter", "grasp_measured", "gripper",
+              "detumble_controller", "joined_momentum", "law_at_grasp", "manager_momentum", "manager_command",
+              "applied_forces", "base_wrench", "wrist_sensor")}
+    assert len(names) == 14
+    for absent in ("observer", "estimator", "target_sensor"):
+        with pytest.raises(RuntimeError):
+            d.GetSubsystemByName(absent)
+    for name in ("gripper", "grasp_wrench", "target_filter", "grasp_pose_est", "navigation", "joined_momentum"):
+        assert name in st.loggers
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"navigation": {"enabled": False}}, "target_filter.enabled"),
+    ({"gripper": {"enabled": False}}, "detumble.enabled"),
+    ({"thrusters": {"enabled": False}}, "detumble.enabled"),
+    ({"observer": {"enabled": True}}, "navigation.enabled"),
+    ({"target": {"model": ""}, "target_filter": {"enabled": False}, "detumble": {"enabled": False},
+      "camera": {"delay_s": 0.0}}, "gripper.enabled"),
+])
+def test_combinations_that_cannot_work_are_refused_naming_the_key(changes, key):
+    with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):
+        with_changes(load_scenario("capture_tumbling"), **changes)

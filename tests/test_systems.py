@@ -119,7 +119,8 @@ def test_truth_monitor_equals_the_reference_truth(robot):
 
 @pytest.mark.parametrize("name", sorted(packaged_scenarios()))
 def test_every_packaged_scenario_builds_and_simulates_briefly(name):
-    s = with_changes(load_scenario(name), duration_s=0.02)
+    """20 ms of each (a detumbling is refused below the thrusters' least time: left out here)."""
+    s = with_changes(load_scenario(name), duration_s=0.02, detumble={"enabled": False})
     tr = simulate(s, progress=False)
     assert tr.stop_reason == "duration reached"
     assert tr.t[-1] == pytest.approx(0.02)

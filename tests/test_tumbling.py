@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
@@ -17,7 +19,7 @@ from ffdrake.conventions import pose_error, representation_jacobian, rotation_fr
 from ffdrake.models import (MODELS_DIR, TargetSpec, packaged_models, packaged_targets, target_path,
                             target_sdf)
 from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_vector, robot_model
-from ffdrake.target import euler_acceleration, grasp_motion, propagate, start_state, target_body
+from ffdrake.target import euler_acceleration, grasp_momentum_W, grasp_motion, propagate, start_state, target_body
 
 PAPER_GAINS = ctl.Gains.diagonal(165.0, 20.0, 175.0, 20.0, 40.0, 1)
 NON_PRINCIPAL_AXIS = (1.0, 0.6, 0.3)  # in the target's body frame
@@ -554,3 +556,22 @@ def test_target_state_sensor_noise_and_bias():
     np.testing.assert_array_equal(sensor.GetOutputPort("grasp_twist").Eval(fresh), first[1])
     _, p_WG, _, _ = grasp_motion(body, xt)
     np.testing.assert_array_equal(first[0][:3], p_WG)
+
+
+def test_grasp_momentum_from_g_equals_drakes_spatial_momentum():
+    """target.grasp_momentum_W from G's pose and V_G (what the laws read) against Drake's spatial momentum of the
+    target's free body about Wo in W at the same state (1e-10 absolute, momenta of order 1e3)."""
+    body = target_body(target_path("target_satellite"))
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(target_path("target_satellite")))
+    plant.Finalize()
+    ctx = plant.CreateDefaultContext()
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        R_WG = RollPitchYaw(*rng.uniform(-3, 3, 3)).ToRotationMatrix().matrix()
+        x = start_state(body, R_WG, rng.normal(size=3), 3.0 * rng.normal(), rng.normal(size=3), rng.normal(size=3))
+        plant.SetPositionsAndVelocities(ctx, x)
+        L = plant.CalcSpatialMomentumInWorldAboutPoint(ctx, np.zeros(3))
+        R, p, V_G, _ = grasp_motion(body, x)
+        np.testing.assert_allclose(grasp_momentum_W(body, R, p, V_G),
+                                   np.concatenate([L.translational(), L.rotational()]), atol=1e-10)

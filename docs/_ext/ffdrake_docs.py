@@ -562,12 +562,48 @@ def observer_sweep_markdown(data: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def capture_markdown(summary: dict) -> str:
+    """The capture run's phases and figures (ffdrake.capture_summary) as tables."""
+    out = []
+    for name, s in summary["runs"].items():
+        c = s.get("capture")
+        if not c:
+            continue
+        out += [f"**`{name}`** (stops at {_fmt(s['t_stop'], 4)} s: {_cell(s['stop_reason'])})", "",
+                "| phase | starts at [s] |", "| --- | --- |"]
+        out += [f"| {phase} | {_fmt(t, 4)} |" for phase, t in c["phases"].items()]
+        g, d = c.get("grasp", {}), c.get("detumble", {})
+        rows = [("relative speed at contact [mm/s]", g.get("relative_speed_mm_s")),
+                ("relative rate at contact [deg/s]", g.get("relative_rate_deg_s")),
+                ("peak grasp force [N]", g.get("peak_force_N")), ("peak grasp torque [N m]", g.get("peak_torque_Nm")),
+                ("momentum change over the grasp's first second, linear (relative)",
+                 g.get("momentum_change_linear_rel")),
+                ("momentum change over the grasp's first second, angular (relative)",
+                 g.get("momentum_change_angular_rel")),
+                ("joined momentum at the grasp, linear [kg m/s]", d.get("momentum_at_grasp_linear")),
+                ("joined momentum at the grasp, angular about the joined CoM [kg m^2/s]",
+                 d.get("momentum_at_grasp_angular_cm")),
+                ("time to detumble [s]", d.get("time_to_detumble_s")),
+                ("momentum left at the end, linear / angular (relative)",
+                 f"{_fmt(d.get('momentum_left_linear_rel'))} / {_fmt(d.get('momentum_left_angular_rel'))}"),
+                ("momentum balance after the grasp (relative)", d.get("momentum_balance_rel")),
+                ("peak joint torque after the grasp [N m]",
+                 max(d["peak_joint_torque_Nm"]) if d.get("peak_joint_torque_Nm") else None),
+                ("propellant after the grasp / in all [kg]",
+                 f"{_fmt(d.get('propellant_kg'))} / {_fmt(c.get('propellant_kg'))}"),
+                ("smallest sigma_min", c.get("sigma_min_min")),
+                ("E's speed relative to G at the end [mm/s]", c.get("final_relative_speed_mm_s"))]
+        out += ["", "| | |", "| --- | --- |"] + [f"| {k} | {_fmt(v)} |" for k, v in rows] + [""]
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
                  "singularity": ("summary", singularity_markdown), "thrusters": ("dumping", dumping_markdown),
                  "thrusters_campaign": ("summary", campaign_markdown), "tumbling": ("summary", tumbling_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown),
                  "observer": ("summary", observer_markdown), "composed": ("summary", reproduce_markdown),
-                 "observer_sweep": ("observer_sweep", observer_sweep_markdown)}
+                 "observer_sweep": ("observer_sweep", observer_sweep_markdown),
+                 "capture": ("summary", capture_markdown)}
 
 
 def results_markdown(name: str) -> str:

@@ -9,7 +9,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from ffdrake import dynamics as dy
 from ffdrake.layouts import traced_signals
 from ffdrake.plant import FreeFloatingPlant, add_free_floating_plant, paper_state_to_vector
-from ffdrake.scenario.checks import check_sampling, check_start, validate
+from ffdrake.scenario.checks import check_capture, check_sampling, check_start, validate
 from ffdrake.scenario.schema import Scenario
 from ffdrake.scenario.stages import Wiring, check_hold_state, run_stages
 from ffdrake.scenario.start import initial_target_state, scenario_start
@@ -52,6 +52,8 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     plant.set_name("plant")
     start = scenario_start(s, controller_model_text=controller_model_text)
     check_start(s, start.x0)
+    x0_target = initial_target_state(s, start.body, start.X_WT) if s.target.model else None
+    check_capture(s, ffp, paper_state_to_vector(start.x0), x0_target, start.X_WT)
     check_sampling(s, start.controller_model, start.x0, start.gains)
     hold_state = holds_state(s) if sample_state is None else sample_state
     check_hold_state(s, hold_state)
@@ -68,7 +70,6 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                              gripper=s.gripper.enabled, detumble=s.detumble.enabled)
     diagram = builder.Build()
     diagram.set_name(f"ffdrake_{s.controller}" + ("_tumbling" if s.target.model else ""))
-    x0_target = initial_target_state(s, start.body, start.X_WT) if s.target.model else None
     return Setup(diagram=diagram, ffp=ffp, plant_model=start.plant_model, controller_model=start.controller_model,
                  x0=paper_state_to_vector(start.x0), X_WT=start.X_WT, loggers=w.loggers, signals=signals,
                  scenario=s, x0_target=x0_target, target=start.body)

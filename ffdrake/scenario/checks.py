@@ -5,15 +5,21 @@ import math
 import warnings
 
 import numpy as np
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import GetIntegrationSchemes
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains
-from ffdrake.errors import ModelError, ScenarioError
+from ffdrake.detumble import minimum_duration
+from ffdrake.dynamics import adjoint_inverse_transpose
+from ffdrake.errors import GripperError, ModelError, ScenarioError
+from ffdrake.gripper import check_resolvable, reduced_mass_and_inertia
 from ffdrake.models import model_path, target_path
-from ffdrake.plant import PaperState
+from ffdrake.plant import FreeFloatingPlant, PaperState
 from ffdrake.sampled_loop import roll_loop_radius, sampling_stability_ratio
 from ffdrake.scenario.schema import Scenario
+from ffdrake.scenario.start import gripper_settings, scenario_layout
+from ffdrake.systems.gripper import grasp_mobility
 from ffdrake.thrusters import LAYOUTS
 
 MODEL_KEYS = ("model", "controller_model")  # the scenario's model files ("" for controller_model = the plant's)
@@ -501,3 +507,38 @@ def check_start(s: Scenario, x0: PaperState) -> None:
     (the fields themselves are checked by validate; this one needs the model's mass matrix)."""
     if s.base_momentum:
         _rate_bound("<scenario>", "base_momentum", math.degrees(float(np.linalg.norm(x0.nu_b[3:]))), s)
+
+
+def check_capture(s: Scenario, ffp: FreeFloatingPlant, x0: np.ndarray, x0_target: np.ndarray | None,
+                  X_WT: RigidTransform) -> None:
+    """Refuse a gripper whose joint the fixed steps cannot resolve (gripper.check_resolvable, with the conservative
+    reduced mass and inertia of the grasp at the initial configuration) and a detumbling shorter than the thrusters
+    allow (detumble.minimum_duration for the joined momentum at the start, about To in T): one line each, naming
+    the key. x0, x0_target: the robot's and the target's initial Drake states; X_WT: the frame T."""
+    if not s.gripper.enabled or x0_target is None:
+        return
+    plant = ffp.plant
+    context = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(context, ffp.instance, x0)
+    plant.SetPositionsAndVelocities(context, ffp.target, x0_target)
+    E = plant.GetFrameByName(ffp.ee_frame, ffp.instance)
+    G = plant.GetFrameByName(s.target.grasp_frame, ffp.target)
+    if s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS:  # error control shrinks its steps to the joint's
+        mu, inertia = reduced_mass_and_inertia(grasp_mobility(plant, context, E, G))
+        try:
+            check_resolvable(gripper_settings(s), mu, inertia, s.max_step_s)
+        except GripperError as exc:
+            raise ScenarioError(f"scenario: 'gripper': {exc}") from None
+    if not s.detumble.enabled:
+        return
+    origin = np.zeros(3)
+    L = plant.CalcSpatialMomentumInWorldAboutPoint(context, origin)
+    R_WT, p_WT = X_WT.rotation().matrix(), X_WT.translation()
+    h_T = adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT) @ np.concatenate([L.translational(), L.rotational()])
+    p_TC = R_WT.T @ (plant.CalcCenterOfMassPositionInWorld(context) - p_WT)
+    p_TB = R_WT.T @ (plant.EvalBodyPoseInWorld(context, ffp.base_body()).translation() - p_WT)
+    t_min = minimum_duration(h_T, scenario_layout(s), p_TC, p_TB)
+    if s.duration_s < t_min:
+        _fail("<scenario>", "duration_s", f"is {s.duration_s:g} s; the thrusters need at least {t_min:.3g} s to bring "
+              "the joined momentum to zero (|p| / F, |L| / (N + d F) about the joined CoM); give a longer run or "
+              "stronger thrusters (thrusters.f_max_N).")

@@ -25,8 +25,9 @@ X_TB and nu_b); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`, `gra
 them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant a camera frame is taken);
 `target_estimate` (the target's filter); `estimate_all` (the observer's or the navigation's outputs); `tau_law`,
 `tau`; `thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`; `gripper_status`, `grasp_wrench`,
-`gripper_forces`; `tau_detumble`, `joined_momentum` (about To in T), `h_manager`, `h_cmd` (what the momentum manager
-reads, switched at the grasp). An input port that a later stage must feed waits in `Wiring.open_inputs` under the
+`gripper_forces`, `ee_wrench`; `tau_detumble`, `joined_momentum` (about To in T, dead-reckoned from the grasp),
+`joined_momentum_rigid` ((J2), the rigid model's), `h_manager`, `h_cmd` (what the momentum manager reads, switched at
+the grasp). An input port that a later stage must feed waits in `Wiring.open_inputs` under the
 name of what feeds it: `wrench` (the thrust: the post-capture law's) and `base_wrench` (the thrust and the grasp's
 pull: the observer's and the navigation's).
 """
@@ -51,7 +52,7 @@ from ffdrake.scenario.start import (Start, detumble_gains, detumble_torque_limit
 from ffdrake.systems import (EndEffectorCamera, FeedbackLinearizationController, GeneralizedJacobianPD,
                              JointSensors, MomentumDecouplingController, MomentumEstimator, TruthMonitor,
                              add_sampling_and_delay)
-from ffdrake.systems.capture import BaseWrench, LatchAtGrasp, add_grasp_switch
+from ffdrake.systems.capture import BaseWrench, JoinedMomentumEstimate, LatchAtGrasp, add_grasp_switch
 from ffdrake.systems.common import split
 from ffdrake.systems.detumble import DetumbleController, JoinedMomentum, joint_torque_limits
 from ffdrake.systems.frames import GraspFrameChange, MeasuredGrasp
@@ -392,12 +393,13 @@ def _add_law(w: Wiring) -> None:
 # --- capture ----------------------------------------------------------------------------------------------------
 
 def _capture_needs(s: Scenario) -> tuple[str, ...]:
-    return ("q", "qdot", "base_pose", "base_twist", "h_T") if s.detumble.enabled else ()
+    return ("q", "qdot", "base_pose", "base_twist", "h_T", "grasp_pose", "grasp_twist") if s.detumble.enabled else ()
 
 
 def _capture_provides(s: Scenario) -> tuple[str, ...]:
     gripper = ("gripper_status", "grasp_wrench", "gripper_forces", "ee_wrench") if s.gripper.enabled else ()
-    return gripper + (("tau_detumble", "h_manager", "h_cmd", "joined_momentum") if s.detumble.enabled else ())
+    return gripper + (("tau_detumble", "h_manager", "h_cmd", "joined_momentum", "joined_momentum_rigid")
+                      if s.detumble.enabled else ())
 
 
 def _add_capture(w: Wiring) -> None:
@@ -441,11 +443,18 @@ def _add_capture(w: Wiring) -> None:
     model, d = start.controller_model, s.detumble
     law = w.add("detumble_controller", DetumbleController(
         model, detumble_torque_limits(s, joint_torque_limits(w.ffp)), detumble_gains(s)))
-    joined = w.add("joined_momentum", JoinedMomentum(model, start.body))
+    rigid = w.add("joined_momentum_rigid", JoinedMomentum(model, start.body))  # (J2), logged beside the estimate
     for name in ("q", "qdot", "base_pose", "base_twist"):
         w.connect(name, law)
-        w.connect(name, joined)
-    w.builder.Connect(grasp.GetOutputPort("pose_at_close"), joined.GetInputPort("grasp"))
+        w.connect(name, rigid)
+    w.builder.Connect(grasp.GetOutputPort("pose_at_close"), rigid.GetInputPort("grasp"))
+    joined = w.add("joined_momentum", JoinedMomentumEstimate(start.body, start.X_WT, status.size(), closed,
+                                                             s.control_rate_hz))
+    w.builder.Connect(status, joined.GetInputPort("status"))
+    for name, port in (("h", "h_T"), ("grasp_pose", "grasp_pose"), ("grasp_twist", "grasp_twist"),
+                       ("base_pose", "base_pose")):
+        w.connect(port, joined, name)
+    w.wait_for("wrench", joined.GetInputPort("wrench"))
     w.connect("ee_wrench", law)
     w.builder.Connect(hold.GetOutputPort("value"), law.GetInputPort("q_hold"))
     w.wait_for("wrench", law.GetInputPort("wrench"))
@@ -454,6 +463,7 @@ def _add_capture(w: Wiring) -> None:
     after = w.add("joined_momentum_command", ConstantVectorSource(np.zeros(6)))
     w.ports.update(
         tau_detumble=law.GetOutputPort("tau"), joined_momentum=joined.GetOutputPort("h"),
+        joined_momentum_rigid=rigid.GetOutputPort("h"),
         h_manager=add_grasp_switch(w.builder, "manager_momentum", status, closed, w.port("h_T"),
                                    joined.GetOutputPort("h")),
         h_cmd=add_grasp_switch(w.builder, "manager_command", status, closed, before.get_output_port(),
@@ -536,7 +546,7 @@ def logged_ports(s: Scenario) -> tuple[tuple[str, str], ...]:
     if s.gripper.enabled:
         out += (("gripper", "gripper_status"), ("grasp_wrench", "grasp_wrench"))
     if s.detumble.enabled:
-        out += (("joined_momentum", "joined_momentum"),)
+        out += (("joined_momentum", "joined_momentum"), ("joined_momentum_rigid", "joined_momentum_rigid"))
     return out
 
 

@@ -3,18 +3,23 @@ drives the arm and the momentum manager holds the servicer's momentum at its com
 it the post-capture law drives the arm and the manager brings the joined momentum to zero. Drake's PortSwitch
 passes one of two inputs; `GraspSelector` tells it which, from the gripper's status; `LatchAtGrasp` holds a signal
 as it was at the grasp (the joints the post-capture law holds). `BaseWrench` adds the grasp's pull to the thrust for
-the servicer's navigation.
+the servicer's navigation; `JoinedMomentumEstimate` is the joined momentum the manager reads after the grasp.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPortIndex, LeafSystem, OutputPort
 from pydrake.systems.primitives import PortSwitch
 
+from ffdrake import layouts
 from ffdrake.conventions import cross
-from ffdrake.dynamics import RobotModel
+from ffdrake.dynamics import RobotModel, adjoint_inverse_transpose
+from ffdrake.momentum_management import wrench_to_target
+from ffdrake.systems.common import pose_from_port
+from ffdrake.target import TargetBody, grasp_momentum_W
 
 BEFORE, AFTER = "before_grasp", "after_grasp"
 
@@ -104,3 +109,45 @@ class BaseWrench(LeafSystem):
             f = R_BE @ F_E[:3]
             y[:3] += f
             y[3:] += R_BE @ F_E[3:] + cross(p_BE, f)
+
+
+class JoinedMomentumEstimate(LeafSystem):
+    """The momentum of servicer and target together about To in T, what the momentum manager drives to zero after the
+    grasp: until the grasp the sum of the servicer's estimate and the target's momentum from G's estimated motion
+    (target.grasp_momentum_W, the nominal target); from the first tick after the gripper's closing it is that sum at
+    the closing, then changed only by the thrust, h_J += dt G(X_TB) F_b per tick (momentum_management.wrench_to_target:
+    the grasp's forces are internal). Dead reckoning keeps the grasp's own oscillation (the payload turning on the
+    spring-damper, which the rigid model (J2) of JoinedMomentum reads as a change of momentum) out of the manager's
+    loop.
+
+    Inputs: `status` (the gripper's), `h` (6, the servicer's about To in T), `grasp_pose` (12, X_WG), `grasp_twist`
+    (6, V_G in G), `base_pose` (12, X_TB), `wrench` (6, F_b in B at Bo). Output `h` (6) [kg m/s; kg m^2/s]. State:
+    [latched (1); h_J (6)], updated at `rate_hz`."""
+
+    def __init__(self, body: TargetBody, X_WT: RigidTransform, status_size: int, closed_index: int,
+                 rate_hz: float):
+        super().__init__()
+        self._body, self._k, self._dt = body, int(closed_index), 1.0 / rate_hz
+        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
+        self._to_T = adjoint_inverse_transpose(self._R_WT.T, -self._R_WT.T @ self._p_WT)
+        self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (
+            ("status", status_size), ("h", 6), ("grasp_pose", layouts.POSE.size), ("grasp_twist", 6),
+            ("base_pose", layouts.POSE.size), ("wrench", 6))}
+        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(7)))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
+        self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+
+    def _update(self, context, discrete_state):
+        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
+        closed = self._in["status"].Eval(context)[self._k] > 0.5
+        if x[0]:
+            R_TB, p_TB = pose_from_port(self._in["base_pose"].Eval(context))
+            x[1:] += self._dt * (wrench_to_target(R_TB, p_TB) @ self._in["wrench"].Eval(context))
+            return
+        R_WG, p_WG = pose_from_port(self._in["grasp_pose"].Eval(context))
+        target = grasp_momentum_W(self._body, R_WG, p_WG, self._in["grasp_twist"].Eval(context))
+        x[1:] = self._in["h"].Eval(context) + self._to_T @ target
+        x[0] = float(closed)
+
+    def _calc(self, context, output):
+        output.get_mutable_value()[:] = context.get_discrete_state(self._state).get_value()[1:]
