@@ -141,7 +141,7 @@ def non_finite(x: np.ndarray) -> bool:
 
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
              controller_model_text: str | None = None, stop_conditions: Sequence[StopCondition] = (),
-             on_step: Callable[[Context], None] | None = None) -> Traces:
+             on_step: Callable[[Context], None] | None = None, target_model_text: str | None = None) -> Traces:
     """Run `scenario` and return its traces.
 
     The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when the state becomes
@@ -150,8 +150,10 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     to then are kept). The conditions are checked every STOP_CHECK_PERIOD_S of simulated time once sigma_min is
     within STOP_CHECK_FAR_FACTOR of sigma_0, every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes
     the controller raise, which stops too), and at least every period_s of each of `stop_conditions`.
-    on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples)."""
-    st = setup or build_diagram(scenario, controller_model_text=controller_model_text)
+    on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples).
+    `controller_model_text`, `target_model_text`: as build_diagram takes them (ignored with `setup`)."""
+    st = setup or build_diagram(scenario, controller_model_text=controller_model_text,
+                                target_model_text=target_model_text)
     s = st.scenario
     simulator = start_simulator(st)
     plant = st.ffp.plant

@@ -37,17 +37,21 @@ class Setup:
 
 
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
-                  sample_state: bool | None = None) -> Setup:
+                  sample_state: bool | None = None, target_model_text: str | None = None) -> Setup:
     """The Diagram of a scenario: the plant (continuous, zero gravity, with the tumbling target where there is
     one), then the stages reference, sensing, law, actuation and logging (ffdrake.scenario.stages; Setup.signals
     says what each logger records).
 
     `controller_model_text` overrides the controller's, estimator's and observer's model (SDF text; robustness
     studies). `sample_state`: sample the plant state rather than hold the torque (see `holds_state`; None = where
-    they are the same loop; True on request, for a test of their agreement)."""
+    they are the same loop; True on request, for a test of their agreement). `target_model_text`: the plant's
+    target (SDF text) instead of s.target.model's, e.g. with a perturbed inertia; the target filter and the laws
+    keep s.target.model's body."""
     validate(s)
+    if target_model_text is not None and not s.target.model:
+        raise ValueError("build_diagram: target_model_text needs a scenario with a target (target.model).")
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, s.model, target=s.target.model or None)
+    ffp = add_free_floating_plant(builder, s.model, target=s.target.model or None, target_text=target_model_text)
     plant = ffp.plant
     plant.set_name("plant")
     start = scenario_start(s, controller_model_text=controller_model_text)
