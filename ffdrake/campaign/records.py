@@ -3,7 +3,8 @@
 
 A record is a JSON-able dict: version, member (index or "nominal"), seed, status ("ok" or "failed"), reason,
 stop_reason, t_stop, final_error_mm, factors (the member's `BodyFactors` by body), t and error_norm_m (the EE
-position error norm per logged sample [m]), warnings, and RUN_KEYS (where and how long it ran)."""
+position error norm per logged sample [m]), warnings, and RUN_KEYS (where and how long it ran); with a `summarize`
+hook (execute_member), also capture: what the hook made of the traces (None for a run without finite samples)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from ffdrake.atomic import jsonable
 from ffdrake.campaign.perturbation import Uncertainty, member_seed, nominal_sdf, perturb_sdf
 from ffdrake.errors import CampaignError, FfdrakeError
 from ffdrake.simulation import DURATION_REACHED, simulate
+from ffdrake.traces import Traces
 
 PAPER_MEMBERS = 20
 RECORD_VERSION = 1
@@ -102,15 +104,19 @@ def simulate_member(task: MemberTask, model_text: str | None):
     return simulate(task.scenario, progress=False, controller_model_text=model_text)
 
 
-def execute_member(task: MemberTask, member_fn: Callable = simulate_member) -> dict:
+def execute_member(task: MemberTask, member_fn: Callable = simulate_member,
+                   summarize: Callable[[Traces, MemberTask], dict] | None = None) -> dict:
     """Run one member and return its record (a JSON-able dict). The member's own failures do not raise: an
     FfdrakeError (a scenario refused, a singular configuration, a model that cannot be drawn), a non-finite error or
     a run stopped before its duration (e.g. it left Q near a singularity) gives status "failed" and the reason.
-    Any other exception is a bug and propagates."""
+    Any other exception is a bug and propagates. `summarize(traces, task)`, if given, is stored as rec["capture"]
+    (None when the run logged no samples or a non-finite error; an FfdrakeError it raises fails the member)."""
     wall0 = time.perf_counter()
     rec: dict = {"version": RECORD_VERSION, "member": task.index if task.index >= 0 else NOMINAL,
                  "seed": task.seed, "status": "failed", "reason": "", "stop_reason": "", "t_stop": None,
                  "final_error_mm": None, "factors": {}, "t": [], "error_norm_m": [], "warnings": []}
+    if summarize is not None:
+        rec["capture"] = None
     try:
         text = None
         if task.index >= 0:
@@ -137,8 +143,11 @@ def execute_member(task: MemberTask, member_fn: Callable = simulate_member) -> d
             rec["reason"] = str(traces.stop_reason)
         else:
             rec["status"] = "ok"
+        if summarize is not None and len(e) and np.all(np.isfinite(e)):
+            rec["capture"] = summarize(traces, task)
     except FfdrakeError as exc:  # what was asked cannot be done for this member: record it, go on
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        rec["status"] = "failed"
         rec["reason"] = f"exception {type(exc).__name__}: {first}"
         rec["traceback"] = traceback.format_exc(limit=8)
     rec["wall_s"] = time.perf_counter() - wall0
