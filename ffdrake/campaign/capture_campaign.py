@@ -184,6 +184,11 @@ def failure(rec: dict) -> str | None:
     return "time"
 
 
+def failure_column(kind: str) -> str:
+    """The column of a case's summary counting the failures of one kind of FAILURES: failed_KIND."""
+    return "failed_" + kind.replace(" ", "_")
+
+
 def _value(cap: dict | None, path: Sequence[str]) -> float | None:
     for key in path:
         if not isinstance(cap, dict) or cap.get(key) is None:
@@ -221,7 +226,7 @@ def case_summary(c: CaptureCampaign) -> dict:
         out[f"{k}_max_{u}"] = float(np.max(vals)) if vals else None
     kinds = [r["failure"] for r in rows]
     for kind in FAILURES:
-        out[f"failed_{kind.replace(' ', '_')}"] = kinds.count(kind)
+        out[failure_column(kind)] = kinds.count(kind)
     out["nominal_detumbled"] = None if nominal is None else bool((nominal.get("capture") or {}).get("detumbled"))
     out["nominal_failure"] = None if nominal is None else failure(nominal)
     write_json(c.out / CASE_JSON, {**out, "failed_members": {str(r["member"]): r["failure"] for r in rows

@@ -1,5 +1,6 @@
-"""`ffdrake montecarlo --out DIR`: robustness campaigns with uncertain controller models (Fig. 6), and sweeps of one
-scenario parameter, on a local process pool or a Dask cluster (see docs/campaigns.md)."""
+"""`ffdrake montecarlo --out DIR`: robustness campaigns with uncertain controller models (Fig. 6), sweeps of one
+scenario parameter, and (--capture) the capture campaign over tumble rate and servicer momentum
+(ffdrake.campaign.capture_campaign), on a local process pool or a Dask cluster (see docs/campaigns.md)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from ffdrake.commands import output_dir, resume_dir
 
 DEFAULT_SCENARIO = "paper_sec7"
+CAPTURE_SCENARIO = "capture_tumbling"
 CAMPAIGN_DURATION_S = 15.0  # s: Fig. 6 is a step response; the nominal error is < 0.01 mm from t = 8 s
 
 
@@ -19,8 +21,9 @@ def register(sub) -> None:
                        description="Run the nominal response and N members whose controller and estimator use a "
                                    "randomly perturbed model (the plant stays nominal); write members/*.json, "
                                    "members.csv, summary.json and envelope.png into --out.")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                   help=f"scenario YAML file or packaged name (default {DEFAULT_SCENARIO})")
+    p.add_argument("--scenario", default=None,
+                   help=f"scenario YAML file or packaged name (default {DEFAULT_SCENARIO}; with --capture "
+                        f"{CAPTURE_SCENARIO})")
     p.add_argument("--n", type=int, default=20, help="members (default 20, the paper's)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed; member k is seeded by SeedSequence(seed, k)")
     add_executor_options(p)
@@ -29,10 +32,19 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="start afresh in an existing non-empty folder")
     p.add_argument("--duration", type=float, default=None,
                    help=f"simulated time per member [s] (default {CAMPAIGN_DURATION_S:g} s: the step response of "
-                        "Fig. 6, whose nominal error is below 0.01 mm after 8 s; 0 = the scenario's duration_s)")
+                        "Fig. 6, whose nominal error is below 0.01 mm after 8 s; with --capture the scenario's; 0 = "
+                        "the scenario's duration_s)")
     p.add_argument("--sweep", metavar="KEY=v1,v2,...", default=None,
                    help="a campaign per value of one scenario field, e.g. momentum_scale=0,0.5,1,2, "
                         "gains.D_n=10,40, control_rate_hz=2000,4000 (folders OUT/KEY=VALUE)")
+    p.add_argument("--capture", action="store_true",
+                   help="the capture campaign: a campaign per (--rates, --momenta) case in OUT/rate=R_momentum=K, "
+                        "the plant's target inertia perturbed too; OUT/capture_cases.csv, capture_summary.json, "
+                        "capture_envelope.png")
+    p.add_argument("--rates", default="1,2,3,5", help="--capture: target tumble rates [deg/s] (default 1,2,3,5)")
+    p.add_argument("--momenta", default="0,0.5,1",
+                   help="--capture: momentum_scale values, the servicer's initial momentum times the scenario's "
+                        "(default 0,0.5,1)")
     p.add_argument("--mass-uncertainty", type=float, default=0.10, help="mass factor U(1-u, 1+u) (default 0.1)")
     p.add_argument("--inertia-uncertainty", type=float, default=0.40,
                    help="principal-moment factors U(1-u, 1+u) (default 0.4)")
@@ -92,7 +104,9 @@ def run(args) -> int:
     from ffdrake.scenario import load_scenario, with_changes
     if args.resume and args.overwrite:
         raise CampaignError("give --resume (continue) or --overwrite (start afresh), not both.")
-    scenario = load_scenario(args.scenario)
+    if args.capture:
+        return run_capture(args)
+    scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     duration = CAMPAIGN_DURATION_S if args.duration is None else args.duration
     if duration < 0:
         raise CampaignError(f"--duration {duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
@@ -138,6 +152,70 @@ def run(args) -> int:
               "to compute only those.", file=sys.stderr)
     print(json.dumps({"out": str(out), "sweep": bool(args.sweep)}))
     return 3 if missing else 0
+
+
+def run_capture(args) -> int:
+    """`ffdrake montecarlo --capture`: the capture campaign (ffdrake.campaign.capture_campaign)."""
+    from ffdrake.campaign import capture_campaign as cc
+    from ffdrake.campaign.perturbation import Uncertainty
+    from ffdrake.errors import CampaignError
+    from ffdrake.scenario import load_scenario, with_changes
+    if args.sweep:
+        raise CampaignError("--capture sweeps rate and momentum (--rates, --momenta); leave out --sweep.")
+    scenario = load_scenario(args.scenario or CAPTURE_SCENARIO)
+    if args.duration is not None and args.duration < 0:
+        raise CampaignError(f"--duration {args.duration}: give a time > 0 [s] (0 = the scenario's duration_s).")
+    if args.duration:
+        scenario = with_changes(scenario, duration_s=args.duration)
+    rates, momenta = _numbers("--rates", args.rates), _numbers("--momenta", args.momenta)
+    unc = Uncertainty(mass=args.mass_uncertainty, inertia=args.inertia_uncertainty, com=args.com_uncertainty,
+                      com_abs_m=args.com_abs_mm * 1e-3)
+    out = Path(args.out)
+    plan = dict(n=args.n, seed=args.seed, uncertainty=unc)
+    camps = cc.capture_campaigns(scenario, out, rates, momenta, **plan)
+    for c in camps:
+        c.tasks()  # fail early on a missing model file
+    campaign_out(args)
+    if args.overwrite and not args.resume:
+        _clear(out, camps)
+        for c in camps:
+            for name in cc.CASE_FILES:
+                (c.out / name).unlink(missing_ok=True)
+        for name in cc.CAPTURE_FILES:
+            (out / name).unlink(missing_ok=True)
+    with make_executor(args) as (executor, where):
+        print(f"montecarlo --capture: {len(camps)} case(s) x ({args.n} members + nominal), "
+              f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
+        summary = cc.run_capture(scenario, out, rates, momenta, **plan, executor=executor, resume=args.resume,
+                                 progress=not args.quiet)
+    missing = 0
+    for row in summary["cases"]:
+        missing += row["missing"]
+        fails = ", ".join(f"{row[cc.failure_column(k)]} {k}" for k in cc.FAILURES if row[cc.failure_column(k)])
+        print(f"{row['folder']}: {_share(row['captured_share'])} captured, {_share(row['detumbled_share'])} at rest "
+              f"of {row['done']}" + (f"; failed: {fails}" if fails else "")
+              + (f"; {row['missing']} missing" if row["missing"] else ""))
+    if missing:
+        print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
+              "to compute only those.", file=sys.stderr)
+    print(json.dumps({"out": str(out), "capture": True}))
+    return 3 if missing else 0
+
+
+def _numbers(option: str, text: str) -> list[float]:
+    """'1,2,3' -> [1.0, 2.0, 3.0]; refuses text that is not a list of numbers."""
+    from ffdrake.errors import CampaignError
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:  # float() refuses text that is not a number
+        raise CampaignError(f"{option} {text!r}: give numbers separated by commas (e.g. 1,2,3).") from None
+    if not values:
+        raise CampaignError(f"{option} {text!r}: give at least one number.")
+    return values
+
+
+def _share(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.0f} %"
 
 
 def _clear(out: Path, camps) -> None:
