@@ -175,7 +175,7 @@ def _refuse(task, model_text):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(600)
 def test_a_reduced_capture_campaign_on_a_pool(tmp_path):
     s = with_changes(load_scenario(cc.DEFAULT_SCENARIO), duration_s=3.0)
     with executors.process_pool(2) as pool:

@@ -278,7 +278,7 @@ def envelope_plot(rows: Sequence[dict], path: Path) -> Path:
             share[i, j] = r["detumbled_share"]
         done, sh = r["done"], r["detumbled_share"]
         text = "none done" if not done else f"{sh:.2f}\n({round(sh * done)}/{done})"
-        ax.text(j, i, text, ha="center", va="center", fontsize=8)
+        ax.text(j, i, text, ha="center", va="center", fontsize=8, bbox=dict(facecolor="white", alpha=0.7, lw=0))
     im = ax.imshow(share, cmap="RdYlGn", vmin=0.0, vmax=1.0, origin="lower", aspect="auto")
     fig.colorbar(im, ax=ax, label="share at rest")
     ax.set_xticks(range(len(rates)), [f"{x:g}" for x in rates])
