@@ -125,10 +125,11 @@ def wrist_bias(S: np.ndarray, v: np.ndarray, J: np.ndarray, F_E: np.ndarray) -> 
 
 @dataclass(frozen=True)
 class HoldGains:
-    """K_p = k_p I [1/s^2] and K_d = k_d I [1/s] of the joint hold (the default: 2 rad/s, critically damped)."""
+    """K_p = k_p I [1/s^2] and K_d = k_d I [1/s] of the joint hold. The default (0.1, 2: K_d / K_p = 20 s, well
+    above the ~7 s lag with which (J3) read a tick late reaches the payload's torques) holds; 4 and 4 diverge."""
 
-    k_p: float = 4.0
-    k_d: float = 4.0
+    k_p: float = 0.1
+    k_d: float = 2.0
 
     def __post_init__(self) -> None:
         if not (self.k_p > 0 and self.k_d > 0):

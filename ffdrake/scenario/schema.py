@@ -243,14 +243,17 @@ class DetumbleConfig:
     """After the grasp (ffdrake.detumble): the joints held where they closed by computed torque on the joined
     system's dynamics, and the thrusters driving the joined momentum to zero. Args:
         enabled: switch to it at the grasp (needs the gripper and the thrusters).
-        K_p [1/s^2], K_d [1/s]: the joints' hold, qdd_des = -K_p (q - q_grasp) - K_d qdot.
+        K_p [1/s^2], K_d [1/s]: the joints' hold, qdd_des = -K_p (q - q_grasp) - K_d qdot. The wrist sensor is read
+            at the control ticks, so the torque reaches the payload's with a lag of some 7 s (the 800 kg target
+            against the arm's links, ffdrake.detumble); the hold is stable for K_d / K_p well above it (20 s here;
+            4 and 4 oscillate and diverge within 20 s).
         tau_max_Nm: the joint torque limits [N m] (one, or one per joint; empty = the model's effort limits).
     The thrusters' law and gains (thrusters.k_linear, k_angular) drive the joined momentum to zero.
     """
 
     enabled: bool = False
-    K_p: float = 4.0  # 1/s^2
-    K_d: float = 4.0  # 1/s
+    K_p: float = 0.1  # 1/s^2
+    K_d: float = 2.0  # 1/s
     tau_max_Nm: list[float] = field(default_factory=list)  # N m
 
 

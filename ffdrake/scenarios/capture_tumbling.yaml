@@ -2,8 +2,9 @@
 # (800 kg, 2 deg/s about a non-principal axis), synchronizes with its grasp frame G, grasps it and brings the joined
 # system to rest. The servicer navigates by a star tracker, a gyro and its encoders; the camera (30 Hz, frames 50 ms
 # late) feeds the target's filter alone, which estimates G's motion for the laws and the momentum manager. The
-# thrusters hold the servicer's momentum at the best window's from 6 s (so the arm stays in Q while it tracks G),
-# and from the grasp drive the joined momentum to zero while the joints are held (docs/capture.md).
+# approach is fast (the grasp closes near 2.35 s, well inside the 19 s window of the arm without thrust); the
+# thrusters would hold the servicer's momentum at the best window's until the grasp, and from it drive the joined
+# momentum to zero while the joints are held (docs/capture.md).
 model: free_floating_7dof
 q0_deg: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0]
 base_linear_velocity_mm_s: [-2.0, 1.0, 53.0]
@@ -14,7 +15,7 @@ gains: {K_t: 165.0, K_r: 20.0, D_t: 175.0, D_r: 20.0, D_n: 40.0}
 controller: decoupling
 momentum_source: estimator
 control_rate_hz: 2000.0
-duration_s: 60.0
+duration_s: 30.0
 fixed_step: true
 max_step_s: 0.0005
 accuracy: 1.0e-8
@@ -36,8 +37,8 @@ target:
   axis: [1.0, 0.6, 0.3]
   com_velocity_mm_s: [0.0, 0.0, 0.0]
 # h_cmd: the best window's momentum at 2 deg/s (tumbling_target_camera30hz), about To in T, until the grasp; then 0
-# for the joined system.
-thrusters: {enabled: true, compensate: true, layout: faces12, f_max_N: 10.0, start_s: 6.0, rate_hz: 10.0,
+# for the joined system. From 2.5 s: the grasp closes near 2.35 s, so the thrusters detumble from the start.
+thrusters: {enabled: true, compensate: true, layout: faces12, f_max_N: 10.0, start_s: 2.5, rate_hz: 10.0,
             k_linear: 1.0, k_angular: 1.0, isp_s: 220.0,
             h_cmd: [2.8074, -2.313, 22.4305, 16.309, -24.8257, -15.7049]}
 gripper: {enabled: true}
