@@ -35,6 +35,7 @@ from ffdrake.traces import Traces
 PHASES = ("approach", "synchronize", "grasp", "detumble", "at rest")
 DETUMBLED_REL = 0.01  # the joined momentum below 1 % of its value at the grasp: at rest
 SYNC_FACTOR = 2.0  # E within twice the gripper's tolerances of G: the approach is over
+GRASP_WINDOW_S = 1.0  # s: the closing and the spring's first second, over which the grasp's balance is taken
 
 
 def joined_momentum(traces: Traces) -> dict[str, np.ndarray]:
@@ -109,11 +110,6 @@ def phase_times(traces: Traces, gripper: GripperConfig | None = None,
     return out
 
 
-def _rel_change(x: np.ndarray, k0: int, k1: int) -> float:
-    """|x[k1] - x[k0]| / |x[k0]| (the change across an interval, relative; absolute if x[k0] is 0)."""
-    return float(np.linalg.norm(x[k1] - x[k0]) / (np.linalg.norm(x[k0]) or 1.0))
-
-
 def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 220.0,
                     momentum: dict | None = None) -> dict:
     """The capture entry of a run's summary (see the module docstring); times in s, loads in N and N m.
@@ -143,12 +139,16 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
         "relative_rate_deg_s": float(np.degrees(np.linalg.norm(twist[:3]))),
         "peak_force_N": float(max(status["gripper_peak_force"][0], np.linalg.norm(wrench[:, 3:], axis=1).max())),
         "peak_torque_Nm": float(max(status["gripper_peak_torque"][0], np.linalg.norm(wrench[:, :3], axis=1).max())),
-        # across the grasp's first second (the spring's transient), against the momentum at the sample before
-        "momentum_change_linear_rel": _rel_change(m["P"], max(k0 - 1, 0), min(k0 + int(1.0 / np.diff(t[:2])[0]),
-                                                                                len(t) - 1)),
-        "momentum_change_angular_rel": _rel_change(m["L_Wo"], max(k0 - 1, 0),
-                                                   min(k0 + int(1.0 / np.diff(t[:2])[0]), len(t) - 1)),
     }
+    # across the closing and the spring's first second: the change of the joined momentum less the thrust's impulse
+    # (zero without thrust), linear and angular apart, relative to the momentum at the sample before
+    ka, kb = max(k0 - 1, 0), min(k0 + int(round(GRASP_WINDOW_S / np.diff(t[:2])[0])), len(t) - 1)
+    thrust = np.asarray(traces["thrust_momentum"], float) if "thrust_momentum" in traces.signals \
+        else np.zeros_like(m["h_T"])
+    unexplained = (m["h_T"][kb] - m["h_T"][ka]) - (thrust[kb] - thrust[ka])
+    for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
+        out["grasp"][f"momentum_balance_{part}_rel"] = float(np.linalg.norm(unexplained[sl])
+                                                             / (np.linalg.norm(m["h_T"][ka][sl]) or 1.0))
     detumble: dict = {"momentum_at_grasp_linear": float(np.linalg.norm(m["P"][k0])),
                       "momentum_at_grasp_angular_cm": float(np.linalg.norm(m["L_cm"][k0]))}
     if phases["at rest"] is not None:
@@ -158,6 +158,8 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
                                                   / (np.linalg.norm(m["L_cm"][k0]) or 1.0))
     tau = np.asarray(traces["tau"], float)[k0:]
     detumble["peak_joint_torque_Nm"] = [float(x) for x in np.abs(tau).max(axis=0)]
+    q = np.asarray(traces["q"], float)
+    detumble["max_joint_deviation_deg"] = float(np.degrees(np.abs(q[k0:] - q[k0]).max()))
     detumble["sigma_min_min"] = float(sigma[k0:].min())
     if "thrust_momentum" in traces.signals:
         thrust = np.asarray(traces["thrust_momentum"], float)

@@ -43,5 +43,51 @@ def test_the_grasp_conserves_the_momentum_from_the_plant_state(without_thrust):
     assert np.linalg.norm(robot[-1] - robot[0]) > 1e3 * CONSERVED_REL * np.linalg.norm(robot[0])
     summary = capture_summary(tr, s.gripper, momentum=m)
     assert summary["captured"]
-    assert summary["grasp"]["momentum_change_linear_rel"] <= CONSERVED_REL
-    assert summary["grasp"]["momentum_change_angular_rel"] <= CONSERVED_REL
+    assert summary["grasp"]["momentum_balance_linear_rel"] <= CONSERVED_REL
+    assert summary["grasp"]["momentum_balance_angular_rel"] <= CONSERVED_REL
+
+
+# capture_tumbling shortened: the thrusters from 2.5 s bring the joined momentum below 1 % by about 10 s.
+DETUMBLE_RUN_S = 12.0  # s
+# The balance of the joined momentum after the grasp against the thrusters' integrated wrench (1e-8, the issue's):
+# the grasp's and the joints' forces are internal; both sides are integrated by the same RK3 steps.
+BALANCE_REL = 1e-8
+
+
+@pytest.fixture(scope="module")
+def short_capture():
+    s = with_changes(load_scenario("capture_tumbling"), duration_s=DETUMBLE_RUN_S)
+    tr = simulate(s, progress=False)
+    return s, tr, capture_summary(tr, s.gripper, isp_s=s.thrusters.isp_s)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_short_capture_grasps_and_reaches_rest(short_capture):
+    """Captured and at rest within the run: the joined linear momentum and the angular momentum about the joined CoM
+    below 1 % of their values at the grasp from then on; E at G within the gripper's tolerances and moving
+    relative to it by less than 1 mm/s at the end; the arm in Q throughout; the joint torques within their limits."""
+    s, tr, c = short_capture
+    assert tr.stop_reason == DURATION_REACHED
+    assert c["captured"] and c["detumbled"]
+    phases = c["phases"]
+    assert phases["approach"] < phases["synchronize"] <= phases["grasp"] < phases["detumble"] < phases["at rest"]
+    assert c["detumble"]["momentum_left_linear_rel"] < 0.01
+    assert c["detumble"]["momentum_left_angular_rel"] < 0.01
+    assert c["final_relative_speed_mm_s"] < 1.0
+    assert c["final_error_mm"] < s.gripper.position_mm
+    assert c["sigma_min_min"] > s.sigma_0
+    assert max(c["detumble"]["peak_joint_torque_Nm"]) < 1e3  # far below the model's 1e6 N m efforts
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_after_the_grasp_the_momentum_changes_by_the_thrust_impulse(short_capture):
+    """From the grasp on, the joined momentum about To in T (Drake, from the plant states) changes by the thrusters'
+    integrated wrench about To, to 1e-8 of its value at the grasp; and the thrusters did change it (by most of it)."""
+    s, tr, c = short_capture
+    assert c["detumble"]["momentum_balance_rel"] <= BALANCE_REL
+    m = joined_momentum(tr)
+    k0 = int(np.searchsorted(tr.t, c["phases"]["detumble"]))
+    given = tr["thrust_momentum"][-1] - tr["thrust_momentum"][k0]
+    assert np.linalg.norm(given) > 0.9 * np.linalg.norm(m["h_T"][k0])

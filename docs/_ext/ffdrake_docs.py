@@ -576,10 +576,8 @@ def capture_markdown(summary: dict) -> str:
         rows = [("relative speed at contact [mm/s]", g.get("relative_speed_mm_s")),
                 ("relative rate at contact [deg/s]", g.get("relative_rate_deg_s")),
                 ("peak grasp force [N]", g.get("peak_force_N")), ("peak grasp torque [N m]", g.get("peak_torque_Nm")),
-                ("momentum change over the grasp's first second, linear (relative)",
-                 g.get("momentum_change_linear_rel")),
-                ("momentum change over the grasp's first second, angular (relative)",
-                 g.get("momentum_change_angular_rel")),
+                ("momentum balance over the grasp's first second, linear / angular (relative)",
+                 f"{_fmt(g.get('momentum_balance_linear_rel'))} / {_fmt(g.get('momentum_balance_angular_rel'))}"),
                 ("joined momentum at the grasp, linear [kg m/s]", d.get("momentum_at_grasp_linear")),
                 ("joined momentum at the grasp, angular about the joined CoM [kg m^2/s]",
                  d.get("momentum_at_grasp_angular_cm")),
@@ -587,6 +585,7 @@ def capture_markdown(summary: dict) -> str:
                 ("momentum left at the end, linear / angular (relative)",
                  f"{_fmt(d.get('momentum_left_linear_rel'))} / {_fmt(d.get('momentum_left_angular_rel'))}"),
                 ("momentum balance after the grasp (relative)", d.get("momentum_balance_rel")),
+                ("largest joint deviation from the grasp's configuration [deg]", d.get("max_joint_deviation_deg")),
                 ("peak joint torque after the grasp [N m]",
                  max(d["peak_joint_torque_Nm"]) if d.get("peak_joint_torque_Nm") else None),
                 ("propellant after the grasp / in all [kg]",
@@ -597,13 +596,31 @@ def capture_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def capture_campaign_markdown(summary: dict) -> str:
+    """The capture campaign's cases (ffdrake.campaign.capture_campaign) as a table."""
+    out = [f"{summary['n']} uncertain member(s) per case and the nominal; the target's inertia "
+           f"+-{100 * summary['target_uncertainty']['inertia']:g} % in the plant.", "",
+           "| rate [deg/s] | momentum (x paper) | captured | at rest | grasp at, median [s] | contact speed, max "
+           "[mm/s] | grasp force, max [N] | detumble, median / max [s] | propellant, max [kg] | failures |",
+           "|" + " --- |" * 10]
+    for r in summary["cases"]:
+        fails = ", ".join(f"{k.removeprefix('failed_')}: {v}" for k, v in r.items() if k.startswith("failed_") and v)
+        out.append(f"| {r['rate_deg_s']:g} | {r['momentum_scale']:g} | {_fmt(r['captured_share'])} | "
+                   f"{_fmt(r['detumbled_share'])} | {_fmt(r['t_grasp_median_s'])} | "
+                   f"{_fmt(r['relative_speed_max_mm_s'])} | {_fmt(r['peak_force_max_N'])} | "
+                   f"{_fmt(r['time_to_detumble_median_s'])} / {_fmt(r['time_to_detumble_max_s'])} | "
+                   f"{_fmt(r['propellant_max_kg'])} | {_cell(fails) or '-'} |")
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
                  "singularity": ("summary", singularity_markdown), "thrusters": ("dumping", dumping_markdown),
                  "thrusters_campaign": ("summary", campaign_markdown), "tumbling": ("summary", tumbling_markdown),
                  "bench": ("bench", bench_markdown), "compare": ("compare", compare_markdown),
                  "observer": ("summary", observer_markdown), "composed": ("summary", reproduce_markdown),
                  "observer_sweep": ("observer_sweep", observer_sweep_markdown),
-                 "capture": ("summary", capture_markdown)}
+                 "capture": ("summary", capture_markdown),
+                 "capture_campaign": ("capture_summary", capture_campaign_markdown)}
 
 
 def results_markdown(name: str) -> str:
