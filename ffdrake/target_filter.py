@@ -401,8 +401,9 @@ def target_state(x: np.ndarray, cfg: Settings, body: TargetBody) -> np.ndarray:
 
 
 def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:
-    """The outputs (layouts.TARGET_FILTER_OUTPUTS) at the state's last tick into `out` (an array per field, e.g. OUTPUTS.unpack(y)):
-    G's pose [p_WG; R_WG column-major], V_G and A_G by target.grasp_motion_at, and `write_estimate`. Once ready."""
+    """The outputs (layouts.TARGET_FILTER_OUTPUTS) at the state's last tick into `out` (an array per field, e.g.
+    layouts.TARGET_FILTER_OUTPUTS.unpack(y)): G's pose [p_WG; R_WG column-major], V_G and A_G by
+    target.grasp_motion_at, and `write_estimate`. Once ready."""
     head, sl = state_views(x, cfg.history)
     R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
     R_WG, p_WG, V_G, A_G = grasp_motion_at(body, *body_velocity(body, R, w, p, v))
@@ -413,7 +414,8 @@ def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str,
 
 
 def write_estimate(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:
-    """The outputs but G's motion: `target_momentum` (`momentum_W`), `ready` = 1 and the `estimate` (layouts.TARGET_ESTIMATE)."""
+    """The outputs but G's motion: `target_momentum` (`momentum_W`), `ready` = 1 and the `estimate`
+    (layouts.TARGET_ESTIMATE)."""
     head, sl = state_views(x, cfg.history)
     R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
     out["target_momentum"][:] = momentum_W(body, R, w, p, v)

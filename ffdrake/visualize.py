@@ -320,12 +320,12 @@ PHASE_ID = "ffdrake-phase"  # the id of the overlay's element in a replay page
 def phase_overlay(phases: dict[str, float | None], t0: float = 0.0) -> str:
     """An HTML element and a script that write the capture's phase (capture_summary.PHASES, each from its start
     time, relative to t0 as the recording is) and the replay's time over the scene, read from Meshcat's animation
-    clock (viewer.animator.mixer.time) at every browser frame."""
+    clock (the time of the viewer's animation action, which playing and seeking both set) at every browser frame."""
     starts = [[phases[name] - t0, name] for name in PHASES if phases.get(name) is not None]
     return (f'<div id="{PHASE_ID}" style="position:absolute;top:10px;left:10px;z-index:10;padding:4px 8px;'
             'font:16px sans-serif;color:#fff;background:rgba(0,0,0,0.55);border-radius:4px"></div>\n<script>\n'
             f"(function() {{ const starts = {json.dumps(starts)}; const el = document.getElementById('{PHASE_ID}');\n"
-            "  function show() { let t = 0; try { t = viewer.animator.mixer.time; } catch (e) {}\n"
+            "  function show() { let t = 0; try { t = viewer.animator.actions[0].time; } catch (e) {}\n"
             "    let name = starts.length ? starts[0][1] : ''; for (const [t0, n] of starts) if (t >= t0) name = n;\n"
             "    el.textContent = name + '   t = ' + t.toFixed(1) + ' s'; requestAnimationFrame(show); }\n"
             "  show(); })();\n</script>\n")

@@ -264,3 +264,33 @@ def test_replay_shows_the_robot_offline(driver, run_folder, tmp_path):
         tab.check(fraction(yellow) > 0.01, "no base on the canvas")
         tab.check(fraction(blue) > 0.002, "no arm on the canvas")
         tab.assert_offline()
+
+
+@pytest.fixture(scope="module")
+def capture_replay(tmp_path_factory) -> tuple[Path, dict]:
+    """A 3 s capture (the gripper closes near 2.35 s) and its replay page; the phases' starts."""
+    from ffdrake.capture_summary import phase_times
+    from ffdrake.simulation import simulate
+    from ffdrake.visualize import save_replay_html
+    tmp = tmp_path_factory.mktemp("capture")
+    s = with_changes(load_scenario("capture_tumbling"), duration_s=3.0, detumble={"enabled": False},
+                     thrusters={"enabled": False})
+    tr = simulate(s, progress=False)
+    return save_replay_html(tr, tmp / "capture_replay.html"), phase_times(tr)
+
+
+def test_capture_replay_writes_the_phase_over_the_scene(driver, capture_replay, tmp_path):
+    """The phase overlay of a capture's replay follows Meshcat's animation clock: seeked before the grasp it reads
+    the phase then, seeked after the closing it reads "detumble"."""
+    replay, phases = capture_replay
+    commands = replay.read_text().count("viewer.handle_command_bytearray(")
+    with browser_tab(driver, tmp_path, "capture_replay", init_script=COUNT_MESHCAT_COMMANDS) as tab:
+        tab.goto(replay.as_uri())
+        tab.wait_drawn("(n) => typeof viewer !== 'undefined' && window.__meshcat_commands === n"
+                       " && viewer.animator.duration > 0", commands)
+        for t, phase in ((0.5 * phases["synchronize"], "approach"), (phases["detumble"] + 0.3, "detumble")):
+            tab.step("seeking the animation", tab.page.evaluate,
+                     "t => { viewer.animator.seek(t); viewer.animator.pause(); }", t)
+            shown = "document.getElementById('ffdrake-phase').textContent"
+            tab.wait_drawn(f"() => {shown}.startsWith({json.dumps(phase)})")
+        tab.assert_offline()

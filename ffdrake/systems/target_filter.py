@@ -28,8 +28,8 @@ class TargetFilter(LeafSystem):
     CameraFrames whose `ee_pose` carries a measured pose of G in W, X_WG_meas, at the frame's tick (its twist is
     not read). A frame taken at tick k and arriving later corrects the estimate at k, which is re-propagated to now.
 
-    Input `frame` (layouts.CAMERA_FRAME, index -1 before the first). Outputs (layouts.TARGET_FILTER_OUTPUTS), held between
-    ticks (discrete state): `grasp_pose` (12, layouts.POSE: p_WG; R_WG column-major), `grasp_twist` (6, V_G =
+    Input `frame` (layouts.CAMERA_FRAME, index -1 before the first). Outputs (layouts.TARGET_FILTER_OUTPUTS), held
+    between ticks (discrete state): `grasp_pose` (12, layouts.POSE: p_WG; R_WG column-major), `grasp_twist` (6, V_G =
     [v_G; w_G] in G), `grasp_acceleration` (6, A_G = d/dt V_G) as TargetStateSensor's (by the same compiled kernel,
     fast.tracking's grasp motion, at the estimated target state); `target_momentum` (6, [linear; angular about Wo]
     in W, the nominal mass and inertia); `ready` (1: 0 until the first frame); `estimate` (layouts.TARGET_ESTIMATE,

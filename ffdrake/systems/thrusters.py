@@ -34,8 +34,9 @@ class MomentumManager(LeafSystem):
 
     Inputs: `q` (n) [rad], `ee_pose` (12, the EE pose in T), `h` (6, the estimated momentum about To in T) and, with
     `h_cmd_port`, `h_cmd` (6, the commanded momentum about To in T, read at each sample instead of the constant
-    `h_cmd`). State: the thrusts (m) held between samples. Outputs: `thrust` (m) [N], each in [0, f_max], and `wrench` (6), the base
-    wrench B f they give ([force; torque about Bo] in B [N; N m]): what the thrusters really give after saturation.
+    `h_cmd`). State: the thrusts (m) held between samples. Outputs: `thrust` (m) [N], each in [0, f_max], and
+    `wrench` (6), the base wrench B f they give ([force; torque about Bo] in B [N; N m]): what the thrusters really
+    give after saturation.
     The base pose X_TB comes from q and the EE pose (controllers.base_pose_in_target), never from the base state."""
 
     def __init__(self, model: RobotModel, layout: ThrusterLayout, momentum_gains: MomentumGains, *,
