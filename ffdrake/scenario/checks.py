@@ -171,6 +171,7 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
     _validate_thrusters(s, source)
     _validate_observer(s, source)
     _validate_navigation(s, source)
+    _validate_needs(s, source)
     _validate_target_filter(s, source)
     _validate_gripper(s, source)
     _validate_detumble(s, source)
@@ -292,12 +293,7 @@ def _validate_observer(s: Scenario, source: str) -> None:
         return
     if not f > 0:
         _fail(source, "control_rate_hz", "must be > 0 with observer.enabled (the observer runs at the control rate).")
-    if not 0 < c.sample_rate_hz <= f:
-        _fail(source, "camera.sample_rate_hz", f"is {c.sample_rate_hz:g}; with observer.enabled give the camera's "
-              f"frame rate, in (0, control_rate_hz = {f:g}] Hz.")
-    if abs(c.delay_s * f - round(c.delay_s * f)) > 1e-6:
-        _fail(source, "camera.delay_s", f"is {c.delay_s:g} s; with observer.enabled it must be a whole number of "
-              f"control periods (1/{f:g} s).")
+    _read_at_ticks(s, source, "camera", c, "observer.enabled")
     if js.sample_rate_hz not in (0.0, f) or js.delay_s:
         _fail(source, "joint_sensors", "with observer.enabled the encoders are read at every control tick: give "
               "sample_rate_hz 0 (or control_rate_hz) and delay_s 0.")
@@ -332,12 +328,7 @@ def _validate_navigation(s: Scenario, source: str) -> None:
     if s.observer.enabled:
         _fail(source, "navigation.enabled", "and observer.enabled both estimate the servicer for the laws; enable "
               "one (the navigation leaves the camera to the target's filter).")
-    if not 0 < st.sample_rate_hz <= f:
-        _fail(source, "navigation.star_tracker.sample_rate_hz", f"is {st.sample_rate_hz:g}; give its rate in (0, "
-              f"control_rate_hz = {f:g}] Hz.")
-    if abs(st.delay_s * f - round(st.delay_s * f)) > 1e-6:
-        _fail(source, "navigation.star_tracker.delay_s", f"is {st.delay_s:g} s; it must be a whole number of "
-              f"control periods (1/{f:g} s).")
+    _read_at_ticks(s, source, "navigation.star_tracker", st, "navigation.enabled")
 
 
 def _validate_target_filter(s: Scenario, source: str) -> None:
@@ -351,21 +342,47 @@ def _validate_target_filter(s: Scenario, source: str) -> None:
             _fail(source, f"target_filter.{key}", f"is {v}; give a number in [0, {bound:g}].")
     if not tf.enabled:
         return
-    if not s.target.model:
-        _fail(source, "target_filter.enabled", "needs a target to estimate; give target.model.")
-    if not s.navigation.enabled:
-        _fail(source, "target_filter.enabled", "composes each camera frame with the servicer's navigation, which "
-              "never uses the camera (so that no frame enters two filters); set navigation.enabled: true.")
-    f = s.control_rate_hz
-    if not 0 < c.sample_rate_hz <= f:
-        _fail(source, "camera.sample_rate_hz", f"is {c.sample_rate_hz:g}; with target_filter.enabled give the "
-              f"camera's frame rate, in (0, control_rate_hz = {f:g}] Hz.")
-    if abs(c.delay_s * f - round(c.delay_s * f)) > 1e-6:
-        _fail(source, "camera.delay_s", f"is {c.delay_s:g} s; with target_filter.enabled it must be a whole number "
-              f"of control periods (1/{f:g} s).")
+    _read_at_ticks(s, source, "camera", c, "target_filter.enabled")
     if not (tf.position_std or c.position) or not (tf.angle_std or c.angle):
         _fail(source, "target_filter", "needs the frames' noise to weigh them: give camera.position and "
               "camera.angle, or target_filter.position_std and angle_std.")
+
+
+# What a capture's feature needs, as data: (its key, whether it is on, whether what it needs is there, why and what
+# to do). validate refuses the first feature on whose need is missing, naming the key.
+FEATURE_NEEDS = (
+    ("target_filter.enabled", lambda s: s.target_filter.enabled, lambda s: bool(s.target.model),
+     "needs a target to estimate; give target.model."),
+    ("target_filter.enabled", lambda s: s.target_filter.enabled, lambda s: s.navigation.enabled,
+     "composes each camera frame with the servicer's navigation, which never uses the camera (so that no frame "
+     "enters two filters); set navigation.enabled: true."),
+    ("gripper.enabled", lambda s: s.gripper.enabled, lambda s: bool(s.target.model),
+     "needs a target to grasp; give target.model."),
+    ("detumble.enabled", lambda s: s.detumble.enabled, lambda s: s.gripper.enabled,
+     "acts after the grasp; set gripper.enabled: true."),
+    ("detumble.enabled", lambda s: s.detumble.enabled, lambda s: s.thrusters.enabled,
+     "brings the joined system to rest with the base thrusters; set thrusters.enabled: true."),
+    ("detumble.enabled", lambda s: s.detumble.enabled, lambda s: s.control_rate_hz > 0,
+     "is a sampled law; give control_rate_hz > 0."),
+)
+
+
+def _validate_needs(s: Scenario, source: str) -> None:
+    for key, on, has, why in FEATURE_NEEDS:
+        if on(s) and not has(s):
+            _fail(source, key, why)
+
+
+def _read_at_ticks(s: Scenario, source: str, group: str, cfg, feature: str) -> None:
+    """A sensor whose samples a filter reads at the control ticks (CameraFrames): a rate up to the control rate, a
+    delay of whole control periods."""
+    f = s.control_rate_hz
+    if not 0 < cfg.sample_rate_hz <= f:
+        _fail(source, f"{group}.sample_rate_hz", f"is {cfg.sample_rate_hz:g}; with {feature} give its rate, in (0, "
+              f"control_rate_hz = {f:g}] Hz.")
+    if abs(cfg.delay_s * f - round(cfg.delay_s * f)) > 1e-6:
+        _fail(source, f"{group}.delay_s", f"is {cfg.delay_s:g} s; with {feature} it must be a whole number of control "
+              f"periods (1/{f:g} s).")
 
 
 def _validate_gripper(s: Scenario, source: str) -> None:
@@ -374,8 +391,7 @@ def _validate_gripper(s: Scenario, source: str) -> None:
                                      "dwell_s", "k_t", "k_r", "d_t", "d_r", "check_rate_hz"))
     _at_most(source, "gripper.check_rate_hz", g.check_rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing faster to "
              "resolve", "give a slower rate")
-    if g.enabled and not s.target.model:
-        _fail(source, "gripper.enabled", "needs a target to grasp; give target.model.")
+
 
 
 def _validate_detumble(s: Scenario, source: str) -> None:
@@ -384,15 +400,6 @@ def _validate_detumble(s: Scenario, source: str) -> None:
     if d.tau_max_Nm and not all(math.isfinite(x) and x > 0 for x in d.tau_max_Nm):
         _fail(source, "detumble.tau_max_Nm", f"is {d.tau_max_Nm}; give positive limits [N m] (one, or one per "
               "joint) or none (the model's).")
-    if not d.enabled:
-        return
-    if not s.gripper.enabled:
-        _fail(source, "detumble.enabled", "acts after the grasp; set gripper.enabled: true.")
-    if not s.thrusters.enabled:
-        _fail(source, "detumble.enabled", "brings the joined system to rest with the base thrusters; set "
-              "thrusters.enabled: true.")
-    if not s.control_rate_hz > 0:
-        _fail(source, "detumble.enabled", "is a sampled law; give control_rate_hz > 0.")
 
 
 def _validate_target(s: Scenario, source: str) -> None:
