@@ -4,6 +4,7 @@ states by Drake, so no check trusts the gripper's or the laws' own bookkeeping),
 propellant, the joint torques, sigma_min) and the target filter's errors against the truth.
 
 Phases, in order (each starts when the previous ends; a phase never reached has no start):
+
 - approach: from t = 0, E closes on G;
 - synchronize: from the first instant E is near G (its pose relative to G within SYNC_FACTOR times the gripper's
   position and angle tolerances) until the gripper's tolerances hold for good (its dwell starts);
@@ -11,6 +12,7 @@ Phases, in order (each starts when the previous ends; a phase never reached has 
 - detumble: from the closing, until the joined system is at rest (its linear momentum, and its angular momentum
   about the joined CoM, below DETUMBLED_REL of their values at the grasp from then on);
 - at rest: from then on.
+
 Frames: momenta about Wo in W unless named otherwise; the balance about To in T (the thrusters' integrated wrench).
 """
 
