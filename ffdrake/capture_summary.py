@@ -129,6 +129,8 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
         impulse = float(np.asarray(traces["thruster_impulse"], float)[-1].sum())
         out["total_impulse_Ns"], out["propellant_kg"] = impulse, propellant_mass(impulse, isp_s)
     t_close = phases["detumble"]
+    if "target_w_B_est" in traces.signals:
+        out["filter"] = filter_summary(traces, t_close)
     if t_close is None:
         return out
     k0 = int(np.argmax(t >= t_close))
@@ -192,4 +194,21 @@ def filter_errors(traces: Traces) -> dict[str, np.ndarray]:
         out["w"][k] = np.linalg.norm(w_est[k] - w_B)
         out["position"][k] = np.linalg.norm(p_est - p_WG)
         out["angle"][k] = np.linalg.norm(log_so3(R_WG.T @ R_est))
+    return out
+
+
+def filter_summary(traces: Traces, t_end: float | None) -> dict:
+    """The target filter's errors against the truth (filter_errors) until `t_end` (the grasp; None: the end):
+    the angular velocity's [deg/s] and G's predicted pose's [mm; deg], at t_end and their largest from 1 s before
+    it (the filter's first frames converge before)."""
+    e = filter_errors(traces)
+    t = np.asarray(traces.t, float)
+    k = len(t) - 1 if t_end is None else max(int(np.searchsorted(t, t_end)) - 1, 0)
+    late = slice(int(np.searchsorted(t, t[k] - 1.0)), k + 1)
+    units = {"w": ("angular_velocity_deg_s", np.degrees), "position": ("position_mm", lambda x: 1e3 * x),
+             "angle": ("angle_deg", np.degrees)}
+    out = {}
+    for name, (label, scale) in units.items():
+        out[f"{label}_at_grasp"] = float(scale(e[name][k]))
+        out[f"{label}_max_last_second"] = float(scale(e[name][late].max()))
     return out

@@ -591,6 +591,11 @@ def capture_markdown(summary: dict) -> str:
                 ("propellant after the grasp / in all [kg]",
                  f"{_fmt(d.get('propellant_kg'))} / {_fmt(c.get('propellant_kg'))}"),
                 ("smallest sigma_min", c.get("sigma_min_min")),
+                ("target filter at the grasp: angular velocity error [deg/s]",
+                 c.get("filter", {}).get("angular_velocity_deg_s_at_grasp")),
+                ("target filter at the grasp: G's position / attitude error [mm / deg]",
+                 f"{_fmt(c.get('filter', {}).get('position_mm_at_grasp'))} / "
+                 f"{_fmt(c.get('filter', {}).get('angle_deg_at_grasp'))}"),
                 ("E's speed relative to G at the end [mm/s]", c.get("final_relative_speed_mm_s"))]
         out += ["", "| | |", "| --- | --- |"] + [f"| {k} | {_fmt(v)} |" for k, v in rows] + [""]
     return "\n".join(out) + "\n"
