@@ -82,6 +82,8 @@ def test_capture_scenario_is_composed_of_the_stages():
     ({"navigation": {"enabled": False}}, "target_filter.enabled"),
     ({"gripper": {"enabled": False}}, "detumble.enabled"),
     ({"thrusters": {"enabled": False}}, "detumble.enabled"),
+    ({"navigation": {"enabled": False}, "target_filter": {"enabled": False}, "camera": {"delay_s": 0.0}},
+     "detumble.enabled"),
     ({"observer": {"enabled": True}}, "navigation.enabled"),
     ({"target": {"model": ""}, "target_filter": {"enabled": False}, "detumble": {"enabled": False},
       "camera": {"delay_s": 0.0}}, "gripper.enabled"),
@@ -89,3 +91,14 @@ def test_capture_scenario_is_composed_of_the_stages():
 def test_combinations_that_cannot_work_are_refused_naming_the_key(changes, key):
     with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):
         with_changes(load_scenario("capture_tumbling"), **changes)
+
+
+def test_a_gripper_under_continuous_control_builds():
+    """The gripper alone (no detumbling) with continuous control: its wrist reading is the continuous one."""
+    s = with_changes(load_scenario("capture_tumbling"), control_rate_hz=0.0, detumble={"enabled": False},
+                     navigation={"enabled": False}, target_filter={"enabled": False}, thrusters={"enabled": False},
+                     camera={"sample_rate_hz": 0.0, "delay_s": 0.0}, fixed_step=False, duration_s=0.01)
+    st = build_diagram(s)
+    with pytest.raises(RuntimeError):
+        st.diagram.GetSubsystemByName("wrist_sensor")
+    assert st.diagram.GetSubsystemByName("gripper").get_name() == "gripper"

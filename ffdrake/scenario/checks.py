@@ -364,6 +364,8 @@ FEATURE_NEEDS = (
      "brings the joined system to rest with the base thrusters; set thrusters.enabled: true."),
     ("detumble.enabled", lambda s: s.detumble.enabled, lambda s: s.control_rate_hz > 0,
      "is a sampled law; give control_rate_hz > 0."),
+    ("detumble.enabled", lambda s: s.detumble.enabled, lambda s: s.navigation.enabled,
+     "reads the base pose and twist the servicer's navigation estimates; set navigation.enabled: true."),
 )
 
 

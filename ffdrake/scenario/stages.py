@@ -419,9 +419,11 @@ def _add_capture(w: Wiring) -> None:
     status = gripper.GetOutputPort("status")
     w.ports.update(gripper_status=status, grasp_wrench=gripper.GetOutputPort("grasp_wrench"),
                    gripper_forces=gripper.GetOutputPort("spatial_forces"))
-    wrist = w.add("wrist_sensor", ZeroOrderHold(1.0 / s.control_rate_hz, 6))  # read at the control ticks
-    w.builder.Connect(gripper.GetOutputPort("ee_wrench"), wrist.get_input_port())
-    w.ports["ee_wrench"] = wrist.get_output_port()
+    w.ports["ee_wrench"] = gripper.GetOutputPort("ee_wrench")
+    if s.control_rate_hz > 0:  # the wrist sensor read at the control ticks
+        wrist = w.add("wrist_sensor", ZeroOrderHold(1.0 / s.control_rate_hz, 6))
+        w.connect("ee_wrench", wrist, "u")
+        w.ports["ee_wrench"] = wrist.get_output_port()
     if "base_wrench" in w.open_inputs:  # the grasp's pull on the servicer, for its estimate
         on_base = w.add("base_wrench", BaseWrench(start.controller_model))
         w.connect("q", on_base)
@@ -440,7 +442,7 @@ def _add_capture(w: Wiring) -> None:
     hold = w.add("joints_at_grasp", LatchAtGrasp(n, status.size(), closed, s.control_rate_hz))
     w.connect("q", hold, "value")
     w.builder.Connect(status, hold.GetInputPort("status"))
-    model, d = start.controller_model, s.detumble
+    model = start.controller_model
     law = w.add("detumble_controller", DetumbleController(
         model, detumble_torque_limits(s, joint_torque_limits(w.ffp)), detumble_gains(s)))
     rigid = w.add("joined_momentum_rigid", JoinedMomentum(model, start.body))  # (J2), logged beside the estimate
