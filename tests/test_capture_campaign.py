@@ -187,14 +187,14 @@ def test_a_reduced_capture_campaign_on_a_pool(tmp_path):
         assert rec["status"] == "ok" and rec["stop_reason"] == "duration reached"
         cap = rec["capture"]
         assert cap["captured"] == (cap["phases"]["detumble"] is not None)
-        assert cap["detumbled"] is False  # 3 s: the thrusters have not begun
+        assert cap["detumbled"] is False  # 3 s: the thrusters began at 2.5 s and are dumping at their limit
         pt = cc.perturbed_target(task)
         assert cap["target_moments"] == ([1.0, 1.0, 1.0] if pt is None else list(pt.factors["body"].moments))
-        assert cc.failure(rec) == "time"
+        assert cc.failure(rec) == "thrust"
         assert len(json.dumps(rec)) < 100_000  # no full traces
     (row,) = summary["cases"]
     assert row["captured_share"] == sum(r["capture"]["captured"] for r in members) / 2
-    assert row["detumbled_share"] == 0.0 and row["failed_time"] == 2
+    assert row["detumbled_share"] == 0.0 and row["failed_thrust"] == 2
     for name in (cc.CASES_CSV, cc.SUMMARY_JSON, cc.ENVELOPE_PNG):
         assert (tmp_path / name).stat().st_size > 0
     for name in (*cc.CASE_FILES, *records.OUTPUT_FILES):
