@@ -46,8 +46,9 @@ torques. The controller (systems.detumble.DetumbleController) reads the payload'
 sensor at E instead of the rigid model: the servicer alone obeys H v' + S v = f + J^T F_E with F_E the measured
 wrench on E (in E at Eo), so the same solve runs with H and the bias S v - J^T F_E (`wrist_bias`) (J3). A rigid
 grasp gives F_E = -(M_P nu_e' + g_P), with which (J3) is (J1): the two agree (tests/test_detumble.py). (J3) does not
-assume the grasp rigid, and so stays stable on the stiff spring-damper the gripper closes: (J1) fed the arm's light
-links the torques that would move 800 kg rigidly, and diverged within milliseconds of the closing. Then tau is
+assume the grasp rigid, and so stays stable on the stiff spring-damper the gripper closes, for K_d / K_p above the
+lag with which its torque reaches the payload's (HoldGains): (J1) fed the arm's light links the torques that would
+move 800 kg rigidly, and diverged within milliseconds of the closing. Then tau is
 clipped to [-tau_max, tau_max] joint by joint (`saturated` says whether any joint was clipped:
 then qdd differs from qdd_des). Unsaturated, each joint obeys qdd = qdd_des exactly and q - q_hold decays as a
 damped oscillator; the joined system, rigid once q = q_hold, is brought to rest by the thrusters alone.
@@ -106,15 +107,6 @@ def joined_momentum(R_TB: np.ndarray, p_TB: np.ndarray, H_top: np.ndarray, J: np
     H's first six rows H_top (2), J (3), v = [nu_b; qdot] and the base pose X_TB."""
     h_b = H_top @ v + J[:, :6].T @ (M_P @ (J @ v))
     return adjoint_inverse_transpose(R_TB, p_TB) @ h_b
-
-
-def joined_com(R_TB: np.ndarray, p_TB: np.ndarray, H_J: np.ndarray) -> tuple[float, np.ndarray]:
-    """(m_J, p_TC): the joined mass and CoM in T, read from the locked inertia H_J[:6, :6] = [[m I, -m [c]^],
-    [m [c]^, I_Bo]] (c = p_BC in B)."""
-    m = H_J[0, 0]
-    X = H_J[3:6, 0:3] / m  # [c]^
-    c = np.array([X[2, 1], X[0, 2], X[1, 0]])
-    return float(m), p_TB + R_TB @ c
 
 
 def wrist_bias(S: np.ndarray, v: np.ndarray, J: np.ndarray, F_E: np.ndarray) -> np.ndarray:

@@ -257,17 +257,12 @@ def test_joint_torque_limits_are_the_sdf_efforts(cases):
 
 
 def test_joined_momentum_equals_drakes(robot7, cases):
-    """h_J (J2) against Drake's momentum of the welded plant about To in T (1e-9); and the joined CoM."""
+    """h_J (J2) against Drake's momentum of the welded plant about To in T (1e-9)."""
     for c in cases:
         ref = reference_terms(robot7.model, c)
         R_TB, p_TB = ref["R_TB"], ref["p_TB"]
         h_J = dt.joined_momentum(R_TB, p_TB, ref["H"][:6], ref["J"], c["v"], c["M_P"])
         assert rel_err(h_J, c["w"].momentum_T(c["ctx"], c["X_WT"])) < CLOSED_FORM
-        m, p_TC = dt.joined_com(R_TB, p_TB, ref["joined"][0])
-        X_WT, plant = c["X_WT"], c["w"].plant
-        p_WC = plant.CalcCenterOfMassPositionInWorld(c["ctx"])
-        assert abs(m - plant.CalcTotalMass(c["ctx"])) < 1e-9 * m
-        assert rel_err(p_TC, X_WT.inverse().multiply(p_WC)) < CLOSED_FORM
 
 
 def _fixed_inputs(system, ctx, c, ref, F_b, F_E, q_hold):

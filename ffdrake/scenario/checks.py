@@ -10,7 +10,7 @@ from pydrake.systems.analysis import GetIntegrationSchemes
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains
-from ffdrake.detumble import minimum_duration
+from ffdrake.detumble import check_duration, minimum_duration
 from ffdrake.dynamics import adjoint_inverse_transpose
 from ffdrake.errors import GripperError, ModelError, ScenarioError
 from ffdrake.gripper import check_resolvable, reduced_mass_and_inertia
@@ -546,8 +546,4 @@ def check_capture(s: Scenario, ffp: FreeFloatingPlant, x0: np.ndarray, x0_target
     h_T = adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT) @ np.concatenate([L.translational(), L.rotational()])
     p_TC = R_WT.T @ (plant.CalcCenterOfMassPositionInWorld(context) - p_WT)
     p_TB = R_WT.T @ (plant.EvalBodyPoseInWorld(context, ffp.base_body()).translation() - p_WT)
-    t_min = minimum_duration(h_T, scenario_layout(s), p_TC, p_TB)
-    if s.duration_s < t_min:
-        _fail("<scenario>", "duration_s", f"is {s.duration_s:g} s; the thrusters need at least {t_min:.3g} s to bring "
-              "the joined momentum to zero (|p| / F, |L| / (N + d F) about the joined CoM); give a longer run or "
-              "stronger thrusters (thrusters.f_max_N).")
+    check_duration(s.duration_s, minimum_duration(h_T, scenario_layout(s), p_TC, p_TB))
