@@ -89,11 +89,15 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
 
 
 def paper_runs(*, duration_s: float | None = None) -> dict[str, Scenario]:
-    """The runs of `ffdrake reproduce` (optionally shortened)."""
+    """The runs of `ffdrake reproduce`, optionally shortened to `duration_s`. A capture shortened below its own
+    duration is its approach and grasp only (detumble off: the detumbling of a shorter run is refused, as the
+    thrusters cannot bring the joined momentum to zero within it)."""
     out = {}
     for name, (scenario, changes) in RUNS.items():
         s = load_scenario(scenario)
         if duration_s is not None:
             changes = {**changes, "duration_s": duration_s}
+            if s.detumble.enabled and duration_s < s.duration_s:
+                changes["detumble"] = {"enabled": False}
         out[name] = with_changes(s, **changes)
     return out

@@ -12,7 +12,9 @@ def register(sub) -> None:
     p = sub.add_parser("reproduce", help="run the paper's Section VII (both controllers, 6-DoF, null space)")
     p.add_argument("--out", required=True,
                    help="output folder (index.html, summary.json, figures, diagrams, one .npz per run)")
-    p.add_argument("--duration", type=float, default=None, help="override every run's duration [s]")
+    p.add_argument("--duration", type=float, default=None,
+                   help="override every run's duration [s] (a capture shortened below its own is its approach and "
+                        "grasp only)")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty folder")
     add_view_arguments(p)
     p.set_defaults(func=run)
