@@ -23,7 +23,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import layouts
-from ffdrake.dynamics import adjoint_inverse_transpose
+from ffdrake.dynamics import world_to_frame
 from ffdrake.metrics import error_norm
 from ffdrake.observer import log_so3
 from ffdrake.plant import add_free_floating_plant
@@ -60,7 +60,7 @@ def joined_momentum(traces: Traces) -> dict[str, np.ndarray]:
         P[k], L_Wo[k] = about_o.translational(), about_o.rotational()
         L_cm[k] = plant.CalcSpatialMomentumInWorldAboutPoint(context, p_cm[k]).rotational()
     R_WT, p_WT = traces.X_WT[:3, :3], traces.X_WT[:3, 3]
-    h_T = np.hstack([P, L_Wo]) @ adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT).T
+    h_T = np.hstack([P, L_Wo]) @ world_to_frame(R_WT, p_WT).T
     return {"P": P, "L_Wo": L_Wo, "L_cm": L_cm, "p_cm": p_cm, "h_T": h_T}
 
 

@@ -343,6 +343,12 @@ def adjoint_inverse_transpose(R_TE: np.ndarray, p_TE: np.ndarray) -> np.ndarray:
     return M
 
 
+def world_to_frame(R_WT: np.ndarray, p_WT: np.ndarray) -> np.ndarray:
+    """The 6x6 map of a wrench or momentum about Wo in W to the same about To in T, for the frame X_WT = (R_WT,
+    p_WT): adjoint_inverse_transpose of X_TW."""
+    return adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT)
+
+
 def momentum_matrix(R_TE: np.ndarray, p_TE: np.ndarray, J: np.ndarray, H: np.ndarray) -> np.ndarray:
     """L = A^{-T} J_b^{-T} [H_b H_bm] of (7), so that h = L v (momentum about To, in T). Only q and the EE pose
     enter: L_bar = J_b^{-T} [H_b H_bm] depends on q alone."""

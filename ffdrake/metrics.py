@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ffdrake.analysis import DEFAULT_HORIZON_S, predict_drift, sigma_min_at, state_in_target
-from ffdrake.dynamics import adjoint_inverse_transpose
+from ffdrake.dynamics import world_to_frame
 from ffdrake.simulation import stop_kind
 from ffdrake.thrusters import propellant_mass
 from ffdrake.traces import Traces
@@ -189,7 +189,7 @@ def momentum_in_target(traces: Traces) -> np.ndarray:
     if "robot_momentum_W" not in traces.signals:
         return np.asarray(traces["h_true"], float)
     R_WT, p_WT = traces.X_WT[:3, :3], traces.X_WT[:3, 3]
-    return np.asarray(traces["robot_momentum_W"], float) @ adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT).T
+    return np.asarray(traces["robot_momentum_W"], float) @ world_to_frame(R_WT, p_WT).T
 
 
 def thruster_summary(traces: Traces, isp_s: float, start_s: float) -> dict:

@@ -11,7 +11,7 @@ from pydrake.systems.analysis import GetIntegrationSchemes
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains
 from ffdrake.detumble import check_duration, minimum_duration
-from ffdrake.dynamics import adjoint_inverse_transpose
+from ffdrake.dynamics import world_to_frame
 from ffdrake.errors import GripperError, ModelError, ScenarioError
 from ffdrake.gripper import check_resolvable, reduced_mass_and_inertia
 from ffdrake.models import model_path, target_path
@@ -543,7 +543,7 @@ def check_capture(s: Scenario, ffp: FreeFloatingPlant, x0: np.ndarray, x0_target
     origin = np.zeros(3)
     L = plant.CalcSpatialMomentumInWorldAboutPoint(context, origin)
     R_WT, p_WT = X_WT.rotation().matrix(), X_WT.translation()
-    h_T = adjoint_inverse_transpose(R_WT.T, -R_WT.T @ p_WT) @ np.concatenate([L.translational(), L.rotational()])
+    h_T = world_to_frame(R_WT, p_WT) @ np.concatenate([L.translational(), L.rotational()])
     p_TC = R_WT.T @ (plant.CalcCenterOfMassPositionInWorld(context) - p_WT)
     p_TB = R_WT.T @ (plant.EvalBodyPoseInWorld(context, ffp.base_body()).translation() - p_WT)
     check_duration(s.duration_s, minimum_duration(h_T, scenario_layout(s), p_TC, p_TB))

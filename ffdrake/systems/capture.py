@@ -16,7 +16,7 @@ from pydrake.systems.primitives import PortSwitch
 
 from ffdrake import layouts
 from ffdrake.conventions import cross
-from ffdrake.dynamics import RobotModel, adjoint_inverse_transpose
+from ffdrake.dynamics import RobotModel, world_to_frame
 from ffdrake.momentum_management import wrench_to_target
 from ffdrake.systems.common import pose_from_port
 from ffdrake.target import TargetBody, grasp_momentum_W
@@ -128,8 +128,7 @@ class JoinedMomentumEstimate(LeafSystem):
                  rate_hz: float):
         super().__init__()
         self._body, self._k, self._dt = body, int(closed_index), 1.0 / rate_hz
-        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
-        self._to_T = adjoint_inverse_transpose(self._R_WT.T, -self._R_WT.T @ self._p_WT)
+        self._to_T = world_to_frame(X_WT.rotation().matrix(), X_WT.translation())
         self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (
             ("status", status_size), ("h", 6), ("grasp_pose", layouts.POSE.size), ("grasp_twist", 6),
             ("base_pose", layouts.POSE.size), ("wrench", 6))}
