@@ -176,11 +176,20 @@ def thruster_signals(m: int) -> dict[str, Layout]:
 CAMERA_FRAME = Layout((("index", 1), ("tick", 1))) + CAMERA
 
 
+# The external wrench on the servicer's base as an estimator reads it (the thrust, and the grasp's pull).
+BASE_WRENCH = Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"})
+
+
+def _described(fields) -> Layout:
+    """The Layout of (name, size, description) triples, the descriptions as its units."""
+    return Layout(tuple((name, size) for name, size, _ in fields), {name: units for name, _, units in fields})
+
+
 def observer_inputs(n: int, *, wrench: bool = False) -> Layout:
     """The momentum-aware observer's inputs: the encoders at the tick and the newest camera frame, and with
     `wrench` the base thrusters' wrench (F_b [force; torque about Bo] in B, as the momentum manager's `wrench`)."""
     base = joint_sensors(n) + CAMERA_FRAME.as_port("frame")
-    return base + Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"}) if wrench else base
+    return base + BASE_WRENCH if wrench else base
 
 
 _OBSERVER_LOG = (
@@ -195,8 +204,7 @@ _OBSERVER_LOG = (
 def observer_outputs(n: int, r: int) -> Layout:
     """The observer's outputs: what the momentum laws read (the measurements and h, v_n, estimated at the tick),
     then what is logged of the filter."""
-    return law_inputs(n, r) + Layout(tuple((name, size) for name, size, _ in _OBSERVER_LOG),
-                                     {name: units for name, _, units in _OBSERVER_LOG})
+    return law_inputs(n, r) + _described(_OBSERVER_LOG)
 
 
 # Names in Traces of the observer's logged outputs (the rest are the state's, or logged by "h_est" and "v_n").
@@ -217,7 +225,7 @@ def navigation_inputs(n: int, *, wrench: bool = False) -> Layout:
     """The navigation's inputs: the encoders at the tick, the newest star-tracker sample (STAR_FRAME), the gyro
     (w_B, 3, in B [rad/s]) and with `wrench` the base thrusters' F_b ([force; torque about Bo] in B)."""
     base = joint_sensors(n) + STAR_FRAME.as_port("star_frame") + Layout((("gyro", 3),))
-    return base + Layout((("wrench", 6),), {"wrench": "N; N m, in B at Bo"}) if wrench else base
+    return base + BASE_WRENCH if wrench else base
 
 
 _NAVIGATION_LOG = (
@@ -234,8 +242,7 @@ _NAVIGATION_LOG = (
 def navigation_outputs(n: int, r: int) -> Layout:
     """The navigation's outputs: what the momentum laws read (as observer_outputs begins: the measurements
     and h, v_n at the tick; then `ready` and `base_pose`), then the base twist and what is logged of the filter."""
-    return law_inputs(n, r) + Layout(tuple((name, size) for name, size, _ in _NAVIGATION_LOG),
-                                     {name: units for name, _, units in _NAVIGATION_LOG})
+    return law_inputs(n, r) + _described(_NAVIGATION_LOG)
 
 
 
