@@ -32,8 +32,10 @@ def _figure(tr: Traces, phases: dict, rows: int = 1):
     return fig, axes[:, 0]
 
 
-def capture_figures(tr: Traces, phases: dict, sigma_0: float, folder: Path, *, prefix: str = "") -> dict[str, Path]:
-    """Write the figures of one capture run into `folder` (file names prefixed by `prefix`); {name: path}."""
+def capture_figures(tr: Traces, phases: dict, sigma_0: float, folder: Path, *, prefix: str = "",
+                    momentum: dict | None = None) -> dict[str, Path]:
+    """Write the figures of one capture run into `folder` (file names prefixed by `prefix`); {name: path}.
+    `momentum`: capture_summary.joined_momentum(tr) (computed if None)."""
     folder = Path(folder)
     t = tr.t
     out = {}
@@ -61,7 +63,7 @@ def capture_figures(tr: Traces, phases: dict, sigma_0: float, folder: Path, *, p
     b.plot(t, np.linalg.norm(wrench[:, :3], axis=1), label="|t| on G")
     _label(b, "t [s]", "[N m]", "")
     save(fig, "capture_grasp_load")
-    save(momentum_figure(tr, phases, joined_momentum(tr)), "capture_momentum")
+    save(momentum_figure(tr, phases, momentum or joined_momentum(tr)), "capture_momentum")
     if "thrust" in tr.signals:
         save(thrust_and_sigma_figure(tr, phases, sigma_0), "capture_thrust_sigma")
     if "target_w_B_est" in tr.signals:

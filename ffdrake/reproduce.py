@@ -10,7 +10,7 @@ from pathlib import Path
 from ffdrake import plots
 from ffdrake.atomic import write_json
 from ffdrake.capture_plots import capture_figures
-from ffdrake.capture_summary import capture_summary
+from ffdrake.capture_summary import capture_summary, joined_momentum
 from ffdrake.drift_study import leave_Q_summary
 from ffdrake.metrics import run_summary, thruster_summary
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
@@ -34,7 +34,7 @@ RUNS = {
 def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = None) -> dict:
     """Simulate each scenario, write its traces (NAME.npz), the figures and summary.json into `out`."""
     traces: dict[str, Traces] = {}
-    summary = {}
+    summary, figures = {}, {}
     for name, scenario in runs.items():
         if progress is not False:
             print(f"[{len(traces) + 1}/{len(runs)}] {name}", file=sys.stderr)
@@ -56,11 +56,10 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         if scenario.thrusters.enabled:
             summary[name]["thrusters"] = thruster_summary(tr, scenario.thrusters.isp_s, scenario.thrusters.start_s)
         if scenario.gripper.enabled:
-            summary[name]["capture"] = capture_summary(tr, scenario.gripper, isp_s=scenario.thrusters.isp_s)
-    figures = {}
-    for name, tr in traces.items():
-        if "capture" in summary[name]:
-            figures.update(capture_figures(tr, summary[name]["capture"]["phases"], runs[name].sigma_0, out,
+            momentum = joined_momentum(tr)
+            c = summary[name]["capture"] = capture_summary(tr, scenario.gripper, isp_s=scenario.thrusters.isp_s,
+                                                           momentum=momentum)
+            figures.update(capture_figures(tr, c["phases"], scenario.sigma_0, out, momentum=momentum,
                                            prefix="" if len(runs) == 1 else f"{name}_"))
     tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
     fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
