@@ -183,12 +183,15 @@ def test_started_at_the_truth_with_exact_frames_it_follows_the_truth(body):
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_from_a_wrong_rate_it_converges(body):
+@pytest.mark.parametrize("noisy", [False, True], ids=["exact frames", "noisy frames"])
+def test_from_a_wrong_rate_it_converges(body, noisy):
     """A 1 deg/s error of the prior w_B (and v_cm unknown: prior 0 +- 5 cm/s against a few cm/s), frames at 30 Hz,
-    50 ms late, with 0.1 mm and 0.05 deg noise: from 10 s on (checked to 12 s) the filter's standard deviation of
-    w_B is below 1e-3 deg/s per axis and the error within 4 of them per axis (the 1000-fold reduction of the
-    initial error). 1e-3 deg/s is the information limit of these frames at 10 s, not a margin: the error's norm
-    itself is ~1.6e-3 deg/s (1 sigma) there, and the covariance is consistent (test_consistent_over_seeds)."""
+    50 ms late, the filter tuned for 0.1 mm and 0.05 deg noise. The filter is linear in its error to first order,
+    so its error is the initial error's response plus the noise's. Exact frames give the first alone: from 10 s on
+    (checked to 12 s) the error of w_B is below 1e-3 deg/s (norm), the 1000-fold reduction. Noisy frames add the
+    second, whose size is the information of the frames: from 10 s the filter's standard deviation of w_B is below
+    1e-3 deg/s per axis and the error within 4 of them per axis (the error's norm itself is ~1.6e-3 deg/s, 1 sigma,
+    there; the covariance is consistent: test_consistent_over_seeds)."""
     dt, ticks = 1 / CONTROL_HZ, int(12.0 * CONTROL_HZ) + 1
     shots = frame_ticks(ticks)
     checks = list(range(int(10.0 * CONTROL_HZ), ticks, 100))
@@ -197,7 +200,7 @@ def test_from_a_wrong_rate_it_converges(body):
     _, w0, _, _ = body_state(body, X[0])
     err0 = np.deg2rad(1.0) * np.array([0.6, -0.48, 0.64])  # 1 deg/s
     cfg = settings(dt, LATENCY, w_prior=tuple(w0 + err0), w_prior_std=np.deg2rad(1.0), v_prior_std=0.05)
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(11) if noisy else None
     frames = {k: measured(body, X[k], rng) for k in shots}
     errors = []
 
@@ -209,8 +212,11 @@ def test_from_a_wrong_rate_it_converges(body):
     run(cfg, tf.model(body), frames, LATENCY, ticks, check)
     assert len(errors) == len(checks)
     for e, s in errors:
-        assert np.all(np.rad2deg(s) < 1e-3)
-        assert np.all(np.abs(e) < 4 * s)
+        if noisy:
+            assert np.all(np.rad2deg(s) < 1e-3)
+            assert np.all(np.abs(e) < 4 * s)
+        else:
+            assert np.rad2deg(np.linalg.norm(e)) < 1e-3, np.rad2deg(np.linalg.norm(e))
 
 
 @pytest.mark.slow
