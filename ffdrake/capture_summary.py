@@ -13,6 +13,11 @@ Phases, in order (each starts when the previous ends; a phase never reached has 
   about the joined CoM, below DETUMBLED_REL of their values at the grasp from then on);
 - at rest: from then on.
 
+The detumbling's entry also gives the time at which each part came to rest for good (`time_to_rest_linear_s`,
+`time_to_rest_angular_s`) and what was left of the estimate the thrusters drove to zero (`estimate_left_*_rel`,
+the logged joined_momentum_est about To in T, relative to its value at the grasp): a run whose estimate is at rest
+while the truth is not was ended by what the servicer knows, not by its thrust.
+
 Frames: momenta about Wo in W unless named otherwise; the balance about To in T (the thrusters' integrated wrench).
 """
 
@@ -157,6 +162,15 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
                       "momentum_at_grasp_angular_cm": float(np.linalg.norm(m["L_cm"][k0]))}
     if phases["at rest"] is not None:
         detumble["time_to_detumble_s"] = phases["at rest"] - t_close
+    for part, key in (("linear", "P"), ("angular", "L_cm")):
+        norm = np.linalg.norm(m[key][k0:], axis=1)
+        since = _first_for_good(t[k0:], norm <= DETUMBLED_REL * (norm[0] or 1.0))
+        detumble[f"time_to_rest_{part}_s"] = None if since is None else since - t_close
+    if "joined_momentum_est" in traces.signals:  # what the thrusters drove to zero, about To in T
+        est = np.asarray(traces["joined_momentum_est"], float)[k0:]
+        for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
+            norm = np.linalg.norm(est[:, sl], axis=1)
+            detumble[f"estimate_left_{part}_rel"] = float(norm[-1] / (norm[0] or 1.0))
     detumble["momentum_left_linear_rel"] = float(np.linalg.norm(m["P"][-1]) / (np.linalg.norm(m["P"][k0]) or 1.0))
     detumble["momentum_left_angular_rel"] = float(np.linalg.norm(m["L_cm"][-1])
                                                   / (np.linalg.norm(m["L_cm"][k0]) or 1.0))

@@ -109,6 +109,15 @@ def joined_momentum(R_TB: np.ndarray, p_TB: np.ndarray, H_top: np.ndarray, J: np
     return adjoint_inverse_transpose(R_TB, p_TB) @ h_b
 
 
+def joined_com(R_TB: np.ndarray, p_TB: np.ndarray, H_top: np.ndarray, J: np.ndarray, M_P: np.ndarray) -> np.ndarray:
+    """p_TC: the joined system's CoM in T, read off the joined spatial inertia about Bo in B, M = H_top[:, :6] +
+    J_b^T M_P J_b (J_b = J[:, :6]; paper order, so M[:3, 3:] = -m [p_BC]^)."""
+    Jb = J[:, :6]
+    M = H_top[:, :6] + Jb.T @ M_P @ Jb
+    top = M[:3, 3:] / -M[0, 0]
+    return p_TB + R_TB @ np.array([top[2, 1], top[0, 2], top[1, 0]])
+
+
 def wrist_bias(S: np.ndarray, v: np.ndarray, J: np.ndarray, F_E: np.ndarray) -> np.ndarray:
     """The bias of (J3), S v - J^T F_E: the servicer's of (1) with the measured wrench F_E on E ([force; torque
     about Eo] in E, paper order) moved to the other side, for joint_hold_torque with the servicer's own H."""

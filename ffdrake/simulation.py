@@ -2,7 +2,8 @@
 non-finite, the integrator or a controller fails, or one of the caller's stop conditions (`StopCondition`) holds.
 
 Every stop reason but "duration reached" reads "KIND: WHAT at t = T s" (`stop_reason`); `stop_kind` gives KIND back:
-"left Q", "non-finite", "error" (Drake or a controller raised), or the kind of a caller's condition.
+"left Q", "non-finite", "error" (Drake or a controller raised), the kind of a stage's check ("grasp load"), or the
+kind of a caller's condition.
 
 Which exceptions raised during a run become a stop (`advance`), the traces up to then kept:
 - RuntimeError (Drake: an integrator failure, a NaN actuation input) and SingularConfigurationError (a law at a
@@ -146,7 +147,8 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     """Run `scenario` and return its traces.
 
     The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when the state becomes
-    non-finite, when one of `stop_conditions` holds (in their order), when sigma_min(Jhat_m) of the plant falls
+    non-finite, when one of `stop_conditions` holds (in their order), or one of the stages' (Setup.stop_checks, e.g.
+    the gripper's load limits), when sigma_min(Jhat_m) of the plant falls
     below sigma_0 (the arm leaves the region Q of (32)), or when the integrator or a controller fails (the traces up
     to then are kept). The conditions are checked every STOP_CHECK_PERIOD_S of simulated time once sigma_min is
     within STOP_CHECK_FAR_FACTOR of sigma_0, every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes
@@ -185,6 +187,10 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
             return terminate("non-finite", "state", t)
         for condition in stop_conditions:
             what = condition.check(t, x)
+            if what is not None:
+                return terminate(condition.kind, what, t)
+        for condition in st.stop_checks:
+            what = condition.check(root_context)
             if what is not None:
                 return terminate(condition.kind, what, t)
         sig = plant_fast.sigma_min(x[q_at])

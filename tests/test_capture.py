@@ -7,6 +7,7 @@ import re
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
@@ -15,7 +16,13 @@ from pydrake.trajectories import PiecewisePolynomial
 from ffdrake.errors import ScenarioError
 from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
-from ffdrake.systems.capture import LatchAtGrasp, add_grasp_switch
+from ffdrake.scenario.stages import grasp_load_exceeded
+from ffdrake.conventions import cross
+from ffdrake.models import target_path
+from ffdrake.momentum_management import wrench_to_target
+from ffdrake.systems.capture import JoinedMomentumEstimate, LatchAtGrasp, add_grasp_switch
+from ffdrake.systems.common import pose_to_port
+from ffdrake.target import target_body
 
 CLOSED = GRIPPER_STATUS.start("closed")
 
@@ -60,6 +67,47 @@ def test_latch_holds_the_value_at_the_first_update_after_closing():
     np.testing.assert_allclose(seen, [0.1, 0.29, 0.3, 0.3, 0.3], atol=1e-12)
 
 
+@pytest.mark.parametrize("tau, thrust", [(0.0, True), (0.5, False)], ids=["dead reckoning", "correction"])
+def test_joined_estimate_adds_the_thrust_and_forgets_its_angular_error_about_the_com(tau, thrust):
+    """After the closing, per tick h += dt G(X_TB) F_b, and the angular momentum about the joined CoM C moves towards
+    (J2)'s by dt / tau of the difference. The rigid model held at h_0 + [dP; dL], the estimate latched at h_0: with
+    tau = 0 and a constant thrust, after k ticks h = h_0 + k dt G F_b; with tau = 0.5 s and no thrust the linear part
+    stays h_0's (dP never enters: nothing measures it) and the angular error about C, (L_J2 - c x P_J2) - (L - c x
+    P), is (1 - dt / tau)^k of the first. The update's own arithmetic, so 1e-9."""
+    rate, k = 100.0, 80
+    s = load_scenario("capture_tumbling")
+    body = target_body(target_path(s.target.model), s.target.grasp_frame)
+    est = JoinedMomentumEstimate(body, RigidTransform(), GRIPPER_STATUS.size, CLOSED, rate, tau)
+    ctx = est.CreateDefaultContext()
+    h0 = np.array([1.0, -2.0, 3.0, 4.0, -5.0, 6.0])
+    dP, dL, com = np.array([0.3, 0.1, -0.2]), np.array([-0.5, 0.4, 0.2]), np.array([0.7, -0.3, 1.1])
+    R_TB, p_TB = RollPitchYaw(0.1, -0.2, 0.3).ToRotationMatrix().matrix(), np.array([0.2, 0.0, -0.1])
+    F_b = np.array([2.0, 0.0, -1.0, 0.3, 0.2, -0.1]) if thrust else np.zeros(6)
+    for name, value in (("status", _status(1.0)), ("h", h0), ("grasp_pose", pose_to_port(np.eye(3), np.zeros(3))),
+                        ("grasp_twist", np.zeros(6)), ("base_pose", pose_to_port(R_TB, p_TB)), ("wrench", F_b),
+                        ("h_rigid", h0 + np.concatenate([dP, dL])), ("com", com)):
+        est.GetInputPort(name).FixValue(ctx, value)
+    ctx.SetDiscreteState(np.concatenate([[1.0], h0]))  # latched at the closing with h_0
+    sim = Simulator(est, ctx)
+    sim.AdvanceTo((k - 0.5) / rate)  # the updates at 0, 1/rate, ..., (k - 1)/rate
+    h = est.GetOutputPort("h").Eval(sim.get_context())
+    if thrust:
+        np.testing.assert_allclose(h, h0 + k / rate * (wrench_to_target(R_TB, p_TB) @ F_b), atol=1e-9)
+        return
+    np.testing.assert_allclose(h[:3], h0[:3], atol=1e-12)
+    error = (h0[3:] + dL - cross(com, h0[:3] + dP)) - (h[3:] - cross(com, h[:3]))
+    np.testing.assert_allclose(error, (1 - 1 / (rate * tau)) ** k * (dL - cross(com, dP)), atol=1e-9)
+
+
+def test_grasp_load_check_names_the_limit_exceeded():
+    status = np.zeros(GRIPPER_STATUS.size)
+    status[GRIPPER_STATUS.start("peak_force")], status[GRIPPER_STATUS.start("peak_torque")] = 12.0, 6.0
+    assert grasp_load_exceeded(status, 0.0, 0.0) is None  # no limits
+    assert grasp_load_exceeded(status, 12.0, 6.0) is None  # at the limits
+    assert grasp_load_exceeded(status, 10.0, 0.0) == "|f| = 12 N > gripper.max_force_N = 10 N"
+    assert grasp_load_exceeded(status, 0.0, 5.0) == "|t| = 6 N m > gripper.max_torque_Nm = 5 N m"
+
+
 def test_capture_scenario_is_composed_of_the_stages():
     """capture_tumbling: the navigation (not the observer) and the target filter read the sensors, the camera
     reaches the filter alone, the gripper's forces and the thrusters' share the plant's applied-force input, and
@@ -87,6 +135,10 @@ def test_capture_scenario_is_composed_of_the_stages():
     ({"observer": {"enabled": True}}, "navigation.enabled"),
     ({"target": {"model": ""}, "target_filter": {"enabled": False}, "detumble": {"enabled": False},
       "camera": {"delay_s": 0.0}}, "gripper.enabled"),
+    ({"gripper": {"max_force_N": -1.0}}, "gripper.max_force_N"),
+    ({"gripper": {"max_torque_Nm": float("nan")}}, "gripper.max_torque_Nm"),
+    ({"detumble": {"correction_time_s": 1e-4}}, "detumble.correction_time_s"),  # below the 0.5 ms period
+    ({"detumble": {"correction_time_s": -1.0}}, "detumble.correction_time_s"),
 ])
 def test_combinations_that_cannot_work_are_refused_naming_the_key(changes, key):
     with pytest.raises(ScenarioError, match=re.escape(f"'{key}'")):

@@ -101,14 +101,15 @@ def test_the_plant_target_is_perturbed_and_the_filters_keep_the_nominal_one(scen
 
 
 def _record(status="ok", stop="duration reached", captured=True, detumbled=True, peaks=(1.0, 2.0),
-            limits=(5.0, 5.0), thrust_saturated=False, capture=True, member=0):
+            limits=(5.0, 5.0), thrust_saturated=False, capture=True, member=0, estimate_left=(0.5, 0.5)):
     cap = {"captured": captured, "detumbled": detumbled, "joint_torque_limit_Nm": list(limits),
            "thrust_saturated_at_end": thrust_saturated, "propellant_kg": 0.1 * (member + 1),
            "target_moments": [1.0, 1.0, 1.0]}
     if captured:
         cap["grasp"] = {"t_grasp_s": 2.0 + member, "relative_speed_mm_s": 3.0 + member,
                         "relative_rate_deg_s": 0.5, "peak_force_N": 10.0 * (member + 1)}
-        cap["detumble"] = {"peak_joint_torque_Nm": list(peaks)}
+        cap["detumble"] = {"peak_joint_torque_Nm": list(peaks), "estimate_left_linear_rel": estimate_left[0],
+                           "estimate_left_angular_rel": estimate_left[1]}
         if detumbled:
             cap["detumble"]["time_to_detumble_s"] = 20.0 + member
     return {"version": records.RECORD_VERSION, "member": member, "seed": None, "status": status, "reason": "",
@@ -128,6 +129,11 @@ def _record(status="ok", stop="duration reached", captured=True, detumbled=True,
     (_record(detumbled=False, peaks=(1.0, 5.0), thrust_saturated=True), "joint torque"),
     (_record(detumbled=False, thrust_saturated=True), "thrust"),
     (_record(detumbled=False, peaks=(4.99, 4.99)), "time"),
+    (_record(status="failed", stop="grasp load: |f| = 60 N > gripper.max_force_N = 50 N at t = 2.5000 s"),
+     "grasp load"),
+    (_record(detumbled=False, estimate_left=(0.001, 0.002)), "navigation"),  # the estimate at rest, the truth not
+    (_record(detumbled=False, estimate_left=(0.001, 0.02)), "time"),
+    (_record(detumbled=False, estimate_left=(0.001, 0.002), thrust_saturated=True), "thrust"),
 ])
 def test_failures_are_classified_by_the_limit_that_ended_them(rec, kind):
     assert cc.failure(rec) == kind
@@ -150,7 +156,7 @@ def test_a_case_summary_counts_and_summarises_its_members(scenario, tmp_path):
     assert (row["peak_force_median_N"], row["peak_force_max_N"]) == (20.0, 30.0)
     assert row["propellant_max_kg"] == pytest.approx(0.4)
     assert {k: row[cc.failure_column(k)] for k in cc.FAILURES} == \
-        {"Q": 0, "joint torque": 0, "thrust": 1, "time": 1, "error": 0}
+        {"Q": 0, "grasp load": 0, "joint torque": 0, "thrust": 1, "navigation": 0, "time": 1, "error": 0}
     assert row["nominal_detumbled"] is True and row["nominal_failure"] is None
     on_disk = json.loads((c.out / cc.CASE_JSON).read_text())
     assert on_disk["failed_members"] == {"2": "thrust", "3": "time"}

@@ -91,3 +91,20 @@ def test_after_the_grasp_the_momentum_changes_by_the_thrust_impulse(short_captur
     k0 = int(np.searchsorted(tr.t, c["phases"]["detumble"]))
     given = tr["thrust_momentum"][-1] - tr["thrust_momentum"][k0]
     assert np.linalg.norm(given) > 0.9 * np.linalg.norm(m["h_T"][k0])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_grasp_load_above_the_limit_stops_the_run_and_keeps_its_traces():
+    """gripper.max_force_N of 1 N (the grasp of capture_tumbling loads it by several N): the run stops at the first
+    stop check after the closing whose peak force exceeds it, "grasp load: |f| = F N > gripper.max_force_N = 1 N at
+    t = T s", with F > 1 N the gripper's own peak, T after the closing and within 2 check periods (10 ms each far
+    from Q's edge) of it, and the traces kept up to T."""
+    s = with_changes(load_scenario("capture_tumbling"), duration_s=GRASP_RUN_S, gripper={"max_force_N": 1.0})
+    tr = simulate(s, progress=False)
+    assert tr.stop_reason.startswith("grasp load: |f| = ") and "> gripper.max_force_N = 1 N at t = " in tr.stop_reason
+    force = float(tr.stop_reason.split("|f| = ")[1].split(" N")[0])
+    assert force > 1.0
+    t_close = float(tr["gripper_close_time"][-1, 0])
+    assert t_close < tr.t_stop < t_close + 0.1
+    assert tr.t[-1] <= tr.t_stop and tr.t[-1] > t_close - 0.1 and np.all(np.isfinite(tr["q"]))

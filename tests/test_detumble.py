@@ -265,6 +265,15 @@ def test_joined_momentum_equals_drakes(robot7, cases):
         assert rel_err(h_J, c["w"].momentum_T(c["ctx"], c["X_WT"])) < CLOSED_FORM
 
 
+def test_joined_com_equals_drakes(robot7, cases):
+    """p_TC (detumble.joined_com) against Drake's CoM of the welded plant, moved into T (1e-9 m: the same sums)."""
+    for c in cases:
+        ref = reference_terms(robot7.model, c)
+        p_WC = c["w"].plant.CalcCenterOfMassPositionInWorld(c["ctx"])
+        p_TC = c["X_WT"].inverse().multiply(p_WC)
+        assert np.abs(dt.joined_com(ref["R_TB"], ref["p_TB"], ref["H"][:6], ref["J"], c["M_P"]) - p_TC).max() < 1e-9
+
+
 def _fixed_inputs(system, ctx, c, ref, F_b, F_E, q_hold):
     values = {"q": c["q"], "qdot": c["v"][6:], "base_pose": pose_to_port(ref["R_TB"], ref["p_TB"]),
               "base_twist": c["v"][:6], "wrench": F_b, "ee_wrench": F_E, "grasp": pose_to_port(c["R_EG"], c["p_EG"]),
@@ -303,6 +312,8 @@ def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
     _fixed_inputs(hm, hctx, c, ref, F_b, F_E, q_hold)
     h_J = dt.joined_momentum(ref["R_TB"], ref["p_TB"], ref["H"][:6], ref["J"], c["v"], c["M_P"])
     assert rel_err(hm.GetOutputPort("h").Eval(hctx), h_J) < CLOSED_FORM
+    p_TC = dt.joined_com(ref["R_TB"], ref["p_TB"], ref["H"][:6], ref["J"], c["M_P"])
+    assert np.abs(hm.GetOutputPort("com").Eval(hctx) - p_TC).max() < 1e-12
     port = law.GetInputPort("q")
     k, t0 = 200, time.perf_counter()
     for i in range(k):

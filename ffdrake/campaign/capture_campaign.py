@@ -36,7 +36,7 @@ from ffdrake.campaign.perturbation import PerturbedModel, Uncertainty, perturb_s
 from ffdrake.campaign.records import PAPER_MEMBERS, Campaign, MemberTask, execute_member, load_records
 from ffdrake.campaign.runner import Progress, execute_pending, pending_tasks
 from ffdrake.campaign.summary import finish_campaign
-from ffdrake.capture_summary import capture_summary
+from ffdrake.capture_summary import DETUMBLED_REL, capture_summary
 from ffdrake.errors import CampaignError
 from ffdrake.models import target_path
 from ffdrake.plant import add_free_floating_plant
@@ -55,7 +55,7 @@ TARGET_UNCERTAINTY = Uncertainty(mass=0.0, inertia=0.1, com=0.0)
 TARGET_STREAM = 1  # the spawn key of the target's draws under a member's seed (the servicer's use the seed itself)
 AT_LIMIT_REL = 1e-6  # a torque or thrust within this fraction of its limit is at it (the laws clip exactly)
 # Why an unsuccessful member ended (see `failure`).
-FAILURES = ("Q", "joint torque", "thrust", "time", "error")
+FAILURES = ("Q", "grasp load", "joint torque", "thrust", "navigation", "time", "error")
 CASE_JSON, CASE_CSV = "capture.json", "capture_members.csv"  # in each case's folder
 CASES_CSV, SUMMARY_JSON, ENVELOPE_PNG = "capture_cases.csv", "capture_summary.json", "capture_envelope.png"
 CAPTURE_FILES = (CASES_CSV, SUMMARY_JSON, ENVELOPE_PNG)
@@ -163,12 +163,17 @@ def summarize_capture(traces: Traces, task: MemberTask) -> dict:
 
 def failure(rec: dict) -> str | None:
     """By which limit a capture member failed (one of FAILURES), None if it succeeded (the joined system at rest):
-    "error" (an exception, a non-finite value, a failure of the integrator or a law), "Q" (it left Q), "joint
+    "error" (an exception, a non-finite value, a failure of the integrator or a law), "Q" (it left Q), "grasp load"
+    (stopped by the gripper's load limits, gripper.max_force_N / max_torque_Nm), "joint
     torque" (not at rest, the post-capture law's torque at a limit), "thrust" (not at rest, a thruster at its
-    largest thrust at the end), "time" (not captured, or not at rest, by the end)."""
+    largest thrust at the end), "navigation" (not at rest while the joined momentum the thrusters drove to zero,
+    the estimate, is: the servicer's knowledge of its own momentum, not its thrust, ended it), "time" (not captured,
+    or not at rest, by the end)."""
     stop = rec.get("stop_reason") or ""
     if stop.startswith("left Q"):
         return "Q"
+    if stop.startswith("grasp load"):
+        return "grasp load"
     cap = rec.get("capture")
     if rec["status"] != "ok" or cap is None:
         return "error"
@@ -181,6 +186,9 @@ def failure(rec: dict) -> str | None:
         return "joint torque"
     if cap["thrust_saturated_at_end"]:
         return "thrust"
+    left = [cap["detumble"].get(f"estimate_left_{part}_rel") for part in ("linear", "angular")]
+    if all(x is not None and x <= DETUMBLED_REL for x in left):
+        return "navigation"
     return "time"
 
 

@@ -21,7 +21,7 @@ class Setup:
     """What `build_diagram` made: the diagram, its plant, the initial plant state and named handles. `loggers`:
     name -> VectorLogSink; `signals`: logger name -> the named signals it records, [(name, first entry, size)].
     x0: the robot's initial state; with a tumbling target, x0_target its initial state and target its TargetBody
-    (X_WT is then G's initial pose)."""
+    (X_WT is then G's initial pose). stop_checks: the stages' reasons to stop a run (stages.StopCheck)."""
 
     diagram: Diagram
     ffp: FreeFloatingPlant
@@ -34,6 +34,7 @@ class Setup:
     scenario: Scenario
     x0_target: np.ndarray | None = None
     target: TargetBody | None = None
+    stop_checks: tuple = ()
 
 
 def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
@@ -76,7 +77,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     diagram.set_name(f"ffdrake_{s.controller}" + ("_tumbling" if s.target.model else ""))
     return Setup(diagram=diagram, ffp=ffp, plant_model=start.plant_model, controller_model=start.controller_model,
                  x0=paper_state_to_vector(start.x0), X_WT=start.X_WT, loggers=w.loggers, signals=signals,
-                 scenario=s, x0_target=x0_target, target=start.body)
+                 scenario=s, x0_target=x0_target, target=start.body, stop_checks=tuple(w.stop_checks))
 
 
 def holds_state(s: Scenario) -> bool:

@@ -393,6 +393,10 @@ def _validate_gripper(s: Scenario, source: str) -> None:
                                      "dwell_s", "k_t", "k_r", "d_t", "d_r", "check_rate_hz"))
     _at_most(source, "gripper.check_rate_hz", g.check_rate_hz, MAX_RATE_HZ, "Hz", "the model has nothing faster to "
              "resolve", "give a slower rate")
+    for key, unit in (("max_force_N", "N"), ("max_torque_Nm", "N m")):
+        v = getattr(g, key)
+        if not (math.isfinite(v) and v >= 0):
+            _fail(source, f"gripper.{key}", f"is {v}; give a load limit >= 0 [{unit}] (0 = none).")
 
 
 
@@ -402,6 +406,10 @@ def _validate_detumble(s: Scenario, source: str) -> None:
     if d.tau_max_Nm and not all(math.isfinite(x) and x > 0 for x in d.tau_max_Nm):
         _fail(source, "detumble.tau_max_Nm", f"is {d.tau_max_Nm}; give positive limits [N m] (one, or one per "
               "joint) or none (the model's).")
+    period = 1.0 / s.control_rate_hz if s.control_rate_hz > 0 else 0.0
+    if not (math.isfinite(d.correction_time_s) and (d.correction_time_s == 0 or d.correction_time_s >= period)):
+        _fail(source, "detumble.correction_time_s", f"is {d.correction_time_s} s; give 0 (dead reckoning alone) or "
+              f"a time constant of at least the control period ({period:g} s).")
 
 
 def _validate_target(s: Scenario, source: str) -> None:

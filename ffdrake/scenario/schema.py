@@ -223,6 +223,8 @@ class GripperConfig:
             closing tolerances on E relative to G. dwell_s [s]: how long they must hold.
         k_t [N/m], k_r [N m/rad], d_t [N s/m], d_r [N m s/rad]: the joint's stiffness and damping.
         check_rate_hz: the closing logic's rate [Hz].
+        max_force_N [N], max_torque_Nm [N m]: the grasp's load limits: a run whose grasp force or torque (the
+            peaks at the checks since the closing) exceeds one stops there, "grasp load: ..." (0 = no limit).
     """
 
     enabled: bool = False
@@ -236,6 +238,8 @@ class GripperConfig:
     d_t: float = 1.0e3  # N s/m
     d_r: float = 5.0  # N m s/rad
     check_rate_hz: float = 100.0  # Hz
+    max_force_N: float = 0.0  # N
+    max_torque_Nm: float = 0.0  # N m
 
 
 @dataclass
@@ -248,6 +252,9 @@ class DetumbleConfig:
             against the arm's links, ffdrake.detumble); the hold is stable for K_d / K_p well above it (20 s here;
             4 and 4 oscillate and diverge within 20 s).
         tau_max_Nm: the joint torque limits [N m] (one, or one per joint; empty = the model's effort limits).
+        correction_time_s: the time constant [s] with which the joined angular momentum (about the joined CoM) the
+            thrusters drive to zero forgets its error at the grasp, pulled towards the rigid model (J2) on the
+            measured motion (ffdrake.systems.capture.JoinedMomentumEstimate; 0 = the thrust dead-reckoned alone).
     The thrusters' law and gains (thrusters.k_linear, k_angular) drive the joined momentum to zero.
     """
 
@@ -255,6 +262,7 @@ class DetumbleConfig:
     K_p: float = 0.1  # 1/s^2
     K_d: float = 2.0  # 1/s
     tau_max_Nm: list[float] = field(default_factory=list)  # N m
+    correction_time_s: float = 2.0  # s
 
 
 @dataclass

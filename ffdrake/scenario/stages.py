@@ -25,7 +25,7 @@ X_TB and nu_b); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`, `gra
 them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant a camera frame is taken);
 `target_estimate` (the target's filter); `estimate_all` (the observer's or the navigation's outputs); `tau_law`,
 `tau`; `thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`; `gripper_status`, `grasp_wrench`,
-`gripper_forces`, `ee_wrench`; `tau_detumble`, `joined_momentum` (about To in T, dead-reckoned from the grasp),
+`gripper_forces`, `ee_wrench`; `tau_detumble`, `joined_momentum` (about To in T, from the grasp: the thrust, its angular part corrected by (J2)),
 `joined_momentum_rigid` ((J2), the rigid model's), `h_manager`, `h_cmd` (what the momentum manager reads, switched at
 the grasp). An input port that a later stage must feed waits in `Wiring.open_inputs` under the
 name of what feeds it: `wrench` (the thrust: the post-capture law's) and `base_wrench` (the thrust and the grasp's
@@ -69,6 +69,26 @@ GRASP = tuple(name for name, _ in GRASP_MOTION.fields)
 THRUSTER_PORTS = ("thrust", "thruster_wrench", "thruster_impulse", "thrust_momentum")
 
 
+@dataclass(frozen=True)
+class StopCheck:
+    """A reason to stop a run that a stage adds: check(root_context) -> what happened (one line) or None. simulate
+    reads it at its own stop checks (every 1 to 10 ms of simulated time), the stop reason "KIND: WHAT at t = T s"."""
+
+    kind: str
+    check: Callable
+
+
+def grasp_load_exceeded(status: np.ndarray, max_force_N: float, max_torque_Nm: float) -> str | None:
+    """What exceeds the gripper's limits in its status (layouts.GRIPPER_STATUS: the peak loads since the closing),
+    or None; a limit of 0 is none."""
+    force, torque = status[GRIPPER_STATUS.start("peak_force")], status[GRIPPER_STATUS.start("peak_torque")]
+    if max_force_N and force > max_force_N:
+        return f"|f| = {force:.4g} N > gripper.max_force_N = {max_force_N:g} N"
+    if max_torque_Nm and torque > max_torque_Nm:
+        return f"|t| = {torque:.4g} N m > gripper.max_torque_Nm = {max_torque_Nm:g} N m"
+    return None
+
+
 @dataclass
 class Wiring:
     """What the stages share while a Diagram is built: the builder, the scenario, its plant and start, whether the
@@ -83,6 +103,7 @@ class Wiring:
     ports: dict[str, OutputPort] = field(default_factory=dict)
     open_inputs: dict[str, list[InputPort]] = field(default_factory=dict)
     loggers: dict = field(default_factory=dict)
+    stop_checks: list[StopCheck] = field(default_factory=list)
 
     def port(self, name: str) -> OutputPort:
         return self.ports[name]
@@ -417,6 +438,10 @@ def _add_capture(w: Wiring) -> None:
     w.builder.Connect(plant.get_body_poses_output_port(), gripper.GetInputPort("body_poses"))
     w.builder.Connect(plant.get_body_spatial_velocities_output_port(), gripper.GetInputPort("body_spatial_velocities"))
     status = gripper.GetOutputPort("status")
+    g = s.gripper
+    if g.max_force_N or g.max_torque_Nm:
+        w.stop_checks.append(StopCheck("grasp load", lambda root: grasp_load_exceeded(
+            status.Eval(gripper.GetMyContextFromRoot(root)), g.max_force_N, g.max_torque_Nm)))
     w.ports.update(gripper_status=status, grasp_wrench=gripper.GetOutputPort("grasp_wrench"),
                    gripper_forces=gripper.GetOutputPort("spatial_forces"))
     w.ports["ee_wrench"] = gripper.GetOutputPort("ee_wrench")
@@ -451,8 +476,10 @@ def _add_capture(w: Wiring) -> None:
         w.connect(name, rigid)
     w.builder.Connect(grasp.GetOutputPort("pose_at_close"), rigid.GetInputPort("grasp"))
     joined = w.add("joined_momentum", JoinedMomentumEstimate(start.body, start.X_WT, status.size(), closed,
-                                                             s.control_rate_hz))
+                                                             s.control_rate_hz, s.detumble.correction_time_s))
     w.builder.Connect(status, joined.GetInputPort("status"))
+    w.builder.Connect(rigid.GetOutputPort("h"), joined.GetInputPort("h_rigid"))
+    w.builder.Connect(rigid.GetOutputPort("com"), joined.GetInputPort("com"))
     for name, port in (("h", "h_T"), ("grasp_pose", "grasp_pose"), ("grasp_twist", "grasp_twist"),
                        ("base_pose", "base_pose")):
         w.connect(port, joined, name)

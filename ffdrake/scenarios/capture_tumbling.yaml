@@ -41,5 +41,6 @@ target:
 thrusters: {enabled: true, compensate: true, layout: faces12, f_max_N: 10.0, start_s: 2.5, rate_hz: 10.0,
             k_linear: 1.0, k_angular: 1.0, isp_s: 220.0,
             h_cmd: [2.8074, -2.313, 22.4305, 16.309, -24.8257, -15.7049]}
-gripper: {enabled: true}
+# The grasp's load limits: a run whose grasp force or torque exceeds one stops ("grasp load").
+gripper: {enabled: true, max_force_N: 50.0, max_torque_Nm: 25.0}
 detumble: {enabled: true}

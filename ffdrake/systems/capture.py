@@ -114,24 +114,35 @@ class BaseWrench(LeafSystem):
 class JoinedMomentumEstimate(LeafSystem):
     """The momentum of servicer and target together about To in T, what the momentum manager drives to zero after the
     grasp: until the grasp the sum of the servicer's estimate and the target's momentum from G's estimated motion
-    (target.grasp_momentum_W, the nominal target); from the first tick after the gripper's closing it is that sum at
-    the closing, then changed only by the thrust, h_J += dt G(X_TB) F_b per tick (momentum_management.wrench_to_target:
-    the grasp's forces are internal). Dead reckoning keeps the grasp's own oscillation (the payload turning on the
-    spring-damper, which the rigid model (J2) of JoinedMomentum reads as a change of momentum) out of the manager's
-    loop.
+    (target.grasp_momentum_W, the nominal target); from the first tick after the gripper's closing the thrust's
+    change, exact (momentum_management.wrench_to_target: the grasp's forces are internal), with the angular momentum
+    about the joined CoM C pulled towards the rigid model's (J2) on the measured motion (JoinedMomentum):
+
+        h_J += dt G(X_TB) F_b,    L_J += (dt / tau) ((L_J2 - L_J) - p_TC x (P_J2 - P_J))    per tick,
+
+    h_J = [P_J; L_J], tau = correction_time_s. The angular momentum about C reads the gyro and the encoders alone (a
+    velocity common to the whole system drops out), so L_J about C comes to what the joined system's turning
+    says, whatever the error of the estimate at the grasp (the target's model and filter, the servicer's model);
+    tau well above the grasp's oscillation (the payload turning on the spring-damper, which (J2) reads as a change
+    of momentum) keeps that oscillation out of the manager's loop; tau = 0: dead reckoning alone. The linear
+    momentum is dead-reckoned only: nothing the servicer carries measures it (the gauge of ffdrake.navigation; (J2)'s
+    linear rows are the servicer's dead-reckoned momentum plus the payload's from it).
 
     Inputs: `status` (the gripper's), `h` (6, the servicer's about To in T), `grasp_pose` (12, X_WG), `grasp_twist`
-    (6, V_G in G), `base_pose` (12, X_TB), `wrench` (6, F_b in B at Bo). Output `h` (6) [kg m/s; kg m^2/s]. State:
-    [latched (1); h_J (6)], updated at `rate_hz`."""
+    (6, V_G in G), `base_pose` (12, X_TB), `wrench` (6, F_b in B at Bo), `h_rigid` (6, h_J2 about To in T), `com`
+    (3, p_TC in T). Output `h` (6) [kg m/s; kg m^2/s]. State: [latched (1); h_J (6)], updated at `rate_hz`."""
 
     def __init__(self, body: TargetBody, X_WT: RigidTransform, status_size: int, closed_index: int,
-                 rate_hz: float):
+                 rate_hz: float, correction_time_s: float = 0.0):
         super().__init__()
+        if not correction_time_s >= 0:
+            raise ValueError(f"correction_time_s {correction_time_s}: give a time constant >= 0 [s] (0: none).")
         self._body, self._k, self._dt = body, int(closed_index), 1.0 / rate_hz
+        self._gain = self._dt / correction_time_s if correction_time_s else 0.0
         self._to_T = world_to_frame(X_WT.rotation().matrix(), X_WT.translation())
         self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (
             ("status", status_size), ("h", 6), ("grasp_pose", layouts.POSE.size), ("grasp_twist", 6),
-            ("base_pose", layouts.POSE.size), ("wrench", 6))}
+            ("base_pose", layouts.POSE.size), ("wrench", 6), ("h_rigid", 6), ("com", 3))}
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(7)))
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
         self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
@@ -141,7 +152,11 @@ class JoinedMomentumEstimate(LeafSystem):
         closed = self._in["status"].Eval(context)[self._k] > 0.5
         if x[0]:
             R_TB, p_TB = pose_from_port(self._in["base_pose"].Eval(context))
-            x[1:] += self._dt * (wrench_to_target(R_TB, p_TB) @ self._in["wrench"].Eval(context))
+            h = x[1:]
+            if self._gain:
+                e = self._in["h_rigid"].Eval(context) - h
+                h[3:] += self._gain * (e[3:] - cross(self._in["com"].Eval(context), e[:3]))
+            h += self._dt * (wrench_to_target(R_TB, p_TB) @ self._in["wrench"].Eval(context))
             return
         R_WG, p_WG = pose_from_port(self._in["grasp_pose"].Eval(context))
         target = grasp_momentum_W(self._body, R_WG, p_WG, self._in["grasp_twist"].Eval(context))

@@ -104,10 +104,11 @@ class DetumbleController(_OnState):
 
 
 class JoinedMomentum(_OnState):
-    """h_J (J2) of ffdrake.detumble: the joined momentum [linear; angular about To] in T, for the momentum manager's
-    `h` input. Inputs (joined_momentum_inputs) `q`, `qdot`, `base_pose`, `base_twist` as DetumbleController's and
-    `grasp` (12, X_EG0: the payload's pose, its inertia M_P in a cache entry recomputed only when it changes);
-    output `h` (6) [kg m/s; kg m^2/s]. J and H's first six rows from FastModel.joint_terms (q alone)."""
+    """h_J (J2) of ffdrake.detumble, the joined momentum [linear; angular about To] in T, and the joined CoM p_TC in
+    T (detumble.joined_com), on the rigid model. Inputs (joined_momentum_inputs) `q`, `qdot`, `base_pose`,
+    `base_twist` as DetumbleController's and `grasp` (12, X_EG0: the payload's pose, its inertia M_P in a cache entry
+    recomputed only when it changes); outputs `h` (6) [kg m/s; kg m^2/s] and `com` (3) [m], both from one cache entry.
+    J and H's first six rows from FastModel.joint_terms (q alone)."""
 
     def __init__(self, model: RobotModel, body: TargetBody):
         super().__init__(model, joined_momentum_inputs(model.n))
@@ -116,13 +117,22 @@ class JoinedMomentum(_OnState):
         self._payload = self.DeclareCacheEntry("payload", ValueProducer(allocate=payload.Clone,
                                                                         calc=self._calc_payload),
                                                {self._in["grasp"].ticket()})
-        self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
+        joined = AbstractValue.Make(BasicVector(9))
+        self._joined = self.DeclareCacheEntry("joined", ValueProducer(allocate=joined.Clone, calc=self._calc_joined),
+                                              {self.all_input_ports_ticket()})
+        self.DeclareVectorOutputPort("h", 6, lambda c, out: out.SetFromVector(self._joined.Eval(c).get_value()[:6]),
+                                     prerequisites_of_calc={self._joined.ticket()})
+        self.DeclareVectorOutputPort("com", 3, lambda c, out: out.SetFromVector(self._joined.Eval(c).get_value()[6:]),
+                                     prerequisites_of_calc={self._joined.ticket()})
 
     def _calc_payload(self, context, value):
         R_EG, p_EG = pose_from_port(self._in["grasp"].Eval(context))
         value.set_value(dt.payload_inertia(self._body, R_EG, p_EG))
 
-    def _calc(self, context, output):
+    def _calc_joined(self, context, value):
         R_TB, p_TB, q, v = self._state(context)
         T, _, _ = self._fast.joint_terms(q)
-        output.SetFromVector(dt.joined_momentum(R_TB, p_TB, T[6:12], T[0:6], v, self._payload.Eval(context)))
+        M_P = self._payload.Eval(context)
+        y = value.get_mutable_value().get_mutable_value()
+        y[:6] = dt.joined_momentum(R_TB, p_TB, T[6:12], T[0:6], v, M_P)
+        y[6:] = dt.joined_com(R_TB, p_TB, T[6:12], T[0:6], M_P)
