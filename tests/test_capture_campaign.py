@@ -101,7 +101,8 @@ def test_the_plant_target_is_perturbed_and_the_filters_keep_the_nominal_one(scen
 
 
 def _record(status="ok", stop="duration reached", captured=True, detumbled=True, peaks=(1.0, 2.0),
-            limits=(5.0, 5.0), thrust_saturated=False, capture=True, member=0, estimate_left=(0.5, 0.5)):
+            limits=(5.0, 5.0), thrust_saturated=False, capture=True, member=0, estimate_left=(0.5, 0.5),
+            turning_stopped=None):
     cap = {"captured": captured, "detumbled": detumbled, "joint_torque_limit_Nm": list(limits),
            "thrust_saturated_at_end": thrust_saturated, "propellant_kg": 0.1 * (member + 1),
            "target_moments": [1.0, 1.0, 1.0]}
@@ -112,6 +113,8 @@ def _record(status="ok", stop="duration reached", captured=True, detumbled=True,
                            "estimate_left_angular_rel": estimate_left[1]}
         if detumbled:
             cap["detumble"]["time_to_detumble_s"] = 20.0 + member
+        stopped = detumbled if turning_stopped is None else turning_stopped
+        cap["detumble"]["time_to_rest_angular_s"] = 18.0 + member if stopped else None
     return {"version": records.RECORD_VERSION, "member": member, "seed": None, "status": status, "reason": "",
             "stop_reason": stop, "t_stop": 1.0, "final_error_mm": 1.0, "factors": {}, "t": [0.0],
             "error_norm_m": [1e-3], "warnings": [], "capture": cap if capture else None}
@@ -142,7 +145,8 @@ def test_failures_are_classified_by_the_limit_that_ended_them(rec, kind):
 def test_a_case_summary_counts_and_summarises_its_members(scenario, tmp_path):
     c = cc.capture_campaigns(scenario, tmp_path, (2.0,), (1.0,), n=5, seed=SEED)[0]
     tasks = c.tasks()
-    made = [_record(member=0), _record(member=1), _record(member=2, detumbled=False, thrust_saturated=True),
+    made = [_record(member=0), _record(member=1),
+            _record(member=2, detumbled=False, thrust_saturated=True, turning_stopped=True),
             _record(member=3, captured=False, detumbled=False)]  # member 4 missing
     (c.out / records.MEMBERS_DIR).mkdir(parents=True)
     for task, rec in zip(tasks, [_record(member=-1)] + made):
@@ -150,7 +154,8 @@ def test_a_case_summary_counts_and_summarises_its_members(scenario, tmp_path):
         c.member_path(task).write_text(json.dumps(rec))
     row = cc.case_summary(c)
     assert (row["done"], row["missing"]) == (4, 1)
-    assert row["captured_share"] == 3 / 4 and row["detumbled_share"] == 2 / 4
+    assert row["captured_share"] == 3 / 4 and row["detumbled_share"] == 2 / 4 and row["turning_stopped_share"] == 3 / 4
+    assert (row["time_to_rest_angular_median_s"], row["time_to_rest_angular_max_s"]) == (19.0, 20.0)
     assert (row["t_grasp_median_s"], row["t_grasp_max_s"]) == (3.0, 4.0)  # members 0-2: 2, 3, 4 s
     assert (row["time_to_detumble_median_s"], row["time_to_detumble_max_s"]) == (20.5, 21.0)
     assert (row["peak_force_median_N"], row["peak_force_max_N"]) == (20.0, 30.0)

@@ -582,6 +582,10 @@ def capture_markdown(summary: dict) -> str:
                 ("joined momentum at the grasp, angular about the joined CoM [kg m^2/s]",
                  d.get("momentum_at_grasp_angular_cm")),
                 ("time to detumble [s]", d.get("time_to_detumble_s")),
+                ("time to rest, linear / angular [s]",
+                 f"{_fmt(d.get('time_to_rest_linear_s'))} / {_fmt(d.get('time_to_rest_angular_s'))}"),
+                ("estimate the thrusters drove to zero, left at the end, linear / angular (relative)",
+                 f"{_fmt(d.get('estimate_left_linear_rel'))} / {_fmt(d.get('estimate_left_angular_rel'))}"),
                 ("momentum left at the end, linear / angular (relative)",
                  f"{_fmt(d.get('momentum_left_linear_rel'))} / {_fmt(d.get('momentum_left_angular_rel'))}"),
                 ("momentum balance after the grasp (relative)", d.get("momentum_balance_rel")),
@@ -605,13 +609,15 @@ def capture_campaign_markdown(summary: dict) -> str:
     """The capture campaign's cases (ffdrake.campaign.capture_campaign) as a table."""
     out = [f"{summary['n']} uncertain member(s) per case and the nominal; the target's inertia "
            f"+-{100 * summary['target_uncertainty']['inertia']:g} % in the plant.", "",
-           "| rate [deg/s] | momentum (x paper) | captured | at rest | grasp at, median [s] | contact speed, max "
-           "[mm/s] | grasp force, max [N] | detumble, median / max [s] | propellant, max [kg] | failures |",
-           "|" + " --- |" * 10]
+           "| rate [deg/s] | momentum (x paper) | captured | at rest | turning stopped | grasp at, median [s] | "
+           "contact speed, max [mm/s] | grasp force, max [N] | detumble, median / max [s] | propellant, max [kg] | "
+           "failures |",
+           "|" + " --- |" * 11]
     for r in summary["cases"]:
         fails = ", ".join(f"{k.removeprefix('failed_')}: {v}" for k, v in r.items() if k.startswith("failed_") and v)
         out.append(f"| {r['rate_deg_s']:g} | {r['momentum_scale']:g} | {_fmt(r['captured_share'])} | "
-                   f"{_fmt(r['detumbled_share'])} | {_fmt(r['t_grasp_median_s'])} | "
+                   f"{_fmt(r['detumbled_share'])} | {_fmt(r.get('turning_stopped_share'))} | "
+                   f"{_fmt(r['t_grasp_median_s'])} | "
                    f"{_fmt(r['relative_speed_max_mm_s'])} | {_fmt(r['peak_force_max_N'])} | "
                    f"{_fmt(r['time_to_detumble_median_s'])} / {_fmt(r['time_to_detumble_max_s'])} | "
                    f"{_fmt(r['propellant_max_kg'])} | {_cell(fails) or '-'} |")

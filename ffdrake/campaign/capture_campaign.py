@@ -67,6 +67,7 @@ QUANTITIES = {
     "relative_rate": (("grasp", "relative_rate_deg_s"), "deg_s"),
     "peak_force": (("grasp", "peak_force_N"), "N"),
     "time_to_detumble": (("detumble", "time_to_detumble_s"), "s"),
+    "time_to_rest_angular": (("detumble", "time_to_rest_angular_s"), "s"),
     "propellant": (("propellant_kg",), "kg"),
 }
 MEMBER_COLUMNS = ("member", "seed", "status", "captured", "detumbled", "failure", "stop_reason",
@@ -218,7 +219,8 @@ def member_row(rec: dict) -> dict:
 
 def case_summary(c: CaptureCampaign) -> dict:
     """A case's summary from its member files (written to CASE_JSON, its members to CASE_CSV): the shares of the
-    members done that were captured and that came to rest, the median and max of each of QUANTITIES over the
+    members done that were captured, that came to rest, and whose turning stopped (the angular momentum about the
+    joined CoM at rest, whatever the linear), the median and max of each of QUANTITIES over the
     members that have it, the failures by limit (FAILURES), the nominal response's outcome and what is missing."""
     nominal, members = load_records(c)
     rows = [member_row(r) for r in members]
@@ -227,7 +229,9 @@ def case_summary(c: CaptureCampaign) -> dict:
     out: dict = {"folder": c.out.name, "rate_deg_s": c.rate_deg_s, "momentum_scale": c.momentum_scale, "n": c.n,
                  "done": done, "missing": c.n - done,
                  "captured_share": sum(bool(r["captured"]) for r in rows) / done if done else None,
-                 "detumbled_share": sum(bool(r["detumbled"]) for r in rows) / done if done else None}
+                 "detumbled_share": sum(bool(r["detumbled"]) for r in rows) / done if done else None,
+                 "turning_stopped_share": sum(r["time_to_rest_angular_s"] is not None for r in rows) / done
+                 if done else None}
     for k, (_, u) in QUANTITIES.items():
         vals = [r[f"{k}_{u}"] for r in rows if r[f"{k}_{u}"] is not None]
         out[f"{k}_median_{u}"] = float(np.median(vals)) if vals else None
