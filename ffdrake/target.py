@@ -133,14 +133,23 @@ def grasp_motion_at(body: TargetBody, R_WB: np.ndarray, p_WBo: np.ndarray, w_WB_
     return R_WB @ body.R_BG, p_WBo + R_WB @ body.p_BG, Ad @ V_B, Ad @ A_B
 
 
+def momentum_W(body: TargetBody, R_WB: np.ndarray, w_B: np.ndarray, p_cm: np.ndarray, v_cm: np.ndarray) -> np.ndarray:
+    """The target's momentum [m v_cm; R_WB I_B w_B + p_cm x m v_cm] about Wo in W from its attitude R_WB, its angular
+    velocity w_B in B and its CoM's position and velocity in W (body's mass and inertia). Written out: the target
+    filter calls it every control tick."""
+    lin = body.mass * v_cm
+    a = R_WB @ (body.I_B @ w_B)
+    return np.array([lin[0], lin[1], lin[2], a[0] + p_cm[1] * lin[2] - p_cm[2] * lin[1],
+                     a[1] + p_cm[2] * lin[0] - p_cm[0] * lin[2], a[2] + p_cm[0] * lin[1] - p_cm[1] * lin[0]])
+
+
 def grasp_momentum_W(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray, V_G: np.ndarray) -> np.ndarray:
-    """The target's momentum [m v_cm; I_W w + c x m v_cm] about Wo in W from G's pose in W and G's body twist V_G =
-    [v_G; w_G] (in G), as the laws read them (the target-state input or the target's filter)."""
+    """The target's momentum about Wo in W (momentum_W) from G's pose in W and G's body twist V_G = [v_G; w_G] (in G),
+    as the laws read them (the target-state input or the target's filter)."""
     R_WB = R_WG @ body.R_BG.T
     c = p_WG + R_WB @ (body.com_B - body.p_BG)
     w = R_WG @ V_G[3:]
-    p = body.mass * (R_WG @ V_G[:3] + cross(w, c - p_WG))
-    return np.concatenate([p, R_WB @ body.I_B @ R_WB.T @ w + cross(c, p)])
+    return momentum_W(body, R_WB, body.R_BG @ V_G[3:], c, R_WG @ V_G[:3] + cross(w, c - p_WG))
 
 
 def initial_body_pose(body: TargetBody, R_WG: np.ndarray, p_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,7 @@ from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_rotation_vector, skew
 from ffdrake.errors import FfdrakeError
 from ffdrake.observer import log_so3
-from ffdrake.target import TargetBody, grasp_motion_at
+from ffdrake.target import TargetBody, grasp_motion_at, momentum_W
 
 NX = 12  # the error state [dtheta; dw_B; dp_cm; dv_cm]
 STD_FLOOR = 1e-9  # m, rad: the least camera noise assumed (S stays invertible)
@@ -270,14 +270,6 @@ def body_velocity(body: TargetBody, R: np.ndarray, w: np.ndarray, p: np.ndarray,
     c_W = R @ body.com_B
     w_W = R @ w
     return R, p - c_W, w_W, v - cross(w_W, c_W)
-
-
-def momentum_W(body: TargetBody, R: np.ndarray, w: np.ndarray, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The target's momentum [m v_cm; R_WB I_B w_B + p_cm x m v_cm] about Wo in W (the nominal mass and inertia)."""
-    lin = body.mass * v
-    a = R @ (body.I_B @ w)
-    return np.array([lin[0], lin[1], lin[2], a[0] + p[1] * lin[2] - p[2] * lin[1],
-                     a[1] + p[2] * lin[0] - p[0] * lin[2], a[2] + p[0] * lin[1] - p[1] * lin[0]])
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_v
 from ffdrake.systems.evaluators import Computed, law_fields
 from ffdrake.systems.monitor import truth
 from ffdrake.systems.sensors import STREAMS, Draws, EndEffectorCamera, check_levels
-from ffdrake.target import TargetBody, grasp_motion
+from ffdrake.target import TargetBody, grasp_motion, momentum_W
 
 
 
@@ -301,13 +301,12 @@ def tracking_truth(model: RobotModel, body: TargetBody, x: np.ndarray, x_target:
 
 
 def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
-    """The target's momentum [m v_cm; I_W w + c x m v_cm] about Wo in W from its Drake state."""
+    """The target's momentum about Wo in W (target.momentum_W) from its Drake state."""
     f = layouts.TARGET_STATE.unpack(np.asarray(x_target))
     R = rotation_from_quaternion(f["target_quaternion"])
     w = f["target_angular_velocity"]
-    c = f["target_position"] + R @ body.com_B
-    p = body.mass * (f["target_linear_velocity"] + np.cross(w, R @ body.com_B))
-    return np.concatenate([p, R @ body.I_B @ R.T @ w + np.cross(c, p)])
+    return momentum_W(body, R, R.T @ w, f["target_position"] + R @ body.com_B,
+                      f["target_linear_velocity"] + np.cross(w, R @ body.com_B))
 
 
 class TrackingTruthMonitor(Diagram):
