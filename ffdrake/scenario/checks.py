@@ -399,7 +399,6 @@ def _validate_gripper(s: Scenario, source: str) -> None:
             _fail(source, f"gripper.{key}", f"is {v}; give a load limit >= 0 [{unit}] (0 = none).")
 
 
-
 def _validate_detumble(s: Scenario, source: str) -> None:
     d = s.detumble
     _positive(source, "detumble", d, ("K_p", "K_d"))
@@ -515,8 +514,6 @@ def check_sampling(s: Scenario, controller_model: dy.RobotModel, x0: PaperState,
         warnings.warn(f"control_rate_hz = {s.control_rate_hz:g}: dt * lambda_max(M^-1 D) = {ratio:.2f} is close to "
                       "the stability limit; expect chatter.", stacklevel=3)
     check_camera_loop(s, ratio)
-
-
 
 
 def check_start(s: Scenario, x0: PaperState) -> None:
