@@ -25,11 +25,12 @@ X_TB and nu_b); `truth`, `h_true`, `v_n_true`; `grasp_pose`, `grasp_twist`, `gra
 them) and `grasp_pose_now`, `grasp_twist_now` (unsampled: G at the instant a camera frame is taken);
 `target_estimate` (the target's filter); `estimate_all` (the observer's or the navigation's outputs); `tau_law`,
 `tau`; `thrust`, `thruster_wrench`, `thruster_impulse`, `thrust_momentum`; `gripper_status`, `grasp_wrench`,
-`gripper_forces`, `ee_wrench`; `tau_detumble`, `joined_momentum` (about To in T, from the grasp: the thrust, its angular part corrected by (J2)),
-`joined_momentum_rigid` ((J2), the rigid model's), `h_manager`, `h_cmd` (what the momentum manager reads, switched at
-the grasp). An input port that a later stage must feed waits in `Wiring.open_inputs` under the
-name of what feeds it: `wrench` (the thrust: the post-capture law's) and `base_wrench` (the thrust and the grasp's
-pull: the observer's and the navigation's).
+`gripper_forces`, `ee_wrench`; `tau_detumble`, `joined_momentum` (about To in T, from the grasp: the thrust, the
+angular part corrected by (J2)), `joined_momentum_rigid` ((J2), the rigid model's), `h_manager`, `h_cmd` (what the
+momentum manager reads, switched at the grasp). An input port that a later stage must feed waits in
+`Wiring.open_inputs` under the name of what feeds it: `wrench` (the thrust: the post-capture law's) and
+`base_wrench` (the thrust and the grasp's pull: the observer's and the navigation's). A stage's reason to stop a run
+(the gripper's load limits) is a `StopCheck` in `Wiring.stop_checks`.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 from pydrake.multibody.plant import ExternallyAppliedSpatialForceMultiplexer
-from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.framework import Context, DiagramBuilder, InputPort, OutputPort
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, ZeroOrderHold
 
 from ffdrake.errors import ScenarioError
@@ -75,7 +76,7 @@ class StopCheck:
     reads it at its own stop checks (every 1 to 10 ms of simulated time), the stop reason "KIND: WHAT at t = T s"."""
 
     kind: str
-    check: Callable
+    check: Callable[[Context], str | None]
 
 
 def grasp_load_exceeded(status: np.ndarray, max_force_N: float, max_torque_Nm: float) -> str | None:
