@@ -12,7 +12,7 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
     python scripts/docs_results.py composed           # ffdrake run tumbling_target_camera30hz (~3 min)
     python scripts/docs_results.py capture            # ffdrake run capture_tumbling (~3 min)
-    python scripts/docs_results.py capture_campaign   # ffdrake montecarlo --capture, 5 members, 15 s (~1 h)
+    python scripts/docs_results.py capture_campaign   # ffdrake montecarlo --capture, 2 members, 15 s (~25 min)
     python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
     python scripts/docs_results.py all
 
@@ -72,9 +72,9 @@ JOBS = {
     "capture": (["run", "capture_tumbling"],
                 ["summary.json", "capture_ee_error.png", "capture_relative_twist.png", "capture_grasp_load.png",
                  "capture_momentum.png", "capture_thrust_sigma.png", "capture_filter.png"], False),
-    # the capture campaign reduced to 5 members per case and 15 s (the full one, 20 members of 30 s, is ~8 times
-    # the work: ffdrake montecarlo --capture --out DIR)
-    "capture_campaign": (["montecarlo", "--capture", "--n", "5", "--duration", "15", "--workers", "2", "--quiet"],
+    # the capture campaign reduced to 2 members per case and 15 s (the full one, 20 members of 30 s, takes ~1 day
+    # on 2 cores: ffdrake montecarlo --capture --out DIR)
+    "capture_campaign": (["montecarlo", "--capture", "--n", "2", "--duration", "15", "--workers", "2", "--quiet"],
                          ["capture_summary.json", "capture_cases.csv", "capture_envelope.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
