@@ -72,8 +72,8 @@ JOBS = {
     "capture": (["run", "capture_tumbling"],
                 ["summary.json", "capture_ee_error.png", "capture_relative_twist.png", "capture_grasp_load.png",
                  "capture_momentum.png", "capture_thrust_sigma.png", "capture_filter.png"], False),
-    # the capture campaign reduced to 2 members per case and 15 s (the full one, 20 members of 30 s, takes ~1 day
-    # on 2 cores: ffdrake montecarlo --capture --out DIR)
+    # the capture campaign reduced to 2 members per case and 15 s (the full one, 20 members of 30 s, is 14 times
+    # the work, 21 runs of twice the length per case against 3: ffdrake montecarlo --capture --out DIR)
     "capture_campaign": (["montecarlo", "--capture", "--n", "2", "--duration", "15", "--workers", "2", "--quiet"],
                          ["capture_summary.json", "capture_cases.csv", "capture_envelope.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
