@@ -53,7 +53,10 @@ def test_every_pole_at_least_as_fast_and_damped_as_asked(zeta):
     M_e = np.zeros((6, 6))
     M_e[:3, :3] = _rotation(1) @ np.diag([8.0, 40.0, 90.0]) @ _rotation(1).T
     M_e[3:, 3:] = _rotation(2) @ np.diag([0.005, 0.2, 0.6]) @ _rotation(2).T
-    g = tuning.gains_for_bandwidth(tuning.EffectiveInertia.of(M_e, np.eye(1)), w, zeta).gains(1)
+    inertia = tuning.EffectiveInertia.of(M_e, np.eye(1))
+    assert np.allclose(inertia.translational, [8.0, 40.0, 90.0], rtol=1e-12)  # the blocks' principal inertias
+    assert np.allclose(inertia.rotational, [0.005, 0.2, 0.6], rtol=1e-12)
+    g = tuning.gains_for_bandwidth(inertia, w, zeta).gains(1)
     A = np.block([[np.zeros((6, 6)), np.eye(6)], [-np.linalg.solve(M_e, g.K), -np.linalg.solve(M_e, g.D)]])
     s = np.linalg.eigvals(A)
     assert s.real.max() <= -w * min(zeta, 1 / (2 * zeta)) * (1 - 1e-9)
@@ -95,6 +98,14 @@ def test_proposed_gains_hold_the_sampling_bound(paper):
     assert not cont.lowered and cont.sampling_ratio == 0.0
 
 
+def test_non_redundant_arm_has_no_null_space_and_holds_the_bound():
+    s = load_scenario("paper_sec7_6dof")
+    model = scenario_robot_model(s)
+    p = tuning.propose_gains(model, initial_state(s, model).q, 50.0, rate_hz=s.control_rate_hz)
+    assert model.r == 0 and p.inertia.nullspace.size == 0
+    assert p.sampling_ratio <= tuning.SAMPLING_RATIO_TARGET * (1 + 1e-9)
+
+
 def test_sigma_0_inside_the_start_and_most_of_its_neighbourhood(paper):
     # sigma_0 is a tenth of the smaller of sigma_min(q0) and the neighbourhood's 5th percentile: q0 has ten times
     # sigma_0, and on an independent draw (another seed) most configurations do too (95 % expected; 80 % is many
@@ -130,6 +141,9 @@ def test_cli_refuses_bad_input_with_one_line(tmp_path, capsys):
     assert "--damping-ratio" in _refused(["tune", "paper_sec7", "--out", out, "--damping-ratio", "0"], capsys)
     (tmp_path / "t.yaml").write_text("x")
     assert "--overwrite" in _refused(["tune", "paper_sec7", "--out", out], capsys)
+    # a bad scenario is refused before the output's folder is made
+    line = _refused(["tune", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "new" / "t.yaml")], capsys)
+    assert "does not exist" in line and not (tmp_path / "new").exists()
 
 
 def test_written_scenario_loads_and_carries_the_proposal(paper, tmp_path, capsys):

@@ -40,11 +40,11 @@ def run(args) -> int:
     from ffdrake.scenario import GainsConfig, initial_state, load_scenario, scenario_robot_model, with_changes
     w = _checked("--bandwidth", tuning.check_bandwidth, args.bandwidth)
     zeta = _checked("--damping-ratio", tuning.check_damping_ratio, args.damping_ratio)
+    s = load_scenario(args.scenario)
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise UsageError(f"--out {out} exists; give --overwrite or another --out.")
     out = output_file(out)
-    s = load_scenario(args.scenario)
     controller, plant = scenario_robot_model(s, "controller"), scenario_robot_model(s)
     q0 = initial_state(s, plant).q
     g = tuning.propose_gains(controller, q0, w, zeta, s.control_rate_hz)
