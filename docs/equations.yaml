@@ -156,9 +156,10 @@ equations:
   - eq: "30a-b"
     what: '$\bar f_e = -J_{\tilde x\nu}^T K \tilde x - D \nu_e$, $\bar f_n = -D_n v_n$'
     code: [ffdrake.controllers.decoupling_torque, ffdrake.controllers.Gains,
-           ffdrake.tracking.feedforward]
+           ffdrake.tracking.feedforward, ffdrake.tuning.gains_for_bandwidth]
     tests: [tests/test_closed_loop.py::test_nullspace_velocity_estimated_and_decays,
-            tests/test_tumbling.py::test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q]
+            tests/test_tumbling.py::test_packaged_tumbling_run_holds_the_grasp_point_until_it_leaves_Q,
+            tests/test_tuning.py::test_every_pole_at_least_as_fast_and_damped_as_asked]
   - eq: "31a-b"
     what: 'closed-loop EE and null-space dynamics'
     tests: [tests/test_closed_loop.py::test_decoupled_closed_loop_31a_holds_along_the_trajectory,
@@ -167,8 +168,9 @@ equations:
   - eq: "32"
     what: '$Q = \{q : \sigma_{min}(\hat J_m(q)) > \sigma_0\}$'
     code: [ffdrake.dynamics.sigma_min, ffdrake.analysis.in_Q, ffdrake.analysis.sigma_margin,
-           ffdrake.systems.TruthMonitor]
+           ffdrake.systems.TruthMonitor, ffdrake.tuning.propose_sigma_0]
     tests: [tests/test_analysis.py::test_paper_initial_configuration_is_in_Q,
+            tests/test_tuning.py::test_sigma_0_inside_the_start_and_most_of_its_neighbourhood,
             tests/test_closed_loop.py::test_decoupling_converges_and_stays_until_it_leaves_Q,
             tests/test_analysis.py::test_simulated_run_leaves_Q_and_trace_margins]
   - eq: "33"
