@@ -14,6 +14,15 @@ if TYPE_CHECKING:
     from ffdrake.traces import Traces
 
 
+def checked_option(option: str, check, value):
+    """check(value) (a validator of the library that raises ValueError), its ValueError as a UsageError naming the
+    option."""
+    try:
+        return check(value)
+    except ValueError as exc:
+        raise UsageError(f"{option}: {exc}") from None
+
+
 def _writable_folder(folder: Path, option: str, given: Path) -> None:
     """Create `folder` (and its parents) and check it can be written into; refuse with a line naming `option` and
     the path `given` to it."""

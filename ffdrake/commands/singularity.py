@@ -54,14 +54,6 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _checked(option: str, check, value):
-    """check(value) (a validator of ffdrake.analysis), its ValueError as a UsageError naming the option."""
-    try:
-        return check(value)
-    except ValueError as exc:
-        raise UsageError(f"{option}: {exc}") from None
-
-
 def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
     """--traces must be a run of the scenario: states of its robot, starting at its q0 [rad]."""
     from ffdrake import analysis as an
@@ -92,15 +84,16 @@ def run(args) -> int:
     from ffdrake import analysis as an
     from ffdrake import drift_study
     from ffdrake import singularity_study as study
-    from ffdrake.commands import output_dir, traces_file
+    from ffdrake.commands import checked_option, output_dir, traces_file
     from ffdrake.scenario import load_scenario, scenario_robot_model
 
     scenario = load_scenario(args.scenario)
     if scenario.target.model:
         return run_tumbling(args, scenario)
     traces = traces_file(args.traces) if args.traces else None
-    horizon = an.DEFAULT_HORIZON_S if args.horizon is None else _checked("--horizon", an.check_horizon, args.horizon)
-    _checked("--scales", an.check_scales, args.scales)
+    horizon = (an.DEFAULT_HORIZON_S if args.horizon is None
+               else checked_option("--horizon", an.check_horizon, args.horizon))
+    checked_option("--scales", an.check_scales, args.scales)
     levels = _thrust_levels(args.dumping) if args.dumping is not None else None
     if args.grid < 2:
         raise UsageError(f"--grid {args.grid}: give at least 2 points per joint.")

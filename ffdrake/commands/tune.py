@@ -24,22 +24,14 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _checked(option: str, check, value):
-    """check(value) (a validator of ffdrake.tuning), its ValueError as a UsageError naming the option."""
-    try:
-        return check(value)
-    except ValueError as exc:
-        raise UsageError(f"{option}: {exc}") from None
-
-
 def run(args) -> int:
     from pydrake.common.yaml import yaml_dump_typed
 
     from ffdrake import tuning
-    from ffdrake.commands import output_file
+    from ffdrake.commands import checked_option, output_file
     from ffdrake.scenario import GainsConfig, initial_state, load_scenario, scenario_robot_model, with_changes
-    w = _checked("--bandwidth", tuning.check_bandwidth, args.bandwidth)
-    zeta = _checked("--damping-ratio", tuning.check_damping_ratio, args.damping_ratio)
+    w = checked_option("--bandwidth", tuning.check_bandwidth, args.bandwidth)
+    zeta = checked_option("--damping-ratio", tuning.check_damping_ratio, args.damping_ratio)
     s = load_scenario(args.scenario)
     out = Path(args.out)
     if out.exists() and not args.overwrite:
