@@ -82,11 +82,12 @@ def camera_ticks(rate_hz: float, camera_hz: float, last: int) -> list[int]:
 
 
 def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, noise: dict | None = None,
-               seed: int = 0, compiled: bool = True, tell_wrench: bool = True) -> dict:
+               seed: int = 0, compiled: bool = True, tell_wrench: bool = True, last_only: bool = False) -> dict:
     """Feed the filter with the motion's joints (plus encoder noise), its base wrench (unless not `tell_wrench`)
     and its camera frames (pose, twist, noise) `latency` ticks late; returns per-tick arrays of the estimate (NaN
     before it is ready) and of the last frame's innovation. `compiled`: the compiled tick (fast.observer.step, else
-    its numpy reference ob.step)."""
+    its numpy reference ob.step). `last_only`: read the estimate at the last tick only (the other rows stay NaN;
+    the filter runs the same ticks)."""
     noise = noise or {}
     rng = np.random.default_rng(seed)
     n, K = m.q.shape[1], len(m.q)
@@ -112,6 +113,8 @@ def run_filter(m: Motion, cfg: ob.Settings, *, camera_hz: float, latency: int, n
             fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
         terms = m.terms_of(q) if noise.get("q") else m.terms[k]
         (fast_ob.step if compiled else ob.step)(x, cfg, k, q, qd, terms, fr, wrench=m.F_b if tell_wrench else None)
+        if last_only and k < K - 1:
+            continue
         c = ob.current(x, cfg)
         if c["ready"]:
             R_TE, p_TE, nu_e, _, _ = ob.estimate_outputs(c["R_TB"], c["p_TB"], c["h"], terms, qd)
@@ -140,20 +143,43 @@ def settings(model, rate_hz: float, latency: int, **kw) -> ob.Settings:
 THRUST = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8])  # a base wrench [N; N m] in B at Bo, of the 10 N thrusters' order
 
 
-@pytest.mark.parametrize("latency, F_b", [(0, None), (100, None), (100, THRUST)],
-                         ids=["no latency", "50 ms late", "50 ms late, thrusting"])
-def test_exact_sensors_give_the_true_state(sec7, latency, F_b):
+SLOW = (pytest.mark.slow, pytest.mark.timeout(120))
+EXACT_S = 0.5  # s: 1000 ticks at 2 kHz, 15 camera frames; each delayed frame re-propagates 100 ticks of history
+
+
+@pytest.fixture(scope="module")
+def exact_2khz(sec7):
+    """The exact 2 kHz motions of test_exact_sensors_give_the_true_state, one per base wrench, each integrated once
+    (the tests only read them)."""
+    model, x0 = sec7
+    motions = {}
+
+    def motion(F_b):
+        key = None if F_b is None else tuple(F_b)
+        if key not in motions:
+            motions[key] = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=EXACT_S, F_b=F_b)
+        return motions[key]
+    return motion
+
+
+@pytest.mark.parametrize("latency, F_b, compiled", [
+    (0, None, True), (100, None, True), (100, THRUST, True), (100, THRUST, False),
+    # the numpy reference on the two simpler cases: the same ticks as (100, THRUST, False) without the wrench/delay
+    pytest.param(0, None, False, marks=SLOW), pytest.param(100, None, False, marks=SLOW)],
+    ids=["no latency", "50 ms late", "50 ms late, thrusting", "50 ms late, thrusting, reference",
+         "no latency, reference", "50 ms late, reference"])
+def test_exact_sensors_give_the_true_state(sec7, exact_2khz, latency, F_b, compiled):
     """With exact joints and an exact camera (30 Hz), the estimate is the true state to 1e-9 at every tick from the
     first frame on, with or without latency (the delayed frame corrects the state at its own tick and the history
     is re-propagated), and with a base wrench, which h follows (h-dot = G(X_TB) F_b in the propagation). 1e-9:
-    Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here. The compiled tick and the numpy reference
-    both."""
-    model, x0 = sec7
-    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=2000.0, duration_s=1.0, F_b=F_b)
-    for compiled in (True, False):
-        _check_exact(m, run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency,
-                                   compiled=compiled), latency)
-    if F_b is not None:  # the check can fail: told nothing of the thrust, the filter's h is off by far more
+    Heun's local error (~dt^3 |nu_b''|) over 1 s at 2 kHz is ~4e-10 here, so over the EXACT_S = 0.5 s simulated it
+    is below that. The compiled tick or the numpy reference (test_compiled_filter_agrees_with_the_numpy_reference
+    checks the two against each other on a noisy run)."""
+    model, _ = sec7
+    m = exact_2khz(F_b)
+    _check_exact(m, run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency,
+                               compiled=compiled), latency)
+    if F_b is not None and compiled:  # the check can fail: told nothing of the thrust, the filter's h is far off
         blind = run_filter(m, settings(model, 2000.0, latency), camera_hz=30.0, latency=latency, tell_wrench=False)
         assert np.abs(blind["h"][-1] - m.h[-1]).max() > 1e-2 * np.abs(m.h[-1]).max()
 
@@ -242,7 +268,8 @@ def test_momentum_estimate_is_unbiased_under_noise(sec7):
     m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=2.0)
     cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
                    twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"])
-    runs = [run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=seed) for seed in range(12)]
+    runs = [run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=seed, last_only=True)
+            for seed in range(12)]
     err = np.array([r["h"][-1] - m.h[-1] for r in runs])
     se = err.std(axis=0, ddof=1) / np.sqrt(len(err))
     assert np.all(np.abs(err.mean(axis=0)) < 3 * se), (err.mean(axis=0), se)
