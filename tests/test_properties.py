@@ -3,14 +3,16 @@ zero and empty values, missing and unknown keys at any depth, and the features t
 controller combined) are either refused with one FfdrakeError of one line naming a key, or they build and run a
 short horizon to a clean end or a clean stop (Traces.stop_reason), never another exception.
 
-Fast layer: drawing and validation only (load_scenario; no Diagram is built). Slow layer: a few drawn files that
-pass validation are built and run for a few control periods. Both are derandomized (the same examples every run)
-and keep no example database.
+Fast layer: drawing and validation only (load_scenario; no Diagram is built), a few dozen examples. Slow layer: the
+same validation properties with their full example counts, and a few drawn files that pass validation are built and
+run for a few control periods. Both are derandomized (the same examples every run) and keep no example database.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import re
 import typing
@@ -92,12 +94,23 @@ def _merge(raw: dict, change: dict) -> None:
             raw[key] = value
 
 
+def _packaged_raw(name: str) -> dict:
+    """A fresh copy of the packaged file `name` as a raw mapping (each file parsed once: Drake's YAML reader is
+    pure Python and the drawn examples would otherwise spend most of their time in it)."""
+    return copy.deepcopy(_parsed(name))
+
+
+@functools.cache
+def _parsed(name: str) -> dict:
+    return yaml_load(filename=str(packaged_scenarios()[name]))
+
+
 @st.composite
 def scenario_files(draw, values=values, kinds=("value", "value", "list", "delete", "unknown"),
                    changes=(1, 3), paths=tuple(sorted(PATHS))) -> tuple[dict, list[str]]:
     """(a raw scenario mapping, the key paths changed): a packaged scenario with features switched on and
     `changes` (a range) keys of `paths` set to drawn `values`, deleted, or unknown keys added (`kinds`)."""
-    raw = yaml_load(filename=str(packaged_scenarios()[draw(st.sampled_from(PACKAGED))]))
+    raw = _packaged_raw(draw(st.sampled_from(PACKAGED)))
     for feature in draw(st.lists(st.sampled_from(sorted(FEATURES)), max_size=3, unique=True)):
         _merge(raw, FEATURES[feature])
     changed = []
@@ -137,23 +150,36 @@ PROPERTY = settings(derandomize=True, database=None, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
-@settings(PROPERTY, max_examples=150)
-@given(drawn=scenario_files())
-def test_drawn_files_are_loaded_or_refused_in_one_line_naming_a_key(tmp_path, drawn):
+def _drawn_file_is_loaded_or_refused(tmp_path, drawn):
     raw, changed = drawn
     _load_or_refusal(tmp_path, raw, tuple(changed))
 
 
-@settings(PROPERTY, max_examples=60)
-@given(name=st.sampled_from(PACKAGED), path=st.sampled_from(NUMERIC), value=st.one_of(non_finite, wrong_type))
-def test_a_non_finite_or_mistyped_number_is_refused_naming_its_key(tmp_path, name, path, value):
+def _non_finite_or_mistyped_number_is_refused(tmp_path, name, path, value):
     """Exactly one numeric key set to NaN, an infinity or a value of the wrong type: refused, naming that key (the
     full path, or its top-level key for a type error, which the YAML reader reports per top-level key)."""
-    raw = yaml_load(filename=str(packaged_scenarios()[name]))
+    raw = _packaged_raw(name)
     _set(raw, path, value)
     result = _load_or_refusal(tmp_path, raw)
     assert isinstance(result, str), f"{path} = {value!r} was accepted"
     assert f"'{path}'" in result or f"'{path.split('.')[0]}'" in result, result
+
+
+def _fast_and_full(prop, fast: int, full: int, **strategies):
+    """The property `prop` as two tests: `fast` examples in the fast layer, `full` in the slow one (both
+    derandomized from prop itself, so from the same seed)."""
+    def test(examples: int):
+        return settings(PROPERTY, max_examples=examples)(given(**strategies)(prop))
+    return test(fast), pytest.mark.timeout(300)(pytest.mark.slow(test(full)))
+
+
+(test_drawn_files_are_loaded_or_refused_in_one_line_naming_a_key,
+ test_150_drawn_files_are_loaded_or_refused_in_one_line_naming_a_key) = _fast_and_full(
+    _drawn_file_is_loaded_or_refused, 40, 150, drawn=scenario_files())
+(test_a_non_finite_or_mistyped_number_is_refused_naming_its_key,
+ test_60_non_finite_or_mistyped_numbers_are_refused_naming_their_key) = _fast_and_full(
+    _non_finite_or_mistyped_number_is_refused, 20, 60, name=st.sampled_from(PACKAGED), path=st.sampled_from(NUMERIC),
+    value=st.one_of(non_finite, wrong_type))
 
 
 @pytest.mark.slow
