@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import html.parser
 import importlib.util
 import json
 import socket
+import types
 import urllib.request
 from pathlib import Path
 
@@ -46,13 +48,30 @@ def _script():
 # Diagrams
 
 
-def test_committed_diagrams_match_the_code():
-    """diagrams/ holds the .dot (and .svg) of every packaged scenario, as the code builds them now."""
-    assert _script().main(["--check"]) == 0, "run: python diagrams/build_diagram.py --all"
-
-
-def test_check_reports_stale_missing_and_left_over_diagrams(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def checking_script():
+    """diagrams/build_diagram.py as a module whose --check builds each packaged scenario's Diagram once for the
+    module: its problems() computes diagram_dot(build_diagram(load_scenario(name)).diagram) per name, here the
+    same three calls memoised by name (the real ones, the first time a name is asked for)."""
     script = _script()
+
+    @functools.cache
+    def dot_of(name: str) -> str:
+        return diagram_dot(build_diagram(load_scenario(name)).diagram)
+
+    script.load_scenario = lambda name: name
+    script.build_diagram = lambda name: types.SimpleNamespace(diagram=name)
+    script.diagram_dot = dot_of
+    return script
+
+
+def test_committed_diagrams_match_the_code(checking_script):
+    """diagrams/ holds the .dot (and .svg) of every packaged scenario, as the code builds them now."""
+    assert checking_script.main(["--check"]) == 0, "run: python diagrams/build_diagram.py --all"
+
+
+def test_check_reports_stale_missing_and_left_over_diagrams(checking_script, tmp_path, capsys):
+    script = checking_script
     for f in [*(ROOT / "diagrams").glob("*.dot"), *(ROOT / "diagrams").glob("*.svg")]:
         (tmp_path / f.name).write_bytes(f.read_bytes())
     assert script.problems(tmp_path) == []
@@ -251,7 +270,12 @@ def test_live_view_serves_on_loopback_and_replays_each_run(short_traces, tmp_pat
     assert f"Meshcat live view: {live.url}" in capfd.readouterr().err
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(120)
 def test_live_view_on_a_port_in_use_takes_another(tmp_path, capfd):
+    """The live view's child process (`ffdrake replay --serve`, ~2 s to start) on a busy port takes another and
+    says so. Slow: its fallback is open_meshcat's, which test_meshcat_port_in_use_is_reported_and_another_taken
+    checks in the fast layer."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
