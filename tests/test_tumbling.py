@@ -353,25 +353,33 @@ def test_held_motion_holds_E_on_the_moving_G():
     np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], m.v[3:6], atol=1e-7)
 
 
-def test_window_of_a_still_target_is_the_papers_drift_prediction():
+@pytest.mark.parametrize("sigma_0", [0.3, pytest.param(None, marks=(pytest.mark.slow, pytest.mark.timeout(120)))],
+                         ids=["sigma_0 0.3", "paper sigma_0"])
+def test_window_of_a_still_target_is_the_papers_drift_prediction(sigma_0):
     """A still target (rate 0) held at the start's offset: predict_window (scipy's DOP853 on q alone) and
-    analysis.predict_drift (its own Dormand-Prince on q and the base pose) leave Q at the same time."""
+    analysis.predict_drift (its own Dormand-Prince on q and the base pose) leave Q at the same time. With the
+    paper's sigma_0 (slow: ~19 s of drift, ~400 evaluations each) they also agree on the joint that reaches its
+    limit first (at ~17 s) and when; the fast case raises sigma_0 to 0.3 (sigma_min(q0) = 0.33), leaving Q after a
+    few seconds of the same motion, by the same event detection."""
     from ffdrake.analysis import predict_drift
     from ffdrake.synchronization import predict_window, robot_momentum_W
     s, model, x0, X_WT = _paper_start()
+    sigma_0 = s.sigma_0 if sigma_0 is None else sigma_0
     body = target_body(target_path())
     R_WT, p_WT = X_WT.rotation().matrix(), X_WT.translation()
     R_BE, p_BE = model.ee_pose_in_base(x0.q)
     R_GE, p_GE = R_WT.T @ R_BE, R_WT.T @ (p_BE - p_WT)  # the base at the origin, unrotated (initial_state)
     xt = start_state(body, R_WT, p_WT, 0.0, NON_PRINCIPAL_AXIS)
     w = predict_window(model, body, x0.q, xt, R_GE, p_GE, robot_momentum_W(model, x0.R_WB, x0.p_WB, x0.q, x0.v),
-                       s.sigma_0, horizon_s=60.0)
+                       sigma_0, horizon_s=60.0)
     R_TB, p_TB = R_WT.T, -R_WT.T @ p_WT
     h_T = dy.momentum_matrix_direct(model.kinematics(R_TB, p_TB, x0.q, x0.v)) @ x0.v
-    d = predict_drift(model, x0.q, R_TB, p_TB, h_T, s.sigma_0, horizon_s=60.0)
+    d = predict_drift(model, x0.q, R_TB, p_TB, h_T, sigma_0, horizon_s=60.0)
     assert w.t_leave_Q is not None and d.t_leave_Q is not None
     assert abs(w.t_leave_Q - d.t_leave_Q) < 1e-5 * d.t_leave_Q  # both integrate to rtol ~1e-8; events to 1e-6 s
-    assert w.joint_at_limit == d.joint_at_limit and abs(w.t_joint_limit - d.t_joint_limit) < 1e-4
+    assert w.joint_at_limit == d.joint_at_limit
+    if sigma_0 == s.sigma_0:
+        assert d.joint_at_limit is not None and abs(w.t_joint_limit - d.t_joint_limit) < 1e-4
 
 
 # ---------------------------------------------------------------------------------------------------------------
