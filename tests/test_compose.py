@@ -50,7 +50,17 @@ def combination(target: bool, observer: bool, thrusters: bool, controller: str, 
     return with_changes(load_scenario("tumbling_target_camera30hz"), **ch, **changes)
 
 
-@pytest.mark.parametrize("features", COMBINATIONS, ids=IDS)
+# The combinations built in the fast layer (the rest in the slow one): each feature on and off, and each wiring
+# that depends on two or three of them (thrust compensation, frames into T, the tracking estimate into T) present
+# and absent, under both laws.
+FAST_COMBINATIONS = {"decoupling", "decoupling+target", "decoupling+target+thrusters",
+                     "decoupling+target+observer+thrusters", "pd+observer", "pd+thrusters",
+                     "pd+target+observer+thrusters"}
+
+
+@pytest.mark.parametrize("features", [
+    pytest.param(c, id=i, marks=() if i in FAST_COMBINATIONS else (pytest.mark.slow, pytest.mark.timeout(120)))
+    for c, i in zip(COMBINATIONS, IDS)])
 def test_every_combination_builds_from_its_stages(features):
     st = build_diagram(combination(**features))
     names = {system.get_name() for system in st.diagram.GetSystems()}

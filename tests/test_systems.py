@@ -121,15 +121,15 @@ def test_truth_monitor_equals_the_reference_truth(robot):
 def test_every_packaged_scenario_builds_and_simulates_briefly(name):
     """20 ms of each (a detumbling is refused below the thrusters' least time: left out here)."""
     s = with_changes(load_scenario(name), duration_s=0.02, detumble={"enabled": False})
-    tr = simulate(s, progress=False)
-    assert tr.stop_reason == "duration reached"
-    assert tr.t[-1] == pytest.approx(0.02)
-    assert np.all(np.isfinite(tr.state))
-    st = build_diagram(s)
+    st = build_diagram(s)  # built once: its blocks are checked, then it is simulated
     names = {st.diagram.GetSubsystemByName(k).get_name() for k in
              ("plant", "joint_sensors", "camera", "observer" if s.observer.enabled else "navigation"
               if s.navigation.enabled else "estimator", "controller", "truth")}
     assert len(names) == 6
+    tr = simulate(s, setup=st, progress=False)
+    assert tr.stop_reason == "duration reached"
+    assert tr.t[-1] == pytest.approx(0.02)
+    assert np.all(np.isfinite(tr.state))
 
 
 def test_singular_configuration_error_names_system_time_and_q(robot):
