@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -25,11 +26,8 @@ from ffdrake.cli import main as cli
 from ffdrake.scenario import load_scenario, with_changes
 from ffdrake.traces import Traces
 
-try:
-    from playwright.sync_api import Error as PlaywrightError
-    from playwright.sync_api import sync_playwright
-except ImportError:
-    sync_playwright = None
+# Playwright is imported by the tests that use it (all slow), not when the fast layer collects this module
+PLAYWRIGHT = importlib.util.find_spec("playwright") is not None
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Each Playwright step (launch, load, wait, screenshot) has STEP_MS; a test takes a few of them, and takes about
@@ -39,7 +37,7 @@ STEP_MS = 30_000
 TEST_TIMEOUT_S = 180
 pytestmark = [
     pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)"),
-    pytest.mark.skipif(sync_playwright is None, reason="Playwright is not installed (pip install -e '.[test]')"),
+    pytest.mark.skipif(not PLAYWRIGHT, reason="Playwright is not installed (pip install -e '.[test]')"),
     pytest.mark.slow,
     pytest.mark.timeout(TEST_TIMEOUT_S, func_only=True),
 ]
@@ -128,6 +126,7 @@ class Tab:
 
     def evidence(self) -> str:
         """Write the screenshot and the console log; where they are, for an assertion message."""
+        from playwright.sync_api import Error as PlaywrightError
         shot = self.folder / f"{self.name}.failed.png"
         try:
             self.page.screenshot(path=shot, timeout=STEP_MS)
@@ -139,6 +138,7 @@ class Tab:
 
     def step(self, what: str, action, *args, **kwargs):
         """Run one Playwright call (each has its timeout); a failure names the step and the evidence."""
+        from playwright.sync_api import Error as PlaywrightError
         try:
             return action(*args, **kwargs)
         except PlaywrightError as exc:
@@ -175,6 +175,7 @@ def driver():
     in a garbage collection run by the thread that asyncio starts to watch the next driver, while the previous
     driver's objects were uncollected garbage). One start per module, and the collection done here, on the main
     thread, leave no such garbage for another thread."""
+    from playwright.sync_api import sync_playwright
     manager = sync_playwright()
     pw = manager.start()
     try:
