@@ -81,7 +81,9 @@ def load_model(text: str):
 # Uncertain models.
 
 
-@pytest.mark.parametrize("model, count", [("free_floating_7dof", 60), ("free_floating_6dof", 20)])
+@pytest.mark.parametrize("model, count", [  # members 0..count-1: the slow case extends the fast one's draws
+    ("free_floating_7dof", 20), ("free_floating_6dof", 20),
+    pytest.param("free_floating_7dof", 60, marks=(pytest.mark.slow, pytest.mark.timeout(120)))])
 def test_generated_models_are_valid_and_within_bounds(model, count, caplog):
     nominal_text = model_path(model).read_text()
     nominal = {b.name: b for b in perturbation.read_inertials(nominal_text)}
