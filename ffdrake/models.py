@@ -339,6 +339,19 @@ def model_path(model: str | Path = "free_floating_7dof") -> Path:
     return _model_file(model, packaged_models(), "model", MODEL_SUFFIXES)
 
 
+# What in a model's text refers to another file (SDF <uri>, URDF filename="..."), resolved against the file's folder.
+_FILE_REFERENCES = ("<uri", "filename=")
+
+
+def add_models_from_file(parser, path: Path) -> list:
+    """Drake's parser on the model file `path`: from its text when nothing in it refers to another file (the same
+    plant; Drake's file parse costs ~35 ms against ~2 ms), else from the file so that the references resolve."""
+    text = path.read_text()
+    if any(ref in text for ref in _FILE_REFERENCES):
+        return parser.AddModels(str(path))
+    return parser.AddModelsFromString(text, path.suffix.lstrip("."))
+
+
 def _model_file(model: str | Path, packaged: dict[str, Path], what: str, suffixes: tuple[str, ...]) -> Path:
     """The file of a packaged `what` (model or target) named `model`, or the file at the path `model`."""
     kinds = [s.strip(".").upper() for s in suffixes]  # SDF (.sdf), URDF (.urdf)

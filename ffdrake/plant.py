@@ -23,7 +23,7 @@ from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocit
                                  rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
 from ffdrake.errors import ModelError
-from ffdrake.models import EE_FRAME, model_path, target_path
+from ffdrake.models import EE_FRAME, add_models_from_file, model_path, target_path
 
 DEFAULT_MODEL = "free_floating_7dof"
 # Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
@@ -88,9 +88,9 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
     try:
-        if path is not None:  # from the file, so that the model's relative references resolve against its folder
+        if path is not None:  # the model's relative references resolve against its folder
             model_text = path.read_text()
-            (instance,) = Parser(plant).AddModels(str(path))
+            (instance,) = add_models_from_file(Parser(plant), path)
         else:
             (instance,) = Parser(plant).AddModelsFromString(model_text, _text_format(model_text))
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message

@@ -25,7 +25,7 @@ from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_quaternion, skew
 from ffdrake.dynamics import adjoint
 from ffdrake.errors import ModelError
-from ffdrake.models import GRASP_FRAME
+from ffdrake.models import GRASP_FRAME, add_models_from_file
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,10 @@ def target_body(path: str | Path | None, grasp_frame: str = GRASP_FRAME, *, text
     path = "<target text>" if text is not None else path
     try:
         parser = Parser(plant)
-        (instance,) = parser.AddModels(str(path)) if text is None else parser.AddModelsFromString(text, "sdf")
+        if text is None:
+            (instance,) = add_models_from_file(parser, Path(path))
+        else:
+            (instance,) = parser.AddModelsFromString(text, "sdf")
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelError(f"could not parse the target model {path}: {first}. It must hold one model.") from None

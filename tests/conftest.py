@@ -155,6 +155,12 @@ def draw(rng) -> Draw:
     return Draw(rng)
 
 
+@pytest.fixture(scope="module")
+def module_draw() -> Draw:
+    """Draws for a module-scoped fixture: one generator seeded once per module."""
+    return Draw(np.random.default_rng(SEED))
+
+
 @pytest.fixture(scope="session")
 def motion() -> SimpleNamespace:
     """Helpers for motions: .advance(R, p, q, v, t), .se3_exp(nu, t), .rotation_exp(phi)."""

@@ -30,6 +30,7 @@ WORK = {
     "run": ("ffdrake.reproduce", "run_all"),
     "replay --serve": ("ffdrake.visualize", "serve_folder"),
     "singularity": ("ffdrake.analysis", "predict_drift"),
+    "tune": ("ffdrake.tuning", "propose_gains"),
 }
 # The arguments of each command apart from --out (the scenario: a packaged one), and the kind of --out.
 BASE = {
@@ -40,9 +41,10 @@ BASE = {
     "reproduce": ["reproduce"],
     "run": ["run", "paper_sec7"],
     "singularity": ["singularity", "--scenario", "paper_sec7", "--no-simulation"],
+    "tune": ["tune", "paper_sec7"],
 }
-FOLDER_COMMANDS = sorted(set(BASE) - {"bench"})  # --out is a folder (bench: a file)
-SCENARIO_COMMANDS = ("compare", "diagram", "montecarlo", "run", "singularity")
+FOLDER_COMMANDS = sorted(set(BASE) - {"bench", "tune"})  # --out is a folder (bench, tune: a file)
+SCENARIO_COMMANDS = ("compare", "diagram", "montecarlo", "run", "singularity", "tune")
 CAMPAIGN_COMMANDS = ("compare", "montecarlo")
 
 

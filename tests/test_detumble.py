@@ -103,10 +103,11 @@ class Welded:
         return np.concatenate([f_E, -self.R_EJc @ F.rotational() + np.cross(self.p_EJc, f_E)])
 
 
-@pytest.fixture
-def cases(robot7, draw):
-    """Per state: the welded plant at a random grasp, the Drake context, the state and a random X_WT (seeded)."""
-    out = []
+@pytest.fixture(scope="module")
+def cases(robot7, module_draw):
+    """Per state: the welded plant at a random grasp, the Drake context, the state and a random X_WT (seeded). Shared
+    by the module's tests, which only read the contexts (forward() fixes its inputs on a clone)."""
+    draw, out = module_draw, []
     for _ in range(N_STATES):
         R_EG, p_EG = small_pose(draw.rng)
         w = Welded(R_EG, p_EG)

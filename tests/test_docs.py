@@ -4,12 +4,9 @@ itself is built (and its tutorials executed) by the docs build in .ci/run."""
 
 from __future__ import annotations
 
-import ast
-import functools
 import importlib.util
 import json
 import sys
-import types
 from pathlib import Path
 
 import pytest
@@ -49,11 +46,7 @@ def test_committed_reproduce_summary_is_what_the_code_produces():
             assert got[t] == pytest.approx(committed[name]["error_mm_at"][t], rel=1e-6), (name, t)
 
 
-def test_equation_table_covers_1_to_50_and_every_name_and_test_exists(monkeypatch):
-    # test_exists parses a test file with ast per node id (76 ids in 8 files, each table checked twice here): each
-    # file's text is parsed once instead, the same ast.parse
-    monkeypatch.setattr(fd, "ast", types.SimpleNamespace(parse=functools.cache(ast.parse),
-                                                         FunctionDef=ast.FunctionDef, ClassDef=ast.ClassDef))
+def test_equation_table_covers_1_to_50_and_every_name_and_test_exists():
     rows = fd.load_equations()
     assert fd.check_equations(rows) == []
     # Not vacuous: a stale name, a missing test and a gap are each reported.

@@ -10,7 +10,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 from scipy.linalg import expm
-from scipy.stats import chi2
 
 from ffdrake import layouts
 from ffdrake import target_filter as tf
@@ -252,6 +251,8 @@ def test_consistent_over_seeds(body):
     errors = np.array(errors)
     se = errors.std(axis=0, ddof=1) / np.sqrt(seeds)
     assert np.all(np.abs(errors.mean(axis=0)) < 3 * se), errors.mean(axis=0) / se
+    from scipy.stats import chi2  # here: its import costs the fast layer half a second
+
     lo, hi = chi2.ppf([0.025, 0.975], 12 * seeds) / seeds
     assert lo < np.mean(nees) < hi, (lo, np.mean(nees), hi)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import importlib
 import inspect
 import io
@@ -105,6 +106,12 @@ def resolve(dotted: str):
     raise ImportError(f"no module in {dotted!r}")
 
 
+@functools.cache
+def _parsed(file: Path, mtime_ns: int) -> ast.Module:
+    """A test file's syntax tree, parsed once per version of the file."""
+    return ast.parse(file.read_text())
+
+
 def test_exists(nodeid: str, root: Path = ROOT) -> bool:
     """Whether `tests/test_x.py::test_name` (or `...::TestClass::test_name`) is defined in that file (read with
     ast, not collected: the check costs no import of the tests)."""
@@ -112,7 +119,7 @@ def test_exists(nodeid: str, root: Path = ROOT) -> bool:
     file = root / path
     if not file.is_file() or not names:
         return False
-    body = ast.parse(file.read_text()).body
+    body = _parsed(file, file.stat().st_mtime_ns).body
     for name in names:
         found = [n for n in body if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == name]
         if not found:
