@@ -10,7 +10,8 @@ Phases, in order (each starts when the previous ends; a phase never reached has 
   position and angle tolerances) until the gripper's tolerances hold for good (its dwell starts);
 - grasp: the dwell, until the gripper closes;
 - detumble: from the closing, until the joined system is at rest (its linear momentum, and its angular momentum
-  about the joined CoM, below DETUMBLED_REL of their values at the grasp from then on);
+  about the joined CoM, below DETUMBLED_REL of their values at the grasp from then on; the linear one, which may
+  be nil at the grasp, also once below the joined mass times REST_SPEED_M_S: `rest_bounds`);
 - at rest: from then on.
 
 The detumbling's entry also gives the time at which each part came to rest for good (`time_to_rest_linear_s`,
@@ -41,15 +42,19 @@ from ffdrake.traces import Traces
 
 PHASES = ("approach", "synchronize", "grasp", "detumble", "at rest")
 DETUMBLED_REL = 0.01  # the joined momentum below 1 % of its value at the grasp: at rest
+# The joined CoM slower than this is at rest whatever its momentum at the grasp (a servicer without momentum grasping
+# a target whose CoM is still has none: 1 % of it is nothing); 0.1 mm/s is 1 % of the paper's case (21 kg m/s on
+# 1242 kg: 0.17 mm/s), the scale of the relative bound where it is not nil.
+REST_SPEED_M_S = 1e-4
 SYNC_FACTOR = 2.0  # E within twice the gripper's tolerances of G: the approach is over
 GRASP_WINDOW_S = 1.0  # s: the closing and the spring's first second, over which the grasp's balance is taken
 
 
-def joined_momentum(traces: Traces) -> dict[str, np.ndarray]:
+def joined_momentum(traces: Traces) -> dict:
     """The momentum of servicer and target from the logged plant states by Drake
     (MultibodyPlant.CalcSpatialMomentumInWorldAboutPoint over the whole plant): `P` (N x 3, in W), `L_Wo` (about Wo
-    in W), `L_cm` (about the joined CoM in W), `p_cm` (the joined CoM in W), and `h_T` ([P; L] about To in T, the
-    frame of the thrusters' integrated wrench)."""
+    in W), `L_cm` (about the joined CoM in W), `p_cm` (the joined CoM in W), `h_T` ([P; L] about To in T, the
+    frame of the thrusters' integrated wrench), and `mass`, the two bodies' [kg]."""
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, model_text=traces.model_sdf, ee_frame=traces.ee_frame,
                                   target_text=traces.target_sdf or None)
@@ -66,7 +71,8 @@ def joined_momentum(traces: Traces) -> dict[str, np.ndarray]:
         L_cm[k] = plant.CalcSpatialMomentumInWorldAboutPoint(context, p_cm[k]).rotational()
     R_WT, p_WT = traces.X_WT[:3, :3], traces.X_WT[:3, 3]
     h_T = np.hstack([P, L_Wo]) @ world_to_frame(R_WT, p_WT).T
-    return {"P": P, "L_Wo": L_Wo, "L_cm": L_cm, "p_cm": p_cm, "h_T": h_T}
+    return {"P": P, "L_Wo": L_Wo, "L_cm": L_cm, "p_cm": p_cm, "h_T": h_T,
+            "mass": float(plant.CalcTotalMass(context))}
 
 
 def _first_for_good(t: np.ndarray, ok: np.ndarray) -> float | None:
@@ -82,6 +88,13 @@ def scenario_gripper(traces: Traces) -> GripperConfig:
     if not traces.scenario_yaml:
         raise UsageError("these traces carry no scenario (written before ffdrake recorded it); rerun the scenario.")
     return yaml_load_typed(schema=Scenario, data=traces.scenario_yaml).gripper
+
+
+def rest_bounds(m: dict, k0: int) -> dict[str, float]:
+    """The bounds below which each part of the joined momentum `m` (joined_momentum) is at rest, sample k0 the
+    grasp: `P` max(DETUMBLED_REL |P(k0)|, mass REST_SPEED_M_S), `L_cm` DETUMBLED_REL |L_cm(k0)|."""
+    return {"P": max(DETUMBLED_REL * np.linalg.norm(m["P"][k0]), m["mass"] * REST_SPEED_M_S),
+            "L_cm": DETUMBLED_REL * np.linalg.norm(m["L_cm"][k0])}
 
 
 def phase_times(traces: Traces, gripper: GripperConfig | None = None,
@@ -110,9 +123,8 @@ def phase_times(traces: Traces, gripper: GripperConfig | None = None,
     after = t >= t_close
     k0 = int(np.argmax(after))
     rest = np.ones(len(t), bool)
-    for part in ("P", "L_cm"):
-        norm = np.linalg.norm(m[part], axis=1)
-        rest &= norm <= DETUMBLED_REL * (norm[k0] or 1.0)
+    for part, bound in rest_bounds(m, k0).items():
+        rest &= np.linalg.norm(m[part], axis=1) <= bound
     out["at rest"] = _first_for_good(t[after], rest[after])
     return out
 
@@ -162,10 +174,11 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
                       "momentum_at_grasp_angular_cm": float(np.linalg.norm(m["L_cm"][k0]))}
     if phases["at rest"] is not None:
         detumble["time_to_detumble_s"] = phases["at rest"] - t_close
+    bounds = rest_bounds(m, k0)
     for part, key in (("linear", "P"), ("angular", "L_cm")):
-        norm = np.linalg.norm(m[key][k0:], axis=1)
-        since = _first_for_good(t[k0:], norm <= DETUMBLED_REL * (norm[0] or 1.0))
+        since = _first_for_good(t[k0:], np.linalg.norm(m[key][k0:], axis=1) <= bounds[key])
         detumble[f"time_to_rest_{part}_s"] = None if since is None else since - t_close
+    detumble["final_speed_mm_s"] = float(1e3 * np.linalg.norm(m["P"][-1]) / m["mass"])  # the joined CoM's
     if "joined_momentum_est" in traces.signals:  # what the thrusters drove to zero, about To in T
         est = np.asarray(traces["joined_momentum_est"], float)[k0:]
         for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):

@@ -17,6 +17,7 @@ from ffdrake.errors import ScenarioError
 from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
 from ffdrake.scenario.stages import grasp_load_exceeded
+from ffdrake.capture_summary import DETUMBLED_REL, REST_SPEED_M_S, rest_bounds
 from ffdrake.conventions import cross
 from ffdrake.models import target_path
 from ffdrake.momentum_management import wrench_to_target
@@ -97,6 +98,18 @@ def test_joined_estimate_adds_the_thrust_and_forgets_its_angular_error_about_the
     np.testing.assert_allclose(h[:3], h0[:3], atol=1e-12)
     error = (h0[3:] + dL - cross(com, h0[:3] + dP)) - (h[3:] - cross(com, h[:3]))
     np.testing.assert_allclose(error, (1 - 1 / (rate * tau)) ** k * (dL - cross(com, dP)), atol=1e-9)
+
+
+@pytest.mark.parametrize("P0", [0.0, 5.0, 50.0])
+def test_rest_bounds_are_relative_with_a_speed_floor_for_the_linear_part(P0):
+    """|P| at rest below max(1 % of |P| at the grasp, the joined mass times REST_SPEED_M_S) (a nil momentum at the
+    grasp gives the floor, not 0); |L_cm| below 1 % of its value at the grasp."""
+    mass, k0 = 1200.0, 1
+    m = {"P": np.array([[9.0, 9.0, 9.0], [P0, 0.0, 0.0]]), "L_cm": np.array([[1.0, 0.0, 0.0], [0.0, 30.0, 40.0]]),
+         "mass": mass}
+    b = rest_bounds(m, k0)
+    assert b["P"] == max(DETUMBLED_REL * P0, mass * REST_SPEED_M_S) and b["P"] > 0
+    assert b["L_cm"] == pytest.approx(DETUMBLED_REL * 50.0)
 
 
 def test_grasp_load_check_names_the_limit_exceeded():

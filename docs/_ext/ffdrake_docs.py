@@ -607,6 +607,7 @@ def capture_markdown(summary: dict) -> str:
                 ("target filter at the grasp: G's position / attitude error [mm / deg]",
                  f"{_fmt(c.get('filter', {}).get('position_mm_at_grasp'))} / "
                  f"{_fmt(c.get('filter', {}).get('angle_deg_at_grasp'))}"),
+                ("the joined CoM's speed at the end [mm/s]", d.get("final_speed_mm_s")),
                 ("E's speed relative to G at the end [mm/s]", c.get("final_relative_speed_mm_s"))]
         out += ["", "| | |", "| --- | --- |"] + [f"| {k} | {_fmt(v)} |" for k, v in rows] + [""]
     return "\n".join(out) + "\n"
