@@ -149,6 +149,10 @@ def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> No
     for ji in plant.GetJointIndices(instance):
         j = plant.get_joint(ji)
         kinds.setdefault(j.type_name(), []).append(j.name())
+    if "prismatic" in kinds:
+        raise ModelError(f"model {path} has prismatic joints {kinds['prismatic']} (a gripper's fingers?); the "
+                         "controllers drive a chain of revolute joints: make each one fixed (URDF <joint "
+                         "type=\"fixed\">, SDF <joint type=\"fixed\">) or remove its link.")
     unsupported = {k: v for k, v in kinds.items() if k not in ("revolute", "weld", "quaternion_floating")}
     if unsupported:
         raise ModelError(f"model {path} has joints of unsupported types {unsupported}; only revolute and fixed "

@@ -420,10 +420,17 @@ def test_missing_ee_frame_is_refused():
 
 
 def test_unsupported_joint_type_is_refused():
-    text = SDF7.replace('name="joint2" type="revolute"', 'name="joint2" type="prismatic"')
+    text = SDF7.replace('name="joint2" type="revolute"', 'name="joint2" type="ball"')
     with pytest.raises(ModelError, match="unsupported types") as err:
         _load_text(text)
-    assert "prismatic" in str(err.value) and "joint2" in str(err.value)
+    assert "ball" in str(err.value) and "joint2" in str(err.value)
+
+
+def test_a_prismatic_joint_is_refused_naming_it_and_how_to_weld_it():
+    text = SDF7.replace('name="joint7" type="revolute"', 'name="joint7" type="prismatic"')
+    with pytest.raises(ModelError, match=r"prismatic joints \['joint7'\]") as err:
+        _load_text(text)
+    assert 'type="fixed"' in str(err.value) and len(str(err.value).splitlines()) == 1
 
 
 def test_error_for_model_text_does_not_blame_the_packaged_file():
