@@ -203,7 +203,7 @@ def plant_floor(*, duration_s: float, repeats: int) -> dict:
     samples = []
     for _ in range(repeats):
         b = DiagramBuilder()
-        ffp = add_free_floating_plant(b, s.model)
+        ffp = add_free_floating_plant(b, s.model, ee_frame=s.ee_frame)
         src = b.AddSystem(ConstantVectorSource(np.zeros(ffp.n)))
         zoh = b.AddSystem(ZeroOrderHold(1.0 / 2000.0, ffp.n))
         b.Connect(src.get_output_port(), zoh.get_input_port())

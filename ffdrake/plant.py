@@ -163,7 +163,8 @@ def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> No
                          "has 6 degrees of freedom).")
     if not plant.HasFrameNamed(ee_frame, instance):
         raise ModelError(f"model {path} has no frame named '{ee_frame}'; add <frame name=\"{ee_frame}\" "
-                         "attached_to=\"LAST_LINK\"> or name the end-effector frame.")
+                         "attached_to=\"LAST_LINK\"> or give the end-effector frame's name (a scenario's ee_frame: "
+                         "NAME, e.g. tool0).")
 
 
 def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | None = None) -> float:

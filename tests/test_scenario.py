@@ -176,3 +176,26 @@ def test_a_tumble_past_the_bound_ends_in_a_clean_non_finite_stop():
     assert stop_kind(tr.stop_reason) in ("non-finite", "error"), tr.stop_reason
     assert "NaN" in tr.stop_reason or "LinAlgError" in tr.stop_reason, tr.stop_reason
     assert tr.t_stop < s.duration_s
+
+
+def test_the_ee_frame_is_named_by_the_scenario(tmp_path):
+    """The packaged 7-DoF model with its EE frame renamed `tool0` (as a ROS arm names it): refused by default with a
+    line that names the frame and the scenario's `ee_frame`; with `ee_frame: tool0` its first 10 ms are those of the
+    packaged model bit for bit (the same frame under another name)."""
+    from ffdrake.errors import ModelError
+    from ffdrake.models import model_path
+
+    text = model_path("free_floating_7dof").read_text()
+    assert text.count('<frame name="ee"') == 1
+    path = tmp_path / "tool0.sdf"
+    path.write_text(text.replace('<frame name="ee"', '<frame name="tool0"'))
+    s = with_changes(load_scenario("paper_sec7"), duration_s=0.01)
+    with pytest.raises(ModelError, match="no frame named 'ee'.*ee_frame"):
+        build_diagram(with_changes(s, model=str(path)))
+    renamed = simulate(with_changes(s, model=str(path), ee_frame="tool0"), progress=False)
+    packaged = simulate(s, progress=False)
+    assert renamed.ee_frame == "tool0" and len(renamed.t) == len(packaged.t) > 1
+    np.testing.assert_array_equal(renamed["ee_position_error_norm"], packaged["ee_position_error_norm"])
+    np.testing.assert_array_equal(renamed.state, packaged.state)
+    with pytest.raises(ScenarioError, match="'ee_frame'"):
+        with_changes(s, ee_frame=" ")

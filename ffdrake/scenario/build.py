@@ -52,7 +52,8 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
     if target_model_text is not None and not s.target.model:
         raise ValueError("build_diagram: target_model_text needs a scenario with a target (target.model).")
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, s.model, target=s.target.model or None, target_text=target_model_text)
+    ffp = add_free_floating_plant(builder, s.model, ee_frame=s.ee_frame, target=s.target.model or None,
+                                  target_text=target_model_text)
     plant = ffp.plant
     plant.set_name("plant")
     start = scenario_start(s, controller_model_text=controller_model_text)

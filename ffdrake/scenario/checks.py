@@ -132,6 +132,8 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             model_path(getattr(s, key))
         except ModelError as exc:
             raise ScenarioError(f"scenario {source}: '{key}': {exc}") from None
+    if not s.ee_frame.strip():
+        _fail(source, "ee_frame", "is empty; give the name of the end-effector frame in the model (e.g. ee, tool0).")
     schemes = GetIntegrationSchemes()
     if s.integrator not in schemes:
         _fail(source, "integrator", f"is {s.integrator!r}; choose one of Drake's schemes {schemes}.")

@@ -271,6 +271,8 @@ class Scenario:
         model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
             file (in a scenario file, relative to that file's folder; load_scenario makes it absolute).
         controller_model: the same for the controller's and estimator's own model ("" = the plant's).
+        ee_frame: the name of the end-effector frame E in the model (and the controller's model): `ee` in the
+            packaged ones; a ROS arm's is often `tool0` or `flange`.
         q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
         base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
         base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
@@ -303,6 +305,7 @@ class Scenario:
 
     model: str = "free_floating_7dof"
     controller_model: str = ""
+    ee_frame: str = "ee"
     q0_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # deg
     qdot0_deg_s: list[float] = field(default_factory=list)  # deg/s
     base_linear_velocity_mm_s: list[float] = field(default_factory=lambda: [-2.0, 1.0, 53.0])  # mm/s

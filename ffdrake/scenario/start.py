@@ -101,12 +101,13 @@ def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str |
         raise ValueError("model_text overrides the controller's model; give which='controller'.")
     redundant = tuple(j - 1 for j in s.redundant_joints) or None
     name = s.model if which == "plant" else (s.controller_model or s.model)
-    return _robot_model(str(model_path(name).resolve()), model_text, redundant)
+    return _robot_model(str(model_path(name).resolve()), model_text, redundant, s.ee_frame)
 
 
 @functools.lru_cache(maxsize=32)
-def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None) -> dy.RobotModel:
-    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None,
+                 ee_frame: str) -> dy.RobotModel:
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame)
     return robot_model(ffp, redundant=redundant)
 
 
