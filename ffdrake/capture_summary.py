@@ -32,7 +32,7 @@ from ffdrake import layouts
 from ffdrake.dynamics import world_to_frame
 from ffdrake.metrics import error_norm
 from ffdrake.observer import log_so3
-from ffdrake.plant import add_free_floating_plant
+from ffdrake.plant import ModelOptions, add_free_floating_plant
 from ffdrake.errors import UsageError
 from ffdrake.scenario.schema import GripperConfig, Scenario
 from ffdrake.systems.common import pose_from_port
@@ -57,7 +57,8 @@ def joined_momentum(traces: Traces) -> dict:
     frame of the thrusters' integrated wrench), and `mass`, the two bodies' [kg]."""
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, model_text=traces.model_sdf, ee_frame=traces.ee_frame,
-                                  target_text=traces.target_sdf or None)
+                                  target_text=traces.target_sdf or None,
+                                  options=ModelOptions.from_json(traces.model_options))
     plant = ffp.plant
     context = plant.CreateDefaultContext()
     N = len(traces.t)

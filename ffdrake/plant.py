@@ -6,6 +6,8 @@ pose X_WB, the base body twist nu_b = [v_b; w_b] in B, q and qdot (`PaperState`)
 
 from __future__ import annotations
 
+import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree
@@ -31,6 +33,62 @@ DEFAULT_MODEL = "free_floating_7dof"
 DEFAULT_REDUNDANT = {7: (2,)}
 
 
+@dataclass(frozen=True)
+class ModelOptions:
+    """How a robot's model is added beyond its text, carried by its traces so that a replay adds it alike. Args:
+        packages: the packages its `package://` URIs name, (name, folder) pairs (a model file's own package,
+            found from its folder up, is added to them by add_free_floating_plant).
+        drop_world_weld: remove the model's weld of its root link to the world (a ROS arm's `world` link), so that
+            the root becomes the floating base.
+    """
+
+    packages: tuple[tuple[str, str], ...] = ()
+    drop_world_weld: bool = False
+
+    def to_json(self) -> str:
+        return json.dumps({"packages": [list(p) for p in self.packages], "drop_world_weld": self.drop_world_weld})
+
+    @staticmethod
+    def from_json(text: str) -> ModelOptions:
+        """The options of to_json's text ("" = the defaults)."""
+        if not text:
+            return ModelOptions()
+        d = json.loads(text)
+        return ModelOptions(packages=tuple((str(n), str(f)) for n, f in d["packages"]),
+                            drop_world_weld=bool(d["drop_world_weld"]))
+
+
+def own_package(path: Path) -> tuple[str, str] | None:
+    """(name, folder) of the package holding the model file `path`: the first package.xml from its folder up (its
+    <name>), or None."""
+    for folder in Path(path).resolve().parents:
+        xml = folder / "package.xml"
+        if xml.is_file():
+            try:
+                name = (ElementTree.parse(xml).getroot().findtext("name") or "").strip()
+            except ElementTree.ParseError:
+                name = ""
+            if not name:
+                raise ModelError(f"{xml} has no <name>; give the package's name in it (ROS package.xml format).")
+            return name, str(folder)
+    return None
+
+
+def _drop_world_weld(plant: MultibodyPlant, instance, path) -> None:
+    """Remove the weld of the model's root to the world, with a warning line; refuse a model without one."""
+    world = plant.world_body().index()
+    welds = [plant.get_joint(ji) for ji in plant.GetJointIndices(instance)
+             if plant.get_joint(ji).type_name() == "weld" and plant.get_joint(ji).parent_body().index() == world]
+    if not welds:
+        raise ModelError(f"model {path}: drop_world_weld is set but no joint welds the model to the world; remove "
+                         "the option.")
+    for joint in welds:
+        child = joint.child_body().name()
+        plant.RemoveJoint(joint)
+        warnings.warn(f"model {path}: removed the weld '{joint.name()}' of '{child}' to the world "
+                      f"(drop_world_weld); '{child}' floats.", stacklevel=3)
+
+
 @dataclass
 class FreeFloatingPlant:
     """A plant holding one free-floating robot. Args:
@@ -42,6 +100,8 @@ class FreeFloatingPlant:
         model_text: the model's text (SDF or URDF).
         target: the target's model instance (a second free body, the tumbling target), or None.
         target_text: the target's SDF text ("" without a target).
+        options: how the model was added (ModelOptions: its packages, with the model file's own, and the world
+            weld).
     """
 
     plant: MultibodyPlant
@@ -52,6 +112,7 @@ class FreeFloatingPlant:
     model_text: str
     target: ModelInstanceIndex | None = None
     target_text: str = ""
+    options: ModelOptions = ModelOptions()
 
     @property
     def n(self) -> int:
@@ -72,13 +133,16 @@ class FreeFloatingPlant:
 def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,
                             time_step: float = 0.0, ee_frame: str = EE_FRAME,
                             model_text: str | None = None, target: str | Path | None = None,
-                            target_text: str | None = None) -> FreeFloatingPlant:
+                            target_text: str | None = None, options: ModelOptions = ModelOptions()
+                            ) -> FreeFloatingPlant:
     """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
     the robot (a packaged model name, or an SDF or URDF file, see `ffdrake.models.model_path`; or `model_text`, SDF
     or URDF text told apart by its root element), set gravity to zero and finalize. `target` (a packaged target
     name or an SDF file, see `ffdrake.models.target_path`) adds the target as a second free body after the robot
     (so the robot's coordinates come first; its state is the robot's own port, `robot_state_port`); or
-    `target_text`, the target's SDF text.
+    `target_text`, the target's SDF text. `options` (ModelOptions): the packages the model's `package://` URIs
+    name (a model file's own package, the first package.xml from its folder up, is added) and the removal of a weld
+    to the world.
 
     Raises ModelError for a file that does not exist or does not parse, has no single floating base, has joints
     other than revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's
@@ -87,16 +151,31 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     path = model_path(model_file) if model_text is None else None
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
+    packages = dict(options.packages)
+    found = own_package(path) if path is not None else None
+    if found is not None:
+        packages.setdefault(*found)
+    options = ModelOptions(tuple(sorted(packages.items())), options.drop_world_weld)
+    parser = Parser(plant)
+    for name, folder in options.packages:
+        if not parser.package_map().Contains(name):
+            parser.package_map().Add(name, folder)
     try:
         if path is not None:  # the model's relative references resolve against its folder
             model_text = path.read_text()
-            (instance,) = add_models_from_file(Parser(plant), path)
+            (instance,) = add_models_from_file(parser, path)
         else:
-            (instance,) = Parser(plant).AddModelsFromString(model_text, _text_format(model_text))
+            (instance,) = parser.AddModelsFromString(model_text, _text_format(model_text))
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "unknown package" in first:
+            raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Give the package's "
+                             "folder (a scenario's packages: {NAME: FOLDER}) or put a package.xml at its root "
+                             "above the model file.") from None
         raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Fix the SDF or URDF (it must "
                          "hold one model).") from None
+    if options.drop_world_weld:
+        _drop_world_weld(plant, instance, path or "<model text>")
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
                 for k in range(plant.num_actuators())}
@@ -121,7 +200,7 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     if B.shape[1] and not np.array_equal(B[6:6 + B.shape[1], :], np.eye(B.shape[1])):
         raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
     return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text,
-                             target_instance, target_text or "")
+                             target_instance, target_text or "", options)
 
 
 def _text_format(text: str) -> str:

@@ -149,9 +149,10 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when the state becomes
     non-finite, when one of `stop_conditions` holds (in their order) or one of the stages' (Setup.stop_checks, e.g.
     the gripper's load limits), when sigma_min(Jhat_m) of the plant falls below sigma_0 (the arm leaves the region Q
-    of (32)), or when the integrator or a controller fails (the traces up to then are kept). The conditions are checked every STOP_CHECK_PERIOD_S of simulated time once sigma_min is
-    within STOP_CHECK_FAR_FACTOR of sigma_0, every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes
-    the controller raise, which stops too), and at least every period_s of each of `stop_conditions`.
+    of (32)), or when the integrator or a controller fails (the traces up to then are kept). The conditions are
+    checked every STOP_CHECK_PERIOD_S of simulated time once sigma_min is within STOP_CHECK_FAR_FACTOR of sigma_0,
+    every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops
+    too), and at least every period_s of each of `stop_conditions`.
     on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples).
     `controller_model_text`, `target_model_text`: as build_diagram takes them (ignored with `setup`)."""
     st = setup or build_diagram(scenario, controller_model_text=controller_model_text,
@@ -230,4 +231,4 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
         signals=signals, target_sdf=st.ffp.target_text,
         grasp_frame=st.scenario.target.grasp_frame if st.ffp.target is not None else "",
-        scenario_yaml=yaml_dump_typed(st.scenario))
+        scenario_yaml=yaml_dump_typed(st.scenario), model_options=st.ffp.options.to_json())

@@ -13,7 +13,7 @@ from ffdrake.layouts import TARGET_STATE, Layout, plant_state, plant_state_with_
 
 _GIVE = "give an .npz written by `ffdrake run` or `ffdrake reproduce` (Traces.save)."
 _META = ("t", "state", "state_names", "X_WT", "model_sdf", "ee_frame", "controller", "stop_reason", "t_stop")
-_OPTIONAL = ("target_sdf", "grasp_frame", "scenario_yaml")  # written since they exist; older traces load without
+_OPTIONAL = ("target_sdf", "grasp_frame", "scenario_yaml", "model_options")  # older traces load without them
 
 
 @dataclass
@@ -31,6 +31,8 @@ class Traces:
             a target, `state` is the state of a plant holding the robot and then the target (Drake's order, robot
             first: load model_sdf, then target_sdf, into one plant); `robot_state` is the robot's part.
         scenario_yaml: the scenario as run, every field (pydrake's yaml_dump_typed; "" in older traces).
+        model_options: how model_sdf is added to a plant (plant.ModelOptions.to_json: its packages and the world
+            weld; "" = the defaults).
     """
 
     t: np.ndarray
@@ -46,6 +48,7 @@ class Traces:
     target_sdf: str = ""
     grasp_frame: str = ""
     scenario_yaml: str = ""
+    model_options: str = ""
 
     def _with_target(self) -> Layout:
         """The layout of `state` with a target (layouts.plant_state_with_target), its n read from the width."""
@@ -84,7 +87,8 @@ class Traces:
             model_sdf=np.array(self.model_sdf), ee_frame=np.array(self.ee_frame),
             controller=np.array(self.controller), stop_reason=np.array(self.stop_reason),
             t_stop=np.array(self.t_stop), target_sdf=np.array(self.target_sdf),
-            grasp_frame=np.array(self.grasp_frame), scenario_yaml=np.array(self.scenario_yaml), **self.signals)
+            grasp_frame=np.array(self.grasp_frame), scenario_yaml=np.array(self.scenario_yaml),
+            model_options=np.array(self.model_options), **self.signals)
         return path
 
     @staticmethod
@@ -108,7 +112,8 @@ class Traces:
             X_WT=d.pop("X_WT"), model_sdf=str(d.pop("model_sdf")), ee_frame=str(d.pop("ee_frame")),
             controller=str(d.pop("controller")), stop_reason=str(d.pop("stop_reason")),
             t_stop=float(d.pop("t_stop")), target_sdf=str(d.pop("target_sdf", "")),
-            grasp_frame=str(d.pop("grasp_frame", "")), scenario_yaml=str(d.pop("scenario_yaml", "")), signals=d)
+            grasp_frame=str(d.pop("grasp_frame", "")), scenario_yaml=str(d.pop("scenario_yaml", "")),
+            model_options=str(d.pop("model_options", "")), signals=d)
 
     def at(self, t: float) -> dict[str, np.ndarray]:
         """The signals at the last sample not after t."""

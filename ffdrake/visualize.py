@@ -30,7 +30,7 @@ from ffdrake import layouts
 from ffdrake.capture_summary import PHASES, phase_times
 from ffdrake.errors import VisualizeError
 from ffdrake.conventions import rotation_from_quaternion
-from ffdrake.plant import add_free_floating_plant
+from ffdrake.plant import ModelOptions, add_free_floating_plant
 from ffdrake.thrusters import ThrusterLayout, faces12
 from ffdrake.traces import Traces
 
@@ -136,11 +136,13 @@ class _ReplayPlant:
 
 
 def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix: str = "robot",
-                  target_sdf: str = "") -> _ReplayPlant:
-    """A plant of the SDF (its visual geometry), and of the target's SDF if any (a tumbling target: its state follows
-    the robot's in Traces.state), with its SceneGraph and, given `meshcat`, a MeshcatVisualizer."""
+                  target_sdf: str = "", options: ModelOptions = ModelOptions()) -> _ReplayPlant:
+    """A plant of the SDF (its visual geometry, its meshes found through the packages of `options`), and of the
+    target's SDF if any (a tumbling target: its state follows the robot's in Traces.state), with its SceneGraph and,
+    given `meshcat`, a MeshcatVisualizer."""
     builder = DiagramBuilder()
-    ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame, target_text=target_sdf or None)
+    ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame, target_text=target_sdf or None,
+                                  options=options)
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, ffp.scene_graph, meshcat, MeshcatVisualizerParams(prefix=prefix))
     diagram = builder.Build()
@@ -268,7 +270,8 @@ def record_replay(traces: Traces, meshcat: Meshcat, *, fps: float = REPLAY_FPS, 
         raise VisualizeError("the traces hold no samples; nothing to replay.")
     layout = _thruster_layout(traces, thrusters)
     _clear(meshcat)
-    rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix, traces.target_sdf)
+    rp = _replay_plant(traces.model_sdf, traces.ee_frame, meshcat, prefix, traces.target_sdf,
+                       ModelOptions.from_json(traces.model_options))
     ee, base, bodies = paths_from_states(rp, traces.state)
     X_WT = RigidTransform(np.asarray(traces.X_WT))
     draw_triad(meshcat, f"{SCENE}/target", X_WT)
@@ -340,10 +343,11 @@ def save_replay_html(traces: Traces | str | Path, path: str | Path, meshcat: Mes
     return path
 
 
-def show_pose(meshcat: Meshcat, model_sdf: str, ee_frame: str, x: np.ndarray, X_WT: RigidTransform) -> None:
+def show_pose(meshcat: Meshcat, model_sdf: str, ee_frame: str, x: np.ndarray, X_WT: RigidTransform,
+              options: ModelOptions = ModelOptions()) -> None:
     """Show one plant state and the target (no animation): what the live view shows before a run is done."""
     _clear(meshcat)
-    rp = _replay_plant(model_sdf, ee_frame, meshcat)
+    rp = _replay_plant(model_sdf, ee_frame, meshcat, options=options)
     _, _, bodies = paths_from_states(rp, np.asarray(x)[None, :])
     draw_triad(meshcat, f"{SCENE}/target", X_WT)
     _set_camera(meshcat, np.vstack([bodies, X_WT.translation()[None, :]]))
@@ -378,7 +382,7 @@ def serve_folder(folder: str | Path, *, port: int | None = DEFAULT_PORT, host: s
     if initial is not None:
         from ffdrake.scenario import build_diagram, load_scenario
         st = build_diagram(load_scenario(initial))
-        show_pose(meshcat, st.ffp.model_file.read_text(), st.ffp.ee_frame, st.x0, st.X_WT)
+        show_pose(meshcat, st.ffp.model_text, st.ffp.ee_frame, st.x0, st.X_WT, st.ffp.options)
     emit(url=url)
     while True:
         for name, mtime in sorted(_npz_mtimes(folder).items(), key=lambda kv: kv[1]):

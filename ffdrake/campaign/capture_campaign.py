@@ -39,7 +39,7 @@ from ffdrake.campaign.summary import finish_campaign
 from ffdrake.capture_summary import DETUMBLED_REL, capture_summary
 from ffdrake.errors import CampaignError
 from ffdrake.models import target_path
-from ffdrake.plant import add_free_floating_plant
+from ffdrake.plant import ModelOptions, add_free_floating_plant
 from ffdrake.plots import pyplot
 from ffdrake.scenario import Scenario, with_changes
 from ffdrake.scenario.start import detumble_torque_limits
@@ -152,7 +152,8 @@ def summarize_capture(traces: Traces, task: MemberTask) -> dict:
     sample), and target_moments (the plant target's principal-moment factors; ones for the nominal response)."""
     s = task.scenario
     out = capture_summary(traces, s.gripper, isp_s=s.thrusters.isp_s)
-    ffp = add_free_floating_plant(DiagramBuilder(), model_text=traces.model_sdf, ee_frame=traces.ee_frame)
+    ffp = add_free_floating_plant(DiagramBuilder(), model_text=traces.model_sdf, ee_frame=traces.ee_frame,
+                                  options=ModelOptions.from_json(traces.model_options))
     out["joint_torque_limit_Nm"] = [float(x) for x in detumble_torque_limits(s, joint_torque_limits(ffp))]
     thrust = np.asarray(traces["thrust"], float) if "thrust" in traces.signals else np.zeros((1, 0))
     out["thrust_saturated_at_end"] = bool(len(thrust) and thrust.shape[1]

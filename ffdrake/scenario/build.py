@@ -12,7 +12,7 @@ from ffdrake.plant import FreeFloatingPlant, add_free_floating_plant, paper_stat
 from ffdrake.scenario.checks import check_capture, check_sampling, check_start, validate
 from ffdrake.scenario.schema import Scenario
 from ffdrake.scenario.stages import Wiring, check_hold_state, run_stages
-from ffdrake.scenario.start import initial_target_state, scenario_start
+from ffdrake.scenario.start import initial_target_state, model_options, scenario_start
 from ffdrake.target import TargetBody
 
 
@@ -53,7 +53,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
         raise ValueError("build_diagram: target_model_text needs a scenario with a target (target.model).")
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, s.model, ee_frame=s.ee_frame, target=s.target.model or None,
-                                  target_text=target_model_text)
+                                  target_text=target_model_text, options=model_options(s))
     plant = ffp.plant
     plant.set_name("plant")
     start = scenario_start(s, controller_model_text=controller_model_text)

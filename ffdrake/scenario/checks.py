@@ -3,6 +3,7 @@ the stability of the sampled loop (the control rate against the damping, the cam
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -132,6 +133,10 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
             model_path(getattr(s, key))
         except ModelError as exc:
             raise ScenarioError(f"scenario {source}: '{key}': {exc}") from None
+    for name, folder in s.packages.items():
+        if not Path(folder).is_dir():
+            _fail(source, f"packages.{name}", f"is {folder}, not a folder; give the package's folder (relative to the "
+                  "scenario file).")
     if not s.ee_frame.strip():
         _fail(source, "ee_frame", "is empty; give the name of the end-effector frame in the model (e.g. ee, tool0).")
     schemes = GetIntegrationSchemes()

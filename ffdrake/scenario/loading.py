@@ -31,6 +31,7 @@ def load_scenario(path: str | Path) -> Scenario:
     for key in MODEL_KEYS:
         setattr(scenario, key, absolute_model(getattr(scenario, key), p.parent))
     scenario.target.model = absolute_model(scenario.target.model, p.parent)
+    scenario.packages = {name: str((p.parent / folder).resolve()) for name, folder in scenario.packages.items()}
     validate(scenario, source=str(p))
     return scenario
 

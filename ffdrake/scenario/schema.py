@@ -273,6 +273,11 @@ class Scenario:
         controller_model: the same for the controller's and estimator's own model ("" = the plant's).
         ee_frame: the name of the end-effector frame E in the model (and the controller's model): `ee` in the
             packaged ones; a ROS arm's is often `tool0` or `flange`.
+        packages: the folders of the packages the model's `package://` URIs name, {name: folder} (relative to the
+            scenario file's folder); a model file's own package (the first package.xml from its folder up) needs
+            none.
+        drop_world_weld: remove the model's weld of its root link to the world (a ROS URDF's `world` link), so that
+            the root floats (a warning line says so).
         q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
         base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
         base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
@@ -306,6 +311,8 @@ class Scenario:
     model: str = "free_floating_7dof"
     controller_model: str = ""
     ee_frame: str = "ee"
+    packages: dict[str, str] = field(default_factory=dict)
+    drop_world_weld: bool = False
     q0_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # deg
     qdot0_deg_s: list[float] = field(default_factory=list)  # deg/s
     base_linear_velocity_mm_s: list[float] = field(default_factory=lambda: [-2.0, 1.0, 53.0])  # mm/s

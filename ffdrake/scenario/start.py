@@ -17,7 +17,8 @@ from ffdrake.models import model_path, target_path
 from ffdrake.navigation import Settings as NavigationSettings
 from ffdrake.observer import Settings
 from ffdrake.target_filter import Settings as TargetFilterSettings
-from ffdrake.plant import PaperState, X_TB_from_world, add_free_floating_plant, base_cube_side, robot_model
+from ffdrake.plant import (ModelOptions, PaperState, X_TB_from_world, add_free_floating_plant, base_cube_side,
+                           robot_model)
 from ffdrake.scenario.schema import Scenario
 from ffdrake.target import TargetBody, start_state, target_body
 from ffdrake.thrusters import ThrusterLayout, layout_named
@@ -101,13 +102,19 @@ def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str |
         raise ValueError("model_text overrides the controller's model; give which='controller'.")
     redundant = tuple(j - 1 for j in s.redundant_joints) or None
     name = s.model if which == "plant" else (s.controller_model or s.model)
-    return _robot_model(str(model_path(name).resolve()), model_text, redundant, s.ee_frame)
+    return _robot_model(str(model_path(name).resolve()), model_text, redundant, s.ee_frame, model_options(s))
+
+
+def model_options(s: Scenario) -> ModelOptions:
+    """How the scenario's model is added (its packages, the world weld): plant.ModelOptions."""
+    return ModelOptions(packages=tuple(sorted(s.packages.items())), drop_world_weld=s.drop_world_weld)
 
 
 @functools.lru_cache(maxsize=32)
 def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None,
-                 ee_frame: str) -> dy.RobotModel:
-    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame)
+                 ee_frame: str, options: ModelOptions) -> dy.RobotModel:
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame,
+                                  options=options)
     return robot_model(ffp, redundant=redundant)
 
 
