@@ -231,4 +231,4 @@ def collect(st: Setup, simulator: Simulator, stop_reason: str) -> Traces:
         controller=st.scenario.controller, stop_reason=stop_reason, t_stop=float(context.get_time()),
         signals=signals, target_sdf=st.ffp.target_text,
         grasp_frame=st.scenario.target.grasp_frame if st.ffp.target is not None else "",
-        scenario_yaml=yaml_dump_typed(st.scenario))
+        scenario_yaml=yaml_dump_typed(st.scenario), model_options=st.ffp.options.to_json())
