@@ -59,17 +59,17 @@ class ModelOptions:
 
 
 def own_package(path: Path) -> tuple[str, str] | None:
-    """(name, folder) of the package holding the model file `path`: the first package.xml from its folder up (its
-    <name>), or None."""
+    """(name, folder) of the package holding the model file `path`: the first package.xml with a <name> from its
+    folder up (one without, or that does not parse, is some other tool's file and passed over), or None."""
     for folder in Path(path).resolve().parents:
         xml = folder / "package.xml"
-        if xml.is_file():
-            try:
-                name = (ElementTree.parse(xml).getroot().findtext("name") or "").strip()
-            except ElementTree.ParseError:
-                name = ""
-            if not name:
-                raise ModelError(f"{xml} has no <name>; give the package's name in it (ROS package.xml format).")
+        if not xml.is_file():
+            continue
+        try:
+            name = (ElementTree.parse(xml).getroot().findtext("name") or "").strip()
+        except ElementTree.ParseError:
+            continue
+        if name:
             return name, str(folder)
     return None
 

@@ -146,3 +146,12 @@ def test_drop_world_weld_on_a_model_without_one_is_refused():
 def test_a_package_folder_that_does_not_exist_is_refused_naming_it(tmp_path):
     with pytest.raises(ScenarioError, match=f"'packages.{PACKAGE}'"):
         with_changes(load_scenario("paper_sec7_6dof"), packages={PACKAGE: str(tmp_path / "nowhere")})
+
+
+def test_the_own_package_is_the_first_package_xml_with_a_name_above_the_file(ros_package):
+    """A package.xml without a <name> (another tool's) between the file and its package is passed over."""
+    from ffdrake.plant import own_package
+
+    (ros_package.parent / "package.xml").write_text("<package><version>1</version></package>")
+    assert own_package(ros_package) == (PACKAGE, str(ros_package.parent.parent))
+    assert own_package(ros_package.parent.parent.parent / "x.urdf") is None  # outside the package: none above
