@@ -48,6 +48,20 @@ SCENARIO_COMMANDS = ("compare", "diagram", "montecarlo", "run", "singularity", "
 CAMPAIGN_COMMANDS = ("compare", "montecarlo")
 
 
+@pytest.fixture(scope="module", autouse=True)
+def every_module_imported():
+    """Every ffdrake module imported before anything is patched: a module first imported while a function is patched
+    (a command's lazy `from ffdrake.report import ...`, whose `from ffdrake.visualize import save_replay_html` binds
+    the name) would keep the fake for the tests that run after these in the same process."""
+    import importlib
+    import pkgutil
+
+    import ffdrake
+
+    for info in pkgutil.walk_packages(ffdrake.__path__, "ffdrake."):
+        importlib.import_module(info.name)
+
+
 @pytest.fixture(autouse=True)
 def nothing_runs(monkeypatch):
     import importlib
