@@ -76,6 +76,11 @@ def joined_momentum(traces: Traces) -> dict:
             "mass": float(plant.CalcTotalMass(context))}
 
 
+def _relative(value: float, reference: float) -> float:
+    """value / reference, or value itself where the reference is nil."""
+    return float(value / (reference or 1.0))
+
+
 def _first_for_good(t: np.ndarray, ok: np.ndarray) -> float | None:
     """The first time from which `ok` holds at every later sample (None if it does not hold at the end)."""
     if not len(ok) or not ok[-1]:
@@ -169,25 +174,24 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
         else np.zeros_like(m["h_T"])
     unexplained = (m["h_T"][kb] - m["h_T"][ka]) - (thrust[kb] - thrust[ka])
     for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
-        out["grasp"][f"momentum_balance_{part}_rel"] = float(np.linalg.norm(unexplained[sl])
-                                                             / (np.linalg.norm(m["h_T"][ka][sl]) or 1.0))
+        out["grasp"][f"momentum_balance_{part}_rel"] = _relative(np.linalg.norm(unexplained[sl]),
+                                                                 np.linalg.norm(m["h_T"][ka][sl]))
     detumble: dict = {"momentum_at_grasp_linear": float(np.linalg.norm(m["P"][k0])),
                       "momentum_at_grasp_angular_cm": float(np.linalg.norm(m["L_cm"][k0]))}
     if phases["at rest"] is not None:
         detumble["time_to_detumble_s"] = phases["at rest"] - t_close
     bounds = rest_bounds(m, k0)
     for part, key in (("linear", "P"), ("angular", "L_cm")):
-        since = _first_for_good(t[k0:], np.linalg.norm(m[key][k0:], axis=1) <= bounds[key])
+        norm = np.linalg.norm(m[key][k0:], axis=1)
+        since = _first_for_good(t[k0:], norm <= bounds[key])
         detumble[f"time_to_rest_{part}_s"] = None if since is None else since - t_close
+        detumble[f"momentum_left_{part}_rel"] = _relative(norm[-1], norm[0])
     detumble["final_speed_mm_s"] = float(1e3 * np.linalg.norm(m["P"][-1]) / m["mass"])  # the joined CoM's
     if "joined_momentum_est" in traces.signals:  # what the thrusters drove to zero, about To in T
         est = np.asarray(traces["joined_momentum_est"], float)[k0:]
         for part, sl in (("linear", slice(0, 3)), ("angular", slice(3, 6))):
             norm = np.linalg.norm(est[:, sl], axis=1)
-            detumble[f"estimate_left_{part}_rel"] = float(norm[-1] / (norm[0] or 1.0))
-    detumble["momentum_left_linear_rel"] = float(np.linalg.norm(m["P"][-1]) / (np.linalg.norm(m["P"][k0]) or 1.0))
-    detumble["momentum_left_angular_rel"] = float(np.linalg.norm(m["L_cm"][-1])
-                                                  / (np.linalg.norm(m["L_cm"][k0]) or 1.0))
+            detumble[f"estimate_left_{part}_rel"] = _relative(norm[-1], norm[0])
     tau = np.asarray(traces["tau"], float)[k0:]
     detumble["peak_joint_torque_Nm"] = [float(x) for x in np.abs(tau).max(axis=0)]
     q = np.asarray(traces["q"], float)
@@ -198,8 +202,8 @@ def capture_summary(traces: Traces, gripper: GripperConfig, *, isp_s: float = 22
         impulse = np.asarray(traces["thruster_impulse"], float)
         change = m["h_T"][k0:] - m["h_T"][k0]
         given = thrust[k0:] - thrust[k0]
-        detumble["momentum_balance_rel"] = float(np.linalg.norm(change - given, axis=1).max()
-                                                 / (np.linalg.norm(m["h_T"][k0]) or 1.0))
+        detumble["momentum_balance_rel"] = _relative(np.linalg.norm(change - given, axis=1).max(),
+                                                     np.linalg.norm(m["h_T"][k0]))
         after = float((impulse[-1] - impulse[k0]).sum())
         detumble["impulse_Ns"], detumble["propellant_kg"] = after, propellant_mass(after, isp_s)
     out["detumble"] = detumble
