@@ -304,9 +304,8 @@ def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
     """The target's momentum about Wo in W (target.momentum_W) from its Drake state."""
     f = layouts.TARGET_STATE.unpack(np.asarray(x_target))
     R = rotation_from_quaternion(f["target_quaternion"])
-    w = f["target_angular_velocity"]
-    return momentum_W(body, R, R.T @ w, f["target_position"] + R @ body.com_B,
-                      f["target_linear_velocity"] + np.cross(w, R @ body.com_B))
+    w, c_W = f["target_angular_velocity"], R @ body.com_B
+    return momentum_W(body, R, R.T @ w, f["target_position"] + c_W, f["target_linear_velocity"] + np.cross(w, c_W))
 
 
 class TrackingTruthMonitor(Diagram):
