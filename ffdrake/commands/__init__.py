@@ -4,6 +4,7 @@ call them before anything runs (scenario files are checked by ffdrake.scenario.l
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,6 +22,19 @@ def checked_option(option: str, check, value):
         return check(value)
     except ValueError as exc:
         raise UsageError(f"{option}: {exc}") from None
+
+
+def add_output_arguments(p) -> None:
+    """--json and --quiet, the same for every command that runs something."""
+    p.add_argument("--json", action="store_true",
+                   help="print the machine-readable summary (one JSON line) instead of the table")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def print_result(args, text: str, machine: dict) -> None:
+    """A command's result on stdout: `text` (rounded numbers with units, aligned), or with --json the `machine`
+    summary as one JSON line."""
+    print(json.dumps(machine) if getattr(args, "json", False) else text)
 
 
 def _writable_folder(folder: Path, option: str, given: Path) -> None:
