@@ -19,6 +19,7 @@ made here, written into every generated SDF as comments:
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -32,7 +33,10 @@ from ffdrake.errors import ModelError
 PACKAGED_MODELS = "ffdrake.sdf"
 # Where write_models writes in a source checkout (the generator's output, committed); never read at run time.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models" / "sdf"
-MODEL_SUFFIXES = (".sdf", ".urdf")  # the model files Drake's parser reads by suffix: SDFormat and URDF
+# The model files Drake's parser reads, by suffix: SDFormat, URDF and model directives (.dmd.yaml, or any .yaml
+# whose top level is `directives:`), with their names as said to the user.
+MODEL_FORMATS = ((".sdf", "SDF (.sdf)"), (".urdf", "URDF (.urdf)"), (".yaml", "model directives (.dmd.yaml)"))
+MODEL_SUFFIXES = tuple(suffix for suffix, _ in MODEL_FORMATS)
 
 
 @dataclass(frozen=True)
@@ -314,7 +318,7 @@ def packaged_targets() -> dict[str, Path]:
 def target_path(target: str | Path = "target_satellite") -> Path:
     """The file of a target model: a packaged target by name (`target_satellite`), or the path of an SDF file (as
     model_path). Raises ModelError for an unknown name, another format or a file that does not exist."""
-    return _model_file(target, packaged_targets(), "target", (".sdf",))
+    return _model_file(target, packaged_targets(), "target", MODEL_FORMATS[:1])
 
 
 def is_model_name(model: str | Path) -> bool:
@@ -333,10 +337,20 @@ def absolute_model(model: str, base: str | Path) -> str:
 
 def model_path(model: str | Path = "free_floating_7dof") -> Path:
     """The file of a model: a packaged model by name (`free_floating_7dof`, `free_floating_6dof`), or the path of
-    an SDF or URDF file (a relative one is taken from the current directory; load_scenario has already made a
-    scenario file's paths absolute against its folder). Raises ModelError for an unknown name, another format or
-    a file that does not exist."""
-    return _model_file(model, packaged_models(), "model", MODEL_SUFFIXES)
+    an SDF, URDF or model directives file (a relative one is taken from the current directory; load_scenario has
+    already made a scenario file's paths absolute against its folder). Raises ModelError for an unknown name,
+    another format, a YAML file that is not model directives or a file that does not exist."""
+    path = _model_file(model, packaged_models(), "model", MODEL_FORMATS)
+    if path.suffix == ".yaml" and not is_directives(path.read_text()):
+        raise ModelError(f"model file {path} is YAML without a top-level `directives:` list, so not Drake model "
+                         "directives; give a model directives file (directives: [add_model: ..., add_weld: ...]) or "
+                         "an SDF or URDF file.")
+    return path
+
+
+def is_directives(text: str) -> bool:
+    """Whether model text is Drake model directives: YAML whose top level holds `directives:`."""
+    return re.search(r"^directives\s*:", text, re.MULTILINE) is not None
 
 
 # What in a model's text refers to another file (SDF <uri>, URDF filename="..."), resolved against the file's folder.
@@ -352,11 +366,13 @@ def add_models_from_file(parser, path: Path) -> list:
     return parser.AddModelsFromString(text, path.suffix.lstrip("."))
 
 
-def _model_file(model: str | Path, packaged: dict[str, Path], what: str, suffixes: tuple[str, ...]) -> Path:
-    """The file of a packaged `what` (model or target) named `model`, or the file at the path `model`."""
-    kinds = [s.strip(".").upper() for s in suffixes]  # SDF (.sdf), URDF (.urdf)
-    named = [f"{k} ({s})" for k, s in zip(kinds, suffixes)]
-    is_not = f"neither {named[0]} nor {named[1]}" if len(named) == 2 else f"not {named[0]}"
+def _model_file(model: str | Path, packaged: dict[str, Path], what: str, formats: tuple[tuple[str, str], ...]
+                ) -> Path:
+    """The file of a packaged `what` (model or target) named `model`, or the file at the path `model` whose suffix
+    is one of `formats` ((suffix, name) pairs)."""
+    suffixes = [suffix for suffix, _ in formats]
+    named = [name for _, name in formats]
+    is_not = f"neither {' nor '.join(named)}" if len(named) > 1 else f"not {named[0]}"
     if is_model_name(model):
         if str(model) not in packaged:
             raise ModelError(f"no packaged {what} named '{model}' (packaged: {', '.join(packaged)}); to load a file, "
@@ -366,7 +382,7 @@ def _model_file(model: str | Path, packaged: dict[str, Path], what: str, suffixe
     if path.suffix not in suffixes:
         raise ModelError(f"{what} file {path} is {is_not}; give such a file or a packaged {what} name.")
     if not path.is_file():
-        raise ModelError(f"{what} file {path} does not exist; give an existing {' or '.join(kinds)} file or a "
+        raise ModelError(f"{what} file {path} does not exist; give an existing {' or '.join(named)} file or a "
                          f"packaged {what} name ({', '.join(packaged)}).")
     return path
 

@@ -1,11 +1,14 @@
 """The MultibodyPlant of a free-floating robot, and its state in the paper's terms.
 
-Drake's plant state is x = [quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot]. The paper's state is the base
-pose X_WB, the base body twist nu_b = [v_b; w_b] in B, q and qdot (`PaperState`).
+The robot's Drake state is x = [quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot] (Drake's velocities: angular
+first, in W). The paper's state is the base pose X_WB, the base body twist nu_b = [v_b; w_b] in B, q and qdot
+(`PaperState`). The robot is one model (SDF, URDF) or several (Drake model directives: a base and an arm welded
+to it), added before anything else, so its coordinates lead the plant's positions and velocities.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from dataclasses import dataclass
@@ -14,23 +17,26 @@ from xml.etree import ElementTree
 
 import numpy as np
 from pydrake.geometry import Box
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.parsing import Parser
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.parsing import LoadModelDirectivesFromString, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
-from pydrake.systems.framework import Context, DiagramBuilder
+from pydrake.multibody.tree import FixedOffsetFrame, Frame, JointActuatorIndex, ModelInstanceIndex
+from pydrake.systems.framework import Context, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import Selector, SelectorParams
 
 from ffdrake import layouts
 from ffdrake.conventions import (drake_to_paper_velocity, paper_to_drake_velocity, quaternion_wxyz_normalized,
                                  rotation_from_quaternion)
 from ffdrake.dynamics import ChainBody, RobotModel
 from ffdrake.errors import ModelError
-from ffdrake.models import EE_FRAME, add_models_from_file, model_path, target_path
+from ffdrake.models import EE_FRAME, add_models_from_file, is_directives, model_path, target_path
 
 DEFAULT_MODEL = "free_floating_7dof"
 # Joint 3 (the roll joint between the two long links) as the redundant column of footnote 3 for the 7-DoF robot:
 # with joints 2, 4 or 6 T_s is ill-conditioned at the paper's q(0) (cond 2e4-6e4 against 3e3 for joint 3).
 DEFAULT_REDUNDANT = {7: (2,)}
+DIRECTIVES = "dmd.yaml"  # Drake's file type of model directives
+EE_OFFSET_SUFFIX = "_offset"  # the frame ee_offset adds on the named EE frame: <name>_offset
 
 
 @dataclass(frozen=True)
@@ -38,24 +44,44 @@ class ModelOptions:
     """How a robot's model is added beyond its text, carried by its traces so that a replay adds it alike. Args:
         packages: the packages its `package://` URIs name, (name, folder) pairs (a model file's own package,
             found from its folder up, is added to them by add_free_floating_plant).
-        drop_world_weld: remove the model's weld of its root link to the world (a ROS arm's `world` link), so that
-            the root becomes the floating base.
+        drop_world_weld: remove the model's welds of its root links to the world (a ROS arm's `world` link), so that
+            the root becomes the floating base or, in model directives, can be welded to the base (each model's
+            welds to the world, as its file gives them; an `add_weld` to the world is removed too).
+        ee_offset: the pose X_CE of the end-effector frame E in the named frame C (the model's ee_frame), as
+            (x, y, z [m], roll, pitch, yaw [deg]) (Drake's RollPitchYaw: R = Rz(yaw) Ry(pitch) Rx(roll)); E is then
+            the frame `<ee_frame>_offset` that add_free_floating_plant adds on C. None: E is C.
     """
 
     packages: tuple[tuple[str, str], ...] = ()
     drop_world_weld: bool = False
+    ee_offset: tuple[float, float, float, float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.ee_offset is not None:
+            offset = tuple(float(v) for v in self.ee_offset)
+            if len(offset) != 6 or not np.all(np.isfinite(offset)):
+                raise ValueError(f"ModelOptions: ee_offset = {self.ee_offset}; give six finite numbers (x, y, z [m], "
+                                 "roll, pitch, yaw [deg]).")
+            object.__setattr__(self, "ee_offset", offset)
+
+    def X_CE(self) -> RigidTransform:
+        """The pose of E in the named EE frame C (identity without ee_offset)."""
+        if self.ee_offset is None:
+            return RigidTransform()
+        return RigidTransform(RollPitchYaw(np.radians(self.ee_offset[3:])), np.array(self.ee_offset[:3]))
 
     def to_json(self) -> str:
-        return json.dumps({"packages": [list(p) for p in self.packages], "drop_world_weld": self.drop_world_weld})
+        return json.dumps({"packages": [list(p) for p in self.packages], "drop_world_weld": self.drop_world_weld,
+                           "ee_offset": None if self.ee_offset is None else list(self.ee_offset)})
 
     @staticmethod
     def from_json(text: str) -> ModelOptions:
-        """The options of to_json's text ("" = the defaults)."""
+        """The options of to_json's text ("" = the defaults; a text without ee_offset: none)."""
         if not text:
             return ModelOptions()
         d = json.loads(text)
         return ModelOptions(packages=tuple((str(n), str(f)) for n, f in d["packages"]),
-                            drop_world_weld=bool(d["drop_world_weld"]))
+                            drop_world_weld=bool(d["drop_world_weld"]), ee_offset=d.get("ee_offset"))
 
 
 def own_package(path: Path) -> tuple[str, str] | None:
@@ -74,10 +100,10 @@ def own_package(path: Path) -> tuple[str, str] | None:
     return None
 
 
-def _drop_world_weld(plant: MultibodyPlant, instance, path) -> None:
-    """Remove the weld of the model's root to the world, with a warning line; refuse a model without one."""
+def _drop_world_weld(plant: MultibodyPlant, instances, path) -> None:
+    """Remove the welds of the models' roots to the world, with a warning line each; refuse models without one."""
     world = plant.world_body().index()
-    welds = [plant.get_joint(ji) for ji in plant.GetJointIndices(instance)
+    welds = [plant.get_joint(ji) for i in instances for ji in plant.GetJointIndices(i)
              if plant.get_joint(ji).type_name() == "weld" and plant.get_joint(ji).parent_body().index() == world]
     if not welds:
         raise ModelError(f"model {path}: drop_world_weld is set but no joint welds the model to the world; remove "
@@ -94,14 +120,19 @@ class FreeFloatingPlant:
     """A plant holding one free-floating robot. Args:
         plant: the MultibodyPlant (finalized, zero gravity).
         scene_graph: its SceneGraph (or None without geometry).
-        instance: the robot's model instance.
-        model_file: the model file parsed, SDF or URDF (None for model text).
-        ee_frame: the name of the end-effector frame.
-        model_text: the model's text (SDF or URDF).
+        instance: the model instance of the robot's floating base.
+        model_file: the model file parsed, SDF, URDF or model directives (None for model text).
+        ee_frame: the name of the end-effector frame as given (a scoped name `arm::tool0` picks the instance);
+            with options.ee_offset, E is the frame `<name>_offset` on it (`ee()`).
+        model_text: the model's text (SDF, URDF or model directives YAML): it rebuilds the plant with `options`.
         target: the target's model instance (a second free body, the tumbling target), or None.
         target_text: the target's SDF text ("" without a target).
-        options: how the model was added (ModelOptions: its packages, with the model file's own, and the world
-            weld).
+        options: how the model was added (ModelOptions: its packages, with the model file's own, the world weld,
+            the EE offset).
+        instances: the robot's model instances in plant order (the base's and, from model directives, the others;
+            () = (instance,)); the target's is not among them.
+        state_selector: with a target and several robot instances, the Selector of the robot's part of the plant
+            state (robot_state_port), else None.
     """
 
     plant: MultibodyPlant
@@ -113,21 +144,62 @@ class FreeFloatingPlant:
     target: ModelInstanceIndex | None = None
     target_text: str = ""
     options: ModelOptions = ModelOptions()
+    instances: tuple[ModelInstanceIndex, ...] = ()
+    state_selector: Selector | None = None
+
+    def __post_init__(self) -> None:
+        self.instances = tuple(self.instances) or (self.instance,)
 
     @property
     def n(self) -> int:
-        return self.plant.num_positions(self.instance) - 7
+        return self.num_positions() - 7
 
-    def robot_state_port(self):
-        """The robot's own state output port: Drake's state vector of the robot alone (the plant's state port when
-        the plant holds the robot alone; the robot instance's when it holds a target too)."""
+    def num_positions(self) -> int:
+        """The robot's number of positions 7 + n (its positions lead the plant's)."""
+        return sum(self.plant.num_positions(i) for i in self.instances)
+
+    def num_velocities(self) -> int:
+        """The robot's number of velocities 6 + n (its velocities lead the plant's)."""
+        return sum(self.plant.num_velocities(i) for i in self.instances)
+
+    def robot_state(self, context: Context) -> np.ndarray:
+        """The robot's Drake state x = [quat_WB; p_WB; q; w_WB_W; v_WBo_W; qdot] in the plant's `context` (Drake's
+        velocities: angular first, in W)."""
+        nq, nv = self.num_positions(), self.num_velocities()
+        return np.concatenate([self.plant.GetPositions(context)[:nq], self.plant.GetVelocities(context)[:nv]])
+
+    def set_robot_state(self, context: Context, x: np.ndarray) -> None:
+        """Write the robot's Drake state x (as robot_state gives it) into the plant's `context`; the target's state
+        stays."""
+        nq, nv = self.num_positions(), self.num_velocities()
+        if len(x) != nq + nv:
+            raise ValueError(f"set_robot_state: x has {len(x)} entries; the robot's state has {nq + nv}.")
+        q, v = self.plant.GetPositions(context), self.plant.GetVelocities(context)
+        q[:nq], v[:nv] = x[:nq], x[nq:]
+        self.plant.SetPositions(context, q)
+        self.plant.SetVelocities(context, v)
+
+    def robot_state_port(self) -> OutputPort:
+        """The robot's own state output port (robot_state's vector): the plant's state port when the plant holds
+        the robot alone; the robot instance's when it holds a target too; with a target and several robot
+        instances, the output of the Selector of the robot's part of the plant state."""
         if self.target is None:
             return self.plant.get_state_output_port()
+        if self.state_selector is not None:
+            return self.state_selector.get_output_port()
         return self.plant.get_state_output_port(self.instance)
 
     def base_body(self):
         """The robot's floating base (the plant may hold a second floating body, the target)."""
-        return self.plant.get_body(_floating_bodies(self.plant, self.instance)[0])
+        return self.plant.get_body(_floating_bodies(self.plant, self.instances)[0])
+
+    def ee(self) -> Frame:
+        """The end-effector frame E: the frame named ee_frame among the robot's instances, or with
+        options.ee_offset the frame `<ee_frame>_offset` on it."""
+        named = _find_frame(self.plant, self.instances, self.ee_frame, self.model_file or "<model text>")
+        if self.options.ee_offset is None:
+            return named
+        return self.plant.GetFrameByName(named.name() + EE_OFFSET_SUFFIX, named.model_instance())
 
 
 def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DEFAULT_MODEL, *,
@@ -135,18 +207,25 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
                             model_text: str | None = None, target: str | Path | None = None,
                             target_text: str | None = None, options: ModelOptions = ModelOptions()
                             ) -> FreeFloatingPlant:
-    """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, parse
-    the robot (a packaged model name, or an SDF or URDF file, see `ffdrake.models.model_path`; or `model_text`, SDF
-    or URDF text told apart by its root element), set gravity to zero and finalize. `target` (a packaged target
-    name or an SDF file, see `ffdrake.models.target_path`) adds the target as a second free body after the robot
-    (so the robot's coordinates come first; its state is the robot's own port, `robot_state_port`); or
-    `target_text`, the target's SDF text. `options` (ModelOptions): the packages the model's `package://` URIs
-    name (a model file's own package, the first package.xml from its folder up, is added) and the removal of a weld
-    to the world.
+    """Add a MultibodyPlant (continuous for time_step = 0, else discrete) and its SceneGraph to `builder`, add the
+    robot, set gravity to zero and finalize. The robot: a packaged model name, or an SDF, URDF or Drake model
+    directives file (see `ffdrake.models.model_path`), or `model_text`, SDF, URDF or model directives text (told
+    apart by its first element: XML with a <robot> root is URDF, other XML SDF, else directives). Model directives
+    (`add_model`, `add_weld`, `add_frame`, `add_directives`; Drake's ProcessModelDirectives) name their files by
+    `package://` URIs (the directives file's own package, or `options.packages`) or absolute `file://` URIs, and
+    may mount an arm on a base by an `add_weld`: the robot then spans several model instances
+    (FreeFloatingPlant.instances). `target` (a packaged target name or an SDF file, see
+    `ffdrake.models.target_path`) adds the target as a second free body after the robot (so the robot's coordinates
+    come first; its state is `robot_state_port`); or `target_text`, the target's SDF text. `options`
+    (ModelOptions): the packages the model's `package://` URIs name (a model file's own package, the first
+    package.xml from its folder up, is added), the removal of the welds to the world (after all directives are
+    processed, before Finalize), and the EE frame's offset (a FixedOffsetFrame `<ee_frame>_offset` on the named
+    frame).
 
-    Raises ModelError for a file that does not exist or does not parse, has no single floating base, has joints
-    other than revolute or fixed, fewer than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's
-    `<frame name="ee" link="LAST_LINK" xyz="..." rpy="..."/>`)."""
+    Raises ModelError for a file that does not exist or does not parse, names an unknown package, has no single
+    floating base (in directives: an arm not welded to the base), has joints other than revolute or fixed, fewer
+    than 6 revolute joints or no frame `ee_frame` (in a URDF, Drake's `<frame name="ee" link="LAST_LINK" xyz="..."
+    rpy="..."/>`; in directives, an `add_frame`)."""
     model_text_given = model_text is not None
     path = model_path(model_file) if model_text is None else None
     plant, scene_graph = AddMultibodyPlant(
@@ -155,34 +234,31 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     found = own_package(path) if path is not None else None
     if found is not None:
         packages.setdefault(*found)
-    options = ModelOptions(tuple(sorted(packages.items())), options.drop_world_weld)
+    options = dataclasses.replace(options, packages=tuple(sorted(packages.items())))
     parser = Parser(plant)
     for name, folder in options.packages:
         if not parser.package_map().Contains(name):
             parser.package_map().Add(name, folder)
-    try:
-        if path is not None:  # the model's relative references resolve against its folder
-            model_text = path.read_text()
-            (instance,) = add_models_from_file(parser, path)
-        else:
-            (instance,) = parser.AddModelsFromString(model_text, _text_format(model_text))
-    except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        if "unknown package" in first:
-            raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Give the package's "
-                             "folder (a scenario's packages: {NAME: FOLDER}) or put a package.xml at its root "
-                             "above the model file.") from None
-        raise ModelError(f"could not parse the model {path or '<model text>'}: {first}. Fix the SDF or URDF (it must "
-                         "hold one model).") from None
+    where = path or "<model text>"
+    model_text = path.read_text() if path is not None else model_text
+    instances = _add_robot(parser, model_text, path)
     if options.drop_world_weld:
-        _drop_world_weld(plant, instance, path or "<model text>")
+        _drop_world_weld(plant, instances, where)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
                 for k in range(plant.num_actuators())}
-    for ji in plant.GetJointIndices(instance):
-        joint = plant.get_joint(ji)
-        if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort> limit
-            plant.AddJointActuator(f"{joint.name()}_motor", joint)
+    for i in instances:
+        for ji in plant.GetJointIndices(i):
+            joint = plant.get_joint(ji)
+            if joint.type_name() == "revolute" and int(ji) not in actuated:  # the SDF parser adds one per <effort>
+                plant.AddJointActuator(f"{joint.name()}_motor", joint)
+    if options.ee_offset is not None:
+        C = _find_frame(plant, instances, ee_frame, where)
+        try:
+            plant.AddFrame(FixedOffsetFrame(C.name() + EE_OFFSET_SUFFIX, C, options.X_CE(), C.model_instance()))
+        except RuntimeError as exc:
+            raise ModelError(f"model {where}: cannot add the EE frame '{C.name()}{EE_OFFSET_SUFFIX}' (ee_offset): "
+                             f"{_first_line(exc)}; rename the model's frame of that name.") from None
     target_instance = None
     if target is not None or target_text is not None:
         tpath = target_path(target) if target_text is None else "<target text>"
@@ -190,43 +266,125 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
         try:
             (target_instance,) = Parser(plant).AddModelsFromString(target_text, "sdf")
         except Exception as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ModelError(f"could not add the target {tpath}: {first}. It must hold one model, named apart "
-                             "from the robot's.") from None
+            raise ModelError(f"could not add the target {tpath}: {_first_line(exc)}. It must hold one model, named "
+                             "apart from the robot's.") from None
     plant.Finalize()
-    path = path or "<model text>"
-    _check_structure(plant, instance, path, ee_frame)
+    _check_structure(plant, instances, where, ee_frame)
     B = plant.MakeActuationMatrix()
     if B.shape[1] and not np.array_equal(B[6:6 + B.shape[1], :], np.eye(B.shape[1])):
-        raise ModelError(f"model {path}: actuator order differs from joint order; list the joints in chain order.")
-    return FreeFloatingPlant(plant, scene_graph, instance, None if model_text_given else path, ee_frame, model_text,
-                             target_instance, target_text or "", options)
+        raise ModelError(f"model {where}: actuator order differs from joint order; list the joints in chain order.")
+    base = _floating_bodies(plant, instances)[0]
+    ffp = FreeFloatingPlant(plant, scene_graph, plant.get_body(base).model_instance(),
+                            None if model_text_given else path, ee_frame, model_text, target_instance,
+                            target_text or "", options, instances)
+    if target_instance is not None and len(instances) > 1:
+        ffp.state_selector = builder.AddSystem(_state_selector(plant, ffp.num_positions(), ffp.num_velocities()))
+        builder.Connect(plant.get_state_output_port(), ffp.state_selector.get_input_port())
+    return ffp
+
+
+def _add_robot(parser: Parser, text: str, path: Path | None) -> tuple[ModelInstanceIndex, ...]:
+    """Parse the robot's model text (of the file `path`, or None) into the parser's plant: its model instances in
+    plant order. Raises ModelError in one line for a model that does not parse or names an unknown package."""
+    where = path or "<model text>"
+    kind = _text_format(text)
+    try:
+        if kind == DIRECTIVES:
+            infos = ProcessModelDirectives(LoadModelDirectivesFromString(text), parser.plant(), parser)
+            instances = tuple(sorted({info.model_instance for info in infos}, key=int))
+            if not instances:
+                raise ModelError(f"model directives {where} add no model; give an add_model.")
+            return instances
+        if path is not None:  # the model's relative references resolve against its folder
+            (instance,) = add_models_from_file(parser, path)
+        else:
+            (instance,) = parser.AddModelsFromString(text, kind)
+        return (instance,)
+    except ModelError:
+        raise
+    except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
+        first = _first_line(exc)
+        if "unknown package" in first:
+            raise ModelError(f"could not parse the model {where}: {first}. Give the package's folder (a "
+                             "scenario's packages: {NAME: FOLDER}) or put a package.xml at its root above the "
+                             "model file.") from None
+        if kind == DIRECTIVES:
+            raise ModelError(f"could not process the model directives {where}: {first}. Fix the directives "
+                             "(add_model, add_weld, add_frame; files named by package:// or absolute file:// "
+                             "URIs).") from None
+        raise ModelError(f"could not parse the model {where}: {first}. Fix the SDF or URDF (it must hold one "
+                         "model).") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+
+
+def _state_selector(plant: MultibodyPlant, nq: int, nv: int) -> Selector:
+    """The Selector of the robot's state [q (nq); v (nv)] out of the plant's state (the robot's lead both)."""
+    n_q = plant.num_positions()
+    rows = [*range(nq), *range(n_q, n_q + nv)]
+    params = SelectorParams(
+        inputs=[SelectorParams.InputPortParams(name="plant_state", size=plant.num_multibody_states())],
+        outputs=[SelectorParams.OutputPortParams(
+            name="robot_state", selections=[SelectorParams.OutputSelection(input_port_index=0, input_offset=k)
+                                            for k in rows])])
+    return Selector(params)
 
 
 def _text_format(text: str) -> str:
-    """Drake's file type of model text: "urdf" for a <robot> root element, else "sdf" (Drake reports bad XML)."""
+    """Drake's file type of model text: "urdf" for XML with a <robot> root element, "sdf" for other XML (Drake
+    reports bad XML), else model directives (DIRECTIVES)."""
+    if not text.lstrip().startswith("<"):
+        return DIRECTIVES if is_directives(text) else "sdf"
     try:
         return "urdf" if ElementTree.fromstring(text).tag == "robot" else "sdf"
     except ElementTree.ParseError:
         return "sdf"
 
 
-def _floating_bodies(plant: MultibodyPlant, instance) -> list:
-    """The floating bodies of one model instance."""
-    return [b for b in plant.GetFloatingBaseBodies() if plant.get_body(b).model_instance() == instance]
+def _floating_bodies(plant: MultibodyPlant, instances) -> list:
+    """The floating bodies of the model instances `instances`, in plant order."""
+    return [b for b in plant.GetFloatingBaseBodies() if plant.get_body(b).model_instance() in instances]
 
 
-def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> None:
-    floating = _floating_bodies(plant, instance)
+def _find_frame(plant: MultibodyPlant, instances, name: str, path) -> Frame:
+    """The frame `name` among the model instances `instances` (a scoped name `arm::tool0` names its instance).
+    Raises ModelError for none or several."""
+    scope, _, local = name.rpartition("::")
+    found = [i for i in instances if (not scope or plant.GetModelInstanceName(i) == scope)
+             and plant.HasFrameNamed(local, i)]
+    if len(found) > 1:
+        scoped = [f"{plant.GetModelInstanceName(i)}::{local}" for i in found]
+        raise ModelError(f"model {path} has frames named '{local}' in several models ({', '.join(scoped)}); give "
+                         f"the scoped name (a scenario's ee_frame: {scoped[-1]}).")
+    if not found:
+        raise ModelError(f"model {path} has no frame named '{name}'; add <frame name=\"{local}\" "
+                         "attached_to=\"LAST_LINK\"> (in model directives: an add_frame) or give the end-effector "
+                         "frame's name (a scenario's ee_frame: NAME, e.g. tool0).")
+    return plant.GetFrameByName(local, found[0])
+
+
+def _check_structure(plant: MultibodyPlant, instances, path, ee_frame: str) -> None:
+    floating = _floating_bodies(plant, instances)
     if len(floating) != 1:
-        raise ModelError(f"model {path} has {len(floating)} floating bodies; a free-floating robot needs exactly one "
-                         "body not joined to the world (its base). Remove any joint from the world to the base.")
+        several = len(instances) > 1 and len(floating) > 1
+        names = f" ({', '.join(plant.get_body(b).scoped_name().get_full() for b in floating)})" if several else ""
+        raise ModelError(f"model {path} has {len(floating)} floating bodies{names}; a free-floating robot needs "
+                         "exactly one body not joined to the world (its base). "
+                         + ("Weld each model to the base (a directive add_weld: {parent: BASE::LINK, child: "
+                            "ARM::ROOT_LINK, X_PC: ...})." if several else
+                            "Remove any joint from the world to the base."))
     base = plant.get_body(floating[0])
-    if plant.num_positions(instance) < 7 or base.floating_positions_start() != 0:
+    nq = sum(plant.num_positions(i) for i in instances)
+    nv = sum(plant.num_velocities(i) for i in instances)
+    joints = [plant.get_joint(ji) for i in instances for ji in plant.GetJointIndices(i)]
+    if (nq < 7 or base.floating_positions_start() != 0
+            or any(j.position_start() + j.num_positions() > nq or j.velocity_start() + j.num_velocities() > nv
+                   for j in joints)):
         raise ModelError(f"model {path}: the floating base must come first in the state; use one serial chain.")
     kinds = {}
-    for ji in plant.GetJointIndices(instance):
-        j = plant.get_joint(ji)
+    for j in joints:
         kinds.setdefault(j.type_name(), []).append(j.name())
     if "prismatic" in kinds:
         raise ModelError(f"model {path} has prismatic joints {kinds['prismatic']} (a gripper's fingers?); the "
@@ -240,10 +398,7 @@ def _check_structure(plant: MultibodyPlant, instance, path, ee_frame: str) -> No
     if n < 6:
         raise ModelError(f"model {path} has {n} revolute joints; the controllers need at least 6 (the end effector "
                          "has 6 degrees of freedom).")
-    if not plant.HasFrameNamed(ee_frame, instance):
-        raise ModelError(f"model {path} has no frame named '{ee_frame}'; add <frame name=\"{ee_frame}\" "
-                         "attached_to=\"LAST_LINK\"> or give the end-effector frame's name (a scenario's ee_frame: "
-                         "NAME, e.g. tool0).")
+    _find_frame(plant, instances, ee_frame, path)
 
 
 def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | None = None) -> float:
@@ -279,7 +434,7 @@ def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
     order = {base.index(): 0}
     bodies: list[ChainBody] = []
     revolute = []
-    joints = [plant.get_joint(ji) for ji in plant.GetJointIndices(ffp.instance)]
+    joints = [plant.get_joint(ji) for i in ffp.instances for ji in plant.GetJointIndices(i)]
     joints = [j for j in joints if j.type_name() in ("revolute", "weld")]
     pending = list(joints)
     while pending:
@@ -315,7 +470,7 @@ def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
     n = len(revolute)
     M_base = base.CalcSpatialInertiaInBodyFrame(ctx)
     com_b = np.asarray(M_base.get_com())
-    ee = plant.GetFrameByName(ffp.ee_frame, ffp.instance)
+    ee = ffp.ee()
     X_CE = ee.GetFixedPoseInBodyFrame()
     if redundant is None:
         redundant = DEFAULT_REDUNDANT.get(n, tuple(range(2, 2 + (n - 6))))
@@ -353,8 +508,7 @@ class PaperState:
 
 def get_paper_state(ffp: FreeFloatingPlant, context: Context) -> PaperState:
     """Read the robot's state of `context` (the plant's own context) in the paper's terms."""
-    x = ffp.plant.GetPositionsAndVelocities(context, ffp.instance)
-    return paper_state_from_vector(x, ffp.n)
+    return paper_state_from_vector(ffp.robot_state(context), ffp.n)
 
 
 def paper_state_from_vector(x: np.ndarray, n: int) -> PaperState:
@@ -375,7 +529,7 @@ def paper_state_to_vector(s: PaperState) -> np.ndarray:
 
 def set_paper_state(ffp: FreeFloatingPlant, context: Context, s: PaperState) -> None:
     """Write `s` into the plant's context (the robot's state)."""
-    ffp.plant.SetPositionsAndVelocities(context, ffp.instance, paper_state_to_vector(s))
+    ffp.set_robot_state(context, paper_state_to_vector(s))
 
 
 def set_state_vector(ffp: FreeFloatingPlant, context: Context, x: np.ndarray, *, tol: float = 1e-6) -> None:
@@ -384,7 +538,7 @@ def set_state_vector(ffp: FreeFloatingPlant, context: Context, x: np.ndarray, *,
     x = np.array(x, dtype=float)
     quat = layouts.BASE_POSE.slices["base_quaternion"]
     x[quat] = quaternion_wxyz_normalized(x[quat], tol=tol)
-    ffp.plant.SetPositionsAndVelocities(context, ffp.instance, x)
+    ffp.set_robot_state(context, x)
 
 
 def X_TB_from_world(X_WT: RigidTransform, R_WB: np.ndarray, p_WB: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
