@@ -303,11 +303,15 @@ def _add_robot(parser: Parser, text: str, path: Path | None) -> tuple[ModelInsta
     except ModelError:
         raise
     except Exception as exc:  # Drake raises RuntimeError / ValueError with a long message
-        first = _first_line(exc)
+        first = _first_line(exc).rstrip(".")
         if "unknown package" in first:
             raise ModelError(f"could not parse the model {where}: {first}. Give the package's folder (a "
                              "scenario's packages: {NAME: FOLDER}) or put a package.xml at its root above the "
                              "model file.") from None
+        if kind == DIRECTIVES and "parsing a string" in first:  # Drake: "URI 'x.sdf' is invalid when parsing a ..."
+            raise ModelError(f"could not process the model directives {where}: {first}: directives name their files "
+                             "by package://PACKAGE/PATH (the directives file's own package is found from its folder "
+                             "up) or by absolute file:// URIs, not by relative paths.") from None
         if kind == DIRECTIVES:
             raise ModelError(f"could not process the model directives {where}: {first}. Fix the directives "
                              "(add_model, add_weld, add_frame; files named by package:// or absolute file:// "
@@ -374,7 +378,8 @@ def _check_structure(plant: MultibodyPlant, instances, path, ee_frame: str) -> N
                          "exactly one body not joined to the world (its base). "
                          + ("Weld each model to the base (a directive add_weld: {parent: BASE::LINK, child: "
                             "ARM::ROOT_LINK, X_PC: ...})." if several else
-                            "Remove any joint from the world to the base."))
+                            "Remove any joint from the world to the base (a ROS URDF's `world` link: "
+                            "drop_world_weld)."))
     base = plant.get_body(floating[0])
     nq = sum(plant.num_positions(i) for i in instances)
     nv = sum(plant.num_velocities(i) for i in instances)
@@ -446,9 +451,10 @@ def robot_model(ffp: FreeFloatingPlant, context: Context | None = None,
                 k = j.position_start() - 7
                 revolute.append((k, j))
                 axis = np.asarray(j.revolute_axis(), dtype=float)
-            else:
-                k, axis = None, np.zeros(3)
             X_PF = j.frame_on_parent().GetFixedPoseInBodyFrame()
+            if j.type_name() == "weld":  # the weld's own X_FM (a directive's add_weld X_PC; a file's fixed joint: I)
+                k, axis = None, np.zeros(3)
+                X_PF = X_PF @ j.X_FM()
             X_MC = j.frame_on_child().GetFixedPoseInBodyFrame().inverse()
             M = j.child_body().CalcSpatialInertiaInBodyFrame(ctx)
             com = np.asarray(M.get_com())
