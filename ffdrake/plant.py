@@ -406,13 +406,15 @@ def _check_structure(plant: MultibodyPlant, instances, path, ee_frame: str) -> N
     _find_frame(plant, instances, ee_frame, path)
 
 
-def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | None = None) -> float:
-    """The side [m] of the robot's base, read from the model (a packaged model name or a file, or `model_text`, as
-    add_free_floating_plant): the size of the box geometry (visual or collision, Drake's SceneGraph) of the floating
-    base body, which must be a cube centred on the base frame Bo with its axes along B's. Raises ModelError
-    otherwise (a base with no box, another shape, a box that is not a cube or not at Bo): then give
-    thrusters.size_m in the scenario."""
-    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text)
+def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | None = None,
+                   ee_frame: str = EE_FRAME, options: ModelOptions = ModelOptions()) -> float:
+    """The side [m] of the robot's base, read from the model (a packaged model name or a file, or `model_text`, with
+    its `ee_frame` and `options`, as add_free_floating_plant): the size of the box geometry (visual or collision,
+    Drake's SceneGraph) of the floating base body, which must be a cube centred on the base frame Bo with its axes
+    along B's. Raises ModelError otherwise (a base with no box, another shape, a box that is not a cube or not at
+    Bo): then give thrusters.size_m in the scenario."""
+    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame,
+                                  options=options)
     plant, inspector, base = ffp.plant, ffp.scene_graph.model_inspector(), ffp.base_body()
     geometries = plant.GetCollisionGeometriesForBody(base) + plant.GetVisualGeometriesForBody(base)
     shapes = {inspector.GetShape(g).__class__.__name__ for g in geometries}

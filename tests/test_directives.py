@@ -22,7 +22,7 @@ from test_own_robot import PACKAGE, ros_package, ros_urdf  # noqa: F401 (ros_pac
 from ffdrake import dynamics as dy
 from ffdrake.errors import ModelError
 from ffdrake.models import BASE_MASS, BASE_MOMENTS, BASE_SIDE, paper_6dof
-from ffdrake.plant import ModelOptions, add_free_floating_plant, robot_model
+from ffdrake.plant import ModelOptions, add_free_floating_plant, base_cube_side, robot_model
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
 from ffdrake.simulation import initialize_held_states, set_integrator
 
@@ -34,12 +34,14 @@ MOUNT_RPY_DEG = (20.0, -35.0, 80.0)
 ARM = dataclasses.replace(paper_6dof(), base_mass=4.0, base_moments=(0.05, 0.07, 0.09))
 # The arm of (c): its root massless, so that base + arm at X_PC = identity is the packaged 6-DoF model.
 LIGHT_ARM = dataclasses.replace(paper_6dof(), base_mass=0.0, base_moments=(0.0, 0.0, 0.0))
+BOX_SIDE = 1.25  # m: the base's cube (visual only), apart from the arm root's box of BASE_SIDE
 
 
 def base_sdf(frames: str = "") -> str:
-    """The base: one link `box`, a cube of Table I's side, mass and principal moments, its frame at the CoM."""
+    """The base: one link `box`, a cube of side BOX_SIDE with Table I's mass and principal moments, its frame at the
+    CoM."""
     ixx, iyy, izz = BASE_MOMENTS
-    s = BASE_SIDE
+    s = BOX_SIDE
     return (f'<?xml version="1.0"?><sdf version="1.9"><model name="base"><link name="box"><inertial>'
             f"<mass>{BASE_MASS!r}</mass><inertia><ixx>{ixx!r}</ixx><iyy>{iyy!r}</iyy><izz>{izz!r}</izz><ixy>0</ixy>"
             f"<ixz>0</ixz><iyz>0</iyz></inertia></inertial><visual name=\"v\"><geometry><box><size>{s} {s} {s}"
@@ -110,6 +112,9 @@ def test_the_directives_give_one_free_floating_robot_equal_to_its_one_file_model
     assert ffp.ee().scoped_name().get_full() == "arm::tool0"
     assert ffp.model_file == package.dmd and ffp.model_text == package.dmd.read_text()
     assert dict(ffp.options.packages) == {PACKAGE: str(package.root)}  # its own package, found from its folder up
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert base_cube_side(package.dmd, ee_frame="tool0", options=DROP) == BOX_SIDE  # not the arm root's box
     one = package.write("urdf/one.urdf", one_file_urdf())
     single = add_free_floating_plant(DiagramBuilder(), one, ee_frame="tool0")
     assert single.instances == (single.instance,)
