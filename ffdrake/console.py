@@ -71,8 +71,9 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 def simulated_time_bar(duration_s: float, desc: str, *, enabled: bool) -> tqdm:
     """A progress bar (stderr) of a run of `duration_s` simulated seconds: the simulated time done, the rate in
-    simulated seconds per wall second and the wall time left. Move it with `bar.update(t - bar.n)`."""
+    simulated seconds per wall second, the wall time left and the postfix (`bar.set_postfix_str`). Move it with
+    `bar.update(t - bar.n)`."""
     return tqdm(total=duration_s, desc=desc, unit="sim s", disable=not enabled, file=sys.stderr, leave=True,
                 smoothing=0.1, dynamic_ncols=True,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:g} s [{elapsed}<{remaining}, "
-                           "{rate_fmt}]")
+                           "{rate_fmt}{postfix}]")

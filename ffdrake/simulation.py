@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -29,6 +28,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Context, EventStatus
 
+from ffdrake.console import significant, simulated_time_bar
 from ffdrake.errors import SingularConfigurationError
 from ffdrake.fast import FastModel
 from ffdrake.layouts import plant_state
@@ -38,6 +38,7 @@ from ffdrake.traces import Traces
 STOP_CHECK_PERIOD_S = 1e-3  # s (simulated): how often the stop conditions are checked near the boundary of Q
 STOP_CHECK_FAR_PERIOD_S = 1e-2  # s: how often while sigma_min(Jhat_m) > STOP_CHECK_FAR_FACTOR * sigma_0
 STOP_CHECK_FAR_FACTOR = 2.0
+PROGRESS_PERIOD_S = 0.5  # s (simulated): how often the progress bar moves, at most
 DURATION_REACHED = "duration reached"
 NUMERIC_FAILURES = (np.linalg.LinAlgError, FloatingPointError)
 # numpy's LinAlgError messages about the arguments (not the values): bugs, never stops
@@ -143,7 +144,8 @@ def non_finite(x: np.ndarray) -> bool:
 
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
              controller_model_text: str | None = None, stop_conditions: Sequence[StopCondition] = (),
-             on_step: Callable[[Context], None] | None = None, target_model_text: str | None = None) -> Traces:
+             on_step: Callable[[Context], None] | None = None, target_model_text: str | None = None,
+             name: str = "") -> Traces:
     """Run `scenario` and return its traces.
 
     The run ends at duration_s, or earlier, recorded in `stop_reason` and `t_stop`, when the state becomes
@@ -154,7 +156,10 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops
     too), and at least every period_s of each of `stop_conditions`.
     on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples).
-    `controller_model_text`, `target_model_text`: as build_diagram takes them (ignored with `setup`)."""
+    `controller_model_text`, `target_model_text`: as build_diagram takes them (ignored with `setup`).
+    `progress` (None: whether stderr is a terminal) shows a bar in simulated seconds on stderr
+    (console.simulated_time_bar, labelled `name` or the controller, moved every PROGRESS_PERIOD_S of simulated
+    time at most), closed with the stop reason."""
     st = setup or build_diagram(scenario, controller_model_text=controller_model_text,
                                 target_model_text=target_model_text)
     s = st.scenario
@@ -168,7 +173,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     near_period = min([STOP_CHECK_PERIOD_S] + [c.period_s for c in stop_conditions])
     far_period = min([STOP_CHECK_FAR_PERIOD_S] + [c.period_s for c in stop_conditions])
     stop = {"reason": DURATION_REACHED, "next_check": 0.0, "next_print": 0.0}
-    wall0 = time.perf_counter()
+    bar = simulated_time_bar(s.duration_s, name or s.controller, enabled=show)
     did_nothing = EventStatus.DidNothing
 
     def terminate(kind: str, what: str, t: float):
@@ -199,9 +204,9 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         if sig < s.sigma_0:
             return terminate("left Q", f"sigma_min(Jhat_m) = {sig:.4g} < sigma_0 = {s.sigma_0:g}", t)
         if show and t >= stop["next_print"]:
-            stop["next_print"] = t + 0.5
-            print(f"\r  {s.controller}: t = {t:6.2f} / {s.duration_s:g} s  sigma_min = {sig:.3f}  "
-                  f"wall {time.perf_counter() - wall0:6.1f} s", end="", file=sys.stderr, flush=True)
+            stop["next_print"] = t + PROGRESS_PERIOD_S
+            bar.set_postfix_str(f"sigma_min {significant(sig)}", refresh=False)
+            bar.update(t - bar.n)
         return did_nothing()
 
     simulator.set_monitor(monitor)
@@ -209,7 +214,9 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     if error:
         stop["reason"] = error
     if show:
-        print(file=sys.stderr)
+        bar.update(simulator.get_context().get_time() - bar.n)
+        bar.set_postfix_str(stop["reason"], refresh=False)
+    bar.close()
     return collect(st, simulator, stop["reason"])
 
 
