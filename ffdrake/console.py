@@ -45,6 +45,15 @@ def quantity(x, unit: str = "", digits: int = DIGITS) -> str:
     return f"{text} {unit}" if unit and not isinstance(x, bool) and text != MISSING else text
 
 
+def stop(reason: str | None, t_stop=None) -> str:
+    """A run's stop reason for a table: its kind (the text before the colon of "KIND: WHAT at t = T s") and the time
+    rounded ("left Q at 18.1 s"); a reason without a kind ("duration reached") as it is, None as MISSING."""
+    if reason is None:
+        return MISSING
+    kind, colon, _ = reason.partition(":")
+    return f"{kind} at {quantity(t_stop, 's')}" if colon and t_stop is not None else (kind if colon else reason)
+
+
 def _numeric(text: str) -> bool:
     head = text.split(" ")[0]
     try:

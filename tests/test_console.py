@@ -42,3 +42,11 @@ def test_table_aligns_numbers_right_and_text_left():
     assert len({len(line) for line in lines}) == 1
     with pytest.raises(ValueError):
         table(["a", "b"], [["only one"]])
+
+
+def test_stop_keeps_the_kind_and_rounds_the_time():
+    from ffdrake.console import stop
+    from ffdrake.simulation import DURATION_REACHED, stop_kind, stop_reason
+    reason = stop_reason("left Q", "sigma_min(Jhat_m) = 0.01995 < sigma_0 = 0.02", 18.117)
+    assert stop(reason, 18.117) == f"{stop_kind(reason)} at 18.1 s"
+    assert stop(DURATION_REACHED, 15.0) == DURATION_REACHED and stop(None) == MISSING

@@ -3,8 +3,11 @@ nominal model, uncertain models, sensor noise and delay (ffdrake.campaign.compar
 
 from __future__ import annotations
 
-import json
 import sys
+
+from ffdrake.atomic import jsonable
+from ffdrake.commands import add_output_arguments, print_result
+from ffdrake.console import MISSING, quantity, significant, table
 
 QUICK_MEMBERS = 2
 
@@ -41,13 +44,12 @@ def register(sub) -> None:
                    help="wall-clock limit per run [s] (a run past it is recorded as stopped, 'wall limit')")
     p.add_argument("--resume", action="store_true", help="keep the runs on disk, compute only the missing ones")
     p.add_argument("--overwrite", action="store_true", help="start afresh in an existing non-empty folder")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ffdrake.campaign import compare as cmp
-    from ffdrake.campaign.compare_tables import print_summary
     from ffdrake.campaign.records import PAPER_MEMBERS
     from ffdrake.campaign.sensor_levels import default_levels, quick_levels, select_levels
     from ffdrake.commands.montecarlo import campaign_out, make_executor
@@ -77,10 +79,39 @@ def run(args) -> int:
         summary = cmp.run_comparison(out, scenario=scenario, n=n, duration_s=duration, seed=args.seed,
                                      levels=levels, controllers=controllers, executor=executor,
                                      resume=args.resume, progress=not args.quiet, max_wall_s=args.max_wall)
-    print_summary(summary)
-    print(json.dumps({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
-                      "wall_s": round(summary["wall_s"], 1)}))
+    print_result(args, summary_text(summary) + f"\nwritten to {out} (compare.csv, compare.json, compare_runs.csv, "
+                 "compare_*.png, cases/LEVEL/CONTROLLER)",
+                 jsonable({"out": str(out), "runs": summary["runs"], "lost": summary["lost"],
+                           "wall_s": round(summary["wall_s"], 1), "cases": summary["cases"],
+                           "findings": summary["findings"]}))
     if summary["lost"]:
         print(f"compare: {summary['lost']} run(s) were lost (a worker died); rerun with --resume.", file=sys.stderr)
         return 3
     return 0
+
+
+def cases_table(cases: list[dict]) -> str:
+    """One row per case (compare_tables.CASE_COLUMNS): the nominal's final error [mm], the members' median and
+    largest final error [mm], the worst deviation from the nominal [mm], the nominal's torque peak over the run and
+    late in it [N m], its time of leaving Q [s], the runs done and failed, the stops by kind."""
+    return table(["level", "controller", "final error", "members median", "members max", "worst deviation",
+                  "peak tau", "late peak tau", "leave Q", "runs", "failed", "stops"],
+                 [[r["level"], r["controller"], quantity(r["nominal_final_error_mm"], "mm"),
+                   quantity(r["members_final_error_median_mm"], "mm"), quantity(r["members_final_error_max_mm"], "mm"),
+                   quantity(r["worst_deviation_mm"], "mm"), quantity(r["nominal_peak_tau_Nm"], "N m"),
+                   quantity(r["nominal_peak_tau_late_Nm"], "N m"), quantity(r["nominal_t_leave_Q_s"], "s"),
+                   significant(r["runs_done"]), significant(r["failed"]), r["stop_reasons"] or MISSING]
+                  for r in cases])
+
+
+def summary_text(summary: dict) -> str:
+    """The cases' table, then per level the decoupling control's advantage over PD (the verdict and the ratio of
+    their median final errors) and the first level of each family where it is lost."""
+    fnd = summary["findings"]
+    text = cases_table(summary["cases"])
+    if fnd["advantage"]:
+        text += "\n\n" + table(["level", "decoupling vs PD", "PD / decoupling final error"],
+                                [[lv, a["verdict"], significant(a.get("ratio_pd_over_decoupling"))]
+                                 for lv, a in fnd["advantage"].items()])
+    lost = [f"{family}: {lv or 'never'}" for family, lv in fnd["advantage_lost_at"].items()]
+    return text + ("\nadvantage lost first at: " + "; ".join(lost) if lost else "")

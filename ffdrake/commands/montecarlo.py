@@ -5,11 +5,11 @@ scenario parameter, and (--capture) the capture campaign over tumble rate and se
 from __future__ import annotations
 
 import contextlib
-import json
 import sys
 from pathlib import Path
 
-from ffdrake.commands import output_dir, resume_dir
+from ffdrake.commands import add_output_arguments, output_dir, print_result, resume_dir
+from ffdrake.console import quantity, significant, stop, table
 
 DEFAULT_SCENARIO = "paper_sec7"
 CAPTURE_SCENARIO = "capture_tumbling"
@@ -53,7 +53,7 @@ def register(sub) -> None:
     p.add_argument("--com-abs-mm", type=float, default=0.0,
                    help="additive CoM offset U(-a, a) per axis [mm] for bodies whose CoM is at their frame "
                         "origin (the base, link 7), where a factor does nothing (default 0)")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -134,23 +134,16 @@ def run(args) -> int:
             sums = sweeps.run_sweep(scenario, out, key, values, **plan, **how)["campaigns"]
         else:
             sums = runner.run_campaigns(camps, **how)
-    missing = 0
-    for c, s in zip(camps, sums):
-        missing += len(s["missing"])
-        worst = s["worst_deviation_mm"]
-        med = s["median_deviation_mm"]
-        nom = s["nominal"] or {}
-        print(f"{c.label or out.name}: worst deviation {_mm(worst)} (member {s['worst_member']}), median "
-              f"{_mm(med)} (paper: worst {PAPER_WORST_DEVIATION_MM} mm); {s['failed']} failed, "
-              f"{len(s['missing'])} missing; nominal final error {_mm(nom.get('final_error_mm'))} "
-              f"({nom.get('stop_reason', 'missing')})")
-        if s["failed"] and s["worst_deviation_mm_all"] is not None:
-            print(f"  with the failed members, over the time they ran: worst {_mm(s['worst_deviation_mm_all'])} "
-                  f"(member {s['worst_member_all']}), median {_mm(s['median_deviation_mm_all'])}")
+    results = [campaign_result(c.label or out.name, c.out, s) for c, s in zip(camps, sums)]
+    missing = sum(r["missing"] for r in results)
     if missing:
         print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
               "to compute only those.", file=sys.stderr)
-    print(json.dumps({"out": str(out), "sweep": bool(args.sweep)}))
+    print_result(args, campaigns_table(results) + f"\nthe paper's worst deviation (Fig. 6): "
+                 f"{quantity(PAPER_WORST_DEVIATION_MM, 'mm')}\nwritten to {out} (summary.json, members.csv, "
+                 f"envelope.png{' per campaign' if args.sweep else ''})",
+                 {"out": str(out), "sweep": bool(args.sweep), "paper_worst_deviation_mm": PAPER_WORST_DEVIATION_MM,
+                  "campaigns": results})
     return 3 if missing else 0
 
 
@@ -188,17 +181,13 @@ def run_capture(args) -> int:
               f"{scenario.duration_s:g} s each, on {where}", file=sys.stderr)
         summary = cc.run_capture(scenario, out, rates, momenta, **plan, executor=executor, resume=args.resume,
                                  progress=not args.quiet)
-    missing = 0
-    for row in summary["cases"]:
-        missing += row["missing"]
-        fails = ", ".join(f"{row[cc.failure_column(k)]} {k}" for k in cc.FAILURES if row[cc.failure_column(k)])
-        print(f"{row['folder']}: {_share(row['captured_share'])} captured, {_share(row['detumbled_share'])} at rest "
-              f"of {row['done']}" + (f"; failed: {fails}" if fails else "")
-              + (f"; {row['missing']} missing" if row["missing"] else ""))
+    cases = [capture_result(row) for row in summary["cases"]]
+    missing = sum(r["missing"] for r in cases)
     if missing:
         print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
               "to compute only those.", file=sys.stderr)
-    print(json.dumps({"out": str(out), "capture": True}))
+    print_result(args, capture_table(cases) + f"\nwritten to {out} ({', '.join(cc.CAPTURE_FILES)}; a folder per "
+                 "case)", {"out": str(out), "capture": True, "cases": cases})
     return 3 if missing else 0
 
 
@@ -214,8 +203,52 @@ def _numbers(option: str, text: str) -> list[float]:
     return values
 
 
-def _share(x) -> str:
-    return "n/a" if x is None else f"{100 * x:.0f} %"
+def campaign_result(label: str, folder: Path, s: dict) -> dict:
+    """The figures of a campaign's summary (runner.run_campaigns) that `montecarlo` reports [mm, s]."""
+    nom = s["nominal"] or {}
+    return {"campaign": label, "folder": str(folder), "worst_deviation_mm": s["worst_deviation_mm"],
+            "worst_member": s["worst_member"], "median_deviation_mm": s["median_deviation_mm"],
+            "failed": s["failed"], "missing": len(s["missing"]),
+            "worst_deviation_mm_all": s["worst_deviation_mm_all"] if s["failed"] else None,
+            "worst_member_all": s["worst_member_all"] if s["failed"] else None,
+            "median_deviation_mm_all": s["median_deviation_mm_all"] if s["failed"] else None,
+            "nominal_final_error_mm": nom.get("final_error_mm"), "nominal_stop_reason": nom.get("stop_reason"),
+            "nominal_t_stop_s": nom.get("t_stop")}
+
+
+def campaigns_table(results: list[dict]) -> str:
+    """One row per campaign: the members' deviation from the nominal response (worst, its member, median), the
+    nominal's final error and stop, the failed and missing members; with failed members, the worst deviation over
+    the time they ran too."""
+    with_failed = any(r["failed"] for r in results)
+    headers = ["campaign", "worst deviation", "member", "median deviation", "nominal final error", "nominal stop",
+               "failed", "missing"] + (["worst with failed", "member"] if with_failed else [])
+    rows = [[r["campaign"], quantity(r["worst_deviation_mm"], "mm"), significant(r["worst_member"]),
+             quantity(r["median_deviation_mm"], "mm"), quantity(r["nominal_final_error_mm"], "mm"),
+             stop(r["nominal_stop_reason"], r["nominal_t_stop_s"]), str(r["failed"]), str(r["missing"])]
+            + ([quantity(r["worst_deviation_mm_all"], "mm"), significant(r["worst_member_all"])] if with_failed else [])
+            for r in results]
+    return table(headers, rows)
+
+
+def capture_result(row: dict) -> dict:
+    """The figures of a capture case's row (capture_campaign.run_capture) that `montecarlo --capture` reports."""
+    from ffdrake.campaign import capture_campaign as cc
+    return {"case": row["folder"], "captured_share": row["captured_share"], "detumbled_share": row["detumbled_share"],
+            "done": row["done"], "missing": row["missing"],
+            "failed": {k: row[cc.failure_column(k)] for k in cc.FAILURES if row[cc.failure_column(k)]}}
+
+
+def capture_table(cases: list[dict]) -> str:
+    """One row per capture case: the shares of members captured and at rest [%], of how many, the failures by
+    kind, the missing members."""
+    rows = [[r["case"], _percent(r["captured_share"]), _percent(r["detumbled_share"]), str(r["done"]),
+             ", ".join(f"{k} {v}" for k, v in r["failed"].items()) or "none", str(r["missing"])] for r in cases]
+    return table(["case", "captured", "at rest", "members", "failed", "missing"], rows)
+
+
+def _percent(share) -> str:
+    return quantity(None if share is None else 100 * share, "%")
 
 
 def _clear(out: Path, camps) -> None:
@@ -231,7 +264,3 @@ def _clear(out: Path, camps) -> None:
                 p.unlink()
     for name in SWEEP_FILES:
         (out / name).unlink(missing_ok=True)
-
-
-def _mm(x) -> str:
-    return "n/a" if x is None else f"{x:.3f} mm"

@@ -8,8 +8,10 @@ observer_sweep.csv and final_error_vs_latency.png.
 
 from __future__ import annotations
 
-import json
 import sys
+
+from ffdrake.commands import add_output_arguments, print_result
+from ffdrake.console import MISSING, quantity, significant, stop, table
 
 
 def _floats(text: str, option: str) -> list[float]:
@@ -42,7 +44,7 @@ def register(sub) -> None:
     add_executor_options(p)
     p.add_argument("--resume", action="store_true", help="keep the runs on disk, compute only the missing ones")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty folder")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -58,8 +60,10 @@ def run(args) -> int:
         from ffdrake.observer_report import write_report
         out = output_dir(args.out, args.overwrite)
         s = write_report(out, scenario)
-        print(json.dumps({"out": str(out), "pd_over_decoupling_rms": s["pd_over_decoupling_rms"],
-                          **{k: v["rms_error_after_settled_mm"] for k, v in s["runs"].items()}}))
+        print_result(args, report_table(s) + f"\nPD / decoupling RMS error: {significant(s['pd_over_decoupling_rms'])}"
+                     f"\nwritten to {out} (summary.json, h_estimate.png, ee_error.png, innovations.png)",
+                     {"out": str(out), "pd_over_decoupling_rms": s["pd_over_decoupling_rms"],
+                      **{k: v["rms_error_after_settled_mm"] for k, v in s["runs"].items()}, "runs": s["runs"]})
         return 0
     from ffdrake.campaign import compare as cmp
     from ffdrake.campaign import observer_sweep as osw
@@ -80,6 +84,33 @@ def run(args) -> int:
                                      levels=levels, controllers=("decoupling", "pd"), executor=executor,
                                      resume=args.resume, progress=not args.quiet)
     rows = osw.write_sweep(out, summary, levels)
-    print(json.dumps({"out": str(out), "cases": len(rows), "runs": summary["runs"], "lost": summary["lost"],
-                      "wall_s": round(summary["wall_s"], 1)}))
+    print_result(args, sweep_table(rows) + f"\n{summary['runs']} runs, {summary['lost']} lost, "
+                 f"{quantity(summary['wall_s'], 's')} of wall time\nwritten to {out} (observer_sweep.csv, "
+                 "observer_sweep.json, final_error_vs_latency.png; the comparison's files)",
+                 {"out": str(out), "cases": len(rows), "runs": summary["runs"], "lost": summary["lost"],
+                  "wall_s": round(summary["wall_s"], 1), "rows": rows})
     return 3 if summary["lost"] else 0
+
+
+def report_table(s: dict) -> str:
+    """One row per run of the observer's report (observer_report.summary): the EE error once settled (RMS) and at
+    the end [mm], the estimate of h (its largest relative error from h_t_s on, when it first stays below 1 %), the
+    stop."""
+    rows = [[name, quantity(r["rms_error_after_settled_mm"], "mm"), quantity(r["final_error_mm"], "mm"),
+             significant(r.get("h_error_rel_after_h_t")), quantity(r.get("t_h_error_below_1pc_s"), "s"),
+             stop(r["stop_reason"], r["t_stop_s"])] for name, r in s["runs"].items()]
+    return table(["run", f"RMS error after {significant(s['settled_t_s'])} s", "final error",
+                  f"h rel. error after {significant(s['h_t_s'])} s", "h within 1 % from", "stop"], rows)
+
+
+def sweep_table(rows: list[dict]) -> str:
+    """One row per case of the sweep (observer_sweep.sweep_rows): camera rate, latency, noise factor, controller,
+    the nominal's final error [mm] and status, the members' median and largest final error [mm], the failed
+    members, the decoupling control's advantage over PD."""
+    return table(["camera", "latency", "noise", "controller", "nominal final error", "nominal", "members median",
+                  "members max", "failed", "advantage over PD"],
+                 [[quantity(r["camera_hz"], "Hz"), quantity(r["latency_ms"], "ms"),
+                   f"x{significant(r['noise_factor'])}",
+                   r["controller"], quantity(r["nominal_final_error_mm"], "mm"), str(r["nominal_status"]),
+                   quantity(r["members_final_error_median_mm"], "mm"), quantity(r["members_final_error_max_mm"], "mm"),
+                   significant(r["failed"]), r["advantage_over_pd"] or MISSING] for r in rows])

@@ -9,6 +9,9 @@ import sys
 import numpy as np
 
 from ffdrake import layouts
+from ffdrake.atomic import jsonable
+from ffdrake.commands import add_output_arguments, print_result
+from ffdrake.console import quantity, significant, stop, table
 from ffdrake.errors import UsageError
 
 DEFAULT_SCALES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)  # momentum scales of the sweep
@@ -47,11 +50,13 @@ def register(sub) -> None:
                    help="thrust levels f_max [N] of base thrusters dumping the momentum (the scenario's thrusters: "
                         "layout, gains and h_cmd, f_max_N replaced): the latest start of the dump that keeps the "
                         "arm in Q, from the prediction's start (dumping.json, dumping.png); see docs/thrusters.md")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
-def _say(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+def _say(args):
+    """Where the study's stages are reported: stderr, or nowhere with --quiet."""
+    return (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
 
 
 def _check_run_of(traces, path: str, model, q0: np.ndarray) -> None:
@@ -110,14 +115,22 @@ def run(args) -> int:
     out = output_dir(args.out, args.overwrite)
     s, traces = study.drift_study(scenario, model, out, name=str(args.scenario), scales=args.scales, horizon_s=horizon,
                           traces=traces, traces_file=args.traces, simulate_run=not args.no_simulation,
-                          joints=joints, grid=args.grid, levels=levels, say=_say)
+                          joints=joints, grid=args.grid, levels=levels, say=_say(args))
+    rows = [["sigma_min(q0)", significant(s["sigma_min_initial"])], ["sigma_0", significant(s["sigma_0"])]]
     if s["initial_in_Q"]:
-        print(f"sigma_min(q0) = {s['sigma_min_initial']:.4f} (sigma_0 = {s['sigma_0']:g}); leave Q: predicted "
-              f"{_fmt(s['t_leave_Q_predicted'])}, simulated {_fmt_sim(s, traces)}; joint limit: "
-              f"predicted {_fmt(s['t_joint_limit_predicted'])}; results in {out}")
+        rows += [["leave Q, predicted", _predicted(s["t_leave_Q_predicted"], horizon)],
+                 ["leave Q, simulated", _simulated(s, traces)],
+                 ["joint limit, predicted", _predicted(s["t_joint_limit_predicted"], horizon)
+                  + (f" (joint {s['joint_at_limit']})" if s["joint_at_limit"] is not None else "")],
+                 ["joint limit, simulated", "not simulated" if traces is None
+                  else quantity(s.get("t_joint_limit_simulated"), "s")]]
+        note = ""
     else:
-        print(f"sigma_min(q0) = {s['sigma_min_initial']:.4g} <= sigma_0 = {s['sigma_0']:g}: the scenario starts "
-              f"outside Q, there is no drift to predict (the maps are written); results in {out}")
+        note = "\nthe scenario starts outside Q: there is no drift to predict (the maps are written)"
+    keys = ("sigma_min_initial", "sigma_0", "initial_in_Q", "t_leave_Q_predicted", "t_leave_Q_simulated",
+            "t_joint_limit_predicted", "joint_at_limit", "t_joint_limit_simulated", "horizon_s")
+    print_result(args, table(["quantity", "value"], rows) + note + f"\nwritten to {out} (summary.json)",
+                 jsonable({"out": str(out), **{k: s.get(k) for k in keys}}))
     return 0
 
 
@@ -131,18 +144,22 @@ def run_tumbling(args, scenario) -> int:
     s, traces = study.tumbling_study(scenario, out, name=str(args.scenario), horizon_s=args.horizon, rates=args.rates,
                              traces=traces, traces_file=args.traces, simulate_run=not args.no_simulation,
                              simulate_rates=args.simulate_rates, best_momentum=args.best_momentum,
-                             best_horizon_s=args.best_horizon, say=_say)
-    print(f"window at {s['rate_deg_s']:g} deg/s: predicted {_fmt(s['t_leave_Q_predicted'])}, simulated "
-          f"{_fmt_sim(s, traces)}; results in {out}")
+                             best_horizon_s=args.best_horizon, say=_say(args))
+    rows = [["tumble rate", quantity(s["rate_deg_s"], "deg/s")],
+            ["window, predicted", _predicted(s["t_leave_Q_predicted"], s["horizon_s"])],
+            ["window, simulated", _simulated(s, traces)]]
+    keys = ("rate_deg_s", "sigma_0", "t_leave_Q_predicted", "t_leave_Q_simulated", "horizon_s")
+    print_result(args, table(["quantity", "value"], rows) + f"\nwritten to {out} (summary.json)",
+                 jsonable({"out": str(out), **{k: s.get(k) for k in keys}}))
     return 0
 
 
-def _fmt(t) -> str:
-    return "not within the horizon" if t is None else f"{t:.3f} s"
+def _predicted(t, horizon_s) -> str:
+    return f"beyond the horizon ({quantity(horizon_s, 's')})" if t is None else quantity(t, "s")
 
 
-def _fmt_sim(summary: dict, traces) -> str:
+def _simulated(summary: dict, traces) -> str:
     if traces is None:
-        return "(not simulated)"
+        return "not simulated"
     t = summary["t_leave_Q_simulated"]
-    return f"{t:.3f} s" if t is not None else f"did not leave Q ({traces.stop_reason})"
+    return quantity(t, "s") if t is not None else f"did not leave Q ({stop(traces.stop_reason, traces.t_stop)})"

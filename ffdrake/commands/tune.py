@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ffdrake.commands import add_output_arguments, print_result
+from ffdrake.console import quantity, significant, table
 from ffdrake.errors import UsageError
 
 
@@ -21,6 +23,7 @@ def register(sub) -> None:
                    help=f"damping ratio of every direction, at least (default {tuning.DEFAULT_DAMPING_RATIO:g}: "
                         "critical)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -44,8 +47,34 @@ def run(args) -> int:
     tuned = with_changes(s, gains=GainsConfig(**vars(g.gains)), sigma_0=sig.sigma_0)
     lines = explanation(args.scenario, g, sig)
     out.write_text("".join(f"# {line}\n" for line in lines) + yaml_dump_typed(tuned))
-    print("\n".join(lines + [f"written to {out}"]))
+    print_result(args, proposal_table(g, sig) + f"\nwritten to {out} (why: its header comments)",
+                 {"out": str(out), "gains": vars(g.gains), "bandwidth_rad_s": g.bandwidth_rad_s,
+                  "requested_bandwidth_rad_s": g.requested_bandwidth_rad_s, "lowered": g.lowered,
+                  "damping_ratio": g.damping_ratio, "rate_hz": g.rate_hz, "sampling_ratio": g.sampling_ratio,
+                  "sigma_min_q0": sig.sigma_min_q0, "sigma_min_percentile": sig.sigma_min_percentile,
+                  "percentile": sig.percentile, "sigma_0": sig.sigma_0})
     return 0
+
+
+def proposal_table(g, sig) -> str:
+    """What `tune` proposes (g: tuning.GainProposal, sig: tuning.Sigma0Proposal), one quantity a row with its unit
+    and where it comes from."""
+    k = g.gains
+    rate = f"at {g.rate_hz:g} Hz" if g.rate_hz else "continuous control (no sampling bound)"
+    bw = f"lowered from {g.requested_bandwidth_rad_s:g} rad/s" if g.lowered else "as requested"
+    return table(["quantity", "value", "from"], [
+        ["bandwidth w", quantity(g.bandwidth_rad_s, "rad/s"), bw],
+        ["damping ratio zeta", f"{g.damping_ratio:g}", "as requested"],
+        ["K_t", quantity(k.K_t, "N/m"), "w^2 m_max (translation)"],
+        ["K_r", quantity(k.K_r, "N m/rad"), "w^2 m_max (rotation)"],
+        ["D_t", quantity(k.D_t, "N s/m"), "2 zeta w m_max (translation)"],
+        ["D_r", quantity(k.D_r, "N m s/rad"), "2 zeta w m_max (rotation)"],
+        ["D_n", quantity(k.D_n, "N m s/rad"), "w lambda_max(M_n)"],
+        ["dt lambda_max(M^-1 D)", significant(g.sampling_ratio), rate],
+        ["sigma_min(Jhat_m) at q0", significant(sig.sigma_min_q0), ""],
+        [f"its {sig.percentile:g}th percentile", significant(sig.sigma_min_percentile),
+         f"{sig.samples} draws within {sig.spread_deg:g} deg of q0 (seed {sig.seed})"],
+        ["sigma_0", significant(sig.sigma_0), f"{sig.fraction:g} x the smaller"]])
 
 
 def explanation(source: str, g, sig) -> list[str]:
