@@ -27,6 +27,8 @@ from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
 from ffdrake import layouts
 from ffdrake.atomic import write_json
+from ffdrake.console import MISSING, quantity, significant
+from ffdrake.console import table as table_text
 from ffdrake.errors import UsageError
 from ffdrake.fast import MODE_DECOUPLING, FastModel
 from ffdrake.models import chain_sdf, generated_chain
@@ -480,58 +482,61 @@ def write(path: Path, result: dict) -> None:
     write_json(path, result, indent=2)
 
 
+def _spread_text(d: dict, unit: str) -> str:
+    """A median with its unit and the spread: "0.52 s/s (0.51-0.53)"."""
+    return f"{quantity(d['median'], unit)} ({significant(d['min'])}-{significant(d['max'])})"
+
+
 def table(result: dict) -> str:
-    """The figures as a plain-text table (the sections the result holds)."""
+    """The figures as plain-text tables, one per section the result holds, each under its title (console.table:
+    3 significant figures, units)."""
     m = result["machine"]
-    lines = [f"ffdrake bench{' --quick' if result.get('quick') else ''}: {m['cpus']} CPUs, load average "
-             f"{m['load_average_before'][0]:.2f} -> {m['load_average_after'][0]:.2f}"]
+    parts = [f"ffdrake bench{' --quick' if result.get('quick') else ''}: {m['cpus']} CPUs, load average "
+             f"{significant(m['load_average_before'][0])} -> {significant(m['load_average_after'][0])}"]
     if "eval_us" in result:
-        lines.append("one evaluation [us, median (min-max)]      fast                   reference")
-        ref = result["eval_us_reference"]
-        spread = result["eval_us_spread"]
-        for k, v in result["eval_us"].items():
-            r = ref.get(k.replace("_with_estimator", ""))
-            s = spread[k]
-            lines.append(f"  {k:34s}{v:8.1f} ({s['min']:.1f}-{s['max']:.1f})" + ("" if r is None else f"{r:12.1f}"))
-        for k in ("kinematics", "H", "S", "T_N_inv", "T_N_inv_dot", "C_N", "evaluate_all"):
-            lines.append(f"  reference {k:24s}{'':22s}{ref[k]:12.1f}")
+        ref, spread = result["eval_us_reference"], result["eval_us_spread"]
+        rows = [[k, _spread_text(spread[k], "us"), quantity(ref.get(k.replace("_with_estimator", "")), "us")]
+                for k in result["eval_us"]]
+        rows += [[f"reference {k}", MISSING, quantity(ref[k], "us")]
+                 for k in ("kinematics", "H", "S", "T_N_inv", "T_N_inv_dot", "C_N", "evaluate_all")]
+        parts.append("one evaluation, median (min-max)\n" + table_text(["block", "fast", "reference"], rows))
     if "tick_us" in result:
-        lines.append("one control tick through the systems [us]")
-        for c, d in result["tick_us"].items():
-            lines.append(f"  {c:34s}{d['median']:8.1f}")
+        parts.append("one control tick through the systems\n" + table_text(
+            ["controller", "tick"], [[c, quantity(d["median"], "us")] for c, d in result["tick_us"].items()]))
     if "wall_per_sim_s" in result:
         labels = [label for label, _, _ in MODES]
-        lines.append("wall time per simulated second [s/s, median (min-max)]: " + ", ".join(labels))
         sp = result["wall_per_sim_s_spread"]
-        for c, d in result["wall_per_sim_s"].items():
-            lines.append(f"  {c:12s}" + "".join(f"{d[k]:8.3f} ({sp[c][k]['min']:.3f}-{sp[c][k]['max']:.3f})"
-                                              for k in labels))
-        f = result["plant_floor_per_sim_s"]
-        lines.append(f"  plant alone behind a 2 kHz hold           {f['median']:8.3f} (floor)")
+        rows = [[c] + [_spread_text(sp[c][k], "s/s") for k in labels] for c in result["wall_per_sim_s"]]
+        rows.append(["plant alone (2 kHz hold)", _spread_text(result["plant_floor_per_sim_s"], "s/s")]
+                    + [MISSING] * (len(labels) - 1))
+        parts.append("wall time per simulated second, median (min-max)\n" + table_text(["controller"] + labels,
+                                                                                         rows))
     if "observer_per_sim_s" in result:
-        ob = result["observer_per_sim_s"]
-        lines.append("  observer (camera 30 Hz, 50 ms late)        " + "".join(
-            f"{c} {d['median']:.3f} ({d['min']:.3f}-{d['max']:.3f})  " for c, d in ob.items()))
+        parts.append("the observer (camera 30 Hz, 50 ms late), wall time per simulated second, median (min-max)\n"
+                     + table_text(["controller", "wall time"],
+                                  [[c, _spread_text(d, "s/s")] for c, d in result["observer_per_sim_s"].items()]))
     if "tracking_per_sim_s" in result:
-        lines.append("tumbling target, wall time per simulated second [s/s, median (min-max)], with the paper's")
-        for name, d in result["tracking_per_sim_s"].items():
-            ratio = f"  (x{d['over_paper']:.2f} the paper's)" if "over_paper" in d else ""
-            lines.append(f"  {name:34s}{d['median']:8.3f} ({d['min']:.3f}-{d['max']:.3f}){ratio}")
+        parts.append("tumbling target, wall time per simulated second, median (min-max)\n" + table_text(
+            ["scenario", "wall time", "over the paper's"],
+            [[name, _spread_text(d, "s/s"), significant(d.get("over_paper"))]
+             for name, d in result["tracking_per_sim_s"].items()]))
     if "packed_vs_plain" in result:
         pp = result["packed_vs_plain"]
-        lines.append(f"  decoupling 2 kHz, packed Diagram {pp['packed']['median']:8.3f}, plain LeafSystem "
-                     f"{pp['plain']['median']:8.3f} (x{pp['plain_over_packed']:.3f}; same traces: "
-                     f"{pp['same_traces']})")
+        parts.append(f"decoupling at 2 kHz, packed Diagram against a plain LeafSystem (same traces: "
+                     f"{significant(pp['same_traces'])})\n" + table_text(
+                         ["controller system", "wall time", "over packed"],
+                         [["packed Diagram", _spread_text(pp["packed"], "s/s"), MISSING],
+                          ["plain LeafSystem", _spread_text(pp["plain"], "s/s"),
+                           significant(pp["plain_over_packed"])]]))
     if "scaling" in result:
         sc = result["scaling"]
-        lines.append("decoupling + estimator vs joints [us]     fast      reference")
-        for n, v in sc["fast"].items():
-            lines.append(f"  n = {n:30s}{v:8.1f}   {sc['reference'][n]:10.1f}")
-        lines.append(f"  growth exponent (log-log fit): fast {sc['exponent_fast']:.2f}, reference "
-                     f"{sc['exponent_reference']:.2f}")
+        parts.append(f"decoupling + estimator against the joints (growth exponent, log-log fit: fast "
+                     f"{significant(sc['exponent_fast'])}, reference {significant(sc['exponent_reference'])})\n"
+                     + table_text(["joints", "fast", "reference"],
+                                  [[n, quantity(v, "us"), quantity(sc["reference"][n], "us")]
+                                   for n, v in sc["fast"].items()]))
     if "campaign" in result:
         c = result["campaign"]
-        lines.append(f"campaign: {c['members']} members x {c['duration_s']:g} s on {c['workers']} workers: "
-                     f"{c['wall_s']:.1f} s")
-        lines.append(f"  ({c['method']})")
-    return "\n".join(lines)
+        parts.append(f"campaign: {c['members']} members x {quantity(c['duration_s'], 's')} on {c['workers']} "
+                     f"workers: {quantity(c['wall_s'], 's')}\n  ({c['method']})")
+    return "\n\n".join(parts)

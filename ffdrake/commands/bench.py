@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import sys
 
+from ffdrake.commands import add_output_arguments, print_result
+
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmark: cost per evaluation, wall time per simulated second, scaling",
@@ -17,15 +19,17 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="JSON file to write (replaced if it exists)")
     p.add_argument("--quick", action="store_true", help="a reduced version that runs in seconds (counts and "
                                                         "durations cut; the figures are rough)")
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from ffdrake.atomic import jsonable
     from ffdrake.benchmark import run as bench, table, write
     from ffdrake.commands import output_file
     out = output_file(args.out)
-    result = bench(quick=args.quick, log=lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
+    result = bench(quick=args.quick, log=None if args.quiet else
+                   lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     write(out, result)
-    print(table(result))
-    print(f"written {out}")
+    print_result(args, f"{table(result)}\n\nwritten to {out}", jsonable({"out": str(out), **result}))
     return 0
