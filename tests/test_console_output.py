@@ -71,6 +71,18 @@ def agrees(cell: str, value, unit: str = "") -> bool:
     return abs(x - value) <= 5e-3 * 10 ** math.floor(math.log10(abs(value))) * (1 + 1e-9) if value else x == 0.0
 
 
+def once(monkeypatch, module, name: str) -> None:
+    """`module.name` computed at its first call only, its result returned again after (the table's run and the
+    --json run print the same work, done once)."""
+    real, done = getattr(module, name), []
+
+    def first(*args, **kw):
+        if not done:
+            done.append(real(*args, **kw))
+        return done[0]
+    monkeypatch.setattr(module, name, first)
+
+
 def run(argv: list[str], capsys) -> tuple[int, str]:
     capsys.readouterr()
     rc = main(argv)
@@ -111,9 +123,10 @@ def made_up_traces(task, model_text):
 
 @pytest.fixture
 def campaigns_made_up(monkeypatch):
-    from ffdrake.campaign import runner
-    monkeypatch.setattr(runner, "run_campaigns", functools.partial(runner.run_campaigns, member_fn=made_up_traces,
-                                                                   plot=False))
+    from ffdrake.campaign import runner, sweeps
+    made_up = functools.partial(runner.run_campaigns, member_fn=made_up_traces, plot=False)
+    for module in (runner, sweeps):
+        monkeypatch.setattr(module, "run_campaigns", made_up)
 
 
 def test_montecarlo_prints_the_campaign_table(campaigns_made_up, tmp_path, capsys):
@@ -171,9 +184,11 @@ def test_montecarlo_capture_prints_the_cases(monkeypatch, tmp_path, capsys):
 # singularity
 
 
-def test_singularity_prints_the_prediction(tmp_path, capsys):
-    text, js = run_both(["singularity", "--scenario", "paper_sec7", "--no-simulation", "--grid", "3", "--scales", "0",
-                         "--horizon", "30", "--quiet"], capsys, tmp_path)
+def test_singularity_prints_the_prediction(monkeypatch, tmp_path, capsys):
+    from ffdrake import singularity_study as study
+    once(monkeypatch, study, "drift_study")
+    text, js = run_both(["singularity", "--scenario", "paper_sec7", "--no-simulation", "--grid", "2", "--scales", "0",
+                         "--horizon", "20", "--quiet"], capsys, tmp_path)
     headers, rows = table_rows(text, "quantity", 6)
     assert headers == ["quantity", "value"]
     v = dict(rows)
@@ -220,6 +235,7 @@ def test_observer_report_prints_a_row_per_run(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(observer_report, "runs", lambda s: {
         name: made_up_observer_run(s, k + 1.37) for k, name in
         enumerate(("with_observer", "pd_with_observer", "without_observer"))})
+    once(monkeypatch, observer_report, "write_report")
     text, js = run_both(["observer"], capsys, tmp_path)
     headers, rows = table_rows(text, "run", 3)
     assert headers[0] == "run" and headers[1].startswith("RMS error after ") and headers[-1] == "stop"
@@ -317,6 +333,7 @@ def test_compare_prints_the_cases_and_the_findings(monkeypatch, tmp_path, capsys
 def cheap_bench(monkeypatch):
     from ffdrake import benchmark
     monkeypatch.setattr(benchmark, "run", functools.partial(benchmark.run, only=("eval", "tick", "scaling")))
+    once(monkeypatch, benchmark, "run")
 
 
 def test_bench_prints_its_sections_as_tables(cheap_bench, tmp_path, capsys):
@@ -406,9 +423,9 @@ def test_simulate_shows_a_bar_in_simulated_seconds_to_the_end():
     s = with_changes(load_scenario("paper_sec7"), duration_s=0.2)
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
-        tr = simulate(s, progress=True)
+        tr = simulate(s, progress=True, name="paper_sec7")
     last = err.getvalue().replace("\r", "\n").strip().splitlines()[-1]
-    assert last.startswith(f"{s.controller}: 100%") and "0.2/0.2 s" in last and tr.stop_reason in last
+    assert last.startswith("paper_sec7: 100%") and "0.2/0.2 s" in last and tr.stop_reason in last
     assert "sim s/s" in err.getvalue() or "s/sim s" in last  # the rate in simulated seconds
     quiet = io.StringIO()
     with contextlib.redirect_stderr(quiet):
