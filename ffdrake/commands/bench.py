@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 
+from ffdrake.atomic import jsonable
 from ffdrake.commands import add_output_arguments, print_result
 
 
@@ -24,7 +25,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ffdrake.atomic import jsonable
     from ffdrake.benchmark import run as bench, table, write
     from ffdrake.commands import output_file
     out = output_file(args.out)

@@ -8,6 +8,7 @@ import contextlib
 import sys
 from pathlib import Path
 
+from ffdrake.atomic import jsonable
 from ffdrake.commands import add_output_arguments, output_dir, print_result, resume_dir
 from ffdrake.console import quantity, significant, stop, table
 
@@ -142,8 +143,8 @@ def run(args) -> int:
     print_result(args, campaigns_table(results) + f"\nthe paper's worst deviation (Fig. 6): "
                  f"{quantity(PAPER_WORST_DEVIATION_MM, 'mm')}\nwritten to {out} (summary.json, members.csv, "
                  f"envelope.png{' per campaign' if args.sweep else ''})",
-                 {"out": str(out), "sweep": bool(args.sweep), "paper_worst_deviation_mm": PAPER_WORST_DEVIATION_MM,
-                  "campaigns": results})
+                 jsonable({"out": str(out), "sweep": bool(args.sweep),
+                           "paper_worst_deviation_mm": PAPER_WORST_DEVIATION_MM, "campaigns": results}))
     return 3 if missing else 0
 
 
@@ -187,7 +188,7 @@ def run_capture(args) -> int:
         print(f"montecarlo: {missing} member(s) were lost (a worker died or the pool broke); rerun with --resume "
               "to compute only those.", file=sys.stderr)
     print_result(args, capture_table(cases) + f"\nwritten to {out} ({', '.join(cc.CAPTURE_FILES)}; a folder per "
-                 "case)", {"out": str(out), "capture": True, "cases": cases})
+                 "case)", jsonable({"out": str(out), "capture": True, "cases": cases}))
     return 3 if missing else 0
 
 

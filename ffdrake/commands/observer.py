@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 
+from ffdrake.atomic import jsonable
 from ffdrake.commands import add_output_arguments, print_result
 from ffdrake.console import MISSING, quantity, significant, stop, table
 
@@ -62,8 +63,9 @@ def run(args) -> int:
         s = write_report(out, scenario)
         print_result(args, report_table(s) + f"\nPD / decoupling RMS error: {significant(s['pd_over_decoupling_rms'])}"
                      f"\nwritten to {out} (summary.json, h_estimate.png, ee_error.png, innovations.png)",
-                     {"out": str(out), "pd_over_decoupling_rms": s["pd_over_decoupling_rms"],
-                      **{k: v["rms_error_after_settled_mm"] for k, v in s["runs"].items()}, "runs": s["runs"]})
+                     jsonable({"out": str(out), "pd_over_decoupling_rms": s["pd_over_decoupling_rms"],
+                               **{k: v["rms_error_after_settled_mm"] for k, v in s["runs"].items()},
+                               "runs": s["runs"]}))
         return 0
     from ffdrake.campaign import compare as cmp
     from ffdrake.campaign import observer_sweep as osw
@@ -87,8 +89,8 @@ def run(args) -> int:
     print_result(args, sweep_table(rows) + f"\n{summary['runs']} runs, {summary['lost']} lost, "
                  f"{quantity(summary['wall_s'], 's')} of wall time\nwritten to {out} (observer_sweep.csv, "
                  "observer_sweep.json, final_error_vs_latency.png; the comparison's files)",
-                 {"out": str(out), "cases": len(rows), "runs": summary["runs"], "lost": summary["lost"],
-                  "wall_s": round(summary["wall_s"], 1), "rows": rows})
+                 jsonable({"out": str(out), "cases": len(rows), "runs": summary["runs"], "lost": summary["lost"],
+                           "wall_s": round(summary["wall_s"], 1), "rows": rows}))
     return 3 if summary["lost"] else 0
 
 
@@ -99,8 +101,8 @@ def report_table(s: dict) -> str:
     rows = [[name, quantity(r["rms_error_after_settled_mm"], "mm"), quantity(r["final_error_mm"], "mm"),
              significant(r.get("h_error_rel_after_h_t")), quantity(r.get("t_h_error_below_1pc_s"), "s"),
              stop(r["stop_reason"], r["t_stop_s"])] for name, r in s["runs"].items()]
-    return table(["run", f"RMS error after {significant(s['settled_t_s'])} s", "final error",
-                  f"h rel. error after {significant(s['h_t_s'])} s", "h within 1 % from", "stop"], rows)
+    return table(["run", f"RMS error after {s['settled_t_s']:g} s", "final error",
+                  f"h rel. error after {s['h_t_s']:g} s", "h within 1 % from", "stop"], rows)
 
 
 def sweep_table(rows: list[dict]) -> str:
@@ -110,7 +112,7 @@ def sweep_table(rows: list[dict]) -> str:
     return table(["camera", "latency", "noise", "controller", "nominal final error", "nominal", "members median",
                   "members max", "failed", "advantage over PD"],
                  [[quantity(r["camera_hz"], "Hz"), quantity(r["latency_ms"], "ms"),
-                   f"x{significant(r['noise_factor'])}",
+                   f"x{r['noise_factor']:g}",
                    r["controller"], quantity(r["nominal_final_error_mm"], "mm"), str(r["nominal_status"]),
                    quantity(r["members_final_error_median_mm"], "mm"), quantity(r["members_final_error_max_mm"], "mm"),
                    significant(r["failed"]), r["advantage_over_pd"] or MISSING] for r in rows])
