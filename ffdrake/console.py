@@ -45,6 +45,15 @@ def quantity(x, unit: str = "", digits: int = DIGITS) -> str:
     return f"{text} {unit}" if unit and not isinstance(x, bool) and text != MISSING else text
 
 
+def stop(reason: str | None, t_stop=None) -> str:
+    """A run's stop reason for a table: its kind (the text before the colon of "KIND: WHAT at t = T s") and the time
+    rounded ("left Q at 18.1 s"); a reason without a kind ("duration reached") as it is, None as MISSING."""
+    if reason is None:
+        return MISSING
+    kind, colon, _ = reason.partition(":")
+    return f"{kind} at {quantity(t_stop, 's')}" if colon and t_stop is not None else (kind if colon else reason)
+
+
 def _numeric(text: str) -> bool:
     head = text.split(" ")[0]
     try:
@@ -71,8 +80,9 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 def simulated_time_bar(duration_s: float, desc: str, *, enabled: bool) -> tqdm:
     """A progress bar (stderr) of a run of `duration_s` simulated seconds: the simulated time done, the rate in
-    simulated seconds per wall second and the wall time left. Move it with `bar.update(t - bar.n)`."""
+    simulated seconds per wall second, the wall time left and the postfix (`bar.set_postfix_str`). Move it with
+    `bar.update(t - bar.n)`."""
     return tqdm(total=duration_s, desc=desc, unit="sim s", disable=not enabled, file=sys.stderr, leave=True,
                 smoothing=0.1, dynamic_ncols=True,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:g} s [{elapsed}<{remaining}, "
-                           "{rate_fmt}]")
+                           "{rate_fmt}{postfix}]")
