@@ -20,7 +20,7 @@ from pydrake.geometry import Box
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import LoadModelDirectivesFromString, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
-from pydrake.multibody.tree import FixedOffsetFrame, Frame, JointActuatorIndex, ModelInstanceIndex
+from pydrake.multibody.tree import FixedOffsetFrame, Frame, JointActuatorIndex, ModelInstanceIndex, WeldJoint
 from pydrake.systems.framework import Context, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import Selector, SelectorParams
 
@@ -50,13 +50,17 @@ class ModelOptions:
         ee_offset: the pose X_CE of the end-effector frame E in the named frame C (the model's ee_frame), as
             (x, y, z [m], roll, pitch, yaw [deg]) (Drake's RollPitchYaw: R = Rz(yaw) Ry(pitch) Rx(roll)); E is then
             the frame `<ee_frame>_offset` that add_free_floating_plant adds on C. None: E is C.
+        weld_joints: joints of the model replaced by welds at their zero position (a gripper's prismatic
+            fingers), by name.
     """
 
     packages: tuple[tuple[str, str], ...] = ()
     drop_world_weld: bool = False
     ee_offset: tuple[float, float, float, float, float, float] | None = None
+    weld_joints: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "weld_joints", tuple(str(j) for j in self.weld_joints))
         if self.ee_offset is not None:
             offset = tuple(float(v) for v in self.ee_offset)
             if len(offset) != 6 or not np.all(np.isfinite(offset)):
@@ -72,16 +76,18 @@ class ModelOptions:
 
     def to_json(self) -> str:
         return json.dumps({"packages": [list(p) for p in self.packages], "drop_world_weld": self.drop_world_weld,
-                           "ee_offset": None if self.ee_offset is None else list(self.ee_offset)})
+                           "ee_offset": None if self.ee_offset is None else list(self.ee_offset),
+                           "weld_joints": list(self.weld_joints)})
 
     @staticmethod
     def from_json(text: str) -> ModelOptions:
-        """The options of to_json's text ("" = the defaults; a text without ee_offset: none)."""
+        """The options of to_json's text ("" = the defaults; a text without ee_offset or weld_joints: none)."""
         if not text:
             return ModelOptions()
         d = json.loads(text)
         return ModelOptions(packages=tuple((str(n), str(f)) for n, f in d["packages"]),
-                            drop_world_weld=bool(d["drop_world_weld"]), ee_offset=d.get("ee_offset"))
+                            drop_world_weld=bool(d["drop_world_weld"]), ee_offset=d.get("ee_offset"),
+                            weld_joints=tuple(d.get("weld_joints", ())))
 
 
 def own_package(path: Path) -> tuple[str, str] | None:
@@ -113,6 +119,23 @@ def _drop_world_weld(plant: MultibodyPlant, instances, path) -> None:
         plant.RemoveJoint(joint)
         warnings.warn(f"model {path}: removed the weld '{joint.name()}' of '{child}' to the world "
                       f"(drop_world_weld); '{child}' floats.", stacklevel=3)
+
+
+def _weld_joints(plant: MultibodyPlant, instances, names: tuple[str, ...], path) -> None:
+    """Replace each joint named in `names` (of the robot's instances) by a weld of the same frames at its zero
+    position (X_FM = I), its actuator removed; refuse a name that is no joint of the model."""
+    joints = {plant.get_joint(ji).name(): plant.get_joint(ji) for i in instances for ji in plant.GetJointIndices(i)}
+    for name in names:
+        if name not in joints:
+            raise ModelError(f"model {path}: weld_joints names '{name}', which is no joint of the model (its joints: "
+                             f"{sorted(joints)}); fix the name.")
+        joint = joints[name]
+        for k in plant.GetJointActuatorIndices():  # (per instance, Drake lists them only once finalized)
+            if int(plant.get_joint_actuator(k).joint().index()) == int(joint.index()):
+                plant.RemoveJointActuator(plant.get_joint_actuator(k))
+        parent, child = joint.frame_on_parent(), joint.frame_on_child()
+        plant.RemoveJoint(joint)
+        plant.AddJoint(WeldJoint(name, parent, child, RigidTransform()))
 
 
 @dataclass
@@ -244,6 +267,7 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
     instances = _add_robot(parser, model_text, path)
     if options.drop_world_weld:
         _drop_world_weld(plant, instances, where)
+    _weld_joints(plant, instances, options.weld_joints, where)
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     actuated = {int(plant.get_joint_actuator(JointActuatorIndex(k)).joint().index())
                 for k in range(plant.num_actuators())}
@@ -393,8 +417,8 @@ def _check_structure(plant: MultibodyPlant, instances, path, ee_frame: str) -> N
         kinds.setdefault(j.type_name(), []).append(j.name())
     if "prismatic" in kinds:
         raise ModelError(f"model {path} has prismatic joints {kinds['prismatic']} (a gripper's fingers?); the "
-                         "controllers drive a chain of revolute joints: make each one fixed (URDF <joint "
-                         "type=\"fixed\">, SDF <joint type=\"fixed\">) or remove its link.")
+                         "controllers drive a chain of revolute joints: weld them without editing the file (a "
+                         f"scenario's weld_joints: {kinds['prismatic']}).")
     unsupported = {k: v for k, v in kinds.items() if k not in ("revolute", "weld", "quaternion_floating")}
     if unsupported:
         raise ModelError(f"model {path} has joints of unsupported types {unsupported}; only revolute and fixed "

@@ -104,7 +104,7 @@ def start_simulator(st: Setup) -> Simulator:
     simulator = Simulator(st.diagram)
     context = simulator.get_mutable_context()
     plant_context = st.ffp.plant.GetMyMutableContextFromRoot(context)
-    st.ffp.plant.SetPositionsAndVelocities(plant_context, st.ffp.instance, st.x0)
+    st.ffp.set_robot_state(plant_context, st.x0)
     if st.ffp.target is not None:
         st.ffp.plant.SetPositionsAndVelocities(plant_context, st.ffp.target, st.x0_target)
     initialize_held_states(st.diagram, context)
@@ -166,7 +166,6 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     simulator = start_simulator(st)
     plant = st.ffp.plant
     plant_context = plant.GetMyContextFromRoot(simulator.get_context())
-    robot = st.ffp.instance
     show = sys.stderr.isatty() if progress is None else progress
     plant_fast = FastModel(st.plant_model)
     q_at = plant_state(st.plant_model.n).slices["q"]
@@ -187,7 +186,7 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         t = root_context.get_time()
         if t + 1e-12 < stop["next_check"]:
             return did_nothing()
-        x = plant.GetPositionsAndVelocities(plant_context, robot)
+        x = st.ffp.robot_state(plant_context)
         if non_finite(x):
             return terminate("non-finite", "state", t)
         for condition in stop_conditions:

@@ -20,6 +20,7 @@ from ffdrake.errors import CampaignError
 from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
 from ffdrake.plant import (
     ModelError,
+    ModelOptions,
     PaperState,
     add_free_floating_plant,
     base_cube_side,
@@ -430,7 +431,29 @@ def test_a_prismatic_joint_is_refused_naming_it_and_how_to_weld_it():
     text = SDF7.replace('name="joint7" type="revolute"', 'name="joint7" type="prismatic"')
     with pytest.raises(ModelError, match=r"prismatic joints \['joint7'\]") as err:
         _load_text(text)
-    assert 'type="fixed"' in str(err.value) and len(str(err.value).splitlines()) == 1
+    assert "weld_joints: ['joint7']" in str(err.value) and len(str(err.value).splitlines()) == 1
+
+
+def test_weld_joints_makes_a_prismatic_joint_the_weld_the_file_would_have():
+    """weld_joints replaces the joint by a weld at its zero position: the robot equals the one whose file says
+    type="fixed" (mass matrix and EE Jacobian at random states, to rounding: 1e-12 relative)."""
+    from ffdrake import dynamics as dy
+    prismatic = SDF7.replace('name="joint7" type="revolute"', 'name="joint7" type="prismatic"')
+    welded = robot_model(_load_text(prismatic, options=ModelOptions(weld_joints=("joint7",))))
+    fixed = robot_model(_load_text(SDF7.replace('name="joint7" type="revolute"', 'name="joint7" type="fixed"')))
+    assert welded.n == fixed.n == 6
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q, v, wxyz = rng.uniform(-1, 1, 6), rng.uniform(-1, 1, 12), rng.normal(size=4)
+        R = RotationMatrix(Quaternion(wxyz / np.linalg.norm(wxyz))).matrix()
+        kw, kf = welded.kinematics(R, np.zeros(3), q, v), fixed.kinematics(R, np.zeros(3), q, v)
+        Hw, Hf = dy.mass_matrix(kw), dy.mass_matrix(kf)
+        assert np.allclose(Hw, Hf, rtol=0, atol=1e-12 * np.abs(Hf).max())
+        Jw, Jf = dy.ee_jacobian(kw), dy.ee_jacobian(kf)
+        assert np.allclose(Jw, Jf, rtol=0, atol=1e-12 * np.abs(Jf).max())
+    with pytest.raises(ModelError, match=r"weld_joints names 'fingers', which is no joint") as err:
+        _load_text(prismatic, options=ModelOptions(weld_joints=("fingers",)))
+    assert len(str(err.value).splitlines()) == 1
 
 
 def test_error_for_model_text_does_not_blame_the_packaged_file():

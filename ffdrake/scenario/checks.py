@@ -139,6 +139,9 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
                   "scenario file).")
     if not s.ee_frame.strip():
         _fail(source, "ee_frame", "is empty; give the name of the end-effector frame in the model (e.g. ee, tool0).")
+    if s.ee_offset and (len(s.ee_offset) != 6 or not np.all(np.isfinite(s.ee_offset))):
+        _fail(source, "ee_offset", f"is {s.ee_offset}; give six finite numbers [x, y, z, roll, pitch, yaw] (m, deg), "
+              "or none.")
     schemes = GetIntegrationSchemes()
     if s.integrator not in schemes:
         _fail(source, "integrator", f"is {s.integrator!r}; choose one of Drake's schemes {schemes}.")
@@ -540,9 +543,9 @@ def check_capture(s: Scenario, ffp: FreeFloatingPlant, x0: np.ndarray, x0_target
         return
     plant = ffp.plant
     context = plant.CreateDefaultContext()
-    plant.SetPositionsAndVelocities(context, ffp.instance, x0)
+    ffp.set_robot_state(context, x0)
     plant.SetPositionsAndVelocities(context, ffp.target, x0_target)
-    E = plant.GetFrameByName(ffp.ee_frame, ffp.instance)
+    E = ffp.ee()
     G = plant.GetFrameByName(s.target.grasp_frame, ffp.target)
     if s.fixed_step or s.integrator in FIXED_STEP_INTEGRATORS:  # error control shrinks its steps to the joint's
         mu, inertia = reduced_mass_and_inertia(grasp_mobility(plant, context, E, G))

@@ -268,16 +268,20 @@ class DetumbleConfig:
 @dataclass
 class Scenario:
     """One run. Args:
-        model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`) or an SDF or URDF
-            file (in a scenario file, relative to that file's folder; load_scenario makes it absolute).
+        model: the plant's model: a packaged name (`free_floating_7dof` / `free_floating_6dof`), or an SDF, URDF or
+            Drake model directives (.dmd.yaml) file (in a scenario file, relative to that file's folder; load_scenario
+            makes it absolute).
         controller_model: the same for the controller's and estimator's own model ("" = the plant's).
         ee_frame: the name of the end-effector frame E in the model (and the controller's model): `ee` in the
-            packaged ones; a ROS arm's is often `tool0` or `flange`.
+            packaged ones; a ROS arm's is often `tool0` or `flange` (a scoped name, `arm::tool0`, picks the model
+            instance of a directives model).
+        ee_offset: E's pose in that frame, [x, y, z, roll, pitch, yaw] [m, deg] (empty = E is the frame itself).
         packages: the folders of the packages the model's `package://` URIs name, {name: folder} (relative to the
             scenario file's folder); a model file's own package (the first package.xml from its folder up) needs
             none.
         drop_world_weld: remove the model's weld of its root link to the world (a ROS URDF's `world` link), so that
             the root floats (a warning line says so).
+        weld_joints: joints of the model welded where they stand at zero (a gripper's prismatic fingers), by name.
         q0_deg: initial joint angles [deg]. qdot0_deg_s: initial joint rates [deg/s] (empty = zero).
         base_linear_velocity_mm_s, base_angular_velocity_deg_s: initial base body twist [v_b; w_b] in B.
         base_momentum: if not empty, the initial momentum about B in B [h_bt (kg m/s); h_br (kg m^2/s)]; the
@@ -311,8 +315,10 @@ class Scenario:
     model: str = "free_floating_7dof"
     controller_model: str = ""
     ee_frame: str = "ee"
+    ee_offset: list[float] = field(default_factory=list)  # m, deg
     packages: dict[str, str] = field(default_factory=dict)
     drop_world_weld: bool = False
+    weld_joints: list[str] = field(default_factory=list)
     q0_deg: list[float] = field(default_factory=lambda: [0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # deg
     qdot0_deg_s: list[float] = field(default_factory=list)  # deg/s
     base_linear_velocity_mm_s: list[float] = field(default_factory=lambda: [-2.0, 1.0, 53.0])  # mm/s

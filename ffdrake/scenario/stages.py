@@ -433,7 +433,7 @@ def _add_capture(w: Wiring) -> None:
     if not s.gripper.enabled:
         return
     plant, n = w.ffp.plant, start.plant_model.n
-    gripper = w.add("gripper", Gripper(plant, plant.GetFrameByName(w.ffp.ee_frame, w.ffp.instance),
+    gripper = w.add("gripper", Gripper(plant, w.ffp.ee(),
                                        plant.GetFrameByName(s.target.grasp_frame, w.ffp.target),
                                        gripper_settings(s)))
     w.builder.Connect(plant.get_body_poses_output_port(), gripper.GetInputPort("body_poses"))

@@ -38,7 +38,7 @@ def joint_torque_limits(ffp: FreeFloatingPlant) -> np.ndarray:
     an actuator without one), in the order of q."""
     plant = ffp.plant
     limits = np.full(ffp.n, np.inf)
-    for k in plant.GetJointActuatorIndices(ffp.instance):
+    for k in (k for i in ffp.instances for k in plant.GetJointActuatorIndices(i)):
         actuator = plant.get_joint_actuator(k)
         limits[actuator.joint().position_start() - 7] = actuator.effort_limit()
     return limits
