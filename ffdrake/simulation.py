@@ -29,6 +29,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Context, EventStatus
 
+from ffdrake.dynamics import RobotModel
 from ffdrake.errors import SingularConfigurationError
 from ffdrake.fast import FastModel
 from ffdrake.layouts import plant_state
@@ -142,7 +143,7 @@ def non_finite(x: np.ndarray) -> bool:
 
 
 def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool | None = None,
-             controller_model_text: str | None = None, stop_conditions: Sequence[StopCondition] = (),
+             controller_model: RobotModel | None = None, stop_conditions: Sequence[StopCondition] = (),
              on_step: Callable[[Context], None] | None = None, target_model_text: str | None = None) -> Traces:
     """Run `scenario` and return its traces.
 
@@ -154,8 +155,8 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
     every STOP_CHECK_FAR_PERIOD_S before (a non-finite state meanwhile makes the controller raise, which stops
     too), and at least every period_s of each of `stop_conditions`.
     on_step(plant_context), if given, is called after every integrator step (e.g. to track a peak between samples).
-    `controller_model_text`, `target_model_text`: as build_diagram takes them (ignored with `setup`)."""
-    st = setup or build_diagram(scenario, controller_model_text=controller_model_text,
+    `controller_model`, `target_model_text`: as build_diagram takes them (ignored with `setup`)."""
+    st = setup or build_diagram(scenario, controller_model=controller_model,
                                 target_model_text=target_model_text)
     s = st.scenario
     simulator = start_simulator(st)

@@ -15,6 +15,10 @@ Tolerances:
   so that the test states "zero to integrator tolerance" and not "bitwise".
 * Perturbed inertias against ChainSpec: 1e-12 relative (Drake reads the same decimal text; the differences come
   from its rotation of the inertia into the body frame only).
+* The plant-parameter perturbation (perturbed_robot_model) against the SDF text's (perturb_sdf): 1e-12 relative
+  (the same draws applied to the same doubles; the inertia's rotation between B and its SDF frame rounds at 1e-16).
+  Of a ROS-style URDF of the 6-DoF chain against the packaged SDF: 1e-9 relative (the URDF's rpy written with repr
+  go through Drake's URDF parser instead of the SDF one, as in tests/test_own_robot.py).
 """
 
 from __future__ import annotations
@@ -29,19 +33,23 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
+from ffdrake import dynamics as dy
 from ffdrake.campaign import executors, perturbation, records, runner, sweeps
 from ffdrake.cli import main as cli_main
 from ffdrake.errors import CampaignError, SingularConfigurationError
 from ffdrake.models import Link, chain_sdf, model_path, paper_7dof
 from ffdrake.plant import add_free_floating_plant, robot_model
-from ffdrake.scenario import load_scenario, with_changes
+from ffdrake.scenario import build_diagram, load_scenario, scenario_robot_model, with_changes
+from ffdrake.scenario.start import scenario_plant
 from ffdrake.traces import Traces
+from test_own_robot import ros_package  # noqa: F401 (a fixture: a ROS-style URDF with package:// meshes)
 
 DURATION_S = 0.5  # s: 51 logged samples of the arm moving towards the step (the machinery does not depend on it)
 N_MEMBERS = 3
@@ -209,6 +217,89 @@ def test_bad_levels_and_impossible_redraws_are_refused():
             perturbation.perturb_sdf(text, k, perturbation.Uncertainty(max_redraws=0))
 
 
+def _models_agree(a: dy.RobotModel, b: dy.RobotModel, rtol: float, q: np.ndarray) -> None:
+    """Masses, CoMs and inertias of every massive body to rtol relative to the largest entry of each (a zero CoM
+    exactly), and the mass matrix at q (a massless body, a URDF's frame written as a link, adds nothing to it)."""
+    def close(x, y):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        np.testing.assert_allclose(x, y, rtol=0, atol=rtol * np.abs(y).max())
+
+    close(a.base_mass, b.base_mass)
+    close(a.base_com_B, b.base_com_B)
+    close(a.base_I_B, b.base_I_B)
+    massive = [[x for x in m.bodies if x.mass > 0] for m in (a, b)]
+    assert len(massive[0]) == len(massive[1])
+    for x, y in zip(*massive):
+        close(x.mass, y.mass)
+        close(x.com_C, y.com_C)
+        close(x.I_C, y.I_C)
+    H = [dy.mass_matrix(m.kinematics(np.eye(3), np.zeros(3), q, np.zeros(6 + m.n))) for m in (a, b)]
+    close(*H)
+
+
+@pytest.mark.parametrize("name", ["paper_sec7", "paper_sec7_6dof"])  # free_floating_7dof, free_floating_6dof
+def test_the_plant_parameter_perturbation_is_the_sdf_texts(name):
+    """A member's model perturbed through the plant's parameters (perturbed_robot_model) is the model Drake builds
+    from perturb_sdf's text (what campaigns ran on before): the same factors by body, and the same masses, CoMs,
+    inertias and mass matrix at a random q, for 5 members. The existing campaigns' numbers do not change."""
+    s = load_scenario(name)
+    text = model_path(s.model).read_text()
+    rng = np.random.default_rng(SEED)
+    for k in range(5):
+        seed = perturbation.member_seed(SEED, k)
+        pm, ps = perturbation.perturbed_robot_model(s, seed), perturbation.perturb_sdf(text, seed)
+        assert pm.factors == ps.factors and list(pm.factors) == list(ps.factors)
+        ffp = add_free_floating_plant(DiagramBuilder(), model_text=ps.sdf)
+        from_text = robot_model(ffp, redundant=pm.model.redundant)
+        _models_agree(pm.model, from_text, 1e-12, rng.uniform(-np.pi, np.pi, pm.model.n))
+        assert not np.isclose(pm.model.base_mass, scenario_robot_model(s).base_mass, rtol=1e-6)
+
+
+def test_the_perturbed_model_is_the_controllers_only():
+    """The plant's numeric model (Setup.plant_model) and the shared nominal plant stay nominal; the controller's is
+    the member's."""
+    s = load_scenario("paper_sec7")
+    nominal = scenario_robot_model(s)
+    masses = [nominal.base_mass] + [b.mass for b in nominal.bodies]
+    pm = perturbation.perturbed_robot_model(s, 11)
+    st = build_diagram(s, controller_model=pm.model)
+    assert st.controller_model is pm.model and st.plant_model is nominal
+    assert [nominal.base_mass] + [b.mass for b in nominal.bodies] == masses
+    assert robot_model(scenario_plant(s, "controller")).base_mass == nominal.base_mass  # its default parameters
+    assert st.ffp.plant.GetBodyByName("base").default_mass() == nominal.base_mass
+    assert pm.model.base_mass != nominal.base_mass
+
+
+def _ros_scenario(urdf: Path):
+    return with_changes(load_scenario("paper_sec7_6dof"), model=str(urdf), ee_frame="tool0", drop_world_weld=True,
+                        duration_s=0.02)
+
+
+def test_a_member_of_a_ros_urdf_perturbs_its_massive_links(ros_package):
+    """A campaign member of a scenario whose model is a ROS-style URDF (package:// meshes, a world weld dropped,
+    massless links `world` and `tool0`) runs, and its factors cover the massive links (base and arm) and only those.
+    The URDF writes the 6-DoF chain's inertias in the same frames as the packaged SDF, so its perturbed model is the
+    SDF's of the same seed (1e-9)."""
+    s = _ros_scenario(ros_package)
+    with pytest.warns(UserWarning, match="drop_world_weld"):
+        ffp = scenario_plant(s, "controller")
+    plant = ffp.plant
+    massive = [plant.get_body(bi).name() for bi in plant.GetBodyIndices(ffp.instance)
+               if plant.get_body(bi).default_mass() > 0]
+    assert massive == ["base_link"] + [f"link{i}" for i in range(1, 8)]
+    assert plant.GetBodyByName("tool0").default_mass() == 0  # skipped
+    task = records.Campaign(s, ros_package.parent.parent / "campaign", n=1, seed=SEED).tasks()[1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the weld's removal, said when the plant is built
+        rec = records.execute_member(task)
+    assert rec["status"] == "ok", rec["reason"]
+    assert list(rec["factors"]) == massive
+    packaged = load_scenario("paper_sec7_6dof")
+    pm, ref = (perturbation.perturbed_robot_model(x, task.seed) for x in (s, packaged))
+    assert list(pm.factors.values()) == list(ref.factors.values())
+    _models_agree(pm.model, ref.model, 1e-9, np.deg2rad(np.asarray(packaged.q0_deg, float)))
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Campaigns.
 
@@ -312,9 +403,9 @@ def test_resume_recomputes_only_missing_or_broken_members(tmp_path, scenario, re
     untouched = (out / "members" / "member_0000.json").read_bytes()
     ran = []
 
-    def counting(task, text):
+    def counting(task, model):
         ran.append(task.index)
-        return records.simulate_member(task, text)
+        return records.simulate_member(task, model)
 
     runner.run_campaign(scenario, out, n=N_MEMBERS, seed=SEED, executor=executors.SerialExecutor(), resume=True,
                     progress=False, member_fn=counting)
@@ -338,7 +429,7 @@ def fake_traces(t_end: float = 0.1, e0: float = 0.05, stop: str = "duration reac
                   controller="decoupling", stop_reason=stop, t_stop=t_end, signals={"ee_position_error_norm": e})
 
 
-def failing_member_fn(task, text):
+def failing_member_fn(task, model):
     """Member 1 raises, member 2 turns non-finite, member 3 stops early; the rest are fine (no simulation)."""
     if task.index == 1:
         raise SingularConfigurationError("forced failure for the test")
@@ -369,7 +460,7 @@ def test_failing_members_are_recorded_and_the_campaign_completes(tmp_path, scena
     assert (tmp_path / "envelope.png").is_file()
 
 
-def buggy_member_fn(task, text):
+def buggy_member_fn(task, model):
     """Member 1 hits a bug (an exception that is not an FfdrakeError); the rest are fine."""
     if task.index == 1:
         raise np.linalg.LinAlgError("a bug, not a member failure")
@@ -394,7 +485,7 @@ def test_a_real_singularity_stop_is_a_failed_member(tmp_path, scenario):
     assert all(r["reason"].startswith("left Q") for r in table(tmp_path))
 
 
-def crashing_member_fn(task, text):
+def crashing_member_fn(task, model):
     """Kills its worker process for member 1 (a lost worker, not a member failure)."""
     if task.index == 1:
         os._exit(17)
@@ -409,7 +500,7 @@ def test_a_lost_worker_leaves_members_missing_and_resume_completes(tmp_path, sce
     assert 1 in s["missing"] and s["lost"]
     assert not (tmp_path / "members" / "member_0001.json").exists()
     s = runner.run_campaign(scenario, tmp_path, n=3, seed=SEED, executor=executors.SerialExecutor(), progress=False,
-                        resume=True, member_fn=lambda task, text: fake_traces())
+                        resume=True, member_fn=lambda task, model: fake_traces())
     assert s["missing"] == [] and s["members_done"] == 3
 
 

@@ -181,7 +181,7 @@ def test_the_command_refuses_bad_options(tmp_path, capsys):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
-def _refuse(task, model_text):
+def _refuse(task, controller_model):
     raise AssertionError(f"{task.name} was computed again on resume")
 
 

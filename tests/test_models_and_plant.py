@@ -16,7 +16,6 @@ from pydrake.systems.framework import DiagramBuilder
 
 import ffdrake.models
 from ffdrake import layouts
-from ffdrake.errors import CampaignError
 from ffdrake.models import MODELS_DIR, TABLE_I_LINKS, ChainSpec, chain_sdf, model_path, paper_6dof, paper_7dof
 from ffdrake.plant import (
     ModelError,
@@ -30,7 +29,7 @@ from ffdrake.plant import (
     set_paper_state,
     set_state_vector,
 )
-from ffdrake.campaign.perturbation import nominal_sdf
+from ffdrake.campaign.perturbation import perturb_sdf, perturbed_robot_model
 from ffdrake.errors import ScenarioError
 from ffdrake.scenario import load_scenario, with_changes
 
@@ -177,8 +176,8 @@ def test_scenario_model_paths_are_relative_to_the_scenario_file(tmp_path, monkey
     s = load_scenario(path)
     assert s.model == str(robots / "arm.sdf") and s.controller_model == str(robots / "arm.urdf")
     assert add_free_floating_plant(DiagramBuilder(), s.controller_model).model_file == robots / "arm.urdf"
-    with pytest.raises(CampaignError, match="perturbs SDF inertials"):  # the campaign's perturbation needs an SDF
-        nominal_sdf(s)
+    # a campaign perturbs the URDF controller model as the SDF of the same robot: the same bodies, the same draws
+    assert perturbed_robot_model(s, 1).factors == perturb_sdf((robots / "arm.sdf").read_text(), 1).factors
     packaged = load_scenario(_scenario_with_models(tmp_path / "p", model="free_floating_6dof",
                                                    q0_deg="[0, 60, -60, 0, 30, 0]"))
     assert packaged.model == "free_floating_6dof"

@@ -453,10 +453,10 @@ def test_thruster_blocks_use_the_controllers_model_the_plant_the_nominal():
     perturbed model, not of the nominal one. The momentum manager gives the reference thrusts at the base pose its
     model's kinematics put under the measured EE pose (a perturbation of masses, inertias and CoMs leaves the
     kinematics, so the base pose, as it is; the h it dumps is the estimate, computed with the perturbed model)."""
-    from ffdrake.campaign.perturbation import nominal_sdf, perturb_sdf
+    from ffdrake.campaign.perturbation import perturbed_robot_model
     from ffdrake.scenario import build_diagram, load_scenario
     s = load_scenario("paper_sec7_thrusters")
-    setup = build_diagram(s, controller_model_text=perturb_sdf(nominal_sdf(s), 3).sdf)
+    setup = build_diagram(s, controller_model=perturbed_robot_model(s, 3).model)
     model, nominal = setup.controller_model, setup.plant_model
     rng = np.random.default_rng(7)
     q = np.deg2rad(np.asarray(s.q0_deg)) + 0.1 * rng.normal(size=model.n)

@@ -9,11 +9,12 @@ traversed c times faster, and the servicer's drift with momentum c h is too, so 
 the same window of G's motion scales with the rate.
 
 Each member (`simulate_capture_member`): the controller's and estimator's model of the servicer perturbed as in
-Fig. 6 (records.MemberTask, perturbation.perturb_sdf), and the plant's target inertia perturbed (`perturbed_target`:
-its principal moments by U(1 - 0.1, 1 + 0.1), mass and CoM unchanged, TARGET_UNCERTAINTY) from `target_seed` of the
-member's seed; the target filter and the laws keep the nominal target. The member's record holds, under "capture",
-capture_summary.capture_summary of its traces and the limits it ran into (`summarize_capture`); `failure` says by
-which limit an unsuccessful member (not at rest at the end) was stopped: FAILURES.
+Fig. 6 (records.MemberTask, perturbation.perturbed_robot_model), and the plant's target inertia perturbed
+(`perturbed_target`, perturbation.perturb_sdf of the target's SDF: its principal moments by U(1 - 0.1, 1 + 0.1),
+mass and CoM unchanged, TARGET_UNCERTAINTY) from `target_seed` of the member's seed; the target filter and the
+laws keep the nominal target. The member's record holds, under "capture", capture_summary.capture_summary of its
+traces and the limits it ran into (`summarize_capture`); `failure` says by which limit an unsuccessful member (not
+at rest at the end) was stopped: FAILURES.
 
 What the campaign writes (`run_capture`): each case's campaign folder (runner, summary: members/*.json, members.csv,
 summary.json, envelope.png) with CASE_JSON and CASE_CSV (`case_summary`), and in OUT: CASES_CSV, SUMMARY_JSON and
@@ -32,11 +33,12 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake.atomic import write_csv, write_json
-from ffdrake.campaign.perturbation import PerturbedModel, Uncertainty, perturb_sdf
+from ffdrake.campaign.perturbation import PerturbedSdf, Uncertainty, perturb_sdf
 from ffdrake.campaign.records import PAPER_MEMBERS, Campaign, MemberTask, execute_member, load_records
 from ffdrake.campaign.runner import Progress, execute_pending, pending_tasks
 from ffdrake.campaign.summary import finish_campaign
 from ffdrake.capture_summary import DETUMBLED_REL, capture_summary
+from ffdrake.dynamics import RobotModel
 from ffdrake.errors import CampaignError
 from ffdrake.models import target_path
 from ffdrake.plant import ModelOptions, add_free_floating_plant
@@ -129,7 +131,7 @@ def target_seed(member_seed: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint64)[0])
 
 
-def perturbed_target(task: MemberTask) -> PerturbedModel | None:
+def perturbed_target(task: MemberTask) -> PerturbedSdf | None:
     """The plant's target of a member: the scenario's target SDF with its inertia perturbed by TARGET_UNCERTAINTY
     from target_seed(task.seed); None for the nominal response."""
     if task.seed is None:
@@ -138,11 +140,11 @@ def perturbed_target(task: MemberTask) -> PerturbedModel | None:
     return perturb_sdf(text, target_seed(task.seed), TARGET_UNCERTAINTY)
 
 
-def simulate_capture_member(task: MemberTask, model_text: str | None) -> Traces:
-    """Simulate one member: the controller and estimator on `model_text` (None: nominal), the plant's target
+def simulate_capture_member(task: MemberTask, controller_model: RobotModel | None) -> Traces:
+    """Simulate one member: the controller and estimator on `controller_model` (None: nominal), the plant's target
     perturbed (perturbed_target). Returns ffdrake.traces.Traces."""
     target = perturbed_target(task)
-    return simulate(task.scenario, progress=False, controller_model_text=model_text,
+    return simulate(task.scenario, progress=False, controller_model=controller_model,
                     target_model_text=None if target is None else target.sdf)
 
 
@@ -253,7 +255,7 @@ def run_capture(scenario: Scenario, out: Path, rates_deg_s: Sequence[float] = DE
                 progress: bool = True, member_fn: Callable = simulate_capture_member, plot: bool = True) -> dict:
     """The capture campaign (module docstring): every case's members through one executor (default: a process pool
     over all cores), resume keeping the members on disk; then each case's files and out/CASES_CSV, SUMMARY_JSON,
-    ENVELOPE_PNG. member_fn(task, model_text) -> Traces (tests replace it). Returns what SUMMARY_JSON holds."""
+    ENVELOPE_PNG. member_fn(task, controller_model) -> Traces (tests replace it). Returns what SUMMARY_JSON holds."""
     out = Path(out)
     camps = capture_campaigns(scenario, out, rates_deg_s, momenta, n=n, seed=seed, uncertainty=uncertainty)
     wall0 = time.perf_counter()

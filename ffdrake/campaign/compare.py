@@ -3,7 +3,7 @@ feedback linearization (`fl`), on the same plant, with the nominal model, uncert
 
 A comparison is a grid of *cases*: controller x sensor level (`ffdrake.campaign.sensor_levels`). Each case is a
 robustness campaign (`ffdrake.campaign.records.Campaign`): its nominal response (controller model = plant model) and
-`members` runs whose controller and estimator use the perturbed model of member k (`perturb_sdf` with
+`members` runs whose controller and estimator use the perturbed model of member k (`perturbed_robot_model` with
 `member_seed(seed, k)`: member k is the same uncertain model in every case, common random numbers). The sensor noise
 of member k is seeded by `noise_seed(seed, k)` (the nominal response by its own seed), independent of the model's
 draw and of the other members, and the same in every case (so two controllers at a level see the same noise
@@ -38,6 +38,7 @@ from ffdrake.campaign.perturbation import Uncertainty
 from ffdrake.campaign.sensor_levels import (ANGLE_PER_M, JOINT_RAD_PER_M, RATE_PER_S, Case, SensorLevel,
                                             default_levels)
 from ffdrake.campaign.summary import finish_campaign
+from ffdrake.dynamics import RobotModel
 from ffdrake.errors import CampaignError
 from ffdrake.metrics import LATE_T_S
 from ffdrake.scenario import CONTROLLERS, build_diagram, load_scenario, scenario_robot_model, with_changes
@@ -82,13 +83,13 @@ def make_cases(base, out: Path, *, n: int, seed: int, levels: Sequence[SensorLev
 # One run.
 
 
-def simulate_case(scenario, *, controller_model_text: str | None = None, qdot_limit: float = DIVERGED_QDOT_RAD_S,
+def simulate_case(scenario, *, controller_model: RobotModel | None = None, qdot_limit: float = DIVERGED_QDOT_RAD_S,
                   max_wall_s: float | None = None):
     """One run of a case: `ffdrake.simulation.simulate` with two more stop conditions, |qdot|_inf > qdot_limit
     [rad/s] ("diverged: ...") and, if given, a wall-clock limit ("wall limit: ..."), and the torque's peak tracked at
-    every integrator step. Returns (Traces, metrics.TorquePeak)."""
+    every integrator step. `controller_model`: as build_diagram takes it. Returns (Traces, metrics.TorquePeak)."""
 
-    st = build_diagram(scenario, controller_model_text=controller_model_text)
+    st = build_diagram(scenario, controller_model=controller_model)
     n = st.plant_model.n
 
     def diverged(t: float, x: np.ndarray) -> str | None:
@@ -111,8 +112,8 @@ class _Capture:
     def __init__(self, max_wall_s: float | None):
         self.max_wall_s, self.traces, self.peak = max_wall_s, None, None
 
-    def __call__(self, task, model_text):
-        self.traces, self.peak = simulate_case(task.scenario, controller_model_text=model_text,
+    def __call__(self, task, controller_model):
+        self.traces, self.peak = simulate_case(task.scenario, controller_model=controller_model,
                                                max_wall_s=self.max_wall_s)
         return self.traces
 

@@ -1,16 +1,20 @@
 """Uncertain models for robustness campaigns (Section VII, Fig. 6): the controller and the estimator run on a
 randomly perturbed model of the robot while the plant stays nominal.
 
-`perturb_sdf`: from the nominal SDF text, for every body that has an <inertial> (the base included), in document
-order, with u ~ U(-1, 1) drawn independently:
+A campaign member's model (`perturbed_robot_model`): the controller's plant with the inertia parameters of its
+bodies of nonzero mass (the base included; `robot_bodies`) perturbed in a context (`perturb_inertias`), in plant
+body order, whatever the model's format (SDF, URDF with package:// meshes). `perturb_sdf` draws the same from an
+SDF text, for every link that has an <inertial>, in document order (the capture campaign's plant target). Per body
+(`perturb_body`), with u ~ U(-1, 1) drawn independently:
 
 * mass: m' = m (1 + u_m U_mass)                                      (default U_mass = 0.10)
 * principal moments: I_k' = I_k (1 + u_k U_inertia), k = 1, 2, 3    (default U_inertia = 0.40), about the
-  nominal principal axes (for the diagonal inertias of the generated SDF: Table I's I_x, I_y, I_z as written in
-  the SDF's <ixx>, <iyy>, <izz>). A draw of the three factors whose moments break the triangle inequality
-  (I_a + I_b >= I_c for every ordering) is drawn again (all three), so every model is physically valid; this
-  conditions the distribution of bodies near the limit: the rods of Table I (links 3-5) keep only 27-40 % of
-  their draws (their two large factors come out correlated), link 7 (0.02 = 0.01 + 0.01, on the limit) about half.
+  nominal principal axes, in the order of the frame the model writes the inertia in (`inertia_frames`; for the
+  diagonal inertias of the generated SDF: Table I's I_x, I_y, I_z as written in the SDF's <ixx>, <iyy>, <izz>).
+  A draw of the three factors whose moments break the triangle inequality (I_a + I_b >= I_c for every ordering)
+  is drawn again (all three), so every model is physically valid; this conditions the distribution of bodies near
+  the limit: the rods of Table I (links 3-5) keep only 27-40 % of their draws (their two large factors come out
+  correlated), link 7 (0.02 = 0.01 + 0.01, on the limit) about half.
 * CoM ("40 % in the CoM"): the CoM offset is the position of the CoM in the body frame, i.e. from the body's
   inboard joint for a link (for Table I: along the link, at l_i / 2). It is scaled by one factor per body,
   c' = c (1 + u_c U_com) (default U_com = 0.40): each link's CoM moves along the link, between 0.3 l_i and 0.7 l_i.
@@ -20,8 +24,8 @@ order, with u ~ U(-1, 1) drawn independently:
   is then nominal, the literal reading of a relative uncertainty of a zero offset), a parameter for studies of
   an uncertain base CoM (`ffdrake montecarlo --com-abs-mm`).
 
-The geometry (joint frames, axes, the EE frame) is not perturbed: only the inertial parameters the controller's
-model is built from. Member k of a campaign draws from `member_seed(campaign seed, k)`.
+The geometry (joint frames, axes, the EE frame, the meshes) is not perturbed: only the inertial parameters the
+controller's model is built from; the plant and its model stay nominal. Member k of a campaign draws from `member_seed(campaign seed, k)`.
 """
 
 from __future__ import annotations
@@ -29,15 +33,25 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Iterator, Sequence
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
+from pydrake.math import RollPitchYaw
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RigidBody, RotationalInertia, SpatialInertia
+from pydrake.systems.framework import Context
 
+from ffdrake.dynamics import RobotModel
 from ffdrake.errors import CampaignError
-from ffdrake.models import model_path
+from ffdrake.plant import FreeFloatingPlant
+from ffdrake.scenario.schema import Scenario
+from ffdrake.scenario.start import scenario_plant, scenario_robot_model
 
 # Bodies whose nominal CoM offset is below this are "at the frame origin" (a scale factor does nothing) [m].
 ZERO_OFFSET_M = 1e-12
+# An inertia is diagonal when its off-diagonal entries are within this fraction of its largest moment: the plant
+# returns a body's inertia rotated into B and back with round-off of 1e-16 [-].
+ROUND_OFF_REL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -89,10 +103,20 @@ class BodyFactors:
 
 
 @dataclass
-class PerturbedModel:
-    """A perturbed SDF and the factors it was made with (by body name, in document order)."""
+class PerturbedSdf:
+    """A perturbed SDF text and the factors it was made with (by body name, in document order)."""
 
     sdf: str
+    factors: dict[str, BodyFactors]
+    seed: int | None
+
+
+@dataclass
+class PerturbedModel:
+    """A perturbed numeric model of a robot (ffdrake.dynamics.RobotModel) and the factors it was made with (by body
+    name, in plant body order)."""
+
+    model: RobotModel
     factors: dict[str, BodyFactors]
     seed: int | None
 
@@ -138,22 +162,28 @@ def read_inertials(sdf_text: str) -> list[BodyInertial]:
     return [_read_inertial(name, el) for name, el in _inertial_elements(root)]
 
 
+def _is_diagonal(inertia: np.ndarray) -> bool:
+    off = np.abs(inertia - np.diag(np.diag(inertia)))
+    return bool(np.all(off <= ROUND_OFF_REL * np.abs(np.diag(inertia)).max()))
+
+
 def principal_moments(inertia: np.ndarray) -> np.ndarray:
-    """The principal moments of a 3x3 inertia: its diagonal if it is diagonal (in that order), else its
-    eigenvalues (ascending)."""
-    if not np.any(inertia - np.diag(np.diag(inertia))):
+    """The principal moments of a 3x3 inertia: its diagonal if it is diagonal (off-diagonal entries within
+    ROUND_OFF_REL of the largest moment; in that order), else its eigenvalues (ascending)."""
+    if _is_diagonal(inertia):
         return np.diag(inertia).copy()
     return np.linalg.eigvalsh(inertia)
 
 
 def satisfies_triangle(moments: Sequence[float]) -> bool:
-    """I_a + I_b >= I_c for every ordering, and all positive (a rigid body's principal moments)."""
+    """I_a + I_b >= I_c for every ordering (to ROUND_OFF_REL of I_c: a body on the limit, a rod or a flat plate,
+    stays valid through round-off), and all positive (a rigid body's principal moments)."""
     a, b, c = sorted(float(x) for x in moments)
-    return a > 0 and a + b >= c
+    return a > 0 and a + b >= c * (1.0 - ROUND_OFF_REL)
 
 
 def _scaled_inertia(inertia: np.ndarray, f: np.ndarray) -> np.ndarray:
-    if not np.any(inertia - np.diag(np.diag(inertia))):
+    if _is_diagonal(inertia):
         return np.diag(np.diag(inertia) * f)
     lam, R = np.linalg.eigh(inertia)
     return R @ np.diag(lam * f) @ R.T
@@ -172,44 +202,58 @@ def member_seed(campaign_seed: int, index: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint64)[0])
 
 
+def _generator(seed: int | np.random.Generator | None) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def perturb_body(rng: np.random.Generator, name: str, mass: float, com: np.ndarray, inertia: np.ndarray,
+                 uncertainty: Uncertainty) -> tuple[BodyFactors, float, np.ndarray, np.ndarray]:
+    """One body's draw (module docstring), in this order from `rng`: the mass factor, the three moment factors
+    (again while they break the triangle inequality), the CoM factor, the additive CoM offset (3). `com`: the CoM
+    in the body frame [m]; `inertia`: about the CoM in the frame the moments are taken in [kg m^2]. Returns the
+    factors and the perturbed (mass, com, inertia), the inertia in the same frame."""
+    U = uncertainty
+    fm = 1.0 + U.mass * rng.uniform(-1.0, 1.0)
+    lam = principal_moments(inertia)
+    for redraws in range(U.max_redraws + 1):
+        fI = 1.0 + U.inertia * rng.uniform(-1.0, 1.0, size=3)
+        if satisfies_triangle(lam * fI):
+            break
+    else:
+        raise CampaignError(f"body {name}: {U.max_redraws} draws of its moment factors all broke the triangle "
+                            f"inequality (moments {lam.tolist()}); lower the inertia uncertainty.")
+    fc = 1.0 + U.com * rng.uniform(-1.0, 1.0)
+    shift = U.com_abs_m * rng.uniform(-1.0, 1.0, size=3) + 0.0  # + 0.0: no -0.0 at zero level
+    at_origin = float(np.linalg.norm(com)) < ZERO_OFFSET_M
+    new_com = com + shift if at_origin else com * fc
+    if at_origin:
+        fc = 1.0
+    else:
+        shift = np.zeros(3)
+    factors = BodyFactors(mass=float(fm), moments=tuple(float(x) for x in fI), com=float(fc),
+                          com_shift_m=tuple(float(x) for x in shift), redraws=redraws)
+    return factors, mass * fm, new_com, _scaled_inertia(inertia, fI)
+
+
 def perturb_sdf(sdf_text: str, seed: int | np.random.Generator | None,
-                uncertainty: Uncertainty = Uncertainty()) -> PerturbedModel:
+                uncertainty: Uncertainty = Uncertainty()) -> PerturbedSdf:
     """A perturbed copy of an SDF model: every body's mass, principal moments and CoM offset scaled by random
-    factors (see the module docstring), drawn from `seed` (an int, or a Generator to draw from). The draws are
-    u ~ U(-1, 1) and factor = 1 + level * u, so a zero level gives exactly the nominal values, and two campaigns
-    with the same seed and different levels draw the same u (common random numbers)."""
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    factors (`perturb_body`, see the module docstring), drawn from `seed` (an int, or a Generator to draw from).
+    The draws are u ~ U(-1, 1) and factor = 1 + level * u, so a zero level gives exactly the nominal values, and two
+    campaigns with the same seed and different levels draw the same u (common random numbers)."""
+    rng = _generator(seed)
     root = ET.fromstring(sdf_text)
     U = uncertainty
     factors: dict[str, BodyFactors] = {}
     for name, el in _inertial_elements(root):
         body = _read_inertial(name, el)
-        fm = 1.0 + U.mass * rng.uniform(-1.0, 1.0)
-        lam = principal_moments(body.inertia)
-        for redraws in range(U.max_redraws + 1):
-            fI = 1.0 + U.inertia * rng.uniform(-1.0, 1.0, size=3)
-            if satisfies_triangle(lam * fI):
-                break
-        else:
-            raise CampaignError(f"body {name}: {U.max_redraws} draws of its moment factors all broke the triangle "
-                                f"inequality (moments {lam.tolist()}); lower the inertia uncertainty.")
-        fc = 1.0 + U.com * rng.uniform(-1.0, 1.0)
-        shift = U.com_abs_m * rng.uniform(-1.0, 1.0, size=3) + 0.0  # + 0.0: no -0.0 at zero level
-        at_origin = float(np.linalg.norm(body.com)) < ZERO_OFFSET_M
-        com = body.com + shift if at_origin else body.com * fc
-        if at_origin:
-            fc = 1.0
-        else:
-            shift = np.zeros(3)
-        inertia = _scaled_inertia(body.inertia, fI)
-        _write_inertial(el, body.mass * fm, com, inertia)
-        factors[name] = BodyFactors(mass=float(fm), moments=tuple(float(x) for x in fI), com=float(fc),
-                                    com_shift_m=tuple(float(x) for x in shift), redraws=redraws)
+        factors[name], mass, com, inertia = perturb_body(rng, name, body.mass, body.com, body.inertia, U)
+        _write_inertial(el, mass, com, inertia)
     header = ("<?xml version=\"1.0\"?>\n<!-- Perturbed by ffdrake.campaign.perturbation.perturb_sdf "
               f"(seed {seed if not isinstance(seed, np.random.Generator) else 'generator'}; uncertainty "
               f"mass {U.mass:g}, inertia {U.inertia:g}, com {U.com:g}, com_abs_m {U.com_abs_m:g}). -->\n")
     text = header + ET.tostring(root, encoding="unicode") + "\n"
-    return PerturbedModel(sdf=text, factors=factors, seed=None if isinstance(seed, np.random.Generator) else seed)
+    return PerturbedSdf(sdf=text, factors=factors, seed=None if isinstance(seed, np.random.Generator) else seed)
 
 
 def _write_inertial(el: ET.Element, mass: float, com: np.ndarray, inertia: np.ndarray) -> None:
@@ -236,9 +280,83 @@ def _write_inertial(el: ET.Element, mass: float, com: np.ndarray, inertia: np.nd
         sub.text = "0" if v == 0 and k in ("ixy", "ixz", "iyz") else _f(v)
 
 
-def nominal_sdf(scenario) -> str:
-    """The SDF text the campaign perturbs: the scenario's controller model if it names one, else its plant model."""
-    path = model_path(scenario.controller_model or scenario.model)
-    if path.suffix != ".sdf":
-        raise CampaignError(f"model file {path}: the campaign perturbs SDF inertials; give the model as SDF.")
-    return path.read_text()
+def robot_bodies(ffp: FreeFloatingPlant) -> list[RigidBody]:
+    """The robot's bodies a campaign perturbs: its bodies of nonzero mass, in plant body order (for an SDF or a
+    URDF, the document order of its links). A URDF's massless links (frames written as links: `tool0`, `flange`)
+    have no inertia to perturb and are left out."""
+    plant = ffp.plant
+    return [b for b in (plant.get_body(bi) for bi in plant.GetBodyIndices(ffp.instance)) if b.default_mass() > 0]
+
+
+def inertia_frames(model_text: str) -> dict[str, np.ndarray]:
+    """R_BI by link name: the orientation in its body frame B of the frame I in which a model's text writes a body's
+    inertia (SDF: the <inertial><pose> roll, pitch, yaw; URDF: the <inertial><origin rpy>). The plant keeps only the
+    inertia in B; the principal moments' order, to which the draws are assigned (module docstring), is I's. Links
+    without an inertial frame, or whose frame is not given as roll, pitch, yaw in the link's frame, are left out
+    (their moments are taken in B), and so is all of a text that is neither SDF nor URDF."""
+    try:
+        root = ET.fromstring(model_text)
+    except ET.ParseError:
+        return {}
+    urdf = root.tag == "robot"
+    out = {}
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        pose = None if inertial is None else inertial.find("origin" if urdf else "pose")
+        if pose is None:
+            continue
+        if urdf:
+            rpy = [float(x) for x in pose.get("rpy", "0 0 0").split()]
+        else:
+            if pose.get("relative_to", link.get("name")) != link.get("name") or \
+                    pose.get("rotation_format", "euler_rpy") != "euler_rpy":
+                continue
+            rpy = [float(x) for x in (pose.text or "").split()[3:6]] or [0.0, 0.0, 0.0]
+            if pose.get("degrees", "false").strip().lower() in ("true", "1"):
+                rpy = list(np.deg2rad(rpy))
+        if len(rpy) == 3:
+            out[link.get("name", "?")] = RollPitchYaw(rpy).ToRotationMatrix().matrix()
+    return out
+
+
+def perturb_inertias(plant: MultibodyPlant, context: Context, bodies: Sequence[RigidBody],
+                     seed: int | np.random.Generator | None, uncertainty: Uncertainty = Uncertainty(), *,
+                     frames: Mapping[str, np.ndarray] | None = None) -> dict[str, BodyFactors]:
+    """Perturb the inertia parameters of `bodies` in `context` (a context of `plant`), in their order, as
+    `perturb_sdf` perturbs an SDF's <inertial>s (`perturb_body`, the same draws from the same seed): each body's
+    SpatialInertia is read from the context (mass, CoM p_BoBcm_B, rotational inertia about the CoM in B, taken in
+    the frame I of `frames[name]`, R_BI, default B, so that its moments come in the order the model wrote them),
+    perturbed, and written back (RigidBody.SetSpatialInertiaInBodyFrame). The plant is not changed. Returns the
+    factors by body name; a name given twice is refused."""
+    rng = _generator(seed)
+    frames = frames or {}
+    factors: dict[str, BodyFactors] = {}
+    for body in bodies:
+        name = body.name()
+        if name in factors:
+            raise CampaignError(f"two bodies are named '{name}': the factors are kept by body name; rename one.")
+        M = body.CalcSpatialInertiaInBodyFrame(context)
+        com = np.asarray(M.get_com())
+        I_B = M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+        R_BI = frames.get(name, np.eye(3))
+        I_I = R_BI.T @ I_B @ R_BI
+        factors[name], mass, new_com, new_I_I = perturb_body(rng, name, float(M.get_mass()), com,
+                                                             0.5 * (I_I + I_I.T), uncertainty)
+        I_B = R_BI @ new_I_I @ R_BI.T
+        body.SetSpatialInertiaInBodyFrame(context, SpatialInertia.MakeFromCentralInertia(
+            mass, new_com, RotationalInertia(*np.diag(I_B), I_B[0, 1], I_B[0, 2], I_B[1, 2])))
+    return factors
+
+
+def perturbed_robot_model(scenario: Scenario, seed: int | np.random.Generator | None,
+                          uncertainty: Uncertainty = Uncertainty()) -> PerturbedModel:
+    """The controller's and estimator's numeric model of a campaign member: the scenario's controller model (its
+    controller_model, else its model; scenario.start.scenario_plant, shared and not changed) with the inertias of
+    its `robot_bodies` perturbed in a context of its own (`perturb_inertias`, from `seed`). Geometry, meshes and
+    the EE frame are the model's."""
+    ffp = scenario_plant(scenario, "controller")
+    context = ffp.plant.CreateDefaultContext()
+    factors = perturb_inertias(ffp.plant, context, robot_bodies(ffp), seed, uncertainty,
+                               frames=inertia_frames(ffp.model_text))
+    return PerturbedModel(model=scenario_robot_model(scenario, "controller", context=context), factors=factors,
+                          seed=None if isinstance(seed, np.random.Generator) else seed)

@@ -23,7 +23,8 @@ import numpy as np
 
 from ffdrake import metrics
 from ffdrake.atomic import jsonable
-from ffdrake.campaign.perturbation import Uncertainty, member_seed, nominal_sdf, perturb_sdf
+from ffdrake.campaign.perturbation import Uncertainty, member_seed, perturbed_robot_model
+from ffdrake.dynamics import RobotModel
 from ffdrake.errors import CampaignError, FfdrakeError
 from ffdrake.simulation import DURATION_REACHED, simulate
 from ffdrake.traces import Traces
@@ -44,7 +45,7 @@ class MemberTask:
         scenario: the scenario (the plant's model and everything else).
         index: the member index (-1 for the nominal response).
         seed: the member's seed (None for the nominal response).
-        uncertainty: the levels. nominal_sdf: the SDF text perturbed (so workers need not read it).
+        uncertainty: the levels.
         label: the campaign's name (for messages).
     """
 
@@ -52,7 +53,6 @@ class MemberTask:
     index: int
     seed: int | None
     uncertainty: Uncertainty
-    nominal_sdf: str
     label: str = ""
 
     @property
@@ -87,9 +87,8 @@ class Campaign:
                 "uncertainty": dataclasses.asdict(self.uncertainty), "record_version": RECORD_VERSION}
 
     def tasks(self) -> list[MemberTask]:
-        text = nominal_sdf(self.scenario)
-        out = [MemberTask(self.scenario, -1, None, self.uncertainty, text, self.label)]
-        out += [MemberTask(self.scenario, k, member_seed(self.seed, k), self.uncertainty, text, self.label)
+        out = [MemberTask(self.scenario, -1, None, self.uncertainty, self.label)]
+        out += [MemberTask(self.scenario, k, member_seed(self.seed, k), self.uncertainty, self.label)
                 for k in range(self.n)]
         return out
 
@@ -98,17 +97,19 @@ class Campaign:
         return self.out / MEMBERS_DIR / f"{name}.json"
 
 
-def simulate_member(task: MemberTask, model_text: str | None):
-    """Simulate one member: the plant on the scenario's model, the controller and estimator on `model_text`
+def simulate_member(task: MemberTask, controller_model: RobotModel | None) -> Traces:
+    """Simulate one member: the plant on the scenario's model, the controller and estimator on `controller_model`
     (None: the nominal response). Returns ffdrake.traces.Traces."""
-    return simulate(task.scenario, progress=False, controller_model_text=model_text)
+    return simulate(task.scenario, progress=False, controller_model=controller_model)
 
 
 def execute_member(task: MemberTask, member_fn: Callable = simulate_member,
                    summarize: Callable[[Traces, MemberTask], dict] | None = None) -> dict:
-    """Run one member and return its record (a JSON-able dict). The member's own failures do not raise: an
-    FfdrakeError (a scenario refused, a singular configuration, a model that cannot be drawn), a non-finite error or
-    a run stopped before its duration (e.g. it left Q near a singularity) gives status "failed" and the reason.
+    """Run one member and return its record (a JSON-able dict): member_fn(task, controller_model) -> Traces, with
+    the member's perturbed model (perturbation.perturbed_robot_model; None for the nominal response). The member's
+    own failures do not raise: an FfdrakeError (a scenario refused, a singular configuration, a model that cannot be
+    drawn), a non-finite error or a run stopped before its duration (e.g. it left Q near a singularity) gives status
+    "failed" and the reason.
     Any other exception is a bug and propagates. `summarize(traces, task)`, if given, is stored as rec["capture"]
     (None when the run logged no samples or a non-finite error; an FfdrakeError it raises fails the member)."""
     wall0 = time.perf_counter()
@@ -118,14 +119,14 @@ def execute_member(task: MemberTask, member_fn: Callable = simulate_member,
     if summarize is not None:
         rec["capture"] = None
     try:
-        text = None
+        model = None
         if task.index >= 0:
-            pm = perturb_sdf(task.nominal_sdf, task.seed, task.uncertainty)
+            pm = perturbed_robot_model(task.scenario, task.seed, task.uncertainty)
             rec["factors"] = {k: dataclasses.asdict(v) for k, v in pm.factors.items()}
-            text = pm.sdf
+            model = pm.model
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            traces = member_fn(task, text)
+            traces = member_fn(task, model)
         rec["warnings"] = sorted({str(w.message) for w in caught})
         e = metrics.error_norm(traces)
         rec["t"] = [float(x) for x in traces.t]

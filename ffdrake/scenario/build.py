@@ -37,15 +37,16 @@ class Setup:
     stop_checks: tuple = ()
 
 
-def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
+def build_diagram(s: Scenario, *, controller_model: dy.RobotModel | None = None,
                   sample_state: bool | None = None, target_model_text: str | None = None) -> Setup:
     """The Diagram of a scenario: the plant (continuous, zero gravity, with the tumbling target where there is
     one), then the stages reference, sensing, law, actuation and logging (ffdrake.scenario.stages; Setup.signals
     says what each logger records).
 
-    `controller_model_text` overrides the controller's, estimator's and observer's model (SDF text; robustness
-    studies). `sample_state`: sample the plant state rather than hold the torque (see `holds_state`; None = where
-    they are the same loop; True on request, for a test of their agreement). `target_model_text`: the plant's
+    `controller_model` overrides the controller's, estimator's and observer's numeric model (robustness studies:
+    ffdrake.campaign.perturbation.perturbed_robot_model); the plant keeps the scenario's. `sample_state`: sample
+    the plant state rather than hold the torque (see `holds_state`; None = where they are the same loop; True on
+    request, for a test of their agreement). `target_model_text`: the plant's
     target (SDF text) instead of s.target.model's, e.g. with a perturbed inertia; the target filter and the laws
     keep s.target.model's body."""
     validate(s)
@@ -56,7 +57,7 @@ def build_diagram(s: Scenario, *, controller_model_text: str | None = None,
                                   target_text=target_model_text, options=model_options(s))
     plant = ffp.plant
     plant.set_name("plant")
-    start = scenario_start(s, controller_model_text=controller_model_text)
+    start = scenario_start(s, controller_model=controller_model)
     check_start(s, start.x0)
     x0_target = initial_target_state(s, start.body, start.X_WT) if s.target.model else None
     check_capture(s, ffp, paper_state_to_vector(start.x0), x0_target, start.X_WT)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import Context, DiagramBuilder
 
 from ffdrake import dynamics as dy
 from ffdrake.controllers import Gains, LinearTarget, Measurements
@@ -17,8 +17,8 @@ from ffdrake.models import model_path, target_path
 from ffdrake.navigation import Settings as NavigationSettings
 from ffdrake.observer import Settings
 from ffdrake.target_filter import Settings as TargetFilterSettings
-from ffdrake.plant import (ModelOptions, PaperState, X_TB_from_world, add_free_floating_plant, base_cube_side,
-                           robot_model)
+from ffdrake.plant import (FreeFloatingPlant, ModelOptions, PaperState, X_TB_from_world, add_free_floating_plant,
+                           base_cube_side, robot_model)
 from ffdrake.scenario.schema import Scenario
 from ffdrake.target import TargetBody, start_state, target_body
 from ffdrake.thrusters import ThrusterLayout, layout_named
@@ -39,16 +39,15 @@ class Start:
     body: TargetBody | None
 
 
-def scenario_start(s: Scenario, *, controller_model_text: str | None = None) -> Start:
-    """The Start of a validated scenario (`controller_model_text`: SDF text overriding the controller's model)."""
+def scenario_start(s: Scenario, *, controller_model: dy.RobotModel | None = None) -> Start:
+    """The Start of a validated scenario (`controller_model`: the numeric model overriding the controller's,
+    e.g. a campaign member's perturbed one, ffdrake.campaign.perturbation.perturbed_robot_model)."""
     plant_model = scenario_robot_model(s)
-    if controller_model_text is not None or s.controller_model:
-        controller_model = scenario_robot_model(s, "controller", model_text=controller_model_text)
-        if controller_model.n != plant_model.n:
-            raise ScenarioError(f"scenario: the controller model has {controller_model.n} joints, the plant "
-                                f"{plant_model.n}.")
-    else:
-        controller_model = plant_model
+    if controller_model is None:
+        controller_model = scenario_robot_model(s, "controller") if s.controller_model else plant_model
+    if controller_model.n != plant_model.n:
+        raise ScenarioError(f"scenario: the controller model has {controller_model.n} joints, the plant "
+                            f"{plant_model.n}.")
     x0 = initial_state(s, plant_model)
     body = target_body(target_path(s.target.model), s.target.grasp_frame) if s.target.model else None
     return Start(plant_model=plant_model, controller_model=controller_model, x0=x0,
@@ -91,18 +90,22 @@ def initial_target_state(s: Scenario, body, X_WT: RigidTransform) -> np.ndarray:
                        1e-3 * np.asarray(t.com_velocity_mm_s, dtype=float))
 
 
-def scenario_robot_model(s: Scenario, which: str = "plant", *, model_text: str | None = None) -> dy.RobotModel:
-    """The numeric model of a scenario's plant (`s.model`) or of its controller and estimator (which="controller":
-    `s.controller_model`, else the plant's; `model_text`, SDF text, overrides it for robustness studies), with the
-    scenario's `redundant_joints` (footnote 3). Built once per process for each model and choice of redundant
-    joints; the models are shared, not modified."""
-    if which not in ("plant", "controller"):
-        raise ValueError(f"which = {which!r}: give 'plant' or 'controller'.")
-    if model_text is not None and which != "controller":
-        raise ValueError("model_text overrides the controller's model; give which='controller'.")
+def scenario_plant(s: Scenario, which: str = "plant") -> FreeFloatingPlant:
+    """The plant (alone, finalized) a scenario's numeric model is read from: its plant's (`s.model`) or its
+    controller's and estimator's (which="controller": `s.controller_model`, else the plant's), with the scenario's
+    ee_frame and model_options. Built once per process for each model; shared: change a context of it, not it."""
+    return _plant(*_model_key(s, which))
+
+
+def scenario_robot_model(s: Scenario, which: str = "plant", *, context: Context | None = None) -> dy.RobotModel:
+    """The numeric model of a scenario's plant or of its controller and estimator (`scenario_plant(s, which)`), with
+    the scenario's `redundant_joints` (footnote 3) and the inertias of `context`, a context of that plant (default:
+    the model's own; then built once per process for each model and choice of redundant joints, shared, not
+    modified)."""
     redundant = tuple(j - 1 for j in s.redundant_joints) or None
-    name = s.model if which == "plant" else (s.controller_model or s.model)
-    return _robot_model(str(model_path(name).resolve()), model_text, redundant, s.ee_frame, model_options(s))
+    if context is not None:
+        return robot_model(scenario_plant(s, which), context, redundant=redundant)
+    return _robot_model(*_model_key(s, which), redundant)
 
 
 def model_options(s: Scenario) -> ModelOptions:
@@ -110,12 +113,22 @@ def model_options(s: Scenario) -> ModelOptions:
     return ModelOptions(packages=tuple(sorted(s.packages.items())), drop_world_weld=s.drop_world_weld)
 
 
+def _model_key(s: Scenario, which: str) -> tuple[str, str, ModelOptions]:
+    if which not in ("plant", "controller"):
+        raise ValueError(f"which = {which!r}: give 'plant' or 'controller'.")
+    name = s.model if which == "plant" else (s.controller_model or s.model)
+    return str(model_path(name).resolve()), s.ee_frame, model_options(s)
+
+
 @functools.lru_cache(maxsize=32)
-def _robot_model(model_file: str, model_text: str | None, redundant: tuple[int, ...] | None,
-                 ee_frame: str, options: ModelOptions) -> dy.RobotModel:
-    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame,
-                                  options=options)
-    return robot_model(ffp, redundant=redundant)
+def _plant(model_file: str, ee_frame: str, options: ModelOptions) -> FreeFloatingPlant:
+    return add_free_floating_plant(DiagramBuilder(), model_file, ee_frame=ee_frame, options=options)
+
+
+@functools.lru_cache(maxsize=32)
+def _robot_model(model_file: str, ee_frame: str, options: ModelOptions,
+                 redundant: tuple[int, ...] | None) -> dy.RobotModel:
+    return robot_model(_plant(model_file, ee_frame, options), redundant=redundant)
 
 
 def linear_target(model: dy.RobotModel, x0: PaperState, X_WT: RigidTransform, gains: Gains) -> LinearTarget:
