@@ -217,6 +217,26 @@ def test_bad_levels_and_impossible_redraws_are_refused():
             perturbation.perturb_sdf(text, k, perturbation.Uncertainty(max_redraws=0))
 
 
+def test_inertia_frames_read_as_drake_reads_the_inertial_pose():
+    """The frame a model writes a body's inertia in, as Drake's parser turns it into the inertia in B: the
+    perturbation's frames rotate the plant's I_B back to the text's diagonal (1e-15 relative: one rotation each
+    way), in radians or in SDF's degrees; a text that is neither SDF nor URDF gives none."""
+    text = model_path("free_floating_6dof").read_text()
+    frames = perturbation.inertia_frames(text)
+    ffp = add_free_floating_plant(DiagramBuilder(), model_text=text)
+    ctx = ffp.plant.CreateDefaultContext()
+    for b in perturbation.read_inertials(text):
+        M = ffp.plant.GetBodyByName(b.name).CalcSpatialInertiaInBodyFrame(ctx)
+        I_B = M.Shift(M.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
+        np.testing.assert_allclose(frames[b.name].T @ I_B @ frames[b.name], b.inertia, rtol=0,
+                                   atol=1e-15 * np.abs(b.inertia).max())
+    pose = "<pose>0 0 0.65 1.5707963267948966 0 0</pose>"
+    assert pose in text
+    in_degrees = perturbation.inertia_frames(text.replace(pose, '<pose degrees="true">0 0 0.65 90 0 0</pose>'))
+    np.testing.assert_allclose(in_degrees["link2"], frames["link2"], atol=1e-15)
+    assert perturbation.inertia_frames("directives:\n- add_model: {name: arm}\n") == {}
+
+
 def _models_agree(a: dy.RobotModel, b: dy.RobotModel, rtol: float, q: np.ndarray) -> None:
     """Masses, CoMs and inertias of every massive body to rtol relative to the largest entry of each (a zero CoM
     exactly), and the mass matrix at q (a massless body, a URDF's frame written as a link, adds nothing to it)."""
