@@ -25,7 +25,8 @@ SDF text, for every link that has an <inertial>, in document order (the capture 
   an uncertain base CoM (`ffdrake montecarlo --com-abs-mm`).
 
 The geometry (joint frames, axes, the EE frame, the meshes) is not perturbed: only the inertial parameters the
-controller's model is built from; the plant and its model stay nominal. Member k of a campaign draws from `member_seed(campaign seed, k)`.
+controller's model is built from; the plant and its model stay nominal. Member k of a campaign draws from
+`member_seed(campaign seed, k)`.
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ from ffdrake.scenario.start import scenario_plant, scenario_robot_model
 
 # Bodies whose nominal CoM offset is below this are "at the frame origin" (a scale factor does nothing) [m].
 ZERO_OFFSET_M = 1e-12
-# An inertia is diagonal when its off-diagonal entries are within this fraction of its largest moment: the plant
-# returns a body's inertia rotated into B and back with round-off of 1e-16 [-].
+# Round-off allowed in an inertia read back from the plant (rotated into B and back: 1e-16) [-]: an inertia is
+# diagonal when its off-diagonal entries are within this fraction of its largest moment, and moments within it of
+# the triangle inequality's limit satisfy it.
 ROUND_OFF_REL = 1e-12
 
 
