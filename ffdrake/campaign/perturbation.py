@@ -287,7 +287,8 @@ def robot_bodies(ffp: FreeFloatingPlant) -> list[RigidBody]:
     URDF, the document order of its links). A URDF's massless links (frames written as links: `tool0`, `flange`)
     have no inertia to perturb and are left out."""
     plant = ffp.plant
-    return [b for b in (plant.get_body(bi) for bi in plant.GetBodyIndices(ffp.instance)) if b.default_mass() > 0]
+    return [b for b in (plant.get_body(bi) for i in ffp.instances for bi in plant.GetBodyIndices(i))
+            if b.default_mass() > 0]
 
 
 def inertia_frames(model_text: str) -> dict[str, np.ndarray]:

@@ -94,7 +94,7 @@ def run_campaigns(campaigns: Sequence[Campaign], *, executor: cf.Executor | None
 
     executor: anything with submit(fn, *args) returning a concurrent.futures.Future (default: a process pool
     over all cores, shut down at the end; a given executor is left running). resume: keep the members already
-    on disk and compute only the missing ones. member_fn(task, model_text) -> Traces: how a member is simulated
+    on disk and compute only the missing ones. member_fn(task, controller_model) -> Traces: how a member is simulated
     (tests replace it). max_in_flight: members submitted and not yet collected, at most (a campaign of
     thousands does not flood a scheduler). Returns each campaign's summary (also in its summary.json)."""
     wall0 = time.perf_counter()

@@ -109,8 +109,10 @@ def scenario_robot_model(s: Scenario, which: str = "plant", *, context: Context 
 
 
 def model_options(s: Scenario) -> ModelOptions:
-    """How the scenario's model is added (its packages, the world weld): plant.ModelOptions."""
-    return ModelOptions(packages=tuple(sorted(s.packages.items())), drop_world_weld=s.drop_world_weld)
+    """How the scenario's model is added (its packages, the world weld, the EE offset, the welded joints):
+    plant.ModelOptions."""
+    return ModelOptions(packages=tuple(sorted(s.packages.items())), drop_world_weld=s.drop_world_weld,
+                        ee_offset=tuple(s.ee_offset) or None, weld_joints=tuple(s.weld_joints))
 
 
 def _model_key(s: Scenario, which: str) -> tuple[str, str, ModelOptions]:
@@ -161,7 +163,7 @@ def scenario_layout(s: Scenario) -> ThrusterLayout:
     """The thruster layout of s.thrusters, on the base cube of side thrusters.size_m (0: the model's, read once per
     model file)."""
     th = s.thrusters
-    side = th.size_m or _base_side(str(model_path(s.model).resolve()))
+    side = th.size_m or _base_side(str(model_path(s.model).resolve()), s.ee_frame, model_options(s))
     if th.lever_m > side / 2:
         raise ScenarioError(f"scenario: 'thrusters.lever_m' is {th.lever_m} m; the thrusters sit on a face of the "
                             f"{side:g} m base: at most {side / 2:g} m.")
@@ -169,9 +171,9 @@ def scenario_layout(s: Scenario) -> ThrusterLayout:
 
 
 @functools.lru_cache(maxsize=32)
-def _base_side(model_file: str) -> float:
+def _base_side(model_file: str, ee_frame: str, options: ModelOptions) -> float:
     try:
-        return base_cube_side(model_file)
+        return base_cube_side(model_file, ee_frame=ee_frame, options=options)
     except ModelError as exc:
         raise ScenarioError(f"scenario: 'thrusters.size_m' is 0 (read from the model), but {exc}") from None
 
