@@ -123,8 +123,15 @@ def _drop_world_weld(plant: MultibodyPlant, instances, path) -> None:
 
 def _weld_joints(plant: MultibodyPlant, instances, names: tuple[str, ...], path) -> None:
     """Replace each joint named in `names` (of the robot's instances) by a weld of the same frames at its zero
-    position (X_FM = I), its actuator removed; refuse a name that is no joint of the model."""
+    position (X_FM = I), its actuator removed; refuse a name that is no joint of the model. The plant's constraints
+    (the couplers a URDF's <mimic> makes, e.g. between a gripper's fingers) are removed first, with a warning line:
+    Drake removes no joint a constraint holds, and its Python API does not say which joints a constraint couples."""
     joints = {plant.get_joint(ji).name(): plant.get_joint(ji) for i in instances for ji in plant.GetJointIndices(i)}
+    if names and plant.num_constraints():
+        warnings.warn(f"model {path}: removed its {plant.num_constraints()} joint constraint(s) (a <mimic> coupling?) "
+                      f"to weld {list(names)} (weld_joints).", stacklevel=3)
+        for constraint in plant.GetConstraintIds():
+            plant.RemoveConstraint(constraint)
     for name in names:
         if name not in joints:
             raise ModelError(f"model {path}: weld_joints names '{name}', which is no joint of the model (its joints: "
@@ -415,6 +422,10 @@ def _check_structure(plant: MultibodyPlant, instances, path, ee_frame: str) -> N
     kinds = {}
     for j in joints:
         kinds.setdefault(j.type_name(), []).append(j.name())
+    if plant.num_constraints():
+        raise ModelError(f"model {path} has {plant.num_constraints()} constraint(s) between its joints (a URDF "
+                         "<mimic>?); the controllers drive independent revolute joints: weld the coupled joints "
+                         "(a scenario's weld_joints: [NAMES]).")
     if "prismatic" in kinds:
         raise ModelError(f"model {path} has prismatic joints {kinds['prismatic']} (a gripper's fingers?); the "
                          "controllers drive a chain of revolute joints: weld them without editing the file (a "
