@@ -7,12 +7,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ffdrake import plots
 from ffdrake.atomic import write_json
 from ffdrake.capture_plots import capture_figures
 from ffdrake.capture_summary import capture_summary, joined_momentum
 from ffdrake.drift_study import leave_Q_summary
 from ffdrake.metrics import run_summary, thruster_summary
+from ffdrake.observer_report import H_T_S, h_relative_error
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
@@ -32,9 +35,13 @@ RUNS = {
 
 
 def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = None) -> dict:
-    """Simulate each scenario, write its traces (NAME.npz), the figures and summary.json into `out`."""
+    """Simulate each scenario, write its traces (NAME.npz), the figures and summary.json into `out`: {"runs": each
+    run's entry, "figures": {figure: file}, "figure_runs": {figure: the runs it shows, the one it belongs to
+    first}}."""
     traces: dict[str, Traces] = {}
     summary, figures = {}, {}
+    shows: dict[str, list[str]] = {}  # figure -> the runs it shows, the one it belongs to first
+    captures: set[str] = set()
     for name, scenario in runs.items():
         if progress is not False:
             print(f"[{len(traces) + 1}/{len(runs)}] {name}", file=sys.stderr)
@@ -59,32 +66,57 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
             momentum = joined_momentum(tr)
             c = summary[name]["capture"] = capture_summary(tr, scenario.gripper, isp_s=scenario.thrusters.isp_s,
                                                            momentum=momentum)
-            figures.update(capture_figures(tr, c["phases"], scenario.sigma_0, out, momentum=momentum,
-                                           prefix="" if len(runs) == 1 else f"{name}_"))
+            made = capture_figures(tr, c["phases"], scenario.sigma_0, out, momentum=momentum,
+                                   prefix="" if len(runs) == 1 else f"{name}_")
+            figures.update(made)
+            shows.update({k: [name] for k in made})
+            captures.add(name)
+        if scenario.observer.enabled and not tr.target_sdf:
+            summary[name]["observer"] = observer_summary(tr)
     tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
     fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
-    main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or fixed
+    main = {k: traces[k] for k in ("decoupling", "pd") if k in traces} or fixed
     figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
-    first = traces.get("decoupling") or next(iter(fixed.values()))
-    figures["fig3_joint_angles"] = plots.joint_angles(first, out / "fig3_joint_angles.png")
-    figures["fig4_base_attitude"] = plots.base_attitude(first, out / "fig4_base_attitude.png")
-    ns = {k: v for k, v in traces.items() if v["v_n"].shape[1] and v.controller == "decoupling"}
+    shows["fig2_error_norm"] = list(main)
+    name = "decoupling" if "decoupling" in traces else next(iter(fixed))
+    figures["fig3_joint_angles"] = plots.joint_angles(traces[name], out / "fig3_joint_angles.png")
+    figures["fig4_base_attitude"] = plots.base_attitude(traces[name], out / "fig4_base_attitude.png")
+    shows["fig3_joint_angles"] = shows["fig4_base_attitude"] = [name]
+    # Fig. 5: the decay of v_n with the decoupling control, without thrust (a thrust moves v_n on purpose)
+    ns = {k: traces[k] for k in ("decoupling_nullspace", "decoupling") if k in traces} or {
+        k: v for k, v in fixed.items() if v["v_n"].shape[1] and v.controller == "decoupling"
+        and "thrust" not in v.signals}
     if ns:
         figures["fig5_nullspace_velocity"] = plots.nullspace_velocity(ns, out / "fig5_nullspace_velocity.png")
-    thrust_runs = {k: v for k, v in traces.items() if "thrust" in v.signals}
+        shows["fig5_nullspace_velocity"] = list(ns)
+    thrust_runs = {k: v for k, v in fixed.items() if "thrust" in v.signals}
     if thrust_runs:
         compared = {**thrust_runs, **({"no thrusters": traces["decoupling"]} if "decoupling" in traces else {})}
         sigma_0 = next(runs[k].sigma_0 for k in thrust_runs)
-        figures.update(plots.thruster_figures(compared, out, sigma_0=sigma_0))
+        made = plots.thruster_figures(compared, out, sigma_0=sigma_0)
+        figures.update(made)
+        shows.update({k: [*thrust_runs, *(["decoupling"] if "decoupling" in traces else [])] for k in made})
+        shows["thrusters_thrusts"] = list(thrust_runs)[:1]
+    tumbling = {k: v for k, v in tumbling.items() if k not in captures}
     if tumbling:
         figures["tumbling_errors"] = plots.relative_errors(tumbling, out / "tumbling_errors.png",
                                                            position_mm=POSITION_BOUND_M * 1e3,
                                                            angle_deg=ANGLE_BOUND_DEG)
         figures["tumbling_sigma_min"] = plots.sigma_min(tumbling, out / "tumbling_sigma_min.png",
                                                         runs[next(iter(tumbling))].sigma_0)
-    summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()}}
+        shows["tumbling_errors"] = shows["tumbling_sigma_min"] = list(tumbling)
+    summary_all = {"runs": summary, "figures": {k: p.name for k, p in figures.items()},
+                   "figure_runs": {k: shows[k] for k in figures}}
     write_json(out / "summary.json", summary_all, indent=2)
     return summary_all
+
+
+def observer_summary(traces: Traces) -> dict:
+    """The observer's entry of a run's summary: its momentum estimate's largest error relative to the truth
+    max |h_est - h| / |h| from observer_report.H_T_S on (None if the run ended before)."""
+    rel = h_relative_error(traces)
+    late = np.asarray(traces.t) >= H_T_S
+    return {"h_t_s": H_T_S, "h_error_rel_after_5s": float(rel[late].max()) if late.any() else None}
 
 
 def paper_runs(*, duration_s: float | None = None) -> dict[str, Scenario]:

@@ -1,26 +1,46 @@
-"""`ffdrake reproduce --out DIR`: Section VII of the paper."""
+"""`ffdrake reproduce --out DIR`: Section VII of the paper, and the claims checked against it."""
 
 from __future__ import annotations
 
-import json
+import sys
 
-from ffdrake.commands import output_dir
+from ffdrake.commands import add_output_arguments, output_dir, print_result
 
 
 def register(sub) -> None:
     from ffdrake.visualize import add_view_arguments
-    p = sub.add_parser("reproduce", help="run the paper's Section VII (both controllers, 6-DoF, null space)")
+    p = sub.add_parser("reproduce", help="run the paper's Section VII (both controllers, 6-DoF, null space) and check "
+                                         "its claims (exit 1 if one fails)")
     p.add_argument("--out", required=True,
                    help="output folder (index.html, summary.json, figures, diagrams, one .npz per run)")
     p.add_argument("--duration", type=float, default=None,
                    help="override every run's duration [s] (a capture shortened below its own is its approach and "
-                        "grasp only)")
+                        "grasp only; claims that need a longer run fail)")
     p.add_argument("--overwrite", action="store_true", help="write into an existing non-empty folder")
     add_view_arguments(p)
+    add_output_arguments(p)
     p.set_defaults(func=run)
 
 
+def runs_table(summary: dict, results) -> str:
+    """The runs, one line each: claims.RUN_METRICS' columns and the marks of the claims that read the run."""
+    from ffdrake.claims import columns, marks_of_run
+    from ffdrake.console import table
+    cols = columns()
+    rows = [[name, *(m.text(entry) for m in cols), marks_of_run(name, results)]
+            for name, entry in summary["runs"].items()]
+    return table(["run", *(m.column for m in cols), "claims"], rows)
+
+
+def claims_table(results) -> str:
+    """The claims, one line each: the mark, the claim, the value measured, the bound, the reference."""
+    from ffdrake.console import table
+    return table(["", "claim", "measured", "bound", "reference"],
+                 [[r.mark, r.claim.text, r.value_text(), r.claim.bound_text(), r.claim.reference] for r in results])
+
+
 def run(args) -> int:
+    from ffdrake.claims import evaluate, failure_line
     from ffdrake.report import finish_folder
     from ffdrake.reproduce import paper_runs, run_all
     from ffdrake.visualize import finish_live_view, start_live_view
@@ -28,12 +48,17 @@ def run(args) -> int:
     out = output_dir(args.out, args.overwrite)
     live = start_live_view(args, out, next(iter(runs.values())))
     try:
-        summary = run_all(out, runs=runs)
-        index = finish_folder(out, runs, title="ffdrake reproduce: the paper's Section VII", html_replays=args.html)
-        for name, s in summary["runs"].items():
-            print(f"{name:22s} stop {s['t_stop']:6.2f} s  error at 10 s: {s['error_mm_at']['10']} mm  "
-                  f"({s['stop_reason']})")
-        print(json.dumps({"out": str(out), "index": str(index)}))
+        summary = run_all(out, runs=runs, progress=False if args.quiet else None)
+        results = evaluate(summary)
+        index = finish_folder(out, runs, title="ffdrake reproduce: the paper's Section VII", html_replays=args.html,
+                              claims=results)
+        text = (f"{runs_table(summary, results)}\n\n{claims_table(results)}\n\nresults in {out}; open {index}")
+        print_result(args, text, {"out": str(out), "index": str(index),
+                                  "claims": [r.as_dict() for r in results]})
     finally:
         finish_live_view(live)
+    bad = failure_line(results)
+    if bad:
+        print(f"ffdrake reproduce: {bad}", file=sys.stderr)
+        return 1
     return 0
