@@ -70,8 +70,8 @@ td.mark { text-align: center; font-weight: bold; } tr.holds td.mark { color: #08
 tr.fails td.mark { color: #c00; } tr.fails { background: #fee; } tr.not-run { color: #777; }
 div.why { font-size: 0.8em; color: #666; }
 figure { display: inline-block; margin: 0.5em; vertical-align: top; }
-figure img { max-width: 38em; border: 1px solid #ddd; }
-figcaption { font-size: 0.9em; color: #555; max-width: 38em; }
+figure img { max-width: 36em; border: 1px solid #ddd; }
+figcaption { font-size: 0.9em; color: #555; max-width: 36em; }
 img.thumb { max-width: 16em; max-height: 10em; border: 1px solid #ddd; }
 pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; }
 .note { background: #fff7d6; padding: 0.4em 0.8em; border-left: 4px solid #e0b000; }

@@ -295,3 +295,47 @@ def test_capture_replay_writes_the_phase_over_the_scene(driver, capture_replay, 
             shown = "document.getElementById('ffdrake-phase').textContent"
             tab.wait_drawn(f"() => {shown}.startsWith({json.dumps(phase)})")
         tab.assert_offline()
+
+
+@pytest.fixture(scope="module")
+def claims_page(tmp_path_factory) -> tuple[Path, dict]:
+    """A reproduce page from the committed summary and figures, `converges` made to fail (test_report)."""
+    from test_report import write_claims_page
+    folder = tmp_path_factory.mktemp("claims")
+    return folder, write_claims_page(folder)
+
+
+def test_headline_is_above_the_fold_with_each_claims_value_bound_and_mark(driver, claims_page, tmp_path):
+    """At 1280x800 the whole headline block is in the first screen; each claim's row shows the value, the bound
+    and the mark that claims.evaluate gives, the failing one a cross."""
+    from ffdrake.claims import evaluate
+    from test_report import BROKEN
+    folder, summary = claims_page
+    with browser_tab(driver, tmp_path, "headline", size=(1280, 800)) as tab:
+        tab.goto((folder / "index.html").as_uri())
+        box = tab.step("the headline's box", tab.page.locator("#headline").bounding_box, timeout=STEP_MS)
+        tab.check(box is not None and box["y"] >= 0 and box["y"] + box["height"] <= 800,
+                  f"the headline is not within the first 800 px: {box}")
+        for r in evaluate(summary):
+            row = tab.page.locator(f'#headline tr[data-claim="{r.claim.id}"]')
+            tab.check(row.is_visible(), f"claim {r.claim.id} not visible")
+            shown = [tab.step(f"{r.claim.id}: {cell}", row.locator(f"td.{cell}").inner_text, timeout=STEP_MS)
+                     for cell in ("value", "bound", "mark")]
+            tab.check(shown == [r.value_text(), r.claim.bound_text(), r.mark],
+                      f"claim {r.claim.id} shows {shown}, not {[r.value_text(), r.claim.bound_text(), r.mark]}")
+        broken = tab.page.locator(f'#headline tr[data-claim="{BROKEN}"] td.mark').inner_text(timeout=STEP_MS)
+        tab.check(broken == "✗", f"the failing claim {BROKEN} shows {broken!r}")
+        tab.screenshot_rgb()
+        tab.assert_offline()
+
+
+def test_every_figure_of_the_reproduce_page_loads(driver, claims_page, tmp_path):
+    folder, summary = claims_page
+    with browser_tab(driver, tmp_path, "reproduce_figures", size=(1280, 800)) as tab:
+        tab.goto((folder / "index.html").as_uri())
+        tab.wait_drawn(IMAGES_LOADED)
+        widths = tab.page.evaluate("() => Object.fromEntries(Array.from(document.images).map("
+                                   "(img) => [img.getAttribute('src'), img.naturalWidth]))")
+        missing = sorted(set(summary["figures"].values()) - {k for k, w in widths.items() if w > 0})
+        tab.check(not missing, f"figures not loaded: {missing} (images: {widths})")
+        tab.assert_offline()
