@@ -129,7 +129,7 @@ def headline(results: list[ClaimResult]) -> str:
                         f'<td class="claim">{_e(r.claim.text)}{why}</td><td class="reference">{_e(r.claim.reference)}'
                         f'</td><td class="value num">{_e(r.value_text())}</td>'
                         f'<td class="bound">{_e(r.claim.bound_text())}</td><td class="mark">{r.mark}</td></tr>')
-    rows += ["</table>", f'<p>{_e(_tally(results))} <a href="#runs">The runs</a> below give every number.</p>',
+    rows += ["</table>", f"<p>{_e(_tally(results))} The runs below give every number.</p>",
              "</section>"]
     return "\n".join(rows)
 
