@@ -241,14 +241,17 @@ def evaluate_claim(claim: Claim, summary: dict) -> ClaimResult:
         what = claim.section if claim.section != "runs" else ", ".join(claim.runs) or "run it applies to"
         return ClaimResult(claim, None, None, (), f"not run: no {what} in this summary")
     values = {n: claim.metric(e) for n, e in entries.items()}
-    if claim.ratio_to:
-        den = claim.metric(summary["runs"][claim.ratio_to])
-        values = {n: (v / den if _finite(v) and _finite(den) and den else None) for n, v in values.items()}
-    names = tuple(entries)
+    read = dict(entries)  # the entries read, the ratio's denominator with them
     missing = [n for n, v in values.items() if not _finite(v)]
+    if claim.ratio_to:
+        read[claim.ratio_to] = summary["runs"][claim.ratio_to]
+        den = claim.metric(read[claim.ratio_to])
+        missing += [claim.ratio_to] if not _finite(den) or not den else []
+        values = values if missing else {n: v / den for n, v in values.items()}
+    names = tuple(entries)
     if missing:
-        ended = "; ".join(f"{n} ended at {quantity(entries[n].get('t_stop'), 's')} ({StopKind()(entries[n])})"
-                          if "t_stop" in entries[n] else n for n in missing)
+        ended = "; ".join(f"{n} ended at {quantity(read[n].get('t_stop'), 's')} ({StopKind()(read[n])})"
+                          if "t_stop" in read[n] else n for n in missing)
         return ClaimResult(claim, None, False, names, f"no value: {ended}")
     worst = claim.worst(values)
     value = values[worst]

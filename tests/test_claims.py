@@ -185,3 +185,10 @@ def test_a_runs_short_table_has_its_metrics_in_order_and_only_those():
     assert not any(k.startswith(("capture", "tumbling", "observer")) for k in rows)
     assert rows["leaves Q, simulated"] == "–"  # present, not defined: the run did not leave Q
     assert cl.marks_of_run("pd", cl.evaluate(good_summary())) == "pd_deviates ✓ momentum_conserved ✓"
+
+
+def test_a_ratio_without_its_denominator_names_the_run_that_has_no_value():
+    summary = good_summary()
+    _set(summary, "decoupling", "error_mm_at.10", None)
+    r = cl.evaluate_claim(next(c for c in cl.CLAIMS if c.id == "pd_deviates"), summary)
+    assert r.holds is False and r.message == "no value: decoupling ended at 20.0 s (left Q)"
