@@ -79,9 +79,10 @@ class StopKind:
 
 
 def _has(*keys: str, without: tuple[str, ...] = (), controller: str | None = None) -> Callable[[dict], bool]:
-    """A predicate on a run's entry: it has every key of `keys`, none of `without`, and the `controller` if given."""
+    """A predicate on a run's entry: a value at every key path of `keys`, none of the keys `without`, and the
+    `controller` if given."""
     def applies(entry: dict) -> bool:
-        return (all(entry.get(k) is not None for k in keys) and not any(k in entry for k in without)
+        return (all(Key(k)(entry) is not None for k in keys) and not any(k in entry for k in without)
                 and (controller is None or entry.get("controller") == controller))
     return applies
 
@@ -160,9 +161,11 @@ CLAIMS: tuple[Claim, ...] = (
     # Leaving Q (32) once the EE has converged: the prediction integrates the same free-floating dynamics with the
     # EE held, from the simulated state at convergence. What differs is the residual EE motion below 0.05 mm and
     # the crossing's slope of sigma_min; 5 % of the time is the issue's bound, far above the integrator's error.
+    # Another run is read if it left Q (one that did not, e.g. without momentum, has no time to compare).
     Claim("leave_Q_predicted", "The time of leaving Q: predicted against simulated",
           "Sec. VI, (32)", RelativeDifference(Key("t_leave_Q_predicted"), Key("t_leave_Q_simulated")), "%", WITHIN, 5.0,
-          PAPER, applies=_has("region_Q", without=("thrusters",), controller="decoupling")),
+          PAPER, runs=("decoupling", "decoupling_6dof", "decoupling_nullspace"),
+          applies=_has("region_Q.t_leave_Q_simulated", without=("thrusters",), controller="decoupling")),
     # Fig. 6: 20 models with 10 % mass and 40 % inertia and CoM uncertainty; the paper's worst deviation from the
     # nominal response is 3.5 mm. A worse worst case (failed members included, over the time they ran) is a
     # control less robust than the paper's.
@@ -174,11 +177,12 @@ CLAIMS: tuple[Claim, ...] = (
           "Sec. VI, (32); docs/thrusters.md", Key("thrusters.sigma_min_min"), "", AT_LEAST, 0.02, BEYOND,
           runs=("thrusters", "thrusters_naive")),
     # The window with a tumbling target, predicted from the converged state against the simulated one: the same
-    # argument and bound as leave_Q_predicted.
+    # argument and bound as leave_Q_predicted, and another run read if it left Q.
     Claim("tumbling_window", "The tumbling target's window: predicted against simulated",
           "(32), docs/tumbling-target.md", RelativeDifference(Key("tumbling.window_predicted_s"),
                                                                    Key("tumbling.window_simulated_s")),
-          "%", WITHIN, 5.0, BEYOND, applies=_has("tumbling", without=("thrusters", "capture"))),
+          "%", WITHIN, 5.0, BEYOND, runs=("tumbling_target",),
+          applies=_has("tumbling.window_simulated_s", without=("thrusters", "capture"))),
     # observer_report.H_TOLERANCE: the observer's momentum estimate within 1 % of the truth from 5 s on, the bound
     # its docs state for the paper's momentum with a 30 Hz camera 50 ms late (docs/observer.md).
     Claim("observer_error", "The observer's momentum estimate: max |h_est - h| / |h| from 5 s on",

@@ -44,6 +44,7 @@ def good_summary() -> dict:
                    capture={"captured": True, "detumbled": True})
     observed = _run(observer={"h_error_rel_after_5s": 0.2 * BOUND["observer_error"]}, **_region_q(18.1, 18.0))
     return {"runs": {"decoupling": dec, "pd": pd, "decoupling_6dof": _run(**_region_q(17.9, 17.95)),
+                     "decoupling_nullspace": _run(**_region_q(18.7, 18.72)),
                      "thrusters": thrusters, "thrusters_naive": copy.deepcopy(thrusters),
                      "tumbling_target": tumbling, "capture_tumbling": capture, "observed": observed},
             "campaign": {"worst_deviation_mm_all": 0.2 * BOUND["uncertain_models"]}}
@@ -149,8 +150,24 @@ def test_a_single_run_is_read_by_the_claims_that_apply_to_it():
     assert outcomes == {"converges": None, "pd_deviates": None, "momentum_conserved": True, "leave_Q_predicted": True,
                         "uncertain_models": None, "thrusters_in_Q": None, "tumbling_window": None,
                         "observer_error": None, "captured": None, "at_rest": None}
-    entry["controller"] = "pd"  # PD's time of leaving Q is not predicted: the claim is not about it
+    pd = copy.deepcopy(entry)
+    pd["controller"] = "pd"  # PD's time of leaving Q is not predicted: the claim is not about it
+    assert _outcomes({"runs": {"paper_sec7": pd}})["leave_Q_predicted"] is None
+    # a run that did not leave Q (no momentum, or too short) has no time to compare: not run, not failed
+    entry["region_Q"]["t_leave_Q_simulated"] = entry["t_leave_Q_simulated"] = None
     assert _outcomes({"runs": {"paper_sec7": entry}})["leave_Q_predicted"] is None
+
+
+def test_reproduces_named_runs_are_read_even_without_a_value():
+    """In reproduce's summary the runs that must leave Q are named: one cut short fails the claim."""
+    summary = good_summary()
+    for keys in ("t_leave_Q_simulated", "region_Q.t_leave_Q_simulated"):
+        _set(summary, "decoupling_6dof", keys, None)
+    _set(summary, "tumbling_target", "tumbling.window_simulated_s", None)
+    r = {r.claim.id: r for r in cl.evaluate(summary)}
+    assert r["leave_Q_predicted"].holds is False and "decoupling_6dof ended at" in r["leave_Q_predicted"].message
+    assert r["tumbling_window"].holds is False and r["tumbling_window"].runs == ("tumbling_target",)
+    assert r["leave_Q_predicted"].runs == ("decoupling", "decoupling_6dof", "decoupling_nullspace")
 
 
 def test_the_committed_reproduce_summary_satisfies_every_claim_it_has_runs_for():
