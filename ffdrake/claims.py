@@ -186,7 +186,7 @@ CLAIMS: tuple[Claim, ...] = (
     # observer_report.H_TOLERANCE: the observer's momentum estimate within 1 % of the truth from 5 s on, the bound
     # its docs state for the paper's momentum with a 30 Hz camera 50 ms late (docs/observer.md).
     Claim("observer_error", "The observer's momentum estimate: max |h_est - h| / |h| from 5 s on",
-          "(46)-(48); docs/observer.md", Key("observer.h_error_rel_after_5s"), "", AT_MOST, 0.01, BEYOND,
+          "(46)-(48); docs/observer.md", Key("observer.h_error_rel_after_h_t"), "", AT_MOST, 0.01, BEYOND,
           applies=_has("observer")),
     Claim("captured", "The capture: the gripper closed on G", "docs/capture.md", Key("capture.captured"), "",
           IS, True, BEYOND, applies=_has("capture")),
@@ -328,7 +328,7 @@ RUN_METRICS: tuple[Metric, ...] = (
            Key("tumbling.max_position_after_mm")),
     Metric("tumbling: largest attitude error of E on G once below 0.01 deg", "deg",
            Key("tumbling.max_angle_after_deg")),
-    Metric("observer: momentum estimate error from 5 s on", "", Key("observer.h_error_rel_after_5s")),
+    Metric("observer: momentum estimate error from 5 s on", "", Key("observer.h_error_rel_after_h_t")),
     Metric("capture: captured", "", Key("capture.captured")),
     Metric("capture: gripper closed at", "s", Key("capture.grasp.t_grasp_s")),
     Metric("capture: relative speed at the grasp", "mm/s", Key("capture.grasp.relative_speed_mm_s")),

@@ -75,13 +75,13 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
             summary[name]["observer"] = observer_summary(tr)
     tumbling = {k: traces[k] for k in traces if traces[k].target_sdf}
     fixed = {k: v for k, v in traces.items() if k not in tumbling} or traces
-    main = {k: traces[k] for k in ("decoupling", "pd") if k in traces} or fixed
+    main = {k: traces[k] for k in ("pd", "decoupling") if k in traces} or fixed
     figures["fig2_error_norm"] = plots.error_norm(main, out / "fig2_error_norm.png")
-    shows["fig2_error_norm"] = list(main)
-    name = "decoupling" if "decoupling" in traces else next(iter(fixed))
-    figures["fig3_joint_angles"] = plots.joint_angles(traces[name], out / "fig3_joint_angles.png")
-    figures["fig4_base_attitude"] = plots.base_attitude(traces[name], out / "fig4_base_attitude.png")
-    shows["fig3_joint_angles"] = shows["fig4_base_attitude"] = [name]
+    shows["fig2_error_norm"] = sorted(main, key=lambda k: k != "decoupling")  # decoupling's figure first
+    first = "decoupling" if "decoupling" in traces else next(iter(fixed))
+    figures["fig3_joint_angles"] = plots.joint_angles(traces[first], out / "fig3_joint_angles.png")
+    figures["fig4_base_attitude"] = plots.base_attitude(traces[first], out / "fig4_base_attitude.png")
+    shows["fig3_joint_angles"] = shows["fig4_base_attitude"] = [first]
     # Fig. 5: the decay of v_n with the decoupling control, without thrust (a thrust moves v_n on purpose)
     ns = {k: traces[k] for k in ("decoupling_nullspace", "decoupling") if k in traces} or {
         k: v for k, v in fixed.items() if v["v_n"].shape[1] and v.controller == "decoupling"
@@ -113,10 +113,11 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
 
 def observer_summary(traces: Traces) -> dict:
     """The observer's entry of a run's summary: its momentum estimate's largest error relative to the truth
-    max |h_est - h| / |h| from observer_report.H_T_S on (None if the run ended before)."""
+    max |h_est - h| / |h| from h_t_s = observer_report.H_T_S on (None if the run ended before), as the observer's
+    report computes it."""
     rel = h_relative_error(traces)
     late = np.asarray(traces.t) >= H_T_S
-    return {"h_t_s": H_T_S, "h_error_rel_after_5s": float(rel[late].max()) if late.any() else None}
+    return {"h_t_s": H_T_S, "h_error_rel_after_h_t": float(rel[late].max()) if late.any() else None}
 
 
 def paper_runs(*, duration_s: float | None = None) -> dict[str, Scenario]:

@@ -42,7 +42,7 @@ def good_summary() -> dict:
     tumbling = _run(tumbling={"window_predicted_s": 18.9, "window_simulated_s": 18.9 * (1 + 0.002)})
     capture = _run(momentum_drift_rel=1.0, thrusters={"sigma_min_min": 0.3}, tumbling={},
                    capture={"captured": True, "detumbled": True})
-    observed = _run(observer={"h_error_rel_after_5s": 0.2 * BOUND["observer_error"]}, **_region_q(18.1, 18.0))
+    observed = _run(observer={"h_error_rel_after_h_t": 0.2 * BOUND["observer_error"]}, **_region_q(18.1, 18.0))
     return {"runs": {"decoupling": dec, "pd": pd, "decoupling_6dof": _run(**_region_q(17.9, 17.95)),
                      "decoupling_nullspace": _run(**_region_q(18.7, 18.72)),
                      "thrusters": thrusters, "thrusters_naive": copy.deepcopy(thrusters),
@@ -67,7 +67,7 @@ BREAK = {
     "uncertain_models": ("campaign", "worst_deviation_mm_all", 2 * BOUND["uncertain_models"]),
     "thrusters_in_Q": ("thrusters_naive", "thrusters.sigma_min_min", 0.5 * BOUND["thrusters_in_Q"]),
     "tumbling_window": ("tumbling_target", "tumbling.window_predicted_s", 18.9 * (1 - 2e-2 * BOUND["tumbling_window"])),
-    "observer_error": ("observed", "observer.h_error_rel_after_5s", 3 * BOUND["observer_error"]),
+    "observer_error": ("observed", "observer.h_error_rel_after_h_t", 3 * BOUND["observer_error"]),
     "captured": ("capture_tumbling", "capture.captured", False),
     "at_rest": ("capture_tumbling", "capture.detumbled", False),
 }
@@ -209,3 +209,17 @@ def test_a_ratio_without_its_denominator_names_the_run_that_has_no_value():
     _set(summary, "decoupling", "error_mm_at.10", None)
     r = cl.evaluate_claim(next(c for c in cl.CLAIMS if c.id == "pd_deviates"), summary)
     assert r.holds is False and r.message == "no value: decoupling ended at 20.0 s (left Q)"
+
+
+def test_the_bounds_are_the_constants_they_come_from():
+    """Each bound justified by a constant of the project is that constant (a change of one shows here)."""
+    from ffdrake.analysis import CONVERGED_ERROR_M
+    from ffdrake.campaign.summary import PAPER_WORST_DEVIATION_MM
+    from ffdrake.observer_report import H_T_S, H_TOLERANCE
+    from ffdrake.scenario import load_scenario
+    assert BOUND["converges"] == pytest.approx(CONVERGED_ERROR_M * 1e3, rel=1e-12)
+    assert BOUND["uncertain_models"] == PAPER_WORST_DEVIATION_MM
+    assert BOUND["observer_error"] == H_TOLERANCE and H_T_S == 5.0  # the claim's text says "from 5 s on"
+    for name, scenario in (("momentum_conserved", "paper_sec7"), ("thrusters_in_Q", "paper_sec7_thrusters")):
+        s = load_scenario(scenario)
+        assert BOUND[name] == (s.accuracy if name == "momentum_conserved" else s.sigma_0), name
