@@ -3,13 +3,16 @@ scenario's Diagram rendered with pydot and Graphviz.
 
 Replays are recorded from `Traces.state` after the run, with a fresh plant built from `Traces.model_sdf` (its
 visual geometry) and a `MeshcatVisualizer`: the poses shown are exactly the simulated ones and recording costs
-nothing during the simulation. Meshcat serves on loopback (`localhost`) unless told otherwise. The command line:
+nothing during the simulation. The replays of a folder share one copy of Meshcat's viewer script (VIEWER_SCRIPT,
+about 2.2 MB), which each page loads with a relative `<script src>`. Meshcat serves on loopback (`localhost`) unless told otherwise. The command line:
 `ffdrake replay` (ffdrake/commands/replay.py).
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import hashlib
 import json
 import logging
 import re
@@ -36,7 +39,14 @@ from ffdrake.traces import Traces
 
 LOOPBACK = "localhost"
 DEFAULT_PORT = 7000  # Drake's first default port
-REPLAY_FPS = 30.0  # frames per second of a recorded replay
+# Frames per second of simulated time in a recorded replay. The viewer interpolates between frames (positions
+# linearly, rotations by slerp); a frame costs the page 127 B per moving body (a position and a quaternion key,
+# base64) and 78 B per thruster: the 120 s thruster run's replay is 2.9 MB at 10 frames per second, 7.7 MB at 30.
+REPLAY_FPS = 10.0
+# The file, beside the replays, of Meshcat's viewer script (three.js and MeshCat) that StaticHtml inlines; named by
+# the first 12 hex digits of its SHA-256, so a replay always loads the viewer it was written with.
+VIEWER_SCRIPT = "meshcat_viewer_{digest}.js"
+_VIEWER_TAG = '<script type="text/javascript">'  # StaticHtml's first script: the viewer's bundle
 SCENE = "/ffdrake"  # Meshcat path of the target triad and the paths
 EE_PATH_RGBA = Rgba(0.85, 0.1, 0.75, 1.0)  # magenta
 BASE_PATH_RGBA = Rgba(1.0, 0.45, 0.0, 1.0)  # orange: the base frame's origin (its CoM)
@@ -334,12 +344,47 @@ def phase_overlay(phases: dict[str, float | None], t0: float = 0.0) -> str:
             "  show(); })();\n</script>\n")
 
 
+def viewer_script_name(script: str) -> str:
+    """The file name (VIEWER_SCRIPT) of a viewer script."""
+    return VIEWER_SCRIPT.format(digest=hashlib.sha256(script.encode()).hexdigest()[:12])
+
+
+def split_viewer_script(page: str) -> tuple[str, str]:
+    """(the viewer's script, the page that loads it from the file viewer_script_name(script) beside it) of a
+    StaticHtml page: the script is the text of its first `<script type="text/javascript">` element (Meshcat's
+    bundle, which defines MeshCat), replaced by `<script src=...>` in the same place (it runs before the page's
+    own scripts, as inline)."""
+    start = page.find(_VIEWER_TAG)
+    end = page.find("</script>", start)
+    script = page[start + len(_VIEWER_TAG):end] if start >= 0 and end >= 0 else ""
+    if "MeshCat" not in script:
+        raise VisualizeError("Meshcat's StaticHtml page holds no inline viewer script (has Drake changed its "
+                             "page?); write the replay with standalone=True.")
+    return script, f'{page[:start]}<script src="{viewer_script_name(script)}">{page[end:]}'
+
+
+def write_viewer_script(folder: str | Path, script: str) -> Path:
+    """The file viewer_script_name(script) in `folder`: written unless it is there already with that text."""
+    path = Path(folder) / viewer_script_name(script)
+    if not (path.is_file() and path.read_text(encoding="utf-8") == script):
+        path.write_text(script, encoding="utf-8")
+    return path
+
+
 def save_replay_html(traces: Traces | str | Path, path: str | Path, meshcat: Meshcat | None = None, *,
-                     fps: float = REPLAY_FPS, thrusters: ThrusterLayout | None = None) -> Path:
-    """Write the replay of `traces` (or of an .npz file) to `path` (`thrusters`: see record_replay)."""
+                     fps: float = REPLAY_FPS, thrusters: ThrusterLayout | None = None,
+                     standalone: bool = False) -> Path:
+    """Write the replay of `traces` (or of an .npz file) to `path` (`thrusters`: see record_replay). The page loads
+    the viewer's script from VIEWER_SCRIPT beside it (written there once, shared by the folder's replays) and
+    still opens from file: without a server or a network; `standalone`: the viewer inline, one file on its own
+    (replay_html)."""
     tr = traces if isinstance(traces, Traces) else Traces.load(traces)
     path = Path(path)
-    path.write_text(replay_html(tr, meshcat, fps=fps, thrusters=thrusters), encoding="utf-8")
+    page = replay_html(tr, meshcat, fps=fps, thrusters=thrusters)
+    if not standalone:
+        script, page = split_viewer_script(page)
+        write_viewer_script(path.parent, script)
+    path.write_text(page, encoding="utf-8")
     return path
 
 
@@ -593,9 +638,11 @@ def render_diagram(diagram, out_dir: str | Path, stem: str, *, max_depth: int = 
 
 
 def add_view_arguments(p) -> None:
-    """--html, --meshcat, --meshcat-port, --meshcat-host."""
-    p.add_argument("--html", action="store_true",
-                   help="also write a standalone 3D replay per run (NAME_replay.html; opens in a browser, no server)")
+    """--html / --no-html (args.html: write the replays, by default), --meshcat, --meshcat-port, --meshcat-host."""
+    p.add_argument("--html", action=argparse.BooleanOptionalAction, default=True,
+                   help="write a 3D replay per run (NAME_replay.html, sharing the viewer's script "
+                        "meshcat_viewer_*.js; opens in a browser from the folder, no server, no network); "
+                        "the default: --no-html leaves them out")
     p.add_argument("--meshcat", action="store_true",
                    help="serve a Meshcat view while running: the initial pose at once, each run's replay as soon as "
                         "it is done (the URL is printed)")

@@ -18,8 +18,9 @@ from pydrake.common.yaml import yaml_dump_typed
 from ffdrake.cli import main as cli
 from ffdrake.scenario import build_diagram, load_scenario, packaged_scenarios, with_changes
 from ffdrake.simulation import simulate
-from ffdrake.visualize import (GRAPHVIZ_MISSING, LiveView, diagram_dot, graphviz_available, offline_meshcat,
-                               open_meshcat, record_replay, save_replay_html)
+from ffdrake.visualize import (GRAPHVIZ_MISSING, REPLAY_FPS, LiveView, diagram_dot, graphviz_available,
+                               offline_meshcat, open_meshcat, record_replay, replay_html, save_replay_html,
+                               split_viewer_script)
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT_S = 0.2  # s: long enough for a few animation frames, short enough for the slow reference controller
@@ -182,14 +183,15 @@ def test_replay_draws_the_logged_motion(short_traces, tmp_path):
     np.testing.assert_allclose(rep.ee_path.T, tr.X_WT[:3, 3] + tr["ee_position_error"], atol=1e-9)
     np.testing.assert_allclose(rep.base_path.T, tr["base_position"], atol=1e-12)
     assert rep.frames[0] == 0 and rep.frames[-1] == len(tr.t) - 1
-    assert len(rep.frames) >= SHORT_S * 30
+    assert len(rep.frames) >= SHORT_S * REPLAY_FPS
     for path in ("/ffdrake/target/x", "/ffdrake/ee_path", "/ffdrake/base_path", "/drake/robot/free_floating_7dof/base"):
         assert meshcat.HasPath(path), path
     page = save_replay_html(tr, tmp_path / "r.html", meshcat).read_text()
     assert page.startswith("<!DOCTYPE html>") and "data:application/octet-binary;base64," in page
     parser = _Links()
-    parser.feed(page)  # the page's own tags (script text is not parsed): nothing to fetch
-    assert all(link.startswith("data:") for link in parser.links), parser.links
+    parser.feed(page)  # the page's own tags (script text is not parsed): the viewer's script beside it, else data:
+    scripts = [link for link in parser.links if not link.startswith("data:")]
+    assert [p.name for p in tmp_path.glob("meshcat_viewer_*.js")] == scripts, parser.links
 
 
 def _animation_tracks(page: str) -> dict[tuple[str, str], list[dict]]:
@@ -239,6 +241,53 @@ def test_replay_shows_the_thrusters_following_the_logged_thrust(tmp_path):
     position = tracks[(THRUSTERS, "position")]
     np.testing.assert_allclose([k["value"] for k in position], tr.state[[sample[k["time"]] for k in position], 4:7],
                                atol=1e-12)
+
+
+def test_replays_in_a_folder_share_one_viewer_script(short_traces, tmp_path):
+    """Two replays in one folder load one viewer script file, written once (the second replay finds it there with
+    the same text and leaves it) and inlined in neither page; the script is the one Meshcat's standalone page
+    (replay_html) inlines, and put back in place of the link it gives that page again."""
+    meshcat = offline_meshcat()
+    first = save_replay_html(short_traces, tmp_path / "a_replay.html", meshcat)
+    [script_file] = tmp_path.glob("meshcat_viewer_*.js")
+    written = script_file.stat().st_mtime_ns
+    second = save_replay_html(short_traces, tmp_path / "b_replay.html", meshcat)
+    assert list(tmp_path.glob("*.js")) == [script_file] and script_file.stat().st_mtime_ns == written
+    script = script_file.read_text()
+    tag = f'<script src="{script_file.name}">'
+    for page in (first.read_text(), second.read_text()):
+        assert page.count(tag) == 1 and script[:2000] not in page and script[-2000:] not in page
+        assert "MeshCat.Viewer(" in page and len(page) < len(script) / 10  # the page's own script, not the bundle
+    standalone = replay_html(short_traces, meshcat)
+    inline, linked = split_viewer_script(standalone)
+    assert inline == script and linked.replace(tag, '<script type="text/javascript">' + script, 1) == standalone
+    script_file.write_text("stale")  # not the viewer's text: written again
+    save_replay_html(short_traces, tmp_path / "a_replay.html", meshcat)
+    assert script_file.read_text() == script
+
+
+# msgpack sizes of one animation key of Meshcat's recording (a fixmap of "time", a frame number below 65536, and
+# "value", a fixarray of float64): position 1 + 5 + 3 + 6 + 1 + 3 x 9 = 43 B, quaternion 52 B; base64 in the page.
+KEY_BYTES = {"position": 43, "quaternion": 52}
+PAGE_BYTES_PER_BODY_FRAME = int(np.ceil(4 / 3 * sum(KEY_BYTES.values())))  # 127 B
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_a_2s_replay_costs_its_frames_and_no_viewer(tmp_path):
+    """The replay of a 2 s run (REPLAY_FPS frames per second) is at most its static scene (the same replay with its
+    first and last frames only) plus, per further frame, one position and one quaternion key per link of the SDF
+    (PAGE_BYTES_PER_BODY_FRAME): about 20 kB above the static scene, against the 2.2 MB viewer script a page that
+    inlined it again would add."""
+    tr = simulate(with_changes(load_scenario("paper_sec7"), duration_s=2.0), progress=False)
+    meshcat = offline_meshcat()
+    frames = len(record_replay(tr, meshcat).frames)
+    assert frames == int(2.0 * REPLAY_FPS) + 1
+    static = save_replay_html(tr, tmp_path / "static.html", meshcat, fps=0.5).stat().st_size  # frames at 0, 2 s
+    page = save_replay_html(tr, tmp_path / "r.html", meshcat).stat().st_size
+    bound = static + (frames - 2) * tr.model_sdf.count("<link ") * PAGE_BYTES_PER_BODY_FRAME
+    viewer = next(tmp_path.glob("meshcat_viewer_*.js")).stat().st_size
+    assert static < page <= bound < viewer / 10, (static, page, bound, viewer)
 
 
 def test_meshcat_port_in_use_is_reported_and_another_taken(capsys):
@@ -318,10 +367,10 @@ def test_run_writes_a_report_without_replays_and_keeps_the_file_text(tmp_path):
     scenario.write_text("# my short run\n" + yaml_dump_typed(
         with_changes(load_scenario("paper_sec7_6dof"), duration_s=0.05)))
     out = tmp_path / "out"
-    assert cli(["run", str(scenario), "--out", str(out)]) == 0
+    assert cli(["run", str(scenario), "--out", str(out), "--no-html"]) == 0
     page = (out / "index.html").read_text()
     assert "# my short run" in page and "ffdrake replay" in page
-    assert not list(out.glob("*_replay.html"))
+    assert not list(out.glob("*_replay.html")) and not list(out.glob("*.js"))
     assert (out / "diagram_mine.dot").is_file()
 
 

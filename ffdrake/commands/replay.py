@@ -1,4 +1,4 @@
-"""`ffdrake replay TRACES.npz ...`: the standalone 3D replay (HTML) of saved traces; `ffdrake replay --serve DIR`:
+"""`ffdrake replay TRACES.npz ...`: the 3D replay (HTML) of saved traces; `ffdrake replay --serve DIR`:
 a Meshcat view of a folder's runs, each replayed as its traces appear (what `--meshcat` of `ffdrake run` and
 `ffdrake reproduce` starts in a child process). See ffdrake.visualize and docs/visualization.md."""
 
@@ -14,11 +14,14 @@ def register(sub) -> None:
     from ffdrake.visualize import DEFAULT_PORT, LOOPBACK
     p = sub.add_parser("replay", help="write the 3D replay (HTML) of saved traces, or serve a folder's runs in "
                                       "Meshcat (--serve)",
-                       description="Write the standalone 3D replay (NAME_replay.html, no server needed) of traces "
-                                   "files written by ffdrake run / reproduce, or serve an output folder's runs in "
-                                   "Meshcat (--serve).")
+                       description="Write the 3D replay (NAME_replay.html: opens in a browser, no server, no "
+                                   "network) of traces files written by ffdrake run / reproduce, or serve an output "
+                                   "folder's runs in Meshcat (--serve).")
     p.add_argument("traces", nargs="*", help="traces files (.npz) written by ffdrake run / reproduce")
-    p.add_argument("--out", default=None, help="output file (one traces file only; default: NAME_replay.html)")
+    p.add_argument("--out", default=None,
+                   help="output file, self-contained (the viewer's 2.2 MB script inline: one file to move or mail; "
+                        "one traces file only). Default: NAME_replay.html beside each traces file, loading the "
+                        "viewer's script from meshcat_viewer_*.js there (written once per folder)")
     p.add_argument("--serve", metavar="FOLDER", default=None,
                    help="serve a Meshcat view of FOLDER: each NAME.npz's replay as it appears; Enter stops")
     p.add_argument("--port", default=str(DEFAULT_PORT),
@@ -63,5 +66,6 @@ def run(args) -> int:
     traces = {Path(name): Traces.load(name) for name in args.traces}  # all checked before any is replayed
     meshcat = offline_meshcat()
     for src, tr in traces.items():
-        print(save_replay_html(tr, out or src.with_name(f"{src.stem}_replay.html"), meshcat))
+        print(save_replay_html(tr, out or src.with_name(f"{src.stem}_replay.html"), meshcat,
+                               standalone=out is not None))
     return 0
