@@ -1,11 +1,11 @@
-"""Seeing a run: 3D replays of saved Traces in Meshcat (a standalone HTML file, or a served live view) and the
-scenario's Diagram rendered with pydot and Graphviz.
+"""Seeing a run: 3D replays of saved Traces in Meshcat (an HTML page that opens from file:, or a served live view)
+and the scenario's Diagram rendered with pydot and Graphviz.
 
 Replays are recorded from `Traces.state` after the run, with a fresh plant built from `Traces.model_sdf` (its
 visual geometry) and a `MeshcatVisualizer`: the poses shown are exactly the simulated ones and recording costs
 nothing during the simulation. The replays of a folder share one copy of Meshcat's viewer script (VIEWER_SCRIPT,
-about 2.2 MB), which each page loads with a relative `<script src>`. Meshcat serves on loopback (`localhost`) unless told otherwise. The command line:
-`ffdrake replay` (ffdrake/commands/replay.py).
+about 2.2 MB), which each page loads with a relative `<script src>`. Meshcat serves on loopback (`localhost`)
+unless told otherwise. The command line: `ffdrake replay` (ffdrake/commands/replay.py).
 """
 
 from __future__ import annotations
