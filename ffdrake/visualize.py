@@ -640,9 +640,9 @@ def render_diagram(diagram, out_dir: str | Path, stem: str, *, max_depth: int = 
 def add_view_arguments(p) -> None:
     """--html / --no-html (args.html: write the replays, by default), --meshcat, --meshcat-port, --meshcat-host."""
     p.add_argument("--html", action=argparse.BooleanOptionalAction, default=True,
-                   help="write a 3D replay per run (NAME_replay.html, sharing the viewer's script "
-                        "meshcat_viewer_*.js; opens in a browser from the folder, no server, no network); "
-                        "the default: --no-html leaves them out")
+                   help="write a 3D replay per run, by default (--no-html: none): NAME_replay.html, which loads "
+                        "the viewer's script meshcat_viewer_*.js written once beside it, and opens in a browser "
+                        "from the folder (no server, no network)")
     p.add_argument("--meshcat", action="store_true",
                    help="serve a Meshcat view while running: the initial pose at once, each run's replay as soon as "
                         "it is done (the URL is printed)")

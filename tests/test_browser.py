@@ -295,3 +295,66 @@ def test_capture_replay_writes_the_phase_over_the_scene(driver, capture_replay, 
             shown = "document.getElementById('ffdrake-phase').textContent"
             tab.wait_drawn(f"() => {shown}.startsWith({json.dumps(phase)})")
         tab.assert_offline()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The replays of a reproduce folder: each loads the folder's one viewer script and draws its robot
+
+REPRODUCE_S = 0.3  # s: every run of `reproduce`; a few frames each
+# The visible pixels of a replay's canvas: the robot's base (yellow, lit or shaded), as in
+# test_replay_shows_the_robot_offline.
+BASE_FRACTION = 0.005
+
+
+def replay_drawn_arg(folder: Path, name: str) -> dict:
+    """REPLAY_DREW's argument for NAME_replay.html: its Meshcat commands and the robot's meshes (one per SDF visual,
+    the robot's and a tumbling target's)."""
+    tr = Traces.load(folder / f"{name}.npz")
+    commands = (folder / f"{name}_replay.html").read_text().count("viewer.handle_command_bytearray(")
+    return {"commands": commands, "meshes": tr.model_sdf.count("<visual") + tr.target_sdf.count("<visual")}
+
+
+@pytest.fixture(scope="module")
+def reproduce_folder(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce") / "out"
+    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.timeout(600, func_only=True)
+def test_each_replay_of_a_folder_loads_the_shared_viewer_and_draws_the_robot(driver, reproduce_folder, tmp_path):
+    """Every run's replay, written by default, opens from file:, runs the viewer's script from the folder's one
+    meshcat_viewer_*.js (no inline copy), applies all its Meshcat commands, holds the robot's meshes and shows the
+    base on its canvas; nothing is fetched but file: and data:."""
+    folder = reproduce_folder
+    runs = json.loads((folder / "summary.json").read_text())["runs"]
+    [viewer] = folder.glob("meshcat_viewer_*.js")
+    assert sorted(p.name for p in folder.glob("*_replay.html")) == sorted(f"{name}_replay.html" for name in runs)
+    for name in runs:
+        arg = replay_drawn_arg(folder, name)
+        assert arg["commands"] > 0 and arg["meshes"] > 0, (name, arg)
+        with browser_tab(driver, tmp_path, name, init_script=COUNT_MESHCAT_COMMANDS) as tab:
+            tab.goto((folder / f"{name}_replay.html").as_uri())
+            tab.wait_drawn(REPLAY_DREW, arg)
+            scripts = tab.page.evaluate("() => Array.from(document.scripts).filter((s) => s.src).map((s) => s.src)")
+            tab.check(scripts == [viewer.as_uri()], f"{name}: the page's scripts {scripts}, not {viewer.name}")
+            rgb = tab.screenshot_rgb()
+            r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+            tab.check(fraction((r > b + 0.25) & (g > b + 0.15)) > BASE_FRACTION, f"{name}: no base on the canvas")
+            tab.assert_offline()
+
+
+def test_a_replay_without_its_viewer_script_is_seen_not_to_draw(driver, reproduce_folder, tmp_path):
+    """The control: a replay copied away from its meshcat_viewer_*.js opens blank (no MeshCat, no viewer), and the
+    check of the test above sees that it did not draw."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+    name = next(iter(json.loads((reproduce_folder / "summary.json").read_text())["runs"]))
+    alone = tmp_path / f"{name}_replay.html"
+    shutil.copy(reproduce_folder / alone.name, alone)
+    with browser_tab(driver, tmp_path, "alone", init_script=COUNT_MESHCAT_COMMANDS) as tab:
+        tab.goto(alone.as_uri())
+        with pytest.raises(PlaywrightTimeout):
+            tab.page.wait_for_function(steady(REPLAY_DREW), arg=replay_drawn_arg(reproduce_folder, name),
+                                       polling="raf", timeout=3_000)
+        assert tab.page.evaluate("() => [typeof MeshCat, typeof viewer]") == ["undefined", "undefined"]
+        assert any("meshcat_viewer_" in line for line in tab.console), tab.console
