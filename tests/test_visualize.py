@@ -266,6 +266,20 @@ def test_replays_in_a_folder_share_one_viewer_script(short_traces, tmp_path):
     assert script_file.read_text() == script
 
 
+def test_replay_command_shares_the_script_beside_the_traces_and_inlines_it_with_out(short_traces, tmp_path, capsys):
+    """`ffdrake replay RUN.npz` writes RUN_replay.html and the viewer's script beside the traces; with `--out` the
+    one page holds the script (the same text) and nothing is written beside it."""
+    short_traces.save(tmp_path / "run.npz")
+    assert cli(["replay", str(tmp_path / "run.npz")]) == 0
+    [script] = tmp_path.glob("meshcat_viewer_*.js")
+    assert f'<script src="{script.name}">' in (tmp_path / "run_replay.html").read_text()
+    (tmp_path / "mail").mkdir()
+    assert cli(["replay", str(tmp_path / "run.npz"), "--out", str(tmp_path / "mail" / "x.html")]) == 0
+    assert [p.name for p in (tmp_path / "mail").iterdir()] == ["x.html"]
+    assert split_viewer_script((tmp_path / "mail" / "x.html").read_text())[0] == script.read_text()
+    assert capsys.readouterr().out.split() == [str(tmp_path / "run_replay.html"), str(tmp_path / "mail" / "x.html")]
+
+
 # msgpack sizes of one animation key of Meshcat's recording (a fixmap of "time", a frame number below 65536, and
 # "value", a fixarray of float64): position 1 + 5 + 3 + 6 + 1 + 3 x 9 = 43 B, quaternion 52 B; base64 in the page.
 KEY_BYTES = {"position": 43, "quaternion": 52}
