@@ -46,7 +46,7 @@ def run_all(out: Path, *, runs: dict[str, Scenario], progress: bool | None = Non
         if progress is not False:
             print(f"[{len(traces) + 1}/{len(runs)}] {name}", file=sys.stderr)
         setup = build_diagram(scenario)
-        tr = simulate(scenario, setup=setup, progress=progress)
+        tr = simulate(scenario, setup=setup, progress=progress, name=name)
         tr.save(out / f"{name}.npz")
         traces[name] = tr
         summary[name] = run_summary(tr, f"{name}.npz")

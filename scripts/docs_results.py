@@ -45,7 +45,7 @@ RESULTS = ROOT / "docs" / "measurements"
 
 # name -> (ffdrake arguments before --out, files to keep from the output folder, whether --out is a file)
 JOBS = {
-    "reproduce": (["reproduce"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
+    "reproduce": (["reproduce", "--no-html"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
                                   "fig4_base_attitude.png", "fig5_nullspace_velocity.png", "thrusters_momentum.png",
                                   "thrusters_thrusts.png", "thrusters_error_norm.png", "thrusters_sigma_min.png",
                                   "tumbling_errors.png", "tumbling_sigma_min.png"], False),
@@ -65,11 +65,11 @@ JOBS = {
                             "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "observer": (["observer"], ["summary.json", "h_estimate.png", "ee_error.png", "innovations.png"], False),
     # every feature at once: a tumbling target, the 30 Hz camera 50 ms late through the observer, the thrusters
-    "composed": (["run", "tumbling_target_camera30hz"],
+    "composed": (["run", "tumbling_target_camera30hz", "--no-html"],
                  ["summary.json", "tumbling_errors.png", "tumbling_sigma_min.png", "thrusters_momentum.png",
                   "thrusters_thrusts.png"], False),
     # the whole capture: approach, synchronize, grasp, detumble
-    "capture": (["run", "capture_tumbling"],
+    "capture": (["run", "capture_tumbling", "--no-html"],
                 ["summary.json", "capture_ee_error.png", "capture_relative_twist.png", "capture_grasp_load.png",
                  "capture_momentum.png", "capture_thrust_sigma.png", "capture_filter.png"], False),
     # the capture campaign reduced to 2 members per case and 15 s (the full one, 20 members of 30 s, is 14 times

@@ -21,7 +21,7 @@ from test_own_robot import PACKAGE, ros_package, ros_urdf  # noqa: F401 (ros_pac
 
 from ffdrake import dynamics as dy
 from ffdrake.errors import ModelError
-from ffdrake.models import BASE_MASS, BASE_MOMENTS, BASE_SIDE, paper_6dof
+from ffdrake.models import BASE_MASS, BASE_MOMENTS, paper_6dof
 from ffdrake.plant import ModelOptions, add_free_floating_plant, base_cube_side, robot_model
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
 from ffdrake.simulation import initialize_held_states, set_integrator

@@ -16,6 +16,7 @@ import pytest
 from pydrake.common.yaml import yaml_dump_typed
 
 from ffdrake.cli import main as cli
+from ffdrake.console import quantity
 from ffdrake.scenario import build_diagram, load_scenario, packaged_scenarios, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.visualize import (GRAPHVIZ_MISSING, REPLAY_FPS, LiveView, diagram_dot, graphviz_available,
@@ -356,7 +357,8 @@ def test_live_view_on_a_port_in_use_takes_another(tmp_path, capfd):
 @pytest.mark.slow
 def test_reproduce_writes_a_report_with_replays_diagrams_and_figures(tmp_path):
     out = tmp_path / "out"
-    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out), "--html"]) == 0
+    # exit 1: the paper's claims (error at 10 s, ...) cannot hold in 0.1 s, and the page says so
+    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out)]) == 1
     page = (out / "index.html").read_text()
     parser = _Links()
     parser.feed(page)
@@ -372,7 +374,7 @@ def test_reproduce_writes_a_report_with_replays_diagrams_and_figures(tmp_path):
     assert set(summary["figures"].values()) <= links and "summary.json" in links
     assert "http:" not in page and "https:" not in page
     assert "controller: pd" in page and f"duration_s: {REPRODUCE_S}" in page  # the scenarios as run, as YAML
-    assert f'<td class="num">{REPRODUCE_S:.4g}</td>' in page  # t_stop in the table
+    assert f'<td class="num">{quantity(REPRODUCE_S, "s")}</td>' in page  # t_stop in the run's table
 
 
 @pytest.mark.slow

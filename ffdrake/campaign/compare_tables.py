@@ -4,9 +4,7 @@ table `ffdrake compare` prints."""
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 from typing import Sequence
 
 import numpy as np
@@ -200,25 +198,3 @@ def findings(cases: Sequence[Case], recs: dict, rows: Sequence[dict]) -> dict:
 
 def _ratio(a, b):
     return None if a is None or b is None or b == 0 else float(a / b)
-
-
-def print_summary(summary: dict, stream=None) -> None:
-    """A short text table of the cases (what `ffdrake compare` prints)."""
-    stream = stream or sys.stdout
-
-    def f(x, fmt="{:.3g}"):
-        return "-" if x is None else fmt.format(x)
-    print(f"{'level':24s} {'controller':10s} {'final [mm]':>11s} {'members med/max':>17s} {'worst dev':>9s} "
-          f"{'peak tau':>8s} {'late tau':>8s} {'leave Q':>8s}  stop", file=stream)
-    for r in summary["cases"]:
-        print(f"{r['level']:24s} {r['controller']:10s} {f(r['nominal_final_error_mm']):>11s} "
-              f"{f(r['members_final_error_median_mm']) + '/' + f(r['members_final_error_max_mm']):>17s} "
-              f"{f(r['worst_deviation_mm']):>9s} {f(r['nominal_peak_tau_Nm']):>8s} "
-              f"{f(r['nominal_peak_tau_late_Nm']):>8s} {f(r['nominal_t_leave_Q_s'], '{:.2f}'):>8s}  "
-              f"{r['stop_reasons']}", file=stream)
-    fnd = summary["findings"]
-    for lv, a in fnd["advantage"].items():
-        print(f"decoupling vs PD at {lv}: {a['verdict']}"
-              + (f" (PD / decoupling final error = {a['ratio_pd_over_decoupling']:.3g})"
-                 if a.get("ratio_pd_over_decoupling") is not None else ""), file=stream)
-    print("advantage lost first at: " + json.dumps(fnd["advantage_lost_at"]), file=stream)

@@ -43,7 +43,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, InputPort, Output
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, ZeroOrderHold
 
 from ffdrake.errors import ScenarioError
-from ffdrake.layouts import GRASP_MOTION, GRIPPER_STATUS, traced_signals
+from ffdrake.layouts import GRASP_MOTION, GRIPPER_STATUS
 from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, paper_state_to_vector
 from ffdrake.scenario.schema import Scenario
