@@ -1,6 +1,5 @@
 """The tables of the controller comparison: one row per run (compare_runs.csv, RUN_COLUMNS), one row per case
-(compare.csv, CASE_COLUMNS), the findings (the decoupling control's advantage over PD per level) and the text
-table `ffdrake compare` prints."""
+(compare.csv, CASE_COLUMNS) and the findings (the decoupling control's advantage over PD per level)."""
 
 from __future__ import annotations
 
