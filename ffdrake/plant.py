@@ -16,7 +16,7 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
-from pydrake.geometry import Box
+from pydrake.geometry import Box, CollisionFilterDeclaration
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import LoadModelDirectivesFromString, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
@@ -301,6 +301,7 @@ def add_free_floating_plant(builder: DiagramBuilder, model_file: str | Path = DE
                              "apart from the robot's.") from None
     plant.Finalize()
     _check_structure(plant, instances, where, ee_frame)
+    _exclude_self_contact(plant, scene_graph, instances)
     B = plant.MakeActuationMatrix()
     if B.shape[1] and not np.array_equal(B[6:6 + B.shape[1], :], np.eye(B.shape[1])):
         raise ModelError(f"model {where}: actuator order differs from joint order; list the joints in chain order.")
@@ -349,6 +350,17 @@ def _add_robot(parser: Parser, text: str, path: Path | None) -> tuple[ModelInsta
                              "URIs).") from None
         raise ModelError(f"could not parse the model {where}: {first}. Fix the SDF or URDF (it must hold one "
                          "model).") from None
+
+
+def _exclude_self_contact(plant: MultibodyPlant, scene_graph, instances) -> None:
+    """No contact between the robot's own bodies: the dynamics of ffdrake.dynamics (and every law built on it) have
+    none, while a description's collision shapes of non-adjacent links often overlap (Drake filters adjacent
+    ones only), which would push the links apart with stiff penalty forces."""
+    if scene_graph is None:
+        return
+    bodies = [plant.get_body(b) for i in instances for b in plant.GetBodyIndices(i)]
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(bodies)))
 
 
 def _first_line(exc: BaseException) -> str:

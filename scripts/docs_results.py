@@ -39,6 +39,7 @@ from importlib import metadata
 from pathlib import Path
 
 from ffdrake.atomic import write_json
+from headline_screenshot import screenshot_headline
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "measurements"
@@ -48,7 +49,7 @@ JOBS = {
     "reproduce": (["reproduce", "--no-html"], ["summary.json", "fig2_error_norm.png", "fig3_joint_angles.png",
                                   "fig4_base_attitude.png", "fig5_nullspace_velocity.png", "thrusters_momentum.png",
                                   "thrusters_thrusts.png", "thrusters_error_norm.png", "thrusters_sigma_min.png",
-                                  "tumbling_errors.png", "tumbling_sigma_min.png"], False),
+                                  "tumbling_errors.png", "tumbling_sigma_min.png", "headline.png"], False),
     "campaign": (["montecarlo", "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
     "bench": (["bench"], ["bench.json"], True),
     "singularity": (["singularity", "--scenario", "paper_sec7"], ["summary.json", "sigma_min_slice.png",
@@ -80,6 +81,8 @@ JOBS = {
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
                        ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"], False),
 }
+# job -> the screenshot of its report page's claims block kept with its files (scripts/headline_screenshot.py)
+SCREENSHOTS = {"reproduce": "headline.png"}
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
 
 
@@ -131,6 +134,8 @@ def run(name: str, extra: list[str]) -> Path:
         print(f"docs_results: {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
         subprocess.run(cmd, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
+        if name in SCREENSHOTS:  # the page's claims block as a reader sees it (the README shows it)
+            screenshot_headline(out / "index.html", out / SCREENSHOTS[name])
         return _keep(name, out.parent if out_is_file else out, extra, wall=wall, machine_info=machine(load),
                      commit=_commit())
 

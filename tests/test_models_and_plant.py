@@ -505,3 +505,31 @@ def test_base_cube_side_refuses_a_base_that_is_not_a_cube(shape):
     with pytest.raises(ModelError, match="give thrusters.size_m in the scenario") as err:
         base_cube_side(model_text=text.replace(box, shape))
     assert "\n" not in str(err.value)
+
+
+def test_the_robots_own_bodies_do_not_touch():
+    """Collision shapes of non-adjacent links that overlap (a description's spheres and cylinders) give no contact:
+    the dynamics of ffdrake.dynamics have none. A 1 m sphere on every link overlaps every other; Drake alone (the
+    same text, Parser and Finalize, adjacent pairs filtered only) finds the overlaps."""
+    import re
+
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    text = re.sub(r'(<link name="[^"]+">)', r'\1<collision name="ball"><geometry><sphere><radius>1.0</radius>'
+                  r'</sphere></geometry></collision>', SDF7)
+
+    def penetrations(builder, plant, scene_graph):
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+        return query.ComputePointPairPenetration()
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+    Parser(plant).AddModelsFromString(text, "sdf")
+    plant.Finalize()
+    assert len(penetrations(builder, plant, scene_graph)) > 0  # the overlaps are there for Drake alone
+
+    builder = DiagramBuilder()
+    ffp = add_free_floating_plant(builder, model_text=text)
+    assert penetrations(builder, ffp.plant, ffp.scene_graph) == []
