@@ -159,7 +159,7 @@ def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix
     context = diagram.CreateDefaultContext()
     plant = ffp.plant
     return _ReplayPlant(diagram, ffp, context, plant.GetMyMutableContextFromRoot(context),
-                        plant.GetFrameByName(ee_frame, ffp.instance))
+                        ffp.ee())
 
 
 def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,7 +173,7 @@ def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray,
         ee[:, i] = rp.ee_frame.CalcPoseInWorld(pc).translation()
         base[:, i] = x[layouts.BASE_POSE.slices["base_position"]]
         if i % stride == 0 or i == len(states) - 1:
-            instances = [rp.ffp.instance] + ([rp.ffp.target] if rp.ffp.target is not None else [])
+            instances = list(rp.ffp.instances) + ([rp.ffp.target] if rp.ffp.target is not None else [])
             bodies += [plant.EvalBodyPoseInWorld(pc, plant.get_body(b)).translation()
                        for i in instances for b in plant.GetBodyIndices(i)]
     return ee, base, np.array(bodies)

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.systems.analysis import Simulator
+from pydrake.geometry import Mesh, Role
 from pydrake.systems.framework import DiagramBuilder
 from test_own_robot import PACKAGE, ros_package, ros_urdf  # noqa: F401 (ros_package: a fixture)
 
@@ -24,7 +24,9 @@ from ffdrake.errors import ModelError
 from ffdrake.models import BASE_MASS, BASE_MOMENTS, paper_6dof
 from ffdrake.plant import ModelOptions, add_free_floating_plant, base_cube_side, robot_model
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
-from ffdrake.simulation import initialize_held_states, set_integrator
+from ffdrake.simulation import simulate
+from ffdrake.traces import Traces
+from ffdrake.visualize import _replay_plant
 
 DROP = ModelOptions(drop_world_weld=True)
 # The mount of (b): the arm's root in the base's frame, X_PC (translation [m], roll-pitch-yaw [deg]).
@@ -247,33 +249,26 @@ def test_with_a_target_the_robot_state_port_is_the_robots_part_of_the_plant_stat
     np.testing.assert_array_equal(plant.GetPositionsAndVelocities(pc, ffp.target), target)
 
 
-def _run(s) -> tuple[np.ndarray, np.ndarray, str]:
-    """The robot's initial state, its state after s.duration_s of the scenario's closed loop, and its model text:
-    the diagram of
-    build_diagram started as simulation.start_simulator does, with the robot's state written over all its model
-    instances (FreeFloatingPlant.set_robot_state)."""
-    st = build_diagram(s)
-    simulator = Simulator(st.diagram)
-    plant_context = st.ffp.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    st.ffp.set_robot_state(plant_context, st.x0)
-    initialize_held_states(st.diagram, simulator.get_mutable_context())
-    set_integrator(simulator, st.scenario)
-    simulator.AdvanceTo(s.duration_s)
-    return st.x0, st.ffp.robot_state(plant_context), st.ffp.model_text
-
-
 def test_a_directives_scenario_runs_as_the_packaged_model(package):
     """(c) paper_sec7_6dof with `model:` the directives file (the Table I base as an SDF box, the ROS arm with a
     massless root welded at X_PC = identity: the packaged 6-DoF model in two files) gives the packaged model's
-    motion: after 20 ms of the closed loop the states agree to 1e-9 (round-off of the URDF's rpy only, as in
-    test_own_robot)."""
+    motion: after 20 ms of the closed loop (simulate) the states agree to 1e-9 (round-off of the URDF's rpy only, as
+    in test_own_robot). Its traces, saved and loaded, rebuild its replay's plant with the arm's meshes."""
     package.write("urdf/arm.urdf", ros_urdf(LIGHT_ARM))
     dmd = package.write("light.dmd.yaml", directives((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
     s = with_changes(load_scenario("paper_sec7_6dof"), model=str(dmd), ee_frame="tool0", drop_world_weld=True,
                      duration_s=0.02)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        x0, ours, text = _run(s)
-    _, packaged, _ = _run(with_changes(load_scenario("paper_sec7_6dof"), duration_s=0.02))
-    assert text == dmd.read_text() and np.abs(packaged - x0).max() > 1e-5  # moved by far more than the tolerance
-    np.testing.assert_allclose(ours, packaged, rtol=0, atol=1e-9)
+        ours = simulate(s, progress=False)
+        back = Traces.load(ours.save(package.root / "run.npz"))
+        rp = _replay_plant(back.model_sdf, back.ee_frame, None, options=ModelOptions.from_json(back.model_options))
+    packaged = simulate(with_changes(load_scenario("paper_sec7_6dof"), duration_s=0.02), progress=False)
+    x0, x_ours, x_packaged = ours.robot_state[0], ours.robot_state[-1], packaged.robot_state[-1]
+    assert ours.model_sdf == dmd.read_text() and np.abs(x_packaged - x0).max() > 1e-5  # moved far more than 1e-9
+    np.testing.assert_allclose(x_ours, x_packaged, rtol=0, atol=1e-9)
+    inspector = rp.ffp.scene_graph.model_inspector()
+    meshes = [inspector.GetShape(g) for g in inspector.GetAllGeometryIds(Role.kIllustration)
+              if isinstance(inspector.GetShape(g), Mesh)]
+    assert len(rp.ffp.instances) == 2 and len(meshes) == len(LIGHT_ARM.links)
+    assert all(Path(m.source().path()) == package.root / "meshes" / "link.obj" for m in meshes)
