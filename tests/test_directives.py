@@ -23,7 +23,7 @@ from ffdrake import dynamics as dy
 from ffdrake.errors import ModelError
 from ffdrake.models import BASE_MASS, BASE_MOMENTS, paper_6dof
 from ffdrake.plant import ModelOptions, add_free_floating_plant, base_cube_side, robot_model
-from ffdrake.scenario import build_diagram, load_scenario, with_changes
+from ffdrake.scenario import load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
 from ffdrake.visualize import _replay_plant
