@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import warnings
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -272,3 +273,26 @@ def test_a_directives_scenario_runs_as_the_packaged_model(package):
               if isinstance(inspector.GetShape(g), Mesh)]
     assert len(rp.ffp.instances) == 2 and len(meshes) == len(LIGHT_ARM.links)
     assert all(Path(m.source().path()) == package.root / "meshes" / "link.obj" for m in meshes)
+
+
+def test_a_campaign_perturbs_the_base_and_the_arm_of_a_directives_robot(package):
+    """A campaign member's model (perturbation.perturbed_robot_model) draws factors for the base's body and every
+    massive link of the arm, over both model instances; at zero uncertainty it is the nominal model exactly, at the
+    default levels every body's mass moves (by at most its 10 %)."""
+    from ffdrake.campaign.perturbation import Uncertainty, perturbed_robot_model
+    from ffdrake.scenario import scenario_robot_model
+    s = with_changes(load_scenario("paper_sec7_6dof"), model=str(package.dmd), ee_frame="tool0",
+                     drop_world_weld=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        nominal = scenario_robot_model(s, "controller")
+        same = perturbed_robot_model(s, 3, Uncertainty.zero())
+        drawn = perturbed_robot_model(s, 3)
+    masses = lambda m: np.array([m.base_mass] + [b.mass for b in m.bodies])  # noqa: E731
+    massive = masses(nominal) > 0
+    arm_links = [link.get("name") for link in ET.fromstring(ros_urdf(ARM)).iter("link")
+                 if float(link.find("inertial/mass").get("value") if link.find("inertial/mass") is not None else 0)]
+    assert list(drawn.factors) == ["box", *arm_links] and len(drawn.factors) == int(massive.sum())
+    np.testing.assert_array_equal(masses(same.model), masses(nominal))
+    ratio = masses(drawn.model)[massive] / masses(nominal)[massive]
+    assert np.all(ratio != 1.0) and np.all(np.abs(ratio - 1.0) <= 0.10 + 1e-12)
