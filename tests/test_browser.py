@@ -361,7 +361,8 @@ def replay_drawn_arg(folder: Path, name: str) -> dict:
 @pytest.fixture(scope="module")
 def reproduce_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("reproduce") / "out"
-    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out)]) == 0
+    # exit 1: the paper's claims (the error at 10 s, ...) cannot hold in 0.3 s; the folder is written all the same
+    assert cli(["reproduce", "--duration", str(REPRODUCE_S), "--out", str(out)]) == 1
     return out
 
 
