@@ -80,20 +80,20 @@ def pinocchio_model(model: dy.RobotModel) -> tuple[pin.Model, int]:
 
 @dataclass
 class PeerTerms:
-    """The terms Pinocchio gives at one state, in the paper's coordinates (target frame T): H, the Coriolis
-    factorization S chosen, J and J_dot (3), L and L_dot (7), the EE pose (R_TE, p_TE); the state as Pinocchio's
-    configuration x and the paper's v = [v_b; w_b; qdot]."""
+    """The terms Pinocchio gives at one state, in the paper's coordinates (target frame T): the state as
+    Pinocchio's configuration x and the paper's v = [v_b; w_b; qdot]; H (2), J and J_dot (3), L and L_dot (7), the
+    Coriolis factorization S chosen, and the EE pose (R_TE, p_TE)."""
 
+    x: np.ndarray
+    v: np.ndarray
     H: np.ndarray
-    S: np.ndarray
     J: np.ndarray
     J_dot: np.ndarray
     L: np.ndarray
     L_dot: np.ndarray
+    S: np.ndarray
     R_TE: np.ndarray
     p_TE: np.ndarray
-    x: np.ndarray
-    v: np.ndarray
 
 
 @dataclass
@@ -273,8 +273,9 @@ def time_peer(peer: PinocchioPeer, fast: FastModel, m: ctl.Measurements, h: np.n
               gains: ctl.Gains, *, timer: Callable[..., dict], repeats: int, number: int) -> dict:
     """Cost [us] of one evaluation of the decoupling law at the measurements m (with h, v_n given), timed back to
     back in one call: the peer with either factorization, ffdrake's compiled law (`fast`, a FastModel of the same
-    model) and its numpy reference (controllers.decoupling_torque, number / 10 calls), and each Pinocchio
-    algorithm the peer calls. `timer(fn, repeats=, number=)` is benchmark.time_call (a dict with median, min, max
+    model) and its numpy reference (controllers.decoupling_torque, number / 10 calls); the peer's parts: its
+    terms (`PinocchioPeer.measured_terms`, Pinocchio's C), Section IV (`transformed`, numpy) and each Pinocchio
+    algorithm it calls. `timer(fn, repeats=, number=)` is benchmark.time_call (a dict with median, min, max
     over `repeats` timings of `number` calls each). Also: the medians' ratios to the compiled law, the largest
     torque difference of each variant from the compiled law (relative to its norm) and the load average (os)."""
     pm, d, model = peer.pin_model, peer.data, peer.model
@@ -294,6 +295,8 @@ def time_peer(peer: PinocchioPeer, fast: FastModel, m: ctl.Measurements, h: np.n
     us["ffdrake_reference"] = timer(partial(ctl.decoupling_torque, model, m, h, v_n, gains), repeats=repeats,
                                     number=slow)
     us["peer_measured_terms"] = timer(partial(peer.measured_terms, m), repeats=repeats, number=number)
+    us["peer_section_iv"] = timer(partial(transformed, t, t.S, model.redundant, m.q), repeats=repeats,
+                                  number=number)
     us["pin_crba"] = timer(partial(pin.crba, pm, d, x), repeats=repeats, number=number)
     us["pin_coriolis_matrix"] = timer(partial(pin.computeCoriolisMatrix, pm, d, x, v), repeats=repeats,
                                       number=number)
@@ -302,7 +305,7 @@ def time_peer(peer: PinocchioPeer, fast: FastModel, m: ctl.Measurements, h: np.n
                                               repeats=repeats, number=number)
     fast_tau = laws["ffdrake_fast"]().tau
     return {"us": us,
-            "over_fast": {k: d_["median"] / us["ffdrake_fast"]["median"] for k, d_ in us.items()},
+            "over_fast": {k: u["median"] / us["ffdrake_fast"]["median"] for k, u in us.items()},
             "tau_rel_to_fast": {k: float(np.abs(fn().tau - fast_tau).max() / np.linalg.norm(fast_tau))
                                 for k, fn in laws.items() if k != "ffdrake_fast"},
             "load_average_before": load_before, "load_average_after": list(os.getloadavg())}
