@@ -41,9 +41,8 @@ from ffdrake.fast import FastModel
 
 try:
     import pinocchio as pin
-except ImportError:
-    raise UsageError("ffdrake.pinocchio_peer needs Pinocchio, which is not installed: pip install "
-                     "'ffdrake[pinocchio]' (the package pin).") from None
+except ImportError:  # an optional extra: the module imports without it, its functions refuse to run
+    pin = None
 
 CORIOLIS = ("ffdrake", "pinocchio")
 BASE_JOINT = 1  # the free flyer's Pinocchio joint id (0 is the universe)
@@ -55,7 +54,11 @@ def pinocchio_model(model: dy.RobotModel) -> tuple[pin.Model, int]:
 
     The base is a free flyer (joint BASE_JOINT, velocity [v_b; w_b] in B) carrying the base inertia. Each revolute
     joint of q becomes a JointModelRevoluteUnaligned about axis_F, placed at the parent-side frame F, in the order
-    of q. A welded body's inertia joins its parent joint's. E is an OP_FRAME on E's body's joint."""
+    of q. A welded body's inertia joins its parent joint's. E is an OP_FRAME on E's body's joint. Raises UsageError
+    where Pinocchio is not installed."""
+    if pin is None:
+        raise UsageError("Pinocchio is not installed: pip install 'ffdrake[pinocchio]' (the package pin), or run "
+                         "without the Pinocchio peer.")
     pm = pin.Model()
     pm.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "base")
     pm.appendBodyToJoint(BASE_JOINT, pin.Inertia(model.base_mass, model.base_com_B, model.base_I_B),

@@ -20,6 +20,7 @@ from ffdrake import controllers as ctl  # noqa: E402
 from ffdrake import dynamics as dy  # noqa: E402
 from ffdrake import pinocchio_peer as pp  # noqa: E402
 from ffdrake.benchmark import time_call  # noqa: E402
+from ffdrake.errors import UsageError  # noqa: E402
 from ffdrake.fast import FastModel  # noqa: E402
 from ffdrake.plant import X_TB_from_world  # noqa: E402
 from ffdrake.scenario import load_scenario, scenario_start  # noqa: E402
@@ -158,3 +159,10 @@ def test_time_peer(paper):
     assert {"peer_ffdrake", "peer_pinocchio", "ffdrake_fast", "ffdrake_reference", "pin_crba"} <= set(out["us"])
     assert all(d["median"] > 0 for d in out["us"].values())
     assert max(out["tau_rel_to_fast"].values()) <= RTOL
+
+
+def test_without_pinocchio_the_peer_says_what_to_install(robot7, monkeypatch):
+    """Without Pinocchio the module still imports (every module does, for the CLI); the peer refuses by name."""
+    monkeypatch.setattr(pp, "pin", None)
+    with pytest.raises(UsageError, match=r"pip install 'ffdrake\[pinocchio\]'"):
+        pp.PinocchioPeer(robot7.model)
