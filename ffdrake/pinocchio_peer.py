@@ -20,13 +20,14 @@ Coriolis factorization S"):
 - "pinocchio": Pinocchio's own C (`computeCoriolisMatrix`);
 - "ffdrake": ffdrake's body-wise S (`dynamics.coriolis_matrix`) evaluated on Pinocchio's joint Jacobians and their
   time variation, one rigid body per Pinocchio joint (`body_coriolis_matrix`).
-`coriolis_difference` measures how far the two factorizations, and the torques they give, differ.
+The two are one factorization: they agree to round-off (as docs/robot-model.md asserts at one state), and so do
+the torques; `coriolis_difference` measures both differences at a state.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from types import SimpleNamespace
