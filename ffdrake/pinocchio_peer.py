@@ -128,6 +128,7 @@ class PinocchioPeer:
             for s in pm.supports[i][1:]:
                 support[row, pm.joints[s].idx_v:pm.joints[s].idx_v + pm.joints[s].nv] = 1.0
         self._support = support[:, None, :]
+        self._lower = np.tril_indices(pm.nv, -1)
 
     def configuration(self, R_TB: np.ndarray, p_TB: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Pinocchio's configuration [p_TB; quaternion (x, y, z, w) of R_TB; q]."""
@@ -143,8 +144,8 @@ class PinocchioPeer:
         pm, d, ee = self.pin_model, self.data, self.ee_frame
         x = self.configuration(R_TB, p_TB, q)
         v = np.asarray(v, dtype=float)
-        H = pin.crba(pm, d, x)
-        H = np.triu(H) + np.triu(H, 1).T  # crba fills the upper triangle
+        H = pin.crba(pm, d, x).copy()
+        H[self._lower] = H.T[self._lower]  # crba fills the upper triangle
         pin.computeJointJacobiansTimeVariation(pm, d, x, v)
         pin.updateFramePlacements(pm, d)
         J = pin.getFrameJacobian(pm, d, ee, pin.LOCAL)
