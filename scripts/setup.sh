@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up ffdrake on a fresh Debian machine: system tools (Graphviz for diagrams, Chromium for the browser test),
-# a virtual environment in .venv, and the package with its test, cluster and docs extras.
+# a virtual environment in .venv, and the package with its test, cluster, docs and pinocchio extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if command -v apt-get >/dev/null 2>&1; then
@@ -17,5 +17,5 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test,cluster,docs]'
+.venv/bin/python -m pip install -q -e '.[test,cluster,docs,pinocchio]'
 echo "ffdrake set up in $(pwd)/.venv"
