@@ -25,7 +25,7 @@ from ffdrake.models import target_path
 from ffdrake.plant import add_free_floating_plant, paper_state_from_vector, robot_model
 from ffdrake.systems.common import pose_to_port
 from ffdrake.systems.sensors import ee_state
-from ffdrake.systems.target import CompiledTracking, relative_ee_state
+from ffdrake.systems.target import CompiledTracking, CompiledTrackingTruth, relative_ee_state, tracking_truth
 from ffdrake.target import grasp_motion, target_body
 
 RTOL = 1e-10
@@ -107,6 +107,20 @@ def test_grasp_motion_and_camera_equal_the_reference(robot, seed):
     R, p, nu_r = relative_ee_state(body, model.n, lambda *a: ee_state(model, *a), x, xt)
     _close(y[layouts.CAMERA.slice("ee_pose")], pose_to_port(R, p), "ee_pose")
     _close(y[layouts.CAMERA.slice("ee_twist")], nu_r, "ee_twist")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tracking_truth_equals_the_reference(robot, seed):
+    """CompiledTrackingTruth (the truth kernel with T = G's current frame, then the twist relative to G and the
+    momenta) gives tracking_truth's signals (numpy, pydrake) at random robot and target states."""
+    model, fm, body = robot
+    x, xt, _ = _states(model, seed)
+    layout = layouts.tracking_truth(model.r)
+    y = np.full(layout.size, np.nan)
+    CompiledTrackingTruth(fm, body, layout)(np.concatenate([x, xt]), y)
+    reference = tracking_truth(model, body, x, xt)
+    for name, value in layout.unpack(y).items():
+        _close(value, reference[name], name)
 
 
 def test_grasp_motion_is_computed_once_per_target_state(robot):
@@ -206,7 +220,8 @@ def test_packaged_tumbling_run_compiled_reproduces_the_numpy_path(monkeypatch):
 
     s = with_changes(load_scenario("tumbling_target"), duration_s=3.0)
     compiled = simulate(s, progress=False)
-    for name in ("GraspCamera", "TargetStateSensor", "TrackingEstimator", "TrackingController"):
+    for name in ("GraspCamera", "TargetStateSensor", "TrackingEstimator", "TrackingController",
+                 "TrackingTruthMonitor"):
         monkeypatch.setattr(systems, name, partial(getattr(systems, name), fast=False))
     reference = simulate(s, progress=False)
     assert compiled.t_stop == reference.t_stop

@@ -180,15 +180,21 @@ def packed_into(mode, mi, mf, wf, wi, K, D, Dn, R_WT, p_WT, B3, b3, q, v, z1, z2
 def packed_arguments(mode: int, kernel_args: tuple, n: int, inputs: layouts.Layout, outputs: layouts.Layout, *,
                      K=None, D=None, Dn=None, X_WT=None) -> tuple:
     """The arguments of packed_into before (u, y), allocated once per system: the mode, the FastModel's kernel_args,
-    the gains (C-contiguous copies) or the target pose, the buffers and the offsets of the system's input and
-    output layouts."""
+    the gains (C-contiguous copies) or the target pose (a RigidTransform, copied; or (R_WT, p_WT), C-contiguous
+    arrays used as they are, for a T that moves: the caller writes them before each call), the buffers and the
+    offsets of the system's input and output layouts."""
     z1, z2 = np.zeros(0), np.zeros((0, 0))
 
     def mat(x):
         return z2 if x is None else np.ascontiguousarray(x, dtype=np.float64)
 
-    R_WT = z2 if X_WT is None else np.ascontiguousarray(X_WT.rotation().matrix())
-    p_WT = z1 if X_WT is None else np.ascontiguousarray(X_WT.translation())
+    if isinstance(X_WT, tuple):
+        R_WT, p_WT = X_WT
+        if not (R_WT.flags.c_contiguous and p_WT.flags.c_contiguous):
+            raise ValueError("packed_arguments: give X_WT's arrays C-contiguous (they are used as they are).")
+    else:
+        R_WT = z2 if X_WT is None else np.ascontiguousarray(X_WT.rotation().matrix())
+        p_WT = z1 if X_WT is None else np.ascontiguousarray(X_WT.translation())
     u_at, y_at = input_offsets(inputs), output_offsets(outputs)
     at = np.full((2, max(len(u_at), len(y_at))), -1, dtype=np.int64)
     at[0, :len(u_at)], at[1, :len(y_at)] = u_at, y_at

@@ -21,7 +21,7 @@ from pydrake.systems.framework import Diagram
 from ffdrake import controllers as ctl
 from ffdrake import layouts
 from ffdrake import tracking as trk
-from ffdrake.conventions import rotation_from_quaternion
+from ffdrake.conventions import rotation_from_axis_angle, rotation_from_quaternion
 from ffdrake.dynamics import RobotModel, SingularConfigurationError
 from ffdrake.fast import MODE_DECOUPLING as FAST_DECOUPLING
 from ffdrake.fast import MODE_EE_STATE, MODE_ESTIMATE, OK, FastModel
@@ -29,7 +29,7 @@ from ffdrake.fast import tracking as kernels
 from ffdrake.systems import _kernels
 from ffdrake.plant import paper_state_from_vector
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector, pose_to_port
-from ffdrake.systems.evaluators import Computed, law_fields
+from ffdrake.systems.evaluators import Computed, CompiledTruth, law_fields
 from ffdrake.systems.monitor import truth
 from ffdrake.systems.sensors import STREAMS, Draws, EndEffectorCamera, check_levels
 from ffdrake.target import TargetBody, grasp_motion, momentum_W
@@ -308,20 +308,50 @@ def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
     return momentum_W(body, R, R.T @ w, f["target_position"] + c_W, f["target_linear_velocity"] + np.cross(w, c_W))
 
 
+class CompiledTrackingTruth(CompiledTruth):
+    """tracking_truth by the compiled truth kernel with T = G's current frame (its R_WT, p_WT written before each
+    call), then in numpy the twist relative to G (E's pose in G read back from the kernel's EE errors) and each
+    body's momentum about Wo in W. u = [robot's plant state; target state] (the kernel reads the first part)."""
+
+    def __init__(self, fast: FastModel, body: TargetBody, outputs: layouts.Layout):
+        self._R_WG, self._p_WG = np.zeros((3, 3)), np.zeros(3)
+        super().__init__(fast, layouts.plant_state(fast.n), outputs, (self._R_WG, self._p_WG))
+        self._body, self._split = body, layouts.plant_state(fast.n).size
+        at = outputs.slices
+        self._err, self._rot, self._nu = at["ee_position_error"], at["ee_orientation_error"], at["nu_e_true"]
+        self._h, self._robot, self._target = at["h_true"], at["robot_momentum_W"], at["target_momentum_W"]
+
+    def __call__(self, u: np.ndarray, y: np.ndarray) -> None:
+        x_target = u[self._split:]
+        R_WG, p_WG, V_G, _ = grasp_motion(self._body, x_target)
+        self._R_WG[:], self._p_WG[:] = R_WG, p_WG
+        super().__call__(u, y)
+        rv = y[self._rot]  # E's attitude in G as a rotation vector, its position error in W
+        angle = float(np.sqrt(rv @ rv))
+        R_GE = rotation_from_axis_angle(rv / angle, angle) if angle > 0.0 else np.eye(3)
+        p_GE = R_WG.T @ y[self._err]
+        y[self._nu] -= trk.reference_twist(R_GE, p_GE, V_G)
+        h_G = y[self._h]  # [p; L about Go] in G -> about Wo in W
+        p_W, L_W = R_WG @ h_G[:3], R_WG @ h_G[3:]
+        y[self._robot] = np.concatenate([p_W, L_W + np.cross(p_WG, p_W)])
+        y[self._target] = target_momentum_W(self._body, x_target)
+
+
 class TrackingTruthMonitor(Diagram):
     """True signals of the robot relative to the moving G, and each body's momentum (layouts.tracking_truth), for
     logging and stop checks (fed back only with momentum_source "truth": `h_true`, `v_n_true`). Inputs
-    `plant_state` (the robot's), `target_state`; one output per signal and `all`. The reference functions
-    (numpy, pydrake): it is evaluated at the logging period."""
+    `plant_state` (the robot's), `target_state`; one output per signal and `all`. `fast`: compiled
+    (CompiledTrackingTruth), else the reference functions (tracking_truth: numpy, pydrake)."""
 
-    def __init__(self, model: RobotModel, body: TargetBody):
+    def __init__(self, model: RobotModel, body: TargetBody, fast: bool = True):
         super().__init__()
         self._model, self._body = model, body
         self._split = layouts.plant_state(model.n).size
         inputs = layouts.plant_state(model.n).as_port("plant_state") + layouts.TARGET_STATE.as_port("target_state")
         self._layout = layouts.tracking_truth(model.r)
-        self._evaluate = Computed(lambda u: tracking_truth(self._model, self._body, u[:self._split],
-                                                           u[self._split:]), self._layout)
+        self._evaluate = (CompiledTrackingTruth(FastModel(model), body, self._layout) if fast else
+                          Computed(lambda u: tracking_truth(self._model, self._body, u[:self._split],
+                                                            u[self._split:]), self._layout))
         build_packed(self, PackedLeaf(inputs.size, self._layout.size, self._calc), "signals", inputs, self._layout,
                      packed_output="all")
 
