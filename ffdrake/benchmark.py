@@ -1,6 +1,7 @@
 """The benchmark of `ffdrake bench`: cost of one evaluation of each block and of the dynamics, the cost of one
-control tick through the Drake systems, wall time per simulated second, a robustness campaign on all cores, and the
-growth with the number of joints. It prints and returns figures; nothing here is a test (no figure is checked).
+control tick through the Drake systems, wall time per simulated second, a robustness campaign on all cores, the
+growth with the number of joints, and where each microsecond of a control tick goes (ffdrake.tick_profile). It
+prints and returns figures; nothing here is a test (no figure is checked).
 
 Every timing is repeated: `time_call` reports the median, min and max over `repeats` timings (each the mean of
 `number` calls, after a warm-up call); the wall times per simulated second are the median over repeated runs.
@@ -25,7 +26,7 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem, V
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake import layouts
+from ffdrake import layouts, tick_profile
 from ffdrake.atomic import write_json
 from ffdrake.console import MISSING, quantity, significant
 from ffdrake.console import table as table_text
@@ -53,6 +54,8 @@ MODES = (("continuous", 0.0, ERROR_CONTROLLED), ("sampled_2khz", 2000.0, {}),
          ("sampled_2khz_error_controlled", 2000.0, ERROR_CONTROLLED),
          ("sampled_2khz_runge_kutta2", 2000.0, {"integrator": "runge_kutta2"}))
 SCALING_JOINTS = (6, 7, 12, 24)
+# The scenario families of the per-tick breakdown: the paper's, the observer's, the tumbling target's, the capture's.
+BREAKDOWN_SCENARIOS = ("paper_sec7", "paper_sec7_camera30hz", "tumbling_target", "capture_tumbling")
 CAMPAIGN_MEMBERS = 20
 CAMPAIGN_DURATION_S = 15.0  # s, as `ffdrake montecarlo` (the step response of Fig. 6)
 
@@ -358,6 +361,58 @@ def packed_vs_plain(*, quick: bool) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# Where the time of a control tick goes.
+
+
+def breakdown_figures(*, quick: bool, scenarios=BREAKDOWN_SCENARIOS) -> dict:
+    """Per scenario of `scenarios`: tick_profile.breakdown over its first second (0.05 s quick), medians of 3
+    alternating repeats (1 quick), with the load average when it ended."""
+    duration, repeats = (0.05, 1) if quick else (1.0, 3)
+    return {name: {**tick_profile.breakdown(load_scenario(name), duration_s=duration, repeats=repeats),
+                   "load_average": list(os.getloadavg())} for name in scenarios}
+
+
+def breakdown_rows(b: dict) -> list[list[str]]:
+    """One scenario's breakdown as table rows: system, kind, us per tick, share of the total; then the rest and
+    the total."""
+    total = b["total_us"]
+
+    def share(x: float) -> str:
+        return quantity(100.0 * x / total, "%") if total > 0 else MISSING
+
+    rows = [[r["system"] + (" (!)" if r["flagged"] else ""), r["kind"], quantity(r["us"], "us"), share(r["us"])]
+            for r in b["parts"]]
+    untimed = ", ".join(f"{k} x{v}" for k, v in b["untimed"].items())
+    rows.append(["rest" + (" (!)" if b["rest_flagged"] else ""), f"Drake, Python crossings{', ' if untimed else ''}"
+                 f"{untimed}", quantity(b["rest_us"], "us"), share(b["rest_us"])])
+    rows.append(["total", "the real run", quantity(total, "us"), share(total)])
+    return rows
+
+
+def breakdown_title(name: str, b: dict) -> str:
+    """A breakdown table's title: the scenario, the run, the load and the method's error."""
+    return (f"{name}: one control tick ({significant(b['control_rate_hz'])} Hz, the first "
+            f"{quantity(b['simulated_s'], 's')}, median of {b['repeats']}, load "
+            f"{significant(b['load_average'][0])}); timing harness {quantity(b['harness_us'], 'us')} per tick, "
+            f"error {quantity(b['harness_error_us'], 'us')}; all logging (loggers and what only they read) "
+            f"{quantity(b['logging_us'], 'us')} at {quantity(b['publish_period_s'], 's')}")
+
+
+def breakdown_markdown(bench: dict) -> str:
+    """The breakdown of a bench JSON as Markdown tables, one per scenario (docs/performance.md), or a note that
+    says how to measure it where the JSON has none."""
+    if "breakdown" not in bench:
+        return ("```{note}\nThe committed bench has no per-tick breakdown yet: `python scripts/docs_results.py "
+                "bench` measures it.\n```\n")
+    out = []
+    for name, b in bench["breakdown"].items():
+        lines = [f"**{breakdown_title(name, b)}**", "", "| system | kind | per tick | share |", "|---|---|--:|--:|"]
+        lines += [f"| {' | '.join(row)} |" for row in breakdown_rows(b)]
+        out.append("\n".join(lines) + "\n")
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # Growth with the number of joints.
 
 
@@ -424,7 +479,7 @@ def _versions() -> dict:
 
 
 # The sections of `run`, in order (`only` selects some).
-SECTIONS = ("eval", "tick", "wall", "observer", "tracking", "packed_vs_plain", "scaling", "campaign")
+SECTIONS = ("eval", "tick", "wall", "observer", "tracking", "packed_vs_plain", "scaling", "campaign", "breakdown")
 
 
 def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=None) -> dict:
@@ -472,6 +527,9 @@ def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=N
         say("robustness campaign on all cores ...")
         result["campaign"] = campaign_figure(quick=quick)
         result["campaign_20_s"] = result["campaign"]["wall_s"]
+    if "breakdown" in chosen:
+        say("where the time of a control tick goes ...")
+        result["breakdown"] = breakdown_figures(quick=quick)
     result["machine"]["load_average_after"] = list(os.getloadavg())
     result["bench_wall_s"] = time.perf_counter() - t_start
     return result
@@ -539,4 +597,7 @@ def table(result: dict) -> str:
         c = result["campaign"]
         parts.append(f"campaign: {c['members']} members x {quantity(c['duration_s'], 's')} on {c['workers']} "
                      f"workers: {quantity(c['wall_s'], 's')}\n  ({c['method']})")
+    for name, b in result.get("breakdown", {}).items():
+        parts.append(breakdown_title(name, b) + "\n" + table_text(["system", "kind", "per tick", "share"],
+                                                                  breakdown_rows(b)))
     return "\n\n".join(parts)

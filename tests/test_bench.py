@@ -1,13 +1,25 @@
-"""`ffdrake bench --quick` runs and writes valid JSON with the documented keys (a benchmark: no timed assertion)."""
+"""`ffdrake bench --quick` runs and writes valid JSON with the documented keys (a benchmark: no timed assertion);
+the per-tick breakdown's harness (ffdrake.tick_profile) and bookkeeping on short runs."""
 
 import json
 import math
+import time
 
+import numpy as np
 import pytest
+from pydrake.systems.framework import Diagram, LeafSystem
+from pydrake.systems.primitives import Selector
 
-from ffdrake import benchmark
+from ffdrake import benchmark, tick_profile
 from ffdrake.cli import main
 from ffdrake.errors import UsageError
+from ffdrake.scenario import build_diagram, load_scenario, with_changes
+from ffdrake.simulation import simulate
+
+
+def _has_python_leaf(system) -> bool:
+    inside = tick_profile.leaves(system, LeafSystem) if isinstance(system, Diagram) else [system]
+    return any(not type(leaf).__module__.startswith("pydrake") for leaf in inside)
 
 
 def _positive(x) -> bool:
@@ -41,8 +53,12 @@ def test_bench_quick_writes_json_with_the_keys(tmp_path, capsys):
     assert _positive(tracking[benchmark.SCENARIO]["median"])
     for name in benchmark.TRACKING_SCENARIOS:  # timed against the paper's
         assert _positive(tracking[name]["over_paper"]), name
+    assert set(result["breakdown"]) == set(benchmark.BREAKDOWN_SCENARIOS)
+    for name, b in result["breakdown"].items():
+        assert _positive(b["total_us"]) and b["parts"][0]["system"] == "plant", name
     printed = capsys.readouterr().out
     assert "wall time per simulated second" in printed and str(out) in printed
+    assert all(f"{name}: one control tick" in printed for name in benchmark.BREAKDOWN_SCENARIOS)
 
 
 def test_bench_refuses_an_unknown_section_and_writes_strict_json(tmp_path):
@@ -51,3 +67,66 @@ def test_bench_refuses_an_unknown_section_and_writes_strict_json(tmp_path):
     out = tmp_path / "bench.json"
     benchmark.write(out, {"figure": float("nan"), "ok": 1.5})
     assert json.loads(out.read_text()) == {"figure": None, "ok": 1.5}
+
+
+def test_the_timer_keeps_each_callbacks_own_time():
+    # outer sleeps 20 ms and calls inner, which sleeps 40 ms: outer's own time leaves inner's out. Tolerances: a
+    # sleep lasts at least its time and, on a loaded machine, up to ~15 ms more.
+    timer = tick_profile.Timer()
+    inner = timer.wrap("inner", lambda: time.sleep(0.04))
+    outer = timer.wrap("outer", lambda: (time.sleep(0.02), inner()))
+    outer()
+    assert timer.calls == {"inner": 1, "outer": 1} and timer.child_calls == {"inner": 0, "outer": 1}
+    assert 0.04 <= timer.seconds["inner"] < 0.055
+    assert 0.02 <= timer.seconds["outer"] < 0.035
+
+
+def test_account_makes_parts_and_rest_the_total_and_flags_what_is_below_zero():
+    ok = tick_profile.account([{"us": 3.0}, {"us": 1.5}], 10.0, instrumented_total_us=11.0, harness_us=0.5)
+    assert ok["rest_us"] == 5.5 and not ok["rest_flagged"] and ok["harness_error_us"] == 0.5
+    assert tick_profile.account([{"us": 8.0}, {"us": 3.0}], 10.0)["rest_flagged"]
+
+
+def test_a_timed_diagram_runs_the_same_as_the_real_one():
+    # the harness wraps the callbacks without changing them: the same traces, bit for bit
+    s = with_changes(load_scenario("paper_sec7"), duration_s=0.01)
+    timer = tick_profile.Timer()
+    with tick_profile.instrumented(timer):
+        timed = build_diagram(s)
+    real = simulate(s, progress=False)
+    again = simulate(s, setup=timed, progress=False)
+    assert np.array_equal(real.state, again.state) and np.array_equal(real.signals["tau"], again.signals["tau"])
+    assert timer.calls and all(n > 0 for n in timer.calls.values() if n)
+
+
+def test_breakdown_bookkeeping_on_a_short_run():
+    # 20 ticks of the paper's scenario, once: parts + rest = total (to rounding), every part >= 0 or flagged, the
+    # systems named are the Diagram's, and every Python system of the Diagram is timed.
+    s = load_scenario("paper_sec7")
+    b = tick_profile.breakdown(s, duration_s=0.01, repeats=1)
+    assert math.isclose(sum(r["us"] for r in b["parts"]) + b["rest_us"], b["total_us"], rel_tol=1e-12)
+    assert all(r["us"] >= 0 or r["flagged"] for r in b["parts"]) and (b["rest_us"] >= 0 or b["rest_flagged"])
+    assert _positive(b["total_us"]) and _positive(b["parts"][0]["us"])  # the plant alone
+    diagram = build_diagram(s).diagram
+    names = {system.get_name() for system in diagram.GetSystems()}
+    python = {system.get_name() for system in diagram.GetSystems() if _has_python_leaf(system)}
+    timed = {r["system"] for r in b["parts"][1:] if r["calls_per_tick"] is not None and r["system"] != "stop monitor"}
+    assert timed <= names and timed == python and "joint_sensors" not in timed  # exact sensors: one Selector
+    rows = {r["system"]: r for r in b["parts"]}
+    # the state is held at the ticks: the controller computes its torque once per tick (the integrator's stages
+    # read the cached value); the last tick at t = duration adds one call at most (1/20)
+    assert 1.0 <= rows["controller"]["calls_per_tick"] <= 1.0 + 1 / 20
+    assert rows["holds"]["kind"] == "ZeroOrderHold x1" and rows["loggers"]["kind"] == "VectorLogSink x5"
+    assert b["untimed"] == {"Selector": sum(1 for system in tick_profile.leaves(diagram, Selector))}
+
+
+def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
+    assert "python scripts/docs_results.py bench" in benchmark.breakdown_markdown({})
+    part = {"system": "controller", "kind": "MomentumDecouplingController", "us": 40.0, "calls_per_tick": 1.0,
+            "flagged": False}
+    b = tick_profile.account([part], 100.0, control_rate_hz=2000.0, simulated_s=1.0, repeats=3,
+                             instrumented_total_us=103.0, harness_us=2.0, logging_us=1.0, publish_period_s=0.01,
+                             untimed={"Selector": 7}, load_average=[1.5, 1.4, 1.3])
+    text = benchmark.breakdown_markdown({"breakdown": {"paper_sec7": b}})
+    assert "paper_sec7" in text and "| controller | MomentumDecouplingController | 40.0 us | 40.0 % |" in text
+    assert "| rest |" in text and "60.0 us" in text

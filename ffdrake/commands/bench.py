@@ -1,5 +1,5 @@
-"""`ffdrake bench --out FILE.json [--quick]`: the benchmark (prints a table, writes JSON); see ffdrake.benchmark
-and docs/performance.md."""
+"""`ffdrake bench --out FILE.json [--quick] [--breakdown]`: the benchmark (prints tables, writes JSON); see
+ffdrake.benchmark and docs/performance.md."""
 
 from __future__ import annotations
 
@@ -14,12 +14,16 @@ def register(sub) -> None:
                        description="Time one evaluation of each block and of the dynamics, one control tick through "
                                    "the Drake systems, the wall time per simulated second of the paper's scenario "
                                    "(each controller, continuous and sampled at 2 kHz), a 20-member robustness "
-                                   "campaign on all cores and the growth with the number of joints; print a table "
+                                   "campaign on all cores, the growth with the number of joints and where each "
+                                   "microsecond of a control tick goes in each scenario family; print tables "
                                    "and write the figures (medians and spread) as JSON. A benchmark, not a test: "
                                    "run it on an idle machine (the load average is recorded).")
     p.add_argument("--out", required=True, help="JSON file to write (replaced if it exists)")
     p.add_argument("--quick", action="store_true", help="a reduced version that runs in seconds (counts and "
                                                         "durations cut; the figures are rough)")
+    p.add_argument("--breakdown", action="store_true", help="only the per-tick breakdown: the plant, each system, "
+                                                            "the holds, the loggers, the monitor and the rest, in "
+                                                            "us per control tick of each scenario family")
     add_output_arguments(p)
     p.set_defaults(func=run)
 
@@ -28,8 +32,8 @@ def run(args) -> int:
     from ffdrake.benchmark import run as bench, table, write
     from ffdrake.commands import output_file
     out = output_file(args.out)
-    result = bench(quick=args.quick, log=None if args.quiet else
-                   lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
+    result = bench(quick=args.quick, only=["breakdown"] if args.breakdown else None,
+                   log=None if args.quiet else lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     write(out, result)
     print_result(args, f"{table(result)}\n\nwritten to {out}", jsonable({"out": str(out), **result}))
     return 0
