@@ -374,7 +374,7 @@ def breakdown_figures(*, quick: bool, scenarios=BREAKDOWN_SCENARIOS) -> dict:
 
 def breakdown_rows(b: dict) -> list[list[str]]:
     """One scenario's breakdown as table rows: system, kind, us per tick, share of the total; then the rest and
-    the total."""
+    the total. A flagged figure (below zero: noise) is marked (!)."""
     total = b["total_us"]
 
     def share(x: float) -> str:
@@ -382,11 +382,16 @@ def breakdown_rows(b: dict) -> list[list[str]]:
 
     rows = [[r["system"] + (" (!)" if r["flagged"] else ""), r["kind"], quantity(r["us"], "us"), share(r["us"])]
             for r in b["parts"]]
-    untimed = ", ".join(f"{k} x{v}" for k, v in b["untimed"].items())
-    rows.append(["rest" + (" (!)" if b["rest_flagged"] else ""), f"Drake, Python crossings{', ' if untimed else ''}"
-                 f"{untimed}", quantity(b["rest_us"], "us"), share(b["rest_us"])])
+    rows.append(["rest" + (" (!)" if b["rest_flagged"] else ""), "Drake's stepping, C++ systems, Python crossings",
+                 quantity(b["rest_us"], "us"), share(b["rest_us"])])
     rows.append(["total", "the real run", quantity(total, "us"), share(total)])
     return rows
+
+
+def breakdown_untimed(b: dict) -> str:
+    """The line under a breakdown table: the C++ systems whose cost is in the rest."""
+    listed = ", ".join(f"{k} x{v}" for k, v in b["untimed"].items()) or "none"
+    return f"C++ systems in the rest: {listed}"
 
 
 def breakdown_title(name: str, b: dict) -> str:
@@ -408,7 +413,7 @@ def breakdown_markdown(bench: dict) -> str:
     for name, b in bench["breakdown"].items():
         lines = [f"**{breakdown_title(name, b)}**", "", "| system | kind | per tick | share |", "|---|---|--:|--:|"]
         lines += [f"| {' | '.join(row)} |" for row in breakdown_rows(b)]
-        out.append("\n".join(lines) + "\n")
+        out.append("\n".join(lines + ["", breakdown_untimed(b) + "."]) + "\n")
     return "\n".join(out)
 
 
@@ -599,5 +604,5 @@ def table(result: dict) -> str:
                      f"workers: {quantity(c['wall_s'], 's')}\n  ({c['method']})")
     for name, b in result.get("breakdown", {}).items():
         parts.append(breakdown_title(name, b) + "\n" + table_text(["system", "kind", "per tick", "share"],
-                                                                  breakdown_rows(b)))
+                                                                  breakdown_rows(b)) + "\n" + breakdown_untimed(b))
     return "\n\n".join(parts)

@@ -12,9 +12,11 @@ Method, all in one process, the runs alternating (`repeats` of each, medians):
   total less the real one, against the calibrated harness cost, is the method's error (`harness_error_us`).
 - plant: the same plant (robot and target) alone at zero torque, integrated the same way (the scenario's
   integrator and step): Drake's floor.
-- holds, loggers: the plant alone with copies of the scenario's ZeroOrderHolds (same periods and sizes) or of its
-  VectorLogSinks (same sizes, the scenario's publish period), fed by constant sources, less the plant alone: each
-  one's own event and copy, not the calcs of what it reads (those are the systems').
+- holds: the plant alone with copies of the scenario's ZeroOrderHolds (same periods and sizes) fed by constant
+  sources, less the plant alone: their events and copies (and Drake's scheduling of a discrete update at each
+  tick, which a scenario without holds has in its rest), not the calcs of what they read (those are the systems').
+- loggers: the same with copies of its VectorLogSinks (same sizes, the scenario's publish period) beside a hold of
+  one entry at the control period, less that plant and hold alone: the loggers' own events and copies.
 - rest: total less the parts (Drake's stepping and event dispatch, its caching, the C++ systems nothing times,
   the Python crossings): parts + rest = total by construction. A part below zero (noise) or a rest below zero
   (parts over the total) is flagged.
@@ -303,8 +305,10 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
     logs = [(s.publish_period_s, lg.get_input_port().size()) for lg in leaves(timed.diagram, VectorLogSink)]
     warm = dataclasses.replace(timed, scenario=with_changes(s, duration_s=min(WARM_UP_S, duration_s)))
     timed_run(warm)  # the first calls (numba's cache loads, first allocations) are not part of a tick
+    tick = [(1.0 / s.control_rate_hz, 1)]  # a hold of one entry: the discrete update of every tick
     plant_runs = {"plant": _plant_alone(plain), "holds": _plant_alone(plain, holds=holds) if holds else None,
-                  "loggers": _plant_alone(plain, loggers=logs) if logs else None}
+                  "ticked": _plant_alone(plain, holds=tick) if logs else None,
+                  "loggers": _plant_alone(plain, holds=tick, loggers=logs) if logs else None}
     inside, outside = timer.calibrate()
     us: dict = {}  # key -> us per tick of each repeat
     calls: dict = {}  # timer key -> calls per tick of each repeat
@@ -339,9 +343,10 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
         row["calls_per_tick"] += rate[key]
     parts = [{"system": "plant", "kind": "the plant alone", "us": med["plant"], "calls_per_tick": None}]
     parts += sorted(systems.values(), key=lambda r: -r["us"])
-    for name, kind, copies in (("holds", "ZeroOrderHold", holds), ("loggers", "VectorLogSink", logs)):
+    for name, kind, copies, base in (("holds", "ZeroOrderHold", holds, "plant"),
+                                     ("loggers", "VectorLogSink", logs, "ticked")):
         parts.append({"system": name, "kind": f"{kind} x{len(copies)}",
-                      "us": med[name] - med["plant"] if copies else 0.0, "calls_per_tick": None})
+                      "us": med[name] - med[base] if copies else 0.0, "calls_per_tick": None})
     parts.append({"system": MONITOR, "kind": "Simulator monitor", "us": med.get(MONITOR, 0.0),
                   "calls_per_tick": rate.get(MONITOR, 0.0)})
     for row in parts:
