@@ -8,7 +8,7 @@ Method, all in one process, the runs alternating (`repeats` of each, medians):
   entry calcs, periodic, per-step and forced events) and the stop monitor wrapped by a timer (`Timer`) that keeps
   each one's exclusive time (its own window less its timed callees'). A Python system's time includes the C++
   outputs it pulls that nothing timed computed first (the Selectors in front of it, the plant's kinematics
-  outputs). The timer's own cost is calibrated (`Timer.calibrate`) and taken out of each part; the instrumented
+  outputs). The timer's own cost is calibrated (`harness_cost`) and taken out of each part; the instrumented
   total less the real one, against the calibrated harness cost, is the method's error (`harness_error_us`).
 - plant: the same plant (robot and target) alone at zero torque, integrated the same way (the scenario's
   integrator and step): Drake's floor.
@@ -71,7 +71,7 @@ class Timer:
         self.seconds: dict = {}
         self.calls: dict = {}
         self.child_calls: dict = {}
-        self.owners: dict = {}  # key -> the object it stands for (a LeafSystem), kept alive
+        self.owners: dict = {}  # key -> the LeafSystem it stands for, kept alive (so that its id stays its own)
         self._stack: list[list] = []
 
     def reset(self) -> None:
@@ -103,32 +103,33 @@ class Timer:
 
         return timed
 
-    def calibrate(self, number: int = 20000) -> tuple[float, float]:
-        """(inside, outside) [s]: the timer's own cost per wrapped call inside the window it charges to the callback,
-        and the rest of it, which the caller's window absorbs (medians of 5 timings of `number` calls of a wrapped
-        no-op from a wrapped caller, against the same calls unwrapped)."""
-        probe = Timer()
 
-        def noop(*args):
-            return None
+def harness_cost(number: int = 20000) -> tuple[float, float]:
+    """(inside, outside) [s]: a Timer's own cost per wrapped call inside the window it charges to the callback, and
+    the rest of it, which the caller's window absorbs (medians of 5 timings of `number` calls of a wrapped no-op from
+    a wrapped caller, against the same calls unwrapped)."""
+    probe = Timer()
 
-        inner = probe.wrap("inner", noop)
+    def noop(*args):
+        return None
 
-        def loop(fn):
-            for _ in range(number):
-                fn(None, None)
+    inner = probe.wrap("inner", noop)
 
-        outer = probe.wrap("outer", loop)
-        inside, outside = [], []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            loop(noop)
-            bare = time.perf_counter() - t0
-            probe.reset()
-            outer(inner)
-            inside.append(probe.seconds["inner"] / number)
-            outside.append((probe.seconds["outer"] - bare) / number)
-        return statistics.median(inside), max(statistics.median(outside), 0.0)
+    def loop(fn):
+        for _ in range(number):
+            fn(None, None)
+
+    outer = probe.wrap("outer", loop)
+    inside, outside = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        loop(noop)
+        bare = time.perf_counter() - t0
+        probe.reset()
+        outer(inner)
+        inside.append(probe.seconds["inner"] / number)
+        outside.append((probe.seconds["outer"] - bare) / number)
+    return statistics.median(inside), max(statistics.median(outside), 0.0)
 
 
 def _callback_owner(fn: Callable):
@@ -142,8 +143,9 @@ def _callback_owner(fn: Callable):
 
 @contextmanager
 def instrumented(timer: Timer):
-    """While open, every LeafSystem built wraps its Python callbacks (CALLBACKS and the cache entries' calcs, by
-    ValueProducer in ffdrake's modules) in `timer`, keyed by id of the system."""
+    """While open, every LeafSystem built wraps its Python callbacks (CALLBACKS, and the cache entries' calcs that
+    are bound methods, through ValueProducer in ffdrake's modules) in `timer`, keyed by the id of the system. What
+    is not wrapped is charged to whatever timed callback calls it, or to the rest."""
 
     def declaring(name: str, position: int, keyword: str):
         original = getattr(LeafSystem, name)
@@ -309,7 +311,7 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
     plant_runs = {"plant": _plant_alone(plain), "holds": _plant_alone(plain, holds=holds) if holds else None,
                   "ticked": _plant_alone(plain, holds=tick) if logs else None,
                   "loggers": _plant_alone(plain, holds=tick, loggers=logs) if logs else None}
-    inside, outside = timer.calibrate()
+    inside, outside = harness_cost()
     us: dict = {}  # key -> us per tick of each repeat
     calls: dict = {}  # timer key -> calls per tick of each repeat
 

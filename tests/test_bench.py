@@ -27,6 +27,7 @@ def _positive(x) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_bench_quick_writes_json_with_the_keys(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--out", str(out)]) == 0
