@@ -119,6 +119,8 @@ def test_breakdown_bookkeeping_on_a_short_run():
     assert 1.0 <= rows["controller"]["calls_per_tick"] <= 1.0 + 1 / 20
     assert rows["holds"]["kind"] == "ZeroOrderHold x1" and rows["loggers"]["kind"] == "VectorLogSink x5"
     assert b["untimed"] == {"Selector": sum(1 for system in tick_profile.leaves(diagram, Selector))}
+    with pytest.raises(ValueError, match="no control ticks"):
+        tick_profile.breakdown(with_changes(s, control_rate_hz=0.0), duration_s=0.01, repeats=1)
 
 
 def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
