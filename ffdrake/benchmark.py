@@ -487,9 +487,10 @@ def _versions() -> dict:
 SECTIONS = ("eval", "tick", "wall", "observer", "tracking", "packed_vs_plain", "scaling", "campaign", "breakdown")
 
 
-def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=None) -> dict:
+def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=None, peer: str | None = None) -> dict:
     """All figures, as the JSON of `ffdrake bench` (`log` reports progress); `only`: the SECTIONS to run (all by
-    default). Raises UsageError for an unknown section."""
+    default); `peer` ("pinocchio"): the decoupling law written with a peer's terms, timed beside the compiled law
+    (`peer_figures`). Raises UsageError for an unknown section."""
     say = log or (lambda msg: None)
     chosen = set(SECTIONS if only is None else only)
     if chosen - set(SECTIONS):
@@ -535,9 +536,28 @@ def run(*, quick: bool = False, log: Callable[[str], None] | None = None, only=N
     if "breakdown" in chosen:
         say("where the time of a control tick goes ...")
         result["breakdown"] = breakdown_figures(quick=quick)
+    if peer is not None:
+        say(f"the decoupling law with {peer}'s terms ...")
+        result["peer"] = {"name": peer, **peer_figures(quick=quick)}
     result["machine"]["load_average_after"] = list(os.getloadavg())
     result["bench_wall_s"] = time.perf_counter() - t_start
     return result
+
+
+def peer_figures(*, quick: bool) -> dict:
+    """The decoupling law with Pinocchio's terms and numpy (ffdrake.pinocchio_peer), timed in one call with the
+    compiled law at the paper's initial state, and how far Pinocchio's C and ffdrake's S differ there."""
+    from ffdrake.pinocchio_peer import PinocchioPeer, coriolis_difference, time_peer
+    scenario = load_scenario(SCENARIO)
+    model = build_diagram(scenario).controller_model
+    meas = _paper_point(model, scenario)[-1]
+    gains = scenario_gains(scenario, model.r)
+    peer, fm = PinocchioPeer(model), FastModel(model)
+    h, v_n, _ = fm.estimate(meas)
+    reps, num = (3, 20) if quick else (9, 500)
+    out = time_peer(peer, fm, meas, h, v_n, gains, timer=time_call, repeats=reps, number=num)
+    out["coriolis_difference"] = coriolis_difference(peer, meas, h, v_n, gains)
+    return out
 
 
 def write(path: Path, result: dict) -> None:
@@ -605,4 +625,10 @@ def table(result: dict) -> str:
     for name, b in result.get("breakdown", {}).items():
         parts.append(breakdown_title(name, b) + "\n" + table_text(["system", "kind", "per tick", "share"],
                                                                   breakdown_rows(b)) + "\n" + breakdown_untimed(b))
+    if "peer" in result:
+        p, cd = result["peer"], result["peer"]["coriolis_difference"]
+        rows = [[k, _spread_text(u, "us"), significant(p["over_fast"].get(k))] for k, u in p["us"].items()]
+        parts.append(f"the decoupling law: the {p['name']} peer against ffdrake's compiled law, median (min-max); "
+                     f"|C_peer - S| / |S| = {significant(cd['C_rel'])}, torque {significant(cd['tau_rel'])}\n"
+                     + table_text(["evaluation", "time", "over compiled"], rows))
     return "\n\n".join(parts)

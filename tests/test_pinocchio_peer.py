@@ -166,3 +166,14 @@ def test_without_pinocchio_the_peer_says_what_to_install(robot7, monkeypatch):
     monkeypatch.setattr(pp, "pin", None)
     with pytest.raises(UsageError, match=r"pip install 'ffdrake\[pinocchio\]'"):
         pp.PinocchioPeer(robot7.model)
+
+
+def test_the_bench_peer_section_is_the_papers_law(capsys):
+    """`ffdrake bench --peer pinocchio`'s figures (benchmark.peer_figures): at the paper's state the peer's torques
+    are the compiled law's (1e-10) and C_pinocchio is S to round-off; the table prints them."""
+    from ffdrake import benchmark
+    out = benchmark.peer_figures(quick=True)
+    assert max(out["tau_rel_to_fast"].values()) <= RTOL and out["coriolis_difference"]["C_rel"] < 1e-12
+    text = benchmark.table({"machine": {"cpus": 2, "load_average_before": [0.0], "load_average_after": [0.0]},
+                            "peer": {"name": "pinocchio", **out}})
+    assert "pinocchio peer against ffdrake's compiled law" in text and "peer_pinocchio" in text

@@ -1,4 +1,4 @@
-"""`ffdrake bench --out FILE.json [--quick] [--breakdown]`: the benchmark (prints tables, writes JSON); see
+"""`ffdrake bench --out FILE.json [--quick] [--breakdown] [--peer pinocchio]`: the benchmark (prints tables, writes JSON); see
 ffdrake.benchmark and docs/performance.md."""
 
 from __future__ import annotations
@@ -24,6 +24,9 @@ def register(sub) -> None:
     p.add_argument("--breakdown", action="store_true", help="only the per-tick breakdown: the plant, each system, "
                                                             "the holds, the loggers, the monitor and the rest, in "
                                                             "us per control tick of each scenario family")
+    p.add_argument("--peer", choices=("pinocchio",), help="also time the decoupling law written with Pinocchio's "
+                                                          "terms and numpy (ffdrake.pinocchio_peer; the extra "
+                                                          "ffdrake[pinocchio]) beside the compiled law, in the same run")
     add_output_arguments(p)
     p.set_defaults(func=run)
 
@@ -32,7 +35,7 @@ def run(args) -> int:
     from ffdrake.benchmark import run as bench, table, write
     from ffdrake.commands import output_file
     out = output_file(args.out)
-    result = bench(quick=args.quick, only=["breakdown"] if args.breakdown else None,
+    result = bench(quick=args.quick, only=["breakdown"] if args.breakdown else None, peer=args.peer,
                    log=None if args.quiet else lambda msg: print(f"bench: {msg}", file=sys.stderr, flush=True))
     write(out, result)
     print_result(args, f"{table(result)}\n\nwritten to {out}", jsonable({"out": str(out), **result}))
