@@ -332,7 +332,8 @@ def test_compare_prints_the_cases_and_the_findings(monkeypatch, tmp_path, capsys
 @pytest.fixture
 def cheap_bench(monkeypatch):
     from ffdrake import benchmark
-    monkeypatch.setattr(benchmark, "run", functools.partial(benchmark.run, only=("eval", "tick", "scaling")))
+    full = benchmark.run  # the sections that take seconds, whatever `only` the command passes
+    monkeypatch.setattr(benchmark, "run", lambda **kw: full(**{**kw, "only": ("eval", "tick", "scaling")}))
     once(monkeypatch, benchmark, "run")
 
 
