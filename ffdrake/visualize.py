@@ -19,13 +19,14 @@ import re
 import select
 import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import (Cylinder, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
-                              MeshcatVisualizerParams, Rgba, Sphere)
+from pydrake.geometry import (Cylinder, Mesh, Meshcat, MeshcatCone, MeshcatParams, MeshcatVisualizer,
+                              MeshcatVisualizerParams, Rgba, Role, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
@@ -139,6 +140,7 @@ class _ReplayPlant:
     context: object
     plant_context: object
     ee_frame: object
+    scratch: object = None  # the folder of the .obj copies of .stl meshes (_stl_as_obj), removed with the plant
 
     @property
     def plant(self):
@@ -153,13 +155,45 @@ def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame, target_text=target_sdf or None,
                                   options=options)
+    scratch = tempfile.TemporaryDirectory(prefix="ffdrake_replay_")
+    _stl_as_obj(ffp, Path(scratch.name))
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, ffp.scene_graph, meshcat, MeshcatVisualizerParams(prefix=prefix))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant = ffp.plant
-    return _ReplayPlant(diagram, ffp, context, plant.GetMyMutableContextFromRoot(context),
-                        ffp.ee())
+    return _ReplayPlant(diagram, ffp, context, plant.GetMyMutableContextFromRoot(context), ffp.ee(), scratch)
+
+
+def read_stl(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The triangles of an STL file, binary or ASCII: (vertices 3 x 3M, faces 3 x M), each face its own three
+    vertices."""
+    data = Path(path).read_bytes()
+    if data[:5].lower() == b"solid" and b"facet" in data[:1024]:
+        numbers = re.findall(rb"vertex\s+(\S+)\s+(\S+)\s+(\S+)", data)
+        vertices = np.array(numbers, dtype=float).reshape(-1, 3)
+    else:
+        count = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+        facets = np.frombuffer(data, dtype=[("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attribute", "<u2")],
+                               count=count, offset=84)
+        vertices = facets["v"].reshape(-1, 3).astype(float)
+    return np.asfortranarray(vertices.T), np.asfortranarray(np.arange(len(vertices), dtype=np.int32).reshape(-1, 3).T)
+
+
+def _stl_as_obj(ffp, folder: Path) -> None:
+    """Replace each .stl mesh of the illustration geometry by the same triangles as an .obj file in `folder` (the
+    scale kept): Meshcat's viewer does not read the STL files Drake sends it (its STL loader wants an ArrayBuffer,
+    meshcat-dev/meshcat#50, and the page stops applying commands), while it reads OBJ."""
+    inspector = ffp.scene_graph.model_inspector()
+    for g in inspector.GetAllGeometryIds(Role.kIllustration):
+        shape = inspector.GetShape(g)
+        if not isinstance(shape, Mesh) or shape.extension() != ".stl":
+            continue
+        vertices, faces = read_stl(shape.source().path())
+        obj = folder / f"{g.get_value()}.obj"
+        lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.T] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces.T]
+        obj.write_text("\n".join(lines) + "\n")
+        ffp.scene_graph.ChangeShape(ffp.plant.get_source_id(), g, Mesh(str(obj), shape.scale3()))
 
 
 def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -15,6 +15,8 @@ import gc
 import importlib.util
 import json
 import shutil
+import sysconfig
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +76,15 @@ REPLAY_DREW = """(arg) => {
   robot?.traverse((o) => { if (o.isMesh) meshes += 1; });
   const a = viewer.animator;
   return meshes === arg.meshes && a.duration > 0 && !a.playing && !viewer.needs_render;
+}"""
+# Every command applied and each body named in arg.bodies holds a mesh under the robot (a mesh file of any format
+# drawn: a .dae may hold several meshes, a file that failed to load none).
+BODIES_DREW = """(arg) => {
+  if (typeof viewer === "undefined" || window.__meshcat_commands !== arg.commands) return false;
+  const robot = viewer.scene.getObjectByName("drake")?.getObjectByName("robot");
+  const meshes = (name) => { let m = 0; robot?.getObjectByName(name)?.traverse((o) => { if (o.isMesh) m += 1; });
+                             return m; };
+  return arg.bodies.every((name) => meshes(name) > 0) && !viewer.needs_render;
 }"""
 # The report drew: it has images and every one of them loaded.
 IMAGES_LOADED = """() => document.images.length > 0
@@ -403,3 +414,47 @@ def test_a_replay_without_its_viewer_script_is_seen_not_to_draw(driver, reproduc
                                        polling="raf", timeout=3_000)
         assert tab.page.evaluate("() => [typeof MeshCat, typeof viewer]") == ["undefined", "undefined"]
         assert any("meshcat_viewer_" in line for line in tab.console), tab.console
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A robot of one's own: its package:// meshes (.obj, .stl, .dae) drawn in its replay
+
+ERD_SHARE = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
+UR5_MESHES = "package://example-robot-data/robots/ur_description/meshes/ur5"
+# link -> its visual: the test package's .obj, example-robot-data's UR5 .stl and .dae (a wheel's files, offline)
+MESH_FORMATS = {"link2": f"{UR5_MESHES}/collision/upperarm.stl", "link3": f"{UR5_MESHES}/visual/forearm.dae"}
+
+
+@pytest.mark.skipif(not ERD_SHARE.is_dir(), reason="example-robot-data is not installed (the extra ffdrake[robots])")
+def test_the_replay_of_a_ros_arm_draws_its_obj_stl_and_dae_meshes(driver, tmp_path):
+    """The ROS-style arm of test_own_robot with three of its links' visuals as .obj (its own package), .stl and
+    .dae (example-robot-data's, through `packages:`): its replay applies every command and the robot's subtree
+    holds a mesh under each of those links (and the others)."""
+    from test_own_robot import CUBE_OBJ, PACKAGE, ros_urdf
+
+    from ffdrake.simulation import simulate
+    from ffdrake.visualize import save_replay_html
+    root = tmp_path / PACKAGE
+    (root / "meshes").mkdir(parents=True)
+    (root / "urdf").mkdir()
+    (root / "package.xml").write_text(f"<package format='2'><name>{PACKAGE}</name></package>\n")
+    (root / "meshes" / "link.obj").write_text(CUBE_OBJ)
+    text = ros_urdf()
+    for link, uri in MESH_FORMATS.items():
+        head, rest = text.split(f'<link name="{link}">', 1)
+        body, tail = rest.split("</link>", 1)
+        body = body.replace(f"package://{PACKAGE}/meshes/link.obj", uri).replace('scale="0.1 0.1 0.1"', 'scale="1 1 1"')
+        text = f'{head}<link name="{link}">{body}</link>{tail}'
+    (root / "urdf" / "arm.urdf").write_text(text)
+    s = with_changes(load_scenario("paper_sec7_6dof"), model=str(root / "urdf" / "arm.urdf"), ee_frame="tool0",
+                     drop_world_weld=True, packages={"example-robot-data": str(ERD_SHARE)}, duration_s=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the world weld's removal
+        replay = save_replay_html(simulate(s, progress=False), tmp_path / "arm_replay.html")
+    commands = replay.read_text().count("viewer.handle_command_bytearray(")
+    bodies = ["base_link", *(f"link{k}" for k in range(1, 7))]
+    assert all(f'<link name="{b}">' in text for b in bodies) and commands > 0
+    with browser_tab(driver, tmp_path, "ros_meshes", init_script=COUNT_MESHCAT_COMMANDS) as tab:
+        tab.goto(replay.as_uri())
+        tab.wait_drawn(BODIES_DREW, {"commands": commands, "bodies": bodies})
+        tab.assert_offline()

@@ -397,3 +397,20 @@ def test_run_refuses_an_existing_folder_unless_overwrite(tmp_path, capsys):
     assert cli(["run", "paper_sec7", "--out", str(out), "--html"]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+def test_read_stl_reads_binary_and_ascii_alike(tmp_path):
+    """The same two triangles written as binary and as ASCII STL read back as the same vertices and faces (binary
+    in float32: exact for these values)."""
+    from ffdrake.visualize import read_stl
+    tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1], [1, 0.5, 1], [0, 1, 1.25]]], dtype=float)
+    binary = np.zeros(2, dtype=[("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attribute", "<u2")])
+    binary["v"] = tri
+    (tmp_path / "b.stl").write_bytes(b"\0" * 80 + np.uint32(2).tobytes() + binary.tobytes())
+    facets = "".join("facet normal 0 0 1\n outer loop\n" + "".join(f"  vertex {x} {y} {z}\n" for x, y, z in t)
+                     + " endloop\nendfacet\n" for t in tri)
+    (tmp_path / "a.stl").write_text(f"solid two\n{facets}endsolid two\n")
+    for name in ("b.stl", "a.stl"):
+        vertices, faces = read_stl(tmp_path / name)
+        np.testing.assert_array_equal(vertices.T.reshape(2, 3, 3), tri)
+        np.testing.assert_array_equal(faces, np.arange(6).reshape(2, 3).T)
