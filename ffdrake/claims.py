@@ -160,7 +160,8 @@ CLAIMS: tuple[Claim, ...] = (
           applies=_has("momentum_drift_rel", without=("thrusters", "capture"))),
     # Leaving Q (32) once the EE has converged: the prediction integrates the same free-floating dynamics with the
     # EE held, from the simulated state at convergence. What differs is the residual EE motion below 0.05 mm and
-    # the crossing's slope of sigma_min; 5 % of the time is the bound, far above the integrator's error.
+    # the crossing's slope of sigma_min; 5 % of the time is far above the integrator's error and below what a wrong
+    # drift (another momentum, another Z) gives.
     # Another run is read if it left Q (one that did not, e.g. without momentum, has no time to compare).
     Claim("leave_Q_predicted", "The time of leaving Q: predicted against simulated",
           "Sec. VI, (32)", RelativeDifference(Key("t_leave_Q_predicted"), Key("t_leave_Q_simulated")), "%", WITHIN, 5.0,
