@@ -210,13 +210,15 @@ def simulate(scenario: Scenario, *, setup: Setup | None = None, progress: bool |
         return did_nothing()
 
     simulator.set_monitor(monitor)
-    error = advance(simulator, s.duration_s)
-    if error:
-        stop["reason"] = error
-    if show:
-        bar.update(simulator.get_context().get_time() - bar.n)
-        bar.set_postfix_str(stop["reason"], refresh=False)
-    bar.close()
+    try:
+        error = advance(simulator, s.duration_s)
+        if error:
+            stop["reason"] = error
+        if show:
+            bar.update(simulator.get_context().get_time() - bar.n)
+            bar.set_postfix_str(stop["reason"], refresh=False)
+    finally:  # a bug's traceback is not printed into an open bar
+        bar.close()
     return collect(st, simulator, stop["reason"])
 
 
