@@ -25,7 +25,7 @@ INDEX = "index.html"
 # several runs.
 FIGURE_CAPTIONS = {
     "fig2_error_norm": "Fig. 2: the EE position error norm. See: the decoupling control's error keeps falling "
-                       "(below 0.05 mm by about 6 s); PD's stops falling and grows again, pushed by the momentum it "
+                       "(through the claims' 0.05 mm); PD's stops falling and grows again, pushed by the momentum it "
                        "does not compensate.",
     "fig3_joint_angles": "Fig. 3: the joint angles with the decoupling control. See: they keep moving once the EE "
                          "has converged; the momentum moves the arm under a still EE.",
@@ -39,7 +39,7 @@ FIGURE_CAPTIONS = {
                          "momentum is dumped.",
     "thrusters_error_norm": "Base thrusters: the EE position error, compensated and naive law, and without "
                             "thrusters. See: the compensated law keeps the EE converged while thrusting; the naive "
-                            "one is pushed off by millimetres.",
+                            "one is pushed off the target.",
     "thrusters_sigma_min": "Base thrusters: sigma_min(Jhat_m) against sigma_0. See: without thrusters it falls to "
                            "sigma_0 (the run leaves Q); with them it stays well above.",
     "tumbling_errors": "Tumbling target: E's position and attitude errors relative to G, with the bounds. See: "
