@@ -49,6 +49,14 @@ def h_relative_error(traces) -> np.ndarray:
     return np.linalg.norm(h - ht, axis=1) / np.linalg.norm(ht, axis=1)
 
 
+def h_error_after_h_t(traces, rel: np.ndarray | None = None) -> float | None:
+    """max |h_est - h| / |h| from H_T_S on (`rel`: h_relative_error(traces), if computed), None if the run ended
+    before."""
+    rel = h_relative_error(traces) if rel is None else rel
+    late = np.asarray(traces.t) >= H_T_S
+    return float(rel[late].max()) if late.any() else None
+
+
 def summary(rs: dict, scenario) -> dict:
     """The report's numbers, from the runs' true signals."""
     out = {"scenario": scenario.camera.__dict__ | {"observer": scenario.observer.__dict__},
@@ -59,7 +67,7 @@ def summary(rs: dict, scenario) -> dict:
         if "observer_ready" in tr.signals:
             rel = h_relative_error(tr)
             ready = tr["observer_ready"][:, 0] > 0
-            r["h_error_rel_after_h_t"] = float(rel[tr.t >= H_T_S].max()) if (tr.t >= H_T_S).any() else None
+            r["h_error_rel_after_h_t"] = h_error_after_h_t(tr, rel)
             r["t_h_error_below_1pc_s"] = metrics.first_time_below(tr.t[ready], rel[ready], H_TOLERANCE)
             nu = tr["innovation"][ready] / np.where(tr["innovation_std"][ready] > 0, tr["innovation_std"][ready],
                                                       np.nan)

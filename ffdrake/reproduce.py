@@ -7,15 +7,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ffdrake import plots
 from ffdrake.atomic import write_json
 from ffdrake.capture_plots import capture_figures
 from ffdrake.capture_summary import capture_summary, joined_momentum
 from ffdrake.drift_study import leave_Q_summary
 from ffdrake.metrics import run_summary, thruster_summary
-from ffdrake.observer_report import H_T_S, h_relative_error
+from ffdrake.observer_report import H_T_S, h_error_after_h_t
 from ffdrake.scenario import Scenario, build_diagram, load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.traces import Traces
@@ -115,9 +113,7 @@ def observer_summary(traces: Traces) -> dict:
     """The observer's entry of a run's summary: its momentum estimate's largest error relative to the truth
     max |h_est - h| / |h| from h_t_s = observer_report.H_T_S on (None if the run ended before), as the observer's
     report computes it."""
-    rel = h_relative_error(traces)
-    late = np.asarray(traces.t) >= H_T_S
-    return {"h_t_s": H_T_S, "h_error_rel_after_h_t": float(rel[late].max()) if late.any() else None}
+    return {"h_t_s": H_T_S, "h_error_rel_after_h_t": h_error_after_h_t(traces)}
 
 
 def paper_runs(*, duration_s: float | None = None) -> dict[str, Scenario]:
