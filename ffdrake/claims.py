@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from ffdrake.console import MISSING, quantity, significant
+from ffdrake.console import MISSING, quantity, significant, table
 
 AT_MOST, AT_LEAST, WITHIN, IS = "at most", "at least", "within", "is"  # a claim's sense
 PAPER, BEYOND = "paper", "beyond the paper"  # a claim's group
@@ -278,6 +278,14 @@ def evaluate(summary: dict, claims: tuple[Claim, ...] = CLAIMS) -> list[ClaimRes
 
 def failed(results: list[ClaimResult]) -> list[ClaimResult]:
     return [r for r in results if r.holds is False]
+
+
+def claims_table(results: list[ClaimResult], *, reference: bool = True) -> str:
+    """The claims as an aligned text table, one line each: the mark, the claim, the value measured, the bound and
+    (`reference`) the paper's equation or figure."""
+    headers = ["", "claim", "measured", "bound"] + (["reference"] if reference else [])
+    return table(headers, [[r.mark, r.claim.text, r.value_text(), r.claim.bound_text()]
+                           + ([r.claim.reference] if reference else []) for r in results])
 
 
 def failure_line(results: list[ClaimResult]) -> str:

@@ -32,15 +32,8 @@ def runs_table(summary: dict, results) -> str:
     return table(["run", *(m.column for m in cols), "claims"], rows)
 
 
-def claims_table(results) -> str:
-    """The claims, one line each: the mark, the claim, the value measured, the bound, the reference."""
-    from ffdrake.console import table
-    return table(["", "claim", "measured", "bound", "reference"],
-                 [[r.mark, r.claim.text, r.value_text(), r.claim.bound_text(), r.claim.reference] for r in results])
-
-
 def run(args) -> int:
-    from ffdrake.claims import evaluate, failure_line
+    from ffdrake.claims import claims_table, evaluate, failure_line
     from ffdrake.report import finish_folder
     from ffdrake.reproduce import paper_runs, run_all
     from ffdrake.visualize import finish_live_view, start_live_view

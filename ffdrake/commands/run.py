@@ -29,12 +29,11 @@ def scenario_source(name_or_path: str) -> str | None:
 
 def result_text(name: str, entry: dict, results) -> str:
     """The run's short table (claims.RUN_METRICS) and the claims that apply to it, with their marks."""
-    from ffdrake.claims import run_rows
+    from ffdrake.claims import claims_table, run_rows
     from ffdrake.console import table
     text = table([name, ""], run_rows(entry))
     if results:
-        text += "\n\n" + table(["", "claim", "measured", "bound"],
-                               [[r.mark, r.claim.text, r.value_text(), r.claim.bound_text()] for r in results])
+        text += "\n\n" + claims_table(results, reference=False)
     return text
 
 
