@@ -179,29 +179,32 @@ class FreeFloatingPlant:
 
     def __post_init__(self) -> None:
         self.instances = tuple(self.instances) or (self.instance,)
+        # the robot's sizes, read once from the finalized plant (robot_state reads them at every stop check)
+        self._nq = sum(self.plant.num_positions(i) for i in self.instances)
+        self._nv = sum(self.plant.num_velocities(i) for i in self.instances)
 
     @property
     def n(self) -> int:
-        return self.num_positions() - 7
+        return self._nq - 7
 
     def num_positions(self) -> int:
         """The robot's number of positions 7 + n (its positions lead the plant's)."""
-        return sum(self.plant.num_positions(i) for i in self.instances)
+        return self._nq
 
     def num_velocities(self) -> int:
         """The robot's number of velocities 6 + n (its velocities lead the plant's)."""
-        return sum(self.plant.num_velocities(i) for i in self.instances)
+        return self._nv
 
     def robot_state(self, context: Context) -> np.ndarray:
         """The robot's Drake state x = [quat_WB; p_WB; q; w_WB_W; v_WBo_W; qdot] in the plant's `context` (Drake's
         velocities: angular first, in W)."""
-        nq, nv = self.num_positions(), self.num_velocities()
+        nq, nv = self._nq, self._nv
         return np.concatenate([self.plant.GetPositions(context)[:nq], self.plant.GetVelocities(context)[:nv]])
 
     def set_robot_state(self, context: Context, x: np.ndarray) -> None:
         """Write the robot's Drake state x (as robot_state gives it) into the plant's `context`; the target's state
         stays."""
-        nq, nv = self.num_positions(), self.num_velocities()
+        nq, nv = self._nq, self._nv
         if len(x) != nq + nv:
             raise ValueError(f"set_robot_state: x has {len(x)} entries; the robot's state has {nq + nv}.")
         q, v = self.plant.GetPositions(context), self.plant.GetVelocities(context)
