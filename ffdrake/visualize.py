@@ -140,7 +140,7 @@ class _ReplayPlant:
     context: object
     plant_context: object
     ee_frame: object
-    scratch: object = None  # the folder of the .obj copies of .stl meshes (_stl_as_obj), removed with the plant
+    scratch: object = None  # the folder of the .obj copies of .stl meshes (_stl_as_obj, if any), removed with it
 
     @property
     def plant(self):
@@ -155,8 +155,7 @@ def _replay_plant(model_sdf: str, ee_frame: str, meshcat: Meshcat | None, prefix
     builder = DiagramBuilder()
     ffp = add_free_floating_plant(builder, model_text=model_sdf, ee_frame=ee_frame, target_text=target_sdf or None,
                                   options=options)
-    scratch = tempfile.TemporaryDirectory(prefix="ffdrake_replay_")
-    _stl_as_obj(ffp, Path(scratch.name))
+    scratch = _stl_as_obj(ffp)
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, ffp.scene_graph, meshcat, MeshcatVisualizerParams(prefix=prefix))
     diagram = builder.Build()
@@ -180,20 +179,25 @@ def read_stl(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asfortranarray(vertices.T), np.asfortranarray(np.arange(len(vertices), dtype=np.int32).reshape(-1, 3).T)
 
 
-def _stl_as_obj(ffp, folder: Path) -> None:
-    """Replace each .stl mesh of the illustration geometry by the same triangles as an .obj file in `folder` (the
-    scale kept): Meshcat's viewer does not read the STL files Drake sends it (its STL loader wants an ArrayBuffer,
-    meshcat-dev/meshcat#50, and the page stops applying commands), while it reads OBJ."""
+def _stl_as_obj(ffp) -> tempfile.TemporaryDirectory | None:
+    """Replace each .stl mesh of the illustration geometry by the same triangles as an .obj file (the scale kept),
+    in a temporary folder it returns (None: no .stl): Meshcat's viewer does not read the STL files Drake sends it
+    (its STL loader wants an ArrayBuffer, meshcat-dev/meshcat#50, and the page stops applying commands), while it
+    reads OBJ."""
     inspector = ffp.scene_graph.model_inspector()
-    for g in inspector.GetAllGeometryIds(Role.kIllustration):
+    stl = [g for g in inspector.GetAllGeometryIds(Role.kIllustration)
+           if isinstance(inspector.GetShape(g), Mesh) and inspector.GetShape(g).extension() == ".stl"]
+    if not stl:
+        return None
+    scratch = tempfile.TemporaryDirectory(prefix="ffdrake_replay_")
+    for g in stl:
         shape = inspector.GetShape(g)
-        if not isinstance(shape, Mesh) or shape.extension() != ".stl":
-            continue
         vertices, faces = read_stl(shape.source().path())
-        obj = folder / f"{g.get_value()}.obj"
+        obj = Path(scratch.name) / f"{g.get_value()}.obj"
         lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.T] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces.T]
         obj.write_text("\n".join(lines) + "\n")
         ffp.scene_graph.ChangeShape(ffp.plant.get_source_id(), g, Mesh(str(obj), shape.scale3()))
+    return scratch
 
 
 def paths_from_states(rp: _ReplayPlant, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
