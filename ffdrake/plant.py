@@ -463,8 +463,12 @@ def base_cube_side(model_file: str | Path = DEFAULT_MODEL, *, model_text: str | 
     Drake's SceneGraph) of the floating base body, which must be a cube centred on the base frame Bo with its axes
     along B's. Raises ModelError otherwise (a base with no box, another shape, a box that is not a cube or not at
     Bo): then give thrusters.size_m in the scenario."""
-    ffp = add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame,
-                                  options=options)
+    return cube_side(add_free_floating_plant(DiagramBuilder(), model_file, model_text=model_text, ee_frame=ee_frame,
+                                             options=options))
+
+
+def cube_side(ffp: FreeFloatingPlant) -> float:
+    """base_cube_side of a plant already built."""
     plant, inspector, base = ffp.plant, ffp.scene_graph.model_inspector(), ffp.base_body()
     geometries = plant.GetCollisionGeometriesForBody(base) + plant.GetVisualGeometriesForBody(base)
     shapes = {inspector.GetShape(g).__class__.__name__ for g in geometries}

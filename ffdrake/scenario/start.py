@@ -18,7 +18,7 @@ from ffdrake.navigation import Settings as NavigationSettings
 from ffdrake.observer import Settings
 from ffdrake.target_filter import Settings as TargetFilterSettings
 from ffdrake.plant import (FreeFloatingPlant, ModelOptions, PaperState, X_TB_from_world, add_free_floating_plant,
-                           base_cube_side, robot_model)
+                           cube_side, robot_model)
 from ffdrake.scenario.schema import Scenario
 from ffdrake.target import TargetBody, start_state, target_body
 from ffdrake.thrusters import ThrusterLayout, layout_named
@@ -173,7 +173,7 @@ def scenario_layout(s: Scenario) -> ThrusterLayout:
 @functools.lru_cache(maxsize=32)
 def _base_side(model_file: str, ee_frame: str, options: ModelOptions) -> float:
     try:
-        return base_cube_side(model_file, ee_frame=ee_frame, options=options)
+        return cube_side(_plant(model_file, ee_frame, options))  # the plant the scenario's model is read from
     except ModelError as exc:
         raise ScenarioError(f"scenario: 'thrusters.size_m' is 0 (read from the model), but {exc}") from None
 
