@@ -16,7 +16,7 @@ from ffdrake.dynamics import world_to_frame
 from ffdrake.errors import GripperError, ModelError, ScenarioError
 from ffdrake.gripper import check_resolvable, reduced_mass_and_inertia
 from ffdrake.models import model_path, target_path
-from ffdrake.plant import FreeFloatingPlant, PaperState
+from ffdrake.plant import FreeFloatingPlant, ModelOptions, PaperState
 from ffdrake.sampled_loop import roll_loop_radius, sampling_stability_ratio
 from ffdrake.scenario.schema import Scenario
 from ffdrake.scenario.start import gripper_settings, scenario_layout
@@ -139,9 +139,12 @@ def validate(s: Scenario, *, source: str = "<scenario>") -> None:
                   "scenario file).")
     if not s.ee_frame.strip():
         _fail(source, "ee_frame", "is empty; give the name of the end-effector frame in the model (e.g. ee, tool0).")
-    if s.ee_offset and (len(s.ee_offset) != 6 or not np.all(np.isfinite(s.ee_offset))):
-        _fail(source, "ee_offset", f"is {s.ee_offset}; give six finite numbers [x, y, z, roll, pitch, yaw] (m, deg), "
-              "or none.")
+    if s.ee_offset:
+        try:
+            ModelOptions(ee_offset=tuple(s.ee_offset))  # the rule: six finite numbers
+        except ValueError:
+            _fail(source, "ee_offset", f"is {s.ee_offset}; give six finite numbers [x, y, z, roll, pitch, yaw] (m, "
+                  "deg), or none.")
     schemes = GetIntegrationSchemes()
     if s.integrator not in schemes:
         _fail(source, "integrator", f"is {s.integrator!r}; choose one of Drake's schemes {schemes}.")
