@@ -132,16 +132,23 @@ def decoupling_torque(model: dy.RobotModel, m: Measurements, h: np.ndarray, v_n:
     f_e = C_eh h + C_en v_n - J_x~nu^T K x~ - D nu_e;  f_n = C_nh h + C_ne nu_e - D_n v_n;
     tau = Jhat_m^T f_e + Nhat^T f_n.  The base twist in C_N comes from (48)."""
     t = measured_terms(model, m)
-    C = t.C_N
+    return decoupling_from_blocks(t.Jhat_m, t.N, t.C_N, m, h, v_n, gains)
+
+
+def decoupling_from_blocks(Jhat_m: np.ndarray, N: np.ndarray, C_N: np.ndarray, m: Measurements, h: np.ndarray,
+                           v_n: np.ndarray, gains: Gains) -> DecouplingOutput:
+    """decoupling_torque from Section IV's matrices at the state: Jhat_m (12), N (23; r x (6 + n), no rows for
+    r = 0) and C_N (24b), whatever computed them (ffdrake.dynamics, or a peer's terms: ffdrake.pinocchio_peer)."""
+    C = C_N
     f_e = C[0:6, 6:12] @ h + _fbar_e(m, gains)
-    if model.r:
+    if N.shape[0]:
         f_e = f_e + C[0:6, 12:] @ v_n
         f_n = C[12:, 6:12] @ h + C[12:, 0:6] @ m.nu_e - gains.D_n @ v_n
-        tau = t.Jhat_m.T @ f_e + t.N[:, 6:].T @ f_n  # N's joint block is Nhat (27)
+        tau = Jhat_m.T @ f_e + N[:, 6:].T @ f_n  # N's joint block is Nhat (27)
     else:
         f_n = np.zeros(0)
-        tau = t.Jhat_m.T @ f_e
-    return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(t.Jhat_m))
+        tau = Jhat_m.T @ f_e
+    return DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=dy.sigma_min(Jhat_m))
 
 
 @dataclass(frozen=True)

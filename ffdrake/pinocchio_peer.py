@@ -36,7 +36,7 @@ import numpy as np
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake.conventions import pose_error, representation_jacobian, skew
+from ffdrake.conventions import skew
 from ffdrake.errors import UsageError
 from ffdrake.fast import FastModel
 
@@ -240,18 +240,9 @@ def coupling_torque(x: Transformed, C_N: np.ndarray, nu_e: np.ndarray, h: np.nda
 
 def decoupling_from_terms(x: Transformed, m: ctl.Measurements, h: np.ndarray, v_n: np.ndarray,
                           gains: ctl.Gains) -> ctl.DecouplingOutput:
-    """The law (26), (29), (30) from Section IV's matrices: f_e = C_eh h + C_en v_n + f_bar_e, f_n = C_nh h +
-    C_ne nu_e - D_n v_n, f_bar_e = -J_x~nu^T K x~ - D nu_e, tau = Jhat_m^T f_e + Nhat^T f_n (Nhat = N's joint
-    block (27))."""
-    C = x.C_N
-    f_e = C[0:6, 6:12] @ h - representation_jacobian(m.R_TE).T @ (gains.K @ pose_error(m.R_TE, m.p_TE)) \
-        - gains.D @ m.nu_e
-    f_n = np.zeros(0)
-    if x.N.shape[0]:
-        f_e = f_e + C[0:6, 12:] @ v_n
-        f_n = C[12:, 6:12] @ h + C[12:, 0:6] @ m.nu_e - gains.D_n @ v_n
-    return ctl.DecouplingOutput(tau=x.Jhat_m.T @ f_e + x.N[:, 6:].T @ f_n, f_e=f_e, f_n=f_n,
-                                sigma_min=x.sigma_min)
+    """The law (26), (29), (30) from Section IV's matrices of the peer's terms (controllers.decoupling_from_blocks,
+    the same law as ffdrake's)."""
+    return ctl.decoupling_from_blocks(x.Jhat_m, x.N, x.C_N, m, h, v_n, gains)
 
 
 def coriolis_difference(peer: PinocchioPeer, m: ctl.Measurements, h: np.ndarray, v_n: np.ndarray,
