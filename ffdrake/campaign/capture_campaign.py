@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake.atomic import write_csv, write_json
 from ffdrake.campaign.perturbation import PerturbedSdf, Uncertainty, perturb_sdf
@@ -41,10 +40,9 @@ from ffdrake.capture_summary import DETUMBLED_REL, capture_summary
 from ffdrake.dynamics import RobotModel
 from ffdrake.errors import CampaignError
 from ffdrake.models import target_path
-from ffdrake.plant import ModelOptions, add_free_floating_plant
 from ffdrake.plots import pyplot
 from ffdrake.scenario import Scenario, with_changes
-from ffdrake.scenario.start import detumble_torque_limits
+from ffdrake.scenario.start import detumble_torque_limits, scenario_plant
 from ffdrake.simulation import simulate
 from ffdrake.systems.detumble import joint_torque_limits
 from ffdrake.traces import Traces
@@ -154,9 +152,8 @@ def summarize_capture(traces: Traces, task: MemberTask) -> dict:
     sample), and target_moments (the plant target's principal-moment factors; ones for the nominal response)."""
     s = task.scenario
     out = capture_summary(traces, s.gripper, isp_s=s.thrusters.isp_s)
-    ffp = add_free_floating_plant(DiagramBuilder(), model_text=traces.model_sdf, ee_frame=traces.ee_frame,
-                                  options=ModelOptions.from_json(traces.model_options))
-    out["joint_torque_limit_Nm"] = [float(x) for x in detumble_torque_limits(s, joint_torque_limits(ffp))]
+    limits = joint_torque_limits(scenario_plant(s))  # the plant the traces ran on, built once per process
+    out["joint_torque_limit_Nm"] = [float(x) for x in detumble_torque_limits(s, limits)]
     thrust = np.asarray(traces["thrust"], float) if "thrust" in traces.signals else np.zeros((1, 0))
     out["thrust_saturated_at_end"] = bool(len(thrust) and thrust.shape[1]
                                           and thrust[-1].max() >= (1 - AT_LIMIT_REL) * s.thrusters.f_max_N)
