@@ -14,6 +14,7 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py capture            # ffdrake run capture_tumbling (~3 min)
     python scripts/docs_results.py capture_campaign   # ffdrake montecarlo --capture, 2 members, 15 s (~25 min)
     python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
+    python scripts/docs_results.py ci                 # .ci/run on a fresh clone of HEAD, then its fast layer (~10 min)
     python scripts/docs_results.py all
 
 Extra arguments after `--` go to the ffdrake command (e.g. `compare -- --n 5`). A long job may be run apart
@@ -29,6 +30,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -81,6 +83,12 @@ JOBS = {
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
                        ["observer_sweep.json", "observer_sweep.csv", "final_error_vs_latency.png"], False),
 }
+# The test suite's own timing (`ci`, not an ffdrake command): `.ci/run` as CI runs it, then the README's fast layer.
+CI_COMMAND = "CI=true bash .ci/run (a fresh clone of HEAD); then .venv/bin/python -m pytest -m 'not slow' in it"
+FAST_LAYER = ["-m", "pytest", "-m", "not slow", "-q", "-p", "no:cacheprovider"]
+CI_FILES = ["ci.json"]
+_SUMMARY = re.compile(r"^(?:=+ )?(?P<passed>\d+) passed(?:, (?P<skipped>\d+) skipped)?.* in (?P<s>[\d.]+)s")
+_DURATION = re.compile(r"^(?P<s>[\d.]+)s (?P<phase>call|setup|teardown)\s+(?P<test>\S+)")
 # job -> the screenshot of its report page's claims block kept with its files (scripts/headline_screenshot.py)
 SCREENSHOTS = {"reproduce": "headline.png"}
 VERSIONS = ("ffdrake", "drake", "numpy", "scipy", "numba", "matplotlib")
@@ -140,17 +148,65 @@ def run(name: str, extra: list[str]) -> Path:
                      commit=_commit())
 
 
+def pytest_summary(output: str) -> dict:
+    """pytest's closing line and its --durations lines from a run's output: passed, skipped, pytest_s and slowest
+    ([{test, phase, s}], as pytest listed them). Raises ValueError if the output has no closing line."""
+    found = [m for m in map(_SUMMARY.match, output.splitlines()) if m]
+    if not found:
+        raise ValueError("docs_results ci: the run printed no pytest summary line (see its output above).")
+    last = found[-1]
+    slowest = [{"test": m["test"], "phase": m["phase"], "s": float(m["s"])}
+               for m in map(_DURATION.match, output.splitlines()) if m]
+    return {"passed": int(last["passed"]), "skipped": int(last["skipped"] or 0), "pytest_s": float(last["s"]),
+            "slowest": slowest}
+
+
+def ci_timing() -> Path:
+    """docs/measurements/ci/: `.ci/run` on a fresh clone of HEAD (setup from scratch, every test, the docs) timed as
+    a whole, its pytest summary and slowest tests, then the fast layer in that clone (numba's cache warm, as a
+    developer runs it)."""
+    load, commit = os.getloadavg()[0], _commit()
+    with tempfile.TemporaryDirectory() as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+        env.update(CI="true", PYTEST_ADDOPTS="--durations=25")
+        print(f"docs_results: bash .ci/run in {clone}", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        ci = subprocess.run(["bash", ".ci/run"], cwd=clone, env=env, stdin=subprocess.DEVNULL, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        ci_s = time.perf_counter() - t0
+        if ci.returncode != 0:
+            print(ci.stdout[-5000:], file=sys.stderr)
+            raise SystemExit(f"docs_results ci: .ci/run failed (exit {ci.returncode}) after {ci_s:.0f} s.")
+        env.pop("PYTEST_ADDOPTS")
+        t0 = time.perf_counter()
+        fast = subprocess.run([str(clone / ".venv" / "bin" / "python"), *FAST_LAYER], cwd=clone, env=env,
+                              stdin=subprocess.DEVNULL, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        fast_s = time.perf_counter() - t0
+        if fast.returncode != 0:
+            print(fast.stdout[-5000:], file=sys.stderr)
+            raise SystemExit(f"docs_results ci: the fast layer failed (exit {fast.returncode}).")
+        suite, quick = pytest_summary(ci.stdout), pytest_summary(fast.stdout)
+        data = {"ci_run_s": round(ci_s, 1), **suite, "fast_layer_s": round(fast_s, 1),
+                "fast_layer_pytest_s": quick["pytest_s"], "fast_layer_passed": quick["passed"]}
+        write_json(Path(tmp) / CI_FILES[0], {"ci": data}, indent=2)
+        return _keep("ci", Path(tmp), [], wall=ci_s + fast_s, machine_info=machine(load), commit=commit,
+                     command=CI_COMMAND, files=CI_FILES)
+
+
 def _keep(name: str, folder: Path, extra: list[str], *, wall: float | None, machine_info: dict, commit: str,
-          note: str = "") -> Path:
-    """docs/measurements/NAME/ <- the job's files from `folder`, and meta.json."""
-    args, keep, _ = JOBS[name]
+          note: str = "", command: str | None = None, files: list[str] | None = None) -> Path:
+    """docs/measurements/NAME/ <- the job's files from `folder`, and meta.json (`command` and `files`: those of a
+    job that is not an ffdrake command)."""
+    args, keep, _ = JOBS[name] if files is None else ([], files, False)
     dest = RESULTS / name
     if dest.exists():
         shutil.rmtree(dest)
     dest.mkdir(parents=True)
     for f in keep:
         shutil.copyfile(folder / f, dest / f)
-    meta = {"command": "ffdrake " + " ".join(args + ["--out", "OUT"] + extra), "date":
+    meta = {"command": command or "ffdrake " + " ".join(args + ["--out", "OUT"] + extra), "date":
             datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "wall_s": None if wall is None else round(wall, 1), "machine": machine_info, "versions": _versions(),
             "commit": commit, "files": keep, **({"note": note} if note else {})}
@@ -174,15 +230,18 @@ def imported(name: str, folder: Path, extra: list[str], commit: str) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("job", choices=[*JOBS, "all"])
+    p.add_argument("job", choices=[*JOBS, "ci", "all"])
     p.add_argument("extra", nargs="*", help="arguments for the ffdrake command (after --)")
     p.add_argument("--from", dest="source", type=Path, help="import the output folder of a run made apart")
     p.add_argument("--commit", help="with --from: the commit the run was made at")
     a = p.parse_args(argv)
     if a.source is not None:
-        if a.job == "all" or not a.commit:
-            p.error("--from takes one job and --commit")
+        if a.job in ("all", "ci") or not a.commit:
+            p.error("--from takes one ffdrake job and --commit")
         imported(a.job, a.source, a.extra, a.commit)
+        return 0
+    if a.job == "ci":
+        ci_timing()
         return 0
     for name in (JOBS if a.job == "all" else [a.job]):
         run(name, a.extra)

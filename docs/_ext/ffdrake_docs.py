@@ -632,6 +632,20 @@ def capture_campaign_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def ci_markdown(ci: dict) -> str:
+    """The suite's timing (scripts/docs_results.py ci): `.ci/run` as a whole, its pytest part, the fast layer, and
+    the slowest tests pytest listed."""
+    out = ["| | |", "| --- | --- |",
+           f"| `.ci/run` on a fresh clone (setup, every test, the docs) [s] | {_fmt(ci['ci_run_s'])} |",
+           f"| of which pytest, {ci['passed']} passed, {ci['skipped']} skipped [s] | {_fmt(ci['pytest_s'])} |",
+           f"| the fast layer, {ci['fast_layer_passed']} passed: the command / pytest's own count [s] | "
+           f"{_fmt(ci['fast_layer_s'])} / {_fmt(ci['fast_layer_pytest_s'])} |", "",
+           "The slowest tests (pytest's `--durations`; a module fixture's time is its first test's setup):", "",
+           "| test | phase | s |", "| --- | --- | --- |"]
+    out += [f"| `{_cell(d['test'])}` | {d['phase']} | {_fmt(d['s'])} |" for d in ci["slowest"]]
+    return "\n".join(out) + "\n"
+
+
 RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("summary", campaign_markdown),
                  "singularity": ("summary", singularity_markdown), "thrusters": ("dumping", dumping_markdown),
                  "thrusters_campaign": ("summary", campaign_markdown), "tumbling": ("summary", tumbling_markdown),
@@ -639,7 +653,7 @@ RESULT_TABLES = {"reproduce": ("summary", reproduce_markdown), "campaign": ("sum
                  "observer": ("summary", observer_markdown), "composed": ("summary", reproduce_markdown),
                  "observer_sweep": ("observer_sweep", observer_sweep_markdown),
                  "capture": ("summary", capture_markdown),
-                 "capture_campaign": ("capture_summary", capture_campaign_markdown)}
+                 "capture_campaign": ("capture_summary", capture_campaign_markdown), "ci": ("ci", ci_markdown)}
 
 
 def results_markdown(name: str) -> str:
