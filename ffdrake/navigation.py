@@ -259,6 +259,33 @@ def state_size(history: int) -> int:
     return _layout(history)[2]
 
 
+@functools.lru_cache(maxsize=16)
+def kernel_offsets(history: int) -> tuple[np.ndarray, np.ndarray]:
+    """(header, slots): the first entry of each field of HEADER and SLOTS in the flat state, in their order (the
+    compiled kernels' layout, ffdrake.fast.navigation); read-only."""
+    head, slots, _ = _layout(history)
+    out = tuple(np.array([a for _, a, _, _ in fields], dtype=np.int64) for fields in (head, slots))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+# The entries of the compiled kernels' settings array (kernel_settings packs it): dt, the mass, the star tracker's
+# noise variance (at least STD_FLOOR^2) and the distinct entries of process_noise's Q (its blocks are multiples of
+# the identity).
+SETTINGS = ("dt", "mass", "star_variance", "q_attitude", "q_cross", "q_bias")
+
+
+@functools.lru_cache(maxsize=64)
+def kernel_settings(cfg: Settings) -> np.ndarray:
+    """The settings array of the compiled kernels (SETTINGS, in its order); read-only."""
+    Q = process_noise(cfg)
+    a = np.array([cfg.dt, cfg.mass, max(cfg.star_std, STD_FLOOR) ** 2, Q[0, 0], Q[0, 3], Q[3, 3]], dtype=float)
+    assert a.size == len(SETTINGS)
+    a.flags.writeable = False
+    return a
+
+
 def state_views(x: np.ndarray, history: int) -> tuple[dict, dict]:
     """(header, slots): named views into the flat state x; slots[name] has shape (history, *shape)."""
     head, slots, _ = _layout(history)

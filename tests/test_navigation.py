@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
@@ -24,11 +24,13 @@ from ffdrake import dynamics as dy
 from ffdrake import layouts
 from ffdrake import navigation as nav
 from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
-from ffdrake.observer import fast_joint_terms, log_so3
 from ffdrake.fast import FastModel
+from ffdrake.fast import navigation as fast_nav
+from ffdrake.observer import fast_joint_terms, log_so3
 from ffdrake.plant import X_TB_from_world, add_free_floating_plant, paper_state_from_vector, paper_state_to_vector
-from ffdrake.systems.common import pose_from_port
-from ffdrake.systems.navigation import BaseNavigation, Gyro, StarTracker
+from ffdrake.systems.common import pose_from_port, pose_to_port
+from ffdrake.systems.navigation import BaseNavigation, Gyro, StarTracker, _NavigationLeaf
+from ffdrake.systems.sensors import STREAMS, Draws
 
 RATE = 2000.0  # Hz: the control rate
 STAR_HZ = 10.0
@@ -269,16 +271,126 @@ def test_refusals():
         nav.Settings(n=7, r=1, dt=5e-4, history=1, mass=1.0, star_std=0.0, gyro_std=0.0)
     cfg = settings(model, 0)  # history 4
     x0 = paper_state_to_vector(st.x0)
-    x = nav.initial_vector(cfg, *nav.initial_state(x0, np.eye(3), np.zeros(3), fast_joint_terms(FastModel(model))(
-        st.x0.q), cfg))
-    for k in range(10):
-        nav.step(x, cfg, k, np.zeros(3), None, np.eye(3))
-    with pytest.raises(nav.NavigationHistoryTooShort, match="history of 4 ticks"):
-        nav.step(x, cfg, 10, np.zeros(3), nav.StarSample(0, 2, np.eye(3)), np.eye(3))
+    for step in (nav.step, fast_nav.step):  # the numpy reference and the compiled tick
+        x = nav.initial_vector(cfg, *nav.initial_state(x0, np.eye(3), np.zeros(3), fast_joint_terms(FastModel(
+            model))(st.x0.q), cfg))
+        for k in range(10):
+            step(x, cfg, k, np.zeros(3), None, np.eye(3))
+        with pytest.raises(nav.NavigationHistoryTooShort, match="history of 4 ticks"):
+            step(x, cfg, 10, np.zeros(3), nav.StarSample(0, 2, np.eye(3)), np.eye(3))
     other = nav.Settings(n=model.n, r=model.r, dt=5e-4, history=4, mass=2 * model.total_mass, star_std=0.0,
                          gyro_std=0.0)
     with pytest.raises(ValueError, match="mass"):
         BaseNavigation(model, other, st.X_WT, x0)
+
+
+def _reference_outputs(e: nav.Estimate, c: dict, q: np.ndarray, qdot: np.ndarray, layout: layouts.Layout):
+    """The navigation's packed output (layouts.navigation_outputs) from ffdrake.navigation's Estimate and current."""
+    y, s = np.zeros(layout.size), layout.slices
+    y[s["q"]], y[s["qdot"]] = q, qdot
+    y[s["ee_pose"]], y[s["ee_twist"]] = pose_to_port(e.R_TE, e.p_TE), e.nu_e
+    y[s["h"]], y[s["v_n"]], y[s["ready"]] = e.h, e.v_n, 1.0
+    y[s["base_pose"]], y[s["base_twist"]] = pose_to_port(e.R_TB, e.p_TB), e.nu_b
+    y[s["attitude_innovation"]], y[s["attitude_innovation_std"]] = c["innovation"], c["innovation_std"]
+    y[s["attitude_std"]], y[s["gyro_bias"]] = np.sqrt(np.diag(c["cov"])[:3]), c["bias"]
+    return y
+
+
+def test_compiled_tick_agrees_with_the_numpy_reference():
+    """ffdrake.fast.navigation's kernels (step, write_outputs) and BaseNavigation's filter block (its compiled
+    `tick` on the packed input) against ffdrake.navigation's numpy step and current_estimate, over 1200 ticks of
+    moving joints, a varying base wrench, star-tracker samples every 100 ticks arriving 30 ticks late (history 32),
+    gyro and bias noise, initial errors and a rotated T: every field of the filter's state and of the outputs agrees
+    at every tick to 1e-12 of the field's largest entry (the same operations in another order: round-off, ~1e-15 a
+    tick, and the filter is stable)."""
+    s, st = sec7()
+    model = st.plant_model
+    n, dt, L, every, K = model.n, 1.0 / RATE, 30, 100, 1200
+    cfg = nav.Settings(n=n, r=model.r, dt=dt, history=L + 2, mass=model.total_mass, star_std=2.4e-5, gyro_std=1e-4,
+                       bias_rw=1e-5, attitude_std0=1e-3, bias_std0=1e-3, attitude_error0=(1e-3, -5e-4, 2e-4),
+                       com_error0=(1e-3, 0.0, -2e-3), momentum_error0=(0.05, -0.02, 0.01))
+    gyro, meas = _synthetic_inputs(K, dt)
+    X_WT = RigidTransform(RotationMatrix(rotation_from_rotation_vector(np.array([0.3, -0.2, 0.5]))), [1.0, -2.0, 0.5])
+    R_WT = X_WT.rotation().matrix()
+    x0 = paper_state_to_vector(st.x0)
+    fast = FastModel(model)
+    leaf = _NavigationLeaf(model, cfg, X_WT, x0, wrench=True)
+    ctx = leaf.CreateDefaultContext()
+    u_in, out = layouts.navigation_inputs(n, wrench=True), layouts.navigation_outputs(n, model.r)
+    x_ref = ctx.get_discrete_state(leaf._filter).get_value().copy()
+    x_fast = x_ref.copy()
+    offsets = fast_nav.output_offsets(out)
+    y_fast = np.zeros(out.size)
+    t = np.arange(K) * dt
+    amp, w = 0.2 * np.cos(np.arange(n)), 2 * np.pi * (0.5 + 0.1 * np.arange(n))
+    rows = {name: [] for name in ("ref", "fast", "leaf", "x_ref", "x_fast", "x_leaf")}
+    for k in range(K):
+        q, qdot = st.x0.q + amp * np.sin(w * t[k]), amp * w * np.cos(w * t[k])
+        F_b = np.array([6.0, -4.0, 9.0, 1.5, -2.0, 0.8]) * np.cos(3.0 * t[k])
+        j = k - L  # the newest sample that has arrived: taken at the last multiple of `every` up to j
+        sample = None if j < 0 else nav.StarSample(j // every, j // every * every, R_WT @ meas[j // every * every])
+        nav.step(x_ref, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
+        e, c = nav.current_estimate(x_ref, cfg, fast_joint_terms(fast)(q), qdot)
+        fast_nav.step(x_fast, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
+        fast_nav.write_outputs(x_fast, cfg, *fast.joint_terms(q), q, qdot, y_fast, offsets)
+        frame = -np.ones(layouts.STAR_FRAME.size)
+        if sample is not None:
+            frame[:2], frame[2:2 + layouts.POSE.size] = (sample.index, sample.tick), pose_to_port(sample.R_WB,
+                                                                                                  np.zeros(3))
+        u = np.zeros(u_in.size)
+        for name, value in (("q", q), ("qdot", qdot), ("star_frame", frame), ("gyro", gyro[k]), ("wrench", F_b)):
+            u[u_in.slice(name)] = value
+        leaf.GetInputPort("u").FixValue(ctx, u)
+        ctx.SetTime(t[k])
+        ctx.SetDiscreteState(leaf.EvalUniquePeriodicDiscreteUpdate(ctx))
+        rows["ref"].append(_reference_outputs(e, c, q, qdot, out))
+        rows["fast"].append(y_fast.copy())
+        rows["leaf"].append(ctx.get_discrete_state(leaf._est).get_value().copy())
+        rows["x_ref"].append(x_ref.copy()), rows["x_fast"].append(x_fast.copy())
+        rows["x_leaf"].append(ctx.get_discrete_state(leaf._filter).get_value().copy())
+    rows = {name: np.array(v) for name, v in rows.items()}
+    head, _ = nav.state_views(x_ref, cfg.history)
+    assert head["frame"][0] == (K - 1 - L) // every  # every sample was processed
+    fields = [(name, a, b) for name, a, b, _ in nav._layout(cfg.history)[0] + nav._layout(cfg.history)[1]]
+    for name, a, b in fields:
+        want = rows["x_ref"][:, a:b]
+        for path in ("x_fast", "x_leaf"):
+            assert np.abs(rows[path][:, a:b] - want).max() <= 1e-12 * np.abs(want).max(), (path, name)
+    for name, a, size in out:
+        want = rows["ref"][:, a:a + size]
+        assert np.abs(want).max() > 0, name  # every output is exercised
+        for path in ("fast", "leaf"):
+            assert np.abs(rows[path][:, a:a + size] - want).max() <= 1e-12 * np.abs(want).max(), (path, name)
+    # one compilation of each entry for every caller (a read-only or strided argument would add one: CI time)
+    assert [len(f.signatures) for f in (fast_nav.advance, fast_nav.outputs, fast_nav.tick)] == [1, 1, 1]
+
+
+def test_gyro_and_star_tracker_measure_as_their_formulas():
+    """Gyro's w_B = R_WB^T w_WB_W + bias + sigma e and the star tracker's R_WB exp([sigma e]^) (their compiled
+    calcs) against the formulas in numpy with Drake's quaternion (conventions.rotation_from_quaternion) and the same
+    draws e (systems.sensors.Draws), at random states and times: agreement to 1e-15 (rounding of the rotation)."""
+    from ffdrake.systems.navigation import _Attitude
+    n, period, seed = 7, 5e-4, 4
+    at = layouts.plant_state(n)
+    rng = np.random.default_rng(2)
+    bias = np.array([1e-3, -2e-3, 5e-4])
+    gyro, att = Gyro(n, noise=1e-2, bias=bias, noise_period=period, seed=seed), _Attitude(n, 1e-3, period, seed)
+    exact = Gyro(n, bias=bias)
+    draws_g, draws_a = Draws(seed, STREAMS["gyro"], period, 3), Draws(seed, STREAMS["star_tracker"], period, 3)
+    for _ in range(20):
+        x = rng.standard_normal(at.size)
+        t = rng.uniform(0.0, 1.0)
+        R_WB, w = rotation_from_quaternion(x[at.slice("base_quaternion")]), x[at.slice("base_angular_velocity")]
+        got = {}
+        for name, system in (("gyro", gyro), ("exact", exact), ("attitude", att)):
+            c = system.CreateDefaultContext()
+            c.SetTime(t)
+            system.GetInputPort("plant_state").FixValue(c, x)
+            got[name] = system.get_output_port(0).Eval(c)
+        assert np.abs(got["exact"] - (R_WB.T @ w + bias)).max() <= 1e-15 * max(1.0, np.abs(w).max())
+        assert np.abs(got["gyro"] - (R_WB.T @ w + bias + 1e-2 * draws_g(t))).max() <= 1e-15 * max(1.0, np.abs(w).max())
+        R_meas = R_WB @ rotation_from_rotation_vector(1e-3 * draws_a(t))
+        assert np.abs(got["attitude"] - pose_to_port(R_meas, np.zeros(3))).max() <= 1e-15
 
 
 # ---------------------------------------------------------------------------------------------------------------

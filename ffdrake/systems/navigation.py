@@ -16,25 +16,26 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 
 from ffdrake import layouts
 from ffdrake import navigation as nav
-from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
+from ffdrake.fast import navigation as compiled
 from ffdrake.observer import fast_joint_terms
-from ffdrake.systems.common import build_packed, pose_from_port, pose_to_port
+from ffdrake.systems.common import build_packed
 from ffdrake.systems.observer import CameraFrames
 from ffdrake.systems.sensors import STREAMS, Draws, check_levels
 
-_S = layouts.STAR_FRAME
-_INDEX, _TICK, _ATT = _S.start("index"), _S.start("tick"), _S.slice("ee_pose")
+_NO_NOISE = np.zeros(3)  # the draw of a noiseless sensor (read-only, as Draws' samples: one compiled signature)
+_NO_NOISE.flags.writeable = False
 
 
 class _Attitude(LeafSystem):
     """The star tracker's measurement now: `attitude` (layouts.POSE: R_WB exp([e]^), zero position) and `twist` (6,
-    zero: the camera-frame layout's slot), e a rotation vector in B of white noise drawn once per `period`."""
+    zero: the camera-frame layout's slot), e a rotation vector in B of white noise drawn once per `period`
+    (compiled: fast.navigation.attitude_sample)."""
 
     def __init__(self, n: int, noise_angle: float, period: float, seed: int):
         super().__init__()
-        self._quat = layouts.plant_state(n).slice("base_quaternion")
+        self._quat = layouts.plant_state(n).start("base_quaternion")
         self._std = float(noise_angle)
         self._draws = Draws(seed, STREAMS["star_tracker"], period, 3)
         self._x = self.DeclareVectorInputPort("plant_state", layouts.plant_state(n).size)
@@ -44,10 +45,8 @@ class _Attitude(LeafSystem):
                                      prerequisites_of_calc={self.nothing_ticket()})
 
     def _calc(self, context, output):
-        R = rotation_from_quaternion(self._x.Eval(context)[self._quat])
-        if self._std:
-            R = R @ rotation_from_rotation_vector(self._std * self._draws(context.get_time()))
-        output.SetFromVector(pose_to_port(R, np.zeros(3)))
+        e = self._draws(context.get_time()) if self._std else _NO_NOISE
+        compiled.attitude_sample(self._x.Eval(context), self._quat, self._std, e, output.get_mutable_value())
 
 
 class StarTracker(Diagram):
@@ -79,14 +78,14 @@ class Gyro(LeafSystem):
     """A rate gyro on the base: w_B = R_WB^T w_WB_W (the base's angular velocity in B) plus a constant `bias` (3, in
     B [rad/s]) and white noise of `noise` [rad/s] per axis, drawn once per `noise_period` [s] (seeded by (seed,
     sample index); give the control period so that each tick reads its own sample). Input `plant_state` (the
-    robot's Drake state); output `w_B` (3) [rad/s]."""
+    robot's Drake state); output `w_B` (3) [rad/s]. Compiled: fast.navigation.gyro_rate."""
 
     def __init__(self, n: int, *, noise: float = 0.0, bias=(0.0, 0.0, 0.0), noise_period: float = 5e-4,
                  seed: int = 0):
         super().__init__()
         check_levels("Gyro", noise_period, noise)
         state = layouts.plant_state(n)
-        self._quat, self._w = state.slice("base_quaternion"), state.slice("base_angular_velocity")
+        self._at = state.starts("base_quaternion", "base_angular_velocity")
         self._std, self._bias = float(noise), np.asarray(bias, dtype=float).reshape(3)
         self._draws = Draws(seed, STREAMS["gyro"], noise_period, 3)
         self._x = self.DeclareVectorInputPort("plant_state", state.size)
@@ -94,16 +93,15 @@ class Gyro(LeafSystem):
         self.DeclareVectorOutputPort("w_B", 3, self._calc, prerequisites_of_calc=prereq)
 
     def _calc(self, context, output):
-        x = self._x.Eval(context)
-        y = rotation_from_quaternion(x[self._quat]).T @ x[self._w] + self._bias
-        if self._std:
-            y += self._std * self._draws(context.get_time())
-        output.SetFromVector(y)
+        e = self._draws(context.get_time()) if self._std else _NO_NOISE
+        compiled.gyro_rate(self._x.Eval(context), self._at, self._bias, self._std, e, output.get_mutable_value())
 
 
 class _NavigationLeaf(LeafSystem):
     """The filter: input `u` (layouts.navigation_inputs), discrete state groups `estimate` (the packed outputs)
-    and `filter` (ffdrake.navigation's flat state with its history), updated once per control period."""
+    and `filter` (ffdrake.navigation's flat state with its history), updated once per control period by the
+    compiled tick (ffdrake.fast.navigation.tick; ffdrake.navigation.step is its numpy reference) with the joints'
+    terms of FastModel.joint_terms."""
 
     def __init__(self, model: RobotModel, settings: nav.Settings, X_WT, x0: np.ndarray, *, wrench: bool = False):
         super().__init__()
@@ -111,18 +109,17 @@ class _NavigationLeaf(LeafSystem):
         if settings.n != n or settings.r != r or not math.isclose(settings.mass, model.total_mass, rel_tol=1e-12):
             raise ValueError(f"BaseNavigation: the settings are for n = {settings.n}, r = {settings.r}, mass "
                              f"{settings.mass} kg, the model has {n}, {r}, {model.total_mass} kg; build them from it.")
-        self._cfg = settings
-        self._terms = fast_joint_terms(FastModel(model))
-        self._R_WT = X_WT.rotation().matrix()
+        self._cfg, self._kernel_cfg = settings, nav.kernel_settings(settings)
+        self._fast = FastModel(model)
+        self._R_WT = np.array(X_WT.rotation().matrix(), dtype=float, order="C")
         self._in, self._out = layouts.navigation_inputs(n, wrench=wrench), layouts.navigation_outputs(n, r)
         self._u = self.DeclareVectorInputPort("u", self._in.size)
-        self._at = {name: self._in.slice(name) for name in ("q", "qdot", "star_frame", "gyro")}
-        self._wrench = self._in.slice("wrench") if wrench else None
-        self._y = self._out.slices
+        self._q = self._in.slice("q")
+        self._at = compiled.tick_offsets(settings, self._in, self._out)
         x0 = np.asarray(x0, dtype=float)
         q0 = x0[layouts.plant_state(n).slice("q")]
-        x = nav.initial_vector(settings, *nav.initial_state(x0, self._R_WT, X_WT.translation(), self._terms(q0),
-                                                            settings))
+        x = nav.initial_vector(settings, *nav.initial_state(x0, self._R_WT, X_WT.translation(),
+                                                            fast_joint_terms(self._fast)(q0), settings))
         self._est = self.DeclareDiscreteState(BasicVector(np.zeros(self._out.size)))
         self._filter = self.DeclareDiscreteState(BasicVector(x))
         self.DeclarePeriodicDiscreteUpdateEvent(settings.dt, 0.0, self._update)
@@ -130,25 +127,13 @@ class _NavigationLeaf(LeafSystem):
         self.DeclareStateOutputPort("y", self._est)
 
     def _update(self, context, discrete_state):
-        cfg, at = self._cfg, self._at
         u = self._u.Eval(context)
-        q, qdot, fr = u[at["q"]], u[at["qdot"]], u[at["star_frame"]]
-        k = int(round(context.get_time() / cfg.dt))
-        sample = None
-        if fr[_INDEX] >= 0:
-            sample = nav.StarSample(int(fr[_INDEX]), int(fr[_TICK]), pose_from_port(fr[_ATT])[0])
+        k = int(round(context.get_time() / self._cfg.dt))
+        T, R_BE, p_BE = self._fast.joint_terms(u[self._q])
         x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
-        nav.step(x, cfg, k, u[at["gyro"]], sample, self._R_WT,
-                 wrench=None if self._wrench is None else u[self._wrench])
-        terms = self._terms(q)
-        e, c = nav.current_estimate(x, cfg, terms, qdot)
-        y, s = discrete_state.get_mutable_vector(self._est).get_mutable_value(), self._y
-        y[s["q"]], y[s["qdot"]] = q, qdot
-        y[s["ee_pose"]], y[s["ee_twist"]] = pose_to_port(e.R_TE, e.p_TE), e.nu_e
-        y[s["h"]], y[s["v_n"]], y[s["ready"]] = e.h, e.v_n, 1.0
-        y[s["base_pose"]], y[s["base_twist"]] = pose_to_port(e.R_TB, e.p_TB), e.nu_b
-        y[s["attitude_innovation"]], y[s["attitude_innovation_std"]] = c["innovation"], c["innovation_std"]
-        y[s["attitude_std"]], y[s["gyro_bias"]] = np.sqrt(np.diag(c["cov"])[:3]), c["bias"]
+        y = discrete_state.get_mutable_vector(self._est).get_mutable_value()
+        status, j = compiled.tick(x, self._at, k, u, T, R_BE, p_BE, self._R_WT, self._kernel_cfg, y)
+        compiled.raise_for(status, j, k, self._cfg)
 
 
 class BaseNavigation(Diagram):
