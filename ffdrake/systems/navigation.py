@@ -130,8 +130,7 @@ class _NavigationLeaf(LeafSystem):
         u = self._u.Eval(context)
         k = int(round(context.get_time() / self._cfg.dt))
         T, R_BE, p_BE = self._fast.joint_terms(u[self._q])
-        x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
-        y = discrete_state.get_mutable_vector(self._est).get_mutable_value()
+        x, y = discrete_state.get_mutable_value(self._filter), discrete_state.get_mutable_value(self._est)
         status, j = compiled.tick(x, self._at, k, u, T, R_BE, p_BE, self._R_WT, self._kernel_cfg, y)
         compiled.raise_for(status, j, k, self._cfg)
 
