@@ -34,6 +34,9 @@ p_TB (h_angular = R_TB h_b,angular + p_TB x P), its error follows c's: dh_angula
 Conventions: R_TB, P, c, p_TB in T (T a fixed inertial frame, X_WT given); the base twist [v_b; w_b] in B (the
 paper's order); the EE twist [v_e; w_e] in E; the base wrench F_b = [force; torque about Bo] in B; Drake's robot
 state [quat_WB (w, x, y, z); p_WB; q; w_WB_W; v_WBo_W; qdot] (layouts.plant_state) for the initial state.
+
+This module is the numpy reference: ffdrake.fast.navigation compiles the tick (`step`, `estimate_outputs`) on the same
+flat state (`kernel_offsets`) and settings (`kernel_settings`), and the Drake system runs the compiled one.
 """
 
 from __future__ import annotations
