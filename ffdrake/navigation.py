@@ -50,10 +50,12 @@ import numpy as np
 from ffdrake import layouts
 from ffdrake.conventions import drake_to_paper_velocity, rotation_from_quaternion, skew
 from ffdrake.errors import FfdrakeError
+from ffdrake.fast import navigation as compiled
 from ffdrake.fast.rotations import rotation_from_rotation_vector
 from ffdrake.observer import JointTerms, log_so3
 
 NX = 6  # the error state [dtheta (in B); db (in B)]
+assert compiled.NX == NX
 STD_FLOOR = 1e-9  # rad: the least star-tracker noise assumed (S stays invertible)
 _I3, _I6 = np.eye(3), np.eye(NX)
 _I3.flags.writeable = _I6.flags.writeable = False
@@ -264,27 +266,26 @@ def state_size(history: int) -> int:
 
 @functools.lru_cache(maxsize=16)
 def kernel_offsets(history: int) -> tuple[np.ndarray, np.ndarray]:
-    """(header, slots): the first entry of each field of HEADER and SLOTS in the flat state, in their order (the
-    compiled kernels' layout, ffdrake.fast.navigation); read-only."""
+    """(header, slots): the first entry of each field of the compiled kernels' HEADER and SLOTS
+    (ffdrake.fast.navigation) in the flat state, in their order; read-only."""
     head, slots, _ = _layout(history)
-    out = tuple(np.array([a for _, a, _, _ in fields], dtype=np.int64) for fields in (head, slots))
+    first = [{name: a for name, a, _, _ in fields} for fields in (head, slots)]
+    out = tuple(np.array([at[name] for name in names], dtype=np.int64)
+                for at, names in zip(first, (compiled.HEADER, compiled.SLOTS)))
     for a in out:
         a.flags.writeable = False
     return out
 
 
-# The entries of the compiled kernels' settings array (kernel_settings packs it): dt, the mass, the star tracker's
-# noise variance (at least STD_FLOOR^2) and the distinct entries of process_noise's Q (its blocks are multiples of
-# the identity).
-SETTINGS = ("dt", "mass", "star_variance", "q_attitude", "q_cross", "q_bias")
-
-
 @functools.lru_cache(maxsize=64)
 def kernel_settings(cfg: Settings) -> np.ndarray:
-    """The settings array of the compiled kernels (SETTINGS, in its order); read-only."""
+    """The settings array of the compiled kernels (ffdrake.fast.navigation.SETTINGS, in its order): dt, the mass,
+    the star tracker's noise variance (at least STD_FLOOR^2, as attitude_update takes it) and Q's entries
+    (process_noise); read-only."""
     Q = process_noise(cfg)
-    a = np.array([cfg.dt, cfg.mass, max(cfg.star_std, STD_FLOOR) ** 2, Q[0, 0], Q[0, 3], Q[3, 3]], dtype=float)
-    assert a.size == len(SETTINGS)
+    values = {"dt": cfg.dt, "mass": cfg.mass, "star_variance": max(cfg.star_std, STD_FLOOR) ** 2,
+              "q_attitude": Q[0, 0], "q_cross": Q[0, 3], "q_bias": Q[3, 3]}
+    a = np.array([values[name] for name in compiled.SETTINGS], dtype=float)
     a.flags.writeable = False
     return a
 
@@ -381,3 +382,57 @@ def current_estimate(x: np.ndarray, cfg: Settings, terms: JointTerms, qdot: np.n
     """(Estimate, current(x)) at the state's last tick, with the joints' terms and qdot of that tick."""
     c = current(x, cfg)
     return estimate_outputs(c["R_TB"], c["momentum"], c["com"], c["gyro"] - c["bias"], terms, qdot, cfg.mass), c
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The compiled tick (ffdrake.fast.navigation) on the same state: what the Drake system runs.
+
+
+def tick_offsets(cfg: Settings, inputs: layouts.Layout, outputs: layouts.Layout) -> np.ndarray:
+    """ffdrake.fast.navigation.tick's `at` for the navigation's packed input and output layouts
+    (layouts.navigation_inputs, with or without the wrench, and layouts.navigation_outputs); read-only."""
+    a = np.concatenate([[cfg.history, cfg.n], *kernel_offsets(cfg.history), compiled.input_offsets(inputs),
+                        compiled.output_offsets(outputs)]).astype(np.int64)
+    a.flags.writeable = False
+    return a
+
+
+def check_status(status: int, tick: int, k: int, cfg: Settings) -> None:
+    """Raise as `step` does for the compiled tick's status at tick k (nothing for DONE): NavigationHistoryTooShort
+    for a sample older than the history (`tick`: the sample's)."""
+    if status == compiled.SAMPLE_TOO_OLD:
+        raise NavigationHistoryTooShort.sample_too_old(tick, k, cfg.history)
+    if status == compiled.SINGULAR_S:
+        raise np.linalg.LinAlgError(f"navigation: a singular innovation covariance at tick {k}.")
+
+
+def compiled_step(x: np.ndarray, cfg: Settings, k: int, gyro: np.ndarray, sample: StarSample | None,
+                  R_WT: np.ndarray, *, wrench: np.ndarray | None = None) -> None:
+    """`step` compiled (ffdrake.fast.navigation.advance): tick k of the filter in place on its state x, with the gyro
+    sample (in B) and the base wrench F_b in B at Bo (None = 0). Raises NavigationHistoryTooShort."""
+    ho, so = kernel_offsets(cfg.history)
+    if sample is None:
+        index, tick, R_meas = -1, -1, _NO_R
+    else:
+        index, tick, R_meas = sample.index, sample.tick, R_WT.T @ sample.R_WB
+    status, j = compiled.advance(x, ho, so, cfg.history, k, _f(gyro), _NO_WRENCH if wrench is None else _f(wrench),
+                                 index, tick, _f(R_meas), kernel_settings(cfg))
+    check_status(status, j, k, cfg)
+
+
+def compiled_outputs(x: np.ndarray, cfg: Settings, T: np.ndarray, R_BE: np.ndarray, p_BE: np.ndarray,
+                     q: np.ndarray, qdot: np.ndarray, y: np.ndarray, offsets: np.ndarray) -> None:
+    """y <- `current_estimate`'s outputs at the state's last tick, compiled (ffdrake.fast.navigation.outputs, at
+    `offsets`, ffdrake.fast.navigation.output_offsets of layouts.navigation_outputs), with the joints' terms of that
+    tick as FastModel.joint_terms gives them (T = [J; H_top; N], R_BE, p_BE) and q, qdot. Poses as layouts.POSE."""
+    ho, so = kernel_offsets(cfg.history)
+    compiled.outputs(x, ho, so, cfg.history, cfg.n, _f(q), _f(qdot), _f(T), _f(R_BE), _f(p_BE), kernel_settings(cfg),
+                     y, offsets)
+
+
+_NO_R, _NO_WRENCH = np.eye(3), np.zeros(6)
+
+
+def _f(a: np.ndarray) -> np.ndarray:
+    """a as a C-contiguous, writable float array (one numba signature for every caller)."""
+    return a if a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64 else np.array(a, dtype=float)

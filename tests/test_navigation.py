@@ -271,7 +271,7 @@ def test_refusals():
         nav.Settings(n=7, r=1, dt=5e-4, history=1, mass=1.0, star_std=0.0, gyro_std=0.0)
     cfg = settings(model, 0)  # history 4
     x0 = paper_state_to_vector(st.x0)
-    for step in (nav.step, fast_nav.step):  # the numpy reference and the compiled tick
+    for step in (nav.step, nav.compiled_step):  # the numpy reference and the compiled tick
         x = nav.initial_vector(cfg, *nav.initial_state(x0, np.eye(3), np.zeros(3), fast_joint_terms(FastModel(
             model))(st.x0.q), cfg))
         for k in range(10):
@@ -297,12 +297,14 @@ def _reference_outputs(e: nav.Estimate, c: dict, q: np.ndarray, qdot: np.ndarray
 
 
 def test_compiled_tick_agrees_with_the_numpy_reference():
-    """ffdrake.fast.navigation's kernels (step, write_outputs) and BaseNavigation's filter block (its compiled
-    `tick` on the packed input) against ffdrake.navigation's numpy step and current_estimate, over 1200 ticks of
-    moving joints, a varying base wrench, star-tracker samples every 100 ticks arriving 30 ticks late (history 32),
-    gyro and bias noise, initial errors and a rotated T: every field of the filter's state and of the outputs agrees
-    at every tick to 1e-12 of the field's largest entry (the same operations in another order: round-off, ~1e-15 a
-    tick, and the filter is stable)."""
+    """ffdrake.fast.navigation's kernels (navigation.compiled_step and compiled_outputs) and BaseNavigation's
+    filter block (its compiled `tick` on the packed input) against ffdrake.navigation's numpy step and
+    current_estimate, over 1200 ticks of moving joints, a varying base wrench, star-tracker samples every 100 ticks
+    arriving 30 ticks late (history 32), gyro and bias noise, initial errors and a rotated T: every field of the
+    filter's state and of the outputs agrees at every tick to 1e-12 of the field's largest entry (the same
+    operations in another order: round-off, ~1e-15 a tick, the filter being stable; the largest, ~4e-13, is the
+    bias of the filter block, a small quantity fed by the innovation's round-off: R_WT^T R_WB is formed in the
+    kernel, in numpy by the reference)."""
     s, st = sec7()
     model = st.plant_model
     n, dt, L, every, K = model.n, 1.0 / RATE, 30, 100, 1200
@@ -331,8 +333,8 @@ def test_compiled_tick_agrees_with_the_numpy_reference():
         sample = None if j < 0 else nav.StarSample(j // every, j // every * every, R_WT @ meas[j // every * every])
         nav.step(x_ref, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
         e, c = nav.current_estimate(x_ref, cfg, fast_joint_terms(fast)(q), qdot)
-        fast_nav.step(x_fast, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
-        fast_nav.write_outputs(x_fast, cfg, *fast.joint_terms(q), q, qdot, y_fast, offsets)
+        nav.compiled_step(x_fast, cfg, k, gyro[k], sample, R_WT, wrench=F_b)
+        nav.compiled_outputs(x_fast, cfg, *fast.joint_terms(q), q, qdot, y_fast, offsets)
         frame = -np.ones(layouts.STAR_FRAME.size)
         if sample is not None:
             frame[:2], frame[2:2 + layouts.POSE.size] = (sample.index, sample.tick), pose_to_port(sample.R_WB,

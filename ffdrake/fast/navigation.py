@@ -1,18 +1,20 @@
 """The servicer's navigation tick (ffdrake.navigation) and its sensors' measurements as numba kernels.
 
 `advance` is one control tick of the filter on its flat state (ffdrake.navigation's layout, passed as data: the
-offsets of ffdrake.navigation.HEADER and SLOTS, in their order, `kernel_offsets`): store the gyro sample and the
-base wrench, propagate from the tick before (the first tick starts from the initial state), and at a new star-tracker
-sample correct the attitude and bias at its tick and re-propagate the history to now. `outputs` writes what the
-controllers read (and what is logged) from the state at the tick, in the order OUTPUTS. `propagate_slots` and
-`correct_slot` are their parts, on the (history, ...) views of ffdrake.navigation.state_views. `tick` is the Drake
-system's whole update: it reads the packed input (layouts.navigation_inputs), advances and writes the packed output.
-The arithmetic is that of the numpy reference in ffdrake.navigation (`rotation_increment`, `propagate_attitude`,
-`propagate_linear`, `attitude_update`, `estimate_outputs`; its `step` is the reference of `step` here), which
-tests/test_navigation.py compares them against. `gyro_rate` and `attitude_sample` are the Gyro's and the star
-tracker's measurements (ffdrake.systems.navigation) on Drake's plant state.
+offsets of the fields HEADER and SLOTS name, in that order, ffdrake.navigation.kernel_offsets): store the gyro
+sample and the base wrench, propagate from the tick before (the first tick starts from the initial state), and at a
+new star-tracker sample correct the attitude and bias at its tick and re-propagate the history to now. `outputs`
+writes what the controllers read (and what is logged) from the state at the tick, in the order OUTPUTS.
+`propagate_slots` and `correct_slot` are their parts, on the (history, ...) views of ffdrake.navigation.state_views.
+`tick` is the Drake system's whole update: it reads the packed input (layouts.navigation_inputs), advances and writes
+the packed output. The arithmetic is that of the numpy reference in ffdrake.navigation (`rotation_increment`,
+`propagate_attitude`, `propagate_linear`, `attitude_update`, `estimate_outputs`; its `step` is the reference of
+`advance`), which tests/test_navigation.py compares them against; ffdrake.navigation's `compiled_step` and
+`compiled_outputs` call them (this module sits below it: it imports no ffdrake.navigation). `gyro_rate` and
+`attitude_sample` are the Gyro's and the star tracker's measurements (ffdrake.systems.navigation) on Drake's plant
+state.
 
-Settings arrive as one float array (ffdrake.navigation.SETTINGS, packed by kernel_settings): dt, the mass, the star
+Settings arrive as one float array (SETTINGS, packed by ffdrake.navigation.kernel_settings): dt, the mass, the star
 tracker's noise variance and the process noise's entries. The joints' terms as FastModel.joint_terms gives them:
 T' = [J; H_top; N] ((6+n) x (6+n)), R_BE, p_BE.
 Conventions as ffdrake.navigation: R_TB, P, c, p_TB and h in T, the error state [dtheta (B); db (B)], the base twist
@@ -26,13 +28,19 @@ import numpy as np
 from numba import njit
 
 from ffdrake import layouts
-from ffdrake import navigation as nav
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.observer import log_so3
 from ffdrake.fast.rotations import rotation_from_quaternion, rotation_from_rotation_vector
 
-NX = nav.NX
-DT, MASS, STAR_VAR, Q_ATT, Q_CROSS, Q_BIAS = (nav.SETTINGS.index(name) for name in nav.SETTINGS)
+NX = 6  # the error state [dtheta; db] (ffdrake.navigation.NX)
+# The fields of the filter's state whose offsets the kernels take, in their order (shapes: ffdrake.navigation's
+# HEADER and SLOTS).
+HEADER = ("tick", "ready", "frame", "innovation", "innovation_std", "R0", "momentum0", "com0", "cov0")
+SLOTS = ("tick", "gyro", "wrench", "R", "bias", "cov", "momentum", "com")
+# The entries of the settings array: dt [s], the mass [kg], the star tracker's noise variance [rad^2] and the
+# distinct entries of ffdrake.navigation.process_noise's Q (its 3x3 blocks are multiples of the identity).
+SETTINGS = ("dt", "mass", "star_variance", "q_attitude", "q_cross", "q_bias")
+DT, MASS, STAR_VAR, Q_ATT, Q_CROSS, Q_BIAS = range(len(SETTINGS))
 # The outputs `outputs` writes, by their offsets in the navigation's output vector (layouts.navigation_outputs).
 OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "base_twist", "attitude_innovation",
            "attitude_innovation_std", "attitude_std", "gyro_bias")
@@ -45,8 +53,7 @@ DONE, SAMPLE_TOO_OLD, SINGULAR_S = range(3)
 
 @njit(cache=True)
 def _views(x, ho, so, K):
-    """The header's and the slots' views of the flat state x (offsets ho, so in the order of
-    ffdrake.navigation.HEADER, SLOTS)."""
+    """The header's and the slots' views of the flat state x (offsets ho, so in the order HEADER, SLOTS)."""
     head = (x[ho[0]:ho[0] + 1], x[ho[1]:ho[1] + 1], x[ho[2]:ho[2] + 1], x[ho[3]:ho[3] + 3], x[ho[4]:ho[4] + 3],
             x[ho[5]:ho[5] + 9].reshape((3, 3)), x[ho[6]:ho[6] + 3], x[ho[7]:ho[7] + 3],
             x[ho[8]:ho[8] + NX * NX].reshape((NX, NX)))
@@ -266,9 +273,10 @@ def outputs(x, ho, so, K, n, q, qdot, T, R_BE, p_BE, cfg, y, yo):
 def tick(x, at, k, u, T, R_BE, p_BE, R_WT, cfg, y):
     """The navigation's update at tick k (ffdrake.systems.navigation): from the packed input u, `advance` (the star
     sample's R_TB = R_WT^T R_WB) and `outputs` into the packed output y. `at` (tick_offsets): [K, n, the state's
-    header and slot offsets, u's offsets of INPUTS, y's of OUTPUTS]. Returns advance's (status, tick)."""
+    header and slot offsets, u's offsets of INPUTS, y's of OUTPUTS] (ffdrake.navigation.tick_offsets). Returns
+    advance's (status, tick)."""
     K, n = at[0], at[1]
-    nh, ns = len(nav.HEADER), len(nav.SLOTS)
+    nh, ns = len(HEADER), len(SLOTS)
     ho, so = at[2:2 + nh], at[2 + nh:2 + nh + ns]
     ui = at[2 + nh + ns:2 + nh + ns + len(INPUTS)]
     yo = at[2 + nh + ns + len(INPUTS):]
@@ -317,67 +325,23 @@ def attitude_sample(x, at, std, e, y):
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Python entry points.
+# Where the kernels read and write.
 
 
-def tick_offsets(cfg: nav.Settings, inputs: layouts.Layout, outputs_layout: layouts.Layout) -> np.ndarray:
-    """`tick`'s `at` for the navigation's packed input and output layouts (layouts.navigation_inputs, with or
-    without the wrench, and layouts.navigation_outputs); read-only."""
-    frame = inputs.start("star_frame")
+def input_offsets(layout: layouts.Layout) -> np.ndarray:
+    """The offsets in the navigation's packed input (layouts.navigation_inputs, with or without the wrench) of
+    INPUTS, in their order (-1: no wrench)."""
+    frame = layout.start("star_frame")
     first = {"star_index": frame + layouts.STAR_FRAME.start("index"),
              "star_tick": frame + layouts.STAR_FRAME.start("tick"),
              "star_rotation": frame + layouts.STAR_FRAME.start("ee_pose") + layouts.POSE.start("rotation")}
-    ui = [first[name] if name in first else inputs.start(name) if name in inputs.names else -1 for name in INPUTS]
-    a = np.concatenate([[cfg.history, cfg.n], *nav.kernel_offsets(cfg.history), ui, output_offsets(outputs_layout)])
-    a = a.astype(np.int64)
-    a.flags.writeable = False
-    return a
-
-
-def step(x: np.ndarray, cfg: nav.Settings, k: int, gyro: np.ndarray, sample: nav.StarSample | None,
-         R_WT: np.ndarray, *, wrench: np.ndarray | None = None) -> None:
-    """ffdrake.navigation.step compiled (`advance`): tick k of the filter in place on its state x, with the gyro
-    sample (in B) and the base wrench F_b in B at Bo (None = 0). Raises NavigationHistoryTooShort."""
-    ho, so = nav.kernel_offsets(cfg.history)
-    if sample is None:
-        index, tick_, R_meas = -1, -1, _NO_R
-    else:
-        index, tick_, R_meas = sample.index, sample.tick, R_WT.T @ sample.R_WB
-    F_b = _NO_WRENCH if wrench is None else wrench
-    status, j = advance(x, ho, so, cfg.history, k, _f(gyro), _f(F_b), index, tick_, _f(R_meas),
-                        nav.kernel_settings(cfg))
-    raise_for(status, j, k, cfg)
-
-
-def raise_for(status: int, j: int, k: int, cfg: nav.Settings) -> None:
-    """Raise as ffdrake.navigation.step does for advance's status at tick k (nothing for DONE)."""
-    if status == SAMPLE_TOO_OLD:
-        raise nav.NavigationHistoryTooShort.sample_too_old(j, k, cfg.history)
-    if status == SINGULAR_S:
-        raise np.linalg.LinAlgError(f"navigation: a singular innovation covariance at tick {k}.")
+    return np.array([first[name] if name in first else layout.start(name) if name in layout.names else -1
+                     for name in INPUTS], dtype=np.int64)
 
 
 def output_offsets(layout: layouts.Layout) -> np.ndarray:
     """The offsets in the navigation's output vector (layouts.navigation_outputs) of the fields `outputs` writes,
-    in the kernels' order; read-only."""
+    in the kernels' order (OUTPUTS); read-only."""
     a = layout.starts(*OUTPUTS)
     a.flags.writeable = False
     return a
-
-
-def write_outputs(x: np.ndarray, cfg: nav.Settings, T: np.ndarray, R_BE: np.ndarray, p_BE: np.ndarray,
-                  q: np.ndarray, qdot: np.ndarray, y: np.ndarray, offsets: np.ndarray) -> None:
-    """y <- the estimate at the state's last tick (`outputs`), with the joints' terms of that tick as
-    FastModel.joint_terms gives them (T = [J; H_top; N], R_BE, p_BE) and the joints q, qdot. Poses as
-    layouts.POSE."""
-    ho, so = nav.kernel_offsets(cfg.history)
-    outputs(x, ho, so, cfg.history, cfg.n, _f(q), _f(qdot), _f(T), _f(R_BE), _f(p_BE), nav.kernel_settings(cfg), y,
-            offsets)
-
-
-_NO_R, _NO_WRENCH = np.eye(3), np.zeros(6)
-
-
-def _f(a: np.ndarray) -> np.ndarray:
-    """a as a C-contiguous, writable float array (one numba signature for every caller)."""
-    return a if a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64 else np.array(a, dtype=float)

@@ -115,7 +115,7 @@ class _NavigationLeaf(LeafSystem):
         self._in, self._out = layouts.navigation_inputs(n, wrench=wrench), layouts.navigation_outputs(n, r)
         self._u = self.DeclareVectorInputPort("u", self._in.size)
         self._q = self._in.slice("q")
-        self._at = compiled.tick_offsets(settings, self._in, self._out)
+        self._at = nav.tick_offsets(settings, self._in, self._out)
         x0 = np.asarray(x0, dtype=float)
         q0 = x0[layouts.plant_state(n).slice("q")]
         x = nav.initial_vector(settings, *nav.initial_state(x0, self._R_WT, X_WT.translation(),
@@ -132,7 +132,7 @@ class _NavigationLeaf(LeafSystem):
         T, R_BE, p_BE = self._fast.joint_terms(u[self._q])
         x, y = discrete_state.get_mutable_value(self._filter), discrete_state.get_mutable_value(self._est)
         status, j = compiled.tick(x, self._at, k, u, T, R_BE, p_BE, self._R_WT, self._kernel_cfg, y)
-        compiled.raise_for(status, j, k, self._cfg)
+        nav.check_status(status, j, k, self._cfg)
 
 
 class BaseNavigation(Diagram):
