@@ -83,6 +83,17 @@ class Settings:
 class HistoryTooShort(FfdrakeError):
     """A frame refers to a tick the filter's history no longer holds (a latency longer than the history)."""
 
+    @classmethod
+    def frame_too_old(cls, frame_tick: int, k: int, K: int) -> HistoryTooShort:
+        return cls(f"target filter: the frame of tick {frame_tick} arrived at tick {k}, beyond the history of {K} "
+                   "ticks; give Settings.history of at least the latency (in ticks) + 2.")
+
+    @classmethod
+    def tick_missing(cls, j: int, held: float) -> HistoryTooShort:
+        """Tick j is not in the history: its slot holds tick `held`."""
+        return cls(f"target filter: tick {j} is not in the history (its slot holds tick {held:g}); step the filter "
+                   "at every control tick.")
+
 
 # ---------------------------------------------------------------------------------------------------------------
 # The model: one step of the mean, the error dynamics, the covariance over an interval.
@@ -325,7 +336,8 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
     """Tick k of the filter, in place on its state x: propagate the mean from tick k-1 (`mean_step`), and if
     `frame` is new (its index above the last one used) initialise from it or correct the mean at the frame's tick
     (the covariance propagated there from the last frame's) and re-propagate the ring buffer to k. A tick already
-    done is left as it is. Raises HistoryTooShort if the frame's tick (or tick k-1) is no longer in the history."""
+    done is left as it is. Raises HistoryTooShort if the frame's tick (or tick k-1) is no longer in the history.
+    The numpy reference of ffdrake.fast.target_filter.step."""
     K = cfg.history
     head, sl = state_views(x, K)
     if k == head["tick"][0]:
@@ -338,8 +350,7 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
         return
     s = frame.tick % K
     if not k - K < frame.tick <= k or (ready and sl[s, _TICK][0] != frame.tick):
-        raise HistoryTooShort(f"target filter: the frame of tick {frame.tick} arrived at tick {k}, beyond the "
-                              f"history of {K} ticks; give Settings.history of at least the latency (in ticks) + 2.")
+        raise HistoryTooShort.frame_too_old(frame.tick, k, K)
     if ready:
         R, w, p, v = _read(sl[s])
         P = propagate_covariance(m, head["anchor_w"], head["P"].reshape(NX, NX),
@@ -347,14 +358,28 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
         y, H = frame_residual(m.body, R, p, frame.R_WG, frame.p_WG)
         R, w, p, v, P, S = update(R, w, p, v, P, y, H, measurement_noise(cfg))
         head["innovation"][:], head["innovation_std"][:] = y, np.sqrt(np.diag(S))
+        _anchor(x, cfg, m, frame, R, w, p, v, P)
     else:
-        R, w, p, v, P = initial_state(m.body, cfg, frame.R_WG, frame.p_WG)
-        head["innovation"][:] = head["innovation_std"][:] = 0.0
-        head["ready"][0] = 1.0
-    _write(m, sl[s], frame.tick, R, w, p, v)
+        initialise(x, cfg, m, frame)
+    _propagate_ticks(sl, cfg, m, frame.tick + 1, k)
+
+
+def initialise(x: np.ndarray, cfg: Settings, m: Model, frame: Frame) -> None:
+    """The state x <- the filter initialised from its first frame (`initial_state`) at the frame's tick: ready, no
+    innovation. The ticks after the frame's are not propagated."""
+    head, _ = state_views(x, cfg.history)
+    head["innovation"][:] = head["innovation_std"][:] = 0.0
+    head["ready"][0] = 1.0
+    _anchor(x, cfg, m, frame, *initial_state(m.body, cfg, frame.R_WG, frame.p_WG))
+
+
+def _anchor(x: np.ndarray, cfg: Settings, m: Model, frame: Frame, R: np.ndarray, w: np.ndarray, p: np.ndarray,
+            v: np.ndarray, P: np.ndarray) -> None:
+    """The slot of the frame's tick <- (R_WB, w_B, p_cm, v_cm), the anchor <- that tick, w_B and P; the frame used."""
+    head, sl = state_views(x, cfg.history)
+    _write(m, sl[frame.tick % cfg.history], frame.tick, R, w, p, v)
     head["anchor_tick"][0], head["anchor_w"][:], head["P"][:] = frame.tick, w, P.ravel()
     head["frame"][0] = frame.index
-    _propagate_ticks(sl, cfg, m, frame.tick + 1, k)
 
 
 def _propagate_ticks(sl: np.ndarray, cfg: Settings, m: Model, j0: int, j1: int) -> None:
@@ -362,8 +387,7 @@ def _propagate_ticks(sl: np.ndarray, cfg: Settings, m: Model, j0: int, j1: int) 
     K, dt = cfg.history, cfg.dt
     a = sl[(j0 - 1) % K]
     if a[_TICK][0] != j0 - 1:
-        raise HistoryTooShort(f"target filter: tick {j0 - 1} is not in the history (its slot holds tick "
-                              f"{a[_TICK][0]:g}); step the filter at every control tick.")
+        raise HistoryTooShort.tick_missing(j0 - 1, a[_TICK][0])
     R, w, wd = tuple(a[_R].tolist()), tuple(a[_W].tolist()), tuple(a[_WD].tolist())
     p, v = a[_P].tolist(), a[_V].tolist()
     for j in range(j0, j1 + 1):

@@ -1,6 +1,7 @@
 """The target filter (ffdrake.target_filter, systems.target_filter): against the torque-free truth (target.propagate,
-DOP853) with exact and with noisy late frames, its consistency over seeds (mean error and NEES), and the Drake
-system against the numpy reference, late frames against frames without latency."""
+DOP853) with exact and with noisy late frames, its consistency over seeds (mean error and NEES), the compiled tick
+(ffdrake.fast.target_filter) and the Drake system against the numpy reference, late frames against frames without
+latency."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from scipy.linalg import expm
 
 from ffdrake import layouts
 from ffdrake import target_filter as tf
+from ffdrake.fast import target_filter as fast_tf
 from ffdrake.conventions import rotation_from_quaternion, rotation_from_rotation_vector
 from ffdrake.models import target_path
 from ffdrake.observer import log_so3
@@ -255,6 +257,91 @@ def test_consistent_over_seeds(body):
 
     lo, hi = chi2.ppf([0.025, 0.975], 12 * seeds) / seeds
     assert lo < np.mean(nees) < hi, (lo, np.mean(nees), hi)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The compiled tick against the numpy reference.
+
+
+def _fields(x, y, cfg):
+    """{name: values} of the filter's state x (header fields, slot fields over the whole ring buffer) and of its
+    outputs y (layouts.TARGET_FILTER_OUTPUTS)."""
+    head, sl = tf.state_views(x, cfg.history)
+    out = {f"header {name}": v for name, v in head.items()}
+    out.update({f"slot {name}": sl[:, k] for name, k in tf.SLOT.slices.items()})
+    outputs = layouts.TARGET_FILTER_OUTPUTS.unpack(y)
+    out.update({f"output {name}": v for name, v in outputs.items() if name != "estimate"})
+    out.update({f"estimate {name}": v for name, v in layouts.TARGET_ESTIMATE.unpack(outputs["estimate"]).items()})
+    return out
+
+
+def test_compiled_tick_is_the_reference(body):
+    """1 s at 2 kHz, 30 Hz frames late by 40 to 100 ticks at random (arriving in order, so that some arrive
+    together and the older is skipped), none for 0.2 s (that covariance propagation in 5 pieces), process noise on,
+    now and then a tick stepped twice: at every tick the compiled filter's state and outputs equal the numpy
+    reference's, each field to 1e-12 of its largest entry (round-off of the same arithmetic in another order: the
+    matrix products, the LU solve instead of LAPACK's, the SVD), the innovations to 1e-12 absolute (differences of
+    positions of ~1 m and of rotations, whose round-off they carry). Slot ticks, the frame used and ready exactly."""
+    dt, ticks = 1 / CONTROL_HZ, 2000
+    shots = [k for k in frame_ticks(ticks) if not 800 <= k < 1200]
+    X = truth_at(body, shots, dt)
+    rng = np.random.default_rng(7)
+    frames, arrive, a = [], [], 0
+    for j, k in enumerate(shots):
+        a = max(a, k + int(rng.integers(40, LATENCY + 1)))
+        arrive.append(a)
+        frames.append(tf.Frame(j, k, *measured(body, X[j], rng)))
+    _, w0, _, _ = body_state(body, X[0])
+    cfg = settings(dt, LATENCY, w_prior=tuple(w0 + np.deg2rad(0.5)), w_prior_std=np.deg2rad(1.0), v_prior_std=0.05,
+                   angular_acceleration_noise=1e-4, com_acceleration_noise=1e-4)
+    m, d = tf.model(body), fast_tf.kernel_data(cfg, body)
+    xr, xc = tf.initial_vector(cfg.history), tf.initial_vector(cfg.history)
+    yr, yc = np.zeros(layouts.TARGET_FILTER_OUTPUTS.size), np.zeros(layouts.TARGET_FILTER_OUTPUTS.size)
+    out = layouts.TARGET_FILTER_OUTPUTS.unpack(yr)
+    exact = ("header tick", "header ready", "header frame", "header anchor_tick", "slot tick", "output ready")
+    absolute = ("header innovation", "estimate innovation")
+    worst, j, compared = {}, -1, 0
+    for k in range(ticks):
+        while j + 1 < len(frames) and arrive[j + 1] <= k:
+            j += 1
+        frame = frames[j] if j >= 0 else None
+        for _ in range(2 if k % 97 == 0 else 1):
+            tf.step(xr, cfg, m, k, frame)
+            fast_tf.step(xc, cfg, m, d, k, frame)
+        if not tf.current(xr, cfg)["ready"]:
+            continue
+        tf.write_outputs(xr, cfg, body, out)
+        fast_tf.write_outputs(xc, d, yc)
+        compared += 1
+        got = _fields(xc, yc, cfg)
+        for name, r in _fields(xr, yr, cfg).items():
+            e = np.abs(got[name] - r).max()
+            if name in exact:
+                assert e == 0.0, (k, name)
+                continue
+            scale = 1.0 if name in absolute else max(np.abs(r).max(), 1e-300)  # 0 only where both are
+            worst[name] = max(worst.get(name, 0.0), e / scale)
+    assert frames[-1].index == xr[tf.HEADER.start("frame")] and compared > ticks - 2 * LATENCY
+    assert max(worst.values()) < 1e-12, worst
+
+
+def test_compiled_tick_raises_as_the_reference(body):
+    """A frame older than the history and a tick left out raise HistoryTooShort in both, with the same message."""
+    cfg = settings(1 / CONTROL_HZ, 10)
+    x0 = initial_target_state(body)
+    R_WG, p_WG = measured(body, x0)
+    first, late = tf.Frame(0, 5, R_WG, p_WG), tf.Frame(1, 10, R_WG, p_WG)
+    m, d = tf.model(body), fast_tf.kernel_data(cfg, body)
+    for bad in ((21, late), (22, None)):
+        messages = []
+        for step in (lambda x, k, f: tf.step(x, cfg, m, k, f), lambda x, k, f: fast_tf.step(x, cfg, m, d, k, f)):
+            x = tf.initial_vector(cfg.history)
+            for k in range(20):
+                step(x, k, first if k >= 8 else None)
+            with pytest.raises(tf.HistoryTooShort) as info:
+                step(x, *bad)
+            messages.append(str(info.value))
+        assert messages[0] == messages[1]
 
 
 # ---------------------------------------------------------------------------------------------------------------
