@@ -141,22 +141,14 @@ def mean_step(m: Model, R: tuple[float, ...], w: Vec, wd: Vec, h: float) -> tupl
     """(R_WB (row-major), w_B, w_B') after h [s] of torque-free rotation from (R, w, wd = w_B'): RK4 for w_B
     (`rate_step`), and R_WB <- R_WB exp([phi]^) with the fourth-order Magnus rotation vector (Simpson's rule and the
     commutator term) phi = h/6 (w0 + 4 w_m + w1) + h^2/12 w0 x w1, w_m = (w0 + w1)/2 + h/8 (w0' - w1') (cubic
-    Hermite); exp by Rodrigues' formula (coefficients by their series below 1e-4 rad)."""
+    Hermite); exp by Rodrigues' formula (conventions.rotation_from_rotation_vector)."""
     v = rate_step(m, w, wd, h)
     vd = euler_rate(m, *v)
     c, e = h / 6.0, h * h / 12.0
     phi = [c * (w[i] + 4.0 * (0.5 * (w[i] + v[i]) + 0.125 * h * (wd[i] - vd[i])) + v[i]) for i in range(3)]
     x, y, z = (phi[0] + e * (w[1] * v[2] - w[2] * v[1]), phi[1] + e * (w[2] * v[0] - w[0] * v[2]),
                phi[2] + e * (w[0] * v[1] - w[1] * v[0]))
-    t2 = x * x + y * y + z * z
-    if t2 < 1e-8:
-        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-    E = (1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y,
-         b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x,
-         b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y))
+    E = rotation_from_rotation_vector(np.array((x, y, z))).ravel().tolist()
     R1 = tuple(R[3 * i] * E[j] + R[3 * i + 1] * E[3 + j] + R[3 * i + 2] * E[6 + j] for i in range(3) for j in range(3))
     return R1, v, vd
 

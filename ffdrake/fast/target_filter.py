@@ -5,7 +5,8 @@ mean propagated from the tick before, and at a new camera frame the mean at the 
 covariance propagated there from the last frame's) and the ring buffer re-propagated to now. `outputs` writes the
 system's outputs (layouts.TARGET_FILTER_OUTPUTS) from the mean at the state's last tick; `tick` is both in one call
 on the system's state [outputs; filter state] (one array: each array argument costs numba's dispatch).
-`propagate_slots`, `propagate_covariance` and `correct` are their parts. The arithmetic is that of the numpy
+`propagate_slots`, `propagate_covariance` and `correct` are their parts (`joseph_update`: the EKF update of a
+covariance, of any measurement). The arithmetic is that of the numpy
 reference in ffdrake.target_filter (`mean_step`, `propagate_covariance`, `frame_residual`, `update`,
 `target_state`, `write_estimate`; its `step` is the reference of `step` here), which tests/test_target_filter.py
 compares them against; only the initialisation from the first frame (once a run) stays in numpy. G's motion is
@@ -13,8 +14,9 @@ fast.tracking's `grasp_motion` at the estimated target state, as the target-stat
 
 The kernels read a frame as the camera's port vector (layouts.CAMERA_FRAME: index, tick, ee_pose = X_WG_meas as
 layouts.POSE, twist unread), and the constants from one float array (DATA, packed by `kernel_data`): the settings
-(SETTINGS), the packed TargetBody (layouts.TARGET_BODY), G's motion cache (layouts.GRASP_CACHE) and the target state
-(layouts.TARGET_STATE) the outputs are computed at. Nothing is allocated in a tick without a frame.
+(SETTINGS), the packed TargetBody (layouts.TARGET_BODY), G's motion cache (layouts.GRASP_CACHE), the target state
+(layouts.TARGET_STATE) the outputs are computed at and a mean step's rotation. Nothing is allocated in a tick without
+a frame.
 Conventions as ffdrake.target_filter: R_WB, w_B in B, p_cm and v_cm in W, the error state [dtheta; dw_B; dp_cm;
 dv_cm]; V_G = [v_G; w_G] in G (paper order); the momentum [linear; angular about Wo] in W.
 """
@@ -28,7 +30,8 @@ from ffdrake import layouts
 from ffdrake import target_filter as tf
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.observer import log_so3
-from ffdrake.fast.rotations import quaternion, rotation_from_rotation_vector
+from ffdrake.conventions import SMALL_ANGLE
+from ffdrake.fast.rotations import _rodrigues, quaternion, rotation_from_rotation_vector
 from ffdrake.fast.tracking import (B_COM, B_I, B_IINV, B_PBG, B_RBG, G_A, G_PWG, G_RWG, G_V, GRASP_SIZE,
                                    grasp_motion)
 from ffdrake.target import TargetBody
@@ -39,8 +42,8 @@ SETTINGS = ("dt", "history", "position_var", "angle_var", "angular_acceleration_
             "max_covariance_step", "mass")
 DT, HISTORY, POSITION_VAR, ANGLE_VAR, QA, QV, MAX_STEP, MASS = range(len(SETTINGS))
 DATA = layouts.Layout((("settings", len(SETTINGS)), ("body", layouts.TARGET_BODY.size),
-                       ("grasp", layouts.GRASP_CACHE.size), ("state", layouts.TARGET_STATE.size)))
-_D_BODY, _D_GRASP, _D_STATE = (DATA.start(name) for name in ("body", "grasp", "state"))
+                       ("grasp", layouts.GRASP_CACHE.size), ("state", layouts.TARGET_STATE.size), ("step", 9)))
+_D_BODY, _D_GRASP, _D_STATE, _D_STEP = (DATA.start(name) for name in ("body", "grasp", "state", "step"))
 _NB, _NS = layouts.TARGET_BODY.size, layouts.TARGET_STATE.size
 
 # The flat state: the header's entries and a slot's (ffdrake.target_filter.HEADER, SLOT).
@@ -92,48 +95,51 @@ def _euler_rate(b, w0, w1, w2):
             -(b[j + 6] * g0 + b[j + 7] * g1 + b[j + 8] * g2))
 
 
+@njit(cache=True, inline="always")
+def _axpy(w, a, k):
+    """w + a k (3-tuples)."""
+    return w[0] + a * k[0], w[1] + a * k[1], w[2] + a * k[2]
+
+
 @njit(cache=True)
 def _rate_step(b, w, wd, h):
     """w_B after h of Euler's equations from w (wd = w_B' there): one RK4 step."""
-    w0, w1, w2 = w
-    k1 = wd
-    k2 = _euler_rate(b, w0 + 0.5 * h * k1[0], w1 + 0.5 * h * k1[1], w2 + 0.5 * h * k1[2])
-    k3 = _euler_rate(b, w0 + 0.5 * h * k2[0], w1 + 0.5 * h * k2[1], w2 + 0.5 * h * k2[2])
-    k4 = _euler_rate(b, w0 + h * k3[0], w1 + h * k3[1], w2 + h * k3[2])
-    c = h / 6.0
-    return (w0 + c * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]), w1 + c * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
-            w2 + c * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]))
+    k2 = _euler_rate(b, *_axpy(w, 0.5 * h, wd))
+    k3 = _euler_rate(b, *_axpy(w, 0.5 * h, k2))
+    k4 = _euler_rate(b, *_axpy(w, h, k3))
+    s = (wd[0] + 2.0 * (k2[0] + k3[0]) + k4[0], wd[1] + 2.0 * (k2[1] + k3[1]) + k4[1],
+         wd[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+    return _axpy(w, h / 6.0, s)
+
+
+@njit(cache=True, inline="always")
+def _magnus(w, v, wd, vd, wv, h, i):
+    """Entry i of the fourth-order Magnus rotation vector of a step h from w (rate wd) to v (rate vd), wv = w x v."""
+    return (h / 6.0 * (w[i] + 4.0 * (0.5 * (w[i] + v[i]) + 0.125 * h * (wd[i] - vd[i])) + v[i])
+            + h * h / 12.0 * wv[i])
 
 
 @njit(cache=True)
-def _mean_step(b, x, o, n, h):
+def _mean_step(b, x, o, n, h, E):
     """Slot n of x <- (R_WB, w_B, w_B') of slot o after h [s] (ffdrake.target_filter.mean_step: RK4, the fourth-order
-    Magnus rotation vector, Rodrigues' formula)."""
+    Magnus rotation vector phi, R_WB exp([phi]^) by Rodrigues' formula as fast.rotations.rotation_from_rotation_vector
+    has it, into the work 3 x 3 E)."""
     w = (x[o + _SW], x[o + _SW + 1], x[o + _SW + 2])
     wd = (x[o + _SWD], x[o + _SWD + 1], x[o + _SWD + 2])
     v = _rate_step(b, w, wd, h)
     vd = _euler_rate(b, v[0], v[1], v[2])
-    c, e = h / 6.0, h * h / 12.0
-    ph0 = c * (w[0] + 4.0 * (0.5 * (w[0] + v[0]) + 0.125 * h * (wd[0] - vd[0])) + v[0])
-    ph1 = c * (w[1] + 4.0 * (0.5 * (w[1] + v[1]) + 0.125 * h * (wd[1] - vd[1])) + v[1])
-    ph2 = c * (w[2] + 4.0 * (0.5 * (w[2] + v[2]) + 0.125 * h * (wd[2] - vd[2])) + v[2])
-    px = ph0 + e * (w[1] * v[2] - w[2] * v[1])
-    py = ph1 + e * (w[2] * v[0] - w[0] * v[2])
-    pz = ph2 + e * (w[0] * v[1] - w[1] * v[0])
-    t2 = px * px + py * py + pz * pz
-    if t2 < 1e-8:
-        a, bb = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    wv = (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])  # w0 x w1
+    p0, p1, p2 = _magnus(w, v, wd, vd, wv, h, 0), _magnus(w, v, wd, vd, wv, h, 1), _magnus(w, v, wd, vd, wv, h, 2)
+    th = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if th < SMALL_ANGLE:
+        _rodrigues(p0, p1, p2, 1.0 - th * th / 6.0, 0.5 - th * th / 24.0, E)
     else:
-        t = np.sqrt(t2)
-        a, bb = np.sin(t) / t, (1.0 - np.cos(t)) / t2
-    E = (1.0 - bb * (py * py + pz * pz), bb * px * py - a * pz, bb * px * pz + a * py,
-         bb * px * py + a * pz, 1.0 - bb * (px * px + pz * pz), bb * py * pz - a * px,
-         bb * px * pz - a * py, bb * py * pz + a * px, 1.0 - bb * (px * px + py * py))
+        _rodrigues(p0, p1, p2, np.sin(th) / th, (1.0 - np.cos(th)) / (th * th), E)
     r, q = o + _SR, n + _SR
     for i in range(3):
         R0, R1, R2 = x[r + 3 * i], x[r + 3 * i + 1], x[r + 3 * i + 2]
         for j in range(3):
-            x[q + 3 * i + j] = R0 * E[j] + R1 * E[3 + j] + R2 * E[6 + j]
+            x[q + 3 * i + j] = R0 * E[0, j] + R1 * E[1, j] + R2 * E[2, j]
     for i in range(3):
         x[n + _SW + i] = v[i]
         x[n + _SWD + i] = vd[i]
@@ -145,12 +151,13 @@ def propagate_slots(x, d, j0, j1):
     place on the flat state x (d: DATA). Returns -1, or the tick j0 - 1 when its slot holds another tick."""
     K, dt = int(d[HISTORY]), d[DT]
     b = d[_D_BODY:_D_BODY + _NB]
+    E = d[_D_STEP:_D_STEP + 9].reshape((3, 3))
     o = _H + ((j0 - 1) % K) * _SN
     if x[o + _ST] != j0 - 1:
         return j0 - 1
     for j in range(j0, j1 + 1):
         n = _H + (j % K) * _SN
-        _mean_step(b, x, o, n, dt)
+        _mean_step(b, x, o, n, dt, E)
         x[n + _ST] = j
         for i in range(3):
             x[n + _SP + i] = x[o + _SP + i] + dt * x[o + _SV + i]
@@ -271,6 +278,27 @@ def _symmetrise(P):
 
 
 @njit(cache=True)
+def joseph_update(P, H, y, Rn, S, dx):
+    """The EKF update of the covariance P (n x n, in place) by a measurement with Jacobian H (m x n), innovation y
+    and noise covariance Rn (m x m), in Joseph form: S <- H P H^T + Rn, dx <- K y with K = P H^T S^{-1} (by
+    fast.linalg's LU), P <- (I - K H) P (I - K H)^T + K Rn K^T, symmetrised. False if S is singular."""
+    HP = H @ P
+    S[:] = HP @ H.T + Rn
+    A = S.copy()
+    piv = np.empty(S.shape[0], dtype=np.int64)
+    if not lu(A, piv):
+        return False
+    Kt = HP.copy()  # K^T = S^{-1} H P
+    lu_solve(A, piv, Kt)
+    Kg = Kt.T.copy()
+    dx[:] = Kg @ y
+    IKH = np.eye(P.shape[0]) - Kg @ H
+    Pn = IKH @ P @ IKH.T + Kg @ Rn @ Kg.T
+    P[:] = 0.5 * (Pn + Pn.T)
+    return True
+
+
+@njit(cache=True)
 def correct(x, d, fr):
     """The EKF update of the frame's slot by the frame fr (layouts.CAMERA_FRAME), the covariance propagated from
     the anchor to the frame's tick (ffdrake.target_filter.frame_residual, measurement_noise and update, Joseph
@@ -299,25 +327,12 @@ def correct(x, d, fr):
         for j in range(3):
             H[i, j] = -Rr[i, j]
             H[3 + i, j] = R_BG[j, i]
-    Rn = np.zeros(6)
-    Rn[:3], Rn[3:] = d[POSITION_VAR], d[ANGLE_VAR]
-    HP = H @ P
-    S = HP @ H.T
-    for i in range(6):
-        S[i, i] += Rn[i]
-    A = S.copy()
-    piv = np.empty(6, dtype=np.int64)
-    if not lu(A, piv):
+    Rn = np.zeros((6, 6))
+    for i in range(3):
+        Rn[i, i], Rn[3 + i, 3 + i] = d[POSITION_VAR], d[ANGLE_VAR]
+    S, dx = np.empty((6, 6)), np.empty(NX)
+    if not joseph_update(P, H, y, Rn, S, dx):
         return False
-    Kt = HP.copy()  # K^T = S^{-1} H P
-    lu_solve(A, piv, Kt)
-    Kg = Kt.T.copy()
-    dx = Kg @ y
-    IKH = np.eye(NX) - Kg @ H
-    KR = Kg * Rn
-    Pn = IKH @ P @ IKH.T + KR @ Kg.T
-    P[:] = Pn
-    _symmetrise(P)
     U, _, Vt = np.linalg.svd(R @ rotation_from_rotation_vector(dx[0:3]))
     R[:] = U @ Vt
     for i in range(3):
