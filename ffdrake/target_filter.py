@@ -34,7 +34,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.math import RotationMatrix
 
 from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_rotation_vector, skew
@@ -397,15 +396,6 @@ def current(x: np.ndarray, cfg: Settings) -> dict:
     R, w, p, v = _read(sl[k % cfg.history])
     return {"ready": head["ready"][0] > 0, "tick": k, "R_WB": R, "w_B": w, "p_cm": p, "v_cm": v,
             "P": head["P"].reshape(NX, NX), "anchor_tick": int(head["anchor_tick"][0])}
-
-
-def target_state(x: np.ndarray, cfg: Settings, body: TargetBody) -> np.ndarray:
-    """The estimate at the state's last tick as the target's Drake state (layouts.TARGET_STATE, 13):
-    [quat_WB (w, x, y, z); p_WBo; w_WB_W; v_WBo_W] (`body_velocity`)."""
-    head, sl = state_views(x, cfg.history)
-    R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
-    R, p_WBo, w_W, v_WBo = body_velocity(body, R, w, p, v)
-    return np.concatenate([RotationMatrix(R).ToQuaternion().wxyz(), p_WBo, w_W, v_WBo])
 
 
 def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:

@@ -4,13 +4,13 @@
 mean propagated from the tick before, and at a new camera frame the mean at the frame's tick corrected (the
 covariance propagated there from the last frame's) and the ring buffer re-propagated to now. `outputs` writes the
 system's outputs (layouts.TARGET_FILTER_OUTPUTS) from the mean at the state's last tick; `tick` is both in one call
-on the system's state [outputs; filter state] (one array: each array argument costs numba's dispatch).
-`propagate_slots`, `propagate_covariance` and `correct` are their parts (`joseph_update`: the EKF update of a
-covariance, of any measurement). The arithmetic is that of the numpy
-reference in ffdrake.target_filter (`mean_step`, `propagate_covariance`, `frame_residual`, `update`,
-`target_state`, `write_estimate`; its `step` is the reference of `step` here), which tests/test_target_filter.py
-compares them against; only the initialisation from the first frame (once a run) stays in numpy. G's motion is
-fast.tracking's `grasp_motion` at the estimated target state, as the target-state sensor computes it.
+on the system's state [outputs; filter state] (one array: each array argument costs numba's dispatch). Their parts:
+`propagate_slots`, `propagate_covariance`, `correct` and `joseph_update` (the EKF update of a covariance by any
+measurement). The arithmetic is that of the numpy reference in ffdrake.target_filter (`mean_step`,
+`propagate_covariance`, `frame_residual`, `update`, `body_velocity`, `write_outputs`; its `step` is the reference of
+`step` here), which tests/test_target_filter.py compares them against; only the initialisation from the first frame
+(once a run) stays in numpy. G's motion is fast.tracking's `grasp_motion` at the estimated target state, as the
+target-state sensor computes it.
 
 The kernels read a frame as the camera's port vector (layouts.CAMERA_FRAME: index, tick, ee_pose = X_WG_meas as
 layouts.POSE, twist unread), and the constants from one float array (DATA, packed by `kernel_data`): the settings
@@ -28,9 +28,9 @@ from numba import njit
 
 from ffdrake import layouts
 from ffdrake import target_filter as tf
+from ffdrake.conventions import SMALL_ANGLE
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.observer import log_so3
-from ffdrake.conventions import SMALL_ANGLE
 from ffdrake.fast.rotations import _rodrigues, quaternion, rotation_from_rotation_vector
 from ffdrake.fast.tracking import (B_COM, B_I, B_IINV, B_PBG, B_RBG, G_A, G_PWG, G_RWG, G_V, GRASP_SIZE,
                                    grasp_motion)
@@ -385,9 +385,9 @@ def advance(x, fr, k, d):
 @njit(cache=True)
 def outputs(x, d, y):
     """y (layouts.TARGET_FILTER_OUTPUTS) <- the outputs at the state's last tick, once ready: G's pose, V_G and A_G
-    by fast.tracking.grasp_motion at the estimated target state (ffdrake.target_filter.target_state: [quat_WB; p_WBo;
-    w_WB_W; v_WBo_W]), the momentum (target.momentum_W), ready = 1 and the estimate (ffdrake.target_filter.
-    write_estimate). Before, nothing."""
+    by fast.tracking.grasp_motion at the estimated target state (layouts.TARGET_STATE: [quat_WB; p_WBo; w_WB_W;
+    v_WBo_W] by ffdrake.target_filter.body_velocity), the momentum (target.momentum_W), ready = 1 and the estimate
+    (ffdrake.target_filter.write_estimate). Before, nothing."""
     if not x[_READY] > 0:
         return
     K = int(d[HISTORY])
