@@ -1,6 +1,7 @@
 """The target's motion from late camera frames: an error-state extended Kalman filter on the tumbling target's rigid-
 body state, propagated at the control rate and corrected by measured poses of its grasp frame G. The functions here
-are the numpy reference (ffdrake.systems.target_filter.TargetFilter runs them in a Drake system).
+are the numpy reference of the compiled tick (ffdrake.fast.target_filter), which the Drake system
+ffdrake.systems.target_filter.TargetFilter runs.
 
 State x = (R_WB, w_B, p_cm, v_cm): the attitude of the target's body B, its angular velocity in B, its CoM's position
 and velocity in W. Error state (NX = 12): [dtheta (R_WB = R^_WB exp([dtheta]^)); dw_B; dp_cm; dv_cm].
