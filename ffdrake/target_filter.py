@@ -1,6 +1,7 @@
 """The target's motion from late camera frames: an error-state extended Kalman filter on the tumbling target's rigid-
 body state, propagated at the control rate and corrected by measured poses of its grasp frame G. The functions here
-are the numpy reference (ffdrake.systems.target_filter.TargetFilter runs them in a Drake system).
+are the numpy reference of the compiled tick (ffdrake.fast.target_filter), which the Drake system
+ffdrake.systems.target_filter.TargetFilter runs.
 
 State x = (R_WB, w_B, p_cm, v_cm): the attitude of the target's body B, its angular velocity in B, its CoM's position
 and velocity in W. Error state (NX = 12): [dtheta (R_WB = R^_WB exp([dtheta]^)); dw_B; dp_cm; dv_cm].
@@ -34,7 +35,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.math import RotationMatrix
 
 from ffdrake import layouts
 from ffdrake.conventions import cross, rotation_from_rotation_vector, skew
@@ -83,6 +83,17 @@ class Settings:
 class HistoryTooShort(FfdrakeError):
     """A frame refers to a tick the filter's history no longer holds (a latency longer than the history)."""
 
+    @classmethod
+    def frame_too_old(cls, frame_tick: int, k: int, K: int) -> HistoryTooShort:
+        return cls(f"target filter: the frame of tick {frame_tick} arrived at tick {k}, beyond the history of {K} "
+                   "ticks; give Settings.history of at least the latency (in ticks) + 2.")
+
+    @classmethod
+    def tick_missing(cls, j: int, held: float) -> HistoryTooShort:
+        """Tick j is not in the history: its slot holds tick `held`."""
+        return cls(f"target filter: tick {j} is not in the history (its slot holds tick {held:g}); step the filter "
+                   "at every control tick.")
+
 
 # ---------------------------------------------------------------------------------------------------------------
 # The model: one step of the mean, the error dynamics, the covariance over an interval.
@@ -130,22 +141,14 @@ def mean_step(m: Model, R: tuple[float, ...], w: Vec, wd: Vec, h: float) -> tupl
     """(R_WB (row-major), w_B, w_B') after h [s] of torque-free rotation from (R, w, wd = w_B'): RK4 for w_B
     (`rate_step`), and R_WB <- R_WB exp([phi]^) with the fourth-order Magnus rotation vector (Simpson's rule and the
     commutator term) phi = h/6 (w0 + 4 w_m + w1) + h^2/12 w0 x w1, w_m = (w0 + w1)/2 + h/8 (w0' - w1') (cubic
-    Hermite); exp by Rodrigues' formula (coefficients by their series below 1e-4 rad)."""
+    Hermite); exp by Rodrigues' formula (conventions.rotation_from_rotation_vector)."""
     v = rate_step(m, w, wd, h)
     vd = euler_rate(m, *v)
     c, e = h / 6.0, h * h / 12.0
     phi = [c * (w[i] + 4.0 * (0.5 * (w[i] + v[i]) + 0.125 * h * (wd[i] - vd[i])) + v[i]) for i in range(3)]
     x, y, z = (phi[0] + e * (w[1] * v[2] - w[2] * v[1]), phi[1] + e * (w[2] * v[0] - w[0] * v[2]),
                phi[2] + e * (w[0] * v[1] - w[1] * v[0]))
-    t2 = x * x + y * y + z * z
-    if t2 < 1e-8:
-        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-    E = (1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y,
-         b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x,
-         b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y))
+    E = rotation_from_rotation_vector(np.array((x, y, z))).ravel().tolist()
     R1 = tuple(R[3 * i] * E[j] + R[3 * i + 1] * E[3 + j] + R[3 * i + 2] * E[6 + j] for i in range(3) for j in range(3))
     return R1, v, vd
 
@@ -325,7 +328,8 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
     """Tick k of the filter, in place on its state x: propagate the mean from tick k-1 (`mean_step`), and if
     `frame` is new (its index above the last one used) initialise from it or correct the mean at the frame's tick
     (the covariance propagated there from the last frame's) and re-propagate the ring buffer to k. A tick already
-    done is left as it is. Raises HistoryTooShort if the frame's tick (or tick k-1) is no longer in the history."""
+    done is left as it is. Raises HistoryTooShort if the frame's tick (or tick k-1) is no longer in the history.
+    The numpy reference of ffdrake.fast.target_filter.step."""
     K = cfg.history
     head, sl = state_views(x, K)
     if k == head["tick"][0]:
@@ -338,8 +342,7 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
         return
     s = frame.tick % K
     if not k - K < frame.tick <= k or (ready and sl[s, _TICK][0] != frame.tick):
-        raise HistoryTooShort(f"target filter: the frame of tick {frame.tick} arrived at tick {k}, beyond the "
-                              f"history of {K} ticks; give Settings.history of at least the latency (in ticks) + 2.")
+        raise HistoryTooShort.frame_too_old(frame.tick, k, K)
     if ready:
         R, w, p, v = _read(sl[s])
         P = propagate_covariance(m, head["anchor_w"], head["P"].reshape(NX, NX),
@@ -347,14 +350,28 @@ def step(x: np.ndarray, cfg: Settings, m: Model, k: int, frame: Frame | None) ->
         y, H = frame_residual(m.body, R, p, frame.R_WG, frame.p_WG)
         R, w, p, v, P, S = update(R, w, p, v, P, y, H, measurement_noise(cfg))
         head["innovation"][:], head["innovation_std"][:] = y, np.sqrt(np.diag(S))
+        _anchor(x, cfg, m, frame, R, w, p, v, P)
     else:
-        R, w, p, v, P = initial_state(m.body, cfg, frame.R_WG, frame.p_WG)
-        head["innovation"][:] = head["innovation_std"][:] = 0.0
-        head["ready"][0] = 1.0
-    _write(m, sl[s], frame.tick, R, w, p, v)
+        initialise(x, cfg, m, frame)
+    _propagate_ticks(sl, cfg, m, frame.tick + 1, k)
+
+
+def initialise(x: np.ndarray, cfg: Settings, m: Model, frame: Frame) -> None:
+    """The state x <- the filter initialised from its first frame (`initial_state`) at the frame's tick: ready, no
+    innovation. The ticks after the frame's are not propagated."""
+    head, _ = state_views(x, cfg.history)
+    head["innovation"][:] = head["innovation_std"][:] = 0.0
+    head["ready"][0] = 1.0
+    _anchor(x, cfg, m, frame, *initial_state(m.body, cfg, frame.R_WG, frame.p_WG))
+
+
+def _anchor(x: np.ndarray, cfg: Settings, m: Model, frame: Frame, R: np.ndarray, w: np.ndarray, p: np.ndarray,
+            v: np.ndarray, P: np.ndarray) -> None:
+    """The slot of the frame's tick <- (R_WB, w_B, p_cm, v_cm), the anchor <- that tick, w_B and P; the frame used."""
+    head, sl = state_views(x, cfg.history)
+    _write(m, sl[frame.tick % cfg.history], frame.tick, R, w, p, v)
     head["anchor_tick"][0], head["anchor_w"][:], head["P"][:] = frame.tick, w, P.ravel()
     head["frame"][0] = frame.index
-    _propagate_ticks(sl, cfg, m, frame.tick + 1, k)
 
 
 def _propagate_ticks(sl: np.ndarray, cfg: Settings, m: Model, j0: int, j1: int) -> None:
@@ -362,8 +379,7 @@ def _propagate_ticks(sl: np.ndarray, cfg: Settings, m: Model, j0: int, j1: int) 
     K, dt = cfg.history, cfg.dt
     a = sl[(j0 - 1) % K]
     if a[_TICK][0] != j0 - 1:
-        raise HistoryTooShort(f"target filter: tick {j0 - 1} is not in the history (its slot holds tick "
-                              f"{a[_TICK][0]:g}); step the filter at every control tick.")
+        raise HistoryTooShort.tick_missing(j0 - 1, a[_TICK][0])
     R, w, wd = tuple(a[_R].tolist()), tuple(a[_W].tolist()), tuple(a[_WD].tolist())
     p, v = a[_P].tolist(), a[_V].tolist()
     for j in range(j0, j1 + 1):
@@ -381,15 +397,6 @@ def current(x: np.ndarray, cfg: Settings) -> dict:
     R, w, p, v = _read(sl[k % cfg.history])
     return {"ready": head["ready"][0] > 0, "tick": k, "R_WB": R, "w_B": w, "p_cm": p, "v_cm": v,
             "P": head["P"].reshape(NX, NX), "anchor_tick": int(head["anchor_tick"][0])}
-
-
-def target_state(x: np.ndarray, cfg: Settings, body: TargetBody) -> np.ndarray:
-    """The estimate at the state's last tick as the target's Drake state (layouts.TARGET_STATE, 13):
-    [quat_WB (w, x, y, z); p_WBo; w_WB_W; v_WBo_W] (`body_velocity`)."""
-    head, sl = state_views(x, cfg.history)
-    R, w, p, v = _read(sl[int(head["tick"][0]) % cfg.history])
-    R, p_WBo, w_W, v_WBo = body_velocity(body, R, w, p, v)
-    return np.concatenate([RotationMatrix(R).ToQuaternion().wxyz(), p_WBo, w_W, v_WBo])
 
 
 def write_outputs(x: np.ndarray, cfg: Settings, body: TargetBody, out: dict[str, np.ndarray]) -> None:
