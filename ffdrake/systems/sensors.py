@@ -7,6 +7,8 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
@@ -23,22 +25,139 @@ from ffdrake.systems.evaluators import Compiled, Computed
 STREAMS = {"camera": 1, "joints": 2, "target": 3, "gyro": 4, "star_tracker": 5}
 
 
+# numpy's SeedSequence (numpy/random/bit_generator.pyx: a 128-bit pool of uint32 words, hashmix and mix) and PCG64's
+# seeding from its generate_state(4, uint64) (pcg64.c: pcg_setseq_128_srandom_r, 128-bit arithmetic).
+_M32, _M128 = 0xFFFFFFFF, (1 << 128) - 1
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
+_PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645
+_BLOCK = (16, 4096)  # the fewest and most sample indices `_pcg64_states` seeds at once (a run's block doubles)
+
+
+def _hash_constants(init: int, mult: int, count: int) -> list[np.uint32]:
+    """The multipliers of SeedSequence's hashes: init, init mult, init mult^2, ... (mod 2^32)."""
+    c = [init]
+    for _ in range(count):
+        c.append(c[-1] * mult & _M32)
+    return [np.uint32(x) for x in c]
+
+
+_HASH_A, _HASH_B = _hash_constants(_INIT_A, _MULT_A, 16), _hash_constants(_INIT_B, _MULT_B, 8)
+
+
+def uint32_words(value: int) -> list[int]:
+    """A non-negative integer as SeedSequence reads it: its 32-bit words, lowest first (0 is one word)."""
+    if value < 0:
+        raise ValueError(f"Draws: seeds, streams and sample indices must be integers >= 0, got {value}.")
+    words = [value & _M32]
+    value >>= 32
+    while value:
+        words.append(value & _M32)
+        value >>= 32
+    return words
+
+
+def _pcg64_states(prefix: list[int], k0: int, count: int) -> tuple[list[int], list[int]]:
+    """(state, inc) of PCG64(SeedSequence(prefix words + words of k)) for k = k0, k0 + 1, ... (Python ints of 128
+    bits), the same as numpy's, for the indices from k0 with as many words as k0 (at most `count`): SeedSequence's
+    mixing on uint32 arrays and PCG64's seeding on uint64 ones (wrapping like their C code)."""
+    n_words = len(uint32_words(k0))
+    count = min(count, (1 << 32 * n_words) - k0)
+    if n_words <= 2:
+        k = np.uint64(k0) + np.arange(count, dtype=np.uint64)
+    else:
+        k = np.array([k0 + i for i in range(count)], dtype=object)
+    entropy = [np.full(count, w, dtype=np.uint32) for w in prefix]
+    entropy += [((k >> 32 * i) & _M32).astype(np.uint32) for i in range(n_words)]
+    c = _HASH_A if len(entropy) <= 4 else _hash_constants(_INIT_A, _MULT_A, 16 + 4 * (len(entropy) - 4))
+    j, shift, mix_l, mix_r = 0, np.uint32(16), np.uint32(_MIX_L), np.uint32(_MIX_R)
+
+    def hashmix(value):
+        nonlocal j
+        h = (value ^ c[j]) * c[j + 1]
+        j += 1
+        return h ^ (h >> shift)
+
+    def mix(x, y):
+        r = mix_l * x - mix_r * y
+        return r ^ (r >> shift)
+
+    pool = [hashmix(entropy[i] if i < len(entropy) else np.zeros(count, dtype=np.uint32)) for i in range(4)]
+    for src in range(4):
+        for dst in range(4):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(4, len(entropy)):
+        for dst in range(4):
+            pool[dst] = mix(pool[dst], hashmix(entropy[src]))
+    words = []
+    for i in range(8):
+        h = (pool[i % 4] ^ _HASH_B[i]) * _HASH_B[i + 1]
+        words.append((h ^ (h >> shift)).astype(np.uint64))
+    seed_hi, seed_lo, seq_hi, seq_lo = (words[2 * i] | words[2 * i + 1] << np.uint64(32) for i in range(4))
+    # PCG64's seeding: inc = 2 seq + 1, state = (inc + seed) MULT + inc (mod 2^128), on (high, low) uint64 pairs.
+    inc = (seq_hi << np.uint64(1) | seq_lo >> np.uint64(63), seq_lo << np.uint64(1) | np.uint64(1))
+    state = _add128(_mul128(_add128(inc, (seed_hi, seed_lo)), _PCG_MULT), inc)
+    return ([hi << 64 | lo for hi, lo in zip(state[0].tolist(), state[1].tolist())],
+            [hi << 64 | lo for hi, lo in zip(inc[0].tolist(), inc[1].tolist())])
+
+
+def _add128(a: tuple, b: tuple) -> tuple:
+    """a + b mod 2^128 of (high, low) uint64 arrays."""
+    lo = a[1] + b[1]
+    return a[0] + b[0] + (lo < a[1]), lo
+
+
+def _mul128(a: tuple, m: int) -> tuple:
+    """a m mod 2^128 of (high, low) uint64 arrays and a 128-bit constant m."""
+    m_hi, m_lo = np.uint64(m >> 64), np.uint64(m & (1 << 64) - 1)
+    x0, x1, y0, y1 = a[1] & _M32, a[1] >> np.uint64(32), m_lo & _M32, m_lo >> np.uint64(32)
+    p00, p01, p10, p11 = x0 * y0, x0 * y1, x1 * y0, x1 * y1
+    mid = (p00 >> np.uint64(32)) + (p01 & _M32) + (p10 & _M32)
+    carry = p11 + (p01 >> np.uint64(32)) + (p10 >> np.uint64(32)) + (mid >> np.uint64(32))  # the high word of a_lo m_lo
+    return carry + a[1] * m_hi + a[0] * m_lo, a[1] * m_lo
+
+
 class Draws:
-    """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k),
-    remembering the last sample drawn: the outputs of a sensor (and their repeated evaluations within one sample
-    period) share one draw instead of seeding a generator each. A pure function of t; read-only result."""
+    """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k):
+    np.random.default_rng([seed, stream, k]).standard_normal(size), bitwise, remembering the last sample drawn: the
+    outputs of a sensor (and their repeated evaluations within one sample period) share one draw. A pure function
+    of t; read-only result.
+
+    One generator is reused: its PCG64 state is set to the one numpy's seeding gives for k (SeedSequence's hash,
+    computed for a block of consecutive k at once on arrays: `_pcg64_states`), which costs a few microseconds
+    where seeding a new generator costs tens."""
 
     def __init__(self, seed: int, stream: int, period: float, size: int):
-        self._seed, self._stream, self._period, self._size = int(seed), stream, period, size
+        self._period, self._size = period, size
+        self._prefix = uint32_words(int(seed)) + uint32_words(stream)
         self._k, self._e = None, None
+        self._k0, self._states, self._incs = 0, [], []
+        self._bits = np.random.PCG64(0)
+        self._generator = np.random.Generator(self._bits)
+        self._pcg = {"state": 0, "inc": 1}
+        self._bits_state = {"bit_generator": "PCG64", "state": self._pcg, "has_uint32": 0, "uinteger": 0}
 
     def __call__(self, t: float) -> np.ndarray:
-        k = int(np.floor(t / self._period + 1e-9))
+        k = math.floor(t / self._period + 1e-9)
         if k != self._k:
-            e = np.random.default_rng([self._seed, self._stream, k]).standard_normal(self._size)
+            i = k - self._k0
+            if not 0 <= i < len(self._states):
+                self._seed_block(k)
+                i = 0
+            self._pcg["state"], self._pcg["inc"] = self._states[i], self._incs[i]
+            self._bits.state = self._bits_state
+            e = self._generator.standard_normal(self._size)
             e.flags.writeable = False
             self._k, self._e = k, e
         return self._e
+
+    def _seed_block(self, k: int) -> None:
+        """The states from sample k on: twice the last block's count if k follows it (a run), else the fewest."""
+        follows = k == self._k0 + len(self._states)
+        count = min(max(2 * len(self._states), _BLOCK[0]), _BLOCK[1]) if follows else _BLOCK[0]
+        self._k0 = k
+        self._states, self._incs = _pcg64_states(self._prefix, k, count)
 
 
 def check_levels(name: str, period: float, *levels) -> None:
