@@ -188,6 +188,11 @@ class JointSensors(Diagram):
         self._draws = Draws(seed, STREAMS["joints"], noise_period, 2 * n)
         state, outputs = layouts.plant_state(n), layouts.joint_sensors(n)
         self._q, self._qdot = state.slice("q"), state.slice("qdot")
+        self._y_q, self._y_qdot = outputs.slice("q"), outputs.slice("qdot")
+        # The noise of the last sample: std_q e[:n], std_qdot e[n:], +0.0 (not std e = -0.0) where a std is 0.
+        self._noisy, self._scale = bool(self._std.any()), np.repeat(self._std, n)
+        self._noiseless = [part for part, std in zip((self._y_q, self._y_qdot), self._std) if not std]
+        self._e, self._noise_e = None, np.zeros(2 * n)
         if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
             b = DiagramBuilder()
             sel = b.AddNamedSystem("select", selector(
@@ -199,19 +204,24 @@ class JointSensors(Diagram):
                 b.ExportOutput(sel.get_output_port(i), name)
             b.BuildInto(self)
         else:
-            leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+            leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=self._noisy)
             build_packed(self, leaf, "noise", state.as_port("plant_state"), outputs)
 
-    def _noise(self, context, part: int) -> np.ndarray:
-        if not self._std[part]:
-            return np.zeros(self._n)
-        e = self._draws(context.get_time())
-        return self._std[part] * e[part * self._n:(part + 1) * self._n]
+    def _noise(self, context) -> np.ndarray:
+        """The noise of the sample at the context's time (computed once per sample)."""
+        if self._noisy:
+            e = self._draws(context.get_time())
+            if e is not self._e:
+                np.multiply(self._scale, e, out=self._noise_e)
+                for part in self._noiseless:
+                    self._noise_e[part] = 0.0
+                self._e = e
+        return self._noise_e
 
     def _calc(self, context, x, y):
-        n = self._n
-        y[:n] = x[self._q] + self._bias_q + self._noise(context, 0)
-        y[n:] = x[self._qdot] + self._bias_qdot + self._noise(context, 1)
+        np.add(x[self._q], self._bias_q, out=y[self._y_q])
+        np.add(x[self._qdot], self._bias_qdot, out=y[self._y_qdot])
+        y += self._noise(context)
 
 
 class EndEffectorCamera(Diagram):
@@ -245,11 +255,12 @@ class EndEffectorCamera(Diagram):
         self._period = noise_period
         self._seed = int(seed)
         self._draws = Draws(self._seed, STREAMS["camera"], noise_period, 12)
+        self._noisy, self._scale, self._zero = bool(self._std.any()), np.repeat(self._std, 3), np.zeros(12)
         self._model = model
         inputs, outputs = self._input_layout(model.n), layouts.CAMERA
         self._pose, self._twist = outputs.slice("ee_pose"), outputs.slice("ee_twist")
         self._evaluate = self._true_outputs(model, outputs, fast)
-        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=self._noisy)
         build_packed(self, leaf, "kinematics", inputs, outputs)
 
     def _input_layout(self, n: int) -> layouts.Layout:
@@ -270,9 +281,7 @@ class EndEffectorCamera(Diagram):
         return {"ee_pose": pose_to_port(R_TE, p_TE), "ee_twist": nu_e}
 
     def _noise(self, context) -> np.ndarray:
-        if not self._std.any():
-            return np.zeros(12)
-        return self._draws(context.get_time()) * np.repeat(self._std, 3)
+        return self._draws(context.get_time()) * self._scale if self._noisy else self._zero
 
     def _calc(self, context, x, y):
         self._evaluate(x, y)  # the true pose and twist
