@@ -12,6 +12,7 @@ from ffdrake.plant import PaperState, add_free_floating_plant, paper_state_to_ve
 from ffdrake.scenario import load_scenario, with_changes
 from ffdrake.simulation import simulate
 from ffdrake.systems import EndEffectorCamera, JointSensors, add_sampling_and_delay, pose_from_port
+from ffdrake.systems.sensors import STREAMS
 
 N_SAMPLES = 20000
 
@@ -60,6 +61,31 @@ def test_joint_noise_statistics_and_bias(model):
     other.GetInputPort("plant_state").FixValue(octx, x)
     octx.SetTime(0.5)
     assert not np.array_equal(a, other.GetOutputPort("q").Eval(octx))
+
+
+@pytest.mark.parametrize("noise_q, noise_qdot, bias_q, bias_qdot", [
+    (1e-5, 3e-4, 0.0, 0.0), (0.0, 3e-4, -0.0, 0.0), (2e-3, 0.0, 1e-3, [0.1 * j for j in range(7)]),
+    (0.0, 0.0, 1e-3, -2e-3)])
+def test_joint_sensors_are_the_state_plus_bias_plus_the_seeded_draw_bitwise(model, noise_q, noise_qdot, bias_q,
+                                                                         bias_qdot):
+    """Each output is (x + bias) + std e, e = default_rng([seed, joints stream, k]).standard_normal(2 n) (q: its
+    first n, qdot: its last n), exactly 0 (+0.0) where a std is 0: with a -0.0 entry in the state and a -0.0 bias,
+    q of a noiseless q reads +0.0 whatever the sign of e."""
+    n, seed, period = 7, 11, 5e-4
+    js = JointSensors(n, noise_q=noise_q, noise_qdot=noise_qdot, bias_q=bias_q, bias_qdot=bias_qdot,
+                      noise_period=period, seed=seed)
+    ctx = js.CreateDefaultContext()
+    x = _state(model)
+    x[layouts.plant_state(n).start("q")] = -0.0
+    js.GetInputPort("plant_state").FixValue(ctx, x)
+    sl = layouts.plant_state(n).slices
+    for k in (0, 1, 2, 2, 1000, 3):
+        ctx.SetTime(k * period)
+        e = np.random.default_rng([seed, STREAMS["joints"], k]).standard_normal(2 * n)
+        for name, std, bias, part in (("q", noise_q, bias_q, e[:n]), ("qdot", noise_qdot, bias_qdot, e[n:])):
+            expected = x[sl[name]] + np.broadcast_to(np.asarray(bias, dtype=float), (n,)) + (
+                std * part if std else np.zeros(n))
+            assert js.GetOutputPort(name).Eval(ctx).tobytes() == expected.tobytes(), (name, k)
 
 
 @pytest.mark.slow

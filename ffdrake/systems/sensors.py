@@ -18,7 +18,7 @@ from ffdrake.conventions import rotation_from_rotation_vector
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
+from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector, split
 from ffdrake.systems.evaluators import Compiled, Computed
 
 # The random streams of the sensors' noise, one per sensor: the draws of one seed are independent across sensors.
@@ -173,39 +173,37 @@ class JointSensors(Diagram):
     plus `bias` and white noise of standard deviation `noise_q` [rad] / `noise_qdot` [rad/s] (per joint).
 
     A Diagram: without noise and bias, of one Selector (Drake's C++ primitive: q and qdot are exact copies of the
-    state's entries, with no Python call per evaluation); else of a Python block `noise` (a PackedLeaf whose
-    output is [q; qdot]) and a Selector."""
+    state's entries, with no Python call per evaluation); else of a Selector `select` of [q; qdot], a Python block
+    `noise` (a PackedLeaf: [q; qdot] + bias + the sample's noise) and a Selector splitting its output."""
 
     def __init__(self, n: int, *, noise_q: float = 0.0, noise_qdot: float = 0.0, bias_q=0.0, bias_qdot=0.0,
                  noise_period: float = 1e-3, seed: int = 0):
         super().__init__()
         check_levels("JointSensors", noise_period, noise_q, noise_qdot)
-        self._n = n
         self._std = np.array([noise_q, noise_qdot], dtype=float)
-        self._bias_q = np.broadcast_to(np.asarray(bias_q, dtype=float), (n,)).copy()
-        self._bias_qdot = np.broadcast_to(np.asarray(bias_qdot, dtype=float), (n,)).copy()
-        self._period, self._seed = noise_period, seed
+        self._bias = np.concatenate([np.broadcast_to(np.asarray(b, dtype=float), (n,)) for b in (bias_q, bias_qdot)])
         self._draws = Draws(seed, STREAMS["joints"], noise_period, 2 * n)
         state, outputs = layouts.plant_state(n), layouts.joint_sensors(n)
-        self._q, self._qdot = state.slice("q"), state.slice("qdot")
-        self._y_q, self._y_qdot = outputs.slice("q"), outputs.slice("qdot")
+        at = {name: [(0, k) for k in range(state.start(name), state.start(name) + size)] for name, _, size in outputs}
         # The noise of the last sample: std_q e[:n], std_qdot e[n:], +0.0 (not std e = -0.0) where a std is 0.
         self._noisy, self._scale = bool(self._std.any()), np.repeat(self._std, n)
-        self._noiseless = [part for part, std in zip((self._y_q, self._y_qdot), self._std) if not std]
+        self._noiseless = [part for part, std in zip(outputs.slices.values(), self._std) if not std]
         self._e, self._noise_e = None, np.zeros(2 * n)
-        if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
-            b = DiagramBuilder()
-            sel = b.AddNamedSystem("select", selector(
-                [("plant_state", state.size)],
-                [(name, [(0, k) for k in range(state.start(name), state.start(name) + size)])
-                 for name, _, size in outputs]))
-            b.ExportInput(sel.get_input_port(0), "plant_state")
-            for i, name in enumerate(outputs.names):
-                b.ExportOutput(sel.get_output_port(i), name)
-            b.BuildInto(self)
+        builder = DiagramBuilder()
+        if not (self._noisy or self._bias.any()):
+            sel = out = builder.AddNamedSystem("select", selector([("plant_state", state.size)], list(at.items())))
         else:
-            leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=self._noisy)
-            build_packed(self, leaf, "noise", state.as_port("plant_state"), outputs)
+            sel = builder.AddNamedSystem("select", selector([("plant_state", state.size)],
+                                                            [("y", at["q"] + at["qdot"])]))
+            leaf = builder.AddNamedSystem("noise", PackedLeaf(outputs.size, outputs.size, self._calc,
+                                                              depends_on_time=self._noisy))
+            out = builder.AddNamedSystem("noise_outputs", split("y", list(outputs.fields)))
+            builder.Connect(sel.get_output_port(0), leaf.get_input_port(0))
+            builder.Connect(leaf.get_output_port(0), out.get_input_port(0))
+        builder.ExportInput(sel.get_input_port(0), "plant_state")
+        for i, name in enumerate(outputs.names):
+            builder.ExportOutput(out.get_output_port(i), name)
+        builder.BuildInto(self)
 
     def _noise(self, context) -> np.ndarray:
         """The noise of the sample at the context's time (computed once per sample)."""
@@ -219,8 +217,8 @@ class JointSensors(Diagram):
         return self._noise_e
 
     def _calc(self, context, x, y):
-        np.add(x[self._q], self._bias_q, out=y[self._y_q])
-        np.add(x[self._qdot], self._bias_qdot, out=y[self._y_qdot])
+        """y = x + bias + noise, x = [q; qdot] of the plant state (the Selector's)."""
+        np.add(x, self._bias, out=y)
         y += self._noise(context)
 
 
