@@ -7,6 +7,8 @@ transport delay are separate Drake blocks (ZeroOrderHold, DiscreteTimeDelay) add
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
@@ -16,29 +18,146 @@ from ffdrake.conventions import rotation_from_rotation_vector
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.plant import X_TB_from_world, paper_state_from_vector
-from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector
+from ffdrake.systems.common import PackedLeaf, build_packed, pose_from_port, pose_to_port, selector, split
 from ffdrake.systems.evaluators import Compiled, Computed
 
 # The random streams of the sensors' noise, one per sensor: the draws of one seed are independent across sensors.
 STREAMS = {"camera": 1, "joints": 2, "target": 3, "gyro": 4, "star_tracker": 5}
 
 
+# numpy's SeedSequence (numpy/random/bit_generator.pyx: a 128-bit pool of uint32 words, hashmix and mix) and PCG64's
+# seeding from its generate_state(4, uint64) (pcg64.c: pcg_setseq_128_srandom_r, 128-bit arithmetic).
+_M32, _M128 = 0xFFFFFFFF, (1 << 128) - 1
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R = 0xCA01F9DD, 0x4973F715
+_PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645
+_BLOCK = (16, 4096)  # the fewest and most sample indices `_pcg64_states` seeds at once (a run's block doubles)
+
+
+def _hash_constants(init: int, mult: int, count: int) -> list[np.uint32]:
+    """The multipliers of SeedSequence's hashes: init, init mult, init mult^2, ... (mod 2^32)."""
+    c = [init]
+    for _ in range(count):
+        c.append(c[-1] * mult & _M32)
+    return [np.uint32(x) for x in c]
+
+
+_HASH_A, _HASH_B = _hash_constants(_INIT_A, _MULT_A, 16), _hash_constants(_INIT_B, _MULT_B, 8)
+
+
+def uint32_words(value: int) -> list[int]:
+    """A non-negative integer as SeedSequence reads it: its 32-bit words, lowest first (0 is one word)."""
+    if value < 0:
+        raise ValueError(f"Draws: seeds, streams and sample indices must be integers >= 0, got {value}.")
+    words = [value & _M32]
+    value >>= 32
+    while value:
+        words.append(value & _M32)
+        value >>= 32
+    return words
+
+
+def _pcg64_states(prefix: list[int], k0: int, count: int) -> tuple[list[int], list[int]]:
+    """(state, inc) of PCG64(SeedSequence(prefix words + words of k)) for k = k0, k0 + 1, ... (Python ints of 128
+    bits), the same as numpy's, for the indices from k0 with as many words as k0 (at most `count`): SeedSequence's
+    mixing on uint32 arrays and PCG64's seeding on uint64 ones (wrapping like their C code)."""
+    n_words = len(uint32_words(k0))
+    count = min(count, (1 << 32 * n_words) - k0)
+    if n_words <= 2:
+        k = np.uint64(k0) + np.arange(count, dtype=np.uint64)
+    else:
+        k = np.array([k0 + i for i in range(count)], dtype=object)
+    entropy = [np.full(count, w, dtype=np.uint32) for w in prefix]
+    entropy += [((k >> 32 * i) & _M32).astype(np.uint32) for i in range(n_words)]
+    c = _HASH_A if len(entropy) <= 4 else _hash_constants(_INIT_A, _MULT_A, 16 + 4 * (len(entropy) - 4))
+    j, shift, mix_l, mix_r = 0, np.uint32(16), np.uint32(_MIX_L), np.uint32(_MIX_R)
+
+    def hashmix(value):
+        nonlocal j
+        h = (value ^ c[j]) * c[j + 1]
+        j += 1
+        return h ^ (h >> shift)
+
+    def mix(x, y):
+        r = mix_l * x - mix_r * y
+        return r ^ (r >> shift)
+
+    pool = [hashmix(entropy[i] if i < len(entropy) else np.zeros(count, dtype=np.uint32)) for i in range(4)]
+    for src in range(4):
+        for dst in range(4):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(4, len(entropy)):
+        for dst in range(4):
+            pool[dst] = mix(pool[dst], hashmix(entropy[src]))
+    words = []
+    for i in range(8):
+        h = (pool[i % 4] ^ _HASH_B[i]) * _HASH_B[i + 1]
+        words.append((h ^ (h >> shift)).astype(np.uint64))
+    seed_hi, seed_lo, seq_hi, seq_lo = (words[2 * i] | words[2 * i + 1] << np.uint64(32) for i in range(4))
+    # PCG64's seeding: inc = 2 seq + 1, state = (inc + seed) MULT + inc (mod 2^128), on (high, low) uint64 pairs.
+    inc = (seq_hi << np.uint64(1) | seq_lo >> np.uint64(63), seq_lo << np.uint64(1) | np.uint64(1))
+    state = _add128(_mul128(_add128(inc, (seed_hi, seed_lo)), _PCG_MULT), inc)
+    return ([hi << 64 | lo for hi, lo in zip(state[0].tolist(), state[1].tolist())],
+            [hi << 64 | lo for hi, lo in zip(inc[0].tolist(), inc[1].tolist())])
+
+
+def _add128(a: tuple, b: tuple) -> tuple:
+    """a + b mod 2^128 of (high, low) uint64 arrays."""
+    lo = a[1] + b[1]
+    return a[0] + b[0] + (lo < a[1]), lo
+
+
+def _mul128(a: tuple, m: int) -> tuple:
+    """a m mod 2^128 of (high, low) uint64 arrays and a 128-bit constant m."""
+    m_hi, m_lo = np.uint64(m >> 64), np.uint64(m & (1 << 64) - 1)
+    x0, x1, y0, y1 = a[1] & _M32, a[1] >> np.uint64(32), m_lo & _M32, m_lo >> np.uint64(32)
+    p00, p01, p10, p11 = x0 * y0, x0 * y1, x1 * y0, x1 * y1
+    mid = (p00 >> np.uint64(32)) + (p01 & _M32) + (p10 & _M32)
+    carry = p11 + (p01 >> np.uint64(32)) + (p10 >> np.uint64(32)) + (mid >> np.uint64(32))  # the high word of a_lo m_lo
+    return carry + a[1] * m_hi + a[0] * m_lo, a[1] * m_lo
+
+
 class Draws:
-    """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k),
-    remembering the last sample drawn: the outputs of a sensor (and their repeated evaluations within one sample
-    period) share one draw instead of seeding a generator each. A pure function of t; read-only result."""
+    """Standard normal noise of `size` entries held over [k period, (k+1) period), seeded by (seed, stream, k):
+    np.random.default_rng([seed, stream, k]).standard_normal(size), bitwise, remembering the last sample drawn: the
+    outputs of a sensor (and their repeated evaluations within one sample period) share one draw. A pure function
+    of t; read-only result.
+
+    One generator is reused: its PCG64 state is set to the one numpy's seeding gives for k (SeedSequence's hash,
+    computed for a block of consecutive k at once on arrays: `_pcg64_states`), which costs a few microseconds
+    where seeding a new generator costs tens."""
 
     def __init__(self, seed: int, stream: int, period: float, size: int):
-        self._seed, self._stream, self._period, self._size = int(seed), stream, period, size
+        self._period, self._size = period, size
+        self._prefix = uint32_words(int(seed)) + uint32_words(stream)
         self._k, self._e = None, None
+        self._k0, self._states, self._incs = 0, [], []
+        self._bits = np.random.PCG64(0)
+        self._generator = np.random.Generator(self._bits)
+        self._pcg = {"state": 0, "inc": 1}
+        self._bits_state = {"bit_generator": "PCG64", "state": self._pcg, "has_uint32": 0, "uinteger": 0}
 
     def __call__(self, t: float) -> np.ndarray:
-        k = int(np.floor(t / self._period + 1e-9))
+        k = math.floor(t / self._period + 1e-9)
         if k != self._k:
-            e = np.random.default_rng([self._seed, self._stream, k]).standard_normal(self._size)
+            i = k - self._k0
+            if not 0 <= i < len(self._states):
+                self._seed_block(k)
+                i = 0
+            self._pcg["state"], self._pcg["inc"] = self._states[i], self._incs[i]
+            self._bits.state = self._bits_state
+            e = self._generator.standard_normal(self._size)
             e.flags.writeable = False
             self._k, self._e = k, e
         return self._e
+
+    def _seed_block(self, k: int) -> None:
+        """The states from sample k on: twice the last block's count if k follows it (a run), else the fewest."""
+        follows = k == self._k0 + len(self._states)
+        count = min(max(2 * len(self._states), _BLOCK[0]), _BLOCK[1]) if follows else _BLOCK[0]
+        self._k0 = k
+        self._states, self._incs = _pcg64_states(self._prefix, k, count)
 
 
 def check_levels(name: str, period: float, *levels) -> None:
@@ -54,45 +173,53 @@ class JointSensors(Diagram):
     plus `bias` and white noise of standard deviation `noise_q` [rad] / `noise_qdot` [rad/s] (per joint).
 
     A Diagram: without noise and bias, of one Selector (Drake's C++ primitive: q and qdot are exact copies of the
-    state's entries, with no Python call per evaluation); else of a Python block `noise` (a PackedLeaf whose
-    output is [q; qdot]) and a Selector."""
+    state's entries, with no Python call per evaluation); else of a Selector `select` of [q; qdot], a Python block
+    `noise` (a PackedLeaf: [q; qdot] + bias + the sample's noise) and a Selector splitting its output."""
 
     def __init__(self, n: int, *, noise_q: float = 0.0, noise_qdot: float = 0.0, bias_q=0.0, bias_qdot=0.0,
                  noise_period: float = 1e-3, seed: int = 0):
         super().__init__()
         check_levels("JointSensors", noise_period, noise_q, noise_qdot)
-        self._n = n
         self._std = np.array([noise_q, noise_qdot], dtype=float)
-        self._bias_q = np.broadcast_to(np.asarray(bias_q, dtype=float), (n,)).copy()
-        self._bias_qdot = np.broadcast_to(np.asarray(bias_qdot, dtype=float), (n,)).copy()
-        self._period, self._seed = noise_period, seed
+        self._bias = np.concatenate([np.broadcast_to(np.asarray(b, dtype=float), (n,)) for b in (bias_q, bias_qdot)])
         self._draws = Draws(seed, STREAMS["joints"], noise_period, 2 * n)
         state, outputs = layouts.plant_state(n), layouts.joint_sensors(n)
-        self._q, self._qdot = state.slice("q"), state.slice("qdot")
-        if not (self._std.any() or self._bias_q.any() or self._bias_qdot.any()):
-            b = DiagramBuilder()
-            sel = b.AddNamedSystem("select", selector(
-                [("plant_state", state.size)],
-                [(name, [(0, k) for k in range(state.start(name), state.start(name) + size)])
-                 for name, _, size in outputs]))
-            b.ExportInput(sel.get_input_port(0), "plant_state")
-            for i, name in enumerate(outputs.names):
-                b.ExportOutput(sel.get_output_port(i), name)
-            b.BuildInto(self)
+        at = {name: [(0, k) for k in range(state.start(name), state.start(name) + size)] for name, _, size in outputs}
+        # The noise of the last sample: std_q e[:n], std_qdot e[n:], +0.0 (not std e = -0.0) where a std is 0.
+        self._noisy, self._scale = bool(self._std.any()), np.repeat(self._std, n)
+        self._noiseless = [part for part, std in zip(outputs.slices.values(), self._std) if not std]
+        self._e, self._noise_e = None, np.zeros(2 * n)
+        builder = DiagramBuilder()
+        if not (self._noisy or self._bias.any()):
+            sel = out = builder.AddNamedSystem("select", selector([("plant_state", state.size)], list(at.items())))
         else:
-            leaf = PackedLeaf(state.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
-            build_packed(self, leaf, "noise", state.as_port("plant_state"), outputs)
+            sel = builder.AddNamedSystem("select", selector([("plant_state", state.size)],
+                                                            [("y", at["q"] + at["qdot"])]))
+            leaf = builder.AddNamedSystem("noise", PackedLeaf(outputs.size, outputs.size, self._calc,
+                                                              depends_on_time=self._noisy))
+            out = builder.AddNamedSystem("noise_outputs", split("y", list(outputs.fields)))
+            builder.Connect(sel.get_output_port(0), leaf.get_input_port(0))
+            builder.Connect(leaf.get_output_port(0), out.get_input_port(0))
+        builder.ExportInput(sel.get_input_port(0), "plant_state")
+        for i, name in enumerate(outputs.names):
+            builder.ExportOutput(out.get_output_port(i), name)
+        builder.BuildInto(self)
 
-    def _noise(self, context, part: int) -> np.ndarray:
-        if not self._std[part]:
-            return np.zeros(self._n)
-        e = self._draws(context.get_time())
-        return self._std[part] * e[part * self._n:(part + 1) * self._n]
+    def _noise(self, context) -> np.ndarray:
+        """The noise of the sample at the context's time (computed once per sample)."""
+        if self._noisy:
+            e = self._draws(context.get_time())
+            if e is not self._e:
+                np.multiply(self._scale, e, out=self._noise_e)
+                for part in self._noiseless:
+                    self._noise_e[part] = 0.0
+                self._e = e
+        return self._noise_e
 
     def _calc(self, context, x, y):
-        n = self._n
-        y[:n] = x[self._q] + self._bias_q + self._noise(context, 0)
-        y[n:] = x[self._qdot] + self._bias_qdot + self._noise(context, 1)
+        """y = x + bias + noise, x = [q; qdot] of the plant state (the Selector's)."""
+        np.add(x, self._bias, out=y)
+        y += self._noise(context)
 
 
 class EndEffectorCamera(Diagram):
@@ -126,11 +253,12 @@ class EndEffectorCamera(Diagram):
         self._period = noise_period
         self._seed = int(seed)
         self._draws = Draws(self._seed, STREAMS["camera"], noise_period, 12)
+        self._noisy, self._scale, self._zero = bool(self._std.any()), np.repeat(self._std, 3), np.zeros(12)
         self._model = model
         inputs, outputs = self._input_layout(model.n), layouts.CAMERA
         self._pose, self._twist = outputs.slice("ee_pose"), outputs.slice("ee_twist")
         self._evaluate = self._true_outputs(model, outputs, fast)
-        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=bool(self._std.any()))
+        leaf = PackedLeaf(inputs.size, outputs.size, self._calc, depends_on_time=self._noisy)
         build_packed(self, leaf, "kinematics", inputs, outputs)
 
     def _input_layout(self, n: int) -> layouts.Layout:
@@ -151,9 +279,7 @@ class EndEffectorCamera(Diagram):
         return {"ee_pose": pose_to_port(R_TE, p_TE), "ee_twist": nu_e}
 
     def _noise(self, context) -> np.ndarray:
-        if not self._std.any():
-            return np.zeros(12)
-        return self._draws(context.get_time()) * np.repeat(self._std, 3)
+        return self._draws(context.get_time()) * self._scale if self._noisy else self._zero
 
     def _calc(self, context, x, y):
         self._evaluate(x, y)  # the true pose and twist
