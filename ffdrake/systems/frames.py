@@ -11,11 +11,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from ffdrake import grasp_frames as gf
 from ffdrake import layouts
-from ffdrake.systems.common import pose_from_port, pose_to_port
-
-_Z6 = np.zeros(6)
+from ffdrake.fast.grasp import WORK_SIZE, frame_change, frame_change_data, grasp_from_ee
+from ffdrake.systems.common import pose_to_port
 
 
 class GraspFrameChange(LeafSystem):
@@ -32,8 +30,10 @@ class GraspFrameChange(LeafSystem):
         super().__init__()
         if to not in ("T", "G"):
             raise ValueError(f"to = {to!r}: give 'T' or 'G'.")
-        self._to = to
-        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
+        # the kernel's constants (fast.grasp.FRAME_DATA) and work array, the twist (nu and V_G) when not moved
+        self._data = frame_change_data(X_WT.rotation().matrix(), X_WT.translation(), to_target=to == "T",
+                                       twist=twist, momentum=momentum)
+        self._work, self._zero = np.zeros(WORK_SIZE), np.zeros(6)
         self._grasp = self.DeclareVectorInputPort("grasp_pose", layouts.POSE.size)
         self._V_G = self.DeclareVectorInputPort("grasp_twist", 6) if twist else None
         self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
@@ -46,29 +46,22 @@ class GraspFrameChange(LeafSystem):
         value = AbstractValue.Make(BasicVector(self._out.size))
         self._cache = self.DeclareCacheEntry("moved", ValueProducer(allocate=value.Clone, calc=self._calc),
                                              {self.all_input_ports_ticket()})
+        # the outputs while not ready: E at G, at rest relative to G, h = 0
+        self._at_rest = np.zeros(self._out.size)
+        self._at_rest[self._out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
         for name, k, size in self._out:
             self.DeclareVectorOutputPort(name, size, partial(self._output, slice(k, k + size)),
                                          prerequisites_of_calc={self._cache.ticket()})
 
     def _calc(self, context, value):
         y = value.get_mutable_value().get_mutable_value()
-        at = self._out.slices
-        if self._ready is not None and not self._ready.Eval(context)[0]:  # E at G, at rest relative to G; h = 0
-            y[:] = 0.0
-            y[at["ee_pose"]] = pose_to_port(np.eye(3), np.zeros(3))
+        if self._ready is not None and not self._ready.Eval(context)[0]:
+            y[:] = self._at_rest
             return
-        R_WG, p_WG = pose_from_port(self._grasp.Eval(context))
-        R_TG, p_TG = gf.grasp_in_target(self._R_WT, self._p_WT, R_WG, p_WG)
-        R, p = pose_from_port(self._pose.Eval(context))
-        nu, V_G = (self._nu.Eval(context), self._V_G.Eval(context)) if self._nu is not None else (_Z6, _Z6)
-        move = gf.ee_in_target if self._to == "T" else gf.ee_in_grasp
-        R, p, nu = move(R_TG, p_TG, R, p, nu, V_G)
-        y[at["ee_pose"]] = pose_to_port(R, p)
-        if self._nu is not None:
-            y[at["ee_twist"]] = nu
-        if self._h is not None:
-            move = gf.momentum_in_target if self._to == "T" else gf.momentum_in_grasp
-            y[at["h"]] = move(R_TG, p_TG, self._h.Eval(context))
+        nu, V_G = (self._nu.Eval(context), self._V_G.Eval(context)) if self._nu is not None else (self._zero,
+                                                                                                  self._zero)
+        h = self._h.Eval(context) if self._h is not None else self._zero
+        frame_change(self._data, self._grasp.Eval(context), V_G, self._pose.Eval(context), nu, h, self._work, y)
 
     def _output(self, part: slice, context, output):
         output.get_mutable_value()[:] = self._cache.Eval(context).get_value()[part]
@@ -81,14 +74,14 @@ class MeasuredGrasp(LeafSystem):
 
     def __init__(self, X_WT: RigidTransform):
         super().__init__()
-        self._R_WT, self._p_WT = X_WT.rotation().matrix(), X_WT.translation()
+        # the kernel's constants (fast.grasp.FRAME_DATA: X_WT) and work array
+        self._data = frame_change_data(X_WT.rotation().matrix(), X_WT.translation(), to_target=False, twist=False,
+                                       momentum=False)
+        self._work = np.zeros(WORK_SIZE)
         self._T = self.DeclareVectorInputPort("ee_pose_T", layouts.POSE.size)
         self._G = self.DeclareVectorInputPort("ee_pose_G", layouts.POSE.size)
         self.DeclareVectorOutputPort("grasp_pose", layouts.POSE.size, self._calc,
                                      prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        R_TE, p_TE = pose_from_port(self._T.Eval(context))
-        R_GE, p_GE = pose_from_port(self._G.Eval(context))
-        output.get_mutable_value()[:] = pose_to_port(*gf.grasp_from_ee(self._R_WT, self._p_WT, R_TE, p_TE, R_GE,
-                                                                       p_GE))
+        grasp_from_ee(self._data, self._T.Eval(context), self._G.Eval(context), self._work, output.get_mutable_value())

@@ -18,13 +18,17 @@ from pydrake.multibody.tree import BodyIndex, Frame, JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
 
 from ffdrake import gripper as gr
-from ffdrake import layouts
-from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.conventions import cross
-from ffdrake.systems.common import pose_from_port, pose_to_port
+from ffdrake.fast.grasp import CHECK_OUT, JOINT_OUT, WORK_SIZE, grasp_check, grasp_joint, gripper_data
+from ffdrake.layouts import GRIPPER_STATUS
+from ffdrake.systems.common import pose_to_port
 
-# The cache entry the outputs share: the joint's wrench on G ([t; f] in W at P) and P in E's and G's body frames.
-_CACHE = layouts.Layout((("F_G", 6), ("p_EbP", 3), ("p_GbP", 3), ("F_E", 6)))
+# The cache entry the outputs share (fast.grasp.JOINT_OUT, zeros while open): the joint's wrench on G ([t; f] in W
+# at P), P in E's and G's body frames and the wrist's reading.
+_CACHE = JOINT_OUT
+_F_G, _F_E, _P_E, _P_G = (_CACHE.slice(k) for k in ("F_G", "F_E", "p_EbP", "p_GbP"))
+_CHECK = CHECK_OUT.slices
+_CLOSED = GRIPPER_STATUS.start("closed")
 
 
 class Gripper(LeafSystem):
@@ -44,9 +48,12 @@ class Gripper(LeafSystem):
         super().__init__()
         self._settings = settings
         self._E, self._G = ee_frame.body().index(), grasp_frame.body().index()
+        self._E_at, self._G_at = int(self._E), int(self._G)
         X_BE, X_BG = ee_frame.GetFixedPoseInBodyFrame(), grasp_frame.GetFixedPoseInBodyFrame()
-        self._R_BE, self._p_BE = X_BE.rotation().matrix(), X_BE.translation()
-        self._R_BG, self._p_BG = X_BG.rotation().matrix(), X_BG.translation()
+        # the kernels' constants (fast.grasp.GRIPPER_DATA), their work array and the check's output (scratch)
+        self._data = gripper_data(X_BE.rotation().matrix(), X_BE.translation(), X_BG.rotation().matrix(),
+                                  X_BG.translation(), settings)
+        self._work, self._check = np.zeros(WORK_SIZE), np.zeros(CHECK_OUT.size)
         ctx = plant.CreateDefaultContext()
         self._inertias = [(BodyIndex(k), plant.get_body(BodyIndex(k)).CalcSpatialInertiaInBodyFrame(ctx))
                           for k in range(1, plant.num_bodies())]
@@ -63,11 +70,15 @@ class Gripper(LeafSystem):
         self._cache = self.DeclareCacheEntry(
             "grasp joint", ValueProducer(allocate=value.Clone, calc=self._calc),
             {self._poses.ticket(), self._velocities.ticket(), self.xd_ticket()})
-        # the two forces the output writes and copies out (their bodies fixed once)
+        # the two forces the output writes and copies out (their bodies fixed once), and the pair while open (zero)
         self._pair = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
         self._pair[0].body_index, self._pair[1].body_index = self._G, self._E
+        self._open_pair = [ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()]
+        for force, body in zip(self._open_pair, (self._G, self._E)):
+            force.body_index, force.p_BoBq_B, force.F_Bq_W = body, np.zeros(3), SpatialForce(np.zeros(6))
         self.DeclareAbstractOutputPort("spatial_forces", lambda: AbstractValue.Make(list(self._pair)),
-                                       self._calc_forces, prerequisites_of_calc={self._cache.ticket()})
+                                       self._calc_forces,
+                                       prerequisites_of_calc={self._cache.ticket(), self.xd_ticket()})
         self.DeclareStateOutputPort("status", state)
         self.DeclareVectorOutputPort("grasp_wrench", 6, self._calc_wrench, prerequisites_of_calc={self._cache.ticket()})
         self.DeclareVectorOutputPort("ee_wrench", 6, self._calc_ee_wrench, prerequisites_of_calc={self._cache.ticket()})
@@ -76,74 +87,62 @@ class Gripper(LeafSystem):
     def settings(self) -> gr.GripperSettings:
         return self._settings
 
-    def _frames(self, context: Context):
-        """(R_WE, p_WE, R_WG, p_WG, V_WE, V_WG, X_WEb, X_WGb): E's and G's poses and spatial velocities (of Eo, Go)
-        in W, and their bodies' poses."""
+    def _bodies(self, context: Context):
+        """(X_E, V_E, X_G, V_G): E's and G's bodies' [R_WB | p_WBo] and [w_WB; v_WBo] (in W), the kernels' inputs."""
         poses, vels = self._poses.Eval(context), self._velocities.Eval(context)
-        out = []
-        for body, R_BF, p_BF in ((self._E, self._R_BE, self._p_BE), (self._G, self._R_BG, self._p_BG)):
-            X, V = poses[body], vels[body]
-            R_WB, p_WB = X.rotation().matrix(), X.translation()
-            p_WF = p_WB + R_WB @ p_BF
-            w = V.rotational()
-            out.append((R_WB @ R_BF, p_WF, np.concatenate([w, V.translational() + cross(w, p_WF - p_WB)]), X))
-        (R_WE, p_WE, V_WE, X_E), (R_WG, p_WG, V_WG, X_G) = out
-        return R_WE, p_WE, R_WG, p_WG, V_WE, V_WG, X_E, X_G
+        E, G = self._E_at, self._G_at
+        return poses[E].GetAsMatrix34(), vels[E].get_coeffs(), poses[G].GetAsMatrix34(), vels[G].get_coeffs()
 
     def _calc(self, context: Context, value) -> None:
         y = value.get_mutable_value().get_mutable_value()
         s = context.get_discrete_state_vector().value()
-        at = GRIPPER_STATUS.slices
-        if not s[at["closed"]][0]:
+        if not s[_CLOSED]:
             y[:] = 0.0
             return
-        R_WE, p_WE, R_WG, p_WG, V_WE, V_WG, X_E, X_G = self._frames(context)
-        R_EG0, p_EG0 = pose_from_port(s[at["pose_at_close"]])
-        F, p_WP = gr.grasp_wrench(self._settings, R_WE, p_WE, R_WG, p_WG, R_EG0, p_EG0, V_WE, V_WG)
-        y[_CACHE.slices["F_G"]] = F
-        y[_CACHE.slices["p_EbP"]] = X_E.rotation().matrix().T @ (p_WP - X_E.translation())
-        y[_CACHE.slices["p_GbP"]] = X_G.rotation().matrix().T @ (p_WP - X_G.translation())
-        # what a wrist force-torque sensor at E reads: the joint's wrench on E's body, [f; t about Eo] in E
-        f_E, t_E = -F[3:6], -F[0:3] + cross(p_WP - p_WE, -F[3:6])
-        y[_CACHE.slices["F_E"]] = np.concatenate([R_WE.T @ f_E, R_WE.T @ t_E])
+        grasp_joint(*self._bodies(context), s, self._data, self._work, y)
 
     def _calc_forces(self, context: Context, output) -> None:
+        if not context.get_discrete_state_vector().GetAtIndex(_CLOSED):  # open: zero, without the joint's cache
+            output.set_value(self._open_pair)
+            return
         y = self._cache.Eval(context).get_value()
-        F = y[_CACHE.slices["F_G"]]
         on_G, on_E = self._pair
-        on_G.p_BoBq_B, on_G.F_Bq_W = y[_CACHE.slices["p_GbP"]], SpatialForce(F[0:3], F[3:6])
-        on_E.p_BoBq_B, on_E.F_Bq_W = y[_CACHE.slices["p_EbP"]], SpatialForce(-F[0:3], -F[3:6])
+        on_G.p_BoBq_B, on_G.F_Bq_W = y[_P_G], SpatialForce(y[_F_G])
+        on_E.p_BoBq_B, on_E.F_Bq_W = y[_P_E], SpatialForce(-y[_F_G])
         output.set_value(self._pair)
 
     def _calc_wrench(self, context: Context, output) -> None:
-        output.SetFromVector(self._cache.Eval(context).get_value()[_CACHE.slices["F_G"]])
+        output.SetFromVector(self._cache.Eval(context).get_value()[_F_G])
 
     def _calc_ee_wrench(self, context: Context, output) -> None:
-        output.SetFromVector(self._cache.Eval(context).get_value()[_CACHE.slices["F_E"]])
+        output.SetFromVector(self._cache.Eval(context).get_value()[_F_E])
 
     def _update(self, context: Context, discrete_state) -> None:
         s = np.array(context.get_discrete_state_vector().value())
         at = GRIPPER_STATUS.slices
         if s[at["closed"]][0]:
-            F = self._cache.Eval(context).get_value()[_CACHE.slices["F_G"]]
+            F = self._cache.Eval(context).get_value()[_F_G]
             s[at["peak_torque"]] = max(s[at["peak_torque"]][0], np.linalg.norm(F[0:3]))
             s[at["peak_force"]] = max(s[at["peak_force"]][0], np.linalg.norm(F[3:6]))
             discrete_state.set_value(s)
             return
         t = context.get_time()
-        R_WE, p_WE, R_WG, p_WG, V_WE, V_WG, _, _ = self._frames(context)
-        R_EG, p_EG, V_rel = gr.relative_motion(R_WE, p_WE, R_WG, p_WG, V_WE, V_WG)
-        if not gr.within_tolerances(self._settings, R_EG, p_EG, V_rel):
+        bodies = self._bodies(context)
+        check = self._check
+        grasp_check(*bodies, self._data, self._work, check)
+        if not check[_CHECK["within"]][0]:
             s[at["tolerance_since"]] = math.nan
         else:
             if math.isnan(s[at["tolerance_since"]][0]):
                 s[at["tolerance_since"]] = t
             if t - s[at["tolerance_since"]][0] >= self._settings.dwell_s * (1.0 - 1e-9):
-                F, _ = gr.grasp_wrench(self._settings, R_WE, p_WE, R_WG, p_WG, R_EG, p_EG, V_WE, V_WG)
                 s[at["closed"]], s[at["close_time"]] = 1.0, t
-                s[at["pose_at_close"]] = pose_to_port(R_EG, p_EG)
-                s[at["twist_at_close"]] = V_rel
+                s[at["pose_at_close"]] = check[_CHECK["pose"]]
+                s[at["twist_at_close"]] = check[_CHECK["twist"]]
                 s[at["energy_at_close"]] = self._relative_energy(context)
+                joint = np.empty(_CACHE.size)
+                grasp_joint(*bodies, s, self._data, self._work, joint)
+                F = joint[_F_G]
                 s[at["peak_torque"]], s[at["peak_force"]] = np.linalg.norm(F[0:3]), np.linalg.norm(F[3:6])
         discrete_state.set_value(s)
 
