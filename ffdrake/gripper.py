@@ -5,7 +5,8 @@ Frames: W inertial; E the end-effector frame (on the robot's last link); G the g
 frame fixed on E's body where G should be once closed, X_WG0 = X_WE X_EG0, with X_EG0 the pose of G in E recorded
 at closing (so the joint closes relaxed). Conventions: Drake's, angular first, all in W. A spatial velocity
 V_WF = [w_WF; v_WFo] (of frame F's origin); a spatial force (wrench) F = [torque; force], the torque about the
-point the force is applied at.
+point the force is applied at. These functions are the references of the compiled path the gripper system runs
+(ffdrake.fast.grasp).
 
 The relative motion of G in E (`relative_motion`): w_rel = w_WG - w_WE and v_rel, the velocity of Go minus that of
 the point of E's body at Go. The joint (`grasp_wrench`) acts at P, the midpoint of Go and G0o, on G's body with

@@ -1,5 +1,6 @@
 """The gripper as a Drake system: it closes on the target's grasp frame G once the end effector E has held it within
-the tolerances for the dwell, and from then on joins E's and G's bodies by the spring-damper of ffdrake.gripper.
+the tolerances for the dwell, and from then on joins E's and G's bodies by the spring-damper of ffdrake.gripper
+(computed by the kernels of ffdrake.fast.grasp).
 
 Conventions: Drake's, angular first, in W (ffdrake.gripper). Inputs `body_poses` and `body_spatial_velocities` are
 the plant's outputs of the same names (lists indexed by BodyIndex: X_WB and V_WB = [w_WB; v_WBo], in W).
