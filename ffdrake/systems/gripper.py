@@ -9,6 +9,7 @@ the plant's outputs of the same names (lists indexed by BodyIndex: X_WB and V_WB
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -24,8 +25,8 @@ from ffdrake.fast.grasp import CHECK_OUT, JOINT_OUT, WORK_SIZE, grasp_check, gra
 from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.systems.common import pose_to_port
 
-# The cache entry the outputs share (fast.grasp.JOINT_OUT, zeros while open): the joint's wrench on G ([t; f] in W
-# at P), P in E's and G's body frames and the wrist's reading.
+# The cache entry the outputs share while closed (fast.grasp.JOINT_OUT): the joint's wrench on G ([t; f] in W at P),
+# P in E's and G's body frames and the wrist's reading. While open the outputs are zeros without it.
 _CACHE = JOINT_OUT
 _F_G, _F_E, _P_E, _P_G = (_CACHE.slice(k) for k in ("F_G", "F_E", "p_EbP", "p_GbP"))
 _CHECK = CHECK_OUT.slices
@@ -81,8 +82,9 @@ class Gripper(LeafSystem):
                                        self._calc_forces,
                                        prerequisites_of_calc={self._cache.ticket(), self.xd_ticket()})
         self.DeclareStateOutputPort("status", state)
-        self.DeclareVectorOutputPort("grasp_wrench", 6, self._calc_wrench, prerequisites_of_calc={self._cache.ticket()})
-        self.DeclareVectorOutputPort("ee_wrench", 6, self._calc_ee_wrench, prerequisites_of_calc={self._cache.ticket()})
+        for name, part in (("grasp_wrench", _F_G), ("ee_wrench", _F_E)):
+            self.DeclareVectorOutputPort(name, 6, partial(self._calc_wrench, part),
+                                         prerequisites_of_calc={self._cache.ticket(), self.xd_ticket()})
 
     @property
     def settings(self) -> gr.GripperSettings:
@@ -95,12 +97,8 @@ class Gripper(LeafSystem):
         return poses[E].GetAsMatrix34(), vels[E].get_coeffs(), poses[G].GetAsMatrix34(), vels[G].get_coeffs()
 
     def _calc(self, context: Context, value) -> None:
-        y = value.get_mutable_value().get_mutable_value()
-        s = context.get_discrete_state_vector().value()
-        if not s[_CLOSED]:
-            y[:] = 0.0
-            return
-        grasp_joint(*self._bodies(context), s, self._data, self._work, y)
+        grasp_joint(*self._bodies(context), context.get_discrete_state_vector().value(), self._data, self._work,
+                    value.get_mutable_value().get_mutable_value())
 
     def _calc_forces(self, context: Context, output) -> None:
         if not context.get_discrete_state_vector().GetAtIndex(_CLOSED):  # open: zero, without the joint's cache
@@ -112,11 +110,11 @@ class Gripper(LeafSystem):
         on_E.p_BoBq_B, on_E.F_Bq_W = y[_P_E], SpatialForce(-y[_F_G])
         output.set_value(self._pair)
 
-    def _calc_wrench(self, context: Context, output) -> None:
-        output.SetFromVector(self._cache.Eval(context).get_value()[_F_G])
-
-    def _calc_ee_wrench(self, context: Context, output) -> None:
-        output.SetFromVector(self._cache.Eval(context).get_value()[_F_E])
+    def _calc_wrench(self, part: slice, context: Context, output) -> None:
+        if not context.get_discrete_state_vector().GetAtIndex(_CLOSED):
+            output.SetZero()
+            return
+        output.SetFromVector(self._cache.Eval(context).get_value()[part])
 
     def _update(self, context: Context, discrete_state) -> None:
         s = np.array(context.get_discrete_state_vector().value())
