@@ -23,7 +23,8 @@ class GraspFrameChange(LeafSystem):
     `ee_pose` (X_TE), `ee_twist` (nu_e, E's inertial twist in E), `h` (about To in T). `to="G"`: the inverse. Both
     read `grasp_pose` (X_WG, layouts.POSE) and, with `twist`, `grasp_twist` (V_G = [v_G; w_G] in G); `twist` and
     `momentum` say which of ee_twist and h it moves. With `ready` (to="G", behind the observer), an input `ready`:
-    while it is 0 the outputs are E at G at rest relative to G and h = 0. Paper order, body frames."""
+    while it is 0 the outputs are E at G at rest relative to G and h = 0. Paper order, body frames. Computed by
+    fast.grasp.frame_change (its reference: ffdrake.grasp_frames)."""
 
     def __init__(self, X_WT: RigidTransform, *, to: str, twist: bool = True, momentum: bool = True,
                  ready: bool = False):
@@ -69,8 +70,9 @@ class GraspFrameChange(LeafSystem):
 
 class MeasuredGrasp(LeafSystem):
     """G's pose in W measured by composing the camera's frame with the servicer's own estimate of E (grasp_frames.
-    grasp_from_ee): inputs `ee_pose_T` (X_TE, the navigation's) and `ee_pose_G` (X_GE, the camera's); output
-    `grasp_pose` (X_WG, layouts.POSE). Both inputs are read at the instant a frame is taken (before its delay)."""
+    grasp_from_ee, computed by fast.grasp.grasp_from_ee): inputs `ee_pose_T` (X_TE, the navigation's) and
+    `ee_pose_G` (X_GE, the camera's); output `grasp_pose` (X_WG, layouts.POSE). Both inputs are read at the instant a
+    frame is taken (before its delay)."""
 
     def __init__(self, X_WT: RigidTransform):
         super().__init__()
