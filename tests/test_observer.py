@@ -216,17 +216,22 @@ def test_exact_sensors_6dof_no_redundancy():
 CAMERA_NOISE = dict(position=1e-4, angle=np.deg2rad(0.05), twist=(3e-3, 2.6e-2), q=1e-5, qdot=3e-4)
 
 
+def noisy_run(model, x0, latency: int, *, duration_s: float) -> tuple[Motion, ob.Settings]:
+    """The exact 500 Hz motion with THRUST and the settings of a noisy run (CAMERA_NOISE, random walks on)."""
+    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=500.0, duration_s=duration_s, F_b=THRUST)
+    return m, settings(model, 500.0, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
+                       twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"],
+                       pose_rw=(1e-5, 1e-5), momentum_rw=(1e-4, 1e-4))
+
+
 def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     """ffdrake.fast.observer's tick against ffdrake.observer's numpy functions, on a noisy run (camera 30 Hz, 20 ms
     late, encoder noise, random walks on, a base wrench) at 500 Hz: the pose, h, P, the innovations and the outputs
     agree at every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500
     ticks of a stable filter). test_exact_sensors_give_the_true_state checks both against the exact motion."""
     model, x0 = sec7
-    rate, latency = 500.0, 10
-    m = exact_motion(model, x0.q, x0.nu_b, rate_hz=rate, duration_s=1.0, F_b=THRUST)
-    cfg = settings(model, rate, latency, position_std=CAMERA_NOISE["position"], angle_std=CAMERA_NOISE["angle"],
-                   twist_std=CAMERA_NOISE["twist"], q_std=CAMERA_NOISE["q"], qdot_std=CAMERA_NOISE["qdot"],
-                   pose_rw=(1e-5, 1e-5), momentum_rw=(1e-4, 1e-4))
+    latency = 10
+    m, cfg = noisy_run(model, x0, latency, duration_s=1.0)
     fast, ref = (run_filter(m, cfg, camera_hz=30.0, latency=latency, noise=CAMERA_NOISE, seed=3, compiled=c)
                  for c in (True, False))
     k = ~np.isnan(ref["h"][:, 0])
@@ -244,6 +249,45 @@ def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     assert np.all(y["ready"][0][k] == 1.0) and np.all(y["ready"][0][~k] == 0.0)
     # one compilation of each entry for every caller (a read-only or strided argument would add one: CI time)
     assert [len(f.signatures) for f in (fast_ob.advance, fast_ob.outputs, fast_ob.propagate_slots)] == [1, 1, 1]
+
+
+def test_one_call_tick_is_the_compiled_step_bit_for_bit(sec7):
+    """fast.observer.ObserverTick (the systems' tick: the joint terms at q, `advance` and the outputs in one call,
+    the frame as its port carries it) against fast.observer.step with FastModel.joint_terms and write_outputs, on
+    the noisy run of test_compiled_filter_agrees_with_the_numpy_reference: the filter's state and the outputs are
+    equal at every tick (the same kernels on the same numbers), through the initialisation, delayed frames and
+    the wrench; and a frame older than the history raises HistoryTooShort on this path too."""
+    from ffdrake.systems.common import pose_to_port
+    model, x0 = sec7
+    rate, latency = 500.0, 10
+    m, cfg = noisy_run(model, x0, latency, duration_s=0.5)
+    fast = FastModel(model)
+    terms_of = ob.fast_joint_terms(fast)
+    offsets = fast_ob.output_offsets(layouts.observer_outputs(model.n, model.r))
+    tick = fast_ob.ObserverTick(fast, cfg, offsets)
+    rng = np.random.default_rng(5)
+    n, K = model.n, len(m.q)
+    frames = {k + latency: (i, k) for i, k in enumerate(camera_ticks(rate, 30.0, K - 1))}
+    xa, xb = ob.initial_vector(n, cfg.history), ob.initial_vector(n, cfg.history)
+    ya, yb = (np.zeros(layouts.observer_outputs(n, model.r).size) for _ in range(2))
+    for k in range(K):
+        q = m.q[k] + CAMERA_NOISE["q"] * rng.standard_normal(n)
+        qd = m.qdot[k] + CAMERA_NOISE["qdot"] * rng.standard_normal(n)
+        fr, vec = None, np.full(layouts.CAMERA_FRAME.size, -1.0)
+        if k in frames:
+            i, j = frames[k]
+            R_TE = m.R[j] @ m.terms[j].R_BE @ rotation_from_rotation_vector(1e-3 * rng.standard_normal(3))
+            p_TE, nu_e = m.p[j] + m.R[j] @ m.terms[j].p_BE + 1e-4 * rng.standard_normal(3), rng.standard_normal(6)
+            vec = np.concatenate([[i, j], pose_to_port(R_TE, p_TE), nu_e])
+            fr = ob.Frame(i, j, R_TE, p_TE, nu_e)
+        terms = terms_of(q)
+        fast_ob.step(xa, cfg, k, q, qd, terms, fr, wrench=THRUST)
+        fast_ob.write_outputs(xa, cfg, terms, ya, offsets)
+        tick(xb, yb, k, q, qd, vec, THRUST)
+        assert np.array_equal(xa, xb) and np.array_equal(ya, yb), k
+    assert ob.current(xb, cfg)["ready"]
+    with pytest.raises(ob.HistoryTooShort, match="history"):
+        tick(xb, yb, K, m.q[-1], m.qdot[-1], np.concatenate([[len(frames) + 1, K - 1 - cfg.history], vec[2:]]))
 
 
 def test_history_too_short_is_named_by_both_paths(sec7):

@@ -22,9 +22,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ffdrake import layouts
 from ffdrake import observer as ob
+from ffdrake.fast.entry import MODE_JOINT_TERMS, evaluate
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.rotations import rotation_from_rotation_vector
+from ffdrake.fast.status import OK
 
 NX = ob.NX
 # The settings' entries the kernels read (their indices in ffdrake.observer.SETTINGS).
@@ -35,8 +38,12 @@ NX = ob.NX
 OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "innovation", "innovation_std",
            "h_std")
 # advance's status: done; the frame is the first (ffdrake.observer initialises from it, then calls
-# `propagate_slots` from its tick); the frame's tick is not in the history; a tick before is missing; S singular.
-DONE, INITIALISE, FRAME_TOO_OLD, TICK_MISSING, SINGULAR_S = range(5)
+# `propagate_slots` from its tick); the frame's tick is not in the history; a tick before is missing; S singular;
+# (observer_tick) the joint terms failed (fast.status code and sigma returned with it).
+DONE, INITIALISE, FRAME_TOO_OLD, TICK_MISSING, SINGULAR_S, TERMS_FAILED = range(6)
+# observer_tick's integers `io`: history, n, the mode of fast.entry.evaluate, then where a camera frame
+# (layouts.CAMERA_FRAME) holds its index, tick, position and rotation (column-major).
+IO_K, IO_N, IO_MODE, IO_INDEX, IO_TICK, IO_P, IO_R = range(7)
 
 
 @njit(cache=True)
@@ -313,6 +320,89 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
     y[yo[6]] = 1.0
 
 
+@njit(cache=True)
+def _work_views(w, n):
+    """The tick's work array w as (J (6 x N), H_top (6 x N), N (r x N), T' = [J; H_top; N] flat (N x N), R_BE,
+    p_BE, R_TE, p_TE), N = 6 + n."""
+    N = 6 + n
+    T = w[:N * N]
+    o = N * N
+    return (T[:6 * N].reshape((6, N)), T[6 * N:12 * N].reshape((6, N)), T[12 * N:].reshape((N - 12, N)), T,
+            w[o:o + 9].reshape((3, 3)), w[o + 9:o + 12], w[o + 12:o + 21].reshape((3, 3)), w[o + 21:o + 24])
+
+
+@njit(cache=True)
+def observer_tick(mi, mf, wf, wi, x, ho, so, yo, io, cfg, w, k, q, qdot, frame, wrench, y):
+    """Tick k of the filter with its joint terms from a FastModel, in one call: T' = [J; H_top; N] and X_BE at q
+    (fast.entry.evaluate, mode io[IO_MODE]: FastModel.joint_terms), `advance` with the camera frame (a vector of
+    layouts.CAMERA_FRAME, where io says) and the base wrench, and once done the outputs into y at the offsets yo
+    (`outputs`). mi, mf, wf, wi: FastModel.kernel_args; ho, so: ffdrake.observer.kernel_offsets; io: the integers
+    IO_*; w: the work array of `_work_views`. Returns (status, tick, the terms' fast.status, sigma): advance's, or
+    TERMS_FAILED with evaluate's status and sigma."""
+    K, n = io[IO_K], io[IO_N]
+    J, H_top, Nm, T, R_BE, p_BE, R_TE, p_TE = _work_views(w, n)
+    z1, z2 = np.zeros(0), np.zeros((0, 0))
+    st, sig = evaluate(io[IO_MODE], mi, mf, wf, wi, q, z1, z1, z2, z1, R_BE, p_BE, z1, z1, z1, z2, z2, z2, z1, z1,
+                       z1, z1, T)
+    if st != OK:
+        return TERMS_FAILED, k, st, sig
+    fi, ft = int(frame[io[IO_INDEX]]), int(frame[io[IO_TICK]])
+    if fi >= 0:
+        for i in range(3):
+            p_TE[i] = frame[io[IO_P] + i]
+            for j in range(3):  # column-major
+                R_TE[i, j] = frame[io[IO_R] + 3 * j + i]
+    status, j = advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, wrench, fi, ft, R_TE, p_TE, cfg)
+    if status == DONE:
+        outputs(x, ho, so, K, n, J, Nm, y, yo)
+    return status, j, OK, 0.0
+
+
+class ObserverTick:
+    """The filter's tick on a FastModel (its joint terms at the measured q) with the camera frame as its port
+    carries it (layouts.CAMERA_FRAME): `observer_tick`, one compiled call a tick (the initialisation from the first
+    frame, once a run, in numpy: ffdrake.observer.initialise). The arrays it needs are made once here."""
+
+    def __init__(self, fast, cfg: ob.Settings, offsets: np.ndarray):
+        """fast: a FastModel of the observer's model; offsets: `output_offsets` of the output vector."""
+        self._fast, self._cfg, self._yo = fast, cfg, offsets
+        n, K = cfg.n, cfg.history
+        self._ho, self._so = ob.kernel_offsets(n, K)
+        self._c = ob.kernel_settings(cfg)
+        F, P = layouts.CAMERA_FRAME, layouts.POSE
+        pose = F.start("ee_pose")
+        self._io = np.array([K, n, MODE_JOINT_TERMS, F.start("index"), F.start("tick"), pose + P.start("position"),
+                             pose + P.start("rotation")], dtype=np.int64)
+        self._io.flags.writeable = False
+        self._w = np.zeros((6 + n) ** 2 + 24)
+        self._views = _work_views(self._w, n)
+        self._frame_at = (pose + P.slice("rotation").start, pose + P.slice("rotation").stop,
+                          pose + P.slice("position").start, pose + P.slice("position").stop, F.slice("ee_twist"))
+
+    def __call__(self, x: np.ndarray, y: np.ndarray, k: int, q: np.ndarray, qdot: np.ndarray, frame: np.ndarray,
+                 wrench: np.ndarray | None = None) -> None:
+        """Tick k in place on the filter's state x (ffdrake.observer's layout), and y <- the estimate at k (as
+        `write_outputs`); frame: the newest camera frame (index -1: none); wrench: the base wrench F_b in B at Bo
+        (None = 0). Raises HistoryTooShort, SingularConfigurationError (the joint terms at q)."""
+        q, qdot, frame = _f(q), _f(qdot), _f(frame)
+        status, j, st, sig = observer_tick(*self._fast.kernel_args, x, self._ho, self._so, self._yo, self._io,
+                                           self._c, self._w, k, q, qdot, frame,
+                                           _NO_WRENCH if wrench is None else _f(wrench), y)
+        if status == DONE:
+            return
+        if status == TERMS_FAILED:
+            self._fast.check_status(st, sig, q)
+        cfg = self._cfg
+        if status == INITIALISE:
+            r0, r1, p0, p1, twist = self._frame_at
+            _initialise(x, cfg, k, ob.Frame(int(frame[self._io[IO_INDEX]]), j, frame[r0:r1].reshape(3, 3, order="F"),
+                                            frame[p0:p1], frame[twist]))
+            J, _, N = self._views[:3]
+            outputs(x, self._ho, self._so, cfg.history, cfg.n, J, N, y, self._yo)
+            return
+        _raise(status, j, x, cfg, k)
+
+
 def step(x: np.ndarray, cfg: ob.Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: ob.JointTerms,
          frame: ob.Frame | None, *, wrench: np.ndarray | None = None) -> None:
     """ffdrake.observer.step compiled (`advance`; the initialisation from the first frame in numpy): tick k of the
@@ -332,17 +422,28 @@ def step(x: np.ndarray, cfg: ob.Settings, k: int, q: np.ndarray, qdot: np.ndarra
     if status == DONE:
         return
     if status == INITIALISE:
-        head, sl = ob.state_views(x, n, K)
-        ob.initialise(head, sl, cfg, frame)
-        j = propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"], sl["H_bm"],
-                            sl["wrench"], frame.tick + 1, k, c)
-        if j >= 0:
-            raise ob.HistoryTooShort.tick_missing(sl, cfg, j)
+        _initialise(x, cfg, k, frame)
         return
+    _raise(status, j, x, cfg, k)
+
+
+def _initialise(x: np.ndarray, cfg: ob.Settings, k: int, frame: ob.Frame) -> None:
+    """advance's INITIALISE: the filter initialised from the frame (ffdrake.observer.initialise) and propagated
+    from its tick to k."""
+    head, sl = ob.state_views(x, cfg.n, cfg.history)
+    ob.initialise(head, sl, cfg, frame)
+    j = propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"], sl["H_bm"],
+                        sl["wrench"], frame.tick + 1, k, ob.kernel_settings(cfg))
+    if j >= 0:
+        raise ob.HistoryTooShort.tick_missing(sl, cfg, j)
+
+
+def _raise(status: int, j: int, x: np.ndarray, cfg: ob.Settings, k: int) -> None:
+    """The error of advance's status other than DONE and INITIALISE at tick k (j: the tick it names)."""
     if status == FRAME_TOO_OLD:
-        raise ob.HistoryTooShort.frame_too_old(j, k, K)
+        raise ob.HistoryTooShort.frame_too_old(j, k, cfg.history)
     if status == TICK_MISSING:
-        raise ob.HistoryTooShort.tick_missing(ob.state_views(x, n, K)[1], cfg, j)
+        raise ob.HistoryTooShort.tick_missing(ob.state_views(x, cfg.n, cfg.history)[1], cfg, j)
     raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
 
 

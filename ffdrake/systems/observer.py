@@ -17,7 +17,7 @@ from ffdrake import observer as ob
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import FastModel
 from ffdrake.fast import observer as compiled
-from ffdrake.systems.common import concatenation, pose_from_port, pose_to_port, split
+from ffdrake.systems.common import pose_to_port, split
 
 _F = layouts.CAMERA_FRAME
 _INDEX, _TICK, _POSE, _TWIST = _F.start("index"), _F.start("tick"), _F.slice("ee_pose"), _F.slice("ee_twist")
@@ -86,20 +86,20 @@ class CameraFrames(LeafSystem):
 
 
 class _ObserverLeaf(LeafSystem):
-    """The filter: input `u` = [q; qdot; frame] (and the base wrench with `wrench`), discrete state groups
-    `estimate` (the packed outputs) and `filter` (ffdrake.observer's flat state with its history), updated once per
-    control period by the compiled tick (ffdrake.fast.observer.step; ffdrake.observer.step is its numpy reference)."""
+    """The filter: inputs as layouts.observer_inputs (`q`, `qdot`, `frame`, and with `wrench` the base wrench),
+    discrete state groups `estimate` (the packed outputs, output `y`) and `filter` (ffdrake.observer's flat state
+    with its history), updated once per control period by the compiled tick (ffdrake.fast.observer.ObserverTick;
+    ffdrake.observer.step is its numpy reference)."""
 
     def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
         n, r = model.n, model.r
-        self._cfg = settings
-        self._terms = ob.fast_joint_terms(FastModel(model))
-        self._in, out = layouts.observer_inputs(n, wrench=wrench), layouts.observer_outputs(n, r)
-        self._u = self.DeclareVectorInputPort("u", self._in.size)
-        self._q, self._qdot, self._frame = (self._in.slice(name) for name in ("q", "qdot", "frame"))
-        self._wrench = self._in.slice("wrench") if wrench else None
-        self._offsets = compiled.output_offsets(out)
+        self._dt = settings.dt
+        out = layouts.observer_outputs(n, r)
+        self._tick = compiled.ObserverTick(FastModel(model), settings, compiled.output_offsets(out))
+        ports = {name: self.DeclareVectorInputPort(name, size)
+                 for name, size in layouts.observer_inputs(n, wrench=wrench).fields}
+        self._q, self._qdot, self._frame, self._wrench = (ports.get(name) for name in ("q", "qdot", "frame", "wrench"))
         est0 = np.zeros(out.size)
         est0[out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
         self._est = self.DeclareDiscreteState(BasicVector(est0))
@@ -109,19 +109,9 @@ class _ObserverLeaf(LeafSystem):
         self.DeclareStateOutputPort("y", self._est)
 
     def _update(self, context, discrete_state):
-        cfg = self._cfg
-        u = self._u.Eval(context)
-        q, qdot, fr = u[self._q], u[self._qdot], u[self._frame]
-        k = int(round(context.get_time() / cfg.dt))
-        frame = None
-        if fr[_INDEX] >= 0:
-            R_TE, p_TE = pose_from_port(fr[_POSE])
-            frame = ob.Frame(int(fr[_INDEX]), int(fr[_TICK]), R_TE, p_TE, fr[_TWIST])
-        terms = self._terms(q)
-        x = discrete_state.get_mutable_vector(self._filter).get_mutable_value()
-        compiled.step(x, cfg, k, q, qdot, terms, frame, wrench=None if self._wrench is None else u[self._wrench])
-        compiled.write_outputs(x, cfg, terms, discrete_state.get_mutable_vector(self._est).get_mutable_value(),
-                         self._offsets)
+        self._tick(discrete_state.get_mutable_value(self._filter), discrete_state.get_mutable_value(self._est),
+                   int(round(context.get_time() / self._dt)), self._q.Eval(context), self._qdot.Eval(context),
+                   self._frame.Eval(context), None if self._wrench is None else self._wrench.Eval(context))
 
 
 class MomentumObserver(Diagram):
@@ -135,23 +125,20 @@ class MomentumObserver(Diagram):
     arrives the EE outputs are the target pose at rest and h = v_n = 0, for which every controller gives zero
     torque. `model` is the observer's own (the controller's) robot model. With `wrench`, an input `wrench` (6, the
     thrusters' F_b in B at Bo, [N; N m]) makes h follow the thrust in the propagation (h-dot = G(X_TB) F_b);
-    without it h is conserved. A Diagram: a Selector gathers the inputs, the Python block `filter` updates once
-    per period, a Selector splits its state."""
+    without it h is conserved. A Diagram: the Python block `filter` reads the inputs and updates once per period,
+    a Selector splits its state."""
 
     def __init__(self, model: RobotModel, settings: ob.Settings, *, wrench: bool = False):
         super().__init__()
         n, r = model.n, model.r
         b = DiagramBuilder()
         leaf = b.AddNamedSystem("filter", _ObserverLeaf(model, settings, wrench=wrench))
-        inputs = list(layouts.observer_inputs(n, wrench=wrench).fields)
-        gather = b.AddNamedSystem("filter_inputs", concatenation(inputs))
-        b.Connect(gather.get_output_port(0), leaf.get_input_port(0))
-        for i, (port, _) in enumerate(inputs):
-            b.ExportInput(gather.get_input_port(i), port)
+        for port, _ in layouts.observer_inputs(n, wrench=wrench).fields:
+            b.ExportInput(leaf.GetInputPort(port), port)
         outputs = list(layouts.observer_outputs(n, r).fields)
         parts = b.AddNamedSystem("filter_outputs", split("y", outputs))
-        b.Connect(leaf.get_output_port(0), parts.get_input_port(0))
+        b.Connect(leaf.GetOutputPort("y"), parts.get_input_port(0))
         for i, (port, _) in enumerate(outputs):
             b.ExportOutput(parts.get_output_port(i), port)
-        b.ExportOutput(leaf.get_output_port(0), "all")
+        b.ExportOutput(leaf.GetOutputPort("y"), "all")
         b.BuildInto(self)
