@@ -60,6 +60,28 @@ def _cross(a, b):
 
 
 @njit(cache=True)
+def _mm(A, B):
+    """A @ B by loops (the small products of a tick: a BLAS call each costs more than the arithmetic)."""
+    C = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            for j in range(B.shape[1]):
+                C[i, j] += a * B[k, j]
+    return C
+
+
+@njit(cache=True)
+def _mv(A, v):
+    """A @ v by loops."""
+    y = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            y[i] += A[i, k] * v[k]
+    return y
+
+
+@njit(cache=True)
 def log_so3(R):
     """The rotation vector of R (ffdrake.observer.log_so3)."""
     c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
@@ -74,18 +96,18 @@ def log_so3(R):
 def _base_twist(R, p, h, Hb_inv, c):
     """nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
     hb = np.empty(6)
-    hb[:3] = R.T @ h[:3]
-    hb[3:] = R.T @ (h[3:] - _cross(p, h[:3]))
-    return Hb_inv @ (hb - c)
+    hb[:3] = _mv(R.T, h[:3])
+    hb[3:] = _mv(R.T, h[3:] - _cross(p, h[:3]))
+    return _mv(Hb_inv, hb - c)
 
 
 @njit(cache=True)
 def _wrench_to_target(R, p, F_b):
     """G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
     w = np.empty(6)
-    f = R @ F_b[:3]
+    f = _mv(R, F_b[:3])
     w[:3] = f
-    w[3:] = R @ F_b[3:] + _cross(p, f)
+    w[3:] = _mv(R, F_b[3:]) + _cross(p, f)
     return w
 
 
@@ -95,23 +117,39 @@ def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b):
     hl, ha = h[:3], h[3:]
     Rt = R.T
     G = np.zeros((6, NX))
-    G[3:, 0:3] = Rt @ _skew(hl)
-    G[0:3, 3:6] = _skew(Rt @ hl)
-    G[3:, 3:6] = _skew(Rt @ (ha - _cross(p, hl)))
-    G[0:3, 6:9] = Rt
-    G[3:, 6:9] = -Rt @ _skew(p)
-    G[3:, 9:12] = Rt
-    dnu = Hb_inv @ G
+    _put(G, 3, 0, _mm(Rt, _skew(hl)), 1.0)
+    _put(G, 0, 3, _skew(_mv(Rt, hl)), 1.0)
+    _put(G, 3, 3, _skew(_mv(Rt, ha - _cross(p, hl))), 1.0)
+    _put(G, 0, 6, Rt, 1.0)
+    _put(G, 3, 6, _mm(Rt, _skew(p)), -1.0)
+    _put(G, 3, 9, Rt, 1.0)
+    dnu = _mm(Hb_inv, G)
     F = np.zeros((NX, NX))
-    F[0:3] = R @ dnu[:3]
-    F[0:3, 3:6] -= R @ _skew(nu_b[:3])
-    F[3:6] = dnu[3:]
-    F[3:6, 3:6] -= _skew(nu_b[3:])
-    Rf = R @ _skew(F_b[:3])
-    F[6:9, 3:6] = -Rf
-    F[9:12, 0:3] = -_skew(R @ F_b[:3])
-    F[9:12, 3:6] = -(R @ _skew(F_b[3:]) + _skew(p) @ Rf)
+    _put(F, 0, 0, _mm(R, dnu[:3]), 1.0)
+    _add(F, 0, 3, _mm(R, _skew(nu_b[:3])), -1.0)
+    _put(F, 3, 0, dnu[3:], 1.0)
+    _add(F, 3, 3, _skew(nu_b[3:]), -1.0)
+    Rf = _mm(R, _skew(F_b[:3]))
+    _put(F, 6, 3, Rf, -1.0)
+    _put(F, 9, 0, _skew(_mv(R, F_b[:3])), -1.0)
+    _put(F, 9, 3, _mm(R, _skew(F_b[3:])) + _mm(_skew(p), Rf), -1.0)
     return F
+
+
+@njit(cache=True)
+def _put(M, r, c, B, sign):
+    """M[r:r + m, c:c + n] = sign * B (B: m x n; sign 1 or -1, exact)."""
+    for i in range(B.shape[0]):
+        for j in range(B.shape[1]):
+            M[r + i, c + j] = sign * B[i, j]
+
+
+@njit(cache=True)
+def _add(M, r, c, B, sign):
+    """M[r:r + m, c:c + n] += sign * B."""
+    for i in range(B.shape[0]):
+        for j in range(B.shape[1]):
+            M[r + i, c + j] += sign * B[i, j]
 
 
 @njit(cache=True)
@@ -120,9 +158,9 @@ def _process_noise(R, Hb_inv, H_bm, cfg):
     dt = cfg[DT]
     Q = np.zeros((NX, NX))
     if cfg[QDOT_STD] != 0.0:
-        B = -(Hb_inv @ H_bm) * dt
-        B[:3] = R @ B[:3]
-        Q[:6, :6] = cfg[QDOT_STD] ** 2 * (B @ B.T)
+        B = -_mm(Hb_inv, H_bm) * dt
+        B[:3] = _mm(R, B[:3])
+        Q[:6, :6] = cfg[QDOT_STD] ** 2 * _mm(B, B.T)
     for i in range(3):
         Q[i, i] += cfg[POSE_RW_P] ** 2 * dt
         Q[3 + i, 3 + i] += cfg[POSE_RW_A] ** 2 * dt
@@ -143,20 +181,20 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
         if tick[a] != j - 1:
             return j - 1
         Ra, pa, ha = R[a], p[a], h[a]
-        c0 = H_bm[a] @ qdot[a]
-        c1 = H_bm[b] @ qdot[b]
+        c0 = _mv(H_bm[a], qdot[a])
+        c1 = _mv(H_bm[b], qdot[b])
         Q = _process_noise(Ra, Hb_inv[a], H_bm[a], cfg)
         F_b = wrench[b]
         w0 = _wrench_to_target(Ra, pa, F_b)
         nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
-        R1 = Ra @ rotation_from_rotation_vector(dt * nu0[3:])
-        p1 = pa + dt * (Ra @ nu0[:3])
+        R1 = _mm(Ra, rotation_from_rotation_vector(dt * nu0[3:]))
+        p1 = pa + dt * _mv(Ra, nu0[:3])
         nu1 = _base_twist(R1, p1, ha + dt * w0, Hb_inv[b], c1)
         Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b) * dt
         Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
         P[b] = Phi @ P[a] @ Phi.T + Q
-        R[b] = Ra @ rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:]))
-        p[b] = pa + 0.5 * dt * (Ra @ nu0[:3] + R1 @ nu1[:3])
+        R[b] = _mm(Ra, rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:])))
+        p[b] = pa + 0.5 * dt * (_mv(Ra, nu0[:3]) + _mv(R1, nu1[:3]))
         h[b] = ha + 0.5 * dt * (w0 + _wrench_to_target(R1, p1, F_b))
     return -1
 
@@ -293,13 +331,13 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
     if not head[1][0] > 0:
         return
     Rb, pb, hs = R[s], p[s], h[s]
-    nu = _base_twist(Rb, pb, hs, Hb_inv[s], H_bm[s] @ qd)
+    nu = _base_twist(Rb, pb, hs, Hb_inv[s], _mv(H_bm[s], qd))
     v = np.empty(6 + n)
     v[:6] = nu
     v[6:] = qd
-    R_TE = Rb @ R_BEs[s]
-    p_TE = pb + Rb @ p_BEs[s]
-    nu_e = J @ v
+    R_TE = _mm(Rb, R_BEs[s])
+    p_TE = pb + _mv(Rb, p_BEs[s])
+    nu_e = _mv(J, v)
     for i in range(3):
         y[yo[2] + i] = p_TE[i]
         y[yo[7] + i] = pb[i]
