@@ -433,3 +433,56 @@ def test_observer_scenario_refusals():
                          ({"control_rate_hz": 0.0}, "control_rate_hz")):
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
             with_changes(s, **changes)
+
+
+@pytest.mark.parametrize("camera_hz, latency", [(30.0, 0), (30.0, 1), (30.0, 100), (700.0, 7)])
+def test_camera_frames_give_at_each_tick_the_newest_frame_arrived(camera_hz, latency):
+    """CameraFrames in a Diagram, read as the observer reads it (a discrete update at each control tick): at tick k
+    its frame is the newest one taken at a tick j with j + latency <= k (the camera's frame ticks, `camera_ticks`,
+    counted independently of frame_index), with the index, the tick j and the measurement at j; index -1 before
+    the first. The measurement is a distinct vector per tick, so a frame from a wrong tick cannot match."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+
+    from ffdrake.systems.observer import CameraFrames
+
+    rate, ticks = 2000.0, 300
+    size = layouts.CAMERA_FRAME.size
+
+    class Measurement(LeafSystem):  # the pose and twist "measured" at tick k: k + 0.01 * (entry index)
+        def __init__(self, n: int):
+            super().__init__()
+            self.DeclareVectorOutputPort("y", n, lambda c, o: o.SetFromVector(
+                round(c.get_time() * rate) + 0.01 * np.arange(n)), prerequisites_of_calc={self.time_ticket()})
+
+    class Probe(LeafSystem):  # the frame input at each tick, kept per tick
+        def __init__(self):
+            super().__init__()
+            self.u = self.DeclareVectorInputPort("frame", size)
+            self.x = self.DeclareDiscreteState(BasicVector(np.zeros(ticks * size)))
+            self.DeclarePeriodicDiscreteUpdateEvent(1 / rate, 0.0, self._update)
+
+        def _update(self, context, state):
+            k = round(context.get_time() * rate)
+            if k < ticks:
+                state.get_mutable_value(self.x)[k * size:(k + 1) * size] = self.u.Eval(context)
+
+    b = DiagramBuilder()
+    frames = b.AddSystem(CameraFrames(rate, camera_hz, latency))
+    for name, n in (("ee_pose", layouts.POSE.size), ("ee_twist", 6)):
+        b.Connect(b.AddSystem(Measurement(n)).get_output_port(0), frames.GetInputPort(name))
+    probe = b.AddSystem(Probe())
+    b.Connect(frames.GetOutputPort("frame"), probe.u)
+    sim = Simulator(b.Build())
+    sim.AdvanceTo((ticks - 0.5) / rate)
+    got = probe.GetMyContextFromRoot(sim.get_context()).get_discrete_state(probe.x).get_value().reshape(ticks, size)
+    taken = camera_ticks(rate, camera_hz, ticks - 1)
+    for k in range(ticks):
+        arrived = [i for i, j in enumerate(taken) if j + latency <= k]
+        if not arrived:
+            assert np.all(got[k] == -1.0), k
+            continue
+        i = arrived[-1]
+        want = np.concatenate([[i, taken[i]], taken[i] + 0.01 * np.arange(layouts.POSE.size),
+                               taken[i] + 0.01 * np.arange(6)])
+        assert np.array_equal(got[k], want), k

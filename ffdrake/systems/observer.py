@@ -36,8 +36,10 @@ class CameraFrames(LeafSystem):
     """A camera at `camera_hz` (triggered by the control clock: a frame at the first tick at or after each frame
     time) whose frames arrive `latency_ticks` control periods after they were taken. Inputs `ee_pose` (12) and
     `ee_twist` (6): the camera's measurement now (EndEffectorCamera with its noise drawn per frame). Output
-    `frame` (layouts.CAMERA_FRAME): the newest frame that has arrived (index -1 before the first). State: the
-    frames in flight (a FIFO, newest first)."""
+    `frame` (layouts.CAMERA_FRAME): at tick k the newest frame that has arrived (index -1 before the first). State:
+    the frames in flight (a FIFO, newest first) and `arrived`, the newest frame taken at or before the last tick
+    that has arrived by the next one: with a latency the output is that state (no calc; set at tick k - 1 for tick
+    k); without one, the frame taken at k if k takes one, else `arrived`."""
 
     def __init__(self, control_hz: float, camera_hz: float, latency_ticks: int):
         super().__init__()
@@ -50,10 +52,14 @@ class CameraFrames(LeafSystem):
         self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
         self._twist = self.DeclareVectorInputPort("ee_twist", 6)
         self._state = self.DeclareDiscreteState(BasicVector(init))
+        self._arrived = self.DeclareDiscreteState(BasicVector(np.full(FRAME_SIZE, -1.0)))  # no frame: all -1
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._push)
-        self.DeclareVectorOutputPort("frame", FRAME_SIZE, self._calc_frame,
-                                     prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
-                                                            self.all_input_ports_ticket()})
+        if self._L > 0:
+            self.DeclareStateOutputPort("frame", self._arrived)
+        else:
+            self.DeclareVectorOutputPort("frame", FRAME_SIZE, self._calc_frame,
+                                         prerequisites_of_calc={self.time_ticket(), self.xd_ticket(),
+                                                                self.all_input_ports_ticket()})
 
     def _tick(self, context) -> int:
         return int(round(context.get_time() / self._dt))
@@ -61,11 +67,17 @@ class CameraFrames(LeafSystem):
     def _push(self, context, discrete_state):
         k = self._tick(context)
         i = frame_index(k, self._ratio)
-        if i is None:
+        j = min(k, k + 1 - self._L)  # the frame taken at j, if any, arrives at k + 1 (at k without latency)
+        due = None if j < 0 else frame_index(j, self._ratio)
+        if i is None and due is None:
             return
-        x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
-        x[FRAME_SIZE:] = x[:-FRAME_SIZE].copy()
-        self._fill(x[:FRAME_SIZE], i, k, context)
+        x = discrete_state.get_mutable_value(self._state)
+        if i is not None:
+            x[FRAME_SIZE:] = x[:-FRAME_SIZE].copy()
+            self._fill(x[:FRAME_SIZE], i, k, context)
+        if due is not None:
+            at = (int(x[_INDEX]) - due) * FRAME_SIZE  # newest first: the frame `due` is that many behind
+            discrete_state.get_mutable_value(self._arrived)[:] = x[at:at + FRAME_SIZE]
 
     def _fill(self, y, i: int, k: int, context) -> None:
         y[_INDEX], y[_TICK] = i, k
@@ -74,15 +86,11 @@ class CameraFrames(LeafSystem):
     def _calc_frame(self, context, output):
         y = output.get_mutable_value()
         k = self._tick(context)
-        if self._L == 0 and frame_index(k, self._ratio) is not None:  # taken now and not late
-            self._fill(y, frame_index(k, self._ratio), k, context)
-            return
-        x = context.get_discrete_state(self._state).get_value().reshape(self._depth, FRAME_SIZE)
-        for f in x:
-            if f[_INDEX] >= 0 and f[_TICK] + self._L <= k:
-                y[:] = f
-                return
-        y[:] = -1.0
+        i = frame_index(k, self._ratio)
+        if i is not None:  # taken now and not late
+            self._fill(y, i, k, context)
+        else:
+            y[:] = context.get_discrete_state(self._arrived).get_value()
 
 
 class _ObserverLeaf(LeafSystem):
