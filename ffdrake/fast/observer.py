@@ -55,11 +55,6 @@ def _skew(w):
 
 
 @njit(cache=True)
-def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True)
 def _mm(A, B):
     """A @ B by loops (the small products of a tick: a BLAS call each costs more than the arithmetic)."""
     C = np.zeros((A.shape[0], B.shape[1]))
@@ -93,80 +88,132 @@ def log_so3(R):
 
 
 @njit(cache=True)
-def _base_twist(R, p, h, Hb_inv, c):
-    """nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
-    hb = np.empty(6)
-    hb[:3] = _mv(R.T, h[:3])
-    hb[3:] = _mv(R.T, h[3:] - _cross(p, h[:3]))
-    return _mv(Hb_inv, hb - c)
+def _base_twist(R, p, h, Hb_inv, c, nu):
+    """nu <- nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
+    d = np.empty(6)  # Ad_TB^T h - c: [R^T h_l; R^T (h_a - p x h_l)] - c
+    m0, m1, m2 = (h[3] - (p[1] * h[2] - p[2] * h[1]), h[4] - (p[2] * h[0] - p[0] * h[2]),
+                  h[5] - (p[0] * h[1] - p[1] * h[0]))
+    for i in range(3):
+        d[i] = R[0, i] * h[0] + R[1, i] * h[1] + R[2, i] * h[2] - c[i]
+        d[3 + i] = R[0, i] * m0 + R[1, i] * m1 + R[2, i] * m2 - c[3 + i]
+    for i in range(6):
+        a = 0.0
+        for k in range(6):
+            a += Hb_inv[i, k] * d[k]
+        nu[i] = a
 
 
 @njit(cache=True)
-def _wrench_to_target(R, p, F_b):
-    """G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
-    w = np.empty(6)
-    f = _mv(R, F_b[:3])
-    w[:3] = f
-    w[3:] = _mv(R, F_b[3:]) + _cross(p, f)
-    return w
+def _wrench_to_target(R, p, F_b, w):
+    """w <- G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
+    for i in range(3):
+        w[i] = R[i, 0] * F_b[0] + R[i, 1] * F_b[1] + R[i, 2] * F_b[2]
+    for i in range(3):
+        w[3 + i] = R[i, 0] * F_b[3] + R[i, 1] * F_b[4] + R[i, 2] * F_b[5]
+    w[3] += p[1] * w[2] - p[2] * w[1]
+    w[4] += p[2] * w[0] - p[0] * w[2]
+    w[5] += p[0] * w[1] - p[1] * w[0]
 
 
 @njit(cache=True)
-def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b):
-    """F of ffdrake.observer.error_dynamics."""
-    hl, ha = h[:3], h[3:]
-    Rt = R.T
-    G = np.zeros((6, NX))
-    _put(G, 3, 0, _mm(Rt, _skew(hl)), 1.0)
-    _put(G, 0, 3, _skew(_mv(Rt, hl)), 1.0)
-    _put(G, 3, 3, _skew(_mv(Rt, ha - _cross(p, hl))), 1.0)
-    _put(G, 0, 6, Rt, 1.0)
-    _put(G, 3, 6, _mm(Rt, _skew(p)), -1.0)
-    _put(G, 3, 9, Rt, 1.0)
-    dnu = _mm(Hb_inv, G)
-    F = np.zeros((NX, NX))
-    _put(F, 0, 0, _mm(R, dnu[:3]), 1.0)
-    _add(F, 0, 3, _mm(R, _skew(nu_b[:3])), -1.0)
-    _put(F, 3, 0, dnu[3:], 1.0)
-    _add(F, 3, 3, _skew(nu_b[3:]), -1.0)
-    Rf = _mm(R, _skew(F_b[:3]))
-    _put(F, 6, 3, Rf, -1.0)
-    _put(F, 9, 0, _skew(_mv(R, F_b[:3])), -1.0)
-    _put(F, 9, 3, _mm(R, _skew(F_b[3:])) + _mm(_skew(p), Rf), -1.0)
-    return F
+def _skew_at(M, r, c, w, sign):
+    """M[r:r + 3, c:c + 3] <- sign [w]^."""
+    M[r, c], M[r, c + 1], M[r, c + 2] = 0.0, -sign * w[2], sign * w[1]
+    M[r + 1, c], M[r + 1, c + 1], M[r + 1, c + 2] = sign * w[2], 0.0, -sign * w[0]
+    M[r + 2, c], M[r + 2, c + 1], M[r + 2, c + 2] = -sign * w[1], sign * w[0], 0.0
 
 
 @njit(cache=True)
-def _put(M, r, c, B, sign):
-    """M[r:r + m, c:c + n] = sign * B (B: m x n; sign 1 or -1, exact)."""
-    for i in range(B.shape[0]):
-        for j in range(B.shape[1]):
-            M[r + i, c + j] = sign * B[i, j]
+def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b, G, dnu, F):
+    """F <- F of ffdrake.observer.error_dynamics (G (6 x 12), dnu (6 x 12): work arrays)."""
+    S = np.empty((3, 3))
+    v3 = np.empty(3)
+    G[:] = 0.0
+    for i in range(3):  # d h_b / d p = R^T [h_l]^, d h_b / d theta, Ad_TB^T
+        v3[i] = R[0, i] * h[0] + R[1, i] * h[1] + R[2, i] * h[2]
+    _skew_at(G, 0, 3, v3, 1.0)
+    m = np.array([h[3] - (p[1] * h[2] - p[2] * h[1]), h[4] - (p[2] * h[0] - p[0] * h[2]),
+                  h[5] - (p[0] * h[1] - p[1] * h[0])])
+    for i in range(3):
+        v3[i] = R[0, i] * m[0] + R[1, i] * m[1] + R[2, i] * m[2]
+    _skew_at(G, 3, 3, v3, 1.0)
+    _skew_at(S, 0, 0, h, 1.0)
+    for i in range(3):
+        for j in range(3):
+            G[3 + i, j] = R[0, i] * S[0, j] + R[1, i] * S[1, j] + R[2, i] * S[2, j]
+    _skew_at(S, 0, 0, p, 1.0)
+    for i in range(3):
+        for j in range(3):
+            G[3 + i, 6 + j] = -(R[0, i] * S[0, j] + R[1, i] * S[1, j] + R[2, i] * S[2, j])
+            G[i, 6 + j] = R[j, i]
+            G[3 + i, 9 + j] = R[j, i]
+    for i in range(6):  # dnu = H_b^{-1} G
+        for c in range(NX):
+            a = 0.0
+            for k in range(6):
+                a += Hb_inv[i, k] * G[k, c]
+            dnu[i, c] = a
+    F[:] = 0.0
+    for i in range(3):
+        for c in range(NX):
+            F[i, c] = R[i, 0] * dnu[0, c] + R[i, 1] * dnu[1, c] + R[i, 2] * dnu[2, c]
+            F[3 + i, c] = dnu[3 + i, c]
+    _skew_at(S, 0, 0, nu_b, 1.0)  # - R [v_b]^, - [w_b]^
+    for i in range(3):
+        for j in range(3):
+            F[i, 3 + j] -= R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+    _skew_at(S, 0, 0, nu_b[3:], 1.0)
+    for i in range(3):
+        for j in range(3):
+            F[3 + i, 3 + j] -= S[i, j]
+    # the wrench: Rf = R [f]^; rows dh: [-Rf; -[R f]^ dp - (R [m]^ + [p]^ Rf)]
+    Rf, Rm, P_ = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    _skew_at(S, 0, 0, F_b, 1.0)
+    _skew_at(P_, 0, 0, p, 1.0)
+    for i in range(3):
+        for j in range(3):
+            Rf[i, j] = R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+    _skew_at(S, 0, 0, F_b[3:], 1.0)
+    for i in range(3):
+        for j in range(3):
+            Rm[i, j] = R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+        v3[i] = R[i, 0] * F_b[0] + R[i, 1] * F_b[1] + R[i, 2] * F_b[2]
+    _skew_at(F, 9, 0, v3, -1.0)
+    for i in range(3):
+        for j in range(3):
+            F[6 + i, 3 + j] = -Rf[i, j]
+            F[9 + i, 3 + j] = -(Rm[i, j] + (P_[i, 0] * Rf[0, j] + P_[i, 1] * Rf[1, j] + P_[i, 2] * Rf[2, j]))
 
 
 @njit(cache=True)
-def _add(M, r, c, B, sign):
-    """M[r:r + m, c:c + n] += sign * B."""
-    for i in range(B.shape[0]):
-        for j in range(B.shape[1]):
-            M[r + i, c + j] += sign * B[i, j]
-
-
-@njit(cache=True)
-def _process_noise(R, Hb_inv, H_bm, cfg):
-    """Q of ffdrake.observer.process_noise."""
+def _process_noise(R, Hb_inv, H_bm, cfg, B, Q):
+    """Q <- Q of ffdrake.observer.process_noise (B: a 6 x n work array)."""
     dt = cfg[DT]
-    Q = np.zeros((NX, NX))
+    Q[:] = 0.0
     if cfg[QDOT_STD] != 0.0:
-        B = -_mm(Hb_inv, H_bm) * dt
-        B[:3] = _mm(R, B[:3])
-        Q[:6, :6] = cfg[QDOT_STD] ** 2 * _mm(B, B.T)
+        n = H_bm.shape[1]
+        for i in range(6):  # B = -H_b^{-1} H_bm dt, its first three rows turned by R
+            for j in range(n):
+                a = 0.0
+                for k in range(6):
+                    a += Hb_inv[i, k] * H_bm[k, j]
+                B[i, j] = -a * dt
+        for j in range(n):
+            b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+            for i in range(3):
+                B[i, j] = R[i, 0] * b0 + R[i, 1] * b1 + R[i, 2] * b2
+        s2 = cfg[QDOT_STD] ** 2
+        for i in range(6):
+            for j in range(6):
+                a = 0.0
+                for k in range(n):
+                    a += B[i, k] * B[j, k]
+                Q[i, j] = s2 * a
     for i in range(3):
         Q[i, i] += cfg[POSE_RW_P] ** 2 * dt
         Q[3 + i, 3 + i] += cfg[POSE_RW_A] ** 2 * dt
         Q[6 + i, 6 + i] += cfg[MOMENTUM_RW_L] ** 2 * dt
         Q[9 + i, 9 + i] += cfg[MOMENTUM_RW_A] ** 2 * dt
-    return Q
 
 
 @njit(cache=True)
@@ -174,29 +221,59 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
     """Slots of ticks j0..j1 <- the propagation of each previous slot (ffdrake.observer.propagate, with the wrench
     stored at each slot's tick), in place. Returns -1, or the tick j - 1 missing from the history where the run
     stopped."""
-    K = tick.shape[0]
+    K, n = tick.shape[0], qdot.shape[1]
     dt = cfg[DT]
+    G, dnu, F, Q, B = np.empty((6, NX)), np.empty((6, NX)), np.empty((NX, NX)), np.empty((NX, NX)), np.empty((6, n))
+    V = np.empty((7, 6))
+    c0, c1, w0, w1, nu0, nu1, h1 = V[0], V[1], V[2], V[3], V[4], V[5], V[6]
+    p1, th = np.empty(3), np.empty(3)
+    R1 = np.empty((3, 3))
     for j in range(j0, j1 + 1):
         a, b = (j - 1) % K, j % K
         if tick[a] != j - 1:
             return j - 1
-        Ra, pa, ha = R[a], p[a], h[a]
-        c0 = _mv(H_bm[a], qdot[a])
-        c1 = _mv(H_bm[b], qdot[b])
-        Q = _process_noise(Ra, Hb_inv[a], H_bm[a], cfg)
-        F_b = wrench[b]
-        w0 = _wrench_to_target(Ra, pa, F_b)
-        nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
-        R1 = _mm(Ra, rotation_from_rotation_vector(dt * nu0[3:]))
-        p1 = pa + dt * _mv(Ra, nu0[:3])
-        nu1 = _base_twist(R1, p1, ha + dt * w0, Hb_inv[b], c1)
-        Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b) * dt
+        Ra, pa, ha, F_b = R[a], p[a], h[a], wrench[b]
+        for i in range(6):
+            c0[i] = _dot(H_bm[a][i], qdot[a])
+            c1[i] = _dot(H_bm[b][i], qdot[b])
+        _process_noise(Ra, Hb_inv[a], H_bm[a], cfg, B, Q)
+        _wrench_to_target(Ra, pa, F_b, w0)
+        _base_twist(Ra, pa, ha, Hb_inv[a], c0, nu0)
+        for i in range(3):
+            th[i] = dt * nu0[3 + i]
+        E = rotation_from_rotation_vector(th)
+        for i in range(3):
+            p1[i] = pa[i] + dt * (Ra[i, 0] * nu0[0] + Ra[i, 1] * nu0[1] + Ra[i, 2] * nu0[2])
+            for k in range(3):
+                R1[i, k] = Ra[i, 0] * E[0, k] + Ra[i, 1] * E[1, k] + Ra[i, 2] * E[2, k]
+        for i in range(6):
+            h1[i] = ha[i] + dt * w0[i]
+        _base_twist(R1, p1, h1, Hb_inv[b], c1, nu1)
+        _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b, G, dnu, F)
+        Fd = F * dt
         Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
         P[b] = Phi @ P[a] @ Phi.T + Q
-        R[b] = _mm(Ra, rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:])))
-        p[b] = pa + 0.5 * dt * (_mv(Ra, nu0[:3]) + _mv(R1, nu1[:3]))
-        h[b] = ha + 0.5 * dt * (w0 + _wrench_to_target(R1, p1, F_b))
+        _wrench_to_target(R1, p1, F_b, w1)
+        for i in range(3):
+            th[i] = 0.5 * dt * (nu0[3 + i] + nu1[3 + i])
+        E = rotation_from_rotation_vector(th)
+        Rb, pb, hb = R[b], p[b], h[b]
+        for i in range(3):
+            pb[i] = pa[i] + 0.5 * dt * ((Ra[i, 0] * nu0[0] + Ra[i, 1] * nu0[1] + Ra[i, 2] * nu0[2])
+                                        + (R1[i, 0] * nu1[0] + R1[i, 1] * nu1[1] + R1[i, 2] * nu1[2]))
+            for k in range(3):
+                Rb[i, k] = Ra[i, 0] * E[0, k] + Ra[i, 1] * E[1, k] + Ra[i, 2] * E[2, k]
+        for i in range(6):
+            hb[i] = ha[i] + 0.5 * dt * (w0[i] + w1[i])
     return -1
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
 
 
 @njit(cache=True)
@@ -331,7 +408,8 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
     if not head[1][0] > 0:
         return
     Rb, pb, hs = R[s], p[s], h[s]
-    nu = _base_twist(Rb, pb, hs, Hb_inv[s], _mv(H_bm[s], qd))
+    nu = np.empty(6)
+    _base_twist(Rb, pb, hs, Hb_inv[s], _mv(H_bm[s], qd), nu)
     v = np.empty(6 + n)
     v[:6] = nu
     v[6:] = qd
