@@ -285,7 +285,7 @@ def test_one_call_tick_is_the_compiled_step_bit_for_bit(sec7):
         fast_ob.write_outputs(xa, cfg, terms, ya, offsets)
         tick(xb, yb, k, q, qd, vec, THRUST)
         assert np.array_equal(xa, xb) and np.array_equal(ya, yb), k
-    assert ob.current(xb, cfg)["ready"]
+    assert ob.current(xb, cfg)["ready"] and len(fast_ob.observer_tick.signatures) == 1
     with pytest.raises(ob.HistoryTooShort, match="history"):
         tick(xb, yb, K, m.q[-1], m.qdot[-1], np.concatenate([[len(frames) + 1, K - 1 - cfg.history], vec[2:]]))
 

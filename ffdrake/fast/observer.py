@@ -448,13 +448,14 @@ def _work_views(w, n):
 
 
 @njit(cache=True)
-def observer_tick(mi, mf, wf, wi, x, ho, so, yo, io, cfg, w, k, q, qdot, frame, wrench, y):
+def observer_tick(mi, mf, wf, wi, ho, so, yo, io, cfg, w, x, y, k, q, qdot, frame, wrench):
     """Tick k of the filter with its joint terms from a FastModel, in one call: T' = [J; H_top; N] and X_BE at q
     (fast.entry.evaluate, mode io[IO_MODE]: FastModel.joint_terms), `advance` with the camera frame (a vector of
     layouts.CAMERA_FRAME, where io says) and the base wrench, and once done the outputs into y at the offsets yo
     (`outputs`). mi, mf, wf, wi: FastModel.kernel_args; ho, so: ffdrake.observer.kernel_offsets; io: the integers
-    IO_*; w: the work array of `_work_views`. Returns (status, tick, the terms' fast.status, sigma): advance's, or
-    TERMS_FAILED with evaluate's status and sigma."""
+    IO_*; w: the work array of `_work_views` (these first: fixed per filter, ObserverTick packs them once).
+    Returns (status, tick, the terms' fast.status, sigma): advance's, or TERMS_FAILED with evaluate's status and
+    sigma."""
     K, n = io[IO_K], io[IO_N]
     J, H_top, Nm, T, R_BE, p_BE, R_TE, p_TE = _work_views(w, n)
     z1, z2 = np.zeros(0), np.zeros((0, 0))
@@ -492,6 +493,7 @@ class ObserverTick:
         self._io.flags.writeable = False
         self._w = np.zeros((6 + n) ** 2 + 24)
         self._views = _work_views(self._w, n)
+        self._fixed = (*fast.kernel_args, self._ho, self._so, offsets, self._io, self._c, self._w)
         self._frame_at = (pose + P.slice("rotation").start, pose + P.slice("rotation").stop,
                           pose + P.slice("position").start, pose + P.slice("position").stop, F.slice("ee_twist"))
 
@@ -501,9 +503,8 @@ class ObserverTick:
         `write_outputs`); frame: the newest camera frame (index -1: none); wrench: the base wrench F_b in B at Bo
         (None = 0). Raises HistoryTooShort, SingularConfigurationError (the joint terms at q)."""
         q, qdot, frame = _f(q), _f(qdot), _f(frame)
-        status, j, st, sig = observer_tick(*self._fast.kernel_args, x, self._ho, self._so, self._yo, self._io,
-                                           self._c, self._w, k, q, qdot, frame,
-                                           _NO_WRENCH if wrench is None else _f(wrench), y)
+        status, j, st, sig = observer_tick(*self._fixed, x, y, k, q, qdot, frame,
+                                           _NO_WRENCH if wrench is None else _f(wrench))
         if status == DONE:
             return
         if status == TERMS_FAILED:
