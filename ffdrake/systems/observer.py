@@ -39,7 +39,8 @@ class CameraFrames(LeafSystem):
     `frame` (layouts.CAMERA_FRAME): at tick k the newest frame that has arrived (index -1 before the first). State:
     the frames in flight (a FIFO, newest first) and `arrived`, the newest frame taken at or before the last tick
     that has arrived by the next one: with a latency the output is that state (no calc; set at tick k - 1 for tick
-    k); without one, the frame taken at k if k takes one, else `arrived`."""
+    k, so a reader after tick k's update, a publish at t_k, sees tick k + 1's); without one, the frame taken at k
+    if k takes one, else `arrived`."""
 
     def __init__(self, control_hz: float, camera_hz: float, latency_ticks: int):
         super().__init__()
