@@ -22,9 +22,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ffdrake import layouts
 from ffdrake import observer as ob
+from ffdrake.fast.entry import MODE_JOINT_TERMS, evaluate
 from ffdrake.fast.linalg import lu, lu_solve
 from ffdrake.fast.rotations import rotation_from_rotation_vector
+from ffdrake.fast.status import OK
 
 NX = ob.NX
 # The settings' entries the kernels read (their indices in ffdrake.observer.SETTINGS).
@@ -35,8 +38,12 @@ NX = ob.NX
 OUTPUTS = ("q", "qdot", "ee_pose", "ee_twist", "h", "v_n", "ready", "base_pose", "innovation", "innovation_std",
            "h_std")
 # advance's status: done; the frame is the first (ffdrake.observer initialises from it, then calls
-# `propagate_slots` from its tick); the frame's tick is not in the history; a tick before is missing; S singular.
-DONE, INITIALISE, FRAME_TOO_OLD, TICK_MISSING, SINGULAR_S = range(5)
+# `propagate_slots` from its tick); the frame's tick is not in the history; a tick before is missing; S singular;
+# (observer_tick) the joint terms failed (fast.status code and sigma returned with it).
+DONE, INITIALISE, FRAME_TOO_OLD, TICK_MISSING, SINGULAR_S, TERMS_FAILED = range(6)
+# observer_tick's integers `io`: history, n, the mode of fast.entry.evaluate, then where a camera frame
+# (layouts.CAMERA_FRAME) holds its index, tick, position and rotation (column-major).
+IO_K, IO_N, IO_MODE, IO_INDEX, IO_TICK, IO_P, IO_R = range(7)
 
 
 @njit(cache=True)
@@ -48,8 +55,25 @@ def _skew(w):
 
 
 @njit(cache=True)
-def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _mm(A, B):
+    """A @ B by loops (the small products of a tick: a BLAS call each costs more than the arithmetic)."""
+    C = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            for j in range(B.shape[1]):
+                C[i, j] += a * B[k, j]
+    return C
+
+
+@njit(cache=True)
+def _mv(A, v):
+    """A @ v by loops."""
+    y = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            y[i] += A[i, k] * v[k]
+    return y
 
 
 @njit(cache=True)
@@ -64,64 +88,132 @@ def log_so3(R):
 
 
 @njit(cache=True)
-def _base_twist(R, p, h, Hb_inv, c):
-    """nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
-    hb = np.empty(6)
-    hb[:3] = R.T @ h[:3]
-    hb[3:] = R.T @ (h[3:] - _cross(p, h[:3]))
-    return Hb_inv @ (hb - c)
+def _base_twist(R, p, h, Hb_inv, c, nu):
+    """nu <- nu_b = H_b^{-1} (Ad_TB^T h - c) (ffdrake.observer.base_twist_from_momentum)."""
+    d = np.empty(6)  # Ad_TB^T h - c: [R^T h_l; R^T (h_a - p x h_l)] - c
+    m0, m1, m2 = (h[3] - (p[1] * h[2] - p[2] * h[1]), h[4] - (p[2] * h[0] - p[0] * h[2]),
+                  h[5] - (p[0] * h[1] - p[1] * h[0]))
+    for i in range(3):
+        d[i] = R[0, i] * h[0] + R[1, i] * h[1] + R[2, i] * h[2] - c[i]
+        d[3 + i] = R[0, i] * m0 + R[1, i] * m1 + R[2, i] * m2 - c[3 + i]
+    for i in range(6):
+        a = 0.0
+        for k in range(6):
+            a += Hb_inv[i, k] * d[k]
+        nu[i] = a
 
 
 @njit(cache=True)
-def _wrench_to_target(R, p, F_b):
-    """G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
-    w = np.empty(6)
-    f = R @ F_b[:3]
-    w[:3] = f
-    w[3:] = R @ F_b[3:] + _cross(p, f)
-    return w
+def _wrench_to_target(R, p, F_b, w):
+    """w <- G(X_TB) F_b = [R f; R m + p x R f] (momentum_management.wrench_to_target)."""
+    for i in range(3):
+        w[i] = R[i, 0] * F_b[0] + R[i, 1] * F_b[1] + R[i, 2] * F_b[2]
+    for i in range(3):
+        w[3 + i] = R[i, 0] * F_b[3] + R[i, 1] * F_b[4] + R[i, 2] * F_b[5]
+    w[3] += p[1] * w[2] - p[2] * w[1]
+    w[4] += p[2] * w[0] - p[0] * w[2]
+    w[5] += p[0] * w[1] - p[1] * w[0]
 
 
 @njit(cache=True)
-def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b):
-    """F of ffdrake.observer.error_dynamics."""
-    hl, ha = h[:3], h[3:]
-    Rt = R.T
-    G = np.zeros((6, NX))
-    G[3:, 0:3] = Rt @ _skew(hl)
-    G[0:3, 3:6] = _skew(Rt @ hl)
-    G[3:, 3:6] = _skew(Rt @ (ha - _cross(p, hl)))
-    G[0:3, 6:9] = Rt
-    G[3:, 6:9] = -Rt @ _skew(p)
-    G[3:, 9:12] = Rt
-    dnu = Hb_inv @ G
-    F = np.zeros((NX, NX))
-    F[0:3] = R @ dnu[:3]
-    F[0:3, 3:6] -= R @ _skew(nu_b[:3])
-    F[3:6] = dnu[3:]
-    F[3:6, 3:6] -= _skew(nu_b[3:])
-    Rf = R @ _skew(F_b[:3])
-    F[6:9, 3:6] = -Rf
-    F[9:12, 0:3] = -_skew(R @ F_b[:3])
-    F[9:12, 3:6] = -(R @ _skew(F_b[3:]) + _skew(p) @ Rf)
-    return F
+def _skew_at(M, r, c, w, sign):
+    """M[r:r + 3, c:c + 3] <- sign [w]^."""
+    M[r, c], M[r, c + 1], M[r, c + 2] = 0.0, -sign * w[2], sign * w[1]
+    M[r + 1, c], M[r + 1, c + 1], M[r + 1, c + 2] = sign * w[2], 0.0, -sign * w[0]
+    M[r + 2, c], M[r + 2, c + 1], M[r + 2, c + 2] = -sign * w[1], sign * w[0], 0.0
 
 
 @njit(cache=True)
-def _process_noise(R, Hb_inv, H_bm, cfg):
-    """Q of ffdrake.observer.process_noise."""
+def _error_dynamics(R, p, h, Hb_inv, nu_b, F_b, G, dnu, F):
+    """F <- F of ffdrake.observer.error_dynamics (G (6 x 12), dnu (6 x 12): work arrays)."""
+    S = np.empty((3, 3))
+    v3 = np.empty(3)
+    G[:] = 0.0
+    for i in range(3):  # d h_b / d p = R^T [h_l]^, d h_b / d theta, Ad_TB^T
+        v3[i] = R[0, i] * h[0] + R[1, i] * h[1] + R[2, i] * h[2]
+    _skew_at(G, 0, 3, v3, 1.0)
+    m = np.array([h[3] - (p[1] * h[2] - p[2] * h[1]), h[4] - (p[2] * h[0] - p[0] * h[2]),
+                  h[5] - (p[0] * h[1] - p[1] * h[0])])
+    for i in range(3):
+        v3[i] = R[0, i] * m[0] + R[1, i] * m[1] + R[2, i] * m[2]
+    _skew_at(G, 3, 3, v3, 1.0)
+    _skew_at(S, 0, 0, h, 1.0)
+    for i in range(3):
+        for j in range(3):
+            G[3 + i, j] = R[0, i] * S[0, j] + R[1, i] * S[1, j] + R[2, i] * S[2, j]
+    _skew_at(S, 0, 0, p, 1.0)
+    for i in range(3):
+        for j in range(3):
+            G[3 + i, 6 + j] = -(R[0, i] * S[0, j] + R[1, i] * S[1, j] + R[2, i] * S[2, j])
+            G[i, 6 + j] = R[j, i]
+            G[3 + i, 9 + j] = R[j, i]
+    for i in range(6):  # dnu = H_b^{-1} G
+        for c in range(NX):
+            a = 0.0
+            for k in range(6):
+                a += Hb_inv[i, k] * G[k, c]
+            dnu[i, c] = a
+    F[:] = 0.0
+    for i in range(3):
+        for c in range(NX):
+            F[i, c] = R[i, 0] * dnu[0, c] + R[i, 1] * dnu[1, c] + R[i, 2] * dnu[2, c]
+            F[3 + i, c] = dnu[3 + i, c]
+    _skew_at(S, 0, 0, nu_b, 1.0)  # - R [v_b]^, - [w_b]^
+    for i in range(3):
+        for j in range(3):
+            F[i, 3 + j] -= R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+    _skew_at(S, 0, 0, nu_b[3:], 1.0)
+    for i in range(3):
+        for j in range(3):
+            F[3 + i, 3 + j] -= S[i, j]
+    # the wrench: Rf = R [f]^; rows dh: [-Rf; -[R f]^ dp - (R [m]^ + [p]^ Rf)]
+    Rf, Rm, P_ = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    _skew_at(S, 0, 0, F_b, 1.0)
+    _skew_at(P_, 0, 0, p, 1.0)
+    for i in range(3):
+        for j in range(3):
+            Rf[i, j] = R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+    _skew_at(S, 0, 0, F_b[3:], 1.0)
+    for i in range(3):
+        for j in range(3):
+            Rm[i, j] = R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+        v3[i] = R[i, 0] * F_b[0] + R[i, 1] * F_b[1] + R[i, 2] * F_b[2]
+    _skew_at(F, 9, 0, v3, -1.0)
+    for i in range(3):
+        for j in range(3):
+            F[6 + i, 3 + j] = -Rf[i, j]
+            F[9 + i, 3 + j] = -(Rm[i, j] + (P_[i, 0] * Rf[0, j] + P_[i, 1] * Rf[1, j] + P_[i, 2] * Rf[2, j]))
+
+
+@njit(cache=True)
+def _process_noise(R, Hb_inv, H_bm, cfg, B, Q):
+    """Q <- Q of ffdrake.observer.process_noise (B: a 6 x n work array)."""
     dt = cfg[DT]
-    Q = np.zeros((NX, NX))
+    Q[:] = 0.0
     if cfg[QDOT_STD] != 0.0:
-        B = -(Hb_inv @ H_bm) * dt
-        B[:3] = R @ B[:3]
-        Q[:6, :6] = cfg[QDOT_STD] ** 2 * (B @ B.T)
+        n = H_bm.shape[1]
+        for i in range(6):  # B = -H_b^{-1} H_bm dt, its first three rows turned by R
+            for j in range(n):
+                a = 0.0
+                for k in range(6):
+                    a += Hb_inv[i, k] * H_bm[k, j]
+                B[i, j] = -a * dt
+        for j in range(n):
+            b0, b1, b2 = B[0, j], B[1, j], B[2, j]
+            for i in range(3):
+                B[i, j] = R[i, 0] * b0 + R[i, 1] * b1 + R[i, 2] * b2
+        s2 = cfg[QDOT_STD] ** 2
+        for i in range(6):
+            for j in range(6):
+                a = 0.0
+                for k in range(n):
+                    a += B[i, k] * B[j, k]
+                Q[i, j] = s2 * a
     for i in range(3):
         Q[i, i] += cfg[POSE_RW_P] ** 2 * dt
         Q[3 + i, 3 + i] += cfg[POSE_RW_A] ** 2 * dt
         Q[6 + i, 6 + i] += cfg[MOMENTUM_RW_L] ** 2 * dt
         Q[9 + i, 9 + i] += cfg[MOMENTUM_RW_A] ** 2 * dt
-    return Q
 
 
 @njit(cache=True)
@@ -129,29 +221,59 @@ def propagate_slots(tick, qdot, R, p, h, P, Hb_inv, H_bm, wrench, j0, j1, cfg):
     """Slots of ticks j0..j1 <- the propagation of each previous slot (ffdrake.observer.propagate, with the wrench
     stored at each slot's tick), in place. Returns -1, or the tick j - 1 missing from the history where the run
     stopped."""
-    K = tick.shape[0]
+    K, n = tick.shape[0], qdot.shape[1]
     dt = cfg[DT]
+    G, dnu, F, Q, B = np.empty((6, NX)), np.empty((6, NX)), np.empty((NX, NX)), np.empty((NX, NX)), np.empty((6, n))
+    V = np.empty((7, 6))
+    c0, c1, w0, w1, nu0, nu1, h1 = V[0], V[1], V[2], V[3], V[4], V[5], V[6]
+    p1, th = np.empty(3), np.empty(3)
+    R1 = np.empty((3, 3))
     for j in range(j0, j1 + 1):
         a, b = (j - 1) % K, j % K
         if tick[a] != j - 1:
             return j - 1
-        Ra, pa, ha = R[a], p[a], h[a]
-        c0 = H_bm[a] @ qdot[a]
-        c1 = H_bm[b] @ qdot[b]
-        Q = _process_noise(Ra, Hb_inv[a], H_bm[a], cfg)
-        F_b = wrench[b]
-        w0 = _wrench_to_target(Ra, pa, F_b)
-        nu0 = _base_twist(Ra, pa, ha, Hb_inv[a], c0)
-        R1 = Ra @ rotation_from_rotation_vector(dt * nu0[3:])
-        p1 = pa + dt * (Ra @ nu0[:3])
-        nu1 = _base_twist(R1, p1, ha + dt * w0, Hb_inv[b], c1)
-        Fd = _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b) * dt
+        Ra, pa, ha, F_b = R[a], p[a], h[a], wrench[b]
+        for i in range(6):
+            c0[i] = _dot(H_bm[a][i], qdot[a])
+            c1[i] = _dot(H_bm[b][i], qdot[b])
+        _process_noise(Ra, Hb_inv[a], H_bm[a], cfg, B, Q)
+        _wrench_to_target(Ra, pa, F_b, w0)
+        _base_twist(Ra, pa, ha, Hb_inv[a], c0, nu0)
+        for i in range(3):
+            th[i] = dt * nu0[3 + i]
+        E = rotation_from_rotation_vector(th)
+        for i in range(3):
+            p1[i] = pa[i] + dt * (Ra[i, 0] * nu0[0] + Ra[i, 1] * nu0[1] + Ra[i, 2] * nu0[2])
+            for k in range(3):
+                R1[i, k] = Ra[i, 0] * E[0, k] + Ra[i, 1] * E[1, k] + Ra[i, 2] * E[2, k]
+        for i in range(6):
+            h1[i] = ha[i] + dt * w0[i]
+        _base_twist(R1, p1, h1, Hb_inv[b], c1, nu1)
+        _error_dynamics(Ra, pa, ha, Hb_inv[a], nu0, F_b, G, dnu, F)
+        Fd = F * dt
         Phi = np.eye(NX) + Fd + 0.5 * (Fd @ Fd)
         P[b] = Phi @ P[a] @ Phi.T + Q
-        R[b] = Ra @ rotation_from_rotation_vector(0.5 * dt * (nu0[3:] + nu1[3:]))
-        p[b] = pa + 0.5 * dt * (Ra @ nu0[:3] + R1 @ nu1[:3])
-        h[b] = ha + 0.5 * dt * (w0 + _wrench_to_target(R1, p1, F_b))
+        _wrench_to_target(R1, p1, F_b, w1)
+        for i in range(3):
+            th[i] = 0.5 * dt * (nu0[3 + i] + nu1[3 + i])
+        E = rotation_from_rotation_vector(th)
+        Rb, pb, hb = R[b], p[b], h[b]
+        for i in range(3):
+            pb[i] = pa[i] + 0.5 * dt * ((Ra[i, 0] * nu0[0] + Ra[i, 1] * nu0[1] + Ra[i, 2] * nu0[2])
+                                        + (R1[i, 0] * nu1[0] + R1[i, 1] * nu1[1] + R1[i, 2] * nu1[2]))
+            for k in range(3):
+                Rb[i, k] = Ra[i, 0] * E[0, k] + Ra[i, 1] * E[1, k] + Ra[i, 2] * E[2, k]
+        for i in range(6):
+            hb[i] = ha[i] + 0.5 * dt * (w0[i] + w1[i])
     return -1
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
 
 
 @njit(cache=True)
@@ -286,13 +408,14 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
     if not head[1][0] > 0:
         return
     Rb, pb, hs = R[s], p[s], h[s]
-    nu = _base_twist(Rb, pb, hs, Hb_inv[s], H_bm[s] @ qd)
+    nu = np.empty(6)
+    _base_twist(Rb, pb, hs, Hb_inv[s], _mv(H_bm[s], qd), nu)
     v = np.empty(6 + n)
     v[:6] = nu
     v[6:] = qd
-    R_TE = Rb @ R_BEs[s]
-    p_TE = pb + Rb @ p_BEs[s]
-    nu_e = J @ v
+    R_TE = _mm(Rb, R_BEs[s])
+    p_TE = pb + _mv(Rb, p_BEs[s])
+    nu_e = _mv(J, v)
     for i in range(3):
         y[yo[2] + i] = p_TE[i]
         y[yo[7] + i] = pb[i]
@@ -311,6 +434,90 @@ def outputs(x, ho, so, K, n, J, N, y, yo):
             a += N[t, j] * v[j]
         y[yo[5] + t] = a
     y[yo[6]] = 1.0
+
+
+@njit(cache=True)
+def _work_views(w, n):
+    """The tick's work array w as (J (6 x N), H_top (6 x N), N (r x N), T' = [J; H_top; N] flat (N x N), R_BE,
+    p_BE, R_TE, p_TE), N = 6 + n."""
+    N = 6 + n
+    T = w[:N * N]
+    o = N * N
+    return (T[:6 * N].reshape((6, N)), T[6 * N:12 * N].reshape((6, N)), T[12 * N:].reshape((N - 12, N)), T,
+            w[o:o + 9].reshape((3, 3)), w[o + 9:o + 12], w[o + 12:o + 21].reshape((3, 3)), w[o + 21:o + 24])
+
+
+@njit(cache=True)
+def observer_tick(mi, mf, wf, wi, ho, so, yo, io, cfg, w, x, y, k, q, qdot, frame, wrench):
+    """Tick k of the filter with its joint terms from a FastModel, in one call: T' = [J; H_top; N] and X_BE at q
+    (fast.entry.evaluate, mode io[IO_MODE]: FastModel.joint_terms), `advance` with the camera frame (a vector of
+    layouts.CAMERA_FRAME, where io says) and the base wrench, and once done the outputs into y at the offsets yo
+    (`outputs`). mi, mf, wf, wi: FastModel.kernel_args; ho, so: ffdrake.observer.kernel_offsets; io: the integers
+    IO_*; w: the work array of `_work_views` (these first: fixed per filter, ObserverTick packs them once).
+    Returns (status, tick, the terms' fast.status, sigma): advance's, or TERMS_FAILED with evaluate's status and
+    sigma."""
+    K, n = io[IO_K], io[IO_N]
+    J, H_top, Nm, T, R_BE, p_BE, R_TE, p_TE = _work_views(w, n)
+    z1, z2 = np.zeros(0), np.zeros((0, 0))
+    st, sig = evaluate(io[IO_MODE], mi, mf, wf, wi, q, z1, z1, z2, z1, R_BE, p_BE, z1, z1, z1, z2, z2, z2, z1, z1,
+                       z1, z1, T)
+    if st != OK:
+        return TERMS_FAILED, k, st, sig
+    fi, ft = int(frame[io[IO_INDEX]]), int(frame[io[IO_TICK]])
+    if fi >= 0:
+        for i in range(3):
+            p_TE[i] = frame[io[IO_P] + i]
+            for j in range(3):  # column-major
+                R_TE[i, j] = frame[io[IO_R] + 3 * j + i]
+    status, j = advance(x, ho, so, K, n, k, q, qdot, H_top, J, R_BE, p_BE, wrench, fi, ft, R_TE, p_TE, cfg)
+    if status == DONE:
+        outputs(x, ho, so, K, n, J, Nm, y, yo)
+    return status, j, OK, 0.0
+
+
+class ObserverTick:
+    """The filter's tick on a FastModel (its joint terms at the measured q) with the camera frame as its port
+    carries it (layouts.CAMERA_FRAME): `observer_tick`, one compiled call a tick (the initialisation from the first
+    frame, once a run, in numpy: ffdrake.observer.initialise). The arrays it needs are made once here."""
+
+    def __init__(self, fast, cfg: ob.Settings, offsets: np.ndarray):
+        """fast: a FastModel of the observer's model; offsets: `output_offsets` of the output vector."""
+        self._fast, self._cfg, self._yo = fast, cfg, offsets
+        n, K = cfg.n, cfg.history
+        self._ho, self._so = ob.kernel_offsets(n, K)
+        self._c = ob.kernel_settings(cfg)
+        F, P = layouts.CAMERA_FRAME, layouts.POSE
+        pose = F.start("ee_pose")
+        self._io = np.array([K, n, MODE_JOINT_TERMS, F.start("index"), F.start("tick"), pose + P.start("position"),
+                             pose + P.start("rotation")], dtype=np.int64)
+        self._io.flags.writeable = False
+        self._w = np.zeros((6 + n) ** 2 + 24)
+        self._views = _work_views(self._w, n)
+        self._fixed = (*fast.kernel_args, self._ho, self._so, offsets, self._io, self._c, self._w)
+        self._frame_at = (pose + P.slice("rotation").start, pose + P.slice("rotation").stop,
+                          pose + P.slice("position").start, pose + P.slice("position").stop, F.slice("ee_twist"))
+
+    def __call__(self, x: np.ndarray, y: np.ndarray, k: int, q: np.ndarray, qdot: np.ndarray, frame: np.ndarray,
+                 wrench: np.ndarray | None = None) -> None:
+        """Tick k in place on the filter's state x (ffdrake.observer's layout), and y <- the estimate at k (as
+        `write_outputs`); frame: the newest camera frame (index -1: none); wrench: the base wrench F_b in B at Bo
+        (None = 0). Raises HistoryTooShort, SingularConfigurationError (the joint terms at q)."""
+        q, qdot, frame = _f(q), _f(qdot), _f(frame)
+        status, j, st, sig = observer_tick(*self._fixed, x, y, k, q, qdot, frame,
+                                           _NO_WRENCH if wrench is None else _f(wrench))
+        if status == DONE:
+            return
+        if status == TERMS_FAILED:
+            self._fast.check_status(st, sig, q)
+        cfg = self._cfg
+        if status == INITIALISE:
+            r0, r1, p0, p1, twist = self._frame_at
+            _initialise(x, cfg, k, ob.Frame(int(frame[self._io[IO_INDEX]]), j, frame[r0:r1].reshape(3, 3, order="F"),
+                                            frame[p0:p1], frame[twist]))
+            J, _, N = self._views[:3]
+            outputs(x, self._ho, self._so, cfg.history, cfg.n, J, N, y, self._yo)
+            return
+        _raise(status, j, x, cfg, k)
 
 
 def step(x: np.ndarray, cfg: ob.Settings, k: int, q: np.ndarray, qdot: np.ndarray, terms: ob.JointTerms,
@@ -332,17 +539,28 @@ def step(x: np.ndarray, cfg: ob.Settings, k: int, q: np.ndarray, qdot: np.ndarra
     if status == DONE:
         return
     if status == INITIALISE:
-        head, sl = ob.state_views(x, n, K)
-        ob.initialise(head, sl, cfg, frame)
-        j = propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"], sl["H_bm"],
-                            sl["wrench"], frame.tick + 1, k, c)
-        if j >= 0:
-            raise ob.HistoryTooShort.tick_missing(sl, cfg, j)
+        _initialise(x, cfg, k, frame)
         return
+    _raise(status, j, x, cfg, k)
+
+
+def _initialise(x: np.ndarray, cfg: ob.Settings, k: int, frame: ob.Frame) -> None:
+    """advance's INITIALISE: the filter initialised from the frame (ffdrake.observer.initialise) and propagated
+    from its tick to k."""
+    head, sl = ob.state_views(x, cfg.n, cfg.history)
+    ob.initialise(head, sl, cfg, frame)
+    j = propagate_slots(sl["tick"], sl["qdot"], sl["R"], sl["p"], sl["h"], sl["P"], sl["Hb_inv"], sl["H_bm"],
+                        sl["wrench"], frame.tick + 1, k, ob.kernel_settings(cfg))
+    if j >= 0:
+        raise ob.HistoryTooShort.tick_missing(sl, cfg, j)
+
+
+def _raise(status: int, j: int, x: np.ndarray, cfg: ob.Settings, k: int) -> None:
+    """The error of advance's status other than DONE and INITIALISE at tick k (j: the tick it names)."""
     if status == FRAME_TOO_OLD:
-        raise ob.HistoryTooShort.frame_too_old(j, k, K)
+        raise ob.HistoryTooShort.frame_too_old(j, k, cfg.history)
     if status == TICK_MISSING:
-        raise ob.HistoryTooShort.tick_missing(ob.state_views(x, n, K)[1], cfg, j)
+        raise ob.HistoryTooShort.tick_missing(ob.state_views(x, cfg.n, cfg.history)[1], cfg, j)
     raise np.linalg.LinAlgError(f"observer: a singular matrix at tick {k} (H_b or the innovation covariance).")
 
 
