@@ -15,11 +15,10 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPortInde
 from pydrake.systems.primitives import PortSwitch
 
 from ffdrake import layouts
-from ffdrake.conventions import cross
 from ffdrake.dynamics import RobotModel, world_to_frame
-from ffdrake.momentum_management import wrench_to_target
-from ffdrake.systems.common import pose_from_port
-from ffdrake.target import TargetBody, grasp_momentum_W
+from ffdrake.fast import FastModel
+from ffdrake.fast import joined as fj
+from ffdrake.target import TargetBody
 
 BEFORE, AFTER = "before_grasp", "after_grasp"
 
@@ -87,7 +86,8 @@ class LatchAtGrasp(LeafSystem):
 class BaseWrench(LeafSystem):
     """The external wrench on the servicer moved to its base, what its navigation integrates: the thrusters' F_b
     plus the grasp's wrench on E as the wrist sensor reads it, moved from Eo in E to Bo in B with the EE pose in B at
-    q (X_BE: [R_BE f; R_BE t + p_BE x R_BE f]). Inputs `q` (n) [rad], `thrust` (6, F_b in B at Bo), `ee_wrench` (6,
+    q (X_BE: [R_BE f; R_BE t + p_BE x R_BE f]; X_BE from ffdrake.fast's kinematics, in one call of fast.joined).
+    Inputs `q` (n) [rad], `thrust` (6, F_b in B at Bo), `ee_wrench` (6,
     [force; torque about Eo] in E); output `wrench` (6, [force; torque about Bo] in B) [N; N m]. Before the grasp
     the wrist reads zero and this is F_b; after it, the target's pull on the servicer enters the dead reckoning of
     its linear momentum as the thrust does. `model`: the controller's."""
@@ -95,20 +95,17 @@ class BaseWrench(LeafSystem):
     def __init__(self, model: RobotModel):
         super().__init__()
         self._model = model
+        self._fast = FastModel(model)
+        self._z1 = np.zeros(0)
         self._q = self.DeclareVectorInputPort("q", model.n)
         self._thrust = self.DeclareVectorInputPort("thrust", 6)
         self._ee = self.DeclareVectorInputPort("ee_wrench", 6)
         self.DeclareVectorOutputPort("wrench", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        F_E = self._ee.Eval(context)
-        y = output.get_mutable_value()
-        y[:] = self._thrust.Eval(context)
-        if F_E.any():
-            R_BE, p_BE = self._model.ee_pose_in_base(self._q.Eval(context))
-            f = R_BE @ F_E[:3]
-            y[:3] += f
-            y[3:] += R_BE @ F_E[3:] + cross(p_BE, f)
+        z1 = self._z1
+        fj.evaluate(fj.MODE_BASE_WRENCH, *self._fast.kernel_args, self._q.Eval(context), z1, z1, z1,
+                    self._thrust.Eval(context), self._ee.Eval(context), z1, z1, output.get_mutable_value())
 
 
 class JoinedMomentumEstimate(LeafSystem):
@@ -146,22 +143,21 @@ class JoinedMomentumEstimate(LeafSystem):
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(7)))
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
         self.DeclareVectorOutputPort("h", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self._before = np.concatenate([fj.body_parameters(body.mass, body.R_BG, body.p_BG, body.com_B, body.I_B),
+                                       self._to_T.ravel()])
+        self._scratch, self._z1 = np.zeros(fj.SCRATCH), np.zeros(0)
 
     def _update(self, context, discrete_state):
         x = discrete_state.get_mutable_vector(self._state).get_mutable_value()
-        closed = self._in["status"].Eval(context)[self._k] > 0.5
+        read = self._in
         if x[0]:
-            R_TB, p_TB = pose_from_port(self._in["base_pose"].Eval(context))
-            h = x[1:]
-            if self._gain:
-                e = self._in["h_rigid"].Eval(context) - h
-                h[3:] += self._gain * (e[3:] - cross(self._in["com"].Eval(context), e[:3]))
-            h += self._dt * (wrench_to_target(R_TB, p_TB) @ self._in["wrench"].Eval(context))
+            rigid = (read["h_rigid"].Eval(context), read["com"].Eval(context)) if self._gain else (self._z1,) * 2
+            fj.estimate_after(x, read["base_pose"].Eval(context), read["wrench"].Eval(context), *rigid, self._gain,
+                              self._dt, self._scratch)
             return
-        R_WG, p_WG = pose_from_port(self._in["grasp_pose"].Eval(context))
-        target = grasp_momentum_W(self._body, R_WG, p_WG, self._in["grasp_twist"].Eval(context))
-        x[1:] = self._in["h"].Eval(context) + self._to_T @ target
-        x[0] = float(closed)
+        fj.estimate_before(x, read["h"].Eval(context), read["grasp_pose"].Eval(context),
+                           read["grasp_twist"].Eval(context), self._before, self._scratch)
+        x[0] = float(read["status"].Eval(context)[self._k] > 0.5)
 
     def _calc(self, context, output):
-        output.get_mutable_value()[:] = context.get_discrete_state(self._state).get_value()[1:]
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[1:])

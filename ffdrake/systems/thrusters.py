@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import Propeller, PropellerInfo
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
@@ -20,7 +19,8 @@ from pydrake.systems.primitives import Integrator
 from ffdrake import controllers as ctl
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel, rotations
+from ffdrake.fast import FastModel
+from ffdrake.fast import joined as fj
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
 from ffdrake import layouts
@@ -113,17 +113,15 @@ class WrenchInTarget(LeafSystem):
         self._n, self._X_WT = n, X_WT
         self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
         self._p_WT = np.ascontiguousarray(X_WT.translation())
+        self._at = np.array([_QUATERNION.start, _POSITION.start], dtype=np.int64)
+        self._R = np.zeros((3, 3, 3))
         self._x, self._F = (self.DeclareVectorInputPort(name, size)
                             for name, _, size in layouts.wrench_in_target_inputs(n))
         self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        F = self._F.Eval(context)
-        if not F.any():
-            output.SetZero()
-            return
-        x = self._x.Eval(context)
-        _wrench_in_target(x[_QUATERNION], x[_POSITION], self._R_WT, self._p_WT, F, output.get_mutable_value())
+        fj.wrench_in_target(self._x.Eval(context), self._F.Eval(context), self._R_WT, self._p_WT, self._at, self._R,
+                            output.get_mutable_value())
 
 
 # Where the base pose is in Drake's plant state x (whatever n).
@@ -134,20 +132,6 @@ def wrench_in_target(x: np.ndarray, X_WT: RigidTransform, F_b: np.ndarray) -> np
     """G(X_TB) F_b at Drake's plant state x (the reference of WrenchInTarget's compiled path)."""
     R_TB, p_TB = X_TB_from_world(X_WT, rotation_from_quaternion(x[_QUATERNION]), x[_POSITION])
     return wrench_to_target(R_TB, p_TB) @ F_b
-
-
-@njit(cache=True)
-def _wrench_in_target(quat, p_WB, R_WT, p_WT, F, out):
-    """out = G(X_TB) F as wrench_in_target: the force R_TB f and the torque p_TB x (R_TB f) + R_TB n, with R_TB =
-    R_WT^T R_WB (R_WB of the quaternion `quat` [w, x, y, z], normalised: fast.rotations.rotation_from_quaternion)
-    and p_TB = R_WT^T (p_WB - p_WT)."""
-    R = np.empty((3, 3))
-    rotations.rotation_from_quaternion(quat, R)
-    R_TB = R_WT.T @ R
-    p = R_WT.T @ (p_WB - p_WT)
-    f = R_TB @ F[0:3]
-    out[0:3] = f
-    out[3:6] = np.cross(p, f) + R_TB @ F[3:6]
 
 
 def propeller_infos(ffp: FreeFloatingPlant, layout: ThrusterLayout) -> list[PropellerInfo]:
