@@ -19,11 +19,13 @@ from ffdrake.scenario import build_diagram, load_scenario, with_changes
 from ffdrake.scenario.stages import grasp_load_exceeded
 from ffdrake.capture_summary import DETUMBLED_REL, REST_SPEED_M_S, rest_bounds
 from ffdrake.conventions import cross
+from ffdrake.dynamics import world_to_frame
+from ffdrake.fast import joined as fj
 from ffdrake.models import target_path
 from ffdrake.momentum_management import wrench_to_target
-from ffdrake.systems.capture import JoinedMomentumEstimate, LatchAtGrasp, add_grasp_switch
+from ffdrake.systems.capture import BaseWrench, JoinedMomentumEstimate, LatchAtGrasp, add_grasp_switch
 from ffdrake.systems.common import pose_to_port
-from ffdrake.target import target_body
+from ffdrake.target import grasp_momentum_W, target_body
 
 CLOSED = GRIPPER_STATUS.start("closed")
 
@@ -98,6 +100,64 @@ def test_joined_estimate_adds_the_thrust_and_forgets_its_angular_error_about_the
     np.testing.assert_allclose(h[:3], h0[:3], atol=1e-12)
     error = (h0[3:] + dL - cross(com, h0[:3] + dP)) - (h[3:] - cross(com, h[:3]))
     np.testing.assert_allclose(error, (1 - 1 / (rate * tau)) ** k * (dL - cross(com, dP)), atol=1e-9)
+
+
+# COMPILED: fast.joined against the numpy formulas it replaces: the same products in another order, ~1e-16
+#   relative each over a handful of terms: 1e-12.
+COMPILED = 1e-12
+
+
+def _rel(actual, expected) -> float:
+    return float(np.linalg.norm(np.asarray(actual) - expected) / np.linalg.norm(expected))
+
+
+def test_joined_estimate_updates_match_the_numpy_formulas():
+    """fast.joined's estimate_before = h + world_to_frame(X_WT) grasp_momentum_W(...) and estimate_after = the
+    correction towards (J2) then the thrust's dt G(X_TB) F_b, against numpy (seeded random inputs), to 1e-12
+    relative."""
+    rng = np.random.default_rng(3)
+    s = load_scenario("capture_tumbling")
+    body = target_body(target_path(s.target.model), s.target.grasp_frame)
+    R_WT, p_WT = RollPitchYaw(*rng.normal(size=3)).ToRotationMatrix().matrix(), rng.normal(size=3)
+    to_T = world_to_frame(R_WT, p_WT)
+    prm = np.concatenate([fj.body_parameters(body.mass, body.R_BG, body.p_BG, body.com_B, body.I_B), to_T.ravel()])
+    scratch = np.zeros(fj.SCRATCH)
+    for _ in range(3):
+        R_WG, p_WG = RollPitchYaw(*rng.normal(size=3)).ToRotationMatrix().matrix(), rng.normal(size=3)
+        h, V_G = rng.normal(size=6), rng.normal(scale=0.1, size=6)
+        x = np.zeros(7)
+        fj.estimate_before(x, h, pose_to_port(R_WG, p_WG), V_G, prm, scratch)
+        assert _rel(x[1:], h + to_T @ grasp_momentum_W(body, R_WG, p_WG, V_G)) < COMPILED
+        R_TB, p_TB = RollPitchYaw(*rng.normal(size=3)).ToRotationMatrix().matrix(), rng.normal(size=3)
+        F_b, h_rigid, com = rng.normal(size=6), x[1:] + rng.normal(size=6), rng.normal(size=3)
+        for gain in (0.0, 0.01):
+            expected = x[1:].copy()
+            e = h_rigid - expected
+            expected[3:] += gain * (e[3:] - cross(com, e[:3]))
+            expected += 5e-4 * (wrench_to_target(R_TB, p_TB) @ F_b)
+            y = x.copy()
+            fj.estimate_after(y, pose_to_port(R_TB, p_TB), F_b, h_rigid, com, gain, 5e-4, scratch)
+            assert _rel(y[1:], expected) < COMPILED
+
+
+@pytest.mark.parametrize("loaded", [False, True], ids=["no grasp load", "grasp load"])
+def test_base_wrench_matches_the_reference_formula(robot7, loaded):
+    """BaseWrench (compiled X_BE) = F_b + [R_BE f; R_BE t + p_BE x R_BE f] with RobotModel.ee_pose_in_base, to
+    1e-12 relative; exactly F_b with no load on E."""
+    rng = np.random.default_rng(5)
+    system = BaseWrench(robot7.model)
+    ctx = system.CreateDefaultContext()
+    q, F_b = rng.normal(scale=0.5, size=robot7.n), rng.normal(size=6)
+    F_E = rng.normal(scale=20.0, size=6) if loaded else np.zeros(6)
+    for name, value in (("q", q), ("thrust", F_b), ("ee_wrench", F_E)):
+        system.GetInputPort(name).FixValue(ctx, value)
+    y = system.GetOutputPort("wrench").Eval(ctx)
+    if not loaded:
+        np.testing.assert_array_equal(y, F_b)
+        return
+    R_BE, p_BE = robot7.model.ee_pose_in_base(q)
+    f = R_BE @ F_E[:3]
+    assert _rel(y, F_b + np.concatenate([f, R_BE @ F_E[3:] + cross(p_BE, f)])) < COMPILED
 
 
 @pytest.mark.parametrize("P0", [0.0, 5.0, 50.0])

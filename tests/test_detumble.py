@@ -27,6 +27,8 @@ from ffdrake import dynamics as dyn
 from ffdrake.conventions import (base_velocity_map, rotation_from_quaternion, rotation_from_rotation_vector,
                                  spatial_momentum_to_paper)
 from ffdrake.errors import ScenarioError
+from ffdrake.fast import OK, FastModel
+from ffdrake.fast import joined as fj
 from ffdrake.models import model_path, target_path
 from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
@@ -321,6 +323,50 @@ def test_systems_match_the_reference_and_report_their_cost(robot7, cases):
         port.FixValue(ctx, c["q"] + 1e-9 * i)  # a new q each time: the law's cache entry is recomputed
         law.GetOutputPort("tau").Eval(ctx)
     print(f"\nDetumbleController: {1e6 * (time.perf_counter() - t0) / k:.0f} us per evaluation")
+
+
+# COMPILED: fast.joined against its numpy reference on the same H, S, J (FastModel's): the same sums in another
+#   order, ~1e-16 relative each, times the condition of H_b's solve (~1e3) in the law: 1e-12 leaves >= 1e1 of margin
+#   and is far below any wrong term.
+COMPILED = 1e-12
+
+
+def test_compiled_cores_match_the_numpy_reference(robot7, cases):
+    """fast.joined's HOLD (unclipped and clipped) and MOMENTUM against detumble.joint_hold_torque(H, wrist_bias(S, v,
+    J, F_E)), joined_momentum and joined_com on FastModel's H, S, J, and its payload inertia against payload_inertia,
+    to 1e-12 relative; the memo's M_P follows a new grasp."""
+    fast = FastModel(robot7.model)
+    rng = np.random.default_rng(7)
+    body = cases[0]["w"].body
+    parameters = fj.body_parameters(body.mass, body.R_BG, body.p_BG, body.com_B, body.I_B)
+    memo, z1, n = fj.new_memo(), np.zeros(0), robot7.n
+    for c in cases:
+        R_TB, p_TB = X_TB_from_world(c["X_WT"], c["R"], c["p"])
+        q, v, pose = c["q"], c["v"], pose_to_port(R_TB, p_TB)
+        F_b, F_E, q_hold = random_wrench(rng, 5.0, 2.0), random_wrench(rng, 40.0, 8.0), q + rng.normal(0, 0.01, n)
+        t = fast.terms(R_TB, p_TB, q, v)
+        gains = dt.HoldGains()
+        expected = dt.joint_hold_torque(t["H"], dt.wrist_bias(t["S"], v, t["J"], F_E), F_b, q, v[6:], q_hold, gains,
+                                        np.full(n, 1e6))
+        for tau_max in (np.full(n, 1e6), 0.5 * np.abs(expected.tau).max() * np.ones(n)):
+            y = np.empty(n + 1)
+            prm = np.concatenate([[gains.k_p, gains.k_d], tau_max])
+            assert fj.evaluate(fj.MODE_HOLD, *fast.kernel_args, q, v[6:], pose, v[:6], F_b, F_E, q_hold, prm,
+                               y) == OK
+            clipped = np.clip(expected.tau, -tau_max, tau_max)
+            assert rel_err(y[:n], clipped) < COMPILED
+            assert y[n] == float((clipped != expected.tau).any())
+        grasp = pose_to_port(c["R_EG"], c["p_EG"])
+        M = np.empty((6, 6))
+        fj.payload_inertia(parameters, grasp, M)
+        assert rel_err(M, c["M_P"]) < COMPILED
+        y = np.empty(9)
+        assert fj.evaluate(fj.MODE_MOMENTUM, *fast.kernel_args, q, v[6:], pose, v[:6], grasp, memo, z1, parameters,
+                           y) == OK
+        assert rel_err(memo[12:].reshape(6, 6), c["M_P"]) < COMPILED  # recomputed for this case's grasp
+        T, _, _ = fast.joint_terms(q)
+        assert rel_err(y[:6], dt.joined_momentum(R_TB, p_TB, T[6:12], T[0:6], v, c["M_P"])) < COMPILED
+        assert rel_err(y[6:], dt.joined_com(R_TB, p_TB, T[6:12], T[0:6], c["M_P"])) < COMPILED
 
 
 def test_minimum_duration_on_a_hand_case():

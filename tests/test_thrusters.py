@@ -270,7 +270,7 @@ def test_pd_with_thrusters_is_the_baseline_under_the_same_actuation():
 
 def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
     """WrenchInTarget (compiled) = G(X_TB) F_b of the reference (numpy, conventions.rotation_from_quaternion), to
-    rounding (1e-13 relative)."""
+    rounding (1e-13 relative), and exactly zero without thrust."""
     from ffdrake.systems.thrusters import WrenchInTarget, wrench_in_target
     x, X_WT, _, _, _, _ = _state(draw, robot.model)
     F_b = draw.rng.normal(size=6)
@@ -280,6 +280,8 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
     sys.GetInputPort("wrench").FixValue(ctx, F_b)
     ref = wrench_in_target(x, X_WT, F_b)
     np.testing.assert_allclose(sys.GetOutputPort("wrench_T").Eval(ctx), ref, atol=1e-13 * np.abs(ref).max())
+    sys.GetInputPort("wrench").FixValue(ctx, np.zeros(6))  # no thrust: exactly zero
+    np.testing.assert_array_equal(sys.GetOutputPort("wrench_T").Eval(ctx), np.zeros(6))
 
 
 # ---------------------------------------------------------------------------------------------------------------
