@@ -217,6 +217,24 @@ def test_thrust_compensation_system_matches_the_reference(robot, draw):
         assert not sys.GetOutputPort("tau").Eval(ctx).any()
 
 
+def test_compiled_compensation_matches_the_numpy_product(robot, draw):
+    """fast.joined's COMPENSATION (one solve with T_N) = thrust_compensation_matrix(H, T_N_inv) @ F_b on FastModel's
+    terms in B (T_N^-1 formed), to 1e-12 relative: the same T_N to rounding, ~1e-16 times its condition (~1e2-1e3
+    here)."""
+    from ffdrake.fast import OK, FastModel
+    from ffdrake.fast import joined as fj
+    model, z1 = robot.model, np.zeros(0)
+    fast = FastModel(model)
+    for _ in range(3):
+        _, _, q, _ = draw.state(model)
+        F_b = draw.rng.normal(size=6)
+        t = fast.terms(np.eye(3), np.zeros(3), q, np.zeros(6 + model.n))
+        ref = ctl.thrust_compensation_matrix(t["H"], t["T_N_inv"]) @ F_b
+        y = np.empty(model.n)
+        assert fj.evaluate(fj.MODE_COMPENSATION, *fast.kernel_args, q, z1, z1, z1, F_b, z1, z1, z1, y) == OK
+        assert np.linalg.norm(y - ref) < 1e-12 * np.linalg.norm(ref)
+
+
 def test_momentum_manager_waits_for_its_start_then_follows_the_law(robot, draw):
     """No thrust before start_s; from the first sample after it, the thrusts of dumping_thrusts at the base pose
     that q and the EE pose give, and the wrench output B f."""

@@ -1,6 +1,6 @@
 """Compiled cores of the joined system's systems (numba): the wrist-sensor joint hold (J3), the rigid joined momentum
-(J2) and CoM, the base wrench of the navigation, the thrusters' wrench about To and the joined momentum estimate's
-update, each in one call on preallocated buffers, with the formulas of their numpy references (named in each
+(J2) and CoM, the thrust compensation, the base wrench of the navigation, the thrusters' wrench about To and the
+joined momentum estimate's update, each in one call on preallocated buffers, with the formulas of their numpy references (named in each
 docstring), which they agree with to rounding (tests/test_detumble.py, tests/test_capture.py,
 tests/test_thrusters.py).
 
@@ -8,15 +8,17 @@ Conventions: the paper's (ffdrake.detumble): v = [nu_b; qdot] with the base body
 wrenches [force; torque] and momenta [linear; angular], F_b about Bo in B, F_E about Eo in E, h about To in T; pose
 ports as layouts.POSE ([p; R column-major]). Matrices are row-major flat arrays where packed (`body_parameters`).
 
-`evaluate` is the one entry that runs the model's kernels (ffdrake.fast's positions, Jacobians, H, S: one
-compilation of them), by `mode`:
+`evaluate` runs the model's kernels (ffdrake.fast's positions, Jacobians, H; S v without S) for the two systems
+on the rigid model, by `mode` (one compilation of them for both):
 
     mode          q, qdot, pose, twist        w1        w2                  w3      prm                   y
     HOLD          q, qdot, X_TB, nu_b         F_b       F_E                 q_hold  [k_p, k_d, tau_max]   [tau; sat]
     MOMENTUM      q, qdot, X_TB, nu_b         X_EG0     memo (48)           -       body_parameters       [h_J; p_TC]
-    BASE_WRENCH   q                           thrust    F_E                 -       -                     F (6)
+    COMPENSATION  q                           F_b       -                   -       -                     tau_c (n)
 
-(unused arguments: empty arrays). Returns a status of ffdrake.fast.status (OK, or SINGULAR_HB when H_b is).
+(the unused: empty arrays). Returns a status of ffdrake.fast.status: OK, or SINGULAR_HB when H_b is singular
+(HOLD), SINGULAR_G or SINGULAR_TS / SINGULAR_TN for the null space / T_N (COMPENSATION). `base_wrench` (the EE pose alone), `wrench_in_target`, `estimate_before` and `estimate_after` are entries of
+their own, with few arguments (numba's dispatch costs ~0.1-0.2 us per argument).
 The MOMENTUM memo holds the last grasp X_EG0 and its payload inertia M_P (detumble.payload_inertia): M_P is
 recomputed only when the grasp input differs from it (NaN at first), a pure function of the grasp kept once.
 """
@@ -26,14 +28,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ffdrake.fast.buffers import H_, M3a_, R0_, R_E_, S_, T_N_, a_, d_, model_views, p0_, p_E_, u_, v_, work_views
+from ffdrake.fast.buffers import (H_, I_, LU_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, R0_, R_E_, T_N_, a_, d_, model_views, p0_,
+                                  p_E_, u_, v_, w_, work_views)
 from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
 from ffdrake.fast.linalg import lu, lu_solve_v
 from ffdrake.fast.rotations import rotation_from_quaternion
-from ffdrake.fast.status import OK, SINGULAR_HB
-from ffdrake.fast.terms import coriolis_matrix, mass_matrix
+from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_TN
+from ffdrake.fast.terms import mass_matrix, nullspace
 
-MODE_HOLD, MODE_MOMENTUM, MODE_BASE_WRENCH = range(3)
+MODE_HOLD, MODE_MOMENTUM, MODE_COMPENSATION = range(3)
 MEMO_SIZE = 12 + 36  # the grasp (layouts.POSE) and M_P (6 x 6, row-major)
 # body_parameters: mass, R_BG (9), p_BG (3), com_B (3), I_B (9); offsets
 B_MASS, B_R_BG, B_P_BG, B_COM, B_I = 0, 1, 10, 13, 16
@@ -110,16 +113,50 @@ def _set_base(b, pose, identity):
 
 
 @njit(cache=True)
-def _hold(b, n, q, qdot, F_b, F_E, q_hold, prm, y):
-    """detumble.joint_hold_torque(H, wrist_bias(S, v, J, F_E), F_b, q, qdot, q_hold, gains, tau_max) from b's H, S,
-    J (T_N's rows 0:6) and v: y = [tau clipped; saturated]."""
-    H, S, J, v = b.square[H_], b.square[S_], b.square[T_N_], b.vectors[v_]
+def _coriolis_times_v(m, b, out):
+    """out = S v without forming S (fast.terms.coriolis_matrix, dynamics.coriolis_matrix): sum_k Jw_k^T (I_k Jw_dot_k
+    v + w_k x I_k w_k) + m_k Jv_k^T Jv_dot_k v, since S's B_k w_k = w_k x (I_k w_k) with w_k = Jw_k v (after
+    `velocities` and `body_jacobians` with rates)."""
+    cols, nb, ncol, mass, Is, ws = m.cols, m.nb, m.ncol, m.mass, b.frames[I_], b.body_vectors[w_]
+    Jws, Jvs, Jwd, Jvd = b.jacobians[Jw_], b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
+    v = b.vectors[v_]
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+    for k in range(nb):
+        nc, I, w, mk = ncol[k], Is[k], ws[k], mass[k]
+        a0, a1, a2, e0, e1, e2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for ib in range(nc):
+            col = cols[k, ib]
+            vc = v[col]
+            a0 += Jwd[k, 0, col] * vc
+            a1 += Jwd[k, 1, col] * vc
+            a2 += Jwd[k, 2, col] * vc
+            e0 += Jvd[k, 0, col] * vc
+            e1 += Jvd[k, 1, col] * vc
+            e2 += Jvd[k, 2, col] * vc
+        i0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
+        i1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
+        i2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+        g0 = (I[0, 0] * a0 + I[0, 1] * a1 + I[0, 2] * a2) + (w[1] * i2 - w[2] * i1)
+        g1 = (I[1, 0] * a0 + I[1, 1] * a1 + I[1, 2] * a2) + (w[2] * i0 - w[0] * i2)
+        g2 = (I[2, 0] * a0 + I[2, 1] * a1 + I[2, 2] * a2) + (w[0] * i1 - w[1] * i0)
+        e0, e1, e2 = mk * e0, mk * e1, mk * e2
+        for ib in range(nc):
+            col = cols[k, ib]
+            out[col] += (Jws[k, 0, col] * g0 + Jws[k, 1, col] * g1 + Jws[k, 2, col] * g2
+                         + Jvs[k, 0, col] * e0 + Jvs[k, 1, col] * e1 + Jvs[k, 2, col] * e2)
+
+
+@njit(cache=True)
+def _hold(m, b, n, q, qdot, F_b, F_E, q_hold, prm, y):
+    """detumble.joint_hold_torque(H, wrist_bias(S, v, J, F_E), F_b, q, qdot, q_hold, gains, tau_max) from b's H,
+    J (T_N's rows 0:6) and S v (`_coriolis_times_v`): y = [tau clipped; saturated]."""
+    H, J = b.square[H_], b.square[T_N_]
     N = 6 + n
     c, qdd, rhs = b.vectors[u_], b.vectors[a_], b.vectors[d_]
+    _coriolis_times_v(m, b, c)
     for i in range(N):  # c = S v - J^T F_E
-        s = 0.0
-        for j in range(N):
-            s += S[i, j] * v[j]
+        s = c[i]
         for k in range(6):
             s -= J[k, i] * F_E[k]
         c[i] = s
@@ -222,6 +259,37 @@ def _to_target(R, p, F, out):
 
 
 @njit(cache=True)
+def _compensation(m, b, n, F_b, yes, no, y):
+    """y = Gamma(q) F_b = (H T_N^-1)[6:, 6:12] F_b (controllers.thrust_compensation_matrix) as H[6:] delta with
+    T_N delta = [0; F_b; 0], T_N = [J; L; N] at the identity base pose, where L = H_top (G = I in (5)); from b's H and
+    J; N (23) from [J; H_top] (fast.nullspace, as FastModel.joint_terms)."""
+    H, TN, LU, d = b.square[H_], b.square[T_N_], b.square[LU_], b.vectors[d_]
+    N = 6 + n
+    for i in range(6):
+        for j in range(N):
+            TN[6 + i, j] = H[i, j]
+    if N > 12:
+        st = nullspace(m, b, no, yes)  # with dynamics.evaluate's check of cond_2(T_s)
+        if st != OK:
+            return st
+    for i in range(N):
+        d[i] = 0.0
+        for j in range(N):
+            LU[i, j] = TN[i, j]
+    if not lu(LU, b.piv_N):
+        return SINGULAR_TN
+    for i in range(6):
+        d[6 + i] = F_b[i]
+    lu_solve_v(LU, b.piv_N, d)
+    for i in range(n):
+        s = 0.0
+        for j in range(N):
+            s += H[6 + i, j] * d[j]
+        y[i] = s
+    return OK
+
+
+@njit(cache=True)
 def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     """The joined systems' evaluations by `mode` (see the module docstring). mi, mf, wf, wi: FastModel.kernel_args.
     The kernels' flags are runtime values (ffdrake.fast.entry: a constant would be typed as a literal and compile
@@ -231,31 +299,20 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     n = m.n
     yes = mode >= 0
     no = mode < 0
-    if mode == MODE_BASE_WRENCH:  # BaseWrench: thrust + the wrench on E moved from Eo in E to Bo in B at X_BE(q)
-        for i in range(6):
-            y[i] = w1[i]
-        if w2[0] == 0.0 and w2[1] == 0.0 and w2[2] == 0.0 and w2[3] == 0.0 and w2[4] == 0.0 and w2[5] == 0.0:
-            return OK
-        _set_base(b, pose, yes)
-        positions(m, b, q)
-        R, p = b.rotations[R_E_], b.points[p_E_]
-        f0 = R[0, 0] * w2[0] + R[0, 1] * w2[1] + R[0, 2] * w2[2]
-        f1 = R[1, 0] * w2[0] + R[1, 1] * w2[1] + R[1, 2] * w2[2]
-        f2 = R[2, 0] * w2[0] + R[2, 1] * w2[1] + R[2, 2] * w2[2]
-        y[0] += f0
-        y[1] += f1
-        y[2] += f2
-        y[3] += (R[0, 0] * w2[3] + R[0, 1] * w2[4] + R[0, 2] * w2[5]) + (p[1] * f2 - p[2] * f1)
-        y[4] += (R[1, 0] * w2[3] + R[1, 1] * w2[4] + R[1, 2] * w2[5]) + (p[2] * f0 - p[0] * f2)
-        y[5] += (R[2, 0] * w2[3] + R[2, 1] * w2[4] + R[2, 2] * w2[5]) + (p[0] * f1 - p[1] * f0)
-        return OK
     hold = mode == MODE_HOLD
+    compensation = mode == MODE_COMPENSATION
+    if compensation and w1[0] == 0.0 and w1[1] == 0.0 and w1[2] == 0.0 and w1[3] == 0.0 and w1[4] == 0.0 \
+            and w1[5] == 0.0:
+        for i in range(n):
+            y[i] = 0.0
+        return OK
     _set_base(b, pose, not hold)  # H, J do not depend on the base pose: (J2) at the identity, as joint_terms
     vb = b.vectors[v_]
-    for i in range(6):
-        vb[i] = twist[i]
-    for j in range(n):
-        vb[6 + j] = qdot[j]
+    if not compensation:
+        for i in range(6):
+            vb[i] = twist[i]
+        for j in range(n):
+            vb[6 + j] = qdot[j]
     positions(m, b, q)
     if hold:
         velocities(m, b, vb)
@@ -263,8 +320,9 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     ee_jacobian(m, b, yes, no)
     mass_matrix(m, b)
     if hold:
-        coriolis_matrix(m, b)
-        return _hold(b, n, q, qdot, w1, w2, w3, prm, y)
+        return _hold(m, b, n, q, qdot, w1, w2, w3, prm, y)
+    if compensation:
+        return _compensation(m, b, n, w1, yes, no, y)
     M_P = w2[12:48].reshape((6, 6))
     same = True
     for i in range(12):
@@ -279,22 +337,55 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
 
 
 @njit(cache=True)
-def wrench_in_target(x, F, R_WT, p_WT, at, R, out):
+def base_wrench(mi, mf, wf, wi, q, thrust, F_E, y):
+    """y = thrust + [R_BE f; R_BE t + p_BE x R_BE f] for F_E = [f; t] (systems.capture.BaseWrench): the wrench on E
+    moved from Eo in E to Bo in B at X_BE(q) (the kernels' EE pose with the base at the identity, as
+    FastModel.ee_pose_in_base); y = thrust when F_E is zero. mi, mf, wf, wi: FastModel.kernel_args."""
+    m = model_views(mi, mf)
+    b, _ = work_views(wf, wi, m.nb, m.n)
+    for i in range(6):
+        y[i] = thrust[i]
+    if F_E[0] == 0.0 and F_E[1] == 0.0 and F_E[2] == 0.0 and F_E[3] == 0.0 and F_E[4] == 0.0 and F_E[5] == 0.0:
+        return
+    _set_base(b, q, mi[0] >= 0)  # the base at the identity (a runtime True)
+    positions(m, b, q)
+    R, p = b.rotations[R_E_], b.points[p_E_]
+    f0 = R[0, 0] * F_E[0] + R[0, 1] * F_E[1] + R[0, 2] * F_E[2]
+    f1 = R[1, 0] * F_E[0] + R[1, 1] * F_E[1] + R[1, 2] * F_E[2]
+    f2 = R[2, 0] * F_E[0] + R[2, 1] * F_E[1] + R[2, 2] * F_E[2]
+    y[0] += f0
+    y[1] += f1
+    y[2] += f2
+    y[3] += (R[0, 0] * F_E[3] + R[0, 1] * F_E[4] + R[0, 2] * F_E[5]) + (p[1] * f2 - p[2] * f1)
+    y[4] += (R[1, 0] * F_E[3] + R[1, 1] * F_E[4] + R[1, 2] * F_E[5]) + (p[2] * f0 - p[0] * f2)
+    y[5] += (R[2, 0] * F_E[3] + R[2, 1] * F_E[4] + R[2, 2] * F_E[5]) + (p[0] * f1 - p[1] * f0)
+
+
+def wrench_parameters(R_WT: np.ndarray, p_WT: np.ndarray, quaternion_at: int, position_at: int) -> np.ndarray:
+    """wrench_in_target's prm: [R_WT (row-major); p_WT; where the base quaternion and position are in x; scratch]."""
+    return np.concatenate([np.asarray(R_WT, float).ravel(), np.asarray(p_WT, float), [quaternion_at, position_at],
+                           np.zeros(18)])
+
+
+@njit(cache=True)
+def wrench_in_target(x, F, prm, out):
     """out = G(X_TB) F_b (systems.thrusters.wrench_in_target) at Drake's plant state x (the base quaternion [w, x,
-    y, z] at x[at[0]:], normalised as fast.rotations.rotation_from_quaternion; p_WB at x[at[1]:]): R_TB = R_WT^T
-    R_WB, p_TB = R_WT^T (p_WB - p_WT); exactly zero when F_b is. R: a 2 x 3 x 3 buffer."""
+    y, z], normalised as fast.rotations.rotation_from_quaternion, and p_WB where prm says, `wrench_parameters`):
+    R_TB = R_WT^T R_WB, p_TB = R_WT^T (p_WB - p_WT); exactly zero when F_b is."""
     if F[0] == 0.0 and F[1] == 0.0 and F[2] == 0.0 and F[3] == 0.0 and F[4] == 0.0 and F[5] == 0.0:
         for i in range(6):
             out[i] = 0.0
         return
-    R_WB, R_TB = R[0], R[1]
-    s, k = at[0], at[1]
+    R_WT, p_WT = prm[0:9].reshape((3, 3)), prm[9:12]
+    s, k = int(prm[12]), int(prm[13])
+    R_WB, R_TB = prm[14:23].reshape((3, 3)), prm[23:32].reshape((3, 3))
     rotation_from_quaternion(x[s:s + 4], R_WB)
     d0, d1, d2 = x[k] - p_WT[0], x[k + 1] - p_WT[1], x[k + 2] - p_WT[2]
-    p = R[2, 0]
+    p = R_WB[0]  # R_WB's first row is free once R_TB is formed: p_TB after it
     for i in range(3):
         for j in range(3):
             R_TB[i, j] = R_WT[0, i] * R_WB[0, j] + R_WT[1, i] * R_WB[1, j] + R_WT[2, i] * R_WB[2, j]
+    for i in range(3):
         p[i] = R_WT[0, i] * d0 + R_WT[1, i] * d1 + R_WT[2, i] * d2
     _to_target(R_TB, p, F, out)
 

@@ -96,16 +96,14 @@ class BaseWrench(LeafSystem):
         super().__init__()
         self._model = model
         self._fast = FastModel(model)
-        self._z1 = np.zeros(0)
         self._q = self.DeclareVectorInputPort("q", model.n)
         self._thrust = self.DeclareVectorInputPort("thrust", 6)
         self._ee = self.DeclareVectorInputPort("ee_wrench", 6)
         self.DeclareVectorOutputPort("wrench", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        z1 = self._z1
-        fj.evaluate(fj.MODE_BASE_WRENCH, *self._fast.kernel_args, self._q.Eval(context), z1, z1, z1,
-                    self._thrust.Eval(context), self._ee.Eval(context), z1, z1, output.get_mutable_value())
+        fj.base_wrench(*self._fast.kernel_args, self._q.Eval(context), self._thrust.Eval(context),
+                       self._ee.Eval(context), output.get_mutable_value())
 
 
 class JoinedMomentumEstimate(LeafSystem):

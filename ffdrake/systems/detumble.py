@@ -57,8 +57,10 @@ class _OnState(LeafSystem):
 
     def _evaluate(self, context, mode: int, w1, w2, w3, prm, y) -> None:
         """fast.joined.evaluate on the state ports' values; raises SingularConfigurationError on its status."""
-        q, qdot, pose, twist = (port.Eval(context) for port in self._ports)
-        st = fj.evaluate(mode, *self._fast.kernel_args, q, qdot, pose, twist, w1, w2, w3, prm, y)
+        q_in, qdot_in, pose_in, twist_in = self._ports
+        q = q_in.Eval(context)
+        st = fj.evaluate(mode, *self._fast.kernel_args, q, qdot_in.Eval(context), pose_in.Eval(context),
+                         twist_in.Eval(context), w1, w2, w3, prm, y)
         if st != OK:
             raise self._fast.error(st, 0.0, q)
 

@@ -19,7 +19,7 @@ from pydrake.systems.primitives import Integrator
 from ffdrake import controllers as ctl
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel
+from ffdrake.fast import OK, FastModel
 from ffdrake.fast import joined as fj
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
@@ -78,29 +78,30 @@ class ThrustCompensation(LeafSystem):
     effector and the null-space motion free of the thrust.
 
     Inputs: `q` (n) [rad], `wrench` (6, the achieved F_b in B at Bo). Output: `tau` (n) [N m], exactly zero when
-    F_b is. `model`: the controller's model; `fast`: Gamma from ffdrake.fast (else dynamics.evaluate)."""
+    F_b is. `model`: the controller's model; `fast`: Gamma F_b compiled (fast.joined: one solve with T_N, T_N^-1
+    never formed; else controllers.thrust_compensation_torque, dynamics.evaluate)."""
 
     def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
         self._fast = FastModel(model) if fast else None
         n = model.n
-        self._I3, self._z3, self._v0 = np.eye(3), np.zeros(3), np.zeros(6 + n)
+        self._z1 = np.zeros(0)
         self._q, self._F = (self.DeclareVectorInputPort(name, size)
                             for name, _, size in layouts.thrust_compensation_inputs(n))
         self.DeclareVectorOutputPort("tau", n, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         F = self._F.Eval(context)
-        if not F.any():
-            output.SetZero()
-            return
-        q = self._q.Eval(context)
         if self._fast is None:
-            output.SetFromVector(ctl.thrust_compensation_torque(self._model, q, F))
+            output.SetFromVector(ctl.thrust_compensation_torque(self._model, self._q.Eval(context), F) if F.any()
+                                 else np.zeros(self._model.n))
             return
-        t = self._fast.terms(self._I3, self._z3, q, self._v0)
-        output.SetFromVector(ctl.thrust_compensation_matrix(t["H"], t["T_N_inv"]) @ F)
+        q, z1 = self._q.Eval(context), self._z1
+        st = fj.evaluate(fj.MODE_COMPENSATION, *self._fast.kernel_args, q, z1, z1, z1, F, z1, z1, z1,
+                         output.get_mutable_value())
+        if st != OK:
+            raise self._fast.error(st, 0.0, q)
 
 
 class WrenchInTarget(LeafSystem):
@@ -111,17 +112,14 @@ class WrenchInTarget(LeafSystem):
     def __init__(self, n: int, X_WT: RigidTransform):
         super().__init__()
         self._n, self._X_WT = n, X_WT
-        self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
-        self._p_WT = np.ascontiguousarray(X_WT.translation())
-        self._at = np.array([_QUATERNION.start, _POSITION.start], dtype=np.int64)
-        self._R = np.zeros((3, 3, 3))
+        self._prm = fj.wrench_parameters(X_WT.rotation().matrix(), X_WT.translation(), _QUATERNION.start,
+                                         _POSITION.start)
         self._x, self._F = (self.DeclareVectorInputPort(name, size)
                             for name, _, size in layouts.wrench_in_target_inputs(n))
         self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        fj.wrench_in_target(self._x.Eval(context), self._F.Eval(context), self._R_WT, self._p_WT, self._at, self._R,
-                            output.get_mutable_value())
+        fj.wrench_in_target(self._x.Eval(context), self._F.Eval(context), self._prm, output.get_mutable_value())
 
 
 # Where the base pose is in Drake's plant state x (whatever n).
