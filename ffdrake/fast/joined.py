@@ -1,15 +1,15 @@
 """Compiled cores of the joined system's systems (numba): the wrist-sensor joint hold (J3), the rigid joined momentum
 (J2) and CoM, the thrust compensation, the base wrench of the navigation, the thrusters' wrench about To and the
-joined momentum estimate's update, each in one call on preallocated buffers, with the formulas of their numpy references (named in each
-docstring), which they agree with to rounding (tests/test_detumble.py, tests/test_capture.py,
-tests/test_thrusters.py).
+joined momentum estimate's update, each in one call on preallocated buffers, with the formulas of their numpy
+references (named in each docstring), which they agree with to rounding (tests/test_detumble.py,
+tests/test_capture.py, tests/test_thrusters.py).
 
 Conventions: the paper's (ffdrake.detumble): v = [nu_b; qdot] with the base body twist nu_b = [v_b; w_b] in B;
 wrenches [force; torque] and momenta [linear; angular], F_b about Bo in B, F_E about Eo in E, h about To in T; pose
 ports as layouts.POSE ([p; R column-major]). Matrices are row-major flat arrays where packed (`body_parameters`).
 
-`evaluate` runs the model's kernels (ffdrake.fast's positions, Jacobians, H; S v without S) for the two systems
-on the rigid model, by `mode` (one compilation of them for both):
+`evaluate` runs the model's kernels (ffdrake.fast's positions, Jacobians, H; S v without S) for the systems on the
+servicer's model, by `mode` (one compilation of them for all):
 
     mode          q, qdot, pose, twist        w1        w2                  w3      prm                   y
     HOLD          q, qdot, X_TB, nu_b         F_b       F_E                 q_hold  [k_p, k_d, tau_max]   [tau; sat]
@@ -17,8 +17,9 @@ on the rigid model, by `mode` (one compilation of them for both):
     COMPENSATION  q                           F_b       -                   -       -                     tau_c (n)
 
 (the unused: empty arrays). Returns a status of ffdrake.fast.status: OK, or SINGULAR_HB when H_b is singular
-(HOLD), SINGULAR_G or SINGULAR_TS / SINGULAR_TN for the null space / T_N (COMPENSATION). `base_wrench` (the EE pose alone), `wrench_in_target`, `estimate_before` and `estimate_after` are entries of
-their own, with few arguments (numba's dispatch costs ~0.1-0.2 us per argument).
+(HOLD), SINGULAR_G, SINGULAR_TS or SINGULAR_TN for the null space and T_N (COMPENSATION). `base_wrench` (the EE
+pose alone), `wrench_in_target`, `estimate_before` and `estimate_after` are entries of their own, with few
+arguments (numba's dispatch costs ~0.1-0.2 us per argument).
 The MOMENTUM memo holds the last grasp X_EG0 and its payload inertia M_P (detumble.payload_inertia): M_P is
 recomputed only when the grasp input differs from it (NaN at first), a pure function of the grasp kept once.
 """
@@ -28,8 +29,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ffdrake.fast.buffers import (H_, I_, LU_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, R0_, R_E_, T_N_, a_, d_, model_views, p0_,
-                                  p_E_, u_, v_, w_, work_views)
+from ffdrake.fast.buffers import (H_, I_, LU_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, R0_, R_E_, T_N_, a_, d_,
+                                  model_views, p0_, p_E_, u_, v_, w_, work_views)
 from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
 from ffdrake.fast.linalg import lu, lu_solve_v
 from ffdrake.fast.rotations import rotation_from_quaternion
