@@ -302,11 +302,6 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     no = mode < 0
     hold = mode == MODE_HOLD
     compensation = mode == MODE_COMPENSATION
-    if compensation and w1[0] == 0.0 and w1[1] == 0.0 and w1[2] == 0.0 and w1[3] == 0.0 and w1[4] == 0.0 \
-            and w1[5] == 0.0:
-        for i in range(n):
-            y[i] = 0.0
-        return OK
     _set_base(b, pose, not hold)  # H, J do not depend on the base pose: (J2) at the identity, as joint_terms
     vb = b.vectors[v_]
     if not compensation:
@@ -372,11 +367,7 @@ def wrench_parameters(R_WT: np.ndarray, p_WT: np.ndarray, quaternion_at: int, po
 def wrench_in_target(x, F, prm, out):
     """out = G(X_TB) F_b (systems.thrusters.wrench_in_target) at Drake's plant state x (the base quaternion [w, x,
     y, z], normalised as fast.rotations.rotation_from_quaternion, and p_WB where prm says, `wrench_parameters`):
-    R_TB = R_WT^T R_WB, p_TB = R_WT^T (p_WB - p_WT); exactly zero when F_b is."""
-    if F[0] == 0.0 and F[1] == 0.0 and F[2] == 0.0 and F[3] == 0.0 and F[4] == 0.0 and F[5] == 0.0:
-        for i in range(6):
-            out[i] = 0.0
-        return
+    R_TB = R_WT^T R_WB, p_TB = R_WT^T (p_WB - p_WT)."""
     R_WT, p_WT = prm[0:9].reshape((3, 3)), prm[9:12]
     s, k = int(prm[12]), int(prm[13])
     R_WB, R_TB = prm[14:23].reshape((3, 3)), prm[23:32].reshape((3, 3))

@@ -93,11 +93,13 @@ class ThrustCompensation(LeafSystem):
 
     def _calc(self, context, output):
         F = self._F.Eval(context)
-        if self._fast is None:
-            output.SetFromVector(ctl.thrust_compensation_torque(self._model, self._q.Eval(context), F) if F.any()
-                                 else np.zeros(self._model.n))
+        if not F.any():
+            output.SetZero()
             return
         q, z1 = self._q.Eval(context), self._z1
+        if self._fast is None:
+            output.SetFromVector(ctl.thrust_compensation_torque(self._model, q, F))
+            return
         st = fj.evaluate(fj.MODE_COMPENSATION, *self._fast.kernel_args, q, z1, z1, z1, F, z1, z1, z1,
                          output.get_mutable_value())
         if st != OK:
@@ -119,7 +121,11 @@ class WrenchInTarget(LeafSystem):
         self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        fj.wrench_in_target(self._x.Eval(context), self._F.Eval(context), self._prm, output.get_mutable_value())
+        F = self._F.Eval(context)
+        if not F.any():  # no thrust (before the manager's start): the plant state is not read
+            output.SetZero()
+            return
+        fj.wrench_in_target(self._x.Eval(context), F, self._prm, output.get_mutable_value())
 
 
 # Where the base pose is in Drake's plant state x (whatever n).
