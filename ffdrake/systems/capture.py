@@ -87,14 +87,13 @@ class BaseWrench(LeafSystem):
     """The external wrench on the servicer moved to its base, what its navigation integrates: the thrusters' F_b
     plus the grasp's wrench on E as the wrist sensor reads it, moved from Eo in E to Bo in B with the EE pose in B at
     q (X_BE: [R_BE f; R_BE t + p_BE x R_BE f]; X_BE from ffdrake.fast's kinematics, in one call of fast.joined).
-    Inputs `q` (n) [rad], `thrust` (6, F_b in B at Bo), `ee_wrench` (6,
-    [force; torque about Eo] in E); output `wrench` (6, [force; torque about Bo] in B) [N; N m]. Before the grasp
-    the wrist reads zero and this is F_b; after it, the target's pull on the servicer enters the dead reckoning of
-    its linear momentum as the thrust does. `model`: the controller's."""
+    Inputs `q` (n) [rad], `thrust` (6, F_b in B at Bo), `ee_wrench` (6, [force; torque about Eo] in E); output
+    `wrench` (6, [force; torque about Bo] in B) [N; N m]. Before the grasp the wrist reads zero and this is F_b;
+    after it, the target's pull on the servicer enters the dead reckoning of its linear momentum as the thrust
+    does. `model`: the controller's."""
 
     def __init__(self, model: RobotModel):
         super().__init__()
-        self._model = model
         self._fast = FastModel(model)
         self._q = self.DeclareVectorInputPort("q", model.n)
         self._thrust = self.DeclareVectorInputPort("thrust", 6)
@@ -132,7 +131,7 @@ class JoinedMomentumEstimate(LeafSystem):
         super().__init__()
         if not correction_time_s >= 0:
             raise ValueError(f"correction_time_s {correction_time_s}: give a time constant >= 0 [s] (0: none).")
-        self._body, self._k, self._dt = body, int(closed_index), 1.0 / rate_hz
+        self._k, self._dt = int(closed_index), 1.0 / rate_hz
         self._gain = self._dt / correction_time_s if correction_time_s else 0.0
         self._to_T = world_to_frame(X_WT.rotation().matrix(), X_WT.translation())
         self._in = {name: self.DeclareVectorInputPort(name, size) for name, size in (

@@ -50,7 +50,6 @@ class _OnState(LeafSystem):
 
     def __init__(self, model: RobotModel, inputs: layouts.Layout):
         super().__init__()
-        self._model = model
         self._fast = FastModel(model)
         self._in = {name: self.DeclareVectorInputPort(name, size) for name, _, size in inputs}
         self._ports = tuple(self._in[name] for name in ("q", "qdot", "base_pose", "base_twist"))
@@ -83,7 +82,6 @@ class DetumbleController(_OnState):
         self._tau_max = np.asarray(tau_max, dtype=float)
         if self._tau_max.shape != (n,) or not np.all(self._tau_max > 0):
             raise ValueError(f"tau_max {self._tau_max.tolist()}: give {n} positive joint torque limits [N m].")
-        self._gains = gains
         self._prm = np.concatenate([[gains.k_p, gains.k_d], self._tau_max])
         self._n = n
         law = AbstractValue.Make(np.zeros(n + 1))
@@ -113,7 +111,6 @@ class JoinedMomentum(_OnState):
 
     def __init__(self, model: RobotModel, body: TargetBody):
         super().__init__(model, joined_momentum_inputs(model.n))
-        self._body = body
         self._parameters = fj.body_parameters(body.mass, body.R_BG, body.p_BG, body.com_B, body.I_B)
         self._memo = fj.new_memo()
         self._z1 = np.zeros(0)
