@@ -101,8 +101,12 @@ class BaseWrench(LeafSystem):
         self.DeclareVectorOutputPort("wrench", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
-        fj.base_wrench(*self._fast.kernel_args, self._q.Eval(context), self._thrust.Eval(context),
-                       self._ee.Eval(context), output.get_mutable_value())
+        F_E = self._ee.Eval(context)
+        if not F_E.any():  # no grasp load (before the grasp): the thrust alone, q not read
+            output.SetFromVector(self._thrust.Eval(context))
+            return
+        fj.base_wrench(*self._fast.kernel_args, self._q.Eval(context), self._thrust.Eval(context), F_E,
+                       output.get_mutable_value())
 
 
 class JoinedMomentumEstimate(LeafSystem):
