@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import Propeller, PropellerInfo
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
@@ -20,7 +19,8 @@ from pydrake.systems.primitives import Integrator
 from ffdrake import controllers as ctl
 from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.dynamics import RobotModel
-from ffdrake.fast import FastModel, rotations
+from ffdrake.fast import OK, FastModel
+from ffdrake.fast import joined as fj
 from ffdrake.momentum_management import MomentumGains, dumping_thrusts, wrench_to_target
 from ffdrake.plant import FreeFloatingPlant, X_TB_from_world
 from ffdrake import layouts
@@ -78,14 +78,15 @@ class ThrustCompensation(LeafSystem):
     effector and the null-space motion free of the thrust.
 
     Inputs: `q` (n) [rad], `wrench` (6, the achieved F_b in B at Bo). Output: `tau` (n) [N m], exactly zero when
-    F_b is. `model`: the controller's model; `fast`: Gamma from ffdrake.fast (else dynamics.evaluate)."""
+    F_b is. `model`: the controller's model; `fast`: Gamma F_b compiled (fast.joined: one solve with T_N, T_N^-1
+    never formed; else controllers.thrust_compensation_torque, dynamics.evaluate)."""
 
     def __init__(self, model: RobotModel, *, fast: bool = True):
         super().__init__()
         self._model = model
         self._fast = FastModel(model) if fast else None
         n = model.n
-        self._I3, self._z3, self._v0 = np.eye(3), np.zeros(3), np.zeros(6 + n)
+        self._z1 = np.zeros(0)
         self._q, self._F = (self.DeclareVectorInputPort(name, size)
                             for name, _, size in layouts.thrust_compensation_inputs(n))
         self.DeclareVectorOutputPort("tau", n, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
@@ -95,12 +96,14 @@ class ThrustCompensation(LeafSystem):
         if not F.any():
             output.SetZero()
             return
-        q = self._q.Eval(context)
+        q, z1 = self._q.Eval(context), self._z1
         if self._fast is None:
             output.SetFromVector(ctl.thrust_compensation_torque(self._model, q, F))
             return
-        t = self._fast.terms(self._I3, self._z3, q, self._v0)
-        output.SetFromVector(ctl.thrust_compensation_matrix(t["H"], t["T_N_inv"]) @ F)
+        st = fj.evaluate(fj.MODE_COMPENSATION, *self._fast.kernel_args, q, z1, z1, z1, F, z1, z1, z1,
+                         output.get_mutable_value())
+        if st != OK:
+            raise self._fast.error(st, 0.0, q)
 
 
 class WrenchInTarget(LeafSystem):
@@ -111,19 +114,18 @@ class WrenchInTarget(LeafSystem):
     def __init__(self, n: int, X_WT: RigidTransform):
         super().__init__()
         self._n, self._X_WT = n, X_WT
-        self._R_WT = np.ascontiguousarray(X_WT.rotation().matrix())
-        self._p_WT = np.ascontiguousarray(X_WT.translation())
+        self._prm = fj.wrench_parameters(X_WT.rotation().matrix(), X_WT.translation(), _QUATERNION.start,
+                                         _POSITION.start)
         self._x, self._F = (self.DeclareVectorInputPort(name, size)
                             for name, _, size in layouts.wrench_in_target_inputs(n))
         self.DeclareVectorOutputPort("wrench_T", 6, self._calc, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         F = self._F.Eval(context)
-        if not F.any():
+        if not F.any():  # no thrust (before the manager's start): the plant state is not read
             output.SetZero()
             return
-        x = self._x.Eval(context)
-        _wrench_in_target(x[_QUATERNION], x[_POSITION], self._R_WT, self._p_WT, F, output.get_mutable_value())
+        fj.wrench_in_target(self._x.Eval(context), F, self._prm, output.get_mutable_value())
 
 
 # Where the base pose is in Drake's plant state x (whatever n).
@@ -134,20 +136,6 @@ def wrench_in_target(x: np.ndarray, X_WT: RigidTransform, F_b: np.ndarray) -> np
     """G(X_TB) F_b at Drake's plant state x (the reference of WrenchInTarget's compiled path)."""
     R_TB, p_TB = X_TB_from_world(X_WT, rotation_from_quaternion(x[_QUATERNION]), x[_POSITION])
     return wrench_to_target(R_TB, p_TB) @ F_b
-
-
-@njit(cache=True)
-def _wrench_in_target(quat, p_WB, R_WT, p_WT, F, out):
-    """out = G(X_TB) F as wrench_in_target: the force R_TB f and the torque p_TB x (R_TB f) + R_TB n, with R_TB =
-    R_WT^T R_WB (R_WB of the quaternion `quat` [w, x, y, z], normalised: fast.rotations.rotation_from_quaternion)
-    and p_TB = R_WT^T (p_WB - p_WT)."""
-    R = np.empty((3, 3))
-    rotations.rotation_from_quaternion(quat, R)
-    R_TB = R_WT.T @ R
-    p = R_WT.T @ (p_WB - p_WT)
-    f = R_TB @ F[0:3]
-    out[0:3] = f
-    out[3:6] = np.cross(p, f) + R_TB @ F[3:6]
 
 
 def propeller_infos(ffp: FreeFloatingPlant, layout: ThrusterLayout) -> list[PropellerInfo]:
