@@ -400,19 +400,31 @@ def test_one_compiled_kernel_serves_every_model(case):
     assert len(fast.evaluate.signatures) == 1
 
 
-def test_refresh_stale_caches_gives_every_kernel_module_the_newest_time(tmp_path):
+def test_clear_stale_caches_deletes_every_kernel_modules_cache_on_any_edit(tmp_path):
     """Numba checks a cache entry against its own module file only: an edit of one kernel module must make every
-    module that calls it recompile, so they all take the newest modification time (and a second call changes
-    nothing)."""
-    import os
+    module that calls it recompile, so their cache files go (those of other modules stay), and a second call with
+    nothing edited deletes nothing."""
     files = [tmp_path / f"m{i}.py" for i in range(3)]
-    for i, f in enumerate(files):
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    for f in files:
         f.write_text("x = 1\n")
-        os.utime(f, (1000.0 + i, 1000.0 + i))
-    fast.refresh_stale_caches(files)
-    assert [f.stat().st_mtime for f in files] == [1002.0] * 3
-    fast.refresh_stale_caches(files)
-    assert [f.stat().st_mtime for f in files] == [1002.0] * 3
+    digest = cache / "digest"
+
+    def populate():
+        for f in files + [tmp_path / "other.py"]:
+            (cache / f"{f.stem}.g-1.py311.nbi").write_text("")
+            (cache / f"{f.stem}.g-1.py311.1.nbc").write_text("")
+
+    populate()
+    assert fast.clear_stale_caches(files, digest)
+    assert sorted(p.name for p in cache.iterdir()) == ["digest", "other.g-1.py311.1.nbc", "other.g-1.py311.nbi"]
+    populate()
+    assert not fast.clear_stale_caches(files, digest)
+    assert len(list(cache.iterdir())) == 9
+    files[1].write_text("x = 2\n")
+    assert fast.clear_stale_caches(files, digest)
+    assert len(list(cache.iterdir())) == 3
 
 
 def test_read_only_inputs_do_not_compile_the_entry_point_again(case):

@@ -9,9 +9,12 @@ chain (bodies parents first) and over 3x3 entries; n, r and the chain's topology
 serves every model. Modules by topic: `rotations`, `linalg`, `kinematics`, `terms` (the dynamics terms), `laws`
 (the estimator and the control laws), `buffers` (the named views) and `entry` (the one entry point, `evaluate`).
 
-Costs (N = 6 + n): the body Jacobians O(n N), H and S O(n N^2) (each body's rows and columns restricted to its
-ancestors' joints), the null-space terms O(r N^2), T_N's LU O(N^3). Where the reference forms matrices only to apply
-them, the kernels apply them to vectors instead:
+The kinematics are computed in the base frame B (J, J_dot, H, S, Jhat_m, N do not depend on the base pose) and
+only L, L_dot and the EE pose are carried to T by X_TB: L = X H_top with H_top, the first six rows of H, the momentum
+matrix in B about Bo. Costs (N = 6 + n): the columns of v as spatial velocities O(N), H and S O(N^2) from each
+subtree's spatial inertia and Coriolis term (the composite-rigid-body recursion, with S's factorization that of
+dynamics.coriolis_matrix: terms.composites), the null-space terms O(r N^2), T_N's LU O(N^3). Where the reference
+forms matrices only to apply them, the kernels apply them to vectors instead:
 
 * estimate: h = A^{-T} J_b^{-T} (H_top v) (no L), and Z from [J; H_top], whose null space with the normalisation of
   footnote 3 equals that of T = [J; L] = diag(I, A^{-T} J_b^{-T}) [J; H_top]: Z and N depend on q alone.
@@ -31,16 +34,20 @@ SingularConfigurationError too, worded in ffdrake.dynamics as the reference path
 
 `entry.evaluate` is compiled once per process for every model on the first FastModel(...): ~21 s of CPU without
 numba's on-disk cache (ffdrake/fast/__pycache__), ~0.4 s with it (the Drake systems call it through
-ffdrake.systems._kernels.packed_into, ~9 s more once). Numba keys a cache entry on its own module file only, so
-`refresh_stale_caches` (at import) gives every kernel module the newest modification time among them when they
-differ: an edit of one kernel module recompiles them all instead of leaving stale copies in the entries' caches.
-Every call is self-contained: it writes its results into new arrays and leaves nothing in the shared work arrays
-that a later call reads; and it holds the GIL throughout (no nogil), so one FastModel may serve several systems.
+ffdrake.systems._kernels.packed_into, ~9 s more once). Numba keys a cache entry on the contents of its own module
+file only (a SHA-256 since numba 0.68), while an entry's cached machine code holds copies of the kernels it calls
+from other modules; so `clear_stale_caches` (at import) keeps one digest of all the kernel modules and, when it
+changes, deletes their cache files: an edit of one kernel module recompiles them all instead of leaving stale
+copies in the entries' caches.
+Every call is self-contained: it writes its results into new arrays, and the one thing a later call reads from the
+shared work arrays is what it would compute itself: the poses at q (kinematics.positions, kept with the q they are
+at and used again only at the same q, bit for bit: the estimator's for the law at the same measurements). It holds
+the GIL throughout (no nogil), so one FastModel may serve several systems.
 """
 
 from __future__ import annotations
 
-import os
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -54,22 +61,34 @@ from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MO
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
 
 
-def refresh_stale_caches(files: list[Path]) -> None:
-    """Give every file of `files` the newest modification time among them (see the module docstring); nothing if
-    they cannot be touched (a read-only installation, whose files do not change)."""
-    times = [f.stat().st_mtime for f in files]
-    newest = max(times)
-    for f, t in zip(files, times):
-        if t < newest:
-            try:
-                os.utime(f, (newest, newest))
-            except OSError:
-                return
+def clear_stale_caches(files: list[Path], digest_file: Path) -> bool:
+    """Delete numba's cache files (*.nbi, *.nbc in each file's __pycache__, of that module) of every file of
+    `files` unless `digest_file` holds the SHA-256 of their contents (see the module docstring), then record it;
+    True if it deleted. Nothing if the folders cannot be written (a read-only installation, whose files do not
+    change)."""
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.read_bytes())
+    digest = h.hexdigest()
+    try:
+        if digest_file.read_text() == digest:
+            return False
+    except OSError:
+        pass
+    try:
+        for f in files:
+            for cached in f.parent.glob(f"__pycache__/{f.stem}.*.nb[ic]"):
+                cached.unlink(missing_ok=True)
+        digest_file.parent.mkdir(exist_ok=True)
+        digest_file.write_text(digest)
+    except OSError:
+        return False
+    return True
 
 
 # every module of compiled kernels (systems._kernels calls entry.evaluate)
 KERNEL_FILES = sorted(Path(__file__).parent.glob("*.py")) + [Path(__file__).parents[1] / "systems" / "_kernels.py"]
-refresh_stale_caches(KERNEL_FILES)
+clear_stale_caches(KERNEL_FILES, Path(__file__).parent / "__pycache__" / "kernel_sources.sha256")
 
 __all__ = ["FastModel", "OK", "MODE_DECOUPLING", "MODE_EE_POSE", "MODE_EE_STATE", "MODE_ESTIMATE",
            "MODE_JOINT_TERMS", "MODE_MEASURED_TERMS", "MODE_PD", "MODE_SIGMA", "MODE_TERMS", "MODE_TRUTH", "evaluate"]
@@ -81,11 +100,13 @@ def _vec(x, size: int, name: str) -> np.ndarray:
     """x as a writeable C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels
     do not check bounds, so every input's shape is checked here; a read-only array (a port's value) is copied, since
     numba would compile the entry point once more for it."""
-    if (x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (size,) or not x.flags.c_contiguous
-            or not x.flags.writeable):
-        x = np.array(x, dtype=np.float64, order="C")
-        if x.shape != (size,):
-            raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
+    if x.__class__ is np.ndarray and x.dtype is _F8 and x.shape == (size,):
+        f = x.flags
+        if f.c_contiguous and f.writeable:
+            return x
+    x = np.array(x, dtype=np.float64, order="C")
+    if x.shape != (size,):
+        raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
     return x
 
 
@@ -137,7 +158,10 @@ class FastModel:
             cols[k, :len(c)] = c
             ncol[k] = len(c)
         sq, red = dy._split_columns(n, model.redundant)
-        ints = {"parent": parent, "joint": joint, "ncol": ncol, "cols": cols, "split": np.concatenate([sq, red])}
+        body_of = np.zeros(N, dtype=np.int64)
+        body_of[6 + joint[joint >= 0]] = np.nonzero(joint >= 0)[0]
+        ints = {"parent": parent, "joint": joint, "ncol": ncol, "cols": cols, "split": np.concatenate([sq, red]),
+                "body_of": body_of}
         self._mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
         eye = np.broadcast_to(np.eye(3), (nb, 3, 3))
         bodies = [None] + list(model.bodies)  # the base (body 0): identity frames
@@ -162,6 +186,7 @@ class FastModel:
         self._check_work_layout()
         z1, z2 = np.zeros(0), np.zeros((0, 0))
         self._z1, self._z2 = z1, z2
+        self._last = [None] * 8  # the arrays of the last call (_measurements, _gains)
         self._terms_at, o = [], 0  # (name, first entry, last entry + 1, shape) of TERMS_OUT in `terms`' buffer
         for name, shape in TERMS_OUT:
             dims = _shape(shape, nb, n)
@@ -283,38 +308,62 @@ class FastModel:
     # -- estimator and control laws -----------------------------------------------------------------------------
 
     def _measurements(self, m: ctl.Measurements):
+        """m's arrays as `_vec` / `_mat` give them; the arrays of the previous call are passed again without the
+        checks when they are those very objects (their values are read anew; `_last` keeps them alive, so their
+        identities are not reused)."""
+        q, qd, R, p, nu = m.q, m.qdot, m.R_TE, m.p_TE, m.nu_e
+        last = self._last
+        if q is last[0] and qd is last[1] and R is last[2] and p is last[3] and nu is last[4]:
+            return q, qd, R, p, nu
         n = self.n
-        return (_vec(m.q, n, "q"), _vec(m.qdot, n, "qdot"), _mat(m.R_TE, 3, 3, "R_TE"), _vec(m.p_TE, 3, "p_TE"),
-                _vec(m.nu_e, 6, "nu_e"))
+        last[0:5] = _vec(q, n, "q"), _vec(qd, n, "qdot"), _mat(R, 3, 3, "R_TE"), _vec(p, 3, "p_TE"), _vec(nu, 6, "nu_e")
+        return last[0], last[1], last[2], last[3], last[4]
+
+    def _gains(self, gains: ctl.Gains, with_n: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, D, D_n) as `_mat` gives them (D_n with with_n, else empty), the previous call's again as
+        `_measurements`."""
+        K, D, Dn = gains.K, gains.D, gains.D_n if with_n else self._z2
+        last = self._last
+        if K is last[5] and D is last[6] and Dn is last[7]:
+            return K, D, Dn
+        r = self.r
+        last[5:8] = _mat(K, 6, 6, "K"), _mat(D, 6, 6, "D"), _mat(Dn, r, r, "D_n") if with_n else Dn
+        return last[5], last[6], last[7]
 
     def estimate(self, m: ctl.Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate)."""
+        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate); new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
-        h, vn, nub = np.empty(6), np.empty(self.r), np.empty(6)
+        r = self.r
+        out = np.empty(12 + r)
+        h, vn, nub = out[:6], out[6:6 + r], out[6 + r:]
         z1, z2 = self._z1, self._z2
         st, sig = evaluate(MODE_ESTIMATE, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, h, vn, z2, z2, z2, z1, z1,
                            z1, nub, z1)
-        self.check_status(st, sig, q)
+        if st != OK:
+            raise self.error(st, sig, q)
         return h, vn, nub
 
     def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
         """The baseline (49) (controllers.pd_torque)."""
         q, qd, R, p, nu = self._measurements(m)
+        K, D, _ = self._gains(gains, False)
         tau = np.empty(self.n)
         z1, z2 = self._z1, self._z2
-        st, sig = evaluate(MODE_PD, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, _mat(gains.K, 6, 6, "K"),
-                           _mat(gains.D, 6, 6, "D"), z2, tau, z1, z1, z1, z1)
+        st, sig = evaluate(MODE_PD, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, K, D, z2, tau, z1, z1, z1,
+                           z1)
         self.check_status(st, sig, q)
         return tau
 
     def decoupling_torque(self, m: ctl.Measurements, h, v_n, gains: ctl.Gains) -> ctl.DecouplingOutput:
         """The momentum decoupling control (controllers.decoupling_torque); raises SingularConfigurationError as
-        dynamics.evaluate does."""
+        dynamics.evaluate does. tau, f_e, f_n: new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
-        r = self.r
-        tau, f_e, f_n = np.empty(self.n), np.empty(6), np.empty(r)
-        st, sig = evaluate(MODE_DECOUPLING, *self.kernel_args, q, qd, self._z1, self._z2, self._z1, R, p, nu,
-                           _vec(h, 6, "h"), _vec(v_n, r, "v_n"), _mat(gains.K, 6, 6, "K"), _mat(gains.D, 6, 6, "D"),
-                           _mat(gains.D_n, r, r, "D_n"), tau, f_e, f_n, self._z1, self._z1)
-        self.check_status(st, sig, q)
-        return ctl.DecouplingOutput(tau=tau, f_e=f_e, f_n=f_n, sigma_min=float(sig))
+        K, D, Dn = self._gains(gains, True)
+        n, r, z1 = self.n, self.r, self._z1
+        out = np.empty(n + 6 + r)
+        tau, f_e, f_n = out[:n], out[n:n + 6], out[n + 6:]
+        st, sig = evaluate(MODE_DECOUPLING, *self.kernel_args, q, qd, z1, self._z2, z1, R, p, nu, _vec(h, 6, "h"),
+                           _vec(v_n, r, "v_n"), K, D, Dn, tau, f_e, f_n, z1, z1)
+        if st != OK:
+            raise self.error(st, sig, q)
+        return ctl.DecouplingOutput(tau, f_e, f_n, sig)

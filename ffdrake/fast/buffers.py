@@ -13,13 +13,15 @@ from collections import namedtuple
 from numba import njit
 
 # The packed model, in packing order: (name, shape in nb bodies (the base is body 0), n joints, N = 6 + n).
-MODEL_INTS = (("parent", "nb"), ("joint", "nb"), ("ncol", "nb"), ("cols", "nb x N"), ("split", "N"))
+MODEL_INTS = (("parent", "nb"), ("joint", "nb"), ("ncol", "nb"), ("cols", "nb x N"), ("split", "N"),
+              ("body_of", "N"))
 MODEL_FLOATS = (("R_PF", "nb x 3 x 3"), ("R_MC", "nb x 3 x 3"), ("I_C", "nb x 3 x 3"), ("p_PF", "nb x 3"),
                 ("axis_F", "nb x 3"), ("p_MC", "nb x 3"), ("com_C", "nb x 3"), ("mass", "nb"), ("R_CE", "3 x 3"),
                 ("p_CE", "3"))
 # mi starts with [nb, n, r, ee]. parent, joint (-1: none) per body; cols[k, :ncol[k]] are the columns of v that
 # body k's Jacobians depend on (0..5, then its ancestors' joints, ascending); split = [the 12 columns of T_s, the r
-# redundant columns] (dynamics._split_columns). Per body: the joint frame F in the parent (R_PF, p_PF), the unit
+# redundant columns] (dynamics._split_columns); body_of[c] is the body column c moves first (the base, 0, for the six
+# base columns; the body of joint c - 6). Per body: the joint frame F in the parent (R_PF, p_PF), the unit
 # axis in F, the body frame C in the joint's child frame M (R_MC, p_MC), the inertia about the CoM in C, the CoM in
 # C, the mass (body 0: the base, identity frames). E in its body's frame: R_CE, p_CE.
 # The model as views: the ints; frames = (R_PF, R_MC, I_C) and vectors = (p_PF, axis_F, p_MC, com_C), each nb x ...;
@@ -27,22 +29,27 @@ MODEL_FLOATS = (("R_PF", "nb x 3 x 3"), ("R_MC", "nb x 3 x 3"), ("I_C", "nb x 3 
 Model = namedtuple("Model", ("nb", "n", "r", "N", "ee") + tuple(name for name, _ in MODEL_INTS)
                    + ("frames", "vectors", "mass", "R_CE", "p_CE"))
 
-# The work buffers, in allocation order: groups of members of one shape (r = N - 12), in the reference frame R of
-# the call (T, or the base frame for the quantities that depend on q alone). A kernel reads a member as
-# b.<group>[<member>_] (b.square[H_] is H), or b.<group> for a group of one.
+# The work buffers, in allocation order: groups of members of one shape (r = N - 12). The kinematics are in the base
+# frame B (the base at the identity: H, S, J, J_dot, Jhat_m and N do not depend on the base pose), the momentum rows
+# of T_N in the target frame T (X_TB in R0, p0). A kernel reads a member as b.<group>[<member>_] (b.square[H_] is
+# H), or b.<group> for a group of one.
 WORK_GROUPS = (  # (group, shape of each member, members)
-    # per body: rotation, inertia about the CoM
-    ("frames", "nb x 3 x 3", ("R", "I")),
-    # per body: origin, CoM, angular velocity, origin and CoM velocity, joint frame origin
-    ("body_vectors", "nb x 3", ("p", "c", "w", "v_o", "c_dot", "o_F")),
+    # per body: rotation, inertia about the CoM; of the body's subtree (composite): the inertia about Bo and the
+    # angular block of the Coriolis term (terms.composites)
+    ("frames", "nb x 3 x 3", ("R", "I", "I_c", "B_c")),
+    # per body: origin, CoM, angular velocity, origin and CoM velocity, joint frame origin; of the subtree: the first
+    # moment m c and its rate m c_dot
+    ("body_vectors", "nb x 3", ("p", "c", "w", "v_o", "c_dot", "o_F", "mc", "mc_dot")),
+    # per body: the subtree's mass
+    ("body_masses", "nb", ("m_c",)),
     # per joint: axis, origin, their rates
     ("joint_vectors", "n x 3", ("axis", "origin", "axis_dot", "origin_dot")),
-    # E's rotation, the base's; 3x3 scratch
+    # E's rotation in B, X_TB's rotation; 3x3 scratch
     ("rotations", "3 x 3", ("R_E", "R0", "M3a", "M3b")),
-    # E's position and velocities; the base position
+    # E's position and velocities in B; X_TB's translation
     ("points", "3", ("p_E", "w_E", "v_E", "p0")),
-    # Jacobians of each body's angular and CoM velocity, and their rates; row nb: the EE point p_E
-    ("jacobians", "nb + 1 x 3 x N", ("Jw", "Jv", "Jw_dot", "Jv_dot")),
+    # the columns of v as spatial velocities [w; v_Bo] in B (the base's and each joint's motion), and their rates
+    ("columns", "6 x N", ("s", "s_dot")),
     # rows 0:6 of T_N (T_N_dot) hold J (J_dot), rows 6:12 L (L_dot), rows 12: N (N_dot); LU: T_N's factors
     ("square", "N x N", ("H", "S", "T_N", "T_N_dot", "T_N_inv", "T_N_inv_dot", "M_N", "C_N", "LU", "X", "Y", "H_dot")),
     # Z, Z_dot, Z H, Z H_dot, N (before its copy into T_N), the right-hand side of N_dot
@@ -57,24 +64,25 @@ WORK_GROUPS = (  # (group, shape of each member, members)
     ("joint_blocks", "6 x n", ("Hb_inv_Hbm", "Jhat", "Jhat_copy")),
     # LU factors of J_b (48) or H_b (12)
     ("A6", "6 x 6", ("A6",)),
-    # per-body products (I Jw)
-    ("P", "3 x N", ("P",)),
     # v = [nu_b; qdot] and scratch vectors
     ("vectors", "N", ("v", "u", "a", "d", "y")),
     # f_bar's scratch
     ("f12", "12", ("f12",)),
+    # the q of the poses in the buffers above (kinematics.positions), when `posed`
+    ("q_posed", "n", ("q_posed",)),
 )
-WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"))  # LU pivots
+# LU pivots; posed[0] = 1 once the poses at q_posed are in the buffers
+WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"), ("posed", "1"))
 WORK_FLOATS = tuple((name, shape) for _, shape, members in WORK_GROUPS for name in members)  # member by member
 Work = namedtuple("Work", tuple(group for group, _, _ in WORK_GROUPS) + tuple(name for name, _ in WORK_INTS))
 
 # The index of each member in its group (numba reads module-level ints as constants; checked below).
-R_, I_ = range(2)  # frames
-p_, c_, w_, v_o_, c_dot_, o_F_ = range(6)  # body_vectors
+R_, I_, I_c_, B_c_ = range(4)  # frames
+p_, c_, w_, v_o_, c_dot_, o_F_, mc_, mc_dot_ = range(8)  # body_vectors
 axis_, origin_, axis_dot_, origin_dot_ = range(4)  # joint_vectors
 R_E_, R0_, M3a_, M3b_ = range(4)  # rotations
 p_E_, w_E_, v_E_, p0_ = range(4)  # points
-Jw_, Jv_, Jw_dot_, Jv_dot_ = range(4)  # jacobians
+s_, s_dot_ = range(2)  # columns
 H_, S_, T_N_, T_N_dot_, T_N_inv_, T_N_inv_dot_, M_N_, C_N_, LU_, X_, Y_, H_dot_ = range(12)  # square
 Z_, Z_dot_, ZH_, ZH_dot_, N_rows_, N_rhs_ = range(6)  # null_rows
 G_, G_dot_, G_lu_ = range(3)  # null_inertia
@@ -135,6 +143,8 @@ def model_views(mi, mf) -> Model:
     cols = mi[o:o + nb * N].reshape((nb, N))
     o += nb * N
     split = mi[o:o + N]
+    o += N
+    body_of = mi[o:o + N]
     R3 = mf[0:nb * 27].reshape((3, nb, 3, 3))
     f = nb * 27
     v3 = mf[f:f + nb * 12].reshape((4, nb, 3))
@@ -144,7 +154,7 @@ def model_views(mi, mf) -> Model:
     R_CE = mf[f:f + 9].reshape((3, 3))
     f += 9
     p_CE = mf[f:f + 3]
-    return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, R3, v3, mass, R_CE, p_CE)
+    return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, body_of, R3, v3, mass, R_CE, p_CE)
 
 
 @njit(cache=True, inline="always")
@@ -154,18 +164,20 @@ def work_views(wf, wi, nb, n):
     N = 6 + n
     r = N - 12
     o = 0
-    B33 = wf[o:o + 2 * nb * 9].reshape((2, nb, 3, 3))
-    o += 2 * nb * 9
-    B3 = wf[o:o + 6 * nb * 3].reshape((6, nb, 3))
-    o += 6 * nb * 3
+    B33 = wf[o:o + 4 * nb * 9].reshape((4, nb, 3, 3))
+    o += 4 * nb * 9
+    B3 = wf[o:o + 8 * nb * 3].reshape((8, nb, 3))
+    o += 8 * nb * 3
+    Bm = wf[o:o + nb]
+    o += nb
     J3 = wf[o:o + 4 * n * 3].reshape((4, n, 3))
     o += 4 * n * 3
     M33 = wf[o:o + 36].reshape((4, 3, 3))
     o += 36
     V3 = wf[o:o + 12].reshape((4, 3))
     o += 12
-    Jac = wf[o:o + 4 * (nb + 1) * 3 * N].reshape((4, nb + 1, 3, N))
-    o += 4 * (nb + 1) * 3 * N
+    Col = wf[o:o + 2 * 6 * N].reshape((2, 6, N))
+    o += 2 * 6 * N
     NN = wf[o:o + 12 * N * N].reshape((12, N, N))
     o += 12 * N * N
     RN = wf[o:o + 6 * r * N].reshape((6, r, N))
@@ -180,14 +192,16 @@ def work_views(wf, wi, nb, n):
     o += 3 * 6 * n
     A6 = wf[o:o + 36].reshape((6, 6))
     o += 36
-    P = wf[o:o + 3 * N].reshape((3, N))
-    o += 3 * N
     VN = wf[o:o + 5 * N].reshape((5, N))
     o += 5 * N
     f12 = wf[o:o + 12]
     o += 12
+    q_posed = wf[o:o + n]
+    o += n
     piv_N = wi[0:N]
     piv_12 = wi[N:N + 12]
     piv_r = wi[N + 12:N + 12 + r]
     piv_6 = wi[N + 12 + r:N + 18 + r]
-    return Work(B33, B3, J3, M33, V3, Jac, NN, RN, RR, TR, TS, SN, A6, P, VN, f12, piv_N, piv_12, piv_r, piv_6), o
+    posed = wi[N + 18 + r:N + 19 + r]
+    return Work(B33, B3, Bm, J3, M33, V3, Col, NN, RN, RR, TR, TS, SN, A6, VN, f12, q_posed, piv_N, piv_12, piv_r,
+                piv_6, posed), o

@@ -28,17 +28,18 @@ arrays.) Returns (status, sigma_min): sigma_min for SIGMA, TERMS, MEASURED_TERMS
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, Z_, p0_, p_E_, v_, v_E_, w_E_)
 from ffdrake.fast.buffers import model_views, work_views
-from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
+from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
 from ffdrake.fast.linalg import sv_extremes
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
-from ffdrake.fast.terms import (coriolis_matrix, generalized_jacobian, mass_matrix, momentum_matrix, nullspace,
+from ffdrake.fast.terms import (composites, generalized_jacobian, mass_and_coriolis, momentum_rows, nullspace,
                                 transformed_dynamics)
 
 (MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_MEASURED_TERMS, MODE_DECOUPLING,
@@ -73,6 +74,31 @@ def _times_v(T, row, v):
 
 
 @njit(cache=True)
+def _posed_at(b, q):
+    """True if the poses in b are those at q (an earlier call's: q equal to b.q_posed bit for bit, signed zeros
+    included); else False, with q recorded in b.q_posed (the caller computes the poses at it)."""
+    qp = b.q_posed
+    same = b.posed[0] == 1
+    for j in range(q.shape[0]):
+        x, y = q[j], qp[j]
+        if not (x == y and np.copysign(1.0, x) == np.copysign(1.0, y)):
+            same = False
+        qp[j] = x
+    b.posed[0] = 1
+    return same
+
+
+@njit(cache=True)
+def _ee_pose_in_target(b, R_TE, p_TE):
+    """X_TE = X_TB X_BE: the EE pose in T from X_TB (b.R0, b.p0) and the EE pose in B."""
+    R0, p0, RE, pE = b.rotations[R0_], b.points[p0_], b.rotations[R_E_], b.points[p_E_]
+    for i in range(3):
+        for j in range(3):
+            R_TE[i, j] = R0[i, 0] * RE[0, j] + R0[i, 1] * RE[1, j] + R0[i, 2] * RE[2, j]
+        p_TE[i] = p0[i] + (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
+
+
+@njit(cache=True)
 def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n,
              nu_b, terms):
     """Every FastModel method and system kernel, by `mode` (see the module docstring)."""
@@ -84,30 +110,30 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     TN = b.square[T_N_]
     state = mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH
     measured = mode == MODE_DECOUPLING or mode == MODE_MEASURED_TERMS
-    # Positions: the base at X_TB (the state modes) or at the identity (J and H do not depend on the base pose).
-    R0, p0, vb = b.rotations[R0_], b.points[p0_], b.vectors[v_]
+    # The kinematics in B (the base at the identity; only L, L_dot and the EE pose in T depend on X_TB), X_TB in
+    # (R0, p0): given (the state modes), from X_TE and q (the measured modes), or the identity.
+    R0, p0, vb, RE, pE = b.rotations[R0_], b.points[p0_], b.vectors[v_], b.rotations[R_E_], b.points[p_E_]
+    if not _posed_at(b, q):
+        positions(m, b, q)
+    if mode == MODE_EE_POSE:
+        for i in range(3):
+            for j in range(3):
+                R_TE[i, j] = RE[i, j]
+            p_TE[i] = pE[i]
+        return OK, 0.0
     for i in range(3):
         for j in range(3):
             R0[i, j] = R_TB[i, j] if state else (1.0 if i == j else 0.0)
         p0[i] = p_TB[i] if state else 0.0
-    positions(m, b, q)
-    if mode == MODE_EE_POSE:
-        for i in range(3):
-            for j in range(3):
-                R_TE[i, j] = b.rotations[R_E_][i, j]
-            p_TE[i] = b.points[p_E_][i]
-        return OK, 0.0
     if measured:
-        # X_TB = X_TE X_BE(q)^{-1}, then the positions again at X_TB
-        RE, pE = b.rotations[R_E_], b.points[p_E_]
+        # X_TB = X_TE X_BE(q)^{-1}
         for i in range(3):
             for j in range(3):
                 R0[i, j] = R_TE[i, 0] * RE[j, 0] + R_TE[i, 1] * RE[j, 1] + R_TE[i, 2] * RE[j, 2]  # R_TE R_BE^T
         for i in range(3):
             p0[i] = p_TE[i] - (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
-        positions(m, b, q)
         # (48) from J (q only), and the state v = [nu_b; qdot]
-        body_jacobians(m, b, yes, no)
+        joint_columns(m, b, no)
         ee_jacobian(m, b, yes, no)
         if not base_twist(b, qdot, nu_e, vb[0:6]):
             return SINGULAR_JB, 0.0
@@ -118,21 +144,19 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             vb[j] = v[j]
     if mode == MODE_EE_STATE:
         velocities(m, b, vb)
-        RE = b.rotations[R_E_]
+        _ee_pose_in_target(b, R_TE, p_TE)
         for i in range(3):  # nu_e = [R_E^T v_E; R_E^T w_E]
-            for j in range(3):
-                R_TE[i, j] = RE[i, j]
-            p_TE[i] = b.points[p_E_][i]
             nu_e[i] = RE[0, i] * b.points[v_E_][0] + RE[1, i] * b.points[v_E_][1] + RE[2, i] * b.points[v_E_][2]
             nu_e[3 + i] = RE[0, i] * b.points[w_E_][0] + RE[1, i] * b.points[w_E_][1] + RE[2, i] * b.points[w_E_][2]
         return OK, 0.0
-    # Velocities (the modes with rates) and the Jacobians; H; Jhat_m (all but the estimator).
+    # Velocities (the modes with rates) and the Jacobians; H (and S); Jhat_m (all but the estimator).
     rates = mode == MODE_TERMS or measured
     if rates:
         velocities(m, b, vb)
-    body_jacobians(m, b, no, rates)
+    joint_columns(m, b, rates)
     ee_jacobian(m, b, not measured, rates)  # the measured modes have J already
-    mass_matrix(m, b)
+    composites(m, b, rates)
+    mass_and_coriolis(m, b, rates)
     if mode == MODE_JOINT_TERMS:
         H = b.square[H_]
         for i in range(6):
@@ -149,8 +173,8 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
                 o += 1
         for i in range(3):
             for j in range(3):
-                R_TE[i, j] = b.rotations[R_E_][i, j]
-            p_TE[i] = b.points[p_E_][i]
+                R_TE[i, j] = RE[i, j]
+            p_TE[i] = pE[i]
         return OK, 0.0
     if mode != MODE_ESTIMATE and not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
@@ -175,7 +199,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
                 v_n[t] = _times_v(TN, 12 + t, vb)
         return OK, 0.0
     if mode == MODE_TRUTH:
-        momentum_matrix(m, b, no)
+        momentum_rows(b, vb, no)
         sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
         if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
             st = nullspace(m, b, no, no)
@@ -186,13 +210,9 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             nu_e[i] = _times_v(TN, i, vb)
         for t in range(r):
             v_n[t] = _times_v(TN, 12 + t, vb)
-        for i in range(3):
-            for j in range(3):
-                R_TE[i, j] = b.rotations[R_E_][i, j]
-            p_TE[i] = b.points[p_E_][i]
+        _ee_pose_in_target(b, R_TE, p_TE)
         return OK, sig
-    coriolis_matrix(m, b)
-    momentum_matrix(m, b, yes)
+    momentum_rows(b, vb, yes)
     sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
     if not sig > SIGMA_FLOOR:
         return SINGULAR_JHAT, sig

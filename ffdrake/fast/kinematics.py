@@ -1,20 +1,27 @@
-"""Kinematics kernels (RobotModel.kinematics, dynamics.ee_jacobian / ee_jacobian_dot): a position pass, a velocity
-pass, the body Jacobians and the EE Jacobian, on the named buffers `b` (buffers.Work) of the model `m`
-(buffers.Model). Bodies come parents first; explicit loops over the chain and over 3x3 entries."""
+"""Kinematics kernels (RobotModel.kinematics, dynamics.ee_jacobian / ee_jacobian_dot) in the base frame B (the base
+at the identity): a position pass, a velocity pass, the columns of v as spatial velocities and the EE Jacobian, on
+the named buffers `b` (buffers.Work) of the model `m` (buffers.Model). Bodies come parents first; explicit loops
+over the chain and over 3x3 entries.
+
+Column c of v moves every body it moves (the base's six columns all of them, a joint's column its body's subtree)
+by one spatial velocity s_c = [w; v_Bo] (angular, then the velocity of the point at Bo), so a body's Jacobians are
+s_c on its columns: the angular velocity's Jw = s_w, a point x's velocity Jv = s_v - x x s_w. Base columns: s =
+[0; e_i] (v_b) and [e_i; 0] (w_b); a joint's: [a; o x a] (axis a, origin o); rates s_dot = [a_dot; o_dot x a +
+o x a_dot], with a_dot = w_P x a (P: the joint's parent body) and, for the base, e_i's rate w_b x e_i."""
 
 from __future__ import annotations
 
 from numba import njit
 
-from ffdrake.fast.buffers import (I_, I_C_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, M3b_, R0_, R_, R_E_, R_MC_, R_PF_, T_N_,
-                                  T_N_dot_, axis_, axis_F_, axis_dot_, c_, c_dot_, com_C_, o_F_, origin_, origin_dot_,
-                                  p0_, p_, p_E_, p_MC_, p_PF_, v_E_, v_o_, w_, w_E_)
+from ffdrake.fast.buffers import (I_, I_C_, M3a_, M3b_, R_, R_E_, R_MC_, R_PF_, T_N_, T_N_dot_, axis_, axis_F_,
+                                  axis_dot_, c_, c_dot_, com_C_, o_F_, origin_, origin_dot_, p_, p_E_, p_MC_, p_PF_,
+                                  s_, s_dot_, v_E_, v_o_, w_, w_E_)
 from ffdrake.fast.rotations import axis_rotation
 
 
 @njit(cache=True)
 def positions(m, b, q):
-    """Poses of every body with the base at (b.R0, b.p0): R, p, c, I, the joint axes and origins, and E's pose.
+    """Poses in B of every body (the base at the identity): R, p, c, I, the joint axes and origins, and E's pose.
     Per body: R_F = R_P R_PF, o = p_P + R_P p_PF, R_M = R_F Rot(axis, q_j), R = R_M R_MC, p = o + R_M p_MC (as
     RobotModel.kinematics)."""
     nb, ee, parent, joint, R_PF, p_PF = m.nb, m.ee, m.parent, m.joint, m.frames[R_PF_], m.vectors[p_PF_]
@@ -22,15 +29,15 @@ def positions(m, b, q):
     R_MC, p_MC, com_C, I_C, R_CE = m.frames[R_MC_], m.vectors[p_MC_], m.vectors[com_C_], m.frames[I_C_], m.R_CE
     p_CE = m.p_CE
     R, p, o_F, I, c = b.frames[R_], b.body_vectors[p_], b.body_vectors[o_F_], b.frames[I_], b.body_vectors[c_]
-    M3a, M3b, p0, R0 = b.rotations[M3a_], b.rotations[M3b_], b.points[p0_], b.rotations[R0_]
+    M3a, M3b = b.rotations[M3a_], b.rotations[M3b_]
     axis, origin, R_E, p_E = b.joint_vectors[axis_], b.joint_vectors[origin_], b.rotations[R_E_], b.points[p_E_]
     RF = M3a
     RM = M3b
     for i in range(3):
-        p[0, i] = p0[i]
-        o_F[0, i] = p0[i]
+        p[0, i] = 0.0
+        o_F[0, i] = 0.0
         for j in range(3):
-            R[0, i, j] = R0[i, j]
+            R[0, i, j] = 1.0 if i == j else 0.0
     for k in range(1, nb):
         P = parent[k]
         jn = joint[k]
@@ -68,16 +75,15 @@ def positions(m, b, q):
 
 @njit(cache=True)
 def velocities(m, b, v):
-    """Velocities for v = [v_b; w_b; qdot] (after `positions`): w, v_o, c_dot per body, axis and origin rates per
+    """Velocities in B for v = [v_b; w_b; qdot] (after `positions`): w, v_o, c_dot per body, axis and origin rates per
     joint, and w_E, v_E."""
-    nb, parent, joint, ee, R, w = m.nb, m.parent, m.joint, m.ee, b.frames[R_], b.body_vectors[w_]
+    nb, parent, joint, ee, w = m.nb, m.parent, m.joint, m.ee, b.body_vectors[w_]
     v_o, p, o_F, axis = b.body_vectors[v_o_], b.body_vectors[p_], b.body_vectors[o_F_], b.joint_vectors[axis_]
     axis_dot, origin_dot, c = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_], b.body_vectors[c_]
     c_dot, p_E, w_E, v_E = b.body_vectors[c_dot_], b.points[p_E_], b.points[w_E_], b.points[v_E_]
-    R0 = R[0]
-    for i in range(3):
-        w[0, i] = R0[i, 0] * v[3] + R0[i, 1] * v[4] + R0[i, 2] * v[5]
-        v_o[0, i] = R0[i, 0] * v[0] + R0[i, 1] * v[1] + R0[i, 2] * v[2]
+    for i in range(3):  # the base at the identity
+        w[0, i] = v[3 + i]
+        v_o[0, i] = v[i]
     for k in range(1, nb):
         P = parent[k]
         jn = joint[k]
@@ -123,113 +129,92 @@ def velocities(m, b, v):
     v_E[2] = v_o[ee, 2] + (we[0] * d1 - we[1] * d0)
 
 
-@njit(cache=True, inline="always")
-def _base_column(Jw, Jv, k, i, r0, r1, r2):
-    """Base column i of body k's Jacobians (or of their rates): the base's angular velocity w_b[i] turns the body at
-    r (Jw[k, :, 3 + i]) and its linear velocity v_b[i] moves it along r (Jv[k, :, i]), r = R0's column i."""
-    Jw[k, 0, 3 + i] = r0
-    Jw[k, 1, 3 + i] = r1
-    Jw[k, 2, 3 + i] = r2
-    Jv[k, 0, i] = r0
-    Jv[k, 1, i] = r1
-    Jv[k, 2, i] = r2
-
-
 @njit(cache=True)
-def body_jacobians(m, b, only_ee, with_dot):
-    """Jw, Jv (and their rates) of the angular velocity and the CoM velocity of every body k into b.Jw[k], ...,
-    and into row nb those of the EE point p_E (on body ee); with only_ee, only the latter. Active columns only
-    (0..5 and the ancestors' joints); the others stay zero from the allocation. Base columns: Jw = R_B,
-    Jv = [R_B, -[x - p_B]^ R_B]; joint columns: Jw = a_j, Jv = a_j x (x - o_j); their rates as
-    RobotModel.kinematics."""
-    nb, ee, cols, ncol, Jw, Jv = m.nb, m.ee, m.cols, m.ncol, b.jacobians[Jw_], b.jacobians[Jv_]
-    Jw_dot, Jv_dot, R = b.jacobians[Jw_dot_], b.jacobians[Jv_dot_], b.frames[R_]
-    p, w, v_o, c = b.body_vectors[p_], b.body_vectors[w_], b.body_vectors[v_o_], b.body_vectors[c_]
-    c_dot, p_E, v_E, axis = b.body_vectors[c_dot_], b.points[p_E_], b.points[v_E_], b.joint_vectors[axis_]
-    origin = b.joint_vectors[origin_]
+def joint_columns(m, b, with_dot):
+    """The spatial velocities s (6 x N, [w; v_Bo] in B) of the columns of v into b.s, and their rates into b.s_dot
+    (with_dot; after `velocities`): see the module docstring."""
+    n, s, sd, w, v_o = m.n, b.columns[s_], b.columns[s_dot_], b.body_vectors[w_], b.body_vectors[v_o_]
+    axis, origin = b.joint_vectors[axis_], b.joint_vectors[origin_]
     axis_dot, origin_dot = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_]
-    R0, p, w, v_o, c, c_dot, p_E, v_E = R[0], p, w, v_o, c, c_dot, p_E, v_E
     w0, w1, w2 = w[0, 0], w[0, 1], w[0, 2]
-    for k in range(nb if only_ee else 0, nb + 1):
-        kc = ee if k == nb else k
-        if k == nb:
-            x0, x1, x2 = p_E[0], p_E[1], p_E[2]
-            y0, y1, y2 = v_E[0], v_E[1], v_E[2]
-        else:
-            x0, x1, x2 = c[k, 0], c[k, 1], c[k, 2]
-            y0, y1, y2 = c_dot[k, 0], c_dot[k, 1], c_dot[k, 2]
-        d0, d1, d2 = x0 - p[0, 0], x1 - p[0, 1], x2 - p[0, 2]
-        e0, e1, e2 = y0 - v_o[0, 0], y1 - v_o[0, 1], y2 - v_o[0, 2]
-        for i in range(3):  # the base columns
-            r0, r1, r2 = R0[0, i], R0[1, i], R0[2, i]
-            _base_column(Jw, Jv, k, i, r0, r1, r2)
-            Jv[k, 0, 3 + i] = -(d1 * r2 - d2 * r1)
-            Jv[k, 1, 3 + i] = -(d2 * r0 - d0 * r2)
-            Jv[k, 2, 3 + i] = -(d0 * r1 - d1 * r0)
-            if with_dot:
-                rd0 = w1 * r2 - w2 * r1
-                rd1 = w2 * r0 - w0 * r2
-                rd2 = w0 * r1 - w1 * r0
-                _base_column(Jw_dot, Jv_dot, k, i, rd0, rd1, rd2)
-                Jv_dot[k, 0, 3 + i] = -(e1 * r2 - e2 * r1) - (d1 * rd2 - d2 * rd1)
-                Jv_dot[k, 1, 3 + i] = -(e2 * r0 - e0 * r2) - (d2 * rd0 - d0 * rd2)
-                Jv_dot[k, 2, 3 + i] = -(e0 * r1 - e1 * r0) - (d0 * rd1 - d1 * rd0)
-        for ic in range(6, ncol[kc]):  # the ancestors' joints
-            col = cols[kc, ic]
-            j = col - 6
-            a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
-            f0, f1, f2 = x0 - origin[j, 0], x1 - origin[j, 1], x2 - origin[j, 2]
-            Jw[k, 0, col] = a0
-            Jw[k, 1, col] = a1
-            Jw[k, 2, col] = a2
-            Jv[k, 0, col] = a1 * f2 - a2 * f1
-            Jv[k, 1, col] = a2 * f0 - a0 * f2
-            Jv[k, 2, col] = a0 * f1 - a1 * f0
-            if with_dot:
-                b0, b1, b2 = axis_dot[j, 0], axis_dot[j, 1], axis_dot[j, 2]
-                g0, g1, g2 = y0 - origin_dot[j, 0], y1 - origin_dot[j, 1], y2 - origin_dot[j, 2]
-                Jw_dot[k, 0, col] = b0
-                Jw_dot[k, 1, col] = b1
-                Jw_dot[k, 2, col] = b2
-                Jv_dot[k, 0, col] = (b1 * f2 - b2 * f1) + (a1 * g2 - a2 * g1)
-                Jv_dot[k, 1, col] = (b2 * f0 - b0 * f2) + (a2 * g0 - a0 * g2)
-                Jv_dot[k, 2, col] = (b0 * f1 - b1 * f0) + (a0 * g1 - a1 * g0)
+    u0, u1, u2 = v_o[0, 0], v_o[0, 1], v_o[0, 2]
+    for c in range(6):
+        for i in range(6):
+            s[i, c] = 0.0
+            sd[i, c] = 0.0
+    for i in range(3):  # v_b along e_i: [0; e_i], rate [0; w_b x e_i]; w_b about e_i: [e_i; 0], rate [w_b x e_i;
+        # v_b x e_i] (the rate of Bo x e_i)
+        s[3 + i, i] = 1.0
+        s[i, 3 + i] = 1.0
+    if with_dot:
+        # w_b x e_0 = (0, w2, -w1), x e_1 = (-w2, 0, w0), x e_2 = (w1, -w0, 0)
+        sd[4, 0], sd[5, 0] = w2, -w1
+        sd[3, 1], sd[5, 1] = -w2, w0
+        sd[3, 2], sd[4, 2] = w1, -w0
+        sd[1, 3], sd[2, 3] = w2, -w1
+        sd[0, 4], sd[2, 4] = -w2, w0
+        sd[0, 5], sd[1, 5] = w1, -w0
+        sd[4, 3], sd[5, 3] = u2, -u1
+        sd[3, 4], sd[5, 4] = -u2, u0
+        sd[3, 5], sd[4, 5] = u1, -u0
+    for j in range(n):
+        c = 6 + j
+        a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+        o0, o1, o2 = origin[j, 0], origin[j, 1], origin[j, 2]
+        s[0, c], s[1, c], s[2, c] = a0, a1, a2
+        s[3, c] = o1 * a2 - o2 * a1
+        s[4, c] = o2 * a0 - o0 * a2
+        s[5, c] = o0 * a1 - o1 * a0
+        if with_dot:
+            b0, b1, b2 = axis_dot[j, 0], axis_dot[j, 1], axis_dot[j, 2]
+            e0, e1, e2 = origin_dot[j, 0], origin_dot[j, 1], origin_dot[j, 2]
+            sd[0, c], sd[1, c], sd[2, c] = b0, b1, b2
+            sd[3, c] = (e1 * a2 - e2 * a1) + (o1 * b2 - o2 * b1)
+            sd[4, c] = (e2 * a0 - e0 * a2) + (o2 * b0 - o0 * b2)
+            sd[5, c] = (e0 * a1 - e1 * a0) + (o0 * b1 - o1 * b0)
 
 
 @njit(cache=True)
 def ee_jacobian(m, b, with_J, with_dot):
     """J = [R_E^T Jv_E; R_E^T Jw_E] of (3) into rows 0:6 of b.T_N (with_J), and J_dot (dynamics.ee_jacobian_dot)
-    into rows 0:6 of b.T_N_dot (with_dot), from the EE point's Jacobians (row nb of b.Jw, ...):
-    d/dt (R_E^T x) = R_E^T (x_dot - w_E x x)."""
-    nb, ee, ncol, cols, T_N, T_N_dot = m.nb, m.ee, m.ncol, m.cols, b.square[T_N_], b.square[T_N_dot_]
-    R_E, w_E, Jws = b.rotations[R_E_], b.points[w_E_], b.jacobians[Jw_]
-    Jvs, Jw_dots, Jv_dots = b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
+    into rows 0:6 of b.T_N_dot (with_dot), from the columns (joint_columns) at the EE point p_E: Jw_E = s_w,
+    Jv_E = s_v - p_E x s_w, their rates s_w_dot and s_v_dot - p_E x s_w_dot - v_E x s_w, and d/dt (R_E^T x) =
+    R_E^T (x_dot - w_E x x)."""
+    ee, ncol, cols, T_N, T_N_dot = m.ee, m.ncol, m.cols, b.square[T_N_], b.square[T_N_dot_]
+    R_E, w_E, p_E, v_E, s, sd = b.rotations[R_E_], b.points[w_E_], b.points[p_E_], b.points[v_E_], b.columns[s_], \
+        b.columns[s_dot_]
     J, Jd, RE = T_N, T_N_dot, R_E
     N = J.shape[1]
-    e = nb
     for i in range(6):
         for c in range(N):
             if with_J:
                 J[i, c] = 0.0
             if with_dot:
                 Jd[i, c] = 0.0
+    x0, x1, x2 = p_E[0], p_E[1], p_E[2]
     w0, w1, w2 = w_E[0], w_E[1], w_E[2]
-    Jw, Jv, Jw_dot, Jv_dot = Jws[e], Jvs[e], Jw_dots[e], Jv_dots[e]
+    y0, y1, y2 = v_E[0], v_E[1], v_E[2]
     for ic in range(ncol[ee]):
         col = cols[ee, ic]
+        a0, a1, a2 = s[0, col], s[1, col], s[2, col]
+        b0 = s[3, col] - (x1 * a2 - x2 * a1)  # Jv_E = s_v - p_E x s_w
+        b1 = s[4, col] - (x2 * a0 - x0 * a2)
+        b2 = s[5, col] - (x0 * a1 - x1 * a0)
         if with_J:
             for i in range(3):
-                J[i, col] = RE[0, i] * Jv[0, col] + RE[1, i] * Jv[1, col] + RE[2, i] * Jv[2, col]
-                J[3 + i, col] = RE[0, i] * Jw[0, col] + RE[1, i] * Jw[1, col] + RE[2, i] * Jw[2, col]
+                J[i, col] = RE[0, i] * b0 + RE[1, i] * b1 + RE[2, i] * b2
+                J[3 + i, col] = RE[0, i] * a0 + RE[1, i] * a1 + RE[2, i] * a2
         if with_dot:
-            a0, a1, a2 = Jw[0, col], Jw[1, col], Jw[2, col]
-            b0, b1, b2 = Jv[0, col], Jv[1, col], Jv[2, col]
-            u0 = Jv_dot[0, col] - (w1 * b2 - w2 * b1)
-            u1 = Jv_dot[1, col] - (w2 * b0 - w0 * b2)
-            u2 = Jv_dot[2, col] - (w0 * b1 - w1 * b0)
-            s0 = Jw_dot[0, col] - (w1 * a2 - w2 * a1)
-            s1 = Jw_dot[1, col] - (w2 * a0 - w0 * a2)
-            s2 = Jw_dot[2, col] - (w0 * a1 - w1 * a0)
+            e0, e1, e2 = sd[0, col], sd[1, col], sd[2, col]
+            f0 = sd[3, col] - (x1 * e2 - x2 * e1) - (y1 * a2 - y2 * a1)
+            f1 = sd[4, col] - (x2 * e0 - x0 * e2) - (y2 * a0 - y0 * a2)
+            f2 = sd[5, col] - (x0 * e1 - x1 * e0) - (y0 * a1 - y1 * a0)
+            u0 = f0 - (w1 * b2 - w2 * b1)
+            u1 = f1 - (w2 * b0 - w0 * b2)
+            u2 = f2 - (w0 * b1 - w1 * b0)
+            t0 = e0 - (w1 * a2 - w2 * a1)
+            t1 = e1 - (w2 * a0 - w0 * a2)
+            t2 = e2 - (w0 * a1 - w1 * a0)
             for i in range(3):
                 Jd[i, col] = RE[0, i] * u0 + RE[1, i] * u1 + RE[2, i] * u2
-                Jd[3 + i, col] = RE[0, i] * s0 + RE[1, i] * s1 + RE[2, i] * s2
+                Jd[3 + i, col] = RE[0, i] * t0 + RE[1, i] * t1 + RE[2, i] * t2

@@ -1,167 +1,169 @@
-"""Dynamics-term kernels: H and S of (1), L and L_dot of (7) from the body Jacobians, the null space of footnote 3
-with N of (23) and their rates, and T_N^{-1}, M_N, C_N of (24); on the named buffers `b` of the model `m`."""
+"""Dynamics-term kernels: H and S of (1) by the subtrees' spatial inertias (O(N^2)), L and L_dot of (7) from H's
+first six rows, the null space of footnote 3 with N of (23) and their rates, and T_N^{-1}, M_N, C_N of (24); on the
+named buffers `b` of the model `m`."""
 
 from __future__ import annotations
 
 from numba import njit
 
 from ffdrake.dynamics import COND_LIMIT
-from ffdrake.fast.buffers import (C_N_, G_, G_dot_, G_lu_, H_, H_dot_, Hb_inv_Hbm_, I_, Jhat_, Jv_, Jv_dot_, Jw_,
-                                  Jw_dot_, LU_, M3a_, M3b_, M_N_, N_rhs_, N_rows_, S_, T_N_, T_N_dot_, T_N_inv_,
-                                  T_N_inv_dot_, T_s_, T_s_copy_, W_, W_dot_, X_, Y_, ZH_, ZH_dot_, Z_, Z_dot_, c_,
-                                  c_dot_, w_)
+from ffdrake.fast.buffers import (B_c_, C_N_, G_, G_dot_, G_lu_, H_, H_dot_, Hb_inv_Hbm_, I_, I_c_, Jhat_, LU_,
+                                  M3a_, M_N_, N_rhs_, N_rows_, R0_, S_, T_N_, T_N_dot_, T_N_inv_, T_N_inv_dot_, T_s_,
+                                  T_s_copy_, W_, W_dot_, X_, Y_, ZH_, ZH_dot_, Z_, Z_dot_, c_, c_dot_, mc_, mc_dot_,
+                                  p0_, s_, s_dot_, w_)
 from ffdrake.fast.linalg import lu, lu_solve, matmul, sv_extremes
 from ffdrake.fast.status import OK, SINGULAR_G, SINGULAR_TN, SINGULAR_TS
 
 
-@njit(cache=True, inline="always")
-def _add_body_term(M, P, Jw, Jv, Jv2, mk, cols, nc, upper):
-    """M[ca, cb] += Jw[:, ca] . P[:, ib] + mk Jv[:, ca] . Jv2[:, cb] over body k's columns ca = cols[ia], cb = cols[ib]
-    (ib >= ia only, for `upper`): one body's part of H (Jv2 = Jv, P = I Jw) or of S (Jv2 = Jv_dot)."""
-    for ia in range(nc):
-        ca = cols[ia]
-        w0, w1, w2 = Jw[0, ca], Jw[1, ca], Jw[2, ca]
-        v0, v1, v2 = mk * Jv[0, ca], mk * Jv[1, ca], mk * Jv[2, ca]
-        for ib in range(ia if upper else 0, nc):
-            cb = cols[ib]
-            M[ca, cb] += (w0 * P[0, ib] + w1 * P[1, ib] + w2 * P[2, ib]
-                          + v0 * Jv2[0, cb] + v1 * Jv2[1, cb] + v2 * Jv2[2, cb])
-
-
 @njit(cache=True)
-def mass_matrix(m, b):
-    """b.H = sum_k Jw^T I Jw + m Jv^T Jv (dynamics.mass_matrix), upper triangle then mirrored."""
-    cols, nb, ncol, mass, H, P, Is = m.cols, m.nb, m.ncol, m.mass, b.square[H_], b.P, b.frames[I_]
-    Jws, Jvs = b.jacobians[Jw_], b.jacobians[Jv_]
-    N = H.shape[0]
-    for a in range(N):
-        for j in range(N):
-            H[a, j] = 0.0
+def composites(m, b, with_dot):
+    """Per body, the sums over its subtree (bodies parents first, so children are summed into parents backwards):
+    the mass m_c, the first moment mc = sum m c, the inertia about Bo I_c = sum I + m (|c|^2 1 - c c^T), and
+    (with_dot, after `velocities`) mc_dot = sum m c_dot and the angular block of the Coriolis term
+    B_c = sum B + m ((c . c_dot) 1 - c_dot c^T), B = ([w]^ I - I [w]^ - [I w]^) / 2 (dynamics.coriolis_matrix);
+    with the body's spatial inertia about Bo [[I_c, [mc]^], [[mc]^T, m_c]] on [w; v_Bo], its Coriolis term is
+    [[B_c, 0], [-[mc_dot]^, 0]] (the sum over bodies of Jw^T (I Jw_dot + B Jw) + m Jv^T Jv_dot on the columns)."""
+    nb, parent, mass, Is, cs, ws, cds = m.nb, m.parent, m.mass, b.frames[I_], b.body_vectors[c_], b.body_vectors[w_], \
+        b.body_vectors[c_dot_]
+    Ic, Bc, mc, mcd, mcs, B = b.frames[I_c_], b.frames[B_c_], b.body_vectors[mc_], b.body_vectors[mc_dot_], \
+        b.body_masses, b.rotations[M3a_]
     for k in range(nb):
-        nc = ncol[k]
-        I = Is[k]
-        mk = mass[k]
-        Jw = Jws[k]
-        Jv = Jvs[k]
-        for ib in range(nc):
-            cb = cols[k, ib]
-            x0, x1, x2 = Jw[0, cb], Jw[1, cb], Jw[2, cb]
-            for i in range(3):
-                P[i, ib] = I[i, 0] * x0 + I[i, 1] * x1 + I[i, 2] * x2
-        _add_body_term(H, P, Jw, Jv, Jv, mk, cols[k], nc, True)
-    for a in range(N):
-        for j in range(a + 1, N):
-            H[j, a] = H[a, j]
-
-
-@njit(cache=True)
-def coriolis_matrix(m, b):
-    """b.S = sum_k Jw^T (I Jw_dot + B_k Jw) + m Jv^T Jv_dot, B_k = ([w]^ I - I [w]^ - [I w]^) / 2
-    (dynamics.coriolis_matrix)."""
-    cols, nb, ncol, mass, S, P, M3a = m.cols, m.nb, m.ncol, m.mass, b.square[S_], b.P, b.rotations[M3a_]
-    M3b, Is, ws = b.rotations[M3b_], b.frames[I_], b.body_vectors[w_]
-    Jws, Jvs, Jw_dot, Jv_dot = b.jacobians[Jw_], b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
-    N = S.shape[0]
-    for a in range(N):
-        for j in range(N):
-            S[a, j] = 0.0
-    B = M3a
-    T = M3b
-    for k in range(nb):
-        nc = ncol[k]
-        I = Is[k]
-        w = ws[k]
-        mk = mass[k]
-        for j in range(3):  # B = [w]^ I, T = its copy ([w] I)^T = -I [w]
-            a0, a1, a2 = I[0, j], I[1, j], I[2, j]
-            B[0, j] = w[1] * a2 - w[2] * a1
-            B[1, j] = w[2] * a0 - w[0] * a2
-            B[2, j] = w[0] * a1 - w[1] * a0
-            for i in range(3):
-                T[i, j] = B[i, j]
-        Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
-        Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
-        Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+        I, c, mk = Is[k], cs[k], mass[k]
+        mcs[k] = mk
+        c2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
         for i in range(3):
+            mc[k, i] = mk * c[i]
             for j in range(3):
-                B[i, j] = 0.5 * (B[i, j] + T[j, i])
-        B[0, 1] += 0.5 * Iw2
-        B[0, 2] -= 0.5 * Iw1
-        B[1, 0] -= 0.5 * Iw2
-        B[1, 2] += 0.5 * Iw0
-        B[2, 0] += 0.5 * Iw1
-        B[2, 1] -= 0.5 * Iw0
-        Jw = Jws[k]
-        Jv = Jvs[k]
-        Jwd = Jw_dot[k]
-        Jvd = Jv_dot[k]
-        for ib in range(nc):
-            cb = cols[k, ib]
-            x0, x1, x2 = Jwd[0, cb], Jwd[1, cb], Jwd[2, cb]
-            y0, y1, y2 = Jw[0, cb], Jw[1, cb], Jw[2, cb]
+                Ic[k, i, j] = I[i, j] + mk * ((c2 if i == j else 0.0) - c[i] * c[j])
+        if with_dot:
+            w, cd = ws[k], cds[k]
+            for j in range(3):  # B = [w]^ I, then (B + B^T) / 2 - [I w]^ / 2 = ([w]^ I - I [w]^ - [I w]^) / 2
+                a0, a1, a2 = I[0, j], I[1, j], I[2, j]
+                B[0, j] = w[1] * a2 - w[2] * a1
+                B[1, j] = w[2] * a0 - w[0] * a2
+                B[2, j] = w[0] * a1 - w[1] * a0
+            Iw0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
+            Iw1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
+            Iw2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
+            ccd = c[0] * cd[0] + c[1] * cd[1] + c[2] * cd[2]
             for i in range(3):
-                P[i, ib] = (I[i, 0] * x0 + I[i, 1] * x1 + I[i, 2] * x2) + (B[i, 0] * y0 + B[i, 1] * y1 + B[i, 2] * y2)
-        _add_body_term(S, P, Jw, Jv, Jvd, mk, cols[k], nc, False)
+                mcd[k, i] = mk * cd[i]
+                for j in range(3):
+                    Bc[k, i, j] = 0.5 * (B[i, j] + B[j, i]) + mk * ((ccd if i == j else 0.0) - cd[i] * c[j])
+            Bc[k, 0, 1] += 0.5 * Iw2
+            Bc[k, 0, 2] -= 0.5 * Iw1
+            Bc[k, 1, 0] -= 0.5 * Iw2
+            Bc[k, 1, 2] += 0.5 * Iw0
+            Bc[k, 2, 0] += 0.5 * Iw1
+            Bc[k, 2, 1] -= 0.5 * Iw0
+    for k in range(nb - 1, 0, -1):
+        P = parent[k]
+        mcs[P] += mcs[k]
+        for i in range(3):
+            mc[P, i] += mc[k, i]
+            for j in range(3):
+                Ic[P, i, j] += Ic[k, i, j]
+            if with_dot:
+                mcd[P, i] += mcd[k, i]
+                for j in range(3):
+                    Bc[P, i, j] += Bc[k, i, j]
 
 
 @njit(cache=True)
-def momentum_matrix(m, b, with_dot):
-    """L (dynamics.momentum_matrix_direct) into rows 6:12 of b.T_N, and L_dot (dynamics.momentum_matrix_dot) into
-    rows 6:12 of b.T_N_dot: L = sum_k [m Jv; I Jw + m [c]^ Jv], L_dot with I_dot = [w]^ I - I [w]^."""
-    cols, nb, mass, ncol, T_N, T_N_dot = m.cols, m.nb, m.mass, m.ncol, b.square[T_N_], b.square[T_N_dot_]
-    M3a, M3b = b.rotations[M3a_], b.rotations[M3b_]
-    Is, cs, ws, c_dot = b.frames[I_], b.body_vectors[c_], b.body_vectors[w_], b.body_vectors[c_dot_]
-    Jws, Jvs, Jw_dot, Jv_dot = b.jacobians[Jw_], b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
-    L, Ld, cols = T_N, T_N_dot, cols
-    N = L.shape[1]
-    for i in range(6, 12):
+def mass_and_coriolis(m, b, with_S):
+    """H of (1) (dynamics.mass_matrix) into b.H and, with with_S, S (dynamics.coriolis_matrix) into b.S, from the
+    columns (kinematics.joint_columns) and the composites (`composites`): for column c of body k = body_of[c] and
+    each column a that moves k's parent chain (k's own columns, cols[k]; a <= c among the base's),
+    H[a, c] = H[c, a] = s_a . M_k s_c, S[a, c] = s_a . (M_k s_c_dot + C_k s_c), S[c, a] = s_a_dot . M_k s_c +
+    s_a . C_k^T s_c (M_k, C_k: the subtree's spatial inertia and Coriolis term); pairs of columns on separate
+    branches are zero. O(N^2)."""
+    N, body_of, cols, ncol = m.N, m.body_of, m.cols, m.ncol
+    H, S, s, sd = b.square[H_], b.square[S_], b.columns[s_], b.columns[s_dot_]
+    Ic, Bc, mc, mcd, mcs = b.frames[I_c_], b.frames[B_c_], b.body_vectors[mc_], b.body_vectors[mc_dot_], b.body_masses
+    for a in range(N):
         for c in range(N):
-            L[i, c] = 0.0
-            if with_dot:
-                Ld[i, c] = 0.0
-    Id = M3a
-    T = M3b
-    for k in range(nb):
-        I = Is[k]
-        mk = mass[k]
-        c = cs[k]
-        if with_dot:
-            w = ws[k]
-            cd = c_dot[k]
-            for j in range(3):  # T = [w]^ I
-                a0, a1, a2 = I[0, j], I[1, j], I[2, j]
-                T[0, j] = w[1] * a2 - w[2] * a1
-                T[1, j] = w[2] * a0 - w[0] * a2
-                T[2, j] = w[0] * a1 - w[1] * a0
-            for i in range(3):
-                for j in range(3):
-                    Id[i, j] = T[i, j] + T[j, i]  # [w] I - I [w] = [w] I + ([w] I)^T
-        Jw = Jws[k]
-        Jv = Jvs[k]
-        Jwd = Jw_dot[k]
-        Jvd = Jv_dot[k]
-        for ic in range(ncol[k]):
-            col = cols[k, ic]
-            a0, a1, a2 = Jw[0, col], Jw[1, col], Jw[2, col]
-            b0, b1, b2 = Jv[0, col], Jv[1, col], Jv[2, col]
-            L[6, col] += mk * b0
-            L[7, col] += mk * b1
-            L[8, col] += mk * b2
-            L[9, col] += (I[0, 0] * a0 + I[0, 1] * a1 + I[0, 2] * a2) + mk * (c[1] * b2 - c[2] * b1)
-            L[10, col] += (I[1, 0] * a0 + I[1, 1] * a1 + I[1, 2] * a2) + mk * (c[2] * b0 - c[0] * b2)
-            L[11, col] += (I[2, 0] * a0 + I[2, 1] * a1 + I[2, 2] * a2) + mk * (c[0] * b1 - c[1] * b0)
-            if with_dot:
-                e0, e1, e2 = Jwd[0, col], Jwd[1, col], Jwd[2, col]
-                f0, f1, f2 = Jvd[0, col], Jvd[1, col], Jvd[2, col]
-                Ld[6, col] += mk * f0
-                Ld[7, col] += mk * f1
-                Ld[8, col] += mk * f2
-                for i in range(3):
-                    Ld[9 + i, col] += (Id[i, 0] * a0 + Id[i, 1] * a1 + Id[i, 2] * a2
-                                       + I[i, 0] * e0 + I[i, 1] * e1 + I[i, 2] * e2)
-                Ld[9, col] += mk * ((cd[1] * b2 - cd[2] * b1) + (c[1] * f2 - c[2] * f1))
-                Ld[10, col] += mk * ((cd[2] * b0 - cd[0] * b2) + (c[2] * f0 - c[0] * f2))
-                Ld[11, col] += mk * ((cd[0] * b1 - cd[1] * b0) + (c[0] * f1 - c[1] * f0))
+            H[a, c] = 0.0
+            if with_S:
+                S[a, c] = 0.0
+    for c in range(N):
+        k = body_of[c]
+        I, h, M = Ic[k], mc[k], mcs[k]
+        w0, w1, w2, v0, v1, v2 = s[0, c], s[1, c], s[2, c], s[3, c], s[4, c], s[5, c]
+        # F = M_k s_c = [I w + mc x v; m v - mc x w]
+        F0 = I[0, 0] * w0 + I[0, 1] * w1 + I[0, 2] * w2 + (h[1] * v2 - h[2] * v1)
+        F1 = I[1, 0] * w0 + I[1, 1] * w1 + I[1, 2] * w2 + (h[2] * v0 - h[0] * v2)
+        F2 = I[2, 0] * w0 + I[2, 1] * w1 + I[2, 2] * w2 + (h[0] * v1 - h[1] * v0)
+        F3 = M * v0 - (h[1] * w2 - h[2] * w1)
+        F4 = M * v1 - (h[2] * w0 - h[0] * w2)
+        F5 = M * v2 - (h[0] * w1 - h[1] * w0)
+        if with_S:
+            B, g = Bc[k], mcd[k]
+            x0, x1, x2, y0, y1, y2 = sd[0, c], sd[1, c], sd[2, c], sd[3, c], sd[4, c], sd[5, c]
+            # G = M_k s_c_dot + C_k s_c = [I x + mc x y + B w; m y - mc x x - mc_dot x w]
+            G0 = I[0, 0] * x0 + I[0, 1] * x1 + I[0, 2] * x2 + (h[1] * y2 - h[2] * y1) + (
+                B[0, 0] * w0 + B[0, 1] * w1 + B[0, 2] * w2)
+            G1 = I[1, 0] * x0 + I[1, 1] * x1 + I[1, 2] * x2 + (h[2] * y0 - h[0] * y2) + (
+                B[1, 0] * w0 + B[1, 1] * w1 + B[1, 2] * w2)
+            G2 = I[2, 0] * x0 + I[2, 1] * x1 + I[2, 2] * x2 + (h[0] * y1 - h[1] * y0) + (
+                B[2, 0] * w0 + B[2, 1] * w1 + B[2, 2] * w2)
+            G3 = M * y0 - (h[1] * x2 - h[2] * x1) - (g[1] * w2 - g[2] * w1)
+            G4 = M * y1 - (h[2] * x0 - h[0] * x2) - (g[2] * w0 - g[0] * w2)
+            G5 = M * y2 - (h[0] * x1 - h[1] * x0) - (g[0] * w1 - g[1] * w0)
+            # C_k^T s_c = [B^T w + mc_dot x v; 0]
+            E0 = B[0, 0] * w0 + B[1, 0] * w1 + B[2, 0] * w2 + (g[1] * v2 - g[2] * v1)
+            E1 = B[0, 1] * w0 + B[1, 1] * w1 + B[2, 1] * w2 + (g[2] * v0 - g[0] * v2)
+            E2 = B[0, 2] * w0 + B[1, 2] * w1 + B[2, 2] * w2 + (g[0] * v1 - g[1] * v0)
+        na = c + 1 if c < 6 else ncol[k]
+        for ia in range(na):
+            a = ia if c < 6 else cols[k, ia]
+            Hac = (s[0, a] * F0 + s[1, a] * F1 + s[2, a] * F2) + (s[3, a] * F3 + s[4, a] * F4 + s[5, a] * F5)
+            H[a, c] = Hac
+            H[c, a] = Hac
+            if with_S:
+                S[a, c] = (s[0, a] * G0 + s[1, a] * G1 + s[2, a] * G2) + (s[3, a] * G3 + s[4, a] * G4 + s[5, a] * G5)
+                if a != c:
+                    S[c, a] = ((sd[0, a] * F0 + sd[1, a] * F1 + sd[2, a] * F2)
+                               + (sd[3, a] * F3 + sd[4, a] * F4 + sd[5, a] * F5)
+                               + (s[0, a] * E0 + s[1, a] * E1 + s[2, a] * E2))
+
+
+@njit(cache=True)
+def momentum_rows(b, v, with_dot):
+    """L of (7) (dynamics.momentum_matrix_direct) into rows 6:12 of b.T_N and L_dot (dynamics.momentum_matrix_dot)
+    into rows 6:12 of b.T_N_dot, in T, from H's first six rows (after mass_and_coriolis; v: the base twist in its
+    first six entries): the momentum in B about Bo is H_top v, so L = X H_top with X [l; a] = [R l; R a + p x R l]
+    (X_TB = (R, p) in b.R0, b.p0), and L_dot = X (H_top_dot + [w_b x l; w_b x a + v_b x l]) columnwise, with
+    H_top_dot = rows 0:6 of H_dot = S + S^T."""
+    R, p, H, S, TN, TNd = b.rotations[R0_], b.points[p0_], b.square[H_], b.square[S_], b.square[T_N_], \
+        b.square[T_N_dot_]
+    N = H.shape[0]
+    u0, u1, u2, w0, w1, w2 = v[0], v[1], v[2], v[3], v[4], v[5]
+    for c in range(N):
+        for t in range(2 if with_dot else 1):
+            if t == 0:
+                l0, l1, l2, a0, a1, a2 = H[0, c], H[1, c], H[2, c], H[3, c], H[4, c], H[5, c]
+                M = TN
+            else:
+                m0, m1, m2, n0, n1, n2 = H[0, c], H[1, c], H[2, c], H[3, c], H[4, c], H[5, c]
+                l0 = (S[0, c] + S[c, 0]) + (w1 * m2 - w2 * m1)
+                l1 = (S[1, c] + S[c, 1]) + (w2 * m0 - w0 * m2)
+                l2 = (S[2, c] + S[c, 2]) + (w0 * m1 - w1 * m0)
+                a0 = (S[3, c] + S[c, 3]) + (w1 * n2 - w2 * n1) + (u1 * m2 - u2 * m1)
+                a1 = (S[4, c] + S[c, 4]) + (w2 * n0 - w0 * n2) + (u2 * m0 - u0 * m2)
+                a2 = (S[5, c] + S[c, 5]) + (w0 * n1 - w1 * n0) + (u0 * m1 - u1 * m0)
+                M = TNd
+            x0 = R[0, 0] * l0 + R[0, 1] * l1 + R[0, 2] * l2
+            x1 = R[1, 0] * l0 + R[1, 1] * l1 + R[1, 2] * l2
+            x2 = R[2, 0] * l0 + R[2, 1] * l1 + R[2, 2] * l2
+            M[6, c], M[7, c], M[8, c] = x0, x1, x2
+            M[9, c] = R[0, 0] * a0 + R[0, 1] * a1 + R[0, 2] * a2 + (p[1] * x2 - p[2] * x1)
+            M[10, c] = R[1, 0] * a0 + R[1, 1] * a1 + R[1, 2] * a2 + (p[2] * x0 - p[0] * x2)
+            M[11, c] = R[2, 0] * a0 + R[2, 1] * a1 + R[2, 2] * a2 + (p[0] * x1 - p[1] * x0)
+
+
+# ||L^{-1}||_F^2 <= sum_j (1 + sum_{i > j} 4^(i - j - 1)) for a unit lower triangular 12 x 12 L with |l_ij| <= 1
+# (partial pivoting; |(L^{-1})_ij| <= 2^(i - j - 1)), doubled for the rounding of l_ij to 1 + O(eps)
+L_INV_F2_MAX = 2.0 * sum(1.0 + sum(4.0 ** (i - j - 1) for i in range(j + 1, 12)) for j in range(12))
 
 
 @njit(cache=True)
@@ -170,8 +172,9 @@ def nullspace(m, b, with_dot, with_cond):
     N = (Z H Z^T)^{-1} Z H (23) into rows 12: of b.T_N and N_dot (dynamics.nullspace_matrix_dot) into rows 12: of
     b.T_N_dot. With with_cond, the check of dynamics.evaluate: SINGULAR_TS if cond_2(T_s) > COND_LIMIT, decided
     on the bound
-    ||T_s||_F ||U^{-1}||_F ||L^{-1}||_F >= ||T_s||_F ||T_s^{-1}||_F >= cond_2 and, only when that bound exceeds 1e12,
-    on cond_2 itself (Jacobi). SINGULAR_G if Z H Z^T is singular."""
+    ||T_s||_F ||U^{-1}||_F ||L^{-1}||_F >= ||T_s||_F ||T_s^{-1}||_F >= cond_2 (||L^{-1}||_F bounded by L_INV_F2_MAX
+    first, computed only when that does not decide) and, only when that bound exceeds 1e12, on cond_2 itself
+    (Jacobi). SINGULAR_G if Z H Z^T is singular."""
     split, T_N, T_N_dot, H, S = m.split, b.square[T_N_], b.square[T_N_dot_], b.square[H_], b.square[S_]
     T_s, piv_12, T_s_copy = b.squares12[T_s_], b.piv_12, b.squares12[T_s_copy_]
     W, Z, ZH, G = b.split_columns[W_], b.null_rows[Z_], b.null_rows[ZH_], b.null_inertia[G_]
@@ -193,15 +196,8 @@ def nullspace(m, b, with_dot, with_cond):
     bound = 0.0
     if with_cond:  # ||U^{-1}||_F^2 ||L^{-1}||_F^2 >= ||T_s^{-1}||_F^2, at a third of the cost of T_s^{-1}
         x = T_s_copy[0]
-        lsum = 0.0
         usum = 0.0
         for j in range(12):
-            for i in range(j, 12):  # L x = e_j (unit lower)
-                s = 1.0 if i == j else 0.0
-                for l in range(j, i):
-                    s -= Ts[i, l] * x[l]
-                x[i] = s
-                lsum += s * s
             for i in range(j, -1, -1):  # U x = e_j
                 s = 1.0 if i == j else 0.0
                 for l in range(i + 1, j + 1):
@@ -209,7 +205,17 @@ def nullspace(m, b, with_dot, with_cond):
                 s /= Ts[i, i]
                 x[i] = s
                 usum += s * s
-        bound = fro2 * lsum * usum
+        bound = fro2 * L_INV_F2_MAX * usum
+        if bound > COND_LIMIT * COND_LIMIT:  # the bound of ||L^{-1}||_F is too loose to decide: L^{-1} itself
+            lsum = 0.0
+            for j in range(12):
+                for i in range(j, 12):  # L x = e_j (unit lower)
+                    s = 1.0 if i == j else 0.0
+                    for l in range(j, i):
+                        s -= Ts[i, l] * x[l]
+                    x[i] = s
+                    lsum += s * s
+            bound = fro2 * lsum * usum
     if with_cond and bound > COND_LIMIT * COND_LIMIT:
         Tc = T_s_copy
         for i in range(12):
