@@ -28,14 +28,13 @@ arrays.) Returns (status, sigma_min): sigma_min for SIGMA, TERMS, MEASURED_TERMS
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, Z_, p0_, p_E_, v_, v_E_, w_E_)
 from ffdrake.fast.buffers import model_views, work_views
-from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions, velocities
+from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
 from ffdrake.fast.linalg import sv_extremes
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
@@ -74,21 +73,6 @@ def _times_v(T, row, v):
 
 
 @njit(cache=True)
-def _posed_at(b, q):
-    """True if the poses in b are those at q (an earlier call's: q equal to b.q_posed bit for bit, signed zeros
-    included); else False, with q recorded in b.q_posed (the caller computes the poses at it)."""
-    qp = b.q_posed
-    same = b.posed[0] == 1
-    for j in range(q.shape[0]):
-        x, y = q[j], qp[j]
-        if not (x == y and np.copysign(1.0, x) == np.copysign(1.0, y)):
-            same = False
-        qp[j] = x
-    b.posed[0] = 1
-    return same
-
-
-@njit(cache=True)
 def _ee_pose_in_target(b, R_TE, p_TE):
     """X_TE = X_TB X_BE: the EE pose in T from X_TB (b.R0, b.p0) and the EE pose in B."""
     R0, p0, RE, pE = b.rotations[R0_], b.points[p0_], b.rotations[R_E_], b.points[p_E_]
@@ -113,8 +97,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     # The kinematics in B (the base at the identity; only L, L_dot and the EE pose in T depend on X_TB), X_TB in
     # (R0, p0): given (the state modes), from X_TE and q (the measured modes), or the identity.
     R0, p0, vb, RE, pE = b.rotations[R0_], b.points[p0_], b.vectors[v_], b.rotations[R_E_], b.points[p_E_]
-    if not _posed_at(b, q):
-        positions(m, b, q)
+    positions_at(m, b, q)
     if mode == MODE_EE_POSE:
         for i in range(3):
             for j in range(3):

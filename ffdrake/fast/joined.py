@@ -8,18 +8,21 @@ Conventions: the paper's (ffdrake.detumble): v = [nu_b; qdot] with the base body
 wrenches [force; torque] and momenta [linear; angular], F_b about Bo in B, F_E about Eo in E, h about To in T; pose
 ports as layouts.POSE ([p; R column-major]). Matrices are row-major flat arrays where packed (`body_parameters`).
 
-`evaluate` runs the model's kernels (ffdrake.fast's positions, Jacobians, H; S v without S) for the systems on the
-servicer's model, by `mode` (one compilation of them for all):
+`evaluate` runs the model's kernels for the systems on the servicer's model, by `mode` (one compilation of them for
+all), as fast.entry does: all in the base frame B (the base at the identity; H, S and J do not depend on the base
+pose, which only the MOMENTUM's move of h_b and p_TC to T reads), the poses at q (kinematics.positions_at: shared
+with the other kernels on the buffers), the columns of v (kinematics.joint_columns), J (ee_jacobian), H from the
+subtrees' sums (terms.composites, mass_and_coriolis) and, for HOLD, S (formed, then S v):
 
     mode          q, qdot, pose, twist        w1        w2                  w3      prm                   y
-    HOLD          q, qdot, X_TB, nu_b         F_b       F_E                 q_hold  [k_p, k_d, tau_max]   [tau; sat]
+    HOLD          q, qdot, -, nu_b            F_b       F_E                 q_hold  [k_p, k_d, tau_max]   [tau; sat]
     MOMENTUM      q, qdot, X_TB, nu_b         X_EG0     memo (48)           -       body_parameters       [h_J; p_TC]
     COMPENSATION  q                           F_b       -                   -       -                     tau_c (n)
 
-(the unused: empty arrays). Returns a status of ffdrake.fast.status: OK, or SINGULAR_HB when H_b is singular
-(HOLD), SINGULAR_G, SINGULAR_TS or SINGULAR_TN for the null space and T_N (COMPENSATION). `base_wrench` (the EE
-pose alone), `wrench_in_target`, `estimate_before` and `estimate_after` are entries of their own, with few
-arguments (numba's dispatch costs ~0.1-0.2 us per argument).
+(-, the unused: not read, empty arrays will do). Returns a status of ffdrake.fast.status: OK, or SINGULAR_HB when
+H_b is singular (HOLD), SINGULAR_G, SINGULAR_TS or SINGULAR_TN for the null space and T_N (COMPENSATION).
+`base_wrench` (the EE pose alone), `wrench_in_target`, `estimate_before` and `estimate_after` are entries of their
+own, with few arguments (numba's dispatch costs ~0.1-0.2 us per argument).
 The MOMENTUM memo holds the last grasp X_EG0 and its payload inertia M_P (detumble.payload_inertia): M_P is
 recomputed only when the grasp input differs from it (NaN at first), a pure function of the grasp kept once.
 """
@@ -29,13 +32,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ffdrake.fast.buffers import (H_, I_, LU_, Jv_, Jv_dot_, Jw_, Jw_dot_, M3a_, R0_, R_E_, T_N_, a_, d_,
-                                  model_views, p0_, p_E_, u_, v_, w_, work_views)
-from ffdrake.fast.kinematics import body_jacobians, ee_jacobian, positions, velocities
+from ffdrake.fast.buffers import H_, LU_, M3a_, R_E_, S_, T_N_, a_, d_, model_views, p_E_, u_, v_, work_views
+from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
 from ffdrake.fast.linalg import lu, lu_solve_v
 from ffdrake.fast.rotations import rotation_from_quaternion
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_TN
-from ffdrake.fast.terms import mass_matrix, nullspace
+from ffdrake.fast.terms import composites, mass_and_coriolis, nullspace
 
 MODE_HOLD, MODE_MOMENTUM, MODE_COMPENSATION = range(3)
 MEMO_SIZE = 12 + 36  # the grasp (layouts.POSE) and M_P (6 x 6, row-major)
@@ -103,59 +105,25 @@ def payload_inertia(body, grasp, M):
             M[3 + i, 3 + j] = Ic - m * CC
 
 
-@njit(cache=True, inline="always")
-def _set_base(b, pose, identity):
-    """The base pose of the kernels' positions: X_TB from a POSE vector, or the identity."""
-    R0, p0 = b.rotations[R0_], b.points[p0_]
-    for i in range(3):
-        for j in range(3):
-            R0[i, j] = (1.0 if i == j else 0.0) if identity else _pose_R(pose, i, j)
-        p0[i] = 0.0 if identity else pose[i]
-
-
 @njit(cache=True)
-def _coriolis_times_v(m, b, out):
-    """out = S v without forming S (fast.terms.coriolis_matrix, dynamics.coriolis_matrix): sum_k Jw_k^T (I_k Jw_dot_k
-    v + w_k x I_k w_k) + m_k Jv_k^T Jv_dot_k v, since S's B_k w_k = w_k x (I_k w_k) with w_k = Jw_k v (after
-    `velocities` and `body_jacobians` with rates)."""
-    cols, nb, ncol, mass, Is, ws = m.cols, m.nb, m.ncol, m.mass, b.frames[I_], b.body_vectors[w_]
-    Jws, Jvs, Jwd, Jvd = b.jacobians[Jw_], b.jacobians[Jv_], b.jacobians[Jw_dot_], b.jacobians[Jv_dot_]
-    v = b.vectors[v_]
+def _coriolis_times_v(b, out):
+    """out = S v (S of mass_and_coriolis, dynamics.coriolis_matrix; v = b.v)."""
+    S, v = b.square[S_], b.vectors[v_]
     for i in range(out.shape[0]):
-        out[i] = 0.0
-    for k in range(nb):
-        nc, I, w, mk = ncol[k], Is[k], ws[k], mass[k]
-        a0, a1, a2, e0, e1, e2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        for ib in range(nc):
-            col = cols[k, ib]
-            vc = v[col]
-            a0 += Jwd[k, 0, col] * vc
-            a1 += Jwd[k, 1, col] * vc
-            a2 += Jwd[k, 2, col] * vc
-            e0 += Jvd[k, 0, col] * vc
-            e1 += Jvd[k, 1, col] * vc
-            e2 += Jvd[k, 2, col] * vc
-        i0 = I[0, 0] * w[0] + I[0, 1] * w[1] + I[0, 2] * w[2]
-        i1 = I[1, 0] * w[0] + I[1, 1] * w[1] + I[1, 2] * w[2]
-        i2 = I[2, 0] * w[0] + I[2, 1] * w[1] + I[2, 2] * w[2]
-        g0 = (I[0, 0] * a0 + I[0, 1] * a1 + I[0, 2] * a2) + (w[1] * i2 - w[2] * i1)
-        g1 = (I[1, 0] * a0 + I[1, 1] * a1 + I[1, 2] * a2) + (w[2] * i0 - w[0] * i2)
-        g2 = (I[2, 0] * a0 + I[2, 1] * a1 + I[2, 2] * a2) + (w[0] * i1 - w[1] * i0)
-        e0, e1, e2 = mk * e0, mk * e1, mk * e2
-        for ib in range(nc):
-            col = cols[k, ib]
-            out[col] += (Jws[k, 0, col] * g0 + Jws[k, 1, col] * g1 + Jws[k, 2, col] * g2
-                         + Jvs[k, 0, col] * e0 + Jvs[k, 1, col] * e1 + Jvs[k, 2, col] * e2)
+        s = 0.0
+        for j in range(out.shape[0]):
+            s += S[i, j] * v[j]
+        out[i] = s
 
 
 @njit(cache=True)
-def _hold(m, b, n, q, qdot, F_b, F_E, q_hold, prm, y):
+def _hold(b, n, q, qdot, F_b, F_E, q_hold, prm, y):
     """detumble.joint_hold_torque(H, wrist_bias(S, v, J, F_E), F_b, q, qdot, q_hold, gains, tau_max) from b's H,
     J (T_N's rows 0:6) and S v (`_coriolis_times_v`): y = [tau clipped; saturated]."""
     H, J = b.square[H_], b.square[T_N_]
     N = 6 + n
     c, qdd, rhs = b.vectors[u_], b.vectors[a_], b.vectors[d_]
-    _coriolis_times_v(m, b, c)
+    _coriolis_times_v(b, c)
     for i in range(N):  # c = S v - J^T F_E
         s = c[i]
         for k in range(6):
@@ -302,21 +270,21 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     no = mode < 0
     hold = mode == MODE_HOLD
     compensation = mode == MODE_COMPENSATION
-    _set_base(b, pose, not hold)  # H, J do not depend on the base pose: (J2) at the identity, as joint_terms
     vb = b.vectors[v_]
     if not compensation:
         for i in range(6):
             vb[i] = twist[i]
         for j in range(n):
             vb[6 + j] = qdot[j]
-    positions(m, b, q)
+    positions_at(m, b, q)  # in B: H, S, J do not depend on the base pose
     if hold:
         velocities(m, b, vb)
-    body_jacobians(m, b, no, hold)
+    joint_columns(m, b, hold)
     ee_jacobian(m, b, yes, no)
-    mass_matrix(m, b)
+    composites(m, b, hold)
+    mass_and_coriolis(m, b, hold)
     if hold:
-        return _hold(m, b, n, q, qdot, w1, w2, w3, prm, y)
+        return _hold(b, n, q, qdot, w1, w2, w3, prm, y)
     if compensation:
         return _compensation(m, b, n, w1, yes, no, y)
     M_P = w2[12:48].reshape((6, 6))
@@ -343,8 +311,7 @@ def base_wrench(mi, mf, wf, wi, q, thrust, F_E, y):
         y[i] = thrust[i]
     if F_E[0] == 0.0 and F_E[1] == 0.0 and F_E[2] == 0.0 and F_E[3] == 0.0 and F_E[4] == 0.0 and F_E[5] == 0.0:
         return
-    _set_base(b, q, mi[0] >= 0)  # the base at the identity (a runtime True)
-    positions(m, b, q)
+    positions_at(m, b, q)
     R, p = b.rotations[R_E_], b.points[p_E_]
     f0 = R[0, 0] * F_E[0] + R[0, 1] * F_E[1] + R[0, 2] * F_E[2]
     f1 = R[1, 0] * F_E[0] + R[1, 1] * F_E[1] + R[1, 2] * F_E[2]

@@ -11,6 +11,7 @@ o x a_dot], with a_dot = w_P x a (P: the joint's parent body) and, for the base,
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from ffdrake.fast.buffers import (I_, I_C_, M3a_, M3b_, R_, R_E_, R_MC_, R_PF_, T_N_, T_N_dot_, axis_, axis_F_,
@@ -71,6 +72,28 @@ def positions(m, b, q):
         for j in range(3):
             R_E[i, j] = R[ee, i, 0] * R_CE[0, j] + R[ee, i, 1] * R_CE[1, j] + R[ee, i, 2] * R_CE[2, j]
         p_E[i] = p[ee, i] + (R[ee, i, 0] * p_CE[0] + R[ee, i, 1] * p_CE[1] + R[ee, i, 2] * p_CE[2])
+
+
+@njit(cache=True)
+def _posed_at(b, q):
+    """True if the poses in b are those at q (an earlier call's: q equal to b.q_posed bit for bit, signed zeros
+    included); else False, with q recorded in b.q_posed (the caller computes the poses at it)."""
+    qp = b.q_posed
+    same = b.posed[0] == 1
+    for j in range(q.shape[0]):
+        x, y = q[j], qp[j]
+        if not (x == y and np.copysign(1.0, x) == np.copysign(1.0, y)):
+            same = False
+        qp[j] = x
+    b.posed[0] = 1
+    return same
+
+
+@njit(cache=True)
+def positions_at(m, b, q):
+    """`positions` at q, skipped when b holds the poses at q already (an earlier call's, for the kernels sharing b)."""
+    if not _posed_at(b, q):
+        positions(m, b, q)
 
 
 @njit(cache=True)
