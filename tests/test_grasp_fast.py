@@ -2,7 +2,8 @@
 (derandomized: the same examples every run, no example database): the gripper's joint against gripper.grasp_wrench
 at E's and G's frames composed and shifted by Drake (RigidTransform, SpatialVelocity.Shift, SpatialForce.Shift),
 its closing check against gripper.relative_motion and within_tolerances, the rotation vector against
-gripper.rotation_vector, and the frame changes against ffdrake.grasp_frames.
+gripper.rotation_vector, the frame changes against ffdrake.grasp_frames, and E's and G's frames from Drake's plant
+state (servicer and target) against Drake's.
 
 Tolerances: 1e-12 relative to the scale of what each result is made of, not to the result alone. A difference of
 positions of metre scale (r = p_WGo - p_WG0o, a point minus a body's origin) carries their rounding, ~1e-16 m per
@@ -12,6 +13,7 @@ of L; the frame changes (unit rotations, offsets of order 1) to 1e-12 of their i
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -20,12 +22,16 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
+from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import grasp_frames as gf
 from ffdrake import gripper as gr
+from ffdrake import layouts
 from ffdrake.conventions import rotation_from_rotation_vector
+from ffdrake.fast import MODE_EE_STATE, FastModel
 from ffdrake.fast import grasp as fg
 from ffdrake.layouts import GRIPPER_STATUS
+from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.systems.common import pose_from_port, pose_to_port
 
 REL = 1e-12
@@ -58,15 +64,16 @@ def _close(got, want, scale: float) -> None:
     assert err <= REL * scale, f"{err:.3g} > {REL:g} x {scale:.3g}"
 
 
-def _bodies(X_WEb, V_WEb, X_WGb, V_WGb):
-    """The kernels' inputs: [R_WB | p_WBo] and [w_WB; v_WBo] of each body."""
-    return (X_WEb.GetAsMatrix34(), V_WEb.get_coeffs().copy(), X_WGb.GetAsMatrix34(), V_WGb.get_coeffs().copy())
-
-
 def _frame(X_WB: RigidTransform, V_WB: SpatialVelocity, X_BF: RigidTransform):
     """Drake's X_WF and V_WF (of Fo) for the frame F fixed on the body B."""
     X_WF = X_WB @ X_BF
     return X_WF, V_WB.Shift(X_WF.translation() - X_WB.translation())
+
+
+def _frames(X_WE: RigidTransform, V_WE: SpatialVelocity, X_WG: RigidTransform, V_WG: SpatialVelocity) -> np.ndarray:
+    """The kernels' input fast.grasp.FRAMES of E's and G's frames."""
+    return np.concatenate([X_WE.rotation().matrix().ravel(), X_WE.translation(), V_WE.get_coeffs(),
+                           X_WG.rotation().matrix().ravel(), X_WG.translation(), V_WG.get_coeffs()])
 
 
 def _case(X_WEb, w_E, v_E, X_BE, X_EG0, X_G0G, X_BG, V_rel):
@@ -96,7 +103,7 @@ def test_the_compiled_joint_is_grasp_wrench_at_drakes_frames(X_WEb, w_E, v_E, X_
     c = fg.gripper_data(X_BE.rotation().matrix(), X_BE.translation(), X_BG.rotation().matrix(), X_BG.translation(),
                         SETTINGS)
     y = np.full(fg.JOINT_OUT.size, np.nan)
-    fg.grasp_joint(*_bodies(X_WEb, V_WEb, X_WGb, V_WGb), s, c, np.zeros(fg.WORK_SIZE), y)
+    fg.grasp_joint(_frames(X_WE, V_WE, X_WG, V_WG), s, c, np.zeros(fg.WORK_SIZE), y)
     out = fg.JOINT_OUT.unpack(y)
 
     L = 1.0 + max(np.linalg.norm(X_WEb.translation()), np.linalg.norm(X_WGb.translation()))
@@ -126,7 +133,7 @@ def test_the_compiled_check_is_relative_motion_and_within_tolerances(X_WEb, w_E,
     c = fg.gripper_data(X_BE.rotation().matrix(), X_BE.translation(), X_BG.rotation().matrix(), X_BG.translation(),
                         SETTINGS)
     y = np.full(fg.CHECK_OUT.size, np.nan)
-    fg.grasp_check(*_bodies(X_WEb, V_WEb, X_WGb, V_WGb), c, np.zeros(fg.WORK_SIZE), y)
+    fg.grasp_check(_frames(X_WE, V_WE, X_WG, V_WG), c, np.zeros(fg.WORK_SIZE), y)
     out = fg.CHECK_OUT.unpack(y)
     L = 1.0 + max(np.linalg.norm(X_WEb.translation()), np.linalg.norm(X_WGb.translation()))
     R, p = pose_from_port(out["pose"])
@@ -146,10 +153,10 @@ def test_the_check_holds_g_at_e_at_rest_and_refuses_it_beyond_a_tolerance():
     c = fg.gripper_data(X_BE.rotation().matrix(), X_BE.translation(), X_BG.rotation().matrix(), X_BG.translation(),
                         SETTINGS)
     for dx, within in ((0.0, 1.0), (2.0 * SETTINGS.position_m, 0.0)):
-        X_WGb = X_WEb @ X_BE @ RigidTransform([dx, 0.0, 0.0])
+        X_WE = X_WEb @ X_BE
         y = np.zeros(fg.CHECK_OUT.size)
-        fg.grasp_check(*_bodies(X_WEb, SpatialVelocity.Zero(), X_WGb, SpatialVelocity.Zero()), c,
-                       np.zeros(fg.WORK_SIZE), y)
+        fg.grasp_check(_frames(X_WE, SpatialVelocity.Zero(), X_WE @ RigidTransform([dx, 0.0, 0.0]),
+                               SpatialVelocity.Zero()), c, np.zeros(fg.WORK_SIZE), y)
         assert y[fg.CHECK_OUT.slice("within")][0] == within
 
 
@@ -205,3 +212,58 @@ def test_the_compiled_grasp_from_ee_is_grasp_frames(X_WT, X_TE, X_GE):
                      _port(X_GE), np.zeros(fg.WORK_SIZE), y)
     _close(y, pose_to_port(R, p), 1.0 + np.linalg.norm(p_WT) + np.linalg.norm(X_TE.translation())
            + np.linalg.norm(X_GE.translation()))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# E's and G's frames from Drake's plant state (servicer and target) against Drake's.
+
+
+@functools.cache
+def _servicer_and_target():
+    """The packaged servicer and target in one plant, its context, E and G, and gripper_into's arguments before
+    (x, s, y)."""
+    ffp = add_free_floating_plant(DiagramBuilder(), "free_floating_7dof", target="target_satellite")
+    plant = ffp.plant
+    E, G = ffp.ee(), plant.GetFrameByName("grasp", ffp.target)
+    X_BE, X_BG = E.GetFixedPoseInBodyFrame(), G.GetFixedPoseInBodyFrame()
+    c = fg.gripper_data(X_BE.rotation().matrix(), X_BE.translation(), X_BG.rotation().matrix(), X_BG.translation(),
+                        SETTINGS)
+    at = layouts.plant_state_with_target(ffp.n).starts(*fg.PLANT_STATE)
+    args = (MODE_EE_STATE, at, *FastModel(robot_model(ffp)).kernel_args, c, np.zeros(fg.gripper_work_size(ffp.n)))
+    return ffp, plant.CreateDefaultContext(), E, G, args
+
+
+def quaternions():
+    """Quaternions [w, x, y, z] of any rotation, their norm within 1e-3 of 1 (as an integrator leaves them)."""
+    return st.builds(lambda a, k: k * a / np.linalg.norm(a),
+                     arrays(np.float64, 4, elements=st.floats(-1.0, 1.0)).filter(lambda a: np.linalg.norm(a) > 0.1),
+                     st.floats(0.999, 1.001))
+
+
+def joint_values(bound: float):
+    return arrays(np.float64, 7, elements=st.floats(-bound, bound, allow_nan=False))
+
+
+@DRAWN
+@given(quat_B=quaternions(), p_WB=vec3(2.0), q=joint_values(3.0), w_B=vec3(1.0), v_B=vec3(1.0),
+       qdot=joint_values(1.0), quat_T=quaternions(), p_WT=vec3(2.0), w_T=vec3(1.0), v_T=vec3(1.0))
+def test_the_frames_from_the_plant_state_are_drakes(quat_B, p_WB, q, w_B, v_B, qdot, quat_T, p_WT, w_T, v_T):
+    """grasp_frames (gripper_into, MODE_FRAMES) at a plant state of the servicer and the target against Drake's
+    CalcPoseInWorld and CalcSpatialVelocityInWorld of E and G: rotations to 1e-12, points to 1e-12 of L (the
+    positions' scale plus the arm's reach, < 3 m), angular velocities to 1e-12 of W (the sum of the rates' sizes),
+    linear ones to 1e-12 of U + W L."""
+    ffp, ctx, E, G, args = _servicer_and_target()
+    x = np.concatenate([quat_B, p_WB, q, quat_T, p_WT, w_B, v_B, qdot, w_T, v_T])
+    ffp.plant.SetPositionsAndVelocities(ctx, x)
+    y = np.full(fg.FRAMES.size, np.nan)
+    fg.gripper_into(fg.MODE_FRAMES, *args, x, np.zeros(GRIPPER_STATUS.size), y)
+    got = fg.FRAMES.unpack(y)
+    L = 3.0 + np.linalg.norm(p_WB) + np.linalg.norm(p_WT)
+    W = np.linalg.norm(w_B) + np.abs(qdot).sum() + np.linalg.norm(w_T)
+    U = np.linalg.norm(v_B) + np.linalg.norm(v_T)
+    for name, frame in (("E", E), ("G", G)):
+        X, V = frame.CalcPoseInWorld(ctx), frame.CalcSpatialVelocityInWorld(ctx)
+        _close(got["R_W" + name].reshape(3, 3), X.rotation().matrix(), 1.0)
+        _close(got["p_W" + name], X.translation(), L)
+        _close(got["V_W" + name][0:3], V.rotational(), W)
+        _close(got["V_W" + name][3:6], V.translational(), U + W * L)

@@ -4,13 +4,16 @@ with Drake, conserved while the joint pulls."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.math import SpatialVelocity
+from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, LinearBushingRollPitchYaw, SpatialInertia, UnitInertia
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
@@ -19,7 +22,7 @@ from pydrake.systems.framework import DiagramBuilder
 from ffdrake import gripper as gr
 from ffdrake.errors import FfdrakeError, GripperError
 from ffdrake.models import target_path
-from ffdrake.plant import add_free_floating_plant
+from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.layouts import GRIPPER_STATUS
 from ffdrake.systems.common import pose_to_port
 from ffdrake.systems.gripper import Gripper, grasp_mobility
@@ -108,10 +111,8 @@ class Grasp:
         self.plant = plant = ffp.plant
         self.E = plant.GetFrameByName(ffp.ee_frame, ffp.instance)
         self.G = plant.GetFrameByName("grasp", ffp.target)
-        self.gripper = builder.AddNamedSystem("gripper", Gripper(plant, self.E, self.G, settings))
-        builder.Connect(plant.get_body_poses_output_port(), self.gripper.GetInputPort("body_poses"))
-        builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                        self.gripper.GetInputPort("body_spatial_velocities"))
+        self.gripper = builder.AddNamedSystem("gripper", Gripper(ffp, robot_model(ffp), self.G, settings))
+        builder.Connect(plant.get_state_output_port(), self.gripper.GetInputPort("plant_state"))
         builder.Connect(self.gripper.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
@@ -195,6 +196,66 @@ def test_pair_net_wrench_is_zero_and_is_the_joint_at_drakes_frames():
         wrench = g.gripper.GetOutputPort("grasp_wrench").Eval(g.gc)
         assert np.allclose(wrench, F, rtol=1e-9, atol=1e-9 * np.linalg.norm(F))
         assert np.linalg.norm(F) > 0
+
+
+@functools.cache
+def _grasp() -> Grasp:
+    return Grasp()
+
+
+@settings(derandomize=True, database=None, deadline=None, max_examples=40)
+@given(seed=st.integers(0, 2 ** 32 - 1))
+def test_outputs_are_the_joint_at_drakes_frames_at_any_plant_state(seed):
+    """At plant states drawn by hypothesis (a seed for numpy's generator: any base pose and velocities, q in
+    [-3, 3], G near E in pose and motion, the quaternions' norms within 1e-3 of 1) and a closed gripper about a
+    drawn X_EG0, the outputs are gripper.grasp_wrench at Drake's frames E and G (CalcPoseInWorld,
+    CalcSpatialVelocityInWorld) and the forces' points are P in Drake's body frames, to 1e-12 of their scale
+    (tests/test_grasp_fast: force k_t L + d_t U, torque k_r pi + d_r W, points L; the wrist's torque about Eo adds
+    the force's scale times L)."""
+    g = _grasp()
+    rng = np.random.default_rng(seed)
+    plant, pc = g.plant, g.pc
+    quat = rng.normal(size=4)
+    x = np.concatenate([quat * rng.uniform(0.999, 1.001) / np.linalg.norm(quat), rng.uniform(-2, 2, 3),
+                        rng.uniform(-3, 3, g.ffp.n), rng.uniform(-1, 1, 6 + g.ffp.n)])
+    g.ffp.set_robot_state(pc, x)
+    g.place_target(RigidTransform(RollPitchYaw(0.1 * rng.normal(size=3)), 0.05 * rng.normal(size=3)),
+                   rate_deg_s=10.0 * rng.uniform(), v_cm_W=0.1 * rng.normal(size=3))
+    x_T = plant.GetPositionsAndVelocities(pc, g.ffp.target)
+    x_T[0:4] *= rng.uniform(0.999, 1.001)
+    plant.SetPositionsAndVelocities(pc, g.ffp.target, x_T)
+    X_EG0 = RigidTransform(RollPitchYaw(0.05 * rng.normal(size=3)), 0.01 * rng.normal(size=3))
+    s = g.status().copy()
+    s[AT["closed"]], s[AT["pose_at_close"]] = 1.0, pose_to_port(X_EG0.rotation().matrix(), X_EG0.translation())
+    g.gc.SetDiscreteState(s)
+
+    XE, XG = g.E.CalcPoseInWorld(pc), g.G.CalcPoseInWorld(pc)
+    VE, VG = g.E.CalcSpatialVelocityInWorld(pc), g.G.CalcSpatialVelocityInWorld(pc)
+    F, p_WP = gr.grasp_wrench(SETTINGS, XE.rotation().matrix(), XE.translation(), XG.rotation().matrix(),
+                              XG.translation(), X_EG0.rotation().matrix(), X_EG0.translation(), VE.get_coeffs(),
+                              VG.get_coeffs())
+    on_E = SpatialForce(-F).Shift(XE.translation() - p_WP)  # about Eo, in W
+    R_EW = XE.rotation().inverse().matrix()
+    wrist = np.concatenate([R_EW @ on_E.translational(), R_EW @ on_E.rotational()])
+    L = 1.0 + max(np.linalg.norm(XE.translation()), np.linalg.norm(XG.translation()))
+    W = np.linalg.norm(VE.rotational()) + np.linalg.norm(VG.rotational())
+    U = np.linalg.norm(VE.translational()) + np.linalg.norm(VG.translational()) + W * L
+    f_scale, t_scale = SETTINGS.k_t * L + SETTINGS.d_t * U, SETTINGS.k_r * math.pi + SETTINGS.d_r * W
+
+    def close(got, want, scale):
+        assert np.abs(np.asarray(got) - want).max() <= 1e-12 * scale
+
+    wrench = g.gripper.GetOutputPort("grasp_wrench").Eval(g.gc)
+    close(wrench[0:3], F[0:3], t_scale)
+    close(wrench[3:6], F[3:6], f_scale)
+    ee = g.gripper.GetOutputPort("ee_wrench").Eval(g.gc)
+    close(ee[0:3], wrist[0:3], f_scale)
+    close(ee[3:6], wrist[3:6], t_scale + f_scale * L)
+    on_G, on_E = g.gripper.GetOutputPort("spatial_forces").Eval(g.gc)
+    for force, frame in ((on_G, g.G), (on_E, g.E)):
+        close(force.p_BoBq_B, frame.body().EvalPoseInWorld(pc).inverse() @ p_WP, L)
+    close(on_G.F_Bq_W.get_coeffs(), wrench, max(t_scale, f_scale))
+    assert np.array_equal(on_E.F_Bq_W.get_coeffs(), -on_G.F_Bq_W.get_coeffs())
 
 
 def test_closes_after_the_dwell_only_and_never_reopens():

@@ -1,13 +1,15 @@
 """The grasp's numeric core as numba kernels: the gripper's spring-damper joint about X_EG0 and its closing check
-from the two bodies' poses and velocities (references: ffdrake.gripper's grasp_wrench, relative_motion,
-within_tolerances, rotation_vector), and the changes of frame between the fixed T and the grasp frame G
-(references: ffdrake.grasp_frames).
+from E's and G's frames (references: ffdrake.gripper's grasp_wrench, relative_motion, within_tolerances,
+rotation_vector), those frames from Drake's plant state (robot and target; reference: Drake's body poses and
+velocities), and the changes of frame between the fixed T and the grasp frame G (references: ffdrake.grasp_frames).
 
-The gripper's kernels follow ffdrake.gripper: Drake's conventions, angular first, in W; a body's pose is Drake's
-X_WB.GetAsMatrix34() ([R_WB | p_WBo]) and its velocity V_WB.get_coeffs() ([w_WB; v_WBo] in W). The frame changes
+The gripper's kernels follow ffdrake.gripper: Drake's conventions, angular first, in W (a frame F's V_WF = [w_WF;
+v_WFo] in W, Drake's SpatialVelocity.get_coeffs()); only the robot's kinematics inside grasp_frames use the paper's
+(v = [v_b; w_b; qdot], the base body twist and the EE twist linear first, in their body frames). The frame changes
 follow ffdrake.grasp_frames: paper order, linear first, body frames. Poses in and out are pose ports
 (layouts.POSE: [p; R column-major]). Each kernel writes its outputs into `y` and its intermediates into a work
-array `w` (WORK_SIZE, allocated once by its system): nothing is allocated in a call.
+array `w` (WORK_SIZE, or gripper_work_size(n) for gripper_into; allocated once by its system): nothing is
+allocated in a call.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 from numba import njit
 
 from ffdrake import layouts
-from ffdrake.fast.rotations import quaternion
+from ffdrake.fast.entry import evaluate
+from ffdrake.fast.rotations import quaternion, rotation_from_quaternion
 
 # The gripper's constants (gripper_data): E's and G's frames on their bodies (R_BF row-major, p_BF), the joint's
 # gains and the closing tolerances (gripper.GripperSettings).
@@ -33,7 +36,15 @@ JOINT_OUT = layouts.Layout((("F_G", 6), ("p_EbP", 3), ("p_GbP", 3), ("F_E", 6)))
 CHECK_OUT = layouts.Layout((("pose", layouts.POSE.size), ("twist", 6), ("within", 1)))
 # frame_change's constants (frame_change_data): X_WT (R_WT row-major, p_WT) and the change's kind.
 FRAME_DATA = layouts.Layout((("R_WT", 9), ("p_WT", 3), ("to_target", 1), ("twist", 1), ("momentum", 1)))
-WORK_SIZE = 96  # entries of a kernel's work array `w`
+WORK_SIZE = 96  # entries of a kernel's work array `w` (frame_change, grasp_from_ee, grasp_joint, grasp_check)
+# E's and G's frames (grasp_frames' output, grasp_joint's and grasp_check's input): R_WF row-major, p_WFo and V_WF =
+# [w_WF; v_WFo] in W.
+FRAMES = layouts.Layout((("R_WE", 9), ("p_WE", 3), ("V_WE", 6), ("R_WG", 9), ("p_WG", 3), ("V_WG", 6)))
+# The fields of Drake's plant state (layouts.plant_state_with_target) grasp_frames reads, in the order of its `at`.
+PLANT_STATE = ("base_quaternion", "base_position", "q", "base_angular_velocity", "base_linear_velocity", "qdot",
+               "target_quaternion", "target_position", "target_angular_velocity", "target_linear_velocity")
+# gripper_into's modes: the joint (JOINT_OUT), the closing check (CHECK_OUT), the frames alone (FRAMES).
+MODE_JOINT, MODE_CHECK, MODE_FRAMES = range(3)
 
 _PP, _PR, _POSE_SIZE = layouts.POSE.start("position"), layouts.POSE.start("rotation"), layouts.POSE.size
 _RBE, _PBE, _RBG, _PBG, _KT, _KR, _DT, _DR, _TP, _TA, _TW, _TV = (
@@ -42,6 +53,15 @@ _FG, _PEB, _PGB, _FE = (JOINT_OUT.start(k) for k in JOINT_OUT.names)
 _CPOSE, _CTWIST, _CWITHIN = (CHECK_OUT.start(k) for k in CHECK_OUT.names)
 _RWT, _PWT, _TOT, _TWIST, _MOMENTUM = (FRAME_DATA.start(k) for k in FRAME_DATA.names)
 _S_POSE = layouts.GRIPPER_STATUS.start("pose_at_close")
+_FRE, _FPE, _FVE, _FRG, _FPG, _FVG = (FRAMES.start(k) for k in FRAMES.names)
+_FSIZE = FRAMES.size
+_XBQ, _XBP, _XQ, _XBW, _XBV, _XQD, _XTQ, _XTP, _XTW, _XTV = range(len(PLANT_STATE))
+
+
+def gripper_work_size(n: int) -> int:
+    """The entries of gripper_into's work array for a robot of n joints: FRAMES, then the larger of grasp_joint's
+    54 and grasp_frames' 36 + 2 n."""
+    return _FSIZE + max(54, 36 + 2 * n)
 
 
 def gripper_data(R_BE: np.ndarray, p_BE: np.ndarray, R_BG: np.ndarray, p_BG: np.ndarray, settings) -> np.ndarray:
@@ -151,55 +171,31 @@ def _write_pose(R, p, y, k):
 
 
 @njit(cache=True, inline="always")
-def _frame(X, V, c, kR, kp, R, p, Vf, d):
-    """A frame F fixed on a body B: R_WF = R_WB R_BF, p_WF = p_WBo + R_WB p_BF and V_WF = [w; v_WBo + w x
-    (p_WF - p_WBo)] from X = [R_WB | p_WBo] and V = [w; v_WBo] (R_BF = c[kR:kR + 9] row-major, p_BF = c[kp:]);
-    d is scratch."""
+def _in_frame(R_WF, p_WF, c, kR, kp, p_W, d, e, y, k):
+    """y[k:k + 3] <- p_BP = R_BF p_FP + p_BF, the point p_W in the body frame of B, F a frame fixed on B at X_WF
+    (p_FP = R_WF^T (p_W - p_WF); R_BF = c[kR:kR + 9] row-major, p_BF = c[kp:kp + 3]); d, e scratch."""
     for i in range(3):
-        for j in range(3):
-            R[i, j] = X[i, 0] * c[kR + j] + X[i, 1] * c[kR + 3 + j] + X[i, 2] * c[kR + 6 + j]
-        p[i] = X[i, 3] + (X[i, 0] * c[kp] + X[i, 1] * c[kp + 1] + X[i, 2] * c[kp + 2])
+        d[i] = p_W[i] - p_WF[i]
+    _tv(R_WF, d, e)
     for i in range(3):
-        d[i] = p[i] - X[i, 3]
-    _cross(V[0:3], d, Vf[3:6])
-    for i in range(3):
-        Vf[i] = V[i]
-        Vf[3 + i] += V[3 + i]
-
-
-@njit(cache=True, inline="always")
-def _frames(X_E, V_E, X_G, V_G, c, w):
-    """E's and G's frames (_frame) into w: R_WE w[0:9], p_WE w[9:12], V_WE w[12:18], R_WG w[18:27], p_WG w[27:30],
-    V_WG w[30:36] (w[36:39] scratch)."""
-    _frame(X_E, V_E, c, _RBE, _PBE, w[0:9].reshape((3, 3)), w[9:12], w[12:18], w[36:39])
-    _frame(X_G, V_G, c, _RBG, _PBG, w[18:27].reshape((3, 3)), w[27:30], w[30:36], w[36:39])
-
-
-@njit(cache=True, inline="always")
-def _in_body(X, p_W, d, y, k):
-    """y[k:k + 3] <- R_WB^T (p_W - p_WBo), the point p_W in the body frame of X = [R_WB | p_WBo]; d scratch."""
-    for i in range(3):
-        d[i] = p_W[i] - X[i, 3]
-    for i in range(3):
-        y[k + i] = X[0, i] * d[0] + X[1, i] * d[1] + X[2, i] * d[2]
+        y[k + i] = c[kR + 3 * i] * e[0] + c[kR + 3 * i + 1] * e[1] + c[kR + 3 * i + 2] * e[2] + c[kp + i]
 
 
 @njit(cache=True)
-def grasp_joint(X_E, V_E, X_G, V_G, s, c, w, y):
-    """y <- JOINT_OUT of the closed gripper's joint (gripper.grasp_wrench at E's and G's frames, X_EG0 from the
-    gripper's state s, layouts.GRIPPER_STATUS), from E's and G's bodies' X = [R_WB | p_WBo] and V = [w_WB; v_WBo]
-    (in W); c = GRIPPER_DATA.
+def grasp_joint(F, s, c, w, y):
+    """y <- JOINT_OUT of the closed gripper's joint (gripper.grasp_wrench at E and G, X_EG0 from the gripper's state
+    s, layouts.GRIPPER_STATUS), from E's and G's frames F (FRAMES: poses and V_WF = [w_WF; v_WFo] in W); c =
+    GRIPPER_DATA (the bodies' frames B of E and G: P in each body frame).
 
     With X_WG0 = X_WE X_EG0, r = p_WGo - p_WG0o, theta the rotation vector of R_G0G (in W) and P = G0o + r / 2:
     F_G = [-k_r theta - d_r (w_WG - w_WE); -k_t r - d_t u], u the velocity of G's body's point at P minus that of
     E's body's. E's wrist reads [R_WE^T f_E; R_WE^T (t_E)] with f_E = -f, t_E = -t + (p_WP - p_WE) x f_E."""
-    _frames(X_E, V_E, X_G, V_G, c, w)
-    R_WE, p_WE, V_WE = w[0:9].reshape((3, 3)), w[9:12], w[12:18]
-    R_WG, p_WG, V_WG = w[18:27].reshape((3, 3)), w[27:30], w[30:36]
-    R_EG0, p_EG0 = w[39:48].reshape((3, 3)), w[48:51]
-    R_WG0, p_WG0 = w[51:60].reshape((3, 3)), w[60:63]
-    R_G0G, a, theta = w[63:72].reshape((3, 3)), w[72:75], w[75:78]
-    r, p_WP, d, e, u = w[78:81], w[81:84], w[84:87], w[87:90], w[90:93]
+    R_WE, p_WE, V_WE = F[_FRE:_FRE + 9].reshape((3, 3)), F[_FPE:_FPE + 3], F[_FVE:_FVE + 6]
+    R_WG, p_WG, V_WG = F[_FRG:_FRG + 9].reshape((3, 3)), F[_FPG:_FPG + 3], F[_FVG:_FVG + 6]
+    R_EG0, p_EG0 = w[0:9].reshape((3, 3)), w[9:12]
+    R_WG0, p_WG0 = w[12:21].reshape((3, 3)), w[21:24]
+    R_G0G, a, theta = w[24:33].reshape((3, 3)), w[33:36], w[36:39]
+    r, p_WP, d, e, u = w[39:42], w[42:45], w[45:48], w[48:51], w[51:54]
     _read_pose(s[_S_POSE:_S_POSE + _POSE_SIZE], R_EG0, p_EG0)
     _mm(R_WE, R_EG0, R_WG0)
     _mv(R_WE, p_EG0, p_WG0)
@@ -221,8 +217,8 @@ def grasp_joint(X_E, V_E, X_G, V_G, s, c, w, y):
         u[i] = V_WG[3 + i] + u[i] - V_WE[3 + i] - e[i]
         y[_FG + i] = -k_r * theta[i] - d_r * (V_WG[i] - V_WE[i])
         y[_FG + 3 + i] = -k_t * r[i] - d_t * u[i]
-    _in_body(X_E, p_WP, d, y, _PEB)
-    _in_body(X_G, p_WP, d, y, _PGB)
+    _in_frame(R_WE, p_WE, c, _RBE, _PBE, p_WP, d, e, y, _PEB)
+    _in_frame(R_WG, p_WG, c, _RBG, _PBG, p_WP, d, e, y, _PGB)
     # the wrist's reading: f_E = -f and t_E = -t + (p_WP - p_WE) x f_E, in E
     for i in range(3):
         e[i] = -y[_FG + 3 + i]
@@ -235,15 +231,14 @@ def grasp_joint(X_E, V_E, X_G, V_G, s, c, w, y):
 
 
 @njit(cache=True)
-def grasp_check(X_E, V_E, X_G, V_G, c, w, y):
+def grasp_check(F, c, w, y):
     """y <- CHECK_OUT: G's pose in E (R_EG = R_WE^T R_WG, p_EG = R_WE^T (p_WGo - p_WEo)), G's motion relative to
     E's body V_rel = [w_WG - w_WE; v_WGo - v_WEo - w_WE x (p_WGo - p_WEo)] in W (gripper.relative_motion) and
     whether |p_EG|, the angle of R_EG, |w_rel| and |v_rel| are each within its tolerance of c = GRIPPER_DATA
-    (gripper.within_tolerances), from E's and G's bodies' X = [R_WB | p_WBo] and V = [w_WB; v_WBo] (in W)."""
-    _frames(X_E, V_E, X_G, V_G, c, w)
-    R_WE, p_WE, V_WE = w[0:9].reshape((3, 3)), w[9:12], w[12:18]
-    R_WG, p_WG, V_WG = w[18:27].reshape((3, 3)), w[27:30], w[30:36]
-    R_EG, p_EG, r, e, a = w[39:48].reshape((3, 3)), w[48:51], w[51:54], w[54:57], w[57:60]
+    (gripper.within_tolerances), from E's and G's frames F (FRAMES: poses and V_WF = [w_WF; v_WFo] in W)."""
+    R_WE, p_WE, V_WE = F[_FRE:_FRE + 9].reshape((3, 3)), F[_FPE:_FPE + 3], F[_FVE:_FVE + 6]
+    R_WG, p_WG, V_WG = F[_FRG:_FRG + 9].reshape((3, 3)), F[_FPG:_FPG + 3], F[_FVG:_FVG + 6]
+    R_EG, p_EG, r, e, a = w[0:9].reshape((3, 3)), w[9:12], w[12:15], w[15:18], w[18:21]
     for i in range(3):
         r[i] = p_WG[i] - p_WE[i]
     _tm(R_WE, R_WG, R_EG)
@@ -257,6 +252,69 @@ def grasp_check(X_E, V_E, X_G, V_G, c, w, y):
     within = (_norm(p_EG) <= c[_TP] and _norm(a) <= c[_TA] and _norm(y[_CTWIST:_CTWIST + 3]) <= c[_TW]
               and _norm(y[_CTWIST + 3:_CTWIST + 6]) <= c[_TV])
     y[_CWITHIN] = 1.0 if within else 0.0
+
+
+@njit(cache=True)
+def grasp_frames(fmode, at, mi, mf, wf, wi, c, w, x, F):
+    """F <- FRAMES: E's and G's frames (poses, V_WF = [w_WF; v_WFo] in W) from Drake's plant state x (robot and
+    target; the first entry of each field of PLANT_STATE at x[at[k]]); w scratch (36 + 2 n entries).
+
+    E by the robot's compiled kinematics (fast.entry.evaluate in mode `fmode` = MODE_EE_STATE with the base at X_WB
+    in place of X_TB: T = W; mi, mf, wf, wi = FastModel.kernel_args): R_WB of the base quaternion (normalised, as
+    Drake's), the paper's v = [v_b; w_b; qdot] with the base twist in B (v_b = R_WB^T v_WBo_W, w_b = R_WB^T
+    w_WB_W), then from E's twist nu_e = [v_e; w_e] in E, Drake's V_WE = [R_WE w_e; R_WE v_e]. G from the target's
+    free-body state (quaternion, p_WTo, w_WT and v_WTo in W) and X_TG = (R_BG, p_BG) of c: R_WG = R_WT R_TG,
+    p_WG = p_WTo + R_WT p_TG, V_WG = [w_WT; v_WTo + w_WT x (p_WG - p_WTo)]."""
+    n = mi[1]
+    R_WB, R_WT, p_WB, d, nu_e = w[0:9].reshape((3, 3)), w[9:18].reshape((3, 3)), w[18:21], w[21:24], w[24:30]
+    q, v = w[30:30 + n], w[30 + n:36 + 2 * n]
+    z1 = w[0:0]
+    z2 = z1.reshape((0, 0))
+    k = at[_XBQ]
+    rotation_from_quaternion(x[k:k + 4], R_WB)
+    kp, kw, kv = at[_XBP], at[_XBW], at[_XBV]
+    for i in range(3):
+        p_WB[i] = x[kp + i]
+        v[i] = R_WB[0, i] * x[kv] + R_WB[1, i] * x[kv + 1] + R_WB[2, i] * x[kv + 2]
+        v[3 + i] = R_WB[0, i] * x[kw] + R_WB[1, i] * x[kw + 1] + R_WB[2, i] * x[kw + 2]
+    kq, kd = at[_XQ], at[_XQD]
+    for j in range(n):
+        q[j] = x[kq + j]
+        v[6 + j] = x[kd + j]
+    R_WE, p_WE, V_WE = F[_FRE:_FRE + 9].reshape((3, 3)), F[_FPE:_FPE + 3], F[_FVE:_FVE + 6]
+    evaluate(fmode, mi, mf, wf, wi, q, z1, v, R_WB, p_WB, R_WE, p_WE, nu_e, z1, z1, z2, z2, z2, z1, z1, z1, z1, z1)
+    _mv(R_WE, nu_e[3:6], V_WE[0:3])
+    _mv(R_WE, nu_e[0:3], V_WE[3:6])
+    k = at[_XTQ]
+    rotation_from_quaternion(x[k:k + 4], R_WT)
+    kp, kw, kv = at[_XTP], at[_XTW], at[_XTV]
+    R_WG, p_WG, V_WG = F[_FRG:_FRG + 9].reshape((3, 3)), F[_FPG:_FPG + 3], F[_FVG:_FVG + 6]
+    for i in range(3):
+        for j in range(3):
+            R_WG[i, j] = R_WT[i, 0] * c[_RBG + j] + R_WT[i, 1] * c[_RBG + 3 + j] + R_WT[i, 2] * c[_RBG + 6 + j]
+        p_WG[i] = x[kp + i] + (R_WT[i, 0] * c[_PBG] + R_WT[i, 1] * c[_PBG + 1] + R_WT[i, 2] * c[_PBG + 2])
+    for i in range(3):
+        d[i] = p_WG[i] - x[kp + i]
+    _cross(x[kw:kw + 3], d, V_WG[3:6])
+    for i in range(3):
+        V_WG[i] = x[kw + i]
+        V_WG[3 + i] += x[kv + i]
+
+
+@njit(cache=True)
+def gripper_into(mode, fmode, at, mi, mf, wf, wi, c, w, x, s, y):
+    """The gripper's evaluation at Drake's plant state x in one call: E's and G's frames (grasp_frames, into
+    w[0:FRAMES.size]), then by `mode` y <- JOINT_OUT (MODE_JOINT: grasp_joint with the gripper's state s),
+    CHECK_OUT (MODE_CHECK: grasp_check; s unused) or FRAMES (MODE_FRAMES). w: gripper_work_size(n) entries."""
+    F = w[0:_FSIZE]
+    grasp_frames(fmode, at, mi, mf, wf, wi, c, w[_FSIZE:], x, F)
+    if mode == MODE_JOINT:
+        grasp_joint(F, s, c, w[_FSIZE:], y)
+    elif mode == MODE_CHECK:
+        grasp_check(F, c, w[_FSIZE:], y)
+    else:
+        for i in range(_FSIZE):
+            y[i] = F[i]
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -433,11 +433,10 @@ def _add_capture(w: Wiring) -> None:
     if not s.gripper.enabled:
         return
     plant, n = w.ffp.plant, start.plant_model.n
-    gripper = w.add("gripper", Gripper(plant, w.ffp.ee(),
+    gripper = w.add("gripper", Gripper(w.ffp, start.plant_model,
                                        plant.GetFrameByName(s.target.grasp_frame, w.ffp.target),
                                        gripper_settings(s)))
-    w.builder.Connect(plant.get_body_poses_output_port(), gripper.GetInputPort("body_poses"))
-    w.builder.Connect(plant.get_body_spatial_velocities_output_port(), gripper.GetInputPort("body_spatial_velocities"))
+    w.builder.Connect(plant.get_state_output_port(), gripper.GetInputPort("plant_state"))
     status = gripper.GetOutputPort("status")
     g = s.gripper
     if g.max_force_N or g.max_torque_Nm:
