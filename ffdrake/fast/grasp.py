@@ -272,15 +272,12 @@ def grasp_frames(fmode, at, mi, mf, wf, wi, c, w, x, F):
     z2 = z1.reshape((0, 0))
     k = at[_XBQ]
     rotation_from_quaternion(x[k:k + 4], R_WB)
-    kp, kw, kv = at[_XBP], at[_XBW], at[_XBV]
-    for i in range(3):
-        p_WB[i] = x[kp + i]
-        v[i] = R_WB[0, i] * x[kv] + R_WB[1, i] * x[kv + 1] + R_WB[2, i] * x[kv + 2]
-        v[3 + i] = R_WB[0, i] * x[kw] + R_WB[1, i] * x[kw + 1] + R_WB[2, i] * x[kw + 2]
-    kq, kd = at[_XQ], at[_XQD]
-    for j in range(n):
-        q[j] = x[kq + j]
-        v[6 + j] = x[kd + j]
+    kp, kw, kv, kq, kd = at[_XBP], at[_XBW], at[_XBV], at[_XQ], at[_XQD]
+    p_WB[:] = x[kp:kp + 3]
+    _tv(R_WB, x[kv:kv + 3], v[0:3])  # v_b = R_WB^T v_WBo_W
+    _tv(R_WB, x[kw:kw + 3], v[3:6])  # w_b = R_WB^T w_WB_W
+    q[:] = x[kq:kq + n]
+    v[6:] = x[kd:kd + n]
     R_WE, p_WE, V_WE = F[_FRE:_FRE + 9].reshape((3, 3)), F[_FPE:_FPE + 3], F[_FVE:_FVE + 6]
     evaluate(fmode, mi, mf, wf, wi, q, z1, v, R_WB, p_WB, R_WE, p_WE, nu_e, z1, z1, z2, z2, z2, z1, z1, z1, z1, z1)
     _mv(R_WE, nu_e[3:6], V_WE[0:3])
