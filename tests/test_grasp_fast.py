@@ -250,8 +250,9 @@ def joint_values(bound: float):
 def test_the_frames_from_the_plant_state_are_drakes(quat_B, p_WB, q, w_B, v_B, qdot, quat_T, p_WT, w_T, v_T):
     """grasp_frames (gripper_into, MODE_FRAMES) at a plant state of the servicer and the target against Drake's
     CalcPoseInWorld and CalcSpatialVelocityInWorld of E and G: rotations to 1e-12, points to 1e-12 of L (the
-    positions' scale plus the arm's reach, < 3 m), angular velocities to 1e-12 of W (the sum of the rates' sizes),
-    linear ones to 1e-12 of U + W L."""
+    positions' scale plus the arm's reach, < 3 m), angular velocities to 1e-12 of W + U (W the sum of the rates'
+    sizes, U the linear speeds': the kernels' products carry the linear parts' round-off into the angular ones, so
+    W = 0 leaves an error of ~eps U), linear ones to 1e-12 of U + W L."""
     ffp, ctx, E, G, args = _servicer_and_target()
     x = np.concatenate([quat_B, p_WB, q, quat_T, p_WT, w_B, v_B, qdot, w_T, v_T])
     ffp.plant.SetPositionsAndVelocities(ctx, x)
@@ -265,5 +266,5 @@ def test_the_frames_from_the_plant_state_are_drakes(quat_B, p_WB, q, w_B, v_B, q
         X, V = frame.CalcPoseInWorld(ctx), frame.CalcSpatialVelocityInWorld(ctx)
         _close(got["R_W" + name].reshape(3, 3), X.rotation().matrix(), 1.0)
         _close(got["p_W" + name], X.translation(), L)
-        _close(got["V_W" + name][0:3], V.rotational(), W)
+        _close(got["V_W" + name][0:3], V.rotational(), W + U)
         _close(got["V_W" + name][3:6], V.translational(), U + W * L)
