@@ -1,4 +1,5 @@
-"""The README's Python examples run as written (in a scratch folder)."""
+"""The README's Python examples run as written (in a scratch folder), and its suite times are the committed
+measurement's."""
 
 import json
 import re
@@ -24,7 +25,10 @@ STATED = re.compile(r"fast layer takes (?P<fast>\d+) s.*?`\.ci/run` on a fresh c
 
 def test_readme_states_the_suite_times_that_were_measured():
     """The README's figures for the fast layer and the whole suite are those of the committed measurement
-    (scripts/docs_results.py ci), rounded as stated: to the second, and to the tenth of a minute."""
+    (scripts/docs_results.py ci), rounded as stated: to the second, and to the tenth of a minute. Skipped only before
+    the first measurement is committed (its run clones a HEAD that has none)."""
+    if not CI_TIMING.exists():
+        pytest.skip(f"no committed CI measurement ({CI_TIMING.name}): run scripts/docs_results.py ci")
     ci = json.loads(CI_TIMING.read_text())["ci"]
     stated = STATED.search(README.read_text())
     assert stated, "the README no longer states the suite's times in the form STATED reads"
