@@ -418,6 +418,61 @@ def breakdown_markdown(bench: dict) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------------------
+# The figures the bench is held to.
+
+# (figure, what it is, bound, kind): each figure of `goal_figures`, at most `bound`; kind "required" or "target".
+GOALS = (
+    ("paper_over_plant", "the paper's scenario at 2 kHz over the plant alone (wall s per simulated s)", 2.0,
+     "required"),
+    ("eval_us", "one evaluation of the estimator and the decoupling law [us]", 20.0, "required"),
+    ("paper_over_plant", "the paper's scenario at 2 kHz over the plant alone (wall s per simulated s)", 1.5,
+     "target"),
+    ("observer_over_plant", f"{OBSERVER_SCENARIO}: one tick over its plant alone's (breakdown)", 2.5, "target"),
+    ("tumbling_over_plant", "tumbling_target: one tick over its plant alone's (breakdown)", 2.5, "target"),
+    ("capture_over_plant", "capture_tumbling: one tick over its plant alone's (breakdown)", 2.5, "target"),
+    ("eval_us", "one evaluation of the estimator and the decoupling law [us]", 15.0, "target"),
+    ("campaign_20_s", f"a {CAMPAIGN_MEMBERS}-member campaign of {CAMPAIGN_DURATION_S:g} s on all cores [s]", 30.0,
+     "target"),
+)
+_GOAL_SCENARIOS = {"observer_over_plant": OBSERVER_SCENARIO, "tumbling_over_plant": "tumbling_target",
+                   "capture_over_plant": "capture_tumbling"}
+
+
+def goal_figures(bench: dict) -> dict[str, float | None]:
+    """GOALS' figures from a bench JSON (None where its section is missing): the paper's decoupling run at 2 kHz
+    over the plant floor of the same run (wall_per_sim_s, plant_floor_per_sim_s), `decoupling_with_estimator`,
+    each scenario's breakdown total over its `plant` part, and campaign_20_s."""
+    out: dict[str, float | None] = {"paper_over_plant": None, "eval_us": None, "campaign_20_s": None}
+    wall, floor = bench.get("wall_per_sim_s", {}).get("decoupling", {}), bench.get("plant_floor_per_sim_s")
+    if "sampled_2khz" in wall and floor:
+        out["paper_over_plant"] = wall["sampled_2khz"] / floor["median"]
+    out["eval_us"] = bench.get("eval_us", {}).get("decoupling_with_estimator")
+    for key, name in _GOAL_SCENARIOS.items():
+        b = bench.get("breakdown", {}).get(name)
+        plant = None if b is None else next((r["us"] for r in b["parts"] if r["system"] == "plant"), None)
+        out[key] = None if not plant else b["total_us"] / plant
+    out["campaign_20_s"] = bench.get("campaign_20_s")
+    return out
+
+
+def goal_rows(bench: dict) -> list[list[str]]:
+    """GOALS as table rows: kind, what, bound, measured, met (yes / no / - where not measured)."""
+    figures = goal_figures(bench)
+    rows = []
+    for key, what, bound, kind in GOALS:
+        x = figures[key]
+        rows.append([kind, what, significant(bound), MISSING if x is None else significant(x),
+                     MISSING if x is None else ("yes" if x <= bound else "no")])
+    return rows
+
+
+def goals_markdown(bench: dict) -> str:
+    """GOALS against a bench JSON as a Markdown table (docs/performance.md)."""
+    lines = ["| kind | figure | at most | measured | met |", "|---|---|--:|--:|:-:|"]
+    return "\n".join(lines + [f"| {' | '.join(row)} |" for row in goal_rows(bench)]) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------
 # Growth with the number of joints.
 
 
@@ -625,6 +680,9 @@ def table(result: dict) -> str:
     for name, b in result.get("breakdown", {}).items():
         parts.append(breakdown_title(name, b) + "\n" + table_text(["system", "kind", "per tick", "share"],
                                                                   breakdown_rows(b)) + "\n" + breakdown_untimed(b))
+    if any(x is not None for x in goal_figures(result).values()):
+        parts.append("against the goals\n" + table_text(["kind", "figure", "at most", "measured", "met"],
+                                                           goal_rows(result)))
     if "peer" in result:
         p, cd = result["peer"], result["peer"]["coriolis_difference"]
         rows = [[k, _spread_text(u, "us"), significant(p["over_fast"].get(k))] for k, u in p["us"].items()]

@@ -133,3 +133,23 @@ def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
     text = benchmark.breakdown_markdown({"breakdown": {"paper_sec7": b}})
     assert "paper_sec7" in text and "| controller | MomentumDecouplingController | 40.0 us | 40.0 % |" in text
     assert "| rest |" in text and "60.0 us" in text
+
+
+def test_goal_figures_are_the_ratios_of_the_bench_figures_and_say_what_is_missing():
+    """goal_figures divides the paper's 2 kHz decoupling run by the plant floor and each breakdown's total by its
+    plant part; a section the JSON lacks gives None, shown as not measured."""
+    part = lambda us: {"system": "plant", "kind": "the plant alone", "us": us, "calls_per_tick": None,
+                       "flagged": False}
+    bench = {"wall_per_sim_s": {"decoupling": {"sampled_2khz": 0.3}}, "plant_floor_per_sim_s": {"median": 0.12},
+             "eval_us": {"decoupling_with_estimator": 18.0},
+             "breakdown": {"tumbling_target": {"parts": [part(40.0)], "total_us": 130.0}}}
+    got = benchmark.goal_figures(bench)
+    assert got["paper_over_plant"] == pytest.approx(0.3 / 0.12, rel=1e-15)
+    assert got["tumbling_over_plant"] == pytest.approx(130.0 / 40.0, rel=1e-15)
+    assert got["eval_us"] == 18.0
+    assert got["capture_over_plant"] is None and got["campaign_20_s"] is None
+    met = {(key, bound): row[4] for (key, _, bound, _), row in zip(benchmark.GOALS, benchmark.goal_rows(bench))}
+    assert (met["eval_us", 20.0], met["eval_us", 15.0]) == ("yes", "no")  # 18 us
+    assert (met["paper_over_plant", 2.0], met["paper_over_plant", 1.5]) == ("no", "no")  # 2.5
+    assert met["capture_over_plant", 2.5] == met["campaign_20_s", 30.0] == benchmark.MISSING
+    assert "| required |" in benchmark.goals_markdown(bench)

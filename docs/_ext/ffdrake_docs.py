@@ -697,9 +697,10 @@ def write_generated(warn) -> None:
     (GENERATED / "scenario_defaults.md").write_text(scenario_defaults_yaml())
     for name in RESULT_TABLES:
         (GENERATED / f"results_{name}.md").write_text(results_markdown(name))
-    from ffdrake.benchmark import breakdown_markdown  # the per-tick breakdown of the committed bench
+    from ffdrake.benchmark import breakdown_markdown, goals_markdown  # the committed bench's breakdown and goals
     bench = read_results("bench")
     (GENERATED / "results_bench_breakdown.md").write_text(breakdown_markdown(bench[1]["bench"] if bench else {}))
+    (GENERATED / "results_bench_goals.md").write_text(goals_markdown(bench[1]["bench"] if bench else {}))
 
 
 def _config_inited(app, config) -> None:

@@ -40,7 +40,7 @@ from other modules; so `clear_stale_caches` (at import) keeps one digest of all 
 changes, deletes their cache files: an edit of one kernel module recompiles them all instead of leaving stale
 copies in the entries' caches.
 Every call is self-contained: it writes its results into new arrays, and the one thing a later call reads from the
-shared work arrays is what it would compute itself: the poses at q (kinematics.positions, kept with the q they are
+shared work arrays is what it would compute itself: the poses at q (kinematics.positions_at, kept with the q they are
 at and used again only at the same q, bit for bit: the estimator's for the law at the same measurements). It holds
 the GIL throughout (no nogil), so one FastModel may serve several systems.
 """
