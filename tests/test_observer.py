@@ -228,7 +228,9 @@ def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     """ffdrake.fast.observer's tick against ffdrake.observer's numpy functions, on a noisy run (camera 30 Hz, 20 ms
     late, encoder noise, random walks on, a base wrench) at 500 Hz: the pose, h, P, the innovations and the outputs
     agree at every tick to 1e-12 relative (the same operations in another order: round-off, ~1e-15 a tick over 500
-    ticks of a stable filter). test_exact_sensors_give_the_true_state checks both against the exact motion."""
+    ticks of a stable filter); the innovations relative to the pose they are differences of (~1 m, ~1 rad: a
+    difference's round-off is that of its terms). test_exact_sensors_give_the_true_state checks both against the
+    exact motion."""
     model, x0 = sec7
     latency = 10
     m, cfg = noisy_run(model, x0, latency, duration_s=1.0)
@@ -238,13 +240,15 @@ def test_compiled_filter_agrees_with_the_numpy_reference(sec7):
     assert k.sum() > 0.9 * len(k)
     for name in ("p_TB", "R_TB", "h", "P", "innovation", "innovation_std"):
         a, b = fast[name][k], ref[name][k]
-        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+        scale = max(np.abs(b).max(), 1.0) if name == "innovation" else np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-12 * scale, name
     # the compiled outputs (fast.observer.outputs) against estimate_outputs and the state, on the same state
     y = layouts.observer_outputs(model.n, model.r).unpack(np.where(np.isnan(fast["y"]), 0.0, fast["y"]).T)
     for name, want in (("h", ref["h"]), ("ee_twist", ref["nu_e"]), ("innovation", ref["innovation"]),
                        ("innovation_std", ref["innovation_std"]), ("h_std", np.sqrt(ref["P_h"]))):
         got = y[name].T[k]
-        assert np.abs(got - want[k]).max() <= 1e-12 * np.abs(want[k]).max(), name
+        scale = max(np.abs(want[k]).max(), 1.0) if name == "innovation" else np.abs(want[k]).max()
+        assert np.abs(got - want[k]).max() <= 1e-12 * scale, name
     assert np.abs(y["ee_pose"].T[k][:, :3] - ref["p_TE"][k]).max() <= 1e-12 * np.abs(ref["p_TE"][k]).max()
     assert np.all(y["ready"][0][k] == 1.0) and np.all(y["ready"][0][~k] == 0.0)
     # one compilation of each entry for every caller (a read-only or strided argument would add one: CI time)
