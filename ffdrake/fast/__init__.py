@@ -21,7 +21,9 @@ forms matrices only to apply them, the kernels apply them to vectors instead:
 * decoupling_torque: f_e and f_n need C_N only times [0; h; v_n] and [nu_e; h; 0]; with C_N = T_N^{-T} (S T_N^{-1}
   + H d/dt T_N^{-1}) and d/dt T_N^{-1} = -T_N^{-1} (d/dt T_N) T_N^{-1}, C_N u costs three solves with one LU of
   T_N and three matrix-vector products; T_N^{-1} itself is never formed.
-* pd_torque and sigma_min: J and H at q only; sigma_min by one-sided Jacobi on the 6 rows of Jhat_m.
+* pd_torque and sigma_min: J and H at q only; sigma_min from the smallest eigenvalue of the 6 x 6 Jhat_m Jhat_m^T
+  (Householder tridiagonalization, then Newton on its characteristic polynomial) where sigma_min > ||Jhat_m||_F / 30
+  (relative error <~ n eps cond^2), else by one-sided Jacobi on the 6 rows of Jhat_m (linalg.sigma_min_rows).
 
 `terms` forms everything (for tests and logging), with T_N^{-1} from the LU of T_N (equal to [T^#, Z^T] of
 Appendix A: T_N [T^#, Z^T] = I since T Z^T = 0 and N T^# = 0).

@@ -32,11 +32,11 @@ from numba import njit
 
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
-                                  T_N_inv_dot_, Z_, p0_, p_E_, v_, v_E_, w_E_)
+                                  T_N_inv_dot_, Z_, a_, d_, p0_, p_E_, v_, v_E_, w_E_)
 from ffdrake.fast.buffers import model_views, work_views
 from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
-from ffdrake.fast.linalg import sv_extremes
+from ffdrake.fast.linalg import sigma_min_rows
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
 from ffdrake.fast.terms import (composites, generalized_jacobian, mass_and_coriolis, momentum_rows, nullspace,
                                 transformed_dynamics)
@@ -61,6 +61,12 @@ def _copy_terms(b, out):
             for j in range(M.shape[1]):
                 out[o] = M[i, j]
                 o += 1
+
+
+@njit(cache=True)
+def _sigma_min(b):
+    """sigma_min(Jhat_m) (linalg.sigma_min_rows; b.Jhat_copy, b.a, b.d scratch)."""
+    return sigma_min_rows(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_], b.vectors[a_], b.vectors[d_])
 
 
 @njit(cache=True)
@@ -162,7 +168,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     if mode != MODE_ESTIMATE and not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
     if mode == MODE_SIGMA:
-        return OK, sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+        return OK, _sigma_min(b)
     if mode == MODE_PD:
         pd_law(b, R_TE, p_TE, nu_e, K, D, tau)
         return OK, 0.0
@@ -183,7 +189,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         return OK, 0.0
     if mode == MODE_TRUTH:
         momentum_rows(b, vb, no)
-        sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+        sig = _sigma_min(b)
         if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
             st = nullspace(m, b, no, no)
             if st != OK:
@@ -196,7 +202,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         _ee_pose_in_target(b, R_TE, p_TE)
         return OK, sig
     momentum_rows(b, vb, yes)
-    sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+    sig = _sigma_min(b)
     if not sig > SIGMA_FLOOR:
         return SINGULAR_JHAT, sig
     if r > 0:

@@ -168,3 +168,106 @@ def matmul(A, B, C):
             for j in range(N):
                 C[i, j] += a * B[l, j]
 
+
+
+
+GRAM_COND_MAX = 30.0  # sigma_min_rows uses the Gram matrix where sigma_min > ||A||_F / GRAM_COND_MAX
+
+
+@njit(cache=True)
+def tridiagonalize(G, d, e):
+    """The symmetric tridiagonal T = Q^T G Q of the symmetric m x m G (its lower triangle is read and overwritten)
+    by Householder reflections (tred2 of Numerical Recipes without Q, as LAPACK dsytrd): T's diagonal into d[0:m],
+    its subdiagonal into e[1:m] (e[0] = 0). Backward stable: T is similar to G + E, ||E||_2 = O(m eps ||G||_2)."""
+    m = G.shape[0]
+    for i in range(m - 1, 0, -1):
+        lo = i - 1
+        h = 0.0
+        if lo > 0:
+            scale = 0.0
+            for k in range(lo + 1):
+                scale += abs(G[i, k])
+            if scale == 0.0:
+                e[i] = G[i, lo]
+            else:
+                for k in range(lo + 1):
+                    G[i, k] /= scale
+                    h += G[i, k] * G[i, k]
+                f = G[i, lo]
+                g = -np.sqrt(h) if f >= 0.0 else np.sqrt(h)
+                e[i] = scale * g
+                h -= f * g
+                G[i, lo] = f - g
+                f = 0.0
+                for j in range(lo + 1):
+                    g = 0.0
+                    for k in range(j + 1):
+                        g += G[j, k] * G[i, k]
+                    for k in range(j + 1, lo + 1):
+                        g += G[k, j] * G[i, k]
+                    e[j] = g / h
+                    f += e[j] * G[i, j]
+                hh = f / (h + h)
+                for j in range(lo + 1):
+                    f = G[i, j]
+                    g = e[j] - hh * f
+                    e[j] = g
+                    for k in range(j + 1):
+                        G[j, k] -= f * e[k] + g * G[i, k]
+        else:
+            e[i] = G[i, lo]
+    e[0] = 0.0
+    for i in range(m):
+        d[i] = G[i, i]
+
+
+@njit(cache=True)
+def sigma_min_rows(A, W, d, e):
+    """The smallest singular value of A (m x n, m <= n): from the smallest eigenvalue of the Gram matrix
+    G = A A^T / ||A||_F^2 when it exceeds c = 1 / GRAM_COND_MAX^2, else sv_extremes (one-sided Jacobi). W: m x n
+    scratch (G in its first m columns); d, e: at least m scratch entries each.
+
+    G is tridiagonalized (`tridiagonalize`); T - c I positive definite (all pivots of its LDL^T positive) decides
+    lambda_min(G) > c, and Newton's iteration on the characteristic polynomial p(x) = det(T - x I) (its three-term
+    recurrence, with p') from x = c < lambda_min increases monotonically to lambda_min (p has real roots only and
+    x stays left of the smallest), stopping when a step no longer increases x. Accuracy: forming G, the reduction
+    and evaluating p are backward stable, so lambda_min carries an absolute error <~ (n + m) eps lambda_max(G),
+    i.e. sigma_min a relative error <~ (n + m) eps cond^2 / 2 with cond = sigma_max / sigma_min < GRAM_COND_MAX
+    (lambda_max(G) <= 1 <= GRAM_COND_MAX^2 lambda_min(G)): below 2e-12 for n <= 20. Below that bound (near the
+    rank deficiency, where the Gram matrix loses accuracy) the Jacobi of sv_extremes, relative error ~ n eps."""
+    m, n = A.shape
+    F = 0.0
+    for i in range(m):
+        for l in range(n):
+            F += A[i, l] * A[i, l]
+    if not F > 0.0:
+        return sv_extremes(A, W)[0]
+    inv = 1.0 / F
+    for i in range(m):
+        for j in range(i + 1):
+            s = 0.0
+            for l in range(n):
+                s += A[i, l] * A[j, l]
+            W[i, j] = s * inv
+    tridiagonalize(W[:, :m], d, e)
+    c = 1.0 / (GRAM_COND_MAX * GRAM_COND_MAX)
+    piv = d[0] - c
+    if not piv > 0.0:
+        return sv_extremes(A, W)[0]
+    for k in range(1, m):
+        piv = (d[k] - c) - e[k] * e[k] / piv
+        if not piv > 0.0:
+            return sv_extremes(A, W)[0]
+    x = c
+    for _ in range(100):
+        p0, p1 = 1.0, d[0] - x  # p_k = det of the leading k x k block of T - x I, and their derivatives dp
+        dp0, dp1 = 0.0, -1.0
+        for k in range(1, m):
+            e2 = e[k] * e[k]
+            a = d[k] - x
+            p0, p1, dp0, dp1 = p1, a * p1 - e2 * p0, dp1, a * dp1 - p1 - e2 * dp0
+        y = x - p1 / dp1
+        if not y > x:
+            return np.sqrt(x * F)
+        x = y
+    return sv_extremes(A, W)[0]
