@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-from numba import njit
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 # The packed model, in packing order: (name, shape in nb bodies (the base is body 0), n joints, N = 6 + n).
 MODEL_INTS = (("parent", "nb"), ("joint", "nb"), ("ncol", "nb"), ("cols", "nb x N"), ("split", "N"),
@@ -127,81 +128,103 @@ def model_length(nb: int, n: int) -> int:
     return sum(_count(s, nb, n) for _, s in MODEL_FLOATS)
 
 
+@intrinsic
+def _address(typingctx, a, offset):
+    """The address of a[offset] (a: a contiguous 1-D array) as a typed pointer, for `numba.carray`."""
+    sig = types.CPointer(a.dtype)(a, offset)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        return builder.gep(data, [args[1]])
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def _cut(a, offset, shape):
+    """The C-contiguous view of shape `shape` of the contiguous 1-D a from a[offset]: an array without a reference
+    count of its own (numba.carray: it does not keep `a` alive; the caller holds `a` for as long as it is used),
+    so that neither cutting it (no reshape) nor passing it to the kernels (no reference counting) costs more
+    than its pointer and shape."""
+    return carray(_address(a, offset), shape)
+
+
 @njit(cache=True, inline="always")
 def model_views(mi, mf) -> Model:
-    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS). Arrays of one shape are cut from
-    one block (one reshape each block, indexing for its members: a reshape costs ~30 ns, an index ~1 ns)."""
+    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS), cut by `_cut` (mi and mf are the
+    caller's arguments, alive while the views are used). Arrays of one shape are cut from one block (indexing for
+    its members)."""
     nb, n, r, ee = mi[0], mi[1], mi[2], mi[3]
     N = 6 + n
     o = 4
-    parent = mi[o:o + nb]
+    parent = _cut(mi, o, (nb,))
     o += nb
-    joint = mi[o:o + nb]
+    joint = _cut(mi, o, (nb,))
     o += nb
-    ncol = mi[o:o + nb]
+    ncol = _cut(mi, o, (nb,))
     o += nb
-    cols = mi[o:o + nb * N].reshape((nb, N))
+    cols = _cut(mi, o, (nb, N))
     o += nb * N
-    split = mi[o:o + N]
+    split = _cut(mi, o, (N,))
     o += N
-    body_of = mi[o:o + N]
-    R3 = mf[0:nb * 27].reshape((3, nb, 3, 3))
+    body_of = _cut(mi, o, (N,))
+    R3 = _cut(mf, 0, (3, nb, 3, 3))
     f = nb * 27
-    v3 = mf[f:f + nb * 12].reshape((4, nb, 3))
+    v3 = _cut(mf, f, (4, nb, 3))
     f += nb * 12
-    mass = mf[f:f + nb]
+    mass = _cut(mf, f, (nb,))
     f += nb
-    R_CE = mf[f:f + 9].reshape((3, 3))
+    R_CE = _cut(mf, f, (3, 3))
     f += 9
-    p_CE = mf[f:f + 3]
+    p_CE = _cut(mf, f, (3,))
     return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, body_of, R3, v3, mass, R_CE, p_CE)
 
 
 @njit(cache=True, inline="always")
 def work_views(wf, wi, nb, n):
     """The work buffers (wf, wi) as named views (see WORK_FLOATS, WORK_INTS), and the number of floats used; cut
-    by shape as model_views."""
+    by shape as model_views (wf and wi alive while the views are used)."""
     N = 6 + n
     r = N - 12
     o = 0
-    B33 = wf[o:o + 4 * nb * 9].reshape((4, nb, 3, 3))
+    B33 = _cut(wf, o, (4, nb, 3, 3))
     o += 4 * nb * 9
-    B3 = wf[o:o + 8 * nb * 3].reshape((8, nb, 3))
+    B3 = _cut(wf, o, (8, nb, 3))
     o += 8 * nb * 3
-    Bm = wf[o:o + nb]
+    Bm = _cut(wf, o, (nb,))
     o += nb
-    J3 = wf[o:o + 4 * n * 3].reshape((4, n, 3))
+    J3 = _cut(wf, o, (4, n, 3))
     o += 4 * n * 3
-    M33 = wf[o:o + 36].reshape((4, 3, 3))
+    M33 = _cut(wf, o, (4, 3, 3))
     o += 36
-    V3 = wf[o:o + 12].reshape((4, 3))
+    V3 = _cut(wf, o, (4, 3))
     o += 12
-    Col = wf[o:o + 2 * 6 * N].reshape((2, 6, N))
+    Col = _cut(wf, o, (2, 6, N))
     o += 2 * 6 * N
-    NN = wf[o:o + 12 * N * N].reshape((12, N, N))
+    NN = _cut(wf, o, (12, N, N))
     o += 12 * N * N
-    RN = wf[o:o + 6 * r * N].reshape((6, r, N))
+    RN = _cut(wf, o, (6, r, N))
     o += 6 * r * N
-    RR = wf[o:o + 3 * r * r].reshape((3, r, r))
+    RR = _cut(wf, o, (3, r, r))
     o += 3 * r * r
-    TR = wf[o:o + 2 * 12 * r].reshape((2, 12, r))
+    TR = _cut(wf, o, (2, 12, r))
     o += 2 * 12 * r
-    TS = wf[o:o + 2 * 144].reshape((2, 12, 12))
+    TS = _cut(wf, o, (2, 12, 12))
     o += 2 * 144
-    SN = wf[o:o + 3 * 6 * n].reshape((3, 6, n))
+    SN = _cut(wf, o, (3, 6, n))
     o += 3 * 6 * n
-    A6 = wf[o:o + 36].reshape((6, 6))
+    A6 = _cut(wf, o, (6, 6))
     o += 36
-    VN = wf[o:o + 5 * N].reshape((5, N))
+    VN = _cut(wf, o, (5, N))
     o += 5 * N
-    f12 = wf[o:o + 12]
+    f12 = _cut(wf, o, (12,))
     o += 12
-    q_posed = wf[o:o + n]
+    q_posed = _cut(wf, o, (n,))
     o += n
-    piv_N = wi[0:N]
-    piv_12 = wi[N:N + 12]
-    piv_r = wi[N + 12:N + 12 + r]
-    piv_6 = wi[N + 12 + r:N + 18 + r]
-    posed = wi[N + 18 + r:N + 19 + r]
+    piv_N = _cut(wi, 0, (N,))
+    piv_12 = _cut(wi, N, (12,))
+    piv_r = _cut(wi, N + 12, (r,))
+    piv_6 = _cut(wi, N + 12 + r, (6,))
+    posed = _cut(wi, N + 18 + r, (1,))
     return Work(B33, B3, Bm, J3, M33, V3, Col, NN, RN, RR, TR, TS, SN, A6, VN, f12, q_posed, piv_N, piv_12, piv_r,
                 piv_6, posed), o
