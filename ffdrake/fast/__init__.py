@@ -59,7 +59,8 @@ from ffdrake import dynamics as dy
 from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
                                   work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
-                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
+                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, estimate_into,
+                                evaluate, law_into)
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
 
 
@@ -337,13 +338,10 @@ class FastModel:
         q, qd, R, p, nu = self._measurements(m)
         r = self.r
         out = np.empty(12 + r)
-        h, vn, nub = out[:6], out[6:6 + r], out[6 + r:]
-        z1, z2 = self._z1, self._z2
-        st, sig = evaluate(MODE_ESTIMATE, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, h, vn, z2, z2, z2, z1, z1,
-                           z1, nub, z1)
+        st, sig = estimate_into(*self.kernel_args, q, qd, R, p, nu, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return h, vn, nub
+        return out[:6], out[6:6 + r], out[6 + r:]
 
     def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
         """The baseline (49) (controllers.pd_torque)."""
@@ -351,8 +349,7 @@ class FastModel:
         K, D, _ = self._gains(gains, False)
         tau = np.empty(self.n)
         z1, z2 = self._z1, self._z2
-        st, sig = evaluate(MODE_PD, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, K, D, z2, tau, z1, z1, z1,
-                           z1)
+        st, sig = law_into(MODE_PD, *self.kernel_args, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
         self.check_status(st, sig, q)
         return tau
 
@@ -361,11 +358,10 @@ class FastModel:
         dynamics.evaluate does. tau, f_e, f_n: new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
         K, D, Dn = self._gains(gains, True)
-        n, r, z1 = self.n, self.r, self._z1
+        n, r = self.n, self.r
         out = np.empty(n + 6 + r)
-        tau, f_e, f_n = out[:n], out[n:n + 6], out[n + 6:]
-        st, sig = evaluate(MODE_DECOUPLING, *self.kernel_args, q, qd, z1, self._z2, z1, R, p, nu, _vec(h, 6, "h"),
-                           _vec(v_n, r, "v_n"), K, D, Dn, tau, f_e, f_n, z1, z1)
+        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, _vec(h, 6, "h"), _vec(v_n, r, "v_n"),
+                           K, D, Dn, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return ctl.DecouplingOutput(tau, f_e, f_n, sig)
+        return ctl.DecouplingOutput(out[:n], out[n:n + 6], out[n + 6:], sig)
