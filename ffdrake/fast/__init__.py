@@ -7,7 +7,8 @@ w_b; qdot] with the base body twist in B, the EE twist [v_e; w_e] in E, everythi
 X_TB), agreeing with them to round-off. The kernels are @njit(cache=True) functions with explicit loops over the
 chain (bodies parents first) and over 3x3 entries; n, r and the chain's topology are data, so one compilation
 serves every model. Modules by topic: `rotations`, `linalg`, `kinematics`, `terms` (the dynamics terms), `laws`
-(the estimator and the control laws), `buffers` (the named views) and `entry` (the one entry point, `evaluate`).
+(the estimator and the control laws), `buffers` (the named views) and `entry` (the entry point `evaluate`, and
+`estimate_into`, `law_into` with fewer arguments).
 
 The kinematics are computed in the base frame B (J, J_dot, H, S, Jhat_m, N do not depend on the base pose) and
 only L, L_dot and the EE pose are carried to T by X_TB: L = X H_top with H_top, the first six rows of H, the momentum
@@ -103,10 +104,8 @@ def _vec(x, size: int, name: str) -> np.ndarray:
     """x as a writeable C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels
     do not check bounds, so every input's shape is checked here; a read-only array (a port's value) is copied, since
     numba would compile the entry point once more for it."""
-    if x.__class__ is np.ndarray and x.dtype is _F8 and x.shape == (size,):
-        f = x.flags
-        if f.c_contiguous and f.writeable:
-            return x
+    if x.__class__ is np.ndarray and x.dtype is _F8 and x.shape == (size,) and x.flags.carray:
+        return x  # (flags.carray: C-contiguous, aligned and writeable, as numba types the arrays it was compiled for)
     x = np.array(x, dtype=np.float64, order="C")
     if x.shape != (size,):
         raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
@@ -115,8 +114,7 @@ def _vec(x, size: int, name: str) -> np.ndarray:
 
 def _mat(x, rows: int, cols: int, name: str) -> np.ndarray:
     """x as a writeable C-contiguous float64 rows x cols matrix (no copy when it is one already; as `_vec`)."""
-    if (x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.c_contiguous
-            or not x.flags.writeable):
+    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.carray:
         x = np.array(x, dtype=np.float64, order="C")
         if x.shape != (rows, cols):
             raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")

@@ -4,6 +4,8 @@ A single jitted entry keeps the first compilation short: numba types and lowers 
 one entry per method would compile the shared kernels' call sites once each. Flags passed to the kernels are
 runtime values (`yes`, `no`), not literals, so that each kernel is compiled once; and callers pass `mode` as a
 runtime value too (numba would type a constant as a literal and compile `evaluate` once more for each).
+`estimate_into` and `law_into` are FastModel's way in for the estimator and the laws: they call `evaluate` with
+fewer arguments from Python (numba's dispatch costs ~0.1 us an argument) and reuse its compiled code.
 
 Arguments, each with one meaning; which a mode reads (in) and writes (out):
 
