@@ -65,8 +65,8 @@ WORK_GROUPS = (  # (group, shape of each member, members)
     ("joint_blocks", "6 x n", ("Hb_inv_Hbm", "Jhat", "Jhat_copy")),
     # LU factors of J_b (48) or H_b (12)
     ("A6", "6 x 6", ("A6",)),
-    # v = [nu_b; qdot] and scratch vectors
-    ("vectors", "N", ("v", "u", "a", "d", "y")),
+    # v = [nu_b; qdot] and scratch vectors (u2, a2, d2, y2: laws.cn_times2's second right-hand side)
+    ("vectors", "N", ("v", "u", "a", "d", "y", "u2", "a2", "d2", "y2")),
     # f_bar's scratch
     ("f12", "12", ("f12",)),
     # the q of the poses in the buffers above (kinematics.positions), when `posed`
@@ -90,7 +90,7 @@ G_, G_dot_, G_lu_ = range(3)  # null_inertia
 W_, W_dot_ = range(2)  # split_columns
 T_s_, T_s_copy_ = range(2)  # squares12
 Hb_inv_Hbm_, Jhat_, Jhat_copy_ = range(3)  # joint_blocks
-v_, u_, a_, d_, y_ = range(5)  # vectors
+v_, u_, a_, d_, y_, u2_, a2_, d2_, y2_ = range(9)  # vectors
 R_PF_, R_MC_, I_C_ = range(3)  # Model.frames
 p_PF_, axis_F_, p_MC_, com_C_ = range(4)  # Model.vectors
 
@@ -215,8 +215,8 @@ def work_views(wf, wi, nb, n):
     o += 3 * 6 * n
     A6 = _cut(wf, o, (6, 6))
     o += 36
-    VN = _cut(wf, o, (5, N))
-    o += 5 * N
+    VN = _cut(wf, o, (9, N))
+    o += 9 * N
     f12 = _cut(wf, o, (12,))
     o += 12
     q_posed = _cut(wf, o, (n,))

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from numba import njit
 
-from ffdrake.fast.buffers import H_, Jhat_, LU_, S_, T_N_, T_N_dot_, a_, d_, u_, v_, y_
-from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_v
+from ffdrake.fast.buffers import H_, Jhat_, LU_, S_, T_N_, T_N_dot_, a2_, a_, d2_, d_, u2_, u_, v_, y2_, y_
+from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_tv2, lu_solve_v, lu_solve_v2
 from ffdrake.fast.rotations import quaternion
 from ffdrake.fast.status import OK, SINGULAR_TN
 
@@ -125,10 +125,42 @@ def cn_times(b, u, y):
 
 
 @njit(cache=True)
+def cn_times2(b, u, u2, y, y2):
+    """y <- C_N u and y2 <- C_N u2, each as cn_times (the same operations in the same order: the same results), in
+    one pass over T_N's factors, T_N_dot, H and S; b.a, b.d, b.a2, b.d2 scratch."""
+    LU, piv, TNd, H, S = b.square[LU_], b.piv_N, b.square[T_N_dot_], b.square[H_], b.square[S_]
+    a, d, a2, d2 = b.vectors[a_], b.vectors[d_], b.vectors[a2_], b.vectors[d2_]
+    N = H.shape[0]
+    for i in range(N):
+        a[i] = u[i]
+        a2[i] = u2[i]
+    lu_solve_v2(LU, piv, a, a2)
+    for i in range(N):
+        s = 0.0
+        s2 = 0.0
+        for j in range(N):
+            s += TNd[i, j] * a[j]
+            s2 += TNd[i, j] * a2[j]
+        d[i] = s
+        d2[i] = s2
+    lu_solve_v2(LU, piv, d, d2)
+    for i in range(N):
+        s = 0.0
+        s2 = 0.0
+        for j in range(N):
+            s += S[i, j] * a[j] - H[i, j] * d[j]
+            s2 += S[i, j] * a2[j] - H[i, j] * d2[j]
+        y[i] = s
+        y2[i] = s2
+    lu_solve_tv2(LU, piv, y, y2)
+
+
+@njit(cache=True)
 def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
     """(26), (29), (30) (r > 0) or (15)-(17) (r = 0) after the state terms (entry.evaluate); SINGULAR_TN if T_N
     is singular."""
     T_N, LU, piv_N, u, y, f12 = b.square[T_N_], b.square[LU_], b.piv_N, b.vectors[u_], b.vectors[y_], b.f12
+    u2, y2 = b.vectors[u2_], b.vectors[y2_]
     Jhat = b.joint_blocks[Jhat_]
     TN, LU = T_N, LU
     N = TN.shape[0]
@@ -140,13 +172,20 @@ def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
     if not lu(LU, piv_N):
         return SINGULAR_TN
     fbar(R_TE, p_TE, nu_e, K, D, f_e, f12)
-    # f_e = C_eh h + C_en v_n + f_bar: rows e of C_N [0; h; v_n]
+    # f_e = C_eh h + C_en v_n + f_bar: rows e of C_N [0; h; v_n]; f_n = C_ne nu_e + C_nh h - D_n v_n: rows n of
+    # C_N [nu_e; h; 0] (r > 0; both products in one pass)
     for i in range(6):
         u[i] = 0.0
         u[6 + i] = h[i]
+        u2[i] = nu_e[i]
+        u2[6 + i] = h[i]
     for t in range(r):
         u[12 + t] = v_n[t]
-    cn_times(b, u, y)
+        u2[12 + t] = 0.0
+    if r > 0:
+        cn_times2(b, u, u2, y, y2)
+    else:
+        cn_times(b, u, y)
     for i in range(6):
         f_e[i] += y[i]
     Jh = Jhat
@@ -156,14 +195,8 @@ def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
             s += Jh[i, j] * f_e[i]
         tau[j] = s
     if r > 0:
-        # f_n = C_ne nu_e + C_nh h - D_n v_n: rows n of C_N [nu_e; h; 0]
-        for i in range(6):
-            u[i] = nu_e[i]
         for t in range(r):
-            u[12 + t] = 0.0
-        cn_times(b, u, y)
-        for t in range(r):
-            s = y[12 + t]
+            s = y2[12 + t]
             for l in range(r):
                 s -= D_n[t, l] * v_n[l]
             f_n[t] = s

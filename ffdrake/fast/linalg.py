@@ -108,6 +108,69 @@ def lu_solve_tv(A, piv, b):
 
 
 @njit(cache=True)
+def lu_solve_v2(A, piv, b, c):
+    """b <- A^{-1} b and c <- A^{-1} c, each as lu_solve_v (the same operations in the same order: the same
+    results), in one pass: the two recurrences are independent, so they overlap."""
+    m = A.shape[0]
+    for k in range(m):
+        p = piv[k]
+        if p != k:
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+            t = c[k]
+            c[k] = c[p]
+            c[p] = t
+    for i in range(m):
+        s = b[i]
+        u = c[i]
+        for l in range(i):
+            s -= A[i, l] * b[l]
+            u -= A[i, l] * c[l]
+        b[i] = s
+        c[i] = u
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        u = c[i]
+        for l in range(i + 1, m):
+            s -= A[i, l] * b[l]
+            u -= A[i, l] * c[l]
+        b[i] = s / A[i, i]
+        c[i] = u / A[i, i]
+
+
+@njit(cache=True)
+def lu_solve_tv2(A, piv, b, c):
+    """b <- A^{-T} b and c <- A^{-T} c, each as lu_solve_tv, in one pass (as lu_solve_v2)."""
+    m = A.shape[0]
+    for i in range(m):
+        s = b[i]
+        u = c[i]
+        for l in range(i):
+            s -= A[l, i] * b[l]
+            u -= A[l, i] * c[l]
+        b[i] = s / A[i, i]
+        c[i] = u / A[i, i]
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        u = c[i]
+        for l in range(i + 1, m):
+            s -= A[l, i] * b[l]
+            u -= A[l, i] * c[l]
+        b[i] = s
+        c[i] = u
+    for k in range(m - 1, -1, -1):
+        p = piv[k]
+        if p != k:
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+            t = c[k]
+            c[k] = c[p]
+            c[p] = t
+
+
+@njit(cache=True)
 def sv_extremes(A, W):
     """(smallest, largest) singular value of A (m x n, m <= n) by one-sided Jacobi on its rows (W: m x n scratch,
     may be A itself): rotate pairs of rows until all are mutually orthogonal; the singular values are then the row
