@@ -7,7 +7,8 @@ w_b; qdot] with the base body twist in B, the EE twist [v_e; w_e] in E, everythi
 X_TB), agreeing with them to round-off. The kernels are @njit(cache=True) functions with explicit loops over the
 chain (bodies parents first) and over 3x3 entries; n, r and the chain's topology are data, so one compilation
 serves every model. Modules by topic: `rotations`, `linalg`, `kinematics`, `terms` (the dynamics terms), `laws`
-(the estimator and the control laws), `buffers` (the named views) and `entry` (the one entry point, `evaluate`).
+(the estimator and the control laws), `buffers` (the named views) and `entry` (the entry point `evaluate`, and
+`estimate_into`, `law_into` with fewer arguments).
 
 The kinematics are computed in the base frame B (J, J_dot, H, S, Jhat_m, N do not depend on the base pose) and
 only L, L_dot and the EE pose are carried to T by X_TB: L = X H_top with H_top, the first six rows of H, the momentum
@@ -21,7 +22,9 @@ forms matrices only to apply them, the kernels apply them to vectors instead:
 * decoupling_torque: f_e and f_n need C_N only times [0; h; v_n] and [nu_e; h; 0]; with C_N = T_N^{-T} (S T_N^{-1}
   + H d/dt T_N^{-1}) and d/dt T_N^{-1} = -T_N^{-1} (d/dt T_N) T_N^{-1}, C_N u costs three solves with one LU of
   T_N and three matrix-vector products; T_N^{-1} itself is never formed.
-* pd_torque and sigma_min: J and H at q only; sigma_min by one-sided Jacobi on the 6 rows of Jhat_m.
+* pd_torque and sigma_min: J and H at q only; sigma_min from the smallest eigenvalue of the 6 x 6 Jhat_m Jhat_m^T
+  (Householder tridiagonalization, then Newton on its characteristic polynomial) where sigma_min > ||Jhat_m||_F / 30
+  (relative error <~ n eps cond^2), else by one-sided Jacobi on the 6 rows of Jhat_m (linalg.sigma_min_rows).
 
 `terms` forms everything (for tests and logging), with T_N^{-1} from the LU of T_N (equal to [T^#, Z^T] of
 Appendix A: T_N [T^#, Z^T] = I since T Z^T = 0 and N T^# = 0).
@@ -57,7 +60,8 @@ from ffdrake import dynamics as dy
 from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
                                   work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
-                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, evaluate)
+                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, estimate_into,
+                                evaluate, law_into)
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
 
 
@@ -100,10 +104,8 @@ def _vec(x, size: int, name: str) -> np.ndarray:
     """x as a writeable C-contiguous float64 vector of length `size` (no copy when it is one already). The kernels
     do not check bounds, so every input's shape is checked here; a read-only array (a port's value) is copied, since
     numba would compile the entry point once more for it."""
-    if x.__class__ is np.ndarray and x.dtype is _F8 and x.shape == (size,):
-        f = x.flags
-        if f.c_contiguous and f.writeable:
-            return x
+    if x.__class__ is np.ndarray and x.dtype is _F8 and x.shape == (size,) and x.flags.carray:
+        return x  # (flags.carray: C-contiguous, aligned and writeable, as numba types the arrays it was compiled for)
     x = np.array(x, dtype=np.float64, order="C")
     if x.shape != (size,):
         raise ValueError(f"{name} has shape {x.shape}; expected ({size},).")
@@ -112,8 +114,7 @@ def _vec(x, size: int, name: str) -> np.ndarray:
 
 def _mat(x, rows: int, cols: int, name: str) -> np.ndarray:
     """x as a writeable C-contiguous float64 rows x cols matrix (no copy when it is one already; as `_vec`)."""
-    if (x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.c_contiguous
-            or not x.flags.writeable):
+    if x.__class__ is not np.ndarray or x.dtype is not _F8 or x.shape != (rows, cols) or not x.flags.carray:
         x = np.array(x, dtype=np.float64, order="C")
         if x.shape != (rows, cols):
             raise ValueError(f"{name} has shape {x.shape}; expected ({rows}, {cols}).")
@@ -335,13 +336,10 @@ class FastModel:
         q, qd, R, p, nu = self._measurements(m)
         r = self.r
         out = np.empty(12 + r)
-        h, vn, nub = out[:6], out[6:6 + r], out[6 + r:]
-        z1, z2 = self._z1, self._z2
-        st, sig = evaluate(MODE_ESTIMATE, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, h, vn, z2, z2, z2, z1, z1,
-                           z1, nub, z1)
+        st, sig = estimate_into(*self.kernel_args, q, qd, R, p, nu, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return h, vn, nub
+        return out[:6], out[6:6 + r], out[6 + r:]
 
     def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
         """The baseline (49) (controllers.pd_torque)."""
@@ -349,8 +347,7 @@ class FastModel:
         K, D, _ = self._gains(gains, False)
         tau = np.empty(self.n)
         z1, z2 = self._z1, self._z2
-        st, sig = evaluate(MODE_PD, *self.kernel_args, q, qd, z1, z2, z1, R, p, nu, z1, z1, K, D, z2, tau, z1, z1, z1,
-                           z1)
+        st, sig = law_into(MODE_PD, *self.kernel_args, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
         self.check_status(st, sig, q)
         return tau
 
@@ -359,11 +356,10 @@ class FastModel:
         dynamics.evaluate does. tau, f_e, f_n: new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
         K, D, Dn = self._gains(gains, True)
-        n, r, z1 = self.n, self.r, self._z1
+        n, r = self.n, self.r
         out = np.empty(n + 6 + r)
-        tau, f_e, f_n = out[:n], out[n:n + 6], out[n + 6:]
-        st, sig = evaluate(MODE_DECOUPLING, *self.kernel_args, q, qd, z1, self._z2, z1, R, p, nu, _vec(h, 6, "h"),
-                           _vec(v_n, r, "v_n"), K, D, Dn, tau, f_e, f_n, z1, z1)
+        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, _vec(h, 6, "h"), _vec(v_n, r, "v_n"),
+                           K, D, Dn, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return ctl.DecouplingOutput(tau, f_e, f_n, sig)
+        return ctl.DecouplingOutput(out[:n], out[n:n + 6], out[n + 6:], sig)

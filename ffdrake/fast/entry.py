@@ -4,6 +4,8 @@ A single jitted entry keeps the first compilation short: numba types and lowers 
 one entry per method would compile the shared kernels' call sites once each. Flags passed to the kernels are
 runtime values (`yes`, `no`), not literals, so that each kernel is compiled once; and callers pass `mode` as a
 runtime value too (numba would type a constant as a literal and compile `evaluate` once more for each).
+`estimate_into` and `law_into` are FastModel's way in for the estimator and the laws: they call `evaluate` with
+fewer arguments from Python (numba's dispatch costs ~0.1 us an argument) and reuse its compiled code.
 
 Arguments, each with one meaning; which a mode reads (in) and writes (out):
 
@@ -32,11 +34,11 @@ from numba import njit
 
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
-                                  T_N_inv_dot_, Z_, p0_, p_E_, v_, v_E_, w_E_)
-from ffdrake.fast.buffers import model_views, work_views
+                                  T_N_inv_dot_, Z_, a_, d_, p0_, p_E_, v_, v_E_, w_E_)
+from ffdrake.fast.buffers import _cut, model_views, work_views
 from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
-from ffdrake.fast.linalg import sv_extremes
+from ffdrake.fast.linalg import sigma_min_rows
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
 from ffdrake.fast.terms import (composites, generalized_jacobian, mass_and_coriolis, momentum_rows, nullspace,
                                 transformed_dynamics)
@@ -61,6 +63,12 @@ def _copy_terms(b, out):
             for j in range(M.shape[1]):
                 out[o] = M[i, j]
                 o += 1
+
+
+@njit(cache=True)
+def _sigma_min(b):
+    """sigma_min(Jhat_m) (linalg.sigma_min_rows; b.Jhat_copy, b.a, b.d scratch)."""
+    return sigma_min_rows(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_], b.vectors[a_], b.vectors[d_])
 
 
 @njit(cache=True)
@@ -162,7 +170,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     if mode != MODE_ESTIMATE and not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
     if mode == MODE_SIGMA:
-        return OK, sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+        return OK, _sigma_min(b)
     if mode == MODE_PD:
         pd_law(b, R_TE, p_TE, nu_e, K, D, tau)
         return OK, 0.0
@@ -183,7 +191,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         return OK, 0.0
     if mode == MODE_TRUTH:
         momentum_rows(b, vb, no)
-        sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+        sig = _sigma_min(b)
         if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
             st = nullspace(m, b, no, no)
             if st != OK:
@@ -196,7 +204,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         _ee_pose_in_target(b, R_TE, p_TE)
         return OK, sig
     momentum_rows(b, vb, yes)
-    sig = sv_extremes(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_])[0]
+    sig = _sigma_min(b)
     if not sig > SIGMA_FLOOR:
         return SINGULAR_JHAT, sig
     if r > 0:
@@ -209,3 +217,28 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             _copy_terms(b, terms)
         return st, sig
     return decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n), sig
+
+
+@njit(cache=True)
+def estimate_into(mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, out):
+    """evaluate's MODE_ESTIMATE with fewer arguments (numba's dispatch costs ~0.1 us an argument): (h, v_n, nu_b)
+    into out = [h; v_n; nu_b] (12 + r). Returns evaluate's (status, sigma_min)."""
+    r = mi[2]
+    z1 = out[0:0]
+    z2 = _cut(out, 0, (0, 0))
+    mode = MODE_ESTIMATE + 0 * r  # a runtime value, not the literal (see the module docstring)
+    return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, z2, z1, R_TE, p_TE, nu_e, out[0:6], out[6:6 + r], z2, z2, z2,
+                    z1, z1, z1, out[6 + r:12 + r], z1)
+
+
+@njit(cache=True)
+def law_into(mode, mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, out):
+    """evaluate's MODE_PD (h, v_n, D_n unused) and MODE_DECOUPLING with fewer arguments (as estimate_into): tau
+    into out (PD: n), or [tau; f_e; f_n] (DECOUPLING: n + 6 + r). Returns evaluate's (status, sigma_min)."""
+    n, r = mi[1], mi[2]
+    z1 = out[0:0]
+    if mode == MODE_PD:
+        return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, _cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, z1, z1, K, D,
+                        _cut(out, 0, (0, 0)), out[0:n], z1, z1, z1, z1)
+    return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, _cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, h, v_n, K, D, D_n,
+                    out[0:n], out[n:n + 6], out[n + 6:n + 6 + r], z1, z1)
