@@ -53,7 +53,7 @@ JOBS = {
                                   "thrusters_thrusts.png", "thrusters_error_norm.png", "thrusters_sigma_min.png",
                                   "tumbling_errors.png", "tumbling_sigma_min.png", "headline.png"], False),
     "campaign": (["montecarlo", "--workers", "2", "--quiet"], ["summary.json", "envelope.png"], False),
-    "bench": (["bench"], ["bench.json"], True),
+    "bench": (["bench", "--peer", "pinocchio"], ["bench.json"], True),
     "singularity": (["singularity", "--scenario", "paper_sec7"], ["summary.json", "sigma_min_slice.png",
                                                                  "sigma_min_time.png", "leave_Q_sweep.png"], False),
     "tumbling": (["singularity", "--scenario", "tumbling_target", "--simulate-rates", "--best-momentum"],

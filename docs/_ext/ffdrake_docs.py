@@ -432,6 +432,14 @@ def bench_markdown(bench: dict) -> str:
             out.append(f"| `{key}` | {_fmt(bench[key])} | |")
     for n, us in bench.get("scaling_us", {}).items():
         out.append(f"| one evaluation, generated chain of {n} joints [us] | {_fmt(us)} | |")
+    peer = bench.get("peer")
+    if peer:
+        for key, u in peer["us"].items():
+            out.append(f"| {peer['name']} peer: `{key}` [us] ({_fmt(peer['over_fast'].get(key))} x the compiled) | "
+                       f"{_fmt(u['median'])} | {_fmt(u['min'])} - {_fmt(u['max'])} |")
+        cd = peer["coriolis_difference"]
+        out.append(f"| {peer['name']} peer with its own C: relative difference of C from S, of the torque | "
+                   f"{_fmt(cd['C_rel'])}, {_fmt(cd['tau_rel'])} | |")
     return "\n".join(out) + "\n"
 
 
