@@ -29,6 +29,14 @@ def test_every_committed_result_has_its_files_and_provenance():
             assert (folder / name).stat().st_size < 512_000, f"{folder.name}/{name}: only small files belong here"
 
 
+def test_every_committed_result_renders_its_table():
+    """Each committed result's page section is its table (what the docs build includes), not a note or an error."""
+    for name in fd.RESULT_TABLES:
+        if (RESULTS / name / "meta.json").is_file():
+            text = fd.results_markdown(name)
+            assert "No committed results" not in text and "|" in text, name
+
+
 @pytest.mark.slow
 def test_committed_reproduce_summary_is_what_the_code_produces():
     """The first 2 s of the committed `decoupling` and `pd` runs, simulated again: the EE errors at 1 s and 2 s.

@@ -640,9 +640,10 @@ def capture_campaign_markdown(summary: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def ci_markdown(ci: dict) -> str:
-    """The suite's timing (scripts/docs_results.py ci): `.ci/run` as a whole, its pytest part, the fast layer, and
-    the slowest tests pytest listed."""
+def ci_markdown(record: dict) -> str:
+    """The suite's timing (ci.json of scripts/docs_results.py ci: {"ci": ...}): `.ci/run` as a whole, its pytest
+    part, the fast layer, and the slowest tests pytest listed."""
+    ci = record["ci"]
     out = ["| | |", "| --- | --- |",
            f"| `.ci/run` on a fresh clone (setup, every test, the docs) [s] | {_fmt(ci['ci_run_s'])} |",
            f"| of which pytest, {ci['passed']} passed, {ci['skipped']} skipped [s] | {_fmt(ci['pytest_s'])} |",

@@ -107,6 +107,17 @@ def lu_solve_tv(A, piv, b):
             b[p] = t
 
 
+@njit(cache=True, inline="always")
+def _swap2(b, c, k, p):
+    """Swap entries k and p of b, and of c."""
+    t = b[k]
+    b[k] = b[p]
+    b[p] = t
+    t = c[k]
+    c[k] = c[p]
+    c[p] = t
+
+
 @njit(cache=True)
 def lu_solve_v2(A, piv, b, c):
     """b <- A^{-1} b and c <- A^{-1} c, each as lu_solve_v (the same operations in the same order: the same
@@ -115,12 +126,7 @@ def lu_solve_v2(A, piv, b, c):
     for k in range(m):
         p = piv[k]
         if p != k:
-            t = b[k]
-            b[k] = b[p]
-            b[p] = t
-            t = c[k]
-            c[k] = c[p]
-            c[p] = t
+            _swap2(b, c, k, p)
     for i in range(m):
         s = b[i]
         u = c[i]
@@ -162,12 +168,7 @@ def lu_solve_tv2(A, piv, b, c):
     for k in range(m - 1, -1, -1):
         p = piv[k]
         if p != k:
-            t = b[k]
-            b[k] = b[p]
-            b[p] = t
-            t = c[k]
-            c[k] = c[p]
-            c[p] = t
+            _swap2(b, c, k, p)
 
 
 @njit(cache=True)
