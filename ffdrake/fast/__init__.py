@@ -60,8 +60,8 @@ from ffdrake import dynamics as dy
 from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
                                   work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
-                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT, estimate_into,
-                                evaluate, law_into)
+                                MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT,
+                                estimate_into, evaluate, law_into)
 from ffdrake.fast.status import OK, SINGULAR_JHAT, SINGULAR_MATRIX, SINGULAR_TS
 
 

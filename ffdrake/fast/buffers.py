@@ -141,7 +141,7 @@ def _address(typingctx, a, offset):
 
 
 @njit(cache=True, inline="always")
-def _cut(a, offset, shape):
+def cut(a, offset, shape):
     """The C-contiguous view of shape `shape` of the contiguous 1-D a from a[offset]: an array without a reference
     count of its own (numba.carray: it does not keep `a` alive; the caller holds `a` for as long as it is used),
     so that neither cutting it (no reshape) nor passing it to the kernels (no reference counting) costs more
@@ -151,32 +151,32 @@ def _cut(a, offset, shape):
 
 @njit(cache=True, inline="always")
 def model_views(mi, mf) -> Model:
-    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS), cut by `_cut` (mi and mf are the
+    """The packed model (mi, mf) as named views (see MODEL_INTS, MODEL_FLOATS), cut by `cut` (mi and mf are the
     caller's arguments, alive while the views are used). Arrays of one shape are cut from one block (indexing for
     its members)."""
     nb, n, r, ee = mi[0], mi[1], mi[2], mi[3]
     N = 6 + n
     o = 4
-    parent = _cut(mi, o, (nb,))
+    parent = cut(mi, o, (nb,))
     o += nb
-    joint = _cut(mi, o, (nb,))
+    joint = cut(mi, o, (nb,))
     o += nb
-    ncol = _cut(mi, o, (nb,))
+    ncol = cut(mi, o, (nb,))
     o += nb
-    cols = _cut(mi, o, (nb, N))
+    cols = cut(mi, o, (nb, N))
     o += nb * N
-    split = _cut(mi, o, (N,))
+    split = cut(mi, o, (N,))
     o += N
-    body_of = _cut(mi, o, (N,))
-    R3 = _cut(mf, 0, (3, nb, 3, 3))
+    body_of = cut(mi, o, (N,))
+    R3 = cut(mf, 0, (3, nb, 3, 3))
     f = nb * 27
-    v3 = _cut(mf, f, (4, nb, 3))
+    v3 = cut(mf, f, (4, nb, 3))
     f += nb * 12
-    mass = _cut(mf, f, (nb,))
+    mass = cut(mf, f, (nb,))
     f += nb
-    R_CE = _cut(mf, f, (3, 3))
+    R_CE = cut(mf, f, (3, 3))
     f += 9
-    p_CE = _cut(mf, f, (3,))
+    p_CE = cut(mf, f, (3,))
     return Model(nb, n, r, N, ee, parent, joint, ncol, cols, split, body_of, R3, v3, mass, R_CE, p_CE)
 
 
@@ -187,44 +187,44 @@ def work_views(wf, wi, nb, n):
     N = 6 + n
     r = N - 12
     o = 0
-    B33 = _cut(wf, o, (4, nb, 3, 3))
+    B33 = cut(wf, o, (4, nb, 3, 3))
     o += 4 * nb * 9
-    B3 = _cut(wf, o, (8, nb, 3))
+    B3 = cut(wf, o, (8, nb, 3))
     o += 8 * nb * 3
-    Bm = _cut(wf, o, (nb,))
+    Bm = cut(wf, o, (nb,))
     o += nb
-    J3 = _cut(wf, o, (4, n, 3))
+    J3 = cut(wf, o, (4, n, 3))
     o += 4 * n * 3
-    M33 = _cut(wf, o, (4, 3, 3))
+    M33 = cut(wf, o, (4, 3, 3))
     o += 36
-    V3 = _cut(wf, o, (4, 3))
+    V3 = cut(wf, o, (4, 3))
     o += 12
-    Col = _cut(wf, o, (2, 6, N))
+    Col = cut(wf, o, (2, 6, N))
     o += 2 * 6 * N
-    NN = _cut(wf, o, (12, N, N))
+    NN = cut(wf, o, (12, N, N))
     o += 12 * N * N
-    RN = _cut(wf, o, (6, r, N))
+    RN = cut(wf, o, (6, r, N))
     o += 6 * r * N
-    RR = _cut(wf, o, (3, r, r))
+    RR = cut(wf, o, (3, r, r))
     o += 3 * r * r
-    TR = _cut(wf, o, (2, 12, r))
+    TR = cut(wf, o, (2, 12, r))
     o += 2 * 12 * r
-    TS = _cut(wf, o, (2, 12, 12))
+    TS = cut(wf, o, (2, 12, 12))
     o += 2 * 144
-    SN = _cut(wf, o, (3, 6, n))
+    SN = cut(wf, o, (3, 6, n))
     o += 3 * 6 * n
-    A6 = _cut(wf, o, (6, 6))
+    A6 = cut(wf, o, (6, 6))
     o += 36
-    VN = _cut(wf, o, (9, N))
+    VN = cut(wf, o, (9, N))
     o += 9 * N
-    f12 = _cut(wf, o, (12,))
+    f12 = cut(wf, o, (12,))
     o += 12
-    q_posed = _cut(wf, o, (n,))
+    q_posed = cut(wf, o, (n,))
     o += n
-    piv_N = _cut(wi, 0, (N,))
-    piv_12 = _cut(wi, N, (12,))
-    piv_r = _cut(wi, N + 12, (r,))
-    piv_6 = _cut(wi, N + 12 + r, (6,))
-    posed = _cut(wi, N + 18 + r, (1,))
+    piv_N = cut(wi, 0, (N,))
+    piv_12 = cut(wi, N, (12,))
+    piv_r = cut(wi, N + 12, (r,))
+    piv_6 = cut(wi, N + 12 + r, (6,))
+    posed = cut(wi, N + 18 + r, (1,))
     return Work(B33, B3, Bm, J3, M33, V3, Col, NN, RN, RR, TR, TS, SN, A6, VN, f12, q_posed, piv_N, piv_12, piv_r,
                 piv_6, posed), o

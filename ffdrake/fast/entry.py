@@ -35,7 +35,7 @@ from numba import njit
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, Z_, a_, d_, p0_, p_E_, v_, v_E_, w_E_)
-from ffdrake.fast.buffers import _cut, model_views, work_views
+from ffdrake.fast.buffers import cut, model_views, work_views
 from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
 from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
 from ffdrake.fast.linalg import sigma_min_rows
@@ -225,7 +225,7 @@ def estimate_into(mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, out):
     into out = [h; v_n; nu_b] (12 + r). Returns evaluate's (status, sigma_min)."""
     r = mi[2]
     z1 = out[0:0]
-    z2 = _cut(out, 0, (0, 0))
+    z2 = cut(out, 0, (0, 0))
     mode = MODE_ESTIMATE + 0 * r  # a runtime value, not the literal (see the module docstring)
     return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, z2, z1, R_TE, p_TE, nu_e, out[0:6], out[6:6 + r], z2, z2, z2,
                     z1, z1, z1, out[6 + r:12 + r], z1)
@@ -238,7 +238,7 @@ def law_into(mode, mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n,
     n, r = mi[1], mi[2]
     z1 = out[0:0]
     if mode == MODE_PD:
-        return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, _cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, z1, z1, K, D,
-                        _cut(out, 0, (0, 0)), out[0:n], z1, z1, z1, z1)
-    return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, _cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, h, v_n, K, D, D_n,
+        return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, z1, z1, K, D,
+                        cut(out, 0, (0, 0)), out[0:n], z1, z1, z1, z1)
+    return evaluate(mode, mi, mf, wf, wi, q, qdot, z1, cut(out, 0, (0, 0)), z1, R_TE, p_TE, nu_e, h, v_n, K, D, D_n,
                     out[0:n], out[n:n + 6], out[n + 6:n + 6 + r], z1, z1)
