@@ -1,10 +1,13 @@
 """Dense linear algebra on small matrices for the kernels: LU with partial pivoting (as LAPACK getrf/getrs), its
-solves, one-sided Jacobi for the extreme singular values, and square matrix products."""
+solves, one-sided Jacobi for the extreme singular values, the smallest singular value from the Gram matrix where
+it is well conditioned, and square matrix products."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+GRAM_COND_MAX = 30.0  # sigma_min_rows uses the Gram matrix where sigma_min > ||A||_F / GRAM_COND_MAX
 
 
 @njit(cache=True)
@@ -233,9 +236,6 @@ def matmul(A, B, C):
                 C[i, j] += a * B[l, j]
 
 
-
-
-GRAM_COND_MAX = 30.0  # sigma_min_rows uses the Gram matrix where sigma_min > ||A||_F / GRAM_COND_MAX
 
 
 @njit(cache=True)
