@@ -421,16 +421,16 @@ def breakdown_markdown(bench: dict) -> str:
 # The figures the bench is held to.
 
 # (figure, what it is, bound, kind): each figure of `goal_figures`, at most `bound`; kind "required" or "target".
+_PAPER_GOAL = "the paper's scenario at 2 kHz over the plant alone (wall s per simulated s)"
+_EVAL_GOAL = "one evaluation of the estimator and the decoupling law [us]"
 GOALS = (
-    ("paper_over_plant", "the paper's scenario at 2 kHz over the plant alone (wall s per simulated s)", 2.0,
-     "required"),
-    ("eval_us", "one evaluation of the estimator and the decoupling law [us]", 20.0, "required"),
-    ("paper_over_plant", "the paper's scenario at 2 kHz over the plant alone (wall s per simulated s)", 1.5,
-     "target"),
+    ("paper_over_plant", _PAPER_GOAL, 2.0, "required"),
+    ("eval_us", _EVAL_GOAL, 20.0, "required"),
+    ("paper_over_plant", _PAPER_GOAL, 1.5, "target"),
     ("observer_over_plant", f"{OBSERVER_SCENARIO}: one tick over its plant alone's (breakdown)", 2.5, "target"),
     ("tumbling_over_plant", "tumbling_target: one tick over its plant alone's (breakdown)", 2.5, "target"),
     ("capture_over_plant", "capture_tumbling: one tick over its plant alone's (breakdown)", 2.5, "target"),
-    ("eval_us", "one evaluation of the estimator and the decoupling law [us]", 15.0, "target"),
+    ("eval_us", _EVAL_GOAL, 15.0, "target"),
     ("campaign_20_s", f"a {CAMPAIGN_MEMBERS}-member campaign of {CAMPAIGN_DURATION_S:g} s on all cores [s]", 30.0,
      "target"),
 )
