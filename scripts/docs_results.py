@@ -12,7 +12,7 @@ each with meta.json: the command, the date, the machine, the load, the versions 
     python scripts/docs_results.py observer           # ffdrake observer: the camera30hz report (~3 min)
     python scripts/docs_results.py composed           # ffdrake run tumbling_target_camera30hz (~3 min)
     python scripts/docs_results.py capture            # ffdrake run capture_tumbling (~3 min)
-    python scripts/docs_results.py capture_campaign   # ffdrake montecarlo --capture, 2 members, 15 s (~25 min)
+    python scripts/docs_results.py capture_campaign   # ffdrake montecarlo --capture, 20 members, 30 s (~1.5 h on 2 cores)
     python scripts/docs_results.py observer_sweep     # ffdrake observer --sweep, 20 models, 8 s (~1.5 h on 2 cores)
     python scripts/docs_results.py ci                 # .ci/run on a fresh clone of HEAD, then its fast layer (~10 min)
     python scripts/docs_results.py all
@@ -75,9 +75,9 @@ JOBS = {
     "capture": (["run", "capture_tumbling", "--no-html"],
                 ["summary.json", "capture_ee_error.png", "capture_relative_twist.png", "capture_grasp_load.png",
                  "capture_momentum.png", "capture_thrust_sigma.png", "capture_filter.png"], False),
-    # the capture campaign reduced to 2 members per case and 15 s (the full one, 20 members of 30 s, is 14 times
-    # the work, 21 runs of twice the length per case against 3: ffdrake montecarlo --capture --out DIR)
-    "capture_campaign": (["montecarlo", "--capture", "--n", "2", "--duration", "15", "--workers", "2", "--quiet"],
+    # the full capture campaign: 20 members of 30 s per case (~1.5 h on 2 cores), run apart (resumable with
+    # --resume) and imported with --from; CI runs a version of 2 members (tests/test_capture_campaign.py)
+    "capture_campaign": (["montecarlo", "--capture", "--workers", "2", "--quiet"],
                          ["capture_summary.json", "capture_cases.csv", "capture_envelope.png"], False),
     # the reduced sweep (1 uncertain model, 8 s, noise x1); the full one: ffdrake observer --sweep --out DIR
     "observer_sweep": (["observer", "--sweep", "--workers", "2", "--quiet", "--n", "20", "--duration", "8"],
