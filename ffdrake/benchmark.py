@@ -389,9 +389,15 @@ def breakdown_rows(b: dict) -> list[list[str]]:
 
 
 def breakdown_untimed(b: dict) -> str:
-    """The line under a breakdown table: the C++ systems whose cost is in the rest."""
+    """The line under a breakdown table: the C++ systems whose cost is in the rest, and what one Python system and
+    one Selector cost per tick beside the plant (crossing_us, where the breakdown has it)."""
     listed = ", ".join(f"{k} x{v}" for k, v in b["untimed"].items()) or "none"
-    return f"C++ systems in the rest: {listed}"
+    c = b.get("crossing_us")
+    blocks = "" if c is None else (
+        f"; beside the plant alone, a Python system that only copies its input costs {quantity(c['python'], 'us')}"
+        f" per tick and a Selector {quantity(c['selector'], 'us')} (chains of {c['blocks']['python']} and "
+        f"{c['blocks']['selector']})")
+    return f"C++ systems in the rest: {listed}{blocks}"
 
 
 def breakdown_title(name: str, b: dict) -> str:

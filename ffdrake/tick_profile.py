@@ -20,6 +20,9 @@ Method, all in one process, the runs alternating (`repeats` of each, medians):
 - rest: total less the parts (Drake's stepping and event dispatch, its caching, the C++ systems nothing times,
   the Python crossings): parts + rest = total by construction. A part below zero (noise) or a rest below zero
   (parts over the total) is flagged.
+- crossing_us (beside the parts, to read the rest by): one Python system's and one Selector's cost per tick, from
+  the plant alone driven through chains of CHAINS' blocks (`_copy_chain`: a Python system that only copies its
+  input to its output, or a Selector), less the same with no block, per block.
 - logging_us (beside the parts, overlapping them): the real run less the same run logging one sample
   (publish_period_s = the scenario's duration): the loggers and the calcs only they read (e.g. the truth monitor).
 
@@ -50,6 +53,9 @@ from ffdrake.scenario import Scenario, Setup, build_diagram, with_changes
 from ffdrake.scenario.start import model_options
 
 MONITOR = "stop monitor"
+# The chains of `_copy_chain` (kind, blocks) whose cost less that of no block, per block, is one block's cost per
+# tick beside the plant (`crossing_us` of a breakdown).
+CHAINS = (("python", 4), ("selector", 8))
 _VALUE_PRODUCER = ValueProducer  # Drake's, which `instrumented` wraps in ffdrake's modules
 WARM_UP_S = 0.02  # s (simulated): the run before the timed ones
 # LeafSystem's declarations that take a Python callback: method name -> (position, keyword) of the callback.
@@ -254,17 +260,57 @@ def untimed_systems(diagram: Diagram) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
-def _plant_alone(st: Setup, *, holds=(), loggers=()) -> Callable[[float], float]:
+class CopyBlock(LeafSystem):
+    """The least a Python system of a tick does: evaluate its vector input `u` and write it to its output `y`."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self._u = self.DeclareVectorInputPort("u", size)
+        self.DeclareVectorOutputPort("y", size, self._calc_y, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc_y(self, context, output):
+        output.get_mutable_value()[:] = self._u.Eval(context)
+
+
+def _copy_chain(b: DiagramBuilder, ffp, period: float, chain: tuple[str, int]):
+    """The torque source of a `chain` = (kind, k) run: the robot's plant state held at `period`, through k blocks
+    of `kind` ("python": CopyBlock; "selector": a Selector copying all entries) in series, then a Selector of its
+    first entries and a zero Gain. Each block is evaluated once per tick, as a tick's systems are."""
+    from pydrake.systems.primitives import Gain
+
+    from ffdrake.systems.common import selector
+    kind, k = chain
+    size = ffp.plant.get_state_output_port(ffp.instance).size()
+    n = ffp.plant.get_actuation_input_port().size()
+    hold = b.AddSystem(ZeroOrderHold(period, size))
+    b.Connect(ffp.plant.get_state_output_port(ffp.instance), hold.get_input_port())
+    port = hold.get_output_port()
+    for _ in range(k):
+        block = b.AddSystem(CopyBlock(size) if kind == "python" else
+                            selector([("u", size)], [("y", [(0, j) for j in range(size)])]))
+        b.Connect(port, block.get_input_port(0))
+        port = block.get_output_port(0)
+    first = b.AddSystem(selector([("u", size)], [("y", [(0, j) for j in range(n)])]))
+    b.Connect(port, first.get_input_port(0))
+    zero = b.AddSystem(Gain(0.0, n))
+    b.Connect(first.get_output_port(0), zero.get_input_port())
+    return zero.get_output_port()
+
+
+def _plant_alone(st: Setup, *, holds=(), loggers=(), chain: tuple[str, int] | None = None
+                 ) -> Callable[[float], float]:
     """run(duration_s) -> wall time [s] of AdvanceTo of the setup's plant alone (robot and target at st's initial
     state, zero torque, the scenario's integrator), with ZeroOrderHolds of the (period, size) `holds` and
-    VectorLogSinks of the (period, size) `loggers`, each fed by a constant source."""
+    VectorLogSinks of the (period, size) `loggers`, each fed by a constant source; with `chain`, the zero torque
+    comes through `_copy_chain` at the control period instead of a constant source."""
     from pydrake.systems.analysis import Simulator
     s = st.scenario
     b = DiagramBuilder()
     ffp = add_free_floating_plant(b, s.model, ee_frame=s.ee_frame, target=s.target.model or None,
                                   options=model_options(s))
-    torque = b.AddSystem(ConstantVectorSource(np.zeros(ffp.plant.get_actuation_input_port().size())))
-    b.Connect(torque.get_output_port(), ffp.plant.get_actuation_input_port())
+    torque = (b.AddSystem(ConstantVectorSource(np.zeros(ffp.plant.get_actuation_input_port().size())))
+              .get_output_port() if chain is None else _copy_chain(b, ffp, 1.0 / s.control_rate_hz, chain))
+    b.Connect(torque, ffp.plant.get_actuation_input_port())
     for period, size in holds:
         hold = b.AddSystem(ZeroOrderHold(period, size))
         b.Connect(b.AddSystem(ConstantVectorSource(np.zeros(size))).get_output_port(), hold.get_input_port())
@@ -310,7 +356,9 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
     tick = [(1.0 / s.control_rate_hz, 1)]  # a hold of one entry: the discrete update of every tick
     plant_runs = {"plant": _plant_alone(plain), "holds": _plant_alone(plain, holds=holds) if holds else None,
                   "ticked": _plant_alone(plain, holds=tick) if logs else None,
-                  "loggers": _plant_alone(plain, holds=tick, loggers=logs) if logs else None}
+                  "loggers": _plant_alone(plain, holds=tick, loggers=logs) if logs else None,
+                  "chain_0": _plant_alone(plain, chain=("python", 0)),
+                  **{f"chain_{kind}": _plant_alone(plain, chain=(kind, k)) for kind, k in CHAINS}}
     inside, outside = harness_cost()
     us: dict = {}  # key -> us per tick of each repeat
     calls: dict = {}  # timer key -> calls per tick of each repeat
@@ -353,7 +401,9 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
                   "calls_per_tick": rate.get(MONITOR, 0.0)})
     for row in parts:
         row["flagged"] = bool(row["us"] < 0)
+    crossing = {kind: (med[f"chain_{kind}"] - med["chain_0"]) / k for kind, k in CHAINS}
     return account(parts, med["total"], control_rate_hz=s.control_rate_hz, simulated_s=duration_s,
+                   crossing_us={**crossing, "blocks": dict(CHAINS)},
                    repeats=repeats, instrumented_total_us=med["instrumented"], harness_us=med["harness"],
                    harness_per_call_us=(inside + outside) * 1e6, logging_us=med["total"] - med["unlogged"],
                    publish_period_s=s.publish_period_s, untimed=untimed_systems(timed.diagram))

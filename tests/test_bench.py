@@ -7,14 +7,16 @@ import time
 
 import numpy as np
 import pytest
-from pydrake.systems.framework import Diagram, LeafSystem
-from pydrake.systems.primitives import Selector
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, Selector
 
 from ffdrake import benchmark, tick_profile
 from ffdrake.cli import main
 from ffdrake.errors import UsageError
+from ffdrake.plant import add_free_floating_plant
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
-from ffdrake.simulation import simulate
+from ffdrake.simulation import set_integrator, simulate
 
 
 def _has_python_leaf(system) -> bool:
@@ -119,8 +121,45 @@ def test_breakdown_bookkeeping_on_a_short_run():
     assert 1.0 <= rows["controller"]["calls_per_tick"] <= 1.0 + 1 / 20
     assert rows["holds"]["kind"] == "ZeroOrderHold x1" and rows["loggers"]["kind"] == "VectorLogSink x5"
     assert b["untimed"] == {"Selector": sum(1 for system in tick_profile.leaves(diagram, Selector))}
+    assert set(b["crossing_us"]) == {"python", "selector", "blocks"} and b["crossing_us"]["blocks"]["python"] > 0
+    assert all(math.isfinite(b["crossing_us"][kind]) for kind in ("python", "selector"))
     with pytest.raises(ValueError, match="no control ticks"):
         tick_profile.breakdown(with_changes(s, control_rate_hz=0.0), duration_s=0.01, repeats=1)
+
+
+def _plant_state_after(s, duration_s: float, chain=None) -> np.ndarray:
+    """The paper's robot alone from its initial state after duration_s, at zero torque from a constant source or
+    through tick_profile's copy chain."""
+    b = DiagramBuilder()
+    ffp = add_free_floating_plant(b, s.model, ee_frame=s.ee_frame)
+    n = ffp.plant.get_actuation_input_port().size()
+    torque = (b.AddSystem(ConstantVectorSource(np.zeros(n))).get_output_port() if chain is None else
+              tick_profile._copy_chain(b, ffp, 1.0 / s.control_rate_hz, chain))
+    b.Connect(torque, ffp.plant.get_actuation_input_port())
+    sim = Simulator(b.Build())
+    context = ffp.plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    ffp.set_robot_state(context, build_diagram(s).x0)
+    set_integrator(sim, s)
+    sim.AdvanceTo(duration_s)
+    return ffp.plant.GetPositionsAndVelocities(context)
+
+
+def test_the_copy_chain_drives_the_plant_at_zero_torque_and_each_block_runs_once_a_tick(monkeypatch):
+    # crossing_us times blocks that a tick evaluates once each (as a tick's systems) and that change nothing: the
+    # plant moves as at a constant zero torque (to rounding: the held run's steps end at the ticks' times, the
+    # other's at sums of steps), and each CopyBlock copies once per tick (the 20 ticks from 0 to 9.5 ms)
+    s = load_scenario("paper_sec7")
+    calls = []
+    copy = tick_profile.CopyBlock._calc_y
+
+    def counted(self, context, output):
+        calls.append(context.get_time())
+        copy(self, context, output)
+
+    monkeypatch.setattr(tick_profile.CopyBlock, "_calc_y", counted)
+    chained = _plant_state_after(s, 0.01, chain=("python", 2))
+    np.testing.assert_allclose(chained, _plant_state_after(s, 0.01), rtol=0, atol=1e-13)
+    assert len(calls) == 2 * 20 and len(set(calls)) == 20
 
 
 def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
