@@ -71,9 +71,14 @@ WORK_GROUPS = (  # (group, shape of each member, members)
     ("f12", "12", ("f12",)),
     # the q of the poses in the buffers above (kinematics.positions), when `posed`
     ("q_posed", "n", ("q_posed",)),
+    # the memo's key (memo.py): the measurements q, qdot and R_TE (row by row), p_TE, nu_e that the estimator's
+    # terms in the buffers above are at, when `memo`
+    ("memo_joints", "n", ("q_memo", "qdot_memo")),
+    ("memo_ee", "18", ("ee_memo",)),
 )
-# LU pivots; posed[0] = 1 once the poses at q_posed are in the buffers
-WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"), ("posed", "1"))
+# LU pivots; posed[0] = 1 once the poses at q_posed are in the buffers; memo[0] = 1 while the estimator's terms at
+# the memo's key are in them (memo.py)
+WORK_INTS = (("piv_N", "N"), ("piv_12", "12"), ("piv_r", "r"), ("piv_6", "6"), ("posed", "1"), ("memo", "1"))
 WORK_FLOATS = tuple((name, shape) for _, shape, members in WORK_GROUPS for name in members)  # member by member
 Work = namedtuple("Work", tuple(group for group, _, _ in WORK_GROUPS) + tuple(name for name, _ in WORK_INTS))
 
@@ -91,6 +96,7 @@ W_, W_dot_ = range(2)  # split_columns
 T_s_, T_s_copy_ = range(2)  # squares12
 Hb_inv_Hbm_, Jhat_, Jhat_copy_ = range(3)  # joint_blocks
 v_, u_, a_, d_, y_, u2_, a2_, d2_, y2_ = range(9)  # vectors
+q_memo_, qdot_memo_ = range(2)  # memo_joints
 R_PF_, R_MC_, I_C_ = range(3)  # Model.frames
 p_PF_, axis_F_, p_MC_, com_C_ = range(4)  # Model.vectors
 
@@ -221,10 +227,15 @@ def work_views(wf, wi, nb, n):
     o += 12
     q_posed = cut(wf, o, (n,))
     o += n
+    memo_joints = cut(wf, o, (2, n))
+    o += 2 * n
+    memo_ee = cut(wf, o, (18,))
+    o += 18
     piv_N = cut(wi, 0, (N,))
     piv_12 = cut(wi, N, (12,))
     piv_r = cut(wi, N + 12, (r,))
     piv_6 = cut(wi, N + 12 + r, (6,))
     posed = cut(wi, N + 18 + r, (1,))
-    return Work(B33, B3, Bm, J3, M33, V3, Col, NN, RN, RR, TR, TS, SN, A6, VN, f12, q_posed, piv_N, piv_12, piv_r,
-                piv_6, posed), o
+    memo = cut(wi, N + 19 + r, (1,))
+    return Work(B33, B3, Bm, J3, M33, V3, Col, NN, RN, RR, TR, TS, SN, A6, VN, f12, q_posed, memo_joints, memo_ee,
+                piv_N, piv_12, piv_r, piv_6, posed, memo), o

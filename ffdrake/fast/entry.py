@@ -36,12 +36,15 @@ from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, Z_, a_, d_, p0_, p_E_, v_, v_E_, w_E_)
 from ffdrake.fast.buffers import cut, model_views, work_views
-from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
-from ffdrake.fast.laws import base_twist, decoupling_law, momentum, pd_law
+from ffdrake.fast.kinematics import (column_rates, columns, ee_jacobian, joint_columns, positions_at,
+                                     velocities)
+from ffdrake.fast.laws import base_twist, decoupling_law, pd_law
 from ffdrake.fast.linalg import sigma_min_rows
+from ffdrake.fast.memo import forget, recall, remember
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_JB, SINGULAR_JHAT
-from ffdrake.fast.terms import (composites, generalized_jacobian, mass_and_coriolis, momentum_rows, nullspace,
-                                transformed_dynamics)
+from ffdrake.fast.terms import (composites, coriolis_matrix, generalized_jacobian, mass_and_coriolis, mass_matrix,
+                                momentum_rows, nullspace, nullspace_checks, nullspace_rows, subtree_inertias,
+                                subtree_rates, transformed_dynamics)
 
 (MODE_EE_POSE, MODE_EE_STATE, MODE_SIGMA, MODE_PD, MODE_ESTIMATE, MODE_TERMS, MODE_MEASURED_TERMS, MODE_DECOUPLING,
  MODE_TRUTH, MODE_JOINT_TERMS) = range(10)
@@ -91,6 +94,58 @@ def _ee_pose_in_target(b, R_TE, p_TE):
 
 
 @njit(cache=True)
+def _measured(m, b, q, qdot, R_TE, p_TE, nu_e, yes, no):
+    """The terms the estimator and the measured modes share, at the measurements: the poses at q, X_TB = X_TE
+    X_BE(q)^{-1} (in b.R0, b.p0), the columns, J (3), the base twist (48) and v = [nu_b; qdot] (b.v), the
+    subtrees' inertias, H (1), L (7), and (r > 0) Z and N (23) from T = [J; L] (terms.nullspace_rows). Returns
+    SINGULAR_JB (then nothing after (48) is computed), nullspace_rows' status (SINGULAR_TS, SINGULAR_G: the rest
+    is in b) or OK."""
+    n, r = m.n, m.r
+    R0, p0, vb, RE, pE = b.rotations[R0_], b.points[p0_], b.vectors[v_], b.rotations[R_E_], b.points[p_E_]
+    positions_at(m, b, q)
+    for i in range(3):
+        for j in range(3):
+            R0[i, j] = R_TE[i, 0] * RE[j, 0] + R_TE[i, 1] * RE[j, 1] + R_TE[i, 2] * RE[j, 2]  # R_TE R_BE^T
+    for i in range(3):
+        p0[i] = p_TE[i] - (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
+    columns(m, b)
+    ee_jacobian(m, b, yes, no)
+    if not base_twist(b, qdot, nu_e, vb[0:6]):
+        return SINGULAR_JB
+    for j in range(n):
+        vb[6 + j] = qdot[j]
+    subtree_inertias(m, b)
+    mass_matrix(m, b)
+    momentum_rows(b, vb, yes, no)
+    if r > 0:
+        return nullspace_rows(m, b)
+    return OK
+
+
+@njit(cache=True)
+def _law_terms(m, b, st, yes, no):
+    """After `_measured` (its status st, not SINGULAR_JB): the rest of the state terms of the measured modes, with
+    the checks of dynamics.evaluate in its order: the velocities, the columns' rates, J_dot, the subtrees' rates,
+    S, Jhat_m (12) (SINGULAR_HB), L_dot, sigma_min(Jhat_m) (SINGULAR_JHAT at or below SIGMA_FLOOR), and (r > 0)
+    the cond_2(T_s) check (SINGULAR_TS), st, and N_dot (terms.nullspace_checks). Returns (status, sigma_min)."""
+    vb = b.vectors[v_]
+    velocities(m, b, vb)
+    column_rates(m, b)
+    ee_jacobian(m, b, no, yes)
+    subtree_rates(m, b)
+    coriolis_matrix(m, b)
+    if not generalized_jacobian(b):
+        return SINGULAR_HB, 0.0
+    momentum_rows(b, vb, no, yes)
+    sig = _sigma_min(b)
+    if not sig > SIGMA_FLOOR:
+        return SINGULAR_JHAT, sig
+    if m.r > 0:
+        st = nullspace_checks(m, b, st, yes, yes)
+    return st, sig
+
+
+@njit(cache=True)
 def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n,
              nu_b, terms):
     """Every FastModel method and system kernel, by `mode` (see the module docstring)."""
@@ -100,11 +155,38 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
     yes = mode >= 0  # True and False as runtime values (see the module docstring)
     no = mode < 0
     TN = b.square[T_N_]
-    state = mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH
-    measured = mode == MODE_DECOUPLING or mode == MODE_MEASURED_TERMS
-    # The kinematics in B (the base at the identity; only L, L_dot and the EE pose in T depend on X_TB), X_TB in
-    # (R0, p0): given (the state modes), from X_TE and q (the measured modes), or the identity.
     R0, p0, vb, RE, pE = b.rotations[R0_], b.points[p0_], b.vectors[v_], b.rotations[R_E_], b.points[p_E_]
+    # The measured modes: the estimator's terms (`_measured`), left by the estimator for the next call (the memo);
+    # a law or the measured terms at the same measurements start from them.
+    consumer = mode == MODE_DECOUPLING or mode == MODE_MEASURED_TERMS
+    recalled = consumer and recall(b, q, qdot, R_TE, p_TE, nu_e)
+    forget(b)
+    if mode == MODE_ESTIMATE or consumer:
+        st = OK if recalled else _measured(m, b, q, qdot, R_TE, p_TE, nu_e, yes, no)
+        if st == SINGULAR_JB:
+            return st, 0.0
+        if mode == MODE_ESTIMATE:  # (46), (47): h = L v, v_n = N v
+            if st != OK:
+                return st, 0.0
+            for i in range(6):
+                h[i] = _times_v(TN, 6 + i, vb)
+                nu_b[i] = vb[i]
+            for t in range(r):
+                v_n[t] = _times_v(TN, 12 + t, vb)
+            remember(b, q, qdot, R_TE, p_TE, nu_e)
+            return OK, 0.0
+        st, sig = _law_terms(m, b, st, yes, no)
+        if st != OK:
+            return st, sig
+        if mode == MODE_MEASURED_TERMS:
+            st = transformed_dynamics(b)
+            if st == OK:
+                _copy_terms(b, terms)
+            return st, sig
+        return decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n), sig
+    # The other modes: the kinematics in B (the base at the identity; only L, L_dot and the EE pose in T depend on
+    # X_TB), X_TB in (R0, p0): given (the state modes) or the identity.
+    state = mode == MODE_EE_STATE or mode == MODE_TERMS or mode == MODE_TRUTH
     positions_at(m, b, q)
     if mode == MODE_EE_POSE:
         for i in range(3):
@@ -116,21 +198,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         for j in range(3):
             R0[i, j] = R_TB[i, j] if state else (1.0 if i == j else 0.0)
         p0[i] = p_TB[i] if state else 0.0
-    if measured:
-        # X_TB = X_TE X_BE(q)^{-1}
-        for i in range(3):
-            for j in range(3):
-                R0[i, j] = R_TE[i, 0] * RE[j, 0] + R_TE[i, 1] * RE[j, 1] + R_TE[i, 2] * RE[j, 2]  # R_TE R_BE^T
-        for i in range(3):
-            p0[i] = p_TE[i] - (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
-        # (48) from J (q only), and the state v = [nu_b; qdot]
-        joint_columns(m, b, no)
-        ee_jacobian(m, b, yes, no)
-        if not base_twist(b, qdot, nu_e, vb[0:6]):
-            return SINGULAR_JB, 0.0
-        for j in range(n):
-            vb[6 + j] = qdot[j]
-    elif state:
+    if state:
         for j in range(6 + n):
             vb[j] = v[j]
     if mode == MODE_EE_STATE:
@@ -140,12 +208,12 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             nu_e[i] = RE[0, i] * b.points[v_E_][0] + RE[1, i] * b.points[v_E_][1] + RE[2, i] * b.points[v_E_][2]
             nu_e[3 + i] = RE[0, i] * b.points[w_E_][0] + RE[1, i] * b.points[w_E_][1] + RE[2, i] * b.points[w_E_][2]
         return OK, 0.0
-    # Velocities (the modes with rates) and the Jacobians; H (and S); Jhat_m (all but the estimator).
-    rates = mode == MODE_TERMS or measured
+    # Velocities (TERMS) and the Jacobians; H (and S); Jhat_m (all but JOINT_TERMS).
+    rates = mode == MODE_TERMS
     if rates:
         velocities(m, b, vb)
     joint_columns(m, b, rates)
-    ee_jacobian(m, b, not measured, rates)  # the measured modes have J already
+    ee_jacobian(m, b, yes, rates)
     composites(m, b, rates)
     mass_and_coriolis(m, b, rates)
     if mode == MODE_JOINT_TERMS:
@@ -167,30 +235,15 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
                 R_TE[i, j] = RE[i, j]
             p_TE[i] = pE[i]
         return OK, 0.0
-    if mode != MODE_ESTIMATE and not generalized_jacobian(b):
+    if not generalized_jacobian(b):
         return SINGULAR_HB, 0.0
     if mode == MODE_SIGMA:
         return OK, _sigma_min(b)
     if mode == MODE_PD:
         pd_law(b, R_TE, p_TE, nu_e, K, D, tau)
         return OK, 0.0
-    if mode == MODE_ESTIMATE:
-        if not base_twist(b, qdot, nu_e, nu_b):
-            return SINGULAR_JB, 0.0
-        for i in range(6):
-            vb[i] = nu_b[i]
-        for j in range(n):
-            vb[6 + j] = qdot[j]
-        momentum(b, R_TE, p_TE, h)
-        if r > 0:  # (47): v_n = N v, Z from T' = [J; H_top]
-            st = nullspace(m, b, no, no)
-            if st != OK:
-                return st, 0.0
-            for t in range(r):
-                v_n[t] = _times_v(TN, 12 + t, vb)
-        return OK, 0.0
     if mode == MODE_TRUTH:
-        momentum_rows(b, vb, no)
+        momentum_rows(b, vb, yes, no)
         sig = _sigma_min(b)
         if r > 0:  # N from T = [J; L] (dynamics.nullspace_basis, nullspace_matrix)
             st = nullspace(m, b, no, no)
@@ -203,7 +256,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
             v_n[t] = _times_v(TN, 12 + t, vb)
         _ee_pose_in_target(b, R_TE, p_TE)
         return OK, sig
-    momentum_rows(b, vb, yes)
+    momentum_rows(b, vb, yes, yes)  # TERMS
     sig = _sigma_min(b)
     if not sig > SIGMA_FLOOR:
         return SINGULAR_JHAT, sig
@@ -211,12 +264,10 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
         st = nullspace(m, b, yes, yes)
         if st != OK:
             return st, sig
-    if mode == MODE_TERMS or mode == MODE_MEASURED_TERMS:
-        st = transformed_dynamics(b)
-        if st == OK:
-            _copy_terms(b, terms)
-        return st, sig
-    return decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n), sig
+    st = transformed_dynamics(b)
+    if st == OK:
+        _copy_terms(b, terms)
+    return st, sig
 
 
 @njit(cache=True)

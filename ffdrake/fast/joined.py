@@ -34,6 +34,7 @@ from numba import njit
 
 from ffdrake.fast.buffers import H_, LU_, M3a_, R_E_, S_, T_N_, a_, d_, model_views, p_E_, u_, v_, work_views
 from ffdrake.fast.kinematics import ee_jacobian, joint_columns, positions_at, velocities
+from ffdrake.fast.memo import forget
 from ffdrake.fast.linalg import lu, lu_solve_v
 from ffdrake.fast.rotations import rotation_from_quaternion
 from ffdrake.fast.status import OK, SINGULAR_HB, SINGULAR_TN
@@ -265,6 +266,7 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, pose, twist, w1, w2, w3, prm, y):
     them once more)."""
     m = model_views(mi, mf)
     b, _ = work_views(wf, wi, m.nb, m.n)
+    forget(b)  # these kernels write the buffers (fast.memo)
     n = m.n
     yes = mode >= 0
     no = mode < 0
@@ -307,6 +309,7 @@ def base_wrench(mi, mf, wf, wi, q, thrust, F_E, y):
     FastModel.ee_pose_in_base); y = thrust when F_E is zero. mi, mf, wf, wi: FastModel.kernel_args."""
     m = model_views(mi, mf)
     b, _ = work_views(wf, wi, m.nb, m.n)
+    forget(b)  # these kernels write the buffers (fast.memo)
     for i in range(6):
         y[i] = thrust[i]
     if F_E[0] == 0.0 and F_E[1] == 0.0 and F_E[2] == 0.0 and F_E[3] == 0.0 and F_E[4] == 0.0 and F_E[5] == 0.0:

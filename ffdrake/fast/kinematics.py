@@ -153,33 +153,17 @@ def velocities(m, b, v):
 
 
 @njit(cache=True)
-def joint_columns(m, b, with_dot):
-    """The spatial velocities s (6 x N, [w; v_Bo] in B) of the columns of v into b.s, and their rates into b.s_dot
-    (with_dot; after `velocities`): see the module docstring."""
-    n, s, sd, w, v_o = m.n, b.columns[s_], b.columns[s_dot_], b.body_vectors[w_], b.body_vectors[v_o_]
+def columns(m, b):
+    """The spatial velocities s (6 x N, [w; v_Bo] in B) of the columns of v into b.s (after `positions`): see the
+    module docstring."""
+    n, s = m.n, b.columns[s_]
     axis, origin = b.joint_vectors[axis_], b.joint_vectors[origin_]
-    axis_dot, origin_dot = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_]
-    w0, w1, w2 = w[0, 0], w[0, 1], w[0, 2]
-    u0, u1, u2 = v_o[0, 0], v_o[0, 1], v_o[0, 2]
     for c in range(6):
         for i in range(6):
             s[i, c] = 0.0
-            sd[i, c] = 0.0
-    for i in range(3):  # v_b along e_i: [0; e_i], rate [0; w_b x e_i]; w_b about e_i: [e_i; 0], rate [w_b x e_i;
-        # v_b x e_i] (the rate of Bo x e_i)
+    for i in range(3):  # v_b along e_i: [0; e_i]; w_b about e_i: [e_i; 0]
         s[3 + i, i] = 1.0
         s[i, 3 + i] = 1.0
-    if with_dot:
-        # w_b x e_0 = (0, w2, -w1), x e_1 = (-w2, 0, w0), x e_2 = (w1, -w0, 0)
-        sd[4, 0], sd[5, 0] = w2, -w1
-        sd[3, 1], sd[5, 1] = -w2, w0
-        sd[3, 2], sd[4, 2] = w1, -w0
-        sd[1, 3], sd[2, 3] = w2, -w1
-        sd[0, 4], sd[2, 4] = -w2, w0
-        sd[0, 5], sd[1, 5] = w1, -w0
-        sd[4, 3], sd[5, 3] = u2, -u1
-        sd[3, 4], sd[5, 4] = -u2, u0
-        sd[3, 5], sd[4, 5] = u1, -u0
     for j in range(n):
         c = 6 + j
         a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
@@ -188,13 +172,49 @@ def joint_columns(m, b, with_dot):
         s[3, c] = o1 * a2 - o2 * a1
         s[4, c] = o2 * a0 - o0 * a2
         s[5, c] = o0 * a1 - o1 * a0
-        if with_dot:
-            b0, b1, b2 = axis_dot[j, 0], axis_dot[j, 1], axis_dot[j, 2]
-            e0, e1, e2 = origin_dot[j, 0], origin_dot[j, 1], origin_dot[j, 2]
-            sd[0, c], sd[1, c], sd[2, c] = b0, b1, b2
-            sd[3, c] = (e1 * a2 - e2 * a1) + (o1 * b2 - o2 * b1)
-            sd[4, c] = (e2 * a0 - e0 * a2) + (o2 * b0 - o0 * b2)
-            sd[5, c] = (e0 * a1 - e1 * a0) + (o0 * b1 - o1 * b0)
+
+
+@njit(cache=True)
+def column_rates(m, b):
+    """The rates s_dot of the columns' spatial velocities into b.s_dot (after `velocities`): the base's, of e_i's
+    rate w_b x e_i ([0; w_b x e_i] for v_b, [w_b x e_i; v_b x e_i] for w_b, the rate of Bo x e_i), and each
+    joint's (see the module docstring)."""
+    n, sd, w, v_o = m.n, b.columns[s_dot_], b.body_vectors[w_], b.body_vectors[v_o_]
+    axis, origin = b.joint_vectors[axis_], b.joint_vectors[origin_]
+    axis_dot, origin_dot = b.joint_vectors[axis_dot_], b.joint_vectors[origin_dot_]
+    w0, w1, w2 = w[0, 0], w[0, 1], w[0, 2]
+    u0, u1, u2 = v_o[0, 0], v_o[0, 1], v_o[0, 2]
+    for c in range(6):
+        for i in range(6):
+            sd[i, c] = 0.0
+    # w_b x e_0 = (0, w2, -w1), x e_1 = (-w2, 0, w0), x e_2 = (w1, -w0, 0)
+    sd[4, 0], sd[5, 0] = w2, -w1
+    sd[3, 1], sd[5, 1] = -w2, w0
+    sd[3, 2], sd[4, 2] = w1, -w0
+    sd[1, 3], sd[2, 3] = w2, -w1
+    sd[0, 4], sd[2, 4] = -w2, w0
+    sd[0, 5], sd[1, 5] = w1, -w0
+    sd[4, 3], sd[5, 3] = u2, -u1
+    sd[3, 4], sd[5, 4] = -u2, u0
+    sd[3, 5], sd[4, 5] = u1, -u0
+    for j in range(n):
+        c = 6 + j
+        a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+        o0, o1, o2 = origin[j, 0], origin[j, 1], origin[j, 2]
+        b0, b1, b2 = axis_dot[j, 0], axis_dot[j, 1], axis_dot[j, 2]
+        e0, e1, e2 = origin_dot[j, 0], origin_dot[j, 1], origin_dot[j, 2]
+        sd[0, c], sd[1, c], sd[2, c] = b0, b1, b2
+        sd[3, c] = (e1 * a2 - e2 * a1) + (o1 * b2 - o2 * b1)
+        sd[4, c] = (e2 * a0 - e0 * a2) + (o2 * b0 - o0 * b2)
+        sd[5, c] = (e0 * a1 - e1 * a0) + (o0 * b1 - o1 * b0)
+
+
+@njit(cache=True)
+def joint_columns(m, b, with_dot):
+    """`columns`, and `column_rates` with with_dot."""
+    columns(m, b)
+    if with_dot:
+        column_rates(m, b)
 
 
 @njit(cache=True)

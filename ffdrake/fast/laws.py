@@ -1,11 +1,11 @@
-"""The estimator and the control laws as kernels: the base twist (48), the momentum (46), the baseline (49) and the
+"""The estimator's base twist and the control laws as kernels: the base twist (48), the baseline (49) and the
 momentum decoupling control (26), (29), (30) / (15)-(17), after the terms they need (on the named buffers `b`)."""
 
 from __future__ import annotations
 
 from numba import njit
 
-from ffdrake.fast.buffers import H_, Jhat_, LU_, S_, T_N_, T_N_dot_, a2_, a_, d2_, d_, u2_, u_, v_, y2_, y_
+from ffdrake.fast.buffers import H_, Jhat_, LU_, S_, T_N_, T_N_dot_, a2_, a_, d2_, d_, u2_, u_, y2_, y_
 from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_tv2, lu_solve_v, lu_solve_v2
 from ffdrake.fast.rotations import quaternion
 from ffdrake.fast.status import OK, SINGULAR_TN
@@ -29,33 +29,6 @@ def base_twist(b, qdot, nu_e, nu_b):
         return False
     lu_solve_v(A6, piv_6, nu_b)
     return True
-
-
-@njit(cache=True)
-def momentum(b, R_TE, p_TE, h):
-    """(46) with L of (7), after `base_twist` (J_b's factors in b.A6) and with v = [nu_b; qdot] in b.v:
-    h = A^{-T} J_b^{-T} (H_top v); then T' = [J; H_top] into rows 0:12 of b.T_N for Z (the same null space as
-    T = [J; L], since T = diag(I, A^{-T} J_b^{-T}) T')."""
-    T_N, H, v, u, A6, piv_6 = b.square[T_N_], b.square[H_], b.vectors[v_], b.vectors[u_], b.A6, b.piv_6
-    TN, H, v = T_N, H, v
-    N = H.shape[0]
-    lam = u
-    for i in range(6):
-        s = 0.0
-        for j in range(N):
-            s += H[i, j] * v[j]
-        lam[i] = s
-    lu_solve_tv(A6, piv_6, lam)
-    for i in range(3):
-        h[i] = R_TE[i, 0] * lam[0] + R_TE[i, 1] * lam[1] + R_TE[i, 2] * lam[2]
-    for i in range(3):
-        lam[i] = R_TE[i, 0] * lam[3] + R_TE[i, 1] * lam[4] + R_TE[i, 2] * lam[5]
-    h[3] = p_TE[1] * h[2] - p_TE[2] * h[1] + lam[0]
-    h[4] = p_TE[2] * h[0] - p_TE[0] * h[2] + lam[1]
-    h[5] = p_TE[0] * h[1] - p_TE[1] * h[0] + lam[2]
-    for i in range(6):
-        for j in range(N):
-            TN[6 + i, j] = H[i, j]
 
 
 @njit(cache=True)

@@ -34,6 +34,7 @@ from ffdrake.fast.buffers import H_, Jhat_, LU_, T_N_, model_views, work_views
 from ffdrake.fast.entry import evaluate
 from ffdrake.fast.laws import cn_times
 from ffdrake.fast.linalg import lu, lu_solve_tv, lu_solve_v
+from ffdrake.fast.memo import forget
 from ffdrake.fast.rotations import quaternion, rotation_from_quaternion
 from ffdrake.fast.status import OK
 
@@ -352,9 +353,11 @@ def _write_pose(R, p, y, ip, iR):
 
 @njit(cache=True, inline="always")
 def _robot_work(mi, mf, wf, wi):
-    """The FastModel's work arrays as named views (fast.buffers.work_views)."""
+    """The FastModel's work arrays as named views (fast.buffers.work_views), the memo cleared (fast.memo: the
+    caller writes them)."""
     m = model_views(mi, mf)
     b, _ = work_views(wf, wi, m.nb, m.n)
+    forget(b)
     return b
 
 
