@@ -23,6 +23,8 @@ Arguments, each with one meaning; which a mode reads (in) and writes (out):
 
 (JOINT_TERMS: what depends on q alone, at the identity base pose: J (3), the first six rows of H (2) and N (23)
 from T' = [J; H_top], whose null space is that of T = [J; L]; the momentum-aware observer's terms.)
+(ESTIMATE, MEASURED_TERMS and DECOUPLING start from the same terms, `_measured`; ESTIMATE leaves them for the next
+call, and MEASURED_TERMS or DECOUPLING at the same measurements starts from them: fast.memo.)
 (q, qdot: n; v = [v_b; w_b; qdot] with the base body twist in B; X_TB, X_TE: the base and EE poses in T; nu_e =
 [v_e; w_e] in E; h (6) about To in T; v_n (r); gains K, D (6 x 6), D_n (r x r); the unused arguments are empty
 arrays.) Returns (status, sigma_min): sigma_min for SIGMA, TERMS, MEASURED_TERMS, DECOUPLING and TRUTH, else 0.
@@ -68,7 +70,7 @@ def _copy_terms(b, out):
                 o += 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sigma_min(b):
     """sigma_min(Jhat_m) (linalg.sigma_min_rows; b.Jhat_copy, b.a, b.d scratch)."""
     return sigma_min_rows(b.joint_blocks[Jhat_], b.joint_blocks[Jhat_copy_], b.vectors[a_], b.vectors[d_])
@@ -93,7 +95,7 @@ def _ee_pose_in_target(b, R_TE, p_TE):
         p_TE[i] = p0[i] + (R0[i, 0] * pE[0] + R0[i, 1] * pE[1] + R0[i, 2] * pE[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _measured(m, b, q, qdot, R_TE, p_TE, nu_e, yes, no):
     """The terms the estimator and the measured modes share, at the measurements: the poses at q, X_TB = X_TE
     X_BE(q)^{-1} (in b.R0, b.p0), the columns, J (3), the base twist (48) and v = [nu_b; qdot] (b.v), the
@@ -122,7 +124,7 @@ def _measured(m, b, q, qdot, R_TE, p_TE, nu_e, yes, no):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _law_terms(m, b, st, yes, no):
     """After `_measured` (its status st, not SINGULAR_JB): the rest of the state terms of the measured modes, with
     the checks of dynamics.evaluate in its order: the velocities, the columns' rates, J_dot, the subtrees' rates,

@@ -89,7 +89,7 @@ def _posed_at(b, q):
     return same
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def positions_at(m, b, q):
     """`positions` at q, skipped when b holds the poses at q already (an earlier call's, for the kernels sharing b)."""
     if not _posed_at(b, q):

@@ -11,7 +11,7 @@ from ffdrake.fast.rotations import quaternion
 from ffdrake.fast.status import OK, SINGULAR_TN
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def base_twist(b, qdot, nu_e, nu_b):
     """(48): nu_b = J_b^{-1} (nu_e - J_m qdot) with J = rows 0:6 of b.T_N (it depends on q alone); J_b's LU factors
     stay in b.A6, b.piv_6 (controllers.base_twist). False if J_b is singular."""
@@ -128,7 +128,7 @@ def cn_times2(b, u, u2, y, y2):
     lu_solve_tv2(LU, piv, y, y2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def decoupling_law(b, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, tau, f_e, f_n):
     """(26), (29), (30) (r > 0) or (15)-(17) (r = 0) after the state terms (entry.evaluate); SINGULAR_TN if T_N
     is singular."""

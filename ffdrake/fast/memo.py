@@ -23,7 +23,7 @@ def _same(x, y):
     return x == y and np.copysign(1.0, x) == np.copysign(1.0, y)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def remember(b, q, qdot, R_TE, p_TE, nu_e):
     """Record the measurements as the memo's key and set the memo (the estimator's terms at them are in b)."""
     qk, qdk, ek = b.memo_joints[q_memo_], b.memo_joints[qdot_memo_], b.memo_ee
@@ -39,7 +39,7 @@ def remember(b, q, qdot, R_TE, p_TE, nu_e):
     b.memo[0] = 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def recall(b, q, qdot, R_TE, p_TE, nu_e):
     """True if the memo is set and its key is these measurements bit for bit (b holds the estimator's terms at
     them). The caller clears the memo."""
@@ -61,7 +61,7 @@ def recall(b, q, qdot, R_TE, p_TE, nu_e):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def forget(b):
     """Clear the memo (before a kernel writes the buffers other than through entry.evaluate)."""
     b.memo[0] = 0

@@ -178,8 +178,9 @@ def mass_and_coriolis(m, b, with_S):
 def momentum_rows(b, v, with_L, with_dot):
     """L of (7) (dynamics.momentum_matrix_direct) into rows 6:12 of b.T_N (with_L) and L_dot
     (dynamics.momentum_matrix_dot) into rows 6:12 of b.T_N_dot (with_dot), in T, from H's first six rows (after
-    mass_matrix, and coriolis_matrix for L_dot; v: the base twist in its first six entries): the momentum in B about Bo is H_top v, so L = X H_top with X [l; a] = [R l; R a + p x R l]
-    (X_TB = (R, p) in b.R0, b.p0), and L_dot = X (H_top_dot + [w_b x l; w_b x a + v_b x l]) columnwise, with
+    mass_matrix, and coriolis_matrix for L_dot; v: the base twist in its first six entries): the momentum in B
+    about Bo is H_top v, so L = X H_top with X [l; a] = [R l; R a + p x R l] (X_TB = (R, p) in b.R0, b.p0), and
+    L_dot = X (H_top_dot + [w_b x l; w_b x a + v_b x l]) columnwise, with
     H_top_dot = rows 0:6 of H_dot = S + S^T."""
     R, p, H, S, TN, TNd = b.rotations[R0_], b.points[p0_], b.square[H_], b.square[S_], b.square[T_N_], \
         b.square[T_N_dot_]
@@ -272,7 +273,7 @@ def nullspace_rows(m, b):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cond_exceeded(m, b):
     """The check of dynamics.evaluate after `nullspace_rows` (T_s's factors in b.T_s): True if
     cond_2(T_s) > COND_LIMIT, decided on the bound
@@ -318,7 +319,7 @@ def cond_exceeded(m, b):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nullspace_rates(m, b):
     """Z_dot from T_dot = rows 0:12 of b.T_N_dot and N_dot (dynamics.nullspace_matrix_dot) into rows 12: of
     b.T_N_dot, after `nullspace_rows` (status OK) and with S (H_dot = S + S^T)."""
