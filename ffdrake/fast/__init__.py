@@ -17,8 +17,9 @@ subtree's spatial inertia and Coriolis term (the composite-rigid-body recursion,
 dynamics.coriolis_matrix: terms.composites), the null-space terms O(r N^2), T_N's LU O(N^3). Where the reference
 forms matrices only to apply them, the kernels apply them to vectors instead:
 
-* estimate: h = A^{-T} J_b^{-T} (H_top v) (no L), and Z from [J; H_top], whose null space with the normalisation of
-  footnote 3 equals that of T = [J; L] = diag(I, A^{-T} J_b^{-T}) [J; H_top]: Z and N depend on q alone.
+* estimate: h = L v and v_n = N v with Z and N from T = [J; L], the terms the decoupling law and the measured terms
+  start from (X_TB, J, (48), H, L, Z, N: entry._measured); they stay in the work arrays for the next call
+  (fast.memo).
 * decoupling_torque: f_e and f_n need C_N only times [0; h; v_n] and [nu_e; h; 0]; with C_N = T_N^{-T} (S T_N^{-1}
   + H d/dt T_N^{-1}) and d/dt T_N^{-1} = -T_N^{-1} (d/dt T_N) T_N^{-1}, C_N u costs three solves with one LU of
   T_N and three matrix-vector products; T_N^{-1} itself is never formed.
@@ -42,10 +43,12 @@ file only (a SHA-256 since numba 0.68), while an entry's cached machine code hol
 from other modules; so `clear_stale_caches` (at import) keeps one digest of all the kernel modules and, when it
 changes, deletes their cache files: an edit of one kernel module recompiles them all instead of leaving stale
 copies in the entries' caches.
-Every call is self-contained: it writes its results into new arrays, and the one thing a later call reads from the
-shared work arrays is what it would compute itself: the poses at q (kinematics.positions_at, kept with the q they are
-at and used again only at the same q, bit for bit: the estimator's for the law at the same measurements). It holds
-the GIL throughout (no nogil), so one FastModel may serve several systems.
+Every call is self-contained: it writes its results into new arrays, and what a later call reads from the shared
+work arrays is what it would compute itself, bit for bit: the poses at q (kinematics.positions_at, kept with the q
+they are at and used again only at the same q) and the estimator's terms (fast.memo: kept with the measurements they
+are at, used by the next call only, if it is `decoupling_torque` or `measured_terms` at the same measurements). It
+holds the GIL throughout (no nogil), so one FastModel may serve several systems (the Drake systems share one for the
+estimator and the law: systems.estimator.MomentumEstimator's `workspace`).
 """
 
 from __future__ import annotations
@@ -188,6 +191,8 @@ class FastModel:
         z1, z2 = np.zeros(0), np.zeros((0, 0))
         self._z1, self._z2 = z1, z2
         self._last = [None] * 8  # the arrays of the last call (_measurements, _gains)
+        self._estimated = [None, None]  # h, v_n of the last estimate (kept alive: their identities are not reused)
+        self._law_size = n + 6 + r
         self._terms_at, o = [], 0  # (name, first entry, last entry + 1, shape) of TERMS_OUT in `terms`' buffer
         for name, shape in TERMS_OUT:
             dims = _shape(shape, nb, n)
@@ -332,14 +337,18 @@ class FastModel:
         return last[5], last[6], last[7]
 
     def estimate(self, m: ctl.Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate); new arrays (views into one new buffer)."""
+        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate); new arrays (views into one new buffer). The terms it
+        shares with the decoupling law stay in the work buffers for a `decoupling_torque` or `measured_terms` at
+        the same measurements (fast.memo)."""
         q, qd, R, p, nu = self._measurements(m)
         r = self.r
         out = np.empty(12 + r)
         st, sig = estimate_into(*self.kernel_args, q, qd, R, p, nu, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return out[:6], out[6:6 + r], out[6 + r:]
+        est = self._estimated
+        est[0], est[1] = out[:6], out[6:6 + r]
+        return est[0], est[1], out[6 + r:]
 
     def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
         """The baseline (49) (controllers.pd_torque)."""
@@ -356,10 +365,12 @@ class FastModel:
         dynamics.evaluate does. tau, f_e, f_n: new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
         K, D, Dn = self._gains(gains, True)
-        n, r = self.n, self.r
-        out = np.empty(n + 6 + r)
-        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, _vec(h, 6, "h"), _vec(v_n, r, "v_n"),
-                           K, D, Dn, out)
+        est = self._estimated
+        if h is not est[0] or v_n is not est[1]:  # (the estimator's own outputs need no check)
+            h, v_n = _vec(h, 6, "h"), _vec(v_n, self.r, "v_n")
+        n = self.n
+        out = np.empty(self._law_size)
+        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, h, v_n, K, D, Dn, out)
         if st != OK:
             raise self.error(st, sig, q)
         return ctl.DecouplingOutput(out[:n], out[n:n + 6], out[n + 6:], sig)
