@@ -43,6 +43,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, InputPort, Output
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, ZeroOrderHold
 
 from ffdrake.errors import ScenarioError
+from ffdrake.fast import FastModel
 from ffdrake.layouts import GRASP_MOTION, GRIPPER_STATUS
 from ffdrake.momentum_management import MomentumGains
 from ffdrake.plant import FreeFloatingPlant, paper_state_to_vector
@@ -94,7 +95,8 @@ def grasp_load_exceeded(status: np.ndarray, max_force_N: float, max_torque_Nm: f
 class Wiring:
     """What the stages share while a Diagram is built: the builder, the scenario, its plant and start, whether the
     plant state is held at the control rate (`hold_state`), the named ports provided so far, the input ports a
-    later stage must connect, and the loggers."""
+    later stage must connect, the loggers, and the estimator's workspace (the FastModel of the controller model
+    that the MomentumEstimator runs on, given to the momentum law of the same model: ffdrake.fast.memo)."""
 
     builder: DiagramBuilder
     s: Scenario
@@ -105,6 +107,7 @@ class Wiring:
     open_inputs: dict[str, list[InputPort]] = field(default_factory=dict)
     loggers: dict = field(default_factory=dict)
     stop_checks: list[StopCheck] = field(default_factory=list)
+    estimator_workspace: FastModel | None = None
 
     def port(self, name: str) -> OutputPort:
         return self.ports[name]
@@ -257,6 +260,7 @@ def _estimated(w: Wiring):
             w.connect(name, estimator)
     else:
         estimator = w.add("estimator", MomentumEstimator(start.controller_model))
+        w.estimator_workspace = estimator.workspace
     for name, port in measured.items():
         w.builder.Connect(port, estimator.GetInputPort(name))
     for system in (joints, camera):
@@ -398,12 +402,15 @@ def _add_law(w: Wiring) -> None:
     s, start = w.s, w.start
     model, gains = start.controller_model, start.gains
     target = linear_target(model, start.x0, start.X_WT, gains) if s.controller == "fl" else None
+    # the estimator's workspace where it is of the law's model: the law starts from the estimator's terms
+    shared = w.estimator_workspace
+    shared = shared if shared is not None and shared.model is model else None
     if s.target.model:
         law = TrackingController(model, gains, s.controller, target=target)
     elif s.controller == "decoupling":
-        law = MomentumDecouplingController(model, gains)
+        law = MomentumDecouplingController(model, gains, workspace=shared)
     elif s.controller == "fl":
-        law = FeedbackLinearizationController(model, gains, target)
+        law = FeedbackLinearizationController(model, gains, target, workspace=shared)
     else:
         law = GeneralizedJacobianPD(model, gains)
     controller = w.add("controller", law)

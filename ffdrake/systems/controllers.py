@@ -10,22 +10,26 @@ from ffdrake import layouts
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_DECOUPLING, MODE_PD, FastModel
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector
-from ffdrake.systems.evaluators import Compiled, Computed, law_fields
+from ffdrake.systems.evaluators import Compiled, Computed, law_fields, workspace_of
 
 
 class _MomentumLawController(Diagram):
     """Ports shared by the laws that use h and v_n (see the subclasses; layouts.law_inputs, law_outputs). A Diagram
     (see common.build_packed): a Selector gathers the inputs, the Python block `law` computes [tau; f_e; f_n;
-    sigma_min] once per evaluation (its evaluator, chosen by `fast`), a Selector splits it."""
+    sigma_min] once per evaluation (its evaluator, chosen by `fast`), a Selector splits it. `workspace`: the
+    FastModel of `model` the kernels run on (default: a new one), that of the MomentumEstimator of the same model
+    for the law to start from the estimator's terms (ffdrake.fast.memo); `self.workspace` is the one used (None
+    without `fast`)."""
 
-    def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True):
+    def __init__(self, model: RobotModel, gains: ctl.Gains, *, fast: bool = True, workspace: FastModel | None = None):
         super().__init__()
         gains.check(model.r)
         self._model, self._gains = model, gains
         n, r = model.n, model.r
         self._inputs, outputs = layouts.law_inputs(n, r), layouts.law_outputs(n, r)
         self._h, self._v_n = self._inputs.slice("h"), self._inputs.slice("v_n")
-        self._evaluate = self._compiled(FastModel(model), outputs) if fast else Computed(self._reference, outputs)
+        self.workspace = workspace_of(model, workspace) if fast else None
+        self._evaluate = self._compiled(self.workspace, outputs) if fast else Computed(self._reference, outputs)
         build_packed(self, PackedLeaf(self._inputs.size, outputs.size, self._calc), "law", self._inputs, outputs)
 
     def _compiled(self, fast: FastModel, outputs: layouts.Layout):
@@ -74,9 +78,10 @@ class FeedbackLinearizationController(_MomentumLawController):
     (FastModel.measured_terms) under the same numpy law (controllers.feedback_linearization_from_terms).
     """
 
-    def __init__(self, model: RobotModel, gains: ctl.Gains, target: ctl.LinearTarget, *, fast: bool = True):
+    def __init__(self, model: RobotModel, gains: ctl.Gains, target: ctl.LinearTarget, *, fast: bool = True,
+                 workspace: FastModel | None = None):
         self._target = target
-        super().__init__(model, gains, fast=fast)
+        super().__init__(model, gains, fast=fast, workspace=workspace)
 
     def _compiled(self, fast, outputs):
         def law(u):

@@ -10,7 +10,7 @@ from ffdrake import layouts
 from ffdrake.dynamics import RobotModel
 from ffdrake.fast import MODE_ESTIMATE, FastModel
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector
-from ffdrake.systems.evaluators import Compiled, Computed
+from ffdrake.systems.evaluators import Compiled, Computed, workspace_of
 
 
 class MomentumEstimator(Diagram):
@@ -22,18 +22,23 @@ class MomentumEstimator(Diagram):
     Outputs: `h` (6, [linear; angular about To] in T [kg m/s, kg m^2/s]), `v_n` (r) [rad/s], `nu_b` (6, the base
     body twist [v_b; w_b] in B). It never reads the base state. `model` is the estimator's own robot model;
     `fast` selects the compiled kernels of ffdrake.fast (else the reference ffdrake.controllers.estimate).
+    `workspace`: the FastModel of `model` whose work buffers the kernel runs on (default: a new one); given the
+    same one, a MomentumDecouplingController (or FeedbackLinearizationController) of the same model starts from
+    the terms the estimator leaves in it at the same measurements (ffdrake.fast.memo). `self.workspace` is the
+    one used (None without `fast`).
 
     A Diagram (see common.build_packed): a Selector gathers the inputs, the Python block `estimate` computes
     [h; v_n; nu_b] once per evaluation, a Selector splits it.
     """
 
-    def __init__(self, model: RobotModel, *, fast: bool = True):
+    def __init__(self, model: RobotModel, *, fast: bool = True, workspace: FastModel | None = None):
         super().__init__()
         self._model = model
         inputs, outputs = layouts.measurements(model.n), layouts.estimator_outputs(model.r)
         self._inputs = inputs
         # the compiled kernel's arguments and buffers are allocated once (the model-data split), reused every tick
-        self._evaluate = (Compiled(MODE_ESTIMATE, FastModel(model), inputs, outputs) if fast else
+        self.workspace = workspace_of(model, workspace) if fast else None
+        self._evaluate = (Compiled(MODE_ESTIMATE, self.workspace, inputs, outputs) if fast else
                           Computed(self._reference, outputs))
         build_packed(self, PackedLeaf(inputs.size, outputs.size, self._calc), "estimate", inputs, outputs)
 

@@ -22,6 +22,16 @@ from ffdrake.layouts import Layout
 from ffdrake.systems import _kernels as kern
 
 
+def workspace_of(model, workspace: FastModel | None) -> FastModel:
+    """`workspace` (a FastModel of `model`, the work buffers systems of one model may share: ffdrake.fast.memo),
+    or a new FastModel of `model` if None."""
+    if workspace is None:
+        return FastModel(model)
+    if workspace.model is not model:
+        raise ValueError("the workspace is a FastModel of another robot model")
+    return workspace
+
+
 class Compiled:
     """y = the system's outputs at u by packed_into in `mode` (with the offsets of the input and output layouts);
     kernel_options: the gains K, D, Dn or the target pose X_WT (packed_arguments)."""
