@@ -60,8 +60,8 @@ import numpy as np
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
-                                  work_lengths, work_views)
+from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_int_length,
+                                  model_length, split_arrays, work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
                                 MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT,
                                 estimate_into, evaluate, law_into)
@@ -166,7 +166,7 @@ class FastModel:
         body_of[6 + joint[joint >= 0]] = np.nonzero(joint >= 0)[0]
         ints = {"parent": parent, "joint": joint, "ncol": ncol, "cols": cols, "split": np.concatenate([sq, red]),
                 "body_of": body_of}
-        self._mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
+        mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
         eye = np.broadcast_to(np.eye(3), (nb, 3, 3))
         bodies = [None] + list(model.bodies)  # the base (body 0): identity frames
         floats = {
@@ -180,13 +180,17 @@ class FastModel:
         }
         for k, b in enumerate(model.bodies, start=1):
             floats["R_PF"][k], floats["R_MC"][k] = b.R_PF, b.R_MC
-        self._mf = _pack(floats, MODEL_FLOATS, nb, n, np.float64)
-        assert self._mf.size == model_length(nb, n)
+        mf = _pack(floats, MODEL_FLOATS, nb, n, np.float64)
+        assert mi.size == model_int_length(nb, n) and mf.size == model_length(nb, n)
         nf, ni = work_lengths(nb, n)
-        self._wf = np.zeros(nf)
-        self._wi = np.zeros(ni, dtype=np.int64)
-        # the packed model and work arrays: the first arguments of every kernel (systems._kernels)
+        # the packed model and work arrays, in two arrays (the model first: buffers.split_arrays) for the lean
+        # entries; as four views, the first arguments of every other kernel (systems._kernels)
+        self._ints = np.concatenate([mi, np.zeros(ni, dtype=np.int64)])
+        self._floats = np.concatenate([mf, np.zeros(nf)])
+        self._mi, self._wi = self._ints[:mi.size], self._ints[mi.size:]
+        self._mf, self._wf = self._floats[:mf.size], self._floats[mf.size:]
         self.kernel_args = (self._mi, self._mf, self._wf, self._wi)
+        self._arrays = (self._ints, self._floats)
         self._check_work_layout()
         z1, z2 = np.zeros(0), np.zeros((0, 0))
         self._z1, self._z2 = z1, z2
@@ -204,7 +208,8 @@ class FastModel:
         self._square_end = len(self._square_names) * N * N
 
     def _check_work_layout(self) -> None:
-        """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe."""
+        """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe, and
+        buffers.split_arrays cuts the model's and work arrays where they are."""
         views, used = work_views(self._wf, self._wi, self.nb, self.n)
         declared = [(len(members), shape) for _, shape, members in WORK_GROUPS] + [(1, s) for _, s in WORK_INTS]
         offsets = {"f": 0, "i": 0}
@@ -218,6 +223,9 @@ class FastModel:
             offsets[kind] += view.size
         if used != self._wf.size or offsets["i"] != self._wi.size:
             raise AssertionError("ffdrake.fast: the work layout and its length disagree")
+        cuts = [(a.__array_interface__["data"][0], a.size) for a in split_arrays(self._ints, self._floats)]
+        if cuts != [(a.__array_interface__["data"][0], a.size) for a in self.kernel_args]:
+            raise AssertionError("ffdrake.fast: split_arrays does not cut the model's and work arrays where they are")
 
     # -- kinematics ---------------------------------------------------------------------------------------------
 
@@ -343,7 +351,7 @@ class FastModel:
         q, qd, R, p, nu = self._measurements(m)
         r = self.r
         out = np.empty(12 + r)
-        st, sig = estimate_into(*self.kernel_args, q, qd, R, p, nu, out)
+        st, sig = estimate_into(*self._arrays, q, qd, R, p, nu, out)
         if st != OK:
             raise self.error(st, sig, q)
         est = self._estimated
@@ -356,7 +364,7 @@ class FastModel:
         K, D, _ = self._gains(gains, False)
         tau = np.empty(self.n)
         z1, z2 = self._z1, self._z2
-        st, sig = law_into(MODE_PD, *self.kernel_args, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
+        st, sig = law_into(MODE_PD, *self._arrays, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
         self.check_status(st, sig, q)
         return tau
 
@@ -370,7 +378,7 @@ class FastModel:
             h, v_n = _vec(h, 6, "h"), _vec(v_n, self.r, "v_n")
         n = self.n
         out = np.empty(self._law_size)
-        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, h, v_n, K, D, Dn, out)
+        st, sig = law_into(MODE_DECOUPLING, *self._arrays, q, qd, R, p, nu, h, v_n, K, D, Dn, out)
         if st != OK:
             raise self.error(st, sig, q)
         return ctl.DecouplingOutput(out[:n], out[n:n + 6], out[n + 6:], sig)

@@ -134,6 +134,11 @@ def model_length(nb: int, n: int) -> int:
     return sum(_count(s, nb, n) for _, s in MODEL_FLOATS)
 
 
+def model_int_length(nb: int, n: int) -> int:
+    """The number of ints of the packed model (with its header [nb, n, r, ee])."""
+    return 4 + sum(_count(s, nb, n) for _, s in MODEL_INTS)
+
+
 @intrinsic
 def _address(typingctx, a, offset):
     """The address of a[offset] (a: a contiguous 1-D array) as a typed pointer, for `numba.carray`."""
@@ -153,6 +158,19 @@ def cut(a, offset, shape):
     so that neither cutting it (no reshape) nor passing it to the kernels (no reference counting) costs more
     than its pointer and shape."""
     return carray(_address(a, offset), shape)
+
+
+@njit(cache=True, inline="always")
+def split_arrays(ints, floats):
+    """(mi, mf, wf, wi) from FastModel's two arrays ints = [mi; wi] and floats = [mf; wf], cut by `cut` (ints and
+    floats alive while they are used); the model's lengths are model_int_length's and model_length's (FastModel
+    checks them)."""
+    nb, n = ints[0], ints[1]
+    N = 6 + n
+    n_mi = 4 + 3 * nb + nb * N + 2 * N
+    n_mf = 40 * nb + 12
+    return (cut(ints, 0, (n_mi,)), cut(floats, 0, (n_mf,)), cut(floats, n_mf, (floats.shape[0] - n_mf,)),
+            cut(ints, n_mi, (ints.shape[0] - n_mi,)))
 
 
 @njit(cache=True, inline="always")

@@ -37,7 +37,7 @@ from numba import njit
 from ffdrake.dynamics import SIGMA_FLOOR
 from ffdrake.fast.buffers import (C_N_, H_, Jhat_, Jhat_copy_, M_N_, R0_, R_E_, S_, T_N_, T_N_dot_, T_N_inv_,
                                   T_N_inv_dot_, Z_, a_, d_, p0_, p_E_, v_, v_E_, w_E_)
-from ffdrake.fast.buffers import cut, model_views, work_views
+from ffdrake.fast.buffers import cut, model_views, split_arrays, work_views
 from ffdrake.fast.kinematics import (column_rates, columns, ee_jacobian, joint_columns, positions_at,
                                      velocities)
 from ffdrake.fast.laws import base_twist, decoupling_law, pd_law
@@ -273,9 +273,11 @@ def evaluate(mode, mi, mf, wf, wi, q, qdot, v, R_TB, p_TB, R_TE, p_TE, nu_e, h, 
 
 
 @njit(cache=True)
-def estimate_into(mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, out):
-    """evaluate's MODE_ESTIMATE with fewer arguments (numba's dispatch costs ~0.1 us an argument): (h, v_n, nu_b)
-    into out = [h; v_n; nu_b] (12 + r). Returns evaluate's (status, sigma_min)."""
+def estimate_into(ints, floats, q, qdot, R_TE, p_TE, nu_e, out):
+    """evaluate's MODE_ESTIMATE with fewer arguments (numba's dispatch costs ~0.1 us an argument): the packed model
+    and work arrays as FastModel's two (buffers.split_arrays), (h, v_n, nu_b) into out = [h; v_n; nu_b] (12 + r).
+    Returns evaluate's (status, sigma_min)."""
+    mi, mf, wf, wi = split_arrays(ints, floats)
     r = mi[2]
     z1 = out[0:0]
     z2 = cut(out, 0, (0, 0))
@@ -285,9 +287,10 @@ def estimate_into(mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, out):
 
 
 @njit(cache=True)
-def law_into(mode, mi, mf, wf, wi, q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, out):
+def law_into(mode, ints, floats, q, qdot, R_TE, p_TE, nu_e, h, v_n, K, D, D_n, out):
     """evaluate's MODE_PD (h, v_n, D_n unused) and MODE_DECOUPLING with fewer arguments (as estimate_into): tau
     into out (PD: n), or [tau; f_e; f_n] (DECOUPLING: n + 6 + r). Returns evaluate's (status, sigma_min)."""
+    mi, mf, wf, wi = split_arrays(ints, floats)
     n, r = mi[1], mi[2]
     z1 = out[0:0]
     if mode == MODE_PD:
