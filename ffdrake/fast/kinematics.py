@@ -209,7 +209,7 @@ def column_rates(m, b):
         sd[5, c] = (e0 * a1 - e1 * a0) + (o0 * b1 - o1 * b0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def joint_columns(m, b, with_dot):
     """`columns`, and `column_rates` with with_dot."""
     columns(m, b)

@@ -78,7 +78,7 @@ def subtree_rates(m, b):
                 Bc[P, i, j] += Bc[k, i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def composites(m, b, with_dot):
     """`subtree_inertias`, and `subtree_rates` with with_dot."""
     subtree_inertias(m, b)
@@ -166,7 +166,7 @@ def coriolis_matrix(m, b):
                            + (s[0, a] * E0 + s[1, a] * E1 + s[2, a] * E2))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mass_and_coriolis(m, b, with_S):
     """`mass_matrix`, and `coriolis_matrix` with with_S."""
     mass_matrix(m, b)
@@ -399,7 +399,7 @@ def nullspace_checks(m, b, st, with_dot, with_cond):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nullspace(m, b, with_dot, with_cond):
     """Z and Z_dot of footnote 3 from T = rows 0:12 of b.T_N (and T_dot = rows 0:12 of b.T_N_dot),
     N = (Z H Z^T)^{-1} Z H (23) into rows 12: of b.T_N and N_dot into rows 12: of b.T_N_dot (`nullspace_rows`,
