@@ -17,8 +17,9 @@ subtree's spatial inertia and Coriolis term (the composite-rigid-body recursion,
 dynamics.coriolis_matrix: terms.composites), the null-space terms O(r N^2), T_N's LU O(N^3). Where the reference
 forms matrices only to apply them, the kernels apply them to vectors instead:
 
-* estimate: h = A^{-T} J_b^{-T} (H_top v) (no L), and Z from [J; H_top], whose null space with the normalisation of
-  footnote 3 equals that of T = [J; L] = diag(I, A^{-T} J_b^{-T}) [J; H_top]: Z and N depend on q alone.
+* estimate: h = L v and v_n = N v with Z and N from T = [J; L], the terms the decoupling law and the measured terms
+  start from (X_TB, J, (48), H, L, Z, N: entry._measured); they stay in the work arrays for the next call
+  (fast.memo).
 * decoupling_torque: f_e and f_n need C_N only times [0; h; v_n] and [nu_e; h; 0]; with C_N = T_N^{-T} (S T_N^{-1}
   + H d/dt T_N^{-1}) and d/dt T_N^{-1} = -T_N^{-1} (d/dt T_N) T_N^{-1}, C_N u costs three solves with one LU of
   T_N and three matrix-vector products; T_N^{-1} itself is never formed.
@@ -42,10 +43,12 @@ file only (a SHA-256 since numba 0.68), while an entry's cached machine code hol
 from other modules; so `clear_stale_caches` (at import) keeps one digest of all the kernel modules and, when it
 changes, deletes their cache files: an edit of one kernel module recompiles them all instead of leaving stale
 copies in the entries' caches.
-Every call is self-contained: it writes its results into new arrays, and the one thing a later call reads from the
-shared work arrays is what it would compute itself: the poses at q (kinematics.positions_at, kept with the q they are
-at and used again only at the same q, bit for bit: the estimator's for the law at the same measurements). It holds
-the GIL throughout (no nogil), so one FastModel may serve several systems.
+Every call is self-contained: it writes its results into new arrays, and what a later call reads from the shared
+work arrays is what it would compute itself, bit for bit: the poses at q (kinematics.positions_at, kept with the q
+they are at and used again only at the same q) and the estimator's terms (fast.memo: kept with the measurements they
+are at, used by the next call only, if it is `decoupling_torque` or `measured_terms` at the same measurements). It
+holds the GIL throughout (no nogil), so one FastModel may serve several systems (the Drake systems share one for the
+estimator and the law: systems.estimator.MomentumEstimator's `workspace`).
 """
 
 from __future__ import annotations
@@ -57,8 +60,8 @@ import numpy as np
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_length,
-                                  work_lengths, work_views)
+from ffdrake.fast.buffers import (MODEL_FLOATS, MODEL_INTS, WORK_GROUPS, WORK_INTS, Work, model_int_length,
+                                  model_length, split_arrays, work_lengths, work_views)
 from ffdrake.fast.entry import (MODE_DECOUPLING, MODE_EE_POSE, MODE_EE_STATE, MODE_ESTIMATE, MODE_JOINT_TERMS,
                                 MODE_MEASURED_TERMS, MODE_PD, MODE_SIGMA, MODE_TERMS, MODE_TRUTH, TERMS_OUT,
                                 estimate_into, evaluate, law_into)
@@ -163,7 +166,7 @@ class FastModel:
         body_of[6 + joint[joint >= 0]] = np.nonzero(joint >= 0)[0]
         ints = {"parent": parent, "joint": joint, "ncol": ncol, "cols": cols, "split": np.concatenate([sq, red]),
                 "body_of": body_of}
-        self._mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
+        mi = np.concatenate([[nb, n, r, model.ee_body], _pack(ints, MODEL_INTS, nb, n, np.int64)])
         eye = np.broadcast_to(np.eye(3), (nb, 3, 3))
         bodies = [None] + list(model.bodies)  # the base (body 0): identity frames
         floats = {
@@ -177,17 +180,23 @@ class FastModel:
         }
         for k, b in enumerate(model.bodies, start=1):
             floats["R_PF"][k], floats["R_MC"][k] = b.R_PF, b.R_MC
-        self._mf = _pack(floats, MODEL_FLOATS, nb, n, np.float64)
-        assert self._mf.size == model_length(nb, n)
+        mf = _pack(floats, MODEL_FLOATS, nb, n, np.float64)
+        assert mi.size == model_int_length(nb, n) and mf.size == model_length(nb, n)
         nf, ni = work_lengths(nb, n)
-        self._wf = np.zeros(nf)
-        self._wi = np.zeros(ni, dtype=np.int64)
-        # the packed model and work arrays: the first arguments of every kernel (systems._kernels)
+        # the packed model and work arrays, in two arrays (the model first: buffers.split_arrays) for the lean
+        # entries; as four views, the first arguments of every other kernel (systems._kernels)
+        self._ints = np.concatenate([mi, np.zeros(ni, dtype=np.int64)])
+        self._floats = np.concatenate([mf, np.zeros(nf)])
+        self._mi, self._wi = self._ints[:mi.size], self._ints[mi.size:]
+        self._mf, self._wf = self._floats[:mf.size], self._floats[mf.size:]
         self.kernel_args = (self._mi, self._mf, self._wf, self._wi)
+        self._arrays = (self._ints, self._floats)
         self._check_work_layout()
         z1, z2 = np.zeros(0), np.zeros((0, 0))
         self._z1, self._z2 = z1, z2
         self._last = [None] * 8  # the arrays of the last call (_measurements, _gains)
+        self._estimated = [None, None]  # h, v_n of the last estimate (kept alive: their identities are not reused)
+        self._law_size = n + 6 + r
         self._terms_at, o = [], 0  # (name, first entry, last entry + 1, shape) of TERMS_OUT in `terms`' buffer
         for name, shape in TERMS_OUT:
             dims = _shape(shape, nb, n)
@@ -199,7 +208,8 @@ class FastModel:
         self._square_end = len(self._square_names) * N * N
 
     def _check_work_layout(self) -> None:
-        """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe."""
+        """The kernels' views of the work arrays (buffers.work_views) are those the declarations describe, and
+        buffers.split_arrays cuts the model's and work arrays where they are."""
         views, used = work_views(self._wf, self._wi, self.nb, self.n)
         declared = [(len(members), shape) for _, shape, members in WORK_GROUPS] + [(1, s) for _, s in WORK_INTS]
         offsets = {"f": 0, "i": 0}
@@ -213,6 +223,9 @@ class FastModel:
             offsets[kind] += view.size
         if used != self._wf.size or offsets["i"] != self._wi.size:
             raise AssertionError("ffdrake.fast: the work layout and its length disagree")
+        cuts = [(a.__array_interface__["data"][0], a.size) for a in split_arrays(self._ints, self._floats)]
+        if cuts != [(a.__array_interface__["data"][0], a.size) for a in self.kernel_args]:
+            raise AssertionError("ffdrake.fast: split_arrays does not cut the model's and work arrays where they are")
 
     # -- kinematics ---------------------------------------------------------------------------------------------
 
@@ -332,14 +345,18 @@ class FastModel:
         return last[5], last[6], last[7]
 
     def estimate(self, m: ctl.Measurements) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate); new arrays (views into one new buffer)."""
+        """(h, v_n, nu_b) of (46)-(48) (controllers.estimate); new arrays (views into one new buffer). The terms it
+        shares with the decoupling law stay in the work buffers for a `decoupling_torque` or `measured_terms` at
+        the same measurements (fast.memo)."""
         q, qd, R, p, nu = self._measurements(m)
         r = self.r
         out = np.empty(12 + r)
-        st, sig = estimate_into(*self.kernel_args, q, qd, R, p, nu, out)
+        st, sig = estimate_into(*self._arrays, q, qd, R, p, nu, out)
         if st != OK:
             raise self.error(st, sig, q)
-        return out[:6], out[6:6 + r], out[6 + r:]
+        est = self._estimated
+        est[0], est[1] = out[:6], out[6:6 + r]
+        return est[0], est[1], out[6 + r:]
 
     def pd_torque(self, m: ctl.Measurements, gains: ctl.Gains) -> np.ndarray:
         """The baseline (49) (controllers.pd_torque)."""
@@ -347,7 +364,7 @@ class FastModel:
         K, D, _ = self._gains(gains, False)
         tau = np.empty(self.n)
         z1, z2 = self._z1, self._z2
-        st, sig = law_into(MODE_PD, *self.kernel_args, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
+        st, sig = law_into(MODE_PD, *self._arrays, q, qd, R, p, nu, z1, z1, K, D, z2, tau)
         self.check_status(st, sig, q)
         return tau
 
@@ -356,10 +373,12 @@ class FastModel:
         dynamics.evaluate does. tau, f_e, f_n: new arrays (views into one new buffer)."""
         q, qd, R, p, nu = self._measurements(m)
         K, D, Dn = self._gains(gains, True)
-        n, r = self.n, self.r
-        out = np.empty(n + 6 + r)
-        st, sig = law_into(MODE_DECOUPLING, *self.kernel_args, q, qd, R, p, nu, _vec(h, 6, "h"), _vec(v_n, r, "v_n"),
-                           K, D, Dn, out)
+        est = self._estimated
+        if h is not est[0] or v_n is not est[1]:  # (the estimator's own outputs need no check)
+            h, v_n = _vec(h, 6, "h"), _vec(v_n, self.r, "v_n")
+        n = self.n
+        out = np.empty(self._law_size)
+        st, sig = law_into(MODE_DECOUPLING, *self._arrays, q, qd, R, p, nu, h, v_n, K, D, Dn, out)
         if st != OK:
             raise self.error(st, sig, q)
         return ctl.DecouplingOutput(out[:n], out[n:n + 6], out[n + 6:], sig)
