@@ -36,9 +36,9 @@ SingularConfigurationError, and so does cond_2(T_s) > COND_LIMIT; the kernels bo
 Jacobi), so the decision is the reference's. Any other singular matrix of a solve (J_b, H_b, Z H Z^T, T_N) raises
 SingularConfigurationError too, worded in ffdrake.dynamics as the reference path words it.
 
-`entry.evaluate` is compiled once per process for every model on the first FastModel(...): ~21 s of CPU without
-numba's on-disk cache (ffdrake/fast/__pycache__), ~0.4 s with it (the Drake systems call it through
-ffdrake.systems._kernels.packed_into, ~9 s more once). Numba keys a cache entry on the contents of its own module
+`entry.evaluate` is compiled once per process for every model on the first FastModel(...): tens of seconds of CPU
+without numba's on-disk cache (ffdrake/fast/__pycache__), well under a second with it (the Drake systems call it
+through ffdrake.systems._kernels.packed_into, compiled once more). Numba keys a cache entry on the contents of its own module
 file only (a SHA-256 since numba 0.68), while an entry's cached machine code holds copies of the kernels it calls
 from other modules; so `clear_stale_caches` (at import) keeps one digest of all the kernel modules and, when it
 changes, deletes their cache files: an edit of one kernel module recompiles them all instead of leaving stale
