@@ -6,6 +6,8 @@ the paper's are v = [v_b; w_b; qdot] with the base body twist in B.
 
 from __future__ import annotations
 
+import fcntl
+import pickle
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -165,3 +167,77 @@ def module_draw() -> Draw:
 def motion() -> SimpleNamespace:
     """Helpers for motions: .advance(R, p, q, v, t), .se3_exp(nu, t), .rotation_exp(phi)."""
     return SimpleNamespace(advance=advance, se3_exp=se3_exp, rotation_exp=rotation_exp)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Scheduling on the xdist workers (`--dist loadgroup`): a test module is one unit of work, run on one worker with its
+# module fixtures built once, unless its tests name their own `xdist_group` (a long simulation split off its module,
+# each combination of test_compose apart). The units are handed out in collection order (`--no-loadscope-reorder`),
+# the longest first, so that no long one starts last while the other worker idles: LONGEST_FIRST, measured on the
+# CI machine (the rest take below ~15 s each and follow in their modules' order).
+
+LONGEST_FIRST = (
+    "test_thrusters.py::dumping",  # the packaged 120 s run with the thrusters, its naive variant and the paper's run
+    "test_compose.py::packaged",  # the composed scenario for 60 s
+    "test_capture_campaign.py",  # a reduced campaign on a pool of two processes
+    "test_thrusters.py::latest_dump_start",  # two dumps of ~35 s each
+    "test_wheel.py",
+    "test_fast.py",
+    "test_observer.py",
+    "test_capture_run.py",
+    "test_systems.py",
+    "test_thrusters.py",
+    "test_browser.py",
+    "test_compose.py::*",  # each combination of features, ~20 s (their shared check last, by then run)
+)
+
+
+def xdist_group(item) -> str:
+    """The unit of work of a test: its own xdist_group mark, else its module's file name."""
+    mark = item.get_closest_marker("xdist_group")
+    return mark.args[0] if mark is not None else item.path.name
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+
+    def rank(group: str) -> int:
+        for k, first in enumerate(LONGEST_FIRST):
+            if group == first or (first.endswith("*") and group.startswith(first[:-1])):
+                return k
+        return len(LONGEST_FIRST)
+
+    items[:] = sorted(items, key=lambda item: rank(xdist_group(item)))  # stable: the rest keep their order
+
+
+@pytest.fixture(scope="session")
+def shared(tmp_path_factory, worker_id):
+    """`shared(key, compute)`: compute() once for the whole session, on whichever xdist worker asks first; the
+    others wait for it and read its pickle (pytest-xdist's pattern for session data: a lock and a file in the
+    session's common temporary folder). Without xdist, computed here. Kept in memory once read."""
+    root = None if worker_id == "master" else tmp_path_factory.getbasetemp().parent / "shared"
+    memo: dict = {}
+
+    def get(key: str, compute):
+        if key in memo:
+            return memo[key]
+        if root is None:
+            memo[key] = compute()
+            return memo[key]
+        root.mkdir(exist_ok=True)
+        path = root / f"{key}.pickle"
+        with open(root / f"{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes (or its process dies)
+            if path.is_file():
+                value = pickle.loads(path.read_bytes())
+            else:
+                value = compute()
+                partial = path.with_suffix(".partial")
+                partial.write_bytes(pickle.dumps(value))
+                partial.replace(path)
+        memo[key] = value
+        return value
+
+    return get

@@ -14,7 +14,6 @@ by the 2 kHz loop cannot be stable (scenario.check_camera_loop), which is what t
 from __future__ import annotations
 
 import itertools
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -109,8 +108,8 @@ def _total_momentum(st, context, *, x0) -> np.ndarray:
 
 
 def run_combination(features: dict) -> dict:
-    """20 s of one combination (or to its stop), in a worker process: the momentum balance at 1 s and at the last
-    logged instant, relative to the initial momentum ([linear, angular, |impulse|]), and the EE error."""
+    """20 s of one combination (or to its stop): the momentum balance at 1 s and at the last logged instant,
+    relative to the initial momentum ([linear, angular, |impulse|]), and the EE error."""
     from ffdrake.simulation import simulate
 
     s = combination(**features, duration_s=RUN_S)
@@ -159,20 +158,23 @@ def run_packaged() -> dict:
     return out
 
 
-@pytest.fixture(scope="module")
-def runs():
-    """The 16 runs and the packaged composed run, on the machine's 2 cores (the longest first)."""
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        packaged = pool.submit(run_packaged)
-        out = dict(zip(IDS, pool.map(run_combination, COMBINATIONS)))
-        out["packaged"] = packaged.result()
-    return out
+@pytest.fixture(scope="session")
+def runs(shared):
+    """runs(name): the run of one combination (by its id) or, for "packaged", the packaged composed run; each
+    simulated once in the session, on the xdist worker whose test asks first (tests/conftest.py's `shared`): the
+    tests of the combinations are units of work of their own, spread over the workers."""
+    def get(name: str) -> dict:
+        if name == "packaged":
+            return shared("compose-packaged", run_packaged)
+        return shared(f"compose-{name}", lambda: run_combination(COMBINATIONS[IDS.index(name)]))
+    return get
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", IDS)
+@pytest.mark.parametrize("name", [pytest.param(i, marks=pytest.mark.xdist_group(f"test_compose.py::{i}"))
+                                  for i in IDS])
 def test_momentum_is_conserved_or_changed_exactly_by_the_thrust(runs, name):
-    run = runs[name]
+    run = runs(name)
     assert run["residual"], f"{name} stopped before {CHECK_S} s: {run['stop']}"
     for linear, angular, impulse in run["residual"]:
         assert linear < MOMENTUM_RTOL and angular < MOMENTUM_RTOL, (name, linear, angular)
@@ -181,12 +183,13 @@ def test_momentum_is_conserved_or_changed_exactly_by_the_thrust(runs, name):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_compose.py::every_combination")  # after the combinations' own: their runs are read
 def test_the_decoupling_law_holds_in_every_combination_and_pd_does_not(runs):
     """Decoupling: below 0.1 mm from 8 s on until the run ends; without thrust the momentum carries the arm out of Q
     before 20 s, and the stop says so; with thrust it stays in Q for the 20 s. PD without thrust drifts (the
     momentum term (49) leaves uncompensated): 10 times the decoupling error at the end, at least; the thrusters,
     dumping the momentum, take that drift away: PD with thrust ends 10 times closer than PD without."""
-    combinations = {name: runs[name] for name in IDS}
+    combinations = {name: runs(name) for name in IDS}
     summary = {name: (run["stop"], run["t_end"], run["worst_after_m"]) for name, run in combinations.items()}
     for name, run in combinations.items():
         if run["t_end"] < RUN_S - 1e-9:
@@ -195,18 +198,19 @@ def test_the_decoupling_law_holds_in_every_combination_and_pd_does_not(runs):
             assert run["worst_after_m"] is not None and run["worst_after_m"] < HOLD_M, (name, summary[name])
             assert (run["t_end"] < RUN_S - 1e-9) != ("+thrusters" in name), (name, summary[name])
         elif "+thrusters" not in name:
-            assert run["final_m"] > 10 * runs["decoupling" + name[len("pd"):]]["final_m"], (name, summary[name])
-            assert run["final_m"] > 10 * runs[name + "+thrusters"]["final_m"], (name, summary[name])
+            assert run["final_m"] > 10 * combinations["decoupling" + name[len("pd"):]]["final_m"], (name, summary[name])
+            assert run["final_m"] > 10 * combinations[name + "+thrusters"]["final_m"], (name, summary[name])
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_compose.py::packaged")
 def test_the_composed_scenario_holds_the_grasp_frame_for_a_minute(runs):
     """tumbling_target_camera30hz: the servicer's momentum managed by the thrusters keeps the arm in Q for the 60 s,
     and E holds G within 0.1 mm from 8 s on. The run's own momentum balance (the truth monitor's momentum about Wo,
     moved to T, against the thrust's integral) holds to 1e-8, as Drake's does in the combinations above. The
     attitude error is the camera's 0.05 deg noise averaged by the observer: below 0.01 deg from 20 s on and in RMS
     from 8 s on, its worst from 8 s on below 0.015 deg."""
-    run = runs["packaged"]
+    run = runs("packaged")
     assert run["stop"] == "duration reached" and run["t_end"] == pytest.approx(60.0), run
     assert run["balance"] < MOMENTUM_RTOL, run
     assert run[HOLD_FROM_S]["position_max"] < HOLD_M, run
