@@ -241,3 +241,14 @@ def shared(tmp_path_factory, worker_id):
         return value
 
     return get
+
+
+@pytest.fixture(scope="session")
+def paper_sec7_run(shared):
+    """The packaged paper_sec7 simulated to its end (it leaves Q at ~18 s), once for the session: test_analysis and
+    test_thrusters both check it."""
+    def run():
+        from ffdrake.scenario import load_scenario
+        from ffdrake.simulation import simulate
+        return simulate(load_scenario("paper_sec7"), progress=False)
+    return shared("paper_sec7", run)

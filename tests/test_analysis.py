@@ -443,14 +443,13 @@ def test_cli_uses_the_scenarios_redundant_joints(tmp_path, monkeypatch, prefligh
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Against the simulation of the paper's scenario (simulated once for the module).
+# Against the simulation of the paper's scenario, paper["scenario"] (simulated once for the session, by
+# conftest's paper_sec7_run).
 
 
 @pytest.fixture(scope="module")
-def paper_run(paper):
-    from ffdrake.simulation import simulate
-    tr = simulate(paper["scenario"], progress=False)
-    return tr
+def paper_run(paper_sec7_run):
+    return paper_sec7_run
 
 
 @pytest.mark.slow

@@ -308,11 +308,9 @@ def test_wrench_in_target_compiled_path_matches_the_reference(robot, draw):
 
 
 @pytest.fixture(scope="module")
-def paper_run():
+def paper_run(paper_sec7_run):
     """The paper's run without thrusters, until it leaves Q (~18 s)."""
-    from ffdrake.scenario import load_scenario
-    from ffdrake.simulation import simulate
-    return simulate(load_scenario("paper_sec7"), progress=False)
+    return paper_sec7_run
 
 
 @pytest.fixture(scope="module")
@@ -331,6 +329,7 @@ def thruster_runs(paper_run):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_thrusters.py::dumping")  # the tests of thruster_runs, on one worker
 def test_dumping_keeps_the_arm_in_Q_for_120_s(thruster_runs):
     """The momentum falls below 1 % of its initial norm (linear and angular), the run reaches 120 s with sigma_min
     above 5 sigma_0 (the paper's run leaves Q at ~18 s), and the EE error stays below 0.05 mm from convergence."""
@@ -346,6 +345,7 @@ def test_dumping_keeps_the_arm_in_Q_for_120_s(thruster_runs):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_thrusters.py::dumping")  # the tests of thruster_runs, on one worker
 def test_momentum_changes_exactly_by_the_thrusters_impulse(thruster_runs):
     """h(t) - h(0) = integral of the thrusters' wrench about To (1e-8 of |h(0)|: both integrated by one RK3 step
     sequence), so the arm's torques put in no momentum; the plant's h (ffdrake.dynamics) is Drake's
@@ -363,6 +363,7 @@ def test_momentum_changes_exactly_by_the_thrusters_impulse(thruster_runs):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_thrusters.py::dumping")  # the tests of thruster_runs, on one worker
 def test_compensation_keeps_the_converged_error_naive_law_does_not(thruster_runs):
     """Against the run without thrusters (same law, same start), the compensated dumping raises the converged EE
     error by less than 0.05 mm (in fact by ~1e-6 mm: the sampling of the law at 2 kHz); the naive law (h-dot = 0
@@ -422,6 +423,7 @@ def _converged_start(run, model):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_thrusters.py::latest_dump_start")  # its own unit of work (two dumps of ~35 s)
 @pytest.mark.parametrize("f_max", [10.0])  # the packaged level; each further level costs ~30 s of simulation
 def test_latest_dump_start_predicted_is_checked_by_simulation(paper_run, f_max):
     """analysis.latest_dump_start from the converged state of the paper's run, at the packaged 10 N (as
@@ -447,6 +449,7 @@ def test_latest_dump_start_predicted_is_checked_by_simulation(paper_run, f_max):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("test_thrusters.py::dumping")  # the tests of thruster_runs, on one worker
 def test_predicted_sigma_min_of_the_packaged_dump_is_the_simulated(thruster_runs):
     """The smallest sigma_min that analysis.predict_with_dumping predicts for the packaged run's dump (from 6 s,
     from the converged state of the paper's run) is the simulated one within 1 %."""
