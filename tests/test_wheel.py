@@ -5,8 +5,10 @@ The new environment gets ffdrake from the wheel only (installed with --no-deps; 
 the commands run in an empty folder without PYTHONPATH, and the test asserts where ffdrake is imported from). Its
 dependencies (Drake, numba, ...) come from the test's own environment through a .pth file naming the folders they
 are installed in, so nothing is downloaded but the build backend (setuptools, from the package index, as for any
-`pip wheel .`). Numba compiles afresh in the new environment (its cache sits beside the installed modules): the
-first run takes about a minute, so the runs are short (0.2 s simulated).
+`pip wheel .`). Numba's cache of the checkout's kernels (filled here by a short run if it is not yet) is copied
+beside the installed modules, so the commands load the kernels instead of compiling them again (about a minute):
+numba keys an entry on its module's contents and the function's bytecode, the same in the wheel, and compiles
+anything it cannot load. The runs are short (0.2 s simulated).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ CHECKOUT = Path(__file__).resolve().parent.parent
 # What is not source: setuptools writes build/ and *.egg-info into the tree it builds, hence the copy.
 NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
                                     "results", "out")
-COMMAND_TIMEOUT_S = 600  # one command; the first compiles numba's kernels (about a minute here)
+COMMAND_TIMEOUT_S = 600  # one command; one that compiled numba's kernels would take about a minute here
 
 
 def _run(cmd: list, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -45,6 +47,22 @@ def _source_files() -> set[str]:
             if p.is_file() and "__pycache__" not in p.parts and p.suffix in (".py", ".yaml", ".sdf"):
                 out.add(f"{prefix}/{p.relative_to(root).as_posix()}")
     return out
+
+
+def _copy_kernel_caches(site: Path) -> None:
+    """Fill numba's cache of this process's kernels (ffdrake.fast and systems._kernels) for what the commands run, by
+    a short simulation (loaded if cached), and copy it with the digest of the kernel sources
+    (ffdrake.fast.clear_stale_caches) beside the wheel's modules in `site`."""
+    import ffdrake
+    from ffdrake.scenario import load_scenario, with_changes
+    from ffdrake.simulation import simulate
+    simulate(with_changes(load_scenario("paper_sec7"), duration_s=0.002), progress=False)
+    for package in ("fast", "systems"):
+        cache = Path(ffdrake.__file__).parent / package / "__pycache__"
+        into = site / "ffdrake" / package / "__pycache__"
+        into.mkdir(exist_ok=True)
+        for f in [*cache.glob("*.nb[ic]"), *cache.glob("kernel_sources.sha256")]:
+            shutil.copy2(f, into / f.name)
 
 
 def _dependency_folders(wheel: Path) -> list[str]:
@@ -75,6 +93,7 @@ def test_the_wheel_runs_the_command_line_from_a_fresh_environment(tmp_path):
     site, scripts = Path(paths["purelib"]), Path(paths["scripts"])
     _run([scripts / "python", "-m", "pip", "install", "-q", "--no-deps", "--no-index", wheel], cwd=tmp_path)
     (site / "ffdrake_test_dependencies.pth").write_text("\n".join(_dependency_folders(wheel)) + "\n")
+    _copy_kernel_caches(site)
 
     work.mkdir()
     scenarios.mkdir()
