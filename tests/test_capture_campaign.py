@@ -26,6 +26,7 @@ from ffdrake.cli import main as cli_main
 from ffdrake.models import target_path
 from ffdrake.plant import add_free_floating_plant
 from ffdrake.scenario import build_diagram, load_scenario, with_changes
+from ffdrake.simulation import simulate
 from ffdrake.target import target_body
 
 SEED = 3
@@ -189,6 +190,9 @@ def _refuse(task, controller_model):
 @pytest.mark.timeout(600)
 def test_a_reduced_capture_campaign_on_a_pool(tmp_path):
     s = with_changes(load_scenario(cc.DEFAULT_SCENARIO), duration_s=3.0)
+    # The nominal run once in this process first, so that numba's cache holds every kernel the members use: the
+    # pool's two processes load them instead of both compiling them at once (about a minute of CPU each).
+    simulate(s, progress=False)
     with executors.process_pool(2) as pool:
         summary = cc.run_capture(s, tmp_path, (2.0,), (1.0,), n=2, seed=SEED, executor=pool, progress=False)
     (c,) = cc.capture_campaigns(s, tmp_path, (2.0,), (1.0,), n=2, seed=SEED)
