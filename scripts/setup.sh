@@ -16,6 +16,8 @@ if command -v apt-get >/dev/null 2>&1; then
 fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test,cluster,docs,pinocchio]'
+.venv/bin/python -m pip install -q --upgrade pip uv
+# uv installs what pip would, from the same package index, downloading and unpacking in parallel (pip stays in the
+# venv: the wheel test builds with it)
+.venv/bin/uv pip install -q --python .venv/bin/python -e '.[test,cluster,docs,pinocchio]'
 echo "ffdrake set up in $(pwd)/.venv"
