@@ -173,22 +173,32 @@ def motion() -> SimpleNamespace:
 # Scheduling on the xdist workers (`--dist loadgroup`): a test module is one unit of work, run on one worker with its
 # module fixtures built once, unless its tests name their own `xdist_group` (a long simulation split off its module,
 # each combination of test_compose apart). The units are handed out in collection order (`--no-loadscope-reorder`),
-# the longest first, so that no long one starts last while the other worker idles: LONGEST_FIRST, measured on the
-# CI machine (the rest take below ~15 s each and follow in their modules' order).
+# which ORDER sets: the longest first (as measured on the CI machine), so that no long one starts last while the
+# other worker idles; then the rest ("*", each below ~15 s, in their modules' order); last the combinations of
+# test_compose, ~10 s each, which even out the end (their shared check after them, reading their runs).
 
-LONGEST_FIRST = (
+ORDER = (
     "test_thrusters.py::dumping",  # the packaged 120 s run with the thrusters, its naive variant and the paper's run
     "test_compose.py::packaged",  # the composed scenario for 60 s
     "test_capture_campaign.py",  # a reduced campaign on a pool of two processes
     "test_thrusters.py::latest_dump_start",  # two dumps of ~35 s each
-    "test_wheel.py",
+    "test_systems.py",
     "test_fast.py",
+    "test_closed_loop.py",
+    "test_browser.py",
+    "test_wheel.py",
+    "test_thrusters.py",
+    "test_analysis.py",
+    "test_compare.py",
     "test_observer.py",
     "test_capture_run.py",
-    "test_systems.py",
-    "test_thrusters.py",
-    "test_browser.py",
-    "test_compose.py::*",  # each combination of features, ~20 s (their shared check last, by then run)
+    "test_target_filter.py",
+    "test_visualize.py",
+    "test_tumbling.py",
+    "test_campaign.py",
+    "test_navigation.py",
+    "*",
+    "test_compose.py::*",
 )
 
 
@@ -204,10 +214,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.path.name))
 
     def rank(group: str) -> int:
-        for k, first in enumerate(LONGEST_FIRST):
-            if group == first or (first.endswith("*") and group.startswith(first[:-1])):
-                return k
-        return len(LONGEST_FIRST)
+        if group in ORDER:
+            return ORDER.index(group)
+        prefixes = [k for k, first in enumerate(ORDER) if first.endswith("::*") and group.startswith(first[:-1])]
+        return prefixes[0] if prefixes else ORDER.index("*")
 
     items[:] = sorted(items, key=lambda item: rank(xdist_group(item)))  # stable: the rest keep their order
 
