@@ -255,8 +255,8 @@ def shared(tmp_path_factory, worker_id):
 
 @pytest.fixture(scope="session")
 def paper_sec7_run(shared):
-    """The packaged paper_sec7 simulated to its end (it leaves Q at ~18 s), once for the session: test_analysis and
-    test_thrusters both check it."""
+    """The packaged paper_sec7 simulated to its end (it leaves Q at ~18 s), once for the session: test_analysis,
+    test_closed_loop and test_thrusters check it."""
     def run():
         from ffdrake.scenario import load_scenario
         from ffdrake.simulation import simulate

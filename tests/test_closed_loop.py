@@ -24,9 +24,10 @@ def _run(name, *, sample_state=None, **changes):
 
 
 @pytest.fixture(scope="module")
-def paper():
-    """The paper's scenario with the decoupling control, run until it leaves Q (or 30 s)."""
-    return _run("paper_sec7")
+def paper(paper_sec7_run):
+    """The paper's scenario with the decoupling control, run until it leaves Q (or 30 s): its setup and its run
+    (simulated once for the session, by conftest's paper_sec7_run, from the same setup)."""
+    return build_diagram(load_scenario("paper_sec7")), paper_sec7_run
 
 
 @pytest.fixture(scope="module")
