@@ -26,9 +26,10 @@ from pathlib import Path
 import pytest
 
 CHECKOUT = Path(__file__).resolve().parent.parent
-# What is not source: setuptools writes build/ and *.egg-info into the tree it builds, hence the copy.
-NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
-                                    "results", "out")
+# What is not source: setuptools writes build/ and *.egg-info into the tree it builds, hence the copy; docs/_build is
+# the site (.ci/run builds it while the tests run).
+NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "build", "_build", "dist", "*.egg-info", "__pycache__",
+                                    ".pytest_cache", "results", "out")
 COMMAND_TIMEOUT_S = 600  # one command; one that compiled numba's kernels would take about a minute here
 
 
