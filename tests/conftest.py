@@ -262,15 +262,3 @@ def paper_sec7_run(shared):
         from ffdrake.simulation import simulate
         return simulate(load_scenario("paper_sec7"), progress=False)
     return shared("paper_sec7", run)
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _kernels_compiled_once(shared):
-    """numba's kernels of a simulation (ffdrake.fast, systems._kernels) compiled by one worker while the other waits
-    (on CI the docs build has that core meanwhile: .ci/run), instead of both compiling them at once on a fresh
-    clone; afterwards every process loads them from numba's cache. A 2 ms run of the paper's scenario."""
-    def compile_once():
-        from ffdrake.scenario import load_scenario, with_changes
-        from ffdrake.simulation import simulate
-        return simulate(with_changes(load_scenario("paper_sec7"), duration_s=0.002), progress=False).stop_reason
-    shared("kernels", compile_once)
