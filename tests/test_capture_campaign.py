@@ -188,7 +188,7 @@ def _refuse(task, controller_model):
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-def test_a_reduced_capture_campaign_on_a_pool(tmp_path):
+def test_a_reduced_capture_campaign_on_a_pool_resumed_and_on_dask(tmp_path):
     s = with_changes(load_scenario(cc.DEFAULT_SCENARIO), duration_s=3.0)
     # The nominal run once in this process first, so that numba's cache holds every kernel the members use: the
     # pool's two processes load them instead of both compiling them at once (about a minute of CPU each).
@@ -220,3 +220,13 @@ def test_a_reduced_capture_campaign_on_a_pool(tmp_path):
     assert again["cases"] == summary["cases"]
     assert {p.name: p.read_bytes() for p in (c.out / records.MEMBERS_DIR).glob("*.json")} == before
     assert json.loads(Path(tmp_path / cc.SUMMARY_JSON).read_text())["cases"] == summary["cases"]
+    # the same members on a Dask LocalCluster: the same records (less where and how long they ran) and cases
+    pytest.importorskip("distributed")
+    on_dask = tmp_path / "dask"
+    with executors.dask_executor(local_workers=2) as ex:
+        dask_summary = cc.run_capture(s, on_dask, (2.0,), (1.0,), n=2, seed=SEED, executor=ex, progress=False)
+    (d,) = cc.capture_campaigns(s, on_dask, (2.0,), (1.0,), n=2, seed=SEED)
+    dask_nominal, dask_members = records.load_records(d)
+    assert [records.comparable(r) for r in (dask_nominal, *dask_members)] == \
+        [records.comparable(r) for r in (nominal, *members)]
+    assert dask_summary["cases"] == summary["cases"]
