@@ -37,7 +37,7 @@ from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import (build_diagram, initial_state, linear_target, load_scenario, scenario_gains, target_pose,
                               with_changes)
 from ffdrake.simulation import set_integrator, simulate
-from ffdrake.systems.evaluators import Compiled
+from ffdrake.systems.evaluators import Compiled, workspace_of
 
 SCENARIO = "paper_sec7"
 OBSERVER_SCENARIO = "paper_sec7_camera30hz"  # the momentum-aware observer with a 30 Hz camera 50 ms late
@@ -304,17 +304,17 @@ class PlainDecouplingController(LeafSystem):
     """MomentumDecouplingController as one plain LeafSystem: its named input ports, one cache entry (the packed
     input and the law's outputs, computed by the same compiled evaluator) that the named output ports read. What a
     Drake user expects to read; measured against the packed Diagram (a Python block between two Selectors) by
-    `packed_vs_plain`."""
+    `packed_vs_plain`. `workspace` as MomentumDecouplingController's (the estimator's, given by the law stage)."""
 
-    def __init__(self, model: dy.RobotModel, gains: ctl.Gains):
+    def __init__(self, model: dy.RobotModel, gains: ctl.Gains, *, workspace: FastModel | None = None):
         super().__init__()
         gains.check(model.r)
         n, r = model.n, model.r
         inputs, outputs = layouts.law_inputs(n, r), layouts.law_outputs(n, r)
         self._ports = [(self.DeclareVectorInputPort(name, size), slice(k, k + size)) for name, k, size in inputs]
         self._u, self._y = slice(0, inputs.size), slice(inputs.size, inputs.size + outputs.size)
-        self._evaluate = Compiled(MODE_DECOUPLING, FastModel(model), inputs, outputs, K=gains.K, D=gains.D,
-                                  Dn=gains.D_n)
+        self._evaluate = Compiled(MODE_DECOUPLING, workspace_of(model, workspace), inputs, outputs, K=gains.K,
+                                  D=gains.D, Dn=gains.D_n)
         value = AbstractValue.Make(BasicVector(inputs.size + outputs.size))
         self._cache = self.DeclareCacheEntry("[u; y]", ValueProducer(allocate=value.Clone, calc=self._calc),
                                              {self.all_input_ports_ticket()})
