@@ -19,5 +19,8 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q --upgrade pip uv
 # uv installs what pip would, from the same package index, downloading and unpacking in parallel (pip stays in the
 # venv: the wheel test builds with it)
-.venv/bin/uv pip install -q --python .venv/bin/python -e '.[test,cluster,docs,pinocchio]'
+.venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode -e '.[test,cluster,docs,pinocchio]'
+# the package's own bytecode too (an editable install leaves it to the first import, which an environment with
+# PYTHONDONTWRITEBYTECODE repeats in every process: the tests start dozens)
+.venv/bin/python -m compileall -q ffdrake
 echo "ffdrake set up in $(pwd)/.venv"
