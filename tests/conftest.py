@@ -61,6 +61,36 @@ def robot(request, robot7, robot6) -> Robot:
     return robot7 if request.param == "free_floating_7dof" else robot6
 
 
+@pytest.fixture(scope="session")
+def T_s_zero(robot7) -> SimpleNamespace:
+    """Where det T_s (T = [J; L] at the 7-DoF model's split columns, the base at the identity with twist 0.05
+    everywhere) changes sign along q_6 from the paper's q(0): found on a grid of [-0.2, 0.2] rad, bisected 60
+    times. .R, .p, .v, .at(x) (q(0) with q_6 = x), .T_s(x) and .root; skips if the grid has no sign change."""
+    model = robot7.model
+    R, p, v = np.eye(3), np.zeros(3), np.full(13, 0.05)
+    sq, _ = dyn._split_columns(7, model.redundant)
+
+    def at(x):
+        q = np.deg2rad([0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])
+        q[5] = x
+        return q
+
+    def T_s(x):
+        kin = model.kinematics(R, p, at(x), v)
+        return np.vstack([dyn.ee_jacobian(kin), dyn.momentum_matrix_direct(kin)])[:, sq]
+
+    grid = np.linspace(-0.2, 0.2, 41)
+    dets = [np.linalg.det(T_s(x)) for x in grid]
+    k = next((i for i in range(len(grid) - 1) if dets[i] * dets[i + 1] < 0), None)
+    if k is None:
+        pytest.skip("det T_s has no zero along q_6 near q(0) for this model")
+    lo, hi = grid[k], grid[k + 1]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if np.linalg.det(T_s(mid)) * np.linalg.det(T_s(lo)) <= 0 else (mid, hi)
+    return SimpleNamespace(R=R, p=p, v=v, at=at, T_s=T_s, root=0.5 * (lo + hi))
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A fresh seeded generator per test: every test draws the same numbers whatever the test order."""

@@ -327,35 +327,11 @@ def test_singular_generalized_jacobian_raises_as_reference(robot7, fm7):
     assert_close(fm7.pd_torque(m, gains), ctl.pd_torque(model, m, gains), "tau (PD) at a singularity")
 
 
-def test_T_s_condition_check_matches_reference(robot7, fm7):
+def test_T_s_condition_check_matches_reference(robot7, fm7, T_s_zero):
     """Near a zero of det T_s (along q_6 from q(0)) the fast path raises exactly where evaluate does (cond_2(T_s) >
     1e12), through its Frobenius bound and, above 1e12, its Jacobi cond_2."""
     model = robot7.model
-    R, p, v = np.eye(3), np.zeros(3), np.full(13, 0.05)
-    sq, _ = dy._split_columns(7, model.redundant)
-
-    def at(x):
-        q = np.deg2rad(Q0_DEG)
-        q[5] = x
-        return q
-
-    def T_s(x):
-        kin = model.kinematics(R, p, at(x), v)
-        return np.vstack([dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin)])[:, sq]
-
-    grid = np.linspace(-0.2, 0.2, 41)
-    dets = [np.linalg.det(T_s(x)) for x in grid]
-    k = next((i for i in range(len(grid) - 1) if dets[i] * dets[i + 1] < 0), None)
-    if k is None:
-        pytest.skip("det T_s has no zero along q_6 near q(0) for this model")
-    lo, hi = grid[k], grid[k + 1]
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if np.linalg.det(T_s(mid)) * np.linalg.det(T_s(lo)) <= 0:
-            hi = mid
-        else:
-            lo = mid
-    root = 0.5 * (lo + hi)
+    R, p, v, at, T_s, root = T_s_zero.R, T_s_zero.p, T_s_zero.v, T_s_zero.at, T_s_zero.T_s, T_s_zero.root
     decisions = []
     for d in (0.0, 1e-13, 1e-12, 1e-11, 1e-10, 3e-10, 1e-9, 3e-9, 1e-8, 1e-7, 1e-6):
         for x in (root + d, root - d):

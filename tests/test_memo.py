@@ -197,31 +197,12 @@ def test_estimator_at_a_singular_generalized_jacobian(robot7):
     assert not memo_set(fm)
 
 
-def test_estimator_at_an_ill_conditioned_T_s(robot7):
+def test_estimator_at_an_ill_conditioned_T_s(robot7, T_s_zero):
     """Where cond_2(T_s) > 1e12 (on det T_s = 0 along q_6 from q(0)) the estimator raises nothing and gives what a
     fresh FastModel gives, bit for bit; the law after it raises SINGULAR_TS's error as the reference does."""
     model = robot7.model
-    R, p, v = np.eye(3), np.zeros(3), np.full(13, 0.05)
-    sq, _ = dy._split_columns(7, model.redundant)
-
-    def at(x):
-        q = np.deg2rad(Q0_DEG)
-        q[5] = x
-        return q
-
-    def det_T_s(x):
-        kin = model.kinematics(R, p, at(x), v)
-        return np.linalg.det(np.vstack([dy.ee_jacobian(kin), dy.momentum_matrix_direct(kin)])[:, sq])
-
-    grid = np.linspace(-0.2, 0.2, 41)
-    k = next((i for i in range(len(grid) - 1) if det_T_s(grid[i]) * det_T_s(grid[i + 1]) < 0), None)
-    if k is None:
-        pytest.skip("det T_s has no zero along q_6 near q(0) for this model")
-    lo, hi = grid[k], grid[k + 1]
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if det_T_s(mid) * det_T_s(lo) <= 0 else (mid, hi)
-    m = measure(model, R, p, at(0.5 * (lo + hi)), v)
+    R, p, v = T_s_zero.R, T_s_zero.p, T_s_zero.v
+    m = measure(model, R, p, T_s_zero.at(T_s_zero.root), v)
     gains = gains_for(1)
     with pytest.raises(dy.SingularConfigurationError) as ref:
         ctl.decoupling_torque(model, m, *ctl.estimate(model, m)[:2], gains)
