@@ -86,6 +86,19 @@ def composites(m, b, with_dot):
         subtree_rates(m, b)
 
 
+@njit(cache=True, inline="always")
+def _inertia_times_column(I, h, M, s, c):
+    """F = M_k s_c = [I w + mc x v; m v - mc x w] for the subtree's spatial inertia (I, mc = h, m = M) and column c
+    of s = [w; v]: the product `mass_matrix` and `coriolis_matrix` project."""
+    w0, w1, w2, v0, v1, v2 = s[0, c], s[1, c], s[2, c], s[3, c], s[4, c], s[5, c]
+    return (I[0, 0] * w0 + I[0, 1] * w1 + I[0, 2] * w2 + (h[1] * v2 - h[2] * v1),
+            I[1, 0] * w0 + I[1, 1] * w1 + I[1, 2] * w2 + (h[2] * v0 - h[0] * v2),
+            I[2, 0] * w0 + I[2, 1] * w1 + I[2, 2] * w2 + (h[0] * v1 - h[1] * v0),
+            M * v0 - (h[1] * w2 - h[2] * w1),
+            M * v1 - (h[2] * w0 - h[0] * w2),
+            M * v2 - (h[0] * w1 - h[1] * w0))
+
+
 @njit(cache=True)
 def mass_matrix(m, b):
     """H of (1) (dynamics.mass_matrix) into b.H from the columns (kinematics.columns) and the subtrees' inertias
@@ -101,14 +114,7 @@ def mass_matrix(m, b):
     for c in range(N):
         k = body_of[c]
         I, h, M = Ic[k], mc[k], mcs[k]
-        w0, w1, w2, v0, v1, v2 = s[0, c], s[1, c], s[2, c], s[3, c], s[4, c], s[5, c]
-        # F = M_k s_c = [I w + mc x v; m v - mc x w]
-        F0 = I[0, 0] * w0 + I[0, 1] * w1 + I[0, 2] * w2 + (h[1] * v2 - h[2] * v1)
-        F1 = I[1, 0] * w0 + I[1, 1] * w1 + I[1, 2] * w2 + (h[2] * v0 - h[0] * v2)
-        F2 = I[2, 0] * w0 + I[2, 1] * w1 + I[2, 2] * w2 + (h[0] * v1 - h[1] * v0)
-        F3 = M * v0 - (h[1] * w2 - h[2] * w1)
-        F4 = M * v1 - (h[2] * w0 - h[0] * w2)
-        F5 = M * v2 - (h[0] * w1 - h[1] * w0)
+        F0, F1, F2, F3, F4, F5 = _inertia_times_column(I, h, M, s, c)
         na = c + 1 if c < 6 else ncol[k]
         for ia in range(na):
             a = ia if c < 6 else cols[k, ia]
@@ -133,13 +139,7 @@ def coriolis_matrix(m, b):
         k = body_of[c]
         I, h, M = Ic[k], mc[k], mcs[k]
         w0, w1, w2, v0, v1, v2 = s[0, c], s[1, c], s[2, c], s[3, c], s[4, c], s[5, c]
-        # F = M_k s_c (as mass_matrix)
-        F0 = I[0, 0] * w0 + I[0, 1] * w1 + I[0, 2] * w2 + (h[1] * v2 - h[2] * v1)
-        F1 = I[1, 0] * w0 + I[1, 1] * w1 + I[1, 2] * w2 + (h[2] * v0 - h[0] * v2)
-        F2 = I[2, 0] * w0 + I[2, 1] * w1 + I[2, 2] * w2 + (h[0] * v1 - h[1] * v0)
-        F3 = M * v0 - (h[1] * w2 - h[2] * w1)
-        F4 = M * v1 - (h[2] * w0 - h[0] * w2)
-        F5 = M * v2 - (h[0] * w1 - h[1] * w0)
+        F0, F1, F2, F3, F4, F5 = _inertia_times_column(I, h, M, s, c)
         B, g = Bc[k], mcd[k]
         x0, x1, x2, y0, y1, y2 = sd[0, c], sd[1, c], sd[2, c], sd[3, c], sd[4, c], sd[5, c]
         # G = M_k s_c_dot + C_k s_c = [I x + mc x y + B w; m y - mc x x - mc_dot x w]
