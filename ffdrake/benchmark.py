@@ -389,15 +389,25 @@ def breakdown_rows(b: dict) -> list[list[str]]:
 
 
 def breakdown_untimed(b: dict) -> str:
-    """The line under a breakdown table: the C++ systems whose cost is in the rest, and what one Python system and
-    one Selector cost per tick beside the plant (crossing_us, where the breakdown has it)."""
+    """The line under a breakdown table: the C++ systems whose cost is in the rest, what one Python system and one
+    Selector cost per tick beside the plant (crossing_us, where the breakdown has it) and the tick's blocks merged
+    into one Python system (merged_us, where it has it)."""
     listed = ", ".join(f"{k} x{v}" for k, v in b["untimed"].items()) or "none"
     c = b.get("crossing_us")
     blocks = "" if c is None else (
         f"; beside the plant alone, a Python system that only copies its input costs {quantity(c['python'], 'us')}"
         f" per tick and a Selector {quantity(c['selector'], 'us')} (chains of {c['blocks']['python']} and "
         f"{c['blocks']['selector']})")
-    return f"C++ systems in the rest: {listed}{blocks}"
+    merged = "" if "merged_us" not in b else (
+        f"; the plant driven by one Python system that runs the camera's, the estimator's and the law's blocks in "
+        f"one call (tick_profile.MergedBlocks, with the hold and nothing else) costs "
+        f"{quantity(b['merged_us'], 'us')} per tick, {significant(b['merged_us'] / plant_us(b))}x the plant alone")
+    return f"C++ systems in the rest: {listed}{blocks}{merged}"
+
+
+def plant_us(b: dict) -> float:
+    """A breakdown's `plant` part [us per tick]."""
+    return next(row["us"] for row in b["parts"] if row["system"] == "plant")
 
 
 def breakdown_title(name: str, b: dict) -> str:

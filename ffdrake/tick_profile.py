@@ -23,6 +23,11 @@ Method, all in one process, the runs alternating (`repeats` of each, medians):
 - crossing_us (beside the parts, to read the rest by): one Python system's and one Selector's cost per tick, from
   the plant alone driven through chains of CHAINS' blocks (`_copy_chain`: a Python system that only copies its
   input to its output, or a Selector), less the same with no block, per block.
+- merged_us (beside the parts, where the scenario's tick is MERGED's chain, as the paper's is): the plant alone
+  driven by `MergedBlocks`, one Python system that evaluates the camera's, the estimator's and the law's blocks
+  in one call per tick (the same loop: a test holds its states to the real run's), with the scenario's hold and
+  nothing else: no logger, no truth monitor, no stop monitor. It is what the tick would cost if these systems were
+  one Python system, a bound below any composition of them in Python.
 - logging_us (beside the parts, overlapping them): the real run less the same run logging one sample
   (publish_period_s = the scenario's duration): the loggers and the calcs only they read (e.g. the truth monitor).
 
@@ -47,15 +52,17 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, ValueProducer
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink, ZeroOrderHold
 
-from ffdrake import simulation
+from ffdrake import layouts, simulation
 from ffdrake.plant import add_free_floating_plant
-from ffdrake.scenario import Scenario, Setup, build_diagram, with_changes
+from ffdrake.scenario import Scenario, Setup, build_diagram, holds_state, with_changes
 from ffdrake.scenario.start import model_options
 
 MONITOR = "stop monitor"
 # The chains of `_copy_chain` (kind, blocks) whose cost less that of no block, per block, is one block's cost per
 # tick beside the plant (`crossing_us` of a breakdown).
 CHAINS = (("python", 4), ("selector", 8))
+# The systems of the paper's tick, in the order they feed each other (`MergedBlocks`, merged_us of a breakdown).
+MERGED = ("camera", "estimator", "controller")
 _VALUE_PRODUCER = ValueProducer  # Drake's, which `instrumented` wraps in ffdrake's modules
 WARM_UP_S = 0.02  # s (simulated): the run before the timed ones
 # LeafSystem's declarations that take a Python callback: method name -> (position, keyword) of the callback.
@@ -272,6 +279,48 @@ class CopyBlock(LeafSystem):
         output.get_mutable_value()[:] = self._u.Eval(context)
 
 
+class MergedBlocks(LeafSystem):
+    """The Python blocks of packed systems (systems.common.build_packed's `packed`) evaluated in order in one call:
+    input `plant_state` (the robot's, layouts.plant_state), output `tau` (the last block's field of that name). A
+    block's input fields are taken by name from the state's fields (the whole state as `plant_state`) or from the
+    outputs of the blocks before it, through index arrays built once; the values live in one buffer."""
+
+    def __init__(self, n: int, systems: list):
+        super().__init__()
+        state = layouts.plant_state(n)
+        at = {"plant_state": np.arange(state.size), **{name: np.arange(k, k + size) for name, k, size in state}}
+        end, self._blocks = state.size, []
+        for system in systems:
+            p = system.packed
+            missing = [name for name in p.inputs.names if name not in at]
+            if missing:
+                raise ValueError(f"MergedBlocks: no field {missing} before {system.get_name()!r}")
+            self._blocks.append((p.leaf, np.concatenate([at[name] for name in p.inputs.names]),
+                                 np.empty(p.inputs.size), slice(end, end + p.outputs.size)))
+            at.update({name: np.arange(end + k, end + k + size) for name, k, size in p.outputs})
+            end += p.outputs.size
+        self._values, self._state_size = np.zeros(end), state.size
+        self._tau = slice(int(at["tau"][0]), int(at["tau"][-1]) + 1)
+        self._x = self.DeclareVectorInputPort("plant_state", state.size)
+        self.DeclareVectorOutputPort("tau", n, self._calc_tau, prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc_tau(self, context, output):
+        values = self._values
+        values[:self._state_size] = self._x.Eval(context)
+        for leaf, u_at, u, y in self._blocks:
+            np.take(values, u_at, out=u)
+            leaf.evaluate(context, u, values[y])
+        output.get_mutable_value()[:] = values[self._tau]
+
+
+def mergeable(st: Setup) -> bool:
+    """Whether the setup's tick is MERGED's chain on the robot alone (no target): each a packed system of its
+    Diagram."""
+    return st.ffp.target is None and all(
+        st.diagram.HasSubsystemNamed(name) and hasattr(st.diagram.GetSubsystemByName(name), "packed")
+        for name in MERGED)
+
+
 def _copy_chain(b: DiagramBuilder, ffp, period: float, chain: tuple[str, int]):
     """The torque source of a `chain` = (kind, k) run: the robot's plant state held at `period`, through k blocks
     of `kind` ("python": CopyBlock; "selector": a Selector copying all entries) in series, then a Selector of its
@@ -297,19 +346,44 @@ def _copy_chain(b: DiagramBuilder, ffp, period: float, chain: tuple[str, int]):
     return zero.get_output_port()
 
 
-def _plant_alone(st: Setup, *, holds=(), loggers=(), chain: tuple[str, int] | None = None
-                 ) -> Callable[[float], float]:
+def _merged_torque(b: DiagramBuilder, ffp, st: Setup):
+    """The torque of MergedBlocks of st's MERGED systems on the robot's plant state, with the scenario's hold: the
+    state sampled at the control ticks in front of it where the scenario holds the state, else its torque held."""
+    s = st.scenario
+    period, state = 1.0 / s.control_rate_hz, ffp.robot_state_port()
+    if holds_state(s):
+        sampler = b.AddSystem(ZeroOrderHold(period, state.size()))
+        b.Connect(state, sampler.get_input_port())
+        state = sampler.get_output_port()
+    merged = b.AddSystem(MergedBlocks(st.plant_model.n, [st.diagram.GetSubsystemByName(name) for name in MERGED]))
+    b.Connect(state, merged.get_input_port(0))
+    if holds_state(s):
+        return merged.get_output_port(0)
+    hold = b.AddSystem(ZeroOrderHold(period, st.plant_model.n))
+    b.Connect(merged.get_output_port(0), hold.get_input_port())
+    return hold.get_output_port()
+
+
+def _plant_alone(st: Setup, *, holds=(), loggers=(), chain: tuple[str, int] | None = None,
+                 merged: Setup | None = None, states: list | None = None) -> Callable[[float], float]:
     """run(duration_s) -> wall time [s] of AdvanceTo of the setup's plant alone (robot and target at st's initial
     state, zero torque, the scenario's integrator), with ZeroOrderHolds of the (period, size) `holds` and
     VectorLogSinks of the (period, size) `loggers`, each fed by a constant source; with `chain`, the zero torque
-    comes through `_copy_chain` at the control period instead of a constant source."""
+    comes through `_copy_chain` at the control period instead of a constant source; with `merged` (a Setup of the
+    same scenario, which `mergeable`), the torque of `_merged_torque` on its systems. `states`, if given, receives
+    the robot's plant state at the end of each run."""
     from pydrake.systems.analysis import Simulator
     s = st.scenario
     b = DiagramBuilder()
     ffp = add_free_floating_plant(b, s.model, ee_frame=s.ee_frame, target=s.target.model or None,
                                   options=model_options(s))
-    torque = (b.AddSystem(ConstantVectorSource(np.zeros(ffp.plant.get_actuation_input_port().size())))
-              .get_output_port() if chain is None else _copy_chain(b, ffp, 1.0 / s.control_rate_hz, chain))
+    if merged is not None:
+        torque = _merged_torque(b, ffp, merged)
+    elif chain is not None:
+        torque = _copy_chain(b, ffp, 1.0 / s.control_rate_hz, chain)
+    else:
+        torque = b.AddSystem(ConstantVectorSource(np.zeros(ffp.plant.get_actuation_input_port().size())))
+        torque = torque.get_output_port()
     b.Connect(torque, ffp.plant.get_actuation_input_port())
     for period, size in holds:
         hold = b.AddSystem(ZeroOrderHold(period, size))
@@ -325,11 +399,15 @@ def _plant_alone(st: Setup, *, holds=(), loggers=(), chain: tuple[str, int] | No
         ffp.set_robot_state(context, st.x0)
         if ffp.target is not None:
             ffp.plant.SetPositionsAndVelocities(context, ffp.target, st.x0_target)
+        simulation.initialize_held_states(diagram, simulator.get_mutable_context())
         simulation.set_integrator(simulator, s)
         simulator.Initialize()
         t0 = time.perf_counter()
         simulator.AdvanceTo(duration_s)
-        return time.perf_counter() - t0
+        wall = time.perf_counter() - t0
+        if states is not None:
+            states.append(ffp.robot_state(context))
+        return wall
 
     return run
 
@@ -358,6 +436,7 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
                   "ticked": _plant_alone(plain, holds=tick) if logs else None,
                   "loggers": _plant_alone(plain, holds=tick, loggers=logs) if logs else None,
                   "chain_0": _plant_alone(plain, chain=("python", 0)),
+                  "merged": _plant_alone(plain, merged=build_diagram(s)) if mergeable(plain) else None,
                   **{f"chain_{kind}": _plant_alone(plain, chain=(kind, k)) for kind, k in CHAINS}}
     inside, outside = harness_cost()
     us: dict = {}  # key -> us per tick of each repeat
@@ -402,8 +481,9 @@ def breakdown(s: Scenario, *, duration_s: float, repeats: int) -> dict:
     for row in parts:
         row["flagged"] = bool(row["us"] < 0)
     crossing = {kind: (med[f"chain_{kind}"] - med["chain_0"]) / k for kind, k in CHAINS}
+    merged_us = {"merged_us": med["merged"]} if "merged" in med else {}
     return account(parts, med["total"], control_rate_hz=s.control_rate_hz, simulated_s=duration_s,
-                   crossing_us={**crossing, "blocks": dict(CHAINS)},
+                   crossing_us={**crossing, "blocks": dict(CHAINS)}, **merged_us,
                    repeats=repeats, instrumented_total_us=med["instrumented"], harness_us=med["harness"],
                    harness_per_call_us=(inside + outside) * 1e6, logging_us=med["total"] - med["unlogged"],
                    publish_period_s=s.publish_period_s, untimed=untimed_systems(timed.diagram))

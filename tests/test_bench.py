@@ -123,6 +123,7 @@ def test_breakdown_bookkeeping_on_a_short_run():
     assert b["untimed"] == {"Selector": sum(1 for system in tick_profile.leaves(diagram, Selector))}
     assert set(b["crossing_us"]) == {"python", "selector", "blocks"} and b["crossing_us"]["blocks"]["python"] > 0
     assert all(math.isfinite(b["crossing_us"][kind]) for kind in ("python", "selector"))
+    assert _positive(b["merged_us"])
     with pytest.raises(ValueError, match="no control ticks"):
         tick_profile.breakdown(with_changes(s, control_rate_hz=0.0), duration_s=0.01, repeats=1)
 
@@ -162,6 +163,21 @@ def test_the_copy_chain_drives_the_plant_at_zero_torque_and_each_block_runs_once
     assert len(calls) == 2 * 20 and len(set(calls)) == 20
 
 
+@pytest.mark.parametrize("camera", [{}, {"position": 1e-4}], ids=["state held", "torque held"])
+def test_the_merged_blocks_run_the_scenarios_loop(camera):
+    # merged_us times the paper's tick with its camera, estimator and law in one Python system: the same loop, so
+    # the same states bit for bit after 100 ticks (the same kernels on the same inputs, in the same order), with
+    # the state held (exact sensors) or, with a noisy camera, the torque held (the noise drawn at the same times)
+    s = with_changes(load_scenario("paper_sec7"), duration_s=0.05, camera=camera)
+    plain = build_diagram(s)
+    assert tick_profile.mergeable(plain)
+    states = []
+    tick_profile._plant_alone(plain, merged=build_diagram(s), states=states)(s.duration_s)
+    real = simulate(s, setup=plain, progress=False)
+    assert real.t[-1] == pytest.approx(s.duration_s) and np.array_equal(states[0], real.state[-1])
+    assert not tick_profile.mergeable(build_diagram(load_scenario("tumbling_target")))
+
+
 def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
     assert "python scripts/docs_results.py bench" in benchmark.breakdown_markdown({})
     part = {"system": "controller", "kind": "MomentumDecouplingController", "us": 40.0, "calls_per_tick": 1.0,
@@ -171,7 +187,11 @@ def test_breakdown_markdown_shows_the_tables_or_says_how_to_measure_them():
                              untimed={"Selector": 7}, load_average=[1.5, 1.4, 1.3])
     text = benchmark.breakdown_markdown({"breakdown": {"paper_sec7": b}})
     assert "paper_sec7" in text and "| controller | MomentumDecouplingController | 40.0 us | 40.0 % |" in text
-    assert "| rest |" in text and "60.0 us" in text
+    assert "| rest |" in text and "60.0 us" in text and "MergedBlocks" not in text
+    plant = {"system": "plant", "kind": "the plant alone", "us": 50.0, "calls_per_tick": None, "flagged": False}
+    merged = {**b, "parts": [plant, part], "merged_us": 95.0}
+    assert "costs 95.0 us per tick, 1.90x the plant alone" in benchmark.breakdown_markdown(
+        {"breakdown": {"paper_sec7": merged}})
 
 
 def test_goal_figures_are_the_ratios_of_the_bench_figures_and_say_what_is_missing():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Selector, SelectorParams
@@ -50,6 +52,10 @@ class PackedLeaf(LeafSystem):
             prereq.add(self.time_ticket())
         self.DeclareVectorOutputPort("y", out_size, self._calc_y, prerequisites_of_calc=prereq)
 
+    def evaluate(self, context, u: np.ndarray, y: np.ndarray) -> None:
+        """calc(context, u, y) outside Drake's loop: y (of out_size) from u (of in_size) at the context's time."""
+        self._calc(context, u, y)
+
     def _calc_y(self, context, output):
         try:
             self._calc(context, self._u.Eval(context), output.get_mutable_value())
@@ -84,7 +90,16 @@ def split(input_: str, outputs: list[tuple[str, int]]) -> Selector:
     return selector([(input_, k)], entries)
 
 
-def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: Layout, outputs: Layout, *,
+@dataclass(frozen=True)
+class Packed:
+    """A system built by `build_packed`: its Python block and the layouts of the block's input and output."""
+
+    leaf: PackedLeaf
+    inputs: Layout
+    outputs: Layout
+
+
+def build_packed(diagram: Diagram, leaf: PackedLeaf, name: str, inputs: Layout, outputs: Layout, *,
                  packed_output: str | None = None) -> None:
     """Build `diagram` (a Diagram subclass in its __init__) around one Python LeafSystem with a single vector
     input and a single vector output (a PackedLeaf): a Selector (Drake's C++ primitive, see `selector`) gathers
@@ -113,3 +128,4 @@ def build_packed(diagram: Diagram, leaf: LeafSystem, name: str, inputs: Layout, 
     if packed_output is not None:
         b.ExportOutput(leaf.get_output_port(0), packed_output)
     b.BuildInto(diagram)
+    diagram.packed = Packed(leaf, inputs, outputs)
