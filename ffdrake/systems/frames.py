@@ -4,19 +4,16 @@ laws, which read E relative to G."""
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import Diagram, LeafSystem
 
 from ffdrake import layouts
 from ffdrake.fast.grasp import WORK_SIZE, frame_change, frame_change_data, grasp_from_ee
-from ffdrake.systems.common import pose_to_port
+from ffdrake.systems.common import PackedLeaf, build_packed, pose_to_port
 
 
-class GraspFrameChange(LeafSystem):
+class GraspFrameChange(Diagram):
     """E's pose, E's twist and the momentum h moved between G and T at G's current pose.
 
     `to="T"`: inputs `ee_pose` (X_GE), `ee_twist` (nu_r, E's twist relative to G in E), `h` (about Go in G); outputs
@@ -24,7 +21,10 @@ class GraspFrameChange(LeafSystem):
     read `grasp_pose` (X_WG, layouts.POSE) and, with `twist`, `grasp_twist` (V_G = [v_G; w_G] in G); `twist` and
     `momentum` say which of ee_twist and h it moves. With `ready` (to="G", behind the observer), an input `ready`:
     while it is 0 the outputs are E at G at rest relative to G and h = 0. Paper order, body frames. Computed by
-    fast.grasp.frame_change (its reference: ffdrake.grasp_frames)."""
+    fast.grasp.frame_change (its reference: ffdrake.grasp_frames).
+
+    A Diagram (see common.build_packed): a Selector gathers the inputs, the Python block `frame_change` computes
+    the outputs once per change of the inputs, a Selector splits them."""
 
     def __init__(self, X_WT: RigidTransform, *, to: str, twist: bool = True, momentum: bool = True,
                  ready: bool = False):
@@ -35,37 +35,28 @@ class GraspFrameChange(LeafSystem):
         self._data = frame_change_data(X_WT.rotation().matrix(), X_WT.translation(), to_target=to == "T",
                                        twist=twist, momentum=momentum)
         self._work, self._zero = np.zeros(WORK_SIZE), np.zeros(6)
-        self._grasp = self.DeclareVectorInputPort("grasp_pose", layouts.POSE.size)
-        self._V_G = self.DeclareVectorInputPort("grasp_twist", 6) if twist else None
-        self._pose = self.DeclareVectorInputPort("ee_pose", layouts.POSE.size)
-        self._nu = self.DeclareVectorInputPort("ee_twist", 6) if twist else None
-        self._h = self.DeclareVectorInputPort("h", 6) if momentum else None
-        self._ready = self.DeclareVectorInputPort("ready", 1) if ready else None
-        # the outputs, computed once per change of the inputs into one cache entry that the ports read
-        self._out = layouts.Layout((("ee_pose", layouts.POSE.size),) + ((("ee_twist", 6),) if twist else ())
-                                   + ((("h", 6),) if momentum else ()))
-        value = AbstractValue.Make(BasicVector(self._out.size))
-        self._cache = self.DeclareCacheEntry("moved", ValueProducer(allocate=value.Clone, calc=self._calc),
-                                             {self.all_input_ports_ticket()})
+        self._twist, self._momentum, self._ready = twist, momentum, ready
+        pose = layouts.POSE.size
+        inputs = layouts.Layout((("grasp_pose", pose),) + ((("grasp_twist", 6),) if twist else ())
+                                + (("ee_pose", pose),) + ((("ee_twist", 6),) if twist else ())
+                                + ((("h", 6),) if momentum else ())
+                                + ((("ready", 1),) if ready else ()))
+        outputs = layouts.Layout((("ee_pose", pose),) + ((("ee_twist", 6),) if twist else ())
+                                 + ((("h", 6),) if momentum else ()))
+        self._in = inputs.slices
         # the outputs while not ready: E at G, at rest relative to G, h = 0
-        self._at_rest = np.zeros(self._out.size)
-        self._at_rest[self._out.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
-        for name, k, size in self._out:
-            self.DeclareVectorOutputPort(name, size, partial(self._output, slice(k, k + size)),
-                                         prerequisites_of_calc={self._cache.ticket()})
+        self._at_rest = np.zeros(outputs.size)
+        self._at_rest[outputs.slice("ee_pose")] = pose_to_port(np.eye(3), np.zeros(3))
+        build_packed(self, PackedLeaf(inputs.size, outputs.size, self._calc), "frame_change", inputs, outputs)
 
-    def _calc(self, context, value):
-        y = value.get_mutable_value().get_mutable_value()
-        if self._ready is not None and not self._ready.Eval(context)[0]:
+    def _calc(self, context, u, y):
+        at = self._in
+        if self._ready and not u[at["ready"]][0]:
             y[:] = self._at_rest
             return
-        nu, V_G = (self._nu.Eval(context), self._V_G.Eval(context)) if self._nu is not None else (self._zero,
-                                                                                                  self._zero)
-        h = self._h.Eval(context) if self._h is not None else self._zero
-        frame_change(self._data, self._grasp.Eval(context), V_G, self._pose.Eval(context), nu, h, self._work, y)
-
-    def _output(self, part: slice, context, output):
-        output.get_mutable_value()[:] = self._cache.Eval(context).get_value()[part]
+        nu, V_G = (u[at["ee_twist"]], u[at["grasp_twist"]]) if self._twist else (self._zero, self._zero)
+        h = u[at["h"]] if self._momentum else self._zero
+        frame_change(self._data, u[at["grasp_pose"]], V_G, u[at["ee_pose"]], nu, h, self._work, y)
 
 
 class MeasuredGrasp(LeafSystem):
