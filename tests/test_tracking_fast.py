@@ -201,8 +201,10 @@ def test_each_kernel_compiles_once(robot):
     the modes are runtime values and the argument types agree across calls."""
     test_grasp_motion_and_camera_equal_the_reference(robot, 0)
     test_estimator_and_laws_equal_the_reference(robot, 0)
-    FastModel(robot[0]).estimate(ctl.Measurements(q=np.full(7, 0.3), qdot=np.zeros(7), R_TE=np.eye(3),
-                                                  p_TE=np.zeros(3), nu_e=np.zeros(6)))
+    fm = FastModel(robot[0])
+    fm.estimate(ctl.Measurements(q=np.full(7, 0.3), qdot=np.zeros(7), R_TE=np.eye(3), p_TE=np.zeros(3),
+                                 nu_e=np.zeros(6)))
+    fm.sigma_min(np.full(7, 0.3))  # fast.evaluate through its own dispatcher (the entries above call it inside)
     assert len(kernels.tracking_into.signatures) == 1
     assert len(fast_evaluate.signatures) == 1
 

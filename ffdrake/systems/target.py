@@ -21,11 +21,12 @@ from pydrake.systems.framework import Diagram
 from ffdrake import controllers as ctl
 from ffdrake import layouts
 from ffdrake import tracking as trk
-from ffdrake.conventions import rotation_from_axis_angle, rotation_from_quaternion
+from ffdrake.conventions import rotation_from_quaternion
 from ffdrake.dynamics import RobotModel, SingularConfigurationError
 from ffdrake.fast import MODE_DECOUPLING as FAST_DECOUPLING
 from ffdrake.fast import MODE_EE_STATE, MODE_ESTIMATE, OK, FastModel
 from ffdrake.fast import tracking as kernels
+from ffdrake.fast.rotations import rotation_from_rotation_vector
 from ffdrake.systems import _kernels
 from ffdrake.plant import paper_state_from_vector
 from ffdrake.systems.common import PackedLeaf, build_packed, measurements_from_vector, pose_to_port
@@ -310,31 +311,48 @@ def target_momentum_W(body: TargetBody, x_target: np.ndarray) -> np.ndarray:
 
 class CompiledTrackingTruth(CompiledTruth):
     """tracking_truth by the compiled truth kernel with T = G's current frame (its R_WT, p_WT written before each
-    call), then in numpy the twist relative to G (E's pose in G read back from the kernel's EE errors) and each
-    body's momentum about Wo in W. u = [robot's plant state; target state] (the kernel reads the first part)."""
+    call), G's motion by fast.tracking.grasp_motion (into this monitor's own grasp array), then the twist relative
+    to G (E's pose in G read back from the kernel's EE errors, fast.tracking.reference_twist) and each body's
+    momentum about Wo in W (target.momentum_W, written out). u = [robot's plant state; target state] (the kernel
+    reads the first part)."""
 
     def __init__(self, fast: FastModel, body: TargetBody, outputs: layouts.Layout):
         self._R_WG, self._p_WG = np.zeros((3, 3)), np.zeros(3)
         super().__init__(fast, layouts.plant_state(fast.n), outputs, (self._R_WG, self._p_WG))
         self._body, self._split = body, layouts.plant_state(fast.n).size
+        self._tb, self._grasp, self._nu_f = body.kernel_data[0], np.zeros(layouts.GRASP_CACHE.size), np.zeros(6)
+        g = self._grasp
+        self._R_WB, self._V_G = g[kernels.G_RWB:kernels.G_RWB + 9].reshape(3, 3), g[kernels.G_V:kernels.G_V + 6]
+        self._R_WG_g = g[kernels.G_RWG:kernels.G_RWG + 9].reshape(3, 3)
+        self._p_WG_g = g[kernels.G_PWG:kernels.G_PWG + 3]
+        ts = {name: slice(self._split + k, self._split + k + size) for name, k, size in layouts.TARGET_STATE}
+        self._tp, self._tw = ts["target_position"], ts["target_angular_velocity"]
+        self._tv = ts["target_linear_velocity"]
         at = outputs.slices
         self._err, self._rot, self._nu = at["ee_position_error"], at["ee_orientation_error"], at["nu_e_true"]
         self._h, self._robot, self._target = at["h_true"], at["robot_momentum_W"], at["target_momentum_W"]
 
     def __call__(self, u: np.ndarray, y: np.ndarray) -> None:
-        x_target = u[self._split:]
-        R_WG, p_WG, V_G, _ = grasp_motion(self._body, x_target)
+        kernels.grasp_motion(self._tb, u, self._split, self._grasp)
+        R_WG, p_WG = self._R_WG_g, self._p_WG_g
         self._R_WG[:], self._p_WG[:] = R_WG, p_WG
         super().__call__(u, y)
-        rv = y[self._rot]  # E's attitude in G as a rotation vector, its position error in W
-        angle = float(np.sqrt(rv @ rv))
-        R_GE = rotation_from_axis_angle(rv / angle, angle) if angle > 0.0 else np.eye(3)
-        p_GE = R_WG.T @ y[self._err]
-        y[self._nu] -= trk.reference_twist(R_GE, p_GE, V_G)
+        R_GE = rotation_from_rotation_vector(y[self._rot])  # E's attitude in G as a rotation vector
+        p_GE = R_WG.T @ y[self._err]  # its position error in W
+        kernels.reference_twist(R_GE, p_GE, self._V_G, 0, self._nu_f)
+        y[self._nu] -= self._nu_f
         h_G = y[self._h]  # [p; L about Go] in G -> about Wo in W
-        p_W, L_W = R_WG @ h_G[:3], R_WG @ h_G[3:]
-        y[self._robot] = np.concatenate([p_W, L_W + np.cross(p_WG, p_W)])
-        y[self._target] = target_momentum_W(self._body, x_target)
+        p_W = R_WG @ h_G[:3]
+        y[self._robot][:3], y[self._robot][3:] = p_W, R_WG @ h_G[3:] + _cross(p_WG, p_W)
+        b, R_WB, w = self._body, self._R_WB, u[self._tw]
+        c_W = R_WB @ b.com_B
+        p_cm, lin = u[self._tp] + c_W, b.mass * (u[self._tv] + _cross(w, c_W))
+        y[self._target][:3], y[self._target][3:] = lin, R_WB @ (b.I_B @ (R_WB.T @ w)) + _cross(p_cm, lin)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors (np.cross costs several times more on 3 entries)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class TrackingTruthMonitor(Diagram):
