@@ -289,28 +289,30 @@ class MergedBlocks(LeafSystem):
         super().__init__()
         state = layouts.plant_state(n)
         at = {"plant_state": np.arange(state.size), **{name: np.arange(k, k + size) for name, k, size in state}}
-        end, self._blocks = state.size, []
+        end, blocks = state.size, []
         for system in systems:
             p = system.packed
             missing = [name for name in p.inputs.names if name not in at]
             if missing:
                 raise ValueError(f"MergedBlocks: no field {missing} before {system.get_name()!r}")
-            self._blocks.append((p.leaf, np.concatenate([at[name] for name in p.inputs.names]),
-                                 np.empty(p.inputs.size), slice(end, end + p.outputs.size)))
+            blocks.append((p.leaf, np.concatenate([at[name] for name in p.inputs.names]), end, p))
             at.update({name: np.arange(end + k, end + k + size) for name, k, size in p.outputs})
             end += p.outputs.size
-        self._values, self._state_size = np.zeros(end), state.size
-        self._tau = slice(int(at["tau"][0]), int(at["tau"][-1]) + 1)
+        values = np.zeros(end)
+        # each block's input buffer and output view of `values`, made once (no allocation in the calc)
+        self._blocks = [(leaf, u_at, np.empty(p.inputs.size), values[k:k + p.outputs.size])
+                        for leaf, u_at, k, p in blocks]
+        self._values, self._state = values, values[:state.size]
+        self._tau = values[int(at["tau"][0]):int(at["tau"][-1]) + 1]
         self._x = self.DeclareVectorInputPort("plant_state", state.size)
         self.DeclareVectorOutputPort("tau", n, self._calc_tau, prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc_tau(self, context, output):
-        values = self._values
-        values[:self._state_size] = self._x.Eval(context)
+        self._state[:] = self._x.Eval(context)
         for leaf, u_at, u, y in self._blocks:
-            np.take(values, u_at, out=u)
-            leaf.evaluate(context, u, values[y])
-        output.get_mutable_value()[:] = values[self._tau]
+            np.take(self._values, u_at, out=u)
+            leaf.evaluate(context, u, y)
+        output.get_mutable_value()[:] = self._tau
 
 
 def mergeable(st: Setup) -> bool:
@@ -356,11 +358,11 @@ def _merged_torque(b: DiagramBuilder, ffp, st: Setup):
         b.Connect(state, sampler.get_input_port())
         state = sampler.get_output_port()
     merged = b.AddSystem(MergedBlocks(st.plant_model.n, [st.diagram.GetSubsystemByName(name) for name in MERGED]))
-    b.Connect(state, merged.get_input_port(0))
+    b.Connect(state, merged.GetInputPort("plant_state"))
     if holds_state(s):
-        return merged.get_output_port(0)
+        return merged.GetOutputPort("tau")
     hold = b.AddSystem(ZeroOrderHold(period, st.plant_model.n))
-    b.Connect(merged.get_output_port(0), hold.get_input_port())
+    b.Connect(merged.GetOutputPort("tau"), hold.get_input_port())
     return hold.get_output_port()
 
 
