@@ -317,14 +317,13 @@ class CompiledTrackingTruth(CompiledTruth):
     reads the first part)."""
 
     def __init__(self, fast: FastModel, body: TargetBody, outputs: layouts.Layout):
-        self._R_WG, self._p_WG = np.zeros((3, 3)), np.zeros(3)
+        # G's motion at the last target state (layouts.GRASP_CACHE); the truth kernel reads X_WG from it as its X_WT
+        self._grasp = g = np.zeros(layouts.GRASP_CACHE.size)
+        self._R_WG, self._p_WG = g[kernels.G_RWG:kernels.G_RWG + 9].reshape(3, 3), g[kernels.G_PWG:kernels.G_PWG + 3]
         super().__init__(fast, layouts.plant_state(fast.n), outputs, (self._R_WG, self._p_WG))
         self._body, self._split = body, layouts.plant_state(fast.n).size
-        self._tb, self._grasp, self._nu_f = body.kernel_data[0], np.zeros(layouts.GRASP_CACHE.size), np.zeros(6)
-        g = self._grasp
+        self._tb, self._nu_f = body.kernel_data[0], np.zeros(6)
         self._R_WB, self._V_G = g[kernels.G_RWB:kernels.G_RWB + 9].reshape(3, 3), g[kernels.G_V:kernels.G_V + 6]
-        self._R_WG_g = g[kernels.G_RWG:kernels.G_RWG + 9].reshape(3, 3)
-        self._p_WG_g = g[kernels.G_PWG:kernels.G_PWG + 3]
         ts = {name: slice(self._split + k, self._split + k + size) for name, k, size in layouts.TARGET_STATE}
         self._tp, self._tw = ts["target_position"], ts["target_angular_velocity"]
         self._tv = ts["target_linear_velocity"]
@@ -334,8 +333,7 @@ class CompiledTrackingTruth(CompiledTruth):
 
     def __call__(self, u: np.ndarray, y: np.ndarray) -> None:
         kernels.grasp_motion(self._tb, u, self._split, self._grasp)
-        R_WG, p_WG = self._R_WG_g, self._p_WG_g
-        self._R_WG[:], self._p_WG[:] = R_WG, p_WG
+        R_WG, p_WG = self._R_WG, self._p_WG
         super().__call__(u, y)
         R_GE = rotation_from_rotation_vector(y[self._rot])  # E's attitude in G as a rotation vector
         p_GE = R_WG.T @ y[self._err]  # its position error in W
