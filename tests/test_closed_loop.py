@@ -25,8 +25,8 @@ def _run(name, *, sample_state=None, **changes):
 
 @pytest.fixture(scope="module")
 def paper(paper_sec7_run):
-    """The paper's scenario with the decoupling control, run until it leaves Q (or 30 s): its setup and its run
-    (simulated once for the session, by conftest's paper_sec7_run, from the same setup)."""
+    """The paper's scenario with the decoupling control, run until it leaves Q (or 30 s): a setup of it and its run
+    (simulated once for the session, by conftest's paper_sec7_run, from a setup built the same way)."""
     return build_diagram(load_scenario("paper_sec7")), paper_sec7_run
 
 

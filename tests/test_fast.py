@@ -115,6 +115,13 @@ def draw_states(model: dy.RobotModel, rng: np.random.Generator, count: int) -> l
     raise RuntimeError(f"only {len(out)} well-conditioned states found for the {model.n}-joint model")
 
 
+def gains_for(r: int) -> ctl.Gains:
+    """Gains of distinct diagonal entries (a transposed gain shows), D_n of size r."""
+    return ctl.Gains(K=np.diag([300.0, 250.0, 200.0, 80.0, 60.0, 50.0]),
+                     D=np.diag([150.0, 120.0, 100.0, 40.0, 30.0, 25.0]),
+                     D_n=np.diag(np.linspace(5.0, 8.0, r)) if r else np.zeros((0, 0)))
+
+
 def _chain_model(n: int) -> dy.RobotModel:
     ffp = add_free_floating_plant(DiagramBuilder(), model_text=models.chain_sdf(models.generated_chain(n)))
     return robot_model(ffp)
@@ -130,10 +137,8 @@ def case(request) -> Case:
         model = _chain_model(12)
         assert model.n == 12 and model.redundant == (2, 3, 4, 5, 6, 7)
     rng = np.random.default_rng(20240611)
-    gains = ctl.Gains(K=np.diag([300.0, 250.0, 200.0, 80.0, 60.0, 50.0]),
-                      D=np.diag([150.0, 120.0, 100.0, 40.0, 30.0, 25.0]),
-                      D_n=np.diag(np.linspace(5.0, 8.0, model.r)) if model.r else np.zeros((0, 0)))
-    return Case(request.param, model, fast.FastModel(model), draw_states(model, rng, N_STATES), gains, rng)
+    return Case(request.param, model, fast.FastModel(model), draw_states(model, rng, N_STATES), gains_for(model.r),
+                rng)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -293,7 +298,8 @@ def fm7(robot7) -> fast.FastModel:
     return fast.FastModel(robot7.model)
 
 
-def _measure(model, R, p, q, v) -> ctl.Measurements:
+def measure(model, R, p, q, v) -> ctl.Measurements:
+    """The exact measurements at the state (X_TB = (R, p), q, v)."""
     kin = model.kinematics(R, p, q, v)
     return ctl.Measurements(q=q, qdot=v[6:], R_TE=kin.R_RE, p_TE=kin.p_RE, nu_e=dy.ee_jacobian(kin) @ v)
 
@@ -316,7 +322,7 @@ def test_singular_generalized_jacobian_raises_as_reference(robot7, fm7):
         fm7.terms(R, p, q, v)
     assert "sigma_min(Jhat_m)" in str(ref.value) and "q = [0.0, 0.0" in str(ref.value)
     assert _without_sigma(str(got.value)) == _without_sigma(str(ref.value))
-    m = _measure(model, R, p, q, v)
+    m = measure(model, R, p, q, v)
     gains = ctl.Gains.diagonal(100.0, 50.0, 40.0, 20.0, 5.0, 1)
     with pytest.raises(dy.SingularConfigurationError) as ref:
         ctl.decoupling_torque(model, m, np.zeros(6), np.zeros(1), gains)

@@ -8,18 +8,16 @@ import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
-from pydrake.systems.framework import DiagramBuilder
 
 from ffdrake import controllers as ctl
 from ffdrake import dynamics as dy
-from ffdrake import fast, models
+from ffdrake import fast
 from ffdrake.benchmark import SCENARIO
 from ffdrake.fast.buffers import work_views
-from ffdrake.plant import add_free_floating_plant, robot_model
 from ffdrake.scenario import build_diagram, load_scenario, scenario_gains
 from ffdrake.systems import pose_from_port
+from test_fast import _chain_model, gains_for, measure, q_paper
 
-Q0_DEG = np.array([0.0, 60.0, 0.0, -60.0, 0.0, 30.0, 0.0])  # the paper's q(0)
 STEPS = 160
 FIELDS = ("q", "qdot", "R_TE", "p_TE", "nu_e")
 
@@ -29,30 +27,12 @@ def memo_set(fm: fast.FastModel) -> bool:
     return bool(work_views(fm._wf, fm._wi, fm.nb, fm.n)[0].memo[0])
 
 
-def q_paper(n: int) -> np.ndarray:
-    q = np.deg2rad(Q0_DEG)
-    return np.delete(q, 2) if n == 6 else np.resize(q, n)
-
-
-def gains_for(r: int) -> ctl.Gains:
-    return ctl.Gains(K=np.diag([300.0, 250.0, 200.0, 80.0, 60.0, 50.0]),
-                     D=np.diag([150.0, 120.0, 100.0, 40.0, 30.0, 25.0]),
-                     D_n=np.diag(np.linspace(5.0, 8.0, r)) if r else np.zeros((0, 0)))
-
-
-def measure(model: dy.RobotModel, R, p, q, v) -> ctl.Measurements:
-    """The exact measurements at the state (X_TB = (R, p), q, v)."""
-    kin = model.kinematics(R, p, q, v)
-    return ctl.Measurements(q=q, qdot=v[6:].copy(), R_TE=kin.R_RE.copy(), p_TE=kin.p_RE.copy(),
-                            nu_e=dy.ee_jacobian(kin) @ v)
-
-
 def draw_state(model: dy.RobotModel, rng: np.random.Generator):
     """(R, p, q, v) near the paper's q(0), unconditioned (some are singular: their errors are compared too)."""
     n = model.n
     quat = rng.normal(size=4)
     R = RotationMatrix(Quaternion(quat / np.linalg.norm(quat))).matrix()
-    q = q_paper(n) + rng.normal(scale=0.3, size=n)
+    q = q_paper(model) + rng.normal(scale=0.3, size=n)
     v = np.concatenate([rng.normal(scale=0.05, size=6), rng.normal(scale=0.1, size=n)])
     return R, rng.normal(size=3), q, v
 
@@ -124,8 +104,7 @@ def variant(model, m: ctl.Measurements, state, rng: np.random.Generator, pool):
 @pytest.fixture(scope="module", params=("free_floating_7dof", "free_floating_6dof", "chain_12"))
 def model(request) -> dy.RobotModel:
     if request.param == "chain_12":
-        ffp = add_free_floating_plant(DiagramBuilder(), model_text=models.chain_sdf(models.generated_chain(12)))
-        return robot_model(ffp)
+        return _chain_model(12)
     return request.getfixturevalue("robot7" if request.param == "free_floating_7dof" else "robot6").model
 
 
